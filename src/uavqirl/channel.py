@@ -1,0 +1,94 @@
+"""Channel model: path loss (eq. 1), SNR (eq. 2) and uplink rates, vectorised over cells and users.
+
+Channel models sit behind a small registry. A model is a function
+
+    path_loss_db(uav_xyz, users_xyz, carrier_hz) -> ndarray
+
+taking UAV positions of shape ``(M, 3)`` and ground-user positions of shape ``(K, 3)`` (metres)
+and returning the path loss in dB, shape ``(M, K)``. Add one with::
+
+    from uavqirl.channel import register_channel_model
+
+    @register_channel_model("my-model")
+    def my_path_loss_db(uav_xyz, users_xyz, carrier_hz):
+        ...
+
+after which a scenario may say ``[channel] model = "my-model"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+PathLossModel = Callable[[FloatArray, FloatArray, float], FloatArray]
+
+CHANNEL_MODELS: dict[str, PathLossModel] = {}
+
+# Free-space constant of eq. (1): 20 lg(4 pi / c) = -147.55 dB (d in m, f in Hz).
+FREE_SPACE_CONSTANT_DB = -147.55
+
+
+def register_channel_model(name: str) -> Callable[[PathLossModel], PathLossModel]:
+    """Register a path-loss model under ``name`` (a decorator); names must be new."""
+
+    def decorator(model: PathLossModel) -> PathLossModel:
+        if name in CHANNEL_MODELS:
+            raise ValueError(f"channel model {name!r} is already registered")
+        CHANNEL_MODELS[name] = model
+        return model
+
+    return decorator
+
+
+def distances_m(uav_xyz: FloatArray, users_xyz: FloatArray) -> FloatArray:
+    """Euclidean distances d_fk between UAV positions (M, 3) and users (K, 3): shape (M, K)."""
+    diff = uav_xyz[:, None, :] - users_xyz[None, :, :]
+    return np.asarray(np.sqrt(np.sum(diff * diff, axis=-1)), dtype=np.float64)
+
+
+@register_channel_model("free-space")
+def free_space_path_loss_db(
+    uav_xyz: FloatArray, users_xyz: FloatArray, carrier_hz: float
+) -> FloatArray:
+    """Eq. (1): PL_dB = 20 lg d + 20 lg f - 147.55 (line-of-sight free-space loss)."""
+    d = distances_m(uav_xyz, users_xyz)
+    return np.asarray(
+        20.0 * np.log10(d) + 20.0 * np.log10(carrier_hz) + FREE_SPACE_CONSTANT_DB,
+        dtype=np.float64,
+    )
+
+
+def snr(path_loss_db: FloatArray, power_w: FloatArray, noise_w: FloatArray) -> FloatArray:
+    """Eq. (2): Gamma_k = P_k / (sigma_k^2 10^(PL_k / 10)), broadcast over the last axis (users)."""
+    return np.asarray(power_w / (noise_w * np.power(10.0, path_loss_db / 10.0)), dtype=np.float64)
+
+
+def user_rates_bps(
+    uav_xyz: FloatArray,
+    users_xyz: FloatArray,
+    power_w: FloatArray,
+    noise_w: FloatArray,
+    bandwidth_hz: FloatArray,
+    carrier_hz: float,
+    model: str = "free-space",
+) -> FloatArray:
+    """Each user's uplink rate w_k log2(1 + Gamma_k) in bit/s at each UAV position: shape (M, K).
+
+    log1p keeps full precision: with the paper's numbers Gamma is about 1e-8.
+    """
+    try:
+        path_loss = CHANNEL_MODELS[model]
+    except KeyError:
+        known = ", ".join(sorted(CHANNEL_MODELS))
+        raise ValueError(f"unknown channel model {model!r} (known: {known})") from None
+    gamma = snr(path_loss(uav_xyz, users_xyz, carrier_hz), power_w, noise_w)
+    return np.asarray(bandwidth_hz * (np.log1p(gamma) / np.log(2.0)), dtype=np.float64)
+
+
+def sum_rate_bps(user_rates: FloatArray) -> FloatArray:
+    """The sum rate R = sum_k w_k log2(1 + Gamma_k) (problem 3's summand) over the last axis."""
+    return np.asarray(np.sum(user_rates, axis=-1), dtype=np.float64)

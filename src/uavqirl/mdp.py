@@ -1,0 +1,277 @@
+"""The MDP of a scenario under a formulation: built once, read by the environment, the exact
+planner and the compiled learners (one definition of the model for all of them).
+
+Formulations
+------------
+``paper``
+    The paper's MDP as written (DESIGN.md): the state is the cell; a move inside the area earns
+    the rate R(s') of the new cell, a rebound earns ``rewards.boundary``, arriving earns the bonus
+    ``destination_factor * max R`` and terminates; otherwise the episode is truncated after
+    floor(E/T) steps.
+
+``arrive``
+    Same moves and rewards, and a mission rule: the UAV must reach the destination within
+    floor(E/T) steps. With ``slack = steps_left - d(cell)``, where d is the fewest steps from the
+    cell to the destination (Manhattan distance in cells), the state is ``(cell, homebound)`` with
+    ``homebound = slack <= 1``; the observation is ``cell + homebound * N1 * N2``. A move after
+    which the destination can no longer be reached in the steps left (``slack < 0``) fails the
+    mission: the episode terminates there, with that move's reward and no bonus. Slack never
+    grows (a move towards the destination keeps it, any other step lowers it), so once homebound
+    the UAV stays homebound. A policy of the learners' form can therefore loiter where the rates
+    are best while outbound, then fly home when the homebound flag rises, and every episode ends
+    terminated (arrival or failure), never truncated.
+
+The transition rule is `step_rule`, a plain function over the model's arrays that the learners'
+kernels compile with Numba; the environment calls it as Python.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavqirl.scenario import FORMULATIONS, Scenario
+
+ACTIONS: tuple[str, ...] = ("forward", "backward", "left", "right")
+"""Action names: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x)."""
+ACTION_DELTAS: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (-1, 0), (1, 0))
+HOMEBOUND_SLACK = 1
+FORMULATION_CODES = {name: i for i, name in enumerate(FORMULATIONS)}
+
+IntArray = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def resolve_formulation(scenario: Scenario, formulation: str | None) -> str:
+    """Precedence: an explicit formulation, then the scenario's ``[mdp]``, then ``paper``."""
+    name = formulation if formulation is not None else scenario.formulation
+    if name not in FORMULATIONS:
+        raise ValueError(
+            f"formulation = {name!r}: must be one of " + ", ".join(repr(f) for f in FORMULATIONS)
+        )
+    return name
+
+
+def step_rule(
+    next_cell: IntArray,
+    reward: FloatArray,
+    arrives: BoolArray,
+    distance: IntArray,
+    formulation: int,
+    n_cells: int,
+    cell: int,
+    steps_left: int,
+    action: int,
+) -> tuple[int, float, bool, bool, int]:
+    """One step from ``cell`` with ``steps_left`` steps remaining (before the step).
+
+    Returns (next cell, reward, terminated, truncated, next state index). Exactly one of the two
+    flags is set when the episode ends. Compiled by Numba for the learners, called as Python by
+    the environment.
+    """
+    nc = next_cell[cell, action]
+    r = reward[cell, action]
+    left = steps_left - 1
+    terminated = bool(arrives[cell, action])
+    if formulation == 1 and not terminated and left < distance[nc]:
+        terminated = True  # `arrive`: the destination is out of reach: the mission failed
+    truncated = (not terminated) and left <= 0
+    state = nc
+    if formulation == 1 and left - distance[nc] <= HOMEBOUND_SLACK:
+        state = nc + n_cells
+    return nc, r, terminated, truncated, state
+
+
+class StepResult(NamedTuple):
+    """What one step of the model gives."""
+
+    cell: int
+    reward: float
+    terminated: bool
+    truncated: bool
+    state: int
+    bumped: bool
+    arrived: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A scenario's MDP under one formulation, as arrays over flat cells and actions.
+
+    ``reward`` is in physical units (bit/s, the bonus and the boundary reward included);
+    learners divide it by ``reward_scale`` (the largest cell rate) and so are scale-free.
+    """
+
+    scenario: Scenario
+    formulation: str
+    n_cells: int
+    n_states: int
+    max_steps: int
+    start: int
+    destination: int
+    reward_field: FloatArray  # (n_cells,) bit/s
+    next_cell: IntArray  # (n_cells, 4)
+    bumped: BoolArray  # (n_cells, 4)
+    arrives: BoolArray  # (n_cells, 4)
+    reward: FloatArray  # (n_cells, 4), physical units
+    distance: IntArray  # (n_cells,) fewest steps to the destination
+    bonus: float
+    reward_scale: float
+
+    @property
+    def formulation_code(self) -> int:
+        """0 for `paper`, 1 for `arrive` (the compiled kernels' switch)."""
+        return FORMULATION_CODES[self.formulation]
+
+    def initial_state(self) -> int:
+        """State index at the start of an episode."""
+        return self.state_of(self.start, self.max_steps)
+
+    def state_of(self, cell: int, steps_left: int) -> int:
+        """State (observation) index of a cell with ``steps_left`` steps remaining."""
+        if self.formulation == "arrive" and steps_left - self.distance[cell] <= HOMEBOUND_SLACK:
+            return cell + self.n_cells
+        return cell
+
+    def step(self, cell: int, steps_left: int, action: int) -> StepResult:
+        """One transition (see `step_rule`)."""
+        nc, r, term, trunc, state = step_rule(
+            self.next_cell, self.reward, self.arrives, self.distance, self.formulation_code,
+            self.n_cells, cell, steps_left, action,
+        )
+        return StepResult(int(nc), float(r), bool(term), bool(trunc), int(state),
+                          bool(self.bumped[cell, action]), bool(self.arrives[cell, action]))
+
+    def arrays(self) -> tuple[Any, ...]:
+        """The arrays the compiled kernels take, in `step_rule`'s order."""
+        return (self.next_cell, self.reward / self.reward_scale, self.arrives, self.distance,
+                self.formulation_code, self.n_cells)
+
+
+def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
+    """Build the MDP of ``scenario`` (formulation precedence: argument, scenario, ``paper``)."""
+    name = resolve_formulation(scenario, formulation)
+    n1, n2 = scenario.cells
+    n = n1 * n2
+    field = np.ascontiguousarray(scenario.reward_field().reshape(n), dtype=np.float64)
+    ix, iy = np.divmod(np.arange(n), n2)
+    next_cell = np.empty((n, 4), dtype=np.int64)
+    bumped = np.empty((n, 4), dtype=np.bool_)
+    for a, (dx, dy) in enumerate(ACTION_DELTAS):
+        jx, jy = ix + dx, iy + dy
+        out = (jx < 0) | (jx >= n1) | (jy < 0) | (jy >= n2)
+        bumped[:, a] = out
+        next_cell[:, a] = np.where(out, np.arange(n), jx * n2 + jy)
+    dest = scenario.flat(scenario.destination_cell)
+    arrives = (next_cell == dest) & ~bumped
+    max_rate = float(field.max())
+    bonus = scenario.destination_factor * max_rate
+    reward = np.where(bumped, scenario.boundary, np.where(arrives, bonus, field[next_cell]))
+    dx_, dy_ = scenario.destination_cell
+    distance = (np.abs(ix - dx_) + np.abs(iy - dy_)).astype(np.int64)
+    for arr in (field, next_cell, bumped, arrives, reward, distance):
+        arr.flags.writeable = False
+    return Model(
+        scenario=scenario, formulation=name, n_cells=n,
+        n_states=n if name == "paper" else 2 * n, max_steps=scenario.max_steps,
+        start=scenario.flat(scenario.start_cell), destination=dest, reward_field=field,
+        next_cell=next_cell, bumped=bumped, arrives=arrives,
+        reward=np.asarray(reward, dtype=np.float64), distance=distance, bonus=bonus,
+        reward_scale=max_rate if max_rate > 0 else 1.0,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Trajectories: evaluation shared by the planner, the learners' greedy rollouts and reports
+# ---------------------------------------------------------------------------------------------
+class Evaluation(NamedTuple):
+    """A trajectory's figures: return (physical units), ESUTR (None where undefined), flags."""
+
+    trajectory: list[tuple[int, int]]
+    steps: int
+    total_return: float
+    esutr: float | None
+    reached_destination: bool
+    rebounds: int
+
+
+def evaluate_actions(model: Model, actions: list[int] | NDArray[np.int64]) -> Evaluation:
+    """Fly a list of actions from the start (stops early at termination)."""
+    cell, left, total = model.start, model.max_steps, 0.0
+    cells = [cell]
+    reached, rebounds = False, 0
+    for a in actions:
+        res = model.step(cell, left, int(a))
+        total += res.reward
+        rebounds += res.bumped
+        cell, left = res.cell, left - 1
+        cells.append(cell)
+        if res.terminated or res.truncated:
+            reached = res.arrived
+            break
+    return _evaluation(model, cells, total, reached, rebounds)
+
+
+def evaluate_trajectory(model: Model, trajectory: list[tuple[int, int]]) -> Evaluation:
+    """Re-evaluate a trajectory (list of [ix, iy], start included) under the model's rules.
+
+    Raises ValueError if it does not start at the start or makes a move that is not one action.
+    """
+    n2 = model.scenario.cells[1]
+    flat = [int(c[0]) * n2 + int(c[1]) for c in trajectory]
+    if not flat or flat[0] != model.start:
+        raise ValueError("a trajectory starts at the start cell")
+    actions = []
+    for a_cell, b_cell in zip(flat, flat[1:], strict=False):
+        choices = [a for a in range(4) if model.next_cell[a_cell, a] == b_cell]
+        if not choices:
+            raise ValueError(f"cells {model.scenario.unflat(a_cell)} -> "
+                             f"{model.scenario.unflat(b_cell)} are not one move apart")
+        actions.append(choices[0])
+    ev = evaluate_actions(model, actions)
+    if ev.steps != len(flat) - 1:
+        raise ValueError("the trajectory goes on after its episode ended")
+    return ev
+
+
+def esutr_of(model: Model, cells: list[int], rebounds: int, reached: bool) -> float | None:
+    """Problem (3)'s objective (1/F) sum_f R(L_f), None unless the path arrives with no rebound."""
+    if not reached or rebounds or len(cells) < 2:
+        return None
+    total = 0.0
+    for c in cells[1:]:
+        total += float(model.reward_field[c])
+    return total / (len(cells) - 1)
+
+
+def _evaluation(model: Model, cells: list[int], total: float, reached: bool, rebounds: int
+                ) -> Evaluation:
+    unflat = model.scenario.unflat
+    return Evaluation(
+        trajectory=[unflat(c) for c in cells], steps=len(cells) - 1, total_return=total,
+        esutr=esutr_of(model, cells, rebounds, reached), reached_destination=reached,
+        rebounds=rebounds,
+    )
+
+
+def greedy_rollout(model: Model, table: NDArray[np.float64]) -> Evaluation:
+    """Follow the highest entry of ``table[state]`` (ties to the lowest action) from the start."""
+    cell, left, total = model.start, model.max_steps, 0.0
+    state = model.initial_state()
+    cells = [cell]
+    reached, rebounds = False, 0
+    while True:
+        a = int(np.argmax(table[state]))
+        res = model.step(cell, left, a)
+        total += res.reward
+        rebounds += res.bumped
+        cell, left, state = res.cell, left - 1, res.state
+        cells.append(cell)
+        if res.terminated or res.truncated:
+            reached = res.arrived
+            break
+    return _evaluation(model, cells, total, reached, rebounds)
