@@ -13,7 +13,10 @@ and returning the path loss in dB, shape ``(M, K)``. Add one with::
     def my_path_loss_db(uav_xyz, users_xyz, carrier_hz):
         ...
 
-after which a scenario may say ``[channel] model = "my-model"``.
+after which a scenario may say ``[channel] model = "my-model"`` (the model must be registered
+before the scenario is loaded: validation checks the name). ``unregister_channel_model`` removes
+one again (tests, notebooks). A model must return finite values of shape ``(M, K)``; the rates
+are then ``w_k log2(1 + Gamma_k)`` whatever the model.
 """
 
 from __future__ import annotations
@@ -35,13 +38,29 @@ FREE_SPACE_CONSTANT_DB = -147.55
 def register_channel_model(name: str) -> Callable[[PathLossModel], PathLossModel]:
     """Register a path-loss model under ``name`` (a decorator); names must be new."""
 
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a channel model's name must be a non-empty string, not {name!r}")
+    if name in CHANNEL_MODELS:
+        raise ValueError(f"channel model {name!r} is already registered "
+                         "(unregister_channel_model removes it)")
+
     def decorator(model: PathLossModel) -> PathLossModel:
         if name in CHANNEL_MODELS:
-            raise ValueError(f"channel model {name!r} is already registered")
+            raise ValueError(f"channel model {name!r} is already registered "
+                             "(unregister_channel_model removes it)")
+        if not callable(model):
+            raise TypeError(f"channel model {name!r} must be callable, not {model!r}")
         CHANNEL_MODELS[name] = model
         return model
 
     return decorator
+
+
+def unregister_channel_model(name: str) -> None:
+    """Remove a registered model (KeyError if there is none of that name)."""
+    if name not in CHANNEL_MODELS:
+        raise KeyError(f"no channel model {name!r} is registered")
+    del CHANNEL_MODELS[name]
 
 
 def distances_m(uav_xyz: FloatArray, users_xyz: FloatArray) -> FloatArray:
@@ -85,7 +104,14 @@ def user_rates_bps(
     except KeyError:
         known = ", ".join(sorted(CHANNEL_MODELS))
         raise ValueError(f"unknown channel model {model!r} (known: {known})") from None
-    gamma = snr(path_loss(uav_xyz, users_xyz, carrier_hz), power_w, noise_w)
+    loss_db = np.asarray(path_loss(uav_xyz, users_xyz, carrier_hz), dtype=np.float64)
+    expected = (uav_xyz.shape[0], users_xyz.shape[0])
+    if loss_db.shape != expected:
+        raise ValueError(f"channel model {model!r} returned shape {loss_db.shape}, "
+                         f"expected {expected} (UAV positions x users)")
+    if not np.all(np.isfinite(loss_db)):
+        raise ValueError(f"channel model {model!r} returned a non-finite path loss")
+    gamma = snr(loss_db, power_w, noise_w)
     return np.asarray(bandwidth_hz * (np.log1p(gamma) / np.log(2.0)), dtype=np.float64)
 
 

@@ -15,7 +15,8 @@ Formulations
     cell to the destination (Manhattan distance in cells), the state is ``(cell, homebound)`` with
     ``homebound = slack <= 1``; the observation is ``cell + homebound * N1 * N2``. A move after
     which the destination can no longer be reached in the steps left (``slack < 0``) fails the
-    mission: the episode terminates there, with that move's reward and no bonus. Slack never
+    mission: the episode terminates there and that step earns ``-bonus`` (the bonus repaid)
+    instead of its usual reward; ``arrive`` therefore needs ``destination_factor > 0``. Slack never
     grows (a move towards the destination keeps it, any other step lowers it), so once homebound
     the UAV stays homebound. A policy of the learners' form can therefore loiter where the rates
     are best while outbound, then fly home when the homebound flag rises, and every episode ends
@@ -63,6 +64,7 @@ def step_rule(
     distance: IntArray,
     formulation: int,
     n_cells: int,
+    failure_reward: float,
     cell: int,
     steps_left: int,
     action: int,
@@ -79,6 +81,7 @@ def step_rule(
     terminated = bool(arrives[cell, action])
     if formulation == 1 and not terminated and left < distance[nc]:
         terminated = True  # `arrive`: the destination is out of reach: the mission failed
+        r = failure_reward
     truncated = (not terminated) and left <= 0
     state = nc
     if formulation == 1 and left - distance[nc] <= HOMEBOUND_SLACK:
@@ -120,6 +123,7 @@ class Model:
     reward: FloatArray  # (n_cells, 4), physical units
     distance: IntArray  # (n_cells,) fewest steps to the destination
     bonus: float
+    failure_reward: float  # `arrive`'s mission failure: -bonus (unused under `paper`)
     reward_scale: float
 
     @property
@@ -141,7 +145,7 @@ class Model:
         """One transition (see `step_rule`)."""
         nc, r, term, trunc, state = step_rule(
             self.next_cell, self.reward, self.arrives, self.distance, self.formulation_code,
-            self.n_cells, cell, steps_left, action,
+            self.n_cells, self.failure_reward, cell, steps_left, action,
         )
         return StepResult(int(nc), float(r), bool(term), bool(trunc), int(state),
                           bool(self.bumped[cell, action]), bool(self.arrives[cell, action]))
@@ -149,7 +153,7 @@ class Model:
     def arrays(self) -> tuple[Any, ...]:
         """The arrays the compiled kernels take, in `step_rule`'s order."""
         return (self.next_cell, self.reward / self.reward_scale, self.arrives, self.distance,
-                self.formulation_code, self.n_cells)
+                self.formulation_code, self.n_cells, self.failure_reward / self.reward_scale)
 
 
 def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
@@ -170,6 +174,12 @@ def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
     arrives = (next_cell == dest) & ~bumped
     max_rate = float(field.max())
     bonus = scenario.destination_factor * max_rate
+    if name == "arrive" and not bonus > 0:
+        raise ValueError(
+            f"{scenario.source}: rewards.destination_factor = {scenario.destination_factor!r}: "
+            'the "arrive" formulation needs destination_factor > 0 (a failed mission repays '
+            "the bonus)"
+        )
     reward = np.where(bumped, scenario.boundary, np.where(arrives, bonus, field[next_cell]))
     dx_, dy_ = scenario.destination_cell
     distance = (np.abs(ix - dx_) + np.abs(iy - dy_)).astype(np.int64)
@@ -181,6 +191,7 @@ def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
         start=scenario.flat(scenario.start_cell), destination=dest, reward_field=field,
         next_cell=next_cell, bumped=bumped, arrives=arrives,
         reward=np.asarray(reward, dtype=np.float64), distance=distance, bonus=bonus,
+        failure_reward=-bonus,
         reward_scale=max_rate if max_rate > 0 else 1.0,
     )
 

@@ -9,7 +9,9 @@ what is allowed.
 from __future__ import annotations
 
 import difflib
+import json
 import math
+import re
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
@@ -31,29 +33,49 @@ REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum chec
 
 
 class ScenarioError(ValueError):
-    """A scenario file or value is invalid. ``str(err)`` is one line: file, key, value, rule."""
+    """A scenario file or value is invalid. ``str(err)`` is one line: file, key, value, rule.
 
-    def __init__(self, source: str, message: str, key: str | None = None) -> None:
+    Attributes: ``source`` (the file path, ``preset:NAME`` or ``<string>``), ``key`` (the dotted
+    key, e.g. ``uav.altitude_m`` or ``users[2].power_w``; a table name such as ``area``; None
+    where no key applies, e.g. a missing file or a TOML syntax error) and ``line`` (the line of
+    a TOML syntax error, else None).
+    """
+
+    def __init__(self, source: str, message: str, key: str | None = None,
+                 line: int | None = None) -> None:
         self.source = source
         self.key = key
-        super().__init__(f"{source}: {message}")
+        self.line = line
+        # One line whatever the input holds (a key or a path may contain a newline).
+        text = f"{source}: {message}"
+        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))
 
 
 class ScenarioWarning(UserWarning):
     """A scenario is valid but departs from the paper's model (e.g. cell side != V*T)."""
 
 
-def _fmt(value: Any) -> str:
-    """A value as it would be written in TOML (for messages)."""
+def _fmt(value: Any, limit: int = 80) -> str:
+    """A value as it would be written in TOML, on one line and at most ``limit`` characters."""
     if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_fmt(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{...}"
-    return repr(value)
+        text = "true" if value else "false"
+    elif isinstance(value, str):
+        text = json.dumps(value, ensure_ascii=False)  # escapes newlines and quotes, like TOML
+    elif isinstance(value, list | tuple):
+        text = "[" + ", ".join(_fmt(v, limit) for v in value) + "]"
+    elif isinstance(value, dict):
+        text = "{" + ", ".join(f"{_key(k)} = {_fmt(v, limit)}" for k, v in value.items()) + "}"
+    elif isinstance(value, int | float):
+        text = repr(value)  # nan, inf and -inf read as in TOML
+    else:
+        text = str(value)  # dates and times
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _key(name: Any) -> str:
+    """A key as written in TOML: bare if it can be, else quoted."""
+    name = str(name)
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name, ensure_ascii=False)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -74,6 +96,14 @@ class Key:
     default: Any = None
     allowed: str = ""
     check: Check | None = None
+    default_doc: str = ""  # how the docs state a default that is not a value
+
+    @property
+    def default_text(self) -> str:
+        """The default as docs/scenario.md states it: "required", a TOML value, or prose."""
+        if self.required:
+            return "required"
+        return self.default_doc or _fmt(self.default)
 
 
 def _positive(v: float) -> str | None:
@@ -95,7 +125,11 @@ def _interval(v: tuple[float, float]) -> str | None:
 def _known(options: Callable[[], list[str]]) -> Check:
     def check(v: str) -> str | None:
         names = options()
-        return None if v in names else "must be one of " + ", ".join(f'"{n}"' for n in names)
+        if v in names:
+            return None
+        close = difflib.get_close_matches(v, names, n=1, cutoff=0.5)
+        hint = f" (did you mean {_fmt(close[0])}?)" if close else ""
+        return "must be one of " + ", ".join(_fmt(n) for n in names) + hint
 
     return check
 
@@ -103,7 +137,7 @@ def _known(options: Callable[[], list[str]]) -> Check:
 TABLES: dict[str, tuple[Key, ...]] = {
     "": (
         Key("name", "string", "", "scenario name", required=False,
-            default="the file's stem", allowed="any string"),
+            default_doc="the file's stem", allowed="any string"),
     ),
     "area": (
         Key("x_m", "number-pair", "m", "x extent [x_min, x_max] of the flight area",
@@ -155,6 +189,7 @@ TABLES: dict[str, tuple[Key, ...]] = {
     ),
 }
 OPTIONAL_TABLES = ("rewards", "mdp")
+REQUIRED_TABLES = ("area", "uav", "channel")
 ALL_KEYS = [f"{t}.{k.name}" if t else k.name for t, keys in TABLES.items() for k in keys]
 
 
@@ -211,7 +246,9 @@ class Scenario:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
-            raise ScenarioError(source, f"TOML syntax error: {err}") from None
+            line, detail = _syntax_error_line(err, text)
+            raise ScenarioError(source, f"line {line}: TOML syntax error: {detail}",
+                                line=line) from None
         return cls.from_dict(data, source=source, default_name=default_name)
 
     @classmethod
@@ -267,7 +304,14 @@ class Scenario:
         return math.floor(self.max_flight_s / self.slot_s + 1e-9)
 
     def cell_of(self, point_m: tuple[float, float]) -> tuple[int, int]:
-        """The cell [ix, iy] containing a point; x = x_max lies in the last cell."""
+        """The cell [ix, iy] containing a point of the area; x = x_max lies in the last cell.
+
+        Raises ValueError for a point outside the area (a user may be there: it has no cell).
+        """
+        x, y = point_m
+        if not (self.x_m[0] <= x <= self.x_m[1] and self.y_m[0] <= y <= self.y_m[1]):
+            raise ValueError(f"point {_fmt(list(point_m))} is outside the area "
+                             f"(x in {_fmt(list(self.x_m))}, y in {_fmt(list(self.y_m))})")
         w, h = self.cell_size_m
         ix = min(math.floor((point_m[0] - self.x_m[0]) / w), self.cells[0] - 1)
         iy = min(math.floor((point_m[1] - self.y_m[0]) / h), self.cells[1] - 1)
@@ -326,11 +370,22 @@ class Scenario:
         """Each user's rate (bit/s) with the UAV over each cell centre: shape (N1, N2, K)."""
         return self._user_rates
 
-    def reward_field(self) -> NDArray[np.float64]:
-        """The sum rate R (bit/s) of each cell, shape (N1, N2), indexed [ix][iy]."""
+    @cached_property
+    def _reward_field(self) -> NDArray[np.float64]:
         field_ = channel.sum_rate_bps(self._user_rates)
         field_.flags.writeable = False
         return field_
+
+    def reward_field(self) -> NDArray[np.float64]:
+        """The sum rate R (bit/s) of each cell, shape (N1, N2), indexed [ix][iy] (read-only)."""
+        return self._reward_field
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Pickle the fields only: the cached fields are recomputed (and stay read-only).
+        return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
+
+
+_CACHED = ("_centres_xyz", "_user_rates", "_reward_field")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -367,15 +422,41 @@ def _read_source(name_or_path: str) -> tuple[str, str, str]:
     return text, str(path), path.stem
 
 
-def _suggest(key: str, table: str) -> str:
-    pool = [k.name for k in TABLES[table]] if table in TABLES else []
+def _syntax_error_line(err: tomllib.TOMLDecodeError, text: str) -> tuple[int, str]:
+    """(line, message without its position) of a TOML syntax error.
+
+    Python 3.11's tomllib puts the position in the message only: "... (at line 3, column 5)" or
+    "... (at end of document)", which is the last line that holds anything.
+    """
+    message = str(err)
+    line = getattr(err, "lineno", None)  # Python >= 3.14
+    match = re.search(r" \(at line (\d+), column (\d+)\)$", message)
+    if match:
+        line = line or int(match.group(1))
+        return line, f"{message[: match.start()]} (column {match.group(2)})"
+    match = re.search(r" \(at end of document\)$", message)
+    if match:
+        message = f"{message[: match.start()]} (at end of file)"
+    if line is None:
+        line = max(1, len(text.rstrip().splitlines()))
+    return line, message
+
+
+def _suggest(key: str, table: str, prefix: str) -> str:
+    pool = [k.name for k in TABLES[table]]
     if not table:
         pool += [t for t in TABLES if t]
     close = difflib.get_close_matches(key, pool, n=1, cutoff=0.5)
     if close:
-        full = f"{table}.{close[0]}" if table and table != "users" else close[0]
-        return f" (did you mean {full}?)"
-    return " (valid: " + ", ".join(pool) + ")"
+        return f" (did you mean {prefix}{close[0]}?)"
+    return " (valid: " + ", ".join(prefix + k for k in pool) + ")"
+
+
+def _finite(v: float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
@@ -395,7 +476,7 @@ def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
     if spec.kind == "number":
         if not is_number(value):
             raise bad(f"must be a number{unit}")
-        if not math.isfinite(value):
+        if not _finite(value):
             raise bad(f"must be a finite number{unit}")
         return float(value)
     # pairs
@@ -408,7 +489,7 @@ def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
         return (int(value[0]), int(value[1]))
     if not all(is_number(v) for v in value):
         raise bad(f"must be a list of two numbers{unit}")
-    if not all(math.isfinite(v) for v in value):
+    if not all(_finite(v) for v in value):
         raise bad(f"must be a list of two finite numbers{unit}")
     return (float(value[0]), float(value[1]))
 
@@ -418,9 +499,10 @@ def _table(source: str, data: Mapping[str, Any], table: str, prefix: str
     """Validate one table's keys (unknown, missing, type, range); return name -> value."""
     specs = {k.name: k for k in TABLES[table]}
     for key in data:
-        if key not in specs and not (table == "" and key in TABLES):
-            raise ScenarioError(source, f"unknown key {prefix}{key}{_suggest(key, table)}",
-                                key=f"{prefix}{key}")
+        if key not in specs and not (table == "" and key in TABLES and key):
+            dotted = f"{prefix}{_key(key)}"
+            raise ScenarioError(source, f"unknown key {dotted} = {_fmt(data[key], 40)}"
+                                f"{_suggest(key, table, prefix)}", key=dotted)
     out: dict[str, Any] = {}
     for name, spec in specs.items():
         dotted = f"{prefix}{name}"
@@ -441,24 +523,33 @@ def _table(source: str, data: Mapping[str, Any], table: str, prefix: str
 
 
 def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
+    if not isinstance(data, Mapping):
+        raise ScenarioError(source, f"{_fmt(data)}: a scenario must be a table (a mapping)")
     top = _table(source, data, "", "")
     tables: dict[str, dict[str, Any]] = {}
-    for table in ("area", "uav", "channel", "rewards", "mdp"):
+    for table in (*REQUIRED_TABLES, *OPTIONAL_TABLES):
         if table not in data:
             if table in OPTIONAL_TABLES:
                 tables[table] = {}
                 continue
-            raise ScenarioError(source, f"missing required table [{table}]", key=table)
-        if not isinstance(data[table], dict):
-            raise ScenarioError(source, f"{table} = {_fmt(data[table])}: must be a table",
+            keys = ", ".join(f"{table}.{k.name}" for k in TABLES[table] if k.required)
+            raise ScenarioError(source, f"missing required table [{table}] (with {keys})",
                                 key=table)
+        if not isinstance(data[table], Mapping):
+            raise ScenarioError(source, f"{table} = {_fmt(data[table])}: must be a table "
+                                f"([{table}])", key=table)
         tables[table] = _table(source, data[table], table, f"{table}.")
     raw_users = data.get("users")
     if raw_users is None or raw_users == []:
-        raise ScenarioError(source, "no users: at least one [[users]] table is required",
-                            key="users")
-    if not isinstance(raw_users, list) or not all(isinstance(u, dict) for u in raw_users):
-        raise ScenarioError(source, "users must be an array of tables ([[users]])", key="users")
+        raise ScenarioError(source, f"users = {_fmt(raw_users or [])}: no users; at least one "
+                            "[[users]] table is required", key="users")
+    if not isinstance(raw_users, list):
+        raise ScenarioError(source, f"users = {_fmt(raw_users)}: must be an array of tables "
+                            "([[users]])", key="users")
+    for i, raw in enumerate(raw_users):
+        if not isinstance(raw, Mapping):
+            raise ScenarioError(source, f"users[{i}] = {_fmt(raw)}: must be a table "
+                                "([[users]])", key=f"users[{i}]")
     users = []
     for i, raw in enumerate(raw_users):
         u = _table(source, raw, "users", f"users[{i}].")
@@ -489,7 +580,7 @@ def _inside(s: Scenario, p: tuple[float, float]) -> bool:
 
 def _check_consistency(s: Scenario, source: str) -> None:
     """The rules that involve several keys."""
-    area = f"x in [{s.x_m[0]:g}, {s.x_m[1]:g}], y in [{s.y_m[0]:g}, {s.y_m[1]:g}]"
+    area = f"x in [{s.x_m[0]:.12g}, {s.x_m[1]:.12g}], y in [{s.y_m[0]:.12g}, {s.y_m[1]:.12g}]"
     for key, point in (("uav.start_m", s.start_m), ("uav.destination_m", s.destination_m)):
         if not _inside(s, point):
             raise ScenarioError(source, f"{key} = {_fmt(point)}: must lie inside the area "
@@ -505,19 +596,19 @@ def _check_consistency(s: Scenario, source: str) -> None:
         raise ScenarioError(
             source, f"uav.max_flight_s = {_fmt(s.max_flight_s)}: the destination is {distance} "
             f"steps from the start but floor(E/T) = {s.max_steps}; need max_flight_s >= "
-            f"{distance * s.slot_s:g} s", key="uav.max_flight_s")
+            f"{distance * s.slot_s:.12g} s", key="uav.max_flight_s")
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
             source, f"channel.bandwidth_hz = {_fmt(s.bandwidth_hz)}: the users' bandwidths sum "
-            f"to {total:g} Hz, above B (constraint 3d: sum of w_k <= B)",
+            f"to {total:.12g} Hz, above B (constraint 3d: sum of w_k <= B)",
             key="channel.bandwidth_hz")
     side = s.speed_mps * s.slot_s
     for axis, size in zip("xy", s.cell_size_m, strict=True):
         if abs(size - side) > REL_TOL * side:
             warnings.warn(
                 f"{source}: area.cells = {_fmt(list(s.cells))}: cell side along {axis} is "
-                f"{size:g} m but V*T = {side:g} m; the paper's grid side equals V*T (one step "
+                f"{size:.12g} m but V*T = {side:.12g} m; the paper's grid side equals V*T (one step "
                 "moves one cell regardless)", ScenarioWarning, stacklevel=4)
             break
 

@@ -1,0 +1,104 @@
+"""Benchmark of the exact planner (uavqirl.planning) on a large grid.
+
+A 2 km x 2 km area of 100 x 100 cells (20 m = V*T), 900 steps (E = 1800 s, T = 2 s), eight
+ground users; both objectives under both formulations. Each figure is the best of a few repeats
+(seconds): "plan" times `plan_model` on a built model; "build + plan" also builds the model
+(rate field included) from a fresh `Scenario`, as `plan(scenario, ...)` does.
+
+    .venv/bin/python benchmarks/planner.py [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import platform
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from uavqirl.mdp import Model, build_model
+from uavqirl.planning import Plan, best_shortest_path_esutr, plan_model
+from uavqirl.scenario import Scenario
+
+N_CELLS = 100
+SIDE_M = 2000.0
+USERS_M = [(300, 1500), (700, 400), (1100, 900), (1500, 1700), (1700, 300), (400, 900),
+           (1300, 1300), (1900, 1000)]
+
+
+def scenario_dict() -> dict[str, Any]:
+    """The benchmark scenario (a fresh dict each call)."""
+    return {
+        "name": "bench-100x100",
+        "area": {"x_m": [0.0, SIDE_M], "y_m": [0.0, SIDE_M], "cells": [N_CELLS, N_CELLS]},
+        "uav": {"altitude_m": 100.0, "speed_mps": 10.0, "slot_s": 2.0, "max_flight_s": 1800.0,
+                "start_m": [10.0, SIDE_M - 10.0], "destination_m": [SIDE_M - 10.0, 10.0]},
+        "channel": {"carrier_hz": 2e9, "bandwidth_hz": 20e6},
+        "rewards": {"boundary": 0.0, "destination_factor": 10.0},
+        "users": [{"position_m": [float(x), float(y)], "power_w": 1.0, "noise_w": 1.0,
+                   "bandwidth_hz": 2e6} for x, y in USERS_M],
+    }
+
+
+def best_of(repeats: int, fn: Callable[[], Plan | Model]) -> tuple[float, Any]:
+    best, out = float("inf"), None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def planner(objective: str, model: Model) -> Plan:
+    return plan_model(model, objective)
+
+
+def build_and_plan(fn: Callable[[Model], Plan], formulation: str) -> Plan:
+    """Build the model from a fresh Scenario (its rate field is not cached yet), then plan."""
+    return fn(build_model(Scenario.from_dict(scenario_dict()), formulation))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="repeats per figure (best of)")
+    args = parser.parse_args()
+
+    scenario = Scenario.from_dict(scenario_dict())
+    n1, n2 = scenario.cells
+    m = scenario.max_steps
+    table_mb = (m + 1) * scenario.n_cells / 1e6  # one int8 per (steps, cell)
+    print("uavqirl exact planner benchmark")
+    print(f"  grid {n1} x {n2} cells ({SIDE_M / 1000:g} km square, cell "
+          f"{scenario.cell_size_m[0]:g} m), max_steps {m}, {len(scenario.users)} users, "
+          f"start {list(scenario.start_cell)}, destination {list(scenario.destination_cell)}")
+    print(f"  argmax / predecessor table: ({m + 1} x {scenario.n_cells}) int8 = "
+          f"{table_mb:.1f} MB per DP")
+    print(f"  numpy {np.__version__}, python {platform.python_version()}, "
+          f"best of {args.repeats} repeats, seconds")
+
+    t_build, _ = best_of(args.repeats,
+                         lambda: build_model(Scenario.from_dict(scenario_dict())))
+    print(f"  model build alone (fresh Scenario, rate field included): {t_build:.3f} s")
+    print()
+    header = (f"  {'objective':<22} {'formulation':<11} {'plan':>8} {'build+plan':>11} "
+              f"{'value':>14} {'steps':>6} {'arrives':>8}")
+    print(header)
+    print("  " + "-" * (len(header) - 2))
+    cases: list[tuple[str, str, Callable[[Model], Plan]]] = []
+    for formulation in ("paper", "arrive"):
+        for objective in ("return", "esutr"):
+            cases.append((objective, formulation, functools.partial(planner, objective)))
+    cases.append(("best shortest esutr", "-", best_shortest_path_esutr))
+    for objective, formulation, fn in cases:
+        form = "paper" if formulation == "-" else formulation
+        model = build_model(scenario, form)
+        t_plan, p = best_of(args.repeats, functools.partial(fn, model))
+        t_total, _ = best_of(args.repeats, functools.partial(build_and_plan, fn, form))
+        print(f"  {objective:<22} {formulation:<11} {t_plan:>8.3f} {t_total:>11.3f} "
+              f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
+
+if __name__ == "__main__":
+    main()
