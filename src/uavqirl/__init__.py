@@ -26,7 +26,7 @@ def __getattr__(name: str) -> Any:
 
         return plan
     if name == "train":
-        from uavqirl.experiments import train
+        from uavqirl.training import train
 
         return train
     raise AttributeError(f"module 'uavqirl' has no attribute {name!r}")
