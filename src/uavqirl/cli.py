@@ -32,17 +32,20 @@ import os
 import sys
 import warnings
 from collections.abc import Callable, Sequence
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl import __version__
+from uavqirl.planning import OBJECTIVES
 from uavqirl.scenario import FORMULATIONS, Scenario, preset_names, preset_text
+
+if TYPE_CHECKING:
+    from uavqirl.planning import Plan
 
 PROG = "uavqirl"
 EXIT_OK, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 2, 130, 141
-OBJECTIVES = ("return", "esutr")  # those of uavqirl.planning (imported lazily)
 
 Handler = Callable[[argparse.Namespace], str]
 
@@ -78,7 +81,8 @@ def json_text(obj: dict[str, Any]) -> str:
     return "{\n" + ",\n".join(items) + "\n}\n"
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]], right: Sequence[bool]) -> list[str]:
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]], right: Sequence[bool]
+           ) -> list[str]:
     """Rows of text cells, each column padded to its widest entry (right- or left-aligned)."""
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
 
@@ -213,7 +217,7 @@ def _data_table(scenario: Scenario, trajectory: Sequence[Sequence[int]]) -> list
     return _table(header, rows, [True, False, True, True, True])
 
 
-def plan_summary_lines(scenario: Scenario, result: Any) -> list[str]:
+def plan_summary_lines(scenario: Scenario, result: Plan) -> list[str]:
     """The readable report of a `uavqirl.planning.Plan` (the header, data table and map)."""
     from uavqirl.mdp import build_model, evaluate_trajectory
     from uavqirl.textmap import render_map

@@ -125,7 +125,7 @@ def render_map(
     key = f"{START} start, {DESTINATION} destination, {USER} ground user"
     if trajectory:
         key += f", {VISITED} visited once, 2-9 visits, {MANY} more than 9"
-    if outside:
-        key += f"; {outside} user(s) outside the area, not drawn"
     lines.append(key)
+    if outside:
+        lines.append(f"{outside} user(s) outside the area, not drawn")
     return lines

@@ -1,0 +1,485 @@
+"""The ``uavqirl`` command line: output contracts (DESIGN.md "Interfaces"), errors, rendering."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import tomli_w
+
+from uavqirl import __version__, cli, textmap
+from uavqirl.mdp import build_model, evaluate_trajectory
+from uavqirl.scenario import Scenario, preset_names, preset_text
+
+PRESET = "paper-env1"
+ROW = re.compile(r"^ *(\d+) \|(.*)\|$")
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------------------------
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def preset_dict(name: str = PRESET) -> dict[str, Any]:
+    return Scenario.load(name).to_dict()
+
+
+def write_toml(path: Path, data: dict[str, Any]) -> Path:
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    return path
+
+
+def small_grid(tmp_path: Path) -> Path:
+    """A 7 x 4 grid with origin (-100, 40), cell side V*T = 20 m, one user outside the area."""
+    data = preset_dict()
+    data["name"] = "small"
+    data["area"] = {"x_m": [-100, 40], "y_m": [40, 120], "cells": [7, 4]}
+    data["uav"]["start_m"] = [-95, 45]
+    data["uav"]["destination_m"] = [35, 115]
+    data["uav"]["max_flight_s"] = 60
+    data["users"] = [
+        {"position_m": [-30, 70], "power_w": 1.0, "noise_w": 1.0, "bandwidth_hz": 2e6},
+        {"position_m": [10, 100], "power_w": 2.0, "noise_w": 0.5, "bandwidth_hz": 3e6},
+        {"position_m": [500, 500], "power_w": 1.0, "noise_w": 1.0, "bandwidth_hz": 1e6},
+    ]
+    return write_toml(tmp_path / "small.toml", data)
+
+
+def map_rows(text: str) -> list[tuple[int, str]]:
+    """(iy, cells) of the map rows in a readable output, top row first."""
+    rows = []
+    for line in text.splitlines():
+        m = ROW.match(line)
+        if m:
+            rows.append((int(m.group(1)), m.group(2)))
+    return rows
+
+
+def cell_text(rows: list[tuple[int, str]], n1: int, ix: int, iy: int) -> str:
+    inner = dict(rows)[iy]
+    width = len(inner) // n1
+    return inner[ix * width:(ix + 1) * width]
+
+
+def independent_user_rates(scenario: Scenario, cells: list[tuple[int, int]]) -> np.ndarray:
+    """Rates (bit/s) of each user over each cell centre, from eqs. (1)-(2) directly."""
+    w = (scenario.x_m[1] - scenario.x_m[0]) / scenario.cells[0]
+    h = (scenario.y_m[1] - scenario.y_m[0]) / scenario.cells[1]
+    out = np.empty((len(cells), len(scenario.users)))
+    for i, (ix, iy) in enumerate(cells):
+        x = scenario.x_m[0] + (ix + 0.5) * w
+        y = scenario.y_m[0] + (iy + 0.5) * h
+        for k, u in enumerate(scenario.users):
+            d = math.sqrt((x - u.position_m[0]) ** 2 + (y - u.position_m[1]) ** 2
+                          + scenario.altitude_m ** 2)
+            pl_db = 20 * math.log10(d) + 20 * math.log10(scenario.carrier_hz) - 147.55
+            gamma = u.power_w / (u.noise_w * 10 ** (pl_db / 10))
+            out[i, k] = u.bandwidth_hz * math.log1p(gamma) / math.log(2)  # gamma ~ 1e-8
+    return out
+
+
+def assert_one_error_line(code: int, out: str, err: str, *needles: str) -> None:
+    assert code == 2
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("uavqirl: error: ")
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+# ---------------------------------------------------------------------------------------------
+# scenario show
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", preset_names())
+def test_show_json_matches_scenario(capsys: pytest.CaptureFixture[str], name: str) -> None:
+    code, out, err = run(capsys, "scenario", "show", name, "--json")
+    assert (code, err) == (0, "")
+    data = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    s = Scenario.load(name)
+    assert set(data) == {"name", "cells", "start_cell", "destination_cell", "max_steps", "users",
+                         "reward_field"}
+    assert data["name"] == s.name
+    assert data["cells"] == list(s.cells)
+    assert data["start_cell"] == list(s.start_cell)
+    assert data["destination_cell"] == list(s.destination_cell)
+    assert data["max_steps"] == s.max_steps == 900
+    assert data["reward_field"] == s.reward_field().tolist()
+    assert len(data["reward_field"]) == s.cells[0]
+    assert all(len(col) == s.cells[1] for col in data["reward_field"])
+    # users exactly as in the file
+    import tomllib
+
+    assert data["users"] == tomllib.loads(preset_text(name))["users"]
+
+
+def test_show_readable(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, "scenario", "show", PRESET)
+    assert (code, err) == (0, "")
+    s = Scenario.load(PRESET)
+    for needle in ("paper-env1", "preset:paper-env1", "10 x 10 cells", "cell 20 x 20 m",
+                   "max_steps    900", "(10, 190) m, cell [0, 9]", "(190, 10) m, cell [9, 0]",
+                   "formulation  paper", "users (5)", "bit/s"):
+        assert needle in out, needle
+    rows = map_rows(out)
+    assert [iy for iy, _ in rows] == list(range(s.cells[1] - 1, -1, -1))  # y up
+    assert len({len(r) for _, r in rows}) == 1 and len(rows[0][1]) % s.cells[0] == 0
+    assert "S" in cell_text(rows, 10, *s.start_cell)
+    assert "D" in cell_text(rows, 10, *s.destination_cell)
+    for u in s.users:
+        assert "U" in cell_text(rows, 10, *s.cell_of(u.position_m))
+    # the best cell is shaded darkest, the worst lightest (where no marker covers them)
+    field = s.reward_field()
+    best = np.unravel_index(np.argmax(field), field.shape)
+    worst = np.unravel_index(np.argmin(field), field.shape)
+    assert textmap.RAMP[-1] in cell_text(rows, 10, int(best[0]), int(best[1]))
+    assert textmap.RAMP[0] in cell_text(rows, 10, int(worst[0]), int(worst[1]))
+    assert f"min {field.min():.4g}" in out and f"max {field.max():.4g} bit/s" in out
+    # the users table: one row per user, its position and bandwidth
+    for k, u in enumerate(s.users):
+        assert re.search(rf"^ +{k} +\({u.position_m[0]:g}, {u.position_m[1]:g}\) .*2e\+06$",
+                         out, re.M), k
+    assert max(len(line) for line in out.splitlines()) <= 100
+
+
+def test_other_grid_shape_renders(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    path = small_grid(tmp_path)
+    s = Scenario.load(path)
+    assert s.start_cell == (0, 0) and s.destination_cell == (6, 3)
+    code, out, err = run(capsys, "scenario", "show", str(path))
+    assert (code, err) == (0, "")
+    rows = map_rows(out)
+    assert [iy for iy, _ in rows] == [3, 2, 1, 0]
+    assert all(len(r) == len(rows[0][1]) and len(r) % 7 == 0 for _, r in rows)
+    assert "S" in cell_text(rows, 7, 0, 0)  # bottom left
+    assert "D" in cell_text(rows, 7, 6, 3)  # top right
+    assert "U" in cell_text(rows, 7, *s.cell_of((-30, 70)))
+    assert "U" in cell_text(rows, 7, *s.cell_of((10, 100)))
+    assert "x -100 .. 40 m" in out and "y 40 .. 120 m" in out
+    assert "1 user(s) outside the area" in out
+    assert "outside" in out  # users table
+    code, out, err = run(capsys, "scenario", "show", str(path), "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert data["cells"] == [7, 4]
+    assert np.array(data["reward_field"]).shape == (7, 4)
+    assert data["reward_field"] == s.reward_field().tolist()
+
+
+def test_wide_grid_stays_within_100_columns(capsys: pytest.CaptureFixture[str],
+                                            tmp_path: Path) -> None:
+    data = preset_dict()
+    data["area"] = {"x_m": [0, 1200], "y_m": [0, 60], "cells": [60, 3]}
+    data["uav"]["start_m"], data["uav"]["destination_m"] = [10, 10], [1190, 50]
+    path = write_toml(tmp_path / "wide.toml", data)
+    code, out, err = run(capsys, "scenario", "show", str(path))
+    assert (code, err) == (0, "")
+    rows = map_rows(out)
+    assert len(rows) == 3 and all(len(r) == 60 for _, r in rows)  # one character per cell
+    assert max(len(line) for line in out.splitlines()) <= 100
+    code, out, err = run(capsys, "plan", str(path), "--objective", "esutr")
+    assert code == 0
+    assert max(len(line) for line in out.splitlines()) <= 100
+
+
+def test_textmap_helpers() -> None:
+    field = np.array([[1.0, 2.0], [3.0, 5.0]])
+    levels = textmap.shade_levels(field)
+    assert levels[0, 0] == 0 and levels[1, 1] == len(textmap.RAMP) - 1
+    assert levels[1, 0] == round(2 / 4 * (len(textmap.RAMP) - 1))
+    assert (textmap.shade_levels(np.ones((3, 2))) == 0).all()
+    assert [textmap.visit_mark(n) for n in (1, 2, 9, 10, 500)] == ["o", "2", "9", "+", "+"]
+    assert not set(textmap.RAMP) & set("SDUo+0123456789")
+
+
+# ---------------------------------------------------------------------------------------------
+# scenario export / validate
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", preset_names())
+def test_export_round_trip(capsys: pytest.CaptureFixture[str], tmp_path: Path, name: str
+                           ) -> None:
+    code, out, err = run(capsys, "scenario", "export", name)
+    assert (code, err) == (0, "")
+    assert out == preset_text(name)
+    path = tmp_path / "x.toml"
+    path.write_text(out, encoding="utf-8")
+    assert Scenario.load(path) == Scenario.load(name)
+
+
+def test_validate_ok(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    path = small_grid(tmp_path)
+    code, out, err = run(capsys, "scenario", "validate", str(path), PRESET)
+    assert (code, err) == (0, "")
+    assert out.splitlines() == [f"OK: {path} (small)", f"OK: {PRESET} ({PRESET})"]
+
+
+def test_validate_stops_at_first_bad(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    good = small_grid(tmp_path)
+    data = preset_dict()
+    data["users"][2]["power_w"] = -1.0
+    bad = write_toml(tmp_path / "bad.toml", data)
+    code, out, err = run(capsys, "scenario", "validate", str(good), str(bad), "missing.toml")
+    assert_one_error_line(code, out, err, str(bad), "users[2].power_w", "-1.0")
+
+
+def test_validate_warning_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    data = preset_dict()
+    data["area"]["cells"] = [8, 10]  # cell side 25 m, V*T = 20 m
+    path = write_toml(tmp_path / "warn.toml", data)
+    code, out, err = run(capsys, "scenario", "validate", str(path))
+    assert code == 0
+    assert out == f"OK: {path} (paper-env1)\n"
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning: ")
+    assert str(path) in lines[0] and "area.cells" in lines[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# plan
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(("objective", "formulation"),
+                         [("esutr", None), ("return", None), ("return", "arrive")])
+def test_plan_json_reevaluates(capsys: pytest.CaptureFixture[str], objective: str,
+                               formulation: str | None) -> None:
+    argv = ["plan", PRESET, "--objective", objective, "--json"]
+    if formulation:
+        argv += ["--formulation", formulation]
+    code, out, err = run(capsys, *argv)
+    assert (code, err) == (0, "")
+    data = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    assert {"objective", "value", "steps", "reached_destination", "trajectory"} <= set(data)
+    assert data["objective"] == objective
+    assert data["formulation"] == (formulation or "paper")
+    s = Scenario.load(PRESET)
+    assert data["trajectory"][0] == list(s.start_cell)
+    assert data["steps"] == len(data["trajectory"]) - 1
+    ev = evaluate_trajectory(build_model(s, data["formulation"]),
+                             [tuple(c) for c in data["trajectory"]])
+    assert ev.steps == data["steps"]
+    assert ev.reached_destination == data["reached_destination"]
+    measured = ev.esutr if objective == "esutr" else ev.total_return
+    assert measured == pytest.approx(data["value"], rel=1e-12)
+    if objective == "esutr":
+        assert data["reached_destination"] and data["trajectory"][-1] == list(s.destination_cell)
+
+
+def test_plan_formulation_changes_return_only(capsys: pytest.CaptureFixture[str],
+                                              tmp_path: Path) -> None:
+    # A small bonus: under `paper` loitering to the end beats flying to the destination; under
+    # `arrive` the mission must arrive, so the two return optima differ.
+    data = preset_dict()
+    data["rewards"]["destination_factor"] = 0.5
+    path = write_toml(tmp_path / "small-bonus.toml", data)
+    got = {}
+    for objective in ("return", "esutr"):
+        for formulation in ("paper", "arrive"):
+            code, out, _ = run(capsys, "plan", str(path), "--objective", objective,
+                               "--formulation", formulation, "--json")
+            assert code == 0
+            got[objective, formulation] = json.loads(out)
+    assert got["esutr", "paper"]["value"] == got["esutr", "arrive"]["value"]
+    assert got["esutr", "paper"]["trajectory"] == got["esutr", "arrive"]["trajectory"]
+    paper, arrive = got["return", "paper"], got["return", "arrive"]
+    assert (paper["formulation"], arrive["formulation"]) == ("paper", "arrive")
+    assert not paper["reached_destination"] and arrive["reached_destination"]
+    assert paper["value"] > arrive["value"]
+
+
+def test_plan_formulation_precedence(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    data = preset_dict()
+    data["mdp"]["formulation"] = "arrive"
+    path = write_toml(tmp_path / "arrive.toml", data)
+    code, out, _ = run(capsys, "plan", str(path), "--objective", "return", "--json")
+    assert code == 0 and json.loads(out)["formulation"] == "arrive"  # the scenario's [mdp]
+    code, out, _ = run(capsys, "plan", str(path), "--objective", "return", "--json",
+                       "--formulation", "paper")
+    assert code == 0 and json.loads(out)["formulation"] == "paper"  # the option wins
+
+
+@pytest.mark.parametrize("objective", ["esutr", "return"])
+def test_plan_readable(capsys: pytest.CaptureFixture[str], objective: str) -> None:
+    code, out, err = run(capsys, "plan", PRESET, "--objective", objective)
+    assert (code, err) == (0, "")
+    s = Scenario.load(PRESET)
+    code_j, out_j, _ = run(capsys, "plan", PRESET, "--objective", objective, "--json")
+    assert code_j == 0
+    data = json.loads(out_j)
+    trajectory = [tuple(c) for c in data["trajectory"]]
+
+    header = dict(re.findall(r"^(\w+) +(.*)$", out, re.M))
+    assert header["scenario"].startswith(PRESET)
+    assert header["objective"].startswith(objective)
+    assert header["value"].startswith(f"{data['value']:.4g} bit/s")
+    assert header["steps"].startswith(f"{data['steps']} of at most 900")
+    assert header["arrived"] == ("yes" if data["reached_destination"] else "no")
+    ev = evaluate_trajectory(build_model(s, data["formulation"]), trajectory)
+    if ev.esutr is None:
+        assert header["ESUTR"].startswith("undefined")
+    else:
+        assert header["ESUTR"] == f"{ev.esutr:.4g} bit/s"
+
+    # the data summary against an independent computation from eqs. (1)-(2)
+    rates = independent_user_rates(s, trajectory[1:])
+    mean, data_bits = rates.mean(axis=0), rates.sum(axis=0) * s.slot_s
+    table = {m.group(1): (float(m.group(2)), float(m.group(3))) for m in re.finditer(
+        r"^ +(\d+|total) +(?:\(\S+ \S+\) +)?(\S+) +(\S+) +[\d.]+ %$", out, re.M)}
+    assert len(table) == len(s.users) + 1
+    for k in range(len(s.users)):
+        assert table[str(k)] == pytest.approx((mean[k], data_bits[k]), rel=1e-3)
+    assert table["total"] == pytest.approx((mean.sum(), data_bits.sum()), rel=1e-3)
+
+    # the map: N2 rows of N1 cells, S, D, and each visited cell's count
+    rows = map_rows(out)
+    assert [iy for iy, _ in rows] == list(range(9, -1, -1))
+    assert len(rows[0][1]) % 10 == 0
+    visits = Counter(trajectory)
+    users = {s.cell_of(u.position_m) for u in s.users}
+    for ix in range(10):
+        for iy in range(10):
+            text = cell_text(rows, 10, ix, iy)
+            if (ix, iy) == s.start_cell:
+                assert "S" in text
+            elif (ix, iy) == s.destination_cell:
+                assert "D" in text
+            elif visits[ix, iy]:
+                assert textmap.visit_mark(visits[ix, iy]) in text, (ix, iy, text)
+            else:
+                assert set(text) <= set(textmap.RAMP) | ({"U"} if (ix, iy) in users else set())
+    assert max(len(line) for line in out.splitlines()) <= 100
+
+
+def test_collected_data_matches_independent(tmp_path: Path) -> None:
+    s = Scenario.load(small_grid(tmp_path))
+    trajectory = [(0, 0), (1, 0), (1, 1), (1, 1), (2, 1), (2, 2)]  # a rebound repeats a cell
+    mean, data = cli.collected_data(s, trajectory)
+    rates = independent_user_rates(s, trajectory[1:])
+    np.testing.assert_allclose(mean, rates.mean(axis=0), rtol=1e-9)
+    np.testing.assert_allclose(data, rates.sum(axis=0) * s.slot_s, rtol=1e-9)
+
+
+def test_plan_other_grid(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    path = small_grid(tmp_path)
+    code, out, err = run(capsys, "plan", str(path), "--objective", "esutr")
+    assert (code, err) == (0, "")
+    rows = map_rows(out)
+    assert [iy for iy, _ in rows] == [3, 2, 1, 0]
+    assert all(len(r) % 7 == 0 for _, r in rows)
+    assert "arrived      yes" in out
+    # three users: the one outside the area still has a row in the data table
+    assert re.search(r"^ +2 +\(500, 500\) ", out, re.M)
+
+
+# ---------------------------------------------------------------------------------------------
+# errors
+# ---------------------------------------------------------------------------------------------
+def test_error_missing_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    missing = str(tmp_path / "nope.toml")
+    for argv in (["scenario", "show", missing], ["scenario", "show", missing, "--json"],
+                 ["plan", missing, "--objective", "esutr", "--json"]):
+        assert_one_error_line(*run(capsys, *argv), missing, "no such file")
+
+
+def test_error_bad_key(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    data = preset_dict()
+    data["uav"]["altitud_m"] = 100
+    path = write_toml(tmp_path / "badkey.toml", data)
+    for argv in (["scenario", "show", str(path)], ["plan", str(path), "--objective", "return"]):
+        assert_one_error_line(*run(capsys, *argv), str(path), "uav.altitud_m")
+
+
+def test_error_bad_value(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    data = preset_dict()
+    data["uav"]["altitude_m"] = -7.5
+    path = write_toml(tmp_path / "badvalue.toml", data)
+    for argv in (["scenario", "show", str(path), "--json"],
+                 ["plan", str(path), "--objective", "esutr"]):
+        assert_one_error_line(*run(capsys, *argv), str(path), "uav.altitude_m", "-7.5")
+
+
+@pytest.mark.parametrize(("argv", "needles"), [
+    (["plan", PRESET, "--objective", "speed"], ["--objective", "speed"]),
+    (["plan", PRESET, "--objective", "return", "--formulation", "lazy"],
+     ["--formulation", "lazy"]),
+    (["plan", PRESET], ["--objective"]),
+    (["scenario", "export", "no-such-preset"], ["no-such-preset"]),
+    (["frobnicate"], ["frobnicate"]),
+    ([], ["COMMAND"]),
+])
+def test_usage_errors(capsys: pytest.CaptureFixture[str], argv: list[str], needles: list[str]
+                      ) -> None:
+    assert_one_error_line(*run(capsys, *argv), *needles)
+
+
+def test_value_error_from_handler_is_one_line(capsys: pytest.CaptureFixture[str],
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    def bad_plan(*args: object, **kwargs: object) -> None:
+        raise ValueError("objective = 'x':\nmust be one of 'return', 'esutr'")
+
+    monkeypatch.setattr("uavqirl.planning.plan", bad_plan)
+    assert_one_error_line(*run(capsys, "plan", PRESET, "--objective", "esutr"),
+                          "objective = 'x': must be one of")
+
+
+def test_keyboard_interrupt(capsys: pytest.CaptureFixture[str],
+                            monkeypatch: pytest.MonkeyPatch) -> None:
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("uavqirl.planning.plan", interrupted)
+    code, out, err = run(capsys, "plan", PRESET, "--objective", "esutr")
+    assert (code, out) == (130, "")
+    assert err.splitlines() == ["uavqirl: interrupted"]
+
+
+# ---------------------------------------------------------------------------------------------
+# help, version, real processes
+# ---------------------------------------------------------------------------------------------
+def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "--version")
+    assert (code, out) == (0, f"uavqirl {__version__}\n")
+    code, out, _ = run(capsys, "--help")
+    assert code == 0 and "scenario" in out and "plan" in out
+    code, out, _ = run(capsys, "plan", "--help")
+    assert code == 0 and "--objective" in out and "--formulation" in out and "esutr" in out
+    for sub in ("show", "validate", "export"):
+        code, out, _ = run(capsys, "scenario", sub, "--help")
+        assert code == 0 and f"uavqirl scenario {sub}" in out
+
+
+def test_console_script_subprocess(tmp_path: Path) -> None:
+    script = Path(sys.executable).with_name("uavqirl")
+    assert script.exists(), "the console script is installed with the package"
+    proc = subprocess.run([str(script), "plan", PRESET, "--objective", "esutr", "--json"],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert (proc.returncode, proc.stderr) == (0, "")
+    assert json.loads(proc.stdout)["objective"] == "esutr"
+
+
+def test_module_subprocess_warning_and_error(tmp_path: Path) -> None:
+    """In a real process (default warning filters) a warning is one line, an error one line."""
+    data = preset_dict()
+    data["area"]["cells"] = [8, 10]
+    warn = write_toml(tmp_path / "warn.toml", data)
+    proc = subprocess.run([sys.executable, "-m", "uavqirl", "scenario", "show", str(warn)],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0
+    assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith("warning: ")
+    assert "ScenarioWarning" not in proc.stderr and "warnings.warn" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "uavqirl", "scenario", "show",
+                           str(tmp_path / "nope.toml")],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert (proc.returncode, proc.stdout) == (2, "")
+    assert len(proc.stderr.splitlines()) == 1 and "nope.toml" in proc.stderr
