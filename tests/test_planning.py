@@ -7,6 +7,7 @@ rate field (not from the model's arrays), and plain-Python memoised recursions o
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -80,8 +81,9 @@ def random_scenario(n1: int, n2: int, max_steps: int, seed: int, formulation: st
             break
     if boundary_factor is None:
         boundary_factor = float(rng.choice([-3.0, -0.5, 0.0, 0.5, 3.0]))
-    if dest_factor is None:
-        dest_factor = float(rng.choice([0.0, 0.5, 2.0, 10.0]))
+    if dest_factor is None:  # `arrive` needs a bonus (a failed mission repays it)
+        dest_factor = float(rng.choice([0.0, 0.5, 2.0, 10.0] if formulation == "paper"
+                                       else [0.5, 2.0, 10.0]))
     base = grid_scenario(n1, n2, max_steps, start, dest, users)
     top = float(base.reward_field().max())
     return grid_scenario(n1, n2, max_steps, start, dest, users,
@@ -247,7 +249,7 @@ def test_return_matches_brute_force(n1: int, n2: int, max_steps: int, seed: int,
                          [(2, 3, 6, 21), (3, 3, 6, 22), (1, 4, 6, 23), (3, 2, 5, 24)])
 def test_return_brute_force_boundary_rewards(n1: int, n2: int, max_steps: int, seed: int,
                                              formulation: str, boundary_factor: float) -> None:
-    for dest_factor in (0.0, 10.0):
+    for dest_factor in ((0.0, 10.0) if formulation == "paper" else (0.5, 10.0)):
         sc = random_scenario(n1, n2, max_steps, seed, formulation, boundary_factor, dest_factor)
         model = build_model(sc)
         p = plan_model(model, "return")
@@ -318,19 +320,39 @@ def test_larger_grids_match_memoised_recursion(n1: int, n2: int, max_steps: int,
 
 
 @pytest.mark.parametrize("seed", range(61, 73))
-def test_arrive_optimum_arrives_when_the_bonus_dominates(seed: int) -> None:
-    # Under `arrive`, with bonus >= the best rate and no positive boundary reward, failing (one
-    # move's reward) never beats heading home (rates >= 0, then the bonus): the optimum arrives.
+def test_arrive_optimum_always_arrives(seed: int) -> None:
+    # Under `arrive` an episode ends by arrival or by failure, and a failure earns -bonus: from
+    # the state before it, flying straight home (rates > 0, then +bonus) is better whatever the
+    # boundary reward, so the optimum arrives.
     rng = np.random.default_rng(seed)
     n1, n2 = int(rng.integers(1, 6)), int(rng.integers(2, 6))
     steps = int(rng.integers(n1 + n2, 3 * (n1 + n2)))
-    sc = random_scenario(n1, n2, steps, seed, "arrive", boundary_factor=float(rng.choice(
-        [-1.0, 0.0])), dest_factor=float(rng.choice([1.0, 10.0])))
+    sc = random_scenario(n1, n2, steps, seed, "arrive")
     model = build_model(sc)
     p = plan(sc, "return")
     assert p.reached_destination
     assert close(p.value, memo_return(model), float(np.abs(model.reward).max()))
     check_reevaluates(model, p)
+
+
+@pytest.mark.parametrize(("n1", "n2", "max_steps", "seed"),
+                         [(2, 3, 6, 81), (3, 3, 7, 82), (1, 4, 6, 83), (5, 4, 12, 84)])
+@pytest.mark.parametrize("failure_factor", [-1.0, 0.5, 5.0])
+def test_return_dp_reads_the_failure_reward_from_the_model(
+        n1: int, n2: int, max_steps: int, seed: int, failure_factor: float) -> None:
+    # The DP takes `arrive`'s failure reward from the model: with a rewarding failure (a model
+    # edited by hand) the optimum may fail, and the plan must still match the step function.
+    sc = random_scenario(n1, n2, max_steps, seed, "arrive")
+    base = build_model(sc)
+    model = dataclasses.replace(
+        base, failure_reward=failure_factor * float(base.reward_field.max()) * max_steps)
+    p = plan_model(model, "return")
+    scale = float(np.abs(model.reward).max()) + abs(model.failure_reward)
+    ref = brute_force_return(model) if n1 * n2 <= 9 else memo_return(model)
+    assert close(p.value, ref, scale), (p.value, ref)
+    check_reevaluates(model, p)
+    if failure_factor == 5.0:  # failing beats any flight: the optimum fails
+        assert not p.reached_destination
 
 
 def test_far_destination_paper_optimum_need_not_arrive() -> None:

@@ -6,17 +6,18 @@ learners):
 
 ``return``
     The maximum return of the scenario's MDP under a formulation (``paper`` or ``arrive``): the
-    same rewards (rates, the arrival bonus, the boundary reward), termination on arrival,
-    ``arrive``'s failure termination, truncation after floor(E/T) steps. Backward DP over
-    (steps left, cell), vectorised over cells and actions::
+    same rewards (rates, the arrival bonus, the boundary reward, ``arrive``'s failure reward),
+    termination on arrival, ``arrive``'s failure termination, truncation after floor(E/T)
+    steps. Backward DP over (steps left, cell), vectorised over cells and actions::
 
-        Q_k(c, a) = reward[c, a] + (0 if the step terminates else V_{k-1}(next_cell[c, a]))
+        Q_k(c, a) = r_k(c, a) + (0 if the step terminates else V_{k-1}(next_cell[c, a]))
         V_k(c)    = max_a Q_k(c, a),     V_0 = 0
 
-    where "terminates" is ``arrives[c, a]``, or under ``arrive`` also ``k - 1 < distance[next]``
-    (`uavqirl.mdp.step_rule`); truncation needs no term of its own since V_0 = 0. The argmax
-    action of every (steps left, cell) is kept (int8; ties to the lowest action index) and an
-    optimal trajectory is read forward from the start.
+    where "terminates" is ``arrives[c, a]`` or, under ``arrive``, a failure
+    (``k - 1 < distance[next]`` without arriving), and r_k is ``reward[c, a]``, or
+    ``failure_reward`` for a failure (`uavqirl.mdp.step_rule`); truncation needs no term of its
+    own since V_0 = 0. The argmax action of every (steps left, cell) is kept (int8; ties to the
+    lowest action index) and an optimal trajectory is read forward from the start.
 
 ``esutr``
     Problem (3) of the paper, whatever the formulation: maximise (1/F) sum_{f=1..F} R(L_f) over
@@ -185,8 +186,13 @@ def _return_dp(model: Model) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     value = np.zeros(n, dtype=np.float64)  # V_0
     for k in range(1, m + 1):
         left = k - 1  # steps left after this step
-        terminates = (arrives | (dist_next > left)) if arrive_rule else arrives
-        q = reward + np.where(terminates, 0.0, value[nxt])
+        if arrive_rule:
+            fails = ~arrives & (dist_next > left)  # the destination is out of reach
+            terminates = arrives | fails
+            step_reward = np.where(fails, model.failure_reward, reward)
+        else:
+            terminates, step_reward = arrives, reward
+        q = step_reward + np.where(terminates, 0.0, value[nxt])
         best = np.argmax(q, axis=1)  # first maximum: ties to the lowest action index
         choice[k] = best
         value = np.take_along_axis(q, best[:, None], axis=1)[:, 0]
@@ -203,11 +209,12 @@ def _plan_return(model: Model) -> Plan:
     while left > 0:
         a = int(choice[left, cell])
         nc = int(model.next_cell[cell, a])
-        total += float(model.reward[cell, a])  # forward, as `evaluate_actions` sums
         left -= 1
-        cells.append(nc)
         reached = bool(model.arrives[cell, a])
         failed = arrive_rule and not reached and left < int(model.distance[nc])
+        # summed forward, as `evaluate_actions` sums
+        total += float(model.failure_reward) if failed else float(model.reward[cell, a])
+        cells.append(nc)
         cell = nc
         if reached or failed:
             break

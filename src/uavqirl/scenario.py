@@ -12,6 +12,7 @@ import difflib
 import json
 import math
 import re
+import sys
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
@@ -578,6 +579,14 @@ def _inside(s: Scenario, p: tuple[float, float]) -> bool:
     return s.x_m[0] <= p[0] <= s.x_m[1] and s.y_m[0] <= p[1] <= s.y_m[1]
 
 
+def _caller_level() -> int:
+    """The stacklevel of the first frame outside this module (the code that loaded the file)."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_globals.get("__name__") == __name__:
+        frame, level = frame.f_back, level + 1  # type: ignore[assignment]
+    return level
+
+
 def _check_consistency(s: Scenario, source: str) -> None:
     """The rules that involve several keys."""
     area = f"x in [{s.x_m[0]:.12g}, {s.x_m[1]:.12g}], y in [{s.y_m[0]:.12g}, {s.y_m[1]:.12g}]"
@@ -608,8 +617,9 @@ def _check_consistency(s: Scenario, source: str) -> None:
         if abs(size - side) > REL_TOL * side:
             warnings.warn(
                 f"{source}: area.cells = {_fmt(list(s.cells))}: cell side along {axis} is "
-                f"{size:.12g} m but V*T = {side:.12g} m; the paper's grid side equals V*T (one step "
-                "moves one cell regardless)", ScenarioWarning, stacklevel=4)
+                f"{size:.12g} m but V*T = {side:.12g} m; the paper's grid side equals V*T "
+                "(one step moves one cell regardless)", ScenarioWarning,
+                stacklevel=_caller_level())
             break
 
 
