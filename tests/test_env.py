@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 import pickle
 import tomllib
@@ -102,6 +103,8 @@ class Reference:
         left = steps_left - 1
         failed = self.formulation == "arrive" and not arrived and left < self.distance(nxt)
         terminated = arrived or failed
+        if failed:
+            reward = -self.bonus  # `arrive`: a failed mission repays the bonus
         return {"cell": nxt, "reward": reward, "bumped": bumped, "arrived": arrived,
                 "terminated": terminated, "truncated": not terminated and left <= 0,
                 "obs": self.obs(nxt, left), "steps_left": left}
@@ -292,7 +295,7 @@ def test_reset_info_and_errors() -> None:
         env.step(0)
     obs, info = env.reset(seed=0)
     x, y = ref.centre(ref.start)
-    assert obs == ref.flat(ref.start) == 9
+    assert type(obs) is int and obs == ref.flat(ref.start) == 9
     assert info == {"cell": [0, 9], "position_m": [x, y, 100.0],
                     "rate_bps": pytest.approx(ref.rate[ref.start], rel=REL), "bumped": False,
                     "steps_left": 900, "arrived": False}
@@ -345,7 +348,7 @@ def check_every_transition(env: UAVUplinkEnv, ref: Reference) -> None:
                 continue
             path = ref.path_to((ix, iy))
             for a in range(4):
-                obs, info = env.reset()
+                obs, _ = env.reset()
                 assert obs == ref.obs(ref.start, ref.max_steps)
                 cell, left = ref.start, ref.max_steps
                 for b in [*path, a]:
@@ -387,10 +390,24 @@ def test_every_transition_of_presets(preset: str, formulation: str) -> None:
     check_every_transition(env, ref)
 
 
+def custom(name: str, formulation: str) -> dict[str, Any]:
+    """A custom scenario; `arrive` needs a bonus, so column-1x6 gets destination_factor 0.5."""
+    data = copy.deepcopy(CUSTOM[name])
+    if formulation == "arrive" and data["rewards"]["destination_factor"] == 0:
+        data["rewards"]["destination_factor"] = 0.5
+    return data
+
+
+def test_arrive_needs_a_bonus() -> None:
+    assert CUSTOM["column-1x6"]["rewards"]["destination_factor"] == 0
+    with pytest.raises(ValueError, match="destination_factor"):
+        UAVUplinkEnv(Scenario.from_dict(CUSTOM["column-1x6"]), "arrive")
+
+
 @pytest.mark.parametrize("formulation", FORMULATIONS)
 @pytest.mark.parametrize("name", sorted(CUSTOM))
 def test_other_shapes_match_reference(name: str, formulation: str, tmp_path: Path) -> None:
-    data = CUSTOM[name]
+    data = custom(name, formulation)
     ref = Reference(data, formulation)
     assert ref.boundary < 0
     for scenario in (write_scenario(tmp_path, data), Scenario.from_dict(data)):
@@ -403,8 +420,9 @@ def test_other_shapes_match_reference(name: str, formulation: str, tmp_path: Pat
 @pytest.mark.parametrize("name", sorted(CUSTOM))
 def test_random_rollouts_match_reference(name: str, formulation: str) -> None:
     """Whole episodes, to the end: truncation under `paper`, failure or arrival under `arrive`."""
-    ref = Reference(CUSTOM[name], formulation)
-    env = make(Scenario.from_dict(CUSTOM[name]), formulation)
+    data = custom(name, formulation)
+    ref = Reference(data, formulation)
+    env = make(Scenario.from_dict(data), formulation)
     rng = np.random.default_rng(2024)
     ends = {"arrived": 0, "failed": 0, "truncated": 0}
     for _ in range(200):
@@ -444,13 +462,15 @@ def tiny_rates() -> list[float]:
 def test_arrival_on_last_step_is_terminated(tiny: Path, formulation: str) -> None:
     env = make(tiny, formulation)
     rates = tiny_rates()
+    homebound = 3 * (formulation == "arrive")  # slack = 0 all along
     obs, info = env.reset()
-    assert info["steps_left"] == 2
+    assert info["steps_left"] == 2 and obs == 0 + homebound
     obs, r, terminated, truncated, info = env.step(3)
     assert (r, terminated, truncated, info["steps_left"]) == (pytest.approx(rates[1]), False,
                                                               False, 1)
+    assert obs == 1 + homebound
     obs, r, terminated, truncated, info = env.step(3)
-    assert terminated is True and truncated is False
+    assert terminated is True and truncated is False and obs == 2 + homebound
     assert r == pytest.approx(10.0 * max(rates)) and info["arrived"] is True
     assert info["cell"] == [2, 0] and info["steps_left"] == 0
 
@@ -475,17 +495,18 @@ def test_arrive_failure_terminates(tiny: Path) -> None:
     env = make(tiny, "arrive")
     obs, _ = env.reset()
     assert obs == 0 + 3  # slack = 2 - 2 = 0: homebound from the start
-    for action, cell, reward in ((0, 0, -7.0), (2, 0, -7.0), (1, 0, -7.0)):
+    repaid = -10.0 * max(tiny_rates())  # a failing step earns -bonus, not its usual reward
+    for action, cell, reward in ((0, 0, repaid), (2, 0, repaid), (1, 0, repaid)):
         env.reset()
         obs, r, terminated, truncated, info = env.step(action)  # a rebound wastes the slack
         assert (terminated, truncated, info["arrived"], info["bumped"]) == (True, False,
                                                                             False, True)
-        assert r == reward and obs == cell + 3 and info["cell"] == [cell, 0]
+        assert r == pytest.approx(reward) and obs == cell + 3 and info["cell"] == [cell, 0]
     env.reset()
     env.step(3)
     obs, r, terminated, truncated, info = env.step(2)  # backwards on the last step: failure
     assert (terminated, truncated, info["arrived"], obs) == (True, False, False, 0 + 3)
-    assert r == pytest.approx(tiny_rates()[0])
+    assert r == pytest.approx(repaid)
 
 
 def test_arrive_homebound_bit(tmp_path: Path) -> None:
@@ -559,10 +580,13 @@ def test_render_rgb_array(name: str) -> None:
         r0, c0 = (ref.n2 - 1 - cell[1]) * CELL_PX, cell[0] * CELL_PX  # y increases upwards
         return frame[r0:r0 + CELL_PX, c0:c0 + CELL_PX]
 
-    for cell in (ref.start, ref.dest):  # a marker at the edge, heat-map colour inside
-        assert not np.array_equal(tile(img, cell)[0, CELL_PX // 2], tile(img, cell)[5, 5])
-        assert not np.array_equal(tile(img, cell)[CELL_PX // 2, 0], tile(img, cell)[5, 5])
-    assert np.array_equal(tile(img, ref.start)[0, 0], tile(img, ref.start)[-1, -1])
+    mid = CELL_PX // 2
+    for cell in (ref.start, ref.dest):  # a frame on all four edges, heat-map colour inside
+        t = tile(img, cell)
+        for edge in (t[0, mid], t[-1, mid], t[mid, 0], t[mid, -1], t[0, 0], t[-1, -1]):
+            assert not np.array_equal(edge, t[5, 5])
+            assert np.array_equal(edge, t[0, mid])
+    assert not np.array_equal(tile(img, ref.start)[0, 0], tile(img, ref.dest)[0, 0])
     # The UAV's disc at the start's centre.
     assert not np.array_equal(tile(img, ref.start)[CELL_PX // 2, CELL_PX // 2],
                               tile(img, ref.start)[5, 5])
@@ -576,15 +600,27 @@ def test_render_rgb_array(name: str) -> None:
     for cell in plain:
         t = tile(img, cell)
         assert (t == t[0, 0]).all()
-    best, worst = max(plain, key=ref.rate.__getitem__), min(plain, key=ref.rate.__getitem__)
-    assert not np.array_equal(tile(img, best)[0, 0], tile(img, worst)[0, 0])
-    # The trajectory and the UAV move.
+    # The heat map's colours brighten (R + G + B) with the reference rate, y upwards.
+    by_rate = sorted(plain, key=ref.rate.__getitem__)
+    brightness = [int(tile(img, c)[0, 0].astype(int).sum()) for c in by_rate]
+    assert all(b - a >= -3 for a, b in itertools.pairwise(brightness))  # rounding
+    assert brightness[-1] - brightness[0] > 200
+    # The UAV flies two cells right: the middle cell shows a horizontal line, the UAV moves on.
     first = img.copy()
+    env.step(3)
     env.step(3)
     img = env.render()
     assert isinstance(img, np.ndarray)
-    moved = (ref.start[0] + 1, ref.start[1])
-    assert np.array_equal(tile(img, moved)[CELL_PX // 2, CELL_PX // 2],
-                          tile(first, ref.start)[CELL_PX // 2, CELL_PX // 2])
-    assert not np.array_equal(tile(img, moved), tile(first, moved))
-    assert not np.array_equal(tile(img, ref.start), tile(first, ref.start))
+    middle, moved = (ref.start[0] + 1, ref.start[1]), (ref.start[0] + 2, ref.start[1])
+    t = tile(img, middle)
+    line = t[mid, 0]
+    assert tuple(line) == (255, 255, 255)  # white, as documented
+    assert not np.array_equal(line, tile(first, middle)[mid, 0])
+    assert all(np.array_equal(t[mid, c], line) for c in range(CELL_PX))
+    assert np.array_equal(t[2, mid], tile(first, middle)[2, mid])  # not a vertical line
+    assert np.array_equal(tile(img, moved)[mid, mid], tile(first, ref.start)[mid, mid])
+    assert not np.array_equal(tile(img, ref.start)[mid, mid], tile(first, ref.start)[mid, mid])
+    # A new episode starts a new trajectory.
+    env.reset()
+    again = env.render()
+    assert isinstance(again, np.ndarray) and np.array_equal(again, first)

@@ -47,7 +47,7 @@ Transition = tuple[float, int, float, bool]
 """One entry of ``P[s][a]``: (probability, next state, reward, terminated)."""
 
 
-class UAVUplinkEnv(gym.Env[int, int]):
+class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     """A UAV-mounted base station collecting uplink data from ground users, on a grid.
 
     ## Description
@@ -84,12 +84,14 @@ class UAVUplinkEnv(gym.Env[int, int]):
 
     - a move into a cell s' inside the area: R(s'), the sum rate there, in bit/s;
     - a move into the destination: the bonus ``destination_factor * max_s R(s)`` instead;
-    - a rebound: ``rewards.boundary`` (bit/s, may be negative).
+    - a rebound: ``rewards.boundary`` (bit/s, may be negative);
+    - under `arrive`, a move that fails the mission (see Episode End): ``-bonus`` (the bonus
+      repaid) instead of its usual reward; `arrive` therefore needs ``destination_factor > 0``.
 
     ## Episode End
     - Termination: the UAV arrives at the destination, also on the last allowed step; under
       `arrive`, also a move after which the destination cannot be reached in the steps left
-      (mission failure; that move's reward, no bonus).
+      (mission failure, rewarded ``-bonus``).
     - Truncation: floor(E/T) steps have passed without termination (never under `arrive`).
 
     Exactly one of the two flags is set when an episode ends. The environment sets truncation
@@ -137,7 +139,8 @@ class UAVUplinkEnv(gym.Env[int, int]):
     - ``scenario``: a preset name (``"paper-env1"``, ``"paper-env2"``, ...), a path to a
       scenario TOML file, or a `uavqirl.Scenario`.
     - ``formulation``: ``"paper"`` or ``"arrive"``; None takes the scenario's ``[mdp]``
-      formulation (default ``"paper"``).
+      formulation (default ``"paper"``). `arrive` raises `ValueError` where
+      ``destination_factor`` is 0.
     - ``render_mode``: None, ``"ansi"`` or ``"rgb_array"``.
 
     ## Version History
@@ -146,6 +149,9 @@ class UAVUplinkEnv(gym.Env[int, int]):
 
     # Gymnasium declares `metadata` an instance attribute of Env, so it cannot be a ClassVar.
     metadata: dict[str, Any] = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}  # noqa: RUF012
+    # Discrete spaces sample np.int64; `reset` and `step` return observations as Python ints.
+    observation_space: spaces.Discrete
+    action_space: spaces.Discrete
 
     def __init__(
         self,
@@ -170,9 +176,8 @@ class UAVUplinkEnv(gym.Env[int, int]):
         self.render_mode = render_mode
         self.model: Model = build_model(self.scenario, formulation)
         self.formulation = self.model.formulation
-        # Discrete is typed Space[np.int64]; the observations are Python ints in its range.
-        self.observation_space = spaces.Discrete(self.model.n_states)  # type: ignore[assignment]
-        self.action_space = spaces.Discrete(len(ACTIONS))  # type: ignore[assignment]
+        self.observation_space = spaces.Discrete(self.model.n_states)
+        self.action_space = spaces.Discrete(len(ACTIONS))
         self._P = self._transition_table() if self.formulation == "paper" else None
         self._background: NDArray[np.uint8] | None = None
         # Episode state; `_ended` is None before the first reset.
@@ -205,7 +210,8 @@ class UAVUplinkEnv(gym.Env[int, int]):
         return self.model.reward_field.reshape(self.scenario.cells)
 
     def _transition_table(self) -> dict[int, dict[int, list[Transition]]]:
-        # Under `paper` the state is the cell and termination does not depend on the steps left.
+        # Under `paper` the state is the cell and termination does not depend on the steps left
+        # (max_steps + 1 steps left: no truncation enters the table).
         table: dict[int, dict[int, list[Transition]]] = {}
         for s in range(self.model.n_cells):
             table[s] = {}
@@ -233,9 +239,9 @@ class UAVUplinkEnv(gym.Env[int, int]):
         self._arrived = False
         self._last_action = None
         self._trajectory = [self.model.start]
-        return self.model.initial_state(), self._info()
+        return int(self.model.initial_state()), self._info()
 
-    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+    def step(self, action: int | np.integer[Any]) -> tuple[int, float, bool, bool, dict[str, Any]]:
         """Fly one slot: ``action`` is 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right."""
         if self._ended is None:
             raise RuntimeError("UAVUplinkEnv: call reset() before step()")
