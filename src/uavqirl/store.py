@@ -1,0 +1,404 @@
+"""Durable results directories for sweeps and reproductions: atomic files, a lock, generations.
+
+Layout of a results directory (docs/sweep.md)::
+
+    DIR/spec.json        what the directory is for (kind, fingerprint and source of the sweep)
+    DIR/state.json       {"generation": g, "finished": bool, "owner": {pid, host, started}}
+    DIR/lock             held with flock(2) by the live sweep; holds its owner as JSON
+    DIR/writers.lock     held shared by each run writer, exclusively by a takeover (briefly)
+    DIR/runs/ID.json     one file per finished run, written atomically, tagged with a generation
+    DIR/policies/ID.npz  saved policies, where the runs save them
+
+Rules:
+
+- Every file appears whole or not at all: it is written to a temporary file in the same folder,
+  flushed to disk, renamed into place with ``os.replace`` and the folder is synced.
+- One live sweep per directory: the sweep holds an exclusive ``flock`` on ``DIR/lock`` for its
+  whole life, and the kernel releases it when the process dies, however it dies. A second sweep
+  is refused with the owner's pid, host and start time, read from the lock file.
+- Each opening of the directory raises the generation in ``state.json`` before any work starts.
+  A run writer (a worker process, which does not hold the lock) holds ``DIR/writers.lock``
+  shared while it checks that the generation is still its own and renames its file into place;
+  the opening raises the generation under the same lock held exclusively. So once a takeover
+  (``--resume`` after a killed sweep) has raised the generation, no worker of an older one can
+  add a run file or replace one: it gets `StaleGenerationError` and writes nothing.
+- A directory made for a different sweep (another fingerprint) is refused; so is a folder that
+  holds anything but a results directory's own files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import secrets
+import shutil
+import socket
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, BinaryIO
+
+SPEC_FILE = "spec.json"
+STATE_FILE = "state.json"
+LOCK_FILE = "lock"
+WRITERS_LOCK_FILE = "writers.lock"
+RUNS_DIR = "runs"
+POLICIES_DIR = "policies"
+
+# What a results directory holds before its spec.json is written (a creator that died at once).
+_BOOKKEEPING = frozenset({STATE_FILE, LOCK_FILE, WRITERS_LOCK_FILE, RUNS_DIR})
+_LOCK_MODE = 0o644
+
+
+class StoreError(ValueError):
+    """A results directory cannot be used as asked (in use, different sweep, not ours, ...)."""
+
+
+class StaleGenerationError(RuntimeError):
+    """The directory was taken over by a newer generation: this writer must stop."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Atomic files
+# ---------------------------------------------------------------------------------------------
+def _is_temporary(path: Path) -> bool:
+    """A temporary file of `atomic_write` (``.NAME.XXXX.tmp``; also tempfile.mkstemp's with
+    that prefix and suffix)."""
+    return path.name.startswith(".") and path.name.endswith(".tmp")
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (a no-op where directories cannot be opened)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # pragma: no cover - not POSIX
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some filesystems refuse fsync on a directory
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: Path | str, write: Callable[[BinaryIO], object]) -> Path:
+    """Write a file atomically: readers see the old file or the new one, whole. Returns the path.
+
+    ``write(fh)`` fills a temporary file in the same folder (created if absent; the file gets the
+    usual permissions, 0o666 & ~umask), which is flushed to disk and renamed over ``path``, and
+    the folder is synced. On any error the temporary file is removed and ``path`` is left as it
+    was (absent, or its old content). Streams can be written directly (``np.savez(fh, ...)``,
+    ``fig.savefig(fh, format="png")``).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
+    try:
+        with open(tmp, "xb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def atomic_write_bytes(path: Path | str, data: bytes) -> None:
+    """`atomic_write` of bytes."""
+    atomic_write(path, lambda fh: fh.write(data))
+
+
+def atomic_write_text(path: Path | str, text: str) -> None:
+    """`atomic_write_bytes` for UTF-8 text."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path: Path | str, obj: Any) -> None:
+    """Write JSON atomically (strict: NaN and infinity are refused, with ValueError)."""
+    atomic_write_text(path, json.dumps(obj, indent=1, allow_nan=False) + "\n")
+
+
+def read_json(path: Path | str) -> Any:
+    """Read a JSON file."""
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+# ---------------------------------------------------------------------------------------------
+# Generations and run files
+# ---------------------------------------------------------------------------------------------
+def read_generation(directory: Path | str) -> int:
+    """The directory's current generation (0 if it has none yet)."""
+    try:
+        return int(read_json(Path(directory) / STATE_FILE)["generation"])
+    except FileNotFoundError:
+        return 0
+
+
+@contextlib.contextmanager
+def _writers_lock(directory: Path, *, exclusive: bool, create: bool = False) -> Iterator[None]:
+    """Hold ``DIR/writers.lock``: shared by run writers, exclusive while the generation rises."""
+    flags = os.O_RDWR | (os.O_CREAT if create else 0)
+    try:
+        fd = os.open(directory / WRITERS_LOCK_FILE, flags, _LOCK_MODE)
+    except FileNotFoundError:
+        raise StaleGenerationError(f"{directory}: is not a results directory any more") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def write_run_file(directory: Path | str, generation: int, record: dict[str, Any]) -> None:
+    """Write one finished run, ``runs/RUN_ID.json``, atomically, if ``generation`` is current.
+
+    The record is stored with ``"generation": generation`` added. Raises `StaleGenerationError`
+    and writes nothing when the directory has moved on to another generation (a newer sweep
+    took it over): the check and the rename happen under the writers' lock, so a takeover
+    cannot slip in between.
+    """
+    directory = Path(directory)
+    final = directory / RUNS_DIR / f"{record['run_id']}.json"
+    data = (json.dumps({**record, "generation": generation}, allow_nan=False,
+                       separators=(",", ":")) + "\n").encode("utf-8")
+    with _writers_lock(directory, exclusive=False):
+        current = read_generation(directory)
+        if current != generation:
+            raise StaleGenerationError(
+                f"{directory}: generation {generation} was superseded by {current}")
+        atomic_write_bytes(final, data)
+
+
+def _run_files(directory: Path) -> list[Path]:
+    runs = directory / RUNS_DIR
+    if not runs.is_dir():
+        return []
+    return sorted(p for p in runs.glob("*.json") if not p.name.startswith("."))
+
+
+def finished_runs(directory: Path | str) -> dict[str, dict[str, Any]]:
+    """Every finished run in a directory, by run id, in run-id order (temporary files ignored)."""
+    out: dict[str, dict[str, Any]] = {}
+    for path in _run_files(Path(directory)):
+        record = read_json(path)
+        out[record["run_id"]] = record
+    return out
+
+
+def finished_ids(directory: Path | str) -> set[str]:
+    """Run ids already finished (from the file names alone: cheap)."""
+    return {p.name[: -len(".json")] for p in _run_files(Path(directory))}
+
+
+# ---------------------------------------------------------------------------------------------
+# The directory and its lock
+# ---------------------------------------------------------------------------------------------
+def _owner() -> dict[str, Any]:
+    return {"pid": os.getpid(), "host": socket.gethostname(),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def _describe(owner: Any) -> str:
+    if not isinstance(owner, dict) or "pid" not in owner:
+        return "an unknown process"
+    return f"pid {owner.get('pid')} on {owner.get('host')}, started {owner.get('started')}"
+
+
+def _a(word: str) -> str:
+    return ("an " if word[:1] in "aeiou" else "a ") + word
+
+
+def _is_fresh(directory: Path) -> bool:
+    """Whether a folder holds nothing but what a results directory's creator writes first.
+
+    True for an empty folder and for one whose creator died before writing ``spec.json`` (no
+    run files then): there is nothing in it to keep or to refuse.
+    """
+    for entry in directory.iterdir():
+        if _is_temporary(entry):
+            continue
+        if entry.name not in _BOOKKEEPING:
+            return False
+    return not _run_files(directory)
+
+
+class ResultsDir:
+    """A results directory held by this process, for writing (a context manager).
+
+    ``with ResultsDir(out, spec) as store:`` creates or takes over the directory, holds its lock
+    and raises its generation; leaving the block records whether the work finished (no
+    exception) and releases the lock.
+
+    Parameters
+    ----------
+    directory:
+        The folder (created if absent; an existing one must be empty or a results directory).
+    spec:
+        A JSON-able description of what produces the directory: ``kind`` ("sweep",
+        "reproduce"), ``fingerprint`` (what it computes) and ``source`` (where it came from,
+        for messages), and anything else worth keeping. A directory made for another
+        fingerprint is refused.
+    resume:
+        Continue an existing directory of the same fingerprint (finished, or interrupted: its
+        owner died) instead of refusing it.
+    force:
+        Start afresh: delete the runs and policies of an existing directory, whatever made it
+        (``reproduce --force``; never one held by a live process).
+
+    Attributes: ``generation`` (this holder's generation, set by `open`).
+    """
+
+    def __init__(self, directory: Path | str, spec: dict[str, Any], *, resume: bool = False,
+                 force: bool = False) -> None:
+        self.directory = Path(directory)
+        self.spec = spec
+        self.resume = resume
+        self.force = force
+        self.generation = 0
+        self._owner: dict[str, Any] = {}
+        self._lock_fd: int | None = None
+
+    # -- context manager ------------------------------------------------------------------
+    def __enter__(self) -> ResultsDir:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close(finished=exc[0] is None)
+
+    def open(self) -> None:
+        """Create or take over the directory; raises `StoreError` when it may not be used."""
+        d = self.directory
+        if d.exists() and not d.is_dir():
+            raise StoreError(f"{d}: exists and is not a directory; choose another --out")
+        if d.is_dir() and not (d / SPEC_FILE).is_file() and not _is_fresh(d):
+            raise StoreError(f"{d}: exists, is not empty and is not a uavqirl results "
+                             "directory; choose another --out")
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            fd = os.open(d / LOCK_FILE, os.O_RDWR | os.O_CREAT, _LOCK_MODE)
+        except OSError as err:
+            raise StoreError(f"{d}: cannot create the results directory or its lock: "
+                             f"{err.strerror or err}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner: Any = None
+            with contextlib.suppress(ValueError, OSError):
+                owner = json.loads(os.pread(fd, 4096, 0) or b"null")
+            os.close(fd)
+            raise StoreError(f"{d}: in use by a live sweep ({_describe(owner)}); wait for it "
+                             "to finish or choose another --out") from None
+        except OSError as err:  # e.g. a filesystem without flock
+            os.close(fd)
+            raise StoreError(f"{d}: cannot lock {LOCK_FILE}: {err.strerror or err}") from None
+        self._lock_fd = fd
+        try:
+            self._owner = _owner()
+            data = json.dumps(self._owner).encode("utf-8")
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, data, 0)
+            self._take()
+        except BaseException:
+            self._release()
+            raise
+
+    def _take(self) -> None:
+        """With the lock held: check the directory, raise its generation, set it up."""
+        d = self.directory
+        has_spec = (d / SPEC_FILE).is_file()
+        if has_spec and not self.force:
+            self._check_reusable(read_json(d / SPEC_FILE))
+        state = read_json(d / STATE_FILE) if (d / STATE_FILE).is_file() else {}
+        self.generation = int(state.get("generation", 0)) + 1
+        # Raise the generation first: from here on, writers of older generations give up.
+        with _writers_lock(d, exclusive=True, create=True):
+            self._write_state(finished=False)
+        if has_spec and self.force:
+            for sub in (RUNS_DIR, POLICIES_DIR):
+                shutil.rmtree(d / sub, ignore_errors=True)
+        write_json(d / SPEC_FILE, self.spec)
+        (d / RUNS_DIR).mkdir(exist_ok=True)
+        # Temporary files of killed writers are garbage (no writer of this generation runs yet).
+        for folder in (d, d / RUNS_DIR, d / POLICIES_DIR):
+            if folder.is_dir():
+                for p in folder.iterdir():
+                    if _is_temporary(p):
+                        with contextlib.suppress(FileNotFoundError):
+                            p.unlink()
+
+    def _check_reusable(self, old_spec: dict[str, Any]) -> None:
+        """Refuse a directory made for something else, or one not to be resumed."""
+        d = self.directory
+        kind = str(old_spec.get("kind", "sweep"))
+        force_hint = " (or --force to replace it)" if self.spec.get("kind") == "reproduce" else ""
+        if old_spec.get("fingerprint") != self.spec.get("fingerprint"):
+            raise StoreError(
+                f"{d}: holds the results of a different {kind} (made by "
+                f"{old_spec.get('source', 'an unknown source')}, whose runs differ from "
+                f"{self.spec.get('source', 'these')}'s); choose another --out{force_hint}")
+        if not self.resume:
+            state = read_json(d / STATE_FILE) if (d / STATE_FILE).is_file() else {}
+            status = "finished" if state.get("finished") else "interrupted"
+            raise StoreError(f"{d}: holds {_a(status)} {kind} of this file; use --resume to "
+                             f"continue it{force_hint}, or choose another --out")
+
+    def _write_state(self, finished: bool) -> None:
+        write_json(self.directory / STATE_FILE,
+                   {"generation": self.generation, "finished": finished, "owner": self._owner})
+
+    def close(self, finished: bool) -> None:
+        """Record whether the work finished, then release the lock (idempotent)."""
+        if self._lock_fd is None:
+            return
+        try:
+            if read_generation(self.directory) == self.generation:
+                self._write_state(finished)
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # releases the flock
+            self._lock_fd = None
+
+    # -- contents -------------------------------------------------------------------------
+    def done(self) -> set[str]:
+        """Ids of the runs already finished."""
+        return finished_ids(self.directory)
+
+    def write_run(self, record: dict[str, Any]) -> None:
+        """Write one finished run (atomically, generation-checked)."""
+        write_run_file(self.directory, self.generation, record)
+
+    def runs(self) -> Iterator[dict[str, Any]]:
+        """The finished runs, in run-id order."""
+        yield from finished_runs(self.directory).values()
+
+
+__all__ = [
+    "LOCK_FILE",
+    "POLICIES_DIR",
+    "RUNS_DIR",
+    "SPEC_FILE",
+    "STATE_FILE",
+    "WRITERS_LOCK_FILE",
+    "ResultsDir",
+    "StaleGenerationError",
+    "StoreError",
+    "atomic_write",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "finished_ids",
+    "finished_runs",
+    "read_generation",
+    "read_json",
+    "write_json",
+    "write_run_file",
+]
