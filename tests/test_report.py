@@ -1,0 +1,544 @@
+"""Tests of uavqirl.report on constructed data with known values.
+
+The report's tables are parsed back and compared with statistics computed here; the verdicts
+are checked to flip when the data do; the statistics are checked against scipy and t tables;
+the facts about the paper's MDP against a brute force over every cell-only policy of a 3 x 3
+grid, simulated here with the paper's rules typed in again.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from uavqirl import Scenario
+from uavqirl import report as rp
+
+TINY_TOML = """
+name = "tiny"
+[area]
+x_m = [0, 60]
+y_m = [0, 60]
+cells = [3, 3]
+[uav]
+altitude_m = 10
+speed_mps = 10
+slot_s = 2
+max_flight_s = 20
+start_m = [10, 50]
+destination_m = [50, 10]
+[channel]
+carrier_hz = 2e9
+bandwidth_hz = 10e6
+[[users]]
+position_m = [10, 10]
+power_w = 1.0
+noise_w = 1.0
+bandwidth_hz = 2e6
+[[users]]
+position_m = [50, 30]
+power_w = 1.0
+noise_w = 1.0
+bandwidth_hz = 2e6
+"""
+T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,
+        4: 2.7764451051977987, 5: 2.5705818366147395}
+ALGORITHMS = ["qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"]
+LABELS = {"qirl": "QiRL", "qirl-grover": "QiRL (Grover)",
+          "qlearning-egreedy": "Q-learning, ε-greedy",
+          "qlearning-boltzmann": "Q-learning, Boltzmann"}
+SEEDS = [0, 1, 2, 3, 4]
+BUDGET = 100
+HOME = [(0, 2), (1, 2), (2, 2), (2, 1), (2, 0)]
+LOOP = [(0, 2), (1, 2)] * 5 + [(0, 2)]
+MOVES = ((0, 1), (0, -1), (-1, 0), (1, 0))  # the paper's actions: +y, -y, -x, +x
+
+FAST_ETT = [20, 20, 30, 20, 40]
+SLOW_ETT = [80, 90, None, 70, 100]
+MID_ETT = [40, 50, 60, 40, 50]
+GOOD_Q = [0.95, 0.97, 0.96, 0.98, 0.99]
+BAD_Q = [0.70, 0.72, 0.75, 0.71, 0.73]
+
+
+@pytest.fixture(scope="module")
+def tiny() -> Scenario:
+    return Scenario.from_toml(TINY_TOML)
+
+
+# ---------------------------------------------------------------------------------------------
+# An independent model of the paper's MDP on the tiny grid, and its brute-force facts
+# ---------------------------------------------------------------------------------------------
+def simulate(field: np.ndarray, start: tuple[int, int], dest: tuple[int, int], steps: int,
+             policy: dict[tuple[int, int], int]) -> tuple[float, bool, list[tuple[int, int]]]:
+    n1, n2 = field.shape
+    bonus = 10.0 * field.max()
+    cell, total, path = start, 0.0, [start]
+    for _ in range(steps):
+        dx, dy = MOVES[policy[cell]]
+        nxt = (cell[0] + dx, cell[1] + dy)
+        if not (0 <= nxt[0] < n1 and 0 <= nxt[1] < n2):
+            nxt, reward = cell, 0.0  # rebound: boundary reward 0
+        elif nxt == dest:
+            return total + bonus, True, [*path, nxt]
+        else:
+            reward = float(field[nxt])
+        total += reward
+        cell = nxt
+        path.append(cell)
+    return total, False, path
+
+
+def shortest_paths(start: tuple[int, int], dest: tuple[int, int]) -> list[list[tuple[int, int]]]:
+    dx, dy = dest[0] - start[0], dest[1] - start[1]
+    steps = [(int(np.sign(dx)), 0)] * abs(dx) + [(0, int(np.sign(dy)))] * abs(dy)
+    out = set()
+    for order in itertools.permutations(range(len(steps))):
+        cell, path = start, [start]
+        for i in order:
+            cell = (cell[0] + steps[i][0], cell[1] + steps[i][1])
+            path.append(cell)
+        out.add(tuple(path))
+    return [list(p) for p in sorted(out)]
+
+
+def best_shortest_esutr(field: np.ndarray, start: tuple[int, int], dest: tuple[int, int]
+                        ) -> float:
+    return max(np.mean([field[c] for c in p[1:]]) for p in shortest_paths(start, dest))
+
+
+def test_paper_mdp_facts_against_brute_force(tiny: Scenario) -> None:
+    field = tiny.reward_field()
+    start, dest = tiny.start_cell, tiny.destination_cell
+    bonus = 10.0 * field.max()
+    cells = [(ix, iy) for ix in range(3) for iy in range(3) if (ix, iy) != dest]
+    best_arriving, best_any = -math.inf, -math.inf
+    for actions in itertools.product(range(4), repeat=len(cells)):
+        total, arrived, path = simulate(field, start, dest, tiny.max_steps,
+                                        dict(zip(cells, actions, strict=True)))
+        best_any = max(best_any, total)
+        if arrived:
+            assert len(set(path)) == len(path)  # a cell-only policy that arrives: no revisit
+            best_arriving = max(best_arriving, total)
+    home = max(sum(field[c] for c in p[1:-1]) + bonus for p in shortest_paths(start, dest))
+    optimum = 2.0 * best_any  # any positive number: fractions are checked against it
+    facts = rp.paper_mdp_facts(tiny, optimum, best_shortest_esutr(field, start, dest))
+    assert facts["home_return"] == pytest.approx(home)
+    assert facts["once_bound"] == pytest.approx(field.sum() - field[start] - field[dest] + bonus)
+    assert best_arriving <= facts["once_bound"] + 1e-12
+    assert facts["loiter_arrives"] == 0.0
+    assert facts["loiter_return"] <= best_any + 1e-12
+    # it is the return of a real cell-only policy: shuttling between two cells after a path
+    assert facts["loiter_return"] > facts["home_return"] - bonus
+    assert facts["home_fraction"] == pytest.approx(home / optimum)
+    assert facts["loiter_fraction"] == pytest.approx(facts["loiter_return"] / optimum)
+    assert facts["shortest_steps"] == 4 and facts["max_steps"] == 10
+
+
+# ---------------------------------------------------------------------------------------------
+# Constructed data
+# ---------------------------------------------------------------------------------------------
+def make_data(tiny: Scenario, ett: dict[str, list[int | None]] | None = None,
+              quality: dict[str, list[float]] | None = None) -> rp.ReportData:
+    """4 algorithms x 5 seeds x 2 formulations with known values. ``ett``: the checkpoint
+    episode at which each seed's quality first reaches 0.9 (None: never); ``quality``: final."""
+    ett = {**{"qirl": FAST_ETT, "qirl-grover": FAST_ETT, "qlearning-egreedy": SLOW_ETT,
+              "qlearning-boltzmann": MID_ETT}, **(ett or {})}
+    quality = {**{"qirl": GOOD_Q, "qirl-grover": GOOD_Q, "qlearning-egreedy": GOOD_Q,
+                  "qlearning-boltzmann": BAD_Q}, **(quality or {})}
+    rng = np.random.default_rng(7)
+    field = tiny.reward_field()
+    sp = best_shortest_esutr(field, tiny.start_cell, tiny.destination_cell)
+    episodes, checkpoints, runs, optima = [], [], [], []
+    for formulation in ("paper", "arrive"):
+        optima.append({"scenario": "tiny", "formulation": formulation,
+                       "optimum_return": 5.0, "optimum_return_trajectory": json.dumps(HOME),
+                       "esutr_optimum": 2.0, "esutr_trajectory": json.dumps(HOME),
+                       "shortest_path_esutr": sp})
+        for k, algorithm in enumerate(ALGORITHMS):
+            for s in SEEDS:
+                for e in range(1, BUDGET + 1):
+                    episodes.append({"algorithm": algorithm, "scenario": "tiny",
+                                     "formulation": formulation, "seed": s, "episode": e,
+                                     "return": float(k + e / 10 + rng.normal()), "length": 10,
+                                     "reached": False})
+                hit = ett[algorithm][s]
+                for e in range(10, BUDGET + 1, 10):
+                    q = 0.95 if hit is not None and e >= hit else 0.5
+                    checkpoints.append({"algorithm": algorithm, "scenario": "tiny",
+                                        "formulation": formulation, "seed": s, "episode": e,
+                                        "quality": q, "greedy_return": 5.0 * q,
+                                        "greedy_esutr": None, "reached": False})
+                arrives = s < 3 + (k % 2)  # 3 or 4 seeds of 5 arrive
+                runs.append({
+                    "algorithm": algorithm, "scenario": "tiny", "formulation": formulation,
+                    "seed": s, "episodes": BUDGET,
+                    "hyperparameters": json.dumps({"alpha": 0.1, "k": k}),
+                    "final_return": float(3.0 + k + 0.37 * s ** 1.5),
+                    "optimum_return": 5.0, "quality": quality[algorithm][s],
+                    "greedy_esutr": 1.5 + 0.1 * s + 0.01 * k if arrives else None,
+                    "esutr_optimum": 2.0, "reached": arrives,
+                    "trajectory": json.dumps(HOME if arrives else LOOP),
+                    "wall_s": 0.5 + 0.25 * s + k, "episodes_to_threshold": None,
+                    "data_bits": 10.0 * (s + 1) + k,
+                    "user_mean_rate_bps": json.dumps([0.1 * (s + 1), 0.02 * (k + 1)]),
+                })
+    rates = np.random.default_rng(2).dirichlet(np.ones(4), size=9)
+    return rp.ReportData(
+        episodes=pd.DataFrame(episodes), checkpoints=pd.DataFrame(checkpoints),
+        runs=pd.DataFrame(runs), optima=pd.DataFrame(optima), scenarios={"tiny": tiny},
+        policies={("tiny", "paper"): rp.QirlPolicy(seed=3, probabilities=rates)},
+        meta={"package_version": "9.9.9", "date": "2025-01-02", "machine": "test box",
+              "seeds": SEEDS, "episodes": BUDGET, "hyperparameters": {"qirl": {"alpha": 0.1}}},
+    )
+
+
+def markdown_table(text: str, heading: str) -> dict[str, list[str]]:
+    """The table under a '### heading', as {first cell: cells}."""
+    section = text.split(f"### {heading}\n", 1)[1]
+    lines = [ln for ln in section.lstrip("\n").split("\n\n", 1)[0].splitlines()
+             if ln.startswith("|")]
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = {}
+    for line in lines[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert len(cells) == len(header)
+        rows[cells[0]] = cells
+    return {"__header__": header, **rows}
+
+
+def numbers(cell: str) -> list[float]:
+    return [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?(?:e[+-]?\d+)?", cell)]
+
+
+@pytest.fixture(scope="module")
+def built(tiny: Scenario, tmp_path_factory: pytest.TempPathFactory
+          ) -> tuple[rp.ReportData, rp.ReportPaths]:
+    data = make_data(tiny)
+    return data, rp.build_report(data, tmp_path_factory.mktemp("report"))
+
+
+# ---------------------------------------------------------------------------------------------
+# The tables
+# ---------------------------------------------------------------------------------------------
+def test_report_tables_equal_the_data(built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    data, paths = built
+    text = paths.markdown.read_text(encoding="utf-8")
+    runs = data.runs
+    expected_ett = {"qirl": "20", "qirl-grover": "20", "qlearning-egreedy": "90",
+                    "qlearning-boltzmann": "50"}
+    for formulation in ("paper", "arrive"):
+        table = markdown_table(text, f"tiny · {formulation}")
+        assert table["__header__"][2] == "episodes to q ≥ 0.9 (median)"
+        for algorithm in ALGORITHMS:
+            row = table[LABELS[algorithm]]
+            r = runs[(runs["algorithm"] == algorithm) & (runs["formulation"] == formulation)]
+            assert row[1] == "5"
+            assert row[2] == expected_ett[algorithm]
+            ett = SLOW_ETT if algorithm == "qlearning-egreedy" else FAST_ETT
+            assert row[3] == f"{sum(e is not None for e in ett)}/5"
+            mean, half = numbers(row[4])
+            final = r["final_return"].to_numpy()
+            assert mean == pytest.approx(final.mean(), rel=1e-3)
+            assert half == pytest.approx(T975[4] * final.std(ddof=1) / math.sqrt(5), rel=1e-3)
+            q = r["quality"].to_numpy()
+            assert numbers(row[5]) == pytest.approx([np.median(q), q.min(), q.max()], abs=6e-4)
+            esutr = np.array([v for v in r["greedy_esutr"] if v is not None and v == v])
+            value, defined, n = numbers(row[6])
+            assert value == pytest.approx(np.median(esutr), rel=1e-3)
+            assert (defined, n) == (esutr.size, 5)
+            assert float(row[7]) == pytest.approx(np.median(esutr) / 2.0 * 100, abs=0.06)
+            assert row[8] == f"{int(r['reached'].sum())}/5"
+            assert float(row[9]) == pytest.approx(r["data_bits"].mean(), rel=1e-3)
+            user = np.mean([json.loads(v) for v in r["user_mean_rate_bps"]], axis=0)
+            assert numbers(row[10]) == pytest.approx(user, rel=1e-3)
+            assert float(row[11]) == pytest.approx(r["wall_s"].mean(), rel=1e-3)
+
+
+def test_never_reaching_seeds_show_as_never(tiny: Scenario, tmp_path: Path) -> None:
+    data = make_data(tiny, ett={"qlearning-boltzmann": [None, None, None, 30, None]})
+    rows = {s.algorithm: s for s in rp.summarise(data, "tiny", "paper")}
+    boltz = rows["qlearning-boltzmann"]
+    assert math.isinf(boltz.median_episodes_to_threshold)
+    assert boltz.seeds_reaching_threshold == 1
+    assert list(boltz.episodes_to_threshold) == [math.inf] * 3 + [30.0, math.inf]
+    text = rp.build_report(data, tmp_path).markdown.read_text(encoding="utf-8")
+    row = markdown_table(text, "tiny · paper")[LABELS["qlearning-boltzmann"]]
+    assert row[2] == f"never (> {BUDGET})" and row[3] == "1/5"
+
+
+def test_threshold_is_the_same_for_every_learner(tiny: Scenario) -> None:
+    data = make_data(tiny)
+    # at threshold 0.96 no checkpoint (quality 0.95 or 0.5) reaches: every learner never
+    for s in rp.summarise(data, "tiny", "arrive", threshold=0.96):
+        assert s.seeds_reaching_threshold == 0
+    exact = pd.DataFrame({"algorithm": "qirl", "scenario": "tiny", "formulation": "paper",
+                          "seed": 0, "episode": [50, 100, 150], "quality": [0.3, 0.9, 1.0]})
+    assert list(rp.episodes_to_threshold(exact, 0.9)["episodes_to_threshold"]) == [100.0]
+    ett = rp.episodes_to_threshold(data.checkpoints, 0.9)
+    got = ett[(ett["algorithm"] == "qirl") & (ett["formulation"] == "paper")]
+    assert list(got["episodes_to_threshold"]) == [float(e) for e in FAST_ETT]
+
+
+# ---------------------------------------------------------------------------------------------
+# Verdicts
+# ---------------------------------------------------------------------------------------------
+def outcomes(data: rp.ReportData, formulation: str = "paper") -> dict[str, str]:
+    return {v.claim: v.outcome for v in rp.claim_verdicts(data)
+            if v.formulation == formulation}
+
+
+def test_verdicts_supported_on_data_that_support_them(tiny: Scenario) -> None:
+    got = outcomes(make_data(tiny))
+    assert got == {"C1": "supported", "C2": "supported", "C3": "supported", "C4": "supported"}
+
+
+def test_verdicts_flip_when_the_data_do(tiny: Scenario) -> None:
+    slower = make_data(tiny, ett={"qirl": SLOW_ETT, "qlearning-egreedy": FAST_ETT,
+                                  "qlearning-boltzmann": FAST_ETT},
+                       quality={"qirl": BAD_Q, "qlearning-boltzmann": GOOD_Q})
+    got = outcomes(slower)
+    assert got == {"C1": "not supported", "C2": "not supported", "C3": "not supported",
+                   "C4": "not supported"}
+
+
+def test_verdicts_inconclusive_cases(tiny: Scenario) -> None:
+    never = [None] * 5
+    got = outcomes(make_data(tiny, ett={"qirl": never, "qlearning-egreedy": never,
+                                        "qlearning-boltzmann": never}))
+    assert got["C1"] == got["C2"] == "inconclusive"  # nobody converges: nothing to compare
+    (c1,) = [v for v in rp.claim_verdicts(make_data(tiny, ett={
+        "qirl": never, "qlearning-egreedy": never}))
+        if v.claim == "C1" and v.formulation == "paper"]
+    assert c1.outcome == "inconclusive" and "neither reaches q ≥ 0.9" in c1.detail
+    # right direction (ratio 0.5) but no significance
+    got = outcomes(make_data(tiny, ett={"qirl": [10, 10, 10, 100, 100],
+                                        "qlearning-egreedy": [20, 30, 10, 10, 100]}))
+    assert got["C1"] == "inconclusive"
+    # QiRL's quality interval straddles the margin
+    got = outcomes(make_data(tiny, quality={"qirl": [0.99, 0.6, 0.99, 0.7, 0.99]}))
+    assert got["C4"] == "inconclusive"
+    # Boltzmann slightly lower but within noise
+    got = outcomes(make_data(tiny, quality={"qlearning-boltzmann": [0.94, 0.97, 0.93, 0.99,
+                                                                    0.90]}))
+    assert got["C3"] == "inconclusive"
+
+
+def test_verdict_thresholds_of_the_rules(tiny: Scenario) -> None:
+    # significantly faster, but not "much" faster: ratio 0.6 > 0.5
+    got = outcomes(make_data(tiny, ett={"qirl": [60] * 5, "qlearning-egreedy": [100] * 5,
+                                        "qlearning-boltzmann": [60, 60, 60, 60, 70]}))
+    assert got["C1"] == "not supported"
+    assert got["C2"] == "not supported"  # same median: ratio 1 is not faster
+    got = outcomes(make_data(tiny, ett={"qirl": [50] * 5, "qlearning-egreedy": [100] * 5}))
+    assert got["C1"] == "supported"  # ratio exactly 0.5
+    # Boltzmann significantly below ε-greedy, yet near-optimal (median 0.96 >= 0.95)
+    got = outcomes(make_data(tiny, quality={
+        "qlearning-egreedy": [0.99, 0.99, 0.995, 0.999, 0.99],
+        "qlearning-boltzmann": [0.96, 0.955, 0.96, 0.965, 0.96]}))
+    assert got["C3"] == "not supported"
+    # QiRL 0.03 below ε-greedy (within the margin) / 0.08 below (beyond it), tight intervals
+    base = [0.95, 0.951, 0.949, 0.95, 0.95]
+    got = outcomes(make_data(tiny, quality={"qlearning-egreedy": base,
+                                            "qirl": [q - 0.03 for q in base]}))
+    assert got["C4"] == "supported"
+    got = outcomes(make_data(tiny, quality={"qlearning-egreedy": base,
+                                            "qirl": [q - 0.08 for q in base]}))
+    assert got["C4"] == "not supported"
+
+
+def test_verdict_numbers_and_rules_in_the_report(built: tuple[rp.ReportData, rp.ReportPaths]
+                                                 ) -> None:
+    data, paths = built
+    text = paths.markdown.read_text(encoding="utf-8")
+    table = markdown_table(text.replace("## Verdicts\n", "### Verdicts\n"), "Verdicts")
+    assert table["__header__"][1:3] == ["tiny · paper", "tiny · arrive"]
+    for claim in ("C1", "C2", "C3", "C4"):
+        (row,) = [r for k, r in table.items() if k.startswith(f"{claim}:")]
+        assert row[1:3] == ["supported", "supported"]
+    assert "Mann-Whitney" in text and "Welch" in text and "p < 0.05" in text
+    c1 = next(v for v in rp.claim_verdicts(data) if v.claim == "C1")
+    test = stats.mannwhitneyu(FAST_ETT, [80, 90, math.inf, 70, 100], alternative="less",
+                              method="asymptotic", use_continuity=True)
+    assert c1.statistics["p"] == pytest.approx(test.pvalue)
+    assert c1.statistics["ratio"] == pytest.approx(20 / 90)
+    assert f"p = {test.pvalue:.3g}" in text
+
+
+# ---------------------------------------------------------------------------------------------
+# Statistics against independent references
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("alternative", ["less", "greater", "two-sided"])
+def test_mann_whitney_matches_scipy(alternative: str) -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        x = rng.integers(0, 6, size=rng.integers(3, 9)).astype(float)
+        y = rng.integers(1, 8, size=rng.integers(3, 9)).astype(float)
+        x[rng.random(x.size) < 0.2] = np.inf  # never reached
+        ours = rp.mann_whitney_u(x, y, alternative)
+        ref = stats.mannwhitneyu(x, y, alternative=alternative, method="asymptotic",
+                                 use_continuity=True)
+        assert ours.u == pytest.approx(ref.statistic)
+        assert ours.p == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-12)
+    assert rp.mann_whitney_u([1, 1, 1], [1, 1]).p == 1.0
+    with pytest.raises(ValueError, match="NaN"):
+        rp.mann_whitney_u([1.0, math.nan], [2.0])
+
+
+def test_intervals_match_tables_and_scipy() -> None:
+    x = np.array([0.91, 0.95, 0.88, 0.97, 0.93])
+    mean, half = rp.t_interval(x)
+    assert mean == pytest.approx(x.mean())
+    assert half == pytest.approx(T975[4] * x.std(ddof=1) / math.sqrt(5))
+    assert math.isnan(rp.t_interval([1.0])[1])
+    y = np.array([0.80, 0.99, 0.85, 0.95])
+    d, lo, hi = rp.welch_interval(x, y)
+    ci = stats.ttest_ind(x, y, equal_var=False).confidence_interval(0.95)
+    assert (d, lo, hi) == pytest.approx((x.mean() - y.mean(), ci.low, ci.high))
+    assert rp.welch_interval([1, 1, 1], [0.5, 0.5]) == (0.5, 0.5, 0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# The documents
+# ---------------------------------------------------------------------------------------------
+def test_html_is_self_contained_and_embeds_the_figures(
+        built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    _, paths = built
+    page = paths.html.read_text(encoding="utf-8")
+    refs = re.findall(r"""(?:src|href)\s*=\s*["']([^"']*)["']""", page, flags=re.I)
+    assert refs and all(r.startswith("data:") for r in refs)
+    assert "<link" not in page.lower() and "<script" not in page.lower()
+    assert "url(" not in page and "@import" not in page
+    pngs = sorted(p for p in paths.figures if p.suffix == ".png")
+    # fig. 3(a), one trajectory figure per setting, the policy map of tiny · paper
+    assert [p.name for p in pngs] == sorted(["fig3a_returns.png",
+                                             "fig3_trajectories_tiny_paper.png",
+                                             "fig3_trajectories_tiny_arrive.png",
+                                             "qirl_policy_tiny_paper.png"])
+    embedded = [base64.b64decode(m) for m in
+                re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)]
+    assert sorted(embedded) == sorted(p.read_bytes() for p in pngs)
+    assert "<table>" in page and "<th>" in page
+    text = paths.markdown.read_text(encoding="utf-8")
+    for p in pngs:
+        assert f"](figures/{p.name})" in text
+        assert p.with_suffix(".svg").is_file()
+
+
+def test_report_sections_and_provenance(built: tuple[rp.ReportData, rp.ReportPaths],
+                                        tiny: Scenario) -> None:
+    data, paths = built
+    text = paths.markdown.read_text(encoding="utf-8")
+    for heading in ("## Verdicts", "## Results", "## What the paper's MDP rewards",
+                    "## Definitions", "## Provenance"):
+        assert heading in text
+    for metric in ("**quality**", "**episodes to threshold**", "**ESUTR**", "**data**",
+                   "**wall time**", "**95% CI**", "**Mann-Whitney U**", "**return**"):
+        assert metric in text
+    assert "| package_version | 9.9.9 |" in text and "| machine | test box |" in text
+    assert "| seeds | [0, 1, 2, 3, 4] |" in text
+    assert '{"alpha": 0.1, "k": 0}' in text  # the runs' hyperparameters
+    field = tiny.reward_field()
+    facts = rp.paper_mdp_facts(tiny, 5.0, best_shortest_esutr(field, tiny.start_cell,
+                                                              tiny.destination_cell))
+    assert f"{facts['home_fraction']:.1%} of the optimum" in text
+    assert f"{facts['loiter_fraction']:.1%} of the optimum, never arriving" in text
+    arrivals = int(data.runs[(data.runs["algorithm"] == "qirl")
+                             & (data.runs["formulation"] == "paper")]["reached"].sum())
+    assert f"QiRL {arrivals}/5" in text
+
+
+def test_files_are_written_atomically(built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    _, paths = built
+    root = paths.markdown.parent
+    leftovers = [p for p in root.rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".")]
+    assert leftovers == []
+    assert sorted(p.name for p in root.iterdir()) == ["figures", "report.html", "report.md"]
+
+
+def test_failure_mid_write_leaves_no_partial_report(tiny: Scenario, tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(doc: object, title: str) -> str:
+        raise RuntimeError("render failed")
+
+    monkeypatch.setattr(rp, "_to_html", broken)
+    with pytest.raises(RuntimeError, match="render failed"):
+        rp.build_report(make_data(tiny), tmp_path)
+    assert not (tmp_path / "report.html").exists()
+    assert [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")] == []
+
+    # a failure once report.md's new text is on disk, before it replaces the old file
+    (tmp_path / "report.md").write_text("old report", encoding="utf-8")
+    real_replace = os.replace
+
+    def broken_replace(src: Any, dst: Any) -> None:
+        if Path(dst).name == "report.md":
+            assert Path(src).stat().st_size > 1000  # the whole new report was written
+            raise OSError("disk full")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(rp, "_to_html", lambda doc, title: "<html></html>")
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError, match="disk full"):
+        rp.build_report(make_data(tiny), tmp_path)
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert (tmp_path / "report.md").read_text(encoding="utf-8") == "old report"
+    assert not (tmp_path / "report.html").exists()
+    assert [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")] == []
+
+
+def test_from_dir_round_trip(tiny: Scenario, tmp_path: Path) -> None:
+    data = make_data(tiny)
+    results = tmp_path / "results"
+    results.mkdir()
+    for name in ("episodes", "checkpoints", "runs", "optima"):
+        getattr(data, name).to_parquet(results / f"{name}.parquet")
+    (results / "meta.json").write_text(json.dumps(dict(data.meta)), encoding="utf-8")
+    (results / "scenarios").mkdir()
+    (results / "scenarios" / "tiny.toml").write_text(TINY_TOML, encoding="utf-8")
+    (results / "policies").mkdir()
+    policy = data.policies[("tiny", "paper")]
+    np.save(results / "policies" / "qirl__tiny__paper__seed3.npy", policy.probabilities)
+    # a policy file as uavqirl.training.save_policy writes it: metadata JSON and tables
+    arrive = np.random.default_rng(4).dirichlet(np.ones(4), size=18)
+    meta = {"format": "uavqirl-policy", "algorithm": "qirl", "formulation": "arrive",
+            "seed": 5, "scenario_toml": TINY_TOML}
+    np.savez(results / "policies" / "run-1.npz", metadata=np.array(json.dumps(meta)),
+             **{"table/probabilities": arrive, "table/value": np.zeros(18)})
+    meta_b = {**meta, "algorithm": "qlearning-egreedy"}
+    np.savez(results / "policies" / "run-2.npz", metadata=np.array(json.dumps(meta_b)),
+             **{"table/q": np.zeros((18, 4))})
+    loaded = rp.ReportData.from_dir(results)
+    assert sorted(loaded.policies) == [("tiny", "arrive"), ("tiny", "paper")]
+    assert loaded.policies[("tiny", "arrive")].seed == 5
+    assert np.array_equal(loaded.policies[("tiny", "arrive")].probabilities, arrive)
+    assert loaded.scenarios["tiny"] == tiny
+    assert loaded.policies[("tiny", "paper")].seed == 3
+    assert np.array_equal(loaded.policies[("tiny", "paper")].probabilities,
+                          policy.probabilities)
+    assert loaded.meta["machine"] == "test box"
+    assert outcomes(loaded) == outcomes(data)
+    paths = rp.build_report(loaded, tmp_path / "out")
+    text = paths.markdown.read_text(encoding="utf-8")
+    assert "(seed 3)" in text and "(seed 5)" in text
+    assert (tmp_path / "out" / "figures" / "qirl_policy_tiny_arrive.png").is_file()
+
+
+def test_missing_columns_are_named(tiny: Scenario, tmp_path: Path) -> None:
+    data = make_data(tiny)
+    bad = rp.ReportData(episodes=data.episodes, checkpoints=data.checkpoints,
+                        runs=data.runs.drop(columns=["wall_s"]), optima=data.optima,
+                        scenarios=data.scenarios)
+    with pytest.raises(ValueError, match=r"runs: missing column.*wall_s"):
+        rp.build_report(bad, tmp_path)
+    assert list(tmp_path.iterdir()) == []
