@@ -56,13 +56,6 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def _warm() -> None:
-    """Load the compiled kernels once per worker process (from the on-disk cache)."""
-    from uavqirl.training import warm_up
-
-    warm_up()
-
-
 def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
               workers: int, progress: Progress | None = None) -> BatchStats:
     """Execute batches on a pool of ``workers`` processes (started with ``spawn``)."""
@@ -71,7 +64,7 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
         return stats
     # spawn: workers do not inherit the directory's lock or any other file descriptor.
     ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_warm)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     pending: set[Future[list[tuple[str, float, float]]]] = {
         pool.submit(execute_batch, batch, directory, generation) for batch in batches
     }
@@ -143,7 +136,6 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
 
 def _ray_task(batch: list[RunSpec], directory: str, generation: int
               ) -> list[tuple[str, float, float]]:
-    _warm()
     return execute_batch(batch, directory, generation)
 
 

@@ -144,7 +144,7 @@ def execute(spec: RunSpec, policy_dir: Path | None = None) -> dict[str, Any]:
         "kernel_s": float(result.wall_s),
         "wall_s": time.perf_counter() - start,
     }
-    if spec.save_policy and policy_dir is not None:
+    if spec.save_policy and policy_dir is not None and result.agent is not None:
         policy_dir.mkdir(parents=True, exist_ok=True)
         save_policy(result.agent, policy_dir / f"{spec.run_id}.npz")
         record["policy_file"] = f"policies/{spec.run_id}.npz"
