@@ -9,16 +9,15 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,ray,quantum]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
+# The main job: the paper's Fig. 3 reproduction on the built-in presets (results/reproduce).
+# --resume makes it idempotent: a finished folder only gets its tables and report rebuilt.
 demo: $(STAMP)
-	$(BIN)/uavqirl plan paper-env1 --objective return
-	$(BIN)/uavqirl plan paper-env1 --objective esutr
-	$(BIN)/uavqirl plan paper-env2 --objective return
-	$(BIN)/uavqirl plan paper-env2 --objective esutr
+	$(BIN)/uavqirl reproduce --resume
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -335,7 +335,329 @@ def _add_plan(sub: Any) -> None:
     p.set_defaults(handler=cmd_plan)
 
 
-COMMANDS: list[Callable[[Any], None]] = [_add_scenario, _add_plan]
+# ---------------------------------------------------------------------------------------------
+# Learners: algorithms, train, evaluate
+# ---------------------------------------------------------------------------------------------
+def cmd_algorithms(args: argparse.Namespace) -> str:
+    """``uavqirl algorithms``."""
+    from uavqirl.agents import ALGORITHMS
+
+    if args.json:
+        return json_text({"algorithms": [
+            {"name": name, "summary": cls.summary,
+             "hyperparameters": [h.to_json_dict() for h in cls.hyperparameters]}
+            for name, cls in ALGORITHMS.items()]})
+    lines = []
+    for name, cls in ALGORITHMS.items():
+        lines.append(f"{name}: {cls.summary}")
+        rows = [[h.name, _value(h.default), h.allowed(), h.doc] for h in cls.hyperparameters]
+        lines += ["  " + row for row in _table(["hyperparameter", "default", "allowed", "meaning"],
+                                               rows, [False, True, False, False])]
+        lines.append("")
+    lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid")
+    return "\n".join(lines) + "\n"
+
+
+def _value(v: Any) -> str:
+    return f'"{v}"' if isinstance(v, str) else _g(v) if isinstance(v, float) else str(v)
+
+
+def _params(items: Sequence[str] | None) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items or []:
+        name, eq, value = item.partition("=")
+        if not eq or not name.strip():
+            raise ValueError(f"--param {item!r}: must be NAME=VALUE (see 'uavqirl algorithms')")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def _greedy_lines(scenario: Scenario, greedy: dict[str, Any]) -> list[str]:
+    from uavqirl.textmap import render_map
+
+    esutr = greedy["esutr"]
+    lines = _fields([
+        ("greedy return", f"{_g(greedy['return'])} (bit/s x steps)"),
+        ("greedy ESUTR", "undefined (no rebound-free arrival)" if esutr is None
+         else f"{_rate(esutr)} bit/s"),
+        ("arrived", "yes" if greedy["reached_destination"] else "no"),
+        ("steps", str(len(greedy["trajectory"]) - 1)),
+    ])
+    lines += ["", "greedy trajectory over the reward field R (bit/s)"]
+    lines += render_map(scenario, [tuple(c) for c in greedy["trajectory"]])
+    return lines
+
+
+def cmd_train(args: argparse.Namespace) -> str:
+    """``uavqirl train``."""
+    from uavqirl.training import save_policy, train
+
+    if args.resume is None and (args.scenario is None or args.algorithm is None):
+        raise ValueError("train needs SCENARIO and --algorithm (or --resume FILE)")
+    if args.save and os.path.isdir(args.save):
+        raise ValueError(f"--save {args.save}: is a directory; give a file path")
+    result = train(args.scenario, args.algorithm, args.episodes, seed=args.seed,
+                   params=_params(args.param) or None, formulation=args.formulation,
+                   resume=args.resume)
+    if args.save:
+        save_policy(result.agent, args.save)
+    if args.json:
+        return json_text(result.to_json_dict())
+    scenario = result.agent.model.scenario
+    last = result.checkpoints[-1] if result.checkpoints else None
+    steps_per_s = result.steps_total / result.wall_s if result.wall_s > 0 else float("inf")
+    lines = _fields([
+        ("scenario", f"{scenario.name} ({scenario.source})"),
+        ("algorithm", result.algorithm),
+        ("formulation", result.formulation),
+        ("seed", str(result.seed)),
+        ("episodes", f"{result.episodes} this call, {result.episodes_done} in all"),
+        ("hyperparameters", ", ".join(f"{k}={_value(v)}"
+                                      for k, v in result.hyperparameters.items())),
+        ("agent-steps", f"{result.steps_total} in {result.wall_s:.3f} s "
+                        f"({steps_per_s / 1e6:.1f} M/s; compile {result.compile_s:.2f} s apart)"),
+        ("arrivals", f"{int(np.sum(result.episode_reached))} of {result.episodes} episodes"),
+        ("quality", "-" if last is None else f"{last['quality']:.4f} (DESIGN.md: "
+         + ("greedy return / optimum return)" if result.formulation == "paper"
+            else "greedy ESUTR / ESUTR optimum)")),
+    ])
+    lines += _greedy_lines(scenario, result.greedy)
+    if args.save:
+        lines.append(f"policy saved to {args.save}")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> str:
+    """``uavqirl evaluate``."""
+    from uavqirl.training import evaluate, load_policy
+
+    agent = load_policy(args.policy)
+    result = evaluate(agent, scenario=args.scenario, episodes=args.episodes, seed=args.seed)
+    if args.json:
+        return json_text({"greedy": result.greedy, "stochastic": result.stochastic})
+    st = result.stochastic
+    scenario = Scenario.load(args.scenario) if args.scenario else agent.model.scenario
+
+    def g(v: float | None) -> str:
+        return "-" if v is None else _g(v)
+
+    lines = _fields([
+        ("policy", f"{args.policy} ({agent.name}, {agent.model.formulation}, "
+                   f"{agent.episodes_done} episodes learned)"),
+        ("scenario", scenario.name),
+        ("behaviour policy", f"{st['episodes']} episodes: return {g(st['return_mean'])} "
+                             f"+- {g(st['return_std'])}, arrived {g(st['arrived_share'])}, "
+                             f"mean ESUTR {g(st['esutr_mean'])} bit/s"),
+    ])
+    lines += _greedy_lines(scenario, result.greedy)
+    return "\n".join(lines) + "\n"
+
+
+def _add_algorithms(sub: Any) -> None:
+    p = sub.add_parser("algorithms", help="list the learners and their hyperparameters",
+                       description="List every registered learner with its hyperparameters "
+                                   "(the names --param and sweep grids use), defaults and "
+                                   "allowed ranges.")
+    p.add_argument("--json", action="store_true", help="print them as a JSON object")
+    p.set_defaults(handler=cmd_algorithms)
+
+
+def _add_train(sub: Any) -> None:
+    p = sub.add_parser(
+        "train", help="train a learner and measure it against the exact optimum",
+        description="Train a learner in its compiled kernel, then report its greedy rollout "
+                    "and quality. Same seed, bitwise the same result.")
+    p.add_argument("scenario", nargs="?", metavar="SCENARIO",
+                   help="a preset name or a TOML scenario file (optional with --resume)")
+    p.add_argument("--algorithm", help="a learner (see 'uavqirl algorithms')")
+    p.add_argument("--episodes", type=int, required=True, help="episodes to learn")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed (default 0)")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="a hyperparameter (repeatable; see 'uavqirl algorithms')")
+    p.add_argument("--formulation", choices=FORMULATIONS, default=None,
+                   help="MDP formulation (default: the scenario's [mdp], else 'paper')")
+    p.add_argument("--save", metavar="FILE", help="save the policy (.npz) to FILE")
+    p.add_argument("--resume", metavar="FILE",
+                   help="continue the training saved in FILE (its generator, schedules and "
+                        "tables)")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object: episode_returns, episode_lengths, "
+                        "episode_reached, steps_total, wall_s, hyperparameters, greedy, ...")
+    p.set_defaults(handler=cmd_train)
+
+
+def _add_evaluate(sub: Any) -> None:
+    p = sub.add_parser("evaluate", help="evaluate a saved policy",
+                       description="Evaluate a saved policy: its greedy rollout and its final "
+                                   "behaviour policy over several episodes (no learning).")
+    p.add_argument("policy", metavar="POLICY_FILE", help="a file written by 'train --save'")
+    p.add_argument("--scenario", default=None,
+                   help="evaluate on another scenario of the same grid (default: its own)")
+    p.add_argument("--episodes", type=int, default=100,
+                   help="episodes of the behaviour policy (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="seed of those episodes (default 0)")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object: greedy {return, esutr, reached_destination, "
+                        "trajectory}, stochastic {episodes, return_mean, return_std, "
+                        "arrived_share, esutr_mean}")
+    p.set_defaults(handler=cmd_evaluate)
+
+
+# ---------------------------------------------------------------------------------------------
+# Experiments: reproduce, sweep, results
+# ---------------------------------------------------------------------------------------------
+def cmd_reproduce(args: argparse.Namespace) -> str:
+    """``uavqirl reproduce``."""
+    from uavqirl.reproduce import ReproduceConfig, reproduce
+
+    config = ReproduceConfig.make(args.seeds, args.episodes, args.quick)
+    if args.force and args.resume:
+        raise ValueError("--force and --resume: give one of them")
+    print(f"{PROG} reproduce: {len(config.algorithms)} algorithms x {len(config.scenarios)} "
+          f"scenarios x {len(config.formulations)} formulations x {config.seeds} seeds, "
+          f"{config.episodes} episodes each, into {args.out}", file=sys.stderr)
+    summary = reproduce(args.out, config, force=args.force, resume=args.resume,
+                        workers=args.workers, progress=not args.no_progress)
+    return _reproduce_summary(summary)
+
+
+def _reproduce_summary(summary: dict[str, Any]) -> str:
+    import pandas as pd
+
+    out = summary["directory"]
+    runs = pd.read_parquet(os.path.join(out, "runs.parquet"))
+    rows = []
+    for (scen, form, alg), g in runs.groupby(["scenario", "formulation", "algorithm"],
+                                             sort=True):
+        e2t = g["episodes_to_threshold"].dropna()
+        rows.append([scen, form, alg, f"{g['quality'].median():.3f}",
+                     f"{g['reached'].mean() * 100:.0f} %",
+                     "never" if e2t.empty else f"{int(e2t.median())} ({len(e2t)}/{len(g)})",
+                     f"{g['wall_s'].mean():.2f}"])
+    lines = _table(["scenario", "formulation", "algorithm", "quality (median)", "arrive",
+                    "episodes to q>=0.9", "learn s/run"], rows,
+                   [False, False, False, True, True, True, True])
+    lines += ["", f"{summary['runs']} runs ({summary['ran']} run now, {summary['skipped']} "
+                  f"already done) in {summary['total_wall_s']:.1f} s",
+              f"report: {summary['report_md']}", f"        {summary['report_html']}"]
+    return "\n".join(lines) + "\n"
+
+
+def cmd_sweep(args: argparse.Namespace) -> str:
+    """``uavqirl sweep``."""
+    from uavqirl.sweep import load_sweep, run_specs, sweep_spec_info
+
+    if args.study:
+        from uavqirl.robustness import run_study
+
+        if args.file:
+            raise ValueError("give a SWEEP file or --study, not both")
+        return run_study(args.study, args.out, quick=args.quick, backend=args.backend,
+                         address=args.address, workers=args.workers, resume=args.resume,
+                         progress=not args.no_progress)
+    if not args.file:
+        raise ValueError("sweep needs a SWEEP.toml file or --study NAME")
+    if args.quick:
+        raise ValueError("--quick applies to --study only")
+    sw = load_sweep(args.file)
+    specs = sw.runs()
+    print(f"{PROG} sweep: {len(specs)} runs ({len(sw.scenarios)} scenarios, "
+          f"{sum(len(a.settings) for a in sw.algorithms)} settings, {len(sw.seeds)} seeds) "
+          f"into {args.out}", file=sys.stderr)
+    s = run_specs(specs, args.out, sweep_spec_info(sw), backend=args.backend,
+                  address=args.address, workers=args.workers, resume=args.resume,
+                  progress=not args.no_progress)
+    return (f"{s.total} runs: {s.ran} run now, {s.skipped} already done; {s.wall_s:.1f} s on "
+            f"{s.workers} {s.backend} workers ({s.kernel_share * 100:.0f} % of worker time in "
+            f"the learning kernels)\nresults: uavqirl results {args.out}\n")
+
+
+def cmd_results(args: argparse.Namespace) -> str:
+    """``uavqirl results``."""
+    from uavqirl.sweep import results
+
+    rows = results(args.directory)
+    if args.json:
+        return json.dumps(rows, indent=1, allow_nan=False) + "\n"
+    table = []
+    for r in rows:
+        hp = ",".join(f"{k}={_value(v)}" for k, v in sorted(r["hyperparameters"].items()))
+        e2t = r["episodes_to_threshold"]
+        table.append([r["scenario"], r["formulation"], r["algorithm"], str(r["seed"]),
+                      f"{r['quality']:.3f}", "-" if e2t is None else str(e2t),
+                      "yes" if r["reached_destination"] else "no", hp[:40]])
+    lines = _table(["scenario", "formulation", "algorithm", "seed", "quality", "ep.to q",
+                    "arrives", "hyperparameters"], table,
+                   [False, False, False, True, True, True, False, False])
+    lines.append(f"{len(rows)} finished runs")
+    return "\n".join(lines) + "\n"
+
+
+def _workers_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: all cores)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_reproduce(sub: Any) -> None:
+    from uavqirl.reproduce import DEFAULT_EPISODES, DEFAULT_OUT, DEFAULT_SEEDS
+
+    p = sub.add_parser(
+        "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
+        description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
+                    "paper-env2 under the 'paper' and 'arrive' formulations over many seeds, in "
+                    "parallel; write the data (Parquet), the figures and report.md/.html.")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default {DEFAULT_OUT})")
+    p.add_argument("--seeds", type=int, default=None,
+                   help=f"seeds per setting (default {DEFAULT_SEEDS}; --quick: fewer)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help=f"episodes per run (default {DEFAULT_EPISODES}; --quick: fewer)")
+    p.add_argument("--quick", action="store_true", help="fewer seeds and episodes")
+    p.add_argument("--force", action="store_true", help="replace an existing results folder")
+    p.add_argument("--resume", action="store_true",
+                   help="finish an interrupted run (or rebuild a finished one's report)")
+    _workers_arg(p)
+    p.set_defaults(handler=cmd_reproduce)
+
+
+def _add_sweep(sub: Any) -> None:
+    from uavqirl.backends import BACKENDS
+
+    p = sub.add_parser(
+        "sweep", help="run a sweep (hyperparameters x scenarios x seeds), durably",
+        description="Run every run of a sweep file (docs/sweep.md) into --out. Each finished "
+                    "run is written atomically; --resume skips the runs already done; Ctrl-C "
+                    "stops cleanly. --study robustness runs the built-in robustness study.")
+    p.add_argument("file", nargs="?", metavar="SWEEP.toml", help="the sweep file")
+    p.add_argument("--study", choices=("robustness",), default=None,
+                   help="a built-in study instead of a file")
+    p.add_argument("--quick", action="store_true", help="a smaller study (with --study)")
+    p.add_argument("--out", required=True, help="results folder")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local process pool (default) or Ray")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (default: start a local one)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted sweep (takes over a dead owner's lock)")
+    _workers_arg(p)
+    p.set_defaults(handler=cmd_sweep)
+
+
+def _add_results(sub: Any) -> None:
+    p = sub.add_parser("results", help="list the finished runs of a results folder",
+                       description="Every finished run of a sweep or reproduction folder.")
+    p.add_argument("directory", metavar="DIR")
+    p.add_argument("--json", action="store_true",
+                   help="a JSON list: run_id, algorithm, scenario, scenario_path, formulation, "
+                        "seed, hyperparameters, final_return, optimum_return, quality, "
+                        "episodes_to_threshold, greedy_esutr, reached_destination")
+    p.set_defaults(handler=cmd_results)
+
+
+COMMANDS: list[Callable[[Any], None]] = [
+    _add_scenario, _add_plan, _add_algorithms, _add_train, _add_evaluate, _add_reproduce,
+    _add_sweep, _add_results,
+]
 """Each adds one top-level command (its parser and handler) to the subparsers."""
 
 
