@@ -1,0 +1,204 @@
+"""Throughput of the compiled learners against the plain-Python QiRL oracle, on one core.
+
+    .venv/bin/python benchmarks/throughput.py [--scenario paper-env1] [--formulation paper]
+        [--episodes 20000] [--oracle-episodes 50] [--repeats 3] [--no-cold]
+
+Prints the configuration, agent steps per second of each learner (a fresh agent learning from
+scratch, one `learn(episodes)` call = one kernel call, best of ``--repeats``) and of the
+plain-Python Algorithm 1 of tests/oracle_qirl.py measured in the same run, the ratios
+kernel / oracle, and the compile times apart: in this process (a load from Numba's on-disk cache
+when it is warm), and, unless ``--no-cold``, cold (a fresh, empty cache, in a subprocess) and
+warm (the same cache again, in another subprocess). Targets: >= 20 million agent steps/s and
+>= 150x the oracle for qirl and both Q-learning variants, >= 2 million for qirl-grover.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+from oracle_qirl import run_qirl  # noqa: E402
+from test_agents import python_qlearning  # noqa: E402
+from uavqirl.agents import ALGORITHMS, get_algorithm  # noqa: E402
+from uavqirl.mdp import build_model  # noqa: E402
+from uavqirl.scenario import Scenario  # noqa: E402
+
+LEARNERS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
+TARGETS = {"qirl": (20e6, 150.0), "qirl-grover": (2e6, None),
+           "qlearning-egreedy": (20e6, 150.0), "qlearning-boltzmann": (20e6, 150.0)}
+
+_COMPILE_CHILD = """
+import json, sys, time
+import numpy as np
+from uavqirl.agents import get_algorithm
+from uavqirl.mdp import build_model
+from uavqirl.scenario import Scenario
+model = build_model(Scenario.load(sys.argv[1]), sys.argv[2])
+out = {}
+for name in sys.argv[3:]:
+    start = time.perf_counter()
+    get_algorithm(name)(model, None, np.random.default_rng(0)).learn(1)
+    out[name] = time.perf_counter() - start
+print(json.dumps(out))
+"""
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def pin_to_one_core() -> str:
+    if not hasattr(os, "sched_setaffinity"):
+        return "not pinned (no sched_setaffinity)"
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    return f"pinned to CPU {cpu}"
+
+
+def compile_times_in_subprocess(cache_dir: str, scenario: str, formulation: str
+                                ) -> dict[str, float]:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    proc = subprocess.run([sys.executable, "-c", _COMPILE_CHILD, scenario, formulation,
+                           *LEARNERS], env=env, capture_output=True, text=True, check=True)
+    return {k: float(v) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+
+
+def rate_of(name: str, model: object, episodes: int, repeats: int) -> tuple[float, int]:
+    """Best agent steps/s of a fresh agent (seed 0) learning ``episodes`` episodes."""
+    best, steps = 0.0, 0
+    for _ in range(repeats):
+        agent = get_algorithm(name)(model, None, np.random.default_rng(0))  # type: ignore[arg-type]
+        start = time.perf_counter()
+        stats = agent.learn(episodes)
+        elapsed = time.perf_counter() - start
+        steps = stats.steps
+        best = max(best, steps / elapsed)
+    return best, steps
+
+
+def python_rate(name: str, model: object, episodes: int, repeats: int) -> tuple[float, int]:
+    """Best agent steps/s of the same algorithm in plain Python (same draws as the kernel)."""
+    best, steps = 0.0, 0
+    for _ in range(repeats):
+        start = time.perf_counter()
+        if name.startswith("qirl"):
+            run = run_qirl(model, episodes, np.random.default_rng(0),  # type: ignore[arg-type]
+                           record_actions=False)
+            steps = run.steps
+        else:
+            hyper = get_algorithm(name).resolve_hyperparameters(None)
+            _, actions = python_qlearning(model, episodes,  # type: ignore[arg-type]
+                                          np.random.default_rng(0),
+                                          name == "qlearning-boltzmann", hyper)
+            steps = len(actions)
+        best = max(best, steps / (time.perf_counter() - start))
+    return best, steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper-env1")
+    ap.add_argument("--formulation", default="paper", choices=("paper", "arrive"))
+    ap.add_argument("--episodes", type=int, default=20000)
+    ap.add_argument("--oracle-episodes", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold/warm subprocesses")
+    args = ap.parse_args()
+
+    pinned = pin_to_one_core()
+    scenario = Scenario.load(args.scenario)
+    model = build_model(scenario, args.formulation)
+    print("configuration")
+    print(f"  scenario      {scenario.name} ({args.formulation}), {scenario.cells[0]}x"
+          f"{scenario.cells[1]} cells, {model.n_states} states, at most {model.max_steps} "
+          "steps per episode")
+    print(f"  episodes      long run {args.episodes} per learner (best of {args.repeats}); "
+          f"plain Python and the kernels' same workload: the first {args.oracle_episodes} "
+          f"(best of {args.repeats}, kernels best of {max(args.repeats, 5)}); "
+          "default hyperparameters, seed 0")
+    print(f"  cpu           {cpu_name()}, {pinned}; python {platform.python_version()}, "
+          f"numpy {np.__version__}, numba {__import__('numba').__version__}")
+
+    # compile in this process (from the on-disk cache if it is warm)
+    compile_here: dict[str, tuple[float, bool]] = {}
+    for name in LEARNERS:
+        start = time.perf_counter()
+        get_algorithm(name)(model, None, np.random.default_rng(0)).learn(1)
+        elapsed = time.perf_counter() - start
+        kernel = _kernel_of(name)
+        hit = bool(kernel is not None and sum(kernel.stats.cache_hits.values()) > 0)
+        compile_here[name] = (elapsed, hit)
+
+    oracle_rate, oracle_steps = python_rate("qirl", model, args.oracle_episodes, args.repeats)
+    print()
+    print(f"  plain-Python QiRL oracle (tests/oracle_qirl.py): {oracle_steps:,} agent steps, "
+          f"{oracle_rate:,.0f} steps/s (best of {args.repeats})")
+    print()
+    print(f"  {'learner':<21}{'long run steps/s':>18}{'x oracle':>10}   target"
+          f"{'':<23}{'first ' + str(args.oracle_episodes) + ' episodes: kernel':>30}"
+          f"{'plain Python':>14}{'ratio':>8}")
+    for name in LEARNERS:
+        rate, _ = rate_of(name, model, args.episodes, args.repeats)
+        short, _ = rate_of(name, model, args.oracle_episodes, max(args.repeats, 5))
+        py_rate, _ = python_rate(name, model, args.oracle_episodes, args.repeats)
+        low, ratio = TARGETS[name]
+        ok = rate >= low and (ratio is None or rate / oracle_rate >= ratio)
+        want = f">= {low / 1e6:g}M/s" + (f", >= {ratio:g}x" if ratio else "")
+        verdict = f"{want}: {'met' if ok else 'NOT MET'}"
+        print(f"  {name:<21}{rate:>18,.0f}{rate / oracle_rate:>10.1f}   {verdict:<29}"
+              f"{short:>24,.0f}{py_rate:>14,.0f}{short / py_rate:>8.0f}")
+    print("  (x oracle: long-run kernel rate / the QiRL oracle's rate, as the targets state;"
+          " ratio: the same\n   algorithm, draws and episodes in plain Python (QiRL's oracle "
+          "for both QiRL forms, tests/test_agents.py's Q-learning for the others))")
+
+    print()
+    print("compile time (s), reported apart from the throughput above")
+    header = f"  {'learner':<22}{'this process':>22}"
+    cold = warm = None
+    if not args.no_cold:
+        with tempfile.TemporaryDirectory(prefix="uavqirl-numba-") as cache:
+            cold = compile_times_in_subprocess(cache, args.scenario, args.formulation)
+            warm = compile_times_in_subprocess(cache, args.scenario, args.formulation)
+        header += f"{'cold (empty cache)':>20}{'warm (cached)':>16}"
+    print(header)
+    for name in LEARNERS:
+        elapsed, hit = compile_here[name]
+        line = f"  {name:<22}{elapsed:>12.2f} ({'cache hit' if hit else 'compiled '})"
+        if cold is not None and warm is not None:
+            line += f"{cold[name]:>20.2f}{warm[name]:>16.2f}"
+        print(line)
+    if cold is not None:
+        print("  (cold and warm: first learn(1) in a fresh subprocess, numba import excluded;"
+              " learners compiled in turn, so shared helpers count once)")
+
+
+def _kernel_of(name: str) -> Any:
+    from uavqirl.agents import qirl, qlearning
+
+    kernels = {"qirl": qirl.qirl_kernel, "qirl-grover": qirl.qirl_grover_kernel,
+               "qlearning-egreedy": qlearning.qlearning_egreedy_kernel,
+               "qlearning-boltzmann": qlearning.qlearning_boltzmann_kernel}
+    return kernels.get(name) if name in ALGORITHMS else None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""The learners: QiRL (exp and Grover forms) and Q-learning baselines, behind one registry.
+
+``ALGORITHMS`` maps a name to an `Agent` subclass; `get_algorithm` looks one up (an unknown
+name raises `HyperparameterError`, a ValueError); `register_algorithm` adds one (see
+`uavqirl.agents.base` for how to write a learner). Built in:
+
+``qirl``                 QiRL, Algorithm 1 (`QiRL`)
+``qirl-grover``          QiRL, exact Grover form (`QiRLGrover`)
+``qlearning-egreedy``    Q-learning, annealed epsilon-greedy (`QLearningEpsilonGreedy`)
+``qlearning-boltzmann``  Q-learning, annealed Boltzmann (`QLearningBoltzmann`)
+
+Every learner runs its episodes in a compiled Numba kernel built on the one shared episode loop
+(`uavqirl.agents.kernels.episode_loop`) and draws all randomness from its own generator.
+"""
+
+from __future__ import annotations
+
+from uavqirl.agents.base import (
+    ALGORITHMS,
+    TRACE_COLUMNS,
+    Agent,
+    EpisodeStats,
+    Hyperparameter,
+    HyperparameterError,
+    Trace,
+    generator_from_state,
+    get_algorithm,
+    register_algorithm,
+)
+from uavqirl.agents.qirl import QIRL_HYPERPARAMETERS, QiRL, QiRLGrover
+from uavqirl.agents.qlearning import QLearningBoltzmann, QLearningEpsilonGreedy
+
+__all__ = [
+    "ALGORITHMS",
+    "QIRL_HYPERPARAMETERS",
+    "TRACE_COLUMNS",
+    "Agent",
+    "EpisodeStats",
+    "Hyperparameter",
+    "HyperparameterError",
+    "QLearningBoltzmann",
+    "QLearningEpsilonGreedy",
+    "QiRL",
+    "QiRLGrover",
+    "Trace",
+    "generator_from_state",
+    "get_algorithm",
+    "register_algorithm",
+]

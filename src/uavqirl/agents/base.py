@@ -1,0 +1,468 @@
+"""The learners' common ground: hyperparameter specs, the `Agent` base class and the registry.
+
+An algorithm is a subclass of `Agent` with three class attributes, ``name`` (what
+``--algorithm`` and sweep files use), ``summary`` (one line) and ``hyperparameters`` (a tuple of
+`Hyperparameter` specs: the only place where defaults and ranges live). Registering it with
+`register_algorithm` makes it available everywhere (``uavqirl.training.train``, save/load,
+``uavqirl algorithms``, the contract tests that run over `ALGORITHMS`)::
+
+    from uavqirl.agents import Agent, Hyperparameter, register_algorithm
+
+    @register_algorithm
+    class MyLearner(Agent):
+        name = "my-learner"
+        summary = "what it does, in one line"
+        hyperparameters = (Hyperparameter("alpha", 0.1, "float", low=0.0, high=1.0,
+                                          low_inclusive=False, doc="learning rate"),)
+
+        def _initial_tables(self): ...      # name -> array, the learned state
+        def _run(self, first_episode, returns, lengths, reached, trace): ...
+        def greedy_table(self): ...
+        def behaviour_probabilities(self): ...
+
+``_run`` plays ``len(returns)`` learning episodes and fills the three output arrays (and
+``trace``, for the first of them, where ``trace`` has rows). The built-in learners do it in one
+Numba kernel built on `uavqirl.agents.kernels.episode_loop`; a user's learner may do the same
+(see that module) or anything else, as long as it draws all its randomness from ``self.rng``.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavqirl.mdp import Model, build_model
+from uavqirl.scenario import Scenario
+
+__all__ = [
+    "ALGORITHMS",
+    "TRACE_COLUMNS",
+    "Agent",
+    "EpisodeStats",
+    "Hyperparameter",
+    "HyperparameterError",
+    "Trace",
+    "get_algorithm",
+    "register_algorithm",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+TRACE_COLUMNS: tuple[str, ...] = (
+    "cell", "steps_left", "state", "action", "next_cell", "next_state",
+    "terminated", "truncated", "bumped",
+)
+"""Integer columns of a recorded episode (`Agent.learn_traced`); the reward is kept apart."""
+
+
+class HyperparameterError(ValueError):
+    """An unknown algorithm or hyperparameter, or a value out of range. One-line message."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Hyperparameter specs
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Hyperparameter:
+    """One hyperparameter of an algorithm: its name, default, kind and allowed values.
+
+    Parameters
+    ----------
+    name:
+        The name ``--param NAME=VALUE`` and sweep grids use.
+    default:
+        The default value (must itself be valid).
+    kind:
+        ``"float"``, ``"int"`` or ``"choice"`` (a string out of ``choices``).
+    low, high:
+        Bounds for ``float`` and ``int`` (None: unbounded on that side).
+    low_inclusive, high_inclusive:
+        Whether the bounds themselves are allowed.
+    choices:
+        The allowed strings of a ``choice``.
+    doc:
+        One line: what it is, with its unit where it has one.
+    """
+
+    name: str
+    default: float | int | str
+    kind: Literal["float", "int", "choice"]
+    low: float | None = None
+    high: float | None = None
+    low_inclusive: bool = True
+    high_inclusive: bool = True
+    choices: tuple[str, ...] = ()
+    doc: str = ""
+
+    def allowed(self) -> str:
+        """The allowed values, in words (for messages and ``uavqirl algorithms``)."""
+        if self.kind == "choice":
+            return "one of " + ", ".join(f'"{c}"' for c in self.choices)
+        what = "a number" if self.kind == "float" else "an integer"
+        lo = "-inf" if self.low is None else f"{self.low:g}"
+        hi = "inf" if self.high is None else f"{self.high:g}"
+        left = "[" if self.low is not None and self.low_inclusive else "("
+        right = "]" if self.high is not None and self.high_inclusive else ")"
+        return f"{what} in {left}{lo}, {hi}{right}"
+
+    def validate(self, value: Any, algorithm: str = "") -> float | int | str:
+        """``value`` converted to this kind and checked; raises `HyperparameterError`.
+
+        Strings are parsed (the command line passes ``NAME=VALUE`` as text); booleans are
+        refused; an ``int`` accepts an integral float (``2000.0``).
+        """
+        where = f"{algorithm}: " if algorithm else ""
+        bad = f"{where}hyperparameter {self.name} = {value!r}: must be {self.allowed()}"
+        if self.kind == "choice":
+            if not isinstance(value, str) or value not in self.choices:
+                raise HyperparameterError(bad)
+            return value
+        if isinstance(value, bool):
+            raise HyperparameterError(bad)
+        number: float | int
+        if isinstance(value, str):
+            try:
+                number = int(value) if self.kind == "int" else float(value)
+            except ValueError:
+                try:
+                    number = float(value)
+                except ValueError:
+                    raise HyperparameterError(bad) from None
+        elif isinstance(value, int | float | np.integer | np.floating):
+            number = value.item() if isinstance(value, np.generic) else value
+        else:
+            raise HyperparameterError(bad)
+        if self.kind == "int":
+            if isinstance(number, float):
+                if not number.is_integer():
+                    raise HyperparameterError(bad)
+                number = int(number)
+        else:
+            number = float(number)
+        if isinstance(number, float) and math.isnan(number):
+            raise HyperparameterError(bad)
+        if self.low is not None and (number < self.low or
+                                     (number == self.low and not self.low_inclusive)):
+            raise HyperparameterError(bad)
+        if self.high is not None and (number > self.high or
+                                      (number == self.high and not self.high_inclusive)):
+            raise HyperparameterError(bad)
+        if isinstance(number, float) and math.isinf(number):
+            raise HyperparameterError(bad)
+        return number
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The spec as plain data (``uavqirl algorithms --json``)."""
+        out: dict[str, Any] = {"name": self.name, "kind": self.kind, "default": self.default,
+                               "allowed": self.allowed(), "doc": self.doc}
+        if self.kind == "choice":
+            out["choices"] = list(self.choices)
+        else:
+            out.update(low=self.low, high=self.high, low_inclusive=self.low_inclusive,
+                       high_inclusive=self.high_inclusive)
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Episode statistics and traces
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EpisodeStats:
+    """Per-episode figures of a `learn` call: return (physical units), length, arrival flag."""
+
+    returns: FloatArray
+    lengths: IntArray
+    reached: BoolArray
+
+    @classmethod
+    def empty(cls, episodes: int) -> EpisodeStats:
+        """Output arrays for ``episodes`` episodes (filled by a kernel)."""
+        return cls(np.zeros(episodes, dtype=np.float64), np.zeros(episodes, dtype=np.int64),
+                   np.zeros(episodes, dtype=np.bool_))
+
+    @classmethod
+    def concatenate(cls, parts: list[EpisodeStats]) -> EpisodeStats:
+        """The stats of consecutive `learn` calls, one after the other."""
+        if not parts:
+            return cls.empty(0)
+        return cls(np.concatenate([p.returns for p in parts]),
+                   np.concatenate([p.lengths for p in parts]),
+                   np.concatenate([p.reached for p in parts]))
+
+    @property
+    def steps(self) -> int:
+        """Agent steps in all these episodes."""
+        return int(self.lengths.sum())
+
+    def __len__(self) -> int:
+        return int(self.returns.shape[0])
+
+
+@dataclass(frozen=True)
+class Trace:
+    """The transitions of one learning episode, as the kernel saw them (for tests).
+
+    ``steps[t]`` holds the `TRACE_COLUMNS` of step t; ``rewards[t]`` the reward the learner saw
+    (scaled: ``model.reward / model.reward_scale``).
+    """
+
+    steps: IntArray
+    rewards: FloatArray
+
+    def column(self, name: str) -> IntArray:
+        """One column of ``steps`` by name."""
+        return self.steps[:, TRACE_COLUMNS.index(name)]
+
+
+# ---------------------------------------------------------------------------------------------
+# The Agent base class
+# ---------------------------------------------------------------------------------------------
+class Agent(ABC):
+    """A tabular learner on a scenario's `Model`.
+
+    Parameters
+    ----------
+    model:
+        The MDP (`uavqirl.mdp.build_model`); its formulation fixes the state space.
+    hyperparameters:
+        Values by name; missing ones take the spec's default. Unknown names, values of the
+        wrong kind or out of range raise `HyperparameterError`.
+    rng:
+        The run's own generator (all randomness comes from it; its state advances).
+
+    Attributes ``episodes_done`` (learning episodes so far: the schedules' position) and
+    ``seed`` (the seed the run was started from, when known, for the record) are saved with
+    the tables by `state_dict`.
+    """
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    hyperparameters: ClassVar[tuple[Hyperparameter, ...]] = ()
+
+    def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
+                 rng: np.random.Generator) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator, not {type(rng).__name__}")
+        self.model = model
+        self.params: dict[str, Any] = self.resolve_hyperparameters(hyperparameters)
+        self.rng = rng
+        self.episodes_done = 0
+        self.seed: int | None = None
+        self._tables: dict[str, NDArray[Any]] = {
+            k: np.ascontiguousarray(v) for k, v in self._initial_tables().items()
+        }
+
+    # -- hyperparameters ----------------------------------------------------------------
+    @classmethod
+    def resolve_hyperparameters(cls, values: Mapping[str, Any] | None) -> dict[str, Any]:
+        """All hyperparameters, defaults included, validated (raises `HyperparameterError`)."""
+        specs = {h.name: h for h in cls.hyperparameters}
+        given = dict(values or {})
+        unknown = [k for k in given if k not in specs]
+        if unknown:
+            raise HyperparameterError(
+                f"{cls.name}: unknown hyperparameter {unknown[0]!r} (valid: "
+                + (", ".join(specs) or "none") + ")")
+        out = {n: h.validate(given.get(n, h.default), cls.name) for n, h in specs.items()}
+        cls._check_combination(out)
+        return out
+
+    @classmethod
+    def _check_combination(cls, params: dict[str, Any]) -> None:
+        """Checks that involve several hyperparameters (override; raise `HyperparameterError`)."""
+        return None
+
+    # -- learning ----------------------------------------------------------------------
+    @abstractmethod
+    def _initial_tables(self) -> dict[str, NDArray[Any]]:
+        """The learned state before any episode, by name (saved and restored as it is)."""
+
+    @abstractmethod
+    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
+        """Play ``len(returns)`` learning episodes numbered from ``first_episode``.
+
+        Fills ``returns`` (physical units), ``lengths`` and ``reached``; where ``trace`` has
+        rows, records the first episode's steps into ``trace`` (`TRACE_COLUMNS`) and
+        ``trace_rewards``.
+        """
+
+    def learn(self, episodes: int) -> EpisodeStats:
+        """Play and learn from ``episodes`` more episodes; returns their statistics.
+
+        ``learn(a)`` then ``learn(b)`` gives bitwise the same tables, generator state and
+        (concatenated) statistics as ``learn(a + b)``.
+        """
+        n = _episode_count(episodes)
+        stats = EpisodeStats.empty(n)
+        if n:
+            self._run(self.episodes_done, stats.returns, stats.lengths, stats.reached,
+                      *_no_trace())
+            self.episodes_done += n
+        return stats
+
+    def learn_traced(self) -> tuple[EpisodeStats, Trace]:
+        """Learn from one episode, recording its transitions (as `learn(1)` would, bitwise)."""
+        stats = EpisodeStats.empty(1)
+        steps = np.full((self.model.max_steps, len(TRACE_COLUMNS)), -1, dtype=np.int64)
+        rewards = np.full(self.model.max_steps, np.nan, dtype=np.float64)
+        self._run(self.episodes_done, stats.returns, stats.lengths, stats.reached, steps,
+                  rewards)
+        self.episodes_done += 1
+        n = int(stats.lengths[0])
+        return stats, Trace(steps[:n].copy(), rewards[:n].copy())
+
+    # -- policies ------------------------------------------------------------------------
+    @abstractmethod
+    def greedy_table(self) -> FloatArray:
+        """An (n_states, 4) array whose row argmax (ties: lowest action) is the greedy action."""
+
+    @abstractmethod
+    def behaviour_probabilities(self) -> FloatArray:
+        """The behaviour policy now: (n_states, 4), each row a distribution over the actions."""
+
+    def greedy_actions(self) -> IntArray:
+        """The greedy action of every state (ties to the lowest index)."""
+        return np.argmax(self.greedy_table(), axis=1).astype(np.int64)
+
+    @property
+    def tables(self) -> dict[str, NDArray[Any]]:
+        """The learned arrays by name (the agent's own: do not modify)."""
+        return self._tables
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario the agent learns on."""
+        return self.model.scenario
+
+    # -- state -------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue bitwise: tables (copies), hyperparameters, position.
+
+        Keys: ``algorithm``, ``hyperparameters``, ``episodes_done``, ``seed``,
+        ``rng_state`` (``rng.bit_generator.state``), ``formulation``, ``scenario_toml``,
+        ``tables`` (name -> array).
+        """
+        return {
+            "algorithm": self.name,
+            "hyperparameters": dict(self.params),
+            "episodes_done": int(self.episodes_done),
+            "seed": self.seed,
+            "rng_state": self.rng.bit_generator.state,
+            "formulation": self.model.formulation,
+            "scenario_toml": self.model.scenario.to_toml(),
+            "tables": {k: v.copy() for k, v in self._tables.items()},
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: Mapping[str, Any], model: Model | None = None) -> Agent:
+        """Rebuild an agent from `state_dict` output (raises ValueError if it does not fit).
+
+        ``model`` defaults to the one the state's scenario TOML and formulation describe.
+        Called on `Agent` itself it dispatches on ``state["algorithm"]``.
+        """
+        algo = get_algorithm(str(state["algorithm"])) if cls is Agent else cls
+        if algo.name != state["algorithm"]:
+            raise ValueError(f"state is for algorithm {state['algorithm']!r}, not {algo.name!r}")
+        if model is None:
+            scenario = Scenario.from_toml(str(state["scenario_toml"]), source="<state>")
+            model = build_model(scenario, str(state["formulation"]))
+        elif model.formulation != state["formulation"]:
+            raise ValueError(f"state is for formulation {state['formulation']!r}, the model is "
+                             f"{model.formulation!r}")
+        rng = generator_from_state(state["rng_state"])
+        agent = algo(model, state["hyperparameters"], rng)
+        agent.episodes_done = _episode_count(state["episodes_done"])
+        seed = state.get("seed")
+        agent.seed = None if seed is None else int(seed)
+        agent._load_tables(state["tables"])
+        return agent
+
+    def _load_tables(self, tables: Mapping[str, Any]) -> None:
+        expected = self._tables
+        if set(tables) != set(expected):
+            raise ValueError(f"{self.name}: tables {sorted(tables)} do not match the expected "
+                             f"{sorted(expected)}")
+        for k, ref in expected.items():
+            arr = np.asarray(tables[k])
+            if arr.shape != ref.shape or arr.dtype != ref.dtype:
+                raise ValueError(f"{self.name}: table {k!r} has shape {arr.shape} and dtype "
+                                 f"{arr.dtype}; expected {ref.shape} and {ref.dtype}")
+            self._tables[k] = np.ascontiguousarray(arr.copy())
+
+    def __repr__(self) -> str:
+        return (f"<{type(self).__name__} {self.name!r} on {self.model.scenario.name!r} "
+                f"({self.model.formulation}), {self.episodes_done} episodes>")
+
+
+def _episode_count(episodes: Any) -> int:
+    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 0:
+        raise ValueError(f"episodes = {episodes!r}: must be an integer >= 0")
+    return int(episodes)
+
+
+def _no_trace() -> tuple[IntArray, FloatArray]:
+    return (np.zeros((0, len(TRACE_COLUMNS)), dtype=np.int64), np.zeros(0, dtype=np.float64))
+
+
+_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")
+
+
+def generator_from_state(state: Mapping[str, Any]) -> np.random.Generator:
+    """A new Generator whose bit generator has the given ``bit_generator.state``."""
+    name = state.get("bit_generator") if isinstance(state, Mapping) else None
+    if name not in _BIT_GENERATORS:
+        raise ValueError(f"generator state: bit_generator {name!r} is not one of "
+                         + ", ".join(_BIT_GENERATORS))
+    bit_gen = getattr(np.random, str(name))()
+    bit_gen.state = dict(state)
+    return np.random.Generator(bit_gen)
+
+
+# ---------------------------------------------------------------------------------------------
+# The registry
+# ---------------------------------------------------------------------------------------------
+ALGORITHMS: dict[str, type[Agent]] = {}
+"""Registered algorithms by name (`register_algorithm` adds to it)."""
+
+
+def register_algorithm(spec: type[Agent], *, replace: bool = False) -> type[Agent]:
+    """Register an `Agent` subclass under its ``name`` (usable as a class decorator).
+
+    Checks that the name is new (unless ``replace``), that the hyperparameter names are
+    distinct and that every default is valid. Returns the class.
+    """
+    if not (isinstance(spec, type) and issubclass(spec, Agent)):
+        raise TypeError(f"register_algorithm takes an Agent subclass, not {spec!r}")
+    name = spec.name
+    if not isinstance(name, str) or not name or any(c.isspace() for c in name):
+        raise ValueError(f"{spec.__name__}.name = {name!r}: must be a non-empty word")
+    if name in ALGORITHMS and ALGORITHMS[name] is not spec and not replace:
+        raise ValueError(f"algorithm {name!r} is already registered "
+                         f"({ALGORITHMS[name].__qualname__}); pass replace=True to replace it")
+    names = [h.name for h in spec.hyperparameters]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{name}: hyperparameter names repeat: {names}")
+    for h in spec.hyperparameters:
+        h.validate(h.default, name)
+    spec.resolve_hyperparameters(None)
+    ALGORITHMS[name] = spec
+    return spec
+
+
+def get_algorithm(name: str) -> type[Agent]:
+    """The registered algorithm called ``name``; raises `HyperparameterError` if none is."""
+    try:
+        return ALGORITHMS[name]
+    except (KeyError, TypeError):
+        raise HyperparameterError(
+            f"unknown algorithm {name!r} (algorithms: " + ", ".join(ALGORITHMS) + ")"
+        ) from None

@@ -1,0 +1,373 @@
+"""The one episode loop all compiled learners share, and the behaviour-policy evaluator.
+
+`episode_loop` plays learning episodes on a model with the dynamics of `uavqirl.mdp.step_rule`
+(compiled here with Numba: the environment, the planner and the kernels share one definition of
+the MDP). It is generic over a learner through three njit-compiled functions passed in:
+
+``explore = begin(hp, episode)``
+    the exploration value of an episode (epsilon or tau at that point of the schedule; episodes
+    are numbered from 0 over the learner's whole life, so resumed training continues a
+    schedule exactly);
+``action = select(tables, hp, explore, state, rng)``
+    the behaviour policy: draws from ``rng`` (the run's own ``numpy.random.Generator``, whose
+    state advances) and returns an action;
+``update(tables, hp, state, action, reward, next_state, terminal, bumped)``
+    the learning step; ``terminal`` is True when the episode terminated (its next state has
+    value 0), False otherwise, truncation included (TD targets bootstrap there).
+
+``tables`` is a tuple of the learner's arrays (updated in place) and ``hp`` a float64 array of
+its hyperparameters. A learner's kernel is a module-level `compiled_kernel` function that calls
+`episode_loop` with its own functions, e.g.::
+
+    @compiled_kernel
+    def my_kernel(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards):
+        episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace,
+                     trace_rewards, my_begin, my_select, my_update)
+
+(`compiled_kernel` is ``numba.njit(cache=True)`` without Numba's reference-counting runtime.
+`episode_loop` and the functions passed to it are ``inline="always"``: they are compiled into
+the thin kernel, so nothing is called indirectly and nothing is reference-counted per step;
+the thin wrapper is also what makes Numba's on-disk cache work, since a cached function may not
+take functions as arguments but may inline a loop that does.) ``m`` is `kernel_model`'s
+tuple. Rewards the learners see are ``model.reward / model.reward_scale`` (largest rate = 1);
+the returns written out are in physical units.
+
+Numba's on-disk cache checks only the file of the cached function; `compiled_kernel` adds a
+stamp of the files compiled into the kernels (`uavqirl.mdp`, `uavqirl.quantum`, this module),
+so that editing `step_rule` or a helper recompiles the learners instead of running stale code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import inspect
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numba
+import numba.core.options
+import numpy as np
+from numpy.typing import NDArray
+
+from uavqirl.mdp import ACTIONS, Model, step_rule
+
+__all__ = [
+    "N_ACTIONS",
+    "collapse",
+    "compiled_kernel",
+    "episode_loop",
+    "exp_nonpositive",
+    "inverse_cdf",
+    "kernel_model",
+    "learning_rate",
+    "no_schedule",
+    "run_behaviour",
+    "schedule_value",
+]
+
+N_ACTIONS = len(ACTIONS)
+assert N_ACTIONS == 4  # the samplers below are written out for the paper's four actions
+
+_step = numba.njit(step_rule, inline="always")  # the model's own transition rule, compiled
+
+# The kernels allocate nothing, so they run without Numba's reference-counting runtime: with it,
+# every array handed between the inlined helpers costs atomic increments and decrements on
+# every step (measured: about 4x slower). Results are the same either way.
+_KERNEL_OPTIONS: dict[str, Any] = (
+    {"_nrt": False} if hasattr(numba.core.options.DefaultOptions, "_nrt") else {}
+)
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+# What the kernels compile in besides their own file: Numba's on-disk cache only checks the
+# file of the cached function itself, so a change here would otherwise go unseen.
+_DEPENDENCIES = tuple(
+    str(importlib.util.find_spec(name).origin)  # type: ignore[union-attr]
+    for name in ("uavqirl.mdp", "uavqirl.quantum", "uavqirl.agents.kernels")
+)
+
+
+def _fingerprint(paths: tuple[str, ...]) -> str:
+    digest = hashlib.sha256()
+    for path in paths:
+        try:
+            digest.update(Path(path).read_bytes())
+        except OSError:
+            digest.update(path.encode())
+    return digest.hexdigest()
+
+
+def _refresh_if_stale(dispatcher: Any, func: Callable[..., Any]) -> None:
+    """Flush a kernel's on-disk cache when a file it depends on changed since it was cached.
+
+    A stamp next to Numba's index holds the fingerprint of `_DEPENDENCIES` and the kernel's
+    own file; without one, or with another, the cached machine code is dropped (compiled
+    again on first use).
+    """
+    cache = getattr(dispatcher, "_cache", None)
+    folder = getattr(cache, "cache_path", None)
+    if cache is None or not folder or not hasattr(cache, "flush"):
+        return
+    fingerprint = _fingerprint((*_DEPENDENCIES, inspect.getfile(func)))
+    stamp = Path(folder) / f"{func.__module__}.{func.__qualname__}.uavqirl-deps"
+    try:
+        if stamp.read_text(encoding="ascii") == fingerprint:
+            return
+    except OSError:
+        pass
+    try:
+        cache.flush()
+        stamp.write_text(fingerprint, encoding="ascii")
+    except OSError:  # an unwritable cache: Numba will not save to it either
+        pass
+
+
+def compiled_kernel(func: F) -> F:
+    """Compile a learner's kernel: ``numba.njit(cache=True)``, strict IEEE (no fastmath), no NRT.
+
+    A kernel must not allocate arrays (pass every buffer in). Helpers it calls should be
+    ``numba.njit(inline="always")``, like `episode_loop`, so that they are compiled into it.
+    Its on-disk cache is dropped whenever `uavqirl.mdp`, `uavqirl.quantum`, this module or the
+    kernel's own file changes.
+    """
+    dispatcher = numba.njit(cache=True, **_KERNEL_OPTIONS)(func)
+    _refresh_if_stale(dispatcher, func)
+    return dispatcher
+
+
+KernelModel = tuple[Any, ...]
+"""`kernel_model`'s tuple."""
+Tables = tuple[Any, ...]
+"""A learner's arrays, as its kernel takes them."""
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+def kernel_model(model: Model) -> KernelModel:
+    """The model as the kernels take it (fresh C-contiguous arrays, fixed dtypes).
+
+    ``(step_arrays, bumped, arrives, start_cell, start_state, max_steps, reward_scale,
+    reward_field)`` where ``step_arrays`` is `Model.arrays`: what `step_rule` takes before
+    ``cell, steps_left, action``, rewards divided by ``reward_scale``. (The loops unpack its
+    seven entries by name, rather than calling ``step_rule(*step_arrays, ...)``: a star call
+    keeps Numba from optimising the arrays' handling and costs about 10x.)
+    """
+    step_arrays = tuple(
+        np.array(x, order="C") if isinstance(x, np.ndarray) else x for x in model.arrays()
+    )
+    return (
+        step_arrays,
+        np.array(model.bumped, dtype=np.bool_, order="C"),
+        np.array(model.arrives, dtype=np.bool_, order="C"),
+        int(model.start),
+        int(model.initial_state()),
+        int(model.max_steps),
+        float(model.reward_scale),
+        np.array(model.reward_field, dtype=np.float64, order="C"),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Helpers shared by the learners
+# ---------------------------------------------------------------------------------------------
+@numba.njit(inline="always")
+def inverse_cdf(w0: float, w1: float, w2: float, w3: float, u: float) -> int:
+    """The action a uniform ``u`` in [0, total) falls on, for weights ``w0..w3`` (>= 0).
+
+    The lowest action whose cumulative weight exceeds ``u`` (so ties, and actions of weight 0,
+    never win against a lower index), computed without branches on ``u`` (they would be
+    mispredicted on every other step). If rounding leaves ``u`` at or above the total, the
+    highest action of positive weight is taken.
+    """
+    c1 = w0 + w1
+    c2 = c1 + w2
+    a = (u >= w0) + (u >= c1) + (u >= c2)  # cumulative weights never decrease
+    if a == 3 and not w3 > 0.0:
+        a = 2 if w2 > 0.0 else (1 if w1 > 0.0 else 0)
+    return a
+
+
+# exp on (-inf, 0], inlined: 2^(j/32) for j = 0..31 (rounded) and 2^k for k = -1080..0 (exact)
+_EXP2_32THS = np.array([2.0 ** (j / 32) for j in range(32)], dtype=np.float64)
+_POW2_NEGATIVE = np.array([2.0 ** k for k in range(-1080, 1)], dtype=np.float64)
+_LN2_HI_32 = 6.93147180369123816490e-01 / 32  # fdlibm's split of ln 2: n * hi is exact
+_LN2_LO_32 = 1.90821492927058770002e-10 / 32
+_ROUNDER = 6755399441055744.0  # 1.5 * 2^52: (x + it) - it rounds x to the nearest integer
+
+
+@numba.njit(inline="always")
+def exp_nonpositive(z: float) -> float:
+    """``e^z`` for ``z <= 0`` (the softmax's weights), within 1 ulp, in plain IEEE arithmetic.
+
+    Inlined into the kernel, the four weights of a softmax are computed side by side instead
+    of in four libm calls (measured: 1.6x faster Boltzmann exploration), and give the same bits
+    on every machine whatever its libm. Method: z = (32 k + j) ln2 / 32 + r with |r| <=
+    ln2 / 64 (Cody-Waite), e^r - 1 by a degree-6 polynomial, times 2^(j/32) from a table and
+    2^k (exact, subnormal results included). ``e^0`` is exactly 1; below -745.2 (where e^z
+    rounds to 0), and for -inf and NaN, 0; positive z falls back to ``np.exp``.
+    """
+    if not z >= -745.2:
+        return 0.0
+    if z > 0.0:
+        return float(np.exp(z))
+    nf = (z * (1.0 / _LN2_HI_32) + _ROUNDER) - _ROUNDER  # nearest integer to 32 z / ln 2
+    n = int(nf)
+    r = (z - nf * _LN2_HI_32) - nf * _LN2_LO_32
+    r2 = r * r
+    em1 = r + r2 * ((0.5 + r * (1.0 / 6.0))
+                    + r2 * ((1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0)))
+    t = _EXP2_32THS[n & 31]
+    return (t + t * em1) * _POW2_NEGATIVE[(n >> 5) + 1080]
+
+
+@numba.njit(inline="always")
+def collapse(weights: NDArray[np.float64], state: int, u: float) -> int:
+    """Sample an action from the row ``weights[state]`` (4 weights) with a uniform ``u``.
+
+    QiRL's "collapse" of its action superposition: `inverse_cdf` over the row.
+    """
+    return inverse_cdf(weights[state, 0], weights[state, 1], weights[state, 2],
+                       weights[state, 3], u)
+
+
+@numba.njit(inline="always")
+def greedy_action(table: NDArray[np.float64], state: int) -> int:
+    """Argmax of ``table[state]``, ties to the lowest action."""
+    best = 0
+    v = table[state, 0]
+    for j in range(1, N_ACTIONS):
+        if table[state, j] > v:
+            v = table[state, j]
+            best = j
+    return best
+
+
+@numba.njit(inline="always")
+def learning_rate(alpha: float, robbins_monro: float, omega: float, visits: int) -> float:
+    """``alpha`` (constant) or ``alpha / (1 + n)^omega`` (Robbins-Monro, n earlier visits)."""
+    if robbins_monro == 0.0:
+        return alpha
+    return alpha / (1.0 + visits) ** omega
+
+
+@numba.njit(inline="always")
+def schedule_value(initial: float, final: float, anneal_episodes: float, exponential: float,
+                   episode: int) -> float:
+    """An annealed exploration value at ``episode`` (0-based, absolute).
+
+    Linear: ``initial + (final - initial) f``; exponential: ``initial (final / initial)^f``;
+    ``f = min(episode / anneal_episodes, 1)``, so it reaches ``final`` at ``anneal_episodes``.
+    """
+    f = episode / anneal_episodes
+    if f >= 1.0:
+        return final
+    if exponential != 0.0:
+        return initial * (final / initial) ** f
+    return initial + (final - initial) * f
+
+
+@numba.njit(inline="always")
+def no_schedule(hp: NDArray[np.float64], episode: int) -> float:
+    """The ``begin`` of a learner without an exploration schedule."""
+    return 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# The episode loop
+# ---------------------------------------------------------------------------------------------
+@numba.njit(inline="always")
+def episode_loop(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator,
+    first_episode: int, returns: FloatArray, lengths: IntArray, reached: BoolArray,
+    trace: IntArray, trace_rewards: FloatArray, begin: Callable[..., float],
+    select: Callable[..., int], update: Callable[..., None],
+) -> None:
+    """Play ``len(returns)`` learning episodes (see the module docstring).
+
+    Writes each episode's return (physical units), length and arrival flag; where ``trace``
+    has rows, records the first episode's steps (``TRACE_COLUMNS`` of `uavqirl.agents.base`)
+    and the rewards the learner saw.
+    """
+    next_cell, reward, arrives_, distance, formulation, n_cells, failure = m[0]
+    bumped, arrives = m[1], m[2]
+    start_cell, start_state, max_steps, scale = m[3], m[4], m[5], m[6]
+    tracing = trace.shape[0] > 0
+    for e in range(returns.shape[0]):
+        explore = begin(hp, first_episode + e)
+        cell = start_cell
+        state = start_state
+        left = max_steps
+        total = 0.0
+        n = 0
+        while True:
+            a = select(tables, hp, explore, state, rng)
+            nc, r, term, trunc, s2 = _step(next_cell, reward, arrives_, distance, formulation,
+                                           n_cells, failure, cell, left, a)
+            bump = bumped[cell, a]
+            update(tables, hp, state, a, r, s2, term, bump)
+            total += r
+            if tracing and e == 0:
+                trace[n, 0] = cell
+                trace[n, 1] = left
+                trace[n, 2] = state
+                trace[n, 3] = a
+                trace[n, 4] = nc
+                trace[n, 5] = s2
+                trace[n, 6] = term
+                trace[n, 7] = trunc
+                trace[n, 8] = bump
+                trace_rewards[n] = r
+            n += 1
+            if term or trunc:
+                reached[e] = arrives[cell, a]
+                break
+            cell = nc
+            state = s2
+            left -= 1
+        returns[e] = total * scale  # physical units
+        lengths[e] = n
+
+
+@compiled_kernel
+def run_behaviour(
+    m: KernelModel, probabilities: FloatArray, rng: np.random.Generator, returns: FloatArray,
+    lengths: IntArray, reached: BoolArray, rebounds: IntArray, rate_sums: FloatArray,
+) -> None:
+    """Play episodes with a fixed behaviour policy (no learning): one uniform draw per step.
+
+    ``probabilities`` is (n_states, 4). Writes per episode the return (physical units), the
+    length, the arrival flag, the number of rebounds and the sum of the rates of the cells
+    entered (problem (3)'s numerator where the episode arrives with no rebound).
+    """
+    next_cell, reward, arrives_, distance, formulation, n_cells, failure = m[0]
+    bumped, arrives = m[1], m[2]
+    start_cell, start_state, max_steps, scale, field = m[3], m[4], m[5], m[6], m[7]
+    for e in range(returns.shape[0]):
+        cell = start_cell
+        state = start_state
+        left = max_steps
+        total = 0.0
+        rates = 0.0
+        n = 0
+        bumps = 0
+        while True:
+            a = collapse(probabilities, state, rng.random())
+            nc, r, term, trunc, s2 = _step(next_cell, reward, arrives_, distance, formulation,
+                                           n_cells, failure, cell, left, a)
+            total += r
+            rates += field[nc]
+            bumps += bumped[cell, a]
+            n += 1
+            if term or trunc:
+                reached[e] = arrives[cell, a]
+                break
+            cell = nc
+            state = s2
+            left -= 1
+        returns[e] = total * scale  # physical units
+        lengths[e] = n
+        rebounds[e] = bumps
+        rate_sums[e] = rates

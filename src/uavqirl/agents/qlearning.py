@@ -1,0 +1,261 @@
+"""Tabular Q-learning with annealed epsilon-greedy or Boltzmann exploration (the paper's baselines).
+
+One update (`q_update`: ``Q(s,a) += alpha [R + gamma max_a' Q(s',a') - Q(s,a)]``, with
+``max Q(s') = 0`` where the episode terminated, and bootstrapping at truncation) and one
+annealing schedule (`uavqirl.agents.kernels.schedule_value`) serve both explorations; they
+differ only in their ``select``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from uavqirl.agents.base import (
+    Agent,
+    BoolArray,
+    FloatArray,
+    Hyperparameter,
+    HyperparameterError,
+    IntArray,
+    register_algorithm,
+)
+from uavqirl.agents.kernels import (
+    N_ACTIONS,
+    KernelModel,
+    Tables,
+    compiled_kernel,
+    episode_loop,
+    exp_nonpositive,
+    greedy_action,
+    inverse_cdf,
+    kernel_model,
+    learning_rate,
+    schedule_value,
+)
+from uavqirl.mdp import Model
+
+__all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "q_update"]
+
+
+def _common(explore: str, initial: float, final: float, low: float, high: float | None,
+            low_inclusive: bool, what: str) -> tuple[Hyperparameter, ...]:
+    return (
+        Hyperparameter("alpha", 0.1, "float", low=0.0, high=1.0, low_inclusive=False,
+                       doc="learning rate (its initial value under robbins-monro)"),
+        Hyperparameter("alpha_schedule", "constant", "choice",
+                       choices=("constant", "robbins-monro"),
+                       doc="constant alpha, or alpha / (1 + n(s,a))^omega with n(s,a) the "
+                           "earlier updates of (s, a)"),
+        Hyperparameter("omega", 0.8, "float", low=0.5, high=1.0, low_inclusive=False,
+                       doc="exponent of the robbins-monro learning rate"),
+        Hyperparameter("gamma", 1.0, "float", low=0.0, high=1.0,
+                       doc="discount factor (the paper: 1)"),
+        Hyperparameter(f"{explore}_initial", initial, "float", low=low, high=high,
+                       low_inclusive=low_inclusive, doc=f"{what} at episode 0"),
+        Hyperparameter(f"{explore}_final", final, "float", low=low, high=high,
+                       low_inclusive=low_inclusive,
+                       doc=f"{what} from episode anneal_episodes on"),
+        Hyperparameter("schedule", "exponential", "choice", choices=("linear", "exponential"),
+                       doc=f"annealing of {explore}: linear, or geometric (exponential) from "
+                           "initial to final"),
+        Hyperparameter("anneal_episodes", 2000, "int", low=1,
+                       doc=f"episodes over which {explore} anneals (absolute episode count: "
+                           "resumed training continues the schedule)"),
+    )
+
+
+# positions in the kernels' hyperparameter array
+_ALPHA, _GAMMA, _RM, _OMEGA, _INITIAL, _FINAL, _ANNEAL, _EXPONENTIAL = range(8)
+
+
+@numba.njit(inline="always")
+def q_update(
+    q: FloatArray, visits: IntArray, hp: FloatArray, s: int, a: int, r: float, s2: int,
+    terminal: bool,
+) -> None:
+    """``Q(s,a) += alpha_n [R + gamma max Q(s') - Q(s,a)]``; max Q(s') = 0 where terminated."""
+    n = visits[s, a]
+    visits[s, a] = n + 1
+    alpha = learning_rate(hp[_ALPHA], hp[_RM], hp[_OMEGA], n)
+    best = 0.0
+    if not terminal:  # max Q(s'), as a tree (no branch on which action is best)
+        best = max(max(q[s2, 0], q[s2, 1]), max(q[s2, 2], q[s2, 3]))
+    q[s, a] += alpha * (r + hp[_GAMMA] * best - q[s, a])
+
+
+@numba.njit(inline="always")
+def _begin(hp: FloatArray, episode: int) -> float:
+    return schedule_value(hp[_INITIAL], hp[_FINAL], hp[_ANNEAL], hp[_EXPONENTIAL], episode)
+
+
+@numba.njit(inline="always")
+def _update(
+    tables: Tables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
+    bumped: bool,
+) -> None:
+    q_update(tables[0], tables[1], hp, s, a, r, s2, terminal)
+
+
+@numba.njit(inline="always")
+def _egreedy_select(
+    tables: Tables, hp: FloatArray, epsilon: float, s: int, rng: np.random.Generator
+) -> int:
+    # Draw order: one uniform u1 (explore if u1 < epsilon), then, only when exploring, one
+    # uniform u2 for the action floor(4 u2) (exact: 4 u2 is a scaling by a power of two).
+    if rng.random() < epsilon:
+        a = int(rng.random() * N_ACTIONS)
+        return a if a < N_ACTIONS else N_ACTIONS - 1
+    return greedy_action(tables[0], s)
+
+
+@numba.njit(inline="always")
+def _boltzmann_select(
+    tables: Tables, hp: FloatArray, tau: float, s: int, rng: np.random.Generator
+) -> int:
+    # softmax(Q(s, .) / tau), stable: e^z with z = (Q - max Q) (1 / tau) <= 0, computed by
+    # exp_nonpositive; one uniform draw scaled by the total weight, inverse CDF, lowest index
+    # on ties.
+    q = tables[0]
+    m = max(max(q[s, 0], q[s, 1]), max(q[s, 2], q[s, 3]))
+    inv_tau = 1.0 / tau
+    w0 = exp_nonpositive((q[s, 0] - m) * inv_tau)
+    w1 = exp_nonpositive((q[s, 1] - m) * inv_tau)
+    w2 = exp_nonpositive((q[s, 2] - m) * inv_tau)
+    w3 = exp_nonpositive((q[s, 3] - m) * inv_tau)
+    return inverse_cdf(w0, w1, w2, w3, rng.random() * (w0 + w1 + w2 + w3))
+
+
+@compiled_kernel
+def qlearning_egreedy_kernel(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
+    trace_rewards: FloatArray,
+) -> None:
+    """Q-learning with annealed epsilon-greedy exploration: `episode_loop` with its hooks."""
+    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
+                 _begin, _egreedy_select, _update)
+
+
+@compiled_kernel
+def qlearning_boltzmann_kernel(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
+    trace_rewards: FloatArray,
+) -> None:
+    """Q-learning with annealed Boltzmann exploration: `episode_loop` with its hooks."""
+    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
+                 _begin, _boltzmann_select, _update)
+
+
+class _QLearningBase(Agent):
+    """Shared parts of the two Q-learning agents (tables, hyperparameter array, schedule)."""
+
+    _explore = ""
+
+    def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
+                 rng: np.random.Generator) -> None:
+        super().__init__(model, hyperparameters, rng)
+        self._m = kernel_model(model)
+
+    @classmethod
+    def _check_combination(cls, params: dict[str, Any]) -> None:
+        if params["schedule"] == "exponential":
+            for end in ("initial", "final"):
+                key = f"{cls._explore}_{end}"
+                if params[key] <= 0.0:
+                    raise HyperparameterError(
+                        f"{cls.name}: hyperparameter {key} = {params[key]!r}: must be > 0 "
+                        'with schedule = "exponential" (or use schedule = "linear")')
+
+    def _hp(self) -> NDArray[np.float64]:
+        p = self.params
+        return np.array([p["alpha"], p["gamma"],
+                         1.0 if p["alpha_schedule"] == "robbins-monro" else 0.0, p["omega"],
+                         p[f"{self._explore}_initial"], p[f"{self._explore}_final"],
+                         float(p["anneal_episodes"]),
+                         1.0 if p["schedule"] == "exponential" else 0.0], dtype=np.float64)
+
+    def _initial_tables(self) -> dict[str, NDArray[Any]]:
+        s = self.model.n_states
+        return {"q": np.zeros((s, N_ACTIONS)),
+                "visits": np.zeros((s, N_ACTIONS), dtype=np.int64)}
+
+    def exploration(self, episode: int | None = None) -> float:
+        """Epsilon or tau at ``episode`` (default: the next one, ``episodes_done``)."""
+        e = self.episodes_done if episode is None else int(episode)
+        hp = self._hp()
+        return float(schedule_value(hp[_INITIAL], hp[_FINAL], hp[_ANNEAL], hp[_EXPONENTIAL], e))
+
+    def greedy_table(self) -> FloatArray:
+        """The action values Q."""
+        return self._tables["q"].copy()
+
+
+@register_algorithm
+class QLearningEpsilonGreedy(_QLearningBase):
+    """Tabular Q-learning with annealed epsilon-greedy exploration.
+
+    Q(s, a) starts at 0; each step explores with probability epsilon (a uniform action) and
+    otherwise takes the greedy action (ties to the lowest index). Draw order per step: one
+    uniform u1, explore if ``u1 < epsilon``; when exploring, a second uniform u2 gives the
+    action ``floor(4 u2)``. Epsilon anneals per episode from ``epsilon_initial`` to
+    ``epsilon_final`` over ``anneal_episodes`` (absolute) episodes, linearly or geometrically.
+    Rewards are in units of the largest cell rate. Tables: ``q``, ``visits`` (n_states, 4).
+    Parameters: see `Agent`.
+    """
+
+    name = "qlearning-egreedy"
+    summary = "Q-learning, annealed epsilon-greedy exploration"
+    hyperparameters = _common("epsilon", 1.0, 0.01, 0.0, 1.0, True, "exploration probability")
+    _explore = "epsilon"
+
+    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
+        t = self._tables
+        qlearning_egreedy_kernel(self._m, (t["q"], t["visits"]), self._hp(), self.rng,
+                                 first_episode, returns, lengths, reached, trace, trace_rewards)
+
+    def behaviour_probabilities(self) -> FloatArray:
+        """epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
+        eps = self.exploration()
+        q = self._tables["q"]
+        out = np.full(q.shape, eps / N_ACTIONS)
+        out[np.arange(q.shape[0]), np.argmax(q, axis=1)] += 1.0 - eps
+        return out
+
+
+@register_algorithm
+class QLearningBoltzmann(_QLearningBase):
+    """Tabular Q-learning with annealed Boltzmann (softmax) exploration.
+
+    Each step samples ``softmax(Q(s, .) / tau)``, computed stably (weights ``e^z``,
+    ``z = (Q - max Q) (1 / tau) <= 0``, by `uavqirl.agents.kernels.exp_nonpositive`) with one
+    uniform draw (inverse CDF scaled by the total weight, ties to the lowest index).
+    tau is in units of the scaled reward (largest cell rate = 1) and anneals like epsilon in
+    `QLearningEpsilonGreedy`. Tables: ``q``, ``visits`` (n_states, 4). Parameters: see `Agent`.
+    """
+
+    name = "qlearning-boltzmann"
+    summary = "Q-learning, annealed Boltzmann (softmax) exploration"
+    hyperparameters = _common("tau", 1.0, 0.01, 0.0, None, False,
+                              "softmax temperature (units of the largest cell rate)")
+    _explore = "tau"
+
+    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
+        t = self._tables
+        qlearning_boltzmann_kernel(self._m, (t["q"], t["visits"]), self._hp(), self.rng,
+                                   first_episode, returns, lengths, reached, trace,
+                                   trace_rewards)
+
+    def behaviour_probabilities(self) -> FloatArray:
+        """softmax(Q / tau) per state, at the current tau."""
+        tau = self.exploration()
+        q = self._tables["q"]
+        w = np.exp((q - q.max(axis=1, keepdims=True)) / tau)
+        return np.asarray(w / w.sum(axis=1, keepdims=True), dtype=np.float64)
