@@ -434,7 +434,7 @@ def cmd_evaluate(args: argparse.Namespace) -> str:
     agent = load_policy(args.policy)
     result = evaluate(agent, scenario=args.scenario, episodes=args.episodes, seed=args.seed)
     if args.json:
-        return json_text({"greedy": result.greedy, "stochastic": result.stochastic})
+        return json_text(result.to_json_dict())
     st = result.stochastic
     scenario = Scenario.load(args.scenario) if args.scenario else agent.model.scenario
 

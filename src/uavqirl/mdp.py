@@ -28,6 +28,7 @@ kernels compile with Numba; the environment calls it as Python.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -237,7 +238,7 @@ def evaluate_trajectory(model: Model, trajectory: list[tuple[int, int]]) -> Eval
     if not flat or flat[0] != model.start:
         raise ValueError("a trajectory starts at the start cell")
     actions = []
-    for a_cell, b_cell in zip(flat, flat[1:], strict=False):
+    for a_cell, b_cell in itertools.pairwise(flat):
         choices = [a for a in range(4) if model.next_cell[a_cell, a] == b_cell]
         if not choices:
             raise ValueError(f"cells {model.scenario.unflat(a_cell)} -> "

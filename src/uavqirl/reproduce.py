@@ -53,6 +53,13 @@ class ReproduceConfig:
             raise ValueError(f"--episodes {e}: must be >= 1")
         return cls(seeds=s, episodes=e)
 
+    def overrides(self, algorithm: str) -> dict[str, Any]:
+        """Hyperparameters that follow the run length: Q-learning anneals over the run."""
+        from uavqirl.agents import get_algorithm
+
+        names = {h.name for h in get_algorithm(algorithm).hyperparameters}
+        return {"anneal_episodes": self.episodes} if "anneal_episodes" in names else {}
+
     def runs(self) -> list[RunSpec]:
         """Every run, QiRL's first seed saving its policy (for the policy map)."""
         out = []
@@ -60,7 +67,7 @@ class ReproduceConfig:
             scenario = Scenario.load(name)
             for formulation in self.formulations:
                 for algorithm in self.algorithms:
-                    params = resolve_params(algorithm, {})
+                    params = resolve_params(algorithm, self.overrides(algorithm))
                     for seed in range(self.seeds):
                         out.append(RunSpec(
                             algorithm=algorithm, scenario=scenario, formulation=formulation,
@@ -134,7 +141,7 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
     for name in config.scenarios:
         scenario = Scenario.load(name)
         atomic_write_text(out / "scenarios" / f"{name}.toml", scenario.to_toml())
-    hyper = {alg: dict(resolve_params(alg, {})) for alg in config.algorithms}
+    hyper = {alg: dict(resolve_params(alg, config.overrides(alg))) for alg in config.algorithms}
     write_json(out / "meta.json", {
         "package_version": uavqirl.__version__,
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
