@@ -621,3 +621,20 @@ def test_registry_names_appear_in_messages_as_registered() -> None:
         channel.unregister_channel_model(name)
     with pytest.raises(ScenarioError, match=f'channel.model = "{name}"'):
         Scenario.from_dict(changed(channel__model=name))
+
+
+def test_arrive_needs_a_positive_destination_factor(tmp_path):
+    """[mdp] formulation = "arrive" with destination_factor = 0: one line naming the key."""
+    text = preset_text("paper-env1")
+    text = text.replace("destination_factor = 10.0", "destination_factor = 0.0")
+    text = text.replace('formulation = "paper"', 'formulation = "arrive"')
+    path = tmp_path / "a.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=r"rewards\.destination_factor = 0\.0: .*arrive") as err:
+        Scenario.load(path)
+    assert err.value.key == "rewards.destination_factor"
+    assert str(path) in str(err.value)
+    # the same file under "paper" is fine
+    ok = tmp_path / "b.toml"
+    ok.write_text(text.replace('formulation = "arrive"', 'formulation = "paper"'))
+    assert Scenario.load(ok).destination_factor == 0.0

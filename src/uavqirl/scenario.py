@@ -594,6 +594,11 @@ def _check_consistency(s: Scenario, source: str) -> None:
         if not _inside(s, point):
             raise ScenarioError(source, f"{key} = {_fmt(point)}: must lie inside the area "
                                 f"({area})", key=key)
+    if s.formulation == "arrive" and not s.destination_factor > 0:
+        raise ScenarioError(
+            source, f"rewards.destination_factor = {_fmt(s.destination_factor)}: the "
+            '"arrive" formulation ([mdp] formulation) needs destination_factor > 0 (a failed '
+            "mission repays the bonus)", key="rewards.destination_factor")
     if s.start_cell == s.destination_cell:
         raise ScenarioError(
             source, f"uav.destination_m = {_fmt(s.destination_m)}: lies in the start's cell "
