@@ -432,7 +432,7 @@ def test_to_toml_round_trip(name: str) -> None:
 def test_round_trip_of_a_non_default_scenario(tmp_path: Path) -> None:
     data = changed(name="odd \"name\"\n", area__x_m=[-300, 100], uav__start_m=[-290, 190],
                    uav__destination_m=[90, 10], rewards__boundary=-1.5,
-                   rewards__destination_factor=0, mdp__formulation="arrive")
+                   rewards__destination_factor=0.5, mdp__formulation="arrive")
     with pytest.warns(ScenarioWarning):
         s = Scenario.load(write(tmp_path, data))
     with pytest.warns(ScenarioWarning):
