@@ -6,8 +6,18 @@ Commands::
     uavqirl scenario validate SCENARIO...
     uavqirl scenario export PRESET
     uavqirl plan SCENARIO --objective {return,esutr} [--formulation {paper,arrive}] [--json]
+    uavqirl algorithms [--json]
+    uavqirl train [SCENARIO] --algorithm A --episodes N [--seed S] [--param NAME=VALUE ...]
+                  [--formulation F] [--save FILE] [--resume FILE] [--json]
+    uavqirl evaluate POLICY_FILE [--scenario S] [--episodes N] [--seed S] [--json]
+    uavqirl reproduce [--out DIR] [--seeds N] [--episodes N] [--quick] [--force | --resume]
+    uavqirl sweep [SWEEP.toml | --study NAME] --out DIR [--backend B] [--resume]
+    uavqirl results DIR [--json]
 
-A SCENARIO is a preset name (``paper-env1``, ...) or a path to a TOML scenario file.
+A SCENARIO is a preset name (``paper-env1``, ...) or a path to a TOML scenario file. An
+ALGORITHM is any name in `uavqirl.agents.ALGORITHMS` (built in, or added with
+`uavqirl.agents.register_algorithm`): the commands look it up in the registry, never in a fixed
+list, so a user's learner works wherever a built-in one does.
 
 Conventions every command follows (so that scripts can rely on them):
 
@@ -15,7 +25,11 @@ Conventions every command follows (so that scripts can rely on them):
   before the work has succeeded, so on an error stdout stays empty.
 - Bad input (a scenario file, key or value, an option): exit status 2 and one line on stderr,
   ``uavqirl: error: <file>: <key> = <value>: <what is allowed>``; no traceback.
-  Usage errors found by argparse use the same one-line form.
+  Usage errors found by argparse use the same one-line form. Output files (``train --save``)
+  are checked before any work and written atomically.
+- A failure that is not the input's (a sweep whose runs did not all finish, a file the system
+  refuses to read or write): exit status 1 and one line on stderr, no traceback.
+- Readable output (summaries, tables, maps) fits in `TEXT_WIDTH` (100) columns.
 - Warnings (e.g. `uavqirl.ScenarioWarning`) are printed as ``warning: <message>``, one line each,
   on stderr, after a successful command; they never change the exit status.
 - Ctrl-C: exit status 130 and one line on stderr.
@@ -30,6 +44,8 @@ import argparse
 import json
 import os
 import sys
+import tempfile
+import textwrap
 import warnings
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -45,7 +61,9 @@ if TYPE_CHECKING:
     from uavqirl.planning import Plan
 
 PROG = "uavqirl"
-EXIT_OK, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 2, 130, 141
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 130, 141
+TEXT_WIDTH = 100
+"""Readable output (summaries, tables, maps) stays within this many columns."""
 
 Handler = Callable[[argparse.Namespace], str]
 
@@ -339,7 +357,8 @@ def _add_plan(sub: Any) -> None:
 # Learners: algorithms, train, evaluate
 # ---------------------------------------------------------------------------------------------
 def cmd_algorithms(args: argparse.Namespace) -> str:
-    """``uavqirl algorithms``."""
+    """``uavqirl algorithms``: every registered learner (built-in or added with
+    `uavqirl.agents.register_algorithm`), its hyperparameters, defaults and allowed values."""
     from uavqirl.agents import ALGORITHMS
 
     if args.json:
@@ -349,13 +368,37 @@ def cmd_algorithms(args: argparse.Namespace) -> str:
             for name, cls in ALGORITHMS.items()]})
     lines = []
     for name, cls in ALGORITHMS.items():
-        lines.append(f"{name}: {cls.summary}")
-        rows = [[h.name, _value(h.default), h.allowed(), h.doc] for h in cls.hyperparameters]
-        lines += ["  " + row for row in _table(["hyperparameter", "default", "allowed", "meaning"],
-                                               rows, [False, True, False, False])]
+        lines += _wrap(f"{name}: {cls.summary}", "", "    ")
+        if not cls.hyperparameters:
+            lines += ["  (no hyperparameters)", ""]
+            continue
+        header = ["hyperparameter", "default", "allowed"]
+        rows = [[h.name, _value(h.default), h.allowed()] for h in cls.hyperparameters]
+        table = _table(header, rows, [False, True, False])
+        lines.append(table[0])
+        for h, row in zip(cls.hyperparameters, table[1:], strict=True):
+            lines.append(row)
+            if h.doc:
+                lines += _wrap(h.doc, "      ", "      ")
         lines.append("")
     lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid")
     return "\n".join(lines) + "\n"
+
+
+def _wrap(text: str, first: str, rest: str, width: int = TEXT_WIDTH) -> list[str]:
+    """``text`` wrapped to ``width`` columns, the first line prefixed ``first``, the others
+    ``rest`` (words longer than a line, e.g. a path, are kept whole)."""
+    return textwrap.wrap(text, width, initial_indent=first, subsequent_indent=rest,
+                         break_long_words=False, break_on_hyphens=False) or [first.rstrip()]
+
+
+def _wrapped_fields(pairs: Sequence[tuple[str, str]]) -> list[str]:
+    """`_fields` with long values wrapped under the value column."""
+    width = max(len(k) for k, _ in pairs)
+    lines = []
+    for k, v in pairs:
+        lines += _wrap(v, f"{k.ljust(width)}  ", " " * (width + 2))
+    return lines
 
 
 def _value(v: Any) -> str:
@@ -363,93 +406,162 @@ def _value(v: Any) -> str:
 
 
 def _params(items: Sequence[str] | None) -> dict[str, str]:
+    """``--param NAME=VALUE`` options as a dict (the values stay text: the algorithm's
+    `uavqirl.agents.Hyperparameter` specs parse and check them)."""
     out: dict[str, str] = {}
     for item in items or []:
         name, eq, value = item.partition("=")
-        if not eq or not name.strip():
-            raise ValueError(f"--param {item!r}: must be NAME=VALUE (see 'uavqirl algorithms')")
-        out[name.strip()] = value.strip()
+        name, value = name.strip(), value.strip()
+        if not eq or not name or not value:
+            raise ValueError(f"--param {item!r}: must be NAME=VALUE, e.g. --param alpha=0.1 "
+                             "(names: 'uavqirl algorithms')")
+        if name in out:
+            raise ValueError(f"--param {name}: given twice ({out[name]!r} and {value!r}); "
+                             "give each hyperparameter once")
+        out[name] = value
     return out
 
 
-def _greedy_lines(scenario: Scenario, greedy: dict[str, Any]) -> list[str]:
-    from uavqirl.textmap import render_map
+def _count(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"invalid value {text!r}: must be an integer >= {minimum}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(
+                f"invalid value {text!r}: must be an integer >= {minimum}")
+        return value
 
+    return parse
+
+
+def _check_writable(option: str, path: str) -> None:
+    """Refuse, before any work, an output path that cannot be written: a directory, a missing
+    or unwritable folder (probed by creating and removing a temporary file there)."""
+    target = os.path.abspath(path)
+    if os.path.isdir(target):
+        raise ValueError(f"{option} {path}: is a directory; give a file path")
+    folder = os.path.dirname(target)
+    if not os.path.isdir(folder):
+        why = "is not a folder" if os.path.exists(folder) else "does not exist"
+        raise ValueError(f"{option} {path}: {folder} {why}")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".uavqirl-probe.", dir=folder)
+    except OSError as err:
+        raise ValueError(f"{option} {path}: cannot write to the folder {folder} "
+                         f"({err.strerror or err})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _greedy_fields(greedy: dict[str, Any]) -> list[tuple[str, str]]:
     esutr = greedy["esutr"]
-    lines = _fields([
-        ("greedy return", f"{_g(greedy['return'])} (bit/s x steps)"),
+    return [
+        ("greedy return", f"{_rate(greedy['return'])} (sum of the rewards in bit/s over the "
+                          "steps, arrival bonus included)"),
         ("greedy ESUTR", "undefined (no rebound-free arrival)" if esutr is None
          else f"{_rate(esutr)} bit/s"),
-        ("arrived", "yes" if greedy["reached_destination"] else "no"),
-        ("steps", str(len(greedy["trajectory"]) - 1)),
-    ])
-    lines += ["", "greedy trajectory over the reward field R (bit/s)"]
-    lines += render_map(scenario, [tuple(c) for c in greedy["trajectory"]])
-    return lines
+        ("greedy arrives", "yes" if greedy["reached_destination"] else "no"),
+        ("greedy steps", str(len(greedy["trajectory"]) - 1)),
+    ]
+
+
+def _greedy_map(scenario: Scenario, greedy: dict[str, Any]) -> list[str]:
+    from uavqirl.textmap import render_map
+
+    return ["", "greedy trajectory over the reward field R (bit/s)",
+            *render_map(scenario, [tuple(c) for c in greedy["trajectory"]])]
 
 
 def cmd_train(args: argparse.Namespace) -> str:
-    """``uavqirl train``."""
-    from uavqirl.training import save_policy, train
+    """``uavqirl train``: `uavqirl.training.train` with the same arguments."""
+    from uavqirl.training import load_policy, save_policy, train
 
     if args.resume is None and (args.scenario is None or args.algorithm is None):
-        raise ValueError("train needs SCENARIO and --algorithm (or --resume FILE)")
-    if args.save and os.path.isdir(args.save):
-        raise ValueError(f"--save {args.save}: is a directory; give a file path")
-    result = train(args.scenario, args.algorithm, args.episodes, seed=args.seed,
-                   params=_params(args.param) or None, formulation=args.formulation,
-                   resume=args.resume)
+        raise ValueError("train needs SCENARIO and --algorithm ALGORITHM (or --resume FILE); "
+                         "algorithms: 'uavqirl algorithms'")
+    params = _params(args.param)
     if args.save:
-        save_policy(result.agent, args.save)
+        _check_writable("--save", args.save)
+    seed = 0 if args.seed is None else args.seed
+    if args.resume is not None and args.seed is not None:
+        # The file's generator continues; a --seed can only restate the run's own seed.
+        saved = load_policy(args.resume).seed
+        if saved != args.seed:
+            raise ValueError(f"--seed {args.seed}: {args.resume} continues the run of seed "
+                             f"{saved}; leave --seed out with --resume")
+    result = train(args.scenario, args.algorithm, args.episodes, seed=seed,
+                   params=params or None, formulation=args.formulation, resume=args.resume)
+    if args.save:
+        try:
+            save_policy(result.agent, args.save)
+        except OSError as err:
+            raise ValueError(f"--save {args.save}: cannot write ({err.strerror or err})"
+                             ) from None
     if args.json:
         return json_text(result.to_json_dict())
     scenario = result.agent.model.scenario
     last = result.checkpoints[-1] if result.checkpoints else None
-    steps_per_s = result.steps_total / result.wall_s if result.wall_s > 0 else float("inf")
-    lines = _fields([
+    steps_per_s = result.steps_total / result.wall_s if result.wall_s > 0 else 0.0
+    arrivals = int(np.sum(result.episode_reached))
+    lines = _wrapped_fields([
         ("scenario", f"{scenario.name} ({scenario.source})"),
         ("algorithm", result.algorithm),
         ("formulation", result.formulation),
         ("seed", str(result.seed)),
-        ("episodes", f"{result.episodes} this call, {result.episodes_done} in all"),
+        ("episodes", f"{result.episodes} this call, {result.episodes_done} in all"
+                     + (f" (resumed from {args.resume})" if args.resume else "")),
         ("hyperparameters", ", ".join(f"{k}={_value(v)}"
                                       for k, v in result.hyperparameters.items())),
-        ("agent-steps", f"{result.steps_total} in {result.wall_s:.3f} s "
-                        f"({steps_per_s / 1e6:.1f} M/s; compile {result.compile_s:.2f} s apart)"),
-        ("arrivals", f"{int(np.sum(result.episode_reached))} of {result.episodes} episodes"),
-        ("quality", "-" if last is None else f"{last['quality']:.4f} (DESIGN.md: "
-         + ("greedy return / optimum return)" if result.formulation == "paper"
+        ("agent-steps", f"{result.steps_total} in {result.wall_s:.3f} s of learning "
+                        f"({steps_per_s / 1e6:.1f} M/s; compiling took {result.compile_s:.2f} "
+                        "s apart)"),
+        ("arrivals", f"{arrivals} of {result.episodes} episodes"),
+        ("quality", "-" if last is None else f"{last['quality']:.4f} ("
+         + ("greedy return / exact optimum return)" if result.formulation == "paper"
             else "greedy ESUTR / ESUTR optimum)")),
+        *_greedy_fields(result.greedy),
     ])
-    lines += _greedy_lines(scenario, result.greedy)
+    lines += _greedy_map(scenario, result.greedy)
     if args.save:
         lines.append(f"policy saved to {args.save}")
     return "\n".join(lines) + "\n"
 
 
 def cmd_evaluate(args: argparse.Namespace) -> str:
-    """``uavqirl evaluate``."""
+    """``uavqirl evaluate``: `uavqirl.training.evaluate` of a saved policy."""
     from uavqirl.training import evaluate, load_policy
 
     agent = load_policy(args.policy)
-    result = evaluate(agent, scenario=args.scenario, episodes=args.episodes, seed=args.seed)
+    scenario = agent.model.scenario if args.scenario is None else Scenario.load(args.scenario)
+    result = evaluate(agent, scenario=scenario, episodes=args.episodes, seed=args.seed)
     if args.json:
         return json_text(result.to_json_dict())
     st = result.stochastic
-    scenario = Scenario.load(args.scenario) if args.scenario else agent.model.scenario
-
-    def g(v: float | None) -> str:
-        return "-" if v is None else _g(v)
-
-    lines = _fields([
+    if st["episodes"]:
+        esutr = ("undefined (no rebound-free arrival)" if st["esutr_mean"] is None
+                 else f"{_rate(st['esutr_mean'])} bit/s (over the rebound-free arrivals)")
+        behaviour = [
+            ("stochastic", f"{st['episodes']} episodes of the final behaviour policy (seed "
+                           f"{args.seed}), no learning"),
+            ("stochastic return", f"{_rate(st['return_mean'])} mean, "
+                                  f"{_rate(st['return_std'])} std"),
+            ("stochastic arrives", f"{100 * st['arrived_share']:.1f} % of the episodes"),
+            ("stochastic ESUTR", esutr),
+        ]
+    else:
+        behaviour = [("stochastic", "not run (--episodes 0)")]
+    lines = _wrapped_fields([
         ("policy", f"{args.policy} ({agent.name}, {agent.model.formulation}, "
                    f"{agent.episodes_done} episodes learned)"),
-        ("scenario", scenario.name),
-        ("behaviour policy", f"{st['episodes']} episodes: return {g(st['return_mean'])} "
-                             f"+- {g(st['return_std'])}, arrived {g(st['arrived_share'])}, "
-                             f"mean ESUTR {g(st['esutr_mean'])} bit/s"),
+        ("scenario", f"{scenario.name} ({scenario.source})"),
+        *behaviour,
+        *_greedy_fields(result.greedy),
     ])
-    lines += _greedy_lines(scenario, result.greedy)
+    lines += _greedy_map(scenario, result.greedy)
     return "\n".join(lines) + "\n"
 
 
@@ -469,14 +581,21 @@ def _add_train(sub: Any) -> None:
                     "and quality. Same seed, bitwise the same result.")
     p.add_argument("scenario", nargs="?", metavar="SCENARIO",
                    help="a preset name or a TOML scenario file (optional with --resume)")
-    p.add_argument("--algorithm", help="a learner (see 'uavqirl algorithms')")
-    p.add_argument("--episodes", type=int, required=True, help="episodes to learn")
-    p.add_argument("--seed", type=int, default=0, help="the run's seed (default 0)")
+    p.add_argument("--algorithm", metavar="ALGORITHM",
+                   help="a registered learner: 'uavqirl algorithms' lists them (with --resume: "
+                        "optional, must be the file's)")
+    p.add_argument("--episodes", type=_count(0), required=True,
+                   help="episodes to learn in this call (with --resume: more episodes)")
+    p.add_argument("--seed", type=_count(0), default=None,
+                   help="the run's seed (default 0; with --resume the file's generator "
+                        "continues, and --seed may only repeat the file's seed)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
-                   help="a hyperparameter (repeatable; see 'uavqirl algorithms')")
+                   help="a hyperparameter, once each (repeatable; the rest take their "
+                        "defaults; see 'uavqirl algorithms')")
     p.add_argument("--formulation", choices=FORMULATIONS, default=None,
                    help="MDP formulation (default: the scenario's [mdp], else 'paper')")
-    p.add_argument("--save", metavar="FILE", help="save the policy (.npz) to FILE")
+    p.add_argument("--save", metavar="FILE",
+                   help="save the policy (.npz) to FILE, atomically (checked before training)")
     p.add_argument("--resume", metavar="FILE",
                    help="continue the training saved in FILE (its generator, schedules and "
                         "tables)")
@@ -493,9 +612,10 @@ def _add_evaluate(sub: Any) -> None:
     p.add_argument("policy", metavar="POLICY_FILE", help="a file written by 'train --save'")
     p.add_argument("--scenario", default=None,
                    help="evaluate on another scenario of the same grid (default: its own)")
-    p.add_argument("--episodes", type=int, default=100,
+    p.add_argument("--episodes", type=_count(0), default=100,
                    help="episodes of the behaviour policy (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="seed of those episodes (default 0)")
+    p.add_argument("--seed", type=_count(0), default=0,
+                   help="seed of those episodes (default 0)")
     p.add_argument("--json", action="store_true",
                    help="print a JSON object: greedy {return, esutr, reached_destination, "
                         "trajectory}, stochastic {episodes, return_mean, return_std, "
@@ -506,6 +626,14 @@ def _add_evaluate(sub: Any) -> None:
 # ---------------------------------------------------------------------------------------------
 # Experiments: reproduce, sweep, results
 # ---------------------------------------------------------------------------------------------
+def _announce(args: argparse.Namespace, text: str) -> None:
+    """A line on stderr saying what a long command is about to do, for a person watching: only
+    where stderr is a terminal and progress is on, so that a script that reads stderr sees the
+    one error line alone when the input turns out bad (the results folder, say)."""
+    if not args.no_progress and sys.stderr.isatty():
+        print(text, file=sys.stderr)
+
+
 def cmd_reproduce(args: argparse.Namespace) -> str:
     """``uavqirl reproduce``."""
     from uavqirl.reproduce import ReproduceConfig, reproduce
@@ -513,9 +641,9 @@ def cmd_reproduce(args: argparse.Namespace) -> str:
     config = ReproduceConfig.make(args.seeds, args.episodes, args.quick)
     if args.force and args.resume:
         raise ValueError("--force and --resume: give one of them")
-    print(f"{PROG} reproduce: {len(config.algorithms)} algorithms x {len(config.scenarios)} "
-          f"scenarios x {len(config.formulations)} formulations x {config.seeds} seeds, "
-          f"{config.episodes} episodes each, into {args.out}", file=sys.stderr)
+    _announce(args, f"{PROG} reproduce: {len(config.algorithms)} algorithms x "
+                    f"{len(config.scenarios)} scenarios x {len(config.formulations)} formulations "
+                    f"x {config.seeds} seeds, {config.episodes} episodes each, into {args.out}")
     summary = reproduce(args.out, config, force=args.force, resume=args.resume,
                         workers=args.workers, progress=not args.no_progress)
     return _reproduce_summary(summary)
@@ -561,9 +689,9 @@ def cmd_sweep(args: argparse.Namespace) -> str:
         raise ValueError("--quick applies to --study only")
     sw = load_sweep(args.file)
     specs = sw.runs()
-    print(f"{PROG} sweep: {len(specs)} runs ({len(sw.scenarios)} scenarios, "
-          f"{sum(len(a.settings) for a in sw.algorithms)} settings, {len(sw.seeds)} seeds) "
-          f"into {args.out}", file=sys.stderr)
+    _announce(args, f"{PROG} sweep: {len(specs)} runs ({len(sw.scenarios)} scenarios, "
+                    f"{sum(len(a.settings) for a in sw.algorithms)} settings, "
+                    f"{len(sw.seeds)} seeds) into {args.out}")
     s = run_specs(specs, args.out, sweep_spec_info(sw), backend=args.backend,
                   address=args.address, workers=args.workers, resume=args.resume,
                   progress=not args.no_progress)
@@ -708,15 +836,28 @@ def _write_stdout(text: str) -> int:
     return EXIT_OK
 
 
+def _os_error_text(err: OSError) -> str:
+    what = err.strerror or str(err) or type(err).__name__
+    return _one_line(what if err.filename is None else f"{err.filename}: {what}")
+
+
 def run_command(handler: Handler, args: argparse.Namespace) -> int:
     """Run one handler under the CLI's conventions (module docstring); return the exit status."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             text = handler(args)
-        except ValueError as err:  # ScenarioError is a ValueError
+        except ValueError as err:  # ScenarioError, HyperparameterError, StoreError, ...
             print(f"{PROG}: error: {_one_line(str(err))}", file=sys.stderr)
             return EXIT_USAGE
+        except (NotImplementedError, RecursionError):
+            raise  # RuntimeErrors that mean a bug: keep the traceback
+        except RuntimeError as err:  # e.g. a sweep whose runs did not all finish
+            print(f"{PROG}: error: {_one_line(str(err))}", file=sys.stderr)
+            return EXIT_FAILURE
+        except OSError as err:  # the system refused a read or a write
+            print(f"{PROG}: error: {_os_error_text(err)}", file=sys.stderr)
+            return EXIT_FAILURE
         except KeyboardInterrupt:
             print(f"{PROG}: interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED

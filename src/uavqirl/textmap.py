@@ -119,8 +119,10 @@ def render_map(
 
     lo, hi = float(np.min(values)), float(np.max(values))
     (x0, x1), (y0, y1) = scenario.x_m, scenario.y_m
-    lines.append(f"x {x0:g} .. {x1:g} m (ix 0..{n1 - 1}, left to right); "
-                 f"y {y0:g} .. {y1:g} m (iy 0..{n2 - 1}, bottom to top)")
+    axes = [f"x {x0:g} .. {x1:g} m (ix 0..{n1 - 1}, left to right)",
+            f"y {y0:g} .. {y1:g} m (iy 0..{n2 - 1}, bottom to top)"]
+    together = "; ".join(axes)
+    lines += [together] if len(together) <= max_width else axes
     lines.append(f"shade '{RAMP}' linear from min {_fmt_rate(lo)} to max {_fmt_rate(hi)} bit/s")
     key = f"{START} start, {DESTINATION} destination, {USER} ground user"
     if trajectory:
