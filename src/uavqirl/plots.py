@@ -17,7 +17,8 @@ disc) and the destination (white square, black rim) stand out on them.
 
 Artists carry a ``gid`` naming what they show (``mean:ALGORITHM``, ``band:ALGORITHM``,
 ``optimum``, ``reward-field``, ``users``, ``start``, ``destination``, ``trajectory:ALGORITHM``,
-``visits``, ``moves``, ``policy``), for the tests and for anyone post-editing a figure.
+``visits``, ``loop``, ``loop-visits``, ``moves``, ``policy``), for the tests and for anyone
+post-editing a figure.
 """
 
 from __future__ import annotations
@@ -40,7 +41,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LinearSegmentedColormap, Normalize
 from matplotlib.figure import Figure
 from matplotlib.image import AxesImage
+from matplotlib.legend_handler import HandlerBase
 from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
+from matplotlib.text import Text
 from matplotlib.ticker import MaxNLocator
 from numpy.typing import ArrayLike, NDArray
 
@@ -52,6 +56,7 @@ __all__ = [
     "ALGORITHMS",
     "ALGORITHM_COLOURS",
     "ALGORITHM_LABELS",
+    "ALGORITHM_LINESTYLES",
     "COLUMN_WIDTH_IN",
     "MIN_FONT_PT",
     "algorithm_colour",
@@ -83,6 +88,11 @@ ALGORITHM_COLOURS: dict[str, str] = {
 """One colour per algorithm, in every figure."""
 _EXTRA_COLOURS = ("#E69F00", "#009E73", "#F0E442", "#000000", "#999999")
 
+ALGORITHM_LINESTYLES: dict[str, Any] = {"qirl-grover": (0, (1.5, 1.2))}
+"""Line styles of Fig. 3(a) other than solid: the Grover form reproduces Algorithm 1 (often
+exactly), so its line is dotted and drawn above QiRL's, and both stay visible where they
+coincide."""
+
 ALGORITHM_LABELS: dict[str, str] = {
     "qirl": "QiRL",
     "qirl-grover": "QiRL (Grover)",
@@ -99,12 +109,13 @@ _TICK_PT = 7.0
 _LABEL_PT = 7.5
 _TITLE_PT = 7.5
 _ANNOTATION_PT = 7.0
+_STROKE_PT = 1.6  # the white rim of visit labels
 
 # Reward-field heat map: a light grey ramp (white-ish = lowest rate, mid grey = highest), light
 # enough that coloured trajectories, red stars and black arrows stay visible on any cell.
 HEATMAP_CMAP = LinearSegmentedColormap.from_list("uavqirl-field", ["#FAFAFA", "#8C8C8C"])
 POLICY_CMAP = mpl.colormaps["viridis"]
-VISIT_LABEL_SHIFT = 0.3
+VISIT_LABEL_SHIFT = 0.25
 """A visit-count label is this many cell heights above (even ix) or below (odd ix) the centre."""
 _USER_COLOUR = "red"
 _START_COLOUR = "#1AA31A"
@@ -168,10 +179,14 @@ def as_trajectory(value: Any) -> list[tuple[int, int]]:
 
 
 def t_quantile(probability: float, df: int | float | NDArray[np.float64]) -> Any:
-    """The quantile of Student's t distribution with ``df`` degrees of freedom (scipy)."""
-    from scipy import stats
+    """The quantile of Student's t distribution with ``df`` degrees of freedom.
 
-    return stats.t.ppf(probability, df)
+    ``scipy.special.stdtrit``, the function ``scipy.stats.t.ppf`` evaluates (equal values),
+    without the import of ``scipy.stats`` (about a second).
+    """
+    from scipy.special import stdtrit
+
+    return stdtrit(df, probability)
 
 
 def save_figure(fig: Figure, path_without_suffix: str | Path, dpi: int = 300
@@ -183,12 +198,21 @@ def save_figure(fig: Figure, path_without_suffix: str | Path, dpi: int = 300
     """
     base = str(path_without_suffix)
     paths = []
-    for fmt, meta in (("png", {"Software": None}), ("svg", {"Date": None})):
-        buffer = io.BytesIO()  # rendered whole first: a failed render touches no file
-        fig.savefig(buffer, format=fmt, dpi=dpi, metadata=meta)
-        path = Path(f"{base}.{fmt}")
-        atomic_write_bytes(path, buffer.getvalue())
-        paths.append(path)
+    engine = fig.get_layout_engine()
+    try:
+        for fmt, meta in (("png", {"Software": None}), ("svg", {"Date": None})):
+            buffer = io.BytesIO()  # rendered whole first: a failed render touches no file
+            fig.savefig(buffer, format=fmt, dpi=dpi, metadata=meta)
+            path = Path(f"{base}.{fmt}")
+            atomic_write_bytes(path, buffer.getvalue())
+            paths.append(path)
+            if engine is not None:
+                # The layout is laid out once, by the PNG's render (positions are fractions of
+                # the figure, the same at any dpi): the SVG reuses it (saves a third of the time).
+                fig.set_layout_engine("none")
+    finally:
+        if engine is not None:
+            fig.set_layout_engine(engine)
     return paths[0], paths[1]
 
 
@@ -276,8 +300,9 @@ def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence
                   "episodes")
     opt = as_frame(optima, ("scenario", "formulation", "optimum_return"), "optima")
     scenarios = sorted(ep["scenario"].unique())
-    formulations = [f for f in ("paper", "arrive") if f in set(ep["formulation"])]
-    formulations += sorted(set(ep["formulation"]) - set(formulations))
+    present = set(ep["formulation"].unique())  # unique() first: fast on Arrow-backed strings
+    formulations = [f for f in ("paper", "arrive") if f in present]
+    formulations += sorted(present - set(formulations))
     nrows, ncols = len(scenarios), len(formulations)
     if nrows == 0:
         raise ValueError("episodes: no rows to plot")
@@ -285,19 +310,23 @@ def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence
     fig = _new_figure(width_in, height)
     axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True)
     algorithms = ordered_algorithms(ep["algorithm"].unique())
+    # One pass over the rows (a boolean mask per panel and algorithm scans them all each time).
+    groups = dict(iter(ep[["algorithm", "scenario", "formulation", "seed", "episode", "return"]]
+                       .groupby(["scenario", "formulation", "algorithm"], sort=False)))
     for r, scenario in enumerate(scenarios):
         for c, formulation in enumerate(formulations):
             ax = axes[r][c]
-            panel = ep[(ep["scenario"] == scenario) & (ep["formulation"] == formulation)]
             for algorithm in algorithms:
-                rows = panel[panel["algorithm"] == algorithm]
-                if rows.empty:
+                rows = groups.get((scenario, formulation, algorithm))
+                if rows is None or rows.empty:
                     continue
                 stats = mean_ci_by_episode(rows, smoothing, confidence)
                 x = stats.index.to_numpy(dtype=np.float64)
                 colour = algorithm_colour(algorithm)
-                (line,) = ax.plot(x, stats["mean"].to_numpy(), color=colour, lw=0.9,
-                                  label=algorithm_label(algorithm), zorder=3)
+                style = ALGORITHM_LINESTYLES.get(algorithm, "-")
+                (line,) = ax.plot(x, stats["mean"].to_numpy(), color=colour, ls=style,
+                                  lw=0.9, label=algorithm_label(algorithm),
+                                  zorder=3.5 if style != "-" else 3)
                 line.set_gid(f"mean:{algorithm}")
                 ok = np.isfinite(stats["half_width"].to_numpy())
                 if ok.any():
@@ -406,7 +435,9 @@ def representative_run(runs: pd.DataFrame) -> pd.Series:
 
 
 def _draw_trajectory(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, int]],
-                     colour: str, gid: str) -> None:
+                     colour: str, gid: str, cell_pt: float = 9.0) -> tuple[bool, bool]:
+    """The trajectory, its moves and its visit counts (`_draw_visits`) on ``ax``; returns
+    whether a cell's count and whether a loop box were drawn."""
     centres = np.array([scenario.cell_centre_m(c) for c in trajectory], dtype=np.float64)
     (line,) = ax.plot(centres[:, 0], centres[:, 1], color=colour, lw=1.3, zorder=3,
                       solid_joinstyle="round", solid_capstyle="round")
@@ -430,23 +461,133 @@ def _draw_trajectory(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[in
                            headlength=4.0, headaxislength=3.5, zorder=4, edgecolor="black",
                            linewidth=0.2)
         arrows.set_gid("moves")
-    # Visit counts: a cell the trajectory is in more than once (start included; a rebound repeats
-    # the cell) shows how many times.
-    # The label sits in the upper half of cells with an even ix and in the lower half of the
-    # others, so that the labels of two side-by-side cells (a two-cell loop) do not overlap; in
-    # the top and bottom rows both move away from the edge, to stay inside the area.
-    stroke = [patheffects.withStroke(linewidth=1.6, foreground="white")]
-    top = scenario.cells[1] - 1
-    for cell, count in sorted(Counter(trajectory).items()):
-        if count > 1:
-            x, y = scenario.cell_centre_m(cell)
+    return _draw_visits(ax, scenario, trajectory, cell_pt)
+
+
+def _cell_groups(cells: Iterable[tuple[int, int]]) -> list[list[tuple[int, int]]]:
+    """The cells grouped into 8-connected components (cells that touch, diagonals included),
+    each sorted, the groups in order of their first cell."""
+    left = set(cells)
+    groups = []
+    for first in sorted(left):
+        if first not in left:
+            continue
+        left.discard(first)
+        group, frontier = [first], [first]
+        while frontier:
+            cx, cy = frontier.pop()
+            for dx, dy in itertools.product((-1, 0, 1), repeat=2):
+                c = (cx + dx, cy + dy)
+                if c in left:
+                    left.discard(c)
+                    group.append(c)
+                    frontier.append(c)
+        groups.append(sorted(group))
+    return groups
+
+
+def _label_size_cells(text: str, cell_pt: float) -> tuple[float, float]:
+    """A conservative (width, height) of a visit label, in cells: DejaVu Sans digits advance
+    0.64 em and stand 0.73 em tall; the white rim adds its width."""
+    width_pt = len(text) * 0.64 * _ANNOTATION_PT + _STROKE_PT
+    height_pt = 0.73 * _ANNOTATION_PT + _STROKE_PT
+    return width_pt / cell_pt, height_pt / cell_pt
+
+
+def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, int]],
+                 cell_pt: float) -> tuple[bool, bool]:
+    """Visit counts of the cells a trajectory is in more than once (start included; a rebound
+    repeats the cell). Returns whether a cell's count and whether a loop box were drawn.
+
+    Repeated cells that touch (diagonals included) form a group. A group whose labels fit
+    shows each cell's count in the cell (gid ``visits``): in the upper half of cells with an
+    even ix, the lower half of the others, so that side-by-side labels do not overlap; in the
+    top and bottom rows both move away from the edge. A group of several cells whose labels
+    would overlap, or would be wider than a cell (a loop flown hundreds of times, on cells
+    ``cell_pt`` points wide), is outlined instead by a dashed box (gid ``loop``) with one label
+    beside it (gid ``loop-visits``): ``N×`` (each of its cells visited N times) or ``N–M×``
+    (between N and M times).
+    """
+    counts = {c: n for c, n in Counter(trajectory).items() if n > 1}
+    if not counts:
+        return False, False
+    stroke = [patheffects.withStroke(linewidth=_STROKE_PT, foreground="white")]
+    n1, n2 = scenario.cells
+    w, h = scenario.cell_size_m
+    x0_m, y0_m = scenario.x_m[0], scenario.y_m[0]
+    top = n2 - 1
+    markers = [((u.position_m[0] - x0_m) / w, (u.position_m[1] - y0_m) / h)
+               for u in scenario.users]  # in cell units, like the labels
+    markers += [(c[0] + 0.5, c[1] + 0.5) for c in (scenario.start_cell,
+                                                   scenario.destination_cell)]
+    labelled = boxed = False
+    for group in _cell_groups(counts):
+        spots = {}  # cell -> label centre in cell units
+        for cell in group:
             edge = -0.15 if cell[1] == top and top > 0 else 0.15 if cell[1] == 0 and top > 0 \
                 else 0.0
             up = 1 if cell[0] % 2 == 0 else -1
-            shift = (VISIT_LABEL_SHIFT * up + edge) * h  # within (-h/2, h/2): in the cell
-            text = ax.text(x, y + shift, str(count), fontsize=_ANNOTATION_PT, color="black",
-                           ha="center", va="center", zorder=8, path_effects=stroke)
-            text.set_gid("visits")
+            spots[cell] = (cell[0] + 0.5, cell[1] + 0.5 + VISIT_LABEL_SHIFT * up + edge)
+        sizes = {c: _label_size_cells(str(counts[c]), cell_pt) for c in group}
+        clash = any(abs(spots[a][0] - spots[b][0]) < (sizes[a][0] + sizes[b][0]) / 2
+                    and abs(spots[a][1] - spots[b][1]) < (sizes[a][1] + sizes[b][1]) / 2
+                    for a, b in itertools.combinations(group, 2))
+        # labels wider than a cell would hide the loop they count: box it too
+        wide = len(group) > 1 and max(w for w, _ in sizes.values()) > 1.0
+        if not (clash or wide):
+            labelled = True
+            for cell in group:
+                x, y = spots[cell]
+                text = ax.text(x0_m + x * w, y0_m + y * h, str(counts[cell]),
+                               fontsize=_ANNOTATION_PT, color="black", ha="center",
+                               va="center", zorder=8, path_effects=stroke)
+                text.set_gid("visits")
+            continue
+        boxed = True
+        gx0, gx1 = min(c[0] for c in group), max(c[0] for c in group) + 1
+        gy0, gy1 = min(c[1] for c in group), max(c[1] for c in group) + 1
+        inset = 0.06
+        box = Rectangle((x0_m + (gx0 + inset) * w, y0_m + (gy0 + inset) * h),
+                        (gx1 - gx0 - 2 * inset) * w, (gy1 - gy0 - 2 * inset) * h, fill=False,
+                        edgecolor="black", lw=0.8, ls=(0, (2.5, 1.5)), zorder=7)
+        box.set_gid("loop")
+        ax.add_patch(box)
+        lo, hi = min(counts[c] for c in group), max(counts[c] for c in group)
+        label = f"{lo}×" if lo == hi else f"{lo}–{hi}×"
+        lw_, lh_ = _label_size_cells(label, cell_pt)
+        x = min(max((gx0 + gx1) / 2, lw_ / 2), n1 - lw_ / 2)
+        # above the box or below it, where there is room, preferring a side whose label
+        # covers no marker (ground user, start, destination); else inside the box's top edge
+        sides = [y for y, room in ((gy1 + lh_ / 2, gy1 + lh_ <= n2),
+                                   (gy0 - lh_ / 2, gy0 - lh_ >= 0)) if room]
+        free = [y for y in sides if not any(abs(mx - x) < lw_ / 2 + 0.3
+                                            and abs(my - y) < lh_ / 2 + 0.3
+                                            for mx, my in markers)]
+        y = (free or sides or [gy1 - lh_ / 2])[0]
+        text = ax.text(x0_m + x * w, y0_m + y * h, label, fontsize=_ANNOTATION_PT,
+                       color="black", ha="center", va="center", zorder=8, path_effects=stroke)
+        text.set_gid("loop-visits")
+    return labelled, boxed
+
+
+class _VisitsKey:
+    """The legend key of the visit counts (drawn by `_VisitsKeyHandler`)."""
+
+
+class _VisitsKeyHandler(HandlerBase):
+    """Draws a visit count's legend key as the counts are drawn: a number with a white rim
+    (plain text: a ``$7$`` marker would need a mathtext parse at every render)."""
+
+    def create_artists(self, legend: Any, orig_handle: Any, xdescent: float, ydescent: float,
+                       width: float, height: float, fontsize: float, trans: Any) -> list[Any]:
+        text = Text(width / 2 - xdescent, height / 2 - ydescent, "7", ha="center",
+                    va="center", fontsize=_ANNOTATION_PT, color="black", transform=trans,
+                    path_effects=[patheffects.withStroke(linewidth=_STROKE_PT,
+                                                         foreground="white")])
+        return [text]
+
+
+_VISITS_KEY_HANDLER: dict[Any, Any] = {_VisitsKey: _VisitsKeyHandler()}
 
 
 def fig3_trajectories(scenario: Scenario, runs: Any,
@@ -464,7 +605,9 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
     On each panel: the sum rate per cell (bit/s, shared colour bar), the ground users (red stars),
     the start (green disc) and the destination (white square), the trajectory through the cell
     centres, one arrow per distinct directed move, and the number of visits of every cell visited
-    more than once (loitering and loops show as counts).
+    more than once (loitering and loops show as counts): in the cell, or, for touching cells
+    whose labels would overlap or outgrow their cells (a loop flown hundreds of times), once
+    beside a dashed box around them (`_draw_visits`).
     """
     table = as_frame(runs, ("algorithm", "seed", "quality", "reached", "trajectory"), "runs")
     algorithms = ordered_algorithms(table["algorithm"].unique())
@@ -498,14 +641,20 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
     fig = _new_figure(width_in, 0.75 + nrows * (panel_in + 0.3))
     axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
     norm = _field_norm(scenario)
+    # A cell's size on the page, in points (conservative: the laid-out panel is about 0.8 of
+    # the planned width), to tell whether the visit labels of touching cells fit.
+    span_m = max(scenario.x_m[1] - scenario.x_m[0], scenario.y_m[1] - scenario.y_m[0])
+    cell_pt = 0.8 * panel_in * 72.0 * min(scenario.cell_size_m) / span_m
     image = None
+    labelled = boxed = False
     for i, ax in enumerate(np.ravel(axes)):
         if i >= len(panels):
             ax.set_axis_off()
             continue
         gid, colour, title, trajectory = panels[i]
         image = _draw_field(ax, scenario, norm)
-        _draw_trajectory(ax, scenario, trajectory, colour, gid)
+        shown = _draw_trajectory(ax, scenario, trajectory, colour, gid, cell_pt)
+        labelled, boxed = labelled or shown[0], boxed or shown[1]
         _draw_markers(ax, scenario)
         ax.set_title(title, pad=2, linespacing=1.1)
         if i % ncols == 0:
@@ -516,23 +665,30 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
         _style(ax)
     assert image is not None  # at least the optimum's panel exists
     _colourbar(fig, image, [ax for ax in np.ravel(axes) if ax.axison], "sum rate R (bit/s)")
-    handles = [Line2D([], [], ls="none", marker="*", ms=7, color=_USER_COLOUR, mec="darkred",
+    handles: list[Any] = [
+               Line2D([], [], ls="none", marker="*", ms=7, color=_USER_COLOUR, mec="darkred",
                       mew=0.4),
                Line2D([], [], ls="none", marker="o", ms=5.5, color=_START_COLOUR, mec="black",
                       mew=0.6),
-               Line2D([], [], ls="none", marker="s", ms=5.5, mfc="white", mec="black", mew=1.0),
-               Line2D([], [], ls="none", marker="$7$", ms=6, color="black")]
-    labels = ["ground user", "start", "destination", "visits of a cell\n(if more than one)"]
+               Line2D([], [], ls="none", marker="s", ms=5.5, mfc="white", mec="black", mew=1.0)]
+    labels = ["ground user", "start", "destination"]
+    if labelled:
+        handles.append(_VisitsKey())
+        labels.append("visits of a cell\n(if more than one)")
+    if boxed:
+        handles.append(Rectangle((0, 0), 1, 1, fill=False, edgecolor="black", lw=0.8,
+                                 ls=(0, (2.5, 1.5))))
+        labels.append("loop: each of its cells\nvisited N× (or N–M×)")
     title = f"{scenario.name}\ngreedy trajectories"
     spare = [ax for ax in np.ravel(axes) if not ax.axison]
     if spare:  # the legend fills the empty panel
         spare[0].legend(handles, labels, loc="center", fontsize=_TICK_PT, frameon=False,
                         title=title, title_fontsize=_LABEL_PT, handletextpad=0.4,
-                        labelspacing=0.7)
+                        labelspacing=0.7, handler_map=_VISITS_KEY_HANDLER)
     else:
         fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=_TICK_PT,
                    frameon=False, handletextpad=0.3, title=title.replace("\n", ": "),
-                   title_fontsize=_TICK_PT)
+                   title_fontsize=_TICK_PT, handler_map=_VISITS_KEY_HANDLER)
     return fig
 
 

@@ -97,10 +97,11 @@ class QirlPolicy:
     """A learner's final action-probability table for one run (the runner keeps one seed).
 
     ``probabilities`` has shape (n_states, 4): under ``paper`` one row per cell
-    (``ix * N2 + iy``), under ``arrive`` 2 N1 N2 rows, the outbound states first.
+    (``ix * N2 + iy``), under ``arrive`` 2 N1 N2 rows, the outbound states first. ``seed`` is
+    None where the policy file does not record it (its metadata's seed is null).
     """
 
-    seed: int
+    seed: int | None
     probabilities: NDArray[np.float64]
     algorithm: str = "qirl"
 
@@ -161,11 +162,16 @@ class ReportData:
                 probabilities = np.asarray(npz["table/probabilities"], dtype=np.float64)
             sc = Scenario.from_toml(info["scenario_toml"], source=str(p))
             scenarios.setdefault(sc.name, sc)
+            seed = info.get("seed")
             found.append((sc.name, info["formulation"],
-                          QirlPolicy(int(info["seed"]), probabilities, info["algorithm"])))
+                          QirlPolicy(None if seed is None else int(seed), probabilities,
+                                     info["algorithm"])))
         policies: dict[tuple[str, str], QirlPolicy] = {}
-        for scenario, formulation, policy in sorted(found, key=lambda f: f[2].seed):
-            if policy.algorithm == "qirl":  # the lowest seed of each setting
+        # the lowest seed of each setting; policies of unknown seed after those of known ones
+        # (then in file order)
+        for scenario, formulation, policy in sorted(
+                found, key=lambda f: (f[2].seed is None, f[2].seed or 0)):
+            if policy.algorithm == "qirl":
                 policies.setdefault((scenario, formulation), policy)
         return cls(scenarios=scenarios, policies=policies, meta=meta, **tables)
 
@@ -1009,14 +1015,17 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
                           f"fig3_trajectories_{_slug(scenario_name)}_{_slug(formulation)}")
         doc.figure(rel, png, f"{scenario_name}, {formulation}: greedy trajectory of each "
                    "algorithm's median-quality seed over the sum-rate field, and the "
-                   f"{label}. Numbers: visits of a cell visited more than once; arrows: "
-                   "directions flown.")
+                   f"{label}. Numbers: visits of a cell visited more than once (a dashed "
+                   "box: a loop, its cells each visited N× or N–M×); arrows: directions "
+                   "flown.")
         policy = data.policies.get((scenario_name, formulation))
         if policy is not None:
             rel, png = figure(qirl_policy_map(scenario, policy.probabilities, formulation),
                               f"qirl_policy_{_slug(scenario_name)}_{_slug(formulation)}")
             doc.figure(rel, png, f"{scenario_name}, {formulation}: QiRL's most probable "
-                       f"action per state after training (seed {policy.seed}), coloured by "
+                       f"action per state after training ("
+                       + ("seed unknown" if policy.seed is None else f"seed {policy.seed}")
+                       + "), coloured by "
                        "its probability.")
 
     _mdp_section(doc, data, t, settings)
@@ -1118,6 +1127,13 @@ def _provenance(doc: _Doc, data: ReportData, t: _Tables) -> None:
     rows = []
     for key in keys:
         value = meta[key]
+        if key == "scenario_files" and isinstance(value, Mapping):
+            # a file's text is in meta.json and in the folder, not in the report
+            rows.append([key, "; ".join(
+                f"{name}: {v.get('file', '?')} (from {v.get('source', '?')}, sha256 "
+                f"{str(v.get('sha256', '?'))[:12]}…)" if isinstance(v, Mapping) else
+                f"{name}: {v}" for name, v in value.items())])
+            continue
         rows.append([key, value if isinstance(value, str) else
                      json.dumps(value, sort_keys=True, default=str)])
     if rows:

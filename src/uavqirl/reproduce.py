@@ -2,24 +2,35 @@
 
 Runs QiRL, QiRL-Grover and the two Q-learning baselines on `paper-env1` and `paper-env2`, under
 the `paper` formulation (as written) and the `arrive` one, over N seeds, in parallel, into a
-durable results directory; then writes the data tables (Parquet), `meta.json`, the figures and
-the report (docs/outputs.md).
+durable results directory (`uavqirl.store`: one run file per finished run, written atomically,
+so that ``--resume`` finishes an interrupted reproduction); then writes the data tables
+(Parquet), ``meta.json``, ``scenarios/*.toml``, the figures and the report (docs/outputs.md),
+each file atomically, with the directory's lock held.
+
+- `ReproduceConfig`: what runs (seeds, episodes, algorithms, scenarios, formulations).
+- `reproduce`: runs it into a folder and writes everything; returns a summary with timings.
+- `write_outputs`: the tables, meta.json and the report from a folder's finished run files.
+- `run_tables`: the episodes, checkpoints and runs tables of run records.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
 import platform
+import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from uavqirl.experiments import RunSpec, resolve_params
-from uavqirl.scenario import Scenario
+from uavqirl.scenario import Scenario, preset_names, preset_text
 
 ALGORITHMS: tuple[str, ...] = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 SCENARIOS: tuple[str, ...] = ("paper-env1", "paper-env2")
@@ -29,16 +40,59 @@ DEFAULT_EPISODES = 2000
 QUICK_SEEDS = 4
 QUICK_EPISODES = 500
 DEFAULT_OUT = "results/reproduce"
+OUTPUT_FOLDERS = ("figures", "scenarios")
+"""Folders of a reproduction's outputs (besides the results directory's own)."""
+
+ScenarioRef = str | Path | Scenario
+"""A scenario of a reproduction: a preset name, a TOML file path or a `Scenario`."""
+
+
+@dataclass(frozen=True)
+class ScenarioSource:
+    """A scenario of a reproduction and where it came from.
+
+    ``source`` is ``preset:NAME``, the file's absolute path, or ``<memory>`` for a `Scenario`
+    object; ``path`` the file's absolute path (None for a preset or an object); ``text`` the
+    TOML the reproduction records (the preset's or the file's own text, comments included, when
+    it loads back to the same scenario; else `Scenario.to_toml`).
+    """
+
+    scenario: Scenario
+    source: str
+    path: str | None
+    text: str
+
+
+def resolve_scenario(ref: ScenarioRef) -> ScenarioSource:
+    """The scenario of a preset name, a file path or a `Scenario`, with its source and text."""
+    if isinstance(ref, Scenario):
+        return ScenarioSource(ref, "<memory>", None, ref.to_toml())
+    name = str(ref)
+    scenario = Scenario.load(name)
+    if Path(name).suffix != ".toml" and name in preset_names():
+        source, path, text = f"preset:{name}", None, preset_text(name)
+    else:
+        resolved = Path(name).resolve()
+        source = path = str(resolved)
+        text = resolved.read_text(encoding="utf-8")
+    try:
+        same = Scenario.from_toml(text, default_name=scenario.name) == scenario
+    except ValueError:
+        same = False
+    return ScenarioSource(scenario, source, path, text if same else scenario.to_toml())
 
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """What a reproduction runs."""
+    """What a reproduction runs: every algorithm on every scenario under every formulation,
+    with seeds 0 .. ``seeds`` - 1, for ``episodes`` episodes each (default hyperparameters;
+    Q-learning anneals over the run). ``scenarios`` are preset names, TOML file paths or
+    `Scenario` objects (their names must differ)."""
 
     seeds: int = DEFAULT_SEEDS
     episodes: int = DEFAULT_EPISODES
     algorithms: tuple[str, ...] = ALGORITHMS
-    scenarios: tuple[str, ...] = SCENARIOS
+    scenarios: tuple[ScenarioRef, ...] = SCENARIOS
     formulations: tuple[str, ...] = FORMULATIONS
 
     @classmethod
@@ -60,30 +114,62 @@ class ReproduceConfig:
         names = {h.name for h in get_algorithm(algorithm).hyperparameters}
         return {"anneal_episodes": self.episodes} if "anneal_episodes" in names else {}
 
+    def hyperparameters(self) -> dict[str, dict[str, Any]]:
+        """Every hyperparameter of every algorithm, defaults included."""
+        return {a: dict(resolve_params(a, self.overrides(a))) for a in self.algorithms}
+
+    def sources(self) -> list[ScenarioSource]:
+        """The scenarios, resolved, in order (ValueError for two of the same name)."""
+        out = [resolve_scenario(ref) for ref in self.scenarios]
+        names = [s.scenario.name for s in out]
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise ValueError(f"scenarios: two scenarios are named {name!r}; names must "
+                                 "differ (they name the results' rows and files)")
+        return out
+
     def runs(self) -> list[RunSpec]:
         """Every run, QiRL's first seed saving its policy (for the policy map)."""
+        params = {a: resolve_params(a, self.overrides(a)) for a in self.algorithms}
         out = []
-        for name in self.scenarios:
-            scenario = Scenario.load(name)
+        for src in self.sources():
             for formulation in self.formulations:
                 for algorithm in self.algorithms:
-                    params = resolve_params(algorithm, self.overrides(algorithm))
                     for seed in range(self.seeds):
                         out.append(RunSpec(
-                            algorithm=algorithm, scenario=scenario, formulation=formulation,
-                            seed=seed, episodes=self.episodes, params=params,
+                            algorithm=algorithm, scenario=src.scenario, formulation=formulation,
+                            seed=seed, episodes=self.episodes, params=params[algorithm],
+                            scenario_path=src.path,
                             save_policy=(algorithm == "qirl" and seed == 0)))
         return out
 
+    def command(self) -> str:
+        """The command line that runs this configuration (Python-only settings noted)."""
+        text = f"uavqirl reproduce --seeds {self.seeds} --episodes {self.episodes}"
+        extra = []
+        if tuple(self.algorithms) != ALGORITHMS:
+            extra.append("algorithms " + ",".join(self.algorithms))
+        if tuple(str(s) for s in self.scenarios) != SCENARIOS:
+            extra.append("scenarios " + ",".join(s.name if isinstance(s, Scenario) else str(s)
+                                                 for s in self.scenarios))
+        if tuple(self.formulations) != FORMULATIONS:
+            extra.append("formulations " + ",".join(self.formulations))
+        return text + (f" ({'; '.join(extra)})" if extra else "")
+
 
 def spec_info(config: ReproduceConfig, runs: Sequence[RunSpec]) -> dict[str, Any]:
-    """What the results directory records about the reproduction that made it."""
+    """What the results directory records about the reproduction that made it (spec.json)."""
     ids = sorted(r.run_id for r in runs)
     return {
         "kind": "reproduce",
-        "source": f"uavqirl reproduce --seeds {config.seeds} --episodes {config.episodes}",
+        "source": config.command(),
         "fingerprint": hashlib.sha256("\n".join(ids).encode()).hexdigest()[:24],
     }
+
+
+def _status(progress: bool, text: str) -> None:
+    if progress:
+        print(text, file=sys.stderr, flush=True)
 
 
 def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = None, *,
@@ -91,105 +177,181 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
               progress: bool = True) -> dict[str, Any]:
     """Run the reproduction into ``out`` and write its tables, figures and report.
 
-    Returns a summary: the directory, the run counts and timings, and the report's paths.
+    An existing results folder is refused unless ``resume`` (finish it: only the runs not yet
+    done are run; a finished one gets its outputs rebuilt) or ``force`` (start afresh), with
+    `uavqirl.store.StoreError`. ``workers``: processes (default: every core this process may
+    use); ``progress``: a progress bar (runs done, elapsed, ETA) and a status line on stderr.
+
+    Returns a summary: ``directory``, ``runs``, ``ran``, ``skipped``, ``workers``, the timings
+    ``learning_wall_s`` (the runs), ``outputs_wall_s`` (tables, figures, report) and
+    ``total_wall_s``, and ``report_md`` and ``report_html``.
     """
     from uavqirl.sweep import run_specs
 
+    start = time.perf_counter()
     config = config or ReproduceConfig()
     runs = config.runs()
-    start = time.perf_counter()
-    summary = run_specs(runs, out, spec_info(config, runs), workers=workers, resume=resume,
-                        force=force, progress=progress)
-    learn_s = time.perf_counter() - start
-    paths = write_outputs(Path(out), config, runs)
+    info = spec_info(config, runs)
+    summary = run_specs(runs, out, info, workers=workers, resume=resume, force=force,
+                        progress=progress)
+    learned = time.perf_counter()
+    _status(progress, f"writing the tables, figures and report into {out} ...")
+    with _holding(Path(out), info):
+        paths = write_outputs(Path(out), config, runs)
+    done = time.perf_counter()
+    _status(progress, f"done in {done - learned:.1f} s")
     return {"directory": str(out), "runs": summary.total, "ran": summary.ran,
-            "skipped": summary.skipped, "learning_wall_s": learn_s,
-            "total_wall_s": time.perf_counter() - start,
+            "skipped": summary.skipped, "workers": summary.workers,
+            "learning_wall_s": learned - start, "outputs_wall_s": done - learned,
+            "total_wall_s": done - start,
             "report_md": str(paths["report_md"]), "report_html": str(paths["report_html"])}
+
+
+@contextlib.contextmanager
+def _holding(out: Path, info: dict[str, Any]) -> Iterator[None]:
+    """Hold the results directory (its lock, a new generation) while its outputs are written:
+    no other reproduction writes them at the same time, and the directory is recorded as
+    finished only once they are all written (an interrupted write leaves it 'interrupted', for
+    ``--resume``). Temporary files an interrupted write left behind are removed first."""
+    from uavqirl.store import ResultsDir
+
+    with ResultsDir(out, info, resume=True):
+        for name in OUTPUT_FOLDERS:
+            folder = out / name
+            if folder.is_dir():
+                for p in folder.iterdir():
+                    if p.name.startswith(".") and p.name.endswith(".tmp"):  # atomic_write's
+                        p.unlink(missing_ok=True)
+        yield
+
+
+def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
+                ) -> list[dict[str, Any]]:
+    """The optima table's rows (docs/outputs.md): per scenario and formulation, the exact
+    optimum return and a trajectory that attains it, the ESUTR optimum (problem (3), the same
+    for every formulation) and its trajectory, and the best shortest path's ESUTR."""
+    from uavqirl.planning import best_shortest_path_esutr, plan
+
+    rows = []
+    for src in sources:
+        scenario = src.scenario
+        esutr = plan(scenario, "esutr")
+        shortest = best_shortest_path_esutr(scenario).value
+        for formulation in formulations:
+            ret = plan(scenario, "return", formulation)
+            rows.append({
+                "scenario": scenario.name, "formulation": formulation,
+                "optimum_return": ret.value,
+                "optimum_return_trajectory": json.dumps([list(c) for c in ret.trajectory]),
+                "esutr_optimum": esutr.value,
+                "esutr_trajectory": json.dumps([list(c) for c in esutr.trajectory]),
+                "shortest_path_esutr": shortest,
+            })
+    return rows
 
 
 def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
                   ) -> dict[str, Path]:
-    """The tables, meta.json, scenarios/ and the report, from the finished run files."""
+    """The tables, meta.json, scenarios/ and the report, from the finished run files of
+    ``runs`` in ``out`` (every file written atomically). Returns the report's paths."""
+    import pandas as pd
+
     import uavqirl
-    from uavqirl.experiments import optima
-    from uavqirl.planning import plan
     from uavqirl.report import ReportData, build_report
     from uavqirl.store import atomic_write_text, finished_runs, write_json
 
+    out = Path(out)
     records = finished_runs(out)
-    wanted = [records[r.run_id] for r in runs]
-    tables = run_tables(wanted)
-    rows = []
-    for spec in {(r.scenario.name, r.formulation): r for r in runs}.values():
-        ret = plan(spec.scenario, "return", spec.formulation)
-        esutr = plan(spec.scenario, "esutr", spec.formulation)
-        refs = optima(spec.scenario, spec.formulation)
-        rows.append({
-            "scenario": spec.scenario.name, "formulation": spec.formulation,
-            "optimum_return": ret.value,
-            "optimum_return_trajectory": json.dumps([list(c) for c in ret.trajectory]),
-            "esutr_optimum": esutr.value,
-            "esutr_trajectory": json.dumps([list(c) for c in esutr.trajectory]),
-            "shortest_path_esutr": refs["shortest_path_esutr"],
-        })
-    import pandas as pd
-
-    tables["optima"] = pd.DataFrame(rows)
+    missing = [r.run_id for r in runs if r.run_id not in records]
+    if missing:
+        raise RuntimeError(f"{out}: {len(missing)} runs have no run file; run again with "
+                           "--resume")
+    tables = run_tables([records[r.run_id] for r in runs])
+    sources = config.sources()
+    tables["optima"] = pd.DataFrame(optima_rows(sources, config.formulations))
     for name, frame in tables.items():
         write_parquet(out / f"{name}.parquet", frame)
-    for name in config.scenarios:
-        scenario = Scenario.load(name)
-        atomic_write_text(out / "scenarios" / f"{name}.toml", scenario.to_toml())
-    hyper = {alg: dict(resolve_params(alg, config.overrides(alg))) for alg in config.algorithms}
+    files = {}
+    for src in sources:
+        rel = f"scenarios/{src.scenario.name}.toml"
+        atomic_write_text(out / rel, src.text)
+        files[src.scenario.name] = {
+            "source": src.source, "file": rel,
+            "sha256": hashlib.sha256(src.text.encode("utf-8")).hexdigest(), "toml": src.text}
     write_json(out / "meta.json", {
         "package_version": uavqirl.__version__,
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "machine": f"{platform.node()} ({platform.machine()}, {platform.system()} "
-                   f"{platform.release()}, Python {platform.python_version()})",
+                   f"{platform.release()}, Python {platform.python_version()}, "
+                   f"{_cores()} cores)",
         "seeds": list(range(config.seeds)),
         "episodes": config.episodes,
-        "hyperparameters": hyper,
+        "hyperparameters": config.hyperparameters(),
         "algorithms": list(config.algorithms),
-        "scenarios": list(config.scenarios),
+        "scenarios": [s.scenario.name for s in sources],
+        "scenario_files": files,
         "formulations": list(config.formulations),
-        "command": f"uavqirl reproduce --seeds {config.seeds} --episodes {config.episodes}",
+        "command": config.command(),
     })
     paths = build_report(ReportData.from_dir(out), out)
+    # Figures and scenario files of an earlier reproduction in this folder (replaced with
+    # --force by one of other settings) would be mistaken for this one's: remove them.
+    keep = {*paths.figures, *(out / f["file"] for f in files.values())}
+    for name in OUTPUT_FOLDERS:
+        for p in sorted((out / name).glob("*")):
+            if p.is_file() and p not in keep and not p.name.startswith("."):
+                p.unlink(missing_ok=True)
     return {"report_md": paths.markdown, "report_html": paths.html}
 
 
+def _cores() -> int:
+    from uavqirl.backends import default_workers
+
+    return default_workers()
+
+
+KEY_COLUMNS = ("algorithm", "scenario", "formulation", "seed")
+
+
 def run_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The episodes, checkpoints and runs tables (docs/outputs.md) of finished run records."""
+    """The episodes, checkpoints and runs tables (docs/outputs.md) of finished run records,
+    rows in the order of ``records`` (episodes and checkpoints in their order within a run)."""
     import pandas as pd
 
-    key = ("algorithm", "scenario", "formulation", "seed")
-    ep_parts, cp_rows, run_rows = [], [], []
-    for rec in records:
-        curves = rec["curves"]
-        n = len(curves["return"])
-        ep_parts.append(pd.DataFrame({
-            **{k: [rec[k]] * n for k in key},
-            "episode": range(1, n + 1), "return": curves["return"],
-            "length": curves["length"], "reached": curves["reached"],
-        }))
-        for cp in rec["checkpoints"]:
-            cp_rows.append({**{k: rec[k] for k in key}, "episode": cp["episode"],
-                            "quality": cp["quality"], "greedy_return": cp["greedy_return"],
-                            "greedy_esutr": cp["greedy_esutr"], "reached": cp["reached"]})
-        run_rows.append({
-            **{k: rec[k] for k in key}, "episodes": rec["episodes"],
-            "hyperparameters": json.dumps(rec["hyperparameters"], sort_keys=True),
-            "final_return": rec["final_return"], "optimum_return": rec["optimum_return"],
-            "quality": rec["quality"], "greedy_esutr": rec["greedy_esutr"],
-            "esutr_optimum": rec["esutr_optimum"], "reached": rec["reached_destination"],
-            "trajectory": json.dumps(rec["trajectory"]), "wall_s": rec["kernel_s"],
-            "episodes_to_threshold": rec["episodes_to_threshold"],
-            "data_bits": rec["data_bits"],
-            "user_mean_rate_bps": json.dumps(rec["user_mean_rate_bps"]),
-            "run_id": rec["run_id"],
-        })
-    episodes = pd.concat(ep_parts, ignore_index=True) if ep_parts else pd.DataFrame()
+    lengths = np.array([len(rec["curves"]["return"]) for rec in records], dtype=np.int64)
+    if records:
+        episode = np.concatenate([np.arange(1, n + 1, dtype=np.int64) for n in lengths])
+        curves = {k: np.concatenate([np.asarray(rec["curves"][k], dtype=dtype)
+                                     for rec in records])
+                  for k, dtype in (("return", np.float64), ("length", np.int64),
+                                   ("reached", np.bool_))}
+    else:
+        episode = np.zeros(0, dtype=np.int64)
+        curves = {"return": np.zeros(0), "length": np.zeros(0, dtype=np.int64),
+                  "reached": np.zeros(0, dtype=np.bool_)}
+    episodes = pd.DataFrame({
+        **{k: np.repeat(np.array([rec[k] for rec in records],
+                                 dtype=np.int64 if k == "seed" else object), lengths)
+           for k in KEY_COLUMNS},
+        "episode": episode, **curves,
+    })
+    for k in KEY_COLUMNS[:3]:
+        episodes[k] = episodes[k].astype("str")
+    cp_rows = [{**{k: rec[k] for k in KEY_COLUMNS}, "episode": cp["episode"],
+                "quality": cp["quality"], "greedy_return": cp["greedy_return"],
+                "greedy_esutr": cp["greedy_esutr"], "reached": cp["reached"]}
+               for rec in records for cp in rec["checkpoints"]]
+    run_rows = [{
+        **{k: rec[k] for k in KEY_COLUMNS}, "episodes": rec["episodes"],
+        "hyperparameters": json.dumps(rec["hyperparameters"], sort_keys=True),
+        "final_return": rec["final_return"], "optimum_return": rec["optimum_return"],
+        "quality": rec["quality"], "greedy_esutr": rec["greedy_esutr"],
+        "esutr_optimum": rec["esutr_optimum"], "reached": rec["reached_destination"],
+        "trajectory": json.dumps(rec["trajectory"]), "wall_s": rec["kernel_s"],
+        "episodes_to_threshold": rec["episodes_to_threshold"],
+        "data_bits": rec["data_bits"],
+        "user_mean_rate_bps": json.dumps(rec["user_mean_rate_bps"]),
+    } for rec in records]
     runs = pd.DataFrame(run_rows)
     if not runs.empty:
         runs["episodes_to_threshold"] = runs["episodes_to_threshold"].astype("Int64")
@@ -207,3 +369,59 @@ def write_parquet(path: Path, frame: Any) -> None:
     buf = io.BytesIO()
     frame.to_parquet(buf, index=False)
     atomic_write_bytes(path, buf.getvalue())
+
+
+README_FIGURES: tuple[tuple[str, str, str], ...] = (
+    ("fig3a", "", ""),
+    ("trajectories", "paper-env1", "paper"),
+    ("trajectories", "paper-env1", "arrive"),
+    ("trajectories", "paper-env2", "paper"),
+    ("trajectories", "paper-env2", "arrive"),
+    ("policy", "paper-env1", "arrive"),
+)
+"""The figures `readme_figures` copies: (kind, scenario, formulation)."""
+
+
+def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi: int = 200,
+                   figures: Sequence[tuple[str, str, str]] = README_FIGURES) -> list[Path]:
+    """Redraw some figures of a reproduction as PNGs at ``dpi`` (the README's copies, smaller
+    than the report's 300 dpi files), each written atomically; returns their paths.
+
+    ``figures`` lists (kind, scenario, formulation), kind ``fig3a`` (Fig. 3(a); scenario and
+    formulation ignored), ``trajectories`` or ``policy``; the files are named as the report's
+    (``fig3a_returns.png``, ``fig3_trajectories_S_F.png``, ``qirl_policy_S_F.png``).
+    """
+    from uavqirl.plots import fig3_trajectories, fig3a_returns, qirl_policy_map
+    from uavqirl.report import ReportData
+    from uavqirl.store import atomic_write_bytes
+
+    data = ReportData.from_dir(results)
+    runs, optima = data.runs, data.optima
+    paths = []
+    for kind, scenario_name, formulation in figures:
+        if kind == "fig3a":
+            fig, name = fig3a_returns(data.episodes, optima), "fig3a_returns"
+        else:
+            scenario = data.scenarios.get(scenario_name) or Scenario.load(scenario_name)
+            if kind == "trajectories":
+                mine = runs[(runs["scenario"] == scenario_name)
+                            & (runs["formulation"] == formulation)]
+                o = optima[(optima["scenario"] == scenario_name)
+                           & (optima["formulation"] == formulation)].iloc[0]
+                reference, label = ((o["esutr_trajectory"], "ESUTR optimum (problem (3))")
+                                    if formulation == "arrive" else
+                                    (o["optimum_return_trajectory"], "exact optimum (return)"))
+                fig = fig3_trajectories(scenario, mine, reference, optimum_label=label)
+                name = f"fig3_trajectories_{scenario_name}_{formulation}"
+            elif kind == "policy":
+                policy = data.policies[(scenario_name, formulation)]
+                fig = qirl_policy_map(scenario, policy.probabilities, formulation)
+                name = f"qirl_policy_{scenario_name}_{formulation}"
+            else:
+                raise ValueError(f"figure kind {kind!r}: 'fig3a', 'trajectories' or 'policy'")
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=dpi, metadata={"Software": None})
+        path = Path(out) / f"{name}.png"
+        atomic_write_bytes(path, buffer.getvalue())
+        paths.append(path)
+    return paths
