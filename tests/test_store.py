@@ -256,10 +256,10 @@ def test_takeover_waits_for_a_writer_in_the_middle_of_its_rename(
     first.close(finished=False)  # the owner died: its workers may still be writing
     inside, real = threading.Event(), store.atomic_write_bytes
 
-    def slow_write(path: Path, data: bytes) -> None:
+    def slow_write(path: Path, data: bytes, **options: Any) -> None:
         inside.set()
         time.sleep(0.3)
-        real(path, data)
+        real(path, data, **options)
 
     monkeypatch.setattr(store, "atomic_write_bytes", slow_write)
     worker = threading.Thread(target=write_run_file, args=(tmp_path, 1, record("late")))

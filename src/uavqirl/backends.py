@@ -2,24 +2,50 @@
 
 Both call the same task function, `uavqirl.experiments.execute_batch`, which trains each run of a
 batch and writes its file into the results directory; a backend only schedules batches and reports
-progress. Results are therefore identical, bitwise, whichever backend ran them.
+progress. Results are therefore identical, bitwise, whichever backend ran them, and however many
+workers.
+
+- `run_local`: a `ProcessPoolExecutor` of ``workers`` processes started with ``spawn`` (no
+  worker inherits the sweep's lock or any other open file). Workers ignore SIGINT (a Ctrl-C in a
+  terminal reaches the whole process group): the sweep stops them itself, at once, so that
+  nothing prints a traceback; and they die with the sweep if it is killed (Linux:
+  ``PR_SET_PDEATHSIG``), so no worker outlives it.
+- `run_ray`: one Ray task of one CPU per batch, on the cluster at ``address`` or on a local
+  cluster of ``workers`` CPUs started for the sweep and stopped at its end.
+
+Progress: the backends call ``progress(n)`` when a batch reports ``n`` finished runs, and
+``progress(0)`` at least every `POLL_S` seconds while they wait; `ProgressBar` counts the run
+files of the directory then, so that it moves run by run even when batches are long.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import logging
 import multiprocessing
 import os
+import signal
+import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 from uavqirl.experiments import RunSpec, execute_batch
 
 BACKENDS = ("local", "ray")
 
+POLL_S = 0.25
+"""How often, at most, a waiting backend calls ``progress(0)``."""
+
 Progress = Callable[[int], None]
-"""Called with the number of runs that just finished."""
+"""Called with the number of runs that just finished (0: nothing new, look again)."""
+
+BatchResult = list[tuple[str, float, float]]
+"""What `execute_batch` returns: (run id, kernel seconds, wall seconds) per run it wrote."""
 
 
 @dataclass
@@ -38,8 +64,10 @@ def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 64
                  ) -> list[list[RunSpec]]:
     """Split runs into tasks: few enough to amortise start-up, enough to balance the workers.
 
-    Runs of the same scenario and formulation stay together so that a task builds the model and
-    the exact optimum once.
+    About four tasks per worker, at most ``max_batch`` runs each (so that the last tasks are
+    short and progress moves). Runs of the same scenario and formulation stay together (sorted
+    by scenario, formulation, algorithm and seed, a stable sort) so that a task builds the model
+    and the exact optimum once.
     """
     if not specs:
         return []
@@ -56,77 +84,150 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+# ---------------------------------------------------------------------------------------------
+# Local process pool
+# ---------------------------------------------------------------------------------------------
+_PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(sweep_pid: int) -> None:
+    """Set up a pool worker: ignore SIGINT (the sweep stops its workers itself) and die with
+    the sweep, process ``sweep_pid`` (Linux; elsewhere a worker ends when it next talks to the
+    dead sweep)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != sweep_pid:  # the sweep died before the line above
+            os._exit(1)
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT while worker processes start: they inherit the disposition (Python keeps
+    an ignored SIGINT ignored), so a Ctrl-C that arrives while they boot cannot interrupt them
+    with a traceback before `_worker_init` runs. A no-op outside the main thread."""
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: signals are not ours to handle
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
               workers: int, progress: Progress | None = None) -> BatchStats:
-    """Execute batches on a pool of ``workers`` processes (started with ``spawn``)."""
+    """Execute batches on a pool of ``workers`` processes (started with ``spawn``).
+
+    A KeyboardInterrupt (Ctrl-C) or a failed batch stops every worker at once and is raised;
+    the runs already written stay (``--resume`` continues).
+    """
     stats = BatchStats()
     if not batches:
         return stats
     # spawn: workers do not inherit the directory's lock or any other file descriptor.
     ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    pending: set[Future[list[tuple[str, float, float]]]] = {
-        pool.submit(execute_batch, batch, directory, generation) for batch in batches
-    }
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=ctx,
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    pending: set[Future[BatchResult]] = set()
     try:
+        with _sigint_ignored():
+            pending = {pool.submit(execute_batch, batch, directory, generation)
+                       for batch in batches}
         while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
             for fut in finished:
                 done = fut.result()
                 stats.runs.extend(done)
                 if progress:
                     progress(len(done))
+            if progress and not finished:
+                progress(0)
     except BaseException:
-        for fut in pending:
-            fut.cancel()
-        _terminate(pool)
+        _terminate(pool, pending)
         raise
     pool.shutdown(wait=True)
     return stats
 
 
-def _terminate(pool: ProcessPoolExecutor) -> None:
+def _terminate(pool: ProcessPoolExecutor, pending: set[Future[BatchResult]]) -> None:
     """Stop a pool now (Ctrl-C or an error): no worker outlives the sweep."""
-    procs = list(getattr(pool, "_processes", {}).values())
+    for fut in pending:
+        fut.cancel()
+    procs = list((getattr(pool, "_processes", None) or {}).values())
     for p in procs:
-        p.terminate()
+        with contextlib.suppress(OSError, ValueError):
+            p.kill()  # SIGKILL: a run file is renamed into place whole or not at all
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
-        p.join(timeout=5)
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            p.join(timeout=5)
+
+
+# ---------------------------------------------------------------------------------------------
+# Ray
+# ---------------------------------------------------------------------------------------------
+RAY_INIT_OPTIONS: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                    "logging_level": logging.WARNING}
+"""What `run_ray` passes to ``ray.init`` for a local cluster (besides ``num_cpus``): no
+dashboard, no worker output copied to the sweep's terminal, Ray's own messages at WARNING."""
+
+
+def _ray_task(batch: list[RunSpec], directory: str, generation: int) -> BatchResult:
+    return execute_batch(batch, directory, generation)
 
 
 def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             workers: int, address: str | None = None, progress: Progress | None = None
             ) -> BatchStats:
-    """Execute batches as Ray tasks (``address``: an existing cluster; none: start a local one).
+    """Execute batches as Ray tasks of one CPU each.
 
-    The results directory must be reachable from every node (a shared filesystem); a local
-    cluster always satisfies this.
+    ``address``: an existing cluster to join; none: start a local one with ``workers`` CPUs,
+    stopped at the end. Where Ray is already initialised in this process (a caller's own
+    ``ray.init``), that cluster is used and left running. The results directory must be
+    reachable under the same path from every node (a shared filesystem); a local cluster always
+    satisfies this. A KeyboardInterrupt cancels the tasks still pending and is raised.
     """
     try:
         import ray
     except ImportError:
         raise ValueError('--backend ray needs Ray: pip install "uavqirl[ray]"') from None
     stats = BatchStats()
+    if not batches:
+        return stats
     started_here = not ray.is_initialized()
     if started_here:
         if address:
-            ray.init(address=address, log_to_driver=False)
+            try:
+                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+            except (ConnectionError, RuntimeError) as err:
+                raise ValueError(f"--address {address}: cannot join the Ray cluster: "
+                                 f"{str(err).splitlines()[0] if str(err) else err}") from None
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=workers, **RAY_INIT_OPTIONS)
+    pending: list[Any] = []
     try:
-        task = ray.remote(num_cpus=1)(_ray_task)
+        # max_retries=0: a batch that dies with its worker is not run twice behind the
+        # sweep's back; its missing runs are reported (and --resume runs them).
+        task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         pending = [task.remote(batch, directory, generation) for batch in batches]
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
+            ready, pending = ray.wait(pending, num_returns=1, timeout=POLL_S)
             for ref in ready:
                 done = ray.get(ref)
                 stats.runs.extend(done)
                 if progress:
                     progress(len(done))
+            if progress and not ready:
+                progress(0)
     except BaseException:
         for ref in pending:
-            ray.cancel(ref, force=True)
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
         raise
     finally:
         if started_here:
@@ -134,24 +235,49 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     return stats
 
 
-def _ray_task(batch: list[RunSpec], directory: str, generation: int
-              ) -> list[tuple[str, float, float]]:
-    return execute_batch(batch, directory, generation)
-
-
+# ---------------------------------------------------------------------------------------------
+# Progress
+# ---------------------------------------------------------------------------------------------
 class ProgressBar:
-    """A one-line progress bar on stderr: runs done, elapsed, ETA (tqdm)."""
+    """A one-line progress bar on stderr: runs done of all, elapsed time, ETA (tqdm).
 
-    def __init__(self, total: int, initial: int = 0, desc: str = "runs") -> None:
+    ``initial`` runs were done before (a resumed sweep); the ETA counts only the runs done
+    now. With ``directory`` (a results directory), the bar counts its run files whenever it is
+    called, at most every `POLL_S` seconds, so that it moves run by run.
+    """
+
+    def __init__(self, total: int, initial: int = 0, desc: str = "runs",
+                 directory: str | Path | None = None) -> None:
         from tqdm import tqdm
 
         self.start = time.perf_counter()
+        self.total = total
+        self.done = initial
+        self.runs_dir = None if directory is None else Path(directory) / "runs"
+        self._counted_at = 0.0
         self.bar = tqdm(total=total, initial=initial, desc=desc, unit="run", dynamic_ncols=True,
+                        file=sys.stderr, mininterval=POLL_S, smoothing=0.1,
                         bar_format="{desc}: {n_fmt}/{total_fmt} |{bar}| "
                                    "elapsed {elapsed}, ETA {remaining}")
 
     def __call__(self, n: int) -> None:
-        self.bar.update(n)
+        self.done += n
+        now = time.perf_counter()
+        if self.runs_dir is not None and now - self._counted_at >= POLL_S:
+            self._counted_at = now
+            self.done = max(self.done, self._count())
+        self.done = min(self.done, self.total)
+        if self.done > self.bar.n:
+            self.bar.update(self.done - self.bar.n)
+
+    def _count(self) -> int:
+        """Run files in the directory (temporary files excluded)."""
+        try:
+            with os.scandir(self.runs_dir) as entries:
+                return sum(1 for e in entries
+                           if e.name.endswith(".json") and not e.name.startswith("."))
+        except OSError:
+            return 0
 
     def close(self) -> None:
         """Finish the bar."""

@@ -15,11 +15,12 @@ import json
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from uavqirl.scenario import Scenario
 
@@ -47,7 +48,7 @@ class RunSpec:
         """The hyperparameters as a dict."""
         return dict(self.params)
 
-    @property
+    @cached_property
     def run_id(self) -> str:
         """Deterministic id: the same run always gets the same id (a hash of what defines it)."""
         scenario = self.scenario.to_dict()
@@ -93,26 +94,49 @@ def trajectory_data(scenario: Scenario, trajectory: Sequence[Sequence[int]]
                     ) -> tuple[float, list[float]]:
     """Data collected along a trajectory (bits: rate x slot summed over the steps) and each
     user's mean rate (bit/s) over the steps (start excluded)."""
-    if len(trajectory) < 2:
+    cells = np.array([c[0] * scenario.cells[1] + c[1] for c in trajectory], dtype=np.int64)
+    return _cells_data(scenario, cells)
+
+
+def _cells_data(scenario: Scenario, cells: NDArray[np.int64]) -> tuple[float, list[float]]:
+    """`trajectory_data` of flat cells (``ix * N2 + iy``, the start included)."""
+    if len(cells) < 2:
         return 0.0, [0.0] * len(scenario.users)
-    rates = scenario.user_rate_field()
-    steps = np.array([rates[c[0], c[1]] for c in trajectory[1:]])  # (F, K)
+    ix, iy = np.divmod(cells[1:], scenario.cells[1])
+    steps = scenario.user_rate_field()[ix, iy]  # (F, K), C-contiguous: fixed summation order
     bits = float(steps.sum() * scenario.slot_s)
-    return bits, [float(v) for v in steps.mean(axis=0)]
+    return bits, steps.mean(axis=0).tolist()
 
 
-def execute(spec: RunSpec, policy_dir: Path | None = None) -> dict[str, Any]:
-    """Train one run and return its record (JSON-able; times in seconds)."""
-    from uavqirl.training import save_policy, train
+@lru_cache(maxsize=16)
+def _cell_texts(n1: int, n2: int) -> tuple[str, ...]:
+    """The JSON text of each cell ``[ix,iy]``, by flat index."""
+    return tuple(f"[{ix},{iy}]" for ix in range(n1) for iy in range(n2))
+
+
+def trajectory_json(scenario: Scenario, cells: NDArray[np.int64]) -> str:
+    """The JSON text of a trajectory given as flat cells: ``[[ix,iy],...]``, as
+    ``json.dumps(..., separators=(",", ":"))`` writes the list (several times faster, which
+    matters for short runs: a trajectory has up to floor(E/T) + 1 cells)."""
+    texts = _cell_texts(*scenario.cells)
+    return "[" + ",".join([texts[c] for c in cells.tolist()]) + "]"
+
+
+def _execute(spec: RunSpec, policy_dir: Path | None, trajectory: bool = True
+             ) -> tuple[dict[str, Any], NDArray[np.int64]]:
+    """`execute`, and the greedy rollout's flat cells. Without ``trajectory`` the record's
+    trajectory is None (`execute_batch` writes it from the cells)."""
+    from uavqirl.training import _train, save_policy
 
     start = time.perf_counter()
-    result = train(spec.scenario, spec.algorithm, spec.episodes, seed=spec.seed,
-                   params=spec.hyperparameters, formulation=spec.formulation,
-                   checkpoint_every=spec.checkpoint_every)
+    result, cells = _train(spec.scenario, spec.algorithm, spec.episodes, seed=spec.seed,
+                           params=spec.hyperparameters, formulation=spec.formulation,
+                           checkpoint_every=spec.checkpoint_every,
+                           greedy_trajectory=trajectory)
     refs = optima(spec.scenario, spec.formulation)
     greedy = result.greedy
     quality = result.checkpoints[-1]["quality"] if result.checkpoints else float("nan")
-    bits, user_rates = trajectory_data(spec.scenario, greedy["trajectory"])
+    bits, user_rates = _cells_data(spec.scenario, cells)
     record: dict[str, Any] = {
         "run_id": spec.run_id,
         "algorithm": spec.algorithm,
@@ -131,13 +155,13 @@ def execute(spec: RunSpec, policy_dir: Path | None = None) -> dict[str, Any]:
         "esutr_optimum": refs["esutr_optimum"],
         "shortest_path_esutr": refs["shortest_path_esutr"],
         "reached_destination": bool(greedy["reached_destination"]),
-        "trajectory": [list(map(int, c)) for c in greedy["trajectory"]],
+        "trajectory": greedy["trajectory"],  # a fresh list of [ix, iy] (ints), or None
         "data_bits": bits,
         "user_mean_rate_bps": user_rates,
-        "curves": {
-            "return": [float(v) for v in result.episode_returns],
-            "length": [int(v) for v in result.episode_lengths],
-            "reached": [bool(v) for v in result.episode_reached],
+        "curves": {  # tolist: plain Python floats, ints and bools, the same values
+            "return": np.asarray(result.episode_returns, dtype=np.float64).tolist(),
+            "length": np.asarray(result.episode_lengths, dtype=np.int64).tolist(),
+            "reached": np.asarray(result.episode_reached, dtype=np.bool_).tolist(),
         },
         "checkpoints": [dict(cp) for cp in result.checkpoints],
         "steps_total": int(result.steps_total),
@@ -148,7 +172,12 @@ def execute(spec: RunSpec, policy_dir: Path | None = None) -> dict[str, Any]:
         policy_dir.mkdir(parents=True, exist_ok=True)
         save_policy(result.agent, policy_dir / f"{spec.run_id}.npz")
         record["policy_file"] = f"policies/{spec.run_id}.npz"
-    return record
+    return record, cells
+
+
+def execute(spec: RunSpec, policy_dir: Path | None = None) -> dict[str, Any]:
+    """Train one run and return its record (JSON-able; times in seconds)."""
+    return _execute(spec, policy_dir)[0]
 
 
 DETERMINISTIC_EXCLUDE = ("kernel_s", "wall_s", "generation")
@@ -166,15 +195,21 @@ def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
     Returns (run_id, kernel seconds, wall seconds) per run. Stops quietly, writing nothing more,
     if the directory was taken over by a newer generation.
     """
-    from uavqirl.store import StaleGenerationError, write_run_file
+    from uavqirl.store import RUNS_DIR, RawJSON, StaleGenerationError, write_run_file
 
     out: list[tuple[str, float, float]] = []
-    policy_dir = Path(directory) / "policies"
+    folder = Path(directory)
+    policy_dir = folder / "policies"
     for spec in specs:
-        record = execute(spec, policy_dir)
+        if (folder / RUNS_DIR / f"{spec.run_id}.json").is_file():
+            continue  # done already (the same run, deterministic): by an earlier attempt
+        record, cells = _execute(spec, policy_dir, trajectory=False)
+        # The trajectory goes in as JSON text made from the cells (what json.dumps would write
+        # of the list, in a fraction of the time).
+        record["trajectory"] = RawJSON(trajectory_json(spec.scenario, cells))
         try:
-            write_run_file(Path(directory), generation, record)
+            write_run_file(folder, generation, record)
         except StaleGenerationError:
             break
-        out.append((spec.run_id, record["kernel_s"], record["wall_s"]))
+        out.append((record["run_id"], record["kernel_s"], record["wall_s"]))
     return out

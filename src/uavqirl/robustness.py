@@ -1,24 +1,35 @@
 """The built-in robustness study of the paper's central claim (`uavqirl sweep --study robustness`).
 
-Claim (paper, Remark 3 and Section V): QiRL balances exploration and exploitation without a tuned
-exploration parameter, while epsilon-greedy and Boltzmann Q-learning depend on theirs.
+Claim (paper, Remark 3 and Section V): QiRL balances exploration and exploitation by itself,
+without a tuned exploration parameter, while epsilon-greedy and Boltzmann Q-learning depend on
+theirs.
 
-Test: every learner across its hyperparameter grid (epsilon and its schedule, tau and its
-schedule, alpha, k), on many random layouts, under both formulations. For each learner and
-formulation, each grid setting gets the median quality over the layouts; the learner's
-**sensitivity** is the best setting's median minus the worst's. The rule (stated in the report):
+Test: every learner across a grid of its hyperparameters, the learning rate alpha included
+(QiRL and its Grover form: alpha x k; epsilon-greedy: alpha x epsilon_final x its schedule;
+Boltzmann: alpha x tau_initial x its schedule; 12 settings each), each setting on the same
+`LAYOUTS` random layouts of `LAYOUT_USERS` users (one seed per layout: the layouts are the
+replicates), under both formulations. Every run is an ordinary sweep run (docs/sweep.md), so the
+study is durable, resumable and runs on either backend; quality and episodes to threshold are
+DESIGN.md's.
 
-- *supported* where QiRL's sensitivity is at most 0.05 and below half of each baseline's, and
-  QiRL's worst setting is no worse than each baseline's worst setting;
-- *not supported* where QiRL's sensitivity is at least the smaller of the baselines' or above
-  0.10;
-- *inconclusive* otherwise.
+The rule, for each formulation (`verdict`): each setting of a learner gets the median quality
+over the layouts; the learner's **sensitivity** is its best setting's median minus its worst
+setting's. With s_Q QiRL's sensitivity, s_B each baseline's, w_Q and w_B the worst settings'
+medians:
+
+- **not supported** where s_Q >= the smallest s_B, or s_Q > `REFUTE_MIN_SENSITIVITY` (0.10):
+  QiRL depends on its parameters as much as a baseline does, or by much in absolute terms;
+- **supported** where s_Q <= `SUPPORT_MAX_SENSITIVITY` (0.05), s_Q < s_B / 2 for each baseline,
+  and w_Q >= w_B for each baseline (untuned, QiRL is no worse than an untuned baseline);
+- **inconclusive** otherwise, and where QiRL or both baselines are missing or a learner has
+  fewer than two settings.
+
+Outputs, in ``OUT/report/``: ``robustness.md``, a self-contained ``robustness.html`` and the
+figure ``robustness.png`` / ``.svg`` (quality and episodes to threshold per setting).
 """
 
 from __future__ import annotations
 
-import base64
-import html
 import io
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,206 +37,335 @@ from typing import Any
 
 import numpy as np
 
+from uavqirl.experiments import DEFAULT_CHECKPOINT_EVERY, DEFAULT_THRESHOLD
+
 SUPPORT_MAX_SENSITIVITY = 0.05
 REFUTE_MIN_SENSITIVITY = 0.10
+SUPPORTED, NOT_SUPPORTED, INCONCLUSIVE = "supported", "not supported", "inconclusive"
 
+QIRL = "qirl"
+BASELINES = ("qlearning-egreedy", "qlearning-boltzmann")
+LAYOUTS = 50
+LAYOUT_USERS = 5
+LAYOUT_SEED = 2026
+LAYOUT_BASE = "paper-env1"
+EPISODES, QUICK_EPISODES = 2000, 300
+
+_ALPHAS = [0.05, 0.1, 0.3]
 FULL_GRIDS: dict[str, dict[str, list[Any]]] = {
-    "qirl": {"alpha": [0.05, 0.1, 0.3], "k": [0.001, 0.01, 0.1]},
-    "qirl-grover": {"k": [0.001, 0.01, 0.1]},
-    "qlearning-egreedy": {"epsilon_initial": [0.3, 1.0], "epsilon_final": [0.001, 0.05],
+    "qirl": {"alpha": _ALPHAS, "k": [0.001, 0.01, 0.1, 1.0]},
+    "qirl-grover": {"alpha": _ALPHAS, "k": [0.001, 0.01, 0.1, 1.0]},
+    "qlearning-egreedy": {"alpha": _ALPHAS, "epsilon_final": [0.001, 0.05],
                           "schedule": ["linear", "exponential"]},
-    "qlearning-boltzmann": {"tau_initial": [0.1, 1.0, 10.0], "tau_final": [0.001, 0.05],
+    "qlearning-boltzmann": {"alpha": _ALPHAS, "tau_initial": [0.1, 10.0],
                             "schedule": ["linear", "exponential"]},
 }
+"""The full study's grids (12 settings per learner); the baselines' exploration anneals over
+the whole run (``anneal_episodes`` = the episodes)."""
 QUICK_GRIDS: dict[str, dict[str, list[Any]]] = {
     "qirl": {"k": [0.001, 0.1]},
     "qirl-grover": {"k": [0.01]},
     "qlearning-egreedy": {"epsilon_final": [0.001, 0.05]},
     "qlearning-boltzmann": {"tau_initial": [0.1, 10.0]},
 }
+"""``--quick``: two settings per learner of the rule (one for the Grover form), fewer episodes,
+the same layouts."""
 
 
 def study_definition(quick: bool = False) -> dict[str, Any]:
     """The study as a sweep mapping (docs/sweep.md): the same machinery runs it."""
-    grids = QUICK_GRIDS if quick else FULL_GRIDS
+    episodes = QUICK_EPISODES if quick else EPISODES
+    algorithms = []
+    for name, grid in (QUICK_GRIDS if quick else FULL_GRIDS).items():
+        grid = dict(grid)
+        if name in BASELINES:
+            grid["anneal_episodes"] = [episodes]
+        algorithms.append({"name": name, "grid": grid})
     return {"sweep": {
-        "episodes": 300 if quick else 2000,
+        "episodes": episodes,
         "seeds": 1,
         "formulations": ["paper", "arrive"],
-        "scenarios": [{"random": 6 if quick else 50, "users": 5, "seed": 2026,
-                       "base": "paper-env1"}],
-        "algorithm": [{"name": name, "grid": grid} for name, grid in grids.items()],
+        "scenarios": [{"random": LAYOUTS, "users": LAYOUT_USERS, "seed": LAYOUT_SEED,
+                       "base": LAYOUT_BASE}],
+        "checkpoint_every": DEFAULT_CHECKPOINT_EVERY,
+        "threshold": DEFAULT_THRESHOLD,
+        "algorithm": algorithms,
     }}
 
 
 def run_study(name: str, out: str | Path, *, quick: bool = False, backend: str = "local",
               address: str | None = None, workers: int | None = None, resume: bool = False,
               progress: bool = True) -> str:
-    """Run the study into ``out``, then write its figures and report; return a summary text."""
+    """Run the study into ``out``, then write its figure and report; return a summary text
+    (one line per formulation with its verdict, and the report's paths)."""
     from uavqirl.sweep import parse_sweep, results, run_specs, sweep_spec_info
 
     if name != "robustness":
         raise ValueError(f"--study {name}: the only built-in study is 'robustness'")
-    sweep = parse_sweep(study_definition(quick), source=f"study:robustness{'-quick' * quick}")
+    definition = study_definition(quick)
+    sweep = parse_sweep(definition, source=f"study:robustness{'-quick' * quick}")
     summary = run_specs(sweep.runs(), out, sweep_spec_info(sweep), backend=backend,
                         address=address, workers=workers, resume=resume, progress=progress)
     rows = results(out)
-    analysis = analyse(rows)
-    paths = write_report(analysis, rows, Path(out) / "report")
-    lines = [f"{summary.total} runs ({summary.ran} run now) in {summary.wall_s:.1f} s"]
+    analysis = analyse(rows, threshold=sweep.threshold)
+    md_path, html_path = write_report(analysis, rows, Path(out) / "report", definition)
+    lines = [f"{summary.total} runs ({summary.ran} run now, {summary.skipped} already done) "
+             f"in {summary.wall_s:.1f} s"]
     for form, v in analysis["verdicts"].items():
         lines.append(f"{form}: claim {v['verdict']} ({v['reason']})")
-    lines.append(f"report: {paths[0]}")
-    lines.append(f"        {paths[1]}")
+    lines += [f"report: {md_path}", f"        {html_path}"]
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# Analysis
+# ---------------------------------------------------------------------------------------------
+def _key(value: Any) -> str:
+    return repr(value)
 
 
 def _setting_label(hp: Mapping[str, Any], grid_keys: Sequence[str]) -> str:
     return ", ".join(f"{k}={hp[k]}" for k in grid_keys) or "defaults"
 
 
-def analyse(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Per formulation, algorithm and setting: quality and episodes-to-threshold; verdicts."""
+def _quartiles(values: Sequence[float]) -> tuple[float, float, float]:
+    q25, q50, q75 = np.percentile(np.asarray(values, dtype=float), [25, 50, 75])
+    return float(q25), float(q50), float(q75)
+
+
+def analyse(rows: Sequence[Mapping[str, Any]], threshold: float = DEFAULT_THRESHOLD
+            ) -> dict[str, Any]:
+    """Per formulation, algorithm and setting: the distribution of quality and of episodes to
+    threshold over the layouts; per learner its sensitivity; per formulation the verdict.
+
+    ``rows`` are `uavqirl.sweep.results` rows. A setting is labelled by the hyperparameters
+    that vary among the algorithm's runs. Returns ``{"table": {formulation: {algorithm:
+    {"settings": {label: stats}, "best", "worst", "sensitivity"}}}, "verdicts": {formulation:
+    verdict(...)}, "threshold", "runs", "layouts"}``.
+    """
+    varying: dict[str, list[str]] = {}
+    for alg in sorted({r["algorithm"] for r in rows}):
+        mine = [r["hyperparameters"] for r in rows if r["algorithm"] == alg]
+        varying[alg] = [k for k in mine[0] if len({_key(h.get(k)) for h in mine}) > 1]
     by: dict[tuple[str, str], dict[str, list[Mapping[str, Any]]]] = {}
-    keys: dict[str, list[str]] = {}
     for r in rows:
-        alg = r["algorithm"]
-        if alg not in keys:
-            varying = [k for k in r["hyperparameters"]
-                       if len({json_key(x["hyperparameters"].get(k)) for x in rows
-                               if x["algorithm"] == alg}) > 1]
-            keys[alg] = varying
-        label = _setting_label(r["hyperparameters"], keys[alg])
-        by.setdefault((r["formulation"], alg), {}).setdefault(label, []).append(r)
+        label = _setting_label(r["hyperparameters"], varying[r["algorithm"]])
+        by.setdefault((r["formulation"], r["algorithm"]), {}).setdefault(label, []).append(r)
     table: dict[str, dict[str, Any]] = {}
     for (form, alg), settings in sorted(by.items()):
-        entry = table.setdefault(form, {}).setdefault(alg, {"settings": {}})
+        entry: dict[str, Any] = {"settings": {}}
         for label, runs in sorted(settings.items()):
-            q = np.array([x["quality"] for x in runs], dtype=float)
-            e = [x["episodes_to_threshold"] for x in runs]
-            reached = [v for v in e if v is not None]
+            q = [float(x["quality"]) for x in runs]
+            reached = [int(x["episodes_to_threshold"]) for x in runs
+                       if x["episodes_to_threshold"] is not None]
+            q25, q50, q75 = _quartiles(q)
+            e25, e50, e75 = _quartiles(reached) if reached else (None, None, None)
             entry["settings"][label] = {
-                "runs": len(runs), "quality": q.tolist(),
-                "median": float(np.median(q)), "q25": float(np.percentile(q, 25)),
-                "q75": float(np.percentile(q, 75)),
+                "runs": len(runs), "quality": q, "median": q50, "q25": q25, "q75": q75,
+                "min": min(q), "max": max(q), "episodes_to_threshold": reached,
                 "reach_share": len(reached) / len(runs),
-                "episodes_to_threshold_median": float(np.median(reached)) if reached else None,
+                "e2t_median": e50, "e2t_q25": e25, "e2t_q75": e75,
                 "arrive_share": float(np.mean([x["reached_destination"] for x in runs])),
             }
         medians = [s["median"] for s in entry["settings"].values()]
-        entry["best"] = max(medians)
-        entry["worst"] = min(medians)
-        entry["sensitivity"] = max(medians) - min(medians)
-    verdicts = {form: verdict(algs) for form, algs in table.items()}
-    return {"table": table, "verdicts": verdicts}
-
-
-def json_key(value: Any) -> str:
-    """A hashable, comparable form of a hyperparameter value."""
-    return repr(value)
+        entry["best"], entry["worst"] = max(medians), min(medians)
+        entry["sensitivity"] = entry["best"] - entry["worst"]
+        table.setdefault(form, {})[alg] = entry
+    return {"table": table, "verdicts": {form: verdict(algs) for form, algs in table.items()},
+            "threshold": threshold, "runs": len(rows),
+            "layouts": len({r["scenario"] for r in rows})}
 
 
 def verdict(algs: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """The module docstring's rule, for one formulation."""
-    baselines = [a for a in ("qlearning-egreedy", "qlearning-boltzmann") if a in algs]
-    if "qirl" not in algs or not baselines:
-        return {"verdict": "inconclusive", "reason": "QiRL or both baselines missing"}
-    s_q = algs["qirl"]["sensitivity"]
-    s_b = {a: algs[a]["sensitivity"] for a in baselines}
-    worst_q = algs["qirl"]["worst"]
-    worst_b = {a: algs[a]["worst"] for a in baselines}
-    numbers = (f"sensitivity QiRL {s_q:.3f}, " + ", ".join(f"{a} {v:.3f}" for a, v in s_b.items())
-               + f"; worst-setting median QiRL {worst_q:.3f}, "
-               + ", ".join(f"{a} {v:.3f}" for a, v in worst_b.items()))
-    if s_q >= min(s_b.values()) or s_q > REFUTE_MIN_SENSITIVITY:
-        return {"verdict": "not supported", "reason": numbers}
-    if s_q <= SUPPORT_MAX_SENSITIVITY and all(s_q < v / 2 for v in s_b.values()) and \
-            all(worst_q >= v for v in worst_b.values()):
-        return {"verdict": "supported", "reason": numbers}
-    return {"verdict": "inconclusive", "reason": numbers}
+    """The module docstring's rule, for one formulation.
+
+    ``algs`` maps algorithm names to `analyse` entries (``sensitivity``, ``worst``,
+    ``settings``). Returns ``{"verdict": SUPPORTED | NOT_SUPPORTED | INCONCLUSIVE, "reason":
+    one line with the numbers the rule compared}``.
+    """
+    baselines = [a for a in BASELINES if a in algs]
+    if QIRL not in algs or not baselines:
+        return {"verdict": INCONCLUSIVE, "reason": "QiRL or both baselines missing"}
+    few = [a for a in (QIRL, *baselines) if len(algs[a]["settings"]) < 2]
+    if few:
+        return {"verdict": INCONCLUSIVE,
+                "reason": f"fewer than two settings for {', '.join(few)}: no sensitivity"}
+    s_q, w_q = float(algs[QIRL]["sensitivity"]), float(algs[QIRL]["worst"])
+    s_b = {a: float(algs[a]["sensitivity"]) for a in baselines}
+    w_b = {a: float(algs[a]["worst"]) for a in baselines}
+    numbers = (f"sensitivity QiRL {s_q:.3f}, "
+               + ", ".join(f"{a} {v:.3f}" for a, v in s_b.items())
+               + f"; worst-setting median QiRL {w_q:.3f}, "
+               + ", ".join(f"{a} {v:.3f}" for a, v in w_b.items()))
+    smallest = min(s_b, key=lambda a: s_b[a])
+    if s_q >= s_b[smallest]:
+        why = f"QiRL's sensitivity is at least {smallest}'s"
+        return {"verdict": NOT_SUPPORTED, "reason": f"{why}: {numbers}"}
+    if s_q > REFUTE_MIN_SENSITIVITY:
+        why = f"QiRL's sensitivity is above {REFUTE_MIN_SENSITIVITY}"
+        return {"verdict": NOT_SUPPORTED, "reason": f"{why}: {numbers}"}
+    failed = []
+    if s_q > SUPPORT_MAX_SENSITIVITY:
+        failed.append(f"QiRL's sensitivity is above {SUPPORT_MAX_SENSITIVITY}")
+    failed += [f"not below half of {a}'s" for a in baselines if not s_q < s_b[a] / 2]
+    failed += [f"QiRL's worst setting is below {a}'s worst" for a in baselines
+               if not w_q >= w_b[a]]
+    if failed:
+        return {"verdict": INCONCLUSIVE, "reason": f"{'; '.join(failed)}: {numbers}"}
+    return {"verdict": SUPPORTED, "reason": f"every condition holds: {numbers}"}
 
 
+# ---------------------------------------------------------------------------------------------
+# Figure and report
+# ---------------------------------------------------------------------------------------------
 def figure(analysis: Mapping[str, Any]) -> Any:
-    """Box plots of quality per setting, one panel per formulation."""
+    """Box plots per setting, one column per formulation: quality over the layouts (top row)
+    and episodes to threshold among the runs that reach it (bottom row; the share of runs that
+    do is written beside each box)."""
     from matplotlib.figure import Figure
 
-    from uavqirl.plots import algorithm_colour
+    from uavqirl.plots import algorithm_colour, algorithm_label
 
     forms = sorted(analysis["table"])
-    labels_all = [(alg, label) for form in forms[:1] for alg, e in analysis["table"][form].items()
-                  for label in e["settings"]]
-    height = 1.2 + 0.16 * max(1, len(labels_all))
-    fig = Figure(figsize=(3.5 * len(forms), height), layout="constrained")
-    axes = fig.subplots(1, len(forms), squeeze=False)[0]
-    for ax, form in zip(axes, forms, strict=True):
-        data, names, colours = [], [], []
+    settings: list[tuple[str, str]] = []  # (algorithm, label), the same rows in every column
+    for form in forms:
         for alg, entry in analysis["table"][form].items():
-            for label, s in entry["settings"].items():
-                data.append(s["quality"])
-                names.append(f"{alg}: {label}")
-                colours.append(algorithm_colour(alg))
-        bp = ax.boxplot(data, vert=False, patch_artist=True, widths=0.6)
-        for patch, c in zip(bp["boxes"], colours, strict=True):
-            patch.set_facecolor(c)
-            patch.set_alpha(0.6)
-        ax.set_yticks(range(1, len(names) + 1), names, fontsize=6)
-        ax.set_xlabel("quality (DESIGN.md)", fontsize=7)
-        ax.set_title(f"formulation {form}", fontsize=8)
-        ax.tick_params(labelsize=6)
-        ax.set_xlim(-0.02, 1.02)
-        ax.grid(axis="x", alpha=0.3)
+            settings += [(alg, label) for label in entry["settings"]
+                         if (alg, label) not in settings]
+    names = [f"{algorithm_label(a)}: {label}" for a, label in settings]
+    fig = Figure(figsize=(7.16, 1.5 + 0.36 * max(1, len(settings))), layout="constrained")
+    axes = fig.subplots(2, max(1, len(forms)), squeeze=False, sharey=True)
+    ticks = list(range(1, len(settings) + 1))
+    for col, form in enumerate(forms):
+        stats = [analysis["table"][form].get(a, {"settings": {}})["settings"].get(label)
+                 for a, label in settings]
+        for row, ax in enumerate(axes[:, col]):
+            if row == 0:
+                data = [s["quality"] if s else [np.nan] for s in stats]
+                ax.set_xlim(-0.03, 1.03)
+                ax.set_xlabel("quality", fontsize=7)
+            else:
+                data = [s["episodes_to_threshold"] if s and s["episodes_to_threshold"]
+                        else [np.nan] for s in stats]
+                ax.set_xlabel(f"episodes to quality >= {analysis['threshold']:g}",
+                              fontsize=7)
+                if col:
+                    ax.sharex(axes[1, 0])
+                for y, s in zip(ticks, stats, strict=True):
+                    if s:
+                        ax.annotate(f"{s['reach_share'] * 100:.0f} %", (1.0, y),
+                                    xycoords=("axes fraction", "data"), xytext=(2, 0),
+                                    textcoords="offset points", va="center", fontsize=6)
+            bp = ax.boxplot(data, orientation="horizontal", patch_artist=True, widths=0.6,
+                            flierprops={"markersize": 2},
+                            medianprops={"color": "black", "linewidth": 1})
+            for patch, (alg, _) in zip(bp["boxes"], settings, strict=True):
+                patch.set_facecolor(algorithm_colour(alg))
+                patch.set_alpha(0.7)
+            ax.set_yticks(ticks, names, fontsize=7)
+            ax.tick_params(labelsize=7)
+            ax.grid(axis="x", alpha=0.3)
+            ax.set_title(f"formulation {form}", fontsize=8)
+    axes[0, 0].invert_yaxis()  # the first setting on top (the y axes are shared)
     return fig
 
 
-def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], out: Path
-                 ) -> tuple[Path, Path]:
-    """robustness.md and a self-contained robustness.html, with the figure."""
+def _num(v: float | None, digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _int(v: float | None) -> str:
+    return "-" if v is None else f"{v:.0f}"
+
+
+def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], out: Path,
+                 definition: Mapping[str, Any] | None = None) -> tuple[Path, Path]:
+    """``robustness.md``, a self-contained ``robustness.html`` and the figure
+    (``robustness.png``, ``.svg``) in ``out``; returns the two reports' paths.
+
+    ``definition`` (the study's sweep mapping) adds its episodes and grids to the report.
+    """
     from uavqirl.plots import save_figure
+    from uavqirl.report import _Doc, _to_html, _to_markdown
     from uavqirl.store import atomic_write_text
 
     fig = figure(analysis)
-    save_figure(fig, out / "robustness_quality")
+    save_figure(fig, out / "robustness")
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=200)
-    png = base64.b64encode(buf.getvalue()).decode()
-    layouts = len({r["scenario"] for r in rows})
-    md = ["# Robustness study: does QiRL need no tuned exploration parameter?", "",
-          f"{len(rows)} runs on {layouts} random layouts, both formulations.", "",
-          "## Rule", "",
-          "For each learner and formulation, each hyperparameter setting gets the median "
-          "quality over the layouts (quality as DESIGN.md defines it: `paper`, greedy return / "
-          "optimum return; `arrive`, greedy ESUTR / ESUTR optimum, 0 where the greedy rollout "
-          "does not arrive). A learner's *sensitivity* is its best setting's median minus its "
-          "worst's. The claim is *supported* where QiRL's sensitivity is at most "
-          f"{SUPPORT_MAX_SENSITIVITY} and below half of each baseline's and QiRL's worst "
-          "setting is no worse than each baseline's worst; *not supported* where QiRL's "
-          "sensitivity is at least the smaller baseline sensitivity or above "
-          f"{REFUTE_MIN_SENSITIVITY}; *inconclusive* otherwise.", "", "## Verdicts", ""]
-    for form, v in analysis["verdicts"].items():
-        md.append(f"- **{form}**: {v['verdict']} ({v['reason']})")
-    md += ["", "![quality per setting](robustness_quality.png)", "", "## Per setting", ""]
+    fig.savefig(buf, format="png", dpi=150)
+    thr = analysis["threshold"]
+    doc = _Doc()
+    doc.h(1, "Robustness study: does QiRL need no tuned exploration parameter?")
+    doc.p("The claim (paper, Remark 3 and Section V): QiRL balances exploration and "
+          "exploitation by itself, without a tuned exploration parameter, while "
+          "epsilon-greedy and Boltzmann Q-learning depend on theirs. The test: every learner "
+          f"across a grid of its hyperparameters, on {analysis['layouts']} random layouts, "
+          f"under both formulations ({analysis['runs']} runs).")
+    doc.h(2, "Verdicts")
+    doc.table(["formulation", "verdict", "why (the numbers the rule compared)"],
+              [[f"`{form}`", v["verdict"], v["reason"]]
+               for form, v in analysis["verdicts"].items()])
+    doc.h(2, "The rule")
+    doc.p("Quality is DESIGN.md's, at the end of training: under `paper` the greedy return / "
+          "the exact optimum return; under `arrive` the greedy ESUTR / the ESUTR optimum (0 "
+          "where the greedy rollout does not arrive, or rebounds). For each formulation, each "
+          "setting of a learner gets the median quality over the layouts; a learner's "
+          "**sensitivity** is its best setting's median minus its worst setting's. With s_Q "
+          "QiRL's sensitivity, s_B each baseline's, and w_Q, w_B the medians of their worst "
+          "settings:")
+    doc.ul([f"**{NOT_SUPPORTED}** where s_Q >= the smallest s_B, or s_Q > "
+            f"{REFUTE_MIN_SENSITIVITY}",
+            f"**{SUPPORTED}** where s_Q <= {SUPPORT_MAX_SENSITIVITY}, s_Q < s_B / 2 for each "
+            "baseline, and w_Q >= w_B for each baseline",
+            f"**{INCONCLUSIVE}** otherwise (and where a learner of the rule is missing or has "
+            "fewer than two settings)"])
+    doc.p("The Grover form of QiRL is shown for comparison; it is not part of the rule.")
+    doc.h(2, "Sensitivity per learner")
+    summary_rows = []
     for form, algs in analysis["table"].items():
-        md += [f"### Formulation `{form}`", "",
-               "| algorithm | setting | runs | quality median [IQR] | reach q>=0.9 | "
-               "episodes to q>=0.9 (median of those reaching) | arrive |",
-               "|---|---|---|---|---|---|---|"]
+        for alg, entry in algs.items():
+            summary_rows.append([f"`{form}`", alg, str(len(entry["settings"])),
+                                 _num(entry["best"]), _num(entry["worst"]),
+                                 f"**{_num(entry['sensitivity'])}**"])
+    doc.table(["formulation", "algorithm", "settings", "best setting's median quality",
+               "worst setting's median quality", "sensitivity"], summary_rows)
+    doc.figure("robustness.png", buf.getvalue(),
+               "Per setting, over the layouts: quality (top) and episodes to quality >= "
+               f"{thr:g} (bottom: the runs that reach it; at the right, their share of the "
+               "runs). Boxes span the quartiles, the black line is the median, whiskers reach "
+               "1.5 IQR.")
+    doc.h(2, "Per setting")
+    for form, algs in analysis["table"].items():
+        doc.h(3, f"Formulation `{form}`")
+        body = []
         for alg, entry in algs.items():
             for label, s in entry["settings"].items():
-                e2t = s["episodes_to_threshold_median"]
-                md.append(f"| {alg} | {label} | {s['runs']} | {s['median']:.3f} "
-                          f"[{s['q25']:.3f}, {s['q75']:.3f}] | {s['reach_share'] * 100:.0f} % | "
-                          f"{'-' if e2t is None else int(e2t)} | "
-                          f"{s['arrive_share'] * 100:.0f} % |")
-            md.append(f"| {alg} | **sensitivity** | | {entry['sensitivity']:.3f} | | | |")
-        md.append("")
-    text = "\n".join(md) + "\n"
+                body.append([
+                    alg, label, str(s["runs"]),
+                    f"{_num(s['median'])} [{_num(s['q25'])}, {_num(s['q75'])}]",
+                    f"{_num(s['min'])} to {_num(s['max'])}",
+                    f"{s['reach_share'] * 100:.0f} %",
+                    f"{_int(s['e2t_median'])} [{_int(s['e2t_q25'])}, {_int(s['e2t_q75'])}]",
+                    f"{s['arrive_share'] * 100:.0f} %"])
+        doc.table(["algorithm", "setting", "runs", "quality median [IQR]", "quality range",
+                   f"reach q >= {thr:g}", f"episodes to q >= {thr:g}: median [IQR]",
+                   "greedy arrives"], body)
+    doc.h(2, "Data")
+    items = [f"{analysis['runs']} runs on {analysis['layouts']} random layouts",
+             "`uavqirl results DIR --json` lists them; each run file holds its curves and "
+             "checkpoints"]
+    if definition is not None:
+        sw = definition["sweep"]
+        lay = sw["scenarios"][0]
+        items += [f"layouts: {lay['random']} of {lay['users']} users, seed {lay['seed']}, "
+                  f"on {lay.get('base', LAYOUT_BASE)} (docs/sweep.md, random layouts)",
+                  f"{sw['episodes']} episodes per run, one seed per layout; quality measured "
+                  f"every {sw['checkpoint_every']} episodes; threshold {sw['threshold']:g}"]
+        items += [f"`{a['name']}` grid: " + ", ".join(f"{k} = {v}" for k, v in a["grid"].items())
+                  for a in sw["algorithm"]]
+    doc.ul(items)
+    out.mkdir(parents=True, exist_ok=True)
     md_path, html_path = out / "robustness.md", out / "robustness.html"
-    atomic_write_text(md_path, text)
-    body = html.escape(text).replace("\n", "<br>\n")
-    page = ("<!doctype html><html><head><meta charset='utf-8'><title>Robustness study</title>"
-            "<style>body{font-family:sans-serif;max-width:60em;margin:auto}</style></head><body>"
-            f"<img alt='quality per setting' style='max-width:100%' "
-            f"src='data:image/png;base64,{png}'><div style='font-family:monospace'>{body}</div>"
-            "</body></html>\n")
-    atomic_write_text(html_path, page)
+    atomic_write_text(md_path, _to_markdown(doc))
+    atomic_write_text(html_path, _to_html(doc, "Robustness study"))
     return md_path, html_path

@@ -11,8 +11,15 @@ Layout of a results directory (docs/sweep.md)::
 
 Rules:
 
-- Every file appears whole or not at all: it is written to a temporary file in the same folder,
-  flushed to disk, renamed into place with ``os.replace`` and the folder is synced.
+- Every file appears whole or not at all: it is written to a temporary file in the same folder
+  and renamed into place with ``os.replace`` (atomic for readers and whatever happens to the
+  writing process: its data is in the kernel's page cache). The bookkeeping files are also
+  flushed to disk before the rename, and the folder synced after it. Run files are not, one by
+  one: a sync costs milliseconds on a disk, more than a short run, and would dominate a sweep
+  of short runs. Instead the sweep syncs the filesystem once when it stops (`ResultsDir.close`,
+  before ``state.json`` records the outcome), and a run file that a power loss or a kernel
+  crash left empty or cut short is recognised (`is_complete_run_file`) and removed when the
+  directory is next opened, so that its run is done again.
 - One live sweep per directory: the sweep holds an exclusive ``flock`` on ``DIR/lock`` for its
   whole life, and the kernel releases it when the process dies, however it dies. A second sweep
   is refused with the owner's pid, host and start time, read from the lock file.
@@ -29,6 +36,7 @@ Rules:
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import fcntl
 import json
 import os
@@ -36,7 +44,7 @@ import secrets
 import shutil
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -83,34 +91,65 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def atomic_write(path: Path | str, write: Callable[[BinaryIO], object]) -> Path:
+def _sync_filesystem(folder: Path) -> None:
+    """Flush the filesystem that holds ``folder`` to disk (``syncfs(2)``; ``sync(2)`` where it
+    is unavailable)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        syncfs = libc.syncfs
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        os.sync()
+        return
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # pragma: no cover - the folder went away
+        return
+    try:
+        if syncfs(fd) != 0:  # pragma: no cover - an error from the filesystem
+            os.sync()
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: Path | str, write: Callable[[BinaryIO], object], *,
+                 durable: bool = True) -> Path:
     """Write a file atomically: readers see the old file or the new one, whole. Returns the path.
 
     ``write(fh)`` fills a temporary file in the same folder (created if absent; the file gets the
-    usual permissions, 0o666 & ~umask), which is flushed to disk and renamed over ``path``, and
-    the folder is synced. On any error the temporary file is removed and ``path`` is left as it
-    was (absent, or its old content). Streams can be written directly (``np.savez(fh, ...)``,
+    usual permissions, 0o666 & ~umask), which is renamed over ``path``; with ``durable`` (the
+    default) the file is flushed to disk before the rename and the folder is synced after it.
+    On any error the temporary file is removed and ``path`` is left as it was (absent, or its
+    old content). Streams can be written directly (``np.savez(fh, ...)``,
     ``fig.savefig(fh, format="png")``).
+
+    The rename alone makes the write atomic for every reader and against the death of the
+    writing process, however it dies: the data is in the kernel's page cache, which outlives
+    the process. ``durable`` adds safety against a power loss or a kernel crash (without it, a
+    file renamed in the last seconds before one may come back empty or cut short), at the price
+    of two syncs per file (milliseconds each on a disk).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.parent.is_dir():
+        path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
     try:
         with open(tmp, "xb") as fh:
             write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)
+    if durable:
+        _fsync_dir(path.parent)
     return path
 
 
-def atomic_write_bytes(path: Path | str, data: bytes) -> None:
+def atomic_write_bytes(path: Path | str, data: bytes, *, durable: bool = True) -> None:
     """`atomic_write` of bytes."""
-    atomic_write(path, lambda fh: fh.write(data))
+    atomic_write(path, lambda fh: fh.write(data), durable=durable)
 
 
 def atomic_write_text(path: Path | str, text: str) -> None:
@@ -134,10 +173,19 @@ def read_json(path: Path | str) -> Any:
 # ---------------------------------------------------------------------------------------------
 def read_generation(directory: Path | str) -> int:
     """The directory's current generation (0 if it has none yet)."""
+    # Read with plain system calls: a run writer checks the generation before every run file
+    # it writes, and a text stream costs several times as much as the read.
     try:
-        return int(read_json(Path(directory) / STATE_FILE)["generation"])
+        fd = os.open(os.path.join(directory, STATE_FILE), os.O_RDONLY)
     except FileNotFoundError:
         return 0
+    try:
+        chunks = []
+        while chunk := os.read(fd, 65536):
+            chunks.append(chunk)
+    finally:
+        os.close(fd)
+    return int(json.loads(b"".join(chunks))["generation"])
 
 
 @contextlib.contextmanager
@@ -165,14 +213,52 @@ def write_run_file(directory: Path | str, generation: int, record: dict[str, Any
     """
     directory = Path(directory)
     final = directory / RUNS_DIR / f"{record['run_id']}.json"
-    data = (json.dumps({**record, "generation": generation}, allow_nan=False,
-                       separators=(",", ":")) + "\n").encode("utf-8")
+    data = (encode_record({**record, "generation": generation}) + "\n").encode("utf-8")
     with _writers_lock(directory, exclusive=False):
         current = read_generation(directory)
         if current != generation:
             raise StaleGenerationError(
                 f"{directory}: generation {generation} was superseded by {current}")
-        atomic_write_bytes(final, data)
+        # Not synced one by one (a sync costs more than a short run): see `is_complete_run_file`
+        # and `ResultsDir.close`.
+        atomic_write_bytes(final, data, durable=False)
+
+
+# Records are plain trees built by `uavqirl.experiments.execute` (no cycles to look for).
+_RUN_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False)
+
+
+class RawJSON(str):
+    """A value of a record that is JSON text already (trusted to be valid JSON): `encode_record`
+    writes it as it is. For big, simple values that are quicker to encode by hand."""
+
+
+def encode_record(record: Mapping[str, Any]) -> str:
+    """A record as compact JSON (strict: NaN and infinity raise ValueError); its `RawJSON`
+    values, at the top level, are written as they are, after the others."""
+    raw = [(k, v) for k, v in record.items() if isinstance(v, RawJSON)]
+    if not raw:
+        return _RUN_ENCODER.encode(record)
+    text = _RUN_ENCODER.encode({k: v for k, v in record.items() if not isinstance(v, RawJSON)})
+    tail = "".join(f",{_RUN_ENCODER.encode(str(k))}:{v}" for k, v in raw)
+    return (text[:-1] + tail + "}") if text != "{}" else "{" + tail[1:] + "}"
+
+
+def is_complete_run_file(path: Path | str) -> bool:
+    """Whether a run file is whole: a JSON object and its final newline, as `write_run_file`
+    writes it. A file cut short or emptied by a power loss (run files are not synced one by
+    one) is not; neither is a missing one."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        size = os.fstat(fd).st_size
+        return size >= 3 and os.pread(fd, 1, 0) == b"{" and os.pread(fd, 2, size - 2) == b"}\n"
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
 
 
 def _run_files(directory: Path) -> list[Path]:
@@ -332,6 +418,12 @@ class ResultsDir:
                     if _is_temporary(p):
                         with contextlib.suppress(FileNotFoundError):
                             p.unlink()
+        # A run file damaged by a power loss (empty or cut short) is no run: remove it, so that
+        # the run is done again.
+        for p in _run_files(d):
+            if not is_complete_run_file(p):
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
 
     def _check_reusable(self, old_spec: dict[str, Any]) -> None:
         """Refuse a directory made for something else, or one not to be resumed."""
@@ -359,6 +451,9 @@ class ResultsDir:
             return
         try:
             if read_generation(self.directory) == self.generation:
+                # Run files are not synced one by one: make them durable before the state that
+                # says the work finished.
+                _sync_filesystem(self.directory)
                 self._write_state(finished)
         finally:
             self._release()
@@ -389,14 +484,17 @@ __all__ = [
     "SPEC_FILE",
     "STATE_FILE",
     "WRITERS_LOCK_FILE",
+    "RawJSON",
     "ResultsDir",
     "StaleGenerationError",
     "StoreError",
     "atomic_write",
     "atomic_write_bytes",
     "atomic_write_text",
+    "encode_record",
     "finished_ids",
     "finished_runs",
+    "is_complete_run_file",
     "read_generation",
     "read_json",
     "write_json",

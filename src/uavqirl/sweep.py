@@ -574,7 +574,8 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
         todo = [s for run_id, s in unique if run_id not in done]
         skipped = len(unique) - len(todo)
         batches = make_batches(todo, n_workers)
-        bar = ProgressBar(total=len(unique), initial=skipped) if progress else None
+        bar = (ProgressBar(total=len(unique), initial=skipped, directory=store.directory)
+               if progress else None)
         try:
             if backend == "local":
                 stats = run_local(batches, str(store.directory), store.generation, n_workers,

@@ -29,12 +29,13 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents import ALGORITHMS, Agent, EpisodeStats, get_algorithm
-from uavqirl.agents.kernels import kernel_model, run_behaviour
-from uavqirl.mdp import Evaluation, Model, build_model, greedy_rollout
+from uavqirl.agents.kernels import compiled_kernel, kernel_model, run_behaviour
+from uavqirl.mdp import Evaluation, Model, build_model, step_rule
 from uavqirl.scenario import Scenario
 
 __all__ = [
@@ -44,6 +45,7 @@ __all__ = [
     "PolicyFileError",
     "TrainResult",
     "evaluate",
+    "greedy_cells",
     "greedy_summary",
     "load_policy",
     "quality",
@@ -56,6 +58,9 @@ POLICY_FORMAT = "uavqirl-policy"
 POLICY_FORMAT_VERSION = 1
 
 ScenarioLike = Scenario | str | Path
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 
 class PolicyFileError(ValueError):
@@ -163,14 +168,109 @@ def quality(model: Model, evaluation: Evaluation) -> float:
     return max(0.0, float(value) / ref)
 
 
-def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, Any], Evaluation]:
-    """The greedy rollout of ``agent`` on ``model`` (default: its own) as a JSON-able dict."""
+_rollout_step = numba.njit(step_rule, inline="always")
+
+
+@compiled_kernel
+def _greedy_rollout_kernel(next_cell: IntArray, reward: FloatArray, arrives: BoolArray,
+                           distance: IntArray, formulation: int, n_cells: int, failure: float,
+                           bumped: BoolArray, field: FloatArray, start: int, start_state: int,
+                           max_steps: int, table: FloatArray, cells: IntArray
+                           ) -> tuple[int, float, bool, int, float]:
+    """`uavqirl.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
+
+    Takes the model's physical arrays (`uavqirl.mdp.step_rule`'s order, rewards unscaled) and
+    writes the cells visited into ``cells`` (length >= max_steps + 1). Returns (steps, return,
+    reached, rebounds, sum of the rates of the cells entered). The action is ``np.argmax`` of
+    the state's row: the first maximum, or the first NaN where there is one.
+    """
+    cell = start
+    state = start_state
+    left = max_steps
+    total = 0.0
+    rates = 0.0
+    rebounds = 0
+    n = 0
+    cells[0] = cell
+    while True:
+        a = 0
+        best = table[state, 0]
+        if best == best:  # np.argmax: a NaN wins, the first one
+            for j in range(1, 4):
+                x = table[state, j]
+                if x != x:
+                    a = j
+                    break
+                if x > best:
+                    best = x
+                    a = j
+        nc, r, term, trunc, s2 = _rollout_step(next_cell, reward, arrives, distance,
+                                               formulation, n_cells, failure, cell, left, a)
+        total += r
+        rates += field[nc]
+        rebounds += bumped[cell, a]
+        n += 1
+        cells[n] = nc
+        if term or trunc:
+            return n, total, arrives[cell, a], rebounds, rates
+        cell = nc
+        state = s2
+        left -= 1
+
+
+def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArray]:
+    """`uavqirl.mdp.greedy_rollout` (bitwise the same figures), in a compiled loop.
+
+    Returns the Evaluation with an empty trajectory, and the flat cells visited (start
+    included): building the trajectory's list in Python costs more than the rollout, and the
+    checkpoints need the figures only.
+    """
+    table = np.ascontiguousarray(table, dtype=np.float64)
+    if table.shape != (model.n_states, 4):  # the compiled loop does not check its indices
+        raise ValueError(f"a greedy table of shape {table.shape}: the model has "
+                         f"{model.n_states} states of 4 actions")
+    cells = np.empty(model.max_steps + 1, dtype=np.int64)
+    n, total, reached, rebounds, rates = _greedy_rollout_kernel(
+        model.next_cell, model.reward, model.arrives, model.distance, model.formulation_code,
+        model.n_cells, float(model.failure_reward), model.bumped, model.reward_field,
+        int(model.start), int(model.initial_state()), int(model.max_steps), table, cells)
+    # ESUTR as `uavqirl.mdp.esutr_of` computes it: the same sequential sum, over the cells
+    # entered, divided by the steps.
+    esutr = None if not reached or rebounds or n < 1 else float(rates) / n
+    ev = Evaluation(trajectory=[], steps=int(n), total_return=float(total), esutr=esutr,
+                    reached_destination=bool(reached), rebounds=int(rebounds))
+    return ev, cells[:n + 1]
+
+
+def greedy_cells(agent: Agent, model: Model | None = None) -> IntArray:
+    """The cells of ``agent``'s greedy rollout on ``model`` (default: its own), as flat indices
+    ``ix * N2 + iy``, the start included (the trajectory of `greedy_summary`, as an array)."""
     m = agent.model if model is None else model
-    ev = greedy_rollout(m, agent.greedy_table())
-    return ({"return": float(ev.total_return),
-             "esutr": None if ev.esutr is None else float(ev.esutr),
-             "reached_destination": bool(ev.reached_destination),
-             "trajectory": [[int(ix), int(iy)] for ix, iy in ev.trajectory]}, ev)
+    return _greedy_rollout(m, agent.greedy_table())[1]
+
+
+def _cell_pairs(model: Model, cells: IntArray) -> IntArray:
+    """Flat cells as an (n, 2) array of [ix, iy]."""
+    return np.column_stack(np.divmod(cells, model.scenario.cells[1]))
+
+
+def _greedy_dict(ev: Evaluation, pairs: IntArray | None) -> dict[str, Any]:
+    return {"return": ev.total_return, "esutr": ev.esutr,
+            "reached_destination": ev.reached_destination,
+            "trajectory": None if pairs is None else pairs.tolist()}  # lists of Python ints
+
+
+def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, Any], Evaluation]:
+    """The greedy rollout of ``agent`` on ``model`` (default: its own) as a JSON-able dict.
+
+    The same as `uavqirl.mdp.greedy_rollout` of ``agent.greedy_table()``, bitwise (run in a
+    compiled loop), and that Evaluation.
+    """
+    m = agent.model if model is None else model
+    ev, cells = _greedy_rollout(m, agent.greedy_table())
+    pairs = _cell_pairs(m, cells)
+    ev = ev._replace(trajectory=list(map(tuple, pairs.tolist())))
+    return _greedy_dict(ev, pairs), ev
 
 
 # ---------------------------------------------------------------------------------------------
@@ -184,24 +284,48 @@ def _scenario(scenario: ScenarioLike) -> Scenario:
     raise TypeError(f"scenario must be a Scenario, a preset name or a path, not {scenario!r}")
 
 
+_WARM: set[type[Agent]] = set()
+"""The learner classes whose kernels `warm_up` has run in this process."""
+
+
 def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = None) -> float:
     """Compile (or load from Numba's cache) learners' kernels on throw-away 1-episode runs.
 
     ``algorithm``: one (a class or a registered name), or None for every registered one;
     ``model``: the model to run on (default: paper-env1 under ``paper``; the kernels' types do
-    not depend on the scenario or the formulation). Returns the seconds it took (near 0 once
-    compiled in this process): `train` reports it as ``compile_s``, apart from ``wall_s``.
+    not depend on the scenario or the formulation). Returns the seconds it took: `train`
+    reports it as ``compile_s``, apart from ``wall_s``. A class already warmed up in this
+    process is skipped (its kernel is compiled; a sweep trains thousands of runs per process),
+    so a second call returns about 0. The greedy rollout's compiled loop is warmed up too.
     """
-    if model is None:
-        model = build_model(Scenario.load("paper-env1"), "paper")
     if algorithm is None:
         classes = list(ALGORITHMS.values())
     else:
         classes = [get_algorithm(algorithm) if isinstance(algorithm, str) else algorithm]
     start = time.perf_counter()
-    for cls in classes:
-        cls(model, None, np.random.default_rng(0)).learn(1)
+    cold = [cls for cls in classes if cls not in _WARM]
+    if cold:
+        if model is None:
+            model = _model(Scenario.load("paper-env1"), "paper")
+        for cls in cold:
+            agent = cls(model, None, np.random.default_rng(0))
+            agent.learn(1)
+            _greedy_rollout(model, agent.greedy_table())
+            _WARM.add(cls)
     return time.perf_counter() - start
+
+
+def _model(scenario: Scenario, formulation: str | None) -> Model:
+    """`uavqirl.mdp.build_model`, cached per process: a model is immutable (frozen, read-only
+    arrays) and many runs of a sweep share one."""
+    # The source is not part of a Scenario's equality; key on it too, so that a model's
+    # scenario is always the one given (messages name its source).
+    return _cached_model(scenario, scenario.source, formulation)
+
+
+@lru_cache(maxsize=32)
+def _cached_model(scenario: Scenario, source: str, formulation: str | None) -> Model:
+    return build_model(scenario, formulation)
 
 
 def _check_count(name: str, value: Any, minimum: int) -> int:
@@ -244,6 +368,20 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
     Raises ValueError (its subclasses `uavqirl.agents.HyperparameterError`,
     `PolicyFileError`, `uavqirl.ScenarioError`) for bad input.
     """
+    return _train(scenario, algorithm, episodes, seed, params, formulation, checkpoint_every,
+                  resume)[0]
+
+
+def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, seed: int = 0,
+           params: Mapping[str, Any] | None = None, formulation: str | None = None,
+           checkpoint_every: int | None = 50, resume: str | Path | None = None, *,
+           greedy_trajectory: bool = True) -> tuple[TrainResult, IntArray]:
+    """`train`, and the final greedy rollout's flat cells (`greedy_cells`).
+
+    Without ``greedy_trajectory`` the result's ``greedy["trajectory"]`` is None: a sweep
+    (`uavqirl.experiments`) writes the trajectory from the cells, and building the list of
+    up to floor(E/T) + 1 cells costs a short run a tenth of its time.
+    """
     n = _check_count("episodes", episodes, 0)
     every = 0 if checkpoint_every is None else _check_count("checkpoint_every",
                                                             checkpoint_every, 0)
@@ -256,7 +394,7 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
         cls = get_algorithm(algorithm)
         hyper = cls.resolve_hyperparameters(params)
         seed = _check_count("seed", seed, 0)
-        model = build_model(_scenario(scenario), formulation)
+        model = _model(_scenario(scenario), formulation)
         agent = cls(model, hyper, np.random.default_rng(np.random.SeedSequence(seed)))
         agent.seed = seed
     compile_s = warm_up(type(agent), agent.model)
@@ -276,7 +414,8 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
     if n and not every:
         checkpoints.append(_checkpoint(agent))
     stats = EpisodeStats.concatenate(parts)
-    greedy, _ = greedy_summary(agent)
+    ev, cells = _greedy_rollout(agent.model, agent.greedy_table())
+    greedy = _greedy_dict(ev, _cell_pairs(agent.model, cells) if greedy_trajectory else None)
     return TrainResult(
         algorithm=agent.name, scenario=agent.model.scenario.name,
         formulation=agent.model.formulation, seed=agent.seed, episodes=n,
@@ -285,13 +424,13 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
         steps_total=stats.steps, wall_s=wall, compile_s=compile_s,
         hyperparameters=dict(agent.params), greedy=greedy, checkpoints=checkpoints,
         agent=agent,
-    )
+    ), cells
 
 
 def _checkpoint(agent: Agent) -> dict[str, Any]:
-    greedy, ev = greedy_summary(agent)
-    return {"episode": int(agent.episodes_done), "greedy_return": greedy["return"],
-            "greedy_esutr": greedy["esutr"], "reached": greedy["reached_destination"],
+    ev, _ = _greedy_rollout(agent.model, agent.greedy_table())
+    return {"episode": int(agent.episodes_done), "greedy_return": ev.total_return,
+            "greedy_esutr": ev.esutr, "reached": ev.reached_destination,
             "quality": quality(agent.model, ev)}
 
 

@@ -1,0 +1,128 @@
+"""The Ray backend (``--backend ray``): the same sweep gives the local pool's results, bitwise.
+
+Ray is an optional extra (``pip install "uavqirl[ray]"``); these tests need it and start a
+local Ray of 2 CPUs themselves (no outside service, no dashboard, no usage statistics), with its
+session files in a temporary folder of their own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ray = pytest.importorskip("ray", reason='Ray is an optional extra: pip install "uavqirl[ray]"')
+
+from uavqirl.backends import RAY_INIT_OPTIONS  # noqa: E402
+from uavqirl.experiments import comparable  # noqa: E402
+from uavqirl.store import finished_runs  # noqa: E402
+from uavqirl.sweep import load_sweep, results, run_specs, sweep_spec_info  # noqa: E402
+
+SWEEP = """\
+[sweep]
+episodes = 1500
+seeds = 3
+formulations = ["paper", "arrive"]
+scenarios = ["paper-env1", {random = 1, users = 4, seed = 3}]
+
+[[sweep.algorithm]]
+name = "qirl"
+grid = {k = [0.01, 0.1]}
+
+[[sweep.algorithm]]
+name = "qlearning-boltzmann"
+"""
+TOTAL = 2 * 2 * 3 * 3  # scenarios x formulations x settings x seeds
+TIMEOUT_S = 300
+
+_SCRIPT = Path(sys.executable).with_name("uavqirl")
+UAVQIRL = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "uavqirl"]
+
+
+@pytest.fixture(scope="module")
+def ray_tmp() -> Iterator[Path]:
+    """A short private folder for Ray's session files (its socket paths must stay short), and
+    the environment that keeps Ray local and quiet (inherited by the command-line test)."""
+    folder = Path(tempfile.mkdtemp(prefix="uq-ray-", dir="/tmp"))
+    saved = {k: os.environ.get(k) for k in ("RAY_USAGE_STATS_ENABLED", "RAY_TMPDIR")}
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    os.environ["RAY_TMPDIR"] = str(folder)
+    try:
+        yield folder
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def local(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The sweep, run on the local process pool with 2 workers."""
+    root = tmp_path_factory.mktemp("ray-vs-local")
+    file = root / "sweep.toml"
+    file.write_text(SWEEP, encoding="utf-8")
+    sweep = load_sweep(file)
+    specs, info = sweep.runs(), sweep_spec_info(sweep)
+    assert len(specs) == TOTAL
+    summary = run_specs(specs, root / "local", info, backend="local", workers=2, progress=False)
+    assert summary.ran == TOTAL
+    return {"root": root, "file": file, "specs": specs, "info": info,
+            "records": finished_runs(root / "local"), "rows": results(root / "local")}
+
+
+def test_ray_gives_the_local_results_bitwise(local: dict[str, Any], ray_tmp: Path) -> None:
+    out = local["root"] / "ray"
+    ray.init(num_cpus=2, _temp_dir=str(ray_tmp), **RAY_INIT_OPTIONS)
+    try:
+        assert ray.cluster_resources()["CPU"] == 2
+        summary = run_specs(local["specs"], out, local["info"], backend="ray", workers=2,
+                            progress=False)
+        assert ray.is_initialized()  # a cluster the caller started is left to the caller
+    finally:
+        ray.shutdown()
+    assert (summary.backend, summary.workers, summary.ran, summary.total) == (
+        "ray", 2, TOTAL, TOTAL)
+    records = finished_runs(out)
+    assert set(records) == set(local["records"])
+    for run_id, rec in records.items():
+        assert comparable(rec) == comparable(local["records"][run_id]), run_id
+    assert results(out) == local["rows"]
+
+
+def test_sweep_command_with_backend_ray_starts_and_stops_a_local_cluster(
+        local: dict[str, Any], ray_tmp: Path) -> None:
+    out = local["root"] / "ray-cli"
+    done = subprocess.run([*UAVQIRL, "sweep", str(local["file"]), "--out", str(out),
+                           "--backend", "ray", "--workers", "2"],
+                          capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"{TOTAL} runs: {TOTAL} run now, 0 already done; ")
+    assert "on 2 ray workers" in done.stdout
+    assert f"runs: {TOTAL}/{TOTAL}" in done.stderr and "Traceback" not in done.stderr
+    # the cluster it started lived under RAY_TMPDIR, and is gone with the sweep
+    assert len(list(ray_tmp.glob("ray/session_2*"))) == 1  # RAY_TMPDIR/ray: the CLI's cluster
+    deadline = time.monotonic() + 30
+    while subprocess.run(["pgrep", "-f", str(ray_tmp)], capture_output=True,
+                         check=False).returncode == 0:
+        assert time.monotonic() < deadline, "Ray processes outlived the sweep"
+        time.sleep(0.2)
+    rows = json.loads(subprocess.run([*UAVQIRL, "results", str(out), "--json"],
+                                     capture_output=True, text=True, timeout=TIMEOUT_S,
+                                     check=True).stdout)
+    assert rows == local["rows"]
+    records = finished_runs(out)
+    assert {k: comparable(v) for k, v in records.items()} == {
+        k: comparable(v) for k, v in local["records"].items()}
+

@@ -1,0 +1,424 @@
+"""Running sweeps through the command line: durable against kills, resumable, refused where
+they must be, equal to ``uavqirl train`` run by run (docs/sweep.md).
+
+The sweep here is small (2 algorithms x 2 settings x 2 formulations x 3 seeds = 24 runs of a
+few thousand episodes, about a second of learning in all), so that a sweep can be killed at
+several moments while it runs and the whole file stays well under a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from uavqirl.experiments import RunSpec, comparable, execute, execute_batch, resolve_params
+from uavqirl.mdp import build_model, evaluate_trajectory, greedy_rollout
+from uavqirl.planning import plan
+from uavqirl.scenario import Scenario
+from uavqirl.store import (
+    RawJSON,
+    ResultsDir,
+    encode_record,
+    finished_runs,
+    is_complete_run_file,
+    read_json,
+)
+from uavqirl.sweep import RESULT_KEYS, load_sweep
+
+EPISODES = 5000
+SWEEP = f"""\
+[sweep]
+episodes = {EPISODES}
+seeds = 3
+formulations = ["paper", "arrive"]
+scenarios = ["paper-env1"]
+
+[[sweep.algorithm]]
+name = "qirl"
+grid = {{k = [0.01, 0.1]}}
+
+[[sweep.algorithm]]
+name = "qlearning-egreedy"
+grid = {{epsilon_final = [0.01, 0.05]}}
+"""
+TOTAL = 24
+TIMEOUT_S = 180  # per command: generous, for a loaded CI machine
+
+_SCRIPT = Path(sys.executable).with_name("uavqirl")
+UAVQIRL = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "uavqirl"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------------------------
+def cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    """Run ``uavqirl ARGS`` to the end."""
+    return subprocess.run([*UAVQIRL, *map(str, args)], capture_output=True, text=True,
+                          timeout=TIMEOUT_S, check=False)
+
+
+def start(*args: str | Path) -> subprocess.Popen[str]:
+    """Start ``uavqirl ARGS`` in a session (and process group) of its own."""
+    return subprocess.Popen([*UAVQIRL, *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def sweep_args(file: Path, out: Path, *extra: str) -> list[str | Path]:
+    return ["sweep", file, "--out", out, "--workers", "2", *extra]
+
+
+def run_ids(out: Path) -> set[str]:
+    """The run files present (temporary files excluded)."""
+    runs = out / "runs"
+    if not runs.is_dir():
+        return set()
+    return {p.stem for p in runs.glob("*.json") if not p.name.startswith(".")}
+
+
+def wait_for_runs(proc: subprocess.Popen[str], out: Path, at_least: int) -> int:
+    """Poll until ``out`` holds ``at_least`` run files (or the process ends); their count."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while time.monotonic() < deadline:
+        n = len(run_ids(out))
+        if n >= at_least or proc.poll() is not None:
+            return n
+        time.sleep(0.005)
+    raise AssertionError(f"{out}: {at_least} run files did not appear")
+
+
+def temporaries(out: Path) -> list[Path]:
+    return [p for folder in (out, out / "runs", out / "policies") if folder.is_dir()
+            for p in folder.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp")]
+
+
+def results_json(out: Path) -> list[dict[str, Any]]:
+    done = cli("results", out, "--json")
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)
+    assert isinstance(rows, list)
+    return rows
+
+
+def finish(proc: subprocess.Popen[str]) -> tuple[int, str, str]:
+    """Wait for a started command; then no process of its group may be left (no orphaned
+    worker outlives the sweep)."""
+    out, err = proc.communicate(timeout=TIMEOUT_S)
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        assert time.monotonic() < deadline, "processes of the sweep outlived it"
+        time.sleep(0.02)
+    return proc.returncode, out, err
+
+
+@dataclass
+class Reference:
+    """The sweep file and an uninterrupted sweep of it."""
+
+    file: Path
+    out: Path
+    rc: int
+    stdout: str
+    stderr: str
+    rows: list[dict[str, Any]]
+    records: dict[str, dict[str, Any]]
+
+
+@pytest.fixture(scope="module")
+def ref(tmp_path_factory: pytest.TempPathFactory) -> Reference:
+    root = tmp_path_factory.mktemp("sweep-run")
+    file = root / "small.toml"
+    file.write_text(SWEEP, encoding="utf-8")
+    out = root / "reference"
+    done = cli(*sweep_args(file, out))
+    return Reference(file, out, done.returncode, done.stdout, done.stderr, results_json(out),
+                     finished_runs(out))
+
+
+# ---------------------------------------------------------------------------------------------
+# An uninterrupted sweep, its summary, progress and results
+# ---------------------------------------------------------------------------------------------
+def test_sweep_summary_progress_and_results_json(ref: Reference) -> None:
+    assert ref.rc == 0, ref.stderr
+    assert ref.stdout.startswith(f"{TOTAL} runs: {TOTAL} run now, 0 already done; ")
+    assert "on 2 local workers" in ref.stdout and f"uavqirl results {ref.out}" in ref.stdout
+    # the progress bar, on stderr: runs done of all, elapsed time and ETA
+    assert f"runs: {TOTAL}/{TOTAL}" in ref.stderr and "ETA" in ref.stderr
+    assert "elapsed" in ref.stderr and "Traceback" not in ref.stderr
+    state = read_json(ref.out / "state.json")
+    assert state["generation"] == 1 and state["finished"] is True
+
+    specs = {s.run_id: s for s in load_sweep(ref.file).runs()}
+    rows = ref.rows
+    assert len(rows) == TOTAL and {r["run_id"] for r in rows} == set(specs)
+    types: dict[str, Any] = {
+        "run_id": str, "algorithm": str, "scenario": str, "scenario_path": type(None),
+        "formulation": str, "seed": int, "hyperparameters": dict, "final_return": float,
+        "optimum_return": float, "quality": float, "reached_destination": bool}
+    optimum = {f: plan(Scenario.load("paper-env1"), "return", f).value
+               for f in ("paper", "arrive")}
+    for r in rows:
+        assert list(r) == list(RESULT_KEYS)  # exactly the issue's keys
+        for key, kind in types.items():
+            assert type(r[key]) is kind, (key, r[key])
+        spec = specs[r["run_id"]]
+        assert (r["algorithm"], r["scenario"], r["formulation"], r["seed"]) == (
+            spec.algorithm, "paper-env1", spec.formulation, spec.seed)
+        assert r["hyperparameters"] == dict(resolve_params(r["algorithm"],
+                                                           r["hyperparameters"]))
+        assert set(r["hyperparameters"]) >= {"alpha", "gamma"}  # defaults included
+        assert 0.0 <= r["quality"] <= 1.0
+        e2t = r["episodes_to_threshold"]
+        assert e2t is None or (type(e2t) is int and e2t % 50 == 0 and 0 < e2t <= EPISODES)
+        assert r["greedy_esutr"] is None or type(r["greedy_esutr"]) is float
+        if not r["reached_destination"]:
+            assert r["greedy_esutr"] is None  # ESUTR is defined for an arriving path only
+        assert r["optimum_return"] == optimum[r["formulation"]]
+    # sorted by scenario, formulation, algorithm, hyperparameters and seed
+    order = [(r["scenario"], r["formulation"], r["algorithm"],
+            json.dumps(r["hyperparameters"], sort_keys=True), r["seed"]) for r in rows]
+    assert order == sorted(order)
+    # the plain listing names every run
+    listing = cli("results", ref.out)
+    assert listing.returncode == 0 and listing.stdout.rstrip().endswith(f"{TOTAL} finished runs")
+
+
+def test_run_files_agree_with_an_independent_evaluation(ref: Reference) -> None:
+    scenario = Scenario.load("paper-env1")
+    models = {f: build_model(scenario, f) for f in ("paper", "arrive")}
+    for r in ref.records.values():
+        # the greedy trajectory, flown again by the Python model: the same figures
+        ev = evaluate_trajectory(models[r["formulation"]], [tuple(c) for c in r["trajectory"]])
+        assert (ev.total_return, ev.esutr, ev.reached_destination) == (
+            r["final_return"], r["greedy_esutr"], r["reached_destination"])
+        assert len(r["curves"]["return"]) == len(r["curves"]["length"]) == EPISODES
+        assert r["steps_total"] == sum(r["curves"]["length"])
+        assert [c["episode"] for c in r["checkpoints"]] == list(range(50, EPISODES + 1, 50))
+        assert r["quality"] == r["checkpoints"][-1]["quality"]
+        assert r["final_return"] == r["checkpoints"][-1]["greedy_return"]
+        assert r["generation"] == 1 and r["kernel_s"] > 0 and r["wall_s"] >= r["kernel_s"]
+
+
+def test_sweep_seed_is_train_seed(ref: Reference) -> None:
+    rec = next(r for r in ref.records.values() if r["algorithm"] == "qirl"
+               and r["formulation"] == "arrive" and r["seed"] == 2
+               and r["hyperparameters"]["k"] == 0.1)
+    done = cli("train", "paper-env1", "--algorithm", "qirl", "--episodes", str(EPISODES),
+               "--seed", "2", "--param", "k=0.1", "--formulation", "arrive", "--json")
+    assert done.returncode == 0, done.stderr
+    trained = json.loads(done.stdout)
+    assert trained["hyperparameters"] == rec["hyperparameters"]
+    assert trained["greedy"]["return"] == rec["final_return"]
+    assert trained["greedy"]["trajectory"] == rec["trajectory"]
+    assert trained["greedy"]["esutr"] == rec["greedy_esutr"]
+    assert trained["episode_returns"] == rec["curves"]["return"]
+    assert trained["episode_lengths"] == rec["curves"]["length"]
+    assert trained["checkpoints"] == rec["checkpoints"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Kills, Ctrl-C, refusals
+# ---------------------------------------------------------------------------------------------
+def test_killed_at_random_moments_then_resumed_equals_uninterrupted(
+        ref: Reference, tmp_path: Path) -> None:
+    rng = random.Random(20260101)
+    out = tmp_path / "killed"
+    kills = 3
+    seen: set[str] = set()
+    generation_of: dict[str, int] = {}
+    for i in range(kills):
+        proc = start(*sweep_args(ref.file, out, *(["--resume"] if i else [])))
+        # a random moment after at least one more run finished, and well before all did
+        room = (TOTAL - 6 - len(seen)) // (kills - i)
+        target = len(seen) + rng.randint(1, max(1, room))
+        wait_for_runs(proc, out, target)
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, at once
+        rc, _, _ = finish(proc)
+        assert rc == -signal.SIGKILL
+        now = run_ids(out)
+        assert seen < now and len(now) < TOTAL  # killed after some runs, before all
+        for run_id in now - seen:  # written by this sweep, under its own generation
+            generation_of[run_id] = i + 1
+        seen = now
+    proc = start(*sweep_args(ref.file, out, "--resume"))
+    rc, stdout, stderr = finish(proc)
+    assert rc == 0, stderr
+    assert stdout.startswith(f"{TOTAL} runs: {TOTAL - len(seen)} run now, {len(seen)} "
+                             "already done")
+    state = read_json(out / "state.json")
+    assert state["generation"] == kills + 1 and state["finished"] is True  # +1 per takeover
+    records = finished_runs(out)
+    for run_id, rec in records.items():
+        assert rec["generation"] == generation_of.get(run_id, kills + 1)
+    assert temporaries(out) == []
+    # nothing lost, nothing duplicated, and the same numbers as the uninterrupted sweep
+    rows = results_json(out)
+    assert [r["run_id"] for r in rows] == [r["run_id"] for r in ref.rows]
+    assert rows == ref.rows
+    assert {k: comparable(v) for k, v in records.items()} == {
+        k: comparable(v) for k, v in ref.records.items()}
+
+
+def test_ctrl_c_stops_cleanly_a_live_sweep_is_refused_and_resume_finishes(
+        ref: Reference, tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    proc = start(*sweep_args(ref.file, out))
+    try:
+        assert wait_for_runs(proc, out, 1) < TOTAL
+        os.killpg(proc.pid, signal.SIGSTOP)  # hold the live sweep where it is
+        second = cli(*sweep_args(ref.file, out, "--resume"))
+        os.killpg(proc.pid, signal.SIGCONT)
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    assert second.returncode == 2 and second.stdout == ""
+    assert second.stderr.count("\n") == 1
+    assert (f"uavqirl: error: {out}: in use by a live sweep (pid {proc.pid} on "
+            f"{socket.gethostname()}, started ") in second.stderr
+    assert "wait for it to finish or choose another --out" in second.stderr
+
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the whole group
+    rc, stdout, stderr = finish(proc)
+    assert rc == 130 and stdout == ""
+    assert stderr.rstrip("\n").splitlines()[-1] == "uavqirl: interrupted"
+    assert "Traceback" not in stderr and "Error" not in stderr
+    assert len(run_ids(out)) < TOTAL
+    assert read_json(out / "state.json")["finished"] is False
+
+    refused = cli(*sweep_args(ref.file, out))  # an interrupted sweep needs --resume
+    assert refused.returncode == 2
+    assert "holds an interrupted sweep of this file; use --resume" in refused.stderr
+    resumed = cli(*sweep_args(ref.file, out, "--resume"))
+    assert resumed.returncode == 0, resumed.stderr
+    assert read_json(out / "state.json") | {"owner": None} == {
+        "generation": 2, "finished": True, "owner": None}
+    assert results_json(out) == ref.rows and temporaries(out) == []
+
+
+def test_workers_die_with_a_killed_sweep(ref: Reference, tmp_path: Path) -> None:
+    out = tmp_path / "orphans"
+    proc = start(*sweep_args(ref.file, out))
+    assert wait_for_runs(proc, out, 1) < TOTAL
+    os.kill(proc.pid, signal.SIGKILL)  # the sweep alone: its workers must not go on
+    finish(proc)  # ... and the whole group is gone
+    time.sleep(0.2)
+    written = run_ids(out)
+    time.sleep(1.0)  # a worker that lived on would finish runs of its batch meanwhile
+    assert run_ids(out) == written and len(written) < TOTAL
+
+
+def test_a_directory_of_another_sweep_file_is_refused(ref: Reference, tmp_path: Path) -> None:
+    other = tmp_path / "other.toml"
+    other.write_text(SWEEP.replace("seeds = 3", "seeds = [0, 1, 7]"), encoding="utf-8")
+    before = {p.name: p.stat().st_mtime_ns for p in (ref.out / "runs").iterdir()}
+    for extra in ([], ["--resume"]):
+        done = cli(*sweep_args(other, ref.out, *extra))
+        assert done.returncode == 2 and done.stdout == ""
+        assert done.stderr == (f"uavqirl: error: {ref.out}: holds the results of a different "
+                               f"sweep (made by {ref.file}, whose runs differ from {other}'s); "
+                               "choose another --out\n")
+    assert {p.name: p.stat().st_mtime_ns for p in (ref.out / "runs").iterdir()} == before
+    assert read_json(ref.out / "state.json")["generation"] == 1
+
+
+# ---------------------------------------------------------------------------------------------
+# What the workers write (in this process, no pool)
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def short_specs() -> list[RunSpec]:
+    sc = Scenario.load("paper-env1")
+    return [RunSpec(a, sc, f, s, 60, resolve_params(a, {}), checkpoint_every=25)
+            for a in ("qirl", "qlearning-boltzmann") for f in ("paper", "arrive")
+            for s in (0, 1)]
+
+
+def test_a_batch_writes_exactly_the_records_of_execute(short_specs: list[RunSpec],
+                                                       tmp_path: Path) -> None:
+    info = {"kind": "sweep", "fingerprint": "short", "source": "test"}
+    with ResultsDir(tmp_path / "out", info) as store:
+        done = execute_batch(short_specs, str(store.directory), store.generation)
+        # a second attempt at the same batch finds every run done and does nothing
+        assert execute_batch(short_specs, str(store.directory), store.generation) == []
+    assert [d[0] for d in done] == [s.run_id for s in short_specs]
+    files = finished_runs(tmp_path / "out")
+    for spec in short_specs:
+        rec = execute(spec)
+        assert comparable(files[spec.run_id]) == comparable(rec)
+        assert files[spec.run_id]["generation"] == 1
+        assert is_complete_run_file(tmp_path / "out" / "runs" / f"{spec.run_id}.json")
+
+
+def test_encode_record_writes_raw_json_as_json_dumps_would() -> None:
+    record = {"b": [1.5, None], "a": {"x": True}, "t": RawJSON("[[0,9],[1,9]]"), "z": "é"}
+    text = encode_record(record)
+    assert json.loads(text) == {**record, "t": [[0, 9], [1, 9]]}
+    assert text == '{"b":[1.5,null],"a":{"x":true},"z":"\\u00e9","t":[[0,9],[1,9]]}'
+    assert encode_record({"t": RawJSON("[]")}) == '{"t":[]}'
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        encode_record({"x": float("nan")})
+
+
+def test_a_run_file_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> None:
+    # Run files are not synced one by one: after a power loss one may come back empty or cut
+    # short. The next opening removes it, so that its run is done again; whole files stay.
+    info = {"kind": "sweep", "fingerprint": "f", "source": "test"}
+    with ResultsDir(tmp_path, info) as store:
+        store.write_run({"run_id": "whole", "x": 1})
+        store.write_run({"run_id": "cut", "x": [1.0] * 100})
+        store.write_run({"run_id": "empty", "x": 2})
+    runs = tmp_path / "runs"
+    data = (runs / "cut.json").read_bytes()
+    (runs / "cut.json").write_bytes(data[: len(data) // 2])
+    (runs / "empty.json").write_bytes(b"")
+    assert [is_complete_run_file(runs / f"{n}.json") for n in ("whole", "cut", "empty")] == [
+        True, False, False]
+    assert not is_complete_run_file(runs / "absent.json")
+    with ResultsDir(tmp_path, info, resume=True) as store:
+        assert store.done() == {"whole"}
+    assert read_json(runs / "whole.json") == {"run_id": "whole", "x": 1, "generation": 1}
+
+
+def test_the_compiled_greedy_rollout_is_the_python_one() -> None:
+    # `uavqirl.training` rolls greedy policies out in a compiled loop (checkpoints, the final
+    # rollout); `uavqirl.mdp.greedy_rollout` is the plain Python definition.
+    from uavqirl.sweep import random_layouts
+    from uavqirl.training import _greedy_rollout
+
+    rng = np.random.default_rng(5)
+    base = Scenario.load("paper-env1")
+    scenarios = [base, Scenario.load("paper-env2"), *random_layouts(base, 3, 4, 11)]
+    outcomes = set()
+    for scenario in scenarios:
+        for formulation in ("paper", "arrive"):
+            model = build_model(scenario, formulation)
+            cells_of = np.arange(model.n_states) % model.n_cells
+            homing = -model.distance[model.next_cell[cells_of]].astype(float)  # flies home
+            for k in range(40):
+                table = rng.integers(0, 3, size=(model.n_states, 4)).astype(float)  # ties
+                if k % 4 == 0:
+                    table[rng.random(table.shape) < 0.05] = np.nan  # np.argmax: NaN wins
+                if k % 2:
+                    table = homing + (rng.random(table.shape) < 0.1)  # arrives, mostly
+                want = greedy_rollout(model, table)
+                got, cells = _greedy_rollout(model, table)
+                assert got._replace(trajectory=[scenario.unflat(c) for c in cells]) == want
+                outcomes.add((want.reached_destination, want.rebounds > 0))
+    assert len(outcomes) >= 3  # arrivals, rebounds and loops were all exercised
+    model = build_model(base, "arrive")
+    with pytest.raises(ValueError, match="shape"):  # the compiled loop checks no index itself
+        _greedy_rollout(model, np.zeros((model.n_cells, 4)))
