@@ -28,36 +28,10 @@ from matplotlib.lines import Line2D
 from matplotlib.quiver import Quiver
 from matplotlib.text import Text
 
+# A 3 x 3 grid of 20 m cells: start (0, 2) top left, destination (2, 0) bottom right, 10 steps.
+from tiny_scenario import TINY_TOML
 from uavqirl import Scenario, plots
 
-# A 3 x 3 grid of 20 m cells: start (0, 2) top left, destination (2, 0) bottom right, 10 steps.
-TINY_TOML = """
-name = "tiny"
-[area]
-x_m = [0, 60]
-y_m = [0, 60]
-cells = [3, 3]
-[uav]
-altitude_m = 10
-speed_mps = 10
-slot_s = 2
-max_flight_s = 20
-start_m = [10, 50]
-destination_m = [50, 10]
-[channel]
-carrier_hz = 2e9
-bandwidth_hz = 10e6
-[[users]]
-position_m = [10, 10]
-power_w = 1.0
-noise_w = 1.0
-bandwidth_hz = 2e6
-[[users]]
-position_m = [50, 30]
-power_w = 1.0
-noise_w = 1.0
-bandwidth_hz = 2e6
-"""
 CELL = 20.0
 # Student t quantiles t_{0.975, df} (tables): df = 1..5
 T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,

@@ -22,36 +22,10 @@ import pandas as pd
 import pytest
 from scipy import stats
 
+from tiny_scenario import TINY_TOML
 from uavqirl import Scenario
 from uavqirl import report as rp
 
-TINY_TOML = """
-name = "tiny"
-[area]
-x_m = [0, 60]
-y_m = [0, 60]
-cells = [3, 3]
-[uav]
-altitude_m = 10
-speed_mps = 10
-slot_s = 2
-max_flight_s = 20
-start_m = [10, 50]
-destination_m = [50, 10]
-[channel]
-carrier_hz = 2e9
-bandwidth_hz = 10e6
-[[users]]
-position_m = [10, 10]
-power_w = 1.0
-noise_w = 1.0
-bandwidth_hz = 2e6
-[[users]]
-position_m = [50, 30]
-power_w = 1.0
-noise_w = 1.0
-bandwidth_hz = 2e6
-"""
 T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,
         4: 2.7764451051977987, 5: 2.5705818366147395}
 ALGORITHMS = ["qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"]
