@@ -314,11 +314,14 @@ def test_hyperparameters_validation_messages(env1: Scenario) -> None:
     for name in BUILTIN:
         cls = get_algorithm(name)
         assert set(cls.resolve_hyperparameters(None)) == {h.name for h in cls.hyperparameters}
-    assert QiRL.resolve_hyperparameters(None)["k"] == 0.01
-    assert QiRL.resolve_hyperparameters(None)["alpha"] == 0.1
+        assert cls.resolve_hyperparameters(None) == {h.name: h.default
+                                                     for h in cls.hyperparameters}
+    # the tuned defaults (docs/learners.md): one set per learner for both formulations
+    assert (QiRL.resolve_hyperparameters(None)["k"],
+            QiRL.resolve_hyperparameters(None)["alpha"]) == (0.01, 0.0005)
     eg = QLearningEpsilonGreedy.resolve_hyperparameters(None)
-    assert (eg["epsilon_initial"], eg["epsilon_final"], eg["schedule"],
-            eg["anneal_episodes"]) == (1.0, 0.01, "exponential", 2000)
+    assert (eg["alpha"], eg["gamma"], eg["epsilon_initial"], eg["epsilon_final"],
+            eg["schedule"], eg["anneal_episodes"]) == (0.5, 0.99, 1.0, 0.3, "exponential", 2000)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -437,7 +440,7 @@ def test_learning_rate_and_schedules() -> None:
     assert schedule_value(1.0, 0.01, 100.0, 1.0, 50) == pytest.approx(0.1)
     assert schedule_value(1.0, 0.01, 100.0, 1.0, 10 ** 6) == 0.01
     m = build_model(tiny_scenario(), "paper")
-    agent = QLearningBoltzmann(m, {"anneal_episodes": 10}, rng(0))
+    agent = QLearningBoltzmann(m, {"anneal_episodes": 10, "tau_initial": 1.0}, rng(0))
     assert agent.exploration() == 1.0
     agent.learn(5)
     assert agent.exploration() == pytest.approx(0.1)
@@ -577,7 +580,8 @@ def test_grover_form_goes_to_the_nearest_reachable_probability() -> None:
     # in a run: a strong factor under `arrive` (whose failures make V fall) asks for targets
     # one G cannot reach; the Grover form then departs from the exp form
     m = build_model(Scenario.load("paper-env1"), "arrive")
-    strong, exp_form = QiRLGrover(m, {"k": 5.0}, rng(0)), QiRL(m, {"k": 5.0}, rng(0))
+    strong_hp = {"k": 5.0, "alpha": 0.1}  # a fast-growing V: large signals, unreachable targets
+    strong, exp_form = QiRLGrover(m, strong_hp, rng(0)), QiRL(m, strong_hp, rng(0))
     strong.learn(20)
     exp_form.learn(20)
     assert strong.clipped_updates > 0 and strong.updates == strong.tables["visits"].sum()

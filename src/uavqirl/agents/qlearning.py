@@ -43,9 +43,10 @@ __all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "q_update"]
 
 
 def _common(explore: str, initial: float, final: float, low: float, high: float | None,
-            low_inclusive: bool, what: str) -> tuple[Hyperparameter, ...]:
+            low_inclusive: bool, what: str, alpha: float, gamma: float
+            ) -> tuple[Hyperparameter, ...]:
     return (
-        Hyperparameter("alpha", 0.1, "float", low=0.0, high=1.0, low_inclusive=False,
+        Hyperparameter("alpha", alpha, "float", low=0.0, high=1.0, low_inclusive=False,
                        doc="learning rate (its initial value under robbins-monro)"),
         Hyperparameter("alpha_schedule", "constant", "choice",
                        choices=("constant", "robbins-monro"),
@@ -53,8 +54,9 @@ def _common(explore: str, initial: float, final: float, low: float, high: float 
                            "earlier updates of (s, a)"),
         Hyperparameter("omega", 0.8, "float", low=0.5, high=1.0, low_inclusive=False,
                        doc="exponent of the robbins-monro learning rate"),
-        Hyperparameter("gamma", 1.0, "float", low=0.0, high=1.0,
-                       doc="discount factor (the paper: 1)"),
+        Hyperparameter("gamma", gamma, "float", low=0.0, high=1.0,
+                       doc="discount factor (the paper: 1; the tuned default discounts, see "
+                           "docs/learners.md)"),
         Hyperparameter(f"{explore}_initial", initial, "float", low=low, high=high,
                        low_inclusive=low_inclusive, doc=f"{what} at episode 0"),
         Hyperparameter(f"{explore}_final", final, "float", low=low, high=high,
@@ -211,7 +213,10 @@ class QLearningEpsilonGreedy(_QLearningBase):
 
     name = "qlearning-egreedy"
     summary = "Q-learning, annealed epsilon-greedy exploration"
-    hyperparameters = _common("epsilon", 1.0, 0.01, 0.0, 1.0, True, "exploration probability")
+    # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
+    # epsilon 1 -> 0.3, gamma = 0.99 met every target on all 60 training layouts.
+    hyperparameters = _common("epsilon", 1.0, 0.3, 0.0, 1.0, True, "exploration probability",
+                              alpha=0.5, gamma=0.99)
     _explore = "epsilon"
 
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
@@ -242,8 +247,11 @@ class QLearningBoltzmann(_QLearningBase):
 
     name = "qlearning-boltzmann"
     summary = "Q-learning, annealed Boltzmann (softmax) exploration"
-    hyperparameters = _common("tau", 1.0, 0.01, 0.0, None, False,
-                              "softmax temperature (units of the largest cell rate)")
+    # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
+    # tau 10 -> 0.01, gamma = 0.99 met the arrive targets on 11 of 12 training layouts.
+    hyperparameters = _common("tau", 10.0, 0.01, 0.0, None, False,
+                              "softmax temperature (units of the largest cell rate)",
+                              alpha=0.5, gamma=0.99)
     _explore = "tau"
 
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
