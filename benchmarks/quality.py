@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     seeds = tuple(range(3 if args.quick else 10))
-    budgets = (500, TARGET_EPISODES) if args.quick else (500, 1000, 2000, 5000)
+    budgets: tuple[int, ...] = (500, TARGET_EPISODES) if args.quick else (500, 1000, 2000, 5000)
     base, count, users, layout_seed = HELD_BACK
     if args.quick:
         count = 3
@@ -150,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     say(f"{'- ' if md else ''}python {platform.python_version()}, {args.processes} processes")
     say("")
 
-    jobs = [(s, learner, f, seed, budgets) for s in presets for f in FORMULATIONS
+    Job = tuple[Scenario, str, str, int, tuple[int, ...]]
+    jobs: list[Job] = [(s, learner, f, seed, budgets) for s in presets for f in FORMULATIONS
             for learner in LEARNERS for seed in seeds]
     jobs += [(s, learner, f, seed, (TARGET_EPISODES,)) for s in held_back
              for f in FORMULATIONS for learner in LEARNERS for seed in seeds]

@@ -33,6 +33,11 @@ Usage (nice it: it keeps two cores busy)::
     nice -n 5 .venv/bin/python benchmarks/tuning.py --algorithm qirl --defaults --layouts heldout
     .venv/bin/python benchmarks/tuning.py --summarise /tmp/uavqirl-tuning/results.jsonl
 
+A candidate is a change to ``BASELINE`` (the defaults before this tuning), so that results do
+not depend on what the specs' defaults are when they run; ``--defaults`` evaluates the current
+defaults. ``--every N [--offset I]`` takes every N-th layout (a spread subsample) and
+``--part I/N`` the I-th slice of the candidates, to keep each job short.
+
 Every finished (candidate, layout) is appended as one JSON line to ``--results`` (default
 ``/tmp/uavqirl-tuning/results.jsonl``) and progress goes to ``--log``
 (``/tmp/uavqirl-tuning/tuning.log``); ``--summarise`` re-prints the tables from a results file.
@@ -202,9 +207,14 @@ def layout_score(row: dict[str, Any]) -> dict[str, Any]:
 def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     """One summary per (algorithm, candidate, layout set, episodes), best first."""
     groups: dict[tuple[str, str, str, int], list[dict[str, Any]]] = defaultdict(list)
+    seen: set[tuple[Any, ...]] = set()
     for row in rows:  # labelled afresh: a row's params may be partial (on top of BASELINE)
         label = label_of(row["algorithm"], {**BASELINE[row["algorithm"]], **row["params"]})
-        groups[(row["algorithm"], label, row["set"], row["episodes"])].append(row)
+        key = (row["algorithm"], label, row["set"], row["episodes"])
+        if (*key, row["layout"], tuple(row["seeds"])) in seen:
+            continue  # the same setting run twice (e.g. a grid point equal to the defaults)
+        seen.add((*key, row["layout"], tuple(row["seeds"])))
+        groups[key].append(row)
     out = []
     for (algo, label, set_name, episodes), group in groups.items():
         scores = [layout_score(r) for r in group]
@@ -297,6 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, default=0, help="only the first N layouts")
     parser.add_argument("--every", type=int, default=1,
                         help="only every N-th layout (a subsample spread over the set)")
+    parser.add_argument("--offset", type=int, default=0,
+                        help="with --every: start at this layout index")
     parser.add_argument("--part", default="1/1", metavar="I/N",
                         help="only the I-th of N equal slices of the candidates (to keep "
                              "each job short)")
@@ -311,11 +323,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     if args.summarise:
-        rows = [json.loads(line) for line in Path(args.summarise).read_text().splitlines()
-                if line.strip()]
+        stored = [json.loads(line) for line in Path(args.summarise).read_text().splitlines()
+                  if line.strip()]
         if args.filter:
-            rows = [r for r in rows if r["algorithm"] == args.filter]
-        print(format_summary(summarise(rows)))
+            stored = [r for r in stored if r["algorithm"] == args.filter]
+        print(format_summary(summarise(stored)))
         return 0
 
     cands = candidates(args)
@@ -324,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     layouts = layout_set(args.layouts)
     count = len(layouts) if args.limit <= 0 else min(args.limit, len(layouts))
     seeds = tuple(range(args.seeds))
-    indices = range(0, count, max(1, args.every))
+    indices = range(args.offset, count, max(1, args.every))
     jobs = [(args.layouts, i, label_of(args.algorithm, c), args.algorithm,
              tuple(sorted(c.items())), seeds, args.episodes) for c in cands for i in indices]
     results, log = Path(args.results), Path(args.log)

@@ -46,8 +46,9 @@ from uavqirl.quantum import (
 __all__ = ["QIRL_HYPERPARAMETERS", "QiRL", "QiRLGrover", "qirl_reinforce", "qirl_signal"]
 
 QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
-    # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py), not on the
-    # presets: alpha = 0.0005, k = 0.01 met every target on 97 % of 60 training layouts.
+    # Defaults tuned on random layouts, not on the presets (docs/learners.md, "How the defaults
+    # were chosen"; benchmarks/tuning.py): alpha = 0.0005, k = 0.01, gamma = 1 met every target
+    # of the quality issue on 58 of 60 training layouts and 34 of 35 held-back ones.
     Hyperparameter("alpha", 0.0005, "float", low=0.0, high=1.0, low_inclusive=False,
                    doc="learning rate of the TD(0) value update, eq. (8) (its initial value "
                        "under robbins-monro)"),

@@ -214,7 +214,8 @@ class QLearningEpsilonGreedy(_QLearningBase):
     name = "qlearning-egreedy"
     summary = "Q-learning, annealed epsilon-greedy exploration"
     # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
-    # epsilon 1 -> 0.3, gamma = 0.99 met every target on all 60 training layouts.
+    # epsilon 1 -> 0.3, gamma = 0.99 met every target on all 60 training layouts and on 34 of
+    # 35 held-back ones (with gamma = 1 no epsilon schedule tried met them on half).
     hyperparameters = _common("epsilon", 1.0, 0.3, 0.0, 1.0, True, "exploration probability",
                               alpha=0.5, gamma=0.99)
     _explore = "epsilon"
@@ -248,7 +249,8 @@ class QLearningBoltzmann(_QLearningBase):
     name = "qlearning-boltzmann"
     summary = "Q-learning, annealed Boltzmann (softmax) exploration"
     # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
-    # tau 10 -> 0.01, gamma = 0.99 met the arrive targets on 11 of 12 training layouts.
+    # tau 10 -> 0.01, gamma = 0.99 met every target on all 60 training layouts and all 35
+    # held-back ones (tau_initial 7 to 10 works; 5 or 15 meet them on about 60 %).
     hyperparameters = _common("tau", 10.0, 0.01, 0.0, None, False,
                               "softmax temperature (units of the largest cell rate)",
                               alpha=0.5, gamma=0.99)
