@@ -45,6 +45,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from machine import cpu_name  # benchmarks/machine.py
 from uavqirl.backends import default_workers, make_batches
 from uavqirl.experiments import RunSpec
 from uavqirl.store import finished_runs
@@ -58,17 +59,6 @@ GRIDS: dict[str, dict[str, list[Any]]] = {
     "qlearning-boltzmann": {"tau_final": [0.001, 0.005, 0.01, 0.05, 0.1]},
 }
 """Five settings per algorithm: the runs vary hyperparameters as well as seeds."""
-
-
-def cpu_name() -> str:
-    """The processor's model name."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def build_runs(runs: int, episodes: int, scenario: str, algorithms: list[str]) -> list[RunSpec]:

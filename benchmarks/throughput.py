@@ -30,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
+from machine import cpu_name  # noqa: E402  (benchmarks/machine.py)
 from oracle_qirl import run_qirl  # noqa: E402
 from test_agents import python_qlearning  # noqa: E402
 from uavqirl.agents import ALGORITHMS, get_algorithm  # noqa: E402
@@ -54,16 +55,6 @@ for name in sys.argv[3:]:
     out[name] = time.perf_counter() - start
 print(json.dumps(out))
 """
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def pin_to_one_core() -> str:
