@@ -400,6 +400,24 @@ def test_reinforce_is_the_renormalised_product_and_never_overflows() -> None:
     assert tiny[0, 0] == pytest.approx(1e-200 * math.exp(-50.0), rel=1e-13)
 
 
+def test_reinforce_flushes_subnormal_probabilities_to_zero() -> None:
+    """A probability below the smallest normal double is stored as 0 (and never drawn)."""
+    tiny = float(np.finfo(np.float64).tiny)
+    row = np.array([[tiny * 1.5, 0.5, 0.25, 0.25 - tiny * 1.5]])
+    qirl_reinforce(row, 0, 1, 2.0)  # action 0 shrinks by e^-2 relative: below 2^-1022
+    assert row[0, 0] == 0.0 and abs(row.sum() - 1.0) <= 1e-15
+    assert row[0, 1] == pytest.approx(0.5 / (0.5 + 0.5 * math.exp(-2.0)), rel=1e-15)
+    kept = np.array([[tiny * 16, 0.5, 0.25, 0.25 - tiny * 16]])
+    qirl_reinforce(kept, 0, 1, 2.0)  # still normal after the factor: kept
+    assert kept[0, 0] == pytest.approx(tiny * 16 * math.exp(-2.0) / (0.5 + 0.5 * math.exp(-2.0)),
+                                       rel=1e-14)
+    # a long default run: rows drift down geometrically, and none is left subnormal
+    agent = QiRL(build_model(Scenario.load("paper-env1"), "paper"), {"k": 0.05}, rng(0))
+    agent.learn(3000)
+    p = agent.tables["probabilities"]
+    assert (p == 0.0).any() and p[p > 0.0].min() >= tiny
+
+
 def test_signal_sign_rule() -> None:
     hp = np.array([0.5, 1.0, 0.1, 0.8, 0.0])  # alpha, gamma, k, omega, constant rate
 

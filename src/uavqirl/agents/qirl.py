@@ -65,6 +65,9 @@ QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
                        "multiplied by exp(+-k |R + V(s')|) (R in units of the largest rate)"),
 )
 
+SMALLEST_NORMAL = float(np.finfo(np.float64).tiny)
+"""2^-1022: probabilities below it are stored as 0 (`qirl_reinforce`)."""
+
 # positions in the kernels' hyperparameter array
 _ALPHA, _GAMMA, _K, _OMEGA, _RM = 0, 1, 2, 3, 4
 
@@ -114,6 +117,14 @@ def qirl_reinforce(prob: FloatArray, s: int, a: int, x: float) -> None:
     written so that no exponential exceeds 1 and no denominator vanishes); then the row is
     divided by its sum, which keeps it on the simplex to rounding however many updates it
     takes. A row with p = 0 or q = 0 is a fixed point of every factor and is left as it is.
+
+    A probability that falls below `SMALLEST_NORMAL` (2^-1022, about 2.2e-308) becomes 0: a
+    collapse draws one uniform of 53 bits, so such an action could be drawn only by the one
+    draw u = 0 when it is action 0 (odds 2^-53 a step), and arithmetic on subnormal numbers is
+    10 to 100 times slower on common CPUs: without this floor, rows whose unrewarded actions
+    drift down through the subnormal range slowed the default QiRL 3x. The factors of later
+    updates cannot bring such a probability back in practice: from 2^-1022 that takes a
+    product of factors of e^708.
     """
     p = prob[s, a]
     q = 0.0
@@ -138,7 +149,8 @@ def qirl_reinforce(prob: FloatArray, s: int, a: int, x: float) -> None:
         prob[s, j] = v
         total += v
     for j in range(N_ACTIONS):
-        prob[s, j] /= total
+        v = prob[s, j] / total
+        prob[s, j] = v if v >= SMALLEST_NORMAL else 0.0
 
 
 @numba.njit(inline="always")
