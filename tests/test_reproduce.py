@@ -38,7 +38,13 @@ from uavqirl.experiments import comparable, resolve_params
 from uavqirl.report import ReportData
 from uavqirl.reproduce import ReproduceConfig, readme_figures, reproduce
 from uavqirl.scenario import preset_text
-from uavqirl.store import StoreError, finished_runs
+from uavqirl.store import (
+    StoreError,
+    count_finished,
+    finished_ids,
+    finished_runs,
+    is_complete_shard,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS, EPISODES = 2, 60
@@ -159,7 +165,7 @@ def test_summary_and_files(base: tuple[Path, dict[str, Any]]) -> None:
             .startswith("<?xml")
     assert sorted(p.name for p in (out / "scenarios").iterdir()) == [f"{s}.toml"
                                                                      for s in PRESETS]
-    assert len(list((out / "runs").glob("*.json"))) == N_RUNS
+    assert len(finished_ids(out)) == N_RUNS and count_finished(out) == N_RUNS
     assert len(list((out / "policies").glob("*.npz"))) == len(PRESETS) * len(FORMULATIONS)
     assert temporary_files(out) == []
     assert json.loads((out / "state.json").read_text())["finished"] is True
@@ -466,8 +472,9 @@ def test_cli_refuses_an_existing_folder(base: tuple[Path, dict[str, Any]],
     assert snapshot(out) == before  # nothing touched
 
 
-def run_files(out: Path) -> list[Path]:
-    return [p for p in (out / "runs").glob("*.json")] if (out / "runs").is_dir() else []
+def run_files(out: Path) -> set[str]:
+    """The ids of the finished runs (in the shards)."""
+    return finished_ids(out) if (out / "runs").is_dir() else set()
 
 
 def test_interrupted_cli_run_resumes_to_the_uninterrupted_results(
@@ -490,8 +497,8 @@ def test_interrupted_cli_run_resumes_to_the_uninterrupted_results(
     done = run_files(out)
     assert proc.returncode == -signal.SIGKILL
     assert 2 <= len(done) < N_RUNS, "the run finished before it could be interrupted"
-    for p in done:  # every run file is whole
-        assert json.loads(p.read_text(encoding="utf-8"))["run_id"] == p.stem
+    for p in (out / "runs").iterdir():  # every shard is whole, no temporary file is read
+        assert p.name.startswith(".") or is_complete_shard(p)
     assert not (out / "runs.parquet").exists() and not (out / "report.md").exists()
 
     # without --resume (or --force) an interrupted folder is refused, and left as it is

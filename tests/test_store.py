@@ -28,11 +28,16 @@ from uavqirl.store import (
     read_generation,
     read_json,
     write_json,
-    write_run_file,
+    write_run_shard,
 )
 
 SPEC = {"kind": "sweep", "fingerprint": "f1", "source": "a.toml"}
 OTHER = {"kind": "sweep", "fingerprint": "f2", "source": "b.toml"}
+
+
+def write_run_file(directory: Path, generation: int, rec: dict[str, Any]) -> None:
+    """One run, written as a shard of its own."""
+    write_run_shard(directory, generation, [rec])
 
 
 def record(run_id: str, value: float = 1.0) -> dict[str, Any]:
@@ -148,7 +153,7 @@ def test_fresh_directory_is_created(tmp_path: Path) -> None:
         assert state["owner"]["pid"] == os.getpid()
         assert json.loads((out / "lock").read_text())["pid"] == os.getpid()
         assert (out / "runs").is_dir() and rd.done() == set()
-        rd.write_run(record("r1"))
+        rd.write_runs([record("r1")])
         assert rd.done() == {"r1"}
     assert read_json(out / "state.json")["finished"] is True
     assert finished_runs(out) == {"r1": {"run_id": "r1", "final_return": 1.0, "generation": 1}}
@@ -164,7 +169,7 @@ def test_second_open_in_the_same_process_is_refused(tmp_path: Path) -> None:
         message = str(info.value)
         assert f"in use by a live sweep (pid {os.getpid()} on {socket.gethostname()}" in message
         assert "choose another --out" in message
-        first.write_run(record("r1"))  # the refused opening changed nothing
+        first.write_runs([record("r1")])  # the refused opening changed nothing
         assert read_generation(tmp_path) == 1
     finally:
         first.close(finished=False)
@@ -177,7 +182,7 @@ HOLDER = textwrap.dedent("""
     from uavqirl.store import ResultsDir
     rd = ResultsDir(sys.argv[1], {"kind": "sweep", "fingerprint": "f1", "source": "a.toml"})
     rd.open()
-    rd.write_run({"run_id": "from-child", "final_return": 0.0})
+    rd.write_runs([{"run_id": "from-child", "final_return": 0.0}])
     print("ready", flush=True)
     time.sleep(120)
 """)
@@ -226,7 +231,7 @@ def test_generations_increase_with_each_opening(tmp_path: Path) -> None:
 
 def test_stale_writer_writes_nothing(tmp_path: Path) -> None:
     with ResultsDir(tmp_path, SPEC) as rd:
-        rd.write_run(record("kept"))
+        rd.write_runs([record("kept")])
     with ResultsDir(tmp_path, SPEC, resume=True) as rd:
         for old in (0, 1, 3):
             with pytest.raises(StaleGenerationError):
@@ -254,26 +259,26 @@ def test_takeover_waits_for_a_writer_in_the_middle_of_its_rename(
     first = ResultsDir(tmp_path, SPEC)
     first.open()
     first.close(finished=False)  # the owner died: its workers may still be writing
-    inside, real = threading.Event(), store.atomic_write_bytes
+    inside, real = threading.Event(), store.atomic_write
 
-    def slow_write(path: Path, data: bytes, **options: Any) -> None:
+    def slow_write(path: Path, write: Any, **options: Any) -> Path:
         inside.set()
         time.sleep(0.3)
-        real(path, data, **options)
+        return real(path, write, **options)
 
-    monkeypatch.setattr(store, "atomic_write_bytes", slow_write)
+    monkeypatch.setattr(store, "atomic_write", slow_write)
     worker = threading.Thread(target=write_run_file, args=(tmp_path, 1, record("late")))
     worker.start()
     assert inside.wait(5)
     with ResultsDir(tmp_path, SPEC, resume=True) as rd:
-        assert (tmp_path / "runs" / "late.json").is_file()  # written before the takeover
+        assert finished_ids(tmp_path) == {"late"}  # written before the takeover
         assert rd.generation == 2
     worker.join()
 
 
 def test_a_different_sweep_is_refused(tmp_path: Path) -> None:
     with ResultsDir(tmp_path, SPEC) as rd:
-        rd.write_run(record("r1"))
+        rd.write_runs([record("r1")])
     for resume in (False, True):
         with pytest.raises(StoreError) as info:
             ResultsDir(tmp_path, OTHER, resume=resume).open()
@@ -287,7 +292,7 @@ def test_a_different_sweep_is_refused(tmp_path: Path) -> None:
 def test_force_replaces_a_reproduction(tmp_path: Path) -> None:
     repro = {"kind": "reproduce", "fingerprint": "p1", "source": "reproduce fig3"}
     with ResultsDir(tmp_path, repro) as rd:
-        rd.write_run(record("r1"))
+        rd.write_runs([record("r1")])
         (tmp_path / "policies").mkdir()
         (tmp_path / "policies" / "r1.npz").write_bytes(b"x")
     changed = {**repro, "fingerprint": "p2"}
@@ -302,7 +307,7 @@ def test_force_replaces_a_reproduction(tmp_path: Path) -> None:
         assert not (tmp_path / "policies").exists()
         assert read_json(tmp_path / "spec.json") == changed
     with ResultsDir(tmp_path, changed, force=True) as rd:  # same spec: cleared again
-        rd.write_run(record("r2"))
+        rd.write_runs([record("r2")])
     with ResultsDir(tmp_path, changed, force=True) as rd:
         assert rd.done() == set() and rd.generation == 4
 
@@ -322,7 +327,7 @@ def test_finished_and_interrupted_are_recorded(tmp_path: Path) -> None:
 
 def test_temporary_files_of_killed_writers_are_cleaned_up(tmp_path: Path) -> None:
     with ResultsDir(tmp_path, SPEC) as rd:
-        rd.write_run(record("r1"))
+        rd.write_runs([record("r1")])
     junk = [tmp_path / "runs" / ".r2.json.1a2b3c.tmp", tmp_path / ".state.json.4d5e6f.tmp"]
     for p in junk:
         p.write_text('{"run_id": "r2"')
@@ -363,7 +368,7 @@ def test_close_is_idempotent_and_runs_are_listed_in_id_order(tmp_path: Path) -> 
     rd = ResultsDir(tmp_path, SPEC)
     rd.open()
     for run_id in ("b", "c", "a"):
-        rd.write_run(record(run_id))
+        rd.write_runs([record(run_id)])
     assert [r["run_id"] for r in rd.runs()] == ["a", "b", "c"]
     rd.close(finished=True)
     rd.close(finished=False)

@@ -19,7 +19,7 @@ import tomli_w
 from uavqirl.agents import ALGORITHMS, get_algorithm
 from uavqirl.experiments import RunSpec, resolve_params
 from uavqirl.scenario import Scenario, preset_text
-from uavqirl.store import ResultsDir, StoreError, write_run_file
+from uavqirl.store import ResultsDir, StoreError, write_run_shard
 from uavqirl.sweep import (
     ALGORITHM_KEYS,
     DISTRIBUTION_KEYS,
@@ -614,7 +614,7 @@ def test_run_specs_skips_finished_runs_and_results_summarises_them(tmp_path: Pat
     runs, info, out = sweep.runs(), sweep_spec_info(sweep), tmp_path / "out"
     with ResultsDir(out, info) as store:  # a sweep whose every run finished
         for spec in reversed(runs):
-            store.write_run(fake_record(spec))
+            store.write_runs([fake_record(spec)])
     summary = run_specs(runs, out, info, resume=True, workers=2, progress=False)
     assert (summary.total, summary.skipped, summary.ran) == (len(runs), len(runs), 0)
     with pytest.raises(StoreError, match=r"holds a finished sweep .*--resume"):
@@ -653,7 +653,7 @@ def test_results_refuses_a_folder_that_is_not_a_results_directory(tmp_path: Path
     with ResultsDir(out, sweep_spec_info(sweep)) as store:
         record = fake_record(sweep.runs()[0])
         del record["quality"]
-        write_run_file(out, store.generation, record)
+        write_run_shard(out, store.generation, [record])
     with pytest.raises(StoreError, match="lacks quality"):
         results(out)
 

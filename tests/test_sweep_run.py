@@ -28,12 +28,16 @@ from uavqirl.mdp import build_model, evaluate_trajectory, greedy_rollout
 from uavqirl.planning import plan
 from uavqirl.scenario import Scenario
 from uavqirl.store import (
-    RawJSON,
     ResultsDir,
-    encode_record,
+    StaleGenerationError,
+    count_finished,
+    decode_shard,
+    encode_shard,
+    finished_ids,
     finished_runs,
-    is_complete_run_file,
+    is_complete_shard,
     read_json,
+    write_run_shard,
 )
 from uavqirl.sweep import RESULT_KEYS, load_sweep
 
@@ -80,11 +84,8 @@ def sweep_args(file: Path, out: Path, *extra: str) -> list[str | Path]:
 
 
 def run_ids(out: Path) -> set[str]:
-    """The run files present (temporary files excluded)."""
-    runs = out / "runs"
-    if not runs.is_dir():
-        return set()
-    return {p.stem for p in runs.glob("*.json") if not p.name.startswith(".")}
+    """The finished runs present (in the shards; temporary files excluded)."""
+    return finished_ids(out) if (out / "runs").is_dir() else set()
 
 
 def wait_for_runs(proc: subprocess.Popen[str], out: Path, at_least: int) -> int:
@@ -352,45 +353,74 @@ def test_a_batch_writes_exactly_the_records_of_execute(short_specs: list[RunSpec
     info = {"kind": "sweep", "fingerprint": "short", "source": "test"}
     with ResultsDir(tmp_path / "out", info) as store:
         done = execute_batch(short_specs, str(store.directory), store.generation)
-        # a second attempt at the same batch finds every run done and does nothing
-        assert execute_batch(short_specs, str(store.directory), store.generation) == []
+        # a batch of an older generation (an orphaned worker) writes nothing
+        assert execute_batch(short_specs[:2], str(store.directory), store.generation - 1) == []
     assert [d[0] for d in done] == [s.run_id for s in short_specs]
     files = finished_runs(tmp_path / "out")
+    assert list(files) == sorted(s.run_id for s in short_specs)
+    assert count_finished(tmp_path / "out") == len(short_specs)
     for spec in short_specs:
         rec = execute(spec)
         assert comparable(files[spec.run_id]) == comparable(rec)
+        assert json.loads(json.dumps(rec)) == rec  # plain JSON values, as a shard gives back
         assert files[spec.run_id]["generation"] == 1
-        assert is_complete_run_file(tmp_path / "out" / "runs" / f"{spec.run_id}.json")
+    shards = list((tmp_path / "out" / "runs").iterdir())
+    assert shards and all(is_complete_shard(p) for p in shards)
 
 
-def test_encode_record_writes_raw_json_as_json_dumps_would() -> None:
-    record = {"b": [1.5, None], "a": {"x": True}, "t": RawJSON("[[0,9],[1,9]]"), "z": "é"}
-    text = encode_record(record)
-    assert json.loads(text) == {**record, "t": [[0, 9], [1, 9]]}
-    assert text == '{"b":[1.5,null],"a":{"x":true},"z":"\\u00e9","t":[[0,9],[1,9]]}'
-    assert encode_record({"t": RawJSON("[]")}) == '{"t":[]}'
+def test_a_shard_gives_back_what_was_written() -> None:
+    records: list[dict[str, Any]] = [
+        {"run_id": "a", "x": 1.5, "curves": {"return": np.array([1.0, -2.5]),
+                                             "length": np.array([3, 4]),
+                                             "reached": np.array([True, False])},
+         "trajectory": np.array([[0, 9], [1, 9]])},
+        {"run_id": "b", "nested": {"k": [None, "é"]}, "trajectory": None,
+         "curves": {"return": [0.25], "length": [7], "reached": [True]}},
+        {"run_id": "c", "curves": {"return": [], "length": [], "reached": []},
+         "trajectory": [[2, 3]]},
+        {"run_id": "d"},  # neither curves nor a trajectory: none come back
+    ]
+    back = decode_shard(encode_shard(records))
+    assert back == [
+        {"run_id": "a", "x": 1.5, "curves": {"return": [1.0, -2.5], "length": [3, 4],
+                                             "reached": [True, False]},
+         "trajectory": [[0, 9], [1, 9]]},
+        {"run_id": "b", "nested": {"k": [None, "é"]}, "trajectory": None,
+         "curves": {"return": [0.25], "length": [7], "reached": [True]}},
+        {"run_id": "c", "curves": {"return": [], "length": [], "reached": []},
+         "trajectory": [[2, 3]]},
+        {"run_id": "d"},
+    ]
+    assert [type(v) for v in back[0]["curves"]["reached"] + back[0]["curves"]["length"]] == [
+        bool, bool, int, int]
     with pytest.raises(ValueError, match="not JSON compliant"):
-        encode_record({"x": float("nan")})
+        encode_shard([{"run_id": "n", "x": float("nan")}])
 
 
-def test_a_run_file_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> None:
-    # Run files are not synced one by one: after a power loss one may come back empty or cut
-    # short. The next opening removes it, so that its run is done again; whole files stay.
+def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> None:
+    # Shards are not synced one by one: after a power loss one may come back empty or cut
+    # short. The next opening removes it, so that its runs are done again; whole ones stay.
     info = {"kind": "sweep", "fingerprint": "f", "source": "test"}
     with ResultsDir(tmp_path, info) as store:
-        store.write_run({"run_id": "whole", "x": 1})
-        store.write_run({"run_id": "cut", "x": [1.0] * 100})
-        store.write_run({"run_id": "empty", "x": 2})
-    runs = tmp_path / "runs"
-    data = (runs / "cut.json").read_bytes()
-    (runs / "cut.json").write_bytes(data[: len(data) // 2])
-    (runs / "empty.json").write_bytes(b"")
-    assert [is_complete_run_file(runs / f"{n}.json") for n in ("whole", "cut", "empty")] == [
-        True, False, False]
-    assert not is_complete_run_file(runs / "absent.json")
+        whole = write_run_shard(tmp_path, store.generation, [{"run_id": "whole", "x": 1}])
+        cut = write_run_shard(tmp_path, store.generation,
+                              [{"run_id": "cut", "curves": {"return": [1.0] * 100}}])
+        empty = write_run_shard(tmp_path, store.generation, [{"run_id": "empty", "x": 2}])
+        with pytest.raises(StaleGenerationError):
+            write_run_shard(tmp_path, store.generation + 1, [{"run_id": "late"}])
+    assert whole and cut and empty
+    data = cut.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    empty.write_bytes(b"")
+    assert [is_complete_shard(p) for p in (whole, cut, empty)] == [True, False, False]
+    assert not is_complete_shard(tmp_path / "runs" / "absent.npz")
+    (tmp_path / "runs" / "legacy.json").write_text('{"run_id":"legacy","x":3}\n')
     with ResultsDir(tmp_path, info, resume=True) as store:
-        assert store.done() == {"whole"}
-    assert read_json(runs / "whole.json") == {"run_id": "whole", "x": 1, "generation": 1}
+        assert store.done() == {"whole", "legacy"}  # single-run JSON files are read too
+    assert finished_runs(tmp_path) == {"legacy": {"run_id": "legacy", "x": 3},
+                                       "whole": {"run_id": "whole", "x": 1, "generation": 1}}
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted(
+        [whole.name, "legacy.json"])
 
 
 def test_the_compiled_greedy_rollout_is_the_python_one() -> None:

@@ -1,7 +1,8 @@
 """Backends that execute batches of runs: a local process pool (default) and Ray (optional).
 
 Both call the same task function, `uavqirl.experiments.execute_batch`, which trains each run of a
-batch and writes its file into the results directory; a backend only schedules batches and reports
+batch and writes the finished runs into the results directory (in shards); a backend only
+schedules batches and reports
 progress. Results are therefore identical, bitwise, whichever backend ran them, and however many
 workers.
 
@@ -14,8 +15,9 @@ workers.
   cluster of ``workers`` CPUs started for the sweep and stopped at its end.
 
 Progress: the backends call ``progress(n)`` when a batch reports ``n`` finished runs, and
-``progress(0)`` at least every `POLL_S` seconds while they wait; `ProgressBar` counts the run
-files of the directory then, so that it moves run by run even when batches are long.
+``progress(0)`` at least every `POLL_S` seconds while they wait; `ProgressBar` counts the runs
+in the directory's shards then (a batch writes one about every second), so that it moves even
+when batches are long.
 """
 
 from __future__ import annotations
@@ -242,8 +244,8 @@ class ProgressBar:
     """A one-line progress bar on stderr: runs done of all, elapsed time, ETA (tqdm).
 
     ``initial`` runs were done before (a resumed sweep); the ETA counts only the runs done
-    now. With ``directory`` (a results directory), the bar counts its run files whenever it is
-    called, at most every `POLL_S` seconds, so that it moves run by run.
+    now. With ``directory`` (a results directory), the bar counts the runs its shards hold
+    whenever it is called, at most every `POLL_S` seconds, so that it moves while batches run.
     """
 
     def __init__(self, total: int, initial: int = 0, desc: str = "runs",
@@ -253,7 +255,7 @@ class ProgressBar:
         self.start = time.perf_counter()
         self.total = total
         self.done = initial
-        self.runs_dir = None if directory is None else Path(directory) / "runs"
+        self.directory = None if directory is None else Path(directory)
         self._counted_at = 0.0
         self.bar = tqdm(total=total, initial=initial, desc=desc, unit="run", dynamic_ncols=True,
                         file=sys.stderr, mininterval=POLL_S, smoothing=0.1,
@@ -263,7 +265,7 @@ class ProgressBar:
     def __call__(self, n: int) -> None:
         self.done += n
         now = time.perf_counter()
-        if self.runs_dir is not None and now - self._counted_at >= POLL_S:
+        if self.directory is not None and now - self._counted_at >= POLL_S:
             self._counted_at = now
             self.done = max(self.done, self._count())
         self.done = min(self.done, self.total)
@@ -271,13 +273,10 @@ class ProgressBar:
             self.bar.update(self.done - self.bar.n)
 
     def _count(self) -> int:
-        """Run files in the directory (temporary files excluded)."""
-        try:
-            with os.scandir(self.runs_dir) as entries:
-                return sum(1 for e in entries
-                           if e.name.endswith(".json") and not e.name.startswith("."))
-        except OSError:
-            return 0
+        """Runs in the directory's run files and shards (from their names)."""
+        from uavqirl.store import count_finished
+
+        return count_finished(self.directory) if self.directory is not None else 0
 
     def close(self) -> None:
         """Finish the bar."""

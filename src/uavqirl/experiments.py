@@ -108,31 +108,15 @@ def _cells_data(scenario: Scenario, cells: NDArray[np.int64]) -> tuple[float, li
     return bits, steps.mean(axis=0).tolist()
 
 
-@lru_cache(maxsize=16)
-def _cell_texts(n1: int, n2: int) -> tuple[str, ...]:
-    """The JSON text of each cell ``[ix,iy]``, by flat index."""
-    return tuple(f"[{ix},{iy}]" for ix in range(n1) for iy in range(n2))
-
-
-def trajectory_json(scenario: Scenario, cells: NDArray[np.int64]) -> str:
-    """The JSON text of a trajectory given as flat cells: ``[[ix,iy],...]``, as
-    ``json.dumps(..., separators=(",", ":"))`` writes the list (several times faster, which
-    matters for short runs: a trajectory has up to floor(E/T) + 1 cells)."""
-    texts = _cell_texts(*scenario.cells)
-    return "[" + ",".join([texts[c] for c in cells.tolist()]) + "]"
-
-
-def _execute(spec: RunSpec, policy_dir: Path | None, trajectory: bool = True
-             ) -> tuple[dict[str, Any], NDArray[np.int64]]:
-    """`execute`, and the greedy rollout's flat cells. Without ``trajectory`` the record's
-    trajectory is None (`execute_batch` writes it from the cells)."""
+def _execute(spec: RunSpec, policy_dir: Path | None) -> dict[str, Any]:
+    """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array (what
+    `uavqirl.store.write_run_shard` stores in binary form)."""
     from uavqirl.training import _train, save_policy
 
     start = time.perf_counter()
     result, cells = _train(spec.scenario, spec.algorithm, spec.episodes, seed=spec.seed,
                            params=spec.hyperparameters, formulation=spec.formulation,
-                           checkpoint_every=spec.checkpoint_every,
-                           greedy_trajectory=trajectory)
+                           checkpoint_every=spec.checkpoint_every, greedy_trajectory=False)
     refs = optima(spec.scenario, spec.formulation)
     greedy = result.greedy
     quality = result.checkpoints[-1]["quality"] if result.checkpoints else float("nan")
@@ -155,29 +139,30 @@ def _execute(spec: RunSpec, policy_dir: Path | None, trajectory: bool = True
         "esutr_optimum": refs["esutr_optimum"],
         "shortest_path_esutr": refs["shortest_path_esutr"],
         "reached_destination": bool(greedy["reached_destination"]),
-        "trajectory": greedy["trajectory"],  # a fresh list of [ix, iy] (ints), or None
+        "trajectory": np.column_stack(np.divmod(cells, spec.scenario.cells[1])),
         "data_bits": bits,
         "user_mean_rate_bps": user_rates,
-        "curves": {  # tolist: plain Python floats, ints and bools, the same values
-            "return": np.asarray(result.episode_returns, dtype=np.float64).tolist(),
-            "length": np.asarray(result.episode_lengths, dtype=np.int64).tolist(),
-            "reached": np.asarray(result.episode_reached, dtype=np.bool_).tolist(),
-        },
-        "checkpoints": [dict(cp) for cp in result.checkpoints],
+        "curves": {"return": result.episode_returns, "length": result.episode_lengths,
+                   "reached": result.episode_reached},
+        "checkpoints": result.checkpoints,
         "steps_total": int(result.steps_total),
         "kernel_s": float(result.wall_s),
-        "wall_s": time.perf_counter() - start,
+        "wall_s": 0.0,
     }
     if spec.save_policy and policy_dir is not None and result.agent is not None:
         policy_dir.mkdir(parents=True, exist_ok=True)
         save_policy(result.agent, policy_dir / f"{spec.run_id}.npz")
         record["policy_file"] = f"policies/{spec.run_id}.npz"
-    return record, cells
+    record["wall_s"] = time.perf_counter() - start
+    return record
 
 
 def execute(spec: RunSpec, policy_dir: Path | None = None) -> dict[str, Any]:
     """Train one run and return its record (JSON-able; times in seconds)."""
-    return _execute(spec, policy_dir)[0]
+    record = _execute(spec, policy_dir)
+    record["trajectory"] = record["trajectory"].tolist()  # lists of Python ints
+    record["curves"] = {k: v.tolist() for k, v in record["curves"].items()}
+    return record
 
 
 DETERMINISTIC_EXCLUDE = ("kernel_s", "wall_s", "generation")
@@ -188,28 +173,37 @@ def comparable(record: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k not in DETERMINISTIC_EXCLUDE}
 
 
+SHARD_EVERY_S = 1.0
+"""How often, at most, a batch writes the runs it finished since its last write (a shard):
+a killed sweep loses at most about this much work per worker, and short runs share a file."""
+
+
 def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
                   ) -> list[tuple[str, float, float]]:
-    """Run a batch (one backend task) and write each finished run into ``directory``.
+    """Run a batch (one backend task) and write its finished runs into ``directory``.
 
-    Returns (run_id, kernel seconds, wall seconds) per run. Stops quietly, writing nothing more,
-    if the directory was taken over by a newer generation.
+    Runs are written in shards (`uavqirl.store.write_run_shard`): whenever `SHARD_EVERY_S`
+    has passed since the last one, and at the end. Returns (run_id, kernel seconds, wall
+    seconds) per run written. Stops quietly, writing nothing more, if the directory was taken
+    over by a newer generation.
     """
-    from uavqirl.store import RUNS_DIR, RawJSON, StaleGenerationError, write_run_file
+    from uavqirl.store import StaleGenerationError, write_run_shard
 
     out: list[tuple[str, float, float]] = []
     folder = Path(directory)
     policy_dir = folder / "policies"
-    for spec in specs:
-        if (folder / RUNS_DIR / f"{spec.run_id}.json").is_file():
-            continue  # done already (the same run, deterministic): by an earlier attempt
-        record, cells = _execute(spec, policy_dir, trajectory=False)
-        # The trajectory goes in as JSON text made from the cells (what json.dumps would write
-        # of the list, in a fraction of the time).
-        record["trajectory"] = RawJSON(trajectory_json(spec.scenario, cells))
-        try:
-            write_run_file(folder, generation, record)
-        except StaleGenerationError:
-            break
-        out.append((record["run_id"], record["kernel_s"], record["wall_s"]))
+    pending: list[dict[str, Any]] = []
+    last = time.perf_counter()
+    try:
+        for spec in specs:
+            pending.append(_execute(spec, policy_dir))
+            if time.perf_counter() - last >= SHARD_EVERY_S:
+                write_run_shard(folder, generation, pending)
+                out.extend((r["run_id"], r["kernel_s"], r["wall_s"]) for r in pending)
+                pending = []
+                last = time.perf_counter()
+        write_run_shard(folder, generation, pending)
+        out.extend((r["run_id"], r["kernel_s"], r["wall_s"]) for r in pending)
+    except StaleGenerationError:
+        pass
     return out

@@ -6,20 +6,28 @@ Layout of a results directory (docs/sweep.md)::
     DIR/state.json       {"generation": g, "finished": bool, "owner": {pid, host, started}}
     DIR/lock             held with flock(2) by the live sweep; holds its owner as JSON
     DIR/writers.lock     held shared by each run writer, exclusively by a takeover (briefly)
-    DIR/runs/ID.json     one file per finished run, written atomically, tagged with a generation
+    DIR/runs/shard-TOKEN-N.npz   N finished runs, written atomically, tagged with a generation
     DIR/policies/ID.npz  saved policies, where the runs save them
+
+Finished runs are written in shards: a worker writes the runs it finished since its last
+write in one NumPy archive (`write_run_shard`; at most about a second of work apart, and at the
+end of each batch), their curves and trajectories as arrays and the rest of each record as one
+JSON document (`encode_shard`). For short runs a file per run, and curves written as JSON
+text, cost more than the learning itself. Readers (`finished_runs`) give back each run's
+record as a dict of plain JSON values, whichever file holds it; single-run files
+``runs/ID.json`` (what earlier versions wrote) are read too.
 
 Rules:
 
 - Every file appears whole or not at all: it is written to a temporary file in the same folder
   and renamed into place with ``os.replace`` (atomic for readers and whatever happens to the
   writing process: its data is in the kernel's page cache). The bookkeeping files are also
-  flushed to disk before the rename, and the folder synced after it. Run files are not, one by
-  one: a sync costs milliseconds on a disk, more than a short run, and would dominate a sweep
-  of short runs. Instead the sweep syncs the filesystem once when it stops (`ResultsDir.close`,
-  before ``state.json`` records the outcome), and a run file that a power loss or a kernel
-  crash left empty or cut short is recognised (`is_complete_run_file`) and removed when the
-  directory is next opened, so that its run is done again.
+  flushed to disk before the rename, and the folder synced after it. Shards are not: a sync
+  costs milliseconds on a disk and would dominate a sweep of short runs. Instead the sweep
+  syncs the filesystem once when it stops (`ResultsDir.close`, before ``state.json`` records
+  the outcome), and a shard that a power loss or a kernel crash left empty or cut short is
+  recognised (`is_complete_shard`) and removed when the directory is next opened, so that
+  its runs are done again.
 - One live sweep per directory: the sweep holds an exclusive ``flock`` on ``DIR/lock`` for its
   whole life, and the kernel releases it when the process dies, however it dies. A second sweep
   is refused with the owner's pid, host and start time, read from the lock file.
@@ -28,7 +36,7 @@ Rules:
   shared while it checks that the generation is still its own and renames its file into place;
   the opening raises the generation under the same lock held exclusively. So once a takeover
   (``--resume`` after a killed sweep) has raised the generation, no worker of an older one can
-  add a run file or replace one: it gets `StaleGenerationError` and writes nothing.
+  add a shard: it gets `StaleGenerationError` and writes nothing.
 - A directory made for a different sweep (another fingerprint) is refused; so is a folder that
   holds anything but a results directory's own files.
 """
@@ -44,9 +52,12 @@ import secrets
 import shutil
 import socket
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
+
+import numpy as np
+from numpy.typing import NDArray
 
 SPEC_FILE = "spec.json"
 STATE_FILE = "state.json"
@@ -203,51 +214,162 @@ def _writers_lock(directory: Path, *, exclusive: bool, create: bool = False) -> 
         os.close(fd)  # releases the lock
 
 
-def write_run_file(directory: Path | str, generation: int, record: dict[str, Any]) -> None:
-    """Write one finished run, ``runs/RUN_ID.json``, atomically, if ``generation`` is current.
+# Records are plain trees built by `uavqirl.experiments.execute` (no cycles to look for).
+_RUN_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False)
 
-    The record is stored with ``"generation": generation`` added. Raises `StaleGenerationError`
-    and writes nothing when the directory has moved on to another generation (a newer sweep
-    took it over): the check and the rename happen under the writers' lock, so a takeover
-    cannot slip in between.
+
+# ---------------------------------------------------------------------------------------------
+# Run shards: many finished runs in one file
+# ---------------------------------------------------------------------------------------------
+SHARD_PREFIX = "shard-"
+SHARD_SUFFIX = ".npz"
+_BINARY = "_binary"  # where a shard's JSON says which arrays hold a record's curves, trajectory
+
+
+def _shard_name(count: int) -> str:
+    """``shard-TOKEN-COUNT.npz``: COUNT (the runs inside) lets progress count without reading."""
+    return f"{SHARD_PREFIX}{secrets.token_hex(8)}-{count}{SHARD_SUFFIX}"
+
+
+def shard_count(name: str) -> int:
+    """The number of runs a shard's file name announces (0 for a name that is not a shard's)."""
+    if not (name.startswith(SHARD_PREFIX) and name.endswith(SHARD_SUFFIX)):
+        return 0
+    tail = name[len(SHARD_PREFIX):-len(SHARD_SUFFIX)].rpartition("-")[2]
+    return int(tail) if tail.isdigit() else 0
+
+
+def encode_shard(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The arrays of a shard file holding ``records`` (what `write_run_shard` saves).
+
+    Each record is JSON-able except for two optional keys, which go into binary arrays (a
+    per-episode curve in JSON costs a short run more than its learning): ``curves``, a dict
+    of 1-D sequences (NumPy arrays or lists of floats, ints or bools), and ``trajectory``, a
+    sequence of ``[ix, iy]`` (an (n, 2) integer array or a list) or None. The rest is one JSON
+    document (``records``, UTF-8 bytes); ``run_ids`` lists the ids, for cheap listing.
     """
+    docs: list[dict[str, Any]] = []
+    curves: dict[str, list[NDArray[Any]]] = {}
+    paths: list[NDArray[Any]] = []
+    for record in records:
+        doc = {k: v for k, v in record.items() if k not in ("curves", "trajectory")}
+        binary: dict[str, Any] = {}
+        if "curves" in record:
+            lengths = {}
+            for name, values in record["curves"].items():
+                arr = np.asarray(values)
+                if arr.ndim != 1:
+                    raise ValueError(f"run {record.get('run_id')}: curve {name!r} is not 1-D")
+                curves.setdefault(str(name), []).append(arr)
+                lengths[str(name)] = int(arr.size)
+            binary["curves"] = lengths
+        if "trajectory" in record:
+            path = record["trajectory"]
+            if path is None:
+                binary["trajectory"] = None
+            else:
+                arr = np.asarray(path, dtype=np.int64).reshape(-1, 2)
+                paths.append(arr)
+                binary["trajectory"] = int(arr.shape[0])
+        if binary:
+            doc[_BINARY] = binary
+        docs.append(doc)
+    out: dict[str, Any] = {
+        "records": np.frombuffer(_RUN_ENCODER.encode(docs).encode("utf-8"), dtype=np.uint8),
+        "run_ids": np.array([str(r["run_id"]) for r in records]),
+    }
+    for name, parts in curves.items():
+        full = [a for a in parts if a.size]
+        kinds = {a.dtype.kind for a in full}
+        if len(kinds) > 1:
+            raise ValueError(f"curve {name!r}: values of different kinds ({sorted(kinds)}) "
+                             "in one shard")
+        dtype = full[0].dtype if full else np.float64  # an empty list has no kind of its own
+        out[f"curve/{name}"] = np.concatenate([a.astype(dtype, copy=False) for a in parts])
+    if paths:
+        out["trajectories"] = np.concatenate(paths)
+    return out
+
+
+def decode_shard(arrays: Mapping[str, NDArray[Any]]) -> list[dict[str, Any]]:
+    """The records of a shard (`encode_shard`'s inverse): curves and trajectories as lists of
+    plain Python numbers, as JSON would give them back."""
+    docs = json.loads(bytes(arrays["records"]).decode("utf-8"))
+    cursor: dict[str, int] = {}
+    flat: dict[str, list[Any]] = {}
+    trajectories = arrays["trajectories"].tolist() if "trajectories" in arrays else []
+    t = 0
+    for doc in docs:
+        binary = doc.pop(_BINARY, None)
+        if not binary:
+            continue
+        if "curves" in binary:
+            curves = {}
+            for name, n in binary["curves"].items():
+                if name not in flat:
+                    flat[name] = arrays[f"curve/{name}"].tolist()
+                i = cursor.get(name, 0)
+                curves[name] = flat[name][i:i + n]
+                cursor[name] = i + n
+            doc["curves"] = curves
+        if "trajectory" in binary:
+            n = binary["trajectory"]
+            if n is None:
+                doc["trajectory"] = None
+            else:
+                doc["trajectory"] = trajectories[t:t + n]
+                t += n
+    return list(docs)
+
+
+def read_run_shard(path: Path | str) -> list[dict[str, Any]]:
+    """The records of a shard file."""
+    with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+        return decode_shard({k: data[k] for k in data.files})
+
+
+def shard_run_ids(path: Path | str) -> list[str]:
+    """The run ids in a shard file (reads only their list)."""
+    with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+        return [str(x) for x in data["run_ids"].tolist()]
+
+
+def is_complete_shard(path: Path | str) -> bool:
+    """Whether a shard file is whole (its archive and its two index entries read back). A file
+    cut short or emptied by a power loss (shards are not synced one by one) is not."""
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+            ids = data["run_ids"]
+            records = data["records"]
+            return len(json.loads(bytes(records).decode("utf-8"))) == len(ids)
+    except Exception:  # a damaged archive raises whatever zipfile or NumPy meets first
+        return False
+
+
+def write_run_shard(directory: Path | str, generation: int,
+                    records: Sequence[Mapping[str, Any]]) -> Path | None:
+    """Write finished runs as one shard, ``runs/shard-TOKEN-N.npz``, atomically, if
+    ``generation`` is current (else `StaleGenerationError`, nothing written, as
+    see the module docstring). Each record is stored with ``"generation": generation``
+    added. Returns the file (None for no records)."""
+    if not records:
+        return None
     directory = Path(directory)
-    final = directory / RUNS_DIR / f"{record['run_id']}.json"
-    data = (encode_record({**record, "generation": generation}) + "\n").encode("utf-8")
+    arrays = encode_shard([{**r, "generation": generation} for r in records])
+    final = directory / RUNS_DIR / _shard_name(len(records))
     with _writers_lock(directory, exclusive=False):
         current = read_generation(directory)
         if current != generation:
             raise StaleGenerationError(
                 f"{directory}: generation {generation} was superseded by {current}")
-        # Not synced one by one (a sync costs more than a short run): see `is_complete_run_file`
-        # and `ResultsDir.close`.
-        atomic_write_bytes(final, data, durable=False)
-
-
-# Records are plain trees built by `uavqirl.experiments.execute` (no cycles to look for).
-_RUN_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False)
-
-
-class RawJSON(str):
-    """A value of a record that is JSON text already (trusted to be valid JSON): `encode_record`
-    writes it as it is. For big, simple values that are quicker to encode by hand."""
-
-
-def encode_record(record: Mapping[str, Any]) -> str:
-    """A record as compact JSON (strict: NaN and infinity raise ValueError); its `RawJSON`
-    values, at the top level, are written as they are, after the others."""
-    raw = [(k, v) for k, v in record.items() if isinstance(v, RawJSON)]
-    if not raw:
-        return _RUN_ENCODER.encode(record)
-    text = _RUN_ENCODER.encode({k: v for k, v in record.items() if not isinstance(v, RawJSON)})
-    tail = "".join(f",{_RUN_ENCODER.encode(str(k))}:{v}" for k, v in raw)
-    return (text[:-1] + tail + "}") if text != "{}" else "{" + tail[1:] + "}"
+        atomic_write(final, lambda fh: np.savez(fh, **arrays), durable=False)
+    return final
 
 
 def is_complete_run_file(path: Path | str) -> bool:
-    """Whether a run file is whole: a JSON object and its final newline, as `write_run_file`
-    writes it. A file cut short or emptied by a power loss (run files are not synced one by
-    one) is not; neither is a missing one."""
+    """Whether a single-run JSON file is whole: a JSON object and its final newline, as
+    earlier versions wrote them. A file cut short or emptied by a power loss is not; neither is
+    a missing one."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
@@ -262,24 +384,49 @@ def is_complete_run_file(path: Path | str) -> bool:
 
 
 def _run_files(directory: Path) -> list[Path]:
+    """The run files (``runs/ID.json``, one run each) and shards (``runs/shard-*.npz``)."""
     runs = directory / RUNS_DIR
     if not runs.is_dir():
         return []
-    return sorted(p for p in runs.glob("*.json") if not p.name.startswith("."))
+    return sorted(p for p in runs.iterdir() if not p.name.startswith(".")
+                  and (p.suffix == ".json" or shard_count(p.name) > 0))
 
 
 def finished_runs(directory: Path | str) -> dict[str, dict[str, Any]]:
-    """Every finished run in a directory, by run id, in run-id order (temporary files ignored)."""
+    """Every finished run in a directory, by run id, in run-id order (temporary files ignored).
+
+    A run found twice (which a sweep never writes) is kept once: its records are equal but
+    for timings and generation, and the first file in name order wins."""
     out: dict[str, dict[str, Any]] = {}
     for path in _run_files(Path(directory)):
-        record = read_json(path)
-        out[record["run_id"]] = record
-    return out
+        found = read_run_shard(path) if path.suffix == SHARD_SUFFIX else [read_json(path)]
+        for record in found:
+            out.setdefault(record["run_id"], record)
+    return dict(sorted(out.items()))
 
 
 def finished_ids(directory: Path | str) -> set[str]:
-    """Run ids already finished (from the file names alone: cheap)."""
-    return {p.name[: -len(".json")] for p in _run_files(Path(directory))}
+    """Run ids already finished (from the file names of run files, the id lists of shards)."""
+    ids: set[str] = set()
+    for path in _run_files(Path(directory)):
+        if path.suffix == SHARD_SUFFIX:
+            ids.update(shard_run_ids(path))
+        else:
+            ids.add(path.name[: -len(".json")])
+    return ids
+
+
+def count_finished(directory: Path | str) -> int:
+    """How many runs the directory holds, from file names alone (cheap, for progress): run
+    files count one, shards what their names say."""
+    runs = Path(directory) / RUNS_DIR
+    try:
+        with os.scandir(runs) as entries:
+            return sum(shard_count(e.name) or (e.name.endswith(".json")
+                                               and not e.name.startswith("."))
+                       for e in entries)
+    except OSError:
+        return 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -421,7 +568,8 @@ class ResultsDir:
         # A run file damaged by a power loss (empty or cut short) is no run: remove it, so that
         # the run is done again.
         for p in _run_files(d):
-            if not is_complete_run_file(p):
+            whole = is_complete_shard(p) if p.suffix == SHARD_SUFFIX else is_complete_run_file(p)
+            if not whole:
                 with contextlib.suppress(FileNotFoundError):
                     p.unlink()
 
@@ -468,9 +616,9 @@ class ResultsDir:
         """Ids of the runs already finished."""
         return finished_ids(self.directory)
 
-    def write_run(self, record: dict[str, Any]) -> None:
-        """Write one finished run (atomically, generation-checked)."""
-        write_run_file(self.directory, self.generation, record)
+    def write_runs(self, records: Sequence[Mapping[str, Any]]) -> None:
+        """Write finished runs as one shard (atomically, generation-checked)."""
+        write_run_shard(self.directory, self.generation, records)
 
     def runs(self) -> Iterator[dict[str, Any]]:
         """The finished runs, in run-id order."""
@@ -484,19 +632,24 @@ __all__ = [
     "SPEC_FILE",
     "STATE_FILE",
     "WRITERS_LOCK_FILE",
-    "RawJSON",
     "ResultsDir",
     "StaleGenerationError",
     "StoreError",
     "atomic_write",
     "atomic_write_bytes",
     "atomic_write_text",
-    "encode_record",
+    "count_finished",
+    "decode_shard",
+    "encode_shard",
     "finished_ids",
     "finished_runs",
     "is_complete_run_file",
+    "is_complete_shard",
     "read_generation",
     "read_json",
+    "read_run_shard",
+    "shard_count",
+    "shard_run_ids",
     "write_json",
-    "write_run_file",
+    "write_run_shard",
 ]

@@ -29,13 +29,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.agents import ALGORITHMS, Agent, EpisodeStats, get_algorithm
-from uavqirl.agents.kernels import compiled_kernel, kernel_model, run_behaviour
-from uavqirl.mdp import Evaluation, Model, build_model, step_rule
+from uavqirl.agents import ALGORITHMS, Agent, get_algorithm
+from uavqirl.agents.kernels import greedy_rollout_kernel, kernel_model, run_behaviour
+from uavqirl.mdp import Evaluation, Model, build_model
 from uavqirl.scenario import Scenario
 
 __all__ = [
@@ -75,8 +74,10 @@ class TrainResult:
     """What `train` gives. Returns are in physical units; times in seconds.
 
     ``episode_returns``, ``episode_lengths`` and ``episode_reached`` cover the episodes of this
-    call (after a resume: the new ones only); ``wall_s`` is the time spent in the learning
-    kernels (compilation, checkpoint evaluation and set-up excluded); ``compile_s`` is the time
+    call (after a resume: the new ones only); ``wall_s`` is the time of the one learning call
+    (`uavqirl.agents.Agent.learn_checkpointed`: for the built-in learners one compiled kernel,
+    which also plays the checkpoints' greedy rollouts, at most ``max_steps`` steps each;
+    compilation and set-up excluded); ``compile_s`` is the time
     the kernel took to compile or load from Numba's cache. ``checkpoints`` holds one dict per
     checkpoint: ``episode`` (episodes done, counted over the run's life), ``greedy_return``,
     ``greedy_esutr``, ``reached`` and ``quality`` (see `quality`).
@@ -168,56 +169,6 @@ def quality(model: Model, evaluation: Evaluation) -> float:
     return max(0.0, float(value) / ref)
 
 
-_rollout_step = numba.njit(step_rule, inline="always")
-
-
-@compiled_kernel
-def _greedy_rollout_kernel(next_cell: IntArray, reward: FloatArray, arrives: BoolArray,
-                           distance: IntArray, formulation: int, n_cells: int, failure: float,
-                           bumped: BoolArray, field: FloatArray, start: int, start_state: int,
-                           max_steps: int, table: FloatArray, cells: IntArray
-                           ) -> tuple[int, float, bool, int, float]:
-    """`uavqirl.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
-
-    Takes the model's physical arrays (`uavqirl.mdp.step_rule`'s order, rewards unscaled) and
-    writes the cells visited into ``cells`` (length >= max_steps + 1). Returns (steps, return,
-    reached, rebounds, sum of the rates of the cells entered). The action is ``np.argmax`` of
-    the state's row: the first maximum, or the first NaN where there is one.
-    """
-    cell = start
-    state = start_state
-    left = max_steps
-    total = 0.0
-    rates = 0.0
-    rebounds = 0
-    n = 0
-    cells[0] = cell
-    while True:
-        a = 0
-        best = table[state, 0]
-        if best == best:  # np.argmax: a NaN wins, the first one
-            for j in range(1, 4):
-                x = table[state, j]
-                if x != x:
-                    a = j
-                    break
-                if x > best:
-                    best = x
-                    a = j
-        nc, r, term, trunc, s2 = _rollout_step(next_cell, reward, arrives, distance,
-                                               formulation, n_cells, failure, cell, left, a)
-        total += r
-        rates += field[nc]
-        rebounds += bumped[cell, a]
-        n += 1
-        cells[n] = nc
-        if term or trunc:
-            return n, total, arrives[cell, a], rebounds, rates
-        cell = nc
-        state = s2
-        left -= 1
-
-
 def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArray]:
     """`uavqirl.mdp.greedy_rollout` (bitwise the same figures), in a compiled loop.
 
@@ -230,16 +181,20 @@ def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArr
         raise ValueError(f"a greedy table of shape {table.shape}: the model has "
                          f"{model.n_states} states of 4 actions")
     cells = np.empty(model.max_steps + 1, dtype=np.int64)
-    n, total, reached, rebounds, rates = _greedy_rollout_kernel(
-        model.next_cell, model.reward, model.arrives, model.distance, model.formulation_code,
-        model.n_cells, float(model.failure_reward), model.bumped, model.reward_field,
-        int(model.start), int(model.initial_state()), int(model.max_steps), table, cells)
+    n, total, reached, rebounds, rates = greedy_rollout_kernel(kernel_model(model)[8], table,
+                                                               cells)
+    return _evaluation(n, total, reached, rebounds, rates), cells[:n + 1]
+
+
+def _evaluation(n: float, total: float, reached: float, rebounds: float, rates: float
+                ) -> Evaluation:
+    """The Evaluation of a compiled rollout's figures (a checkpoint row's), trajectory empty."""
+    n = int(n)
     # ESUTR as `uavqirl.mdp.esutr_of` computes it: the same sequential sum, over the cells
     # entered, divided by the steps.
     esutr = None if not reached or rebounds or n < 1 else float(rates) / n
-    ev = Evaluation(trajectory=[], steps=int(n), total_return=float(total), esutr=esutr,
-                    reached_destination=bool(reached), rebounds=int(rebounds))
-    return ev, cells[:n + 1]
+    return Evaluation(trajectory=[], steps=n, total_return=float(total), esutr=esutr,
+                      reached_destination=bool(reached), rebounds=int(rebounds))
 
 
 def greedy_cells(agent: Agent, model: Model | None = None) -> IntArray:
@@ -310,6 +265,7 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
         for cls in cold:
             agent = cls(model, None, np.random.default_rng(0))
             agent.learn(1)
+            agent.learn_checkpointed(1, 1)
             _greedy_rollout(model, agent.greedy_table())
             _WARM.add(cls)
     return time.perf_counter() - start
@@ -399,23 +355,25 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
         agent.seed = seed
     compile_s = warm_up(type(agent), agent.model)
 
-    parts: list[EpisodeStats] = []
+    # One call: the episodes and the greedy rollouts at the checkpoints (compiled together
+    # for the built-in learners; `Agent.learn_checkpointed`).
+    start = time.perf_counter()
+    done = agent.learn_checkpointed(n, every)
+    wall = time.perf_counter() - start
+    stats = done.stats
+    model = agent.model
     checkpoints: list[dict[str, Any]] = []
-    wall = 0.0
-    left = n
-    while left > 0:
-        chunk = left if every == 0 else min(left, every - agent.episodes_done % every)
-        start = time.perf_counter()
-        parts.append(agent.learn(chunk))
-        wall += time.perf_counter() - start
-        left -= chunk
-        if every and (agent.episodes_done % every == 0 or left == 0):
-            checkpoints.append(_checkpoint(agent))
-    if n and not every:
-        checkpoints.append(_checkpoint(agent))
-    stats = EpisodeStats.concatenate(parts)
-    ev, cells = _greedy_rollout(agent.model, agent.greedy_table())
-    greedy = _greedy_dict(ev, _cell_pairs(agent.model, cells) if greedy_trajectory else None)
+    ev = None
+    for row in done.checkpoints.tolist():
+        ev = _evaluation(row[5], row[1], row[2], row[3], row[4])
+        checkpoints.append({"episode": int(row[0]), "greedy_return": ev.total_return,
+                            "greedy_esutr": ev.esutr, "reached": ev.reached_destination,
+                            "quality": quality(model, ev)})
+    if ev is None:  # no episodes: the rollout of the tables as they are
+        ev, cells = _greedy_rollout(model, agent.greedy_table())
+    else:  # the last checkpoint is the trained policy's rollout
+        cells = done.cells
+    greedy = _greedy_dict(ev, _cell_pairs(model, cells) if greedy_trajectory else None)
     return TrainResult(
         algorithm=agent.name, scenario=agent.model.scenario.name,
         formulation=agent.model.formulation, seed=agent.seed, episodes=n,
@@ -425,13 +383,6 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
         hyperparameters=dict(agent.params), greedy=greedy, checkpoints=checkpoints,
         agent=agent,
     ), cells
-
-
-def _checkpoint(agent: Agent) -> dict[str, Any]:
-    ev, _ = _greedy_rollout(agent.model, agent.greedy_table())
-    return {"episode": int(agent.episodes_done), "greedy_return": ev.total_return,
-            "greedy_esutr": ev.esutr, "reached": ev.reached_destination,
-            "quality": quality(agent.model, ev)}
 
 
 def _check_resume(agent: Agent, path: str | Path, scenario: ScenarioLike | None,

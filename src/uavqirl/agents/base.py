@@ -37,13 +37,21 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.agents.kernels import (
+    CHECKPOINT_COLUMNS,
+    N_ACTIONS,
+    greedy_rollout_kernel,
+    kernel_model,
+)
 from uavqirl.mdp import Model, build_model
 from uavqirl.scenario import Scenario
 
 __all__ = [
     "ALGORITHMS",
+    "NO_TRACE",
     "TRACE_COLUMNS",
     "Agent",
+    "Checkpointed",
     "EpisodeStats",
     "Hyperparameter",
     "HyperparameterError",
@@ -222,6 +230,19 @@ class Trace:
         return self.steps[:, TRACE_COLUMNS.index(name)]
 
 
+@dataclass(frozen=True)
+class Checkpointed:
+    """What `Agent.learn_checkpointed` gives: the episodes' statistics, one row per checkpoint
+    (columns `uavqirl.agents.kernels.CHECKPOINT_COLUMNS`: episodes done over the learner's
+    life, greedy return (physical units), reached (0/1), rebounds, sum of the rates of the
+    cells entered, steps) and the flat cells of the last checkpoint's rollout, start included
+    (empty without checkpoints)."""
+
+    stats: EpisodeStats
+    checkpoints: FloatArray
+    cells: IntArray
+
+
 # ---------------------------------------------------------------------------------------------
 # The Agent base class
 # ---------------------------------------------------------------------------------------------
@@ -308,6 +329,64 @@ class Agent(ABC):
                       *_no_trace())
             self.episodes_done += n
         return stats
+
+    def learn_checkpointed(self, episodes: int, every: int) -> Checkpointed:
+        """`learn` ``episodes`` episodes, measuring the greedy policy on the way.
+
+        A greedy rollout (`uavqirl.mdp.greedy_rollout` of `greedy_table`, bitwise) is taken
+        whenever `episodes_done` reaches a multiple of ``every`` and after the last episode
+        (``every`` = 0: after the last one only; none for 0 episodes). The tables, the
+        generator and the statistics end bitwise as after `learn` in chunks with rollouts in
+        between; the built-in learners do it all in one compiled call.
+        """
+        n = _episode_count(episodes)
+        every = _episode_count(every)
+        stats = EpisodeStats.empty(n)
+        rows = np.zeros((n // every + 2 if every else 1, len(CHECKPOINT_COLUMNS)))
+        cells = np.zeros(self.model.max_steps + 1, dtype=np.int64)
+        c = 0
+        if n:
+            c = self._run_checkpointed(self.episodes_done, stats.returns, stats.lengths,
+                                       stats.reached, every, rows, cells)
+            self.episodes_done += n
+        last = int(rows[c - 1, CHECKPOINT_COLUMNS.index("steps")]) if c else -1
+        return Checkpointed(stats, rows[:c], cells[:last + 1])
+
+    def _greedy_buffer(self) -> FloatArray:
+        """A scratch (n_states, 4) array for the compiled checkpoints' greedy tables."""
+        buf = self.__dict__.get("_greedy_buf")
+        if buf is None:
+            buf = np.zeros((self.model.n_states, N_ACTIONS))
+            self.__dict__["_greedy_buf"] = buf
+        return buf
+
+    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+                          reached: BoolArray, every: int, checkpoints: FloatArray,
+                          cells: IntArray) -> int:
+        """`learn_checkpointed`'s work: play the episodes, write the checkpoint rows
+        (`CHECKPOINT_COLUMNS`) and the last rollout's cells; returns the rows written.
+
+        This default plays chunks with `_run` and measures in between; the built-in learners
+        override it with one compiled call (`uavqirl.agents.kernels.train_loop`).
+        """
+        g = kernel_model(self.model)[8]
+        n, done, c = returns.shape[0], 0, 0
+        while done < n:
+            chunk = n - done if every == 0 else min(n - done,
+                                                    every - (first_episode + done) % every)
+            stop = done + chunk
+            self._run(first_episode + done, returns[done:stop], lengths[done:stop],
+                      reached[done:stop], *_no_trace())
+            done = stop
+            if every == 0 or (first_episode + done) % every == 0 or done == n:
+                table = np.ascontiguousarray(self.greedy_table(), dtype=np.float64)
+                if table.shape != (self.model.n_states, N_ACTIONS):
+                    raise ValueError(f"{self.name}: greedy_table has shape {table.shape}, not "
+                                     f"({self.model.n_states}, {N_ACTIONS})")
+                steps, total, arrived, rebounds, rates = greedy_rollout_kernel(g, table, cells)
+                checkpoints[c] = (first_episode + done, total, arrived, rebounds, rates, steps)
+                c += 1
+        return c
 
     def learn_traced(self) -> tuple[EpisodeStats, Trace]:
         """Learn from one episode, recording its transitions (as `learn(1)` would, bitwise)."""
@@ -411,6 +490,10 @@ def _episode_count(episodes: Any) -> int:
 
 def _no_trace() -> tuple[IntArray, FloatArray]:
     return (np.zeros((0, len(TRACE_COLUMNS)), dtype=np.int64), np.zeros(0, dtype=np.float64))
+
+
+NO_TRACE: tuple[IntArray, FloatArray] = _no_trace()
+"""Empty trace buffers (0 rows: nothing is ever written to them), for untraced kernel calls."""
 
 
 _BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")

@@ -42,6 +42,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import inspect
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -54,17 +55,22 @@ from numpy.typing import NDArray
 from uavqirl.mdp import ACTIONS, Model, step_rule
 
 __all__ = [
+    "CHECKPOINT_COLUMNS",
     "N_ACTIONS",
     "collapse",
     "compiled_kernel",
+    "copy_first_table",
     "episode_loop",
     "exp_nonpositive",
+    "greedy_rollout",
+    "greedy_rollout_kernel",
     "inverse_cdf",
     "kernel_model",
     "learning_rate",
     "no_schedule",
     "run_behaviour",
     "schedule_value",
+    "train_loop",
 ]
 
 N_ACTIONS = len(ACTIONS)
@@ -146,28 +152,43 @@ IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
 
+_KERNEL_MODELS: weakref.WeakKeyDictionary[Model, KernelModel] = weakref.WeakKeyDictionary()
+
+
 def kernel_model(model: Model) -> KernelModel:
-    """The model as the kernels take it (fresh C-contiguous arrays, fixed dtypes).
+    """The model as the kernels take it (C-contiguous arrays of fixed dtypes), cached per model.
 
     ``(step_arrays, bumped, arrives, start_cell, start_state, max_steps, reward_scale,
-    reward_field)`` where ``step_arrays`` is `Model.arrays`: what `step_rule` takes before
-    ``cell, steps_left, action``, rewards divided by ``reward_scale``. (The loops unpack its
-    seven entries by name, rather than calling ``step_rule(*step_arrays, ...)``: a star call
-    keeps Numba from optimising the arrays' handling and costs about 10x.)
+    reward_field, rollout)`` where ``step_arrays`` is `Model.arrays`: what `step_rule` takes
+    before ``cell, steps_left, action``, rewards divided by ``reward_scale``; ``rollout`` is
+    what `greedy_rollout` takes: the same in physical units (rewards unscaled), then
+    ``bumped, reward_field, start_cell, start_state, max_steps``. (The loops unpack these
+    tuples by name, rather than calling ``step_rule(*step_arrays, ...)``: a star call keeps
+    Numba from optimising the arrays' handling and costs about 10x.) A model is immutable, so
+    its tuple is built once (the arrays are private copies) and shared by every agent on it.
     """
-    step_arrays = tuple(
-        np.array(x, order="C") if isinstance(x, np.ndarray) else x for x in model.arrays()
-    )
-    return (
-        step_arrays,
-        np.array(model.bumped, dtype=np.bool_, order="C"),
-        np.array(model.arrives, dtype=np.bool_, order="C"),
-        int(model.start),
-        int(model.initial_state()),
-        int(model.max_steps),
-        float(model.reward_scale),
-        np.array(model.reward_field, dtype=np.float64, order="C"),
-    )
+    cached = _KERNEL_MODELS.get(model)
+    if cached is not None:
+        return cached
+
+    def frozen(x: Any, dtype: Any = None) -> Any:
+        # Private copies, left writeable although nothing writes to them: Numba's dispatcher
+        # types read-only arrays on a slow path (measured: 80 us per call for this tuple).
+        return np.array(x, dtype=dtype, order="C") if isinstance(x, np.ndarray) else x
+
+    step_arrays = tuple(frozen(x) for x in model.arrays())
+    bumped = frozen(model.bumped, np.bool_)
+    arrives = frozen(model.arrives, np.bool_)
+    field = frozen(model.reward_field, np.float64)
+    start, start_state, max_steps = int(model.start), int(model.initial_state()), \
+        int(model.max_steps)
+    rollout = (frozen(model.next_cell), frozen(model.reward, np.float64), arrives,
+               frozen(model.distance), model.formulation_code, int(model.n_cells),
+               float(model.failure_reward), bumped, field, start, start_state, max_steps)
+    built = (step_arrays, bumped, arrives, start, start_state, max_steps,
+             float(model.reward_scale), field, rollout)
+    _KERNEL_MODELS[model] = built
+    return built
 
 
 # ---------------------------------------------------------------------------------------------
@@ -371,3 +392,119 @@ def run_behaviour(
         lengths[e] = n
         rebounds[e] = bumps
         rate_sums[e] = rates
+
+
+# ---------------------------------------------------------------------------------------------
+# Greedy rollouts and training with checkpoints
+# ---------------------------------------------------------------------------------------------
+CHECKPOINT_COLUMNS = ("episode", "return", "reached", "rebounds", "rate_sum", "steps")
+"""The columns of the checkpoint rows `train_loop` writes (all float64)."""
+
+
+@numba.njit(inline="always")
+def greedy_rollout(g: tuple[Any, ...], table: FloatArray, cells: IntArray
+                   ) -> tuple[int, float, bool, int, float]:
+    """`uavqirl.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
+
+    ``g`` is `kernel_model`'s ``rollout`` entry (physical rewards). Writes the cells visited,
+    the start included, into ``cells`` (length >= max_steps + 1). Returns (steps, return,
+    reached, rebounds, sum of the rates of the cells entered). The action is ``np.argmax`` of
+    the state's row of ``table``: the first maximum, or the first NaN where there is one.
+    """
+    next_cell, reward, arrives_, distance, formulation, n_cells, failure = (
+        g[0], g[1], g[2], g[3], g[4], g[5], g[6])
+    bumped, field, start, start_state, max_steps = g[7], g[8], g[9], g[10], g[11]
+    cell = start
+    state = start_state
+    left = max_steps
+    total = 0.0
+    rates = 0.0
+    rebounds = 0
+    n = 0
+    cells[0] = cell
+    while True:
+        a = 0
+        best = table[state, 0]
+        if best == best:  # np.argmax: a NaN wins, the first one
+            for j in range(1, 4):
+                x = table[state, j]
+                if x != x:
+                    a = j
+                    break
+                if x > best:
+                    best = x
+                    a = j
+        nc, r, term, trunc, s2 = _step(next_cell, reward, arrives_, distance, formulation,
+                                       n_cells, failure, cell, left, a)
+        total += r
+        rates += field[nc]
+        rebounds += bumped[cell, a]
+        n += 1
+        cells[n] = nc
+        if term or trunc:
+            return n, total, arrives_[cell, a], rebounds, rates
+        cell = nc
+        state = s2
+        left -= 1
+
+
+@compiled_kernel
+def greedy_rollout_kernel(g: tuple[Any, ...], table: FloatArray, cells: IntArray
+                          ) -> tuple[int, float, bool, int, float]:
+    """`greedy_rollout` as a kernel of its own (for tables computed in Python)."""
+    return greedy_rollout(g, table, cells)
+
+
+@numba.njit(inline="always")
+def train_loop(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator,
+    first_episode: int, returns: FloatArray, lengths: IntArray, reached: BoolArray,
+    every: int, checkpoints: FloatArray, greedy: FloatArray, cells: IntArray,
+    trace: IntArray, trace_rewards: FloatArray, begin: Callable[..., float],
+    select: Callable[..., int], update: Callable[..., None],
+    fill_greedy: Callable[..., None],
+) -> int:
+    """Learn ``len(returns)`` episodes with `episode_loop`, measuring the greedy policy on the
+    way; returns the number of checkpoint rows written.
+
+    A checkpoint is taken whenever the episodes done over the learner's life reach a multiple
+    of ``every`` and after the last episode (``every`` = 0: after the last episode only; none
+    when there are no episodes): ``fill_greedy(tables, greedy)`` writes the learner's greedy
+    table into ``greedy`` (n_states, 4), `greedy_rollout` plays it, and a row of
+    `CHECKPOINT_COLUMNS` goes into ``checkpoints``; ``cells`` holds the last rollout's cells.
+    The episodes are played in the same order with the same draws as one `episode_loop` call,
+    so the results are bitwise those of learning in chunks and measuring in between. ``trace``
+    and ``trace_rewards`` must be empty (0 rows): no episode is traced.
+    """
+    n = returns.shape[0]
+    done = 0
+    c = 0
+    while done < n:
+        chunk = n - done
+        if every > 0:
+            chunk = min(chunk, every - (first_episode + done) % every)
+        stop = done + chunk
+        episode_loop(m, tables, hp, rng, first_episode + done, returns[done:stop],
+                     lengths[done:stop], reached[done:stop], trace, trace_rewards, begin,
+                     select, update)
+        done = stop
+        if every == 0 or (first_episode + done) % every == 0 or done == n:
+            fill_greedy(tables, greedy)
+            steps, total, arrived, rebounds, rates = greedy_rollout(m[8], greedy, cells)
+            checkpoints[c, 0] = first_episode + done
+            checkpoints[c, 1] = total
+            checkpoints[c, 2] = 1.0 if arrived else 0.0
+            checkpoints[c, 3] = rebounds
+            checkpoints[c, 4] = rates
+            checkpoints[c, 5] = steps
+            c += 1
+    return c
+
+
+@numba.njit(inline="always")
+def copy_first_table(tables: Tables, out: FloatArray) -> None:
+    """The ``fill_greedy`` of a learner whose greedy table is its first table."""
+    src = tables[0]
+    for s in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[s, j] = src[s, j]

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents.base import (
+    NO_TRACE,
     Agent,
     BoolArray,
     FloatArray,
@@ -29,11 +30,13 @@ from uavqirl.agents.kernels import (
     Tables,
     collapse,
     compiled_kernel,
+    copy_first_table,
     episode_loop,
     inverse_cdf,
     kernel_model,
     learning_rate,
     no_schedule,
+    train_loop,
 )
 from uavqirl.mdp import Model
 from uavqirl.quantum import (
@@ -180,6 +183,19 @@ def qirl_kernel(
                  no_schedule, _qirl_select, _qirl_update)
 
 
+@compiled_kernel
+def qirl_train_kernel(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
+    checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
+    trace_rewards: FloatArray,
+) -> int:
+    """`qirl_kernel` with greedy checkpoints: `train_loop` (greedy table: the probabilities)."""
+    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
+                      greedy, cells, trace, trace_rewards, no_schedule, _qirl_select,
+                      _qirl_update, copy_first_table)
+
+
 @numba.njit(inline="always")
 def _grover_select(
     tables: Tables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
@@ -243,6 +259,27 @@ def qirl_grover_kernel(
                  no_schedule, _grover_select, _grover_update)
 
 
+@numba.njit(inline="always")
+def _grover_greedy(tables: Tables, out: FloatArray) -> None:
+    re, im = tables[0], tables[1]
+    for s in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[s, j] = re[s, j] * re[s, j] + im[s, j] * im[s, j]
+
+
+@compiled_kernel
+def qirl_grover_train_kernel(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
+    checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
+    trace_rewards: FloatArray,
+) -> int:
+    """`qirl_grover_kernel` with greedy checkpoints: `train_loop` (greedy table: |h|^2)."""
+    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
+                      greedy, cells, trace, trace_rewards, no_schedule, _grover_select,
+                      _grover_update, _grover_greedy)
+
+
 # ---------------------------------------------------------------------------------------------
 # The agents
 # ---------------------------------------------------------------------------------------------
@@ -278,9 +315,9 @@ class QiRL(_QiRLBase):
     ``V(s) += alpha [R + gamma V(s') - V(s)]`` and the chosen action's probability is
     multiplied by the reinforcement factor and the row renormalised (`qirl_reinforce`, in a
     form that never overflows). Rewards are in units of the largest cell rate. An action
-    reinforced against again and again has its probability driven down geometrically, through
-    the subnormal range to an exact 0 (float64 underflow): from then on it is never sampled,
-    as the paper's product would have it in floating point too.
+    reinforced against again and again has its probability driven down geometrically; below
+    2^-1022 (the smallest normal double) it is stored as an exact 0, and from then on it is
+    never sampled, as the paper's product would have it in floating point too.
     """ + _SIGN_RULE_DOC + """
     Tables: ``probabilities`` (n_states, 4), ``value`` (n_states,), ``visits`` (n_states,).
     Parameters: see `Agent`; hyperparameters `QIRL_HYPERPARAMETERS`.
@@ -294,12 +331,22 @@ class QiRL(_QiRLBase):
         return {"probabilities": np.full((s, N_ACTIONS), 1.0 / N_ACTIONS),
                 "value": np.zeros(s), "visits": np.zeros(s, dtype=np.int64)}
 
+    def _kernel_tables(self) -> Tables:
+        t = self._tables
+        return (t["probabilities"], t["value"], t["visits"])
+
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
              reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
-        t = self._tables
-        qirl_kernel(self._m, (t["probabilities"], t["value"], t["visits"]),
-                    _qirl_hp(self.params), self.rng, first_episode, returns, lengths, reached,
-                    trace, trace_rewards)
+        qirl_kernel(self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng,
+                    first_episode, returns, lengths, reached, trace, trace_rewards)
+
+    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+                          reached: BoolArray, every: int, checkpoints: FloatArray,
+                          cells: IntArray) -> int:
+        return int(qirl_train_kernel(
+            self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng, first_episode,
+            returns, lengths, reached, every, checkpoints, self._greedy_buffer(), cells,
+            *NO_TRACE))
 
     def greedy_table(self) -> FloatArray:
         """The collapse probabilities."""
@@ -357,13 +404,23 @@ class QiRLGrover(_QiRLBase):
                 "value": np.zeros(s), "visits": np.zeros(s, dtype=np.int64),
                 "counters": np.zeros(2, dtype=np.int64)}
 
+    def _kernel_tables(self) -> Tables:
+        t = self._tables
+        return (t["amp_re"], t["amp_im"], t["value"], t["visits"], t["counters"],
+                self._rec_sa, self._rec_phases)
+
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
              reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
-        t = self._tables
-        tables = (t["amp_re"], t["amp_im"], t["value"], t["visits"], t["counters"],
-                  self._rec_sa, self._rec_phases)
-        qirl_grover_kernel(self._m, tables, _qirl_hp(self.params), self.rng, first_episode,
-                           returns, lengths, reached, trace, trace_rewards)
+        qirl_grover_kernel(self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng,
+                           first_episode, returns, lengths, reached, trace, trace_rewards)
+
+    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+                          reached: BoolArray, every: int, checkpoints: FloatArray,
+                          cells: IntArray) -> int:
+        return int(qirl_grover_train_kernel(
+            self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng, first_episode,
+            returns, lengths, reached, every, checkpoints, self._greedy_buffer(), cells,
+            *NO_TRACE))
 
     @property
     def amplitudes(self) -> NDArray[np.complex128]:

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents.base import (
+    NO_TRACE,
     Agent,
     BoolArray,
     FloatArray,
@@ -29,6 +30,7 @@ from uavqirl.agents.kernels import (
     KernelModel,
     Tables,
     compiled_kernel,
+    copy_first_table,
     episode_loop,
     exp_nonpositive,
     greedy_action,
@@ -36,6 +38,7 @@ from uavqirl.agents.kernels import (
     kernel_model,
     learning_rate,
     schedule_value,
+    train_loop,
 )
 from uavqirl.mdp import Model
 
@@ -154,6 +157,32 @@ def qlearning_boltzmann_kernel(
                  _begin, _boltzmann_select, _update)
 
 
+@compiled_kernel
+def qlearning_egreedy_train_kernel(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
+    checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
+    trace_rewards: FloatArray,
+) -> int:
+    """`qlearning_egreedy_kernel` with greedy checkpoints (`train_loop`; greedy table: Q)."""
+    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
+                      greedy, cells, trace, trace_rewards, _begin, _egreedy_select, _update,
+                      copy_first_table)
+
+
+@compiled_kernel
+def qlearning_boltzmann_train_kernel(
+    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
+    checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
+    trace_rewards: FloatArray,
+) -> int:
+    """`qlearning_boltzmann_kernel` with greedy checkpoints (`train_loop`; greedy table: Q)."""
+    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
+                      greedy, cells, trace, trace_rewards, _begin, _boltzmann_select, _update,
+                      copy_first_table)
+
+
 class _QLearningBase(Agent):
     """Shared parts of the two Q-learning agents (tables, hyperparameter array, schedule)."""
 
@@ -226,6 +255,14 @@ class QLearningEpsilonGreedy(_QLearningBase):
         qlearning_egreedy_kernel(self._m, (t["q"], t["visits"]), self._hp(), self.rng,
                                  first_episode, returns, lengths, reached, trace, trace_rewards)
 
+    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+                          reached: BoolArray, every: int, checkpoints: FloatArray,
+                          cells: IntArray) -> int:
+        t = self._tables
+        return int(qlearning_egreedy_train_kernel(
+            self._m, (t["q"], t["visits"]), self._hp(), self.rng, first_episode, returns,
+            lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
+
     def behaviour_probabilities(self) -> FloatArray:
         """epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
         eps = self.exploration()
@@ -262,6 +299,14 @@ class QLearningBoltzmann(_QLearningBase):
         qlearning_boltzmann_kernel(self._m, (t["q"], t["visits"]), self._hp(), self.rng,
                                    first_episode, returns, lengths, reached, trace,
                                    trace_rewards)
+
+    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+                          reached: BoolArray, every: int, checkpoints: FloatArray,
+                          cells: IntArray) -> int:
+        t = self._tables
+        return int(qlearning_boltzmann_train_kernel(
+            self._m, (t["q"], t["visits"]), self._hp(), self.rng, first_episode, returns,
+            lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
 
     def behaviour_probabilities(self) -> FloatArray:
         """softmax(Q / tau) per state, at the current tau."""
