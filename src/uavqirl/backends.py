@@ -6,8 +6,9 @@ schedules batches and reports
 progress. Results are therefore identical, bitwise, whichever backend ran them, and however many
 workers.
 
-- `run_local`: a `ProcessPoolExecutor` of ``workers`` processes started with ``spawn`` (no
-  worker inherits the sweep's lock or any other open file). Workers ignore SIGINT (a Ctrl-C in a
+- `run_local`: a `ProcessPoolExecutor` of ``workers`` processes, forked on Linux from the
+  sweep once it has loaded the kernels (``spawn`` elsewhere); a worker closes its copy of the
+  sweep's lock. Workers ignore SIGINT (a Ctrl-C in a
   terminal reaches the whole process group): the sweep stops them itself, at once, so that
   nothing prints a traceback; and they die with the sweep if it is killed (Linux:
   ``PR_SET_PDEATHSIG``), so no worker outlives it.
@@ -36,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uavqirl.experiments import RunSpec, execute_batch
+from uavqirl.experiments import RunSpec, execute_batch, prepare_workers
 
 BACKENDS = ("local", "ray")
 
@@ -64,18 +65,26 @@ class BatchStats:
 
 def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 64
                  ) -> list[list[RunSpec]]:
-    """Split runs into tasks: few enough to amortise start-up, enough to balance the workers.
+    """Split runs into tasks: few enough to amortise their cost, small enough at the end that
+    the workers finish together.
 
-    About four tasks per worker, at most ``max_batch`` runs each (so that the last tasks are
-    short and progress moves). Runs of the same scenario and formulation stay together (sorted
-    by scenario, formulation, algorithm and seed, a stable sort) so that a task builds the model
+    Guided sizes: each task takes an eighth of the remaining runs per worker, at least one and
+    at most ``max_batch`` (so about four tasks per worker at first, then smaller and smaller
+    ones, so that no worker is left with a long task while the others sit idle, and progress
+    keeps moving). Runs of the same scenario and formulation stay together (sorted by
+    scenario, formulation, algorithm and seed, a stable sort) so that a task builds the model
     and the exact optimum once.
     """
     if not specs:
         return []
-    target = max(1, min(max_batch, len(specs) // max(1, 4 * workers)))
     ordered = sorted(specs, key=lambda s: (s.scenario.name, s.formulation, s.algorithm, s.seed))
-    return [list(ordered[i:i + target]) for i in range(0, len(ordered), target)]
+    out: list[list[RunSpec]] = []
+    i = 0
+    while i < len(ordered):
+        size = max(1, min(max_batch, (len(ordered) - i) // (8 * max(1, workers))))
+        out.append(list(ordered[i:i + size]))
+        i += size
+    return out
 
 
 def default_workers() -> int:
@@ -92,10 +101,16 @@ def default_workers() -> int:
 _PR_SET_PDEATHSIG = 1
 
 
-def _worker_init(sweep_pid: int) -> None:
-    """Set up a pool worker: ignore SIGINT (the sweep stops its workers itself) and die with
-    the sweep, process ``sweep_pid`` (Linux; elsewhere a worker ends when it next talks to the
-    dead sweep)."""
+def _start_method() -> str:
+    """``fork`` on Linux, ``spawn`` elsewhere (where fork is unsafe or absent)."""
+    return "fork" if sys.platform.startswith("linux") else "spawn"
+
+
+def _worker_init(sweep_pid: int, directory: str) -> None:
+    """Set up a pool worker: ignore SIGINT (the sweep stops its workers itself), die with the
+    sweep, process ``sweep_pid`` (Linux; elsewhere a worker ends when it next talks to the
+    dead sweep), and close a forked copy of the directory's lock (the sweep's alone to hold).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
@@ -103,6 +118,21 @@ def _worker_init(sweep_pid: int) -> None:
             libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
         if os.getppid() != sweep_pid:  # the sweep died before the line above
             os._exit(1)
+        _close_inherited_lock(directory)
+
+
+def _close_inherited_lock(directory: str) -> None:
+    """Close this process's descriptors of ``DIR/lock`` (inherited through fork). Closing a
+    duplicate does not release the sweep's flock; it keeps a worker from holding the lock a
+    moment past a killed sweep, which would refuse an immediate ``--resume``."""
+    from uavqirl.store import LOCK_FILE
+
+    lock = os.path.realpath(os.path.join(directory, LOCK_FILE))
+    with contextlib.suppress(OSError):
+        for name in os.listdir("/proc/self/fd"):
+            with contextlib.suppress(OSError, ValueError):
+                if os.readlink(f"/proc/self/fd/{name}") == lock:
+                    os.close(int(name))
 
 
 @contextlib.contextmanager
@@ -123,18 +153,26 @@ def _sigint_ignored() -> Iterator[None]:
 
 def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
               workers: int, progress: Progress | None = None) -> BatchStats:
-    """Execute batches on a pool of ``workers`` processes (started with ``spawn``).
+    """Execute batches on a pool of ``workers`` processes.
 
-    A KeyboardInterrupt (Ctrl-C) or a failed batch stops every worker at once and is raised;
-    the runs already written stay (``--resume`` continues).
+    On Linux the workers are forked from this process after it has loaded the kernels the
+    batches need (`uavqirl.experiments.prepare_workers`): they start in milliseconds with the
+    kernels in memory, where a fresh interpreter spends about a second importing NumPy and
+    Numba and loading them. This process starts no thread before the pool has started (so
+    nothing is forked in the middle of a lock), and each worker closes its copy of the
+    directory's lock. Elsewhere they are started with ``spawn``. A KeyboardInterrupt (Ctrl-C)
+    or a failed batch stops every worker at once and is raised; the runs already written stay
+    (``--resume`` continues).
     """
     stats = BatchStats()
     if not batches:
         return stats
-    # spawn: workers do not inherit the directory's lock or any other file descriptor.
-    ctx = multiprocessing.get_context("spawn")
+    method = _start_method()
+    if method == "fork":
+        prepare_workers([spec for batch in batches for spec in batch])
+    ctx = multiprocessing.get_context(method)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=ctx,
-                               initializer=_worker_init, initargs=(os.getpid(),))
+                               initializer=_worker_init, initargs=(os.getpid(), directory))
     pending: set[Future[BatchResult]] = set()
     try:
         with _sigint_ignored():
@@ -252,12 +290,15 @@ class ProgressBar:
                  directory: str | Path | None = None) -> None:
         from tqdm import tqdm
 
+        class _Bar(tqdm):
+            monitor_interval = 0  # no monitor thread: the local pool forks its workers
+
         self.start = time.perf_counter()
         self.total = total
         self.done = initial
         self.directory = None if directory is None else Path(directory)
         self._counted_at = 0.0
-        self.bar = tqdm(total=total, initial=initial, desc=desc, unit="run", dynamic_ncols=True,
+        self.bar = _Bar(total=total, initial=initial, desc=desc, unit="run", dynamic_ncols=True,
                         file=sys.stderr, mininterval=POLL_S, smoothing=0.1,
                         bar_format="{desc}: {n_fmt}/{total_fmt} |{bar}| "
                                    "elapsed {elapsed}, ETA {remaining}")

@@ -100,12 +100,31 @@ def trajectory_data(scenario: Scenario, trajectory: Sequence[Sequence[int]]
 
 def _cells_data(scenario: Scenario, cells: NDArray[np.int64]) -> tuple[float, list[float]]:
     """`trajectory_data` of flat cells (``ix * N2 + iy``, the start included)."""
-    if len(cells) < 2:
-        return 0.0, [0.0] * len(scenario.users)
-    ix, iy = np.divmod(cells[1:], scenario.cells[1])
-    steps = scenario.user_rate_field()[ix, iy]  # (F, K), C-contiguous: fixed summation order
-    bits = float(steps.sum() * scenario.slot_s)
-    return bits, steps.mean(axis=0).tolist()
+    return _trajectory_figures(scenario, cells)[1:]
+
+
+def _trajectory_figures(scenario: Scenario, cells: NDArray[np.int64]
+                        ) -> tuple[NDArray[np.int64], float, list[float]]:
+    """A trajectory of flat cells as (its (n, 2) array of [ix, iy], the data collected along
+    it, each user's mean rate), in one compiled pass (`trajectory_figures`): each user's
+    rates are summed in step order, so the figures are the same bits on every backend."""
+    from uavqirl.agents.kernels import trajectory_figures
+
+    cells = np.ascontiguousarray(cells, dtype=np.int64)
+    k = len(scenario.users)
+    pairs = np.empty((cells.shape[0], 2), dtype=np.int64)
+    sums = np.empty(k, dtype=np.float64)
+    trajectory_figures(_flat_user_rates(scenario), scenario.cells[1], cells, pairs, sums)
+    if cells.shape[0] < 2:
+        return pairs, 0.0, [0.0] * k
+    return pairs, float(sums.sum() * scenario.slot_s), (sums / (cells.shape[0] - 1)).tolist()
+
+
+@lru_cache(maxsize=64)
+def _flat_user_rates(scenario: Scenario) -> NDArray[np.float64]:
+    """Each user's rate over each cell, (N1 * N2, K), by flat cell ``ix * N2 + iy``."""
+    field = scenario.user_rate_field()
+    return np.ascontiguousarray(field.reshape(-1, field.shape[-1]))
 
 
 def _execute(spec: RunSpec, policy_dir: Path | None) -> dict[str, Any]:
@@ -120,7 +139,7 @@ def _execute(spec: RunSpec, policy_dir: Path | None) -> dict[str, Any]:
     refs = optima(spec.scenario, spec.formulation)
     greedy = result.greedy
     quality = result.checkpoints[-1]["quality"] if result.checkpoints else float("nan")
-    bits, user_rates = _cells_data(spec.scenario, cells)
+    pairs, bits, user_rates = _trajectory_figures(spec.scenario, cells)
     record: dict[str, Any] = {
         "run_id": spec.run_id,
         "algorithm": spec.algorithm,
@@ -139,7 +158,7 @@ def _execute(spec: RunSpec, policy_dir: Path | None) -> dict[str, Any]:
         "esutr_optimum": refs["esutr_optimum"],
         "shortest_path_esutr": refs["shortest_path_esutr"],
         "reached_destination": bool(greedy["reached_destination"]),
-        "trajectory": np.column_stack(np.divmod(cells, spec.scenario.cells[1])),
+        "trajectory": pairs,
         "data_bits": bits,
         "user_mean_rate_bps": user_rates,
         "curves": {"return": result.episode_returns, "length": result.episode_lengths,
@@ -171,6 +190,18 @@ DETERMINISTIC_EXCLUDE = ("kernel_s", "wall_s", "generation")
 def comparable(record: Mapping[str, Any]) -> dict[str, Any]:
     """A record without its timings and generation (what must be equal across backends)."""
     return {k: v for k, v in record.items() if k not in DETERMINISTIC_EXCLUDE}
+
+
+def prepare_workers(specs: Iterable[RunSpec]) -> None:
+    """Load, in this process, the compiled kernels that ``specs`` will run (from Numba's
+    on-disk cache; compiled there first where it is cold): workers forked from it inherit
+    them instead of loading them one by one."""
+    from uavqirl.training import warm_up
+
+    for algorithm in sorted({s.algorithm for s in specs}):
+        warm_up(algorithm)
+    base = Scenario.load("paper-env1")
+    _trajectory_figures(base, np.zeros(2, dtype=np.int64))
 
 
 SHARD_EVERY_S = 1.0

@@ -285,10 +285,24 @@ def encode_shard(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             raise ValueError(f"curve {name!r}: values of different kinds ({sorted(kinds)}) "
                              "in one shard")
         dtype = full[0].dtype if full else np.float64  # an empty list has no kind of its own
-        out[f"curve/{name}"] = np.concatenate([a.astype(dtype, copy=False) for a in parts])
+        out[f"curve/{name}"] = _compact(np.concatenate([a.astype(dtype, copy=False)
+                                                        for a in parts]))
     if paths:
-        out["trajectories"] = np.concatenate(paths)
+        out["trajectories"] = _compact(np.concatenate(paths))
     return out
+
+
+def _compact(arr: NDArray[Any]) -> NDArray[Any]:
+    """Integers in the narrowest of int16 and int32 that holds them (fewer bytes to write and
+    check; they are read back as Python ints all the same)."""
+    if arr.dtype.kind in "iu" and arr.size:
+        lo, hi = arr.min(), arr.max()
+        for narrow in (np.int16, np.int32):
+            info = np.iinfo(narrow)
+            if np.dtype(narrow).itemsize < arr.dtype.itemsize and info.min <= lo \
+                    and hi <= info.max:
+                return arr.astype(narrow)
+    return arr
 
 
 def decode_shard(arrays: Mapping[str, NDArray[Any]]) -> list[dict[str, Any]]:

@@ -586,7 +586,8 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
         finally:
             if bar:
                 bar.close()
-        missing = {run_id for run_id, _ in unique} - store.done()
+        # the runs the batches wrote (each shard is whole once written): no second listing
+        missing = {run_id for run_id, _ in unique} - done - {r[0] for r in stats.runs}
         if missing:
             raise RuntimeError(f"{out}: {len(missing)} runs did not finish; run again with "
                                "--resume")

@@ -22,6 +22,7 @@ import json
 import os
 import tempfile
 import time
+import weakref
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -151,6 +152,9 @@ def _reference(scenario: Scenario, formulation: str) -> float:
     return float(plan(scenario, "esutr", formulation).value)
 
 
+_MODEL_REFERENCES: weakref.WeakKeyDictionary[Model, float] = weakref.WeakKeyDictionary()
+
+
 def quality(model: Model, evaluation: Evaluation) -> float:
     """DESIGN.md's quality of a greedy rollout, in [0, 1].
 
@@ -159,7 +163,9 @@ def quality(model: Model, evaluation: Evaluation) -> float:
     rollout does not arrive or rebounds. Negative ratios (a negative boundary reward) count as 0;
     so does a reference <= 0.
     """
-    ref = _reference(model.scenario, model.formulation)
+    ref = _MODEL_REFERENCES.get(model)
+    if ref is None:  # per model object: hashing the scenario costs a checkpoint more
+        ref = _MODEL_REFERENCES[model] = _reference(model.scenario, model.formulation)
     if not ref > 0:
         return 0.0
     if model.formulation == "paper":

@@ -243,6 +243,10 @@ class Checkpointed:
     cells: IntArray
 
 
+_RESOLVED: dict[tuple[Any, ...], dict[str, Any]] = {}
+"""`Agent.resolve_hyperparameters`' valid results, by (class, given values and their types)."""
+
+
 # ---------------------------------------------------------------------------------------------
 # The Agent base class
 # ---------------------------------------------------------------------------------------------
@@ -284,9 +288,21 @@ class Agent(ABC):
     # -- hyperparameters ----------------------------------------------------------------
     @classmethod
     def resolve_hyperparameters(cls, values: Mapping[str, Any] | None) -> dict[str, Any]:
-        """All hyperparameters, defaults included, validated (raises `HyperparameterError`)."""
-        specs = {h.name: h for h in cls.hyperparameters}
+        """All hyperparameters, defaults included, validated (raises `HyperparameterError`).
+
+        Valid results are remembered per class and given values (with their types: 1, 1.0
+        and True are told apart), so that the thousands of runs of a sweep validate each
+        setting once; the caller gets a fresh dict each time.
+        """
         given = dict(values or {})
+        try:
+            key = (cls, tuple((k, type(v), v) for k, v in given.items()))
+            hit = _RESOLVED.get(key)
+        except TypeError:  # an unhashable value: validate it (and refuse it) the long way
+            key, hit = None, None
+        if hit is not None:
+            return dict(hit)
+        specs = {h.name: h for h in cls.hyperparameters}
         unknown = [k for k in given if k not in specs]
         if unknown:
             raise HyperparameterError(
@@ -294,6 +310,8 @@ class Agent(ABC):
                 + (", ".join(specs) or "none") + ")")
         out = {n: h.validate(given.get(n, h.default), cls.name) for n, h in specs.items()}
         cls._check_combination(out)
+        if key is not None and len(_RESOLVED) < 4096:
+            _RESOLVED[key] = dict(out)
         return out
 
     @classmethod

@@ -71,6 +71,7 @@ __all__ = [
     "run_behaviour",
     "schedule_value",
     "train_loop",
+    "trajectory_figures",
 ]
 
 N_ACTIONS = len(ACTIONS)
@@ -508,3 +509,24 @@ def copy_first_table(tables: Tables, out: FloatArray) -> None:
     for s in range(out.shape[0]):
         for j in range(out.shape[1]):
             out[s, j] = src[s, j]
+
+
+@compiled_kernel
+def trajectory_figures(user_rates: FloatArray, n2: int, cells: IntArray, pairs: IntArray,
+                       sums: FloatArray) -> None:
+    """What a run's record keeps of its greedy trajectory, in one compiled pass.
+
+    ``cells``: flat cells ``ix * n2 + iy``, the start first; ``user_rates``: (n_cells, K),
+    each user's rate over each cell. Writes ``pairs[t] = (ix, iy)`` for every cell and
+    ``sums[k]``, user k's rates summed over the cells entered (the start excluded), in step
+    order.
+    """
+    for k in range(sums.shape[0]):
+        sums[k] = 0.0
+    for t in range(cells.shape[0]):
+        c = cells[t]
+        pairs[t, 0] = c // n2
+        pairs[t, 1] = c % n2
+        if t > 0:
+            for k in range(sums.shape[0]):
+                sums[k] += user_rates[c, k]
