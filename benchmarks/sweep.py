@@ -82,6 +82,21 @@ def spec_info(runs: list[RunSpec]) -> dict[str, Any]:
             "fingerprint": hashlib.sha256("\n".join(ids).encode()).hexdigest()[:24]}
 
 
+def wait_for_ray_workers(workers: int) -> None:
+    """Return once ``workers`` Ray worker processes have started and loaded the kernels (their
+    setup hook, `uavqirl.backends.ray_worker_setup`, runs before their first task)."""
+    import ray
+
+    @ray.remote(num_cpus=1)
+    def hold() -> int:
+        time.sleep(0.2)  # keep the slot, so that the next task starts on another worker
+        return os.getpid()
+
+    seen: set[int] = set()
+    while len(seen) < workers:
+        seen.update(ray.get([hold.remote() for _ in range(workers)]))
+
+
 def report(name: str, summary: SweepSummary, out: Path, extra_s: float = 0.0) -> None:
     """Print one backend's figures (``out``: its results directory)."""
     w, k, n, workers = summary.wall_s, summary.kernel_s, summary.ran, summary.workers
@@ -164,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
                 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
                 t = time.perf_counter()
                 ray.init(num_cpus=workers, **RAY_INIT_OPTIONS)
+                wait_for_ray_workers(workers)
                 start_s = time.perf_counter() - t
             try:
                 summary = run_specs(runs, out, spec_info(runs), backend=backend,

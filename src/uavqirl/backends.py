@@ -211,10 +211,26 @@ def _terminate(pool: ProcessPoolExecutor, pending: set[Future[BatchResult]]) -> 
 # ---------------------------------------------------------------------------------------------
 # Ray
 # ---------------------------------------------------------------------------------------------
+def ray_worker_setup() -> None:
+    """Ray's ``worker_process_setup_hook`` for sweeps: load the learners' kernels as soon as
+    a worker process starts (about a second of imports and loading from Numba's cache),
+    instead of in its first task."""
+    from uavqirl.training import warm_up
+
+    warm_up()
+
+
+RAY_RUNTIME_ENV: dict[str, Any] = {
+    "worker_process_setup_hook": "uavqirl.backends.ray_worker_setup"}
+"""The runtime environment `run_ray` gives the sweep's job: `ray_worker_setup` at the start of
+every worker process."""
+
 RAY_INIT_OPTIONS: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                    "logging_level": logging.WARNING}
+                                    "logging_level": logging.WARNING,
+                                    "runtime_env": RAY_RUNTIME_ENV}
 """What `run_ray` passes to ``ray.init`` for a local cluster (besides ``num_cpus``): no
-dashboard, no worker output copied to the sweep's terminal, Ray's own messages at WARNING."""
+dashboard, no worker output copied to the sweep's terminal, Ray's own messages at WARNING,
+and `RAY_RUNTIME_ENV`."""
 
 
 def _ray_task(batch: list[RunSpec], directory: str, generation: int) -> BatchResult:
@@ -243,7 +259,8 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     if started_here:
         if address:
             try:
-                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING,
+                         runtime_env=RAY_RUNTIME_ENV)
             except (ConnectionError, RuntimeError) as err:
                 raise ValueError(f"--address {address}: cannot join the Ray cluster: "
                                  f"{str(err).splitlines()[0] if str(err) else err}") from None

@@ -51,16 +51,18 @@ LAYOUT_SEED = 2026
 LAYOUT_BASE = "paper-env1"
 EPISODES, QUICK_EPISODES = 2000, 300
 
-_ALPHAS = [0.05, 0.1, 0.3]
 FULL_GRIDS: dict[str, dict[str, list[Any]]] = {
-    "qirl": {"alpha": _ALPHAS, "k": [0.001, 0.01, 0.1, 1.0]},
-    "qirl-grover": {"alpha": _ALPHAS, "k": [0.001, 0.01, 0.1, 1.0]},
-    "qlearning-egreedy": {"alpha": _ALPHAS, "epsilon_final": [0.001, 0.05],
+    "qirl": {"alpha": [0.0005, 0.005, 0.05], "k": [0.001, 0.01, 0.1, 1.0]},
+    "qirl-grover": {"alpha": [0.0005, 0.005, 0.05], "k": [0.001, 0.01, 0.1, 1.0]},
+    "qlearning-egreedy": {"alpha": [0.1, 0.5, 0.9], "epsilon_final": [0.01, 0.3],
                           "schedule": ["linear", "exponential"]},
-    "qlearning-boltzmann": {"alpha": _ALPHAS, "tau_initial": [0.1, 10.0],
+    "qlearning-boltzmann": {"alpha": [0.1, 0.5, 0.9], "tau_initial": [0.1, 10.0],
                             "schedule": ["linear", "exponential"]},
 }
-"""The full study's grids (12 settings per learner); the baselines' exploration anneals over
+"""The full study's grids (12 settings per learner), each around the learner's tuned defaults
+(docs/learners.md: QiRL alpha 0.0005 and k 0.01; epsilon-greedy alpha 0.5 and epsilon 1 ->
+0.3; Boltzmann alpha 0.5 and tau 10 -> 0.01), a decade or more to either side of its
+exploration parameter; the rest at their defaults. The baselines' exploration anneals over
 the whole run (``anneal_episodes`` = the episodes)."""
 QUICK_GRIDS: dict[str, dict[str, list[Any]]] = {
     "qirl": {"k": [0.001, 0.1]},
