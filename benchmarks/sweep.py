@@ -14,15 +14,19 @@ directory, once per backend, and prints for each:
 - its configuration (workers, runs, batches, the machine and its load);
 - the wall time, and runs per second;
 - the share of wall time spent inside the learning kernels: the kernel seconds summed over runs
-  (each run's ``kernel_s``, what `uavqirl.training.train` reports as ``wall_s``) divided by
-  wall time x workers. Target: at least 90 %. The rest is per-run overhead (building the
-  record: greedy rollouts at the checkpoints, JSON, the run file), per-task scheduling and the
-  workers' start-up (each loads the compiled kernels from Numba's on-disk cache);
+  (each run's ``kernel_s``, what `uavqirl.training.train` reports as ``wall_s``: the one
+  compiled call that plays the run's episodes and, at its checkpoints, the greedy rollouts,
+  at most 900 steps each, against the run's tens of thousands of learning steps) divided by
+  wall time x workers. Target: at least 90 %. The rest is per-run overhead in Python (the
+  generator, the agent, the record), the shards (JSON, the archive, the file), per-task
+  scheduling and the workers' idle time at the end;
 - the overhead per run, (wall x workers - kernel seconds) / runs.
 
-The Ray backend runs on a local Ray cluster of ``--workers`` CPUs that this script starts
-before it measures (as a sweep given ``--address`` of a running cluster would): its start-up
-time is printed apart, along with the share it would give if it were counted.
+Start-up is printed apart, with the share it would give if it were counted: for the local
+backend, the sweep process loading the kernels (from Numba's on-disk cache) before it forks its
+workers; for Ray, a local Ray cluster of ``--workers`` CPUs that this script starts before it
+measures (as a sweep given ``--address`` of a running cluster would) and whose workers load the
+kernels in their setup hook.
 
 Timings depend on the machine and on what else runs on it (the load average is printed); the
 script prints figures and asserts nothing about them. ``--runs 500`` is a quick check.
@@ -113,14 +117,14 @@ def report(name: str, summary: SweepSummary, out: Path, extra_s: float = 0.0) ->
     print(f"  kernel time (sum)    {k:10.2f} s  ({k * per:.2f} ms per run: "
           + ", ".join(f"{a} {np.mean(v) * 1e3:.2f}" for a, v in sorted(by_alg.items())) + ")")
     print(f"  overhead per run     {(w * workers - k) * per:10.3f} ms  (wall x workers - kernel, "
-          f"per run): {(in_runs - k) * per:.3f} ms inside the runs (rollouts, record; each "
-          "worker's one-time load of the kernels), "
-          f"{(w * workers - in_runs) * per:.3f} ms outside them (run files, tasks, worker "
-          "start-up, idle at the end)")
+          f"per run): {(in_runs - k) * per:.3f} ms inside the runs (generator, agent, "
+          f"record), {(w * workers - in_runs) * per:.3f} ms outside them (shards, tasks, "
+          "idle at the end)")
     print(f"  share in kernels     {share * 100:10.1f} %  (target >= 90 %)")
     if extra_s:
         with_start = k / ((w + extra_s) * summary.workers)
-        print(f"  cluster start-up     {extra_s:10.2f} s  (not in the wall time above; "
+        what = "cluster start-up" if name == "ray" else "kernel loading"
+        print(f"  {what:<20} {extra_s:10.2f} s  (not in the wall time above; "
               f"counted, the share would be {with_start * 100:.1f} %)")
 
 
@@ -160,14 +164,18 @@ def main(argv: list[str] | None = None) -> int:
           f"seeds 0..{max(s.seed for s in runs)}; checkpoint every {runs[0].checkpoint_every}")
     print(f"  tasks       {len(batches)} batches of up to {max(len(b) for b in batches)} runs, "
           f"{workers} workers per backend")
-    warm_up()  # fill Numba's on-disk cache: the workers load the kernels, none compiles
+    # Fill Numba's on-disk cache (nothing compiles while measuring) and load the kernels into
+    # this process, from which the local backend forks its workers.
+    t = time.perf_counter()
+    warm_up()
+    local_start_s = time.perf_counter() - t
 
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="uavqirl-bench-"))
     try:
         for backend in backends:
             out = root / f"sweep-{backend}"
             shutil.rmtree(out, ignore_errors=True)
-            start_s = 0.0
+            start_s = local_start_s
             if backend == "ray":
                 try:
                     import ray

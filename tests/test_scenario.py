@@ -638,3 +638,19 @@ def test_arrive_needs_a_positive_destination_factor(tmp_path):
     ok = tmp_path / "b.toml"
     ok.write_text(text.replace('formulation = "arrive"', 'formulation = "paper"'))
     assert Scenario.load(ok).destination_factor == 0.0
+
+
+def test_hash_is_the_dataclass_hash_cached_and_not_pickled() -> None:
+    import dataclasses
+    import pickle
+
+    a, b = Scenario.load("paper-env1"), Scenario.load("paper-env1")
+    moved = dataclasses.replace(a, source="elsewhere.toml")  # the source is not compared
+    assert hash(a) == hash(b) == hash(moved) and a == b == moved
+    compared = tuple(getattr(a, f.name) for f in dataclasses.fields(a) if f.compare)
+    assert hash(a) == hash(compared)
+    other = dataclasses.replace(a, boundary=-0.5)
+    assert other != a and hash(other) == hash(tuple(
+        getattr(other, f.name) for f in dataclasses.fields(other) if f.compare))
+    copy = pickle.loads(pickle.dumps(a))  # string hashes differ between processes
+    assert "_hash" not in copy.__dict__ and copy == a and hash(copy) == hash(a)

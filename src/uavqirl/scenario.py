@@ -16,7 +16,7 @@ import sys
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -233,6 +233,17 @@ class Scenario:
     formulation: str = "paper"
     source: str = field(default="<memory>", compare=False)
 
+    def __hash__(self) -> int:
+        """The hash of the compared fields (what a frozen dataclass would compute), computed
+        once: scenarios key the per-process caches of models and optima, several lookups per
+        run of a sweep. Not pickled (`__getstate__`): string hashes differ between processes.
+        """
+        cached: int | None = self.__dict__.get("_hash")
+        if cached is None:
+            cached = hash(tuple(getattr(self, f.name) for f in fields(self) if f.compare))
+            object.__setattr__(self, "_hash", cached)
+        return cached
+
     # -- loading --------------------------------------------------------------------------
     @classmethod
     def load(cls, name_or_path: str | Path) -> Scenario:
@@ -382,11 +393,12 @@ class Scenario:
         return self._reward_field
 
     def __getstate__(self) -> dict[str, Any]:
-        # Pickle the fields only: the cached fields are recomputed (and stay read-only).
+        # Pickle the fields only: the cached values are recomputed (arrays stay read-only; the
+        # hash of strings differs from process to process).
         return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
 
 
-_CACHED = ("_centres_xyz", "_user_rates", "_reward_field")
+_CACHED = ("_centres_xyz", "_user_rates", "_reward_field", "_hash")
 
 
 # ---------------------------------------------------------------------------------------------
