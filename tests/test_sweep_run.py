@@ -381,6 +381,14 @@ def test_a_shard_gives_back_what_was_written() -> None:
         {"run_id": "d"},  # neither curves nor a trajectory: none come back
     ]
     back = decode_shard(encode_shard(records))
+    numpy_values = decode_shard(encode_shard([{"run_id": "e", "x": np.float64(2.5),
+                                                 "flag": np.bool_(True), "n": np.int64(3),
+                                                 "nested": {1: [np.float32(0.5)]}}]))
+    assert numpy_values == [{"run_id": "e", "x": 2.5, "flag": True, "n": 3,
+                             "nested": {"1": [0.5]}}]  # as json.dumps would have them
+    mixed = [{"run_id": "f", "v": 1.5, "w": 2, "o": None}, {"run_id": "g", "v": 2, "w": 3,
+                                                            "o": 0.5}]
+    assert decode_shard(encode_shard(mixed)) == mixed  # an int among floats stays an int
     assert back == [
         {"run_id": "a", "x": 1.5, "curves": {"return": [1.0, -2.5], "length": [3, 4],
                                              "reached": [True, False]},

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import logging
 import multiprocessing
 import os
@@ -119,6 +120,9 @@ def _worker_init(sweep_pid: int, directory: str) -> None:
         if os.getppid() != sweep_pid:  # the sweep died before the line above
             os._exit(1)
         _close_inherited_lock(directory)
+    # What the worker inherited or imported lives as long as it does: out of the garbage
+    # collector's sight, collections stay short (and forked pages stay shared).
+    gc.freeze()
 
 
 def _close_inherited_lock(directory: str) -> None:
@@ -218,6 +222,7 @@ def ray_worker_setup() -> None:
     from uavqirl.training import warm_up
 
     warm_up()
+    gc.freeze()  # as in a local worker: what is loaded now stays, out of the collector's sight
 
 
 RAY_RUNTIME_ENV: dict[str, Any] = {

@@ -57,6 +57,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
+import orjson
 from numpy.typing import NDArray
 
 SPEC_FILE = "spec.json"
@@ -214,8 +215,8 @@ def _writers_lock(directory: Path, *, exclusive: bool, create: bool = False) -> 
         os.close(fd)  # releases the lock
 
 
-# Records are plain trees built by `uavqirl.experiments.execute` (no cycles to look for).
-_RUN_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False)
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+"""NumPy scalars and arrays as numbers and lists, non-string keys as strings (as `json` does)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -224,6 +225,7 @@ _RUN_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_ci
 SHARD_PREFIX = "shard-"
 SHARD_SUFFIX = ".npz"
 _BINARY = "_binary"  # where a shard's JSON says which arrays hold a record's curves, trajectory
+_FIELD = "field/"  # the arrays of the top-level numbers and booleans, one per key
 
 
 def _shard_name(count: int) -> str:
@@ -245,8 +247,11 @@ def encode_shard(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     Each record is JSON-able except for two optional keys, which go into binary arrays (a
     per-episode curve in JSON costs a short run more than its learning): ``curves``, a dict
     of 1-D sequences (NumPy arrays or lists of floats, ints or bools), and ``trajectory``, a
-    sequence of ``[ix, iy]`` (an (n, 2) integer array or a list) or None. The rest is one JSON
-    document (``records``, UTF-8 bytes); ``run_ids`` lists the ids, for cheap listing.
+    sequence of ``[ix, iy]`` (an (n, 2) integer array or a list) or None. Top-level values
+    that are floats in every record (ints, bools) go into one array per key (``field/KEY``);
+    the rest is one JSON document (``records``, UTF-8 bytes), with ``key_order`` (the first
+    record's keys, in order) and ``run_ids`` (the ids, for cheap listing). NaN and infinities
+    are refused (ValueError), as strict JSON refuses them.
     """
     docs: list[dict[str, Any]] = []
     curves: dict[str, list[NDArray[Any]]] = {}
@@ -274,10 +279,17 @@ def encode_shard(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         if binary:
             doc[_BINARY] = binary
         docs.append(doc)
-    out: dict[str, Any] = {
-        "records": np.frombuffer(_RUN_ENCODER.encode(docs).encode("utf-8"), dtype=np.uint8),
-        "run_ids": np.array([str(r["run_id"]) for r in records]),
-    }
+    order = list(records[0]) if records else []
+    out: dict[str, Any] = {"run_ids": np.array([str(r["run_id"]) for r in records])}
+    for key, column in _columns(docs).items():
+        out[f"{_FIELD}{key}"] = column
+    # orjson: the standard library spends a microsecond on each float's shortest form. It
+    # writes a NaN or an infinity as null: the top-level floats were checked above (columns);
+    # the nested ones of a run's record (checkpoints, hyperparameters, user rates) are finite
+    # by construction.
+    out["records"] = np.frombuffer(orjson.dumps(docs, option=_ORJSON_OPTIONS), dtype=np.uint8)
+    out["key_order"] = np.frombuffer(orjson.dumps(order, option=_ORJSON_OPTIONS),
+                                     dtype=np.uint8)
     for name, parts in curves.items():
         full = [a for a in parts if a.size]
         kinds = {a.dtype.kind for a in full}
@@ -290,6 +302,37 @@ def encode_shard(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     if paths:
         out["trajectories"] = _compact(np.concatenate(paths))
     return out
+
+
+def _columns(docs: list[dict[str, Any]]) -> dict[str, NDArray[Any]]:
+    """Take out of ``docs`` the top-level values that are floats in every record (or ints,
+    or bools) as arrays, one per key: writing floats as JSON text (their shortest decimal
+    form) costs a short run as much as the rest of its record."""
+    columns: dict[str, NDArray[Any]] = {}
+    if not docs:
+        return columns
+    for key in list(docs[0]):
+        if key == _BINARY or not all(key in d for d in docs):
+            continue
+        values = [d[key] for d in docs]
+        kind = type(values[0])
+        if kind not in (float, int, bool) or any(type(v) is not kind for v in values):
+            continue
+        if kind is float:
+            arr = np.array(values, dtype=np.float64)
+            if not np.isfinite(arr).all():
+                raise ValueError(f"Out of range float values are not JSON compliant: {key}")
+        elif kind is int:
+            try:
+                arr = np.array(values, dtype=np.int64)
+            except OverflowError:  # beyond 64 bits: JSON keeps it exact
+                continue
+        else:
+            arr = np.array(values, dtype=np.bool_)
+        columns[key] = arr
+        for d in docs:
+            del d[key]
+    return columns
 
 
 def _compact(arr: NDArray[Any]) -> NDArray[Any]:
@@ -308,7 +351,13 @@ def _compact(arr: NDArray[Any]) -> NDArray[Any]:
 def decode_shard(arrays: Mapping[str, NDArray[Any]]) -> list[dict[str, Any]]:
     """The records of a shard (`encode_shard`'s inverse): curves and trajectories as lists of
     plain Python numbers, as JSON would give them back."""
-    docs = json.loads(bytes(arrays["records"]).decode("utf-8"))
+    docs = orjson.loads(bytes(arrays["records"]))
+    for name in arrays:
+        if name.startswith(_FIELD):
+            key = name[len(_FIELD):]
+            for doc, value in zip(docs, arrays[name].tolist(), strict=True):
+                doc[key] = value
+    order = orjson.loads(bytes(arrays["key_order"])) if "key_order" in arrays else []
     cursor: dict[str, int] = {}
     flat: dict[str, list[Any]] = {}
     trajectories = arrays["trajectories"].tolist() if "trajectories" in arrays else []
@@ -333,7 +382,10 @@ def decode_shard(arrays: Mapping[str, NDArray[Any]]) -> list[dict[str, Any]]:
             else:
                 doc["trajectory"] = trajectories[t:t + n]
                 t += n
-    return list(docs)
+    if not order:
+        return list(docs)
+    # the keys in the order the records had (the first record's), the others after them
+    return [{**{k: doc[k] for k in order if k in doc}, **doc} for doc in docs]
 
 
 def read_run_shard(path: Path | str) -> list[dict[str, Any]]:
@@ -355,7 +407,7 @@ def is_complete_shard(path: Path | str) -> bool:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
             ids = data["run_ids"]
             records = data["records"]
-            return len(json.loads(bytes(records).decode("utf-8"))) == len(ids)
+            return len(orjson.loads(bytes(records))) == len(ids)
     except Exception:  # a damaged archive raises whatever zipfile or NumPy meets first
         return False
 
