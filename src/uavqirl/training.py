@@ -155,6 +155,14 @@ def _reference(scenario: Scenario, formulation: str) -> float:
 _MODEL_REFERENCES: weakref.WeakKeyDictionary[Model, float] = weakref.WeakKeyDictionary()
 
 
+def _model_reference(model: Model) -> float:
+    """`_reference` of a model's scenario and formulation, remembered per model object."""
+    ref = _MODEL_REFERENCES.get(model)
+    if ref is None:
+        ref = _MODEL_REFERENCES[model] = _reference(model.scenario, model.formulation)
+    return ref
+
+
 def quality(model: Model, evaluation: Evaluation) -> float:
     """DESIGN.md's quality of a greedy rollout, in [0, 1].
 
@@ -163,9 +171,7 @@ def quality(model: Model, evaluation: Evaluation) -> float:
     rollout does not arrive or rebounds. Negative ratios (a negative boundary reward) count as 0;
     so does a reference <= 0.
     """
-    ref = _MODEL_REFERENCES.get(model)
-    if ref is None:  # per model object: hashing the scenario costs a checkpoint more
-        ref = _MODEL_REFERENCES[model] = _reference(model.scenario, model.formulation)
+    ref = _model_reference(model)
     if not ref > 0:
         return 0.0
     if model.formulation == "paper":
@@ -368,17 +374,11 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
     wall = time.perf_counter() - start
     stats = done.stats
     model = agent.model
-    checkpoints: list[dict[str, Any]] = []
-    ev = None
-    for row in done.checkpoints.tolist():
-        ev = _evaluation(row[5], row[1], row[2], row[3], row[4])
-        checkpoints.append({"episode": int(row[0]), "greedy_return": ev.total_return,
-                            "greedy_esutr": ev.esutr, "reached": ev.reached_destination,
-                            "quality": quality(model, ev)})
-    if ev is None:  # no episodes: the rollout of the tables as they are
+    checkpoints = _checkpoint_dicts(model, done.checkpoints)
+    if not checkpoints:  # no episodes: the rollout of the tables as they are
         ev, cells = _greedy_rollout(model, agent.greedy_table())
     else:  # the last checkpoint is the trained policy's rollout
-        cells = done.cells
+        ev, cells = _evaluation(*done.checkpoints[-1, [5, 1, 2, 3, 4]].tolist()), done.cells
     greedy = _greedy_dict(ev, _cell_pairs(model, cells) if greedy_trajectory else None)
     return TrainResult(
         algorithm=agent.name, scenario=agent.model.scenario.name,
@@ -389,6 +389,26 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
         hyperparameters=dict(agent.params), greedy=greedy, checkpoints=checkpoints,
         agent=agent,
     ), cells
+
+
+def _checkpoint_dicts(model: Model, rows: FloatArray) -> list[dict[str, Any]]:
+    """`TrainResult.checkpoints` from `Agent.learn_checkpointed`'s rows: the figures of
+    `_evaluation` and `quality` of each row's rollout, computed column-wise."""
+    if not rows.shape[0]:
+        return []
+    episode, total, reached, rebounds, rates, steps = rows.T.tolist()
+    esutr = [None if not a or b or n < 1 else r / n
+             for a, b, r, n in zip(reached, rebounds, rates, steps, strict=True)]
+    ref = _model_reference(model)
+    if not ref > 0:
+        qualities = [0.0] * len(total)
+    elif model.formulation == "paper":
+        qualities = [max(0.0, v / ref) for v in total]
+    else:
+        qualities = [0.0 if v is None else max(0.0, v / ref) for v in esutr]
+    return [{"episode": int(e), "greedy_return": t, "greedy_esutr": u, "reached": bool(a),
+             "quality": q}
+            for e, t, u, a, q in zip(episode, total, esutr, reached, qualities, strict=True)]
 
 
 def _check_resume(agent: Agent, path: str | Path, scenario: ScenarioLike | None,
