@@ -127,19 +127,22 @@ def _flat_user_rates(scenario: Scenario) -> NDArray[np.float64]:
     return np.ascontiguousarray(field.reshape(-1, field.shape[-1]))
 
 
-def _execute(spec: RunSpec, policy_dir: Path | None) -> dict[str, Any]:
+def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None = None
+             ) -> dict[str, Any]:
     """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array (what
-    `uavqirl.store.write_run_shard` stores in binary form)."""
+    `uavqirl.store.write_run_shard` stores in binary form). ``scenario``: an equal scenario to
+    use instead of ``spec.scenario`` (the canonical one of `execute_batch`)."""
     from uavqirl.training import _train, save_policy
 
     start = time.perf_counter()
-    result, cells = _train(spec.scenario, spec.algorithm, spec.episodes, seed=spec.seed,
+    scenario = spec.scenario if scenario is None else scenario
+    result, cells = _train(scenario, spec.algorithm, spec.episodes, seed=spec.seed,
                            params=spec.hyperparameters, formulation=spec.formulation,
                            checkpoint_every=spec.checkpoint_every, greedy_trajectory=False)
-    refs = optima(spec.scenario, spec.formulation)
+    refs = optima(scenario, spec.formulation)
     greedy = result.greedy
     quality = result.checkpoints[-1]["quality"] if result.checkpoints else float("nan")
-    pairs, bits, user_rates = _trajectory_figures(spec.scenario, cells)
+    pairs, bits, user_rates = _trajectory_figures(scenario, cells)
     record: dict[str, Any] = {
         "run_id": spec.run_id,
         "algorithm": spec.algorithm,
@@ -209,6 +212,22 @@ SHARD_EVERY_S = 1.0
 a killed sweep loses at most about this much work per worker, and short runs share a file."""
 
 
+_CANONICAL: dict[Scenario, Scenario] = {}
+
+
+def _canonical(scenario: Scenario) -> Scenario:
+    """The first scenario this process met that equals ``scenario``. Each task arrives with
+    scenarios of its own (unpickled); keyed by the same object, the per-process caches
+    (models, optima, rate fields) find their entries by identity instead of comparing every
+    field and user on every lookup. The source (which is not compared) is kept as given."""
+    known = _CANONICAL.setdefault(scenario, scenario)
+    if known.source != scenario.source:
+        return scenario
+    if len(_CANONICAL) > 4096:  # a sweep over very many layouts: start again
+        _CANONICAL.clear()
+    return known
+
+
 def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
                   ) -> list[tuple[str, float, float]]:
     """Run a batch (one backend task) and write its finished runs into ``directory``.
@@ -225,9 +244,13 @@ def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
     policy_dir = folder / "policies"
     pending: list[dict[str, Any]] = []
     last = time.perf_counter()
+    this_batch: dict[int, Scenario] = {}  # id of a spec's scenario -> the canonical one
     try:
         for spec in specs:
-            pending.append(_execute(spec, policy_dir))
+            scenario = this_batch.get(id(spec.scenario))
+            if scenario is None:
+                scenario = this_batch[id(spec.scenario)] = _canonical(spec.scenario)
+            pending.append(_execute(spec, policy_dir, scenario))
             if time.perf_counter() - last >= SHARD_EVERY_S:
                 write_run_shard(folder, generation, pending)
                 out.extend((r["run_id"], r["kernel_s"], r["wall_s"]) for r in pending)

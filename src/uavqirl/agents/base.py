@@ -296,7 +296,7 @@ class Agent(ABC):
         """
         given = dict(values or {})
         try:
-            key = (cls, tuple((k, type(v), v) for k, v in given.items()))
+            key = (cls, tuple(given.items()), tuple(map(type, given.values())))
             hit = _RESOLVED.get(key)
         except TypeError:  # an unhashable value: validate it (and refuse it) the long way
             key, hit = None, None
