@@ -329,3 +329,20 @@ def test_evaluate_on_another_scenario(env1: Scenario) -> None:
     with pytest.raises(ValueError, match="states"):
         evaluate(r.agent, scenario=small)
     assert evaluate(r.agent, episodes=0).stochastic["return_mean"] is None
+
+
+def test_run_generator_is_the_seed_sequence_generator() -> None:
+    import pickle
+
+    from uavqirl.training import run_generator
+
+    for seed in (0, 1, 7, 2 ** 31 - 1, 2 ** 63 + 5, 10 ** 30):
+        for _ in range(2):  # the second time from the remembered words
+            want = np.random.default_rng(np.random.SeedSequence(seed))
+            got = run_generator(seed)
+            assert got.bit_generator.state == want.bit_generator.state
+            assert np.array_equal(got.random(100), want.random(100))
+            assert np.array_equal(got.integers(0, 1 << 40, 10), want.integers(0, 1 << 40, 10))
+    copy = pickle.loads(pickle.dumps(run_generator(3)))  # policy files, Ray tasks
+    assert np.array_equal(copy.random(5), np.random.default_rng(
+        np.random.SeedSequence(3)).random(5))

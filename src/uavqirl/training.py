@@ -28,7 +28,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,7 @@ __all__ = [
     "greedy_summary",
     "load_policy",
     "quality",
+    "run_generator",
     "save_policy",
     "train",
     "warm_up",
@@ -283,6 +284,36 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
     return time.perf_counter() - start
 
 
+class _SeedWords(np.random.bit_generator.ISeedSequence):
+    """The words ``SeedSequence(seed).generate_state(4, uint64)`` gives, remembered: what
+    `numpy.random.PCG64` asks its seed sequence for (and nothing else)."""
+
+    def __init__(self, words: NDArray[Any]) -> None:
+        self.words = words
+
+    def generate_state(self, n_words: int, dtype: Any = np.uint32) -> NDArray[Any]:
+        if n_words != 4 or np.dtype(dtype) != np.uint64:  # not PCG64's request
+            raise ValueError("only PCG64's seeding (4 words of uint64) is remembered")
+        return self.words.copy()
+
+
+_SEED_WORDS: dict[int, NDArray[Any]] = {}
+
+
+def run_generator(seed: int) -> np.random.Generator:
+    """The run's generator: ``np.random.default_rng(np.random.SeedSequence(seed))``, bitwise
+    (the same state, the same stream), with the seed sequence's hashing done once per seed in
+    this process. A sweep starts thousands of runs with the same few seeds, and the hashing
+    costs a short run more than the rest of its set-up."""
+    words: NDArray[Any] | None = _SEED_WORDS.get(seed)
+    if words is None:
+        words = np.random.SeedSequence(seed).generate_state(4, np.uint64)
+        if len(_SEED_WORDS) < 1 << 16:
+            _SEED_WORDS[seed] = words
+    # PCG64 takes any ISeedSequence (NumPy's stubs name SeedSequence alone)
+    return np.random.Generator(np.random.PCG64(cast(Any, _SeedWords(words))))
+
+
 def _model(scenario: Scenario, formulation: str | None) -> Model:
     """`uavqirl.mdp.build_model`, cached per process: a model is immutable (frozen, read-only
     arrays) and many runs of a sweep share one."""
@@ -363,7 +394,7 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
         hyper = cls.resolve_hyperparameters(params)
         seed = _check_count("seed", seed, 0)
         model = _model(_scenario(scenario), formulation)
-        agent = cls(model, hyper, np.random.default_rng(np.random.SeedSequence(seed)))
+        agent = cls(model, hyper, run_generator(seed))
         agent.seed = seed
     compile_s = warm_up(type(agent), agent.model)
 
