@@ -64,7 +64,7 @@ class BatchStats:
         return sum(r[1] for r in self.runs)
 
 
-def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 64
+def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 256
                  ) -> list[list[RunSpec]]:
     """Split runs into tasks: few enough to amortise their cost, small enough at the end that
     the workers finish together.
