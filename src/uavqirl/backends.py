@@ -205,7 +205,7 @@ def _terminate(pool: ProcessPoolExecutor, pending: set[Future[BatchResult]]) -> 
     procs = list((getattr(pool, "_processes", None) or {}).values())
     for p in procs:
         with contextlib.suppress(OSError, ValueError):
-            p.kill()  # SIGKILL: a run file is renamed into place whole or not at all
+            p.kill()  # SIGKILL: a shard is renamed into place whole or not at all
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         with contextlib.suppress(OSError, ValueError, AssertionError):

@@ -2,14 +2,14 @@
 
 Runs QiRL, QiRL-Grover and the two Q-learning baselines on `paper-env1` and `paper-env2`, under
 the `paper` formulation (as written) and the `arrive` one, over N seeds, in parallel, into a
-durable results directory (`uavqirl.store`: one run file per finished run, written atomically,
+durable results directory (`uavqirl.store`: finished runs in shards, written atomically,
 so that ``--resume`` finishes an interrupted reproduction); then writes the data tables
 (Parquet), ``meta.json``, ``scenarios/*.toml``, the figures and the report (docs/outputs.md),
 each file atomically, with the directory's lock held.
 
 - `ReproduceConfig`: what runs (seeds, episodes, algorithms, scenarios, formulations).
 - `reproduce`: runs it into a folder and writes everything; returns a summary with timings.
-- `write_outputs`: the tables, meta.json and the report from a folder's finished run files.
+- `write_outputs`: the tables, meta.json and the report from a folder's finished runs.
 - `run_tables`: the episodes, checkpoints and runs tables of run records.
 """
 
@@ -252,7 +252,7 @@ def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
 
 def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
                   ) -> dict[str, Path]:
-    """The tables, meta.json, scenarios/ and the report, from the finished run files of
+    """The tables, meta.json, scenarios/ and the report, from the finished runs of
     ``runs`` in ``out`` (every file written atomically). Returns the report's paths."""
     import pandas as pd
 
@@ -264,7 +264,7 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
     records = finished_runs(out)
     missing = [r.run_id for r in runs if r.run_id not in records]
     if missing:
-        raise RuntimeError(f"{out}: {len(missing)} runs have no run file; run again with "
+        raise RuntimeError(f"{out}: {len(missing)} runs are not finished; run again with "
                            "--resume")
     tables = run_tables([records[r.run_id] for r in runs])
     sources = config.sources()

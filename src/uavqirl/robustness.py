@@ -354,7 +354,7 @@ def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
                    "greedy arrives"], body)
     doc.h(2, "Data")
     items = [f"{analysis['runs']} runs on {analysis['layouts']} random layouts",
-             "`uavqirl results DIR --json` lists them; each run file holds its curves and "
+             "`uavqirl results DIR --json` lists them; each run's record holds its curves and "
              "checkpoints"]
     if definition is not None:
         sw = definition["sweep"]

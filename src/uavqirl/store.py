@@ -181,11 +181,11 @@ def read_json(path: Path | str) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------
-# Generations and run files
+# Generations
 # ---------------------------------------------------------------------------------------------
 def read_generation(directory: Path | str) -> int:
     """The directory's current generation (0 if it has none yet)."""
-    # Read with plain system calls: a run writer checks the generation before every run file
+    # Read with plain system calls: a run writer checks the generation before every shard
     # it writes, and a text stream costs several times as much as the read.
     try:
         fd = os.open(os.path.join(directory, STATE_FILE), os.O_RDONLY)
