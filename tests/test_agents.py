@@ -37,6 +37,7 @@ from uavqirl.agents.kernels import (
     collapse,
     exp_nonpositive,
     greedy_action,
+    inverse_cdf,
     learning_rate,
     schedule_value,
 )
@@ -373,6 +374,21 @@ def test_collapse_is_an_inverse_cdf_with_ties_to_the_lowest_index() -> None:
     assert collapse(w, 3, 1.0) == 1  # u at the total (rounding): the last action of weight > 0
     assert greedy_action(np.zeros((1, 4)), 0) == 0
     assert greedy_action(np.array([[1.0, 3.0, 3.0, 2.0]]), 0) == 1
+
+
+def test_inverse_cdf_is_the_count_of_cumulative_weights_at_or_below_u() -> None:
+    """Against the definition: a = #{cumulative weights <= u} over the first three, with the
+    rounding fallback; weights with zeros, ties, and u on and beyond the boundaries."""
+    gen = rng(1)
+    for _ in range(20_000):
+        w = gen.random(4) * (gen.random(4) < 0.7)
+        c = np.cumsum(w[:3]).tolist()  # the same sums in the same order: w0 + w1, then + w2
+        total = c[2] + float(w[3])
+        u = float(gen.choice([0.0, c[0], c[1], c[2], total, gen.random() * total]))
+        want = sum(u >= x for x in c)
+        if want == 3 and not w[3] > 0.0:
+            want = 2 if w[2] > 0.0 else (1 if w[1] > 0.0 else 0)
+        assert inverse_cdf(*w.tolist(), u) == want, (w, u)
 
 
 # ---------------------------------------------------------------------------------------------
