@@ -154,8 +154,16 @@ def check_agent_contract(cls: type[Agent], model: Model, tmp_path: Any,
     assert ev.reached_destination == (cells[-1] == model.destination)
 
     # validation: unknown names, values out of range, of the wrong kind
-    with pytest.raises(HyperparameterError, match="no_such_parameter"):
+    with pytest.raises(HyperparameterError, match="no_such_parameter") as unknown:
         cls(model, {"no_such_parameter": 1}, rng(0))
+    assert "did you mean" not in str(unknown.value)  # nothing close: the valid names only
+    typo = cls.hyperparameters[0].name + "x"
+    with pytest.raises(HyperparameterError) as close:
+        cls(model, {typo: 1}, rng(0))
+    assert str(close.value) == (
+        f"{cls.name}: unknown hyperparameter {typo!r} (did you mean "
+        f"{cls.hyperparameters[0].name!r}? valid: "
+        + ", ".join(h.name for h in cls.hyperparameters) + ")")
     for spec in cls.hyperparameters:
         for value in bad_values(spec):
             with pytest.raises(HyperparameterError) as err:

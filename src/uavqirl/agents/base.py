@@ -28,6 +28,7 @@ Numba kernel built on `uavqirl.agents.kernels.episode_loop`; a user's learner ma
 
 from __future__ import annotations
 
+import difflib
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
@@ -305,8 +306,10 @@ class Agent(ABC):
         specs = {h.name: h for h in cls.hyperparameters}
         unknown = [k for k in given if k not in specs]
         if unknown:
+            close = difflib.get_close_matches(str(unknown[0]), list(specs), n=1, cutoff=0.5)
+            hint = f"did you mean {close[0]!r}? " if close else ""
             raise HyperparameterError(
-                f"{cls.name}: unknown hyperparameter {unknown[0]!r} (valid: "
+                f"{cls.name}: unknown hyperparameter {unknown[0]!r} ({hint}valid: "
                 + (", ".join(specs) or "none") + ")")
         out = {n: h.validate(given.get(n, h.default), cls.name) for n, h in specs.items()}
         cls._check_combination(out)
