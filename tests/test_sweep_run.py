@@ -323,6 +323,30 @@ def test_workers_die_with_a_killed_sweep(ref: Reference, tmp_path: Path) -> None
     assert run_ids(out) == written and len(written) < TOTAL
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and fork: Linux")
+def test_forked_workers_do_not_hold_the_lock(ref: Reference, tmp_path: Path) -> None:
+    out = tmp_path / "forked"
+    proc = start(*sweep_args(ref.file, out))
+    try:
+        assert wait_for_runs(proc, out, 1) < TOTAL
+        lock = os.path.realpath(out / "lock")
+
+        def holds_lock(pid: int) -> bool:
+            fds = Path(f"/proc/{pid}/fd")
+            return any(os.path.realpath(fd) == lock for fd in fds.iterdir())
+
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        workers = [int(c) for c in children]
+        assert len(workers) >= 2  # the pool's two workers, forked from the sweep
+        assert holds_lock(proc.pid) and not any(holds_lock(w) for w in workers)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        finish(proc)
+    resumed = cli(*sweep_args(ref.file, out, "--resume"))  # at once: nobody holds the lock
+    assert resumed.returncode == 0, resumed.stderr
+    assert results_json(out) == ref.rows
+
+
 def test_a_directory_of_another_sweep_file_is_refused(ref: Reference, tmp_path: Path) -> None:
     other = tmp_path / "other.toml"
     other.write_text(SWEEP.replace("seeds = 3", "seeds = [0, 1, 7]"), encoding="utf-8")
