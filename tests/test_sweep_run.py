@@ -382,6 +382,9 @@ def test_a_batch_writes_exactly_the_records_of_execute(short_specs: list[RunSpec
     assert [d[0] for d in done] == [s.run_id for s in short_specs]
     files = finished_runs(tmp_path / "out")
     assert list(files) == sorted(s.run_id for s in short_specs)
+    summaries = finished_runs(tmp_path / "out", series=False)  # what `results` reads
+    assert summaries == {k: {f: v for f, v in r.items() if f not in ("curves", "trajectory")}
+                         for k, r in files.items()}
     assert count_finished(tmp_path / "out") == len(short_specs)
     for spec in short_specs:
         rec = execute(spec)
@@ -451,6 +454,7 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
         assert store.done() == {"whole", "legacy"}  # single-run JSON files are read too
     assert finished_runs(tmp_path) == {"legacy": {"run_id": "legacy", "x": 3},
                                        "whole": {"run_id": "whole", "x": 1, "generation": 1}}
+    assert finished_runs(tmp_path, series=False) == finished_runs(tmp_path)
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted(
         [whole.name, "legacy.json"])
 

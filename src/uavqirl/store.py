@@ -348,9 +348,12 @@ def _compact(arr: NDArray[Any]) -> NDArray[Any]:
     return arr
 
 
-def decode_shard(arrays: Mapping[str, NDArray[Any]]) -> list[dict[str, Any]]:
+def decode_shard(arrays: Mapping[str, NDArray[Any]], series: bool = True
+                 ) -> list[dict[str, Any]]:
     """The records of a shard (`encode_shard`'s inverse): curves and trajectories as lists of
-    plain Python numbers, as JSON would give them back."""
+    plain Python numbers, as JSON would give them back. Without ``series`` the records come
+    back without their ``curves`` and ``trajectory`` (and ``arrays`` need not hold them): a
+    summary of thousands of runs need not build millions of Python numbers."""
     docs = orjson.loads(bytes(arrays["records"]))
     for name in arrays:
         if name.startswith(_FIELD):
@@ -364,7 +367,7 @@ def decode_shard(arrays: Mapping[str, NDArray[Any]]) -> list[dict[str, Any]]:
     t = 0
     for doc in docs:
         binary = doc.pop(_BINARY, None)
-        if not binary:
+        if not binary or not series:
             continue
         if "curves" in binary:
             curves = {}
@@ -388,10 +391,12 @@ def decode_shard(arrays: Mapping[str, NDArray[Any]]) -> list[dict[str, Any]]:
     return [{**{k: doc[k] for k in order if k in doc}, **doc} for doc in docs]
 
 
-def read_run_shard(path: Path | str) -> list[dict[str, Any]]:
-    """The records of a shard file."""
+def read_run_shard(path: Path | str, series: bool = True) -> list[dict[str, Any]]:
+    """The records of a shard file (without curves and trajectories unless ``series``)."""
     with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-        return decode_shard({k: data[k] for k in data.files})
+        names = [k for k in data.files
+                 if series or not (k.startswith("curve/") or k == "trajectories")]
+        return decode_shard({k: data[k] for k in names}, series=series)
 
 
 def shard_run_ids(path: Path | str) -> list[str]:
@@ -458,14 +463,23 @@ def _run_files(directory: Path) -> list[Path]:
                   and (p.suffix == ".json" or shard_count(p.name) > 0))
 
 
-def finished_runs(directory: Path | str) -> dict[str, dict[str, Any]]:
+def finished_runs(directory: Path | str, series: bool = True) -> dict[str, dict[str, Any]]:
     """Every finished run in a directory, by run id, in run-id order (temporary files ignored).
 
-    A run found twice (which a sweep never writes) is kept once: its records are equal but
-    for timings and generation, and the first file in name order wins."""
+    Without ``series``, the records lack their per-episode ``curves`` and their
+    ``trajectory`` (much quicker for a summary of many runs). A run found twice (which a
+    sweep never writes) is kept once: its records are equal but for timings and generation,
+    and the first file in name order wins."""
     out: dict[str, dict[str, Any]] = {}
     for path in _run_files(Path(directory)):
-        found = read_run_shard(path) if path.suffix == SHARD_SUFFIX else [read_json(path)]
+        if path.suffix == SHARD_SUFFIX:
+            found = read_run_shard(path, series)
+        else:
+            found = [read_json(path)]
+            if not series:
+                for record in found:
+                    record.pop("curves", None)
+                    record.pop("trajectory", None)
         for record in found:
             out.setdefault(record["run_id"], record)
     return dict(sorted(out.items()))

@@ -623,7 +623,7 @@ def results(directory: str | Path) -> list[dict[str, Any]]:
     if not (d / SPEC_FILE).is_file():
         raise StoreError(f"{d}: not a uavqirl results directory (no {SPEC_FILE})")
     rows = []
-    for run_id, record in finished_runs(d).items():
+    for run_id, record in finished_runs(d, series=False).items():
         absent = [k for k in RESULT_KEYS if k not in record]
         if absent:
             raise StoreError(f"{d}: run {run_id} lacks {', '.join(absent)}")
