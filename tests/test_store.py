@@ -373,3 +373,20 @@ def test_close_is_idempotent_and_runs_are_listed_in_id_order(tmp_path: Path) -> 
     rd.close(finished=True)
     rd.close(finished=False)
     assert read_json(tmp_path / "state.json")["finished"] is True
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is used on Linux only")
+def test_local_workers_are_forked_only_from_a_single_threaded_process() -> None:
+    from uavqirl.backends import _start_method
+
+    alone = threading.active_count() == 1
+    assert _start_method() == ("fork" if alone else "spawn")
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert _start_method() == "spawn"  # a fork could copy a lock that thread holds
+    finally:
+        stop.set()
+        other.join()
+    assert _start_method() == ("fork" if alone else "spawn")

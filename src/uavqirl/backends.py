@@ -31,6 +31,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -103,8 +104,15 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _start_method() -> str:
-    """``fork`` on Linux, ``spawn`` elsewhere (where fork is unsafe or absent)."""
-    return "fork" if sys.platform.startswith("linux") else "spawn"
+    """``fork`` on Linux in a process that runs no other thread of its own, ``spawn``
+    otherwise: elsewhere fork is unsafe or absent, and a child forked while another thread
+    holds a lock (a caller's thread, a Ray driver's) could wait for it forever."""
+    if not sys.platform.startswith("linux") or threading.active_count() > 1:
+        return "spawn"
+    ray = sys.modules.get("ray")
+    if ray is not None and getattr(ray, "is_initialized", lambda: False)():
+        return "spawn"
+    return "fork"
 
 
 def _worker_init(sweep_pid: int, directory: str) -> None:
@@ -162,9 +170,10 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     On Linux the workers are forked from this process after it has loaded the kernels the
     batches need (`uavqirl.experiments.prepare_workers`): they start in milliseconds with the
     kernels in memory, where a fresh interpreter spends about a second importing NumPy and
-    Numba and loading them. This process starts no thread before the pool has started (so
+    Numba and loading them. The sweep starts no thread before the pool has started (so
     nothing is forked in the middle of a lock), and each worker closes its copy of the
-    directory's lock. Elsewhere they are started with ``spawn``. A KeyboardInterrupt (Ctrl-C)
+    directory's lock. Elsewhere, and in a process that runs threads of its own (or a Ray
+    driver), they are started with ``spawn`` (`_start_method`). A KeyboardInterrupt (Ctrl-C)
     or a failed batch stops every worker at once and is raised; the runs already written stay
     (``--resume`` continues).
     """
