@@ -250,8 +250,10 @@ def encode_shard(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     sequence of ``[ix, iy]`` (an (n, 2) integer array or a list) or None. Top-level values
     that are floats in every record (ints, bools) go into one array per key (``field/KEY``);
     the rest is one JSON document (``records``, UTF-8 bytes), with ``key_order`` (the first
-    record's keys, in order) and ``run_ids`` (the ids, for cheap listing). NaN and infinities
-    are refused (ValueError), as strict JSON refuses them.
+    record's keys, in order) and ``run_ids`` (the ids, for cheap listing). A top-level NaN or
+    infinity is refused (ValueError), as strict JSON refuses them; nested ones (which no run
+    record holds: its nested numbers are hyperparameters, rates and checkpoint figures, all
+    finite) would be written as null by orjson.
     """
     docs: list[dict[str, Any]] = []
     curves: dict[str, list[NDArray[Any]]] = {}
