@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents import ALGORITHMS, Agent, get_algorithm
-from uavqirl.agents.kernels import greedy_rollout_kernel, kernel_model, run_behaviour
+from uavqirl.agents.kernels import kernel_model, rollout_table, run_behaviour
 from uavqirl.mdp import Evaluation, Model, build_model
 from uavqirl.scenario import Scenario
 
@@ -189,13 +189,8 @@ def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArr
     included): building the trajectory's list in Python costs more than the rollout, and the
     checkpoints need the figures only.
     """
-    table = np.ascontiguousarray(table, dtype=np.float64)
-    if table.shape != (model.n_states, 4):  # the compiled loop does not check its indices
-        raise ValueError(f"a greedy table of shape {table.shape}: the model has "
-                         f"{model.n_states} states of 4 actions")
     cells = np.empty(model.max_steps + 1, dtype=np.int64)
-    n, total, reached, rebounds, rates = greedy_rollout_kernel(kernel_model(model)[8], table,
-                                                               cells)
+    n, total, reached, rebounds, rates = rollout_table(model, table, cells)
     return _evaluation(n, total, reached, rebounds, rates), cells[:n + 1]
 
 

@@ -41,8 +41,10 @@ from numpy.typing import NDArray
 from uavqirl.agents.kernels import (
     CHECKPOINT_COLUMNS,
     N_ACTIONS,
-    greedy_rollout_kernel,
+    KernelModel,
+    Tables,
     kernel_model,
+    rollout_table,
 )
 from uavqirl.mdp import Model, build_model
 from uavqirl.scenario import Scenario
@@ -347,7 +349,7 @@ class Agent(ABC):
         stats = EpisodeStats.empty(n)
         if n:
             self._run(self.episodes_done, stats.returns, stats.lengths, stats.reached,
-                      *_no_trace())
+                      *NO_TRACE)
             self.episodes_done += n
         return stats
 
@@ -390,21 +392,17 @@ class Agent(ABC):
         This default plays chunks with `_run` and measures in between; the built-in learners
         override it with one compiled call (`uavqirl.agents.kernels.train_loop`).
         """
-        g = kernel_model(self.model)[8]
         n, done, c = returns.shape[0], 0, 0
         while done < n:
             chunk = n - done if every == 0 else min(n - done,
                                                     every - (first_episode + done) % every)
             stop = done + chunk
             self._run(first_episode + done, returns[done:stop], lengths[done:stop],
-                      reached[done:stop], *_no_trace())
+                      reached[done:stop], *NO_TRACE)
             done = stop
             if every == 0 or (first_episode + done) % every == 0 or done == n:
-                table = np.ascontiguousarray(self.greedy_table(), dtype=np.float64)
-                if table.shape != (self.model.n_states, N_ACTIONS):
-                    raise ValueError(f"{self.name}: greedy_table has shape {table.shape}, not "
-                                     f"({self.model.n_states}, {N_ACTIONS})")
-                steps, total, arrived, rebounds, rates = greedy_rollout_kernel(g, table, cells)
+                steps, total, arrived, rebounds, rates = rollout_table(
+                    self.model, self.greedy_table(), cells)
                 checkpoints[c] = (first_episode + done, total, arrived, rebounds, rates, steps)
                 c += 1
         return c
@@ -509,11 +507,45 @@ def _episode_count(episodes: Any) -> int:
     return int(episodes)
 
 
-def _no_trace() -> tuple[IntArray, FloatArray]:
-    return (np.zeros((0, len(TRACE_COLUMNS)), dtype=np.int64), np.zeros(0, dtype=np.float64))
+class KernelAgent(Agent):
+    """An `Agent` whose learning runs in compiled kernels (`uavqirl.agents.kernels`): the
+    built-in learners. A subclass names its two kernels, ``_kernel`` (`episode_loop` with its
+    hooks) and ``_train_kernel`` (`train_loop` with the same hooks and its ``fill_greedy``),
+    both as ``staticmethod``, and gives its tables (`_kernel_tables`) and its hyperparameter
+    array (`_hp`) in the kernels' order; `_run` and `_run_checkpointed` call them.
+    """
+
+    _kernel: ClassVar[Any]
+    _train_kernel: ClassVar[Any]
+
+    def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
+                 rng: np.random.Generator) -> None:
+        super().__init__(model, hyperparameters, rng)
+        self._m: KernelModel = kernel_model(model)
+
+    @abstractmethod
+    def _kernel_tables(self) -> Tables:
+        """The learned arrays as the kernels take them (updated in place)."""
+
+    @abstractmethod
+    def _hp(self) -> FloatArray:
+        """The hyperparameters as the kernels take them."""
+
+    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
+        self._kernel(self._m, self._kernel_tables(), self._hp(), self.rng, first_episode,
+                     returns, lengths, reached, trace, trace_rewards)
+
+    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
+                          reached: BoolArray, every: int, checkpoints: FloatArray,
+                          cells: IntArray) -> int:
+        return int(self._train_kernel(
+            self._m, self._kernel_tables(), self._hp(), self.rng, first_episode, returns,
+            lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
 
 
-NO_TRACE: tuple[IntArray, FloatArray] = _no_trace()
+NO_TRACE: tuple[IntArray, FloatArray] = (np.zeros((0, len(TRACE_COLUMNS)), dtype=np.int64),
+                                          np.zeros(0, dtype=np.float64))
 """Empty trace buffers (0 rows: nothing is ever written to them), for untraced kernel calls."""
 
 

@@ -68,6 +68,7 @@ __all__ = [
     "kernel_model",
     "learning_rate",
     "no_schedule",
+    "rollout_table",
     "run_behaviour",
     "schedule_value",
     "train_loop",
@@ -172,19 +173,19 @@ def kernel_model(model: Model) -> KernelModel:
     if cached is not None:
         return cached
 
-    def frozen(x: Any, dtype: Any = None) -> Any:
+    def own(x: Any, dtype: Any = None) -> Any:
         # Private copies, left writeable although nothing writes to them: Numba's dispatcher
         # types read-only arrays on a slow path (measured: 80 us per call for this tuple).
         return np.array(x, dtype=dtype, order="C") if isinstance(x, np.ndarray) else x
 
-    step_arrays = tuple(frozen(x) for x in model.arrays())
-    bumped = frozen(model.bumped, np.bool_)
-    arrives = frozen(model.arrives, np.bool_)
-    field = frozen(model.reward_field, np.float64)
+    step_arrays = tuple(own(x) for x in model.arrays())
+    bumped = own(model.bumped, np.bool_)
+    arrives = own(model.arrives, np.bool_)
+    field = own(model.reward_field, np.float64)
     start, start_state, max_steps = int(model.start), int(model.initial_state()), \
         int(model.max_steps)
-    rollout = (frozen(model.next_cell), frozen(model.reward, np.float64), arrives,
-               frozen(model.distance), model.formulation_code, int(model.n_cells),
+    rollout = (own(model.next_cell), own(model.reward, np.float64), arrives,
+               own(model.distance), model.formulation_code, int(model.n_cells),
                float(model.failure_reward), bumped, field, start, start_state, max_steps)
     built = (step_arrays, bumped, arrives, start, start_state, max_steps,
              float(model.reward_scale), field, rollout)
@@ -461,6 +462,18 @@ def greedy_rollout_kernel(g: tuple[Any, ...], table: FloatArray, cells: IntArray
                           ) -> tuple[int, float, bool, int, float]:
     """`greedy_rollout` as a kernel of its own (for tables computed in Python)."""
     return greedy_rollout(g, table, cells)
+
+
+def rollout_table(model: Model, table: FloatArray, cells: IntArray
+                  ) -> tuple[int, float, bool, int, float]:
+    """`greedy_rollout_kernel` of a greedy table computed in Python, on ``model``: the table
+    made C-contiguous float64 and its shape checked first (the compiled loop checks no index).
+    ``cells`` needs ``max_steps + 1`` entries."""
+    table = np.ascontiguousarray(table, dtype=np.float64)
+    if table.shape != (model.n_states, N_ACTIONS):
+        raise ValueError(f"a greedy table of shape {table.shape}: the model has "
+                         f"{model.n_states} states of {N_ACTIONS} actions")
+    return greedy_rollout_kernel(kernel_model(model)[8], table, cells)
 
 
 @numba.njit(inline="always")

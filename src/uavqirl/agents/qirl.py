@@ -16,12 +16,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents.base import (
-    NO_TRACE,
-    Agent,
     BoolArray,
     FloatArray,
     Hyperparameter,
     IntArray,
+    KernelAgent,
     register_algorithm,
 )
 from uavqirl.agents.kernels import (
@@ -33,7 +32,6 @@ from uavqirl.agents.kernels import (
     copy_first_table,
     episode_loop,
     inverse_cdf,
-    kernel_model,
     learning_rate,
     no_schedule,
     train_loop,
@@ -296,13 +294,11 @@ _SIGN_RULE_DOC = """
 """
 
 
-class _QiRLBase(Agent):
+class _QiRLBase(KernelAgent):
     hyperparameters = QIRL_HYPERPARAMETERS
 
-    def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
-                 rng: np.random.Generator) -> None:
-        super().__init__(model, hyperparameters, rng)
-        self._m = kernel_model(model)
+    def _hp(self) -> FloatArray:
+        return _qirl_hp(self.params)
 
 
 @register_algorithm
@@ -325,6 +321,8 @@ class QiRL(_QiRLBase):
 
     name = "qirl"
     summary = "QiRL, Algorithm 1 (collapse sampling, exp reinforcement factor)"
+    _kernel = staticmethod(qirl_kernel)
+    _train_kernel = staticmethod(qirl_train_kernel)
 
     def _initial_tables(self) -> dict[str, NDArray[Any]]:
         s = self.model.n_states
@@ -335,18 +333,6 @@ class QiRL(_QiRLBase):
         t = self._tables
         return (t["probabilities"], t["value"], t["visits"])
 
-    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
-        qirl_kernel(self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng,
-                    first_episode, returns, lengths, reached, trace, trace_rewards)
-
-    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-                          reached: BoolArray, every: int, checkpoints: FloatArray,
-                          cells: IntArray) -> int:
-        return int(qirl_train_kernel(
-            self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng, first_episode,
-            returns, lengths, reached, every, checkpoints, self._greedy_buffer(), cells,
-            *NO_TRACE))
 
     def greedy_table(self) -> FloatArray:
         """The collapse probabilities."""
@@ -389,6 +375,8 @@ class QiRLGrover(_QiRLBase):
 
     name = "qirl-grover"
     summary = "QiRL, exact Grover form (one flexible-phase Grover operator per update)"
+    _kernel = staticmethod(qirl_grover_kernel)
+    _train_kernel = staticmethod(qirl_grover_train_kernel)
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
                  rng: np.random.Generator, record: int = 0) -> None:
@@ -409,18 +397,6 @@ class QiRLGrover(_QiRLBase):
         return (t["amp_re"], t["amp_im"], t["value"], t["visits"], t["counters"],
                 self._rec_sa, self._rec_phases)
 
-    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
-        qirl_grover_kernel(self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng,
-                           first_episode, returns, lengths, reached, trace, trace_rewards)
-
-    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-                          reached: BoolArray, every: int, checkpoints: FloatArray,
-                          cells: IntArray) -> int:
-        return int(qirl_grover_train_kernel(
-            self._m, self._kernel_tables(), _qirl_hp(self.params), self.rng, first_episode,
-            returns, lengths, reached, every, checkpoints, self._greedy_buffer(), cells,
-            *NO_TRACE))
 
     @property
     def amplitudes(self) -> NDArray[np.complex128]:

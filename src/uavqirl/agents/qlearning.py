@@ -8,7 +8,6 @@ differ only in their ``select``.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import numba
@@ -16,13 +15,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents.base import (
-    NO_TRACE,
-    Agent,
     BoolArray,
     FloatArray,
     Hyperparameter,
     HyperparameterError,
     IntArray,
+    KernelAgent,
     register_algorithm,
 )
 from uavqirl.agents.kernels import (
@@ -35,12 +33,10 @@ from uavqirl.agents.kernels import (
     exp_nonpositive,
     greedy_action,
     inverse_cdf,
-    kernel_model,
     learning_rate,
     schedule_value,
     train_loop,
 )
-from uavqirl.mdp import Model
 
 __all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "q_update"]
 
@@ -183,15 +179,13 @@ def qlearning_boltzmann_train_kernel(
                       copy_first_table)
 
 
-class _QLearningBase(Agent):
+class _QLearningBase(KernelAgent):
     """Shared parts of the two Q-learning agents (tables, hyperparameter array, schedule)."""
 
     _explore = ""
 
-    def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
-                 rng: np.random.Generator) -> None:
-        super().__init__(model, hyperparameters, rng)
-        self._m = kernel_model(model)
+    def _kernel_tables(self) -> Tables:
+        return (self._tables["q"], self._tables["visits"])
 
     @classmethod
     def _check_combination(cls, params: dict[str, Any]) -> None:
@@ -248,20 +242,8 @@ class QLearningEpsilonGreedy(_QLearningBase):
     hyperparameters = _common("epsilon", 1.0, 0.3, 0.0, 1.0, True, "exploration probability",
                               alpha=0.5, gamma=0.99)
     _explore = "epsilon"
-
-    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
-        t = self._tables
-        qlearning_egreedy_kernel(self._m, (t["q"], t["visits"]), self._hp(), self.rng,
-                                 first_episode, returns, lengths, reached, trace, trace_rewards)
-
-    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-                          reached: BoolArray, every: int, checkpoints: FloatArray,
-                          cells: IntArray) -> int:
-        t = self._tables
-        return int(qlearning_egreedy_train_kernel(
-            self._m, (t["q"], t["visits"]), self._hp(), self.rng, first_episode, returns,
-            lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
+    _kernel = staticmethod(qlearning_egreedy_kernel)
+    _train_kernel = staticmethod(qlearning_egreedy_train_kernel)
 
     def behaviour_probabilities(self) -> FloatArray:
         """epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
@@ -292,21 +274,8 @@ class QLearningBoltzmann(_QLearningBase):
                               "softmax temperature (units of the largest cell rate)",
                               alpha=0.5, gamma=0.99)
     _explore = "tau"
-
-    def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-             reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
-        t = self._tables
-        qlearning_boltzmann_kernel(self._m, (t["q"], t["visits"]), self._hp(), self.rng,
-                                   first_episode, returns, lengths, reached, trace,
-                                   trace_rewards)
-
-    def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
-                          reached: BoolArray, every: int, checkpoints: FloatArray,
-                          cells: IntArray) -> int:
-        t = self._tables
-        return int(qlearning_boltzmann_train_kernel(
-            self._m, (t["q"], t["visits"]), self._hp(), self.rng, first_episode, returns,
-            lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
+    _kernel = staticmethod(qlearning_boltzmann_kernel)
+    _train_kernel = staticmethod(qlearning_boltzmann_train_kernel)
 
     def behaviour_probabilities(self) -> FloatArray:
         """softmax(Q / tau) per state, at the current tau."""
