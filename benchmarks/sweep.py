@@ -104,7 +104,7 @@ def wait_for_ray_workers(workers: int) -> None:
 def report(name: str, summary: SweepSummary, out: Path, extra_s: float = 0.0) -> None:
     """Print one backend's figures (``out``: its results directory)."""
     w, k, n, workers = summary.wall_s, summary.kernel_s, summary.ran, summary.workers
-    records = finished_runs(out).values()
+    records = finished_runs(out, series=False).values()  # timings only: no curves needed
     in_runs = sum(r["wall_s"] for r in records)  # each run's own wall time, in its worker
     by_alg: dict[str, list[float]] = {}
     for r in records:

@@ -199,12 +199,13 @@ def prepare_workers(specs: Iterable[RunSpec]) -> None:
     """Load, in this process, the compiled kernels that ``specs`` will run (from Numba's
     on-disk cache; compiled there first where it is cold): workers forked from it inherit
     them instead of loading them one by one."""
+    from uavqirl.agents.kernels import trajectory_figures
     from uavqirl.training import warm_up
 
     for algorithm in sorted({s.algorithm for s in specs}):
         warm_up(algorithm)
-    base = Scenario.load("paper-env1")
-    _trajectory_figures(base, np.zeros(2, dtype=np.int64))
+    trajectory_figures(np.zeros((1, 1)), 1, np.zeros(2, dtype=np.int64),
+                       np.zeros((2, 2), dtype=np.int64), np.zeros(1))
 
 
 SHARD_EVERY_S = 1.0
