@@ -37,11 +37,10 @@ import statistics
 import sys
 import time
 from collections.abc import Sequence
-from functools import cache
 from typing import Any
 
+from references import references  # benchmarks/references.py
 from uavqirl.agents import get_algorithm
-from uavqirl.planning import best_shortest_path_esutr, plan
 from uavqirl.scenario import Scenario
 from uavqirl.sweep import random_layouts
 from uavqirl.training import train, warm_up
@@ -58,16 +57,6 @@ TARGET_EPISODES = 2000
 HELD_BACK = ("paper-env1", 10, 5, 99)  # base, count, users, seed of random_layouts
 
 
-@cache
-def references(scenario: Scenario) -> dict[str, float]:
-    """Optimum returns per formulation, the ESUTR optimum and the best shortest path's (b)."""
-    esutr = float(plan(scenario, "esutr").value)
-    return {"paper": float(plan(scenario, "return", "paper").value),
-            "arrive": float(plan(scenario, "return", "arrive").value),
-            "esutr": esutr,
-            "shortest_b": float(best_shortest_path_esutr(scenario).value) / esutr}
-
-
 def run(job: tuple[Scenario, str, str, int, tuple[int, ...]]) -> list[dict[str, Any]]:
     """One learner, formulation and seed on one scenario: a separate run per episode count."""
     scenario, learner, formulation, seed, budgets = job
@@ -77,7 +66,7 @@ def run(job: tuple[Scenario, str, str, int, tuple[int, ...]]) -> list[dict[str, 
         result = train(scenario, learner, episodes, seed=seed, formulation=formulation,
                        checkpoint_every=0)
         g = result.greedy
-        a = max(0.0, g["return"] / ref[formulation])
+        a = max(0.0, g["return"] / ref[f"return_{formulation}"])
         b = 0.0 if g["esutr"] is None else g["esutr"] / ref["esutr"]
         out.append({"scenario": scenario.name, "learner": learner, "formulation": formulation,
                     "seed": seed, "episodes": episodes, "a": a, "b": b,

@@ -60,9 +60,9 @@ from typing import Any
 
 import numpy as np
 
+from references import references  # benchmarks/references.py
 from uavqirl.agents import get_algorithm
 from uavqirl.mdp import build_model, greedy_rollout
-from uavqirl.planning import best_shortest_path_esutr, plan
 from uavqirl.scenario import Scenario
 from uavqirl.sweep import random_layouts
 from uavqirl.training import warm_up
@@ -126,16 +126,6 @@ def layout_set(name: str) -> tuple[Scenario, ...]:
     for base, count, users, seed in LAYOUT_SETS[name]:
         out.extend(random_layouts(base_scenario(base), count, users, seed))
     return tuple(out)
-
-
-@cache
-def references(scenario: Scenario) -> dict[str, float]:
-    """Optimum returns per formulation, the ESUTR optimum and the best shortest path's (b)."""
-    esutr = float(plan(scenario, "esutr").value)
-    return {"return_paper": float(plan(scenario, "return", "paper").value),
-            "return_arrive": float(plan(scenario, "return", "arrive").value),
-            "esutr": esutr,
-            "shortest_b": float(best_shortest_path_esutr(scenario).value) / esutr}
 
 
 # ---------------------------------------------------------------------------------------------
