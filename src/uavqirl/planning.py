@@ -43,14 +43,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.mdp import Model, build_model, resolve_formulation
-from uavqirl.scenario import Scenario
+from uavqirl.scenario import ScenarioLike, as_scenario
 
 OBJECTIVES: tuple[str, ...] = ("return", "esutr")
 """The objectives `plan` knows."""
@@ -64,7 +63,6 @@ __all__ = [
     "plan_model",
 ]
 
-ScenarioLike = Scenario | str | Path
 
 
 @dataclass(frozen=True)
@@ -108,18 +106,10 @@ def _check_objective(objective: str) -> None:
         )
 
 
-def _scenario(scenario: ScenarioLike) -> Scenario:
-    if isinstance(scenario, Scenario):
-        return scenario
-    if isinstance(scenario, str | Path):
-        return Scenario.load(scenario)
-    raise TypeError(f"scenario must be a Scenario, a preset name or a path, not {scenario!r}")
-
-
 def _model(scenario: ScenarioLike | Model, formulation: str | None = None) -> Model:
     if isinstance(scenario, Model):
         return scenario
-    return build_model(_scenario(scenario), formulation)
+    return build_model(as_scenario(scenario), formulation)
 
 
 def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | None = None
@@ -131,7 +121,7 @@ def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | N
     Raises ValueError for an unknown objective or formulation.
     """
     _check_objective(objective)
-    sc = _scenario(scenario)
+    sc = as_scenario(scenario)
     resolve_formulation(sc, formulation)  # a bad formulation fails before any work
     return plan_model(build_model(sc, formulation), objective)
 

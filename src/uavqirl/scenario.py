@@ -404,6 +404,19 @@ _CACHED = ("_centres_xyz", "_user_rates", "_reward_field", "_hash")
 # ---------------------------------------------------------------------------------------------
 # Reading and validating
 # ---------------------------------------------------------------------------------------------
+ScenarioLike = Scenario | str | Path
+"""What the functions that take a scenario accept: a `Scenario`, a preset name or a path."""
+
+
+def as_scenario(scenario: ScenarioLike) -> Scenario:
+    """A `Scenario` as it is; a preset name or a TOML path loaded (`Scenario.load`)."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, str | Path):
+        return Scenario.load(scenario)
+    raise TypeError(f"scenario must be a Scenario, a preset name or a path, not {scenario!r}")
+
+
 def preset_names() -> list[str]:
     """Names of the built-in presets."""
     folder = resources.files("uavqirl") / "presets"

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from uavqirl.agents import ALGORITHMS, Agent, get_algorithm
 from uavqirl.agents.kernels import kernel_model, rollout_table, run_behaviour
 from uavqirl.mdp import Evaluation, Model, build_model
-from uavqirl.scenario import Scenario
+from uavqirl.scenario import Scenario, ScenarioLike, as_scenario
 
 __all__ = [
     "POLICY_FORMAT",
@@ -58,7 +58,6 @@ __all__ = [
 POLICY_FORMAT = "uavqirl-policy"
 POLICY_FORMAT_VERSION = 1
 
-ScenarioLike = Scenario | str | Path
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
@@ -239,14 +238,6 @@ def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, 
 # ---------------------------------------------------------------------------------------------
 # Training
 # ---------------------------------------------------------------------------------------------
-def _scenario(scenario: ScenarioLike) -> Scenario:
-    if isinstance(scenario, Scenario):
-        return scenario
-    if isinstance(scenario, str | Path):
-        return Scenario.load(scenario)
-    raise TypeError(f"scenario must be a Scenario, a preset name or a path, not {scenario!r}")
-
-
 _WARM: set[type[Agent]] = set()
 """The learner classes whose kernels `warm_up` has run in this process."""
 
@@ -388,7 +379,7 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
         cls = get_algorithm(algorithm)
         hyper = cls.resolve_hyperparameters(params)
         seed = _check_count("seed", seed, 0)
-        model = _model(_scenario(scenario), formulation)
+        model = _model(as_scenario(scenario), formulation)
         agent = cls(model, hyper, run_generator(seed))
         agent.seed = seed
     compile_s = warm_up(type(agent), agent.model)
@@ -446,7 +437,7 @@ def _check_resume(agent: Agent, path: str | Path, scenario: ScenarioLike | None,
     if formulation is not None and formulation != agent.model.formulation:
         raise ValueError(f"{where}: the policy was trained under formulation "
                          f"{agent.model.formulation!r}, not {formulation!r}")
-    if scenario is not None and _scenario(scenario) != agent.model.scenario:
+    if scenario is not None and as_scenario(scenario) != agent.model.scenario:
         raise ValueError(f"{where}: the policy was trained on scenario "
                          f"{agent.model.scenario.name!r}, which differs from the one given")
     if params:
@@ -483,7 +474,7 @@ def evaluate(policy: Agent | str | Path, scenario: ScenarioLike | None = None,
     seed = _check_count("seed", seed, 0)
     model = agent.model
     if scenario is not None:
-        model = build_model(_scenario(scenario), agent.model.formulation)
+        model = build_model(as_scenario(scenario), agent.model.formulation)
         if model.n_states != agent.model.n_states:
             raise ValueError(f"scenario {model.scenario.name!r} has {model.n_states} states; "
                              f"the policy has {agent.model.n_states}")
