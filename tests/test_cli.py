@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import tomli_w
 
+from cli_errors import assert_one_error_line  # tests/cli_errors.py
 from uavqirl import __version__, cli, textmap
 from uavqirl.mdp import build_model, evaluate_trajectory
 from uavqirl.scenario import Scenario, preset_names, preset_text
@@ -88,17 +89,6 @@ def independent_user_rates(scenario: Scenario, cells: list[tuple[int, int]]) -> 
             gamma = u.power_w / (u.noise_w * 10 ** (pl_db / 10))
             out[i, k] = u.bandwidth_hz * math.log1p(gamma) / math.log(2)  # gamma ~ 1e-8
     return out
-
-
-def assert_one_error_line(code: int, out: str, err: str, *needles: str) -> None:
-    assert code == 2
-    assert out == ""
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("uavqirl: error: ")
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
 
 
 # ---------------------------------------------------------------------------------------------

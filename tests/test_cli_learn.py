@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import uavqirl
+from cli_errors import assert_one_error_line  # tests/cli_errors.py
 from uavqirl import cli
 from uavqirl.agents import ALGORITHMS, QIRL_HYPERPARAMETERS, Hyperparameter, QiRL
 from uavqirl.agents import register_algorithm as register
@@ -58,17 +59,6 @@ def train_json(capsys: pytest.CaptureFixture[str], algorithm: str, *extra: str,
                episodes: int = EPISODES, seed: int = 1) -> dict[str, Any]:
     return run_json(capsys, "train", PRESET, "--algorithm", algorithm, "--episodes",
                     str(episodes), "--seed", str(seed), *extra)
-
-
-def assert_one_error_line(code: int, out: str, err: str, *needles: str) -> None:
-    assert code == 2, err
-    assert out == ""
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("uavqirl: error: ")
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in lines[0], (needle, lines[0])
 
 
 def widest(text: str) -> int:
