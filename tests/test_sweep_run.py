@@ -323,6 +323,43 @@ def test_workers_die_with_a_killed_sweep(ref: Reference, tmp_path: Path) -> None
     assert run_ids(out) == written and len(written) < TOTAL
 
 
+@pytest.mark.parametrize("slow", ["shutdown", "kill"])
+def test_a_stopped_pool_leaves_no_worker_and_prints_nothing_whatever_the_timing(
+        slow: str, short_specs: list[RunSpec], tmp_path: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C in the middle of a local pool, with the stop slowed at either step so that the
+    executor's own thread sees the killed workers first (Python 3.11 once printed an
+    ``InvalidStateError`` traceback from that thread here)."""
+    import multiprocessing.process
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+
+    from uavqirl.backends import run_local
+
+    owner = ProcessPoolExecutor if slow == "shutdown" else multiprocessing.process.BaseProcess
+    original = getattr(owner, slow)
+
+    def slowly(self: Any, *args: Any, **kwargs: Any) -> Any:
+        time.sleep(0.2)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(owner, slow, slowly)
+    thread_errors: list[str] = []
+    monkeypatch.setattr(threading, "excepthook",
+                        lambda a: thread_errors.append(f"{a.thread}: {a.exc_type}"))
+    children_before = set(multiprocessing.active_children())
+
+    def interrupt(_: int) -> None:
+        raise KeyboardInterrupt
+
+    batches = [[spec] for spec in short_specs] * 3  # more tasks than the pool takes at once
+    info = {"kind": "sweep", "fingerprint": "stop", "source": "test"}
+    with ResultsDir(tmp_path / "out", info) as store, pytest.raises(KeyboardInterrupt):
+        run_local(batches, str(store.directory), store.generation, 2, interrupt)
+    assert thread_errors == []
+    assert set(multiprocessing.active_children()) <= children_before
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and fork: Linux")
 def test_forked_workers_do_not_hold_the_lock(ref: Reference, tmp_path: Path) -> None:
     out = tmp_path / "forked"

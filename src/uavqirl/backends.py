@@ -201,24 +201,32 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             if progress and not finished:
                 progress(0)
     except BaseException:
-        _terminate(pool, pending)
+        _terminate(pool)
         raise
     pool.shutdown(wait=True)
     return stats
 
 
-def _terminate(pool: ProcessPoolExecutor, pending: set[Future[BatchResult]]) -> None:
-    """Stop a pool now (Ctrl-C or an error): no worker outlives the sweep."""
-    for fut in pending:
-        fut.cancel()
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool now (Ctrl-C or an error): no worker outlives the sweep.
+
+    The executor's own thread is left to change the futures' states: it cancels the pending
+    ones on ``shutdown(cancel_futures=True)`` and fails the running ones when it sees their
+    workers killed. Cancelling them from here as well races with it (Python 3.11 then prints
+    an ``InvalidStateError`` traceback from that thread, for a future cancelled here that it
+    tries to fail).
+    """
     procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         with contextlib.suppress(OSError, ValueError):
             p.kill()  # SIGKILL: a shard is renamed into place whole or not at all
-    pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         with contextlib.suppress(OSError, ValueError, AssertionError):
             p.join(timeout=5)
+    thread = getattr(pool, "_executor_manager_thread", None)
+    if thread is not None:
+        thread.join(timeout=5)  # it has failed the futures and printed nothing
 
 
 # ---------------------------------------------------------------------------------------------
