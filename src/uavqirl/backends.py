@@ -201,7 +201,8 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             if progress and not finished:
                 progress(0)
     except BaseException:
-        _terminate(pool)
+        with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
+            _terminate(pool)
         raise
     pool.shutdown(wait=True)
     return stats
