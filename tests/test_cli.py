@@ -434,6 +434,36 @@ def test_keyboard_interrupt(capsys: pytest.CaptureFixture[str],
     assert err.splitlines() == ["uavqirl: interrupted"]
 
 
+@pytest.mark.parametrize("where", ["parser", "output"])
+def test_keyboard_interrupt_outside_the_work(where: str, capsys: pytest.CaptureFixture[str],
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C while the command line is built, or while the output is written."""
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser" if where == "parser" else "_write_stdout",
+                        interrupted)
+    code, out, err = run(capsys, "algorithms")
+    assert (code, out) == (130, "")
+    assert err.splitlines() == ["uavqirl: interrupted"]
+
+
+def test_the_console_script_ignores_a_ctrl_c_once_finished(
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """After the command (its output written), the interpreter's exit cannot be cut short by
+    a Ctrl-C: the exit status stays the command's."""
+    import signal
+
+    monkeypatch.setattr(sys, "argv", ["uavqirl", "algorithms"])
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        assert cli.entry() == 0
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert "qirl" in capsys.readouterr().out
+
+
 # ---------------------------------------------------------------------------------------------
 # help, version, real processes
 # ---------------------------------------------------------------------------------------------

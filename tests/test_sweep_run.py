@@ -311,6 +311,29 @@ def test_ctrl_c_stops_cleanly_a_live_sweep_is_refused_and_resume_finishes(
     assert results_json(out) == ref.rows and temporaries(out) == []
 
 
+def test_a_ctrl_c_as_a_sweep_finishes_is_no_failure(ref: Reference, tmp_path: Path) -> None:
+    """Ctrl-C just after the results are complete: the sweep exits 0 with its summary (or,
+    caught while writing it, 130 with one line), never killed by the signal mid-exit."""
+    out = tmp_path / "late"
+    proc = start(*sweep_args(ref.file, out))
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while not ((out / "state.json").is_file() and read_json(out / "state.json")["finished"]):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.002)
+        os.killpg(proc.pid, signal.SIGINT)
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    rc, stdout, stderr = finish(proc)
+    assert rc in (0, 130) and "Traceback" not in stderr
+    if rc == 0:
+        assert stdout.startswith(f"{TOTAL} runs: {TOTAL} run now, 0 already done; ")
+    else:
+        assert stderr.rstrip("\n").splitlines()[-1] == "uavqirl: interrupted"
+    assert results_json(out) == ref.rows
+
+
 def test_workers_die_with_a_killed_sweep(ref: Reference, tmp_path: Path) -> None:
     out = tmp_path / "orphans"
     proc = start(*sweep_args(ref.file, out))

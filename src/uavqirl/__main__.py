@@ -1,5 +1,5 @@
 """``python -m uavqirl``: the command line (`uavqirl.cli`)."""
 
-from uavqirl.cli import main
+from uavqirl.cli import entry
 
-raise SystemExit(main())
+raise SystemExit(entry())

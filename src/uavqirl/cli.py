@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import tempfile
 import textwrap
@@ -843,6 +844,14 @@ def _os_error_text(err: OSError) -> str:
 
 def run_command(handler: Handler, args: argparse.Namespace) -> int:
     """Run one handler under the CLI's conventions (module docstring); return the exit status."""
+    try:
+        return _run_command(handler, args)
+    except KeyboardInterrupt:  # in the work, or while its warnings and output are written
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _run_command(handler: Handler, args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -858,9 +867,6 @@ def run_command(handler: Handler, args: argparse.Namespace) -> int:
         except OSError as err:  # the system refused a read or a write
             print(f"{PROG}: error: {_os_error_text(err)}", file=sys.stderr)
             return EXIT_FAILURE
-        except KeyboardInterrupt:
-            print(f"{PROG}: interrupted", file=sys.stderr)
-            return EXIT_INTERRUPTED
     seen: set[str] = set()
     for w in caught:
         line = _warning_line(w)
@@ -871,15 +877,28 @@ def run_command(handler: Handler, args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``uavqirl`` console script; returns the exit status."""
-    parser = build_parser()
+    """Run the command line on ``argv`` (default: ``sys.argv[1:]``); return the exit status."""
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as exit_:  # --help, --version and usage errors
-        code = exit_.code
-        return code if isinstance(code, int) else (EXIT_OK if code is None else EXIT_USAGE)
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exit_:  # --help, --version and usage errors
+            code = exit_.code
+            return code if isinstance(code, int) else (EXIT_OK if code is None else EXIT_USAGE)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return run_command(args.handler, args)
 
 
-__all__ = ["COMMANDS", "build_parser", "collected_data", "main", "run_command",
+def entry() -> int:
+    """The ``uavqirl`` console script: `main`, then SIGINT ignored while the interpreter
+    exits, so that a Ctrl-C after the command has finished (its output written) cannot turn
+    its exit status into death by signal."""
+    status = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return status
+
+
+__all__ = ["COMMANDS", "build_parser", "collected_data", "entry", "main", "run_command",
            "scenario_json_dict"]
