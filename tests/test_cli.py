@@ -7,6 +7,7 @@ import math
 import re
 import subprocess
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -486,6 +487,49 @@ def test_console_script_subprocess(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=120, check=False)
     assert (proc.returncode, proc.stderr) == (0, "")
     assert json.loads(proc.stdout)["objective"] == "esutr"
+
+
+def test_a_ctrl_c_while_the_package_is_imported(capsys: pytest.CaptureFixture[str],
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    import builtins
+    import signal
+
+    import uavqirl_console
+
+    real_import = builtins.__import__
+
+    def interrupted(name: str, *args: Any, **kwargs: Any) -> Any:
+        if name == "uavqirl.cli":
+            raise KeyboardInterrupt
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", interrupted)
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        assert uavqirl_console.main() == 130
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert capsys.readouterr() == ("", "uavqirl: interrupted\n")
+
+
+def test_the_console_script_at_any_moment_of_a_ctrl_c() -> None:
+    """A Ctrl-C from start-up to exit: the command's output, or exit 130 with one line (or,
+    before Python has started, death by the signal); never a traceback."""
+    import signal
+
+    script = Path(sys.executable).with_name("uavqirl")
+    for delay in np.linspace(0.0, 0.4, 9):
+        proc = subprocess.Popen([str(script), "algorithms"], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        assert "Traceback" not in err, (delay, err)
+        assert proc.returncode in (0, 130, -signal.SIGINT), (delay, proc.returncode, err)
+        if proc.returncode == 130:
+            assert (out, err) == ("", "uavqirl: interrupted\n"), delay
+        elif proc.returncode == 0:
+            assert "qirl" in out and err == "", delay
 
 
 def test_module_subprocess_warning_and_error(tmp_path: Path) -> None:
