@@ -126,3 +126,73 @@ def test_sweep_command_with_backend_ray_starts_and_stops_a_local_cluster(
     assert {k: comparable(v) for k, v in records.items()} == {
         k: comparable(v) for k, v in local["records"].items()}
 
+
+
+# ---------------------------------------------------------------------------------------------
+# Killed on one backend, resumed on the other
+# ---------------------------------------------------------------------------------------------
+LONG_SWEEP = """\
+[sweep]
+episodes = 30000
+seeds = 3
+formulations = ["paper", "arrive"]
+scenarios = ["paper-env1"]
+
+[[sweep.algorithm]]
+name = "qirl"
+grid = {k = [0.01, 0.1]}
+"""
+LONG_TOTAL = 12
+
+
+@pytest.fixture(scope="module")
+def long_local(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A sweep of longer runs (a kill can fall in the middle), run uninterrupted locally."""
+    root = tmp_path_factory.mktemp("killed-and-resumed")
+    file = root / "long.toml"
+    file.write_text(LONG_SWEEP, encoding="utf-8")
+    sweep = load_sweep(file)
+    specs = sweep.runs()
+    assert len(specs) == LONG_TOTAL
+    run_specs(specs, root / "reference", sweep_spec_info(sweep), workers=2, progress=False)
+    return {"root": root, "file": file, "rows": results(root / "reference"),
+            "records": finished_runs(root / "reference")}
+
+
+def _kill_midway(args: list[str], out: Path) -> None:
+    """Start ``uavqirl sweep ARGS`` in a process group of its own; SIGKILL the group once some
+    of its runs, not all, are written."""
+    import signal
+
+    proc = subprocess.Popen([*UAVQIRL, "sweep", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while not (out / "runs").is_dir() or not finished_runs(out, series=False):
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=TIMEOUT_S)
+    assert 0 < len(finished_runs(out, series=False)) < LONG_TOTAL
+
+
+@pytest.mark.parametrize(("first", "then"), [("ray", "local"), ("local", "ray")])
+def test_killed_on_one_backend_and_resumed_on_the_other(
+        first: str, then: str, long_local: dict[str, Any], ray_tmp: Path) -> None:
+    out = long_local["root"] / f"{first}-then-{then}"
+    common = [str(long_local["file"]), "--out", str(out), "--workers", "2"]
+    _kill_midway([*common, "--backend", first], out)
+    deadline = time.monotonic() + 30
+    while subprocess.run(["pgrep", "-f", str(ray_tmp)], capture_output=True,
+                         check=False).returncode == 0:  # a killed sweep's Ray goes with it
+        assert time.monotonic() < deadline, "Ray processes outlived the killed sweep"
+        time.sleep(0.2)
+    done = subprocess.run([*UAVQIRL, "sweep", *common, "--backend", then, "--resume"],
+                          capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
+    assert done.returncode == 0, done.stderr
+    assert results(out) == long_local["rows"]
+    records = finished_runs(out)
+    assert {k: comparable(v) for k, v in records.items()} == {
+        k: comparable(v) for k, v in long_local["records"].items()}

@@ -39,7 +39,7 @@ from uavqirl.store import (
     read_json,
     write_run_shard,
 )
-from uavqirl.sweep import RESULT_KEYS, load_sweep
+from uavqirl.sweep import RESULT_KEYS, load_sweep, run_specs, sweep_spec_info
 
 EPISODES = 5000
 SWEEP = f"""\
@@ -230,6 +230,18 @@ def test_sweep_seed_is_train_seed(ref: Reference) -> None:
     assert trained["episode_returns"] == rec["curves"]["return"]
     assert trained["episode_lengths"] == rec["curves"]["length"]
     assert trained["checkpoints"] == rec["checkpoints"]
+
+
+@pytest.mark.parametrize("workers", [1, 3])
+def test_the_worker_count_changes_nothing(workers: int, ref: Reference, tmp_path: Path) -> None:
+    """The reference ran on 2 workers; 1 and 3 (so other batches) give the same runs."""
+    sweep = load_sweep(ref.file)
+    summary = run_specs(sweep.runs(), tmp_path / "out", sweep_spec_info(sweep),
+                        workers=workers, progress=False)
+    assert (summary.workers, summary.ran) == (workers, TOTAL)
+    records = finished_runs(tmp_path / "out")
+    assert {k: comparable(v) for k, v in records.items()} == {
+        k: comparable(v) for k, v in ref.records.items()}
 
 
 # ---------------------------------------------------------------------------------------------
