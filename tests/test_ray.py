@@ -128,6 +128,29 @@ def test_sweep_command_with_backend_ray_starts_and_stops_a_local_cluster(
 
 
 
+def test_a_ctrl_c_while_the_sweep_stops_its_ray_cannot_leave_ray_running(
+        local: dict[str, Any], ray_tmp: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The runs are done and the sweep stops the Ray it started: a Ctrl-C then is ignored
+    (it once cut the stop short, and Ray's processes outlived the sweep)."""
+    import signal
+
+    real_shutdown = ray.shutdown
+
+    def interrupted_shutdown(*args: Any, **kwargs: Any) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        real_shutdown(*args, **kwargs)
+
+    monkeypatch.setattr(ray, "shutdown", interrupted_shutdown)
+    out = local["root"] / "ray-ctrl-c-at-the-end"
+    try:
+        summary = run_specs(local["specs"], out, local["info"], backend="ray", workers=2,
+                            progress=False)
+    except KeyboardInterrupt:
+        pytest.fail("the Ctrl-C cut the stop of Ray short")
+    assert summary.ran == TOTAL and not ray.is_initialized()
+    assert results(out) == local["rows"]
+
+
 # ---------------------------------------------------------------------------------------------
 # Killed on one backend, resumed on the other
 # ---------------------------------------------------------------------------------------------

@@ -305,13 +305,15 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             if progress and not ready:
                 progress(0)
     except BaseException:
-        for ref in pending:
-            with contextlib.suppress(Exception):
-                ray.cancel(ref, force=True)
+        with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
+            for ref in pending:
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)
         raise
     finally:
         if started_here:
-            ray.shutdown()
+            with _sigint_ignored():  # a Ctrl-C in the middle would leave Ray's processes
+                ray.shutdown()
     return stats
 
 
