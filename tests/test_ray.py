@@ -151,6 +151,28 @@ def test_a_ctrl_c_while_the_sweep_stops_its_ray_cannot_leave_ray_running(
     assert results(out) == local["rows"]
 
 
+def test_a_ctrl_c_while_ray_starts_stops_the_sweep_and_its_ray(
+        local: dict[str, Any], ray_tmp: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A Ctrl-C during ``ray.init`` (here: at its very end) takes effect once Ray has started:
+    the sweep stops, and stops its Ray (an interrupted start once left Ray running)."""
+    import signal
+
+    real_init = ray.init
+
+    def interrupted_init(*args: Any, **kwargs: Any) -> Any:
+        started = real_init(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)
+        return started
+
+    monkeypatch.setattr(ray, "init", interrupted_init)
+    out = local["root"] / "ray-ctrl-c-at-the-start"
+    with pytest.raises(KeyboardInterrupt):
+        run_specs(local["specs"], out, local["info"], backend="ray", workers=2,
+                  progress=False)
+    assert not ray.is_initialized()
+    assert finished_runs(out, series=False) == {}  # stopped before any task ran
+
+
 # ---------------------------------------------------------------------------------------------
 # Killed on one backend, resumed on the other
 # ---------------------------------------------------------------------------------------------

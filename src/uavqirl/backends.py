@@ -163,6 +163,30 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold a Ctrl-C back until the block is done, then raise it (KeyboardInterrupt), also in
+    place of an error the block raised meanwhile: for Ray's start, which a KeyboardInterrupt
+    in the middle leaves with processes that outlive the sweep (and whose processes, in the
+    sweep's process group, get the terminal's SIGINT too). A no-op outside the main thread."""
+    caught: list[int] = []
+    try:
+        old = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))
+    except ValueError:  # not the main thread: signals are not ours to handle
+        yield
+        return
+    try:
+        yield
+    except BaseException:
+        if caught:
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if caught:
+        raise KeyboardInterrupt
+
+
 def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
               workers: int, progress: Progress | None = None) -> BatchStats:
     """Execute batches on a pool of ``workers`` processes.
@@ -260,6 +284,21 @@ def _ray_task(batch: list[RunSpec], directory: str, generation: int) -> BatchRes
     return execute_batch(batch, directory, generation)
 
 
+def _init_ray(address: str | None, workers: int) -> None:
+    """Join the cluster at ``address``, or start a local one of ``workers`` CPUs."""
+    import ray
+
+    if not address:
+        ray.init(num_cpus=workers, **RAY_INIT_OPTIONS)
+        return
+    try:
+        ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING,
+                 runtime_env=RAY_RUNTIME_ENV)
+    except (ConnectionError, RuntimeError) as err:
+        raise ValueError(f"--address {address}: cannot join the Ray cluster: "
+                         f"{str(err).splitlines()[0] if str(err) else err}") from None
+
+
 def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             workers: int, address: str | None = None, progress: Progress | None = None
             ) -> BatchStats:
@@ -269,7 +308,9 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     stopped at the end. Where Ray is already initialised in this process (a caller's own
     ``ray.init``), that cluster is used and left running. The results directory must be
     reachable under the same path from every node (a shared filesystem); a local cluster always
-    satisfies this. A KeyboardInterrupt cancels the tasks still pending and is raised.
+    satisfies this. A KeyboardInterrupt cancels the tasks still pending and is raised; one
+    while Ray starts takes effect once it has started (an interrupted start left some of Ray's
+    processes running), and one while Ray is stopped is ignored.
     """
     try:
         import ray
@@ -279,18 +320,11 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     if not batches:
         return stats
     started_here = not ray.is_initialized()
-    if started_here:
-        if address:
-            try:
-                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING,
-                         runtime_env=RAY_RUNTIME_ENV)
-            except (ConnectionError, RuntimeError) as err:
-                raise ValueError(f"--address {address}: cannot join the Ray cluster: "
-                                 f"{str(err).splitlines()[0] if str(err) else err}") from None
-        else:
-            ray.init(num_cpus=workers, **RAY_INIT_OPTIONS)
     pending: list[Any] = []
     try:
+        if started_here:
+            with _sigint_deferred():  # a Ctrl-C now takes effect once Ray has started
+                _init_ray(address, workers)
         # max_retries=0: a batch that dies with its worker is not run twice behind the
         # sweep's back; its missing runs are reported (and --resume runs them).
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
