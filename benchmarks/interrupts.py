@@ -105,7 +105,7 @@ def trial(command: list[str], out: Path, horizon_s: float, rng: random.Random,
             elif rc == 130 and last != "uavqirl: interrupted":
                 failures.append(f"SIGINT at {moment:.2f}s: last line {last!r}")
             elif rc not in (0, 130, -signal.SIGINT):
-                failures.append(f"SIGINT at {moment:.2f}s: exit {rc}")
+                failures.append(f"SIGINT at {moment:.2f}s: exit {rc}: {err.strip()[-300:]}")
             if rc == 0:
                 return events, failures
 

@@ -260,9 +260,15 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
 def ray_worker_setup() -> None:
     """Ray's ``worker_process_setup_hook`` for sweeps: load the learners' kernels as soon as
     a worker process starts (about a second of imports and loading from Numba's cache),
-    instead of in its first task."""
+    instead of in its first task; and ignore SIGINT, as a local worker does: the workers of a
+    local cluster are in the sweep's process group, and a Ctrl-C in the terminal must reach
+    the sweep alone, which stops them (a worker interrupted in the middle of a task raced with
+    that stop, and Ray's driver once aborted on it). The sweep cancels its tasks with
+    ``force=True``, which does not rely on SIGINT."""
     from uavqirl.training import warm_up
 
+    with contextlib.suppress(ValueError):  # not the main thread: signals are not ours
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     warm_up()
     gc.freeze()  # as in a local worker: what is loaded now stays, out of the collector's sight
 
@@ -339,10 +345,13 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             if progress and not ready:
                 progress(0)
     except BaseException:
-        with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
-            for ref in pending:
-                with contextlib.suppress(Exception):
-                    ray.cancel(ref, force=True)
+        if not started_here:  # a cluster that lives on: stop the tasks there
+            with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
+                for ref in pending:
+                    with contextlib.suppress(Exception):
+                        ray.cancel(ref, force=True)
+        # A cluster started here is stopped whole below: cancelling its tasks first raced with
+        # their completion (Ray's driver aborted: "Tried to complete task that was not pending").
         raise
     finally:
         if started_here:
