@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -90,6 +91,15 @@ def test_ray_gives_the_local_results_bitwise(local: dict[str, Any], ray_tmp: Pat
         summary = run_specs(local["specs"], out, local["info"], backend="ray", workers=2,
                             progress=False)
         assert ray.is_initialized()  # a cluster the caller started is left to the caller
+
+        @ray.remote(num_cpus=1)
+        def sigint_disposition() -> Any:
+            import signal
+
+            return signal.getsignal(signal.SIGINT)
+
+        # the setup hook made the workers deaf to the terminal's Ctrl-C, as local workers are
+        assert ray.get(sigint_disposition.remote()) == signal.SIG_IGN
     finally:
         ray.shutdown()
     assert (summary.backend, summary.workers, summary.ran, summary.total) == (
@@ -132,8 +142,6 @@ def test_a_ctrl_c_while_the_sweep_stops_its_ray_cannot_leave_ray_running(
         local: dict[str, Any], ray_tmp: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The runs are done and the sweep stops the Ray it started: a Ctrl-C then is ignored
     (it once cut the stop short, and Ray's processes outlived the sweep)."""
-    import signal
-
     real_shutdown = ray.shutdown
 
     def interrupted_shutdown(*args: Any, **kwargs: Any) -> None:
@@ -155,8 +163,6 @@ def test_a_ctrl_c_while_ray_starts_stops_the_sweep_and_its_ray(
         local: dict[str, Any], ray_tmp: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A Ctrl-C during ``ray.init`` (here: at its very end) takes effect once Ray has started:
     the sweep stops, and stops its Ray (an interrupted start once left Ray running)."""
-    import signal
-
     real_init = ray.init
 
     def interrupted_init(*args: Any, **kwargs: Any) -> Any:
@@ -207,8 +213,6 @@ def long_local(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def _kill_midway(args: list[str], out: Path) -> None:
     """Start ``uavqirl sweep ARGS`` in a process group of its own; SIGKILL the group once some
     of its runs, not all, are written."""
-    import signal
-
     proc = subprocess.Popen([*UAVQIRL, "sweep", *args], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
