@@ -18,8 +18,9 @@ def main() -> int:
     """Import the command line and run it (`uavqirl.cli.entry`)."""
     try:
         from uavqirl.cli import entry
+
+        return entry()  # handles a Ctrl-C itself; this guard is for the moments around it
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # as `entry` does once finished
         print("uavqirl: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    return entry()

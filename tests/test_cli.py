@@ -526,8 +526,8 @@ def test_the_console_script_at_any_moment_of_a_ctrl_c() -> None:
         out, err = proc.communicate(timeout=60)
         assert "Traceback" not in err, (delay, err)
         assert proc.returncode in (0, 130, -signal.SIGINT), (delay, proc.returncode, err)
-        if proc.returncode == 130:
-            assert (out, err) == ("", "uavqirl: interrupted\n"), delay
+        if proc.returncode == 130:  # (out may hold the listing: caught as it was written)
+            assert err == "uavqirl: interrupted\n", delay
         elif proc.returncode == 0:
             assert "qirl" in out and err == "", delay
 
