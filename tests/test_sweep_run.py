@@ -39,7 +39,7 @@ from uavqirl.store import (
     read_json,
     write_run_shard,
 )
-from uavqirl.sweep import RESULT_KEYS, load_sweep, run_specs, sweep_spec_info
+from uavqirl.sweep import RESULT_KEYS, SERIES_KEYS, load_sweep, run_specs, sweep_spec_info
 
 EPISODES = 5000
 SWEEP = f"""\
@@ -197,6 +197,24 @@ def test_sweep_summary_progress_and_results_json(ref: Reference) -> None:
     # the plain listing names every run
     listing = cli("results", ref.out)
     assert listing.returncode == 0 and listing.stdout.rstrip().endswith(f"{TOTAL} finished runs")
+
+
+def test_results_with_series_add_the_curves_checkpoints_and_trajectory(ref: Reference) -> None:
+    done = cli("results", ref.out, "--json", "--series")
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)
+    assert [{k: v for k, v in r.items() if k in RESULT_KEYS} for r in rows] == ref.rows
+    for r in rows:
+        assert list(r) == [*RESULT_KEYS, *SERIES_KEYS]
+        rec = ref.records[r["run_id"]]
+        assert (r["checkpoints"], r["curves"], r["trajectory"]) == (
+            rec["checkpoints"], rec["curves"], rec["trajectory"])
+        assert [len(r["curves"][k]) for k in ("return", "length", "reached")] == [EPISODES] * 3
+        assert r["checkpoints"][-1]["quality"] == r["quality"]
+    refused = cli("results", ref.out, "--series")
+    assert (refused.returncode, refused.stdout) == (2, "")
+    assert refused.stderr == ("uavqirl: error: --series: only with --json (the curves do not "
+                              "fit a table)\n")
 
 
 def test_run_files_agree_with_an_independent_evaluation(ref: Reference) -> None:

@@ -12,7 +12,7 @@ Commands::
     uavqirl evaluate POLICY_FILE [--scenario S] [--episodes N] [--seed S] [--json]
     uavqirl reproduce [--out DIR] [--seeds N] [--episodes N] [--quick] [--force | --resume]
     uavqirl sweep [SWEEP.toml | --study NAME] --out DIR [--backend B] [--resume]
-    uavqirl results DIR [--json]
+    uavqirl results DIR [--json [--series]]
 
 A SCENARIO is a preset name (``paper-env1``, ...) or a path to a TOML scenario file. An
 ALGORITHM is any name in `uavqirl.agents.ALGORITHMS` (built in, or added with
@@ -705,9 +705,11 @@ def cmd_results(args: argparse.Namespace) -> str:
     """``uavqirl results``."""
     from uavqirl.sweep import results
 
-    rows = results(args.directory)
+    if args.series and not args.json:
+        raise ValueError("--series: only with --json (the curves do not fit a table)")
+    rows = results(args.directory, series=args.series)
     if args.json:
-        return json.dumps(rows, indent=1, allow_nan=False) + "\n"
+        return json.dumps(rows, indent=None if args.series else 1, allow_nan=False) + "\n"
     table = []
     for r in rows:
         hp = ",".join(f"{k}={_value(v)}" for k, v in sorted(r["hyperparameters"].items()))
@@ -780,6 +782,9 @@ def _add_results(sub: Any) -> None:
                    help="a JSON list: run_id, algorithm, scenario, scenario_path, formulation, "
                         "seed, hyperparameters, final_return, optimum_return, quality, "
                         "episodes_to_threshold, greedy_esutr, reached_destination")
+    p.add_argument("--series", action="store_true",
+                   help="with --json: each row also has its checkpoints, its per-episode "
+                        "curves (return, length, reached) and its greedy trajectory")
     p.set_defaults(handler=cmd_results)
 
 
