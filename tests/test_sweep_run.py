@@ -413,6 +413,25 @@ def test_a_stopped_pool_leaves_no_worker_and_prints_nothing_whatever_the_timing(
     assert set(multiprocessing.active_children()) <= children_before
 
 
+def test_a_deferred_ctrl_c_comes_after_the_block_and_in_place_of_its_error() -> None:
+    from uavqirl.backends import _sigint_deferred
+
+    before = signal.getsignal(signal.SIGINT)
+    finished = []
+    with pytest.raises(KeyboardInterrupt), _sigint_deferred():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # the handler has run: the block goes on
+        finished.append(True)
+    assert finished == [True]
+    with pytest.raises(KeyboardInterrupt), _sigint_deferred():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        raise RuntimeError("a start that failed because of the Ctrl-C")
+    with pytest.raises(RuntimeError), _sigint_deferred():  # no Ctrl-C: the error itself
+        raise RuntimeError("a start that failed")
+    assert signal.getsignal(signal.SIGINT) is before
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and fork: Linux")
 def test_forked_workers_do_not_hold_the_lock(ref: Reference, tmp_path: Path) -> None:
     out = tmp_path / "forked"
