@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import shutil
 import signal
 import socket
 import subprocess
@@ -197,6 +198,16 @@ def test_sweep_summary_progress_and_results_json(ref: Reference) -> None:
     # the plain listing names every run
     listing = cli("results", ref.out)
     assert listing.returncode == 0 and listing.stdout.rstrip().endswith(f"{TOTAL} finished runs")
+
+
+def test_resuming_a_finished_sweep_runs_nothing(ref: Reference, tmp_path: Path) -> None:
+    out = tmp_path / "finished"
+    shutil.copytree(ref.out, out)
+    done = cli(*sweep_args(ref.file, out, "--resume"))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == (f"{TOTAL} runs: 0 run now, {TOTAL} already done (nothing left to "
+                           f"run)\nresults: uavqirl results {out}\n")
+    assert results_json(out) == ref.rows
 
 
 def test_results_with_series_add_the_curves_checkpoints_and_trajectory(ref: Reference) -> None:

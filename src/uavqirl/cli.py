@@ -696,9 +696,11 @@ def cmd_sweep(args: argparse.Namespace) -> str:
     s = run_specs(specs, args.out, sweep_spec_info(sw), backend=args.backend,
                   address=args.address, workers=args.workers, resume=args.resume,
                   progress=not args.no_progress)
-    return (f"{s.total} runs: {s.ran} run now, {s.skipped} already done; {s.wall_s:.1f} s on "
-            f"{s.workers} {s.backend} workers ({s.kernel_share * 100:.0f} % of worker time in "
-            f"the learning kernels)\nresults: uavqirl results {args.out}\n")
+    timing = (f"; {s.wall_s:.1f} s on {s.workers} {s.backend} workers "
+              f"({s.kernel_share * 100:.0f} % of worker time in the learning kernels)"
+              if s.ran else " (nothing left to run)")
+    return (f"{s.total} runs: {s.ran} run now, {s.skipped} already done{timing}\n"
+            f"results: uavqirl results {args.out}\n")
 
 
 def cmd_results(args: argparse.Namespace) -> str:
