@@ -33,7 +33,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +63,18 @@ class BatchStats:
     def kernel_s(self) -> float:
         """Seconds spent learning, summed over runs."""
         return sum(r[1] for r in self.runs)
+
+    def add(self, finished: Iterable[BatchResult], progress: Progress | None) -> None:
+        """Take the batches that just finished, and tell ``progress`` (``progress(0)`` when
+        there are none: the bar's clock moves on)."""
+        none = True
+        for done in finished:
+            none = False
+            self.runs.extend(done)
+            if progress:
+                progress(len(done))
+        if progress and none:
+            progress(0)
 
 
 def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 256
@@ -217,13 +229,7 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
                        for batch in batches}
         while pending:
             finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                done = fut.result()
-                stats.runs.extend(done)
-                if progress:
-                    progress(len(done))
-            if progress and not finished:
-                progress(0)
+            stats.add((fut.result() for fut in finished), progress)
     except BaseException:
         with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
             _terminate(pool)
@@ -337,13 +343,7 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
         pending = [task.remote(batch, directory, generation) for batch in batches]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=POLL_S)
-            for ref in ready:
-                done = ray.get(ref)
-                stats.runs.extend(done)
-                if progress:
-                    progress(len(done))
-            if progress and not ready:
-                progress(0)
+            stats.add((ray.get(ref) for ref in ready), progress)
     except BaseException:
         if not started_here:  # a cluster that lives on: stop the tasks there
             with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
