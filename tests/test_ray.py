@@ -68,19 +68,24 @@ def ray_tmp() -> Iterator[Path]:
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def local_reference(root: Path, text: str, total: int) -> dict[str, Any]:
+    """Write the sweep file ``text`` into ``root`` and run it on the local process pool with 2
+    workers (into ``root/local``): the reference the other backend must give."""
+    file = root / "sweep.toml"
+    file.write_text(text, encoding="utf-8")
+    sweep = load_sweep(file)
+    specs, info = sweep.runs(), sweep_spec_info(sweep)
+    assert len(specs) == total
+    summary = run_specs(specs, root / "local", info, backend="local", workers=2, progress=False)
+    assert summary.ran == total
+    return {"root": root, "file": file, "specs": specs, "info": info,
+            "records": finished_runs(root / "local"), "rows": results(root / "local")}
+
+
 @pytest.fixture(scope="module")
 def local(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """The sweep, run on the local process pool with 2 workers."""
-    root = tmp_path_factory.mktemp("ray-vs-local")
-    file = root / "sweep.toml"
-    file.write_text(SWEEP, encoding="utf-8")
-    sweep = load_sweep(file)
-    specs, info = sweep.runs(), sweep_spec_info(sweep)
-    assert len(specs) == TOTAL
-    summary = run_specs(specs, root / "local", info, backend="local", workers=2, progress=False)
-    assert summary.ran == TOTAL
-    return {"root": root, "file": file, "specs": specs, "info": info,
-            "records": finished_runs(root / "local"), "rows": results(root / "local")}
+    return local_reference(tmp_path_factory.mktemp("ray-vs-local"), SWEEP, TOTAL)
 
 
 def test_ray_gives_the_local_results_bitwise(local: dict[str, Any], ray_tmp: Path) -> None:
@@ -199,15 +204,8 @@ LONG_TOTAL = 12
 @pytest.fixture(scope="module")
 def long_local(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """A sweep of longer runs (a kill can fall in the middle), run uninterrupted locally."""
-    root = tmp_path_factory.mktemp("killed-and-resumed")
-    file = root / "long.toml"
-    file.write_text(LONG_SWEEP, encoding="utf-8")
-    sweep = load_sweep(file)
-    specs = sweep.runs()
-    assert len(specs) == LONG_TOTAL
-    run_specs(specs, root / "reference", sweep_spec_info(sweep), workers=2, progress=False)
-    return {"root": root, "file": file, "rows": results(root / "reference"),
-            "records": finished_runs(root / "reference")}
+    return local_reference(tmp_path_factory.mktemp("killed-and-resumed"), LONG_SWEEP,
+                           LONG_TOTAL)
 
 
 def _kill_midway(args: list[str], out: Path) -> None:
