@@ -456,6 +456,7 @@ def test_the_console_script_ignores_a_ctrl_c_once_finished(
     import signal
 
     monkeypatch.setattr(sys, "argv", ["uavqirl", "algorithms"])
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # entry sets its own
     before = signal.getsignal(signal.SIGINT)
     try:
         assert cli.entry() == 0
@@ -487,6 +488,39 @@ def test_console_script_subprocess(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=120, check=False)
     assert (proc.returncode, proc.stderr) == (0, "")
     assert json.loads(proc.stdout)["objective"] == "esutr"
+
+
+def test_a_ctrl_c_lost_in_a_finalizer_is_sent_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Python cannot raise a KeyboardInterrupt out of a weakref callback (it prints "Exception
+    ignored" and goes on); the console script's hook sends it again, outside."""
+    import gc
+    import weakref
+
+    others: list[Any] = []
+    monkeypatch.setattr(sys, "unraisablehook", cli.resending_interrupts(others.append))
+
+    class Thing:
+        pass
+
+    def interrupted(_: object) -> None:
+        raise KeyboardInterrupt  # as if the Ctrl-C had come while the callback ran
+
+    thing = Thing()
+    ref = weakref.ref(thing, interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        del thing  # the callback runs here; its KeyboardInterrupt is lost
+        gc.collect()
+        for _ in range(100):  # ... and comes again, in this loop
+            time.sleep(0.01)
+    assert ref() is None and others == []
+
+    def failed(_: object) -> None:
+        raise ValueError("another error of a finalizer")
+
+    thing = Thing()
+    ref = weakref.ref(thing, failed)
+    del thing
+    assert [u.exc_type for u in others] == [ValueError]  # passed on, as before
 
 
 def test_a_ctrl_c_while_the_package_is_imported(capsys: pytest.CaptureFixture[str],
