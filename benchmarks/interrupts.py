@@ -13,7 +13,9 @@ group of its own, sends the group SIGKILL or SIGINT (Ctrl-C) at a uniform random
 a start finishes by itself. It checks:
 
 - a Ctrl-C gives exit status 130 and the one line ``uavqirl: interrupted`` (or 0: the sweep
-  was done), never a traceback; before Python has started, death by SIGINT is allowed;
+  was done), never a traceback; before Python has started, death by SIGINT is allowed, and a
+  traceback from Python's own start-up (before the package's first line runs) is counted
+  apart;
 - no process of the group outlives it (no orphaned worker);
 - ``uavqirl results DIR --json`` of the finished directory equals the uninterrupted sweep's.
 
@@ -65,6 +67,13 @@ def group_gone(pgid: int, timeout_s: float = 10.0) -> bool:
     return False
 
 
+def _in_python_start_up(err: str) -> bool:
+    """Whether a traceback is Python's own, from before any of the package's code ran: in the
+    interpreter's start-up (``site``), or in the console script's import of its small entry
+    module (milliseconds that nothing can guard)."""
+    return "init_import_site" in err or "from uavqirl_console import main" in err
+
+
 def results_json(out: Path) -> str:
     done = subprocess.run([*UAVQIRL, "results", str(out), "--json"], capture_output=True,
                           text=True, check=False)
@@ -100,7 +109,9 @@ def trial(command: list[str], out: Path, horizon_s: float, rng: random.Random,
             failures.append(f"{sig.name} at {moment:.2f}s: processes outlived the sweep")
         if sig == signal.SIGINT:
             last = err.rstrip("\n").splitlines()[-1] if err.strip() else ""
-            if "Traceback" in err:
+            if "Traceback" in err and _in_python_start_up(err):
+                counts["python start-up"] += 1
+            elif "Traceback" in err:
                 failures.append(f"SIGINT at {moment:.2f}s: a traceback: {err.strip()[-300:]}")
             elif rc == 130 and last != "uavqirl: interrupted":
                 failures.append(f"SIGINT at {moment:.2f}s: last line {last!r}")
@@ -136,7 +147,7 @@ def main() -> int:
               f"{args.workers} workers: {life_s:.2f} s from start to exit", flush=True)
 
         rng = random.Random(args.seed)
-        counts = {"SIGKILL": 0, "SIGINT": 0}
+        counts = {"SIGKILL": 0, "SIGINT": 0, "python start-up": 0}
         failed = 0
         for t in range(args.trials):
             out = root / f"trial-{t}"
@@ -150,7 +161,9 @@ def main() -> int:
                 print(f"    {line}", flush=True)
             shutil.rmtree(out, ignore_errors=True)
         print(f"{args.trials} trials, {counts['SIGKILL']} SIGKILLs and {counts['SIGINT']} "
-              f"Ctrl-Cs at random moments: {failed} failed")
+              f"Ctrl-Cs at random moments: {failed} failed; "
+              f"{counts['python start-up']} Ctrl-Cs fell in Python's own start-up (a traceback "
+              "from before the package's first line: not counted as failures)")
         return 1 if failed else 0
     finally:
         shutil.rmtree(root, ignore_errors=True)

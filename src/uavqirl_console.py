@@ -8,19 +8,21 @@ on stderr), instead of with Python's traceback.
 
 from __future__ import annotations
 
-import signal
-import sys
-
 EXIT_INTERRUPTED = 130
 
 
 def main() -> int:
     """Import the command line and run it (`uavqirl.cli.entry`)."""
+    # Nothing is imported before the guard (``signal`` alone takes milliseconds): the moments
+    # left unguarded are Python's own start-up and the import of this small module.
     try:
         from uavqirl.cli import entry
 
         return entry()  # handles a Ctrl-C itself; this guard is for the moments around it
     except KeyboardInterrupt:
+        import signal
+        import sys
+
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # as `entry` does once finished
         print("uavqirl: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
