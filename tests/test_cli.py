@@ -456,7 +456,6 @@ def test_the_console_script_ignores_a_ctrl_c_once_finished(
     import signal
 
     monkeypatch.setattr(sys, "argv", ["uavqirl", "algorithms"])
-    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # entry sets its own
     before = signal.getsignal(signal.SIGINT)
     try:
         assert cli.entry() == 0
@@ -497,7 +496,10 @@ def test_a_ctrl_c_lost_in_a_finalizer_is_sent_again(monkeypatch: pytest.MonkeyPa
     import weakref
 
     others: list[Any] = []
-    monkeypatch.setattr(sys, "unraisablehook", cli.resending_interrupts(others.append))
+    import uavqirl_console
+
+    monkeypatch.setattr(sys, "unraisablehook",
+                        uavqirl_console.resending_interrupts(others.append))
 
     class Thing:
         pass
@@ -538,6 +540,7 @@ def test_a_ctrl_c_while_the_package_is_imported(capsys: pytest.CaptureFixture[st
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", interrupted)
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # main sets its own
     before = signal.getsignal(signal.SIGINT)
     try:
         assert uavqirl_console.main() == 130

@@ -1,5 +1,5 @@
-"""``python -m uavqirl``: the command line (`uavqirl.cli`)."""
+"""``python -m uavqirl``: the command line (`uavqirl.cli`), as the console script runs it."""
 
-from uavqirl.cli import entry
+from uavqirl_console import main
 
-raise SystemExit(entry())
+raise SystemExit(main())

@@ -898,39 +898,14 @@ def main(argv: list[str] | None = None) -> int:
     return run_command(args.handler, args)
 
 
-def resending_interrupts(hook: Callable[[Any], object]) -> Callable[[Any], object]:
-    """A ``sys.unraisablehook`` that sends again a Ctrl-C that was lost in a finalizer.
-
-    A KeyboardInterrupt raised while a weakref callback or a ``__del__`` runs cannot leave it:
-    Python prints "Exception ignored in ..." with a traceback and goes on as if there had been
-    no Ctrl-C. This hook prints nothing for it and interrupts the main thread again a moment
-    later (from a short-lived thread, so that it lands outside the finalizer and this hook;
-    should it land in another finalizer, it is sent again). Ignored SIGINT stays ignored
-    (``_thread.interrupt_main`` does nothing then). Other unraisable errors go to ``hook``.
-    """
-    import _thread
-    import threading
-
-    def resend(unraisable: Any) -> object:
-        if unraisable.exc_type is not None and issubclass(unraisable.exc_type,
-                                                          KeyboardInterrupt):
-            threading.Timer(0.01, _thread.interrupt_main).start()
-            return None
-        return hook(unraisable)
-
-    return resend
-
-
 def entry() -> int:
-    """The ``uavqirl`` console script: `main`, with a Ctrl-C that lands in a finalizer sent
-    again (`resending_interrupts`); then SIGINT ignored while the interpreter exits, so that a
-    Ctrl-C after the command has finished (its output written) cannot turn its exit status into
-    death by signal."""
-    sys.unraisablehook = resending_interrupts(sys.unraisablehook)
+    """The ``uavqirl`` console script (through ``uavqirl_console.main``): `main`, then SIGINT
+    ignored while the interpreter exits, so that a Ctrl-C after the command has finished (its
+    output written) cannot turn its exit status into death by signal."""
     status = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     return status
 
 
-__all__ = ["COMMANDS", "build_parser", "collected_data", "entry", "main", "resending_interrupts",
-           "run_command", "scenario_json_dict"]
+__all__ = ["COMMANDS", "build_parser", "collected_data", "entry", "main", "run_command",
+           "scenario_json_dict"]
