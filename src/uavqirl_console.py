@@ -42,20 +42,29 @@ def resending_interrupts(hook: Any) -> Any:
 
 
 def main() -> int:
-    """Import the command line and run it (`uavqirl.cli.entry`)."""
+    """Import the command line and run it (`uavqirl.cli.main`); then ignore SIGINT while the
+    interpreter exits, so that a Ctrl-C after the command has finished (its output written)
+    cannot turn its exit status into death by signal."""
     # Only built-in modules before the guard (``signal`` alone takes milliseconds): the moments
     # left unguarded are Python's own start-up and the import of this small module.
     try:
         import sys
 
         sys.unraisablehook = resending_interrupts(sys.unraisablehook)
-        from uavqirl.cli import entry
+        from uavqirl.cli import main as run
 
-        return entry()  # handles a Ctrl-C itself; this guard is for the moments around it
+        status = run()  # handles a Ctrl-C itself; this guard is for the moments around it
+        _ignore_sigint()
+        return status
     except KeyboardInterrupt:
-        import signal
         import sys
 
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # as `entry` does once finished
+        _ignore_sigint()
         print("uavqirl: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -455,10 +455,13 @@ def test_the_console_script_ignores_a_ctrl_c_once_finished(
     a Ctrl-C: the exit status stays the command's."""
     import signal
 
+    import uavqirl_console
+
     monkeypatch.setattr(sys, "argv", ["uavqirl", "algorithms"])
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # main sets its own
     before = signal.getsignal(signal.SIGINT)
     try:
-        assert cli.entry() == 0
+        assert uavqirl_console.main() == 0
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, before)

@@ -43,7 +43,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import tempfile
 import textwrap
@@ -854,8 +853,12 @@ def run_command(handler: Handler, args: argparse.Namespace) -> int:
     try:
         return _run_command(handler, args)
     except KeyboardInterrupt:  # in the work, or while its warnings and output are written
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
+
+
+def _interrupted() -> int:
+    print(f"{PROG}: interrupted", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 def _run_command(handler: Handler, args: argparse.Namespace) -> int:
@@ -893,19 +896,9 @@ def main(argv: list[str] | None = None) -> int:
             code = exit_.code
             return code if isinstance(code, int) else (EXIT_OK if code is None else EXIT_USAGE)
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
     return run_command(args.handler, args)
 
 
-def entry() -> int:
-    """The ``uavqirl`` console script (through ``uavqirl_console.main``): `main`, then SIGINT
-    ignored while the interpreter exits, so that a Ctrl-C after the command has finished (its
-    output written) cannot turn its exit status into death by signal."""
-    status = main()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return status
-
-
-__all__ = ["COMMANDS", "build_parser", "collected_data", "entry", "main", "run_command",
+__all__ = ["COMMANDS", "build_parser", "collected_data", "main", "run_command",
            "scenario_json_dict"]
