@@ -12,7 +12,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -23,6 +22,7 @@ import pytest
 
 ray = pytest.importorskip("ray", reason='Ray is an optional extra: pip install "uavqirl[ray]"')
 
+from sweep_processes import UAVQIRL, finish, start, wait_for_runs  # noqa: E402
 from uavqirl.backends import RAY_INIT_OPTIONS  # noqa: E402
 from uavqirl.experiments import comparable  # noqa: E402
 from uavqirl.store import finished_runs  # noqa: E402
@@ -45,8 +45,6 @@ name = "qlearning-boltzmann"
 TOTAL = 2 * 2 * 3 * 3  # scenarios x formulations x settings x seeds
 TIMEOUT_S = 300
 
-_SCRIPT = Path(sys.executable).with_name("uavqirl")
-UAVQIRL = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "uavqirl"]
 
 
 @pytest.fixture(scope="module")
@@ -211,17 +209,12 @@ def long_local(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def _kill_midway(args: list[str], out: Path) -> None:
     """Start ``uavqirl sweep ARGS`` in a process group of its own; SIGKILL the group once some
     of its runs, not all, are written."""
-    proc = subprocess.Popen([*UAVQIRL, "sweep", *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = start("sweep", *args)
     try:
-        deadline = time.monotonic() + TIMEOUT_S
-        while not (out / "runs").is_dir() or not finished_runs(out, series=False):
-            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-            assert time.monotonic() < deadline
-            time.sleep(0.01)
+        wait_for_runs(proc, out, 1, timeout_s=TIMEOUT_S)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate(timeout=TIMEOUT_S)
+        finish(proc, timeout_s=TIMEOUT_S)
     assert 0 < len(finished_runs(out, series=False)) < LONG_TOTAL
 
 

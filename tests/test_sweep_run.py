@@ -24,6 +24,14 @@ from typing import Any
 import numpy as np
 import pytest
 
+from sweep_processes import (  # tests/sweep_processes.py
+    TIMEOUT_S,
+    UAVQIRL,
+    finish,
+    run_ids,
+    start,
+    wait_for_runs,
+)
 from uavqirl.experiments import RunSpec, comparable, execute, execute_batch, resolve_params
 from uavqirl.mdp import build_model, evaluate_trajectory, greedy_rollout
 from uavqirl.planning import plan
@@ -34,7 +42,6 @@ from uavqirl.store import (
     count_finished,
     decode_shard,
     encode_shard,
-    finished_ids,
     finished_runs,
     is_complete_shard,
     read_json,
@@ -59,10 +66,6 @@ name = "qlearning-egreedy"
 grid = {{epsilon_final = [0.01, 0.05]}}
 """
 TOTAL = 24
-TIMEOUT_S = 180  # per command: generous, for a loaded CI machine
-
-_SCRIPT = Path(sys.executable).with_name("uavqirl")
-UAVQIRL = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "uavqirl"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -74,30 +77,8 @@ def cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
                           timeout=TIMEOUT_S, check=False)
 
 
-def start(*args: str | Path) -> subprocess.Popen[str]:
-    """Start ``uavqirl ARGS`` in a session (and process group) of its own."""
-    return subprocess.Popen([*UAVQIRL, *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-
-
 def sweep_args(file: Path, out: Path, *extra: str) -> list[str | Path]:
     return ["sweep", file, "--out", out, "--workers", "2", *extra]
-
-
-def run_ids(out: Path) -> set[str]:
-    """The finished runs present (in the shards; temporary files excluded)."""
-    return finished_ids(out) if (out / "runs").is_dir() else set()
-
-
-def wait_for_runs(proc: subprocess.Popen[str], out: Path, at_least: int) -> int:
-    """Poll until ``out`` holds ``at_least`` run files (or the process ends); their count."""
-    deadline = time.monotonic() + TIMEOUT_S
-    while time.monotonic() < deadline:
-        n = len(run_ids(out))
-        if n >= at_least or proc.poll() is not None:
-            return n
-        time.sleep(0.005)
-    raise AssertionError(f"{out}: {at_least} run files did not appear")
 
 
 def temporaries(out: Path) -> list[Path]:
@@ -111,21 +92,6 @@ def results_json(out: Path) -> list[dict[str, Any]]:
     rows = json.loads(done.stdout)
     assert isinstance(rows, list)
     return rows
-
-
-def finish(proc: subprocess.Popen[str]) -> tuple[int, str, str]:
-    """Wait for a started command; then no process of its group may be left (no orphaned
-    worker outlives the sweep)."""
-    out, err = proc.communicate(timeout=TIMEOUT_S)
-    deadline = time.monotonic() + 10
-    while True:
-        try:
-            os.killpg(proc.pid, 0)
-        except ProcessLookupError:
-            break
-        assert time.monotonic() < deadline, "processes of the sweep outlived it"
-        time.sleep(0.02)
-    return proc.returncode, out, err
 
 
 @dataclass
