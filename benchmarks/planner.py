@@ -1,4 +1,4 @@
-"""Benchmark of the exact planner (uavqirl.planning) on a large grid.
+"""Benchmark of the exact planner (uavqirl.model.planning) on a large grid.
 
 A 2 km x 2 km area of 100 x 100 cells (20 m = V*T), 900 steps (E = 1800 s, T = 2 s), eight
 ground users; both objectives under both formulations. Each figure is the best of a few repeats
@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.mdp import Model, build_model
-from uavqirl.planning import Plan, best_shortest_path_esutr, plan_model
-from uavqirl.scenario import Scenario
+from uavqirl.model.mdp import Model, build_model
+from uavqirl.model.planning import Plan, best_shortest_path_esutr, plan_model
+from uavqirl.model.scenario import Scenario
 
 N_CELLS = 100
 SIDE_M = 2000.0

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from functools import cache
 
-from uavqirl.planning import best_shortest_path_esutr, plan
-from uavqirl.scenario import Scenario
+from uavqirl.model.planning import best_shortest_path_esutr, plan
+from uavqirl.model.scenario import Scenario
 
 
 @cache

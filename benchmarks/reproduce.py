@@ -32,8 +32,8 @@ from pathlib import Path
 from typing import Any
 
 import uavqirl
-from uavqirl.backends import default_workers
-from uavqirl.reproduce import (
+from uavqirl.experiments.backends import default_workers
+from uavqirl.studies.reproduce import (
     ALGORITHMS,
     DEFAULT_EPISODES,
     DEFAULT_SEEDS,

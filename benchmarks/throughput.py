@@ -34,8 +34,8 @@ from machine import cpu_name  # noqa: E402  (benchmarks/machine.py)
 from oracle_qirl import run_qirl  # noqa: E402
 from test_agents import python_qlearning  # noqa: E402
 from uavqirl.agents import ALGORITHMS, get_algorithm  # noqa: E402
-from uavqirl.mdp import build_model  # noqa: E402
-from uavqirl.scenario import Scenario  # noqa: E402
+from uavqirl.model.mdp import build_model  # noqa: E402
+from uavqirl.model.scenario import Scenario  # noqa: E402
 
 LEARNERS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 TARGETS = {"qirl": (20e6, 150.0), "qirl-grover": (2e6, None),
@@ -45,8 +45,8 @@ _COMPILE_CHILD = """
 import json, sys, time
 import numpy as np
 from uavqirl.agents import get_algorithm
-from uavqirl.mdp import build_model
-from uavqirl.scenario import Scenario
+from uavqirl.model.mdp import build_model
+from uavqirl.model.scenario import Scenario
 model = build_model(Scenario.load(sys.argv[1]), sys.argv[2])
 out = {}
 for name in sys.argv[3:]:

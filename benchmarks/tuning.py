@@ -1,7 +1,7 @@
 """Tuning harness for the learners' default hyperparameters, on random layouts only.
 
 Candidates (a small grid per algorithm, or settings given with ``--candidate``) are trained on
-many random ground-user layouts (`uavqirl.sweep.random_layouts`), under both formulations, for
+many random ground-user layouts (`uavqirl.experiments.sweep.random_layouts`), under both formulations, for
 ``--episodes`` episodes (default 2000, the default budget) and ``--seeds`` seeds each, and scored
 by the targets of the quality issue (docs/learners.md, "How the defaults were chosen"):
 
@@ -62,10 +62,10 @@ import numpy as np
 
 from references import references  # benchmarks/references.py
 from uavqirl.agents import get_algorithm
-from uavqirl.mdp import build_model, greedy_rollout
-from uavqirl.scenario import Scenario
-from uavqirl.sweep import random_layouts
-from uavqirl.training import warm_up
+from uavqirl.agents.training import warm_up
+from uavqirl.experiments.sweep import random_layouts
+from uavqirl.model.mdp import build_model, greedy_rollout
+from uavqirl.model.scenario import Scenario
 
 FORMULATIONS = ("paper", "arrive")
 PAPER_TARGET = {"qirl": 0.85, "qirl-grover": 0.85, "qlearning-egreedy": 0.90,

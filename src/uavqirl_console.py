@@ -2,7 +2,7 @@
 
 It lives outside the package so that it runs before the package is imported: a Ctrl-C while
 Python imports NumPy, Gymnasium and the package (the first tenth of a second or so) then ends
-the command as a Ctrl-C at any later moment does (`uavqirl.cli`: exit status 130 and one line
+the command as a Ctrl-C at any later moment does (`uavqirl.cli.app`: exit status 130 and one line
 on stderr), instead of with Python's traceback.
 """
 
@@ -42,7 +42,7 @@ def resending_interrupts(hook: Any) -> Any:
 
 
 def main() -> int:
-    """Import the command line and run it (`uavqirl.cli.main`); then ignore SIGINT while the
+    """Import the command line and run it (`uavqirl.cli.app.main`); then ignore SIGINT while the
     interpreter exits, so that a Ctrl-C after the command has finished (its output written)
     cannot turn its exit status into death by signal."""
     # Only built-in modules before the guard (``signal`` alone takes milliseconds): the moments
@@ -51,7 +51,7 @@ def main() -> int:
         import sys
 
         sys.unraisablehook = resending_interrupts(sys.unraisablehook)
-        from uavqirl.cli import main as run
+        from uavqirl.cli.app import main as run
 
         status = run()  # handles a Ctrl-C itself; this guard is for the moments around it
         _ignore_sigint()

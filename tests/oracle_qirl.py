@@ -3,7 +3,7 @@ compiled kernel is checked against (tests/test_agents.py) and timed against
 (benchmarks/throughput.py).
 
 AmpMem is a dict of lists (``defaultdict(lambda: [1/4] * 4)``) and V a dict; one Python loop
-plays the episodes through `uavqirl.mdp.Model.step`. It takes the same random numbers as the
+plays the episodes through `uavqirl.model.mdp.Model.step`. It takes the same random numbers as the
 kernel (one ``rng.random()`` per step, collapse by inverse CDF), uses our sign rule (the factor
 is ``exp(sign * k * |R + V(s')|)``, sign -1 after a rebound or a decrease of V(s), +1
 otherwise) and applies the factor as the pseudocode says: a plain product followed by a
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uavqirl.mdp import Model
+from uavqirl.model.mdp import Model
 
 LOG_DOMAIN_ABOVE = 700.0  # exp(709.78) overflows a float64
 

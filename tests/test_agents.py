@@ -1,8 +1,8 @@
 """The learners (uavqirl.agents): registry, contract, kernels against the model, the oracle.
 
-References are independent of the kernels: `uavqirl.mdp.Model.step` and the Gymnasium
+References are independent of the kernels: `uavqirl.model.mdp.Model.step` and the Gymnasium
 environment for the dynamics, the plain-Python Algorithm 1 of tests/oracle_qirl.py, a plain
-Python Q-learning written here, explicit Grover matrices (`uavqirl.quantum.grover_operator`),
+Python Q-learning written here, explicit Grover matrices (`uavqirl.agents.quantum.grover_operator`),
 and closed forms.
 """
 
@@ -18,7 +18,6 @@ import pytest
 from numpy.typing import NDArray
 
 from oracle_qirl import run_qirl
-from uavqirl import quantum
 from uavqirl.agents import (
     ALGORITHMS,
     TRACE_COLUMNS,
@@ -31,6 +30,7 @@ from uavqirl.agents import (
     QLearningBoltzmann,
     QLearningEpsilonGreedy,
     get_algorithm,
+    quantum,
     register_algorithm,
 )
 from uavqirl.agents.kernels import (
@@ -43,9 +43,9 @@ from uavqirl.agents.kernels import (
 )
 from uavqirl.agents.qirl import grover_reinforce, qirl_reinforce, qirl_signal
 from uavqirl.agents.qlearning import _boltzmann_select
-from uavqirl.env import ENV_ID
-from uavqirl.mdp import Model, build_model, greedy_rollout
-from uavqirl.scenario import Scenario
+from uavqirl.model.env import ENV_ID
+from uavqirl.model.mdp import Model, build_model, greedy_rollout
+from uavqirl.model.scenario import Scenario
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 FORMULATIONS = ("paper", "arrive")
@@ -105,7 +105,7 @@ def stats_equal(a: EpisodeStats, b: EpisodeStats) -> bool:
 def check_agent_contract(cls: type[Agent], model: Model, tmp_path: Any,
                          episodes: tuple[int, int] = (12, 18)) -> None:
     """Reproducible, repeated learn() calls continue, state/save round trips, validation."""
-    from uavqirl.training import load_policy, save_policy
+    from uavqirl.agents.training import load_policy, save_policy
 
     a, b = episodes
     one = cls(model, None, rng(7))
@@ -255,7 +255,7 @@ def user_algorithm() -> Iterator[type[Agent]]:
 
 
 def test_a_user_algorithm_works_everywhere(user_algorithm: type[Agent], tmp_path: Any) -> None:
-    from uavqirl.training import evaluate, save_policy, train
+    from uavqirl.agents.training import evaluate, save_policy, train
 
     sc = tiny_scenario()
     assert get_algorithm(user_algorithm.name) is user_algorithm

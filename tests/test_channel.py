@@ -9,14 +9,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uavqirl import channel
-from uavqirl.channel import (
+from uavqirl.model import channel
+from uavqirl.model.channel import (
     CHANNEL_MODELS,
     register_channel_model,
     unregister_channel_model,
     user_rates_bps,
 )
-from uavqirl.scenario import Scenario
+from uavqirl.model.scenario import Scenario
 
 
 def scenario(users: list[dict[str, Any]] | None = None, **changes: Any) -> Scenario:

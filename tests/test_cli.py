@@ -17,9 +17,11 @@ import pytest
 import tomli_w
 
 from cli_errors import assert_one_error_line  # tests/cli_errors.py
-from uavqirl import __version__, cli, textmap
-from uavqirl.mdp import build_model, evaluate_trajectory
-from uavqirl.scenario import Scenario, preset_names, preset_text
+from uavqirl import __version__
+from uavqirl.cli import app as cli
+from uavqirl.model.mdp import build_model, evaluate_trajectory
+from uavqirl.model.scenario import Scenario, preset_names, preset_text
+from uavqirl.reporting import textmap
 
 PRESET = "paper-env1"
 ROW = re.compile(r"^ *(\d+) \|(.*)\|$")
@@ -419,7 +421,7 @@ def test_value_error_from_handler_is_one_line(capsys: pytest.CaptureFixture[str]
     def bad_plan(*args: object, **kwargs: object) -> None:
         raise ValueError("objective = 'x':\nmust be one of 'return', 'esutr'")
 
-    monkeypatch.setattr("uavqirl.planning.plan", bad_plan)
+    monkeypatch.setattr("uavqirl.model.planning.plan", bad_plan)
     assert_one_error_line(*run(capsys, "plan", PRESET, "--objective", "esutr"),
                           "objective = 'x': must be one of")
 
@@ -429,7 +431,7 @@ def test_keyboard_interrupt(capsys: pytest.CaptureFixture[str],
     def interrupted(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("uavqirl.planning.plan", interrupted)
+    monkeypatch.setattr("uavqirl.model.planning.plan", interrupted)
     code, out, err = run(capsys, "plan", PRESET, "--objective", "esutr")
     assert (code, out) == (130, "")
     assert err.splitlines() == ["uavqirl: interrupted"]
@@ -538,7 +540,7 @@ def test_a_ctrl_c_while_the_package_is_imported(capsys: pytest.CaptureFixture[st
     real_import = builtins.__import__
 
     def interrupted(name: str, *args: Any, **kwargs: Any) -> Any:
-        if name == "uavqirl.cli":
+        if name == "uavqirl.cli.app":
             raise KeyboardInterrupt
         return real_import(name, *args, **kwargs)
 

@@ -1,5 +1,5 @@
 """The learners' command line: ``uavqirl algorithms``, ``train`` and ``evaluate`` (DESIGN.md
-"Interfaces"), checked against the Python API (`uavqirl.train`, `uavqirl.training.evaluate`),
+"Interfaces"), checked against the Python API (`uavqirl.train`, `uavqirl.agents.training.evaluate`),
 against re-evaluation under the model, and for the bad-input rule (exit status 2, one stderr
 line naming the thing and what is valid, nothing on stdout, nothing written).
 
@@ -20,12 +20,12 @@ import pytest
 
 import uavqirl
 from cli_errors import assert_one_error_line  # tests/cli_errors.py
-from uavqirl import cli
 from uavqirl.agents import ALGORITHMS, QIRL_HYPERPARAMETERS, Hyperparameter, QiRL
 from uavqirl.agents import register_algorithm as register
-from uavqirl.mdp import build_model, evaluate_trajectory
-from uavqirl.scenario import FORMULATIONS, Scenario
-from uavqirl.training import evaluate, load_policy
+from uavqirl.agents.training import evaluate, load_policy
+from uavqirl.cli import app as cli
+from uavqirl.model.mdp import build_model, evaluate_trajectory
+from uavqirl.model.scenario import FORMULATIONS, Scenario
 
 PRESET = "paper-env1"
 BUILT_IN = sorted(ALGORITHMS)  # collected before any test registers its own
@@ -464,7 +464,7 @@ def test_folder_refusing_files_is_found_before_training(
         raise AssertionError("trained before checking --save")
 
     monkeypatch.setattr(cli.tempfile, "mkstemp", refuse)
-    monkeypatch.setattr("uavqirl.training.train", no_training)
+    monkeypatch.setattr("uavqirl.agents.training.train", no_training)
     path = tmp_path / "p.npz"
     assert_one_error_line(*run(capsys, *_train("--algorithm", "qirl", "--save", str(path))),
                           "--save", str(path), "cannot write", "Permission denied")
@@ -479,7 +479,7 @@ def test_failed_write_after_training_is_one_line(capsys: pytest.CaptureFixture[s
     def refuse(*args: object, **kwargs: object) -> None:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr("uavqirl.training.save_policy", refuse)
+    monkeypatch.setattr("uavqirl.agents.training.save_policy", refuse)
     path = tmp_path / "p.npz"
     assert_one_error_line(*run(capsys, *_train("--algorithm", "qirl", "--save", str(path))),
                           "--save", str(path), "No space left on device")
@@ -514,8 +514,8 @@ def test_run_command_error_lines(capsys: pytest.CaptureFixture[str], exc: Except
 
 def test_store_and_sweep_errors_exit_2(capsys: pytest.CaptureFixture[str],
                                        tmp_path: Path) -> None:
-    from uavqirl.store import StoreError
-    from uavqirl.sweep import SweepError
+    from uavqirl.experiments.store import StoreError
+    from uavqirl.experiments.sweep import SweepError
 
     for exc in (StoreError(f"{tmp_path}: in use by process 1"),
                 SweepError("s.toml: algorithms[0].name = 'x': unknown")):
@@ -530,7 +530,7 @@ def test_store_and_sweep_errors_exit_2(capsys: pytest.CaptureFixture[str],
 def test_sweep_runs_not_finished_is_exit_1(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
     """`run_specs`' RuntimeError ("runs did not finish") through the real ``sweep`` command."""
-    import uavqirl.sweep as sweep_module
+    import uavqirl.experiments.sweep as sweep_module
 
     def unfinished(specs: object, out: object, *args: object, **kwargs: object) -> None:
         raise RuntimeError(f"{out}: 2 runs did not finish; run again with --resume")
@@ -563,7 +563,7 @@ def test_bug_keeps_its_traceback() -> None:
 # textmap: the legend stays within 100 columns
 # ---------------------------------------------------------------------------------------------
 def test_map_legend_splits_long_axes() -> None:
-    from uavqirl.textmap import render_map
+    from uavqirl.reporting.textmap import render_map
 
     data = Scenario.load(PRESET).to_dict()
     shift = -1234567.25

@@ -2,8 +2,8 @@
 
 `Reference` re-derives the MDP from a scenario's TOML structure alone, as DESIGN.md states it
 (cell arithmetic, eq. (1)-(2) per user with `math`, bonus, boundary, the `arrive` rule of the
-`uavqirl.mdp` docstring); it shares no code with `uavqirl.mdp`, `uavqirl.channel` or
-`uavqirl.scenario`.
+`uavqirl.model.mdp` docstring); it shares no code with `uavqirl.model.mdp`, `uavqirl.model.channel` or
+`uavqirl.model.scenario`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import TimeLimit
 
 from uavqirl import Scenario
-from uavqirl.env import CELL_PX, ENV_ID, UAVUplinkEnv, register_envs
+from uavqirl.model.env import CELL_PX, ENV_ID, UAVUplinkEnv, register_envs
 
 PRESETS = ("paper-env1", "paper-env2")
 FORMULATIONS = ("paper", "arrive")
@@ -130,7 +130,7 @@ class Reference:
 
 
 def preset_data(name: str) -> dict[str, Any]:
-    text = (resources.files("uavqirl") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    text = (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
     return tomllib.loads(text)
 
 
@@ -239,7 +239,7 @@ def test_register_is_idempotent() -> None:
     spec = gym.spec(ENV_ID)
     register_envs()  # would warn "Overriding environment" (an error here) if it re-registered
     assert gym.spec(ENV_ID) is spec
-    assert spec.entry_point == "uavqirl.env:UAVUplinkEnv" and spec.max_episode_steps is None
+    assert spec.entry_point == "uavqirl.model.env:UAVUplinkEnv" and spec.max_episode_steps is None
 
 
 def rollout(env: UAVUplinkEnv, seed: int, episodes: int) -> list[Any]:

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
-import records  # noqa: E402
+import records
 
 
 def _differences(expected: object, actual: object, where: str = "") -> list[str]:

@@ -1,4 +1,4 @@
-"""Tests of the exact planner (uavqirl.planning) against independent references.
+"""Tests of the exact planner (uavqirl.model.planning) against independent references.
 
 References: brute force over every action sequence with the model's own step function
 (`Model.step`), brute force over every rebound-free walk built from the scenario's geometry and
@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uavqirl.mdp import ACTION_DELTAS, Model, build_model, evaluate_trajectory
-from uavqirl.planning import (
+from uavqirl.model.mdp import ACTION_DELTAS, Model, build_model, evaluate_trajectory
+from uavqirl.model.planning import (
     OBJECTIVES,
     Plan,
     _return_dp,
@@ -26,7 +26,7 @@ from uavqirl.planning import (
     plan,
     plan_model,
 )
-from uavqirl.scenario import Scenario
+from uavqirl.model.scenario import Scenario
 
 SIDE_M = 20.0  # cell side = V * T = 10 m/s * 2 s: no ScenarioWarning
 PRESETS = ("paper-env1", "paper-env2")

@@ -1,4 +1,4 @@
-"""Tests of uavqirl.plots: the figures' artists checked against values computed here.
+"""Tests of uavqirl.reporting.plots: the figures' artists checked against values computed here.
 
 References are independent of the module: means, sample deviations and Student t quantiles
 typed in from tables, cell centres from the scenario's numbers, action directions from the
@@ -30,7 +30,8 @@ from matplotlib.text import Text
 
 # A 3 x 3 grid of 20 m cells: start (0, 2) top left, destination (2, 0) bottom right, 10 steps.
 from tiny_scenario import TINY_TOML
-from uavqirl import Scenario, plots
+from uavqirl import Scenario
+from uavqirl.reporting import plots
 
 CELL = 20.0
 # Student t quantiles t_{0.975, df} (tables): df = 1..5

@@ -1,4 +1,4 @@
-"""Tests of the exact Grover form (paper, Proposition 1 and Remarks 1-2): uavqirl.quantum.
+"""Tests of the exact Grover form (paper, Proposition 1 and Remarks 1-2): uavqirl.agents.quantum.
 
 References are independent of the code under test: explicit matrices built here, the paper's
 formulas typed in again here, dense phase scans, and (optionally) Qiskit.
@@ -12,7 +12,7 @@ import numba
 import numpy as np
 import pytest
 
-from uavqirl import quantum as qm
+from uavqirl.agents import quantum as qm
 
 TWO_PI = 2.0 * math.pi
 # both sides of the breakpoints 1/4 and 3/4 of the reachable interval, and the extremes

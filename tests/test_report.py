@@ -1,4 +1,4 @@
-"""Tests of uavqirl.report on constructed data with known values.
+"""Tests of uavqirl.reporting.report on constructed data with known values.
 
 The report's tables are parsed back and compared with statistics computed here; the verdicts
 are checked to flip when the data do; the statistics are checked against scipy and t tables;
@@ -24,7 +24,7 @@ from scipy import stats
 
 from tiny_scenario import TINY_TOML
 from uavqirl import Scenario
-from uavqirl import report as rp
+from uavqirl.reporting import report as rp
 
 T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,
         4: 2.7764451051977987, 5: 2.5705818366147395}
@@ -483,7 +483,7 @@ def test_from_dir_round_trip(tiny: Scenario, tmp_path: Path) -> None:
     (results / "policies").mkdir()
     policy = data.policies[("tiny", "paper")]
     np.save(results / "policies" / "qirl__tiny__paper__seed3.npy", policy.probabilities)
-    # a policy file as uavqirl.training.save_policy writes it: metadata JSON and tables
+    # a policy file as uavqirl.agents.training.save_policy writes it: metadata JSON and tables
     arrive = np.random.default_rng(4).dirichlet(np.ones(4), size=18)
     meta = {"format": "uavqirl-policy", "algorithm": "qirl", "formulation": "arrive",
             "seed": 5, "scenario_toml": TINY_TOML}

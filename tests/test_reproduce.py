@@ -1,4 +1,4 @@
-"""Tests of `uavqirl reproduce` (uavqirl.reproduce): the real pipeline on a tiny configuration.
+"""Tests of `uavqirl reproduce` (uavqirl.studies.reproduce): the real pipeline on a tiny configuration.
 
 One reproduction of every algorithm on both presets under both formulations, 2 seeds x 60
 episodes (32 runs), is made once for the module; the tests check what it wrote against
@@ -32,19 +32,20 @@ import pytest
 from scipy import stats
 
 import uavqirl
-from uavqirl import Scenario, plan, plots
-from uavqirl.cli import main
-from uavqirl.experiments import comparable, resolve_params
-from uavqirl.report import ReportData
-from uavqirl.reproduce import ReproduceConfig, readme_figures, reproduce
-from uavqirl.scenario import preset_text
-from uavqirl.store import (
+from uavqirl import Scenario, plan
+from uavqirl.cli.app import main
+from uavqirl.experiments.runs import comparable, resolve_params
+from uavqirl.experiments.store import (
     StoreError,
     count_finished,
     finished_ids,
     finished_runs,
     is_complete_shard,
 )
+from uavqirl.model.scenario import preset_text
+from uavqirl.reporting import plots
+from uavqirl.reporting.report import ReportData
+from uavqirl.studies.reproduce import ReproduceConfig, readme_figures, reproduce
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS, EPISODES = 2, 60

@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uavqirl import robustness
-from uavqirl.cli import main
-from uavqirl.robustness import (
+from uavqirl.cli.app import main
+from uavqirl.experiments.sweep import parse_sweep, results
+from uavqirl.studies import robustness
+from uavqirl.studies.robustness import (
     INCONCLUSIVE,
     NOT_SUPPORTED,
     SUPPORTED,
@@ -24,7 +25,6 @@ from uavqirl.robustness import (
     study_definition,
     verdict,
 )
-from uavqirl.sweep import parse_sweep, results
 
 
 # ---------------------------------------------------------------------------------------------

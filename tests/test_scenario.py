@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import tomli_w
 
-from uavqirl import channel
-from uavqirl.scenario import (
+from uavqirl.model import channel
+from uavqirl.model.scenario import (
     FORMULATIONS,
     Scenario,
     ScenarioError,

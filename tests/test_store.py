@@ -1,4 +1,4 @@
-"""Results directories (uavqirl.store): atomic files, the owner-naming lock, generations."""
+"""Results directories (uavqirl.experiments.store): atomic files, the owner-naming lock, generations."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from typing import Any
 
 import pytest
 
-import uavqirl.store as store
-from uavqirl.store import (
+import uavqirl.experiments.store as store
+from uavqirl.experiments.store import (
     ResultsDir,
     StaleGenerationError,
     StoreError,
@@ -179,7 +179,7 @@ def test_second_open_in_the_same_process_is_refused(tmp_path: Path) -> None:
 
 HOLDER = textwrap.dedent("""
     import sys, time
-    from uavqirl.store import ResultsDir
+    from uavqirl.experiments.store import ResultsDir
     rd = ResultsDir(sys.argv[1], {"kind": "sweep", "fingerprint": "f1", "source": "a.toml"})
     rd.open()
     rd.write_runs([{"run_id": "from-child", "final_return": 0.0}])
@@ -377,7 +377,7 @@ def test_close_is_idempotent_and_runs_are_listed_in_id_order(tmp_path: Path) -> 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is used on Linux only")
 def test_local_workers_are_forked_only_from_a_single_threaded_process() -> None:
-    from uavqirl.backends import _start_method
+    from uavqirl.experiments.backends import _start_method
 
     alone = threading.active_count() == 1
     assert _start_method() == ("fork" if alone else "spawn")

@@ -32,11 +32,8 @@ from sweep_processes import (  # tests/sweep_processes.py
     start,
     wait_for_runs,
 )
-from uavqirl.experiments import RunSpec, comparable, execute, execute_batch, resolve_params
-from uavqirl.mdp import build_model, evaluate_trajectory, greedy_rollout
-from uavqirl.planning import plan
-from uavqirl.scenario import Scenario
-from uavqirl.store import (
+from uavqirl.experiments.runs import RunSpec, comparable, execute, execute_batch, resolve_params
+from uavqirl.experiments.store import (
     ResultsDir,
     StaleGenerationError,
     count_finished,
@@ -47,7 +44,16 @@ from uavqirl.store import (
     read_json,
     write_run_shard,
 )
-from uavqirl.sweep import RESULT_KEYS, SERIES_KEYS, load_sweep, run_specs, sweep_spec_info
+from uavqirl.experiments.sweep import (
+    RESULT_KEYS,
+    SERIES_KEYS,
+    load_sweep,
+    run_specs,
+    sweep_spec_info,
+)
+from uavqirl.model.mdp import build_model, evaluate_trajectory, greedy_rollout
+from uavqirl.model.planning import plan
+from uavqirl.model.scenario import Scenario
 
 EPISODES = 5000
 SWEEP = f"""\
@@ -364,7 +370,7 @@ def test_a_stopped_pool_leaves_no_worker_and_prints_nothing_whatever_the_timing(
     import threading
     from concurrent.futures import ProcessPoolExecutor
 
-    from uavqirl.backends import run_local
+    from uavqirl.experiments.backends import run_local
 
     owner = ProcessPoolExecutor if slow == "shutdown" else multiprocessing.process.BaseProcess
     original = getattr(owner, slow)
@@ -391,7 +397,7 @@ def test_a_stopped_pool_leaves_no_worker_and_prints_nothing_whatever_the_timing(
 
 
 def test_a_deferred_ctrl_c_comes_after_the_block_and_in_place_of_its_error() -> None:
-    from uavqirl.backends import _sigint_deferred
+    from uavqirl.experiments.backends import _sigint_deferred
 
     before = signal.getsignal(signal.SIGINT)
     finished = []
@@ -546,10 +552,10 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
 
 
 def test_the_compiled_greedy_rollout_is_the_python_one() -> None:
-    # `uavqirl.training` rolls greedy policies out in a compiled loop (checkpoints, the final
-    # rollout); `uavqirl.mdp.greedy_rollout` is the plain Python definition.
-    from uavqirl.sweep import random_layouts
-    from uavqirl.training import _greedy_rollout
+    # `uavqirl.agents.training` rolls greedy policies out in a compiled loop (checkpoints, the final
+    # rollout); `uavqirl.model.mdp.greedy_rollout` is the plain Python definition.
+    from uavqirl.agents.training import _greedy_rollout
+    from uavqirl.experiments.sweep import random_layouts
 
     rng = np.random.default_rng(5)
     base = Scenario.load("paper-env1")

@@ -1,6 +1,6 @@
-"""uavqirl.training: train, checkpoints and quality, reproducibility, policy files, evaluate.
+"""uavqirl.agents.training: train, checkpoints and quality, reproducibility, policy files, evaluate.
 
-References: the exact planner (`uavqirl.planning.plan`) for quality, another process for
+References: the exact planner (`uavqirl.model.planning.plan`) for quality, another process for
 reproducibility, an uninterrupted run for resuming, and plain Python for the behaviour-policy
 evaluator.
 """
@@ -21,10 +21,7 @@ import pytest
 
 from uavqirl.agents import Agent, HyperparameterError, QLearningEpsilonGreedy
 from uavqirl.agents.kernels import collapse
-from uavqirl.mdp import build_model, greedy_rollout
-from uavqirl.planning import plan
-from uavqirl.scenario import Scenario
-from uavqirl.training import (
+from uavqirl.agents.training import (
     POLICY_FORMAT,
     PolicyFileError,
     evaluate,
@@ -33,6 +30,9 @@ from uavqirl.training import (
     save_policy,
     train,
 )
+from uavqirl.model.mdp import build_model, greedy_rollout
+from uavqirl.model.planning import plan
+from uavqirl.model.scenario import Scenario
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 DESIGN_KEYS = {"episode_returns", "episode_lengths", "episode_reached", "steps_total", "wall_s",
@@ -137,7 +137,7 @@ def test_same_seed_same_run_across_processes(env1: Scenario) -> None:
         "import hashlib, json, sys, numpy as np\n"
         "sys.path.insert(0, sys.argv[1])\n"
         "from test_training import digest\n"
-        "from uavqirl.training import train\n"
+        "from uavqirl.agents.training import train\n"
         "out = {}\n"
         "for name in sys.argv[2:]:\n"
         "    r = train('paper-env1', name, 40, seed=12, formulation='arrive')\n"
@@ -334,7 +334,7 @@ def test_evaluate_on_another_scenario(env1: Scenario) -> None:
 def test_run_generator_is_the_seed_sequence_generator() -> None:
     import pickle
 
-    from uavqirl.training import run_generator
+    from uavqirl.agents.training import run_generator
 
     for seed in (0, 1, 7, 2 ** 31 - 1, 2 ** 63 + 5, 10 ** 30):
         for _ in range(2):  # the second time from the remembered words

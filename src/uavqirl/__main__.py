@@ -1,4 +1,4 @@
-"""``python -m uavqirl``: the command line (`uavqirl.cli`), as the console script runs it."""
+"""``python -m uavqirl``: the command line (`uavqirl.cli.app`), as the console script runs it."""
 
 from uavqirl_console import main
 

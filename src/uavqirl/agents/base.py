@@ -3,7 +3,7 @@
 An algorithm is a subclass of `Agent` with three class attributes, ``name`` (what
 ``--algorithm`` and sweep files use), ``summary`` (one line) and ``hyperparameters`` (a tuple of
 `Hyperparameter` specs: the only place where defaults and ranges live). Registering it with
-`register_algorithm` makes it available everywhere (``uavqirl.training.train``, save/load,
+`register_algorithm` makes it available everywhere (``uavqirl.agents.training.train``, save/load,
 ``uavqirl algorithms``, the contract tests that run over `ALGORITHMS`)::
 
     from uavqirl.agents import Agent, Hyperparameter, register_algorithm
@@ -46,8 +46,8 @@ from uavqirl.agents.kernels import (
     kernel_model,
     rollout_table,
 )
-from uavqirl.mdp import Model, build_model
-from uavqirl.scenario import Scenario
+from uavqirl.model.mdp import Model, build_model
+from uavqirl.model.scenario import Scenario
 
 __all__ = [
     "ALGORITHMS",
@@ -259,7 +259,7 @@ class Agent(ABC):
     Parameters
     ----------
     model:
-        The MDP (`uavqirl.mdp.build_model`); its formulation fixes the state space.
+        The MDP (`uavqirl.model.mdp.build_model`); its formulation fixes the state space.
     hyperparameters:
         Values by name; missing ones take the spec's default. Unknown names, values of the
         wrong kind or out of range raise `HyperparameterError`.
@@ -356,7 +356,7 @@ class Agent(ABC):
     def learn_checkpointed(self, episodes: int, every: int) -> Checkpointed:
         """`learn` ``episodes`` episodes, measuring the greedy policy on the way.
 
-        A greedy rollout (`uavqirl.mdp.greedy_rollout` of `greedy_table`, bitwise) is taken
+        A greedy rollout (`uavqirl.model.mdp.greedy_rollout` of `greedy_table`, bitwise) is taken
         whenever `episodes_done` reaches a multiple of ``every`` and after the last episode
         (``every`` = 0: after the last one only; none for 0 episodes). The tables, the
         generator and the statistics end bitwise as after `learn` in chunks with rollouts in

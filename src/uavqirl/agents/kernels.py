@@ -1,6 +1,6 @@
 """The one episode loop all compiled learners share, and the behaviour-policy evaluator.
 
-`episode_loop` plays learning episodes on a model with the dynamics of `uavqirl.mdp.step_rule`
+`episode_loop` plays learning episodes on a model with the dynamics of `uavqirl.model.mdp.step_rule`
 (compiled here with Numba: the environment, the planner and the kernels share one definition of
 the MDP). It is generic over a learner through three njit-compiled functions passed in:
 
@@ -33,7 +33,7 @@ tuple. Rewards the learners see are ``model.reward / model.reward_scale`` (large
 the returns written out are in physical units.
 
 Numba's on-disk cache checks only the file of the cached function; `compiled_kernel` adds a
-stamp of the files compiled into the kernels (`uavqirl.mdp`, `uavqirl.quantum`, this module),
+stamp of the files compiled into the kernels (`uavqirl.model.mdp`, `uavqirl.agents.quantum`, this module),
 so that editing `step_rule` or a helper recompiles the learners instead of running stale code.
 """
 
@@ -52,7 +52,7 @@ import numba.core.options
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.mdp import ACTIONS, Model, step_rule
+from uavqirl.model.mdp import ACTIONS, Model, step_rule
 
 __all__ = [
     "CHECKPOINT_COLUMNS",
@@ -93,7 +93,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 # file of the cached function itself, so a change here would otherwise go unseen.
 _DEPENDENCIES = tuple(
     str(importlib.util.find_spec(name).origin)  # type: ignore[union-attr]
-    for name in ("uavqirl.mdp", "uavqirl.quantum", "uavqirl.agents.kernels")
+    for name in ("uavqirl.model.mdp", "uavqirl.agents.quantum", "uavqirl.agents.kernels")
 )
 
 
@@ -137,7 +137,7 @@ def compiled_kernel(func: F) -> F:
 
     A kernel must not allocate arrays (pass every buffer in). Helpers it calls should be
     ``numba.njit(inline="always")``, like `episode_loop`, so that they are compiled into it.
-    Its on-disk cache is dropped whenever `uavqirl.mdp`, `uavqirl.quantum`, this module or the
+    Its on-disk cache is dropped whenever `uavqirl.model.mdp`, `uavqirl.agents.quantum`, this module or the
     kernel's own file changes.
     """
     dispatcher = numba.njit(cache=True, **_KERNEL_OPTIONS)(func)
@@ -413,7 +413,7 @@ CHECKPOINT_COLUMNS = ("episode", "return", "reached", "rebounds", "rate_sum", "s
 @numba.njit(inline="always")
 def greedy_rollout(g: tuple[Any, ...], table: FloatArray, cells: IntArray
                    ) -> tuple[int, float, bool, int, float]:
-    """`uavqirl.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
+    """`uavqirl.model.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
 
     ``g`` is `kernel_model`'s ``rollout`` entry (physical rewards). Writes the cells visited,
     the start included, into ``cells`` (length >= max_steps + 1). Returns (steps, return,

@@ -36,13 +36,13 @@ from uavqirl.agents.kernels import (
     no_schedule,
     train_loop,
 )
-from uavqirl.mdp import Model
-from uavqirl.quantum import (
+from uavqirl.agents.quantum import (
     grover_apply_nb,
     grover_phases_nb,
     reachable_interval_nb,
     target_probability_nb,
 )
+from uavqirl.model.mdp import Model
 
 __all__ = ["QIRL_HYPERPARAMETERS", "QiRL", "QiRLGrover", "qirl_reinforce", "qirl_signal"]
 
@@ -350,11 +350,11 @@ class QiRLGrover(_QiRLBase):
     Per state 4 complex amplitudes (initially 1/2 each, real) and a value V(s). Actions are
     sampled from |h|^2 (collapse, as in `QiRL`) and V(s) is updated as in `QiRL`. Instead of
     multiplying a probability, each update computes the exp form's target for the chosen
-    action, ``t = p e^x / (p e^x + 1 - p)`` (`uavqirl.quantum.target_probability`), and applies
+    action, ``t = p e^x / (p e^x + 1 - p)`` (`uavqirl.agents.quantum.target_probability`), and applies
     ONE Grover operator with flexible phases ``(phi1, phi2) = grover_phases(p, t)`` to the
     amplitudes (Proposition 1, in closed form). Where t is reachable by one G this reproduces
     the exp form on every action exactly (to rounding). Where it is not (from p = 0.01 one G
-    reaches at most about 0.088; see `uavqirl.quantum.reachable_interval`), the update goes to
+    reaches at most about 0.088; see `uavqirl.agents.quantum.reachable_interval`), the update goes to
     the nearest reachable probability, a smaller step than the exp form's;
     ``clipped_updates`` counts those updates. Nothing is renormalised: G is unitary.
     Another difference lies at the edge of float64: once the chosen probability rounds to 1

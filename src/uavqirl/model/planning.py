@@ -1,7 +1,7 @@
 """Exact optimal planning: the ground truth the learners are measured against.
 
 Two objectives, both solved exactly by dynamic programming over the arrays of
-`uavqirl.mdp.build_model` (one definition of the model for the planner, the environment and the
+`uavqirl.model.mdp.build_model` (one definition of the model for the planner, the environment and the
 learners):
 
 ``return``
@@ -15,7 +15,7 @@ learners):
 
     where "terminates" is ``arrives[c, a]`` or, under ``arrive``, a failure
     (``k - 1 < distance[next]`` without arriving), and r_k is ``reward[c, a]``, or
-    ``failure_reward`` for a failure (`uavqirl.mdp.step_rule`); truncation needs no term of its
+    ``failure_reward`` for a failure (`uavqirl.model.mdp.step_rule`); truncation needs no term of its
     own since V_0 = 0. The argmax action of every (steps left, cell) is kept (int8; ties to the
     lowest action index) and an optimal trajectory is read forward from the start.
 
@@ -32,7 +32,7 @@ learners):
     moves (int8; ties to the lowest action index of the move into the cell, then the fewest
     steps). Walks may revisit cells (loitering is allowed).
 
-Every returned trajectory re-evaluates (`uavqirl.mdp.evaluate_trajectory`) to the reported value
+Every returned trajectory re-evaluates (`uavqirl.model.mdp.evaluate_trajectory`) to the reported value
 bit for bit: values are summed forward along the trajectory in the evaluator's order.
 
 Memory: each DP keeps one int8 table of (floor(E/T) + 1) x N1 N2 entries (100 x 100 cells and 900
@@ -48,8 +48,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.mdp import Model, build_model, resolve_formulation
-from uavqirl.scenario import ScenarioLike, as_scenario
+from uavqirl.model.mdp import Model, build_model, resolve_formulation
+from uavqirl.model.scenario import ScenarioLike, as_scenario
 
 OBJECTIVES: tuple[str, ...] = ("return", "esutr")
 """The objectives `plan` knows."""
@@ -127,7 +127,7 @@ def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | N
 
 
 def plan_model(model: Model, objective: str = "return") -> Plan:
-    """`plan` on an already built `uavqirl.mdp.Model` (its formulation applies)."""
+    """`plan` on an already built `uavqirl.model.mdp.Model` (its formulation applies)."""
     _check_objective(objective)
     if objective == "return":
         return _plan_return(model)

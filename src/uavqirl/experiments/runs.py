@@ -1,11 +1,11 @@
 """Runs: what one training run is (`RunSpec`), its deterministic id, and its finished record.
 
 A run is one learner trained on one scenario under one formulation with one seed. `execute`
-trains it (`uavqirl.training.train`) and returns its record: the figures of DESIGN.md
+trains it (`uavqirl.agents.training.train`) and returns its record: the figures of DESIGN.md
 (`final_return`, `optimum_return`, `quality`, `episodes_to_threshold`, `greedy_esutr`,
 `reached_destination`, ...), the per-episode curves and the checkpoints. Sweeps and
-reproductions run many of these through a backend (`uavqirl.backends`) into a results directory
-(`uavqirl.store`).
+reproductions run many of these through a backend (`uavqirl.experiments.backends`) into a results directory
+(`uavqirl.experiments.store`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.scenario import Scenario
+from uavqirl.model.scenario import Scenario
 
 DEFAULT_THRESHOLD = 0.9
 DEFAULT_CHECKPOINT_EVERY = 50
@@ -72,7 +72,7 @@ def resolve_params(algorithm: str, params: Mapping[str, Any] | None) -> tuple[tu
 @lru_cache(maxsize=256)
 def optima(scenario: Scenario, formulation: str) -> dict[str, float]:
     """The exact references of a scenario and formulation (cached per process)."""
-    from uavqirl.planning import best_shortest_path_esutr, plan
+    from uavqirl.model.planning import best_shortest_path_esutr, plan
 
     ret = plan(scenario, "return", formulation)
     esutr = plan(scenario, "esutr", formulation)
@@ -130,9 +130,9 @@ def _flat_user_rates(scenario: Scenario) -> NDArray[np.float64]:
 def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None = None
              ) -> dict[str, Any]:
     """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array (what
-    `uavqirl.store.write_run_shard` stores in binary form). ``scenario``: an equal scenario to
+    `uavqirl.experiments.store.write_run_shard` stores in binary form). ``scenario``: an equal scenario to
     use instead of ``spec.scenario`` (the canonical one of `execute_batch`)."""
-    from uavqirl.training import _train, save_policy
+    from uavqirl.agents.training import _train, save_policy
 
     start = time.perf_counter()
     scenario = spec.scenario if scenario is None else scenario
@@ -200,7 +200,7 @@ def prepare_workers(specs: Iterable[RunSpec]) -> None:
     on-disk cache; compiled there first where it is cold): workers forked from it inherit
     them instead of loading them one by one."""
     from uavqirl.agents.kernels import trajectory_figures
-    from uavqirl.training import warm_up
+    from uavqirl.agents.training import warm_up
 
     for algorithm in sorted({s.algorithm for s in specs}):
         warm_up(algorithm)
@@ -233,12 +233,12 @@ def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
                   ) -> list[tuple[str, float, float]]:
     """Run a batch (one backend task) and write its finished runs into ``directory``.
 
-    Runs are written in shards (`uavqirl.store.write_run_shard`): whenever `SHARD_EVERY_S`
+    Runs are written in shards (`uavqirl.experiments.store.write_run_shard`): whenever `SHARD_EVERY_S`
     has passed since the last one, and at the end. Returns (run_id, kernel seconds, wall
     seconds) per run written. Stops quietly, writing nothing more, if the directory was taken
     over by a newer generation.
     """
-    from uavqirl.store import StaleGenerationError, write_run_shard
+    from uavqirl.experiments.store import StaleGenerationError, write_run_shard
 
     out: list[tuple[str, float, float]] = []
     folder = Path(directory)

@@ -6,7 +6,7 @@ layouts) and, per algorithm, a grid or a random sample of hyperparameters. Every
 
 `load_sweep` reads and validates a file into a `Sweep` (every problem raises `SweepError`, one
 line naming the file, the dotted key, the value and what is allowed); `Sweep.runs` expands it;
-`run_specs` executes runs into a results directory (`uavqirl.store`); `results` summarises one.
+`run_specs` executes runs into a results directory (`uavqirl.experiments.store`); `results` summarises one.
 """
 
 from __future__ import annotations
@@ -25,17 +25,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uavqirl.experiments import (
+from uavqirl.experiments.runs import (
     DEFAULT_CHECKPOINT_EVERY,
     DEFAULT_THRESHOLD,
     RunSpec,
     resolve_params,
 )
-from uavqirl.scenario import (
+from uavqirl.model.scenario import (
     FORMULATIONS,
     Scenario,
     ScenarioError,
-    _fmt,
+    format_value,
     _syntax_error_line,
     preset_names,
 )
@@ -230,7 +230,7 @@ class _Reader:
     # -- messages ---------------------------------------------------------------------------
     def error(self, key: str, value: Any, rule: str) -> SweepError:
         """``FILE: KEY = VALUE: RULE``."""
-        return SweepError(f"{self.source}: {key} = {_fmt(value)}: {rule}", key=key)
+        return SweepError(f"{self.source}: {key} = {format_value(value)}: {rule}", key=key)
 
     def missing(self, key: str, what: str) -> SweepError:
         """A required key or table is absent."""
@@ -245,7 +245,7 @@ class _Reader:
             dotted = f"{prefix}{key}"
             close = difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.5)
             hint = f"did you mean {close[0]}? " if close else ""
-            raise SweepError(f"{self.source}: unknown {kind} {dotted} = {_fmt(table[key], 40)} "
+            raise SweepError(f"{self.source}: unknown {kind} {dotted} = {format_value(table[key], 40)} "
                              f"({hint}valid: {_names(valid)})", key=dotted)
 
     def table(self, key: str, value: Any, shape: str) -> Mapping[str, Any]:
@@ -263,7 +263,7 @@ class _Reader:
     # -- [sweep] ----------------------------------------------------------------------------
     def sweep(self, data: Mapping[str, Any]) -> Sweep:
         if not isinstance(data, Mapping):
-            raise SweepError(f"{self.source}: {_fmt(data)}: a sweep file must be a table")
+            raise SweepError(f"{self.source}: {format_value(data)}: a sweep file must be a table")
         self.check_keys(data, "", ["sweep"], kind="table")
         if "sweep" not in data:
             raise self.missing("sweep", "table [sweep] (with episodes, seeds, scenarios and "
@@ -307,7 +307,7 @@ class _Reader:
         return tuple(range(raw))
 
     def formulations(self, raw: Any) -> tuple[str, ...]:
-        allowed = ", ".join(_fmt(f) for f in FORMULATIONS)
+        allowed = ", ".join(format_value(f) for f in FORMULATIONS)
         if not isinstance(raw, list) or not raw:
             raise self.error("sweep.formulations", raw, f"must be a non-empty list of {allowed}")
         for i, f in enumerate(raw):
@@ -336,7 +336,7 @@ class _Reader:
             for entry in entries:
                 name = entry.scenario.name
                 if name in first:
-                    raise self.error(key, item, f"gives a scenario named {_fmt(name)}, as "
+                    raise self.error(key, item, f"gives a scenario named {format_value(name)}, as "
                                      f"{first[name]} does; scenario names must differ")
                 first[name] = key
             out.extend(entries)
@@ -354,7 +354,7 @@ class _Reader:
         try:
             scenario = Scenario.load(path)
         except ScenarioError as err:
-            raise SweepError(f"{self.source}: {key} = {_fmt(item)}: {err}", key=key) from None
+            raise SweepError(f"{self.source}: {key} = {format_value(item)}: {err}", key=key) from None
         return ScenarioEntry(scenario, str(path))
 
     def layouts(self, key: str, item: Mapping[str, Any]) -> list[ScenarioEntry]:
@@ -392,9 +392,9 @@ class _Reader:
             valid = list(ALGORITHMS)
             if not isinstance(name, str) or name not in ALGORITHMS:
                 close = difflib.get_close_matches(str(name), valid, n=1, cutoff=0.5)
-                hint = f"did you mean {_fmt(close[0])}? " if close else ""
+                hint = f"did you mean {format_value(close[0])}? " if close else ""
                 raise self.error(f"{prefix}.name", name, f"unknown algorithm ({hint}valid: "
-                                 + ", ".join(_fmt(v) for v in valid) + ")")
+                                 + ", ".join(format_value(v) for v in valid) + ")")
             if "grid" in alg and "random" in alg:
                 raise SweepError(f"{self.source}: {prefix} has both grid and random; give one "
                                  "of them (or two [[sweep.algorithm]] tables)", key=prefix)
@@ -418,7 +418,7 @@ class _Reader:
             try:
                 out[resolve_params(algorithm, combo)] = None
             except HyperparameterError as err:
-                raise SweepError(f"{self.source}: {where}: the setting {_fmt(combo)}: {err}",
+                raise SweepError(f"{self.source}: {where}: the setting {format_value(combo)}: {err}",
                                  key=where) from None
         return tuple(out)
 
@@ -499,7 +499,7 @@ class _Reader:
         low = self.hyperparameter(f"{key}.low", algorithm, spec, dist["low"])
         high = self.hyperparameter(f"{key}.high", algorithm, spec, dist["high"])
         if not high > low:
-            raise self.error(f"{key}.high", dist["high"], f"must be > low = {_fmt(low)}")
+            raise self.error(f"{key}.high", dist["high"], f"must be > low = {format_value(low)}")
         log = dist.get("log", False)
         if not isinstance(log, bool):
             raise self.error(f"{key}.log", log, "must be true or false")
@@ -545,14 +545,14 @@ class SweepSummary:
 def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, Any], *,
               backend: str = "local", address: str | None = None, workers: int | None = None,
               resume: bool = False, force: bool = False, progress: bool = True) -> SweepSummary:
-    """Execute runs into a results directory, durably (see `uavqirl.store`).
+    """Execute runs into a results directory, durably (see `uavqirl.experiments.store`).
 
     Runs already finished in ``out`` are skipped (``resume``); ``spec_info`` is what the
     directory records about what made it (`sweep_spec_info`). ``workers`` defaults to every
-    core this process may use. Raises `uavqirl.store.StoreError` when ``out`` may not be used,
+    core this process may use. Raises `uavqirl.experiments.store.StoreError` when ``out`` may not be used,
     ValueError for a bad backend or worker count.
     """
-    from uavqirl.backends import (
+    from uavqirl.experiments.backends import (
         BACKENDS,
         ProgressBar,
         default_workers,
@@ -560,7 +560,7 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
         run_local,
         run_ray,
     )
-    from uavqirl.store import ResultsDir
+    from uavqirl.experiments.store import ResultsDir
 
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend}: must be one of " + ", ".join(BACKENDS))
@@ -622,9 +622,9 @@ def results(directory: str | Path, *, series: bool = False) -> list[dict[str, An
 
     One row per run, with the `RESULT_KEYS` (and, with ``series``, the `SERIES_KEYS`), sorted
     by scenario, formulation, algorithm, hyperparameters and seed. Raises
-    `uavqirl.store.StoreError` for a folder that is not a results directory.
+    `uavqirl.experiments.store.StoreError` for a folder that is not a results directory.
     """
-    from uavqirl.store import SPEC_FILE, StoreError, finished_runs
+    from uavqirl.experiments.store import SPEC_FILE, StoreError, finished_runs
 
     d = Path(directory)
     if not (d / SPEC_FILE).is_file():

@@ -35,8 +35,8 @@ from numpy.typing import NDArray
 
 from uavqirl.agents import ALGORITHMS, Agent, get_algorithm
 from uavqirl.agents.kernels import kernel_model, rollout_table, run_behaviour
-from uavqirl.mdp import Evaluation, Model, build_model
-from uavqirl.scenario import Scenario, ScenarioLike, as_scenario
+from uavqirl.model.mdp import Evaluation, Model, build_model
+from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
 
 __all__ = [
     "POLICY_FORMAT",
@@ -145,7 +145,7 @@ class PolicyEvaluation:
 # ---------------------------------------------------------------------------------------------
 @lru_cache(maxsize=64)
 def _reference(scenario: Scenario, formulation: str) -> float:
-    from uavqirl.planning import plan
+    from uavqirl.model.planning import plan
 
     if formulation == "paper":
         return float(plan(scenario, "return", formulation).value)
@@ -166,7 +166,7 @@ def _model_reference(model: Model) -> float:
 def quality(model: Model, evaluation: Evaluation) -> float:
     """DESIGN.md's quality of a greedy rollout, in [0, 1].
 
-    ``paper``: greedy return / exact optimum return (`uavqirl.planning.plan`, objective
+    ``paper``: greedy return / exact optimum return (`uavqirl.model.planning.plan`, objective
     ``return``); ``arrive``: greedy ESUTR / ESUTR optimum (objective ``esutr``), 0 where the
     rollout does not arrive or rebounds. Negative ratios (a negative boundary reward) count as 0;
     so does a reference <= 0.
@@ -182,7 +182,7 @@ def quality(model: Model, evaluation: Evaluation) -> float:
 
 
 def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArray]:
-    """`uavqirl.mdp.greedy_rollout` (bitwise the same figures), in a compiled loop.
+    """`uavqirl.model.mdp.greedy_rollout` (bitwise the same figures), in a compiled loop.
 
     Returns the Evaluation with an empty trajectory, and the flat cells visited (start
     included): building the trajectory's list in Python costs more than the rollout, and the
@@ -197,7 +197,7 @@ def _evaluation(n: float, total: float, reached: float, rebounds: float, rates: 
                 ) -> Evaluation:
     """The Evaluation of a compiled rollout's figures (a checkpoint row's), trajectory empty."""
     n = int(n)
-    # ESUTR as `uavqirl.mdp.esutr_of` computes it: the same sequential sum, over the cells
+    # ESUTR as `uavqirl.model.mdp.esutr_of` computes it: the same sequential sum, over the cells
     # entered, divided by the steps.
     esutr = None if not reached or rebounds or n < 1 else float(rates) / n
     return Evaluation(trajectory=[], steps=n, total_return=float(total), esutr=esutr,
@@ -225,7 +225,7 @@ def _greedy_dict(ev: Evaluation, pairs: IntArray | None) -> dict[str, Any]:
 def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, Any], Evaluation]:
     """The greedy rollout of ``agent`` on ``model`` (default: its own) as a JSON-able dict.
 
-    The same as `uavqirl.mdp.greedy_rollout` of ``agent.greedy_table()``, bitwise (run in a
+    The same as `uavqirl.model.mdp.greedy_rollout` of ``agent.greedy_table()``, bitwise (run in a
     compiled loop), and that Evaluation.
     """
     m = agent.model if model is None else model
@@ -301,7 +301,7 @@ def run_generator(seed: int) -> np.random.Generator:
 
 
 def _model(scenario: Scenario, formulation: str | None) -> Model:
-    """`uavqirl.mdp.build_model`, cached per process: a model is immutable (frozen, read-only
+    """`uavqirl.model.mdp.build_model`, cached per process: a model is immutable (frozen, read-only
     arrays) and many runs of a sweep share one."""
     # The source is not part of a Scenario's equality; key on it too, so that a model's
     # scenario is always the one given (messages name its source).
@@ -364,7 +364,7 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
     """`train`, and the final greedy rollout's flat cells (`greedy_cells`).
 
     Without ``greedy_trajectory`` the result's ``greedy["trajectory"]`` is None: a sweep
-    (`uavqirl.experiments`) writes the trajectory from the cells, and building the list of
+    (`uavqirl.experiments.runs`) writes the trajectory from the cells, and building the list of
     up to floor(E/T) + 1 cells costs a short run a tenth of its time.
     """
     n = _check_count("episodes", episodes, 0)

@@ -4,7 +4,7 @@
 ``report.md`` and a self-contained ``report.html`` (figures embedded as base64 PNG), plus the
 figures as PNG and SVG under ``figures/``; every file is written atomically.
 
-`uavqirl.store.atomic_write_bytes` writes every file (a temporary file, then os.replace).
+`uavqirl.experiments.store.atomic_write_bytes` writes every file (a temporary file, then os.replace).
 
 The statistics are computed here with numpy (t quantiles from scipy):
 
@@ -35,8 +35,10 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from uavqirl.mdp import ACTION_DELTAS, build_model, greedy_rollout
-from uavqirl.plots import (
+from uavqirl.experiments.store import atomic_write_text
+from uavqirl.model.mdp import ACTION_DELTAS, build_model, greedy_rollout
+from uavqirl.model.scenario import Scenario
+from uavqirl.reporting.plots import (
     algorithm_label,
     as_frame,
     as_trajectory,
@@ -48,8 +50,6 @@ from uavqirl.plots import (
     save_figure,
     t_quantile,
 )
-from uavqirl.scenario import Scenario
-from uavqirl.store import atomic_write_text
 
 __all__ = [
     "CLAIMS",
@@ -111,7 +111,7 @@ class ReportData:
     """What a report is made from: the runner's tables (docs/outputs.md) and their context.
 
     ``episodes``, ``checkpoints``, ``runs`` and ``optima`` are DataFrames (or anything
-    `uavqirl.plots.as_frame` takes: a pyarrow Table, a mapping of columns). ``scenarios`` maps a
+    `uavqirl.reporting.plots.as_frame` takes: a pyarrow Table, a mapping of columns). ``scenarios`` maps a
     scenario name to its `Scenario` (a name missing there is loaded as a preset). ``policies``
     maps (scenario, formulation) to QiRL's final probability table of one seed. ``meta`` is the
     provenance (package_version, date, machine, seeds, episodes, hyperparameters, ...).
@@ -132,7 +132,7 @@ class ReportData:
         ``episodes.parquet``, ``checkpoints.parquet``, ``runs.parquet``, ``optima.parquet``;
         optional ``meta.json``, ``scenarios/*.toml`` and QiRL's probability tables: either
         ``policies/ALGORITHM__SCENARIO__FORMULATION__seedSEED.npy`` (a bare (n_states, 4)
-        array) or ``policies/*.npz`` policy files of `uavqirl.training.save_policy` (their
+        array) or ``policies/*.npz`` policy files of `uavqirl.agents.training.save_policy` (their
         scenario is taken from the file where ``scenarios/`` lacks it). The lowest seed of each
         scenario and formulation is kept.
         """
@@ -155,7 +155,7 @@ class ReportData:
             found.append((scenario, formulation,
                           QirlPolicy(int(seed), np.load(p, allow_pickle=False), algorithm)))
         for p in sorted((root / "policies").glob("*.npz")):
-            with np.load(p, allow_pickle=False) as npz:  # uavqirl.training.save_policy files
+            with np.load(p, allow_pickle=False) as npz:  # uavqirl.agents.training.save_policy files
                 if "metadata" not in npz.files or "table/probabilities" not in npz.files:
                     continue
                 info = json.loads(str(npz["metadata"][()]))

@@ -1,6 +1,6 @@
 """The Gymnasium environment ``uavqirl/UAVUplink-v0``: a UAV base station flying a grid.
 
-The dynamics are the scenario's `uavqirl.mdp.Model`, built once; `UAVUplinkEnv.step` only looks
+The dynamics are the scenario's `uavqirl.model.mdp.Model`, built once; `UAVUplinkEnv.step` only looks
 transitions up through `Model.step`. Planners read ``env.unwrapped.model`` (or, under the `paper`
 formulation, the FrozenLake-style table ``env.unwrapped.P``).
 """
@@ -15,8 +15,8 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from uavqirl.mdp import ACTIONS, Model, build_model
-from uavqirl.scenario import Scenario
+from uavqirl.model.mdp import ACTIONS, Model, build_model
+from uavqirl.model.scenario import Scenario
 
 ENV_ID = "uavqirl/UAVUplink-v0"
 """The Gymnasium id of `UAVUplinkEnv`."""
@@ -80,7 +80,7 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     randomness: ``reset(seed=...)`` seeds ``np_random`` only for the Gymnasium contract.
 
     ## Rewards
-    In physical units (floats), as in `uavqirl.mdp`:
+    In physical units (floats), as in `uavqirl.model.mdp`:
 
     - a move into a cell s' inside the area: R(s'), the sum rate there, in bit/s;
     - a move into the destination: the bonus ``destination_factor * max_s R(s)`` instead;
@@ -110,7 +110,7 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     - ``arrived``: whether the UAV has reached the destination.
 
     ## Model
-    ``env.unwrapped.model`` is the `uavqirl.mdp.Model` that `step` reads; ``reward_field`` is R
+    ``env.unwrapped.model`` is the `uavqirl.model.mdp.Model` that `step` reads; ``reward_field`` is R
     as an (N1, N2) array in bit/s, indexed ``[ix][iy]``. Under `paper`, ``P[s][a]`` is
     ``[(1.0, next_state, reward, terminated)]`` as in FrozenLake (truncation, which depends on
     the step count, is not in it). Under `arrive` the transition depends on the steps left (the
@@ -379,4 +379,4 @@ def register_envs() -> None:
     so `gymnasium.make` adds no `TimeLimit` wrapper.
     """
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="uavqirl.env:UAVUplinkEnv")
+        gym.register(id=ENV_ID, entry_point="uavqirl.model.env:UAVUplinkEnv")

@@ -35,7 +35,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.scenario import FORMULATIONS, Scenario
+from uavqirl.model.scenario import FORMULATIONS, Scenario
 
 ACTIONS: tuple[str, ...] = ("forward", "backward", "left", "right")
 """Action names: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x)."""

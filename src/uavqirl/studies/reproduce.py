@@ -2,7 +2,7 @@
 
 Runs QiRL, QiRL-Grover and the two Q-learning baselines on `paper-env1` and `paper-env2`, under
 the `paper` formulation (as written) and the `arrive` one, over N seeds, in parallel, into a
-durable results directory (`uavqirl.store`: finished runs in shards, written atomically,
+durable results directory (`uavqirl.experiments.store`: finished runs in shards, written atomically,
 so that ``--resume`` finishes an interrupted reproduction); then writes the data tables
 (Parquet), ``meta.json``, ``scenarios/*.toml``, the figures and the report (docs/outputs.md),
 each file atomically, with the directory's lock held.
@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.experiments import RunSpec, resolve_params
-from uavqirl.scenario import Scenario, preset_names, preset_text
+from uavqirl.experiments.runs import RunSpec, resolve_params
+from uavqirl.model.scenario import Scenario, preset_names, preset_text
 
 ALGORITHMS: tuple[str, ...] = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 SCENARIOS: tuple[str, ...] = ("paper-env1", "paper-env2")
@@ -179,14 +179,14 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
 
     An existing results folder is refused unless ``resume`` (finish it: only the runs not yet
     done are run; a finished one gets its outputs rebuilt) or ``force`` (start afresh), with
-    `uavqirl.store.StoreError`. ``workers``: processes (default: every core this process may
+    `uavqirl.experiments.store.StoreError`. ``workers``: processes (default: every core this process may
     use); ``progress``: a progress bar (runs done, elapsed, ETA) and a status line on stderr.
 
     Returns a summary: ``directory``, ``runs``, ``ran``, ``skipped``, ``workers``, the timings
     ``learning_wall_s`` (the runs), ``outputs_wall_s`` (tables, figures, report) and
     ``total_wall_s``, and ``report_md`` and ``report_html``.
     """
-    from uavqirl.sweep import run_specs
+    from uavqirl.experiments.sweep import run_specs
 
     start = time.perf_counter()
     config = config or ReproduceConfig()
@@ -213,7 +213,7 @@ def _holding(out: Path, info: dict[str, Any]) -> Iterator[None]:
     no other reproduction writes them at the same time, and the directory is recorded as
     finished only once they are all written (an interrupted write leaves it 'interrupted', for
     ``--resume``). Temporary files an interrupted write left behind are removed first."""
-    from uavqirl.store import ResultsDir
+    from uavqirl.experiments.store import ResultsDir
 
     with ResultsDir(out, info, resume=True):
         for name in OUTPUT_FOLDERS:
@@ -230,7 +230,7 @@ def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
     """The optima table's rows (docs/outputs.md): per scenario and formulation, the exact
     optimum return and a trajectory that attains it, the ESUTR optimum (problem (3), the same
     for every formulation) and its trajectory, and the best shortest path's ESUTR."""
-    from uavqirl.planning import best_shortest_path_esutr, plan
+    from uavqirl.model.planning import best_shortest_path_esutr, plan
 
     rows = []
     for src in sources:
@@ -257,8 +257,8 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
     import pandas as pd
 
     import uavqirl
-    from uavqirl.report import ReportData, build_report
-    from uavqirl.store import atomic_write_text, finished_runs, write_json
+    from uavqirl.experiments.store import atomic_write_text, finished_runs, write_json
+    from uavqirl.reporting.report import ReportData, build_report
 
     out = Path(out)
     records = finished_runs(out)
@@ -305,7 +305,7 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
 
 
 def _cores() -> int:
-    from uavqirl.backends import default_workers
+    from uavqirl.experiments.backends import default_workers
 
     return default_workers()
 
@@ -364,7 +364,7 @@ def run_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def write_parquet(path: Path, frame: Any) -> None:
     """Write a DataFrame as Parquet, atomically."""
-    from uavqirl.store import atomic_write_bytes
+    from uavqirl.experiments.store import atomic_write_bytes
 
     buf = io.BytesIO()
     frame.to_parquet(buf, index=False)
@@ -391,9 +391,9 @@ def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi
     formulation ignored), ``trajectories`` or ``policy``; the files are named as the report's
     (``fig3a_returns.png``, ``fig3_trajectories_S_F.png``, ``qirl_policy_S_F.png``).
     """
-    from uavqirl.plots import fig3_trajectories, fig3a_returns, qirl_policy_map
-    from uavqirl.report import ReportData
-    from uavqirl.store import atomic_write_bytes
+    from uavqirl.experiments.store import atomic_write_bytes
+    from uavqirl.reporting.plots import fig3_trajectories, fig3a_returns, qirl_policy_map
+    from uavqirl.reporting.report import ReportData
 
     data = ReportData.from_dir(results)
     runs, optima = data.runs, data.optima

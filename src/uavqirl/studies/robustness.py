@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.experiments import DEFAULT_CHECKPOINT_EVERY, DEFAULT_THRESHOLD
+from uavqirl.experiments.runs import DEFAULT_CHECKPOINT_EVERY, DEFAULT_THRESHOLD
 
 SUPPORT_MAX_SENSITIVITY = 0.05
 REFUTE_MIN_SENSITIVITY = 0.10
@@ -100,7 +100,7 @@ def run_study(name: str, out: str | Path, *, quick: bool = False, backend: str =
               progress: bool = True) -> str:
     """Run the study into ``out``, then write its figure and report; return a summary text
     (one line per formulation with its verdict, and the report's paths)."""
-    from uavqirl.sweep import parse_sweep, results, run_specs, sweep_spec_info
+    from uavqirl.experiments.sweep import parse_sweep, results, run_specs, sweep_spec_info
 
     if name != "robustness":
         raise ValueError(f"--study {name}: the only built-in study is 'robustness'")
@@ -140,7 +140,7 @@ def analyse(rows: Sequence[Mapping[str, Any]], threshold: float = DEFAULT_THRESH
     """Per formulation, algorithm and setting: the distribution of quality and of episodes to
     threshold over the layouts; per learner its sensitivity; per formulation the verdict.
 
-    ``rows`` are `uavqirl.sweep.results` rows. A setting is labelled by the hyperparameters
+    ``rows`` are `uavqirl.experiments.sweep.results` rows. A setting is labelled by the hyperparameters
     that vary among the algorithm's runs. Returns ``{"table": {formulation: {algorithm:
     {"settings": {label: stats}, "best", "worst", "sensitivity"}}}, "verdicts": {formulation:
     verdict(...)}, "threshold", "runs", "layouts"}``.
@@ -226,7 +226,7 @@ def figure(analysis: Mapping[str, Any]) -> Any:
     do is written beside each box)."""
     from matplotlib.figure import Figure
 
-    from uavqirl.plots import algorithm_colour, algorithm_label
+    from uavqirl.reporting.plots import algorithm_colour, algorithm_label
 
     forms = sorted(analysis["table"])
     settings: list[tuple[str, str]] = []  # (algorithm, label), the same rows in every column
@@ -287,9 +287,9 @@ def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
 
     ``definition`` (the study's sweep mapping) adds its episodes and grids to the report.
     """
-    from uavqirl.plots import save_figure
-    from uavqirl.report import _Doc, _to_html, _to_markdown
-    from uavqirl.store import atomic_write_text
+    from uavqirl.experiments.store import atomic_write_text
+    from uavqirl.reporting.plots import save_figure
+    from uavqirl.reporting.report import _Doc, _to_html, _to_markdown
 
     fig = figure(analysis)
     save_figure(fig, out / "robustness")

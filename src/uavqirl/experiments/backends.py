@@ -1,6 +1,6 @@
 """Backends that execute batches of runs: a local process pool (default) and Ray (optional).
 
-Both call the same task function, `uavqirl.experiments.execute_batch`, which trains each run of a
+Both call the same task function, `uavqirl.experiments.runs.execute_batch`, which trains each run of a
 batch and writes the finished runs into the results directory (in shards); a backend only
 schedules batches and reports
 progress. Results are therefore identical, bitwise, whichever backend ran them, and however many
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uavqirl.experiments import RunSpec, execute_batch, prepare_workers
+from uavqirl.experiments.runs import RunSpec, execute_batch, prepare_workers
 
 BACKENDS = ("local", "ray")
 
@@ -149,7 +149,7 @@ def _close_inherited_lock(directory: str) -> None:
     """Close this process's descriptors of ``DIR/lock`` (inherited through fork). Closing a
     duplicate does not release the sweep's flock; it keeps a worker from holding the lock a
     moment past a killed sweep, which would refuse an immediate ``--resume``."""
-    from uavqirl.store import LOCK_FILE
+    from uavqirl.experiments.store import LOCK_FILE
 
     lock = os.path.realpath(os.path.join(directory, LOCK_FILE))
     with contextlib.suppress(OSError):
@@ -204,7 +204,7 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     """Execute batches on a pool of ``workers`` processes.
 
     On Linux the workers are forked from this process after it has loaded the kernels the
-    batches need (`uavqirl.experiments.prepare_workers`): they start in milliseconds with the
+    batches need (`uavqirl.experiments.runs.prepare_workers`): they start in milliseconds with the
     kernels in memory, where a fresh interpreter spends about a second importing NumPy and
     Numba and loading them. The sweep starts no thread before the pool has started (so
     nothing is forked in the middle of a lock), and each worker closes its copy of the
@@ -271,7 +271,7 @@ def ray_worker_setup() -> None:
     the sweep alone, which stops them (a worker interrupted in the middle of a task raced with
     that stop, and Ray's driver once aborted on it). The sweep cancels its tasks with
     ``force=True``, which does not rely on SIGINT."""
-    from uavqirl.training import warm_up
+    from uavqirl.agents.training import warm_up
 
     with contextlib.suppress(ValueError):  # not the main thread: signals are not ours
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -280,7 +280,7 @@ def ray_worker_setup() -> None:
 
 
 RAY_RUNTIME_ENV: dict[str, Any] = {
-    "worker_process_setup_hook": "uavqirl.backends.ray_worker_setup"}
+    "worker_process_setup_hook": "uavqirl.experiments.backends.ray_worker_setup"}
 """The runtime environment `run_ray` gives the sweep's job: `ray_worker_setup` at the start of
 every worker process."""
 
@@ -400,7 +400,7 @@ class ProgressBar:
 
     def _count(self) -> int:
         """Runs in the directory's run files and shards (from their names)."""
-        from uavqirl.store import count_finished
+        from uavqirl.experiments.store import count_finished
 
         return count_finished(self.directory) if self.directory is not None else 0
 

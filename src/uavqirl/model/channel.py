@@ -7,7 +7,7 @@ Channel models sit behind a small registry. A model is a function
 taking UAV positions of shape ``(M, 3)`` and ground-user positions of shape ``(K, 3)`` (metres)
 and returning the path loss in dB, shape ``(M, K)``. Add one with::
 
-    from uavqirl.channel import register_channel_model
+    from uavqirl.model.channel import register_channel_model
 
     @register_channel_model("my-model")
     def my_path_loss_db(uav_xyz, users_xyz, carrier_hz):

@@ -48,9 +48,9 @@ from matplotlib.text import Text
 from matplotlib.ticker import MaxNLocator
 from numpy.typing import ArrayLike, NDArray
 
-from uavqirl.mdp import ACTION_DELTAS
-from uavqirl.scenario import Scenario
-from uavqirl.store import atomic_write_bytes
+from uavqirl.experiments.store import atomic_write_bytes
+from uavqirl.model.mdp import ACTION_DELTAS
+from uavqirl.model.scenario import Scenario
 
 __all__ = [
     "ALGORITHMS",
@@ -123,7 +123,7 @@ _OPTIMUM_COLOUR = "black"
 
 
 # ---------------------------------------------------------------------------------------------
-# Small helpers shared with uavqirl.report
+# Small helpers shared with uavqirl.reporting.report
 # ---------------------------------------------------------------------------------------------
 def algorithm_colour(algorithm: str) -> str:
     """The fixed colour of an algorithm (unknown names get a stable colour of their own)."""
@@ -192,7 +192,7 @@ def t_quantile(probability: float, df: int | float | NDArray[np.float64]) -> Any
 def save_figure(fig: Figure, path_without_suffix: str | Path, dpi: int = 300
                 ) -> tuple[Path, Path]:
     """Save ``fig`` as ``PATH.png`` (``dpi``, default 300) and ``PATH.svg``, each atomically
-    (`uavqirl.store.atomic_write_bytes`: a temporary file beside it, then os.replace).
+    (`uavqirl.experiments.store.atomic_write_bytes`: a temporary file beside it, then os.replace).
 
     The suffixes are appended (``fig3.env1`` gives ``fig3.env1.png``). Returns both paths.
     """
@@ -701,7 +701,7 @@ def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: s
 
     ``probabilities`` is the (n_states, 4) table of action probabilities, row ``ix * N2 + iy``
     for a cell under ``paper`` (N1 N2 rows); under ``arrive`` 2 N1 N2 rows, the outbound states
-    first, then the homebound ones (`uavqirl.mdp`), drawn as two panels. Actions: 0 +y, 1 -y,
+    first, then the homebound ones (`uavqirl.model.mdp`), drawn as two panels. Actions: 0 +y, 1 -y,
     2 -x, 3 +x; ties go to the lowest action (as the greedy rollout does). No arrow is drawn on
     the destination, where the episode ends.
     """

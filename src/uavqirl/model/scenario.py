@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl import channel
+from uavqirl.model import channel
 
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
-"""The MDP formulations (see `uavqirl.mdp`)."""
+"""The MDP formulations (see `uavqirl.model.mdp`)."""
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
 
@@ -56,16 +56,16 @@ class ScenarioWarning(UserWarning):
     """A scenario is valid but departs from the paper's model (e.g. cell side != V*T)."""
 
 
-def _fmt(value: Any, limit: int = 80) -> str:
+def format_value(value: Any, limit: int = 80) -> str:
     """A value as it would be written in TOML, on one line and at most ``limit`` characters."""
     if isinstance(value, bool):
         text = "true" if value else "false"
     elif isinstance(value, str):
         text = json.dumps(value, ensure_ascii=False)  # escapes newlines and quotes, like TOML
     elif isinstance(value, list | tuple):
-        text = "[" + ", ".join(_fmt(v, limit) for v in value) + "]"
+        text = "[" + ", ".join(format_value(v, limit) for v in value) + "]"
     elif isinstance(value, dict):
-        text = "{" + ", ".join(f"{_key(k)} = {_fmt(v, limit)}" for k, v in value.items()) + "}"
+        text = "{" + ", ".join(f"{_key(k)} = {format_value(v, limit)}" for k, v in value.items()) + "}"
     elif isinstance(value, int | float):
         text = repr(value)  # nan, inf and -inf read as in TOML
     else:
@@ -104,7 +104,7 @@ class Key:
         """The default as docs/scenario.md states it: "required", a TOML value, or prose."""
         if self.required:
             return "required"
-        return self.default_doc or _fmt(self.default)
+        return self.default_doc or format_value(self.default)
 
 
 def _positive(v: float) -> str | None:
@@ -129,8 +129,8 @@ def _known(options: Callable[[], list[str]]) -> Check:
         if v in names:
             return None
         close = difflib.get_close_matches(v, names, n=1, cutoff=0.5)
-        hint = f" (did you mean {_fmt(close[0])}?)" if close else ""
-        return "must be one of " + ", ".join(_fmt(n) for n in names) + hint
+        hint = f" (did you mean {format_value(close[0])}?)" if close else ""
+        return "must be one of " + ", ".join(format_value(n) for n in names) + hint
 
     return check
 
@@ -161,7 +161,7 @@ TABLES: dict[str, tuple[Key, ...]] = {
             allowed="inside the area, in another cell than the start"),
     ),
     "channel": (
-        Key("model", "string", "", "path-loss model (registry: uavqirl.channel)",
+        Key("model", "string", "", "path-loss model (registry: uavqirl.model.channel)",
             required=False, default="free-space",
             allowed="a registered model", check=_known(lambda: sorted(channel.CHANNEL_MODELS))),
         Key("carrier_hz", "number", "Hz", "carrier frequency f of eq. (1)", allowed="> 0",
@@ -322,8 +322,8 @@ class Scenario:
         """
         x, y = point_m
         if not (self.x_m[0] <= x <= self.x_m[1] and self.y_m[0] <= y <= self.y_m[1]):
-            raise ValueError(f"point {_fmt(list(point_m))} is outside the area "
-                             f"(x in {_fmt(list(self.x_m))}, y in {_fmt(list(self.y_m))})")
+            raise ValueError(f"point {format_value(list(point_m))} is outside the area "
+                             f"(x in {format_value(list(self.x_m))}, y in {format_value(list(self.y_m))})")
         w, h = self.cell_size_m
         ix = min(math.floor((point_m[0] - self.x_m[0]) / w), self.cells[0] - 1)
         iy = min(math.floor((point_m[1] - self.y_m[0]) / h), self.cells[1] - 1)
@@ -419,7 +419,7 @@ def as_scenario(scenario: ScenarioLike) -> Scenario:
 
 def preset_names() -> list[str]:
     """Names of the built-in presets."""
-    folder = resources.files("uavqirl") / "presets"
+    folder = resources.files("uavqirl.model") / "presets"
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
@@ -427,7 +427,7 @@ def preset_text(name: str) -> str:
     """A preset's TOML file, as shipped."""
     if name not in preset_names():
         raise ScenarioError(name, "no such preset (presets: " + ", ".join(preset_names()) + ")")
-    return (resources.files("uavqirl") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    return (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
 
 
 def _read_source(name_or_path: str) -> tuple[str, str, str]:
@@ -489,7 +489,7 @@ def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
     """Check a value's type and finiteness; return it as the dataclass wants it."""
 
     def bad(rule: str) -> ScenarioError:
-        return ScenarioError(source, f"{dotted} = {_fmt(value)}: {rule}", key=dotted)
+        return ScenarioError(source, f"{dotted} = {format_value(value)}: {rule}", key=dotted)
 
     def is_number(v: Any) -> bool:
         return isinstance(v, int | float) and not isinstance(v, bool)
@@ -527,7 +527,7 @@ def _table(source: str, data: Mapping[str, Any], table: str, prefix: str
     for key in data:
         if key not in specs and not (table == "" and key in TABLES and key):
             dotted = f"{prefix}{_key(key)}"
-            raise ScenarioError(source, f"unknown key {dotted} = {_fmt(data[key], 40)}"
+            raise ScenarioError(source, f"unknown key {dotted} = {format_value(data[key], 40)}"
                                 f"{_suggest(key, table, prefix)}", key=dotted)
     out: dict[str, Any] = {}
     for name, spec in specs.items():
@@ -542,7 +542,7 @@ def _table(source: str, data: Mapping[str, Any], table: str, prefix: str
             problem = spec.check(value)
             if problem:
                 unit = f" ({spec.unit})" if spec.unit else ""
-                raise ScenarioError(source, f"{dotted} = {_fmt(data[name])}: {problem}{unit}",
+                raise ScenarioError(source, f"{dotted} = {format_value(data[name])}: {problem}{unit}",
                                     key=dotted)
         out[name] = value
     return out
@@ -550,7 +550,7 @@ def _table(source: str, data: Mapping[str, Any], table: str, prefix: str
 
 def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     if not isinstance(data, Mapping):
-        raise ScenarioError(source, f"{_fmt(data)}: a scenario must be a table (a mapping)")
+        raise ScenarioError(source, f"{format_value(data)}: a scenario must be a table (a mapping)")
     top = _table(source, data, "", "")
     tables: dict[str, dict[str, Any]] = {}
     for table in (*REQUIRED_TABLES, *OPTIONAL_TABLES):
@@ -562,19 +562,19 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
             raise ScenarioError(source, f"missing required table [{table}] (with {keys})",
                                 key=table)
         if not isinstance(data[table], Mapping):
-            raise ScenarioError(source, f"{table} = {_fmt(data[table])}: must be a table "
+            raise ScenarioError(source, f"{table} = {format_value(data[table])}: must be a table "
                                 f"([{table}])", key=table)
         tables[table] = _table(source, data[table], table, f"{table}.")
     raw_users = data.get("users")
     if raw_users is None or raw_users == []:
-        raise ScenarioError(source, f"users = {_fmt(raw_users or [])}: no users; at least one "
+        raise ScenarioError(source, f"users = {format_value(raw_users or [])}: no users; at least one "
                             "[[users]] table is required", key="users")
     if not isinstance(raw_users, list):
-        raise ScenarioError(source, f"users = {_fmt(raw_users)}: must be an array of tables "
+        raise ScenarioError(source, f"users = {format_value(raw_users)}: must be an array of tables "
                             "([[users]])", key="users")
     for i, raw in enumerate(raw_users):
         if not isinstance(raw, Mapping):
-            raise ScenarioError(source, f"users[{i}] = {_fmt(raw)}: must be a table "
+            raise ScenarioError(source, f"users[{i}] = {format_value(raw)}: must be a table "
                                 "([[users]])", key=f"users[{i}]")
     users = []
     for i, raw in enumerate(raw_users):
@@ -617,36 +617,36 @@ def _check_consistency(s: Scenario, source: str) -> None:
     area = f"x in [{s.x_m[0]:.12g}, {s.x_m[1]:.12g}], y in [{s.y_m[0]:.12g}, {s.y_m[1]:.12g}]"
     for key, point in (("uav.start_m", s.start_m), ("uav.destination_m", s.destination_m)):
         if not _inside(s, point):
-            raise ScenarioError(source, f"{key} = {_fmt(point)}: must lie inside the area "
+            raise ScenarioError(source, f"{key} = {format_value(point)}: must lie inside the area "
                                 f"({area})", key=key)
     if s.formulation == "arrive" and not s.destination_factor > 0:
         raise ScenarioError(
-            source, f"rewards.destination_factor = {_fmt(s.destination_factor)}: the "
+            source, f"rewards.destination_factor = {format_value(s.destination_factor)}: the "
             '"arrive" formulation ([mdp] formulation) needs destination_factor > 0 (a failed '
             "mission repays the bonus)", key="rewards.destination_factor")
     if s.start_cell == s.destination_cell:
         raise ScenarioError(
-            source, f"uav.destination_m = {_fmt(s.destination_m)}: lies in the start's cell "
+            source, f"uav.destination_m = {format_value(s.destination_m)}: lies in the start's cell "
             f"{list(s.start_cell)}; start and destination must be in different cells",
             key="uav.destination_m")
     distance = (abs(s.start_cell[0] - s.destination_cell[0])
                 + abs(s.start_cell[1] - s.destination_cell[1]))
     if s.max_steps < distance:
         raise ScenarioError(
-            source, f"uav.max_flight_s = {_fmt(s.max_flight_s)}: the destination is {distance} "
+            source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is {distance} "
             f"steps from the start but floor(E/T) = {s.max_steps}; need max_flight_s >= "
             f"{distance * s.slot_s:.12g} s", key="uav.max_flight_s")
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
-            source, f"channel.bandwidth_hz = {_fmt(s.bandwidth_hz)}: the users' bandwidths sum "
+            source, f"channel.bandwidth_hz = {format_value(s.bandwidth_hz)}: the users' bandwidths sum "
             f"to {total:.12g} Hz, above B (constraint 3d: sum of w_k <= B)",
             key="channel.bandwidth_hz")
     side = s.speed_mps * s.slot_s
     for axis, size in zip("xy", s.cell_size_m, strict=True):
         if abs(size - side) > REL_TOL * side:
             warnings.warn(
-                f"{source}: area.cells = {_fmt(list(s.cells))}: cell side along {axis} is "
+                f"{source}: area.cells = {format_value(list(s.cells))}: cell side along {axis} is "
                 f"{size:.12g} m but V*T = {side:.12g} m; the paper's grid side equals V*T "
                 "(one step moves one cell regardless)", ScenarioWarning,
                 stacklevel=_caller_level())

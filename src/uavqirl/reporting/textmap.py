@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.scenario import Scenario
+from uavqirl.model.scenario import Scenario
 
 RAMP = " .:-=~#%@"
 """Shades from the field's minimum (left) to its maximum (right); no marker character in it."""

@@ -54,11 +54,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl import __version__
-from uavqirl.planning import OBJECTIVES
-from uavqirl.scenario import FORMULATIONS, Scenario, preset_names, preset_text
+from uavqirl.model.planning import OBJECTIVES
+from uavqirl.model.scenario import FORMULATIONS, Scenario, preset_names, preset_text
 
 if TYPE_CHECKING:
-    from uavqirl.planning import Plan
+    from uavqirl.model.planning import Plan
 
 PROG = "uavqirl"
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 130, 141
@@ -152,7 +152,7 @@ def _users_table(scenario: Scenario) -> list[str]:
 
 def scenario_summary_lines(scenario: Scenario) -> list[str]:
     """The readable description of a scenario (without the map)."""
-    from uavqirl.textmap import render_map
+    from uavqirl.reporting.textmap import render_map
 
     s = scenario
     w, h = s.cell_size_m
@@ -236,9 +236,9 @@ def _data_table(scenario: Scenario, trajectory: Sequence[Sequence[int]]) -> list
 
 
 def plan_summary_lines(scenario: Scenario, result: Plan) -> list[str]:
-    """The readable report of a `uavqirl.planning.Plan` (the header, data table and map)."""
-    from uavqirl.mdp import build_model, evaluate_trajectory
-    from uavqirl.textmap import render_map
+    """The readable report of a `uavqirl.model.planning.Plan` (the header, data table and map)."""
+    from uavqirl.model.mdp import build_model, evaluate_trajectory
+    from uavqirl.reporting.textmap import render_map
 
     ev = evaluate_trajectory(build_model(scenario, result.formulation), result.trajectory)
     if result.objective == "esutr":
@@ -274,7 +274,7 @@ def plan_summary_lines(scenario: Scenario, result: Plan) -> list[str]:
 
 def cmd_plan(args: argparse.Namespace) -> str:
     """``uavqirl plan``."""
-    from uavqirl.planning import plan
+    from uavqirl.model.planning import plan
 
     scenario = Scenario.load(args.scenario)
     result = plan(scenario, args.objective, args.formulation)
@@ -470,15 +470,15 @@ def _greedy_fields(greedy: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def _greedy_map(scenario: Scenario, greedy: dict[str, Any]) -> list[str]:
-    from uavqirl.textmap import render_map
+    from uavqirl.reporting.textmap import render_map
 
     return ["", "greedy trajectory over the reward field R (bit/s)",
             *render_map(scenario, [tuple(c) for c in greedy["trajectory"]])]
 
 
 def cmd_train(args: argparse.Namespace) -> str:
-    """``uavqirl train``: `uavqirl.training.train` with the same arguments."""
-    from uavqirl.training import load_policy, save_policy, train
+    """``uavqirl train``: `uavqirl.agents.training.train` with the same arguments."""
+    from uavqirl.agents.training import load_policy, save_policy, train
 
     if args.resume is None and (args.scenario is None or args.algorithm is None):
         raise ValueError("train needs SCENARIO and --algorithm ALGORITHM (or --resume FILE); "
@@ -532,8 +532,8 @@ def cmd_train(args: argparse.Namespace) -> str:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> str:
-    """``uavqirl evaluate``: `uavqirl.training.evaluate` of a saved policy."""
-    from uavqirl.training import evaluate, load_policy
+    """``uavqirl evaluate``: `uavqirl.agents.training.evaluate` of a saved policy."""
+    from uavqirl.agents.training import evaluate, load_policy
 
     agent = load_policy(args.policy)
     scenario = agent.model.scenario if args.scenario is None else Scenario.load(args.scenario)
@@ -636,7 +636,7 @@ def _announce(args: argparse.Namespace, text: str) -> None:
 
 def cmd_reproduce(args: argparse.Namespace) -> str:
     """``uavqirl reproduce``."""
-    from uavqirl.reproduce import ReproduceConfig, reproduce
+    from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
     config = ReproduceConfig.make(args.seeds, args.episodes, args.quick)
     if args.force and args.resume:
@@ -673,10 +673,10 @@ def _reproduce_summary(summary: dict[str, Any]) -> str:
 
 def cmd_sweep(args: argparse.Namespace) -> str:
     """``uavqirl sweep``."""
-    from uavqirl.sweep import load_sweep, run_specs, sweep_spec_info
+    from uavqirl.experiments.sweep import load_sweep, run_specs, sweep_spec_info
 
     if args.study:
-        from uavqirl.robustness import run_study
+        from uavqirl.studies.robustness import run_study
 
         if args.file:
             raise ValueError("give a SWEEP file or --study, not both")
@@ -704,7 +704,7 @@ def cmd_sweep(args: argparse.Namespace) -> str:
 
 def cmd_results(args: argparse.Namespace) -> str:
     """``uavqirl results``."""
-    from uavqirl.sweep import results
+    from uavqirl.experiments.sweep import results
 
     if args.series and not args.json:
         raise ValueError("--series: only with --json (the curves do not fit a table)")
@@ -732,7 +732,7 @@ def _workers_arg(p: argparse.ArgumentParser) -> None:
 
 
 def _add_reproduce(sub: Any) -> None:
-    from uavqirl.reproduce import DEFAULT_EPISODES, DEFAULT_OUT, DEFAULT_SEEDS
+    from uavqirl.studies.reproduce import DEFAULT_EPISODES, DEFAULT_OUT, DEFAULT_SEEDS
 
     p = sub.add_parser(
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
@@ -753,7 +753,7 @@ def _add_reproduce(sub: Any) -> None:
 
 
 def _add_sweep(sub: Any) -> None:
-    from uavqirl.backends import BACKENDS
+    from uavqirl.experiments.backends import BACKENDS
 
     p = sub.add_parser(
         "sweep", help="run a sweep (hyperparameters x scenarios x seeds), durably",
@@ -819,7 +819,7 @@ def build_parser() -> argparse.ArgumentParser:
 # Running a command: errors, warnings, output
 # ---------------------------------------------------------------------------------------------
 def _warning_line(w: warnings.WarningMessage) -> str:
-    from uavqirl.scenario import ScenarioWarning
+    from uavqirl.model.scenario import ScenarioWarning
 
     text = _one_line(str(w.message))
     if issubclass(w.category, ScenarioWarning):

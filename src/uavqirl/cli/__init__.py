@@ -1,0 +1,1 @@
+"""The ``uavqirl`` command line (`uavqirl.cli.app.main`); the top layer."""
