@@ -3,19 +3,18 @@
 One scenario per file, units in key names. ``Scenario.load("paper-env1")`` loads a preset,
 ``Scenario.load("my.toml")`` a file. Every problem with the input raises `ScenarioError` (a
 `ValueError`) whose message is one line naming the file, the dotted key and the value, and saying
-what is allowed.
+what is allowed. The keys themselves (type, unit, default, range) are stated once, in
+`uavqirl.model.scenario_format`; this module builds the `Scenario` object from them and checks
+the rules that involve several keys.
 """
 
 from __future__ import annotations
 
-import difflib
-import json
+import inspect
 import math
-import re
-import sys
 import tomllib
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from importlib import resources
@@ -26,172 +25,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model import channel
-
-FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
-"""The MDP formulations (see `uavqirl.model.mdp`)."""
+from uavqirl.model.scenario_format import (
+    ALL_KEYS,
+    FORMULATIONS,
+    OPTIONAL_TABLES,
+    REQUIRED_TABLES,
+    SCENARIO_DEFAULTS,
+    SCENARIO_TABLES,
+    TABLES,
+    Key,
+    ScenarioError,
+    ScenarioWarning,
+    format_value,
+    key_table,
+    read_table,
+    syntax_error_line,
+)
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
-
-
-class ScenarioError(ValueError):
-    """A scenario file or value is invalid. ``str(err)`` is one line: file, key, value, rule.
-
-    Attributes: ``source`` (the file path, ``preset:NAME`` or ``<string>``), ``key`` (the dotted
-    key, e.g. ``uav.altitude_m`` or ``users[2].power_w``; a table name such as ``area``; None
-    where no key applies, e.g. a missing file or a TOML syntax error) and ``line`` (the line of
-    a TOML syntax error, else None).
-    """
-
-    def __init__(self, source: str, message: str, key: str | None = None,
-                 line: int | None = None) -> None:
-        self.source = source
-        self.key = key
-        self.line = line
-        # One line whatever the input holds (a key or a path may contain a newline).
-        text = f"{source}: {message}"
-        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))
-
-
-class ScenarioWarning(UserWarning):
-    """A scenario is valid but departs from the paper's model (e.g. cell side != V*T)."""
-
-
-def format_value(value: Any, limit: int = 80) -> str:
-    """A value as it would be written in TOML, on one line and at most ``limit`` characters."""
-    if isinstance(value, bool):
-        text = "true" if value else "false"
-    elif isinstance(value, str):
-        text = json.dumps(value, ensure_ascii=False)  # escapes newlines and quotes, like TOML
-    elif isinstance(value, list | tuple):
-        text = "[" + ", ".join(format_value(v, limit) for v in value) + "]"
-    elif isinstance(value, dict):
-        text = "{" + ", ".join(f"{_key(k)} = {format_value(v, limit)}" for k, v in value.items()) + "}"
-    elif isinstance(value, int | float):
-        text = repr(value)  # nan, inf and -inf read as in TOML
-    else:
-        text = str(value)  # dates and times
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _key(name: Any) -> str:
-    """A key as written in TOML: bare if it can be, else quoted."""
-    name = str(name)
-    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name, ensure_ascii=False)
-
-
-# ---------------------------------------------------------------------------------------------
-# The schema: every key, its type, unit, default and allowed range (docs/scenario.md mirrors it)
-# ---------------------------------------------------------------------------------------------
-Check = Callable[[Any], str | None]
-
-
-@dataclass(frozen=True)
-class Key:
-    """One key of the scenario format."""
-
-    name: str
-    kind: str  # "number", "integer-pair", "number-pair", "string"
-    unit: str
-    doc: str
-    required: bool = True
-    default: Any = None
-    allowed: str = ""
-    check: Check | None = None
-    default_doc: str = ""  # how the docs state a default that is not a value
-
-    @property
-    def default_text(self) -> str:
-        """The default as docs/scenario.md states it: "required", a TOML value, or prose."""
-        if self.required:
-            return "required"
-        return self.default_doc or format_value(self.default)
-
-
-def _positive(v: float) -> str | None:
-    return None if v > 0 else "must be > 0"
-
-
-def _non_negative(v: float) -> str | None:
-    return None if v >= 0 else "must be >= 0"
-
-
-def _positive_ints(v: tuple[int, int]) -> str | None:
-    return None if v[0] >= 1 and v[1] >= 1 else "both cell counts must be integers >= 1"
-
-
-def _interval(v: tuple[float, float]) -> str | None:
-    return None if v[1] > v[0] else "must be [min, max] with max > min"
-
-
-def _known(options: Callable[[], list[str]]) -> Check:
-    def check(v: str) -> str | None:
-        names = options()
-        if v in names:
-            return None
-        close = difflib.get_close_matches(v, names, n=1, cutoff=0.5)
-        hint = f" (did you mean {format_value(close[0])}?)" if close else ""
-        return "must be one of " + ", ".join(format_value(n) for n in names) + hint
-
-    return check
-
-
-TABLES: dict[str, tuple[Key, ...]] = {
-    "": (
-        Key("name", "string", "", "scenario name", required=False,
-            default_doc="the file's stem", allowed="any string"),
-    ),
-    "area": (
-        Key("x_m", "number-pair", "m", "x extent [x_min, x_max] of the flight area",
-            allowed="x_max > x_min", check=_interval),
-        Key("y_m", "number-pair", "m", "y extent [y_min, y_max] of the flight area",
-            allowed="y_max > y_min", check=_interval),
-        Key("cells", "integer-pair", "cells", "grid [N1, N2]: cells along x and along y",
-            allowed="integers >= 1", check=_positive_ints),
-    ),
-    "uav": (
-        Key("altitude_m", "number", "m", "flight altitude H", allowed="> 0", check=_positive),
-        Key("speed_mps", "number", "m/s", "speed V", allowed="> 0", check=_positive),
-        Key("slot_s", "number", "s", "slot length T (one step)", allowed="> 0", check=_positive),
-        Key("max_flight_s", "number", "s", "maximum flight time E; an episode has floor(E/T) "
-            "steps at most", allowed="> 0, and long enough to reach the destination",
-            check=_positive),
-        Key("start_m", "number-pair", "m", "start position [x, y] (its cell is the start state)",
-            allowed="inside the area"),
-        Key("destination_m", "number-pair", "m", "destination [x, y] (its cell is terminal)",
-            allowed="inside the area, in another cell than the start"),
-    ),
-    "channel": (
-        Key("model", "string", "", "path-loss model (registry: uavqirl.model.channel)",
-            required=False, default="free-space",
-            allowed="a registered model", check=_known(lambda: sorted(channel.CHANNEL_MODELS))),
-        Key("carrier_hz", "number", "Hz", "carrier frequency f of eq. (1)", allowed="> 0",
-            check=_positive),
-        Key("bandwidth_hz", "number", "Hz", "system bandwidth B of constraint (3d)",
-            allowed="> 0, >= the users' bandwidths summed", check=_positive),
-    ),
-    "rewards": (
-        Key("boundary", "number", "bit/s", "reward of a rebound (a move out of the area)",
-            required=False, default=0.0, allowed="any finite number"),
-        Key("destination_factor", "number", "", "arriving earns destination_factor x the "
-            "largest cell rate", required=False, default=10.0, allowed=">= 0",
-            check=_non_negative),
-    ),
-    "mdp": (
-        Key("formulation", "string", "", "MDP formulation (see docs/formulations.md)",
-            required=False, default="paper", allowed='"paper" or "arrive"',
-            check=_known(lambda: list(FORMULATIONS))),
-    ),
-    "users": (
-        Key("position_m", "number-pair", "m", "ground position [x, y] (z = 0)",
-            allowed="any finite pair; outside the area is allowed"),
-        Key("power_w", "number", "W", "transmit power P_k", allowed="> 0", check=_positive),
-        Key("noise_w", "number", "W", "noise power sigma_k^2", allowed="> 0", check=_positive),
-        Key("bandwidth_hz", "number", "Hz", "bandwidth w_k", allowed="> 0", check=_positive),
-    ),
-}
-OPTIONAL_TABLES = ("rewards", "mdp")
-REQUIRED_TABLES = ("area", "uav", "channel")
-ALL_KEYS = [f"{t}.{k.name}" if t else k.name for t, keys in TABLES.items() for k in keys]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -227,15 +78,17 @@ class Scenario:
     carrier_hz: float
     bandwidth_hz: float
     users: tuple[User, ...]
-    channel_model: str = "free-space"
-    boundary: float = 0.0
-    destination_factor: float = 10.0
-    formulation: str = "paper"
+    # The defaults of the optional keys, as the format states them (scenario_format.TABLES).
+    channel_model: str = SCENARIO_DEFAULTS["channel_model"]
+    boundary: float = SCENARIO_DEFAULTS["boundary"]
+    destination_factor: float = SCENARIO_DEFAULTS["destination_factor"]
+    formulation: str = SCENARIO_DEFAULTS["formulation"]
     source: str = field(default="<memory>", compare=False)
 
     def __hash__(self) -> int:
-        """The hash of the compared fields (what a frozen dataclass would compute), computed
-        once: scenarios key the per-process caches of models and optima, several lookups per
+        """The hash of the compared fields (what a frozen dataclass would compute), computed once.
+
+        Scenarios key the per-process caches of models and optima, several lookups per
         run of a sweep. Not pickled (`__getstate__`): string hashes differ between processes.
         """
         cached: int | None = self.__dict__.get("_hash")
@@ -258,7 +111,7 @@ class Scenario:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
-            line, detail = _syntax_error_line(err, text)
+            line, detail = syntax_error_line(err, text)
             raise ScenarioError(source, f"line {line}: TOML syntax error: {detail}",
                                 line=line) from None
         return cls.from_dict(data, source=source, default_name=default_name)
@@ -272,25 +125,12 @@ class Scenario:
     # -- writing --------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """The scenario as the TOML structure (every key explicit, defaults included)."""
-        return {
-            "name": self.name,
-            "area": {"x_m": list(self.x_m), "y_m": list(self.y_m), "cells": list(self.cells)},
-            "uav": {
-                "altitude_m": self.altitude_m, "speed_mps": self.speed_mps,
-                "slot_s": self.slot_s, "max_flight_s": self.max_flight_s,
-                "start_m": list(self.start_m), "destination_m": list(self.destination_m),
-            },
-            "channel": {"model": self.channel_model, "carrier_hz": self.carrier_hz,
-                        "bandwidth_hz": self.bandwidth_hz},
-            "rewards": {"boundary": self.boundary,
-                        "destination_factor": self.destination_factor},
-            "mdp": {"formulation": self.formulation},
-            "users": [
-                {"position_m": list(u.position_m), "power_w": u.power_w, "noise_w": u.noise_w,
-                 "bandwidth_hz": u.bandwidth_hz}
-                for u in self.users
-            ],
-        }
+        out: dict[str, Any] = {"name": self.name}
+        for table in SCENARIO_TABLES:
+            out[table] = {k.name: _toml_value(getattr(self, k.field)) for k in TABLES[table]}
+        out["users"] = [{k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]}
+                        for u in self.users]
+        return out
 
     def to_toml(self) -> str:
         """The scenario as a TOML file that loads back to an equal `Scenario`."""
@@ -323,7 +163,8 @@ class Scenario:
         x, y = point_m
         if not (self.x_m[0] <= x <= self.x_m[1] and self.y_m[0] <= y <= self.y_m[1]):
             raise ValueError(f"point {format_value(list(point_m))} is outside the area "
-                             f"(x in {format_value(list(self.x_m))}, y in {format_value(list(self.y_m))})")
+                             f"(x in {format_value(list(self.x_m))}, "
+                             f"y in {format_value(list(self.y_m))})")
         w, h = self.cell_size_m
         ix = min(math.floor((point_m[0] - self.x_m[0]) / w), self.cells[0] - 1)
         iy = min(math.floor((point_m[1] - self.y_m[0]) / h), self.cells[1] - 1)
@@ -393,12 +234,19 @@ class Scenario:
         return self._reward_field
 
     def __getstate__(self) -> dict[str, Any]:
-        # Pickle the fields only: the cached values are recomputed (arrays stay read-only; the
-        # hash of strings differs from process to process).
+        """The fields only, for pickling: the cached values are recomputed on the other side.
+
+        (The arrays stay read-only; the hash of strings differs from process to process.)
+        """
         return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
 
 
 _CACHED = ("_centres_xyz", "_user_rates", "_reward_field", "_hash")
+
+
+def _toml_value(value: Any) -> Any:
+    """A field's value as TOML holds it: a pair (a tuple) as a list."""
+    return list(value) if isinstance(value, tuple) else value
 
 
 # ---------------------------------------------------------------------------------------------
@@ -427,7 +275,8 @@ def preset_text(name: str) -> str:
     """A preset's TOML file, as shipped."""
     if name not in preset_names():
         raise ScenarioError(name, "no such preset (presets: " + ", ".join(preset_names()) + ")")
-    return (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    path = resources.files("uavqirl.model") / "presets" / f"{name}.toml"
+    return path.read_text(encoding="utf-8")
 
 
 def _read_source(name_or_path: str) -> tuple[str, str, str]:
@@ -448,110 +297,10 @@ def _read_source(name_or_path: str) -> tuple[str, str, str]:
     return text, str(path), path.stem
 
 
-def _syntax_error_line(err: tomllib.TOMLDecodeError, text: str) -> tuple[int, str]:
-    """(line, message without its position) of a TOML syntax error.
-
-    Python 3.11's tomllib puts the position in the message only: "... (at line 3, column 5)" or
-    "... (at end of document)", which is the last line that holds anything.
-    """
-    message = str(err)
-    line = getattr(err, "lineno", None)  # Python >= 3.14
-    match = re.search(r" \(at line (\d+), column (\d+)\)$", message)
-    if match:
-        line = line or int(match.group(1))
-        return line, f"{message[: match.start()]} (column {match.group(2)})"
-    match = re.search(r" \(at end of document\)$", message)
-    if match:
-        message = f"{message[: match.start()]} (at end of file)"
-    if line is None:
-        line = max(1, len(text.rstrip().splitlines()))
-    return line, message
-
-
-def _suggest(key: str, table: str, prefix: str) -> str:
-    pool = [k.name for k in TABLES[table]]
-    if not table:
-        pool += [t for t in TABLES if t]
-    close = difflib.get_close_matches(key, pool, n=1, cutoff=0.5)
-    if close:
-        return f" (did you mean {prefix}{close[0]}?)"
-    return " (valid: " + ", ".join(prefix + k for k in pool) + ")"
-
-
-def _finite(v: float) -> bool:
-    try:
-        return math.isfinite(v)
-    except OverflowError:  # an integer too large for a float
-        return False
-
-
-def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
-    """Check a value's type and finiteness; return it as the dataclass wants it."""
-
-    def bad(rule: str) -> ScenarioError:
-        return ScenarioError(source, f"{dotted} = {format_value(value)}: {rule}", key=dotted)
-
-    def is_number(v: Any) -> bool:
-        return isinstance(v, int | float) and not isinstance(v, bool)
-
-    unit = f" ({spec.unit})" if spec.unit else ""
-    if spec.kind == "string":
-        if not isinstance(value, str):
-            raise bad("must be a string")
-        return value
-    if spec.kind == "number":
-        if not is_number(value):
-            raise bad(f"must be a number{unit}")
-        if not _finite(value):
-            raise bad(f"must be a finite number{unit}")
-        return float(value)
-    # pairs
-    if not isinstance(value, list) or len(value) != 2:
-        what = "two integers" if spec.kind == "integer-pair" else "two numbers"
-        raise bad(f"must be a list of {what}{unit}")
-    if spec.kind == "integer-pair":
-        if not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-            raise bad("must be a list of two integers")
-        return (int(value[0]), int(value[1]))
-    if not all(is_number(v) for v in value):
-        raise bad(f"must be a list of two numbers{unit}")
-    if not all(_finite(v) for v in value):
-        raise bad(f"must be a list of two finite numbers{unit}")
-    return (float(value[0]), float(value[1]))
-
-
-def _table(source: str, data: Mapping[str, Any], table: str, prefix: str
-           ) -> dict[str, Any]:
-    """Validate one table's keys (unknown, missing, type, range); return name -> value."""
-    specs = {k.name: k for k in TABLES[table]}
-    for key in data:
-        if key not in specs and not (table == "" and key in TABLES and key):
-            dotted = f"{prefix}{_key(key)}"
-            raise ScenarioError(source, f"unknown key {dotted} = {format_value(data[key], 40)}"
-                                f"{_suggest(key, table, prefix)}", key=dotted)
-    out: dict[str, Any] = {}
-    for name, spec in specs.items():
-        dotted = f"{prefix}{name}"
-        if name not in data:
-            if spec.required:
-                raise ScenarioError(source, f"missing required key {dotted} ({spec.doc}"
-                                    + (f", {spec.unit}" if spec.unit else "") + ")", key=dotted)
-            continue
-        value = _coerce(source, dotted, spec, data[name])
-        if spec.check is not None:
-            problem = spec.check(value)
-            if problem:
-                unit = f" ({spec.unit})" if spec.unit else ""
-                raise ScenarioError(source, f"{dotted} = {format_value(data[name])}: {problem}{unit}",
-                                    key=dotted)
-        out[name] = value
-    return out
-
-
 def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     if not isinstance(data, Mapping):
         raise ScenarioError(source, f"{format_value(data)}: a scenario must be a table (a mapping)")
-    top = _table(source, data, "", "")
+    top = read_table(source, data, "", "")
     tables: dict[str, dict[str, Any]] = {}
     for table in (*REQUIRED_TABLES, *OPTIONAL_TABLES):
         if table not in data:
@@ -564,38 +313,27 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
         if not isinstance(data[table], Mapping):
             raise ScenarioError(source, f"{table} = {format_value(data[table])}: must be a table "
                                 f"([{table}])", key=table)
-        tables[table] = _table(source, data[table], table, f"{table}.")
+        tables[table] = read_table(source, data[table], table, f"{table}.")
     raw_users = data.get("users")
     if raw_users is None or raw_users == []:
-        raise ScenarioError(source, f"users = {format_value(raw_users or [])}: no users; at least one "
-                            "[[users]] table is required", key="users")
+        raise ScenarioError(source, f"users = {format_value(raw_users or [])}: no users; at "
+                            "least one [[users]] table is required", key="users")
     if not isinstance(raw_users, list):
-        raise ScenarioError(source, f"users = {format_value(raw_users)}: must be an array of tables "
-                            "([[users]])", key="users")
+        raise ScenarioError(source, f"users = {format_value(raw_users)}: must be an array of "
+                            "tables ([[users]])", key="users")
     for i, raw in enumerate(raw_users):
         if not isinstance(raw, Mapping):
             raise ScenarioError(source, f"users[{i}] = {format_value(raw)}: must be a table "
                                 "([[users]])", key=f"users[{i}]")
     users = []
     for i, raw in enumerate(raw_users):
-        u = _table(source, raw, "users", f"users[{i}].")
-        users.append(User(u["position_m"], u["power_w"], u["noise_w"], u["bandwidth_hz"]))
-
-    area, uav, chan = tables["area"], tables["uav"], tables["channel"]
-    rewards, mdp = tables["rewards"], tables["mdp"]
-    scenario = Scenario(
-        name=top.get("name", default_name),
-        x_m=area["x_m"], y_m=area["y_m"], cells=area["cells"],
-        altitude_m=uav["altitude_m"], speed_mps=uav["speed_mps"], slot_s=uav["slot_s"],
-        max_flight_s=uav["max_flight_s"], start_m=uav["start_m"],
-        destination_m=uav["destination_m"],
-        carrier_hz=chan["carrier_hz"], bandwidth_hz=chan["bandwidth_hz"],
-        channel_model=chan.get("model", "free-space"),
-        boundary=rewards.get("boundary", 0.0),
-        destination_factor=rewards.get("destination_factor", 10.0),
-        formulation=mdp.get("formulation", "paper"),
-        users=tuple(users), source=source,
-    )
+        u = read_table(source, raw, "users", f"users[{i}].")
+        users.append(User(**{k.field: u[k.name] for k in TABLES["users"]}))
+    # Every attribute from its key; an optional key left out takes its default from TABLES.
+    values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
+              for k in TABLES[t]}
+    scenario = Scenario(name=top.get("name", default_name), users=tuple(users), source=source,
+                        **values)
     _check_consistency(scenario, source)
     return scenario
 
@@ -606,9 +344,10 @@ def _inside(s: Scenario, p: tuple[float, float]) -> bool:
 
 def _caller_level() -> int:
     """The stacklevel of the first frame outside this module (the code that loaded the file)."""
-    frame, level = sys._getframe(1), 1
+    here = inspect.currentframe()  # this function's frame; level 1 is its caller's
+    frame, level = (here.f_back if here is not None else None), 1
     while frame is not None and frame.f_globals.get("__name__") == __name__:
-        frame, level = frame.f_back, level + 1  # type: ignore[assignment]
+        frame, level = frame.f_back, level + 1
     return level
 
 
@@ -626,21 +365,21 @@ def _check_consistency(s: Scenario, source: str) -> None:
             "mission repays the bonus)", key="rewards.destination_factor")
     if s.start_cell == s.destination_cell:
         raise ScenarioError(
-            source, f"uav.destination_m = {format_value(s.destination_m)}: lies in the start's cell "
-            f"{list(s.start_cell)}; start and destination must be in different cells",
+            source, f"uav.destination_m = {format_value(s.destination_m)}: lies in the start's "
+            f"cell {list(s.start_cell)}; start and destination must be in different cells",
             key="uav.destination_m")
     distance = (abs(s.start_cell[0] - s.destination_cell[0])
                 + abs(s.start_cell[1] - s.destination_cell[1]))
     if s.max_steps < distance:
         raise ScenarioError(
-            source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is {distance} "
-            f"steps from the start but floor(E/T) = {s.max_steps}; need max_flight_s >= "
+            source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is "
+            f"{distance} steps from the start but floor(E/T) = {s.max_steps}; need max_flight_s >= "
             f"{distance * s.slot_s:.12g} s", key="uav.max_flight_s")
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
-            source, f"channel.bandwidth_hz = {format_value(s.bandwidth_hz)}: the users' bandwidths sum "
-            f"to {total:.12g} Hz, above B (constraint 3d: sum of w_k <= B)",
+            source, f"channel.bandwidth_hz = {format_value(s.bandwidth_hz)}: the users' "
+            f"bandwidths sum to {total:.12g} Hz, above B (constraint 3d: sum of w_k <= B)",
             key="channel.bandwidth_hz")
     side = s.speed_mps * s.slot_s
     for axis, size in zip("xy", s.cell_size_m, strict=True):
@@ -653,12 +392,11 @@ def _check_consistency(s: Scenario, source: str) -> None:
             break
 
 
-def key_table() -> list[tuple[str, Key]]:
-    """(dotted key, spec) for every key, for documentation and tests."""
-    rows = []
-    for table, keys in TABLES.items():
-        for k in keys:
-            dotted = k.name if not table else (f"users[i].{k.name}" if table == "users"
-                                               else f"{table}.{k.name}")
-            rows.append((dotted, k))
-    return rows
+__all__ = [
+    "ALL_KEYS", "FORMULATIONS", "OPTIONAL_TABLES", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
+    "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning", "User", "as_scenario",
+    "format_value", "key_table", "preset_names", "preset_text", "syntax_error_line",
+]
+
+# The name `uavqirl.experiments.sweep` imports today; `syntax_error_line` is the public one.
+_syntax_error_line = syntax_error_line

@@ -1,0 +1,320 @@
+"""The scenario file format: every key once (type, unit, default, range), and its validation.
+
+`TABLES` is the one statement of the format. The `uavqirl.model.scenario.Scenario` dataclass
+takes its defaults from it (`SCENARIO_DEFAULTS`), the loader reads and checks each table with
+`read_table`, ``Scenario.to_dict`` writes the tables back in its order, and `key_table` lists it
+for docs/scenario.md (whose table the tests compare with it). Every problem raises
+`ScenarioError`, one line naming the file, the dotted key and the value.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import re
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from uavqirl.model import channel
+
+FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
+"""The MDP formulations (see `uavqirl.model.mdp`)."""
+
+
+class ScenarioError(ValueError):
+    """A scenario file or value is invalid. ``str(err)`` is one line: file, key, value, rule.
+
+    Attributes: ``source`` (the file path, ``preset:NAME`` or ``<string>``), ``key`` (the dotted
+    key, e.g. ``uav.altitude_m`` or ``users[2].power_w``; a table name such as ``area``; None
+    where no key applies, e.g. a missing file or a TOML syntax error) and ``line`` (the line of
+    a TOML syntax error, else None).
+    """
+
+    def __init__(self, source: str, message: str, key: str | None = None,
+                 line: int | None = None) -> None:
+        self.source = source
+        self.key = key
+        self.line = line
+        # One line whatever the input holds (a key or a path may contain a newline).
+        text = f"{source}: {message}"
+        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))
+
+
+class ScenarioWarning(UserWarning):
+    """A scenario is valid but departs from the paper's model (e.g. cell side != V*T)."""
+
+
+def format_value(value: Any, limit: int = 80) -> str:
+    """A value as it would be written in TOML, on one line and at most ``limit`` characters."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, str):
+        text = json.dumps(value, ensure_ascii=False)  # escapes newlines and quotes, like TOML
+    elif isinstance(value, list | tuple):
+        text = "[" + ", ".join(format_value(v, limit) for v in value) + "]"
+    elif isinstance(value, dict):
+        text = "{" + ", ".join(f"{toml_key(k)} = {format_value(v, limit)}"
+                               for k, v in value.items()) + "}"
+    elif isinstance(value, int | float):
+        text = repr(value)  # nan, inf and -inf read as in TOML
+    else:
+        text = str(value)  # dates and times
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def toml_key(name: Any) -> str:
+    """A key as written in TOML: bare if it can be, else quoted."""
+    name = str(name)
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name, ensure_ascii=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# The schema: every key, its type, unit, default and allowed range (docs/scenario.md mirrors it)
+# ---------------------------------------------------------------------------------------------
+Check = Callable[[Any], str | None]
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of the scenario format.
+
+    ``attr`` is the attribute of `uavqirl.model.scenario.Scenario` (or, in ``[[users]]``, of
+    `uavqirl.model.scenario.User`) that holds the key's value; empty means the key's own name.
+    """
+
+    name: str
+    kind: str  # "number", "integer-pair", "number-pair", "string"
+    unit: str
+    doc: str
+    required: bool = True
+    default: Any = None
+    allowed: str = ""
+    check: Check | None = None
+    default_doc: str = ""  # how the docs state a default that is not a value
+    attr: str = ""
+
+    @property
+    def field(self) -> str:
+        """The attribute that holds the key's value."""
+        return self.attr or self.name
+
+    @property
+    def default_text(self) -> str:
+        """The default as docs/scenario.md states it: "required", a TOML value, or prose."""
+        if self.required:
+            return "required"
+        return self.default_doc or format_value(self.default)
+
+
+def _positive(v: float) -> str | None:
+    return None if v > 0 else "must be > 0"
+
+
+def _non_negative(v: float) -> str | None:
+    return None if v >= 0 else "must be >= 0"
+
+
+def _positive_ints(v: tuple[int, int]) -> str | None:
+    return None if v[0] >= 1 and v[1] >= 1 else "both cell counts must be integers >= 1"
+
+
+def _interval(v: tuple[float, float]) -> str | None:
+    return None if v[1] > v[0] else "must be [min, max] with max > min"
+
+
+def _known(options: Callable[[], list[str]]) -> Check:
+    def check(v: str) -> str | None:
+        names = options()
+        if v in names:
+            return None
+        close = difflib.get_close_matches(v, names, n=1, cutoff=0.5)
+        hint = f" (did you mean {format_value(close[0])}?)" if close else ""
+        return "must be one of " + ", ".join(format_value(n) for n in names) + hint
+
+    return check
+
+
+TABLES: dict[str, tuple[Key, ...]] = {
+    "": (
+        Key("name", "string", "", "scenario name", required=False,
+            default_doc="the file's stem", allowed="any string"),
+    ),
+    "area": (
+        Key("x_m", "number-pair", "m", "x extent [x_min, x_max] of the flight area",
+            allowed="x_max > x_min", check=_interval),
+        Key("y_m", "number-pair", "m", "y extent [y_min, y_max] of the flight area",
+            allowed="y_max > y_min", check=_interval),
+        Key("cells", "integer-pair", "cells", "grid [N1, N2]: cells along x and along y",
+            allowed="integers >= 1", check=_positive_ints),
+    ),
+    "uav": (
+        Key("altitude_m", "number", "m", "flight altitude H", allowed="> 0", check=_positive),
+        Key("speed_mps", "number", "m/s", "speed V", allowed="> 0", check=_positive),
+        Key("slot_s", "number", "s", "slot length T (one step)", allowed="> 0", check=_positive),
+        Key("max_flight_s", "number", "s", "maximum flight time E; an episode has floor(E/T) "
+            "steps at most", allowed="> 0, and long enough to reach the destination",
+            check=_positive),
+        Key("start_m", "number-pair", "m", "start position [x, y] (its cell is the start state)",
+            allowed="inside the area"),
+        Key("destination_m", "number-pair", "m", "destination [x, y] (its cell is terminal)",
+            allowed="inside the area, in another cell than the start"),
+    ),
+    "channel": (
+        Key("model", "string", "", "path-loss model (registry: uavqirl.model.channel)",
+            required=False, default="free-space", attr="channel_model",
+            allowed="a registered model", check=_known(lambda: sorted(channel.CHANNEL_MODELS))),
+        Key("carrier_hz", "number", "Hz", "carrier frequency f of eq. (1)", allowed="> 0",
+            check=_positive),
+        Key("bandwidth_hz", "number", "Hz", "system bandwidth B of constraint (3d)",
+            allowed="> 0, >= the users' bandwidths summed", check=_positive),
+    ),
+    "rewards": (
+        Key("boundary", "number", "bit/s", "reward of a rebound (a move out of the area)",
+            required=False, default=0.0, allowed="any finite number"),
+        Key("destination_factor", "number", "", "arriving earns destination_factor x the "
+            "largest cell rate", required=False, default=10.0, allowed=">= 0",
+            check=_non_negative),
+    ),
+    "mdp": (
+        Key("formulation", "string", "", "MDP formulation (see docs/formulations.md)",
+            required=False, default=FORMULATIONS[0], allowed='"paper" or "arrive"',
+            check=_known(lambda: list(FORMULATIONS))),
+    ),
+    "users": (
+        Key("position_m", "number-pair", "m", "ground position [x, y] (z = 0)",
+            allowed="any finite pair; outside the area is allowed"),
+        Key("power_w", "number", "W", "transmit power P_k", allowed="> 0", check=_positive),
+        Key("noise_w", "number", "W", "noise power sigma_k^2", allowed="> 0", check=_positive),
+        Key("bandwidth_hz", "number", "Hz", "bandwidth w_k", allowed="> 0", check=_positive),
+    ),
+}
+OPTIONAL_TABLES = ("rewards", "mdp")
+REQUIRED_TABLES = ("area", "uav", "channel")
+SCENARIO_TABLES = ("area", "uav", "channel", "rewards", "mdp")
+"""The tables of one value each (``[[users]]`` is an array), in the order of `TABLES`."""
+ALL_KEYS = [f"{t}.{k.name}" if t else k.name for t, keys in TABLES.items() for k in keys]
+
+SCENARIO_DEFAULTS: dict[str, Any] = {
+    k.field: k.default for t in SCENARIO_TABLES for k in TABLES[t] if not k.required}
+"""The `Scenario` attribute of each optional key and its default (``name`` has none: its
+default is the file's stem)."""
+
+
+def key_table() -> list[tuple[str, Key]]:
+    """(dotted key, spec) for every key, for documentation and tests."""
+    rows = []
+    for table, keys in TABLES.items():
+        for k in keys:
+            dotted = k.name if not table else (f"users[i].{k.name}" if table == "users"
+                                               else f"{table}.{k.name}")
+            rows.append((dotted, k))
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# Validating
+# ---------------------------------------------------------------------------------------------
+def syntax_error_line(err: tomllib.TOMLDecodeError, text: str) -> tuple[int, str]:
+    """(line, message without its position) of a TOML syntax error.
+
+    Python 3.11's tomllib puts the position in the message only: "... (at line 3, column 5)" or
+    "... (at end of document)", which is the last line that holds anything.
+    """
+    message = str(err)
+    line = getattr(err, "lineno", None)  # Python >= 3.14
+    match = re.search(r" \(at line (\d+), column (\d+)\)$", message)
+    if match:
+        line = line or int(match.group(1))
+        return line, f"{message[: match.start()]} (column {match.group(2)})"
+    match = re.search(r" \(at end of document\)$", message)
+    if match:
+        message = f"{message[: match.start()]} (at end of file)"
+    if line is None:
+        line = max(1, len(text.rstrip().splitlines()))
+    return line, message
+
+
+def _suggest(key: str, table: str, prefix: str) -> str:
+    pool = [k.name for k in TABLES[table]]
+    if not table:
+        pool += [t for t in TABLES if t]
+    close = difflib.get_close_matches(key, pool, n=1, cutoff=0.5)
+    if close:
+        return f" (did you mean {prefix}{close[0]}?)"
+    return " (valid: " + ", ".join(prefix + k for k in pool) + ")"
+
+
+def _finite(v: float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer too large for a float
+        return False
+
+
+def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
+    """Check a value's type and finiteness; return it as the dataclass wants it."""
+
+    def bad(rule: str) -> ScenarioError:
+        return ScenarioError(source, f"{dotted} = {format_value(value)}: {rule}", key=dotted)
+
+    def is_number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    unit = f" ({spec.unit})" if spec.unit else ""
+    if spec.kind == "string":
+        if not isinstance(value, str):
+            raise bad("must be a string")
+        return value
+    if spec.kind == "number":
+        if not is_number(value):
+            raise bad(f"must be a number{unit}")
+        if not _finite(value):
+            raise bad(f"must be a finite number{unit}")
+        return float(value)
+    # pairs
+    if not isinstance(value, list) or len(value) != 2:
+        what = "two integers" if spec.kind == "integer-pair" else "two numbers"
+        raise bad(f"must be a list of {what}{unit}")
+    if spec.kind == "integer-pair":
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            raise bad("must be a list of two integers")
+        return (int(value[0]), int(value[1]))
+    if not all(is_number(v) for v in value):
+        raise bad(f"must be a list of two numbers{unit}")
+    if not all(_finite(v) for v in value):
+        raise bad(f"must be a list of two finite numbers{unit}")
+    return (float(value[0]), float(value[1]))
+
+
+def read_table(source: str, data: Mapping[str, Any], table: str, prefix: str
+               ) -> dict[str, Any]:
+    """Validate one table's keys (unknown, missing, type, range); return name -> value.
+
+    The keys the table leaves out are absent from the result (only optional keys may be).
+    """
+    specs = {k.name: k for k in TABLES[table]}
+    for key in data:
+        if key not in specs and not (table == "" and key in TABLES and key):
+            dotted = f"{prefix}{toml_key(key)}"
+            raise ScenarioError(source, f"unknown key {dotted} = {format_value(data[key], 40)}"
+                                f"{_suggest(key, table, prefix)}", key=dotted)
+    out: dict[str, Any] = {}
+    for name, spec in specs.items():
+        dotted = f"{prefix}{name}"
+        if name not in data:
+            if spec.required:
+                raise ScenarioError(source, f"missing required key {dotted} ({spec.doc}"
+                                    + (f", {spec.unit}" if spec.unit else "") + ")", key=dotted)
+            continue
+        value = _coerce(source, dotted, spec, data[name])
+        if spec.check is not None:
+            problem = spec.check(value)
+            if problem:
+                unit = f" ({spec.unit})" if spec.unit else ""
+                raise ScenarioError(source, f"{dotted} = {format_value(data[name])}: "
+                                    f"{problem}{unit}", key=dotted)
+        out[name] = value
+    return out
