@@ -1,4 +1,4 @@
-"""The ``uavqirl`` command line: output contracts (DESIGN.md "Interfaces"), errors, rendering."""
+"""The ``uavqirl`` command line: output contracts (docs/design.md, "Interfaces"), errors, text."""
 
 from __future__ import annotations
 

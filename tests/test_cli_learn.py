@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -463,7 +464,7 @@ def test_folder_refusing_files_is_found_before_training(
     def no_training(*args: object, **kwargs: object) -> None:
         raise AssertionError("trained before checking --save")
 
-    monkeypatch.setattr(cli.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
     monkeypatch.setattr("uavqirl.agents.training.train", no_training)
     path = tmp_path / "p.npz"
     assert_one_error_line(*run(capsys, *_train("--algorithm", "qirl", "--save", str(path))),

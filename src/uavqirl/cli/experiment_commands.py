@@ -1,0 +1,179 @@
+"""The experiment commands: ``uavqirl reproduce``, ``uavqirl sweep`` and ``uavqirl results``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Any
+
+from uavqirl.cli.output import PROG, text_table, value_text
+
+
+def _announce(args: argparse.Namespace, text: str) -> None:
+    """A line on stderr saying what a long command is about to do, for a person watching.
+
+    Only where stderr is a terminal and progress is on, so that a script that reads stderr sees
+    the one error line alone when the input turns out bad (the results folder, say).
+    """
+    if not args.no_progress and sys.stderr.isatty():
+        print(text, file=sys.stderr)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> str:
+    """``uavqirl reproduce``."""
+    from uavqirl.studies.reproduce import ReproduceConfig, reproduce
+
+    config = ReproduceConfig.make(args.seeds, args.episodes, args.quick)
+    if args.force and args.resume:
+        raise ValueError("--force and --resume: give one of them")
+    _announce(args, f"{PROG} reproduce: {len(config.algorithms)} algorithms x "
+                    f"{len(config.scenarios)} scenarios x {len(config.formulations)} formulations "
+                    f"x {config.seeds} seeds, {config.episodes} episodes each, into {args.out}")
+    summary = reproduce(args.out, config, force=args.force, resume=args.resume,
+                        workers=args.workers, progress=not args.no_progress)
+    return _reproduce_summary(summary)
+
+
+def _reproduce_summary(summary: dict[str, Any]) -> str:
+    import pandas as pd
+
+    out = summary["directory"]
+    runs = pd.read_parquet(os.path.join(out, "runs.parquet"))
+    rows = []
+    for (scen, form, alg), g in runs.groupby(["scenario", "formulation", "algorithm"],
+                                             sort=True):
+        e2t = g["episodes_to_threshold"].dropna()
+        rows.append([scen, form, alg, f"{g['quality'].median():.3f}",
+                     f"{g['reached'].mean() * 100:.0f} %",
+                     "never" if e2t.empty else f"{int(e2t.median())} ({len(e2t)}/{len(g)})",
+                     f"{g['wall_s'].mean():.2f}"])
+    lines = text_table(["scenario", "formulation", "algorithm", "quality (median)", "arrive",
+                    "episodes to q>=0.9", "learn s/run"], rows,
+                   [False, False, False, True, True, True, True])
+    lines += ["", f"{summary['runs']} runs ({summary['ran']} run now, {summary['skipped']} "
+                  f"already done) in {summary['total_wall_s']:.1f} s",
+              f"report: {summary['report_md']}", f"        {summary['report_html']}"]
+    return "\n".join(lines) + "\n"
+
+
+def cmd_sweep(args: argparse.Namespace) -> str:
+    """``uavqirl sweep``."""
+    from uavqirl.experiments.sweep import load_sweep, run_specs, sweep_spec_info
+
+    if args.study:
+        from uavqirl.studies.robustness import run_study
+
+        if args.file:
+            raise ValueError("give a SWEEP file or --study, not both")
+        return run_study(args.study, args.out, quick=args.quick, backend=args.backend,
+                         address=args.address, workers=args.workers, resume=args.resume,
+                         progress=not args.no_progress)
+    if not args.file:
+        raise ValueError("sweep needs a SWEEP.toml file or --study NAME")
+    if args.quick:
+        raise ValueError("--quick applies to --study only")
+    sw = load_sweep(args.file)
+    specs = sw.runs()
+    _announce(args, f"{PROG} sweep: {len(specs)} runs ({len(sw.scenarios)} scenarios, "
+                    f"{sum(len(a.settings) for a in sw.algorithms)} settings, "
+                    f"{len(sw.seeds)} seeds) into {args.out}")
+    s = run_specs(specs, args.out, sweep_spec_info(sw), backend=args.backend,
+                  address=args.address, workers=args.workers, resume=args.resume,
+                  progress=not args.no_progress)
+    timing = (f"; {s.wall_s:.1f} s on {s.workers} {s.backend} workers "
+              f"({s.kernel_share * 100:.0f} % of worker time in the learning kernels)"
+              if s.ran else " (nothing left to run)")
+    return (f"{s.total} runs: {s.ran} run now, {s.skipped} already done{timing}\n"
+            f"results: uavqirl results {args.out}\n")
+
+
+def cmd_results(args: argparse.Namespace) -> str:
+    """``uavqirl results``."""
+    from uavqirl.experiments.sweep import results
+
+    if args.series and not args.json:
+        raise ValueError("--series: only with --json (the curves do not fit a table)")
+    rows = results(args.directory, series=args.series)
+    if args.json:
+        return json.dumps(rows, indent=None if args.series else 1, allow_nan=False) + "\n"
+    table = []
+    for r in rows:
+        hp = ",".join(f"{k}={value_text(v)}" for k, v in sorted(r["hyperparameters"].items()))
+        e2t = r["episodes_to_threshold"]
+        table.append([r["scenario"], r["formulation"], r["algorithm"], str(r["seed"]),
+                      f"{r['quality']:.3f}", "-" if e2t is None else str(e2t),
+                      "yes" if r["reached_destination"] else "no", hp[:40]])
+    lines = text_table(["scenario", "formulation", "algorithm", "seed", "quality", "ep.to q",
+                    "arrives", "hyperparameters"], table,
+                   [False, False, False, True, True, True, False, False])
+    lines.append(f"{len(rows)} finished runs")
+    return "\n".join(lines) + "\n"
+
+
+def _workers_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: all cores)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_reproduce(sub: Any) -> None:
+    """Add ``uavqirl reproduce`` to the subparsers."""
+    from uavqirl.studies.reproduce import DEFAULT_EPISODES, DEFAULT_OUT, DEFAULT_SEEDS
+
+    p = sub.add_parser(
+        "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
+        description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
+                    "paper-env2 under the 'paper' and 'arrive' formulations over many seeds, in "
+                    "parallel; write the data (Parquet), the figures and report.md/.html.")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default {DEFAULT_OUT})")
+    p.add_argument("--seeds", type=int, default=None,
+                   help=f"seeds per setting (default {DEFAULT_SEEDS}; --quick: fewer)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help=f"episodes per run (default {DEFAULT_EPISODES}; --quick: fewer)")
+    p.add_argument("--quick", action="store_true", help="fewer seeds and episodes")
+    p.add_argument("--force", action="store_true", help="replace an existing results folder")
+    p.add_argument("--resume", action="store_true",
+                   help="finish an interrupted run (or rebuild a finished one's report)")
+    _workers_arg(p)
+    p.set_defaults(handler=cmd_reproduce)
+
+
+def add_sweep(sub: Any) -> None:
+    """Add ``uavqirl sweep`` to the subparsers."""
+    from uavqirl.experiments.backends import BACKENDS
+
+    p = sub.add_parser(
+        "sweep", help="run a sweep (hyperparameters x scenarios x seeds), durably",
+        description="Run every run of a sweep file (docs/sweep.md) into --out. Each finished "
+                    "run is written atomically; --resume skips the runs already done; Ctrl-C "
+                    "stops cleanly. --study robustness runs the built-in robustness study.")
+    p.add_argument("file", nargs="?", metavar="SWEEP.toml", help="the sweep file")
+    p.add_argument("--study", choices=("robustness",), default=None,
+                   help="a built-in study instead of a file")
+    p.add_argument("--quick", action="store_true", help="a smaller study (with --study)")
+    p.add_argument("--out", required=True, help="results folder")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local process pool (default) or Ray")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (default: start a local one)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted sweep (takes over a dead owner's lock)")
+    _workers_arg(p)
+    p.set_defaults(handler=cmd_sweep)
+
+
+def add_results(sub: Any) -> None:
+    """Add ``uavqirl results`` to the subparsers."""
+    p = sub.add_parser("results", help="list the finished runs of a results folder",
+                       description="Every finished run of a sweep or reproduction folder.")
+    p.add_argument("directory", metavar="DIR")
+    p.add_argument("--json", action="store_true",
+                   help="a JSON list: run_id, algorithm, scenario, scenario_path, formulation, "
+                        "seed, hyperparameters, final_return, optimum_return, quality, "
+                        "episodes_to_threshold, greedy_esutr, reached_destination")
+    p.add_argument("--series", action="store_true",
+                   help="with --json: each row also has its checkpoints, its per-episode "
+                        "curves (return, length, reached) and its greedy trajectory")
+    p.set_defaults(handler=cmd_results)

@@ -1,0 +1,90 @@
+"""Text for the command line: the program name, the width of readable output, tables, numbers.
+
+Every command module formats with these, so that all output looks alike (`TEXT_WIDTH` columns at
+most, numbers written the same way) and JSON is written one way (`json_text`).
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from collections.abc import Sequence
+from typing import Any
+
+PROG = "uavqirl"
+TEXT_WIDTH = 100
+"""Readable output (summaries, tables, maps) stays within this many columns."""
+
+
+def one_line(text: str) -> str:
+    """Collapse a message onto one line (stderr messages are always one line)."""
+    return " ".join(str(text).split())
+
+
+def num(value: float) -> str:
+    """A number, short: 200, 0.5, 2e+09."""
+    return f"{value:g}"
+
+
+def pair_text(p: Sequence[float]) -> str:
+    """A pair of numbers: (10, 190)."""
+    return f"({num(p[0])}, {num(p[1])})"
+
+
+def cell_text(c: Sequence[int]) -> str:
+    """A cell: [0, 9]."""
+    return f"[{int(c[0])}, {int(c[1])}]"
+
+
+def rate_text(v: float) -> str:
+    """A rate or an amount of data, to four significant digits."""
+    return f"{v:.4g}"
+
+
+def json_text(obj: dict[str, Any]) -> str:
+    """A JSON object with one top-level key per line and compact values (no NaN, no Infinity)."""
+    items = [f"  {json.dumps(k)}: {json.dumps(v, allow_nan=False)}" for k, v in obj.items()]
+    return "{\n" + ",\n".join(items) + "\n}\n"
+
+
+def text_table(header: Sequence[str], rows: Sequence[Sequence[str]], right: Sequence[bool]
+           ) -> list[str]:
+    """Rows of text cells, each column padded to its widest entry (right- or left-aligned)."""
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+
+    def fmt(row: Sequence[str]) -> str:
+        cells = [c.rjust(w) if r else c.ljust(w)
+                 for c, w, r in zip(row, widths, right, strict=True)]
+        return ("  " + "  ".join(cells)).rstrip()
+
+    return [fmt(header), *(fmt(r) for r in rows)]
+
+
+def field_lines(pairs: Sequence[tuple[str, str]]) -> list[str]:
+    """``name  value`` lines, the values in one column."""
+    width = max(len(k) for k, _ in pairs)
+    return [f"{k.ljust(width)}  {v}" for k, v in pairs]
+
+
+def wrap_lines(text: str, first: str, rest: str, width: int = TEXT_WIDTH) -> list[str]:
+    """``text`` wrapped to ``width`` columns.
+
+    The first line is prefixed ``first``, the others ``rest``; words longer than a line (a
+    path, say) are kept whole.
+    """
+    return textwrap.wrap(text, width, initial_indent=first, subsequent_indent=rest,
+                         break_long_words=False, break_on_hyphens=False) or [first.rstrip()]
+
+
+def wrapped_field_lines(pairs: Sequence[tuple[str, str]]) -> list[str]:
+    """`_fields` with long values wrapped under the value column."""
+    width = max(len(k) for k, _ in pairs)
+    lines = []
+    for k, v in pairs:
+        lines += wrap_lines(v, f"{k.ljust(width)}  ", " " * (width + 2))
+    return lines
+
+
+def value_text(v: Any) -> str:
+    """A hyperparameter value: a string quoted, a float short."""
+    return f'"{v}"' if isinstance(v, str) else num(v) if isinstance(v, float) else str(v)

@@ -1,0 +1,256 @@
+"""The scenario and plan commands: ``uavqirl scenario show|validate|export``, ``uavqirl plan``."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavqirl.cli.output import (
+    cell_text,
+    field_lines,
+    json_text,
+    num,
+    pair_text,
+    rate_text,
+    text_table,
+)
+from uavqirl.model.planning import OBJECTIVES
+from uavqirl.model.scenario import FORMULATIONS, Scenario, preset_names, preset_text
+
+if TYPE_CHECKING:
+    from uavqirl.model.planning import Plan
+
+
+# ---------------------------------------------------------------------------------------------
+# scenario show / validate / export
+# ---------------------------------------------------------------------------------------------
+def scenario_json_dict(scenario: Scenario) -> dict[str, Any]:
+    """The object of ``uavqirl scenario show --json`` (docs/design.md, "Interfaces")."""
+    return {
+        "name": scenario.name,
+        "cells": list(scenario.cells),
+        "start_cell": list(scenario.start_cell),
+        "destination_cell": list(scenario.destination_cell),
+        "max_steps": scenario.max_steps,
+        "users": [
+            {"position_m": list(u.position_m), "power_w": u.power_w, "noise_w": u.noise_w,
+             "bandwidth_hz": u.bandwidth_hz}
+            for u in scenario.users
+        ],
+        "reward_field": scenario.reward_field().tolist(),
+    }
+
+
+def _userstext_table(scenario: Scenario) -> list[str]:
+    x, y = scenario.x_m, scenario.y_m
+    rows = []
+    for k, u in enumerate(scenario.users):
+        px, py = u.position_m
+        inside = x[0] <= px <= x[1] and y[0] <= py <= y[1]
+        rows.append([str(k), pair_text(u.position_m),
+                     cell_text(scenario.cell_of(u.position_m)) if inside else "outside",
+                     num(u.power_w), num(u.noise_w), num(u.bandwidth_hz)])
+    header = ["user", "position (m)", "cell", "power (W)", "noise (W)", "bandwidth (Hz)"]
+    return text_table(header, rows, [True, False, False, True, True, True])
+
+
+def scenario_summary_lines(scenario: Scenario) -> list[str]:
+    """The readable description of a scenario (without the map)."""
+    from uavqirl.reporting.textmap import render_map
+
+    s = scenario
+    w, h = s.cell_size_m
+    max_rate = float(np.max(s.reward_field()))
+    lines = field_lines([
+        ("scenario", s.name),
+        ("source", s.source),
+        ("area", f"x {num(s.x_m[0])} .. {num(s.x_m[1])} m, y {num(s.y_m[0])} .. {num(s.y_m[1])} m"),
+        ("grid", f"{s.cells[0]} x {s.cells[1]} cells (N1 along x, N2 along y), "
+                 f"cell {num(w)} x {num(h)} m"),
+        ("uav", f"altitude {num(s.altitude_m)} m, speed {num(s.speed_mps)} m/s, "
+                f"slot {num(s.slot_s)} s, max flight {num(s.max_flight_s)} s"),
+        ("max_steps", f"{s.max_steps} (floor(E/T))"),
+        ("start", f"{pair_text(s.start_m)} m, cell {cell_text(s.start_cell)}"),
+        ("destination", f"{pair_text(s.destination_m)} m, cell {cell_text(s.destination_cell)}"),
+        ("channel", f"{s.channel_model}, carrier {num(s.carrier_hz)} Hz, "
+                    f"bandwidth {num(s.bandwidth_hz)} Hz"),
+        ("rewards", f"boundary {num(s.boundary)} bit/s, destination factor "
+                    f"{num(s.destination_factor)} (bonus "
+                    f"{rate_text(s.destination_factor * max_rate)} bit/s)"),
+        ("formulation", s.formulation),
+    ])
+    lines += ["", f"users ({len(s.users)})", *_userstext_table(s)]
+    lines += ["", "reward field R (sum rate, bit/s) over the grid", *render_map(s)]
+    return lines
+
+
+def cmd_scenario_show(args: argparse.Namespace) -> str:
+    """``uavqirl scenario show``."""
+    scenario = Scenario.load(args.scenario)
+    if args.json:
+        return json_text(scenario_json_dict(scenario))
+    return "\n".join(scenario_summary_lines(scenario)) + "\n"
+
+
+def cmd_scenario_validate(args: argparse.Namespace) -> str:
+    """``uavqirl scenario validate``: stops at the first invalid file (which raises)."""
+    lines = []
+    for source in args.scenarios:
+        scenario = Scenario.load(source)
+        lines.append(f"OK: {source} ({scenario.name})")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_scenario_export(args: argparse.Namespace) -> str:
+    """``uavqirl scenario export``: the preset's TOML file, byte for byte."""
+    return preset_text(args.preset)
+
+
+# ---------------------------------------------------------------------------------------------
+# plan
+# ---------------------------------------------------------------------------------------------
+def collected_data(scenario: Scenario, trajectory: Sequence[Sequence[int]]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each user's mean rate (bit/s) over the steps of a trajectory and its data (bit).
+
+    The rate of step f is the rate over the cell the UAV is in after the step (the start cell,
+    entry 0, is excluded; a rebound counts the cell it stays in); data = rate x slot_s summed
+    over the steps.
+    """
+    rates = scenario.user_rate_field()
+    visited = np.asarray([(int(c[0]), int(c[1])) for c in trajectory[1:]], dtype=np.int64)
+    k = rates.shape[2]
+    if visited.size == 0:
+        return np.zeros(k), np.zeros(k)
+    per_step = rates[visited[:, 0], visited[:, 1], :]  # (steps, K)
+    return per_step.mean(axis=0), per_step.sum(axis=0) * scenario.slot_s
+
+
+def _datatext_table(scenario: Scenario, trajectory: Sequence[Sequence[int]]) -> list[str]:
+    mean, data = collected_data(scenario, trajectory)
+    total = float(data.sum())
+    rows = []
+    for k, u in enumerate(scenario.users):
+        share = f"{100 * data[k] / total:.1f} %" if total > 0 else "-"
+        rows.append([str(k), pair_text(u.position_m), rate_text(mean[k]), rate_text(data[k]),
+                     share])
+    rows.append(["total", "", rate_text(float(mean.sum())), rate_text(total),
+                 "100.0 %" if total > 0 else "-"])
+    header = ["user", "position (m)", "mean rate (bit/s)", "data (bit)", "share"]
+    return text_table(header, rows, [True, False, True, True, True])
+
+
+def plan_summary_lines(scenario: Scenario, result: Plan) -> list[str]:
+    """The readable report of a `uavqirl.model.planning.Plan` (the header, data table and map)."""
+    from uavqirl.model.mdp import build_model, evaluate_trajectory
+    from uavqirl.reporting.textmap import render_map
+
+    ev = evaluate_trajectory(build_model(scenario, result.formulation), result.trajectory)
+    if result.objective == "esutr":
+        objective = "esutr (problem (3): mean sum rate of an arriving, rebound-free flight)"
+        formulation = f"{result.formulation} (not used by the esutr objective)"
+        value = f"{rate_text(result.value)} bit/s"
+    else:
+        objective = "return (the MDP's rewards summed over the steps)"
+        formulation = result.formulation
+        value = f"{rate_text(result.value)} bit/s summed over the steps (arrival bonus included)"
+    if ev.esutr is None:
+        esutr = "undefined (the plan " + ("rebounds" if ev.rebounds else "does not arrive") + ")"
+    else:
+        esutr = f"{rate_text(ev.esutr)} bit/s"
+    lines = field_lines([
+        ("scenario", f"{scenario.name} ({scenario.source})"),
+        ("objective", objective),
+        ("formulation", formulation),
+        ("value", value),
+        ("steps", f"{result.steps} of at most {scenario.max_steps} "
+                  f"({num(result.steps * scenario.slot_s)} s of flight)"),
+        ("arrived", "yes" if result.reached_destination else "no"),
+        ("rebounds", str(ev.rebounds)),
+        ("ESUTR", esutr),
+    ])
+    lines += ["", f"data collected along the plan ({result.steps} steps of "
+                  f"{num(scenario.slot_s)} s, start cell excluded)",
+              *_datatext_table(scenario, result.trajectory)]
+    lines += ["", "planned trajectory over the reward field R (bit/s)",
+              *render_map(scenario, result.trajectory)]
+    return lines
+
+
+def cmd_plan(args: argparse.Namespace) -> str:
+    """``uavqirl plan``."""
+    from uavqirl.model.planning import plan
+
+    scenario = Scenario.load(args.scenario)
+    result = plan(scenario, args.objective, args.formulation)
+    if args.json:
+        return json_text(result.to_json_dict())
+    return "\n".join(plan_summary_lines(scenario, result)) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# The parsers
+# ---------------------------------------------------------------------------------------------
+def _scenario_arg(parser: argparse.ArgumentParser, nargs: str | None = None) -> None:
+    parser.add_argument(
+        "scenarios" if nargs else "scenario", nargs=nargs, metavar="SCENARIO",
+        help="a preset name (" + ", ".join(preset_names()) + ") or a path to a TOML scenario "
+             "file (docs/scenario.md)")
+
+
+def add_scenario(sub: Any) -> None:
+    """Add ``uavqirl scenario`` (show, validate, export) to the subparsers."""
+    p = sub.add_parser("scenario", help="show, validate or export scenarios",
+                       description="Inspect scenario files and presets.")
+    cmds = p.add_subparsers(dest="scenario_command", metavar="COMMAND", required=True)
+
+    show = cmds.add_parser(
+        "show", help="describe a scenario and map its reward field",
+        description="Describe a scenario: geometry, UAV, channel, users, and an ASCII map of "
+                    "the reward field (sum rate per cell, bit/s; north up).")
+    _scenario_arg(show)
+    show.add_argument("--json", action="store_true",
+                      help="print a JSON object: name, cells, start_cell, destination_cell, "
+                           "max_steps, users, reward_field (bit/s, [ix][iy])")
+    show.set_defaults(handler=cmd_scenario_show)
+
+    validate = cmds.add_parser(
+        "validate", help="check scenario files",
+        description="Check scenario files; print 'OK: FILE (NAME)' for each valid one. Stops at "
+                    "the first invalid file with one error line and exit status 2 (nothing on "
+                    "stdout then). Warnings go to stderr and keep exit status 0.")
+    _scenario_arg(validate, nargs="+")
+    validate.set_defaults(handler=cmd_scenario_validate)
+
+    export = cmds.add_parser(
+        "export", help="print a preset's TOML file",
+        description="Print a preset's TOML file to stdout, e.g. "
+                    "'uavqirl scenario export paper-env1 > my.toml', to edit it.")
+    export.add_argument("preset", metavar="PRESET", choices=preset_names(),
+                        help="one of: " + ", ".join(preset_names()))
+    export.set_defaults(handler=cmd_scenario_export)
+
+
+def add_plan(sub: Any) -> None:
+    """Add ``uavqirl plan`` to the subparsers."""
+    p = sub.add_parser(
+        "plan", help="exact optimal trajectory (ground truth)",
+        description="Compute the exact optimum of an objective by dynamic programming and one "
+                    "trajectory that attains it. 'return': the MDP's total reward under a "
+                    "formulation; 'esutr': problem (3) of the paper, the mean sum rate of a "
+                    "rebound-free flight that reaches the destination (whatever the "
+                    "formulation).")
+    _scenario_arg(p)
+    p.add_argument("--objective", required=True, choices=OBJECTIVES,
+                   help="what to maximise")
+    p.add_argument("--formulation", choices=FORMULATIONS, default=None,
+                   help="MDP formulation of the 'return' objective (default: the scenario's "
+                        "[mdp] formulation, else 'paper')")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object: objective, formulation, value, steps, "
+                        "reached_destination, trajectory (list of [ix, iy], start included)")
+    p.set_defaults(handler=cmd_plan)
