@@ -26,7 +26,6 @@ from numpy.typing import NDArray
 
 from uavqirl.model import channel
 from uavqirl.model.scenario_format import (
-    ALL_KEYS,
     FORMULATIONS,
     OPTIONAL_TABLES,
     REQUIRED_TABLES,
@@ -393,7 +392,7 @@ def _check_consistency(s: Scenario, source: str) -> None:
 
 
 __all__ = [
-    "ALL_KEYS", "FORMULATIONS", "OPTIONAL_TABLES", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
+    "FORMULATIONS", "OPTIONAL_TABLES", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
     "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning", "User", "as_scenario",
     "format_value", "key_table", "preset_names", "preset_text", "syntax_error_line",
 ]

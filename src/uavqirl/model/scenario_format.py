@@ -195,7 +195,6 @@ OPTIONAL_TABLES = ("rewards", "mdp")
 REQUIRED_TABLES = ("area", "uav", "channel")
 SCENARIO_TABLES = ("area", "uav", "channel", "rewards", "mdp")
 """The tables of one value each (``[[users]]`` is an array), in the order of `TABLES`."""
-ALL_KEYS = [f"{t}.{k.name}" if t else k.name for t, keys in TABLES.items() for k in keys]
 
 SCENARIO_DEFAULTS: dict[str, Any] = {
     k.field: k.default for t in SCENARIO_TABLES for k in TABLES[t] if not k.required}
