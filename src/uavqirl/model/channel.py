@@ -37,7 +37,6 @@ FREE_SPACE_CONSTANT_DB = -147.55
 
 def register_channel_model(name: str) -> Callable[[PathLossModel], PathLossModel]:
     """Register a path-loss model under ``name`` (a decorator); names must be new."""
-
     if not isinstance(name, str) or not name:
         raise ValueError(f"a channel model's name must be a non-empty string, not {name!r}")
     if name in CHANNEL_MODELS:
