@@ -156,7 +156,8 @@ def test_a_user_at_the_centre_gives_a_symmetric_field() -> None:
     np.testing.assert_array_equal(field, field[::-1, :])
     np.testing.assert_array_equal(field, field[:, ::-1])
     np.testing.assert_array_equal(field, field.T)
-    assert field[4, 4] == field.max() and field[0, 0] == field.min()
+    assert field[4, 4] == field.max()
+    assert field[0, 0] == field.min()
     assert field[4, 4] > field[3, 4] > field[2, 4] > field[1, 4] > field[0, 4]
 
 

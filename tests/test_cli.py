@@ -129,7 +129,8 @@ def test_show_readable(capsys: pytest.CaptureFixture[str]) -> None:
         assert needle in out, needle
     rows = map_rows(out)
     assert [iy for iy, _ in rows] == list(range(s.cells[1] - 1, -1, -1))  # y up
-    assert len({len(r) for _, r in rows}) == 1 and len(rows[0][1]) % s.cells[0] == 0
+    assert len({len(r) for _, r in rows}) == 1
+    assert len(rows[0][1]) % s.cells[0] == 0
     assert "S" in cell_text(rows, 10, *s.start_cell)
     assert "D" in cell_text(rows, 10, *s.destination_cell)
     for u in s.users:
@@ -140,7 +141,8 @@ def test_show_readable(capsys: pytest.CaptureFixture[str]) -> None:
     worst = np.unravel_index(np.argmin(field), field.shape)
     assert textmap.RAMP[-1] in cell_text(rows, 10, int(best[0]), int(best[1]))
     assert textmap.RAMP[0] in cell_text(rows, 10, int(worst[0]), int(worst[1]))
-    assert f"min {field.min():.4g}" in out and f"max {field.max():.4g} bit/s" in out
+    assert f"min {field.min():.4g}" in out
+    assert f"max {field.max():.4g} bit/s" in out
     # the users table: one row per user, its position and bandwidth
     for k, u in enumerate(s.users):
         assert re.search(rf"^ +{k} +\({u.position_m[0]:g}, {u.position_m[1]:g}\) .*2e\+06$",
@@ -151,7 +153,8 @@ def test_show_readable(capsys: pytest.CaptureFixture[str]) -> None:
 def test_other_grid_shape_renders(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     path = small_grid(tmp_path)
     s = Scenario.load(path)
-    assert s.start_cell == (0, 0) and s.destination_cell == (6, 3)
+    assert s.start_cell == (0, 0)
+    assert s.destination_cell == (6, 3)
     code, out, err = run(capsys, "scenario", "show", str(path))
     assert (code, err) == (0, "")
     rows = map_rows(out)
@@ -161,7 +164,8 @@ def test_other_grid_shape_renders(capsys: pytest.CaptureFixture[str], tmp_path: 
     assert "D" in cell_text(rows, 7, 6, 3)  # top right
     assert "U" in cell_text(rows, 7, *s.cell_of((-30, 70)))
     assert "U" in cell_text(rows, 7, *s.cell_of((10, 100)))
-    assert "x -100 .. 40 m" in out and "y 40 .. 120 m" in out
+    assert "x -100 .. 40 m" in out
+    assert "y 40 .. 120 m" in out
     assert "1 user(s) outside the area" in out
     assert "outside" in out  # users table
     code, out, err = run(capsys, "scenario", "show", str(path), "--json")
@@ -181,7 +185,8 @@ def test_wide_grid_stays_within_100_columns(capsys: pytest.CaptureFixture[str],
     code, out, err = run(capsys, "scenario", "show", str(path))
     assert (code, err) == (0, "")
     rows = map_rows(out)
-    assert len(rows) == 3 and all(len(r) == 60 for _, r in rows)  # one character per cell
+    assert len(rows) == 3
+    assert all(len(r) == 60 for _, r in rows)  # one character per cell
     assert max(len(line) for line in out.splitlines()) <= 100
     code, out, err = run(capsys, "plan", str(path), "--objective", "esutr")
     assert code == 0
@@ -191,7 +196,8 @@ def test_wide_grid_stays_within_100_columns(capsys: pytest.CaptureFixture[str],
 def test_textmap_helpers() -> None:
     field = np.array([[1.0, 2.0], [3.0, 5.0]])
     levels = textmap.shade_levels(field)
-    assert levels[0, 0] == 0 and levels[1, 1] == len(textmap.RAMP) - 1
+    assert levels[0, 0] == 0
+    assert levels[1, 1] == len(textmap.RAMP) - 1
     assert levels[1, 0] == round(2 / 4 * (len(textmap.RAMP) - 1))
     assert (textmap.shade_levels(np.ones((3, 2))) == 0).all()
     assert [textmap.visit_mark(n) for n in (1, 2, 9, 10, 500)] == ["o", "2", "9", "+", "+"]
@@ -236,8 +242,10 @@ def test_validate_warning_is_one_line(capsys: pytest.CaptureFixture[str], tmp_pa
     assert code == 0
     assert out == f"OK: {path} (paper-env1)\n"
     lines = err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("warning: ")
-    assert str(path) in lines[0] and "area.cells" in lines[0]
+    assert len(lines) == 1
+    assert lines[0].startswith("warning: ")
+    assert str(path) in lines[0]
+    assert "area.cells" in lines[0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -266,7 +274,8 @@ def test_plan_json_reevaluates(capsys: pytest.CaptureFixture[str], objective: st
     measured = ev.esutr if objective == "esutr" else ev.total_return
     assert measured == pytest.approx(data["value"], rel=1e-12)
     if objective == "esutr":
-        assert data["reached_destination"] and data["trajectory"][-1] == list(s.destination_cell)
+        assert data["reached_destination"]
+        assert data["trajectory"][-1] == list(s.destination_cell)
 
 
 def test_plan_formulation_changes_return_only(capsys: pytest.CaptureFixture[str],
@@ -287,7 +296,8 @@ def test_plan_formulation_changes_return_only(capsys: pytest.CaptureFixture[str]
     assert got["esutr", "paper"]["trajectory"] == got["esutr", "arrive"]["trajectory"]
     paper, arrive = got["return", "paper"], got["return", "arrive"]
     assert (paper["formulation"], arrive["formulation"]) == ("paper", "arrive")
-    assert not paper["reached_destination"] and arrive["reached_destination"]
+    assert not paper["reached_destination"]
+    assert arrive["reached_destination"]
     assert paper["value"] > arrive["value"]
 
 
@@ -296,10 +306,12 @@ def test_plan_formulation_precedence(capsys: pytest.CaptureFixture[str], tmp_pat
     data["mdp"]["formulation"] = "arrive"
     path = write_toml(tmp_path / "arrive.toml", data)
     code, out, _ = run(capsys, "plan", str(path), "--objective", "return", "--json")
-    assert code == 0 and json.loads(out)["formulation"] == "arrive"  # the scenario's [mdp]
+    assert code == 0
+    assert json.loads(out)["formulation"] == "arrive"  # the scenario's [mdp]
     code, out, _ = run(capsys, "plan", str(path), "--objective", "return", "--json",
                        "--formulation", "paper")
-    assert code == 0 and json.loads(out)["formulation"] == "paper"  # the option wins
+    assert code == 0
+    assert json.loads(out)["formulation"] == "paper"  # the option wins
 
 
 @pytest.mark.parametrize("objective", ["esutr", "return"])
@@ -477,12 +489,18 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run(capsys, "--version")
     assert (code, out) == (0, f"uavqirl {__version__}\n")
     code, out, _ = run(capsys, "--help")
-    assert code == 0 and "scenario" in out and "plan" in out
+    assert code == 0
+    assert "scenario" in out
+    assert "plan" in out
     code, out, _ = run(capsys, "plan", "--help")
-    assert code == 0 and "--objective" in out and "--formulation" in out and "esutr" in out
+    assert code == 0
+    assert "--objective" in out
+    assert "--formulation" in out
+    assert "esutr" in out
     for sub in ("show", "validate", "export"):
         code, out, _ = run(capsys, "scenario", sub, "--help")
-        assert code == 0 and f"uavqirl scenario {sub}" in out
+        assert code == 0
+        assert f"uavqirl scenario {sub}" in out
 
 
 def test_console_script_subprocess(tmp_path: Path) -> None:
@@ -514,12 +532,18 @@ def test_a_ctrl_c_lost_in_a_finalizer_is_sent_again(monkeypatch: pytest.MonkeyPa
 
     thing = Thing()
     ref = weakref.ref(thing, interrupted)
-    with pytest.raises(KeyboardInterrupt):
+
+    def drop_and_wait() -> None:
+        nonlocal thing
         del thing  # the callback runs here; its KeyboardInterrupt is lost
         gc.collect()
         for _ in range(100):  # ... and comes again, in this loop
             time.sleep(0.01)
-    assert ref() is None and others == []
+
+    with pytest.raises(KeyboardInterrupt):
+        drop_and_wait()
+    assert ref() is None
+    assert others == []
 
     def failed(_: object) -> None:
         raise ValueError("another error of a finalizer")
@@ -575,7 +599,8 @@ def test_the_console_script_at_any_moment_of_a_ctrl_c() -> None:
         if proc.returncode == 130:  # (out may hold the listing: caught as it was written)
             assert err == "uavqirl: interrupted\n", delay
         elif proc.returncode == 0:
-            assert "qirl" in out and err == "", delay
+            assert "qirl" in out, delay
+            assert err == "", delay
 
 
 LIGHT = """
@@ -613,10 +638,13 @@ def test_module_subprocess_warning_and_error(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "uavqirl", "scenario", "show", str(warn)],
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0
-    assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith("warning: ")
-    assert "ScenarioWarning" not in proc.stderr and "warnings.warn" not in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1
+    assert proc.stderr.startswith("warning: ")
+    assert "ScenarioWarning" not in proc.stderr
+    assert "warnings.warn" not in proc.stderr
     proc = subprocess.run([sys.executable, "-m", "uavqirl", "scenario", "show",
                            str(tmp_path / "nope.toml")],
                           capture_output=True, text=True, timeout=120, check=False)
     assert (proc.returncode, proc.stdout) == (2, "")
-    assert len(proc.stderr.splitlines()) == 1 and "nope.toml" in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1
+    assert "nope.toml" in proc.stderr

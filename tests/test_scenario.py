@@ -78,7 +78,8 @@ def load_error(path: Path) -> ScenarioError:
         Scenario.load(path)
     err = info.value
     message = str(err)
-    assert "\n" not in message and "\r" not in message
+    assert "\n" not in message
+    assert "\r" not in message
     assert message.startswith(f"{path}: ")
     assert err.source == str(path)
     assert isinstance(err, ValueError)
@@ -245,7 +246,8 @@ def test_start_or_destination_outside_the_area(tmp_path: Path, changes: dict[str
 
 def test_start_and_destination_on_the_area_edge_load(tmp_path: Path) -> None:
     s = Scenario.load(write(tmp_path, changed(uav__start_m=[0, 200], uav__destination_m=[200, 0])))
-    assert s.start_cell == (0, 9) and s.destination_cell == (9, 0)
+    assert s.start_cell == (0, 9)
+    assert s.destination_cell == (9, 0)
 
 
 def test_start_and_destination_in_the_same_cell(tmp_path: Path) -> None:
@@ -269,7 +271,9 @@ def test_user_outside_the_area_is_allowed(tmp_path: Path) -> None:
     s = Scenario.load(write(tmp_path, changed(users__0__position_m=[-500, 1000])))
     assert s.users[0].position_m == (-500.0, 1000.0)
     field = s.reward_field()
-    assert field.shape == (10, 10) and np.all(np.isfinite(field)) and np.all(field > 0)
+    assert field.shape == (10, 10)
+    assert np.all(np.isfinite(field))
+    assert np.all(field > 0)
     with pytest.raises(ValueError, match="outside the area"):
         s.cell_of(s.users[0].position_m)
 
@@ -339,7 +343,8 @@ def test_missing_file(tmp_path: Path) -> None:
     path = tmp_path / "nowhere.toml"
     with pytest.raises(ScenarioError, match=re.escape(f"{path}: no such file")) as info:
         Scenario.load(path)
-    assert "\n" not in str(info.value) and "paper-env1" in str(info.value)
+    assert "\n" not in str(info.value)
+    assert "paper-env1" in str(info.value)
 
 
 def test_a_folder_is_not_a_file(tmp_path: Path) -> None:
@@ -379,7 +384,8 @@ def test_presets_are_listed() -> None:
 @pytest.mark.parametrize("name", ["paper-env1", "paper-env2"])
 def test_presets_have_the_papers_parameters(name: str) -> None:
     s = Scenario.load(name)
-    assert s.name == name and s.source == f"preset:{name}"
+    assert s.name == name
+    assert s.source == f"preset:{name}"
     assert (s.x_m, s.y_m, s.cells) == ((0, 200), (0, 200), (10, 10))
     assert (s.altitude_m, s.speed_mps, s.slot_s, s.max_flight_s) == (100, 10, 2, 1800)
     assert s.cell_size_m == (20, 20) == (s.speed_mps * s.slot_s,) * 2
@@ -424,7 +430,8 @@ def test_preset_text_is_the_file_load_reads(name: str, tmp_path: Path) -> None:
 def test_to_toml_round_trip(name: str) -> None:
     s = Scenario.load(name)
     again = Scenario.from_toml(s.to_toml())
-    assert again == s and again.to_dict() == s.to_dict()
+    assert again == s
+    assert again.to_dict() == s.to_dict()
     assert Scenario.from_dict(s.to_dict()) == s
     np.testing.assert_array_equal(again.reward_field(), s.reward_field())
 
@@ -437,7 +444,9 @@ def test_round_trip_of_a_non_default_scenario(tmp_path: Path) -> None:
         s = Scenario.load(write(tmp_path, data))
     with pytest.warns(ScenarioWarning):
         again = Scenario.from_toml(s.to_toml())
-    assert again == s and again.name == "odd \"name\"\n" and again.formulation == "arrive"
+    assert again == s
+    assert again.name == "odd \"name\"\n"
+    assert again.formulation == "arrive"
 
 
 def test_scenario_is_immutable() -> None:
@@ -446,8 +455,10 @@ def test_scenario_is_immutable() -> None:
         s.altitude_m = 50  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.users[0].power_w = 2.0  # type: ignore[misc]
-    assert isinstance(s.users, tuple) and isinstance(s.users[0], User)
-    assert isinstance(s.cells, tuple) and isinstance(s.x_m, tuple)
+    assert isinstance(s.users, tuple)
+    assert isinstance(s.users[0], User)
+    assert isinstance(s.cells, tuple)
+    assert isinstance(s.x_m, tuple)
     hash(s)  # frozen and hashable: usable as a cache key
 
 
@@ -518,7 +529,8 @@ def test_name_defaults_to_the_file_stem_and_a_name_key_wins(tmp_path: Path) -> N
 def test_integers_and_floats_load_equal(tmp_path: Path) -> None:
     a = Scenario.load(write(tmp_path, changed(uav__altitude_m=100), name="a.toml"))
     b = Scenario.load(write(tmp_path, changed(uav__altitude_m=100.0), name="b.toml"))
-    assert a == b and isinstance(a.altitude_m, float)
+    assert a == b
+    assert isinstance(a.altitude_m, float)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -543,8 +555,10 @@ def test_cell_of_with_other_origins(tmp_path: Path) -> None:
                    users__0__position_m=[0, 0])
     with pytest.warns(ScenarioWarning):
         s = Scenario.load(write(tmp_path, data))
-    assert s.cell_size_m == (40, 20) and s.n_cells == 50
-    assert s.start_cell == (0, 4) and s.destination_cell == (9, 0)
+    assert s.cell_size_m == (40, 20)
+    assert s.n_cells == 50
+    assert s.start_cell == (0, 4)
+    assert s.destination_cell == (9, 0)
     assert s.cell_of((-300, 50)) == (0, 0)
     assert s.cell_of((-260, 70)) == (1, 1)
     assert s.cell_of((-260.5, 69.5)) == (0, 0)
@@ -646,11 +660,15 @@ def test_hash_is_the_dataclass_hash_cached_and_not_pickled() -> None:
 
     a, b = Scenario.load("paper-env1"), Scenario.load("paper-env1")
     moved = dataclasses.replace(a, source="elsewhere.toml")  # the source is not compared
-    assert hash(a) == hash(b) == hash(moved) and a == b == moved
+    assert hash(a) == hash(b) == hash(moved)
+    assert a == b == moved
     compared = tuple(getattr(a, f.name) for f in dataclasses.fields(a) if f.compare)
     assert hash(a) == hash(compared)
     other = dataclasses.replace(a, boundary=-0.5)
-    assert other != a and hash(other) == hash(tuple(
+    assert other != a
+    assert hash(other) == hash(tuple(
         getattr(other, f.name) for f in dataclasses.fields(other) if f.compare))
     copy = pickle.loads(pickle.dumps(a))  # string hashes differ between processes
-    assert "_hash" not in copy.__dict__ and copy == a and hash(copy) == hash(a)
+    assert "_hash" not in copy.__dict__
+    assert copy == a
+    assert hash(copy) == hash(a)
