@@ -71,7 +71,7 @@ def _in_python_start_up(err: str) -> bool:
     """Whether a traceback is Python's own, from before any of the package's code ran: in the
     interpreter's start-up (``site``), or in the console script's import of its small entry
     module (milliseconds that nothing can guard)."""
-    return "init_import_site" in err or "from uavqirl.cli.console import main" in err
+    return "init_import_site" in err or "from uavqirl_console import main" in err
 
 
 def results_json(out: Path) -> str:

@@ -469,13 +469,13 @@ def test_the_console_script_ignores_a_ctrl_c_once_finished(
     a Ctrl-C: the exit status stays the command's."""
     import signal
 
-    from uavqirl.cli import console
+    import uavqirl_console
 
     monkeypatch.setattr(sys, "argv", ["uavqirl", "algorithms"])
     monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # main sets its own
     before = signal.getsignal(signal.SIGINT)
     try:
-        assert console.main() == 0
+        assert uavqirl_console.main() == 0
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, before)
@@ -519,10 +519,10 @@ def test_a_ctrl_c_lost_in_a_finalizer_is_sent_again(monkeypatch: pytest.MonkeyPa
     import weakref
 
     others: list[Any] = []
-    from uavqirl.cli import console
+    import uavqirl_console
 
     monkeypatch.setattr(sys, "unraisablehook",
-                        console.resending_interrupts(others.append))
+                        uavqirl_console.resending_interrupts(others.append))
 
     class Thing:
         pass
@@ -559,7 +559,7 @@ def test_a_ctrl_c_while_the_package_is_imported(capsys: pytest.CaptureFixture[st
     import builtins
     import signal
 
-    from uavqirl.cli import console
+    import uavqirl_console
 
     real_import = builtins.__import__
 
@@ -572,7 +572,7 @@ def test_a_ctrl_c_while_the_package_is_imported(capsys: pytest.CaptureFixture[st
     monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # main sets its own
     before = signal.getsignal(signal.SIGINT)
     try:
-        assert console.main() == 130
+        assert uavqirl_console.main() == 130
     finally:
         signal.signal(signal.SIGINT, before)
     assert capsys.readouterr() == ("", "uavqirl: interrupted\n")
@@ -592,7 +592,7 @@ def test_the_console_script_at_any_moment_of_a_ctrl_c() -> None:
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
-        if "init_import_site" in err or "from uavqirl.cli.console import main" in err:
+        if "init_import_site" in err or "from uavqirl_console import main" in err:
             continue  # Python's own start-up
         assert "Traceback" not in err, (delay, err)
         assert proc.returncode in (0, 130, -signal.SIGINT), (delay, proc.returncode, err)
@@ -601,33 +601,6 @@ def test_the_console_script_at_any_moment_of_a_ctrl_c() -> None:
         elif proc.returncode == 0:
             assert "qirl" in out, delay
             assert err == "", delay
-
-
-LIGHT = """
-import sys
-import uavqirl.cli.console
-heavy = sorted(m for m in sys.modules if m.split(".")[0] in ("numpy", "gymnasium")
-               or (m.startswith("uavqirl.") and m not in ("uavqirl.cli", "uavqirl.cli.console")))
-assert not heavy, heavy
-"""
-
-
-@pytest.mark.parametrize("code", [
-    LIGHT,
-    # registered when Gymnasium is imported after the package, or before it
-    "import uavqirl, gymnasium as g; g.make('uavqirl/UAVUplink-v0', scenario='paper-env1');"
-    " assert g.__spec__.loader is g.__loader__ and type(g.__loader__).__module__ != 'uavqirl'",
-    "import gymnasium as g, uavqirl; g.make('uavqirl/UAVUplink-v0', scenario='paper-env1')",
-    "import uavqirl.model.env as e, gymnasium as g, uavqirl;"
-    " assert e.ENV_ID == uavqirl.ENV_ID and g.spec(e.ENV_ID).max_episode_steps is None",
-    "import uavqirl; assert uavqirl.Scenario.load('paper-env1').n_cells == 100",
-])
-def test_the_package_imports_light_and_registers_its_environment(code: str) -> None:
-    """The console script's guard needs ``import uavqirl.cli.console`` to import nothing heavy;
-    the environment is registered however the package and Gymnasium are imported."""
-    proc = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
-                          text=True, timeout=120, check=False)
-    assert proc.returncode == 0, proc.stderr
 
 
 def test_module_subprocess_warning_and_error(tmp_path: Path) -> None:

@@ -2,70 +2,44 @@
 
 Quantum-inspired reinforcement learning (QiRL), Q-learning baselines, the exact optimum as
 ground truth, and a Gymnasium environment ``uavqirl/UAVUplink-v0``.
-
-``import uavqirl`` imports nothing heavy (no NumPy, no Gymnasium): `Scenario`, `plan`, `train`
-and the others of ``__all__`` are imported when first asked for, and the environment is
-registered with Gymnasium as soon as Gymnasium is imported (at once if it already is). The
-console script (`uavqirl.cli.console`) relies on this: it is imported with the package, before
-it can catch a Ctrl-C.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.abc
+import importlib.util
 import sys
 from importlib.machinery import ModuleSpec
+from importlib.metadata import PackageNotFoundError, version
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
-# `typing` costs more than the rest of this module (it imports re, enum, collections, ...):
-# names for annotations only.
-TYPE_CHECKING = False
-if TYPE_CHECKING:
-    from types import ModuleType
-    from typing import Any
+from uavqirl.model.scenario import Scenario, ScenarioError, ScenarioWarning
 
+try:
+    __version__ = version("uavqirl")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    __version__ = "0.0.0+unknown"
+
+if TYPE_CHECKING:  # imported at first use (`__getattr__`), named here for type checkers
     from uavqirl.agents.training import train
     from uavqirl.model.planning import plan
-    from uavqirl.model.scenario import Scenario, ScenarioError, ScenarioWarning
-
-    __version__: str
-
-    from importlib.abc import Loader as _Loader
-else:
-    _Loader = object  # the protocol alone: `importlib.abc` is not imported at run time
 
 __all__ = ["Scenario", "ScenarioError", "ScenarioWarning", "__version__", "plan", "train"]
 
-_LAZY = {
-    "Scenario": "uavqirl.model.scenario",
-    "ScenarioError": "uavqirl.model.scenario",
-    "ScenarioWarning": "uavqirl.model.scenario",
-    "plan": "uavqirl.model.planning",
-    "train": "uavqirl.agents.training",
-}
-
 
 def __getattr__(name: str) -> Any:
-    """The public names, imported at first use (so that ``import uavqirl`` stays light)."""
-    if name in _LAZY:
-        import importlib
+    # The planner and the learners are imported lazily: `import uavqirl` stays light.
+    if name == "plan":
+        from uavqirl.model.planning import plan
 
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value  # the next access is a plain attribute
-        return value
-    if name == "__version__":
-        from importlib.metadata import PackageNotFoundError, version
+        return plan
+    if name == "train":
+        from uavqirl.agents.training import train
 
-        try:
-            found = version("uavqirl")
-        except PackageNotFoundError:  # pragma: no cover - running from a source tree
-            found = "0.0.0+unknown"
-        globals()["__version__"] = found
-        return found
+        return train
     raise AttributeError(f"module 'uavqirl' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    """The module's names, the lazy ones included."""
-    return sorted({*globals(), *__all__})
 
 
 MOVED: dict[str, str] = {
@@ -93,101 +67,30 @@ that its attributes and any patch of them are shared), imported only when asked 
 """
 
 
-class _MovedModules(_Loader):
-    """Finds an old module path of `MOVED` and loads it as the module it moved to.
-
-    A meta path finder and its loader (the protocols of `importlib.abc`, which is not imported
-    for them: it costs more than this whole module).
-    """
+class _MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Finds an old module path of `MOVED` and loads it as the module it moved to."""
 
     def find_spec(self, fullname: str, path: Any = None, target: Any = None
                   ) -> ModuleSpec | None:
         if fullname not in MOVED:
             return None
-        return ModuleSpec(fullname, self)
+        return importlib.util.spec_from_loader(fullname, self)
 
     def create_module(self, spec: ModuleSpec) -> ModuleType:
-        import importlib
-
         return importlib.import_module(MOVED[spec.name])
 
     def exec_module(self, module: ModuleType) -> None:
         """Nothing to run: the module was imported under its new name."""
 
 
-# ---------------------------------------------------------------------------------------------
-# The Gymnasium environment, registered when Gymnasium is imported
-# ---------------------------------------------------------------------------------------------
-ENV_ID = "uavqirl/UAVUplink-v0"
-"""The environment's id (`uavqirl.model.env.ENV_ID`, which a test compares with this one)."""
-
-
-def _register_env(gymnasium: Any) -> None:
-    """Register ``uavqirl/UAVUplink-v0`` with an imported Gymnasium (idempotent).
-
-    The entry point is a string: `uavqirl.model.env` is imported by the first `gymnasium.make`.
-    No ``max_episode_steps``: the environment truncates itself (as `uavqirl.model.env.register_envs`
-    registers it; either may come first).
-    """
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="uavqirl.model.env:UAVUplinkEnv")
-
-
-class _WhenGymnasiumIsImported:
-    """A meta path finder that registers the environment once Gymnasium's package has run.
-
-    It finds Gymnasium's spec as the finders after it would and gives the spec a loader that
-    puts the real loader back, runs it, then registers. A spec found but never loaded (a mere
-    ``importlib.util.find_spec``) leaves the finder in place for the real import.
-    """
-
-    def __init__(self) -> None:
-        self.searching = False
-
-    def find_spec(self, fullname: str, path: Any = None, target: Any = None
-                  ) -> ModuleSpec | None:
-        if fullname != "gymnasium" or self.searching:
-            return None
-        self.searching = True
-        try:
-            for finder in sys.meta_path:
-                if finder is self:
-                    continue
-                spec = finder.find_spec(fullname, path, target)
-                if spec is not None:
-                    break
-            else:
-                return None
-        finally:
-            self.searching = False
-        if spec.loader is None:
-            return spec
-        spec.loader = _RegisteringLoader(spec.loader, spec, self)
-        return spec
-
-
-class _RegisteringLoader(_Loader):
-    """Gymnasium's loader for one import, followed by the registration."""
-
-    def __init__(self, loader: Any, spec: ModuleSpec, finder: _WhenGymnasiumIsImported) -> None:
-        self.loader, self.spec, self.finder = loader, spec, finder
-
-    def create_module(self, spec: ModuleSpec) -> ModuleType | None:
-        module: ModuleType | None = self.loader.create_module(spec)
-        return module
-
-    def exec_module(self, module: ModuleType) -> None:
-        # The real loader from here on: Gymnasium's module and spec never keep this one.
-        self.spec.loader = module.__loader__ = self.loader
-        if self.finder in sys.meta_path:
-            sys.meta_path.remove(self.finder)
-        self.loader.exec_module(module)
-        _register_env(module)
-
-
 if not any(isinstance(finder, _MovedModules) for finder in sys.meta_path):
     sys.meta_path.append(_MovedModules())
-if "gymnasium" in sys.modules:
-    _register_env(sys.modules["gymnasium"])
-elif not any(isinstance(finder, _WhenGymnasiumIsImported) for finder in sys.meta_path):
-    sys.meta_path.insert(0, _WhenGymnasiumIsImported())
+
+
+def _register() -> None:
+    from uavqirl.model.env import register_envs
+
+    register_envs()
+
+
+_register()

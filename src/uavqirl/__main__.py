@@ -1,5 +1,5 @@
 """``python -m uavqirl``: the command line (`uavqirl.cli.app`), as the console script runs it."""
 
-from uavqirl.cli.console import main
+from uavqirl_console import main
 
 raise SystemExit(main())
