@@ -15,7 +15,8 @@ from typing import Any
 
 import pytest
 
-import uavqirl.experiments.store as store
+import uavqirl.experiments.atomic as atomic
+import uavqirl.experiments.shards as shards
 from uavqirl.experiments.store import (
     ResultsDir,
     StaleGenerationError,
@@ -73,7 +74,7 @@ def test_failed_rename_leaves_no_file_and_no_temporary(tmp_path: Path,
     def failing_replace(src: Any, dst: Any) -> None:
         raise OSError("disk on fire")
 
-    monkeypatch.setattr(store.os, "replace", failing_replace)
+    monkeypatch.setattr(atomic.os, "replace", failing_replace)
     with pytest.raises(OSError, match="disk on fire"):
         write_json(target, {"new": 2})
     with pytest.raises(OSError, match="disk on fire"):
@@ -259,14 +260,14 @@ def test_takeover_waits_for_a_writer_in_the_middle_of_its_rename(
     first = ResultsDir(tmp_path, SPEC)
     first.open()
     first.close(finished=False)  # the owner died: its workers may still be writing
-    inside, real = threading.Event(), store.atomic_write
+    inside, real = threading.Event(), shards.atomic_write
 
     def slow_write(path: Path, write: Any, **options: Any) -> Path:
         inside.set()
         time.sleep(0.3)
         return real(path, write, **options)
 
-    monkeypatch.setattr(store, "atomic_write", slow_write)
+    monkeypatch.setattr(shards, "atomic_write", slow_write)  # what write_run_shard calls
     worker = threading.Thread(target=write_run_file, args=(tmp_path, 1, record("late")))
     worker.start()
     assert inside.wait(5)

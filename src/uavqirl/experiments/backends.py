@@ -149,7 +149,7 @@ def _close_inherited_lock(directory: str) -> None:
     """Close this process's descriptors of ``DIR/lock`` (inherited through fork). Closing a
     duplicate does not release the sweep's flock; it keeps a worker from holding the lock a
     moment past a killed sweep, which would refuse an immediate ``--resume``."""
-    from uavqirl.experiments.store import LOCK_FILE
+    from uavqirl.experiments.layout import LOCK_FILE
 
     lock = os.path.realpath(os.path.join(directory, LOCK_FILE))
     with contextlib.suppress(OSError):
