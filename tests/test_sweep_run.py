@@ -541,12 +541,13 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
     empty.write_bytes(b"")
     assert [is_complete_shard(p) for p in (whole, cut, empty)] == [True, False, False]
     assert not is_complete_shard(tmp_path / "runs" / "absent.npz")
+    # A single-run JSON file (the per-run format before shards) is no run: not read, left as is.
     (tmp_path / "runs" / "legacy.json").write_text('{"run_id":"legacy","x":3}\n')
     with ResultsDir(tmp_path, info, resume=True) as store:
-        assert store.done() == {"whole", "legacy"}  # single-run JSON files are read too
-    assert finished_runs(tmp_path) == {"legacy": {"run_id": "legacy", "x": 3},
-                                       "whole": {"run_id": "whole", "x": 1, "generation": 1}}
+        assert store.done() == {"whole"}
+    assert finished_runs(tmp_path) == {"whole": {"run_id": "whole", "x": 1, "generation": 1}}
     assert finished_runs(tmp_path, series=False) == finished_runs(tmp_path)
+    assert count_finished(tmp_path) == 1
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted(
         [whole.name, "legacy.json"])
 
