@@ -1,11 +1,12 @@
 """Runs: what one training run is (`RunSpec`), its deterministic id, and its finished record.
 
 A run is one learner trained on one scenario under one formulation with one seed. `execute`
-trains it (`uavqirl.agents.training.train`) and returns its record: the figures of DESIGN.md
-(`final_return`, `optimum_return`, `quality`, `episodes_to_threshold`, `greedy_esutr`,
-`reached_destination`, ...), the per-episode curves and the checkpoints. Sweeps and
-reproductions run many of these through a backend (`uavqirl.experiments.backends`) into a results directory
-(`uavqirl.experiments.store`).
+trains it (`uavqirl.agents.training.train`) and returns its record: the figures of
+docs/design.md (`final_return`, `optimum_return`, `quality`, `episodes_to_threshold`,
+`greedy_esutr`, `reached_destination`, ...; quality and episodes-to-threshold as
+`uavqirl.model.objectives` defines them), the per-episode curves and the checkpoints. Sweeps
+and reproductions run many of these through a backend (`uavqirl.experiments.backends`) into a
+results directory (`uavqirl.experiments.store`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from pathlib import Path
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.model.objectives import episodes_to_threshold
 from uavqirl.model.scenario import Scenario
 
 DEFAULT_THRESHOLD = 0.9
@@ -81,33 +83,15 @@ def optima(scenario: Scenario, formulation: str) -> dict[str, float]:
             "shortest_path_esutr": shortest.value}
 
 
-def episodes_to_threshold(checkpoints: Sequence[Mapping[str, Any]], threshold: float
-                          ) -> int | None:
-    """The first checkpoint episode whose quality reaches ``threshold`` (None if never)."""
-    for cp in checkpoints:
-        if cp["quality"] >= threshold:
-            return int(cp["episode"])
-    return None
-
-
-def trajectory_data(scenario: Scenario, trajectory: Sequence[Sequence[int]]
-                    ) -> tuple[float, list[float]]:
-    """Data collected along a trajectory (bits: rate x slot summed over the steps) and each
-    user's mean rate (bit/s) over the steps (start excluded)."""
-    cells = np.array([c[0] * scenario.cells[1] + c[1] for c in trajectory], dtype=np.int64)
-    return _cells_data(scenario, cells)
-
-
-def _cells_data(scenario: Scenario, cells: NDArray[np.int64]) -> tuple[float, list[float]]:
-    """`trajectory_data` of flat cells (``ix * N2 + iy``, the start included)."""
-    return _trajectory_figures(scenario, cells)[1:]
-
-
 def _trajectory_figures(scenario: Scenario, cells: NDArray[np.int64]
                         ) -> tuple[NDArray[np.int64], float, list[float]]:
-    """A trajectory of flat cells as (its (n, 2) array of [ix, iy], the data collected along
-    it, each user's mean rate), in one compiled pass (`trajectory_figures`): each user's
-    rates are summed in step order, so the figures are the same bits on every backend."""
+    """A trajectory of flat cells (``ix * N2 + iy``, the start included), with its figures.
+
+    Returns its (n, 2) array of [ix, iy], the data collected along it (bits: rate x slot
+    summed over the steps) and each user's mean rate (bit/s) over the steps (start excluded),
+    in one compiled pass (`uavqirl.agents.kernels.trajectory_figures`): each user's rates are
+    summed in step order, so the figures are the same bits on every backend.
+    """
     from uavqirl.agents.kernels import trajectory_figures
 
     cells = np.ascontiguousarray(cells, dtype=np.int64)
@@ -129,9 +113,12 @@ def _flat_user_rates(scenario: Scenario) -> NDArray[np.float64]:
 
 def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None = None
              ) -> dict[str, Any]:
-    """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array (what
-    `uavqirl.experiments.store.write_run_shard` stores in binary form). ``scenario``: an equal scenario to
-    use instead of ``spec.scenario`` (the canonical one of `execute_batch`)."""
+    """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array.
+
+    That is what `uavqirl.experiments.shards.write_run_shard` stores in binary form.
+    ``scenario``: an equal scenario to use instead of ``spec.scenario`` (the canonical one of
+    `execute_batch`).
+    """
     from uavqirl.agents.training import _train, save_policy
 
     start = time.perf_counter()
@@ -155,7 +142,8 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
         "final_return": float(greedy["return"]),
         "optimum_return": refs["optimum_return"],
         "quality": float(quality),
-        "episodes_to_threshold": episodes_to_threshold(result.checkpoints, spec.threshold),
+        "episodes_to_threshold": episodes_to_threshold(
+            ((cp["episode"], cp["quality"]) for cp in result.checkpoints), spec.threshold),
         "threshold": spec.threshold,
         "greedy_esutr": greedy["esutr"],
         "esutr_optimum": refs["esutr_optimum"],
@@ -196,9 +184,11 @@ def comparable(record: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def prepare_workers(specs: Iterable[RunSpec]) -> None:
-    """Load, in this process, the compiled kernels that ``specs`` will run (from Numba's
-    on-disk cache; compiled there first where it is cold): workers forked from it inherit
-    them instead of loading them one by one."""
+    """Load, in this process, the compiled kernels that ``specs`` will run.
+
+    From Numba's on-disk cache (compiled there first where it is cold): workers forked from
+    this process inherit them instead of loading them one by one.
+    """
     from uavqirl.agents.kernels import trajectory_figures
     from uavqirl.agents.training import warm_up
 
@@ -217,10 +207,13 @@ _CANONICAL: dict[Scenario, Scenario] = {}
 
 
 def _canonical(scenario: Scenario) -> Scenario:
-    """The first scenario this process met that equals ``scenario``. Each task arrives with
-    scenarios of its own (unpickled); keyed by the same object, the per-process caches
-    (models, optima, rate fields) find their entries by identity instead of comparing every
-    field and user on every lookup. The source (which is not compared) is kept as given."""
+    """The first scenario this process met that equals ``scenario``.
+
+    Each task arrives with scenarios of its own (unpickled); keyed by the same object, the
+    per-process caches (models, optima, rate fields) find their entries by identity instead of
+    comparing every field and user on every lookup. The source (which is not compared) is kept
+    as given.
+    """
     known = _CANONICAL.setdefault(scenario, scenario)
     if known.source != scenario.source:
         return scenario
@@ -233,12 +226,13 @@ def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
                   ) -> list[tuple[str, float, float]]:
     """Run a batch (one backend task) and write its finished runs into ``directory``.
 
-    Runs are written in shards (`uavqirl.experiments.store.write_run_shard`): whenever `SHARD_EVERY_S`
-    has passed since the last one, and at the end. Returns (run_id, kernel seconds, wall
-    seconds) per run written. Stops quietly, writing nothing more, if the directory was taken
-    over by a newer generation.
+    Runs are written in shards (`uavqirl.experiments.shards.write_run_shard`): whenever
+    `SHARD_EVERY_S` has passed since the last one, and at the end. Returns (run_id, kernel
+    seconds, wall seconds) per run written. Stops quietly, writing nothing more, if the
+    directory was taken over by a newer generation.
     """
-    from uavqirl.experiments.store import StaleGenerationError, write_run_shard
+    from uavqirl.experiments.locks import StaleGenerationError
+    from uavqirl.experiments.shards import write_run_shard
 
     out: list[tuple[str, float, float]] = []
     folder = Path(directory)
