@@ -378,16 +378,16 @@ def test_close_is_idempotent_and_runs_are_listed_in_id_order(tmp_path: Path) -> 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is used on Linux only")
 def test_local_workers_are_forked_only_from_a_single_threaded_process() -> None:
-    from uavqirl.experiments.backends import _start_method
+    from uavqirl.experiments.backends import start_method
 
     alone = threading.active_count() == 1
-    assert _start_method() == ("fork" if alone else "spawn")
+    assert start_method() == ("fork" if alone else "spawn")
     stop = threading.Event()
     other = threading.Thread(target=stop.wait)
     other.start()
     try:
-        assert _start_method() == "spawn"  # a fork could copy a lock that thread holds
+        assert start_method() == "spawn"  # a fork could copy a lock that thread holds
     finally:
         stop.set()
         other.join()
-    assert _start_method() == ("fork" if alone else "spawn")
+    assert start_method() == ("fork" if alone else "spawn")

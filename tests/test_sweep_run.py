@@ -397,20 +397,25 @@ def test_a_stopped_pool_leaves_no_worker_and_prints_nothing_whatever_the_timing(
 
 
 def test_a_deferred_ctrl_c_comes_after_the_block_and_in_place_of_its_error() -> None:
-    from uavqirl.experiments.backends import _sigint_deferred
+    from uavqirl.experiments.signals import sigint_deferred
 
     before = signal.getsignal(signal.SIGINT)
     finished = []
-    with pytest.raises(KeyboardInterrupt), _sigint_deferred():
-        os.kill(os.getpid(), signal.SIGINT)
-        time.sleep(0.05)  # the handler has run: the block goes on
-        finished.append(True)
+
+    def interrupted(then_fail: bool) -> None:
+        with sigint_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the handler has run: the block goes on
+            if then_fail:
+                raise RuntimeError("a start that failed because of the Ctrl-C")
+            finished.append(True)
+
+    with pytest.raises(KeyboardInterrupt):
+        interrupted(then_fail=False)
     assert finished == [True]
-    with pytest.raises(KeyboardInterrupt), _sigint_deferred():
-        os.kill(os.getpid(), signal.SIGINT)
-        time.sleep(0.05)
-        raise RuntimeError("a start that failed because of the Ctrl-C")
-    with pytest.raises(RuntimeError), _sigint_deferred():  # no Ctrl-C: the error itself
+    with pytest.raises(KeyboardInterrupt):
+        interrupted(then_fail=True)
+    with pytest.raises(RuntimeError), sigint_deferred():  # no Ctrl-C: the error itself
         raise RuntimeError("a start that failed")
     assert signal.getsignal(signal.SIGINT) is before
 

@@ -1,10 +1,9 @@
 """Backends that execute batches of runs: a local process pool (default) and Ray (optional).
 
-Both call the same task function, `uavqirl.experiments.runs.execute_batch`, which trains each run of a
-batch and writes the finished runs into the results directory (in shards); a backend only
-schedules batches and reports
-progress. Results are therefore identical, bitwise, whichever backend ran them, and however many
-workers.
+Both call the same task function, `uavqirl.experiments.runs.execute_batch`, which trains each
+run of a batch and writes the finished runs into the results directory (in shards); a backend
+only schedules batches and reports progress. Results are therefore identical, bitwise,
+whichever backend ran them, and however many workers.
 
 - `run_local`: a `ProcessPoolExecutor` of ``workers`` processes, forked on Linux from the
   sweep once it has loaded the kernels (``spawn`` elsewhere); a worker closes its copy of the
@@ -33,13 +32,14 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from uavqirl.experiments.runs import RunSpec, execute_batch, prepare_workers
+from uavqirl.experiments.signals import sigint_deferred, sigint_ignored
 
 BACKENDS = ("local", "ray")
 
@@ -65,8 +65,10 @@ class BatchStats:
         return sum(r[1] for r in self.runs)
 
     def add(self, finished: Iterable[BatchResult], progress: Progress | None) -> None:
-        """Take the batches that just finished, and tell ``progress`` (``progress(0)`` when
-        there are none: the bar's clock moves on)."""
+        """Take the batches that just finished, and tell ``progress``.
+
+        ``progress(0)`` when there are none: the bar's clock moves on.
+        """
         none = True
         for done in finished:
             none = False
@@ -79,8 +81,9 @@ class BatchStats:
 
 def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 256
                  ) -> list[list[RunSpec]]:
-    """Split runs into tasks: few enough to amortise their cost, small enough at the end that
-    the workers finish together.
+    """Split runs into tasks, few enough to amortise their cost, smaller towards the end.
+
+    Small enough at the end that the workers finish together.
 
     Guided sizes: each task takes an eighth of the remaining runs per worker, at least one and
     at most ``max_batch`` (so about four tasks per worker at first, then smaller and smaller
@@ -115,10 +118,13 @@ def default_workers() -> int:
 _PR_SET_PDEATHSIG = 1
 
 
-def _start_method() -> str:
-    """``fork`` on Linux in a process that runs no other thread of its own, ``spawn``
-    otherwise: elsewhere fork is unsafe or absent, and a child forked while another thread
-    holds a lock (a caller's thread, a Ray driver's) could wait for it forever."""
+def start_method() -> str:
+    """How the local pool starts its workers: ``fork`` or ``spawn``.
+
+    ``fork`` on Linux in a process that runs no other thread of its own, ``spawn`` otherwise:
+    elsewhere fork is unsafe or absent, and a child forked while another thread holds a lock
+    (a caller's thread, a Ray driver's) could wait for it forever.
+    """
     if not sys.platform.startswith("linux") or threading.active_count() > 1:
         return "spawn"
     ray = sys.modules.get("ray")
@@ -128,9 +134,11 @@ def _start_method() -> str:
 
 
 def _worker_init(sweep_pid: int, directory: str) -> None:
-    """Set up a pool worker: ignore SIGINT (the sweep stops its workers itself), die with the
-    sweep, process ``sweep_pid`` (Linux; elsewhere a worker ends when it next talks to the
-    dead sweep), and close a forked copy of the directory's lock (the sweep's alone to hold).
+    """Set up a pool worker.
+
+    Ignore SIGINT (the sweep stops its workers itself), die with the sweep, process
+    ``sweep_pid`` (Linux; elsewhere a worker ends when it next talks to the dead sweep), and
+    close a forked copy of the directory's lock (the sweep's alone to hold).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
@@ -146,9 +154,11 @@ def _worker_init(sweep_pid: int, directory: str) -> None:
 
 
 def _close_inherited_lock(directory: str) -> None:
-    """Close this process's descriptors of ``DIR/lock`` (inherited through fork). Closing a
-    duplicate does not release the sweep's flock; it keeps a worker from holding the lock a
-    moment past a killed sweep, which would refuse an immediate ``--resume``."""
+    """Close this process's descriptors of ``DIR/lock`` (inherited through fork).
+
+    Closing a duplicate does not release the sweep's flock; it keeps a worker from holding the
+    lock a moment past a killed sweep, which would refuse an immediate ``--resume``.
+    """
     from uavqirl.experiments.layout import LOCK_FILE
 
     lock = os.path.realpath(os.path.join(directory, LOCK_FILE))
@@ -157,46 +167,6 @@ def _close_inherited_lock(directory: str) -> None:
             with contextlib.suppress(OSError, ValueError):
                 if os.readlink(f"/proc/self/fd/{name}") == lock:
                     os.close(int(name))
-
-
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ignore SIGINT while worker processes start: they inherit the disposition (Python keeps
-    an ignored SIGINT ignored), so a Ctrl-C that arrives while they boot cannot interrupt them
-    with a traceback before `_worker_init` runs. A no-op outside the main thread."""
-    try:
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread: signals are not ours to handle
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-
-
-@contextlib.contextmanager
-def _sigint_deferred() -> Iterator[None]:
-    """Hold a Ctrl-C back until the block is done, then raise it (KeyboardInterrupt), also in
-    place of an error the block raised meanwhile: for Ray's start, which a KeyboardInterrupt
-    in the middle leaves with processes that outlive the sweep (and whose processes, in the
-    sweep's process group, get the terminal's SIGINT too). A no-op outside the main thread."""
-    caught: list[int] = []
-    try:
-        old = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))
-    except ValueError:  # not the main thread: signals are not ours to handle
-        yield
-        return
-    try:
-        yield
-    except BaseException:
-        if caught:
-            raise KeyboardInterrupt from None
-        raise
-    finally:
-        signal.signal(signal.SIGINT, old)
-    if caught:
-        raise KeyboardInterrupt
 
 
 def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
@@ -209,14 +179,14 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     Numba and loading them. The sweep starts no thread before the pool has started (so
     nothing is forked in the middle of a lock), and each worker closes its copy of the
     directory's lock. Elsewhere, and in a process that runs threads of its own (or a Ray
-    driver), they are started with ``spawn`` (`_start_method`). A KeyboardInterrupt (Ctrl-C)
+    driver), they are started with ``spawn`` (`start_method`). A KeyboardInterrupt (Ctrl-C)
     or a failed batch stops every worker at once and is raised; the runs already written stay
     (``--resume`` continues).
     """
     stats = BatchStats()
     if not batches:
         return stats
-    method = _start_method()
+    method = start_method()
     if method == "fork":
         prepare_workers([spec for batch in batches for spec in batch])
     ctx = multiprocessing.get_context(method)
@@ -224,14 +194,14 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
                                initializer=_worker_init, initargs=(os.getpid(), directory))
     pending: set[Future[BatchResult]] = set()
     try:
-        with _sigint_ignored():
+        with sigint_ignored():
             pending = {pool.submit(execute_batch, batch, directory, generation)
                        for batch in batches}
         while pending:
             finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
             stats.add((fut.result() for fut in finished), progress)
     except BaseException:
-        with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
+        with sigint_ignored():  # a second Ctrl-C cannot cut the stop short
             _terminate(pool)
         raise
     pool.shutdown(wait=True)
@@ -264,13 +234,15 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
 # Ray
 # ---------------------------------------------------------------------------------------------
 def ray_worker_setup() -> None:
-    """Ray's ``worker_process_setup_hook`` for sweeps: load the learners' kernels as soon as
-    a worker process starts (about a second of imports and loading from Numba's cache),
-    instead of in its first task; and ignore SIGINT, as a local worker does: the workers of a
-    local cluster are in the sweep's process group, and a Ctrl-C in the terminal must reach
-    the sweep alone, which stops them (a worker interrupted in the middle of a task raced with
-    that stop, and Ray's driver once aborted on it). The sweep cancels its tasks with
-    ``force=True``, which does not rely on SIGINT."""
+    """Ray's ``worker_process_setup_hook`` for sweeps: load the kernels, ignore SIGINT.
+
+    The learners' kernels are loaded as soon as a worker process starts (about a second of
+    imports and loading from Numba's cache), instead of in its first task. SIGINT is ignored,
+    as a local worker does: the workers of a local cluster are in the sweep's process group,
+    and a Ctrl-C in the terminal must reach the sweep alone, which stops them (a worker
+    interrupted in the middle of a task raced with that stop, and Ray's driver once aborted on
+    it). The sweep cancels its tasks with ``force=True``, which does not rely on SIGINT.
+    """
     from uavqirl.agents.training import warm_up
 
     with contextlib.suppress(ValueError):  # not the main thread: signals are not ours
@@ -335,7 +307,7 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
     pending: list[Any] = []
     try:
         if started_here:
-            with _sigint_deferred():  # a Ctrl-C now takes effect once Ray has started
+            with sigint_deferred():  # a Ctrl-C now takes effect once Ray has started
                 _init_ray(address, workers)
         # max_retries=0: a batch that dies with its worker is not run twice behind the
         # sweep's back; its missing runs are reported (and --resume runs them).
@@ -346,7 +318,7 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             stats.add((ray.get(ref) for ref in ready), progress)
     except BaseException:
         if not started_here:  # a cluster that lives on: stop the tasks there
-            with _sigint_ignored():  # a second Ctrl-C cannot cut the stop short
+            with sigint_ignored():  # a second Ctrl-C cannot cut the stop short
                 for ref in pending:
                     with contextlib.suppress(Exception):
                         ray.cancel(ref, force=True)
@@ -355,7 +327,7 @@ def run_ray(batches: Sequence[list[RunSpec]], directory: str, generation: int,
         raise
     finally:
         if started_here:
-            with _sigint_ignored():  # a Ctrl-C in the middle would leave Ray's processes
+            with sigint_ignored():  # a Ctrl-C in the middle would leave Ray's processes
                 ray.shutdown()
     return stats
 
@@ -375,20 +347,22 @@ class ProgressBar:
                  directory: str | Path | None = None) -> None:
         from tqdm import tqdm
 
-        class _Bar(tqdm):
-            monitor_interval = 0  # no monitor thread: the local pool forks its workers
+        # A subclass with no monitor thread (the local pool forks its workers), made with
+        # type(): tqdm has no type information, and a class statement cannot subclass Any.
+        bar_class = type("_Bar", (tqdm,), {"monitor_interval": 0})
 
         self.start = time.perf_counter()
         self.total = total
         self.done = initial
         self.directory = None if directory is None else Path(directory)
         self._counted_at = 0.0
-        self.bar = _Bar(total=total, initial=initial, desc=desc, unit="run", dynamic_ncols=True,
-                        file=sys.stderr, mininterval=POLL_S, smoothing=0.1,
-                        bar_format="{desc}: {n_fmt}/{total_fmt} |{bar}| "
-                                   "elapsed {elapsed}, ETA {remaining}")
+        self.bar = bar_class(total=total, initial=initial, desc=desc, unit="run",
+                             dynamic_ncols=True, file=sys.stderr, mininterval=POLL_S, smoothing=0.1,
+                             bar_format="{desc}: {n_fmt}/{total_fmt} |{bar}| "
+                                        "elapsed {elapsed}, ETA {remaining}")
 
     def __call__(self, n: int) -> None:
+        """Count ``n`` more finished runs (0: none, look again) and redraw the bar."""
         self.done += n
         now = time.perf_counter()
         if self.directory is not None and now - self._counted_at >= POLL_S:
@@ -399,7 +373,7 @@ class ProgressBar:
             self.bar.update(self.done - self.bar.n)
 
     def _count(self) -> int:
-        """Runs in the directory's run files and shards (from their names)."""
+        """Runs in the directory's shards (from their names)."""
         from uavqirl.experiments.store import count_finished
 
         return count_finished(self.directory) if self.directory is not None else 0
