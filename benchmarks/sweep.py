@@ -7,9 +7,9 @@
 Builds a sweep of ``--runs`` runs of ``--episodes`` episodes on one scenario (default: 10,000
 runs of 200 episodes of paper-env1, its own formulation), half QiRL and half epsilon-greedy
 Q-learning by default, over a small grid of hyperparameters and as many seeds as it takes. It
-runs the whole sweep with `uavqirl.experiments.sweep.run_specs` (the code ``uavqirl sweep`` runs: batches,
-workers, run files written atomically and generation-checked, progress) into a fresh results
-directory, once per backend, and prints for each:
+runs the whole sweep with `uavqirl.experiments.sweep.run_specs` (the code ``uavqirl sweep``
+runs: batches, workers, shards written atomically and generation-checked, progress) into a
+fresh results directory, once per backend, and prints for each:
 
 - its configuration (workers, runs, batches, the machine and its load);
 - the wall time, and runs per second;

@@ -123,7 +123,8 @@ def test_sweep_command_with_backend_ray_starts_and_stops_a_local_cluster(
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith(f"{TOTAL} runs: {TOTAL} run now, 0 already done; ")
     assert "on 2 ray workers" in done.stdout
-    assert f"runs: {TOTAL}/{TOTAL}" in done.stderr and "Traceback" not in done.stderr
+    assert f"runs: {TOTAL}/{TOTAL}" in done.stderr
+    assert "Traceback" not in done.stderr
     # the cluster it started lived under RAY_TMPDIR, and is gone with the sweep
     assert len(list(ray_tmp.glob("ray/session_2*"))) == 1  # RAY_TMPDIR/ray: the CLI's cluster
     deadline = time.monotonic() + 30
@@ -158,7 +159,8 @@ def test_a_ctrl_c_while_the_sweep_stops_its_ray_cannot_leave_ray_running(
                             progress=False)
     except KeyboardInterrupt:
         pytest.fail("the Ctrl-C cut the stop of Ray short")
-    assert summary.ran == TOTAL and not ray.is_initialized()
+    assert summary.ran == TOTAL
+    assert not ray.is_initialized()
     assert results(out) == local["rows"]
 
 

@@ -1,4 +1,7 @@
-"""Results directories (uavqirl.experiments.store): atomic files, the owner-naming lock, generations."""
+"""Results directories (uavqirl.experiments.store, atomic, locks, shards).
+
+Atomic files, the owner-naming lock, generations.
+"""
 
 from __future__ import annotations
 
@@ -150,10 +153,12 @@ def test_fresh_directory_is_created(tmp_path: Path) -> None:
         assert rd.generation == 1
         assert read_json(out / "spec.json") == SPEC
         state = read_json(out / "state.json")
-        assert state["generation"] == 1 and state["finished"] is False
+        assert state["generation"] == 1
+        assert state["finished"] is False
         assert state["owner"]["pid"] == os.getpid()
         assert json.loads((out / "lock").read_text())["pid"] == os.getpid()
-        assert (out / "runs").is_dir() and rd.done() == set()
+        assert (out / "runs").is_dir()
+        assert rd.done() == set()
         rd.write_runs([record("r1")])
         assert rd.done() == {"r1"}
     assert read_json(out / "state.json")["finished"] is True
@@ -287,7 +292,8 @@ def test_a_different_sweep_is_refused(tmp_path: Path) -> None:
             f"{tmp_path}: holds the results of a different sweep (made by a.toml, whose runs "
             "differ from b.toml's); choose another --out")
     assert read_json(tmp_path / "spec.json") == SPEC
-    assert read_generation(tmp_path) == 1 and finished_ids(tmp_path) == {"r1"}
+    assert read_generation(tmp_path) == 1
+    assert finished_ids(tmp_path) == {"r1"}
 
 
 def test_force_replaces_a_reproduction(tmp_path: Path) -> None:
@@ -310,7 +316,8 @@ def test_force_replaces_a_reproduction(tmp_path: Path) -> None:
     with ResultsDir(tmp_path, changed, force=True) as rd:  # same spec: cleared again
         rd.write_runs([record("r2")])
     with ResultsDir(tmp_path, changed, force=True) as rd:
-        assert rd.done() == set() and rd.generation == 4
+        assert rd.done() == set()
+        assert rd.generation == 4
 
 
 def test_finished_and_interrupted_are_recorded(tmp_path: Path) -> None:

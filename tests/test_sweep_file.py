@@ -108,7 +108,9 @@ def test_minimal_file_and_its_defaults(tmp_path: Path) -> None:
     assert {(r.scenario.name, r.algorithm, r.seed) for r in runs} == set(
         itertools.product(["paper-env1", "paper-env2"], ["qirl", "qlearning-egreedy"], range(3)))
     for r in runs:
-        assert r.episodes == 200 and r.checkpoint_every == 50 and r.threshold == 0.9
+        assert r.episodes == 200
+        assert r.checkpoint_every == 50
+        assert r.threshold == 0.9
         assert r.formulation == "paper"
         assert r.hyperparameters == defaults(r.algorithm)
 
@@ -201,7 +203,8 @@ def test_random_sample_is_deterministic_and_within_ranges(tmp_path: Path) -> Non
     assert len(first) == 40
     for s in first:
         assert 0.05 <= s["alpha"] <= 0.5
-        assert s["anneal_episodes"] in (10, 11, 12) and isinstance(s["anneal_episodes"], int)
+        assert s["anneal_episodes"] in (10, 11, 12)
+        assert isinstance(s["anneal_episodes"], int)
         assert s["schedule"] in ("linear", "exponential")
         for k, v in defaults("qlearning-egreedy").items():  # the rest: defaults
             if k not in table:
@@ -276,7 +279,8 @@ def test_random_layouts_in_a_sweep_file(tmp_path: Path) -> None:
         "paper-env2", {"random": 3, "users": 4, "seed": 7},
         {"random": 2, "users": 4, "seed": 7, "base": "scen/wide.toml"}]))
     names = [e.scenario.name for e in sweep.scenarios]
-    assert len(names) == 6 and len(set(names)) == 6
+    assert len(names) == 6
+    assert len(set(names)) == 6
     expected = random_layouts(Scenario.load("paper-env1"), 3, 4, 7)
     assert [e.scenario for e in sweep.scenarios[1:4]] == expected
     assert all(e.path is None for e in sweep.scenarios[1:])
@@ -300,7 +304,8 @@ def test_relative_scenario_paths_resolve_against_the_sweep_file(
     monkeypatch.chdir(elsewhere)
     sweep = load_sweep(path)
     mine, beside, layout = sweep.scenarios
-    assert mine.scenario.name == "mine" and beside.scenario.name == "beside"
+    assert mine.scenario.name == "mine"
+    assert beside.scenario.name == "beside"
     assert mine.path == str((project / "scenarios" / "mine.toml").resolve())
     assert beside.path == str((tmp_path / "beside.toml").resolve())
     assert layout.scenario.name.startswith("mine-random-")
@@ -499,7 +504,8 @@ def test_file_level_errors(tmp_path: Path, text: str, expected: list[str]) -> No
     with pytest.raises(SweepError) as info:
         load_sweep(path)
     message = str(info.value)
-    assert message.startswith(f"{path}: ") and "\n" not in message
+    assert message.startswith(f"{path}: ")
+    assert "\n" not in message
     for fragment in expected:
         assert fragment in message, message
 
@@ -593,7 +599,8 @@ name = "qirl"
                text.replace('name = "qirl"', 'name = "qirl-grover"')]
     prints = {load_sweep(write(tmp_path, t, f"c{i}.toml")).fingerprint()
               for i, t in enumerate(changed)}
-    assert len(prints) == len(changed) and a.fingerprint() not in prints
+    assert len(prints) == len(changed)
+    assert a.fingerprint() not in prints
 
 
 # ---------------------------------------------------------------------------------------------
@@ -680,7 +687,8 @@ def test_docs_examples_are_valid_sweep_files(tmp_path: Path) -> None:
     blocks = re.findall(r"```toml\n(.*?)```", DOC.read_text(encoding="utf-8"), re.S)
     files = [b for b in blocks if b.startswith("[sweep]") or "\n[sweep]\n" in b]
     fragments = [b for b in blocks if b not in files]
-    assert len(files) >= 2 and len(fragments) >= 2
+    assert len(files) >= 2
+    assert len(fragments) >= 2
     scenario_file(tmp_path / "scenarios", "dense")
     head = '[sweep]\nepisodes = 10\nseeds = 1\nscenarios = ["paper-env1"]\n'
     for i, block in enumerate(files + [head + f for f in fragments]):

@@ -130,16 +130,21 @@ def ref(tmp_path_factory: pytest.TempPathFactory) -> Reference:
 def test_sweep_summary_progress_and_results_json(ref: Reference) -> None:
     assert ref.rc == 0, ref.stderr
     assert ref.stdout.startswith(f"{TOTAL} runs: {TOTAL} run now, 0 already done; ")
-    assert "on 2 local workers" in ref.stdout and f"uavqirl results {ref.out}" in ref.stdout
+    assert "on 2 local workers" in ref.stdout
+    assert f"uavqirl results {ref.out}" in ref.stdout
     # the progress bar, on stderr: runs done of all, elapsed time and ETA
-    assert f"runs: {TOTAL}/{TOTAL}" in ref.stderr and "ETA" in ref.stderr
-    assert "elapsed" in ref.stderr and "Traceback" not in ref.stderr
+    assert f"runs: {TOTAL}/{TOTAL}" in ref.stderr
+    assert "ETA" in ref.stderr
+    assert "elapsed" in ref.stderr
+    assert "Traceback" not in ref.stderr
     state = read_json(ref.out / "state.json")
-    assert state["generation"] == 1 and state["finished"] is True
+    assert state["generation"] == 1
+    assert state["finished"] is True
 
     specs = {s.run_id: s for s in load_sweep(ref.file).runs()}
     rows = ref.rows
-    assert len(rows) == TOTAL and {r["run_id"] for r in rows} == set(specs)
+    assert len(rows) == TOTAL
+    assert {r["run_id"] for r in rows} == set(specs)
     types: dict[str, Any] = {
         "run_id": str, "algorithm": str, "scenario": str, "scenario_path": type(None),
         "formulation": str, "seed": int, "hyperparameters": dict, "final_return": float,
@@ -169,7 +174,8 @@ def test_sweep_summary_progress_and_results_json(ref: Reference) -> None:
     assert order == sorted(order)
     # the plain listing names every run
     listing = cli("results", ref.out)
-    assert listing.returncode == 0 and listing.stdout.rstrip().endswith(f"{TOTAL} finished runs")
+    assert listing.returncode == 0
+    assert listing.stdout.rstrip().endswith(f"{TOTAL} finished runs")
 
 
 def test_resuming_a_finished_sweep_runs_nothing(ref: Reference, tmp_path: Path) -> None:
@@ -213,7 +219,9 @@ def test_run_files_agree_with_an_independent_evaluation(ref: Reference) -> None:
         assert [c["episode"] for c in r["checkpoints"]] == list(range(50, EPISODES + 1, 50))
         assert r["quality"] == r["checkpoints"][-1]["quality"]
         assert r["final_return"] == r["checkpoints"][-1]["greedy_return"]
-        assert r["generation"] == 1 and r["kernel_s"] > 0 and r["wall_s"] >= r["kernel_s"]
+        assert r["generation"] == 1
+        assert r["kernel_s"] > 0
+        assert r["wall_s"] >= r["kernel_s"]
 
 
 def test_sweep_seed_is_train_seed(ref: Reference) -> None:
@@ -265,7 +273,8 @@ def test_killed_at_random_moments_then_resumed_equals_uninterrupted(
         rc, _, _ = finish(proc)
         assert rc == -signal.SIGKILL
         now = run_ids(out)
-        assert seen < now and len(now) < TOTAL  # killed after some runs, before all
+        assert seen < now  # killed after some runs,
+        assert len(now) < TOTAL  # before all
         for run_id in now - seen:  # written by this sweep, under its own generation
             generation_of[run_id] = i + 1
         seen = now
@@ -275,7 +284,8 @@ def test_killed_at_random_moments_then_resumed_equals_uninterrupted(
     assert stdout.startswith(f"{TOTAL} runs: {TOTAL - len(seen)} run now, {len(seen)} "
                              "already done")
     state = read_json(out / "state.json")
-    assert state["generation"] == kills + 1 and state["finished"] is True  # +1 per takeover
+    assert state["generation"] == kills + 1  # +1 per takeover
+    assert state["finished"] is True
     records = finished_runs(out)
     for run_id, rec in records.items():
         assert rec["generation"] == generation_of.get(run_id, kills + 1)
@@ -300,7 +310,8 @@ def test_ctrl_c_stops_cleanly_a_live_sweep_is_refused_and_resume_finishes(
     except BaseException:
         os.killpg(proc.pid, signal.SIGKILL)
         raise
-    assert second.returncode == 2 and second.stdout == ""
+    assert second.returncode == 2
+    assert second.stdout == ""
     assert second.stderr.count("\n") == 1
     assert (f"uavqirl: error: {out}: in use by a live sweep (pid {proc.pid} on "
             f"{socket.gethostname()}, started ") in second.stderr
@@ -308,9 +319,11 @@ def test_ctrl_c_stops_cleanly_a_live_sweep_is_refused_and_resume_finishes(
 
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the whole group
     rc, stdout, stderr = finish(proc)
-    assert rc == 130 and stdout == ""
+    assert rc == 130
+    assert stdout == ""
     assert stderr.rstrip("\n").splitlines()[-1] == "uavqirl: interrupted"
-    assert "Traceback" not in stderr and "Error" not in stderr
+    assert "Traceback" not in stderr
+    assert "Error" not in stderr
     assert len(run_ids(out)) < TOTAL
     assert read_json(out / "state.json")["finished"] is False
 
@@ -321,7 +334,8 @@ def test_ctrl_c_stops_cleanly_a_live_sweep_is_refused_and_resume_finishes(
     assert resumed.returncode == 0, resumed.stderr
     assert read_json(out / "state.json") | {"owner": None} == {
         "generation": 2, "finished": True, "owner": None}
-    assert results_json(out) == ref.rows and temporaries(out) == []
+    assert results_json(out) == ref.rows
+    assert temporaries(out) == []
 
 
 def test_a_ctrl_c_as_a_sweep_finishes_is_no_failure(ref: Reference, tmp_path: Path) -> None:
@@ -332,14 +346,16 @@ def test_a_ctrl_c_as_a_sweep_finishes_is_no_failure(ref: Reference, tmp_path: Pa
     try:
         deadline = time.monotonic() + TIMEOUT_S
         while not ((out / "state.json").is_file() and read_json(out / "state.json")["finished"]):
-            assert proc.poll() is None and time.monotonic() < deadline
+            assert proc.poll() is None
+            assert time.monotonic() < deadline
             time.sleep(0.002)
         os.killpg(proc.pid, signal.SIGINT)
     except BaseException:
         os.killpg(proc.pid, signal.SIGKILL)
         raise
     rc, stdout, stderr = finish(proc)
-    assert rc in (0, 130) and "Traceback" not in stderr
+    assert rc in (0, 130)
+    assert "Traceback" not in stderr
     if rc == 0:
         assert stdout.startswith(f"{TOTAL} runs: {TOTAL} run now, 0 already done; ")
     else:
@@ -356,7 +372,8 @@ def test_workers_die_with_a_killed_sweep(ref: Reference, tmp_path: Path) -> None
     time.sleep(0.2)
     written = run_ids(out)
     time.sleep(1.0)  # a worker that lived on would finish runs of its batch meanwhile
-    assert run_ids(out) == written and len(written) < TOTAL
+    assert run_ids(out) == written
+    assert len(written) < TOTAL
 
 
 @pytest.mark.parametrize("slow", ["shutdown", "kill"])
@@ -435,7 +452,8 @@ def test_forked_workers_do_not_hold_the_lock(ref: Reference, tmp_path: Path) -> 
         children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
         workers = [int(c) for c in children]
         assert len(workers) >= 2  # the pool's two workers, forked from the sweep
-        assert holds_lock(proc.pid) and not any(holds_lock(w) for w in workers)
+        assert holds_lock(proc.pid)
+        assert not any(holds_lock(w) for w in workers)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         finish(proc)
@@ -450,7 +468,8 @@ def test_a_directory_of_another_sweep_file_is_refused(ref: Reference, tmp_path: 
     before = {p.name: p.stat().st_mtime_ns for p in (ref.out / "runs").iterdir()}
     for extra in ([], ["--resume"]):
         done = cli(*sweep_args(other, ref.out, *extra))
-        assert done.returncode == 2 and done.stdout == ""
+        assert done.returncode == 2
+        assert done.stdout == ""
         assert done.stderr == (f"uavqirl: error: {ref.out}: holds the results of a different "
                                f"sweep (made by {ref.file}, whose runs differ from {other}'s); "
                                "choose another --out\n")
@@ -489,7 +508,8 @@ def test_a_batch_writes_exactly_the_records_of_execute(short_specs: list[RunSpec
         assert json.loads(json.dumps(rec)) == rec  # plain JSON values, as a shard gives back
         assert files[spec.run_id]["generation"] == 1
     shards = list((tmp_path / "out" / "runs").iterdir())
-    assert shards and all(is_complete_shard(p) for p in shards)
+    assert shards
+    assert all(is_complete_shard(p) for p in shards)
 
 
 def test_a_shard_gives_back_what_was_written() -> None:
@@ -540,7 +560,9 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
         empty = write_run_shard(tmp_path, store.generation, [{"run_id": "empty", "x": 2}])
         with pytest.raises(StaleGenerationError):
             write_run_shard(tmp_path, store.generation + 1, [{"run_id": "late"}])
-    assert whole and cut and empty
+    assert whole
+    assert cut
+    assert empty
     data = cut.read_bytes()
     cut.write_bytes(data[: len(data) // 2])
     empty.write_bytes(b"")
