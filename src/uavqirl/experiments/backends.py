@@ -351,7 +351,6 @@ class ProgressBar:
         # type(): tqdm has no type information, and a class statement cannot subclass Any.
         bar_class = type("_Bar", (tqdm,), {"monitor_interval": 0})
 
-        self.start = time.perf_counter()
         self.total = total
         self.done = initial
         self.directory = None if directory is None else Path(directory)
