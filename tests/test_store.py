@@ -1,4 +1,7 @@
-"""Results directories (uavqirl.experiments.store): atomic files, the owner-naming lock, generations."""
+"""Results directories (uavqirl.experiments.store, atomic, locks, shards).
+
+Atomic files, the owner-naming lock, generations.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +18,8 @@ from typing import Any
 
 import pytest
 
-import uavqirl.experiments.store as store
+import uavqirl.experiments.atomic as atomic
+import uavqirl.experiments.shards as shards
 from uavqirl.experiments.store import (
     ResultsDir,
     StaleGenerationError,
@@ -73,7 +77,7 @@ def test_failed_rename_leaves_no_file_and_no_temporary(tmp_path: Path,
     def failing_replace(src: Any, dst: Any) -> None:
         raise OSError("disk on fire")
 
-    monkeypatch.setattr(store.os, "replace", failing_replace)
+    monkeypatch.setattr(atomic.os, "replace", failing_replace)
     with pytest.raises(OSError, match="disk on fire"):
         write_json(target, {"new": 2})
     with pytest.raises(OSError, match="disk on fire"):
@@ -149,10 +153,12 @@ def test_fresh_directory_is_created(tmp_path: Path) -> None:
         assert rd.generation == 1
         assert read_json(out / "spec.json") == SPEC
         state = read_json(out / "state.json")
-        assert state["generation"] == 1 and state["finished"] is False
+        assert state["generation"] == 1
+        assert state["finished"] is False
         assert state["owner"]["pid"] == os.getpid()
         assert json.loads((out / "lock").read_text())["pid"] == os.getpid()
-        assert (out / "runs").is_dir() and rd.done() == set()
+        assert (out / "runs").is_dir()
+        assert rd.done() == set()
         rd.write_runs([record("r1")])
         assert rd.done() == {"r1"}
     assert read_json(out / "state.json")["finished"] is True
@@ -259,14 +265,14 @@ def test_takeover_waits_for_a_writer_in_the_middle_of_its_rename(
     first = ResultsDir(tmp_path, SPEC)
     first.open()
     first.close(finished=False)  # the owner died: its workers may still be writing
-    inside, real = threading.Event(), store.atomic_write
+    inside, real = threading.Event(), shards.atomic_write
 
     def slow_write(path: Path, write: Any, **options: Any) -> Path:
         inside.set()
         time.sleep(0.3)
         return real(path, write, **options)
 
-    monkeypatch.setattr(store, "atomic_write", slow_write)
+    monkeypatch.setattr(shards, "atomic_write", slow_write)  # what write_run_shard calls
     worker = threading.Thread(target=write_run_file, args=(tmp_path, 1, record("late")))
     worker.start()
     assert inside.wait(5)
@@ -286,7 +292,8 @@ def test_a_different_sweep_is_refused(tmp_path: Path) -> None:
             f"{tmp_path}: holds the results of a different sweep (made by a.toml, whose runs "
             "differ from b.toml's); choose another --out")
     assert read_json(tmp_path / "spec.json") == SPEC
-    assert read_generation(tmp_path) == 1 and finished_ids(tmp_path) == {"r1"}
+    assert read_generation(tmp_path) == 1
+    assert finished_ids(tmp_path) == {"r1"}
 
 
 def test_force_replaces_a_reproduction(tmp_path: Path) -> None:
@@ -309,7 +316,8 @@ def test_force_replaces_a_reproduction(tmp_path: Path) -> None:
     with ResultsDir(tmp_path, changed, force=True) as rd:  # same spec: cleared again
         rd.write_runs([record("r2")])
     with ResultsDir(tmp_path, changed, force=True) as rd:
-        assert rd.done() == set() and rd.generation == 4
+        assert rd.done() == set()
+        assert rd.generation == 4
 
 
 def test_finished_and_interrupted_are_recorded(tmp_path: Path) -> None:
@@ -377,16 +385,16 @@ def test_close_is_idempotent_and_runs_are_listed_in_id_order(tmp_path: Path) -> 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is used on Linux only")
 def test_local_workers_are_forked_only_from_a_single_threaded_process() -> None:
-    from uavqirl.experiments.backends import _start_method
+    from uavqirl.experiments.backends import start_method
 
     alone = threading.active_count() == 1
-    assert _start_method() == ("fork" if alone else "spawn")
+    assert start_method() == ("fork" if alone else "spawn")
     stop = threading.Event()
     other = threading.Thread(target=stop.wait)
     other.start()
     try:
-        assert _start_method() == "spawn"  # a fork could copy a lock that thread holds
+        assert start_method() == "spawn"  # a fork could copy a lock that thread holds
     finally:
         stop.set()
         other.join()
-    assert _start_method() == ("fork" if alone else "spawn")
+    assert start_method() == ("fork" if alone else "spawn")
