@@ -34,9 +34,9 @@ from uavqirl.model.scenario import (
     FORMULATIONS,
     Scenario,
     ScenarioError,
-    _syntax_error_line,
     format_value,
     preset_names,
+    syntax_error_line,
 )
 
 if TYPE_CHECKING:
@@ -192,7 +192,7 @@ def load_sweep(path: str | Path) -> Sweep:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        line, detail = _syntax_error_line(err, text)
+        line, detail = syntax_error_line(err, text)
         raise SweepError(f"{source}: line {line}: TOML syntax error: {detail}",
                          line=line) from None
     return parse_sweep(data, source, base_dir=path.parent)

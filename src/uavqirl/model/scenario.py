@@ -396,6 +396,3 @@ __all__ = [
     "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning", "User", "as_scenario",
     "format_value", "key_table", "preset_names", "preset_text", "syntax_error_line",
 ]
-
-# The name `uavqirl.experiments.sweep` imports today; `syntax_error_line` is the public one.
-_syntax_error_line = syntax_error_line
