@@ -350,39 +350,6 @@ def test_verdict_numbers_and_rules_in_the_report(built: tuple[rp.ReportData, rp.
 
 
 # ---------------------------------------------------------------------------------------------
-# Statistics against independent references
-# ---------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("alternative", ["less", "greater", "two-sided"])
-def test_mann_whitney_matches_scipy(alternative: str) -> None:
-    rng = np.random.default_rng(11)
-    for _ in range(20):
-        x = rng.integers(0, 6, size=rng.integers(3, 9)).astype(float)
-        y = rng.integers(1, 8, size=rng.integers(3, 9)).astype(float)
-        x[rng.random(x.size) < 0.2] = np.inf  # never reached
-        ours = rp.mann_whitney_u(x, y, alternative)
-        ref = stats.mannwhitneyu(x, y, alternative=alternative, method="asymptotic",
-                                 use_continuity=True)
-        assert ours.u == pytest.approx(ref.statistic)
-        assert ours.p == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-12)
-    assert rp.mann_whitney_u([1, 1, 1], [1, 1]).p == 1.0
-    with pytest.raises(ValueError, match="NaN"):
-        rp.mann_whitney_u([1.0, math.nan], [2.0])
-
-
-def test_intervals_match_tables_and_scipy() -> None:
-    x = np.array([0.91, 0.95, 0.88, 0.97, 0.93])
-    mean, half = rp.t_interval(x)
-    assert mean == pytest.approx(x.mean())
-    assert half == pytest.approx(T975[4] * x.std(ddof=1) / math.sqrt(5))
-    assert math.isnan(rp.t_interval([1.0])[1])
-    y = np.array([0.80, 0.99, 0.85, 0.95])
-    d, lo, hi = rp.welch_interval(x, y)
-    ci = stats.ttest_ind(x, y, equal_var=False).confidence_interval(0.95)
-    assert (d, lo, hi) == pytest.approx((x.mean() - y.mean(), ci.low, ci.high))
-    assert rp.welch_interval([1, 1, 1], [0.5, 0.5]) == (0.5, 0.5, 0.5)
-
-
-# ---------------------------------------------------------------------------------------------
 # The documents
 # ---------------------------------------------------------------------------------------------
 def test_html_is_self_contained_and_embeds_the_figures(
@@ -445,7 +412,7 @@ def test_failure_mid_write_leaves_no_partial_report(tiny: Scenario, tmp_path: Pa
     def broken(doc: object, title: str) -> str:
         raise RuntimeError("render failed")
 
-    monkeypatch.setattr(rp, "_to_html", broken)
+    monkeypatch.setattr(rp, "to_html", broken)
     with pytest.raises(RuntimeError, match="render failed"):
         rp.build_report(make_data(tiny), tmp_path)
     assert not (tmp_path / "report.html").exists()
@@ -461,7 +428,7 @@ def test_failure_mid_write_leaves_no_partial_report(tiny: Scenario, tmp_path: Pa
             raise OSError("disk full")
         real_replace(src, dst)
 
-    monkeypatch.setattr(rp, "_to_html", lambda doc, title: "<html></html>")
+    monkeypatch.setattr(rp, "to_html", lambda doc, title: "<html></html>")
     monkeypatch.setattr(os, "replace", broken_replace)
     with pytest.raises(OSError, match="disk full"):
         rp.build_report(make_data(tiny), tmp_path)

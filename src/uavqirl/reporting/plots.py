@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 from uavqirl.experiments.store import atomic_write_bytes
 from uavqirl.model.mdp import ACTION_DELTAS
 from uavqirl.model.scenario import Scenario
+from uavqirl.reporting.statistics import t_quantile
 
 __all__ = [
     "ALGORITHMS",
@@ -176,17 +177,6 @@ def as_trajectory(value: Any) -> list[tuple[int, int]]:
     """A trajectory cell (JSON string or sequence of [ix, iy]) as a list of (ix, iy)."""
     cells = parse_json(value)
     return [(int(c[0]), int(c[1])) for c in cells]
-
-
-def t_quantile(probability: float, df: int | float | NDArray[np.float64]) -> Any:
-    """The quantile of Student's t distribution with ``df`` degrees of freedom.
-
-    ``scipy.special.stdtrit``, the function ``scipy.stats.t.ppf`` evaluates (equal values),
-    without the import of ``scipy.stats`` (about a second).
-    """
-    from scipy.special import stdtrit
-
-    return stdtrit(df, probability)
 
 
 def save_figure(fig: Figure, path_without_suffix: str | Path, dpi: int = 300

@@ -289,14 +289,14 @@ def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
     """
     from uavqirl.experiments.store import atomic_write_text
     from uavqirl.reporting.plots import save_figure
-    from uavqirl.reporting.report import _Doc, _to_html, _to_markdown
+    from uavqirl.reporting.document import Document, to_html, to_markdown
 
     fig = figure(analysis)
     save_figure(fig, out / "robustness")
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=150)
     thr = analysis["threshold"]
-    doc = _Doc()
+    doc = Document()
     doc.h(1, "Robustness study: does QiRL need no tuned exploration parameter?")
     doc.p("The claim (paper, Remark 3 and Section V): QiRL balances exploration and "
           "exploitation by itself, without a tuned exploration parameter, while "
@@ -368,6 +368,6 @@ def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
     doc.ul(items)
     out.mkdir(parents=True, exist_ok=True)
     md_path, html_path = out / "robustness.md", out / "robustness.html"
-    atomic_write_text(md_path, _to_markdown(doc))
-    atomic_write_text(html_path, _to_html(doc, "Robustness study"))
+    atomic_write_text(md_path, to_markdown(doc))
+    atomic_write_text(html_path, to_html(doc, "Robustness study"))
     return md_path, html_path
