@@ -34,14 +34,16 @@ from typing import Any
 import uavqirl
 from uavqirl.experiments.backends import default_workers
 from uavqirl.studies.reproduce import (
-    ALGORITHMS,
     DEFAULT_EPISODES,
     DEFAULT_SEEDS,
     FORMULATIONS,
     QUICK_EPISODES,
     QUICK_SEEDS,
     SCENARIOS,
+    default_algorithms,
 )
+
+ALGORITHMS = default_algorithms()
 
 
 def run_case(label: str, args: list[str], workers: int | None, env: dict[str, str] | None = None

@@ -31,7 +31,9 @@ from matplotlib.text import Text
 # A 3 x 3 grid of 20 m cells: start (0, 2) top left, destination (2, 0) bottom right, 10 steps.
 from tiny_scenario import TINY_TOML
 from uavqirl import Scenario
-from uavqirl.reporting import plots
+from uavqirl.agents import ALGORITHMS as REGISTRY
+from uavqirl.agents import QiRL
+from uavqirl.reporting import plots, style
 
 CELL = 20.0
 # Student t quantiles t_{0.975, df} (tables): df = 1..5
@@ -145,8 +147,33 @@ def test_fig3a_one_seed_has_no_band_and_fixed_colours() -> None:
         assert not [a for a in ax.get_children() if (a.get_gid() or "").startswith("band:")]
         for algorithm in ALGORITHMS:
             (line,) = by_gid(ax, f"mean:{algorithm}")
-            assert mcolors.same_color(line.get_color(), plots.ALGORITHM_COLOURS[algorithm])
-    assert len(set(plots.ALGORITHM_COLOURS.values())) == len(plots.ALGORITHM_COLOURS)
+            assert mcolors.same_color(line.get_color(), REGISTRY[algorithm].colour)
+    colours = [plots.algorithm_colour(a) for a in ALGORITHMS]
+    assert len(set(colours)) == len(colours)
+
+
+def test_names_colours_and_order_come_from_the_registry() -> None:
+    assert plots.ordered_algorithms(["zeta", *reversed(ALGORITHMS), "alpha"]) == [
+        *ALGORITHMS, "alpha", "zeta"]  # registration order, unknown names after, sorted
+    assert [plots.algorithm_label(a) for a in ALGORITHMS] == [REGISTRY[a].label
+                                                               for a in ALGORITHMS]
+    assert plots.algorithm_label("qlearning-egreedy") == "Q-learning, ε-greedy"
+
+    class Plain(QiRL):  # a learner that sets no label and no colour
+        name = "plain-learner"
+        label = ""
+        colour = ""
+
+    REGISTRY[Plain.name] = Plain
+    try:
+        assert plots.ordered_algorithms(["alpha", Plain.name, "qirl"]) == [
+            "qirl", Plain.name, "alpha"]
+        assert plots.algorithm_label(Plain.name) == Plain.name
+        assert plots.algorithm_colour(Plain.name) in style.EXTRA_COLOURS
+        assert plots.algorithm_colour(Plain.name) == plots.algorithm_colour(Plain.name)
+    finally:
+        del REGISTRY[Plain.name]
+    assert plots.algorithm_colour("unregistered") in style.EXTRA_COLOURS
 
 
 def test_fig3a_legible_at_column_width() -> None:
@@ -216,7 +243,7 @@ def test_trajectories_heat_map_markers_and_lines(tiny: Scenario) -> None:
         assert np.allclose(lines[0].get_xdata(), xy[:, 0])
         assert np.allclose(lines[0].get_ydata(), xy[:, 1])
     (qirl_line,) = [line for ax in maps for line in by_gid(ax, "trajectory:qirl")]
-    assert mcolors.same_color(qirl_line.get_color(), plots.ALGORITHM_COLOURS["qirl"])
+    assert mcolors.same_color(qirl_line.get_color(), REGISTRY["qirl"].colour)
 
 
 def test_trajectories_show_visit_counts_and_directions(tiny: Scenario) -> None:

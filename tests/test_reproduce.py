@@ -57,7 +57,7 @@ FORMULATIONS = ["paper", "arrive"]
 N_RUNS = len(ALGORITHMS) * len(PRESETS) * len(FORMULATIONS) * SEEDS
 CHECKPOINTS = [50, 60]  # every 50 episodes, and at the end
 TABLES = ("episodes", "checkpoints", "runs", "optima")
-LABELS = {v: k for k, v in plots.ALGORITHM_LABELS.items()}
+LABELS = {plots.algorithm_label(a): a for a in ALGORITHMS}
 
 # A 4 x 4 grid of 20 m cells, 20 steps: for the --force test (a Scenario object, not a preset).
 TINY_TOML = """

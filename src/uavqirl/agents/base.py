@@ -273,6 +273,8 @@ class Agent(ABC):
 
     name: ClassVar[str] = ""
     summary: ClassVar[str] = ""
+    label: ClassVar[str] = ""  # how figures and reports name it; "" names it by ``name``
+    colour: ClassVar[str] = ""  # its colour in every figure; "" picks a stable one by name
     hyperparameters: ClassVar[tuple[Hyperparameter, ...]] = ()
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,

@@ -320,6 +320,8 @@ class QiRL(_QiRLBase):
     """
 
     name = "qirl"
+    label = "QiRL"
+    colour = "#0072B2"
     summary = "QiRL, Algorithm 1 (collapse sampling, exp reinforcement factor)"
     _kernel = staticmethod(qirl_kernel)
     _train_kernel = staticmethod(qirl_train_kernel)
@@ -374,6 +376,8 @@ class QiRLGrover(_QiRLBase):
     """
 
     name = "qirl-grover"
+    label = "QiRL (Grover)"
+    colour = "#56B4E9"
     summary = "QiRL, exact Grover form (one flexible-phase Grover operator per update)"
     _kernel = staticmethod(qirl_grover_kernel)
     _train_kernel = staticmethod(qirl_grover_train_kernel)

@@ -235,6 +235,8 @@ class QLearningEpsilonGreedy(_QLearningBase):
     """
 
     name = "qlearning-egreedy"
+    label = "Q-learning, ε-greedy"
+    colour = "#D55E00"
     summary = "Q-learning, annealed epsilon-greedy exploration"
     # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
     # epsilon 1 -> 0.3, gamma = 0.99 met every target on all 60 training layouts and on 34 of
@@ -266,6 +268,8 @@ class QLearningBoltzmann(_QLearningBase):
     """
 
     name = "qlearning-boltzmann"
+    label = "Q-learning, Boltzmann"
+    colour = "#CC79A7"
     summary = "Q-learning, annealed Boltzmann (softmax) exploration"
     # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
     # tau 10 -> 0.01, gamma = 0.99 met every target on all 60 training layouts and all 35

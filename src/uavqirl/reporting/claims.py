@@ -18,8 +18,8 @@ import numpy as np
 
 from uavqirl.reporting.data import ReportData, ReportTables, report_tables, settings_of
 from uavqirl.reporting.document import INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
-from uavqirl.reporting.plots import algorithm_label
 from uavqirl.reporting.statistics import mann_whitney_u, welch_interval
+from uavqirl.reporting.style import algorithm_label
 from uavqirl.reporting.summary import AlgorithmSummary, summarise_tables
 
 __all__ = [

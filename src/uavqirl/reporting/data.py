@@ -19,7 +19,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from uavqirl.model.scenario import Scenario
-from uavqirl.reporting.plots import as_frame
+from uavqirl.reporting.frames import as_frame
 
 __all__ = [
     "CHECKPOINTS_TABLE_COLUMNS",
@@ -66,7 +66,7 @@ class ReportData:
     """What a report is made from: the runner's tables (docs/outputs.md) and their context.
 
     ``episodes``, ``checkpoints``, ``runs`` and ``optima`` are DataFrames (or anything
-    `uavqirl.reporting.plots.as_frame` takes: a pyarrow Table, a mapping of columns).
+    `uavqirl.reporting.frames.as_frame` takes: a pyarrow Table, a mapping of columns).
     ``scenarios`` maps a scenario name to its `Scenario` (a name missing there is loaded as a preset). ``policies``
     maps (scenario, formulation) to QiRL's final probability table of one seed. ``meta`` is the
     provenance (package_version, date, machine, seeds, episodes, hyperparameters, ...).

@@ -3,7 +3,7 @@
 `build_report` turns a `ReportData` (the runner's tables, see docs/outputs.md) into
 ``report.md`` and a self-contained ``report.html`` (figures embedded as base64 PNG), plus the
 figures as PNG and SVG under ``figures/``; every file is written atomically
-(`uavqirl.experiments.store.atomic_write_text`, and `uavqirl.reporting.plots.save_figure`).
+(`uavqirl.experiments.store.atomic_write_text`, `uavqirl.reporting.style.save_figure`).
 
 The report is assembled here from its parts, each in a module of its own:
 
@@ -53,17 +53,11 @@ from uavqirl.reporting.data import (
 )
 from uavqirl.reporting.document import Document, to_html, to_markdown
 from uavqirl.reporting.facts import paper_mdp_facts
-from uavqirl.reporting.plots import (
-    algorithm_label,
-    as_trajectory,
-    fig3_trajectories,
-    fig3a_returns,
-    ordered_algorithms,
-    parse_json,
-    qirl_policy_map,
-    save_figure,
-)
+from uavqirl.reporting.frames import as_trajectory, parse_json
+from uavqirl.reporting.curves import fig3a_returns
+from uavqirl.reporting.maps import fig3_trajectories, qirl_policy_map
 from uavqirl.reporting.statistics import MannWhitney, mann_whitney_u, t_interval, welch_interval
+from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure
 from uavqirl.reporting.summary import (
     AlgorithmSummary,
     episodes_to_threshold,

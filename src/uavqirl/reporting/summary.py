@@ -23,8 +23,9 @@ from uavqirl.reporting.data import (
     ReportTables,
     report_tables,
 )
-from uavqirl.reporting.plots import as_frame, ordered_algorithms, parse_json
+from uavqirl.reporting.frames import as_frame, parse_json
 from uavqirl.reporting.statistics import t_interval
+from uavqirl.reporting.style import ordered_algorithms
 
 __all__ = ["AlgorithmSummary", "episodes_to_threshold", "summarise", "summarise_tables"]
 

@@ -7,7 +7,8 @@ so that ``--resume`` finishes an interrupted reproduction); then writes the data
 (Parquet), ``meta.json``, ``scenarios/*.toml``, the figures and the report (docs/outputs.md),
 each file atomically, with the directory's lock held.
 
-- `ReproduceConfig`: what runs (seeds, episodes, algorithms, scenarios, formulations).
+- `ReproduceConfig`: what runs (seeds, episodes, algorithms, scenarios, formulations);
+  `default_algorithms`: the learners it runs by default (the registry's).
 - `reproduce`: runs it into a folder and writes everything; returns a summary with timings.
 - `write_outputs`: the tables, meta.json and the report from a folder's finished runs.
 - `run_tables`: the episodes, checkpoints and runs tables of run records.
@@ -23,7 +24,7 @@ import platform
 import sys
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,6 @@ import numpy as np
 from uavqirl.experiments.runs import RunSpec, resolve_params
 from uavqirl.model.scenario import Scenario, preset_names, preset_text
 
-ALGORITHMS: tuple[str, ...] = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 SCENARIOS: tuple[str, ...] = ("paper-env1", "paper-env2")
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
 DEFAULT_SEEDS = 20
@@ -42,6 +42,14 @@ QUICK_EPISODES = 500
 DEFAULT_OUT = "results/reproduce"
 OUTPUT_FOLDERS = ("figures", "scenarios")
 """Folders of a reproduction's outputs (besides the results directory's own)."""
+
+def default_algorithms() -> tuple[str, ...]:
+    """The learners a reproduction runs by default: every registered one, in registration order
+    (`uavqirl.agents.ALGORITHMS`; the built-in four unless another was registered)."""
+    from uavqirl.agents import ALGORITHMS
+
+    return tuple(ALGORITHMS)
+
 
 ScenarioRef = str | Path | Scenario
 """A scenario of a reproduction: a preset name, a TOML file path or a `Scenario`."""
@@ -91,7 +99,7 @@ class ReproduceConfig:
 
     seeds: int = DEFAULT_SEEDS
     episodes: int = DEFAULT_EPISODES
-    algorithms: tuple[str, ...] = ALGORITHMS
+    algorithms: tuple[str, ...] = field(default_factory=default_algorithms)
     scenarios: tuple[ScenarioRef, ...] = SCENARIOS
     formulations: tuple[str, ...] = FORMULATIONS
 
@@ -147,7 +155,7 @@ class ReproduceConfig:
         """The command line that runs this configuration (Python-only settings noted)."""
         text = f"uavqirl reproduce --seeds {self.seeds} --episodes {self.episodes}"
         extra = []
-        if tuple(self.algorithms) != ALGORITHMS:
+        if tuple(self.algorithms) != default_algorithms():
             extra.append("algorithms " + ",".join(self.algorithms))
         if tuple(str(s) for s in self.scenarios) != SCENARIOS:
             extra.append("scenarios " + ",".join(s.name if isinstance(s, Scenario) else str(s)

@@ -226,7 +226,7 @@ def figure(analysis: Mapping[str, Any]) -> Any:
     do is written beside each box)."""
     from matplotlib.figure import Figure
 
-    from uavqirl.reporting.plots import algorithm_colour, algorithm_label
+    from uavqirl.reporting.style import algorithm_colour, algorithm_label
 
     forms = sorted(analysis["table"])
     settings: list[tuple[str, str]] = []  # (algorithm, label), the same rows in every column
@@ -288,7 +288,7 @@ def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
     ``definition`` (the study's sweep mapping) adds its episodes and grids to the report.
     """
     from uavqirl.experiments.store import atomic_write_text
-    from uavqirl.reporting.plots import save_figure
+    from uavqirl.reporting.style import save_figure
     from uavqirl.reporting.document import Document, to_html, to_markdown
 
     fig = figure(analysis)
