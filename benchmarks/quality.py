@@ -1,7 +1,7 @@
 """Quality of every learner, with its default hyperparameters, against the exact optimum.
 
-Two measures of a run's greedy rollout (DESIGN.md's "quality" is (a) under ``paper`` and (b)
-under ``arrive``):
+Two measures of a run's greedy rollout (docs/design.md's "quality" is (a) under ``paper`` and
+(b) under ``arrive``):
 
 (a) greedy return / the exact optimum return of the formulation trained on
     (`uavqirl.plan(scenario, "return", formulation)`; a negative return counts as 0);

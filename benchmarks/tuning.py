@@ -1,13 +1,13 @@
 """Tuning harness for the learners' default hyperparameters, on random layouts only.
 
 Candidates (a small grid per algorithm, or settings given with ``--candidate``) are trained on
-many random ground-user layouts (`uavqirl.experiments.sweep.random_layouts`), under both formulations, for
-``--episodes`` episodes (default 2000, the default budget) and ``--seeds`` seeds each, and scored
-by the targets of the quality issue (docs/learners.md, "How the defaults were chosen"):
+many random ground-user layouts (`uavqirl.experiments.sweep.random_layouts`), under both
+formulations, for ``--episodes`` episodes (default 2000, the default budget) and ``--seeds``
+seeds each, and scored by the quality targets (docs/learners.md, "How the defaults were chosen"):
 
 * ``paper``: quality (a) = greedy return / the exact optimum return; per layout the median over
-  the seeds; target (a) >= 0.85 for QiRL (both forms), >= 0.90 for Q-learning (the issue states
-  it for epsilon-greedy; Boltzmann is held to the same bar here);
+  the seeds; target (a) >= 0.85 for QiRL (both forms), >= 0.90 for Q-learning (set
+  for epsilon-greedy; Boltzmann is held to the same bar here);
 * ``arrive``: quality (b) = greedy ESUTR / the ESUTR optimum (0 where the greedy rollout does not
   arrive or rebounds); per layout: the greedy rollout arrives in at least 90 % of the seeds, and
   the median (b) is at least the best shortest path's (b) on the same layout.

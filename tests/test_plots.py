@@ -181,7 +181,8 @@ def test_fig3a_legible_at_column_width() -> None:
     assert fig.get_figwidth() == pytest.approx(3.5)
     check_fonts(fig)
     ylabels = [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()]
-    assert ylabels and all("bit/s" in y for y in ylabels)
+    assert ylabels
+    assert all("bit/s" in y for y in ylabels)
 
 
 def test_moving_average_is_trailing_and_expanding() -> None:
@@ -268,7 +269,8 @@ def test_trajectories_show_visit_counts_and_directions(tiny: Scenario) -> None:
         assert shown_moves == moves
     # the loop's panel reports seed 1 (median quality) and the arrival count
     (ax,) = [ax for ax in fig.axes if by_gid(ax, "trajectory:qirl")]
-    assert "seed 1" in ax.get_title() and "2/3 seeds" in ax.get_title()
+    assert "seed 1" in ax.get_title()
+    assert "2/3 seeds" in ax.get_title()
     assert "arrives: no" in ax.get_title()
 
 
@@ -321,7 +323,8 @@ def test_policy_map_arrows_are_argmax_actions(tiny: Scenario, formulation: str) 
 def test_policy_map_ties_and_shape_errors(tiny: Scenario) -> None:
     fig = plots.qirl_policy_map(tiny, np.full((9, 4), 0.25), "paper")
     (quiver,) = [a for ax in fig.axes for a in by_gid(ax, "policy")]
-    assert np.all(np.asarray(quiver.U) == 0) and np.all(np.asarray(quiver.V) > 0)  # action 0
+    assert np.all(np.asarray(quiver.U) == 0)  # action 0
+    assert np.all(np.asarray(quiver.V) > 0)
     with pytest.raises(ValueError, match=r"\(18, 4\)"):
         plots.qirl_policy_map(tiny, np.full((9, 4), 0.25), "arrive")
     with pytest.raises(ValueError, match="formulation"):
@@ -342,7 +345,8 @@ def png_size_and_dpi(data: bytes) -> tuple[int, int, float]:
 def test_save_figure_writes_png_and_svg(tmp_path: Path) -> None:
     fig = plots.fig3a_returns(synthetic_episodes(n_seeds=2, n_episodes=10), synthetic_optima())
     png, svg = plots.save_figure(fig, tmp_path / "out" / "fig3a.v1")
-    assert png.name == "fig3a.v1.png" and svg.name == "fig3a.v1.svg"
+    assert png.name == "fig3a.v1.png"
+    assert svg.name == "fig3a.v1.svg"
     width, _, dpi = png_size_and_dpi(png.read_bytes())
     assert dpi == pytest.approx(300, abs=0.5)
     assert width == round(3.5 * 300)

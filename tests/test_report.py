@@ -116,7 +116,8 @@ def test_paper_mdp_facts_against_brute_force(tiny: Scenario) -> None:
     assert facts["loiter_return"] > facts["home_return"] - bonus
     assert facts["home_fraction"] == pytest.approx(home / optimum)
     assert facts["loiter_fraction"] == pytest.approx(facts["loiter_return"] / optimum)
-    assert facts["shortest_steps"] == 4 and facts["max_steps"] == 10
+    assert facts["shortest_steps"] == 4
+    assert facts["max_steps"] == 10
 
 
 # ---------------------------------------------------------------------------------------------
@@ -248,7 +249,8 @@ def test_never_reaching_seeds_show_as_never(tiny: Scenario, tmp_path: Path) -> N
     assert list(boltz.episodes_to_threshold) == [math.inf] * 3 + [30.0, math.inf]
     text = rp.build_report(data, tmp_path).markdown.read_text(encoding="utf-8")
     row = markdown_table(text, "tiny · paper")[LABELS["qlearning-boltzmann"]]
-    assert row[2] == f"never (> {BUDGET})" and row[3] == "1/5"
+    assert row[2] == f"never (> {BUDGET})"
+    assert row[3] == "1/5"
 
 
 def test_threshold_is_the_same_for_every_learner(tiny: Scenario) -> None:
@@ -294,7 +296,8 @@ def test_verdicts_inconclusive_cases(tiny: Scenario) -> None:
     (c1,) = [v for v in rp.claim_verdicts(make_data(tiny, ett={
         "qirl": never, "qlearning-egreedy": never}))
         if v.claim == "C1" and v.formulation == "paper"]
-    assert c1.outcome == "inconclusive" and "neither reaches q ≥ 0.9" in c1.detail
+    assert c1.outcome == "inconclusive"
+    assert "neither reaches q ≥ 0.9" in c1.detail
     # right direction (ratio 0.5) but no significance
     got = outcomes(make_data(tiny, ett={"qirl": [10, 10, 10, 100, 100],
                                         "qlearning-egreedy": [20, 30, 10, 10, 100]}))
@@ -340,7 +343,9 @@ def test_verdict_numbers_and_rules_in_the_report(built: tuple[rp.ReportData, rp.
     for claim in ("C1", "C2", "C3", "C4"):
         (row,) = [r for k, r in table.items() if k.startswith(f"{claim}:")]
         assert row[1:3] == ["supported", "supported"]
-    assert "Mann-Whitney" in text and "Welch" in text and "p < 0.05" in text
+    assert "Mann-Whitney" in text
+    assert "Welch" in text
+    assert "p < 0.05" in text
     c1 = next(v for v in rp.claim_verdicts(data) if v.claim == "C1")
     test = stats.mannwhitneyu(FAST_ETT, [80, 90, math.inf, 70, 100], alternative="less",
                               method="asymptotic", use_continuity=True)
@@ -357,9 +362,12 @@ def test_html_is_self_contained_and_embeds_the_figures(
     _, paths = built
     page = paths.html.read_text(encoding="utf-8")
     refs = re.findall(r"""(?:src|href)\s*=\s*["']([^"']*)["']""", page, flags=re.I)
-    assert refs and all(r.startswith("data:") for r in refs)
-    assert "<link" not in page.lower() and "<script" not in page.lower()
-    assert "url(" not in page and "@import" not in page
+    assert refs
+    assert all(r.startswith("data:") for r in refs)
+    assert "<link" not in page.lower()
+    assert "<script" not in page.lower()
+    assert "url(" not in page
+    assert "@import" not in page
     pngs = sorted(p for p in paths.figures if p.suffix == ".png")
     # fig. 3(a), one trajectory figure per setting, the policy map of tiny · paper
     assert [p.name for p in pngs] == sorted(["fig3a_returns.png",
@@ -369,7 +377,8 @@ def test_html_is_self_contained_and_embeds_the_figures(
     embedded = [base64.b64decode(m) for m in
                 re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)]
     assert sorted(embedded) == sorted(p.read_bytes() for p in pngs)
-    assert "<table>" in page and "<th>" in page
+    assert "<table>" in page
+    assert "<th>" in page
     text = paths.markdown.read_text(encoding="utf-8")
     for p in pngs:
         assert f"](figures/{p.name})" in text
@@ -386,7 +395,8 @@ def test_report_sections_and_provenance(built: tuple[rp.ReportData, rp.ReportPat
     for metric in ("**quality**", "**episodes to threshold**", "**ESUTR**", "**data**",
                    "**wall time**", "**95% CI**", "**Mann-Whitney U**", "**return**"):
         assert metric in text
-    assert "| package_version | 9.9.9 |" in text and "| machine | test box |" in text
+    assert "| package_version | 9.9.9 |" in text
+    assert "| machine | test box |" in text
     assert "| seeds | [0, 1, 2, 3, 4] |" in text
     assert '{"alpha": 0.1, "k": 0}' in text  # the runs' hyperparameters
     field = tiny.reward_field()
@@ -471,7 +481,8 @@ def test_from_dir_round_trip(tiny: Scenario, tmp_path: Path) -> None:
     assert outcomes(loaded) == outcomes(data)
     paths = rp.build_report(loaded, tmp_path / "out")
     text = paths.markdown.read_text(encoding="utf-8")
-    assert "(seed 3)" in text and "(seed 5)" in text
+    assert "(seed 3)" in text
+    assert "(seed 5)" in text
     assert (tmp_path / "out" / "figures" / "qirl_policy_tiny_arrive.png").is_file()
 
 

@@ -1,4 +1,4 @@
-"""Tests of `uavqirl reproduce` (uavqirl.studies.reproduce): the real pipeline on a tiny configuration.
+"""Tests of `uavqirl reproduce` (uavqirl.studies.reproduce): the real pipeline, tiny settings.
 
 One reproduction of every algorithm on both presets under both formulations, 2 seeds x 60
 episodes (32 runs), is made once for the module; the tests check what it wrote against
@@ -166,7 +166,8 @@ def test_summary_and_files(base: tuple[Path, dict[str, Any]]) -> None:
             .startswith("<?xml")
     assert sorted(p.name for p in (out / "scenarios").iterdir()) == [f"{s}.toml"
                                                                      for s in PRESETS]
-    assert len(finished_ids(out)) == N_RUNS and count_finished(out) == N_RUNS
+    assert len(finished_ids(out)) == N_RUNS
+    assert count_finished(out) == N_RUNS
     assert len(list((out / "policies").glob("*.npz"))) == len(PRESETS) * len(FORMULATIONS)
     assert temporary_files(out) == []
     assert json.loads((out / "state.json").read_text())["finished"] is True
@@ -193,7 +194,8 @@ def test_tables_have_the_documented_rows_and_columns(base: tuple[Path, dict[str,
             assert pd.api.types.is_string_dtype(frame[column])
         assert pd.api.types.is_integer_dtype(frame["seed"])
         assert pd.api.types.is_bool_dtype(frame["reached"])
-    assert pd.api.types.is_integer_dtype(ep["episode"]) and pd.api.types.is_integer_dtype(
+    assert pd.api.types.is_integer_dtype(ep["episode"])
+    assert pd.api.types.is_integer_dtype(
         ep["length"])
     assert pd.api.types.is_float_dtype(ep["return"])
     for column in ("final_return", "optimum_return", "quality", "greedy_esutr", "esutr_optimum",
@@ -216,7 +218,8 @@ def test_episodes_count_from_one_and_never_beat_the_exact_optimum(
         scenario = Scenario.load(scenario_name)
         optimum = plan(scenario, "return", formulation).value
         assert rows["return"].max() <= optimum * (1 + 1e-12)
-        assert (rows["length"] >= 1).all() and (rows["length"] <= scenario.max_steps).all()
+        assert (rows["length"] >= 1).all()
+        assert (rows["length"] <= scenario.max_steps).all()
         if formulation == "paper":  # an episode that does not arrive runs out of steps
             assert (rows.loc[~rows["reached"], "length"] == scenario.max_steps).all()
     for _, rows in ep.groupby(["algorithm", "scenario", "formulation", "seed"]):
@@ -231,7 +234,8 @@ def test_optima_are_the_planners_and_their_trajectories_attain_them(
         assert o["optimum_return"] == plan(scenario, "return", o["formulation"]).value
         assert o["esutr_optimum"] == plan(scenario, "esutr").value
         best = cells_of(o["optimum_return_trajectory"])
-        assert best[0] == scenario.start_cell and best[-1] == scenario.destination_cell
+        assert best[0] == scenario.start_cell
+        assert best[-1] == scenario.destination_cell
         assert trajectory_return(scenario, best) == pytest.approx(o["optimum_return"],
                                                                   rel=1e-12)
         esutr = cells_of(o["esutr_trajectory"])
@@ -272,7 +276,8 @@ def test_quality_is_recomputed_from_the_greedy_rollouts(base: tuple[Path, dict[s
         assert (None if hits.empty else int(hits.min())) == (
             None if pd.isna(r["episodes_to_threshold"]) else int(r["episodes_to_threshold"]))
         cells = cells_of(r["trajectory"])
-        assert cells[0] == scenario.start_cell and len(cells) - 1 <= scenario.max_steps
+        assert cells[0] == scenario.start_cell
+        assert len(cells) - 1 <= scenario.max_steps
         assert trajectory_return(scenario, cells, r["formulation"]) == pytest.approx(
             r["final_return"], rel=1e-12)
         assert bool(r["reached"]) == (cells[-1] == scenario.destination_cell)
@@ -291,7 +296,8 @@ def test_meta_records_the_scenario_files_and_the_settings(base: tuple[Path, dict
     assert list(meta)[:6] == ["package_version", "date", "machine", "seeds", "episodes",
                               "hyperparameters"]
     assert meta["package_version"] == uavqirl.__version__
-    assert meta["seeds"] == list(range(SEEDS)) and meta["episodes"] == EPISODES
+    assert meta["seeds"] == list(range(SEEDS))
+    assert meta["episodes"] == EPISODES
     assert re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d.*", meta["date"])
     assert meta["machine"]
     for algorithm in ALGORITHMS:
@@ -373,7 +379,8 @@ def test_report_tables_are_the_data(base: tuple[Path, dict[str, Any]]) -> None:
                 ratio = np.median(esutr) / opt.loc[(scenario, formulation), "esutr_optimum"]
                 assert float(pct) == pytest.approx(100 * ratio, abs=0.051)
             else:
-                assert esutr_cell.startswith("—") and pct == "—"
+                assert esutr_cell.startswith("—")
+                assert pct == "—"
             assert row["arrives (seeds)"] == f"{int(mine['reached'].sum())}/{n}"
             assert close(row["data (bit, mean)"], mine["data_bits"].mean())
             rates = np.mean([json.loads(v) for v in mine["user_mean_rate_bps"]], axis=0)
@@ -388,7 +395,8 @@ def test_report_tables_are_the_data(base: tuple[Path, dict[str, Any]]) -> None:
 def test_report_html_is_self_contained(base: tuple[Path, dict[str, Any]]) -> None:
     out, _ = base
     page = (out / "report.html").read_text(encoding="utf-8")
-    assert page.startswith("<!DOCTYPE html>") and "<style>" in page
+    assert page.startswith("<!DOCTYPE html>")
+    assert "<style>" in page
     assert not re.search(r"<link|<script|src=\"(?!data:)|href=\"http|url\(", page)
     images = re.findall(r'<img [^>]*src="data:image/png;base64,([^"]+)"', page)
     embedded = sorted(base64.b64decode(data) for data in images)
@@ -469,7 +477,9 @@ def test_cli_refuses_an_existing_folder(base: tuple[Path, dict[str, Any]],
     assert captured.out == ""
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1
-    assert str(out) in lines[0] and "--resume" in lines[0] and "--force" in lines[0]
+    assert str(out) in lines[0]
+    assert "--resume" in lines[0]
+    assert "--force" in lines[0]
     assert snapshot(out) == before  # nothing touched
 
 
@@ -500,24 +510,29 @@ def test_interrupted_cli_run_resumes_to_the_uninterrupted_results(
     assert 2 <= len(done) < N_RUNS, "the run finished before it could be interrupted"
     for p in (out / "runs").iterdir():  # every shard is whole, no temporary file is read
         assert p.name.startswith(".") or is_complete_shard(p)
-    assert not (out / "runs.parquet").exists() and not (out / "report.md").exists()
+    assert not (out / "runs.parquet").exists()
+    assert not (out / "report.md").exists()
 
     # without --resume (or --force) an interrupted folder is refused, and left as it is
     before = snapshot(out)
     assert main(["reproduce", "--out", str(out), *CLI_ARGS, "--no-progress"]) == 2
     message = capsys.readouterr().err.strip()
-    assert "interrupted" in message and "--resume" in message and "\n" not in message
+    assert "interrupted" in message
+    assert "--resume" in message
+    assert "\n" not in message
     assert snapshot(out) == before
 
     resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True,
                              timeout=300, check=False)
     assert resumed.returncode == 0, resumed.stderr
     # the summary table, and the progress bar (runs done, elapsed, ETA) on stderr
-    assert "quality (median)" in resumed.stdout and "episodes to q>=0.9" in resumed.stdout
+    assert "quality (median)" in resumed.stdout
+    assert "episodes to q>=0.9" in resumed.stdout
     assert re.search(rf"{N_RUNS} runs \({N_RUNS - len(done)} run now, {len(done)} already "
                      r"done\)", resumed.stdout)
     assert f"runs: {N_RUNS}/{N_RUNS}" in resumed.stderr
-    assert "elapsed" in resumed.stderr and "ETA" in resumed.stderr
+    assert "elapsed" in resumed.stderr
+    assert "ETA" in resumed.stderr
     assert temporary_files(out) == []
     assert json.loads((out / "state.json").read_text())["finished"] is True
 
@@ -547,7 +562,8 @@ def test_force_replaces_and_a_different_folder_is_refused(
     assert (summary["runs"], summary["ran"]) == (2, 2)
     runs = table(out, "runs")
     assert sorted(runs["algorithm"]) == ["qirl", "qlearning-egreedy"]
-    assert set(runs["scenario"]) == {"tiny4"} and set(runs["formulation"]) == {"arrive"}
+    assert set(runs["scenario"]) == {"tiny4"}
+    assert set(runs["formulation"]) == {"arrive"}
     assert set(table(out, "episodes")["scenario"]) == {"tiny4"}
     assert len(run_files(out)) == 2
     assert len(list((out / "policies").glob("*.npz"))) == 1
@@ -557,7 +573,8 @@ def test_force_replaces_and_a_different_folder_is_refused(
                                      "qirl_policy_tiny4_arrive") for ext in ("png", "svg"))
     assert [p.name for p in (out / "scenarios").iterdir()] == ["tiny4.toml"]
     meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
-    assert meta["seeds"] == [0] and meta["episodes"] == 20
+    assert meta["seeds"] == [0]
+    assert meta["episodes"] == 20
     assert meta["scenario_files"]["tiny4"]["source"] == "<memory>"
     assert Scenario.from_toml(meta["scenario_files"]["tiny4"]["toml"]) == tiny
     assert temporary_files(out) == []
@@ -601,7 +618,8 @@ def test_a_policy_file_without_its_seed_is_read(base: tuple[Path, dict[str, Any]
             with open(out / "policies" / f"unknown-{p.name}", "wb") as fh:
                 np.savez(fh, **arrays)
     data = ReportData.from_dir(out)
-    assert set(data.policies) == set(known) and len(known) == 4
+    assert set(data.policies) == set(known)
+    assert len(known) == 4
     for key, policy in data.policies.items():
         assert policy.seed == known[key][0] == 0
         assert np.array_equal(policy.probabilities, known[key][1])

@@ -32,7 +32,8 @@ from uavqirl.studies.robustness import (
 # ---------------------------------------------------------------------------------------------
 def test_the_full_study_covers_the_grids_layouts_and_both_formulations() -> None:
     sweep = parse_sweep(study_definition(), source="full")
-    assert len(sweep.scenarios) >= 50 and sweep.formulations == ("paper", "arrive")
+    assert len(sweep.scenarios) >= 50
+    assert sweep.formulations == ("paper", "arrive")
     grids = {a["name"]: a["grid"] for a in study_definition()["sweep"]["algorithm"]}
     assert set(grids) == {"qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"}
     assert {"alpha", "k"} <= set(grids["qirl"])
@@ -44,7 +45,8 @@ def test_the_full_study_covers_the_grids_layouts_and_both_formulations() -> None
     assert len(sweep.runs()) == 48 * len(sweep.scenarios) * 2
     quick = parse_sweep(study_definition(quick=True), source="quick")
     assert len(quick.scenarios) == len(sweep.scenarios)  # the same layouts, fewer settings
-    assert quick.episodes < sweep.episodes and len(quick.runs()) < len(sweep.runs()) / 5
+    assert quick.episodes < sweep.episodes
+    assert len(quick.runs()) < len(sweep.runs()) / 5
     # every baseline's exploration anneals within the run
     for alg in quick.algorithms + sweep.algorithms:
         if alg.name.startswith("qlearning"):
@@ -109,7 +111,8 @@ def test_the_rule_says_supported_where_qirl_is_insensitive_and_no_worse() -> Non
 def test_the_rule_flips_with_the_data(change: dict[str, tuple[float, float]], outcome: str,
                                       why: str) -> None:
     v = rule({**SUPPORTIVE, **change})
-    assert v["verdict"] == outcome and why in v["reason"]
+    assert v["verdict"] == outcome
+    assert why in v["reason"]
 
 
 def test_the_rule_needs_qirl_a_baseline_and_two_settings() -> None:
@@ -118,7 +121,8 @@ def test_the_rule_needs_qirl_a_baseline_and_two_settings() -> None:
     one = [r for r in rows_for(SUPPORTIVE)
            if not (r["algorithm"] == "qirl" and r["hyperparameters"]["knob"] == 1)]
     v = analyse(one)["verdicts"]["paper"]
-    assert v["verdict"] == INCONCLUSIVE and "fewer than two settings for qirl" in v["reason"]
+    assert v["verdict"] == INCONCLUSIVE
+    assert "fewer than two settings for qirl" in v["reason"]
     # one baseline is enough for the rule
     assert rule({k: v for k, v in SUPPORTIVE.items()
                  if k != "qlearning-boltzmann"})["verdict"] == SUPPORTED
@@ -129,11 +133,14 @@ def test_analyse_summarises_each_setting() -> None:
     entry = a["table"]["paper"]["qlearning-egreedy"]
     assert list(entry["settings"]) == ["knob=0", "knob=1"]  # alpha does not vary: not named
     s = entry["settings"]["knob=0"]
-    assert s["runs"] == LAYOUTS and s["median"] == pytest.approx(0.90)
-    assert s["episodes_to_threshold"] == [150, 200, 250] and s["reach_share"] == 0.6
+    assert s["runs"] == LAYOUTS
+    assert s["median"] == pytest.approx(0.90)
+    assert s["episodes_to_threshold"] == [150, 200, 250]
+    assert s["reach_share"] == 0.6
     assert (s["e2t_median"], s["e2t_q25"], s["e2t_q75"]) == (200.0, 175.0, 225.0)
     assert entry["sensitivity"] == pytest.approx(0.40)
-    assert a["runs"] == 30 and a["layouts"] == LAYOUTS
+    assert a["runs"] == 30
+    assert a["layouts"] == LAYOUTS
     assert verdict(a["table"]["paper"]) == a["verdicts"]["paper"]
     fig = figure(a)
     axes = fig.get_axes()
@@ -167,7 +174,8 @@ def test_a_small_study_runs_end_to_end_and_reports_its_data(
                  "--workers", "2", "--no-progress"]) == 0
     text = capsys.readouterr().out
     rows = results(out)
-    assert len(rows) == 3 * 2 * 6 and text.startswith(f"{len(rows)} runs ({len(rows)} run now")
+    assert len(rows) == 3 * 2 * 6
+    assert text.startswith(f"{len(rows)} runs ({len(rows)} run now")
 
     # the numbers, computed here from the rows alone
     groups: dict[tuple[str, str, str], list[float]] = defaultdict(list)
@@ -193,8 +201,10 @@ def test_a_small_study_runs_end_to_end_and_reports_its_data(
         assert f"| `{form}` | qirl | 2 |" in md
     for (_, alg, _), q in groups.items():
         q25, q50, q75 = np.percentile(q, [25, 50, 75])
-        assert f"| {alg} | " in md and f"{q50:.3f} [{q25:.3f}, {q75:.3f}]" in md
-    assert "3 random layouts" in md and "100 episodes per run" in md
+        assert f"| {alg} | " in md
+        assert f"{q50:.3f} [{q25:.3f}, {q75:.3f}]" in md
+    assert "3 random layouts" in md
+    assert "100 episodes per run" in md
 
     # the figure and a self-contained HTML page
     assert (out / "report" / "robustness.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")

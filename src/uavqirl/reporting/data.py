@@ -67,9 +67,10 @@ class ReportData:
 
     ``episodes``, ``checkpoints``, ``runs`` and ``optima`` are DataFrames (or anything
     `uavqirl.reporting.frames.as_frame` takes: a pyarrow Table, a mapping of columns).
-    ``scenarios`` maps a scenario name to its `Scenario` (a name missing there is loaded as a preset). ``policies``
-    maps (scenario, formulation) to QiRL's final probability table of one seed. ``meta`` is the
-    provenance (package_version, date, machine, seeds, episodes, hyperparameters, ...).
+    ``scenarios`` maps a scenario name to its `Scenario` (a name missing there is loaded as a
+    preset). ``policies`` maps (scenario, formulation) to QiRL's final probability table of one
+    seed. ``meta`` is the provenance (package_version, date, machine, seeds, episodes,
+    hyperparameters, ...).
     """
 
     episodes: Any

@@ -52,9 +52,11 @@ def loiter_return(scenario: Scenario) -> tuple[float, bool, tuple[tuple[int, int
 
 def shuttle_policy(scenario: Scenario, a: tuple[int, int], b: tuple[int, int]
                    ) -> NDArray[np.float64] | None:
-    """A deterministic cell-only policy table (``paper``) that flies to ``a`` and then shuttles
-    between ``a`` and ``b``, never entering the destination; None where ``a`` cannot be
-    reached without it."""
+    """A cell-only policy table (``paper``) that flies to ``a``, then shuttles to ``b`` and back.
+
+    The policy is deterministic and never enters the destination; None where ``a`` cannot be
+    reached without it.
+    """
     n1, n2 = scenario.cells
     dest = scenario.destination_cell
     dist = np.full((n1, n2), -1, dtype=np.int64)

@@ -117,16 +117,20 @@ def _colourbar(fig: Figure, image: AxesImage, axes: Any, label: str) -> None:
 # Fig. 3(b)/(c): trajectories
 # ---------------------------------------------------------------------------------------------
 def representative_run(runs: pd.DataFrame) -> pd.Series:
-    """The run of median final quality among one algorithm's seeds (the lower median of an even
-    count; equal qualities ordered by seed)."""
+    """The run of median final quality among one algorithm's seeds.
+
+    The lower median of an even count; equal qualities are ordered by seed.
+    """
     ordered = runs.assign(_q=runs["quality"].astype(float)).sort_values(["_q", "seed"])
     return ordered.iloc[(len(ordered) - 1) // 2].drop(labels="_q")
 
 
 def _draw_trajectory(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, int]],
                      colour: str, gid: str, cell_pt: float = 9.0) -> tuple[bool, bool]:
-    """The trajectory, its moves and its visit counts (`_draw_visits`) on ``ax``; returns
-    whether a cell's count and whether a loop box were drawn."""
+    """The trajectory, its moves and its visit counts (`_draw_visits`) on ``ax``.
+
+    Returns whether a cell's count and whether a loop box were drawn.
+    """
     centres = np.array([scenario.cell_centre_m(c) for c in trajectory], dtype=np.float64)
     (line,) = ax.plot(centres[:, 0], centres[:, 1], color=colour, lw=1.3, zorder=3,
                       solid_joinstyle="round", solid_capstyle="round")
@@ -154,8 +158,10 @@ def _draw_trajectory(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[in
 
 
 def _cell_groups(cells: Iterable[tuple[int, int]]) -> list[list[tuple[int, int]]]:
-    """The cells grouped into 8-connected components (cells that touch, diagonals included),
-    each sorted, the groups in order of their first cell."""
+    """The cells grouped into 8-connected components (cells that touch, diagonals included).
+
+    Each group is sorted, the groups in order of their first cell.
+    """
     left = set(cells)
     groups = []
     for first in sorted(left):
@@ -176,8 +182,10 @@ def _cell_groups(cells: Iterable[tuple[int, int]]) -> list[list[tuple[int, int]]
 
 
 def _label_size_cells(text: str, cell_pt: float) -> tuple[float, float]:
-    """A conservative (width, height) of a visit label, in cells: DejaVu Sans digits advance
-    0.64 em and stand 0.73 em tall; the white rim adds its width."""
+    """A conservative (width, height) of a visit label, in cells.
+
+    DejaVu Sans digits advance 0.64 em and stand 0.73 em tall; the white rim adds its width.
+    """
     width_pt = len(text) * 0.64 * ANNOTATION_PT + STROKE_PT
     height_pt = 0.73 * ANNOTATION_PT + STROKE_PT
     return width_pt / cell_pt, height_pt / cell_pt
@@ -185,8 +193,10 @@ def _label_size_cells(text: str, cell_pt: float) -> tuple[float, float]:
 
 def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, int]],
                  cell_pt: float) -> tuple[bool, bool]:
-    """Visit counts of the cells a trajectory is in more than once (start included; a rebound
-    repeats the cell). Returns whether a cell's count and whether a loop box were drawn.
+    """Visit counts of the cells a trajectory is in more than once.
+
+    The start is included; a rebound repeats the cell. Returns whether a cell's count and
+    whether a loop box were drawn.
 
     Repeated cells that touch (diagonals included) form a group. A group whose labels fit
     shows each cell's count in the cell (gid ``visits``): in the upper half of cells with an
@@ -264,8 +274,10 @@ class _VisitsKey:
 
 
 class _VisitsKeyHandler(HandlerBase):
-    """Draws a visit count's legend key as the counts are drawn: a number with a white rim
-    (plain text: a ``$7$`` marker would need a mathtext parse at every render)."""
+    """Draws a visit count's legend key as the counts are drawn: a number with a white rim.
+
+    Plain text: a ``$7$`` marker would need a mathtext parse at every render.
+    """
 
     def create_artists(self, legend: Any, orig_handle: Any, xdescent: float, ydescent: float,
                        width: float, height: float, fontsize: float, trans: Any) -> list[Any]:

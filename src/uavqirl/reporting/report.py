@@ -43,6 +43,7 @@ from uavqirl.reporting.claims import (
     claim_verdicts,
     verdicts_of,
 )
+from uavqirl.reporting.curves import fig3a_returns
 from uavqirl.reporting.data import (
     QirlPolicy,
     ReportData,
@@ -54,7 +55,6 @@ from uavqirl.reporting.data import (
 from uavqirl.reporting.document import Document, to_html, to_markdown
 from uavqirl.reporting.facts import paper_mdp_facts
 from uavqirl.reporting.frames import as_trajectory, parse_json
-from uavqirl.reporting.curves import fig3a_returns
 from uavqirl.reporting.maps import fig3_trajectories, qirl_policy_map
 from uavqirl.reporting.statistics import MannWhitney, mann_whitney_u, t_interval, welch_interval
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure

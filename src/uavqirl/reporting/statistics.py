@@ -28,8 +28,10 @@ ALTERNATIVES = ("less", "greater", "two-sided")
 
 
 def t_quantile(probability: float, df: int | float | NDArray[Any]) -> Any:
-    """The quantile of Student's t distribution with ``df`` degrees of freedom (``df`` may be
-    an array; ``scipy.stats.t.ppf``)."""
+    """The quantile of Student's t distribution with ``df`` degrees of freedom.
+
+    ``df`` may be an array; ``scipy.stats.t.ppf``.
+    """
     from scipy import stats
 
     return stats.t.ppf(probability, df)

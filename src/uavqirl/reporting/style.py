@@ -125,7 +125,8 @@ def save_figure(fig: Figure, path_without_suffix: str | Path, dpi: int = 300
     """Save ``fig`` as ``PATH.png`` (``dpi``, default 300) and ``PATH.svg``, each atomically.
 
     Each file is written by `uavqirl.experiments.store.atomic_write_bytes` (a temporary file
-    beside it, then os.replace). The suffixes are appended (``fig3.env1`` gives ``fig3.env1.png``). Returns both paths.
+    beside it, then os.replace). The suffixes are appended (``fig3.env1`` gives
+    ``fig3.env1.png``). Returns both paths.
     """
     base = str(path_without_suffix)
     paths = []

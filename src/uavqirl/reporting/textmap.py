@@ -1,5 +1,6 @@
-"""ASCII maps of a scenario's grid: the reward field shaded, the users, start, destination and a
-trajectory drawn over it, for terminals (``uavqirl scenario show``, ``uavqirl plan``).
+"""ASCII maps of a scenario's grid, for terminals (``uavqirl scenario show``, ``uavqirl plan``).
+
+The reward field is shaded, and the users, start, destination and a trajectory drawn over it.
 
 North is up: the top row is the largest ``iy``. Each cell is drawn ``cell_width`` characters wide
 (3, 2 or 1, the widest that keeps the map within ``max_width`` columns). A cell's background is a
@@ -26,8 +27,10 @@ MAX_WIDTH = 100
 
 
 def shade_levels(field: NDArray[np.float64], levels: int = len(RAMP)) -> NDArray[np.int64]:
-    """Each cell's shade index in ``0 .. levels - 1``, linear between min and max (a flat field
-    is all 0)."""
+    """Each cell's shade index in ``0 .. levels - 1``.
+
+    Linear between min and max; a flat field is all 0.
+    """
     lo, hi = float(np.min(field)), float(np.max(field))
     if not hi > lo:
         return np.zeros(field.shape, dtype=np.int64)
@@ -78,8 +81,11 @@ def render_map(
     field: NDArray[np.float64] | None = None,
     max_width: int = MAX_WIDTH,
 ) -> list[str]:
-    """The map as lines: N2 rows ``" iy |cells|"`` (top row = largest iy), the ix labels, a
-    legend. ``field`` defaults to the scenario's reward field (bit/s, ``[ix][iy]``)."""
+    """The map as lines.
+
+    N2 rows ``" iy |cells|"`` (top row = largest iy), the ix labels, a legend. ``field``
+    defaults to the scenario's reward field (bit/s, ``[ix][iy]``).
+    """
     n1, n2 = scenario.cells
     values = scenario.reward_field() if field is None else np.asarray(field, dtype=np.float64)
     if values.shape != (n1, n2):

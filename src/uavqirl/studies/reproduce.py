@@ -44,8 +44,11 @@ OUTPUT_FOLDERS = ("figures", "scenarios")
 """Folders of a reproduction's outputs (besides the results directory's own)."""
 
 def default_algorithms() -> tuple[str, ...]:
-    """The learners a reproduction runs by default: every registered one, in registration order
-    (`uavqirl.agents.ALGORITHMS`; the built-in four unless another was registered)."""
+    """The learners a reproduction runs by default: every registered one.
+
+    In registration order (`uavqirl.agents.ALGORITHMS`): the built-in four unless another was
+    registered.
+    """
     from uavqirl.agents import ALGORITHMS
 
     return tuple(ALGORITHMS)
@@ -92,10 +95,12 @@ def resolve_scenario(ref: ScenarioRef) -> ScenarioSource:
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """What a reproduction runs: every algorithm on every scenario under every formulation,
-    with seeds 0 .. ``seeds`` - 1, for ``episodes`` episodes each (default hyperparameters;
+    """What a reproduction runs: every algorithm on every scenario under every formulation.
+
+    With seeds 0 .. ``seeds`` - 1, for ``episodes`` episodes each (default hyperparameters;
     Q-learning anneals over the run). ``scenarios`` are preset names, TOML file paths or
-    `Scenario` objects (their names must differ)."""
+    `Scenario` objects (their names must differ).
+    """
 
     seeds: int = DEFAULT_SEEDS
     episodes: int = DEFAULT_EPISODES
@@ -187,8 +192,9 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
 
     An existing results folder is refused unless ``resume`` (finish it: only the runs not yet
     done are run; a finished one gets its outputs rebuilt) or ``force`` (start afresh), with
-    `uavqirl.experiments.store.StoreError`. ``workers``: processes (default: every core this process may
-    use); ``progress``: a progress bar (runs done, elapsed, ETA) and a status line on stderr.
+    `uavqirl.experiments.store.StoreError`. ``workers``: processes (default: every core this
+    process may use); ``progress``: a progress bar (runs done, elapsed, ETA) and a status line
+    on stderr.
 
     Returns a summary: ``directory``, ``runs``, ``ran``, ``skipped``, ``workers``, the timings
     ``learning_wall_s`` (the runs), ``outputs_wall_s`` (tables, figures, report) and
@@ -217,10 +223,12 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
 
 @contextlib.contextmanager
 def _holding(out: Path, info: dict[str, Any]) -> Iterator[None]:
-    """Hold the results directory (its lock, a new generation) while its outputs are written:
-    no other reproduction writes them at the same time, and the directory is recorded as
+    """Hold the results directory (its lock, a new generation) while its outputs are written.
+
+    No other reproduction writes them at the same time, and the directory is recorded as
     finished only once they are all written (an interrupted write leaves it 'interrupted', for
-    ``--resume``). Temporary files an interrupted write left behind are removed first."""
+    ``--resume``). Temporary files an interrupted write left behind are removed first.
+    """
     from uavqirl.experiments.store import ResultsDir
 
     with ResultsDir(out, info, resume=True):
@@ -235,9 +243,12 @@ def _holding(out: Path, info: dict[str, Any]) -> Iterator[None]:
 
 def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
                 ) -> list[dict[str, Any]]:
-    """The optima table's rows (docs/outputs.md): per scenario and formulation, the exact
-    optimum return and a trajectory that attains it, the ESUTR optimum (problem (3), the same
-    for every formulation) and its trajectory, and the best shortest path's ESUTR."""
+    """The optima table's rows (docs/outputs.md).
+
+    Per scenario and formulation: the exact optimum return and a trajectory that attains it,
+    the ESUTR optimum (problem (3), the same for every formulation) and its trajectory, and the
+    best shortest path's ESUTR.
+    """
     from uavqirl.model.planning import best_shortest_path_esutr, plan
 
     rows = []
@@ -260,8 +271,11 @@ def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
 
 def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
                   ) -> dict[str, Path]:
-    """The tables, meta.json, scenarios/ and the report, from the finished runs of
-    ``runs`` in ``out`` (every file written atomically). Returns the report's paths."""
+    """The tables, meta.json, scenarios/ and the report, from ``out``'s finished runs.
+
+    The finished runs of ``runs`` in ``out``; every file is written atomically. Returns the
+    report's paths.
+    """
     import pandas as pd
 
     import uavqirl
@@ -322,8 +336,10 @@ KEY_COLUMNS = ("algorithm", "scenario", "formulation", "seed")
 
 
 def run_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The episodes, checkpoints and runs tables (docs/outputs.md) of finished run records,
-    rows in the order of ``records`` (episodes and checkpoints in their order within a run)."""
+    """The episodes, checkpoints and runs tables (docs/outputs.md) of finished run records.
+
+    Rows in the order of ``records`` (episodes and checkpoints in their order within a run).
+    """
     import pandas as pd
 
     lengths = np.array([len(rec["curves"]["return"]) for rec in records], dtype=np.int64)
@@ -392,8 +408,10 @@ README_FIGURES: tuple[tuple[str, str, str], ...] = (
 
 def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi: int = 200,
                    figures: Sequence[tuple[str, str, str]] = README_FIGURES) -> list[Path]:
-    """Redraw some figures of a reproduction as PNGs at ``dpi`` (the README's copies, smaller
-    than the report's 300 dpi files), each written atomically; returns their paths.
+    """Redraw some figures of a reproduction as PNGs at ``dpi``; returns their paths.
+
+    These are the README's copies, smaller than the report's 300 dpi files, each written
+    atomically.
 
     ``figures`` lists (kind, scenario, formulation), kind ``fig3a`` (Fig. 3(a); scenario and
     formulation ignored), ``trajectories`` or ``policy``; the files are named as the report's

@@ -10,7 +10,7 @@ Boltzmann: alpha x tau_initial x its schedule; 12 settings each), each setting o
 `LAYOUTS` random layouts of `LAYOUT_USERS` users (one seed per layout: the layouts are the
 replicates), under both formulations. Every run is an ordinary sweep run (docs/sweep.md), so the
 study is durable, resumable and runs on either backend; quality and episodes to threshold are
-DESIGN.md's.
+docs/design.md's.
 
 The rule, for each formulation (`verdict`): each setting of a learner gets the median quality
 over the layouts; the learner's **sensitivity** is its best setting's median minus its worst
@@ -98,8 +98,10 @@ def study_definition(quick: bool = False) -> dict[str, Any]:
 def run_study(name: str, out: str | Path, *, quick: bool = False, backend: str = "local",
               address: str | None = None, workers: int | None = None, resume: bool = False,
               progress: bool = True) -> str:
-    """Run the study into ``out``, then write its figure and report; return a summary text
-    (one line per formulation with its verdict, and the report's paths)."""
+    """Run the study into ``out``, then write its figure and report; return a summary text.
+
+    The summary has one line per formulation with its verdict, and the report's paths.
+    """
     from uavqirl.experiments.sweep import parse_sweep, results, run_specs, sweep_spec_info
 
     if name != "robustness":
@@ -137,13 +139,15 @@ def _quartiles(values: Sequence[float]) -> tuple[float, float, float]:
 
 def analyse(rows: Sequence[Mapping[str, Any]], threshold: float = DEFAULT_THRESHOLD
             ) -> dict[str, Any]:
-    """Per formulation, algorithm and setting: the distribution of quality and of episodes to
+    """The study's numbers: quality and episodes to threshold per setting, and the verdicts.
+
+    Per formulation, algorithm and setting: the distribution of quality and of episodes to
     threshold over the layouts; per learner its sensitivity; per formulation the verdict.
 
-    ``rows`` are `uavqirl.experiments.sweep.results` rows. A setting is labelled by the hyperparameters
-    that vary among the algorithm's runs. Returns ``{"table": {formulation: {algorithm:
-    {"settings": {label: stats}, "best", "worst", "sensitivity"}}}, "verdicts": {formulation:
-    verdict(...)}, "threshold", "runs", "layouts"}``.
+    ``rows`` are `uavqirl.experiments.sweep.results` rows. A setting is labelled by the
+    hyperparameters that vary among the algorithm's runs. Returns ``{"table": {formulation:
+    {algorithm: {"settings": {label: stats}, "best", "worst", "sensitivity"}}}, "verdicts":
+    {formulation: verdict(...)}, "threshold", "runs", "layouts"}``.
     """
     varying: dict[str, list[str]] = {}
     for alg in sorted({r["algorithm"] for r in rows}):
@@ -221,9 +225,11 @@ def verdict(algs: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
 # Figure and report
 # ---------------------------------------------------------------------------------------------
 def figure(analysis: Mapping[str, Any]) -> Any:
-    """Box plots per setting, one column per formulation: quality over the layouts (top row)
-    and episodes to threshold among the runs that reach it (bottom row; the share of runs that
-    do is written beside each box)."""
+    """Box plots per setting, one column per formulation.
+
+    Quality over the layouts (top row) and episodes to threshold among the runs that reach it
+    (bottom row; the share of runs that do is written beside each box).
+    """
     from matplotlib.figure import Figure
 
     from uavqirl.reporting.style import algorithm_colour, algorithm_label
@@ -282,14 +288,15 @@ def _int(v: float | None) -> str:
 
 def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], out: Path,
                  definition: Mapping[str, Any] | None = None) -> tuple[Path, Path]:
-    """``robustness.md``, a self-contained ``robustness.html`` and the figure
-    (``robustness.png``, ``.svg``) in ``out``; returns the two reports' paths.
+    """Write ``robustness.md``, a self-contained ``robustness.html`` and the figure in ``out``.
+
+    The figure is ``robustness.png`` and ``.svg``; returns the two reports' paths.
 
     ``definition`` (the study's sweep mapping) adds its episodes and grids to the report.
     """
     from uavqirl.experiments.store import atomic_write_text
-    from uavqirl.reporting.style import save_figure
     from uavqirl.reporting.document import Document, to_html, to_markdown
+    from uavqirl.reporting.style import save_figure
 
     fig = figure(analysis)
     save_figure(fig, out / "robustness")
@@ -308,11 +315,12 @@ def write_report(analysis: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
               [[f"`{form}`", v["verdict"], v["reason"]]
                for form, v in analysis["verdicts"].items()])
     doc.h(2, "The rule")
-    doc.p("Quality is DESIGN.md's, at the end of training: under `paper` the greedy return / "
-          "the exact optimum return; under `arrive` the greedy ESUTR / the ESUTR optimum (0 "
-          "where the greedy rollout does not arrive, or rebounds). For each formulation, each "
-          "setting of a learner gets the median quality over the layouts; a learner's "
-          "**sensitivity** is its best setting's median minus its worst setting's. With s_Q "
+    doc.p("Quality is docs/design.md's, at the end of training: under `paper` the greedy "
+          "return / the exact optimum return; under `arrive` the greedy ESUTR / the ESUTR "
+          "optimum (0 where the greedy rollout does not arrive, or rebounds). For each "
+          "formulation, each setting of a learner gets the median quality over the layouts; a "
+          "learner's **sensitivity** is its best setting's median minus its worst setting's. "
+          "With s_Q "
           "QiRL's sensitivity, s_B each baseline's, and w_Q, w_B the medians of their worst "
           "settings:")
     doc.ul([f"**{NOT_SUPPORTED}** where s_Q >= the smallest s_B, or s_Q > "
