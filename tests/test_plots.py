@@ -31,7 +31,9 @@ from matplotlib.text import Text
 # A 3 x 3 grid of 20 m cells: start (0, 2) top left, destination (2, 0) bottom right, 10 steps.
 from tiny_scenario import TINY_TOML
 from uavqirl import Scenario
-from uavqirl.reporting import plots
+from uavqirl.agents import ALGORITHMS as REGISTRY
+from uavqirl.agents import QiRL
+from uavqirl.reporting import plots, style
 
 CELL = 20.0
 # Student t quantiles t_{0.975, df} (tables): df = 1..5
@@ -145,8 +147,33 @@ def test_fig3a_one_seed_has_no_band_and_fixed_colours() -> None:
         assert not [a for a in ax.get_children() if (a.get_gid() or "").startswith("band:")]
         for algorithm in ALGORITHMS:
             (line,) = by_gid(ax, f"mean:{algorithm}")
-            assert mcolors.same_color(line.get_color(), plots.ALGORITHM_COLOURS[algorithm])
-    assert len(set(plots.ALGORITHM_COLOURS.values())) == len(plots.ALGORITHM_COLOURS)
+            assert mcolors.same_color(line.get_color(), REGISTRY[algorithm].colour)
+    colours = [plots.algorithm_colour(a) for a in ALGORITHMS]
+    assert len(set(colours)) == len(colours)
+
+
+def test_names_colours_and_order_come_from_the_registry() -> None:
+    assert plots.ordered_algorithms(["zeta", *reversed(ALGORITHMS), "alpha"]) == [
+        *ALGORITHMS, "alpha", "zeta"]  # registration order, unknown names after, sorted
+    assert [plots.algorithm_label(a) for a in ALGORITHMS] == [REGISTRY[a].label
+                                                               for a in ALGORITHMS]
+    assert plots.algorithm_label("qlearning-egreedy") == "Q-learning, ε-greedy"
+
+    class Plain(QiRL):  # a learner that sets no label and no colour
+        name = "plain-learner"
+        label = ""
+        colour = ""
+
+    REGISTRY[Plain.name] = Plain
+    try:
+        assert plots.ordered_algorithms(["alpha", Plain.name, "qirl"]) == [
+            "qirl", Plain.name, "alpha"]
+        assert plots.algorithm_label(Plain.name) == Plain.name
+        assert plots.algorithm_colour(Plain.name) in style.EXTRA_COLOURS
+        assert plots.algorithm_colour(Plain.name) == plots.algorithm_colour(Plain.name)
+    finally:
+        del REGISTRY[Plain.name]
+    assert plots.algorithm_colour("unregistered") in style.EXTRA_COLOURS
 
 
 def test_fig3a_legible_at_column_width() -> None:
@@ -154,7 +181,8 @@ def test_fig3a_legible_at_column_width() -> None:
     assert fig.get_figwidth() == pytest.approx(3.5)
     check_fonts(fig)
     ylabels = [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()]
-    assert ylabels and all("bit/s" in y for y in ylabels)
+    assert ylabels
+    assert all("bit/s" in y for y in ylabels)
 
 
 def test_moving_average_is_trailing_and_expanding() -> None:
@@ -216,7 +244,7 @@ def test_trajectories_heat_map_markers_and_lines(tiny: Scenario) -> None:
         assert np.allclose(lines[0].get_xdata(), xy[:, 0])
         assert np.allclose(lines[0].get_ydata(), xy[:, 1])
     (qirl_line,) = [line for ax in maps for line in by_gid(ax, "trajectory:qirl")]
-    assert mcolors.same_color(qirl_line.get_color(), plots.ALGORITHM_COLOURS["qirl"])
+    assert mcolors.same_color(qirl_line.get_color(), REGISTRY["qirl"].colour)
 
 
 def test_trajectories_show_visit_counts_and_directions(tiny: Scenario) -> None:
@@ -241,7 +269,8 @@ def test_trajectories_show_visit_counts_and_directions(tiny: Scenario) -> None:
         assert shown_moves == moves
     # the loop's panel reports seed 1 (median quality) and the arrival count
     (ax,) = [ax for ax in fig.axes if by_gid(ax, "trajectory:qirl")]
-    assert "seed 1" in ax.get_title() and "2/3 seeds" in ax.get_title()
+    assert "seed 1" in ax.get_title()
+    assert "2/3 seeds" in ax.get_title()
     assert "arrives: no" in ax.get_title()
 
 
@@ -294,7 +323,8 @@ def test_policy_map_arrows_are_argmax_actions(tiny: Scenario, formulation: str) 
 def test_policy_map_ties_and_shape_errors(tiny: Scenario) -> None:
     fig = plots.qirl_policy_map(tiny, np.full((9, 4), 0.25), "paper")
     (quiver,) = [a for ax in fig.axes for a in by_gid(ax, "policy")]
-    assert np.all(np.asarray(quiver.U) == 0) and np.all(np.asarray(quiver.V) > 0)  # action 0
+    assert np.all(np.asarray(quiver.U) == 0)  # action 0
+    assert np.all(np.asarray(quiver.V) > 0)
     with pytest.raises(ValueError, match=r"\(18, 4\)"):
         plots.qirl_policy_map(tiny, np.full((9, 4), 0.25), "arrive")
     with pytest.raises(ValueError, match="formulation"):
@@ -315,7 +345,8 @@ def png_size_and_dpi(data: bytes) -> tuple[int, int, float]:
 def test_save_figure_writes_png_and_svg(tmp_path: Path) -> None:
     fig = plots.fig3a_returns(synthetic_episodes(n_seeds=2, n_episodes=10), synthetic_optima())
     png, svg = plots.save_figure(fig, tmp_path / "out" / "fig3a.v1")
-    assert png.name == "fig3a.v1.png" and svg.name == "fig3a.v1.svg"
+    assert png.name == "fig3a.v1.png"
+    assert svg.name == "fig3a.v1.svg"
     width, _, dpi = png_size_and_dpi(png.read_bytes())
     assert dpi == pytest.approx(300, abs=0.5)
     assert width == round(3.5 * 300)
