@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import tomli_w
 
-from cli_errors import assert_one_error_line  # tests/cli_errors.py
+from tests.cli_errors import assert_one_error_line
 from uavqirl import __version__
 from uavqirl.cli import app as cli
 from uavqirl.model.mdp import build_model, evaluate_trajectory

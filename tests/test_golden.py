@@ -4,13 +4,11 @@ they hold and when they may be regenerated)."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
-import records
+from tests.golden import records
 
 
 def _differences(expected: object, actual: object, where: str = "") -> list[str]:

@@ -29,7 +29,7 @@ from matplotlib.quiver import Quiver
 from matplotlib.text import Text
 
 # A 3 x 3 grid of 20 m cells: start (0, 2) top left, destination (2, 0) bottom right, 10 steps.
-from tiny_scenario import TINY_TOML
+from tests.shared import ALGORITHMS
 from uavqirl import Scenario
 from uavqirl.agents import ALGORITHMS as REGISTRY
 from uavqirl.agents import QiRL
@@ -41,12 +41,6 @@ T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,
         4: 2.7764451051977987, 5: 2.5705818366147395}
 # The paper's actions, typed in again: (dx, dy) in cells
 DIRECTIONS = {0: (0, 1), 1: (0, -1), 2: (-1, 0), 3: (1, 0)}
-ALGORITHMS = ["qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"]
-
-
-@pytest.fixture(scope="module")
-def tiny() -> Scenario:
-    return Scenario.from_toml(TINY_TOML)
 
 
 def centre(cell: tuple[int, int]) -> tuple[float, float]:

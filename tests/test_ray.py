@@ -22,7 +22,7 @@ import pytest
 
 ray = pytest.importorskip("ray", reason='Ray is an optional extra: pip install "uavqirl[ray]"')
 
-from sweep_processes import UAVQIRL, finish, start, wait_for_runs  # noqa: E402
+from tests.sweep_processes import UAVQIRL, finish, start, wait_for_runs  # noqa: E402
 from uavqirl.experiments.backends import RAY_INIT_OPTIONS  # noqa: E402
 from uavqirl.experiments.runs import comparable  # noqa: E402
 from uavqirl.experiments.store import finished_runs  # noqa: E402

@@ -22,13 +22,12 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from tiny_scenario import TINY_TOML
+from tests.shared import ALGORITHMS, TINY_TOML
 from uavqirl import Scenario
 from uavqirl.reporting import report as rp
 
 T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,
         4: 2.7764451051977987, 5: 2.5705818366147395}
-ALGORITHMS = ["qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"]
 LABELS = {"qirl": "QiRL", "qirl-grover": "QiRL (Grover)",
           "qlearning-egreedy": "Q-learning, ε-greedy",
           "qlearning-boltzmann": "Q-learning, Boltzmann"}
@@ -43,11 +42,6 @@ SLOW_ETT = [80, 90, None, 70, 100]
 MID_ETT = [40, 50, 60, 40, 50]
 GOOD_Q = [0.95, 0.97, 0.96, 0.98, 0.99]
 BAD_Q = [0.70, 0.72, 0.75, 0.71, 0.73]
-
-
-@pytest.fixture(scope="module")
-def tiny() -> Scenario:
-    return Scenario.from_toml(TINY_TOML)
 
 
 # ---------------------------------------------------------------------------------------------

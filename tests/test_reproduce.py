@@ -32,6 +32,7 @@ import pytest
 from scipy import stats
 
 import uavqirl
+from tests.shared import ALGORITHMS, FORMULATIONS, PRESETS
 from uavqirl import Scenario, plan
 from uavqirl.cli.app import main
 from uavqirl.experiments.runs import comparable, resolve_params
@@ -51,9 +52,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SEEDS, EPISODES = 2, 60
 CONFIG = ReproduceConfig.make(seeds=SEEDS, episodes=EPISODES)  # the CLI's --seeds 2 --episodes 60
 CLI_ARGS = ["--seeds", str(SEEDS), "--episodes", str(EPISODES)]
-ALGORITHMS = ["qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"]
-PRESETS = ["paper-env1", "paper-env2"]
-FORMULATIONS = ["paper", "arrive"]
 N_RUNS = len(ALGORITHMS) * len(PRESETS) * len(FORMULATIONS) * SEEDS
 CHECKPOINTS = [50, 60]  # every 50 episodes, and at the end
 TABLES = ("episodes", "checkpoints", "runs", "optima")

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sweep_processes import (  # tests/sweep_processes.py
+from tests.sweep_processes import (
     TIMEOUT_S,
     UAVQIRL,
     finish,

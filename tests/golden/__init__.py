@@ -1,0 +1,1 @@
+"""Golden records of the package's seeded results (``records.py``)."""
