@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from uavqirl.agents.kernels import (
     CHECKPOINT_COLUMNS,
     N_ACTIONS,
+    NO_CHECKPOINTS,
     KernelModel,
     Tables,
     kernel_model,
@@ -508,15 +509,14 @@ def _episode_count(episodes: Any) -> int:
 
 
 class KernelAgent(Agent):
-    """An `Agent` whose learning runs in compiled kernels (`uavqirl.agents.kernels`): the
-    built-in learners. A subclass names its two kernels, ``_kernel`` (`episode_loop` with its
-    hooks) and ``_train_kernel`` (`train_loop` with the same hooks and its ``fill_greedy``),
-    both as ``staticmethod``, and gives its tables (`_kernel_tables`) and its hyperparameter
-    array (`_hp`) in the kernels' order; `_run` and `_run_checkpointed` call them.
+    """An `Agent` whose learning runs in one compiled kernel (`uavqirl.agents.kernels`): the
+    built-in learners. A subclass names its kernel, ``_kernel`` (`train_loop` with its hooks
+    and its ``fill_greedy``), as a ``staticmethod``, and gives its tables (`_kernel_tables`)
+    and its hyperparameter array (`_hp`) in the kernel's order; `_run` (no checkpoints) and
+    `_run_checkpointed` call it.
     """
 
     _kernel: ClassVar[Any]
-    _train_kernel: ClassVar[Any]
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
                  rng: np.random.Generator) -> None:
@@ -525,24 +525,30 @@ class KernelAgent(Agent):
 
     @abstractmethod
     def _kernel_tables(self) -> Tables:
-        """The learned arrays as the kernels take them (updated in place)."""
+        """The learned arrays as the kernel takes them (updated in place)."""
 
     @abstractmethod
     def _hp(self) -> FloatArray:
-        """The hyperparameters as the kernels take them."""
+        """The hyperparameters as the kernel takes them."""
 
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
              reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
         self._kernel(self._m, self._kernel_tables(), self._hp(), self.rng, first_episode,
-                     returns, lengths, reached, trace, trace_rewards)
+                     returns, lengths, reached, NO_CHECKPOINTS, *_NO_CHECKPOINT_BUFFERS, trace,
+                     trace_rewards)
 
     def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
                           reached: BoolArray, every: int, checkpoints: FloatArray,
                           cells: IntArray) -> int:
-        return int(self._train_kernel(
+        return int(self._kernel(
             self._m, self._kernel_tables(), self._hp(), self.rng, first_episode, returns,
             lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
 
+
+_NO_CHECKPOINT_BUFFERS: tuple[FloatArray, FloatArray, IntArray] = (
+    np.zeros((0, len(CHECKPOINT_COLUMNS)), dtype=np.float64),
+    np.zeros((0, N_ACTIONS), dtype=np.float64), np.zeros(0, dtype=np.int64))
+"""Empty checkpoint rows, greedy table and cells, for kernel calls without checkpoints."""
 
 NO_TRACE: tuple[IntArray, FloatArray] = (np.zeros((0, len(TRACE_COLUMNS)), dtype=np.int64),
                                           np.zeros(0, dtype=np.float64))

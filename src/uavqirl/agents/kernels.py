@@ -1,8 +1,8 @@
 """The one episode loop all compiled learners share, and the behaviour-policy evaluator.
 
-`episode_loop` plays learning episodes on a model with the dynamics of `uavqirl.model.mdp.step_rule`
-(compiled here with Numba: the environment, the planner and the kernels share one definition of
-the MDP). It is generic over a learner through three njit-compiled functions passed in:
+`episode_loop` plays learning episodes on a model with the dynamics of
+`uavqirl.model.mdp.step_rule` (compiled here with Numba: the environment, the planner and the
+kernels share one definition of a step). It is generic over a learner through three njit-compiled functions passed in:
 
 ``explore = begin(hp, episode)``
     the exploration value of an episode (epsilon or tau at that point of the schedule; episodes
@@ -16,25 +16,30 @@ the MDP). It is generic over a learner through three njit-compiled functions pas
     value 0), False otherwise, truncation included (TD targets bootstrap there).
 
 ``tables`` is a tuple of the learner's arrays (updated in place) and ``hp`` a float64 array of
-its hyperparameters. A learner's kernel is a module-level `compiled_kernel` function that calls
-`episode_loop` with its own functions, e.g.::
+its hyperparameters. A learner has one kernel, a module-level `compiled_kernel` function that
+calls `train_loop` (episodes by `episode_loop`, greedy checkpoints on the way, or none with
+``every`` = `NO_CHECKPOINTS`) with its own functions and a ``fill_greedy(tables, out)`` that
+writes its greedy table, e.g.::
 
     @compiled_kernel
-    def my_kernel(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards):
-        episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace,
-                     trace_rewards, my_begin, my_select, my_update)
+    def my_kernel(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
+                  greedy, cells, trace, trace_rewards):
+        return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every,
+                          checkpoints, greedy, cells, trace, trace_rewards, my_begin,
+                          my_select, my_update, copy_first_table)
 
 (`compiled_kernel` is ``numba.njit(cache=True)`` without Numba's reference-counting runtime.
-`episode_loop` and the functions passed to it are ``inline="always"``: they are compiled into
-the thin kernel, so nothing is called indirectly and nothing is reference-counted per step;
-the thin wrapper is also what makes Numba's on-disk cache work, since a cached function may not
-take functions as arguments but may inline a loop that does.) ``m`` is `kernel_model`'s
-tuple. Rewards the learners see are ``model.reward / model.reward_scale`` (largest rate = 1);
-the returns written out are in physical units.
+`train_loop`, `episode_loop` and the functions passed to them are ``inline="always"``: they are
+compiled into the thin kernel, so nothing is called indirectly and nothing is reference-counted
+per step; the thin wrapper is also what makes Numba's on-disk cache work, since a cached
+function may not take functions as arguments but may inline a loop that does.) ``m`` is a
+`KernelModel`. Rewards the learners see are ``model.reward / model.reward_scale`` (largest
+rate = 1); the returns written out are in physical units.
 
 Numba's on-disk cache checks only the file of the cached function; `compiled_kernel` adds a
-stamp of the files compiled into the kernels (`uavqirl.model.mdp`, `uavqirl.agents.quantum`, this module),
-so that editing `step_rule` or a helper recompiles the learners instead of running stale code.
+stamp of the files compiled into the kernels (`uavqirl.model.mdp`, `uavqirl.agents.quantum`, this
+module), so that editing `step_rule` or a helper recompiles the learners instead of running
+stale code.
 """
 
 from __future__ import annotations
@@ -45,14 +50,14 @@ import inspect
 import weakref
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar, cast
 
 import numba
 import numba.core.options
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.model.mdp import ACTIONS, Model, step_rule
+from uavqirl.model.mdp import ACTIONS, Model, StepArrays, step_rule
 
 __all__ = [
     "CHECKPOINT_COLUMNS",
@@ -78,7 +83,9 @@ __all__ = [
 N_ACTIONS = len(ACTIONS)
 assert N_ACTIONS == 4  # the samplers below are written out for the paper's four actions
 
-_step = numba.njit(step_rule, inline="always")  # the model's own transition rule, compiled
+# the model's own transition rule, compiled
+_step = cast(Callable[..., tuple[int, float, bool, bool, int, bool, bool]],
+             numba.njit(step_rule, inline="always"))
 
 # The kernels allocate nothing, so they run without Numba's reference-counting runtime: with it,
 # every array handed between the inlined helpers costs atomic increments and decrements on
@@ -142,11 +149,28 @@ def compiled_kernel(func: F) -> F:
     """
     dispatcher = numba.njit(cache=True, **_KERNEL_OPTIONS)(func)
     _refresh_if_stale(dispatcher, func)
-    return dispatcher
+    return cast(F, dispatcher)
 
 
-KernelModel = tuple[Any, ...]
-"""`kernel_model`'s tuple."""
+class KernelModel(NamedTuple):
+    """The model as the kernels take it (`kernel_model`): C-contiguous arrays of fixed dtypes.
+
+    ``learner`` is what `step_rule` reads with the rewards divided by ``reward_scale`` (the
+    rewards the learners see: largest rate = 1); ``physical`` the same in physical units (the
+    greedy rollouts' returns). The loops pass these tuples to the compiled `step_rule` whole
+    and read their fields by name: a star call ``step_rule(*arrays, ...)`` keeps Numba from
+    optimising the arrays' handling (measured: about 10x slower).
+    """
+
+    learner: StepArrays
+    physical: StepArrays
+    reward_field: FloatArray  # (n_cells,) bit/s: the rates summed into ESUTR
+    start_cell: int
+    start_state: int
+    max_steps: int
+    reward_scale: float
+
+
 Tables = tuple[Any, ...]
 """A learner's arrays, as its kernel takes them."""
 FloatArray = NDArray[np.float64]
@@ -158,37 +182,27 @@ _KERNEL_MODELS: weakref.WeakKeyDictionary[Model, KernelModel] = weakref.WeakKeyD
 
 
 def kernel_model(model: Model) -> KernelModel:
-    """The model as the kernels take it (C-contiguous arrays of fixed dtypes), cached per model.
+    """The model as the kernels take it (`KernelModel`), cached per model.
 
-    ``(step_arrays, bumped, arrives, start_cell, start_state, max_steps, reward_scale,
-    reward_field, rollout)`` where ``step_arrays`` is `Model.arrays`: what `step_rule` takes
-    before ``cell, steps_left, action``, rewards divided by ``reward_scale``; ``rollout`` is
-    what `greedy_rollout` takes: the same in physical units (rewards unscaled), then
-    ``bumped, reward_field, start_cell, start_state, max_steps``. (The loops unpack these
-    tuples by name, rather than calling ``step_rule(*step_arrays, ...)``: a star call keeps
-    Numba from optimising the arrays' handling and costs about 10x.) A model is immutable, so
-    its tuple is built once (the arrays are private copies) and shared by every agent on it.
+    A model is immutable, so its tuple is built once (the arrays are private copies) and shared
+    by every agent on it.
     """
     cached = _KERNEL_MODELS.get(model)
     if cached is not None:
         return cached
 
-    def own(x: Any, dtype: Any = None) -> Any:
+    def own(x: Any) -> Any:
         # Private copies, left writeable although nothing writes to them: Numba's dispatcher
         # types read-only arrays on a slow path (measured: 80 us per call for this tuple).
-        return np.array(x, dtype=dtype, order="C") if isinstance(x, np.ndarray) else x
+        return np.array(x, order="C") if isinstance(x, np.ndarray) else x
 
-    step_arrays = tuple(own(x) for x in model.arrays())
-    bumped = own(model.bumped, np.bool_)
-    arrives = own(model.arrives, np.bool_)
-    field = own(model.reward_field, np.float64)
-    start, start_state, max_steps = int(model.start), int(model.initial_state()), \
-        int(model.max_steps)
-    rollout = (own(model.next_cell), own(model.reward, np.float64), arrives,
-               own(model.distance), model.formulation_code, int(model.n_cells),
-               float(model.failure_reward), bumped, field, start, start_state, max_steps)
-    built = (step_arrays, bumped, arrives, start, start_state, max_steps,
-             float(model.reward_scale), field, rollout)
+    physical = StepArrays(*(own(x) for x in model.step_arrays))
+    learner = physical._replace(reward=physical.reward / model.reward_scale,
+                                failure_reward=physical.failure_reward / model.reward_scale)
+    built = KernelModel(learner=learner, physical=physical,
+                        reward_field=own(model.reward_field), start_cell=int(model.start),
+                        start_state=int(model.initial_state()),
+                        max_steps=int(model.max_steps), reward_scale=float(model.reward_scale))
     _KERNEL_MODELS[model] = built
     return built
 
@@ -321,22 +335,17 @@ def episode_loop(
     has rows, records the first episode's steps (``TRACE_COLUMNS`` of `uavqirl.agents.base`)
     and the rewards the learner saw.
     """
-    next_cell, reward, arrives_, distance, formulation, n_cells, failure = m[0]
-    bumped, arrives = m[1], m[2]
-    start_cell, start_state, max_steps, scale = m[3], m[4], m[5], m[6]
     tracing = trace.shape[0] > 0
     for e in range(returns.shape[0]):
         explore = begin(hp, first_episode + e)
-        cell = start_cell
-        state = start_state
-        left = max_steps
+        cell = m.start_cell
+        state = m.start_state
+        left = m.max_steps
         total = 0.0
         n = 0
         while True:
             a = select(tables, hp, explore, state, rng)
-            nc, r, term, trunc, s2 = _step(next_cell, reward, arrives_, distance, formulation,
-                                           n_cells, failure, cell, left, a)
-            bump = bumped[cell, a]
+            nc, r, term, trunc, s2, bump, arrived = _step(m.learner, cell, left, a)
             update(tables, hp, state, a, r, s2, term, bump)
             total += r
             if tracing and e == 0:
@@ -352,12 +361,12 @@ def episode_loop(
                 trace_rewards[n] = r
             n += 1
             if term or trunc:
-                reached[e] = arrives[cell, a]
+                reached[e] = arrived
                 break
             cell = nc
             state = s2
             left -= 1
-        returns[e] = total * scale  # physical units
+        returns[e] = total * m.reward_scale  # physical units
         lengths[e] = n
 
 
@@ -372,32 +381,29 @@ def run_behaviour(
     length, the arrival flag, the number of rebounds and the sum of the rates of the cells
     entered (problem (3)'s numerator where the episode arrives with no rebound).
     """
-    next_cell, reward, arrives_, distance, formulation, n_cells, failure = m[0]
-    bumped, arrives = m[1], m[2]
-    start_cell, start_state, max_steps, scale, field = m[3], m[4], m[5], m[6], m[7]
+    field = m.reward_field
     for e in range(returns.shape[0]):
-        cell = start_cell
-        state = start_state
-        left = max_steps
+        cell = m.start_cell
+        state = m.start_state
+        left = m.max_steps
         total = 0.0
         rates = 0.0
         n = 0
         bumps = 0
         while True:
             a = collapse(probabilities, state, rng.random())
-            nc, r, term, trunc, s2 = _step(next_cell, reward, arrives_, distance, formulation,
-                                           n_cells, failure, cell, left, a)
+            nc, r, term, trunc, s2, bump, arrived = _step(m.learner, cell, left, a)
             total += r
             rates += field[nc]
-            bumps += bumped[cell, a]
+            bumps += bump
             n += 1
             if term or trunc:
-                reached[e] = arrives[cell, a]
+                reached[e] = arrived
                 break
             cell = nc
             state = s2
             left -= 1
-        returns[e] = total * scale  # physical units
+        returns[e] = total * m.reward_scale  # physical units
         lengths[e] = n
         rebounds[e] = bumps
         rate_sums[e] = rates
@@ -410,22 +416,30 @@ CHECKPOINT_COLUMNS = ("episode", "return", "reached", "rebounds", "rate_sum", "s
 """The columns of the checkpoint rows `train_loop` writes (all float64)."""
 
 
+class RolloutFigures(NamedTuple):
+    """What a compiled greedy rollout gives (`greedy_rollout`, `rollout_table`)."""
+
+    steps: int
+    total_return: float  # physical units
+    reached: bool
+    rebounds: int
+    rate_sum: float  # the rates of the cells entered, summed in flight order
+
+
 @numba.njit(inline="always")
-def greedy_rollout(g: tuple[Any, ...], table: FloatArray, cells: IntArray
+def greedy_rollout(m: KernelModel, table: FloatArray, cells: IntArray
                    ) -> tuple[int, float, bool, int, float]:
     """`uavqirl.model.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
 
-    ``g`` is `kernel_model`'s ``rollout`` entry (physical rewards). Writes the cells visited,
-    the start included, into ``cells`` (length >= max_steps + 1). Returns (steps, return,
-    reached, rebounds, sum of the rates of the cells entered). The action is ``np.argmax`` of
-    the state's row of ``table``: the first maximum, or the first NaN where there is one.
+    Steps ``m.physical`` (physical rewards). Writes the cells visited, the start included, into
+    ``cells`` (length >= max_steps + 1). Returns the fields of `RolloutFigures`. The action is
+    ``np.argmax`` of the state's row of ``table``: the first maximum, or the first NaN where
+    there is one.
     """
-    next_cell, reward, arrives_, distance, formulation, n_cells, failure = (
-        g[0], g[1], g[2], g[3], g[4], g[5], g[6])
-    bumped, field, start, start_state, max_steps = g[7], g[8], g[9], g[10], g[11]
-    cell = start
-    state = start_state
-    left = max_steps
+    field = m.reward_field
+    cell = m.start_cell
+    state = m.start_state
+    left = m.max_steps
     total = 0.0
     rates = 0.0
     rebounds = 0
@@ -443,37 +457,41 @@ def greedy_rollout(g: tuple[Any, ...], table: FloatArray, cells: IntArray
                 if x > best:
                     best = x
                     a = j
-        nc, r, term, trunc, s2 = _step(next_cell, reward, arrives_, distance, formulation,
-                                       n_cells, failure, cell, left, a)
+        nc, r, term, trunc, s2, bump, arrived = _step(m.physical, cell, left, a)
         total += r
         rates += field[nc]
-        rebounds += bumped[cell, a]
+        rebounds += bump
         n += 1
         cells[n] = nc
         if term or trunc:
-            return n, total, arrives_[cell, a], rebounds, rates
+            return n, total, arrived, rebounds, rates
         cell = nc
         state = s2
         left -= 1
 
 
 @compiled_kernel
-def greedy_rollout_kernel(g: tuple[Any, ...], table: FloatArray, cells: IntArray
+def greedy_rollout_kernel(m: KernelModel, table: FloatArray, cells: IntArray
                           ) -> tuple[int, float, bool, int, float]:
     """`greedy_rollout` as a kernel of its own (for tables computed in Python)."""
-    return greedy_rollout(g, table, cells)
+    return greedy_rollout(m, table, cells)
 
 
-def rollout_table(model: Model, table: FloatArray, cells: IntArray
-                  ) -> tuple[int, float, bool, int, float]:
-    """`greedy_rollout_kernel` of a greedy table computed in Python, on ``model``: the table
-    made C-contiguous float64 and its shape checked first (the compiled loop checks no index).
-    ``cells`` needs ``max_steps + 1`` entries."""
+def rollout_table(model: Model, table: FloatArray, cells: IntArray) -> RolloutFigures:
+    """`greedy_rollout_kernel` of a greedy table computed in Python, on ``model``.
+
+    The table is made C-contiguous float64 and its shape checked first (the compiled loop
+    checks no index). ``cells`` needs ``max_steps + 1`` entries.
+    """
     table = np.ascontiguousarray(table, dtype=np.float64)
     if table.shape != (model.n_states, N_ACTIONS):
         raise ValueError(f"a greedy table of shape {table.shape}: the model has "
                          f"{model.n_states} states of {N_ACTIONS} actions")
-    return greedy_rollout_kernel(kernel_model(model)[8], table, cells)
+    return RolloutFigures(*greedy_rollout_kernel(kernel_model(model), table, cells))
+
+
+NO_CHECKPOINTS = -1
+"""``every`` of a `train_loop` call that only learns: no checkpoint, no greedy rollout."""
 
 
 @numba.njit(inline="always")
@@ -493,9 +511,12 @@ def train_loop(
     when there are no episodes): ``fill_greedy(tables, greedy)`` writes the learner's greedy
     table into ``greedy`` (n_states, 4), `greedy_rollout` plays it, and a row of
     `CHECKPOINT_COLUMNS` goes into ``checkpoints``; ``cells`` holds the last rollout's cells.
-    The episodes are played in the same order with the same draws as one `episode_loop` call,
-    so the results are bitwise those of learning in chunks and measuring in between. ``trace``
-    and ``trace_rewards`` must be empty (0 rows): no episode is traced.
+    ``every`` = `NO_CHECKPOINTS` (< 0) learns only, in one `episode_loop` call (``checkpoints``,
+    ``greedy`` and ``cells`` may then be empty): a learner's plain learning and its training
+    share this one loop, so it has one compiled kernel. The episodes are played in the same
+    order with the same draws as one `episode_loop` call, so the results are bitwise those of
+    learning in chunks and measuring in between. ``trace`` and ``trace_rewards`` must be empty
+    (0 rows) unless ``every`` < 0: each chunk would trace its first episode.
     """
     n = returns.shape[0]
     done = 0
@@ -509,9 +530,9 @@ def train_loop(
                      lengths[done:stop], reached[done:stop], trace, trace_rewards, begin,
                      select, update)
         done = stop
-        if every == 0 or (first_episode + done) % every == 0 or done == n:
+        if every >= 0 and (every == 0 or (first_episode + done) % every == 0 or done == n):
             fill_greedy(tables, greedy)
-            steps, total, arrived, rebounds, rates = greedy_rollout(m[8], greedy, cells)
+            steps, total, arrived, rebounds, rates = greedy_rollout(m, greedy, cells)
             checkpoints[c, 0] = first_episode + done
             checkpoints[c, 1] = total
             checkpoints[c, 2] = 1.0 if arrived else 0.0

@@ -30,7 +30,6 @@ from uavqirl.agents.kernels import (
     collapse,
     compiled_kernel,
     copy_first_table,
-    episode_loop,
     inverse_cdf,
     learning_rate,
     no_schedule,
@@ -173,22 +172,11 @@ def _qirl_update(
 @compiled_kernel
 def qirl_kernel(
     m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """QiRL (exp form) learning episodes: `episode_loop` with collapse and `qirl_reinforce`."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 no_schedule, _qirl_select, _qirl_update)
-
-
-@compiled_kernel
-def qirl_train_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qirl_kernel` with greedy checkpoints: `train_loop` (greedy table: the probabilities)."""
+    """QiRL (exp form): `train_loop` with collapse and `qirl_reinforce` (greedy: the probabilities)."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
                       greedy, cells, trace, trace_rewards, no_schedule, _qirl_select,
                       _qirl_update, copy_first_table)
@@ -246,17 +234,6 @@ def _grover_update(
     grover_reinforce(tables[0], tables[1], tables[4], tables[5], tables[6], s, a, x)
 
 
-@compiled_kernel
-def qirl_grover_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """QiRL (Grover form) learning episodes: `episode_loop` with `grover_reinforce`."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 no_schedule, _grover_select, _grover_update)
-
-
 @numba.njit(inline="always")
 def _grover_greedy(tables: Tables, out: FloatArray) -> None:
     re, im = tables[0], tables[1]
@@ -266,13 +243,13 @@ def _grover_greedy(tables: Tables, out: FloatArray) -> None:
 
 
 @compiled_kernel
-def qirl_grover_train_kernel(
+def qirl_grover_kernel(
     m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qirl_grover_kernel` with greedy checkpoints: `train_loop` (greedy table: |h|^2)."""
+    """QiRL (Grover form): `train_loop` with `grover_reinforce` (greedy table: |h|^2)."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
                       greedy, cells, trace, trace_rewards, no_schedule, _grover_select,
                       _grover_update, _grover_greedy)
@@ -322,7 +299,6 @@ class QiRL(_QiRLBase):
     name = "qirl"
     summary = "QiRL, Algorithm 1 (collapse sampling, exp reinforcement factor)"
     _kernel = staticmethod(qirl_kernel)
-    _train_kernel = staticmethod(qirl_train_kernel)
 
     def _initial_tables(self) -> dict[str, NDArray[Any]]:
         s = self.model.n_states
@@ -376,7 +352,6 @@ class QiRLGrover(_QiRLBase):
     name = "qirl-grover"
     summary = "QiRL, exact Grover form (one flexible-phase Grover operator per update)"
     _kernel = staticmethod(qirl_grover_kernel)
-    _train_kernel = staticmethod(qirl_grover_train_kernel)
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
                  rng: np.random.Generator, record: int = 0) -> None:

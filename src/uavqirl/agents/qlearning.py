@@ -29,7 +29,6 @@ from uavqirl.agents.kernels import (
     Tables,
     compiled_kernel,
     copy_first_table,
-    episode_loop,
     exp_nonpositive,
     greedy_action,
     inverse_cdf,
@@ -134,46 +133,24 @@ def _boltzmann_select(
 @compiled_kernel
 def qlearning_egreedy_kernel(
     m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """Q-learning with annealed epsilon-greedy exploration: `episode_loop` with its hooks."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 _begin, _egreedy_select, _update)
-
-
-@compiled_kernel
-def qlearning_boltzmann_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """Q-learning with annealed Boltzmann exploration: `episode_loop` with its hooks."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 _begin, _boltzmann_select, _update)
-
-
-@compiled_kernel
-def qlearning_egreedy_train_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qlearning_egreedy_kernel` with greedy checkpoints (`train_loop`; greedy table: Q)."""
+    """Q-learning with annealed epsilon-greedy exploration: `train_loop` with its hooks."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
                       greedy, cells, trace, trace_rewards, _begin, _egreedy_select, _update,
                       copy_first_table)
 
 
 @compiled_kernel
-def qlearning_boltzmann_train_kernel(
+def qlearning_boltzmann_kernel(
     m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qlearning_boltzmann_kernel` with greedy checkpoints (`train_loop`; greedy table: Q)."""
+    """Q-learning with annealed Boltzmann exploration: `train_loop` with its hooks."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
                       greedy, cells, trace, trace_rewards, _begin, _boltzmann_select, _update,
                       copy_first_table)
@@ -243,7 +220,6 @@ class QLearningEpsilonGreedy(_QLearningBase):
                               alpha=0.5, gamma=0.99)
     _explore = "epsilon"
     _kernel = staticmethod(qlearning_egreedy_kernel)
-    _train_kernel = staticmethod(qlearning_egreedy_train_kernel)
 
     def behaviour_probabilities(self) -> FloatArray:
         """epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
@@ -275,7 +251,6 @@ class QLearningBoltzmann(_QLearningBase):
                               alpha=0.5, gamma=0.99)
     _explore = "tau"
     _kernel = staticmethod(qlearning_boltzmann_kernel)
-    _train_kernel = staticmethod(qlearning_boltzmann_train_kernel)
 
     def behaviour_probabilities(self) -> FloatArray:
         """softmax(Q / tau) per state, at the current tau."""

@@ -4,7 +4,7 @@ planner and the compiled learners (one definition of the model for all of them).
 Formulations
 ------------
 ``paper``
-    The paper's MDP as written (DESIGN.md): the state is the cell; a move inside the area earns
+    The paper's MDP as written (docs/design.md, "The model"): the state is the cell; a move inside the area earns
     the rate R(s') of the new cell, a rebound earns ``rewards.boundary``, arriving earns the bonus
     ``destination_factor * max R`` and terminates; otherwise the episode is truncated after
     floor(E/T) steps.
@@ -22,19 +22,23 @@ Formulations
     are best while outbound, then fly home when the homebound flag rises, and every episode ends
     terminated (arrival or failure), never truncated.
 
-The transition rule is `step_rule`, a plain function over the model's arrays that the learners'
-kernels compile with Numba; the environment calls it as Python.
+The transition rule is `step_rule`, a plain function over the model's `StepArrays` that the
+learners' kernels compile with Numba; `Model.step` (the environment, the Python rollouts, the
+planner's trajectory) calls it as Python.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.model.objectives import esutr
 from uavqirl.model.scenario import FORMULATIONS, Scenario
 
 ACTIONS: tuple[str, ...] = ("forward", "backward", "left", "right")
@@ -58,40 +62,50 @@ def resolve_formulation(scenario: Scenario, formulation: str | None) -> str:
     return name
 
 
-def step_rule(
-    next_cell: IntArray,
-    reward: FloatArray,
-    arrives: BoolArray,
-    distance: IntArray,
-    formulation: int,
-    n_cells: int,
-    failure_reward: float,
-    cell: int,
-    steps_left: int,
-    action: int,
-) -> tuple[int, float, bool, bool, int]:
+class StepArrays(NamedTuple):
+    """What `step_rule` reads of a model: its arrays over (cell, action) and three constants.
+
+    `Model.step_arrays` holds the model's own (rewards in physical units); the compiled
+    learners take a copy with the rewards divided by ``reward_scale``.
+    """
+
+    next_cell: IntArray  # (n_cells, 4)
+    reward: FloatArray  # (n_cells, 4)
+    arrives: BoolArray  # (n_cells, 4)
+    bumped: BoolArray  # (n_cells, 4)
+    distance: IntArray  # (n_cells,)
+    formulation: int  # `Model.formulation_code`
+    n_cells: int
+    failure_reward: float
+
+
+def step_rule(m: StepArrays, cell: int, steps_left: int, action: int
+              ) -> tuple[int, float, bool, bool, int, bool, bool]:
     """One step from ``cell`` with ``steps_left`` steps remaining (before the step).
 
-    Returns (next cell, reward, terminated, truncated, next state index). Exactly one of the two
-    flags is set when the episode ends. Compiled by Numba for the learners, called as Python by
-    the environment.
+    Returns (next cell, reward, terminated, truncated, next state index, bumped, arrived): the
+    fields of `StepResult`. Exactly one of the two flags is set when the episode ends; the next
+    step starts from the next cell with ``steps_left - 1`` steps left. The one definition of a
+    transition: `Model.step` (the environment, the Python rollouts, the planner's trajectory)
+    calls it as Python, the learners' kernels compile it with Numba.
     """
-    nc = next_cell[cell, action]
-    r = reward[cell, action]
+    nc = m.next_cell[cell, action]
+    r = m.reward[cell, action]
     left = steps_left - 1
-    terminated = bool(arrives[cell, action])
-    if formulation == 1 and not terminated and left < distance[nc]:
+    arrived = bool(m.arrives[cell, action])
+    terminated = arrived
+    if m.formulation == 1 and not terminated and left < m.distance[nc]:
         terminated = True  # `arrive`: the destination is out of reach: the mission failed
-        r = failure_reward
+        r = m.failure_reward
     truncated = (not terminated) and left <= 0
     state = nc
-    if formulation == 1 and left - distance[nc] <= HOMEBOUND_SLACK:
-        state = nc + n_cells
-    return nc, r, terminated, truncated, state
+    if m.formulation == 1 and left - m.distance[nc] <= HOMEBOUND_SLACK:
+        state = nc + m.n_cells
+    return nc, r, terminated, truncated, state, bool(m.bumped[cell, action]), arrived
 
 
 class StepResult(NamedTuple):
-    """What one step of the model gives."""
+    """What one step of the model gives (`step_rule`)."""
 
     cell: int
     reward: float
@@ -144,17 +158,16 @@ class Model:
 
     def step(self, cell: int, steps_left: int, action: int) -> StepResult:
         """One transition (see `step_rule`)."""
-        nc, r, term, trunc, state = step_rule(
-            self.next_cell, self.reward, self.arrives, self.distance, self.formulation_code,
-            self.n_cells, self.failure_reward, cell, steps_left, action,
-        )
-        return StepResult(int(nc), float(r), bool(term), bool(trunc), int(state),
-                          bool(self.bumped[cell, action]), bool(self.arrives[cell, action]))
+        nc, r, term, trunc, state, bumped, arrived = step_rule(
+            self.step_arrays, cell, steps_left, action)
+        return StepResult(int(nc), float(r), bool(term), bool(trunc), int(state), bumped,
+                          arrived)
 
-    def arrays(self) -> tuple[Any, ...]:
-        """The arrays the compiled kernels take, in `step_rule`'s order."""
-        return (self.next_cell, self.reward / self.reward_scale, self.arrives, self.distance,
-                self.formulation_code, self.n_cells, self.failure_reward / self.reward_scale)
+    @cached_property
+    def step_arrays(self) -> StepArrays:
+        """What `step_rule` reads of this model (its own arrays: physical rewards)."""
+        return StepArrays(self.next_cell, self.reward, self.arrives, self.bumped, self.distance,
+                          self.formulation_code, self.n_cells, self.failure_reward)
 
 
 def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
@@ -213,19 +226,8 @@ class Evaluation(NamedTuple):
 
 def evaluate_actions(model: Model, actions: list[int] | NDArray[np.int64]) -> Evaluation:
     """Fly a list of actions from the start (stops early at termination)."""
-    cell, left, total = model.start, model.max_steps, 0.0
-    cells = [cell]
-    reached, rebounds = False, 0
-    for a in actions:
-        res = model.step(cell, left, int(a))
-        total += res.reward
-        rebounds += res.bumped
-        cell, left = res.cell, left - 1
-        cells.append(cell)
-        if res.terminated or res.truncated:
-            reached = res.arrived
-            break
-    return _evaluation(model, cells, total, reached, rebounds)
+    remaining = iter(actions)
+    return _fly(model, lambda state: next((int(a) for a in remaining), None))
 
 
 def evaluate_trajectory(model: Model, trajectory: list[tuple[int, int]]) -> Evaluation:
@@ -251,17 +253,18 @@ def evaluate_trajectory(model: Model, trajectory: list[tuple[int, int]]) -> Eval
 
 
 def esutr_of(model: Model, cells: list[int], rebounds: int, reached: bool) -> float | None:
-    """Problem (3)'s objective (1/F) sum_f R(L_f), None unless the path arrives with no rebound."""
-    if not reached or rebounds or len(cells) < 2:
-        return None
-    total = 0.0
+    """Problem (3)'s objective (1/F) sum_f R(L_f), None unless the path arrives with no rebound.
+
+    `uavqirl.model.objectives.esutr` of the rates of ``cells[1:]`` summed in flight order.
+    """
+    rate_sum = 0.0
     for c in cells[1:]:
-        total += float(model.reward_field[c])
-    return total / (len(cells) - 1)
+        rate_sum += float(model.reward_field[c])
+    return esutr(rate_sum, len(cells) - 1, reached, rebounds)
 
 
-def _evaluation(model: Model, cells: list[int], total: float, reached: bool, rebounds: int
-                ) -> Evaluation:
+def _trajectory_evaluation(model: Model, cells: list[int], total: float, reached: bool,
+                           rebounds: int) -> Evaluation:
     unflat = model.scenario.unflat
     return Evaluation(
         trajectory=[unflat(c) for c in cells], steps=len(cells) - 1, total_return=total,
@@ -270,14 +273,14 @@ def _evaluation(model: Model, cells: list[int], total: float, reached: bool, reb
     )
 
 
-def greedy_rollout(model: Model, table: NDArray[np.float64]) -> Evaluation:
-    """Follow the highest entry of ``table[state]`` (ties to the lowest action) from the start."""
+def _fly(model: Model, next_action: Callable[[int], int | None]) -> Evaluation:
+    """Fly from the start by `Model.step`, ``next_action(state)`` giving each step's action,
+    until the episode ends (or ``next_action`` gives None): the one Python rollout loop."""
     cell, left, total = model.start, model.max_steps, 0.0
     state = model.initial_state()
     cells = [cell]
     reached, rebounds = False, 0
-    while True:
-        a = int(np.argmax(table[state]))
+    while (a := next_action(state)) is not None:
         res = model.step(cell, left, a)
         total += res.reward
         rebounds += res.bumped
@@ -286,4 +289,9 @@ def greedy_rollout(model: Model, table: NDArray[np.float64]) -> Evaluation:
         if res.terminated or res.truncated:
             reached = res.arrived
             break
-    return _evaluation(model, cells, total, reached, rebounds)
+    return _trajectory_evaluation(model, cells, total, reached, rebounds)
+
+
+def greedy_rollout(model: Model, table: NDArray[np.float64]) -> Evaluation:
+    """Follow the highest entry of ``table[state]`` (ties to the lowest action) from the start."""
+    return _fly(model, lambda state: int(np.argmax(table[state])))

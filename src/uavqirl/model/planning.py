@@ -191,22 +191,18 @@ def _return_dp(model: Model) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
 
 def _plan_return(model: Model) -> Plan:
     _, choice = _return_dp(model)
-    arrive_rule = model.formulation_code == 1
     cell, left = model.start, model.max_steps
     cells = [cell]
     total = 0.0
     reached = False
     while left > 0:
-        a = int(choice[left, cell])
-        nc = int(model.next_cell[cell, a])
+        res = model.step(cell, left, int(choice[left, cell]))  # `step_rule`, as the DP's terms
         left -= 1
-        reached = bool(model.arrives[cell, a])
-        failed = arrive_rule and not reached and left < int(model.distance[nc])
-        # summed forward, as `evaluate_actions` sums
-        total += float(model.failure_reward) if failed else float(model.reward[cell, a])
-        cells.append(nc)
-        cell = nc
-        if reached or failed:
+        reached = res.arrived
+        total += res.reward  # summed forward, as `evaluate_actions` sums
+        cells.append(res.cell)
+        cell = res.cell
+        if res.terminated:
             break
     unflat = model.scenario.unflat
     return Plan(
