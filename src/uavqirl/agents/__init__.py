@@ -24,10 +24,10 @@ from uavqirl.agents.base import (
     HyperparameterError,
     KernelAgent,
     Trace,
-    generator_from_state,
     get_algorithm,
     register_algorithm,
 )
+from uavqirl.agents.generators import generator_from_state
 from uavqirl.agents.qirl import QIRL_HYPERPARAMETERS, QiRL, QiRLGrover
 from uavqirl.agents.qlearning import QLearningBoltzmann, QLearningEpsilonGreedy
 

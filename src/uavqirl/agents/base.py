@@ -29,15 +29,16 @@ Numba kernel built on `uavqirl.agents.kernels.episode_loop`; a user's learner ma
 from __future__ import annotations
 
 import difflib
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.agents.generators import generator_from_state
+from uavqirl.agents.hyperparameters import Hyperparameter, HyperparameterError
 from uavqirl.agents.kernels import (
     CHECKPOINT_COLUMNS,
     N_ACTIONS,
@@ -60,6 +61,7 @@ __all__ = [
     "Hyperparameter",
     "HyperparameterError",
     "Trace",
+    "generator_from_state",
     "get_algorithm",
     "register_algorithm",
 ]
@@ -73,114 +75,6 @@ TRACE_COLUMNS: tuple[str, ...] = (
     "terminated", "truncated", "bumped",
 )
 """Integer columns of a recorded episode (`Agent.learn_traced`); the reward is kept apart."""
-
-
-class HyperparameterError(ValueError):
-    """An unknown algorithm or hyperparameter, or a value out of range. One-line message."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Hyperparameter specs
-# ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Hyperparameter:
-    """One hyperparameter of an algorithm: its name, default, kind and allowed values.
-
-    Parameters
-    ----------
-    name:
-        The name ``--param NAME=VALUE`` and sweep grids use.
-    default:
-        The default value (must itself be valid).
-    kind:
-        ``"float"``, ``"int"`` or ``"choice"`` (a string out of ``choices``).
-    low, high:
-        Bounds for ``float`` and ``int`` (None: unbounded on that side).
-    low_inclusive, high_inclusive:
-        Whether the bounds themselves are allowed.
-    choices:
-        The allowed strings of a ``choice``.
-    doc:
-        One line: what it is, with its unit where it has one.
-    """
-
-    name: str
-    default: float | int | str
-    kind: Literal["float", "int", "choice"]
-    low: float | None = None
-    high: float | None = None
-    low_inclusive: bool = True
-    high_inclusive: bool = True
-    choices: tuple[str, ...] = ()
-    doc: str = ""
-
-    def allowed(self) -> str:
-        """The allowed values, in words (for messages and ``uavqirl algorithms``)."""
-        if self.kind == "choice":
-            return "one of " + ", ".join(f'"{c}"' for c in self.choices)
-        what = "a number" if self.kind == "float" else "an integer"
-        lo = "-inf" if self.low is None else f"{self.low:g}"
-        hi = "inf" if self.high is None else f"{self.high:g}"
-        left = "[" if self.low is not None and self.low_inclusive else "("
-        right = "]" if self.high is not None and self.high_inclusive else ")"
-        return f"{what} in {left}{lo}, {hi}{right}"
-
-    def validate(self, value: Any, algorithm: str = "") -> float | int | str:
-        """``value`` converted to this kind and checked; raises `HyperparameterError`.
-
-        Strings are parsed (the command line passes ``NAME=VALUE`` as text); booleans are
-        refused; an ``int`` accepts an integral float (``2000.0``).
-        """
-        where = f"{algorithm}: " if algorithm else ""
-        bad = f"{where}hyperparameter {self.name} = {value!r}: must be {self.allowed()}"
-        if self.kind == "choice":
-            if not isinstance(value, str) or value not in self.choices:
-                raise HyperparameterError(bad)
-            return value
-        if isinstance(value, bool):
-            raise HyperparameterError(bad)
-        number: float | int
-        if isinstance(value, str):
-            try:
-                number = int(value) if self.kind == "int" else float(value)
-            except ValueError:
-                try:
-                    number = float(value)
-                except ValueError:
-                    raise HyperparameterError(bad) from None
-        elif isinstance(value, int | float | np.integer | np.floating):
-            number = value.item() if isinstance(value, np.generic) else value
-        else:
-            raise HyperparameterError(bad)
-        if self.kind == "int":
-            if isinstance(number, float):
-                if not number.is_integer():
-                    raise HyperparameterError(bad)
-                number = int(number)
-        else:
-            number = float(number)
-        if isinstance(number, float) and math.isnan(number):
-            raise HyperparameterError(bad)
-        if self.low is not None and (number < self.low or
-                                     (number == self.low and not self.low_inclusive)):
-            raise HyperparameterError(bad)
-        if self.high is not None and (number > self.high or
-                                      (number == self.high and not self.high_inclusive)):
-            raise HyperparameterError(bad)
-        if isinstance(number, float) and math.isinf(number):
-            raise HyperparameterError(bad)
-        return number
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """The spec as plain data (``uavqirl algorithms --json``)."""
-        out: dict[str, Any] = {"name": self.name, "kind": self.kind, "default": self.default,
-                               "allowed": self.allowed(), "doc": self.doc}
-        if self.kind == "choice":
-            out["choices"] = list(self.choices)
-        else:
-            out.update(low=self.low, high=self.high, low_inclusive=self.low_inclusive,
-                       high_inclusive=self.high_inclusive)
-        return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -240,7 +134,8 @@ class Checkpointed:
     (columns `uavqirl.agents.kernels.CHECKPOINT_COLUMNS`: episodes done over the learner's
     life, greedy return (physical units), reached (0/1), rebounds, sum of the rates of the
     cells entered, steps) and the flat cells of the last checkpoint's rollout, start included
-    (empty without checkpoints)."""
+    (empty without checkpoints).
+    """
 
     stats: EpisodeStats
     checkpoints: FloatArray
@@ -553,20 +448,6 @@ _NO_CHECKPOINT_BUFFERS: tuple[FloatArray, FloatArray, IntArray] = (
 NO_TRACE: tuple[IntArray, FloatArray] = (np.zeros((0, len(TRACE_COLUMNS)), dtype=np.int64),
                                           np.zeros(0, dtype=np.float64))
 """Empty trace buffers (0 rows: nothing is ever written to them), for untraced kernel calls."""
-
-
-_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")
-
-
-def generator_from_state(state: Mapping[str, Any]) -> np.random.Generator:
-    """A new Generator whose bit generator has the given ``bit_generator.state``."""
-    name = state.get("bit_generator") if isinstance(state, Mapping) else None
-    if name not in _BIT_GENERATORS:
-        raise ValueError(f"generator state: bit_generator {name!r} is not one of "
-                         + ", ".join(_BIT_GENERATORS))
-    bit_gen = getattr(np.random, str(name))()
-    bit_gen.state = dict(state)
-    return np.random.Generator(bit_gen)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -222,7 +222,7 @@ class QLearningEpsilonGreedy(_QLearningBase):
     _kernel = staticmethod(qlearning_egreedy_kernel)
 
     def behaviour_probabilities(self) -> FloatArray:
-        """epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
+        """Epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
         eps = self.exploration()
         q = self._tables["q"]
         out = np.full(q.shape, eps / N_ACTIONS)

@@ -1,40 +1,43 @@
-"""Training, evaluating, saving and loading learners (``uavqirl train`` / ``evaluate``).
+"""Training and evaluating learners (``uavqirl train`` / ``evaluate``).
 
 ``train(scenario, algorithm, episodes, seed=...)`` builds the model, seeds the run's own
-generator (``np.random.default_rng(np.random.SeedSequence(seed))``), compiles the learner's
-kernel apart (``compile_s``), learns in chunks of ``checkpoint_every`` episodes (one kernel call
-each) and measures the greedy policy's quality after each chunk. ``save_policy`` /
-``load_policy`` write and read a policy file, ``evaluate`` runs a policy greedily and with its
-behaviour policy.
-
-Policy files are ``.npz`` archives without pickles: one array per learned table (entries
-``table/NAME``) and an entry ``metadata`` holding a JSON document: ``format``
-(``"uavqirl-policy"``), ``format_version``, ``package_version``, ``algorithm``,
-``hyperparameters``, ``formulation``, ``scenario_toml`` (the scenario as a TOML file),
-``episodes_done`` (the schedules' position), ``seed``, ``rng_state`` (the generator's
-``bit_generator.state``) and ``tables`` (name -> dtype and shape). Resuming from one continues
-bitwise as if training had never stopped.
+generator (`uavqirl.agents.generators.run_generator`), compiles the learner's kernel apart
+(``compile_s``), learns in one call with the greedy policy measured every ``checkpoint_every``
+episodes and at the end (quality: `uavqirl.model.objectives`). ``evaluate`` runs a policy
+greedily and with its behaviour policy. Policy files (``save_policy`` / ``load_policy``,
+`PolicyFileError`) live in `uavqirl.agents.policy_files` and are importable from here too.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 import time
 import weakref
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.agents import ALGORITHMS, Agent, get_algorithm
-from uavqirl.agents.kernels import kernel_model, rollout_table, run_behaviour
+from uavqirl.agents.base import ALGORITHMS, Agent, get_algorithm
+from uavqirl.agents.generators import run_generator
+from uavqirl.agents.kernels import (
+    CHECKPOINT_COLUMNS,
+    RolloutFigures,
+    kernel_model,
+    rollout_table,
+    run_behaviour,
+)
+from uavqirl.agents.policy_files import (
+    POLICY_FORMAT,
+    POLICY_FORMAT_VERSION,
+    PolicyFileError,
+    load_policy,
+    save_policy,
+)
+from uavqirl.model import objectives
 from uavqirl.model.mdp import Evaluation, Model, build_model
 from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
 
@@ -45,26 +48,19 @@ __all__ = [
     "PolicyFileError",
     "TrainResult",
     "evaluate",
-    "greedy_cells",
     "greedy_summary",
     "load_policy",
     "quality",
     "run_generator",
     "save_policy",
     "train",
+    "train_with_greedy_cells",
     "warm_up",
 ]
-
-POLICY_FORMAT = "uavqirl-policy"
-POLICY_FORMAT_VERSION = 1
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
-
-
-class PolicyFileError(ValueError):
-    """A policy file cannot be read or does not describe a policy; the message names the file."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -164,21 +160,22 @@ def _model_reference(model: Model) -> float:
 
 
 def quality(model: Model, evaluation: Evaluation) -> float:
-    """DESIGN.md's quality of a greedy rollout, in [0, 1].
+    """The quality of a greedy rollout, in [0, 1]: `uavqirl.model.objectives.quality`.
 
     ``paper``: greedy return / exact optimum return (`uavqirl.model.planning.plan`, objective
     ``return``); ``arrive``: greedy ESUTR / ESUTR optimum (objective ``esutr``), 0 where the
     rollout does not arrive or rebounds. Negative ratios (a negative boundary reward) count as 0;
     so does a reference <= 0.
     """
+    return _quality(model, evaluation.total_return, evaluation.esutr)
+
+
+def _quality(model: Model, greedy_return: float, greedy_esutr: float | None) -> float:
+    # `_reference` is the one optimum the formulation's quality divides by (the return optimum
+    # under `paper`, the ESUTR optimum under `arrive`); the other is never read.
     ref = _model_reference(model)
-    if not ref > 0:
-        return 0.0
-    if model.formulation == "paper":
-        value = evaluation.total_return
-    else:
-        value = 0.0 if evaluation.esutr is None else evaluation.esutr
-    return max(0.0, float(value) / ref)
+    return objectives.quality(model.formulation, greedy_return, greedy_esutr,
+                              optimum_return=ref, esutr_optimum=ref)
 
 
 def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArray]:
@@ -189,26 +186,25 @@ def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArr
     checkpoints need the figures only.
     """
     cells = np.empty(model.max_steps + 1, dtype=np.int64)
-    n, total, reached, rebounds, rates = rollout_table(model, table, cells)
-    return _evaluation(n, total, reached, rebounds, rates), cells[:n + 1]
+    figures = rollout_table(model, table, cells)
+    return _figures_evaluation(figures), cells[:figures.steps + 1]
 
 
-def _evaluation(n: float, total: float, reached: float, rebounds: float, rates: float
-                ) -> Evaluation:
+def _figures_evaluation(figures: RolloutFigures) -> Evaluation:
     """The Evaluation of a compiled rollout's figures (a checkpoint row's), trajectory empty."""
-    n = int(n)
-    # ESUTR as `uavqirl.model.mdp.esutr_of` computes it: the same sequential sum, over the cells
-    # entered, divided by the steps.
-    esutr = None if not reached or rebounds or n < 1 else float(rates) / n
-    return Evaluation(trajectory=[], steps=n, total_return=float(total), esutr=esutr,
-                      reached_destination=bool(reached), rebounds=int(rebounds))
+    steps, rebounds = int(figures.steps), int(figures.rebounds)
+    reached = bool(figures.reached)
+    return Evaluation(trajectory=[], steps=steps, total_return=float(figures.total_return),
+                      esutr=objectives.esutr(figures.rate_sum, steps, reached, rebounds),
+                      reached_destination=reached, rebounds=rebounds)
 
 
-def greedy_cells(agent: Agent, model: Model | None = None) -> IntArray:
-    """The cells of ``agent``'s greedy rollout on ``model`` (default: its own), as flat indices
-    ``ix * N2 + iy``, the start included (the trajectory of `greedy_summary`, as an array)."""
-    m = agent.model if model is None else model
-    return _greedy_rollout(m, agent.greedy_table())[1]
+def _row_figures(row: FloatArray) -> RolloutFigures:
+    """The `RolloutFigures` of a checkpoint row (`CHECKPOINT_COLUMNS`)."""
+    col = dict(zip(CHECKPOINT_COLUMNS, row.tolist(), strict=True))
+    return RolloutFigures(steps=int(col["steps"]), total_return=col["return"],
+                          reached=bool(col["reached"]), rebounds=int(col["rebounds"]),
+                          rate_sum=col["rate_sum"])
 
 
 def _cell_pairs(model: Model, cells: IntArray) -> IntArray:
@@ -270,39 +266,10 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
     return time.perf_counter() - start
 
 
-class _SeedWords(np.random.bit_generator.ISeedSequence):
-    """The words ``SeedSequence(seed).generate_state(4, uint64)`` gives, remembered: what
-    `numpy.random.PCG64` asks its seed sequence for (and nothing else)."""
-
-    def __init__(self, words: NDArray[Any]) -> None:
-        self.words = words
-
-    def generate_state(self, n_words: int, dtype: Any = np.uint32) -> NDArray[Any]:
-        if n_words != 4 or np.dtype(dtype) != np.uint64:  # not PCG64's request
-            raise ValueError("only PCG64's seeding (4 words of uint64) is remembered")
-        return self.words.copy()
-
-
-_SEED_WORDS: dict[int, NDArray[Any]] = {}
-
-
-def run_generator(seed: int) -> np.random.Generator:
-    """The run's generator: ``np.random.default_rng(np.random.SeedSequence(seed))``, bitwise
-    (the same state, the same stream), with the seed sequence's hashing done once per seed in
-    this process. A sweep starts thousands of runs with the same few seeds, and the hashing
-    costs a short run more than the rest of its set-up."""
-    words: NDArray[Any] | None = _SEED_WORDS.get(seed)
-    if words is None:
-        words = np.random.SeedSequence(seed).generate_state(4, np.uint64)
-        if len(_SEED_WORDS) < 1 << 16:
-            _SEED_WORDS[seed] = words
-    # PCG64 takes any ISeedSequence (NumPy's stubs name SeedSequence alone)
-    return np.random.Generator(np.random.PCG64(cast(Any, _SeedWords(words))))
-
-
 def _model(scenario: Scenario, formulation: str | None) -> Model:
     """`uavqirl.model.mdp.build_model`, cached per process: a model is immutable (frozen, read-only
-    arrays) and many runs of a sweep share one."""
+    arrays) and many runs of a sweep share one.
+    """
     # The source is not part of a Scenario's equality; key on it too, so that a model's
     # scenario is always the one given (messages name its source).
     return _cached_model(scenario, scenario.source, formulation)
@@ -322,7 +289,7 @@ def _check_count(name: str, value: Any, minimum: int) -> int:
 def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, seed: int = 0,
           params: Mapping[str, Any] | None = None, formulation: str | None = None,
           checkpoint_every: int | None = 50, resume: str | Path | None = None) -> TrainResult:
-    """Train a learner and measure it (DESIGN.md's ``uavqirl train``).
+    """Train a learner and measure it (``uavqirl train``; docs/design.md, "Interfaces").
 
     Parameters
     ----------
@@ -353,15 +320,18 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
     Raises ValueError (its subclasses `uavqirl.agents.HyperparameterError`,
     `PolicyFileError`, `uavqirl.ScenarioError`) for bad input.
     """
-    return _train(scenario, algorithm, episodes, seed, params, formulation, checkpoint_every,
-                  resume)[0]
+    return train_with_greedy_cells(scenario, algorithm, episodes, seed, params, formulation,
+                                   checkpoint_every, resume)[0]
 
 
-def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, seed: int = 0,
-           params: Mapping[str, Any] | None = None, formulation: str | None = None,
-           checkpoint_every: int | None = 50, resume: str | Path | None = None, *,
-           greedy_trajectory: bool = True) -> tuple[TrainResult, IntArray]:
-    """`train`, and the final greedy rollout's flat cells (`greedy_cells`).
+def train_with_greedy_cells(
+    scenario: ScenarioLike | None, algorithm: str | None, episodes: int, seed: int = 0,
+    params: Mapping[str, Any] | None = None, formulation: str | None = None,
+    checkpoint_every: int | None = 50, resume: str | Path | None = None, *,
+    greedy_trajectory: bool = True,
+) -> tuple[TrainResult, IntArray]:
+    """`train`, and the final greedy rollout's cells as flat indices ``ix * N2 + iy``, the
+    start included (the result's ``greedy["trajectory"]`` as an array).
 
     Without ``greedy_trajectory`` the result's ``greedy["trajectory"]`` is None: a sweep
     (`uavqirl.experiments.runs`) writes the trajectory from the cells, and building the list of
@@ -395,7 +365,7 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
     if not checkpoints:  # no episodes: the rollout of the tables as they are
         ev, cells = _greedy_rollout(model, agent.greedy_table())
     else:  # the last checkpoint is the trained policy's rollout
-        ev, cells = _evaluation(*done.checkpoints[-1, [5, 1, 2, 3, 4]].tolist()), done.cells
+        ev, cells = _figures_evaluation(_row_figures(done.checkpoints[-1])), done.cells
     greedy = _greedy_dict(ev, _cell_pairs(model, cells) if greedy_trajectory else None)
     return TrainResult(
         algorithm=agent.name, scenario=agent.model.scenario.name,
@@ -409,23 +379,22 @@ def _train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, 
 
 
 def _checkpoint_dicts(model: Model, rows: FloatArray) -> list[dict[str, Any]]:
-    """`TrainResult.checkpoints` from `Agent.learn_checkpointed`'s rows: the figures of
-    `_evaluation` and `quality` of each row's rollout, computed column-wise."""
+    """`TrainResult.checkpoints` from `Agent.learn_checkpointed`'s rows: each row's rollout's
+    ESUTR and quality (`uavqirl.model.objectives`), column by column.
+    """
     if not rows.shape[0]:
         return []
-    episode, total, reached, rebounds, rates, steps = rows.T.tolist()
-    esutr = [None if not a or b or n < 1 else r / n
-             for a, b, r, n in zip(reached, rebounds, rates, steps, strict=True)]
-    ref = _model_reference(model)
-    if not ref > 0:
-        qualities = [0.0] * len(total)
-    elif model.formulation == "paper":
-        qualities = [max(0.0, v / ref) for v in total]
-    else:
-        qualities = [0.0 if v is None else max(0.0, v / ref) for v in esutr]
-    return [{"episode": int(e), "greedy_return": t, "greedy_esutr": u, "reached": bool(a),
-             "quality": q}
-            for e, t, u, a, q in zip(episode, total, esutr, reached, qualities, strict=True)]
+    columns = dict(zip(CHECKPOINT_COLUMNS, rows.T.tolist(), strict=True))
+    ref = _model_reference(model)  # see `_quality`
+    out = []
+    for episode, total, reached, rebounds, rates, steps in zip(
+            *(columns[k] for k in CHECKPOINT_COLUMNS), strict=True):
+        esutr = objectives.esutr(rates, int(steps), bool(reached), int(rebounds))
+        out.append({"episode": int(episode), "greedy_return": total, "greedy_esutr": esutr,
+                    "reached": bool(reached),
+                    "quality": objectives.quality(model.formulation, total, esutr,
+                                                  optimum_return=ref, esutr_optimum=ref)})
+    return out
 
 
 def _check_resume(agent: Agent, path: str | Path, scenario: ScenarioLike | None,
@@ -498,128 +467,3 @@ def evaluate(policy: Agent | str | Path, scenario: ScenarioLike | None = None,
         "esutr_mean": float(esutr.mean()) if esutr.size else None,
     }
     return PolicyEvaluation(greedy=greedy, stochastic=stochastic)
-
-
-# ---------------------------------------------------------------------------------------------
-# Policy files
-# ---------------------------------------------------------------------------------------------
-def _jsonable(value: Any) -> Any:
-    """A generator state as JSON data (arrays become tagged lists)."""
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        return {"__ndarray__": value.tolist(), "dtype": str(value.dtype)}
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value
-
-
-def _from_jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        if set(value) == {"__ndarray__", "dtype"}:
-            return np.asarray(value["__ndarray__"], dtype=value["dtype"])
-        return {k: _from_jsonable(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_from_jsonable(v) for v in value]
-    return value
-
-
-def save_policy(agent: Agent, path: str | Path) -> Path:
-    """Write ``agent`` to ``path`` (an ``.npz`` policy file, see the module docstring).
-
-    Atomic: written to a temporary file in the same folder, then moved over ``path``; an
-    existing file is replaced. Returns the path.
-    """
-    from uavqirl import __version__
-
-    target = Path(path)
-    state = agent.state_dict()
-    tables = state.pop("tables")
-    meta = {
-        "format": POLICY_FORMAT,
-        "format_version": POLICY_FORMAT_VERSION,
-        "package_version": __version__,
-        "algorithm": state["algorithm"],
-        "hyperparameters": state["hyperparameters"],
-        "formulation": state["formulation"],
-        "scenario_toml": state["scenario_toml"],
-        "episodes_done": state["episodes_done"],
-        "seed": state["seed"],
-        "rng_state": _jsonable(state["rng_state"]),
-        "tables": {k: {"dtype": str(v.dtype), "shape": list(v.shape)} for k, v in tables.items()},
-    }
-    text = json.dumps(meta, allow_nan=False)
-    entries: dict[str, Any] = {f"table/{k}": np.ascontiguousarray(v) for k, v in tables.items()}
-    entries["metadata"] = np.array(text)
-    folder = target.parent if str(target.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **entries)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
-
-
-def load_policy(path: str | Path) -> Agent:
-    """Read a policy file written by `save_policy`; returns the agent (``agent.scenario`` is
-    its scenario, ``agent.model`` its MDP).
-
-    Raises `PolicyFileError` (a ValueError naming the file) if the file is missing, not an
-    ``.npz`` policy, of another format version, or inconsistent.
-    """
-    name = str(path)
-
-    def bad(why: str) -> PolicyFileError:
-        return PolicyFileError(f"{name}: {why}")
-
-    try:
-        with np.load(name, allow_pickle=False) as npz:
-            if "metadata" not in npz.files:
-                raise bad("not a uavqirl policy file (no metadata entry)")
-            meta_text = str(npz["metadata"][()])
-            arrays = {k[len("table/"):]: npz[k] for k in npz.files if k.startswith("table/")}
-    except PolicyFileError:
-        raise
-    except FileNotFoundError:
-        raise bad("no such file") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as err:
-        raise bad(f"cannot read as an .npz policy file ({type(err).__name__}: {err})") from None
-    try:
-        meta = json.loads(meta_text)
-    except json.JSONDecodeError as err:
-        raise bad(f"metadata is not valid JSON ({err})") from None
-    if not isinstance(meta, dict) or meta.get("format") != POLICY_FORMAT:
-        raise bad(f"not a uavqirl policy file (format must be {POLICY_FORMAT!r})")
-    if meta.get("format_version") != POLICY_FORMAT_VERSION:
-        raise bad(f"format_version {meta.get('format_version')!r} is not supported "
-                  f"(this version reads {POLICY_FORMAT_VERSION})")
-    required = ("algorithm", "hyperparameters", "formulation", "scenario_toml",
-                "episodes_done", "rng_state")
-    missing = [k for k in required if k not in meta]
-    if missing:
-        raise bad(f"metadata lacks {', '.join(missing)}")
-    try:
-        scenario = Scenario.from_toml(str(meta["scenario_toml"]), source=f"{name}:scenario")
-        model = build_model(scenario, str(meta["formulation"]))
-        state = {
-            "algorithm": meta["algorithm"], "hyperparameters": meta["hyperparameters"],
-            "episodes_done": meta["episodes_done"], "seed": meta.get("seed"),
-            "rng_state": _from_jsonable(meta["rng_state"]),
-            "formulation": meta["formulation"], "scenario_toml": meta["scenario_toml"],
-            "tables": arrays,
-        }
-        agent = get_algorithm(str(meta["algorithm"])).from_state_dict(state, model)
-    except (ValueError, TypeError, KeyError) as err:
-        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise bad(msg) from None
-    for k, v in agent.tables.items():
-        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
-            raise bad(f"table {k!r} holds non-finite values")
-    return agent

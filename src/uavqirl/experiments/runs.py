@@ -132,13 +132,14 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
     """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array (what
     `uavqirl.experiments.store.write_run_shard` stores in binary form). ``scenario``: an equal scenario to
     use instead of ``spec.scenario`` (the canonical one of `execute_batch`)."""
-    from uavqirl.agents.training import _train, save_policy
+    from uavqirl.agents.training import save_policy, train_with_greedy_cells
 
     start = time.perf_counter()
     scenario = spec.scenario if scenario is None else scenario
-    result, cells = _train(scenario, spec.algorithm, spec.episodes, seed=spec.seed,
-                           params=spec.hyperparameters, formulation=spec.formulation,
-                           checkpoint_every=spec.checkpoint_every, greedy_trajectory=False)
+    result, cells = train_with_greedy_cells(
+        scenario, spec.algorithm, spec.episodes, seed=spec.seed, params=spec.hyperparameters,
+        formulation=spec.formulation, checkpoint_every=spec.checkpoint_every,
+        greedy_trajectory=False)
     refs = optima(scenario, spec.formulation)
     greedy = result.greedy
     quality = result.checkpoints[-1]["quality"] if result.checkpoints else float("nan")
