@@ -42,7 +42,7 @@ from uavqirl.agents.kernels import (
     schedule_value,
 )
 from uavqirl.agents.qirl import grover_reinforce, qirl_reinforce, qirl_signal
-from uavqirl.agents.qlearning import _boltzmann_select
+from uavqirl.agents.qlearning import boltzmann_select
 from uavqirl.model.env import ENV_ID
 from uavqirl.model.mdp import Model, build_model, greedy_rollout
 from uavqirl.model.scenario import Scenario
@@ -116,27 +116,34 @@ def check_agent_contract(cls: type[Agent], model: Model, tmp_path: Any,
     assert tables_equal(one, two)
     assert one.rng.bit_generator.state == two.rng.bit_generator.state
     assert one.episodes_done == two.episodes_done == a + b
-    assert len(s_one) == a + b and s_one.steps == int(s_one.lengths.sum())
+    assert len(s_one) == a + b
+    assert s_one.steps == int(s_one.lengths.sum())
     assert np.all((s_one.lengths >= 1) & (s_one.lengths <= model.max_steps))
 
     # state_dict round trip and a policy file: same greedy actions, and learning continues
     again = Agent.from_state_dict(one.state_dict())
-    assert type(again) is cls and tables_equal(again, one)
+    assert type(again) is cls
+    assert tables_equal(again, one)
     path = save_policy(one, tmp_path / f"{cls.name}.npz")
     loaded = load_policy(path)
-    assert type(loaded) is cls and tables_equal(loaded, one)
+    assert type(loaded) is cls
+    assert tables_equal(loaded, one)
     assert np.array_equal(loaded.greedy_actions(), one.greedy_actions())
-    assert loaded.params == one.params and loaded.episodes_done == one.episodes_done
+    assert loaded.params == one.params
+    assert loaded.episodes_done == one.episodes_done
     cont = [x.learn(5) for x in (one, again, loaded)]
-    assert stats_equal(cont[0], cont[1]) and stats_equal(cont[0], cont[2])
-    assert tables_equal(one, again) and tables_equal(one, loaded)
+    assert stats_equal(cont[0], cont[1])
+    assert stats_equal(cont[0], cont[2])
+    assert tables_equal(one, again)
+    assert tables_equal(one, loaded)
 
     # policies
     table = one.greedy_table()
     assert table.shape == (model.n_states, 4)
     assert np.array_equal(one.greedy_actions(), np.argmax(table, axis=1))
     probs = one.behaviour_probabilities()
-    assert probs.shape == (model.n_states, 4) and np.all(probs >= 0)
+    assert probs.shape == (model.n_states, 4)
+    assert np.all(probs >= 0)
     np.testing.assert_allclose(probs.sum(axis=1), 1.0, rtol=0, atol=1e-12)
 
     # the greedy rollout follows the table's argmax, and arrives iff it ends at the destination
@@ -169,7 +176,8 @@ def check_agent_contract(cls: type[Agent], model: Model, tmp_path: Any,
             with pytest.raises(HyperparameterError) as err:
                 cls(model, {spec.name: value}, rng(0))
             message = str(err.value)
-            assert spec.name in message and "\n" not in message, message
+            assert spec.name in message, message
+            assert "\n" not in message, message
         assert cls.resolve_hyperparameters({spec.name: spec.default})[spec.name] == spec.default
 
 
@@ -272,10 +280,10 @@ def test_a_user_algorithm_works_everywhere(user_algorithm: type[Agent], tmp_path
 
 
 def test_register_refuses_duplicates_and_bad_specs() -> None:
-    with pytest.raises(ValueError, match="already registered"):
-        class Again(QiRL):
-            pass
+    class Again(QiRL):
+        pass
 
+    with pytest.raises(ValueError, match="already registered"):
         register_algorithm(Again)
     with pytest.raises(TypeError):
         register_algorithm(object)  # type: ignore[arg-type]
@@ -291,11 +299,13 @@ def test_register_refuses_duplicates_and_bad_specs() -> None:
 
 def test_registry_lists_the_builtins_and_names_them_on_error() -> None:
     assert set(BUILTIN) <= set(ALGORITHMS)
-    assert get_algorithm("qirl") is QiRL and get_algorithm("qirl-grover") is QiRLGrover
+    assert get_algorithm("qirl") is QiRL
+    assert get_algorithm("qirl-grover") is QiRLGrover
     with pytest.raises(HyperparameterError) as err:
         get_algorithm("qlearning")
     message = str(err.value)
-    assert "'qlearning'" in message and "\n" not in message
+    assert "'qlearning'" in message
+    assert "\n" not in message
     assert all(name in message for name in BUILTIN)
     assert isinstance(err.value, ValueError)
 
@@ -304,7 +314,9 @@ def test_hyperparameters_validation_messages(env1: Scenario) -> None:
     m = build_model(env1, "paper")
     with pytest.raises(HyperparameterError) as err:
         QiRL(m, {"alpah": 0.1}, rng(0))
-    assert "alpah" in str(err.value) and "alpha" in str(err.value) and "k" in str(err.value)
+    assert "alpah" in str(err.value)
+    assert "alpha" in str(err.value)
+    assert "k" in str(err.value)
     with pytest.raises(HyperparameterError, match=r"alpha = 1.5: must be a number in \(0, 1\]"):
         QiRL(m, {"alpha": 1.5}, rng(0))
     with pytest.raises(HyperparameterError, match="omega"):
@@ -313,7 +325,8 @@ def test_hyperparameters_validation_messages(env1: Scenario) -> None:
         QiRL(m, {"alpha_schedule": "harmonic"}, rng(0))
     # strings (the command line) are parsed; integral floats are ints
     agent = QLearningEpsilonGreedy(m, {"alpha": "0.25", "anneal_episodes": 500.0}, rng(0))
-    assert agent.params["alpha"] == 0.25 and agent.params["anneal_episodes"] == 500
+    assert agent.params["alpha"] == 0.25
+    assert agent.params["anneal_episodes"] == 500
     assert isinstance(agent.params["anneal_episodes"], int)
     # the exponential schedule needs positive ends; the linear one does not
     with pytest.raises(HyperparameterError, match=r"epsilon_final = 0\.0"):
@@ -343,11 +356,13 @@ def test_kernel_steps_match_the_model_and_the_environment(name: str, model: Mode
     twin = get_algorithm(name)(model, None, rng(11))
     twin.learn(20)
     stats, trace = agent.learn_traced()
-    assert stats_equal(stats, twin.learn(1)) and tables_equal(agent, twin)
+    assert stats_equal(stats, twin.learn(1))
+    assert tables_equal(agent, twin)
     steps = trace.steps
     assert steps.shape == (int(stats.lengths[0]), len(TRACE_COLUMNS))
     col = {c: trace.column(c) for c in TRACE_COLUMNS}
-    assert col["cell"][0] == model.start and col["steps_left"][0] == model.max_steps
+    assert col["cell"][0] == model.start
+    assert col["steps_left"][0] == model.max_steps
     assert col["state"][0] == model.initial_state()
     env = gym.make(ENV_ID, scenario=model.scenario, formulation=model.formulation)
     obs, _ = env.reset(seed=0)
@@ -413,7 +428,8 @@ def test_reinforce_is_the_renormalised_product_and_never_overflows() -> None:
     for x in (-1e308, -800.0, -745.2, 709.9, 800.0, 1e308, math.inf, -math.inf):
         got = base.copy()
         qirl_reinforce(got, 0, 1, x)
-        assert np.all(np.isfinite(got)) and np.all(got >= 0)
+        assert np.all(np.isfinite(got))
+        assert np.all(got >= 0)
         assert abs(got.sum() - 1.0) <= 1e-15
         assert (got[0, 1] > 0.99) == (x > 0)
     pure = np.array([[0.0, 1.0, 0.0, 0.0]])
@@ -429,7 +445,8 @@ def test_reinforce_flushes_subnormal_probabilities_to_zero() -> None:
     tiny = float(np.finfo(np.float64).tiny)
     row = np.array([[tiny * 1.5, 0.5, 0.25, 0.25 - tiny * 1.5]])
     qirl_reinforce(row, 0, 1, 2.0)  # action 0 shrinks by e^-2 relative: below 2^-1022
-    assert row[0, 0] == 0.0 and abs(row.sum() - 1.0) <= 1e-15
+    assert row[0, 0] == 0.0
+    assert abs(row.sum() - 1.0) <= 1e-15
     assert row[0, 1] == pytest.approx(0.5 / (0.5 + 0.5 * math.exp(-2.0)), rel=1e-15)
     kept = np.array([[tiny * 16, 0.5, 0.25, 0.25 - tiny * 16]])
     qirl_reinforce(kept, 0, 1, 2.0)  # still normal after the factor: kept
@@ -439,7 +456,8 @@ def test_reinforce_flushes_subnormal_probabilities_to_zero() -> None:
     agent = QiRL(build_model(Scenario.load("paper-env1"), "paper"), {"k": 0.05}, rng(0))
     agent.learn(3000)
     p = agent.tables["probabilities"]
-    assert (p == 0.0).any() and p[p > 0.0].min() >= tiny
+    assert (p == 0.0).any()
+    assert p[p > 0.0].min() >= tiny
 
 
 def test_signal_sign_rule() -> None:
@@ -452,9 +470,11 @@ def test_signal_sign_rule() -> None:
         return float(x), value
 
     x, v = signal([0.0, 2.0], 0, 1.0, 1, False, False)  # V rises: good
-    assert v[0] == 0.5 * (1.0 + 2.0) and x == pytest.approx(0.1 * (1.0 + 2.0))
+    assert v[0] == 0.5 * (1.0 + 2.0)
+    assert x == pytest.approx(0.1 * (1.0 + 2.0))
     x, v = signal([0.0, 2.0], 0, 1.0, 1, True, False)  # terminal: V(s') = 0
-    assert v[0] == 0.5 and x == pytest.approx(0.1)
+    assert v[0] == 0.5
+    assert x == pytest.approx(0.1)
     x, _ = signal([0.0, 2.0], 0, 1.0, 1, False, True)  # a rebound is bad even if V rises
     assert x == pytest.approx(-0.3)
     x, _ = signal([5.0, 2.0], 0, 1.0, 1, False, False)  # V decreases: bad
@@ -468,7 +488,8 @@ def test_signal_sign_rule() -> None:
     assert x == pytest.approx(-0.1 * 5.0)
     # a rebound reads V(s') = V(s) after the update (Algorithm 1's order)
     x, v = signal([4.0], 0, 1.0, 0, False, True)
-    assert v[0] == 4.0 + 0.5 * (1.0 + 4.0 - 4.0) and x == pytest.approx(-0.1 * (1.0 + 4.5))
+    assert v[0] == 4.0 + 0.5 * (1.0 + 4.0 - 4.0)
+    assert x == pytest.approx(-0.1 * (1.0 + 4.5))
 
 
 def test_learning_rate_and_schedules() -> None:
@@ -508,10 +529,12 @@ def test_probabilities_stay_on_the_simplex_for_1e8_updates() -> None:
     while steps < 10 ** 8:
         steps += agent.learn(20_000).steps
     p = agent.tables["probabilities"]
-    assert not np.any(np.isnan(p)) and p.min() >= 0.0
+    assert not np.any(np.isnan(p))
+    assert p.min() >= 0.0
     assert np.abs(p.sum(axis=1) - 1.0).max() <= 1e-12
     assert agent.tables["visits"].sum() == steps
-    assert p.max() == 1.0 and p.min() == 0.0  # the factor did drive rows to extremes
+    assert p.max() == 1.0
+    assert p.min() == 0.0
 
 
 @pytest.mark.parametrize(("formulation", "boundary", "hyper"), [
@@ -544,7 +567,8 @@ def test_kernel_matches_the_plain_python_oracle(formulation: str, boundary: floa
     normal = (probs >= TINY) & (kernel >= TINY)
     np.testing.assert_allclose(kernel[normal], probs[normal], rtol=1e-12, atol=0)
     small = ~normal
-    assert np.all(probs[small] < 1e-290) and np.all(kernel[small] < 1e-290)
+    assert np.all(probs[small] < 1e-290)
+    assert np.all(kernel[small] < 1e-290)
     assert normal.sum() > 0.5 * normal.size
 
 
@@ -626,7 +650,8 @@ def test_grover_form_goes_to_the_nearest_reachable_probability() -> None:
     strong, exp_form = QiRLGrover(m, strong_hp, rng(0)), QiRL(m, strong_hp, rng(0))
     strong.learn(20)
     exp_form.learn(20)
-    assert strong.clipped_updates > 0 and strong.updates == strong.tables["visits"].sum()
+    assert strong.clipped_updates > 0
+    assert strong.updates == strong.tables["visits"].sum()
     assert np.abs(strong.greedy_table() - exp_form.greedy_table()).max() > 1e-3
 
 
@@ -693,7 +718,8 @@ def test_the_softmax_exponential_is_within_one_ulp() -> None:
     got = np.array([exp_nonpositive(float(z)) for z in zs])
     want = np.exp(zs)
     assert np.all(np.abs(got - want) <= np.spacing(want))
-    assert exp_nonpositive(0.0) == 1.0 and exp_nonpositive(-0.0) == 1.0  # the max weighs 1
+    assert exp_nonpositive(0.0) == 1.0
+    assert exp_nonpositive(-0.0) == 1.0
     for z in (-709.5, -720.0, -744.0):  # subnormal results: within one subnormal step
         assert abs(exp_nonpositive(z) - math.exp(z)) <= 5e-324
     for z in (-745.5, -1e300, -math.inf, math.nan):
@@ -705,9 +731,9 @@ def test_boltzmann_softmax_is_stable() -> None:
     q = np.array([[1e300, -1e300, 1e300, 0.0]])
     visits = np.zeros((1, 4), dtype=np.int64)
     gen = rng(0)
-    picks = {_boltzmann_select((q, visits), np.zeros(8), 1e-3, 0, gen) for _ in range(200)}
+    picks = {boltzmann_select((q, visits), np.zeros(8), 1e-3, 0, gen) for _ in range(200)}
     assert picks == {0, 2}
     gen = rng(0)
-    picks = {_boltzmann_select((np.zeros((1, 4)), visits), np.zeros(8), 1.0, 0, gen)
+    picks = {boltzmann_select((np.zeros((1, 4)), visits), np.zeros(8), 1.0, 0, gen)
              for _ in range(200)}
     assert picks == {0, 1, 2, 3}

@@ -1,4 +1,4 @@
-"""The learners' command line: ``uavqirl algorithms``, ``train`` and ``evaluate`` (DESIGN.md
+"""The learners' command line: ``uavqirl algorithms``, ``train`` and ``evaluate`` (docs/design.md
 "Interfaces"), checked against the Python API (`uavqirl.train`, `uavqirl.agents.training.evaluate`),
 against re-evaluation under the model, and for the bad-input rule (exit status 2, one stderr
 line naming the thing and what is valid, nothing on stdout, nothing written).
@@ -77,9 +77,11 @@ def assert_same_policy_file(a: Path, b: Path) -> None:
     meta_a, tables_a = policy_contents(a)
     meta_b, tables_b = policy_contents(b)
     assert meta_a == meta_b
-    assert sorted(tables_a) == sorted(tables_b) and tables_a
+    assert sorted(tables_a) == sorted(tables_b)
+    assert tables_a
     for k, v in tables_a.items():
-        assert v.dtype == tables_b[k].dtype and v.shape == tables_b[k].shape
+        assert v.dtype == tables_b[k].dtype
+        assert v.shape == tables_b[k].shape
         assert v.tobytes() == tables_b[k].tobytes(), k
 
 
@@ -124,8 +126,10 @@ def test_train_json_fields(capsys: pytest.CaptureFixture[str], algorithm: str) -
     assert all(isinstance(v, bool) for v in reached)
     # an episode that does not arrive is truncated after exactly max_steps steps
     assert all(n == scenario.max_steps for n, r in zip(lengths, reached, strict=True) if not r)
-    assert type(data["steps_total"]) is int and data["steps_total"] == sum(lengths)
-    assert isinstance(data["wall_s"], float) and data["wall_s"] >= 0
+    assert type(data["steps_total"]) is int
+    assert data["steps_total"] == sum(lengths)
+    assert isinstance(data["wall_s"], float)
+    assert data["wall_s"] >= 0
     # every hyperparameter, the defaults included, under the names `algorithms` lists
     cls = ALGORITHMS[algorithm]
     assert data["hyperparameters"] == {h.name: h.default for h in cls.hyperparameters}
@@ -161,7 +165,8 @@ def test_train_equals_python_api(capsys: pytest.CaptureFixture[str], algorithm: 
     assert data["episode_reached"] == api.episode_reached.tolist()
     assert data["steps_total"] == api.steps_total
     assert data["hyperparameters"] == api.hyperparameters
-    assert data["hyperparameters"]["alpha"] == 0.2 and data["hyperparameters"]["gamma"] == 0.99
+    assert data["hyperparameters"]["alpha"] == 0.2
+    assert data["hyperparameters"]["gamma"] == 0.99
     assert data["greedy"] == api.greedy
 
 
@@ -195,7 +200,8 @@ def test_save_then_evaluate(capsys: pytest.CaptureFixture[str], tmp_path: Path,
     st = data["stochastic"]
     assert set(st) == STOCHASTIC_KEYS
     assert st["episodes"] == 30
-    assert 0.0 <= st["arrived_share"] <= 1.0 and st["return_std"] >= 0.0
+    assert 0.0 <= st["arrived_share"] <= 1.0
+    assert st["return_std"] >= 0.0
     assert st["esutr_mean"] is None or st["esutr_mean"] > 0
     # bitwise the Python API's evaluation; another seed gives other episodes
     api = evaluate(load_policy(policy), episodes=30, seed=7)
@@ -227,7 +233,8 @@ def test_resume_equals_one_run(capsys: pytest.CaptureFixture[str], tmp_path: Pat
     assert part1["episode_returns"] + part2["episode_returns"] == once["episode_returns"]
     assert part1["episode_lengths"] + part2["episode_lengths"] == once["episode_lengths"]
     assert part2["greedy"] == once["greedy"]
-    assert part2["episodes_done"] == 2 * n and part2["seed"] == 2
+    assert part2["episodes_done"] == 2 * n
+    assert part2["seed"] == 2
     # the halfway file is not the final one (the test can tell files apart)
     _, tables_a = policy_contents(a)
     _, tables_whole = policy_contents(whole)
@@ -257,11 +264,13 @@ def test_algorithms_json_lists_the_registry(capsys: pytest.CaptureFixture[str]) 
     assert {"qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"} <= set(listed)
     for name, entry in listed.items():
         cls = ALGORITHMS[name]
-        assert entry["summary"] == cls.summary and entry["summary"]
+        assert entry["summary"] == cls.summary
+        assert entry["summary"]
         specs = entry["hyperparameters"]
         assert [h["name"] for h in specs] == [h.name for h in cls.hyperparameters]
         for h, spec in zip(specs, cls.hyperparameters, strict=True):
-            assert h["default"] == spec.default and h["allowed"] == spec.allowed()
+            assert h["default"] == spec.default
+            assert h["allowed"] == spec.allowed()
             assert h["kind"] in ("float", "int", "choice")
             # the listed default trains (validated through the same spec)
             assert spec.validate(h["default"]) == spec.default
@@ -286,11 +295,14 @@ def test_user_algorithm_works_everywhere(capsys: pytest.CaptureFixture[str], tmp
     assert user_algorithm in listed
     assert [h["name"] for h in listed[user_algorithm]["hyperparameters"]][-1] == "patience"
     code, out, _ = run(capsys, "algorithms")
-    assert code == 0 and f"{user_algorithm}: " in out and "patience" in out
+    assert code == 0
+    assert f"{user_algorithm}: " in out
+    assert "patience" in out
     # trains through the CLI: QiRL under another name learns exactly as QiRL does
     policy = tmp_path / "user.npz"
     mine = train_json(capsys, user_algorithm, "--param", "patience=4", "--save", str(policy))
-    assert mine["algorithm"] == user_algorithm and mine["hyperparameters"]["patience"] == 4
+    assert mine["algorithm"] == user_algorithm
+    assert mine["hyperparameters"]["patience"] == 4
     qirl = train_json(capsys, "qirl")
     assert mine["episode_returns"] == qirl["episode_returns"]
     assert mine["greedy"] == qirl["greedy"]
@@ -302,7 +314,8 @@ def test_user_algorithm_works_everywhere(capsys: pytest.CaptureFixture[str], tmp
     evaluated = run_json(capsys, "evaluate", str(policy), "--episodes", "5")
     assert evaluated["greedy"] == mine["greedy"]
     resumed = run_json(capsys, "train", "--resume", str(policy), "--episodes", "5")
-    assert resumed["algorithm"] == user_algorithm and resumed["episodes_done"] == EPISODES + 5
+    assert resumed["algorithm"] == user_algorithm
+    assert resumed["episodes_done"] == EPISODES + 5
     # and an unknown name now lists it among the valid ones
     assert_one_error_line(*run(capsys, "train", PRESET, "--algorithm", "nope", "--episodes",
                                "1"), "nope", user_algorithm, *BUILT_IN)

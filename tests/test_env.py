@@ -1,9 +1,9 @@
 """The Gymnasium environment `uavqirl/UAVUplink-v0`, checked against an independent reference.
 
-`Reference` re-derives the MDP from a scenario's TOML structure alone, as DESIGN.md states it
-(cell arithmetic, eq. (1)-(2) per user with `math`, bonus, boundary, the `arrive` rule of the
-`uavqirl.model.mdp` docstring); it shares no code with `uavqirl.model.mdp`, `uavqirl.model.channel` or
-`uavqirl.model.scenario`.
+`Reference` re-derives the MDP from a scenario's TOML structure alone, as docs/design.md states
+it (cell arithmetic, eq. (1)-(2) per user with `math`, bonus, boundary, the `arrive` rule of the
+`uavqirl.model.mdp` docstring); it shares no code with `uavqirl.model.mdp`,
+`uavqirl.model.channel` or `uavqirl.model.scenario`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from uavqirl.model.env import CELL_PX, ENV_ID, UAVUplinkEnv, register_envs
 
 PRESETS = ("paper-env1", "paper-env2")
 FORMULATIONS = ("paper", "arrive")
-# DESIGN.md: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x).
+# docs/design.md: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x).
 MOVES = {0: (0, 1), 1: (0, -1), 2: (-1, 0), 3: (1, 0)}
 REL = 1e-9  # numpy's and math's logarithms and powers differ in the last bits
 
@@ -130,7 +130,8 @@ class Reference:
 
 
 def preset_data(name: str) -> dict[str, Any]:
-    text = (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    text = (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(
+        encoding="utf-8")
     return tomllib.loads(text)
 
 
@@ -217,14 +218,16 @@ def test_make_name_path_object_and_formulation(tmp_path: Path) -> None:
     n = 10 * 10
     for scenario in ("paper-env2", path, str(path), Scenario.load(path)):
         env = gym.make(ENV_ID, scenario=scenario)
-        assert env.spec is not None and env.spec.max_episode_steps is None
+        assert env.spec is not None
+        assert env.spec.max_episode_steps is None
         layer: Any = env
         while isinstance(layer, gym.Wrapper):
             assert not isinstance(layer, TimeLimit)
             layer = layer.env
         assert isinstance(layer, UAVUplinkEnv)
         assert layer.scenario.users[0].position_m == tuple(data["users"][0]["position_m"])
-        assert layer.formulation == "paper" and layer.observation_space.n == n
+        assert layer.formulation == "paper"
+        assert layer.observation_space.n == n
         assert make(scenario, "arrive").observation_space.n == 2 * n
         env.close()
     # The scenario's [mdp] formulation is the default; the argument overrides it.
@@ -239,7 +242,8 @@ def test_register_is_idempotent() -> None:
     spec = gym.spec(ENV_ID)
     register_envs()  # would warn "Overriding environment" (an error here) if it re-registered
     assert gym.spec(ENV_ID) is spec
-    assert spec.entry_point == "uavqirl.model.env:UAVUplinkEnv" and spec.max_episode_steps is None
+    assert spec.entry_point == "uavqirl.model.env:UAVUplinkEnv"
+    assert spec.max_episode_steps is None
 
 
 def rollout(env: UAVUplinkEnv, seed: int, episodes: int) -> list[Any]:
@@ -295,7 +299,8 @@ def test_reset_info_and_errors() -> None:
         env.step(0)
     obs, info = env.reset(seed=0)
     x, y = ref.centre(ref.start)
-    assert type(obs) is int and obs == ref.flat(ref.start) == 9
+    assert type(obs) is int
+    assert obs == ref.flat(ref.start) == 9
     assert info == {"cell": [0, 9], "position_m": [x, y, 100.0],
                     "rate_bps": pytest.approx(ref.rate[ref.start], rel=REL), "bumped": False,
                     "steps_left": 900, "arrived": False}
@@ -310,7 +315,9 @@ def test_reset_info_and_errors() -> None:
     assert env.reset()[1]["cell"] == [0, 9]
     for a in [3] * 9 + [1] * 9:  # fly to the destination
         *_, terminated, truncated, info = env.step(a)
-    assert terminated and not truncated and info["arrived"]
+    assert terminated
+    assert not truncated
+    assert info["arrived"]
     with pytest.raises(RuntimeError, match=r"ended.*reset\(\)"):
         env.step(0)
     with pytest.raises(ValueError, match="render_mode"):
@@ -328,14 +335,17 @@ def test_reset_info_and_errors() -> None:
 # ---------------------------------------------------------------------------------------------
 def check_step(out: tuple[Any, ...], want: dict[str, Any], ref: Reference) -> None:
     obs, reward, terminated, truncated, info = out
-    assert type(obs) is int and obs == want["obs"]
-    assert type(reward) is float and reward == pytest.approx(want["reward"], rel=REL, abs=0.0)
+    assert type(obs) is int
+    assert obs == want["obs"]
+    assert type(reward) is float
+    assert reward == pytest.approx(want["reward"], rel=REL, abs=0.0)
     assert (terminated, truncated) == (want["terminated"], want["truncated"])
     x, y = ref.centre(want["cell"])
     assert info["cell"] == list(want["cell"])
     assert info["position_m"] == pytest.approx([x, y, ref.altitude], rel=1e-12)
     assert info["rate_bps"] == pytest.approx(ref.rate[want["cell"]], rel=REL, abs=0.0)
-    assert info["bumped"] is want["bumped"] and info["arrived"] is want["arrived"]
+    assert info["bumped"] is want["bumped"]
+    assert info["arrived"] is want["arrived"]
     assert info["steps_left"] == want["steps_left"]
 
 
@@ -438,9 +448,11 @@ def test_random_rollouts_match_reference(name: str, formulation: str) -> None:
                      "failed" if want["terminated"] else "truncated"] += 1
                 break
     if formulation == "arrive":
-        assert ends["truncated"] == 0 and ends["failed"] > 0
+        assert ends["truncated"] == 0
+        assert ends["failed"] > 0
     else:
-        assert ends["failed"] == 0 and ends["truncated"] > 0
+        assert ends["failed"] == 0
+        assert ends["truncated"] > 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -464,15 +476,20 @@ def test_arrival_on_last_step_is_terminated(tiny: Path, formulation: str) -> Non
     rates = tiny_rates()
     homebound = 3 * (formulation == "arrive")  # slack = 0 all along
     obs, info = env.reset()
-    assert info["steps_left"] == 2 and obs == 0 + homebound
+    assert info["steps_left"] == 2
+    assert obs == 0 + homebound
     obs, r, terminated, truncated, info = env.step(3)
     assert (r, terminated, truncated, info["steps_left"]) == (pytest.approx(rates[1]), False,
                                                               False, 1)
     assert obs == 1 + homebound
     obs, r, terminated, truncated, info = env.step(3)
-    assert terminated is True and truncated is False and obs == 2 + homebound
-    assert r == pytest.approx(10.0 * max(rates)) and info["arrived"] is True
-    assert info["cell"] == [2, 0] and info["steps_left"] == 0
+    assert terminated is True
+    assert truncated is False
+    assert obs == 2 + homebound
+    assert r == pytest.approx(10.0 * max(rates))
+    assert info["arrived"] is True
+    assert info["cell"] == [2, 0]
+    assert info["steps_left"] == 0
 
 
 def test_non_arrival_on_last_step_is_truncated(tiny: Path) -> None:
@@ -485,7 +502,8 @@ def test_non_arrival_on_last_step_is_truncated(tiny: Path) -> None:
         _, r2, term2, trunc2, info2 = env.step(second)
         assert (term1, trunc1, term2, trunc2) == (False, False, False, True)
         assert (r1, r2) == (pytest.approx(rewards[0]), pytest.approx(rewards[1]))
-        assert info1["bumped"] is (first == 0) and info2["arrived"] is False
+        assert info1["bumped"] is (first == 0)
+        assert info2["arrived"] is False
         assert info2["cell"] == [cell, 0]
         with pytest.raises(RuntimeError, match=r"reset\(\)"):
             env.step(3)
@@ -501,7 +519,9 @@ def test_arrive_failure_terminates(tiny: Path) -> None:
         obs, r, terminated, truncated, info = env.step(action)  # a rebound wastes the slack
         assert (terminated, truncated, info["arrived"], info["bumped"]) == (True, False,
                                                                             False, True)
-        assert r == pytest.approx(reward) and obs == cell + 3 and info["cell"] == [cell, 0]
+        assert r == pytest.approx(reward)
+        assert obs == cell + 3
+        assert info["cell"] == [cell, 0]
     env.reset()
     env.step(3)
     obs, r, terminated, truncated, info = env.step(2)  # backwards on the last step: failure
@@ -524,7 +544,8 @@ def test_arrive_homebound_bit(tmp_path: Path) -> None:
         assert info["cell"] == [cell, 0]
         assert info["steps_left"] - abs(cell - 4) == slack
         assert obs == cell + n * (slack <= 1)
-        assert not truncated and terminated is (cell == 4)
+        assert not truncated
+        assert terminated is (cell == 4)
     assert info["arrived"]
 
 
@@ -542,7 +563,8 @@ def test_render_ansi(name: str) -> None:
         text = env.render()
         assert isinstance(text, str)
         lines = text.rstrip("\n").split("\n")
-        assert len(lines) == ref.n2 + 1 and "step" in lines[-1]
+        assert len(lines) == ref.n2 + 1
+        assert "step" in lines[-1]
         assert all(len(line) == 3 * ref.n1 for line in lines[:-1])
         return lines
 
@@ -551,19 +573,24 @@ def test_render_ansi(name: str) -> None:
         return row[3 * cell[0]:3 * cell[0] + 3]
 
     lines = grid()
-    assert at(lines, ref.start) == "[S]" and at(lines, ref.dest) == " D "
-    assert "".join(lines[:-1]).count("S") == 1 and "".join(lines[:-1]).count("D") == 1
+    assert at(lines, ref.start) == "[S]"
+    assert at(lines, ref.dest) == " D "
+    assert "".join(lines[:-1]).count("S") == 1
+    assert "".join(lines[:-1]).count("D") == 1
     users = {ref.cell_of(u["position_m"]) for u in ref.users
              if ref.x0 <= u["position_m"][0] <= ref.x1 and ref.y0 <= u["position_m"][1] <= ref.y1}
-    assert users and all(at(lines, c) == " * " for c in users - {ref.start, ref.dest})
+    assert users
+    assert all(at(lines, c) == " * " for c in users - {ref.start, ref.dest})
     assert "".join(lines[:-1]).count("*") == len(users - {ref.start, ref.dest})
     env.step(3)
     env.step(1)
     lines = grid()
     here = (ref.start[0] + 1, ref.start[1] - 1)
-    assert at(lines, ref.start) == " S " and at(lines, here)[0] + at(lines, here)[2] == "[]"
+    assert at(lines, ref.start) == " S "
+    assert at(lines, here)[0] + at(lines, here)[2] == "[]"
     assert "".join(lines[:-1]).count("[") == 1
-    assert f"cell [{here[0]}, {here[1]}]" in lines[-1] and "step 2/" in lines[-1]
+    assert f"cell [{here[0]}, {here[1]}]" in lines[-1]
+    assert "step 2/" in lines[-1]
 
 
 @pytest.mark.parametrize("name", ["paper-env1", "offset-8x4"])
@@ -573,7 +600,8 @@ def test_render_rgb_array(name: str) -> None:
     env = make(Scenario.from_dict(data), render_mode="rgb_array")
     env.reset()
     img = env.render()
-    assert isinstance(img, np.ndarray) and img.dtype == np.uint8
+    assert isinstance(img, np.ndarray)
+    assert img.dtype == np.uint8
     assert img.shape == (ref.n2 * CELL_PX, ref.n1 * CELL_PX, 3)
 
     def tile(frame: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
@@ -623,4 +651,5 @@ def test_render_rgb_array(name: str) -> None:
     # A new episode starts a new trajectory.
     env.reset()
     again = env.render()
-    assert isinstance(again, np.ndarray) and np.array_equal(again, first)
+    assert isinstance(again, np.ndarray)
+    assert np.array_equal(again, first)

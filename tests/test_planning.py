@@ -20,11 +20,11 @@ from uavqirl.model.mdp import ACTION_DELTAS, Model, build_model, evaluate_trajec
 from uavqirl.model.planning import (
     OBJECTIVES,
     Plan,
-    _return_dp,
     best_shortest_path_esutr,
     esutr_by_steps,
     plan,
     plan_model,
+    return_dp,
 )
 from uavqirl.model.scenario import Scenario
 
@@ -212,7 +212,8 @@ def check_reevaluates(model: Model, p: Plan) -> None:
             # truncated after max_steps or, under `arrive`, failed
             assert p.steps == model.max_steps or model.formulation == "arrive"
     else:
-        assert ev.esutr is not None and ev.rebounds == 0
+        assert ev.esutr is not None
+        assert ev.rebounds == 0
         assert math.isclose(ev.esutr, p.value, rel_tol=1e-9, abs_tol=0.0)
         assert p.reached_destination
 
@@ -264,7 +265,8 @@ def test_large_positive_boundary_reward_makes_rebounding_optimal() -> None:
     model = build_model(sc)
     p = plan(sc, "return")
     ev = evaluate_trajectory(model, p.trajectory)
-    assert not p.reached_destination and p.steps == model.max_steps
+    assert not p.reached_destination
+    assert p.steps == model.max_steps
     assert ev.rebounds >= model.max_steps - 1  # at most one move, off the centre cell
     assert close(p.value, brute_force_return(model), float(model.reward.max()))
 
@@ -356,7 +358,7 @@ def test_return_dp_reads_the_failure_reward_from_the_model(
 
 
 def test_far_destination_paper_optimum_need_not_arrive() -> None:
-    # DESIGN.md's "the paper optimum arrives at the last step" is a fact of the presets, not of
+    # docs/design.md's "the paper optimum arrives at the last step" is a fact of the presets, not of
     # the model: with the only user near the start and the destination 22 steps away, loitering
     # by the user for all 150 steps beats the bonus; `arrive` forces the trip home.
     users = [{"position_m": [30.0, 200.0], "power_w": 1.0, "noise_w": 1.0,
@@ -369,15 +371,17 @@ def test_far_destination_paper_optimum_need_not_arrive() -> None:
         assert close(p.value, memo_return(model), float(model.reward.max()))
         check_reevaluates(model, p)
         found[formulation] = p
-    assert not found["paper"].reached_destination and found["paper"].steps == 150
-    assert found["arrive"].reached_destination and found["arrive"].steps == 150
+    assert not found["paper"].reached_destination
+    assert found["paper"].steps == 150
+    assert found["arrive"].reached_destination
+    assert found["arrive"].steps == 150
     assert found["paper"].value > found["arrive"].value
 
 
 def test_argmax_table_is_int8_per_steps_left_and_cell() -> None:
     sc = random_scenario(3, 4, 9, 51, "paper")
     model = build_model(sc)
-    value, choice = _return_dp(model)
+    value, choice = return_dp(model)
     assert choice.dtype == np.int8
     assert choice.shape == (model.max_steps + 1, model.n_cells)
     assert close(float(value[model.start]), memo_return(model), float(model.reward.max()))
@@ -394,7 +398,7 @@ def test_preset_return_optimum_arrives_at_the_last_step(name: str, formulation: 
     p = plan(sc, "return", formulation)
     assert p.formulation == formulation
     check_reevaluates(model, p)
-    # DESIGN.md: the exact optimum loiters and arrives at the very last step
+    # docs/design.md: the exact optimum loiters and arrives at the very last step
     assert p.reached_destination
     assert p.steps == sc.max_steps == 900
     # it beats flying straight home by far, and is bounded by (steps - 1) max rate + bonus
@@ -419,7 +423,8 @@ def test_preset_esutr(name: str) -> None:
     prof = esutr_by_steps(sc)
     assert np.nanmax(prof) == p.value
     assert prof[sp.steps] == sp.value
-    assert np.isnan(prof[: manhattan]).all() and np.isnan(prof[manhattan + 1 :: 2]).all()
+    assert np.isnan(prof[: manhattan]).all()
+    assert np.isnan(prof[manhattan + 1 :: 2]).all()
     # esutr is problem (3) whatever the formulation
     q = plan(sc, "esutr", "arrive")
     assert (q.value, q.steps, q.trajectory) == (p.value, p.steps, p.trajectory)
@@ -438,13 +443,15 @@ def test_binding_flight_time_gives_a_shortest_path(name: str, formulation: str,
     model = build_model(sc, formulation)
     p = plan(sc, objective, formulation)
     check_reevaluates(model, p)
-    assert p.reached_destination and p.steps == manhattan
+    assert p.reached_destination
+    assert p.steps == manhattan
     dx, dy = sc.destination_cell
     dist = [abs(x - dx) + abs(y - dy) for x, y in p.trajectory]
     assert dist == list(range(manhattan, -1, -1))  # every step one cell closer
     sp = best_shortest_path_esutr(sc)
     if objective == "esutr":
-        assert p.value == sp.value and p.trajectory == sp.trajectory
+        assert p.value == sp.value
+        assert p.trajectory == sp.trajectory
 
 
 # ---------------------------------------------------------------------------------------------
@@ -489,8 +496,10 @@ def test_to_json_dict() -> None:
     d = p.to_json_dict()
     assert set(d) == {"objective", "formulation", "value", "steps", "reached_destination",
                       "trajectory"}
-    assert d["objective"] == "esutr" and d["formulation"] == "paper"
-    assert d["value"] == p.value and d["steps"] == p.steps == len(d["trajectory"]) - 1
+    assert d["objective"] == "esutr"
+    assert d["formulation"] == "paper"
+    assert d["value"] == p.value
+    assert d["steps"] == p.steps == len(d["trajectory"]) - 1
     assert d["reached_destination"] is True
     assert d["trajectory"][0] == list(Scenario.load("paper-env1").start_cell)
     assert all(isinstance(c, list) and len(c) == 2 for c in d["trajectory"])

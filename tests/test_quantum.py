@@ -127,7 +127,7 @@ def test_grover_operator_is_unitary() -> None:
 
 
 def test_probability_identity() -> None:
-    # p |Q - e^{j phi1}|^2 + (1 - p) |Q - 1|^2 = 1 (DESIGN.md),
+    # p |Q - e^{j phi1}|^2 + (1 - p) |Q - 1|^2 = 1 (docs/design.md),
     # Q = (1 - e^{j phi2})[1 - (1 - e^{j phi1}) p]
     rng = np.random.default_rng(6)
     p = rng.uniform(0, 1, size=10_000)
@@ -168,16 +168,20 @@ def test_reachable_interval_agrees_with_dense_phase_scan() -> None:
         assert abs(f.min() - lo) < 1e-3, p
         assert abs(f.max() - hi) < 1e-3, p
         # the scan never leaves the interval
-        assert f.min() >= lo - 1e-12 and f.max() <= hi + 1e-12, p
+        assert f.min() >= lo - 1e-12, p
+        assert f.max() <= hi + 1e-12, p
 
 
 def test_reachable_interval_design_numbers() -> None:
     lo, hi = qm.reachable_interval(0.01)
-    assert lo == 0.0 and abs(hi - 0.088) < 1e-3  # |R| <= 3 - 4p < 3
+    assert lo == 0.0
+    assert abs(hi - 0.088) < 1e-3
     lo, hi = qm.reachable_interval(0.9)
-    assert abs(lo - 0.32) < 0.005 and hi == 1.0
+    assert abs(lo - 0.32) < 0.005
+    assert hi == 1.0
     lo, hi = qm.reachable_interval(0.99)
-    assert abs(lo - 0.91) < 0.005 and hi == 1.0
+    assert abs(lo - 0.91) < 0.005
+    assert hi == 1.0
     assert qm.reachable_interval(0.25) == (0.0, 1.0)
     assert qm.reachable_interval(0.5) == (0.0, 1.0)
     assert qm.reachable_interval(0.0) == (0.0, 0.0)
@@ -219,7 +223,8 @@ def test_grover_phases_edge_cases() -> None:
     for p in (0.0, 1.0):
         for target in (0.0, 0.3, 1.0):
             phi1, phi2, achieved = qm.grover_phases(p, target)
-            assert math.isfinite(phi1) and math.isfinite(phi2)
+            assert math.isfinite(phi1)
+            assert math.isfinite(phi2)
             assert achieved == p
 
 
@@ -394,7 +399,8 @@ def test_numba_apply_on_unnormalised_vector_gives_unit_result() -> None:
         )
     re, im = np.zeros(4), np.zeros(4)
     qm.grover_apply_nb(re, im, 0, 1.0, 1.0)
-    assert not np.any(re) and not np.any(im)
+    assert not np.any(re)
+    assert not np.any(im)
     assert qm.grover_step_nb(re, im, 0, 0.5) == 0.0
 
 
@@ -405,7 +411,8 @@ def test_renormalise_nb() -> None:
     np.testing.assert_allclose(re**2 + im**2, [0.36, 0.64, 0, 0], atol=1e-15)
     zero_re, zero_im = np.zeros(4), np.zeros(4)
     assert qm.renormalise_nb(zero_re, zero_im) == 0.0
-    assert not np.any(zero_re) and not np.any(zero_im)
+    assert not np.any(zero_re)
+    assert not np.any(zero_im)
 
 
 # ------------------------------------------------------------------------------------------

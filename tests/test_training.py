@@ -63,11 +63,13 @@ def env1() -> Scenario:
 def test_train_result_and_quality(env1: Scenario, formulation: str) -> None:
     result = train(env1, "qlearning-egreedy", 120, seed=1, formulation=formulation,
                    checkpoint_every=50)
-    assert result.formulation == formulation and result.seed == 1
+    assert result.formulation == formulation
+    assert result.seed == 1
     assert result.episodes == result.episodes_done == 120
     assert len(result.episode_returns) == len(result.episode_lengths) == 120
     assert result.steps_total == int(result.episode_lengths.sum())
-    assert result.wall_s >= 0.0 and result.compile_s >= 0.0
+    assert result.wall_s >= 0.0
+    assert result.compile_s >= 0.0
     assert set(result.hyperparameters) == {h.name for h in QLearningEpsilonGreedy.hyperparameters}
     assert [c["episode"] for c in result.checkpoints] == [50, 100, 120]
     agent = result.agent
@@ -78,7 +80,7 @@ def test_train_result_and_quality(env1: Scenario, formulation: str) -> None:
     last = result.checkpoints[-1]
     assert (last["greedy_return"], last["greedy_esutr"], last["reached"]) == (
         ev.total_return, ev.esutr, ev.reached_destination)
-    # DESIGN.md's quality, against the exact planner
+    # docs/design.md's quality, against the exact planner
     if formulation == "paper":
         want = ev.total_return / plan(env1, "return", "paper").value
     else:
@@ -98,7 +100,8 @@ def test_quality_is_zero_without_arrival_under_arrive(env1: Scenario) -> None:
     loop = np.zeros((m.n_states, 4))
     loop[:, 0] = 1.0  # always forward: rebounds at the top edge, never arrives
     ev = greedy_rollout(m, loop)
-    assert not ev.reached_destination and quality(m, ev) == 0.0
+    assert not ev.reached_destination
+    assert quality(m, ev) == 0.0
     p = build_model(env1, "paper")
     ev = greedy_rollout(p, loop[: p.n_states])
     assert quality(p, ev) == pytest.approx(ev.total_return / plan(env1, "return").value)
@@ -108,7 +111,9 @@ def test_checkpoints_off_and_at_the_end(env1: Scenario) -> None:
     r = train(env1, "qirl", 7, checkpoint_every=None)
     assert [c["episode"] for c in r.checkpoints] == [7]
     r = train(env1, "qirl", 0)
-    assert r.checkpoints == [] and r.steps_total == 0 and r.episodes_done == 0
+    assert r.checkpoints == []
+    assert r.steps_total == 0
+    assert r.episodes_done == 0
 
 
 def test_train_validates_before_any_work(env1: Scenario) -> None:
@@ -129,7 +134,8 @@ def test_same_seed_same_run_in_process(env1: Scenario, name: str) -> None:
     a = train(env1, name, 60, seed=5, checkpoint_every=25)
     b = train(env1, name, 60, seed=5, checkpoint_every=25)
     assert digest(a.agent, a.episode_returns) == digest(b.agent, b.episode_returns)
-    assert a.checkpoints == b.checkpoints and a.greedy == b.greedy
+    assert a.checkpoints == b.checkpoints
+    assert a.greedy == b.greedy
 
 
 def test_same_seed_same_run_across_processes(env1: Scenario) -> None:
@@ -167,7 +173,8 @@ def test_resume_equals_one_long_run(env1: Scenario, name: str, tmp_path: Path) -
     assert second.agent.rng.bit_generator.state == whole.agent.rng.bit_generator.state
     for field in ("episode_returns", "episode_lengths", "episode_reached"):
         assert np.array_equal(getattr(second, field), getattr(whole, field)[1000:]), field
-    assert second.episodes_done == 2000 and second.seed == 3
+    assert second.episodes_done == 2000
+    assert second.seed == 3
     assert second.checkpoints == whole.checkpoints[20:]
     assert second.greedy == whole.greedy
 
@@ -195,8 +202,11 @@ def test_policy_file_is_an_open_npz(env1: Scenario, tmp_path: Path) -> None:
     with np.load(target, allow_pickle=False) as npz:
         meta = json.loads(str(npz["metadata"][()]))
         tables = {k: npz[k] for k in npz.files if k != "metadata"}
-    assert meta["format"] == POLICY_FORMAT and meta["algorithm"] == "qirl-grover"
-    assert meta["formulation"] == "arrive" and meta["episodes_done"] == 5 and meta["seed"] == 2
+    assert meta["format"] == POLICY_FORMAT
+    assert meta["algorithm"] == "qirl-grover"
+    assert meta["formulation"] == "arrive"
+    assert meta["episodes_done"] == 5
+    assert meta["seed"] == 2
     assert Scenario.from_toml(meta["scenario_toml"]) == env1
     assert meta["hyperparameters"] == r.hyperparameters
     assert meta["rng_state"] == r.agent.rng.bit_generator.state
@@ -255,7 +265,8 @@ def test_bad_policy_files_say_which_file_and_why(env1: Scenario, tmp_path: Path)
         with pytest.raises(PolicyFileError, match=why) as err:
             load_policy(path)
         message = str(err.value)
-        assert message.startswith(str(path)) and "\n" not in message, message
+        assert message.startswith(str(path)), message
+        assert "\n" not in message, message
         assert isinstance(err.value, ValueError)
 
 
@@ -270,7 +281,8 @@ def test_evaluate_a_deterministic_behaviour_equals_its_greedy_rollout(env1: Scen
     out = evaluate(path, episodes=5, seed=1)
     assert out.greedy == r.greedy
     st = out.stochastic
-    assert st["episodes"] == 5 and st["return_std"] == pytest.approx(0.0, abs=1e-9)
+    assert st["episodes"] == 5
+    assert st["return_std"] == pytest.approx(0.0, abs=1e-9)
     assert st["return_mean"] == pytest.approx(r.greedy["return"], rel=1e-12)
     assert st["arrived_share"] == float(r.greedy["reached_destination"])
     if r.greedy["esutr"] is None:
@@ -318,7 +330,8 @@ def test_evaluate_samples_the_behaviour_policy(env1: Scenario, formulation: str)
 def test_evaluate_on_another_scenario(env1: Scenario) -> None:
     r = train(env1, "qirl", 5)
     out = evaluate(r.agent, scenario="paper-env2", episodes=2)
-    assert out.stochastic["episodes"] == 2 and math.isfinite(out.greedy["return"])
+    assert out.stochastic["episodes"] == 2
+    assert math.isfinite(out.greedy["return"])
     data = env1.to_dict()
     data["area"]["cells"] = [5, 5]
     data["area"]["x_m"] = [0.0, 100.0]

@@ -1,10 +1,11 @@
-"""The learners' common ground: hyperparameter specs, the `Agent` base class and the registry.
+"""The learners' common ground: the `Agent` base class and the registry.
 
 An algorithm is a subclass of `Agent` with three class attributes, ``name`` (what
 ``--algorithm`` and sweep files use), ``summary`` (one line) and ``hyperparameters`` (a tuple of
-`Hyperparameter` specs: the only place where defaults and ranges live). Registering it with
-`register_algorithm` makes it available everywhere (``uavqirl.agents.training.train``, save/load,
-``uavqirl algorithms``, the contract tests that run over `ALGORITHMS`)::
+`Hyperparameter` specs of `uavqirl.agents.hyperparameters`: the only place where defaults and
+ranges live). Registering it with `register_algorithm` makes it available everywhere
+(``uavqirl.agents.training.train``, save/load, ``uavqirl algorithms``, the contract tests that
+run over `ALGORITHMS`)::
 
     from uavqirl.agents import Agent, Hyperparameter, register_algorithm
 
@@ -22,8 +23,9 @@ An algorithm is a subclass of `Agent` with three class attributes, ``name`` (wha
 
 ``_run`` plays ``len(returns)`` learning episodes and fills the three output arrays (and
 ``trace``, for the first of them, where ``trace`` has rows). The built-in learners do it in one
-Numba kernel built on `uavqirl.agents.kernels.episode_loop`; a user's learner may do the same
-(see that module) or anything else, as long as it draws all its randomness from ``self.rng``.
+Numba kernel built on `uavqirl.agents.kernels.train_loop` (`KernelAgent`); a user's learner may
+do the same (see that module) or anything else, as long as it draws all its randomness from
+``self.rng``.
 """
 
 from __future__ import annotations
@@ -109,6 +111,7 @@ class EpisodeStats:
         return int(self.lengths.sum())
 
     def __len__(self) -> int:
+        """The number of episodes."""
         return int(self.returns.shape[0])
 
 
@@ -130,10 +133,12 @@ class Trace:
 
 @dataclass(frozen=True)
 class Checkpointed:
-    """What `Agent.learn_checkpointed` gives: the episodes' statistics, one row per checkpoint
-    (columns `uavqirl.agents.kernels.CHECKPOINT_COLUMNS`: episodes done over the learner's
-    life, greedy return (physical units), reached (0/1), rebounds, sum of the rates of the
-    cells entered, steps) and the flat cells of the last checkpoint's rollout, start included
+    """What `Agent.learn_checkpointed` gives.
+
+    The episodes' statistics, one row per checkpoint (columns
+    `uavqirl.agents.kernels.CHECKPOINT_COLUMNS`: episodes done over the learner's life, greedy
+    return (physical units), reached (0/1), rebounds, sum of the rates of the cells entered,
+    steps) and the flat cells of the last checkpoint's rollout, start included
     (empty without checkpoints).
     """
 
@@ -282,8 +287,10 @@ class Agent(ABC):
     def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
                           reached: BoolArray, every: int, checkpoints: FloatArray,
                           cells: IntArray) -> int:
-        """`learn_checkpointed`'s work: play the episodes, write the checkpoint rows
-        (`CHECKPOINT_COLUMNS`) and the last rollout's cells; returns the rows written.
+        """`learn_checkpointed`'s work; returns the number of checkpoint rows written.
+
+        Plays the episodes, writes the checkpoint rows (`CHECKPOINT_COLUMNS`) and the last
+        rollout's cells.
 
         This default plays chunks with `_run` and measures in between; the built-in learners
         override it with one compiled call (`uavqirl.agents.kernels.train_loop`).
@@ -325,7 +332,8 @@ class Agent(ABC):
 
     def greedy_actions(self) -> IntArray:
         """The greedy action of every state (ties to the lowest index)."""
-        return np.argmax(self.greedy_table(), axis=1).astype(np.int64)
+        actions: IntArray = np.argmax(self.greedy_table(), axis=1).astype(np.int64)
+        return actions
 
     @property
     def tables(self) -> dict[str, NDArray[Any]]:
@@ -377,10 +385,14 @@ class Agent(ABC):
         agent.episodes_done = _episode_count(state["episodes_done"])
         seed = state.get("seed")
         agent.seed = None if seed is None else int(seed)
-        agent._load_tables(state["tables"])
+        agent.load_tables(state["tables"])
         return agent
 
-    def _load_tables(self, tables: Mapping[str, Any]) -> None:
+    def load_tables(self, tables: Mapping[str, Any]) -> None:
+        """Replace the learned tables by copies of ``tables`` (name -> array).
+
+        Raises ValueError unless the names, shapes and dtypes are exactly the agent's own.
+        """
         expected = self._tables
         if set(tables) != set(expected):
             raise ValueError(f"{self.name}: tables {sorted(tables)} do not match the expected "
@@ -393,6 +405,7 @@ class Agent(ABC):
             self._tables[k] = np.ascontiguousarray(arr.copy())
 
     def __repr__(self) -> str:
+        """The class, the name, the scenario, the formulation and the episodes done."""
         return (f"<{type(self).__name__} {self.name!r} on {self.model.scenario.name!r} "
                 f"({self.model.formulation}), {self.episodes_done} episodes>")
 
@@ -404,11 +417,12 @@ def _episode_count(episodes: Any) -> int:
 
 
 class KernelAgent(Agent):
-    """An `Agent` whose learning runs in one compiled kernel (`uavqirl.agents.kernels`): the
-    built-in learners. A subclass names its kernel, ``_kernel`` (`train_loop` with its hooks
-    and its ``fill_greedy``), as a ``staticmethod``, and gives its tables (`_kernel_tables`)
-    and its hyperparameter array (`_hp`) in the kernel's order; `_run` (no checkpoints) and
-    `_run_checkpointed` call it.
+    """An `Agent` whose learning runs in one compiled kernel: the built-in learners.
+
+    See `uavqirl.agents.kernels`. A subclass names its kernel, ``_kernel`` (`train_loop` with
+    its hooks and its ``fill_greedy``), as a ``staticmethod``, and gives its tables
+    (`_kernel_tables`) and its hyperparameter array (`_hp`) in the kernel's order; `_run` (no
+    checkpoints) and `_run_checkpointed` call it.
     """
 
     _kernel: ClassVar[Any]

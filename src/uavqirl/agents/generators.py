@@ -17,8 +17,9 @@ __all__ = ["generator_from_state", "run_generator"]
 
 
 class _SeedWords(np.random.bit_generator.ISeedSequence):
-    """The words ``SeedSequence(seed).generate_state(4, uint64)`` gives, remembered: what
-    `numpy.random.PCG64` asks its seed sequence for (and nothing else).
+    """The words ``SeedSequence(seed).generate_state(4, uint64)`` gives, remembered.
+
+    That is what `numpy.random.PCG64` asks its seed sequence for (and nothing else).
     """
 
     def __init__(self, words: NDArray[Any]) -> None:
@@ -34,8 +35,9 @@ _SEED_WORDS: dict[int, NDArray[Any]] = {}
 
 
 def run_generator(seed: int) -> np.random.Generator:
-    """The run's generator: ``np.random.default_rng(np.random.SeedSequence(seed))``, bitwise
-    (the same state, the same stream), with the seed sequence's hashing done once per seed in
+    """The run's generator: ``np.random.default_rng(np.random.SeedSequence(seed))``, bitwise.
+
+    The same state and the same stream, with the seed sequence's hashing done once per seed in
     this process. A sweep starts thousands of runs with the same few seeds, and the hashing
     costs a short run more than the rest of its set-up.
     """

@@ -2,7 +2,8 @@
 
 `episode_loop` plays learning episodes on a model with the dynamics of
 `uavqirl.model.mdp.step_rule` (compiled here with Numba: the environment, the planner and the
-kernels share one definition of a step). It is generic over a learner through three njit-compiled functions passed in:
+kernels share one definition of a step). It is generic over a learner through three
+njit-compiled functions passed in:
 
 ``explore = begin(hp, episode)``
     the exploration value of an episode (epsilon or tau at that point of the schedule; episodes
@@ -144,8 +145,8 @@ def compiled_kernel(func: F) -> F:
 
     A kernel must not allocate arrays (pass every buffer in). Helpers it calls should be
     ``numba.njit(inline="always")``, like `episode_loop`, so that they are compiled into it.
-    Its on-disk cache is dropped whenever `uavqirl.model.mdp`, `uavqirl.agents.quantum`, this module or the
-    kernel's own file changes.
+    Its on-disk cache is dropped whenever `uavqirl.model.mdp`, `uavqirl.agents.quantum`, this
+    module or the kernel's own file changes.
     """
     dispatcher = numba.njit(cache=True, **_KERNEL_OPTIONS)(func)
     _refresh_if_stale(dispatcher, func)
@@ -264,7 +265,8 @@ def exp_nonpositive(z: float) -> float:
     em1 = r + r2 * ((0.5 + r * (1.0 / 6.0))
                     + r2 * ((1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0)))
     t = _EXP2_32THS[n & 31]
-    return (t + t * em1) * _POW2_NEGATIVE[(n >> 5) + 1080]
+    value: float = (t + t * em1) * _POW2_NEGATIVE[(n >> 5) + 1080]
+    return value
 
 
 @numba.njit(inline="always")
@@ -294,7 +296,8 @@ def learning_rate(alpha: float, robbins_monro: float, omega: float, visits: int)
     """``alpha`` (constant) or ``alpha / (1 + n)^omega`` (Robbins-Monro, n earlier visits)."""
     if robbins_monro == 0.0:
         return alpha
-    return alpha / (1.0 + visits) ** omega
+    rate: float = alpha / (1.0 + visits) ** omega
+    return rate
 
 
 @numba.njit(inline="always")
@@ -309,7 +312,8 @@ def schedule_value(initial: float, final: float, anneal_episodes: float, exponen
     if f >= 1.0:
         return final
     if exponential != 0.0:
-        return initial * (final / initial) ** f
+        value: float = initial * (final / initial) ** f
+        return value
     return initial + (final - initial) * f
 
 
@@ -503,10 +507,10 @@ def train_loop(
     select: Callable[..., int], update: Callable[..., None],
     fill_greedy: Callable[..., None],
 ) -> int:
-    """Learn ``len(returns)`` episodes with `episode_loop`, measuring the greedy policy on the
-    way; returns the number of checkpoint rows written.
+    """Learn ``len(returns)`` episodes; returns the number of checkpoint rows written.
 
-    A checkpoint is taken whenever the episodes done over the learner's life reach a multiple
+    The episodes are played by `episode_loop`, and the greedy policy is measured on the way. A
+    checkpoint is taken whenever the episodes done over the learner's life reach a multiple
     of ``every`` and after the last episode (``every`` = 0: after the last episode only; none
     when there are no episodes): ``fill_greedy(tables, greedy)`` writes the learner's greedy
     table into ``greedy`` (n_states, 4), `greedy_rollout` plays it, and a row of

@@ -101,8 +101,9 @@ def save_policy(agent: Agent, path: str | Path) -> Path:
 
 
 def load_policy(path: str | Path) -> Agent:
-    """Read a policy file written by `save_policy`; returns the agent (``agent.scenario`` is
-    its scenario, ``agent.model`` its MDP).
+    """Read a policy file written by `save_policy`; returns the agent.
+
+    ``agent.scenario`` is the file's scenario, ``agent.model`` its MDP.
 
     Raises `PolicyFileError` (a ValueError naming the file) if the file is missing, not an
     ``.npz`` policy, of another format version, or inconsistent.

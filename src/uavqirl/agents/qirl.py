@@ -100,7 +100,7 @@ def qirl_signal(
     v_next = 0.0 if terminal else value[s2]
     value[s] = v_old + alpha * (r + hp[_GAMMA] * v_next - v_old)
     signal = r + (0.0 if terminal else value[s2])
-    x = hp[_K] * abs(signal)
+    x: float = hp[_K] * abs(signal)
     if bumped or value[s] < v_old:
         x = -x
     return x
@@ -176,7 +176,7 @@ def qirl_kernel(
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """QiRL (exp form): `train_loop` with collapse and `qirl_reinforce` (greedy: the probabilities)."""
+    """QiRL (exp form): `train_loop` with collapse, `qirl_reinforce`; greedy: the probabilities."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
                       greedy, cells, trace, trace_rewards, no_schedule, _qirl_select,
                       _qirl_update, copy_first_table)
@@ -279,7 +279,7 @@ class _QiRLBase(KernelAgent):
 
 
 @register_algorithm
-class QiRL(_QiRLBase):
+class QiRL(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign rule is shared)
     __doc__ = """QiRL, Algorithm 1 of the paper (exp form): collapse and a reinforcement factor.
 
     Per state a probability vector over the 4 actions (initially 1/4 each) and a value V(s)
@@ -320,18 +320,18 @@ class QiRL(_QiRLBase):
 
 
 @register_algorithm
-class QiRLGrover(_QiRLBase):
+class QiRLGrover(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign rule is shared)
     __doc__ = """QiRL, exact Grover form: complex amplitudes, one unitary G = U_A U_a per update.
 
     Per state 4 complex amplitudes (initially 1/2 each, real) and a value V(s). Actions are
     sampled from |h|^2 (collapse, as in `QiRL`) and V(s) is updated as in `QiRL`. Instead of
     multiplying a probability, each update computes the exp form's target for the chosen
-    action, ``t = p e^x / (p e^x + 1 - p)`` (`uavqirl.agents.quantum.target_probability`), and applies
-    ONE Grover operator with flexible phases ``(phi1, phi2) = grover_phases(p, t)`` to the
+    action, ``t = p e^x / (p e^x + 1 - p)`` (`uavqirl.agents.quantum.target_probability`), and
+    applies ONE Grover operator with flexible phases ``(phi1, phi2) = grover_phases(p, t)`` to the
     amplitudes (Proposition 1, in closed form). Where t is reachable by one G this reproduces
     the exp form on every action exactly (to rounding). Where it is not (from p = 0.01 one G
-    reaches at most about 0.088; see `uavqirl.agents.quantum.reachable_interval`), the update goes to
-    the nearest reachable probability, a smaller step than the exp form's;
+    reaches at most about 0.088; see `uavqirl.agents.quantum.reachable_interval`), the update goes
+    to the nearest reachable probability, a smaller step than the exp form's;
     ``clipped_updates`` counts those updates. Nothing is renormalised: G is unitary.
     Another difference lies at the edge of float64: once the chosen probability rounds to 1
     (the others together below about 1e-16), G is -I (phases 0, 0) and the others stop

@@ -37,7 +37,8 @@ from uavqirl.agents.kernels import (
     train_loop,
 )
 
-__all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "q_update"]
+__all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "boltzmann_select", "egreedy_select",
+           "q_update"]
 
 
 def _common(explore: str, initial: float, final: float, low: float, high: float | None,
@@ -102,11 +103,14 @@ def _update(
 
 
 @numba.njit(inline="always")
-def _egreedy_select(
+def egreedy_select(
     tables: Tables, hp: FloatArray, epsilon: float, s: int, rng: np.random.Generator
 ) -> int:
-    # Draw order: one uniform u1 (explore if u1 < epsilon), then, only when exploring, one
-    # uniform u2 for the action floor(4 u2) (exact: 4 u2 is a scaling by a power of two).
+    """The epsilon-greedy ``select``: a uniform action with probability epsilon, else greedy.
+
+    Draw order: one uniform u1 (explore if u1 < epsilon), then, only when exploring, one
+    uniform u2 for the action floor(4 u2) (exact: 4 u2 is a scaling by a power of two).
+    """
     if rng.random() < epsilon:
         a = int(rng.random() * N_ACTIONS)
         return a if a < N_ACTIONS else N_ACTIONS - 1
@@ -114,12 +118,14 @@ def _egreedy_select(
 
 
 @numba.njit(inline="always")
-def _boltzmann_select(
+def boltzmann_select(
     tables: Tables, hp: FloatArray, tau: float, s: int, rng: np.random.Generator
 ) -> int:
-    # softmax(Q(s, .) / tau), stable: e^z with z = (Q - max Q) (1 / tau) <= 0, computed by
-    # exp_nonpositive; one uniform draw scaled by the total weight, inverse CDF, lowest index
-    # on ties.
+    """The Boltzmann ``select``: an action drawn from softmax(Q(s, .) / tau).
+
+    Stable: weights e^z with z = (Q - max Q) (1 / tau) <= 0, computed by `exp_nonpositive`;
+    one uniform draw scaled by the total weight, inverse CDF, lowest index on ties.
+    """
     q = tables[0]
     m = max(max(q[s, 0], q[s, 1]), max(q[s, 2], q[s, 3]))
     inv_tau = 1.0 / tau
@@ -139,7 +145,7 @@ def qlearning_egreedy_kernel(
 ) -> int:
     """Q-learning with annealed epsilon-greedy exploration: `train_loop` with its hooks."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, _begin, _egreedy_select, _update,
+                      greedy, cells, trace, trace_rewards, _begin, egreedy_select, _update,
                       copy_first_table)
 
 
@@ -152,7 +158,7 @@ def qlearning_boltzmann_kernel(
 ) -> int:
     """Q-learning with annealed Boltzmann exploration: `train_loop` with its hooks."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, _begin, _boltzmann_select, _update,
+                      greedy, cells, trace, trace_rewards, _begin, boltzmann_select, _update,
                       copy_first_table)
 
 

@@ -225,7 +225,8 @@ def grover_step_nb(
     p = (amp_re[action] * amp_re[action] + amp_im[action] * amp_im[action]) / norm2
     phi1, phi2 = grover_phases_nb(p, target)
     grover_apply_nb(amp_re, amp_im, action, phi1, phi2)
-    return amp_re[action] * amp_re[action] + amp_im[action] * amp_im[action]
+    after: float = amp_re[action] * amp_re[action] + amp_im[action] * amp_im[action]
+    return after
 
 
 @numba.njit(cache=True)

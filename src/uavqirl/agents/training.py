@@ -267,8 +267,9 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
 
 
 def _model(scenario: Scenario, formulation: str | None) -> Model:
-    """`uavqirl.model.mdp.build_model`, cached per process: a model is immutable (frozen, read-only
-    arrays) and many runs of a sweep share one.
+    """`uavqirl.model.mdp.build_model`, cached per process.
+
+    A model is immutable (frozen, read-only arrays) and many runs of a sweep share one.
     """
     # The source is not part of a Scenario's equality; key on it too, so that a model's
     # scenario is always the one given (messages name its source).
@@ -330,8 +331,10 @@ def train_with_greedy_cells(
     checkpoint_every: int | None = 50, resume: str | Path | None = None, *,
     greedy_trajectory: bool = True,
 ) -> tuple[TrainResult, IntArray]:
-    """`train`, and the final greedy rollout's cells as flat indices ``ix * N2 + iy``, the
-    start included (the result's ``greedy["trajectory"]`` as an array).
+    """`train`, and the final greedy rollout's cells.
+
+    The cells are flat indices ``ix * N2 + iy``, the start included (the result's
+    ``greedy["trajectory"]`` as an array).
 
     Without ``greedy_trajectory`` the result's ``greedy["trajectory"]`` is None: a sweep
     (`uavqirl.experiments.runs`) writes the trajectory from the cells, and building the list of
@@ -379,8 +382,9 @@ def train_with_greedy_cells(
 
 
 def _checkpoint_dicts(model: Model, rows: FloatArray) -> list[dict[str, Any]]:
-    """`TrainResult.checkpoints` from `Agent.learn_checkpointed`'s rows: each row's rollout's
-    ESUTR and quality (`uavqirl.model.objectives`), column by column.
+    """`TrainResult.checkpoints` from `Agent.learn_checkpointed`'s rows.
+
+    Each row's rollout's ESUTR and quality (`uavqirl.model.objectives`), column by column.
     """
     if not rows.shape[0]:
         return []

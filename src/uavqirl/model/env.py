@@ -1,8 +1,9 @@
 """The Gymnasium environment ``uavqirl/UAVUplink-v0``: a UAV base station flying a grid.
 
-The dynamics are the scenario's `uavqirl.model.mdp.Model`, built once; `UAVUplinkEnv.step` only looks
-transitions up through `Model.step`. Planners read ``env.unwrapped.model`` (or, under the `paper`
-formulation, the FrozenLake-style table ``env.unwrapped.P``).
+The dynamics are the scenario's `uavqirl.model.mdp.Model`, built once; `UAVUplinkEnv.step` only
+looks transitions up through `Model.step` (`uavqirl.model.mdp.step_rule`, the one definition of
+a step, which the learners' kernels compile). Planners read ``env.unwrapped.model`` (or, under
+the `paper` formulation, the FrozenLake-style table ``env.unwrapped.P``).
 """
 
 from __future__ import annotations
@@ -110,8 +111,8 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     - ``arrived``: whether the UAV has reached the destination.
 
     ## Model
-    ``env.unwrapped.model`` is the `uavqirl.model.mdp.Model` that `step` reads; ``reward_field`` is R
-    as an (N1, N2) array in bit/s, indexed ``[ix][iy]``. Under `paper`, ``P[s][a]`` is
+    ``env.unwrapped.model`` is the `uavqirl.model.mdp.Model` that `step` reads; ``reward_field``
+    is R as an (N1, N2) array in bit/s, indexed ``[ix][iy]``. Under `paper`, ``P[s][a]`` is
     ``[(1.0, next_state, reward, terminated)]`` as in FrozenLake (truncation, which depends on
     the step count, is not in it). Under `arrive` the transition depends on the steps left (the
     homebound bit and the failure rule), which the observation does not determine, so no exact

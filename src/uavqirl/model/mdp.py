@@ -1,13 +1,15 @@
-"""The MDP of a scenario under a formulation: built once, read by the environment, the exact
-planner and the compiled learners (one definition of the model for all of them).
+"""The MDP of a scenario under a formulation, and its one step rule.
+
+Built once, read by the environment, the exact planner and the compiled learners (one
+definition of the model for all of them).
 
 Formulations
 ------------
 ``paper``
-    The paper's MDP as written (docs/design.md, "The model"): the state is the cell; a move inside the area earns
-    the rate R(s') of the new cell, a rebound earns ``rewards.boundary``, arriving earns the bonus
-    ``destination_factor * max R`` and terminates; otherwise the episode is truncated after
-    floor(E/T) steps.
+    The paper's MDP as written (docs/design.md, "The model"): the state is the cell; a move
+    inside the area earns the rate R(s') of the new cell, a rebound earns ``rewards.boundary``,
+    arriving earns the bonus ``destination_factor * max R`` and terminates; otherwise the
+    episode is truncated after floor(E/T) steps.
 
 ``arrive``
     Same moves and rewards, and a mission rule: the UAV must reach the destination within
@@ -274,8 +276,11 @@ def _trajectory_evaluation(model: Model, cells: list[int], total: float, reached
 
 
 def _fly(model: Model, next_action: Callable[[int], int | None]) -> Evaluation:
-    """Fly from the start by `Model.step`, ``next_action(state)`` giving each step's action,
-    until the episode ends (or ``next_action`` gives None): the one Python rollout loop."""
+    """Fly from the start by `Model.step`: the one Python rollout loop.
+
+    ``next_action(state)`` gives each step's action; the flight stops where the episode ends
+    (or where ``next_action`` gives None).
+    """
     cell, left, total = model.start, model.max_steps, 0.0
     state = model.initial_state()
     cells = [cell]

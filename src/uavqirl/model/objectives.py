@@ -18,8 +18,9 @@ from collections.abc import Iterable
 
 
 def esutr(rate_sum: float, steps: int, reached: bool, rebounds: int) -> float | None:
-    """Problem (3)'s ESUTR of a flight: ``rate_sum / steps``, None unless it arrives, rebounds
-    never and has at least one step.
+    """Problem (3)'s ESUTR of a flight: ``rate_sum / steps``.
+
+    None unless the flight arrives, never rebounds and has at least one step.
 
     ``rate_sum`` is the sum of the rates of the cells entered, in flight order (so that every
     caller adds the same floats in the same order and gets the same bits).

@@ -1,8 +1,8 @@
 """Exact optimal planning: the ground truth the learners are measured against.
 
 Two objectives, both solved exactly by dynamic programming over the arrays of
-`uavqirl.model.mdp.build_model` (one definition of the model for the planner, the environment and the
-learners):
+`uavqirl.model.mdp.build_model` (one definition of the model for the planner, the environment
+and the learners):
 
 ``return``
     The maximum return of the scenario's MDP under a formulation (``paper`` or ``arrive``): the
@@ -15,8 +15,8 @@ learners):
 
     where "terminates" is ``arrives[c, a]`` or, under ``arrive``, a failure
     (``k - 1 < distance[next]`` without arriving), and r_k is ``reward[c, a]``, or
-    ``failure_reward`` for a failure (`uavqirl.model.mdp.step_rule`); truncation needs no term of its
-    own since V_0 = 0. The argmax action of every (steps left, cell) is kept (int8; ties to the
+    ``failure_reward`` for a failure (`uavqirl.model.mdp.step_rule`); truncation needs no term of
+    its own since V_0 = 0. The argmax action of every (steps left, cell) is kept (int8; ties to the
     lowest action index) and an optimal trajectory is read forward from the start.
 
 ``esutr``
@@ -32,8 +32,8 @@ learners):
     moves (int8; ties to the lowest action index of the move into the cell, then the fewest
     steps). Walks may revisit cells (loitering is allowed).
 
-Every returned trajectory re-evaluates (`uavqirl.model.mdp.evaluate_trajectory`) to the reported value
-bit for bit: values are summed forward along the trajectory in the evaluator's order.
+Every returned trajectory re-evaluates (`uavqirl.model.mdp.evaluate_trajectory`) to the reported
+value bit for bit: values are summed forward along the trajectory in the evaluator's order.
 
 Memory: each DP keeps one int8 table of (floor(E/T) + 1) x N1 N2 entries (100 x 100 cells and 900
 steps: about 9 MB) plus a few float vectors over the cells.
@@ -61,6 +61,7 @@ __all__ = [
     "esutr_by_steps",
     "plan",
     "plan_model",
+    "return_dp",
 ]
 
 
@@ -163,7 +164,7 @@ def esutr_by_steps(scenario: ScenarioLike | Model) -> NDArray[np.float64]:
 # ---------------------------------------------------------------------------------------------
 # Objective "return": backward DP over (steps left, cell)
 # ---------------------------------------------------------------------------------------------
-def _return_dp(model: Model) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+def return_dp(model: Model) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     """V_M over the cells and the argmax table ``choice[k, c]`` (k steps left, int8).
 
     Row 0 of ``choice`` is unused (no step is taken with 0 steps left).
@@ -190,7 +191,7 @@ def _return_dp(model: Model) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
 
 
 def _plan_return(model: Model) -> Plan:
-    _, choice = _return_dp(model)
+    _, choice = return_dp(model)
     cell, left = model.start, model.max_steps
     cells = [cell]
     total = 0.0
