@@ -8,7 +8,9 @@ scratch, one `learn(episodes)` call = one kernel call, best of ``--repeats``) an
 plain-Python Algorithm 1 of tests/oracle_qirl.py measured in the same run, the ratios
 kernel / oracle, and the compile times apart: in this process (a load from Numba's on-disk cache
 when it is warm), and, unless ``--no-cold``, cold (a fresh, empty cache, in a subprocess) and
-warm (the same cache again, in another subprocess). Targets: >= 20 million agent steps/s and
+warm (the same cache again, in another subprocess), each as the first ``learn(1)`` and then
+the first ``learn_checkpointed(1, 1)`` (together what `uavqirl.agents.training.warm_up`, and so
+``uavqirl train``, pays before learning). Targets: >= 20 million agent steps/s and
 >= 150x the oracle for qirl and both Q-learning variants, >= 2 million for qirl-grover.
 """
 
@@ -50,9 +52,12 @@ from uavqirl.model.scenario import Scenario
 model = build_model(Scenario.load(sys.argv[1]), sys.argv[2])
 out = {}
 for name in sys.argv[3:]:
+    agent = get_algorithm(name)(model, None, np.random.default_rng(0))
     start = time.perf_counter()
-    get_algorithm(name)(model, None, np.random.default_rng(0)).learn(1)
-    out[name] = time.perf_counter() - start
+    agent.learn(1)
+    middle = time.perf_counter()
+    agent.learn_checkpointed(1, 1)
+    out[name] = [middle - start, time.perf_counter() - middle]
 print(json.dumps(out))
 """
 
@@ -66,11 +71,13 @@ def pin_to_one_core() -> str:
 
 
 def compile_times_in_subprocess(cache_dir: str, scenario: str, formulation: str
-                                ) -> dict[str, float]:
+                                ) -> dict[str, tuple[float, float]]:
+    """Per learner, the seconds of the first ``learn(1)`` and ``learn_checkpointed(1, 1)``."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     proc = subprocess.run([sys.executable, "-c", _COMPILE_CHILD, scenario, formulation,
                            *LEARNERS], env=env, capture_output=True, text=True, check=True)
-    return {k: float(v) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+    times = json.loads(proc.stdout.strip().splitlines()[-1])
+    return {k: (float(v[0]), float(v[1])) for k, v in times.items()}
 
 
 def rate_of(name: str, model: object, episodes: int, repeats: int) -> tuple[float, int]:
@@ -169,17 +176,21 @@ def main() -> None:
         with tempfile.TemporaryDirectory(prefix="uavqirl-numba-") as cache:
             cold = compile_times_in_subprocess(cache, args.scenario, args.formulation)
             warm = compile_times_in_subprocess(cache, args.scenario, args.formulation)
-        header += f"{'cold (empty cache)':>20}{'warm (cached)':>16}"
+        header += (f"{'cold: learn':>14}{'+ checkpointed':>16}{'= total':>9}"
+                   f"{'warm: total':>13}")
     print(header)
     for name in LEARNERS:
         elapsed, hit = compile_here[name]
         line = f"  {name:<22}{elapsed:>12.2f} ({'cache hit' if hit else 'compiled '})"
         if cold is not None and warm is not None:
-            line += f"{cold[name]:>20.2f}{warm[name]:>16.2f}"
+            line += (f"{cold[name][0]:>14.2f}{cold[name][1]:>16.2f}{sum(cold[name]):>9.2f}"
+                     f"{sum(warm[name]):>13.2f}")
         print(line)
     if cold is not None:
-        print("  (cold and warm: first learn(1) in a fresh subprocess, numba import excluded;"
-              " learners compiled in turn, so shared helpers count once)")
+        print("  (cold and warm: in a fresh subprocess, numba import excluded, the first learn(1)"
+              " then the first\n   learn_checkpointed(1, 1) (the greedy rollout's first"
+              " compilation counts in the first learner's);\n   learners compiled in turn, so"
+              " shared helpers count once)")
 
 
 def _kernel_of(name: str) -> Any:

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -38,13 +39,14 @@ from uavqirl.agents.kernels import (
     exp_nonpositive,
     greedy_action,
     inverse_cdf,
+    kernel_model,
     learning_rate,
     schedule_value,
 )
 from uavqirl.agents.qirl import grover_reinforce, qirl_reinforce, qirl_signal
 from uavqirl.agents.qlearning import boltzmann_select
 from uavqirl.model.env import ENV_ID
-from uavqirl.model.mdp import Model, build_model, greedy_rollout
+from uavqirl.model.mdp import Model, build_model, greedy_rollout, step_rule
 from uavqirl.model.scenario import Scenario
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
@@ -386,6 +388,25 @@ def test_kernel_steps_match_the_model_and_the_environment(name: str, model: Mode
     assert bool(stats.reached[0]) == bool(info["arrived"])
     assert math.isclose(float(stats.returns[0]), total, rel_tol=1e-12, abs_tol=1e-12)
     env.close()
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_the_compiled_step_rule_is_the_models_step(formulation: str) -> None:
+    # The kernels compile `step_rule` itself; compiled, on the kernels' own copies of the
+    # arrays, it gives `Model.step` (the environment's) on every cell and action, at the
+    # step counts where `arrive`'s failure and homebound rules and truncation switch.
+    model = build_model(Scenario.load("paper-env2"), formulation)
+    km = kernel_model(model)
+    compiled = numba.njit(step_rule)
+    for cell in range(model.n_cells):
+        d = int(model.distance[cell])
+        for left in sorted({1, 2, max(d - 1, 1), d, d + 1, d + 2, d + 3, model.max_steps}):
+            for a in range(4):
+                want = model.step(cell, left, a)
+                assert tuple(compiled(km.physical, cell, left, a)) == tuple(want)
+                seen = compiled(km.learner, cell, left, a)
+                assert seen[1] == want.reward / model.reward_scale
+                assert tuple(seen[:1]) + tuple(seen[2:]) == tuple(want[:1]) + tuple(want[2:])
 
 
 def test_collapse_is_an_inverse_cdf_with_ties_to_the_lowest_index() -> None:
