@@ -44,7 +44,7 @@ from uavqirl.agents.kernels import (
     schedule_value,
 )
 from uavqirl.agents.qirl import grover_reinforce, qirl_reinforce, qirl_signal
-from uavqirl.agents.qlearning import boltzmann_select
+from uavqirl.agents.qlearning import QTables, boltzmann_select
 from uavqirl.model.env import ENV_ID
 from uavqirl.model.mdp import Model, build_model, greedy_rollout, step_rule
 from uavqirl.model.scenario import Scenario
@@ -752,9 +752,9 @@ def test_boltzmann_softmax_is_stable() -> None:
     q = np.array([[1e300, -1e300, 1e300, 0.0]])
     visits = np.zeros((1, 4), dtype=np.int64)
     gen = rng(0)
-    picks = {boltzmann_select((q, visits), np.zeros(8), 1e-3, 0, gen) for _ in range(200)}
+    picks = {boltzmann_select(QTables(q, visits), np.zeros(8), 1e-3, 0, gen) for _ in range(200)}
     assert picks == {0, 2}
     gen = rng(0)
-    picks = {boltzmann_select((np.zeros((1, 4)), visits), np.zeros(8), 1.0, 0, gen)
+    picks = {boltzmann_select(QTables(np.zeros((1, 4)), visits), np.zeros(8), 1.0, 0, gen)
              for _ in range(200)}
     assert picks == {0, 1, 2, 3}

@@ -549,7 +549,7 @@ def train_loop(
 
 @numba.njit(inline="always")
 def copy_first_table(tables: Tables, out: FloatArray) -> None:
-    """The ``fill_greedy`` of a learner whose greedy table is its first table."""
+    """The ``fill_greedy`` of a learner whose greedy table is its first table (``tables[0]``)."""
     src = tables[0]
     for s in range(out.shape[0]):
         for j in range(out.shape[1]):

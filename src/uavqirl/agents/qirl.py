@@ -9,7 +9,7 @@ multiplied by a factor (`qirl_reinforce`), or complex amplitudes moved by one Gr
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -26,7 +26,6 @@ from uavqirl.agents.base import (
 from uavqirl.agents.kernels import (
     N_ACTIONS,
     KernelModel,
-    Tables,
     collapse,
     compiled_kernel,
     copy_first_table,
@@ -43,7 +42,8 @@ from uavqirl.agents.quantum import (
 )
 from uavqirl.model.mdp import Model
 
-__all__ = ["QIRL_HYPERPARAMETERS", "QiRL", "QiRLGrover", "qirl_reinforce", "qirl_signal"]
+__all__ = ["QIRL_HYPERPARAMETERS", "GroverTables", "QiRL", "QiRLGrover", "QiRLTables",
+           "qirl_reinforce", "qirl_signal"]
 
 QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
     # Defaults tuned on random layouts, not on the presets (docs/learners.md, "How the defaults
@@ -70,6 +70,26 @@ SMALLEST_NORMAL = float(np.finfo(np.float64).tiny)
 
 # positions in the kernels' hyperparameter array
 _ALPHA, _GAMMA, _K, _OMEGA, _RM = 0, 1, 2, 3, 4
+
+
+class QiRLTables(NamedTuple):
+    """`QiRL`'s arrays as its kernel takes them (updated in place)."""
+
+    probabilities: FloatArray  # (n_states, 4)
+    value: FloatArray  # (n_states,)
+    visits: IntArray  # (n_states,)
+
+
+class GroverTables(NamedTuple):
+    """`QiRLGrover`'s arrays as its kernel takes them (updated in place)."""
+
+    amp_re: FloatArray  # (n_states, 4)
+    amp_im: FloatArray  # (n_states, 4)
+    value: FloatArray  # (n_states,)
+    visits: IntArray  # (n_states,)
+    counters: IntArray  # [updates, clipped updates]
+    rec_sa: IntArray  # (record, 2): state, action of the first updates
+    rec_phases: FloatArray  # (record, 2): their phi1, phi2
 
 
 def _qirl_hp(params: dict[str, Any]) -> NDArray[np.float64]:
@@ -155,23 +175,23 @@ def qirl_reinforce(prob: FloatArray, s: int, a: int, x: float) -> None:
 
 @numba.njit(inline="always")
 def _qirl_select(
-    tables: Tables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
+    tables: QiRLTables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
 ) -> int:
-    return collapse(tables[0], s, rng.random())
+    return collapse(tables.probabilities, s, rng.random())
 
 
 @numba.njit(inline="always")
 def _qirl_update(
-    tables: Tables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
+    tables: QiRLTables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
     bumped: bool,
 ) -> None:
-    x = qirl_signal(tables[1], tables[2], hp, s, r, s2, terminal, bumped)
-    qirl_reinforce(tables[0], s, a, x)
+    x = qirl_signal(tables.value, tables.visits, hp, s, r, s2, terminal, bumped)
+    qirl_reinforce(tables.probabilities, s, a, x)
 
 
 @compiled_kernel
 def qirl_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QiRLTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
@@ -184,9 +204,9 @@ def qirl_kernel(
 
 @numba.njit(inline="always")
 def _grover_select(
-    tables: Tables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
+    tables: GroverTables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
 ) -> int:
-    re, im = tables[0], tables[1]
+    re, im = tables.amp_re, tables.amp_im
     return inverse_cdf(re[s, 0] * re[s, 0] + im[s, 0] * im[s, 0],
                        re[s, 1] * re[s, 1] + im[s, 1] * im[s, 1],
                        re[s, 2] * re[s, 2] + im[s, 2] * im[s, 2],
@@ -227,16 +247,17 @@ def grover_reinforce(
 
 @numba.njit(inline="always")
 def _grover_update(
-    tables: Tables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
+    tables: GroverTables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
     bumped: bool,
 ) -> None:
-    x = qirl_signal(tables[2], tables[3], hp, s, r, s2, terminal, bumped)
-    grover_reinforce(tables[0], tables[1], tables[4], tables[5], tables[6], s, a, x)
+    x = qirl_signal(tables.value, tables.visits, hp, s, r, s2, terminal, bumped)
+    grover_reinforce(tables.amp_re, tables.amp_im, tables.counters, tables.rec_sa,
+                     tables.rec_phases, s, a, x)
 
 
 @numba.njit(inline="always")
-def _grover_greedy(tables: Tables, out: FloatArray) -> None:
-    re, im = tables[0], tables[1]
+def _grover_greedy(tables: GroverTables, out: FloatArray) -> None:
+    re, im = tables.amp_re, tables.amp_im
     for s in range(out.shape[0]):
         for j in range(out.shape[1]):
             out[s, j] = re[s, j] * re[s, j] + im[s, j] * im[s, j]
@@ -244,7 +265,7 @@ def _grover_greedy(tables: Tables, out: FloatArray) -> None:
 
 @compiled_kernel
 def qirl_grover_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: GroverTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
@@ -305,9 +326,9 @@ class QiRL(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign rule is 
         return {"probabilities": np.full((s, N_ACTIONS), 1.0 / N_ACTIONS),
                 "value": np.zeros(s), "visits": np.zeros(s, dtype=np.int64)}
 
-    def _kernel_tables(self) -> Tables:
+    def _kernel_tables(self) -> QiRLTables:
         t = self._tables
-        return (t["probabilities"], t["value"], t["visits"])
+        return QiRLTables(t["probabilities"], t["value"], t["visits"])
 
 
     def greedy_table(self) -> FloatArray:
@@ -367,10 +388,10 @@ class QiRLGrover(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign ru
                 "value": np.zeros(s), "visits": np.zeros(s, dtype=np.int64),
                 "counters": np.zeros(2, dtype=np.int64)}
 
-    def _kernel_tables(self) -> Tables:
+    def _kernel_tables(self) -> GroverTables:
         t = self._tables
-        return (t["amp_re"], t["amp_im"], t["value"], t["visits"], t["counters"],
-                self._rec_sa, self._rec_phases)
+        return GroverTables(t["amp_re"], t["amp_im"], t["value"], t["visits"], t["counters"],
+                            self._rec_sa, self._rec_phases)
 
 
     @property

@@ -8,7 +8,7 @@ differ only in their ``select``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -26,7 +26,6 @@ from uavqirl.agents.base import (
 from uavqirl.agents.kernels import (
     N_ACTIONS,
     KernelModel,
-    Tables,
     compiled_kernel,
     copy_first_table,
     exp_nonpositive,
@@ -37,8 +36,8 @@ from uavqirl.agents.kernels import (
     train_loop,
 )
 
-__all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "boltzmann_select", "egreedy_select",
-           "q_update"]
+__all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "QTables", "boltzmann_select",
+           "egreedy_select", "q_update"]
 
 
 def _common(explore: str, initial: float, final: float, low: float, high: float | None,
@@ -74,6 +73,13 @@ def _common(explore: str, initial: float, final: float, low: float, high: float 
 _ALPHA, _GAMMA, _RM, _OMEGA, _INITIAL, _FINAL, _ANNEAL, _EXPONENTIAL = range(8)
 
 
+class QTables(NamedTuple):
+    """A Q-learner's arrays as its kernel takes them (updated in place)."""
+
+    q: FloatArray  # (n_states, 4)
+    visits: IntArray  # (n_states, 4)
+
+
 @numba.njit(inline="always")
 def q_update(
     q: FloatArray, visits: IntArray, hp: FloatArray, s: int, a: int, r: float, s2: int,
@@ -96,15 +102,15 @@ def _begin(hp: FloatArray, episode: int) -> float:
 
 @numba.njit(inline="always")
 def _update(
-    tables: Tables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
+    tables: QTables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
     bumped: bool,
 ) -> None:
-    q_update(tables[0], tables[1], hp, s, a, r, s2, terminal)
+    q_update(tables.q, tables.visits, hp, s, a, r, s2, terminal)
 
 
 @numba.njit(inline="always")
 def egreedy_select(
-    tables: Tables, hp: FloatArray, epsilon: float, s: int, rng: np.random.Generator
+    tables: QTables, hp: FloatArray, epsilon: float, s: int, rng: np.random.Generator
 ) -> int:
     """The epsilon-greedy ``select``: a uniform action with probability epsilon, else greedy.
 
@@ -114,19 +120,19 @@ def egreedy_select(
     if rng.random() < epsilon:
         a = int(rng.random() * N_ACTIONS)
         return a if a < N_ACTIONS else N_ACTIONS - 1
-    return greedy_action(tables[0], s)
+    return greedy_action(tables.q, s)
 
 
 @numba.njit(inline="always")
 def boltzmann_select(
-    tables: Tables, hp: FloatArray, tau: float, s: int, rng: np.random.Generator
+    tables: QTables, hp: FloatArray, tau: float, s: int, rng: np.random.Generator
 ) -> int:
     """The Boltzmann ``select``: an action drawn from softmax(Q(s, .) / tau).
 
     Stable: weights e^z with z = (Q - max Q) (1 / tau) <= 0, computed by `exp_nonpositive`;
     one uniform draw scaled by the total weight, inverse CDF, lowest index on ties.
     """
-    q = tables[0]
+    q = tables.q
     m = max(max(q[s, 0], q[s, 1]), max(q[s, 2], q[s, 3]))
     inv_tau = 1.0 / tau
     w0 = exp_nonpositive((q[s, 0] - m) * inv_tau)
@@ -138,7 +144,7 @@ def boltzmann_select(
 
 @compiled_kernel
 def qlearning_egreedy_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
@@ -151,7 +157,7 @@ def qlearning_egreedy_kernel(
 
 @compiled_kernel
 def qlearning_boltzmann_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
@@ -167,8 +173,8 @@ class _QLearningBase(KernelAgent):
 
     _explore = ""
 
-    def _kernel_tables(self) -> Tables:
-        return (self._tables["q"], self._tables["visits"])
+    def _kernel_tables(self) -> QTables:
+        return QTables(self._tables["q"], self._tables["visits"])
 
     @classmethod
     def _check_combination(cls, params: dict[str, Any]) -> None:
