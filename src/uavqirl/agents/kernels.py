@@ -513,7 +513,9 @@ def train_loop(
     checkpoint is taken whenever the episodes done over the learner's life reach a multiple
     of ``every`` and after the last episode (``every`` = 0: after the last episode only; none
     when there are no episodes): ``fill_greedy(tables, greedy)`` writes the learner's greedy
-    table into ``greedy`` (n_states, 4), `greedy_rollout` plays it, and a row of
+    table into ``greedy`` (n_states, 4), `greedy_rollout_kernel` plays it (called, not inlined:
+    one compiled rollout serves every learner, which keeps each learner's kernel smaller and
+    quicker to compile), and a row of
     `CHECKPOINT_COLUMNS` goes into ``checkpoints``; ``cells`` holds the last rollout's cells.
     ``every`` = `NO_CHECKPOINTS` (< 0) learns only, in one `episode_loop` call (``checkpoints``,
     ``greedy`` and ``cells`` may then be empty): a learner's plain learning and its training
@@ -536,7 +538,7 @@ def train_loop(
         done = stop
         if every >= 0 and (every == 0 or (first_episode + done) % every == 0 or done == n):
             fill_greedy(tables, greedy)
-            steps, total, arrived, rebounds, rates = greedy_rollout(m, greedy, cells)
+            steps, total, arrived, rebounds, rates = greedy_rollout_kernel(m, greedy, cells)
             checkpoints[c, 0] = first_episode + done
             checkpoints[c, 1] = total
             checkpoints[c, 2] = 1.0 if arrived else 0.0
