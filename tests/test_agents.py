@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -38,13 +39,14 @@ from uavqirl.agents.kernels import (
     exp_nonpositive,
     greedy_action,
     inverse_cdf,
+    kernel_model,
     learning_rate,
     schedule_value,
 )
 from uavqirl.agents.qirl import grover_reinforce, qirl_reinforce, qirl_signal
-from uavqirl.agents.qlearning import _boltzmann_select
+from uavqirl.agents.qlearning import QTables, boltzmann_select
 from uavqirl.model.env import ENV_ID
-from uavqirl.model.mdp import Model, build_model, greedy_rollout
+from uavqirl.model.mdp import Model, build_model, greedy_rollout, step_rule
 from uavqirl.model.scenario import Scenario
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
@@ -176,7 +178,8 @@ def check_agent_contract(cls: type[Agent], model: Model, tmp_path: Any,
             with pytest.raises(HyperparameterError) as err:
                 cls(model, {spec.name: value}, rng(0))
             message = str(err.value)
-            assert spec.name in message and "\n" not in message, message
+            assert spec.name in message, message
+            assert "\n" not in message, message
         assert cls.resolve_hyperparameters({spec.name: spec.default})[spec.name] == spec.default
 
 
@@ -279,10 +282,10 @@ def test_a_user_algorithm_works_everywhere(user_algorithm: type[Agent], tmp_path
 
 
 def test_register_refuses_duplicates_and_bad_specs() -> None:
-    with pytest.raises(ValueError, match="already registered"):
-        class Again(QiRL):
-            pass
+    class Again(QiRL):
+        pass
 
+    with pytest.raises(ValueError, match="already registered"):
         register_algorithm(Again)
     with pytest.raises(TypeError):
         register_algorithm(object)  # type: ignore[arg-type]
@@ -385,6 +388,25 @@ def test_kernel_steps_match_the_model_and_the_environment(name: str, model: Mode
     assert bool(stats.reached[0]) == bool(info["arrived"])
     assert math.isclose(float(stats.returns[0]), total, rel_tol=1e-12, abs_tol=1e-12)
     env.close()
+
+
+@pytest.mark.parametrize("formulation", FORMULATIONS)
+def test_the_compiled_step_rule_is_the_models_step(formulation: str) -> None:
+    # The kernels compile `step_rule` itself; compiled, on the kernels' own copies of the
+    # arrays, it gives `Model.step` (the environment's) on every cell and action, at the
+    # step counts where `arrive`'s failure and homebound rules and truncation switch.
+    model = build_model(Scenario.load("paper-env2"), formulation)
+    km = kernel_model(model)
+    compiled = numba.njit(step_rule)
+    for cell in range(model.n_cells):
+        d = int(model.distance[cell])
+        for left in sorted({1, 2, max(d - 1, 1), d, d + 1, d + 2, d + 3, model.max_steps}):
+            for a in range(4):
+                want = model.step(cell, left, a)
+                assert tuple(compiled(km.physical, cell, left, a)) == tuple(want)
+                seen = compiled(km.learner, cell, left, a)
+                assert seen[1] == want.reward / model.reward_scale
+                assert tuple(seen[:1]) + tuple(seen[2:]) == tuple(want[:1]) + tuple(want[2:])
 
 
 def test_collapse_is_an_inverse_cdf_with_ties_to_the_lowest_index() -> None:
@@ -532,7 +554,8 @@ def test_probabilities_stay_on_the_simplex_for_1e8_updates() -> None:
     assert p.min() >= 0.0
     assert np.abs(p.sum(axis=1) - 1.0).max() <= 1e-12
     assert agent.tables["visits"].sum() == steps
-    assert p.max() == 1.0 and p.min() == 0.0  # the factor did drive rows to extremes
+    assert p.max() == 1.0
+    assert p.min() == 0.0
 
 
 @pytest.mark.parametrize(("formulation", "boundary", "hyper"), [
@@ -716,7 +739,8 @@ def test_the_softmax_exponential_is_within_one_ulp() -> None:
     got = np.array([exp_nonpositive(float(z)) for z in zs])
     want = np.exp(zs)
     assert np.all(np.abs(got - want) <= np.spacing(want))
-    assert exp_nonpositive(0.0) == 1.0 and exp_nonpositive(-0.0) == 1.0  # the max weighs 1
+    assert exp_nonpositive(0.0) == 1.0
+    assert exp_nonpositive(-0.0) == 1.0
     for z in (-709.5, -720.0, -744.0):  # subnormal results: within one subnormal step
         assert abs(exp_nonpositive(z) - math.exp(z)) <= 5e-324
     for z in (-745.5, -1e300, -math.inf, math.nan):
@@ -728,9 +752,9 @@ def test_boltzmann_softmax_is_stable() -> None:
     q = np.array([[1e300, -1e300, 1e300, 0.0]])
     visits = np.zeros((1, 4), dtype=np.int64)
     gen = rng(0)
-    picks = {_boltzmann_select((q, visits), np.zeros(8), 1e-3, 0, gen) for _ in range(200)}
+    picks = {boltzmann_select(QTables(q, visits), np.zeros(8), 1e-3, 0, gen) for _ in range(200)}
     assert picks == {0, 2}
     gen = rng(0)
-    picks = {_boltzmann_select((np.zeros((1, 4)), visits), np.zeros(8), 1.0, 0, gen)
+    picks = {boltzmann_select(QTables(np.zeros((1, 4)), visits), np.zeros(8), 1.0, 0, gen)
              for _ in range(200)}
     assert picks == {0, 1, 2, 3}

@@ -1,4 +1,4 @@
-"""The learners' command line: ``uavqirl algorithms``, ``train`` and ``evaluate`` (DESIGN.md
+"""The learners' command line: ``uavqirl algorithms``, ``train`` and ``evaluate`` (docs/design.md
 "Interfaces"), checked against the Python API (`uavqirl.train`, `uavqirl.agents.training.evaluate`),
 against re-evaluation under the model, and for the bad-input rule (exit status 2, one stderr
 line naming the thing and what is valid, nothing on stdout, nothing written).

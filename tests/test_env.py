@@ -1,9 +1,9 @@
 """The Gymnasium environment `uavqirl/UAVUplink-v0`, checked against an independent reference.
 
-`Reference` re-derives the MDP from a scenario's TOML structure alone, as DESIGN.md states it
-(cell arithmetic, eq. (1)-(2) per user with `math`, bonus, boundary, the `arrive` rule of the
-`uavqirl.model.mdp` docstring); it shares no code with `uavqirl.model.mdp`, `uavqirl.model.channel` or
-`uavqirl.model.scenario`.
+`Reference` re-derives the MDP from a scenario's TOML structure alone, as docs/design.md states
+it (cell arithmetic, eq. (1)-(2) per user with `math`, bonus, boundary, the `arrive` rule of the
+`uavqirl.model.mdp` docstring); it shares no code with `uavqirl.model.mdp`,
+`uavqirl.model.channel` or `uavqirl.model.scenario`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from uavqirl.model.env import CELL_PX, ENV_ID, UAVUplinkEnv, register_envs
 
 PRESETS = ("paper-env1", "paper-env2")
 FORMULATIONS = ("paper", "arrive")
-# DESIGN.md: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x).
+# docs/design.md: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x).
 MOVES = {0: (0, 1), 1: (0, -1), 2: (-1, 0), 3: (1, 0)}
 REL = 1e-9  # numpy's and math's logarithms and powers differ in the last bits
 
@@ -130,7 +130,8 @@ class Reference:
 
 
 def preset_data(name: str) -> dict[str, Any]:
-    text = (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    text = (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(
+        encoding="utf-8")
     return tomllib.loads(text)
 
 

@@ -20,11 +20,11 @@ from uavqirl.model.mdp import ACTION_DELTAS, Model, build_model, evaluate_trajec
 from uavqirl.model.planning import (
     OBJECTIVES,
     Plan,
-    _return_dp,
     best_shortest_path_esutr,
     esutr_by_steps,
     plan,
     plan_model,
+    return_dp,
 )
 from uavqirl.model.scenario import Scenario
 
@@ -358,7 +358,7 @@ def test_return_dp_reads_the_failure_reward_from_the_model(
 
 
 def test_far_destination_paper_optimum_need_not_arrive() -> None:
-    # DESIGN.md's "the paper optimum arrives at the last step" is a fact of the presets, not of
+    # docs/design.md's "the paper optimum arrives at the last step" is a fact of the presets, not of
     # the model: with the only user near the start and the destination 22 steps away, loitering
     # by the user for all 150 steps beats the bonus; `arrive` forces the trip home.
     users = [{"position_m": [30.0, 200.0], "power_w": 1.0, "noise_w": 1.0,
@@ -381,7 +381,7 @@ def test_far_destination_paper_optimum_need_not_arrive() -> None:
 def test_argmax_table_is_int8_per_steps_left_and_cell() -> None:
     sc = random_scenario(3, 4, 9, 51, "paper")
     model = build_model(sc)
-    value, choice = _return_dp(model)
+    value, choice = return_dp(model)
     assert choice.dtype == np.int8
     assert choice.shape == (model.max_steps + 1, model.n_cells)
     assert close(float(value[model.start]), memo_return(model), float(model.reward.max()))
@@ -398,7 +398,7 @@ def test_preset_return_optimum_arrives_at_the_last_step(name: str, formulation: 
     p = plan(sc, "return", formulation)
     assert p.formulation == formulation
     check_reevaluates(model, p)
-    # DESIGN.md: the exact optimum loiters and arrives at the very last step
+    # docs/design.md: the exact optimum loiters and arrives at the very last step
     assert p.reached_destination
     assert p.steps == sc.max_steps == 900
     # it beats flying straight home by far, and is bounded by (steps - 1) max rate + bonus

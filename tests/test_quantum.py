@@ -127,7 +127,7 @@ def test_grover_operator_is_unitary() -> None:
 
 
 def test_probability_identity() -> None:
-    # p |Q - e^{j phi1}|^2 + (1 - p) |Q - 1|^2 = 1 (DESIGN.md),
+    # p |Q - e^{j phi1}|^2 + (1 - p) |Q - 1|^2 = 1 (docs/design.md),
     # Q = (1 - e^{j phi2})[1 - (1 - e^{j phi1}) p]
     rng = np.random.default_rng(6)
     p = rng.uniform(0, 1, size=10_000)
@@ -168,12 +168,14 @@ def test_reachable_interval_agrees_with_dense_phase_scan() -> None:
         assert abs(f.min() - lo) < 1e-3, p
         assert abs(f.max() - hi) < 1e-3, p
         # the scan never leaves the interval
-        assert f.min() >= lo - 1e-12 and f.max() <= hi + 1e-12, p
+        assert f.min() >= lo - 1e-12, p
+        assert f.max() <= hi + 1e-12, p
 
 
 def test_reachable_interval_design_numbers() -> None:
     lo, hi = qm.reachable_interval(0.01)
-    assert lo == 0.0 and abs(hi - 0.088) < 1e-3  # |R| <= 3 - 4p < 3
+    assert lo == 0.0
+    assert abs(hi - 0.088) < 1e-3
     lo, hi = qm.reachable_interval(0.9)
     assert abs(lo - 0.32) < 0.005
     assert hi == 1.0

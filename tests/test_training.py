@@ -80,7 +80,7 @@ def test_train_result_and_quality(env1: Scenario, formulation: str) -> None:
     last = result.checkpoints[-1]
     assert (last["greedy_return"], last["greedy_esutr"], last["reached"]) == (
         ev.total_return, ev.esutr, ev.reached_destination)
-    # DESIGN.md's quality, against the exact planner
+    # docs/design.md's quality, against the exact planner
     if formulation == "paper":
         want = ev.total_return / plan(env1, "return", "paper").value
     else:
@@ -265,7 +265,8 @@ def test_bad_policy_files_say_which_file_and_why(env1: Scenario, tmp_path: Path)
         with pytest.raises(PolicyFileError, match=why) as err:
             load_policy(path)
         message = str(err.value)
-        assert message.startswith(str(path)) and "\n" not in message, message
+        assert message.startswith(str(path)), message
+        assert "\n" not in message, message
         assert isinstance(err.value, ValueError)
 
 

@@ -1,10 +1,11 @@
-"""The learners' common ground: hyperparameter specs, the `Agent` base class and the registry.
+"""The learners' common ground: the `Agent` base class and the registry.
 
 An algorithm is a subclass of `Agent` with three class attributes, ``name`` (what
 ``--algorithm`` and sweep files use), ``summary`` (one line) and ``hyperparameters`` (a tuple of
-`Hyperparameter` specs: the only place where defaults and ranges live). Registering it with
-`register_algorithm` makes it available everywhere (``uavqirl.agents.training.train``, save/load,
-``uavqirl algorithms``, the contract tests that run over `ALGORITHMS`)::
+`Hyperparameter` specs of `uavqirl.agents.hyperparameters`: the only place where defaults and
+ranges live). Registering it with `register_algorithm` makes it available everywhere
+(``uavqirl.agents.training.train``, save/load, ``uavqirl algorithms``, the contract tests that
+run over `ALGORITHMS`)::
 
     from uavqirl.agents import Agent, Hyperparameter, register_algorithm
 
@@ -22,25 +23,28 @@ An algorithm is a subclass of `Agent` with three class attributes, ``name`` (wha
 
 ``_run`` plays ``len(returns)`` learning episodes and fills the three output arrays (and
 ``trace``, for the first of them, where ``trace`` has rows). The built-in learners do it in one
-Numba kernel built on `uavqirl.agents.kernels.episode_loop`; a user's learner may do the same
-(see that module) or anything else, as long as it draws all its randomness from ``self.rng``.
+Numba kernel built on `uavqirl.agents.kernels.train_loop` (`KernelAgent`); a user's learner may
+do the same (see that module) or anything else, as long as it draws all its randomness from
+``self.rng``.
 """
 
 from __future__ import annotations
 
 import difflib
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.agents.generators import generator_from_state
+from uavqirl.agents.hyperparameters import Hyperparameter, HyperparameterError
 from uavqirl.agents.kernels import (
     CHECKPOINT_COLUMNS,
     N_ACTIONS,
+    NO_CHECKPOINTS,
     KernelModel,
     Tables,
     kernel_model,
@@ -59,6 +63,7 @@ __all__ = [
     "Hyperparameter",
     "HyperparameterError",
     "Trace",
+    "generator_from_state",
     "get_algorithm",
     "register_algorithm",
 ]
@@ -72,114 +77,6 @@ TRACE_COLUMNS: tuple[str, ...] = (
     "terminated", "truncated", "bumped",
 )
 """Integer columns of a recorded episode (`Agent.learn_traced`); the reward is kept apart."""
-
-
-class HyperparameterError(ValueError):
-    """An unknown algorithm or hyperparameter, or a value out of range. One-line message."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Hyperparameter specs
-# ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Hyperparameter:
-    """One hyperparameter of an algorithm: its name, default, kind and allowed values.
-
-    Parameters
-    ----------
-    name:
-        The name ``--param NAME=VALUE`` and sweep grids use.
-    default:
-        The default value (must itself be valid).
-    kind:
-        ``"float"``, ``"int"`` or ``"choice"`` (a string out of ``choices``).
-    low, high:
-        Bounds for ``float`` and ``int`` (None: unbounded on that side).
-    low_inclusive, high_inclusive:
-        Whether the bounds themselves are allowed.
-    choices:
-        The allowed strings of a ``choice``.
-    doc:
-        One line: what it is, with its unit where it has one.
-    """
-
-    name: str
-    default: float | int | str
-    kind: Literal["float", "int", "choice"]
-    low: float | None = None
-    high: float | None = None
-    low_inclusive: bool = True
-    high_inclusive: bool = True
-    choices: tuple[str, ...] = ()
-    doc: str = ""
-
-    def allowed(self) -> str:
-        """The allowed values, in words (for messages and ``uavqirl algorithms``)."""
-        if self.kind == "choice":
-            return "one of " + ", ".join(f'"{c}"' for c in self.choices)
-        what = "a number" if self.kind == "float" else "an integer"
-        lo = "-inf" if self.low is None else f"{self.low:g}"
-        hi = "inf" if self.high is None else f"{self.high:g}"
-        left = "[" if self.low is not None and self.low_inclusive else "("
-        right = "]" if self.high is not None and self.high_inclusive else ")"
-        return f"{what} in {left}{lo}, {hi}{right}"
-
-    def validate(self, value: Any, algorithm: str = "") -> float | int | str:
-        """``value`` converted to this kind and checked; raises `HyperparameterError`.
-
-        Strings are parsed (the command line passes ``NAME=VALUE`` as text); booleans are
-        refused; an ``int`` accepts an integral float (``2000.0``).
-        """
-        where = f"{algorithm}: " if algorithm else ""
-        bad = f"{where}hyperparameter {self.name} = {value!r}: must be {self.allowed()}"
-        if self.kind == "choice":
-            if not isinstance(value, str) or value not in self.choices:
-                raise HyperparameterError(bad)
-            return value
-        if isinstance(value, bool):
-            raise HyperparameterError(bad)
-        number: float | int
-        if isinstance(value, str):
-            try:
-                number = int(value) if self.kind == "int" else float(value)
-            except ValueError:
-                try:
-                    number = float(value)
-                except ValueError:
-                    raise HyperparameterError(bad) from None
-        elif isinstance(value, int | float | np.integer | np.floating):
-            number = value.item() if isinstance(value, np.generic) else value
-        else:
-            raise HyperparameterError(bad)
-        if self.kind == "int":
-            if isinstance(number, float):
-                if not number.is_integer():
-                    raise HyperparameterError(bad)
-                number = int(number)
-        else:
-            number = float(number)
-        if isinstance(number, float) and math.isnan(number):
-            raise HyperparameterError(bad)
-        if self.low is not None and (number < self.low or
-                                     (number == self.low and not self.low_inclusive)):
-            raise HyperparameterError(bad)
-        if self.high is not None and (number > self.high or
-                                      (number == self.high and not self.high_inclusive)):
-            raise HyperparameterError(bad)
-        if isinstance(number, float) and math.isinf(number):
-            raise HyperparameterError(bad)
-        return number
-
-    def to_json_dict(self) -> dict[str, Any]:
-        """The spec as plain data (``uavqirl algorithms --json``)."""
-        out: dict[str, Any] = {"name": self.name, "kind": self.kind, "default": self.default,
-                               "allowed": self.allowed(), "doc": self.doc}
-        if self.kind == "choice":
-            out["choices"] = list(self.choices)
-        else:
-            out.update(low=self.low, high=self.high, low_inclusive=self.low_inclusive,
-                       high_inclusive=self.high_inclusive)
-        return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -214,6 +111,7 @@ class EpisodeStats:
         return int(self.lengths.sum())
 
     def __len__(self) -> int:
+        """The number of episodes."""
         return int(self.returns.shape[0])
 
 
@@ -235,11 +133,14 @@ class Trace:
 
 @dataclass(frozen=True)
 class Checkpointed:
-    """What `Agent.learn_checkpointed` gives: the episodes' statistics, one row per checkpoint
-    (columns `uavqirl.agents.kernels.CHECKPOINT_COLUMNS`: episodes done over the learner's
-    life, greedy return (physical units), reached (0/1), rebounds, sum of the rates of the
-    cells entered, steps) and the flat cells of the last checkpoint's rollout, start included
-    (empty without checkpoints)."""
+    """What `Agent.learn_checkpointed` gives.
+
+    The episodes' statistics, one row per checkpoint (columns
+    `uavqirl.agents.kernels.CHECKPOINT_COLUMNS`: episodes done over the learner's life, greedy
+    return (physical units), reached (0/1), rebounds, sum of the rates of the cells entered,
+    steps) and the flat cells of the last checkpoint's rollout, start included
+    (empty without checkpoints).
+    """
 
     stats: EpisodeStats
     checkpoints: FloatArray
@@ -388,8 +289,10 @@ class Agent(ABC):
     def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
                           reached: BoolArray, every: int, checkpoints: FloatArray,
                           cells: IntArray) -> int:
-        """`learn_checkpointed`'s work: play the episodes, write the checkpoint rows
-        (`CHECKPOINT_COLUMNS`) and the last rollout's cells; returns the rows written.
+        """`learn_checkpointed`'s work; returns the number of checkpoint rows written.
+
+        Plays the episodes, writes the checkpoint rows (`CHECKPOINT_COLUMNS`) and the last
+        rollout's cells.
 
         This default plays chunks with `_run` and measures in between; the built-in learners
         override it with one compiled call (`uavqirl.agents.kernels.train_loop`).
@@ -431,7 +334,8 @@ class Agent(ABC):
 
     def greedy_actions(self) -> IntArray:
         """The greedy action of every state (ties to the lowest index)."""
-        return np.argmax(self.greedy_table(), axis=1).astype(np.int64)
+        actions: IntArray = np.argmax(self.greedy_table(), axis=1).astype(np.int64)
+        return actions
 
     @property
     def tables(self) -> dict[str, NDArray[Any]]:
@@ -483,10 +387,14 @@ class Agent(ABC):
         agent.episodes_done = _episode_count(state["episodes_done"])
         seed = state.get("seed")
         agent.seed = None if seed is None else int(seed)
-        agent._load_tables(state["tables"])
+        agent.load_tables(state["tables"])
         return agent
 
-    def _load_tables(self, tables: Mapping[str, Any]) -> None:
+    def load_tables(self, tables: Mapping[str, Any]) -> None:
+        """Replace the learned tables by copies of ``tables`` (name -> array).
+
+        Raises ValueError unless the names, shapes and dtypes are exactly the agent's own.
+        """
         expected = self._tables
         if set(tables) != set(expected):
             raise ValueError(f"{self.name}: tables {sorted(tables)} do not match the expected "
@@ -499,6 +407,7 @@ class Agent(ABC):
             self._tables[k] = np.ascontiguousarray(arr.copy())
 
     def __repr__(self) -> str:
+        """The class, the name, the scenario, the formulation and the episodes done."""
         return (f"<{type(self).__name__} {self.name!r} on {self.model.scenario.name!r} "
                 f"({self.model.formulation}), {self.episodes_done} episodes>")
 
@@ -510,15 +419,15 @@ def _episode_count(episodes: Any) -> int:
 
 
 class KernelAgent(Agent):
-    """An `Agent` whose learning runs in compiled kernels (`uavqirl.agents.kernels`): the
-    built-in learners. A subclass names its two kernels, ``_kernel`` (`episode_loop` with its
-    hooks) and ``_train_kernel`` (`train_loop` with the same hooks and its ``fill_greedy``),
-    both as ``staticmethod``, and gives its tables (`_kernel_tables`) and its hyperparameter
-    array (`_hp`) in the kernels' order; `_run` and `_run_checkpointed` call them.
+    """An `Agent` whose learning runs in one compiled kernel: the built-in learners.
+
+    See `uavqirl.agents.kernels`. A subclass names its kernel, ``_kernel`` (`train_loop` with
+    its hooks and its ``fill_greedy``), as a ``staticmethod``, and gives its tables
+    (`_kernel_tables`) and its hyperparameter array (`_hp`) in the kernel's order; `_run` (no
+    checkpoints) and `_run_checkpointed` call it.
     """
 
     _kernel: ClassVar[Any]
-    _train_kernel: ClassVar[Any]
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
                  rng: np.random.Generator) -> None:
@@ -527,42 +436,34 @@ class KernelAgent(Agent):
 
     @abstractmethod
     def _kernel_tables(self) -> Tables:
-        """The learned arrays as the kernels take them (updated in place)."""
+        """The learned arrays as the kernel takes them (updated in place)."""
 
     @abstractmethod
     def _hp(self) -> FloatArray:
-        """The hyperparameters as the kernels take them."""
+        """The hyperparameters as the kernel takes them."""
 
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
              reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
         self._kernel(self._m, self._kernel_tables(), self._hp(), self.rng, first_episode,
-                     returns, lengths, reached, trace, trace_rewards)
+                     returns, lengths, reached, NO_CHECKPOINTS, *_NO_CHECKPOINT_BUFFERS, trace,
+                     trace_rewards)
 
     def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
                           reached: BoolArray, every: int, checkpoints: FloatArray,
                           cells: IntArray) -> int:
-        return int(self._train_kernel(
+        return int(self._kernel(
             self._m, self._kernel_tables(), self._hp(), self.rng, first_episode, returns,
             lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
 
 
+_NO_CHECKPOINT_BUFFERS: tuple[FloatArray, FloatArray, IntArray] = (
+    np.zeros((0, len(CHECKPOINT_COLUMNS)), dtype=np.float64),
+    np.zeros((0, N_ACTIONS), dtype=np.float64), np.zeros(0, dtype=np.int64))
+"""Empty checkpoint rows, greedy table and cells, for kernel calls without checkpoints."""
+
 NO_TRACE: tuple[IntArray, FloatArray] = (np.zeros((0, len(TRACE_COLUMNS)), dtype=np.int64),
                                           np.zeros(0, dtype=np.float64))
 """Empty trace buffers (0 rows: nothing is ever written to them), for untraced kernel calls."""
-
-
-_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")
-
-
-def generator_from_state(state: Mapping[str, Any]) -> np.random.Generator:
-    """A new Generator whose bit generator has the given ``bit_generator.state``."""
-    name = state.get("bit_generator") if isinstance(state, Mapping) else None
-    if name not in _BIT_GENERATORS:
-        raise ValueError(f"generator state: bit_generator {name!r} is not one of "
-                         + ", ".join(_BIT_GENERATORS))
-    bit_gen = getattr(np.random, str(name))()
-    bit_gen.state = dict(state)
-    return np.random.Generator(bit_gen)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ multiplied by a factor (`qirl_reinforce`), or complex amplitudes moved by one Gr
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -26,11 +26,9 @@ from uavqirl.agents.base import (
 from uavqirl.agents.kernels import (
     N_ACTIONS,
     KernelModel,
-    Tables,
     collapse,
     compiled_kernel,
     copy_first_table,
-    episode_loop,
     inverse_cdf,
     learning_rate,
     no_schedule,
@@ -44,7 +42,8 @@ from uavqirl.agents.quantum import (
 )
 from uavqirl.model.mdp import Model
 
-__all__ = ["QIRL_HYPERPARAMETERS", "QiRL", "QiRLGrover", "qirl_reinforce", "qirl_signal"]
+__all__ = ["QIRL_HYPERPARAMETERS", "GroverTables", "QiRL", "QiRLGrover", "QiRLTables",
+           "qirl_reinforce", "qirl_signal"]
 
 QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
     # Defaults tuned on random layouts, not on the presets (docs/learners.md, "How the defaults
@@ -71,6 +70,26 @@ SMALLEST_NORMAL = float(np.finfo(np.float64).tiny)
 
 # positions in the kernels' hyperparameter array
 _ALPHA, _GAMMA, _K, _OMEGA, _RM = 0, 1, 2, 3, 4
+
+
+class QiRLTables(NamedTuple):
+    """`QiRL`'s arrays as its kernel takes them (updated in place)."""
+
+    probabilities: FloatArray  # (n_states, 4)
+    value: FloatArray  # (n_states,)
+    visits: IntArray  # (n_states,)
+
+
+class GroverTables(NamedTuple):
+    """`QiRLGrover`'s arrays as its kernel takes them (updated in place)."""
+
+    amp_re: FloatArray  # (n_states, 4)
+    amp_im: FloatArray  # (n_states, 4)
+    value: FloatArray  # (n_states,)
+    visits: IntArray  # (n_states,)
+    counters: IntArray  # [updates, clipped updates]
+    rec_sa: IntArray  # (record, 2): state, action of the first updates
+    rec_phases: FloatArray  # (record, 2): their phi1, phi2
 
 
 def _qirl_hp(params: dict[str, Any]) -> NDArray[np.float64]:
@@ -101,7 +120,7 @@ def qirl_signal(
     v_next = 0.0 if terminal else value[s2]
     value[s] = v_old + alpha * (r + hp[_GAMMA] * v_next - v_old)
     signal = r + (0.0 if terminal else value[s2])
-    x = hp[_K] * abs(signal)
+    x: float = hp[_K] * abs(signal)
     if bumped or value[s] < v_old:
         x = -x
     return x
@@ -156,39 +175,28 @@ def qirl_reinforce(prob: FloatArray, s: int, a: int, x: float) -> None:
 
 @numba.njit(inline="always")
 def _qirl_select(
-    tables: Tables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
+    tables: QiRLTables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
 ) -> int:
-    return collapse(tables[0], s, rng.random())
+    return collapse(tables.probabilities, s, rng.random())
 
 
 @numba.njit(inline="always")
 def _qirl_update(
-    tables: Tables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
+    tables: QiRLTables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
     bumped: bool,
 ) -> None:
-    x = qirl_signal(tables[1], tables[2], hp, s, r, s2, terminal, bumped)
-    qirl_reinforce(tables[0], s, a, x)
+    x = qirl_signal(tables.value, tables.visits, hp, s, r, s2, terminal, bumped)
+    qirl_reinforce(tables.probabilities, s, a, x)
 
 
 @compiled_kernel
 def qirl_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """QiRL (exp form) learning episodes: `episode_loop` with collapse and `qirl_reinforce`."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 no_schedule, _qirl_select, _qirl_update)
-
-
-@compiled_kernel
-def qirl_train_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QiRLTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qirl_kernel` with greedy checkpoints: `train_loop` (greedy table: the probabilities)."""
+    """QiRL (exp form): `train_loop` with collapse, `qirl_reinforce`; greedy: the probabilities."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
                       greedy, cells, trace, trace_rewards, no_schedule, _qirl_select,
                       _qirl_update, copy_first_table)
@@ -196,9 +204,9 @@ def qirl_train_kernel(
 
 @numba.njit(inline="always")
 def _grover_select(
-    tables: Tables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
+    tables: GroverTables, hp: FloatArray, explore: float, s: int, rng: np.random.Generator
 ) -> int:
-    re, im = tables[0], tables[1]
+    re, im = tables.amp_re, tables.amp_im
     return inverse_cdf(re[s, 0] * re[s, 0] + im[s, 0] * im[s, 0],
                        re[s, 1] * re[s, 1] + im[s, 1] * im[s, 1],
                        re[s, 2] * re[s, 2] + im[s, 2] * im[s, 2],
@@ -239,40 +247,30 @@ def grover_reinforce(
 
 @numba.njit(inline="always")
 def _grover_update(
-    tables: Tables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
+    tables: GroverTables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
     bumped: bool,
 ) -> None:
-    x = qirl_signal(tables[2], tables[3], hp, s, r, s2, terminal, bumped)
-    grover_reinforce(tables[0], tables[1], tables[4], tables[5], tables[6], s, a, x)
-
-
-@compiled_kernel
-def qirl_grover_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """QiRL (Grover form) learning episodes: `episode_loop` with `grover_reinforce`."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 no_schedule, _grover_select, _grover_update)
+    x = qirl_signal(tables.value, tables.visits, hp, s, r, s2, terminal, bumped)
+    grover_reinforce(tables.amp_re, tables.amp_im, tables.counters, tables.rec_sa,
+                     tables.rec_phases, s, a, x)
 
 
 @numba.njit(inline="always")
-def _grover_greedy(tables: Tables, out: FloatArray) -> None:
-    re, im = tables[0], tables[1]
+def _grover_greedy(tables: GroverTables, out: FloatArray) -> None:
+    re, im = tables.amp_re, tables.amp_im
     for s in range(out.shape[0]):
         for j in range(out.shape[1]):
             out[s, j] = re[s, j] * re[s, j] + im[s, j] * im[s, j]
 
 
 @compiled_kernel
-def qirl_grover_train_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+def qirl_grover_kernel(
+    m: KernelModel, tables: GroverTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qirl_grover_kernel` with greedy checkpoints: `train_loop` (greedy table: |h|^2)."""
+    """QiRL (Grover form): `train_loop` with `grover_reinforce` (greedy table: |h|^2)."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
                       greedy, cells, trace, trace_rewards, no_schedule, _grover_select,
                       _grover_update, _grover_greedy)
@@ -302,7 +300,7 @@ class _QiRLBase(KernelAgent):
 
 
 @register_algorithm
-class QiRL(_QiRLBase):
+class QiRL(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign rule is shared)
     __doc__ = """QiRL, Algorithm 1 of the paper (exp form): collapse and a reinforcement factor.
 
     Per state a probability vector over the 4 actions (initially 1/4 each) and a value V(s)
@@ -324,16 +322,15 @@ class QiRL(_QiRLBase):
     colour = "#0072B2"
     summary = "QiRL, Algorithm 1 (collapse sampling, exp reinforcement factor)"
     _kernel = staticmethod(qirl_kernel)
-    _train_kernel = staticmethod(qirl_train_kernel)
 
     def _initial_tables(self) -> dict[str, NDArray[Any]]:
         s = self.model.n_states
         return {"probabilities": np.full((s, N_ACTIONS), 1.0 / N_ACTIONS),
                 "value": np.zeros(s), "visits": np.zeros(s, dtype=np.int64)}
 
-    def _kernel_tables(self) -> Tables:
+    def _kernel_tables(self) -> QiRLTables:
         t = self._tables
-        return (t["probabilities"], t["value"], t["visits"])
+        return QiRLTables(t["probabilities"], t["value"], t["visits"])
 
 
     def greedy_table(self) -> FloatArray:
@@ -346,18 +343,18 @@ class QiRL(_QiRLBase):
 
 
 @register_algorithm
-class QiRLGrover(_QiRLBase):
+class QiRLGrover(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign rule is shared)
     __doc__ = """QiRL, exact Grover form: complex amplitudes, one unitary G = U_A U_a per update.
 
     Per state 4 complex amplitudes (initially 1/2 each, real) and a value V(s). Actions are
     sampled from |h|^2 (collapse, as in `QiRL`) and V(s) is updated as in `QiRL`. Instead of
     multiplying a probability, each update computes the exp form's target for the chosen
-    action, ``t = p e^x / (p e^x + 1 - p)`` (`uavqirl.agents.quantum.target_probability`), and applies
-    ONE Grover operator with flexible phases ``(phi1, phi2) = grover_phases(p, t)`` to the
+    action, ``t = p e^x / (p e^x + 1 - p)`` (`uavqirl.agents.quantum.target_probability`), and
+    applies ONE Grover operator with flexible phases ``(phi1, phi2) = grover_phases(p, t)`` to the
     amplitudes (Proposition 1, in closed form). Where t is reachable by one G this reproduces
     the exp form on every action exactly (to rounding). Where it is not (from p = 0.01 one G
-    reaches at most about 0.088; see `uavqirl.agents.quantum.reachable_interval`), the update goes to
-    the nearest reachable probability, a smaller step than the exp form's;
+    reaches at most about 0.088; see `uavqirl.agents.quantum.reachable_interval`), the update goes
+    to the nearest reachable probability, a smaller step than the exp form's;
     ``clipped_updates`` counts those updates. Nothing is renormalised: G is unitary.
     Another difference lies at the edge of float64: once the chosen probability rounds to 1
     (the others together below about 1e-16), G is -I (phases 0, 0) and the others stop
@@ -380,7 +377,6 @@ class QiRLGrover(_QiRLBase):
     colour = "#56B4E9"
     summary = "QiRL, exact Grover form (one flexible-phase Grover operator per update)"
     _kernel = staticmethod(qirl_grover_kernel)
-    _train_kernel = staticmethod(qirl_grover_train_kernel)
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
                  rng: np.random.Generator, record: int = 0) -> None:
@@ -396,10 +392,10 @@ class QiRLGrover(_QiRLBase):
                 "value": np.zeros(s), "visits": np.zeros(s, dtype=np.int64),
                 "counters": np.zeros(2, dtype=np.int64)}
 
-    def _kernel_tables(self) -> Tables:
+    def _kernel_tables(self) -> GroverTables:
         t = self._tables
-        return (t["amp_re"], t["amp_im"], t["value"], t["visits"], t["counters"],
-                self._rec_sa, self._rec_phases)
+        return GroverTables(t["amp_re"], t["amp_im"], t["value"], t["visits"], t["counters"],
+                            self._rec_sa, self._rec_phases)
 
 
     @property

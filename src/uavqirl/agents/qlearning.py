@@ -8,7 +8,7 @@ differ only in their ``select``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -26,10 +26,8 @@ from uavqirl.agents.base import (
 from uavqirl.agents.kernels import (
     N_ACTIONS,
     KernelModel,
-    Tables,
     compiled_kernel,
     copy_first_table,
-    episode_loop,
     exp_nonpositive,
     greedy_action,
     inverse_cdf,
@@ -38,7 +36,8 @@ from uavqirl.agents.kernels import (
     train_loop,
 )
 
-__all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "q_update"]
+__all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "QTables", "boltzmann_select",
+           "egreedy_select", "q_update"]
 
 
 def _common(explore: str, initial: float, final: float, low: float, high: float | None,
@@ -74,6 +73,13 @@ def _common(explore: str, initial: float, final: float, low: float, high: float 
 _ALPHA, _GAMMA, _RM, _OMEGA, _INITIAL, _FINAL, _ANNEAL, _EXPONENTIAL = range(8)
 
 
+class QTables(NamedTuple):
+    """A Q-learner's arrays as its kernel takes them (updated in place)."""
+
+    q: FloatArray  # (n_states, 4)
+    visits: IntArray  # (n_states, 4)
+
+
 @numba.njit(inline="always")
 def q_update(
     q: FloatArray, visits: IntArray, hp: FloatArray, s: int, a: int, r: float, s2: int,
@@ -96,32 +102,37 @@ def _begin(hp: FloatArray, episode: int) -> float:
 
 @numba.njit(inline="always")
 def _update(
-    tables: Tables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
+    tables: QTables, hp: FloatArray, s: int, a: int, r: float, s2: int, terminal: bool,
     bumped: bool,
 ) -> None:
-    q_update(tables[0], tables[1], hp, s, a, r, s2, terminal)
+    q_update(tables.q, tables.visits, hp, s, a, r, s2, terminal)
 
 
 @numba.njit(inline="always")
-def _egreedy_select(
-    tables: Tables, hp: FloatArray, epsilon: float, s: int, rng: np.random.Generator
+def egreedy_select(
+    tables: QTables, hp: FloatArray, epsilon: float, s: int, rng: np.random.Generator
 ) -> int:
-    # Draw order: one uniform u1 (explore if u1 < epsilon), then, only when exploring, one
-    # uniform u2 for the action floor(4 u2) (exact: 4 u2 is a scaling by a power of two).
+    """The epsilon-greedy ``select``: a uniform action with probability epsilon, else greedy.
+
+    Draw order: one uniform u1 (explore if u1 < epsilon), then, only when exploring, one
+    uniform u2 for the action floor(4 u2) (exact: 4 u2 is a scaling by a power of two).
+    """
     if rng.random() < epsilon:
         a = int(rng.random() * N_ACTIONS)
         return a if a < N_ACTIONS else N_ACTIONS - 1
-    return greedy_action(tables[0], s)
+    return greedy_action(tables.q, s)
 
 
 @numba.njit(inline="always")
-def _boltzmann_select(
-    tables: Tables, hp: FloatArray, tau: float, s: int, rng: np.random.Generator
+def boltzmann_select(
+    tables: QTables, hp: FloatArray, tau: float, s: int, rng: np.random.Generator
 ) -> int:
-    # softmax(Q(s, .) / tau), stable: e^z with z = (Q - max Q) (1 / tau) <= 0, computed by
-    # exp_nonpositive; one uniform draw scaled by the total weight, inverse CDF, lowest index
-    # on ties.
-    q = tables[0]
+    """The Boltzmann ``select``: an action drawn from softmax(Q(s, .) / tau).
+
+    Stable: weights e^z with z = (Q - max Q) (1 / tau) <= 0, computed by `exp_nonpositive`;
+    one uniform draw scaled by the total weight, inverse CDF, lowest index on ties.
+    """
+    q = tables.q
     m = max(max(q[s, 0], q[s, 1]), max(q[s, 2], q[s, 3]))
     inv_tau = 1.0 / tau
     w0 = exp_nonpositive((q[s, 0] - m) * inv_tau)
@@ -133,49 +144,27 @@ def _boltzmann_select(
 
 @compiled_kernel
 def qlearning_egreedy_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """Q-learning with annealed epsilon-greedy exploration: `episode_loop` with its hooks."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 _begin, _egreedy_select, _update)
-
-
-@compiled_kernel
-def qlearning_boltzmann_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
-    returns: FloatArray, lengths: IntArray, reached: BoolArray, trace: IntArray,
-    trace_rewards: FloatArray,
-) -> None:
-    """Q-learning with annealed Boltzmann exploration: `episode_loop` with its hooks."""
-    episode_loop(m, tables, hp, rng, first, returns, lengths, reached, trace, trace_rewards,
-                 _begin, _boltzmann_select, _update)
-
-
-@compiled_kernel
-def qlearning_egreedy_train_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qlearning_egreedy_kernel` with greedy checkpoints (`train_loop`; greedy table: Q)."""
+    """Q-learning with annealed epsilon-greedy exploration: `train_loop` with its hooks."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, _begin, _egreedy_select, _update,
+                      greedy, cells, trace, trace_rewards, _begin, egreedy_select, _update,
                       copy_first_table)
 
 
 @compiled_kernel
-def qlearning_boltzmann_train_kernel(
-    m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator, first: int,
+def qlearning_boltzmann_kernel(
+    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
-    """`qlearning_boltzmann_kernel` with greedy checkpoints (`train_loop`; greedy table: Q)."""
+    """Q-learning with annealed Boltzmann exploration: `train_loop` with its hooks."""
     return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, _begin, _boltzmann_select, _update,
+                      greedy, cells, trace, trace_rewards, _begin, boltzmann_select, _update,
                       copy_first_table)
 
 
@@ -184,8 +173,8 @@ class _QLearningBase(KernelAgent):
 
     _explore = ""
 
-    def _kernel_tables(self) -> Tables:
-        return (self._tables["q"], self._tables["visits"])
+    def _kernel_tables(self) -> QTables:
+        return QTables(self._tables["q"], self._tables["visits"])
 
     @classmethod
     def _check_combination(cls, params: dict[str, Any]) -> None:
@@ -245,10 +234,9 @@ class QLearningEpsilonGreedy(_QLearningBase):
                               alpha=0.5, gamma=0.99)
     _explore = "epsilon"
     _kernel = staticmethod(qlearning_egreedy_kernel)
-    _train_kernel = staticmethod(qlearning_egreedy_train_kernel)
 
     def behaviour_probabilities(self) -> FloatArray:
-        """epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
+        """Epsilon / 4 everywhere plus 1 - epsilon on the greedy action, at the current epsilon."""
         eps = self.exploration()
         q = self._tables["q"]
         out = np.full(q.shape, eps / N_ACTIONS)
@@ -279,7 +267,6 @@ class QLearningBoltzmann(_QLearningBase):
                               alpha=0.5, gamma=0.99)
     _explore = "tau"
     _kernel = staticmethod(qlearning_boltzmann_kernel)
-    _train_kernel = staticmethod(qlearning_boltzmann_train_kernel)
 
     def behaviour_probabilities(self) -> FloatArray:
         """softmax(Q / tau) per state, at the current tau."""
