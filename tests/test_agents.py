@@ -19,6 +19,7 @@ import pytest
 from numpy.typing import NDArray
 
 from tests.oracle_qirl import run_qirl
+from tests.shared import FORMULATIONS
 from uavqirl.agents import (
     ALGORITHMS,
     TRACE_COLUMNS,
@@ -50,7 +51,6 @@ from uavqirl.model.mdp import Model, build_model, greedy_rollout, step_rule
 from uavqirl.model.scenario import Scenario
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
-FORMULATIONS = ("paper", "arrive")
 TINY = 1e-300  # below this, probabilities are in or next to the subnormal range (see the oracle)
 
 
@@ -201,6 +201,7 @@ def bad_values(spec: Hyperparameter) -> list[Any]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(ALGORITHMS))
 def test_agent_contract(name: str, model: Model, tmp_path: Any) -> None:
     check_agent_contract(get_algorithm(name), model, tmp_path)
@@ -542,6 +543,7 @@ def test_robbins_monro_counts_visits(env1: Scenario) -> None:
     assert not np.array_equal(constant.tables["value"], agent.tables["value"])
 
 
+@pytest.mark.slow
 def test_probabilities_stay_on_the_simplex_for_1e8_updates() -> None:
     """10^8 agent steps with a strong factor and negative rebound rewards (both signs)."""
     m = build_model(tiny_scenario(boundary=-0.05, max_flight_s=2000.0), "paper")

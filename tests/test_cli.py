@@ -578,6 +578,7 @@ def test_a_ctrl_c_while_the_package_is_imported(capsys: pytest.CaptureFixture[st
     assert capsys.readouterr() == ("", "uavqirl: interrupted\n")
 
 
+@pytest.mark.slow
 def test_the_console_script_at_any_moment_of_a_ctrl_c() -> None:
     """A Ctrl-C from start-up to exit: the command's output, or exit 130 with one line (or,
     before Python has started, death by the signal); never a traceback but Python's own, in

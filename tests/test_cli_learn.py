@@ -21,6 +21,7 @@ import pytest
 
 import uavqirl
 from tests.cli_errors import assert_one_error_line
+from tests.shared import ALGORITHMS as BUILT_IN
 from uavqirl.agents import ALGORITHMS, QIRL_HYPERPARAMETERS, Hyperparameter, QiRL
 from uavqirl.agents import register_algorithm as register
 from uavqirl.agents.training import evaluate, load_policy
@@ -29,7 +30,6 @@ from uavqirl.model.mdp import build_model, evaluate_trajectory
 from uavqirl.model.scenario import FORMULATIONS, Scenario
 
 PRESET = "paper-env1"
-BUILT_IN = sorted(ALGORITHMS)  # collected before any test registers its own
 EPISODES = 40
 USER_ALGORITHM = "test-user-qirl"
 
@@ -261,7 +261,7 @@ def test_resume_over_itself(capsys: pytest.CaptureFixture[str], tmp_path: Path) 
 def test_algorithms_json_lists_the_registry(capsys: pytest.CaptureFixture[str]) -> None:
     data = run_json(capsys, "algorithms")
     listed = {a["name"]: a for a in data["algorithms"]}
-    assert sorted(listed) == BUILT_IN
+    assert sorted(listed) == sorted(BUILT_IN)
     assert {"qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"} <= set(listed)
     for name, entry in listed.items():
         cls = ALGORITHMS[name]

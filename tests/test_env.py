@@ -26,11 +26,10 @@ import tomli_w
 from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import TimeLimit
 
+from tests.shared import FORMULATIONS, PRESETS
 from uavqirl import Scenario
 from uavqirl.model.env import CELL_PX, ENV_ID, UAVUplinkEnv, register_envs
 
-PRESETS = ("paper-env1", "paper-env2")
-FORMULATIONS = ("paper", "arrive")
 # docs/design.md: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x).
 MOVES = {0: (0, 1), 1: (0, -1), 2: (-1, 0), 3: (1, 0)}
 REL = 1e-9  # numpy's and math's logarithms and powers differ in the last bits

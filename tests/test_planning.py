@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tests.shared import FORMULATIONS, PRESETS
 from uavqirl.model.mdp import ACTION_DELTAS, Model, build_model, evaluate_trajectory
 from uavqirl.model.planning import (
     OBJECTIVES,
@@ -29,8 +30,6 @@ from uavqirl.model.planning import (
 from uavqirl.model.scenario import Scenario
 
 SIDE_M = 20.0  # cell side = V * T = 10 m/s * 2 s: no ScenarioWarning
-PRESETS = ("paper-env1", "paper-env2")
-FORMULATIONS = ("paper", "arrive")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -159,6 +159,7 @@ def test_fixed_pi_phases_on_uniform_amplitudes_give_certainty() -> None:
 # ------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_reachable_interval_agrees_with_dense_phase_scan() -> None:
     grid = np.linspace(0.0, TWO_PI, 1201)
     phi1, phi2 = np.meshgrid(grid, grid, indexing="ij")

@@ -28,6 +28,8 @@ from uavqirl.experiments.runs import comparable  # noqa: E402
 from uavqirl.experiments.store import finished_runs  # noqa: E402
 from uavqirl.experiments.sweep import load_sweep, results, run_specs, sweep_spec_info  # noqa: E402
 
+pytestmark = pytest.mark.slow  # a Ray cluster per test: `make test-fast` leaves them out
+
 SWEEP = """\
 [sweep]
 episodes = 1500

@@ -200,6 +200,7 @@ def built(tiny: Scenario, tmp_path_factory: pytest.TempPathFactory
 # ---------------------------------------------------------------------------------------------
 # The tables
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_report_tables_equal_the_data(built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
     data, paths = built
     text = paths.markdown.read_text(encoding="utf-8")
@@ -234,6 +235,7 @@ def test_report_tables_equal_the_data(built: tuple[rp.ReportData, rp.ReportPaths
             assert float(row[11]) == pytest.approx(r["wall_s"].mean(), rel=1e-3)
 
 
+@pytest.mark.slow
 def test_never_reaching_seeds_show_as_never(tiny: Scenario, tmp_path: Path) -> None:
     data = make_data(tiny, ett={"qlearning-boltzmann": [None, None, None, 30, None]})
     rows = {s.algorithm: s for s in rp.summarise(data, "tiny", "paper")}
@@ -411,6 +413,7 @@ def test_files_are_written_atomically(built: tuple[rp.ReportData, rp.ReportPaths
     assert sorted(p.name for p in root.iterdir()) == ["figures", "report.html", "report.md"]
 
 
+@pytest.mark.slow
 def test_failure_mid_write_leaves_no_partial_report(tiny: Scenario, tmp_path: Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     def broken(doc: object, title: str) -> str:
@@ -442,6 +445,7 @@ def test_failure_mid_write_leaves_no_partial_report(tiny: Scenario, tmp_path: Pa
     assert [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")] == []
 
 
+@pytest.mark.slow
 def test_from_dir_round_trip(tiny: Scenario, tmp_path: Path) -> None:
     data = make_data(tiny)
     results = tmp_path / "results"

@@ -48,6 +48,8 @@ from uavqirl.reporting import plots
 from uavqirl.reporting.report import ReportData
 from uavqirl.studies.reproduce import ReproduceConfig, readme_figures, reproduce
 
+pytestmark = pytest.mark.slow  # whole reproductions: `make test-fast` leaves them out
+
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS, EPISODES = 2, 60
 CONFIG = ReproduceConfig.make(seeds=SEEDS, episodes=EPISODES)  # the CLI's --seeds 2 --episodes 60
@@ -627,3 +629,16 @@ def test_a_policy_file_without_its_seed_is_read(base: tuple[Path, dict[str, Any]
     data = ReportData.from_dir(out)  # only the files of unknown seed are left for `paper`
     assert {k: v.seed for k, v in data.policies.items()} == {
         (s, "paper"): None for s in PRESETS}
+
+
+def test_a_reproduction_runs_the_built_in_learners_unless_told(monkeypatch: pytest.MonkeyPatch
+                                                                ) -> None:
+    from uavqirl.agents import ALGORITHMS as REGISTRY
+    from uavqirl.agents import QiRL
+
+    class Extra(QiRL):
+        name = "extra-qirl"
+
+    monkeypatch.setitem(REGISTRY, Extra.name, Extra)
+    assert ReproduceConfig().algorithms == ALGORITHMS
+    assert ReproduceConfig(algorithms=(*ALGORITHMS, Extra.name)).runs()[-1].algorithm == Extra.name

@@ -165,6 +165,7 @@ def tiny_definition(quick: bool = False) -> dict[str, Any]:
     }}
 
 
+@pytest.mark.slow
 def test_a_small_study_runs_end_to_end_and_reports_its_data(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

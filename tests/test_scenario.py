@@ -279,10 +279,10 @@ def test_user_outside_the_area_is_allowed(tmp_path: Path) -> None:
 
 
 def test_bandwidths_above_b(tmp_path: Path) -> None:
-    # constraint (3d): 5 x 2 MHz + 1 Hz > 10 MHz
+    # constraint (3e): 5 x 2 MHz + 1 Hz > 10 MHz
     expect(tmp_path, changed(users__3__bandwidth_hz=2e6 + 1), "channel.bandwidth_hz",
            "channel.bandwidth_hz = 10000000.0: the users' bandwidths sum to 10000001 Hz",
-           "above B (constraint 3d")
+           "above B (constraint 3e")
     expect(tmp_path, changed(channel__bandwidth_hz=9e6), "channel.bandwidth_hz",
            "channel.bandwidth_hz = 9000000.0")
 

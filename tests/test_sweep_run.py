@@ -241,6 +241,7 @@ def test_sweep_seed_is_train_seed(ref: Reference) -> None:
     assert trained["checkpoints"] == rec["checkpoints"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, 3])
 def test_the_worker_count_changes_nothing(workers: int, ref: Reference, tmp_path: Path) -> None:
     """The reference ran on 2 workers; 1 and 3 (so other batches) give the same runs."""
@@ -256,6 +257,7 @@ def test_the_worker_count_changes_nothing(workers: int, ref: Reference, tmp_path
 # ---------------------------------------------------------------------------------------------
 # Kills, Ctrl-C, refusals
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_killed_at_random_moments_then_resumed_equals_uninterrupted(
         ref: Reference, tmp_path: Path) -> None:
     rng = random.Random(20260101)
@@ -298,6 +300,7 @@ def test_killed_at_random_moments_then_resumed_equals_uninterrupted(
         k: comparable(v) for k, v in ref.records.items()}
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_cleanly_a_live_sweep_is_refused_and_resume_finishes(
         ref: Reference, tmp_path: Path) -> None:
     out = tmp_path / "interrupted"
@@ -338,6 +341,7 @@ def test_ctrl_c_stops_cleanly_a_live_sweep_is_refused_and_resume_finishes(
     assert temporaries(out) == []
 
 
+@pytest.mark.slow
 def test_a_ctrl_c_as_a_sweep_finishes_is_no_failure(ref: Reference, tmp_path: Path) -> None:
     """Ctrl-C just after the results are complete: the sweep exits 0 with its summary (or,
     caught while writing it, 130 with one line), never killed by the signal mid-exit."""
@@ -363,6 +367,7 @@ def test_a_ctrl_c_as_a_sweep_finishes_is_no_failure(ref: Reference, tmp_path: Pa
     assert results_json(out) == ref.rows
 
 
+@pytest.mark.slow
 def test_workers_die_with_a_killed_sweep(ref: Reference, tmp_path: Path) -> None:
     out = tmp_path / "orphans"
     proc = start(*sweep_args(ref.file, out))
@@ -437,6 +442,7 @@ def test_a_deferred_ctrl_c_comes_after_the_block_and_in_place_of_its_error() -> 
     assert signal.getsignal(signal.SIGINT) is before
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and fork: Linux")
 def test_forked_workers_do_not_hold_the_lock(ref: Reference, tmp_path: Path) -> None:
     out = tmp_path / "forked"
@@ -582,7 +588,7 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
 def test_the_compiled_greedy_rollout_is_the_python_one() -> None:
     # `uavqirl.agents.training` rolls greedy policies out in a compiled loop (checkpoints, the final
     # rollout); `uavqirl.model.mdp.greedy_rollout` is the plain Python definition.
-    from uavqirl.agents.training import _greedy_rollout
+    from uavqirl.agents.training import compiled_greedy_rollout
     from uavqirl.experiments.sweep import random_layouts
 
     rng = np.random.default_rng(5)
@@ -601,10 +607,10 @@ def test_the_compiled_greedy_rollout_is_the_python_one() -> None:
                 if k % 2:
                     table = homing + (rng.random(table.shape) < 0.1)  # arrives, mostly
                 want = greedy_rollout(model, table)
-                got, cells = _greedy_rollout(model, table)
+                got, cells = compiled_greedy_rollout(model, table)
                 assert got._replace(trajectory=[scenario.unflat(c) for c in cells]) == want
                 outcomes.add((want.reached_destination, want.rebounds > 0))
     assert len(outcomes) >= 3  # arrivals, rebounds and loops were all exercised
     model = build_model(base, "arrive")
     with pytest.raises(ValueError, match="shape"):  # the compiled loop checks no index itself
-        _greedy_rollout(model, np.zeros((model.n_cells, 4)))
+        compiled_greedy_rollout(model, np.zeros((model.n_cells, 4)))

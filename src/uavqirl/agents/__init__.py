@@ -31,8 +31,12 @@ from uavqirl.agents.generators import generator_from_state
 from uavqirl.agents.qirl import QIRL_HYPERPARAMETERS, QiRL, QiRLGrover
 from uavqirl.agents.qlearning import QLearningBoltzmann, QLearningEpsilonGreedy
 
+BUILT_IN: tuple[str, ...] = tuple(ALGORITHMS)
+"""The built-in learners, in registration order (the registry before any other is added)."""
+
 __all__ = [
     "ALGORITHMS",
+    "BUILT_IN",
     "QIRL_HYPERPARAMETERS",
     "TRACE_COLUMNS",
     "Agent",

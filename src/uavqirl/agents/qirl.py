@@ -50,7 +50,7 @@ QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
     # were chosen"; benchmarks/tuning.py): alpha = 0.0005, k = 0.01, gamma = 1 met every target
     # of the quality issue on 58 of 60 training layouts and 34 of 35 held-back ones.
     Hyperparameter("alpha", 0.0005, "float", low=0.0, high=1.0, low_inclusive=False,
-                   doc="learning rate of the TD(0) value update, eq. (8) (its initial value "
+                   doc="learning rate of the TD(0) value update, eq. (7) (its initial value "
                        "under robbins-monro)"),
     Hyperparameter("alpha_schedule", "constant", "choice",
                    choices=("constant", "robbins-monro"),
@@ -106,7 +106,7 @@ def qirl_signal(
     value: FloatArray, visits: IntArray, hp: FloatArray, s: int, r: float, s2: int,
     terminal: bool, bumped: bool,
 ) -> float:
-    """TD(0) update of V(s) (eq. 8) and the signed exponent x of the reinforcement factor.
+    """TD(0) update of V(s) (eq. 7) and the signed exponent x of the reinforcement factor.
 
     ``V(s) += alpha_n [R + gamma V(s') - V(s)]`` with V(s') = 0 where the episode terminated;
     then ``x = sign k |R + V(s')|`` with V(s') read after the update (Algorithm 1's order, so

@@ -178,7 +178,7 @@ def _quality(model: Model, greedy_return: float, greedy_esutr: float | None) -> 
                               optimum_return=ref, esutr_optimum=ref)
 
 
-def _greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArray]:
+def compiled_greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArray]:
     """`uavqirl.model.mdp.greedy_rollout` (bitwise the same figures), in a compiled loop.
 
     Returns the Evaluation with an empty trajectory, and the flat cells visited (start
@@ -225,7 +225,7 @@ def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, 
     compiled loop), and that Evaluation.
     """
     m = agent.model if model is None else model
-    ev, cells = _greedy_rollout(m, agent.greedy_table())
+    ev, cells = compiled_greedy_rollout(m, agent.greedy_table())
     pairs = _cell_pairs(m, cells)
     ev = ev._replace(trajectory=list(map(tuple, pairs.tolist())))
     return _greedy_dict(ev, pairs), ev
@@ -261,7 +261,7 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
             agent = cls(model, None, np.random.default_rng(0))
             agent.learn(1)
             agent.learn_checkpointed(1, 1)
-            _greedy_rollout(model, agent.greedy_table())
+            compiled_greedy_rollout(model, agent.greedy_table())
             _WARM.add(cls)
     return time.perf_counter() - start
 
@@ -366,7 +366,7 @@ def train_with_greedy_cells(
     model = agent.model
     checkpoints = _checkpoint_dicts(model, done.checkpoints)
     if not checkpoints:  # no episodes: the rollout of the tables as they are
-        ev, cells = _greedy_rollout(model, agent.greedy_table())
+        ev, cells = compiled_greedy_rollout(model, agent.greedy_table())
     else:  # the last checkpoint is the trained policy's rollout
         ev, cells = _figures_evaluation(_row_figures(done.checkpoints[-1])), done.cells
     greedy = _greedy_dict(ev, _cell_pairs(model, cells) if greedy_trajectory else None)

@@ -138,7 +138,7 @@ def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Sc
     """``count`` layouts of ``users`` ground users placed uniformly at random in the base area.
 
     Everything but the users comes from ``base``; each user takes the power and noise of the
-    base's first user and the bandwidth min(w_0, B / users), so that constraint (3d),
+    base's first user and the bandwidth min(w_0, B / users), so that constraint (3e),
     sum w_k <= B, holds. Positions are rounded to the millimetre. Layout i draws from its own
     stream, ``SeedSequence([seed, i])``: it does not depend on ``count``. Layout i is named
     ``{base.name}-random-s{seed}-u{users}-{i:03d}``.

@@ -378,7 +378,7 @@ def _check_consistency(s: Scenario, source: str) -> None:
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
             source, f"channel.bandwidth_hz = {format_value(s.bandwidth_hz)}: the users' "
-            f"bandwidths sum to {total:.12g} Hz, above B (constraint 3d: sum of w_k <= B)",
+            f"bandwidths sum to {total:.12g} Hz, above B (constraint 3e: sum of w_k <= B)",
             key="channel.bandwidth_hz")
     side = s.speed_mps * s.slot_s
     for axis, size in zip("xy", s.cell_size_m, strict=True):

@@ -168,7 +168,7 @@ TABLES: dict[str, tuple[Key, ...]] = {
             allowed="a registered model", check=_known(lambda: sorted(channel.CHANNEL_MODELS))),
         Key("carrier_hz", "number", "Hz", "carrier frequency f of eq. (1)", allowed="> 0",
             check=_positive),
-        Key("bandwidth_hz", "number", "Hz", "system bandwidth B of constraint (3d)",
+        Key("bandwidth_hz", "number", "Hz", "system bandwidth B of constraint (3e)",
             allowed="> 0, >= the users' bandwidths summed", check=_positive),
     ),
     "rewards": (

@@ -8,7 +8,7 @@ so that ``--resume`` finishes an interrupted reproduction); then writes the data
 each file atomically, with the directory's lock held.
 
 - `ReproduceConfig`: what runs (seeds, episodes, algorithms, scenarios, formulations);
-  `default_algorithms`: the learners it runs by default (the registry's).
+  `default_algorithms`: the learners it runs by default (the built-in ones).
 - `reproduce`: runs it into a folder and writes everything; returns a summary with timings.
 - `write_outputs`: the tables, meta.json and the report from a folder's finished runs.
 - `run_tables`: the episodes, checkpoints and runs tables of run records.
@@ -44,14 +44,14 @@ OUTPUT_FOLDERS = ("figures", "scenarios")
 """Folders of a reproduction's outputs (besides the results directory's own)."""
 
 def default_algorithms() -> tuple[str, ...]:
-    """The learners a reproduction runs by default: every registered one.
+    """The learners a reproduction runs by default: the paper's, the built-in four.
 
-    In registration order (`uavqirl.agents.ALGORITHMS`): the built-in four unless another was
-    registered.
+    In registration order (`uavqirl.agents.BUILT_IN`); a learner registered later runs only
+    when named (``ReproduceConfig(algorithms=...)``).
     """
-    from uavqirl.agents import ALGORITHMS
+    from uavqirl.agents import BUILT_IN
 
-    return tuple(ALGORITHMS)
+    return BUILT_IN
 
 
 ScenarioRef = str | Path | Scenario
