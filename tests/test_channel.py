@@ -16,7 +16,7 @@ from uavqirl.model.channel import (
     unregister_channel_model,
     user_rates_bps,
 )
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenario import Scenario, ScenarioError
 
 
 def scenario(users: list[dict[str, Any]] | None = None, **changes: Any) -> Scenario:
@@ -264,8 +264,9 @@ def test_a_model_returning_bad_values_is_reported(returned: Any, message: str) -
     name = "test-bad-model"
     register_channel_model(name)(lambda u, g, f: returned(len(u), len(g)))
     try:
-        s = scenario(None, channel__model=name)
-        with pytest.raises(ValueError, match=message):
-            s.reward_field()
+        # The loader computes the rate field, so the scenario itself is refused, by key.
+        with pytest.raises(ScenarioError, match=message) as info:
+            scenario(None, channel__model=name)
+        assert info.value.key in ("channel.model", "users[0]")
     finally:
         unregister_channel_model(name)

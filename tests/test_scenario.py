@@ -437,7 +437,7 @@ def test_to_toml_round_trip(name: str) -> None:
 
 
 def test_round_trip_of_a_non_default_scenario(tmp_path: Path) -> None:
-    data = changed(name="odd \"name\"\n", area__x_m=[-300, 100], uav__start_m=[-290, 190],
+    data = changed(name="odd \"name\" \u00e9", area__x_m=[-300, 100], uav__start_m=[-290, 190],
                    uav__destination_m=[90, 10], rewards__boundary=-1.5,
                    rewards__destination_factor=0.5, mdp__formulation="arrive")
     with pytest.warns(ScenarioWarning):
@@ -445,7 +445,7 @@ def test_round_trip_of_a_non_default_scenario(tmp_path: Path) -> None:
     with pytest.warns(ScenarioWarning):
         again = Scenario.from_toml(s.to_toml())
     assert again == s
-    assert again.name == "odd \"name\"\n"
+    assert again.name == "odd \"name\" \u00e9"
     assert again.formulation == "arrive"
 
 
@@ -672,3 +672,87 @@ def test_hash_is_the_dataclass_hash_cached_and_not_pickled() -> None:
     assert "_hash" not in copy.__dict__
     assert copy == a
     assert hash(copy) == hash(a)
+
+
+# ---------------------------------------------------------------------------------------------
+# Extreme but finite values: the loader computes the rates and refuses unusable ones
+# ---------------------------------------------------------------------------------------------
+RATES = "must be finite and at most 1e+150 bit/s"
+
+
+@pytest.mark.parametrize(
+    ("changes", "key", "needles"),
+    [
+        # A user right under a cell centre at a near-zero altitude: d = 0, PL = -inf.
+        ({"uav__altitude_m": 1e-300}, "users[0]",
+         ("non-finite path loss -inf dB over cell [1, 2]",)),
+        # A near-zero carrier: 10^(PL/10) underflows to 0, Gamma = inf.
+        ({"channel__carrier_hz": 1e-300}, "users[0]",
+         ("the rate over cell [0, 0] is inf bit/s", RATES)),
+        # A huge power against a tiny noise: Gamma overflows.
+        ({"users__3__power_w": 1e300, "users__3__noise_w": 1e-300}, "users[3]",
+         ("the rate over cell [0, 0] is inf bit/s",)),
+        # Each rate finite, their sum not.
+        ({**{f"users__{k}__bandwidth_hz": 1e306 for k in range(5)},
+          "channel__bandwidth_hz": 1e308, "users__0__noise_w": 1e-300,
+          "users__1__noise_w": 1e-300}, "users[0]", ("bit/s", RATES)),
+        ({"rewards__boundary": 1e300}, "rewards.boundary", (RATES,)),
+        ({"rewards__boundary": -1e149}, "rewards.boundary", ("900 x 1e+149", RATES)),
+        ({"rewards__destination_factor": 1e300}, "rewards.destination_factor",
+         ("destination_factor x max R", RATES)),
+        ({"uav__max_flight_s": 1e300}, "uav.max_flight_s", ("a return can reach", RATES)),
+    ],
+)
+def test_unusable_rates_are_refused_at_load(tmp_path: Path, changes: dict[str, Any], key: str,
+                                            needles: tuple[str, ...]) -> None:
+    import warnings
+
+    path = write(tmp_path, changed(**changes))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning from NumPy on the way
+        err = load_error(path)
+    assert err.key == key
+    assert str(err).startswith(f"{path}: {key}")
+    for needle in needles:
+        assert needle in str(err), (needle, str(err))
+
+
+def test_sum_of_finite_rates_that_overflows_is_refused(tmp_path: Path) -> None:
+    # Each user's rate is about 4e149 bit/s (under the limit), their sum over 1e150.
+    users = [{"position_m": [30, 50], "power_w": 1e18, "noise_w": 1.0,
+              "bandwidth_hz": 1e148} for _ in range(5)]
+    data = changed(channel__bandwidth_hz=1e149)
+    data["users"] = users
+    err = load_error(write(tmp_path, data))
+    assert err.key == "users"
+    assert "the users' rates summed over cell [0, 0] give R = " in str(err)
+    assert RATES in str(err)
+
+
+def test_large_but_usable_rates_load_unchanged(tmp_path: Path) -> None:
+    s = Scenario.load(write(tmp_path, changed(users__0__noise_w=1e-300)))
+    assert np.all(np.isfinite(s.reward_field()))
+    assert float(np.max(s.reward_field())) > 1e9
+
+
+# ---------------------------------------------------------------------------------------------
+# Control characters (terminal escape codes) in names
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["x\x1b[31mred", "a\nb", "bell\x07", "csi\x9b2J", "del\x7f"])
+def test_a_name_with_control_characters_is_refused(tmp_path: Path, name: str) -> None:
+    err = load_error(write(tmp_path, changed(name=name)))
+    assert err.key == "name"
+    assert "must not contain control characters" in str(err)
+    assert not any(ord(c) < 32 or 127 <= ord(c) < 160 for c in str(err)), repr(str(err))
+
+
+def test_a_file_stem_with_control_characters_is_refused(tmp_path: Path) -> None:
+    data = changed()
+    del data["name"]
+    with pytest.raises(ScenarioError) as info:
+        Scenario.load(write(tmp_path, data, name="e\x1b[1mx.toml"))
+    err = info.value
+    assert err.key == "name"
+    assert str(err).startswith(f"{tmp_path}/e\\u001b[1mx.toml: name = ")
+    assert "the file's stem" in str(err)
+    assert "\x1b" not in str(err)  # the path in the message is escaped too

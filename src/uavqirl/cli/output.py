@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import textwrap
+import unicodedata
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,8 +18,17 @@ TEXT_WIDTH = 100
 
 
 def one_line(text: str) -> str:
-    """Collapse a message onto one line (stderr messages are always one line)."""
-    return " ".join(str(text).split())
+    r"""Collapse a message onto one line (stderr messages are always one line), printable.
+
+    Whitespace runs become one space; other control characters (terminal escape codes in a
+    file name, say) are written as ``\xNN`` / ``\uNNNN``, never sent to the terminal raw.
+    """
+    return printable(" ".join(str(text).split()))
+
+
+def printable(text: str) -> str:
+    """``text`` with its control characters (C0, DEL, C1) escaped as Python writes them."""
+    return "".join(repr(c)[1:-1] if unicodedata.category(c) == "Cc" else c for c in text)
 
 
 def num(value: float) -> str:

@@ -15,6 +15,7 @@ from uavqirl.cli.output import (
     json_text,
     num,
     pair_text,
+    printable,
     rate_text,
     text_table,
 )
@@ -67,7 +68,7 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
     max_rate = float(np.max(s.reward_field()))
     lines = field_lines([
         ("scenario", s.name),
-        ("source", s.source),
+        ("source", printable(s.source)),
         ("area", f"x {num(s.x_m[0])} .. {num(s.x_m[1])} m, y {num(s.y_m[0])} .. {num(s.y_m[1])} m"),
         ("grid", f"{s.cells[0]} x {s.cells[1]} cells (N1 along x, N2 along y), "
                  f"cell {num(w)} x {num(h)} m"),

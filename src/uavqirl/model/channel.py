@@ -15,8 +15,10 @@ and returning the path loss in dB, shape ``(M, K)``. Add one with::
 
 after which a scenario may say ``[channel] model = "my-model"`` (the model must be registered
 before the scenario is loaded: validation checks the name). ``unregister_channel_model`` removes
-one again (tests, notebooks). A model must return finite values of shape ``(M, K)``; the rates
-are then ``w_k log2(1 + Gamma_k)`` whatever the model.
+one again (tests, notebooks). A model must return finite values of shape ``(M, K)``
+(`NonFinitePathLoss` otherwise); the rates are then ``w_k log2(1 + Gamma_k)`` whatever the model.
+Extreme but finite inputs can still give infinite rates (Gamma overflows); the scenario loader
+refuses those, naming the user and the cell.
 """
 
 from __future__ import annotations
@@ -28,6 +30,22 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 PathLossModel = Callable[[FloatArray, FloatArray, float], FloatArray]
+
+
+class NonFinitePathLoss(ValueError):
+    """A channel model returned a non-finite path loss (e.g. a UAV at distance 0 from a user).
+
+    ``position`` and ``user`` index the first such entry (UAV position, ground user) and
+    ``value`` is its path loss in dB, so that a caller can name the cell and the user.
+    """
+
+    def __init__(self, model: str, position: int, user: int, value: float) -> None:
+        self.model = model
+        self.position = position
+        self.user = user
+        self.value = value
+        super().__init__(f"channel model {model!r} returned a non-finite path loss "
+                         f"({value!r} dB) for UAV position {position} and user {user}")
 
 CHANNEL_MODELS: dict[str, PathLossModel] = {}
 
@@ -74,10 +92,11 @@ def free_space_path_loss_db(
 ) -> FloatArray:
     """Eq. (1): PL_dB = 20 lg d + 20 lg f - 147.55 (line-of-sight free-space loss)."""
     d = distances_m(uav_xyz, users_xyz)
-    return np.asarray(
-        20.0 * np.log10(d) + 20.0 * np.log10(carrier_hz) + FREE_SPACE_CONSTANT_DB,
-        dtype=np.float64,
-    )
+    with np.errstate(divide="ignore"):  # d = 0 gives -inf, which user_rates_bps refuses
+        return np.asarray(
+            20.0 * np.log10(d) + 20.0 * np.log10(carrier_hz) + FREE_SPACE_CONSTANT_DB,
+            dtype=np.float64,
+        )
 
 
 def snr(path_loss_db: FloatArray, power_w: FloatArray, noise_w: FloatArray) -> FloatArray:
@@ -108,12 +127,17 @@ def user_rates_bps(
     if loss_db.shape != expected:
         raise ValueError(f"channel model {model!r} returned shape {loss_db.shape}, "
                          f"expected {expected} (UAV positions x users)")
-    if not np.all(np.isfinite(loss_db)):
-        raise ValueError(f"channel model {model!r} returned a non-finite path loss")
-    gamma = snr(loss_db, power_w, noise_w)
-    return np.asarray(bandwidth_hz * (np.log1p(gamma) / np.log(2.0)), dtype=np.float64)
+    bad = ~np.isfinite(loss_db)
+    if bad.any():
+        position, user = (int(i) for i in np.argwhere(bad)[0])
+        raise NonFinitePathLoss(model, position, user, float(loss_db[position, user]))
+    with np.errstate(over="ignore", divide="ignore", under="ignore"):
+        # Extreme but finite inputs overflow to inf here; the scenario loader refuses them.
+        gamma = snr(loss_db, power_w, noise_w)
+        return np.asarray(bandwidth_hz * (np.log1p(gamma) / np.log(2.0)), dtype=np.float64)
 
 
 def sum_rate_bps(user_rates: FloatArray) -> FloatArray:
     """The sum rate R = sum_k w_k log2(1 + Gamma_k) (problem 3's summand) over the last axis."""
-    return np.asarray(np.sum(user_rates, axis=-1), dtype=np.float64)
+    with np.errstate(over="ignore"):  # huge rates sum to inf; the scenario loader refuses it
+        return np.asarray(np.sum(user_rates, axis=-1), dtype=np.float64)

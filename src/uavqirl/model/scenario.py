@@ -36,12 +36,18 @@ from uavqirl.model.scenario_format import (
     ScenarioError,
     ScenarioWarning,
     format_value,
+    has_control_characters,
     key_table,
     read_table,
     syntax_error_line,
 )
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
+RATE_LIMIT = 1e150
+"""The largest rate, bonus or return (bit/s) a scenario may give; far above any physical rate.
+
+Well inside float range, so that sums of returns, the learners' updates and the squares of
+returns in statistics cannot overflow."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -331,9 +337,14 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
-    scenario = Scenario(name=top.get("name", default_name), users=tuple(users), source=source,
+    name = top.get("name", default_name)
+    if "name" not in top and has_control_characters(name):
+        raise ScenarioError(source, f"name = {format_value(name)} (the file's stem): must not "
+                            "contain control characters; set name in the file", key="name")
+    scenario = Scenario(name=name, users=tuple(users), source=source,
                         **values)
     _check_consistency(scenario, source)
+    _check_rates(scenario, source)
     return scenario
 
 
@@ -391,8 +402,69 @@ def _check_consistency(s: Scenario, source: str) -> None:
             break
 
 
+def _usable(v: float) -> bool:
+    return math.isfinite(v) and abs(v) <= RATE_LIMIT
+
+
+def _check_rates(s: Scenario, source: str) -> None:
+    """The rate field, the arrival bonus and the largest return are finite (<= RATE_LIMIT).
+
+    Finite but extreme geometry or radio values (a near-zero altitude or carrier, huge powers
+    against tiny noise) would otherwise give infinite rates that every later step trips over.
+    """
+    limit = f"must be finite and at most {RATE_LIMIT:g} bit/s"
+    hint = ("(an extreme uav.altitude_m, channel.carrier_hz, or the user's position_m, power_w, "
+            "noise_w or bandwidth_hz)")
+    try:
+        rates = s.user_rate_field()
+    except channel.NonFinitePathLoss as err:
+        cell = list(s.unflat(err.position))
+        key = f"users[{err.user}]"
+        raise ScenarioError(
+            source, f"{key}: non-finite path loss {format_value(err.value)} dB over cell {cell} "
+            f"(channel model {format_value(s.channel_model)}); it must be finite {hint}",
+            key=key) from None
+    except ValueError as err:  # a registered model that returned the wrong shape
+        raise ScenarioError(source, f"channel.model = {format_value(s.channel_model)}: {err}",
+                            key="channel.model") from None
+    bad = np.argwhere(~(np.isfinite(rates) & (np.abs(rates) <= RATE_LIMIT)))
+    if bad.size:
+        ix, iy, k = (int(i) for i in bad[0])
+        key = f"users[{k}]"
+        raise ScenarioError(
+            source, f"{key}: the rate over cell {[ix, iy]} is "
+            f"{format_value(float(rates[ix, iy, k]))} bit/s; it {limit} {hint}", key=key)
+    field_ = s.reward_field()
+    bad = np.argwhere(~(np.isfinite(field_) & (np.abs(field_) <= RATE_LIMIT)))
+    if bad.size:
+        ix, iy = (int(i) for i in bad[0])
+        raise ScenarioError(
+            source, f"users: the users' rates summed over cell {[ix, iy]} give R = "
+            f"{format_value(float(field_[ix, iy]))} bit/s; R {limit}", key="users")
+    if not _usable(s.boundary):
+        raise ScenarioError(
+            source, f"rewards.boundary = {format_value(s.boundary)}: {limit}",
+            key="rewards.boundary")
+    max_rate = float(np.max(field_))
+    bonus = s.destination_factor * max_rate
+    if not _usable(bonus):
+        raise ScenarioError(
+            source, f"rewards.destination_factor = {format_value(s.destination_factor)}: the "
+            f"arrival bonus destination_factor x max R = {format_value(bonus)} bit/s {limit}",
+            key="rewards.destination_factor")
+    bound = float(s.max_steps) * max(max_rate, abs(s.boundary)) + bonus
+    if not _usable(bound):
+        key = "rewards.boundary" if abs(s.boundary) > max_rate else "uav.max_flight_s"
+        value = s.boundary if key == "rewards.boundary" else s.max_flight_s
+        step = format_value(max(max_rate, abs(s.boundary)))
+        raise ScenarioError(
+            source, f"{key} = {format_value(value)}: a return can reach floor(E/T) x "
+            f"max(max R, abs(boundary)) + bonus = {s.max_steps} x {step} + "
+            f"{format_value(bonus)} = {format_value(bound)} bit/s; it {limit}", key=key)
+
+
 __all__ = [
-    "FORMULATIONS", "OPTIONAL_TABLES", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
+    "FORMULATIONS", "OPTIONAL_TABLES", "RATE_LIMIT", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
     "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning", "User", "as_scenario",
     "format_value", "key_table", "preset_names", "preset_text", "syntax_error_line",
 ]

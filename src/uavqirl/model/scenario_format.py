@@ -14,6 +14,7 @@ import json
 import math
 import re
 import tomllib
+import unicodedata
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -40,7 +41,8 @@ class ScenarioError(ValueError):
         self.line = line
         # One line whatever the input holds (a key or a path may contain a newline).
         text = f"{source}: {message}"
-        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))
+        text = text.replace("\r", "\\r").replace("\n", "\\n")
+        super().__init__(_escape_controls(text))
 
 
 class ScenarioWarning(UserWarning):
@@ -52,7 +54,7 @@ def format_value(value: Any, limit: int = 80) -> str:
     if isinstance(value, bool):
         text = "true" if value else "false"
     elif isinstance(value, str):
-        text = json.dumps(value, ensure_ascii=False)  # escapes newlines and quotes, like TOML
+        text = _escape_controls(json.dumps(value, ensure_ascii=False))  # like TOML
     elif isinstance(value, list | tuple):
         text = "[" + ", ".join(format_value(v, limit) for v in value) + "]"
     elif isinstance(value, dict):
@@ -67,8 +69,18 @@ def format_value(value: Any, limit: int = 80) -> str:
 
 def toml_key(name: Any) -> str:
     """A key as written in TOML: bare if it can be, else quoted."""
-    name = str(name)
-    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name, ensure_ascii=False)
+    text = str(name)
+    if re.fullmatch(r"[A-Za-z0-9_-]+", text):
+        return text
+    return _escape_controls(json.dumps(text, ensure_ascii=False))
+
+
+def _escape_controls(text: str) -> str:
+    r"""JSON text with the control characters JSON leaves raw (DEL, C1) escaped as ``\uXXXX``.
+
+    A message then never carries a terminal escape code to the terminal.
+    """
+    return "".join(f"\\u{ord(c):04x}" if unicodedata.category(c) == "Cc" else c for c in text)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -125,6 +137,15 @@ def _interval(v: tuple[float, float]) -> str | None:
     return None if v[1] > v[0] else "must be [min, max] with max > min"
 
 
+def has_control_characters(text: str) -> bool:
+    """Whether ``text`` holds a control character (C0, DEL or C1: terminal escape codes)."""
+    return any(unicodedata.category(c) == "Cc" for c in text)
+
+
+def _printable(v: str) -> str | None:
+    return "must not contain control characters" if has_control_characters(v) else None
+
+
 def _known(options: Callable[[], list[str]]) -> Check:
     def check(v: str) -> str | None:
         names = options()
@@ -140,7 +161,8 @@ def _known(options: Callable[[], list[str]]) -> Check:
 TABLES: dict[str, tuple[Key, ...]] = {
     "": (
         Key("name", "string", "", "scenario name", required=False,
-            default_doc="the file's stem", allowed="any string"),
+            default_doc="the file's stem", allowed="any string without control characters",
+            check=_printable),
     ),
     "area": (
         Key("x_m", "number-pair", "m", "x extent [x_min, x_max] of the flight area",
@@ -173,7 +195,8 @@ TABLES: dict[str, tuple[Key, ...]] = {
     ),
     "rewards": (
         Key("boundary", "number", "bit/s", "reward of a rebound (a move out of the area)",
-            required=False, default=0.0, allowed="any finite number"),
+            required=False, default=0.0,
+            allowed="any finite number, at most 1e150 in size"),
         Key("destination_factor", "number", "", "arriving earns destination_factor x the "
             "largest cell rate", required=False, default=10.0, allowed=">= 0",
             check=_non_negative),
