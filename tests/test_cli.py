@@ -622,3 +622,40 @@ def test_module_subprocess_warning_and_error(tmp_path: Path) -> None:
     assert (proc.returncode, proc.stdout) == (2, "")
     assert len(proc.stderr.splitlines()) == 1
     assert "nope.toml" in proc.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# Hostile input: extreme rates on every verb, empty paths, terminal escapes
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("change", [("uav", "altitude_m", 1e-300), ("channel", "carrier_hz", 1e-300),
+                                    ("rewards", "destination_factor", 1e300)])
+@pytest.mark.parametrize("verb", [["scenario", "show"], ["scenario", "show", "--json"],
+                                  ["plan", "--objective", "esutr"],
+                                  ["train", "--algorithm", "qirl", "--episodes", "2"]])
+def test_unusable_rates_are_one_error_line_on_every_verb(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, change: tuple[str, str, float],
+        verb: list[str]) -> None:
+    data = preset_dict()
+    data[change[0]][change[1]] = change[2]
+    path = write_toml(tmp_path / "x.toml", data)
+    argv = [*verb[:2], str(path), *verb[2:]] if verb[0] == "scenario" else \
+        [verb[0], str(path), *verb[1:]]
+    code, out, err = run(capsys, *argv)
+    assert_one_error_line(code, out, err, str(path), "must be finite")
+
+
+def test_an_empty_save_path_is_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path
+                                       ) -> None:
+    code, out, err = run(capsys, "train", PRESET, "--algorithm", "qirl", "--episodes", "1",
+                         "--save", "")
+    assert_one_error_line(code, out, err, '--save "": must name a file')
+
+
+def test_a_name_with_escape_codes_is_refused_not_printed(capsys: pytest.CaptureFixture[str],
+                                                         tmp_path: Path) -> None:
+    data = preset_dict()
+    data["name"] = "\x1b]0;owned\x07\x1b[2J"
+    path = write_toml(tmp_path / "x.toml", data)
+    code, out, err = run(capsys, "scenario", "show", str(path))
+    assert_one_error_line(code, out, err, "name = ", "must not contain control characters")
+    assert "\x1b" not in err and "\x07" not in err

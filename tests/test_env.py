@@ -652,3 +652,19 @@ def test_render_rgb_array(name: str) -> None:
     again = env.render()
     assert isinstance(again, np.ndarray)
     assert np.array_equal(again, first)
+
+
+def test_gym_make_with_the_module_prefix_imports_the_package() -> None:
+    """Gymnasium 1.x has no plugin entry points: "uavqirl:uavqirl/UAVUplink-v0" imports it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, gymnasium as gym\n"
+            "assert 'uavqirl' not in sys.modules\n"
+            "env = gym.make('uavqirl:uavqirl/UAVUplink-v0', scenario='paper-env1')\n"
+            "obs, info = env.reset(seed=0)\n"
+            "print(type(env.unwrapped).__name__, info['cell'])\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[0] == "UAVUplinkEnv"

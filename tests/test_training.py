@@ -359,3 +359,41 @@ def test_run_generator_is_the_seed_sequence_generator() -> None:
     copy = pickle.loads(pickle.dumps(run_generator(3)))  # policy files, Ray tasks
     assert np.array_equal(copy.random(5), np.random.default_rng(
         np.random.SeedSequence(3)).random(5))
+
+
+@pytest.mark.parametrize(
+    ("algorithm", "meta_change", "tables_change", "why"),
+    [
+        ("qirl", {"rng_state": {"bit_generator": "PCG64"}}, None,
+         "rng_state: not a NumPy bit generator state"),
+        ("qirl", {"rng_state": {"bit_generator": "PCG64", "state": 3}}, None, "rng_state"),
+        ("qirl", None, {"table/probabilities": np.tile([1.5, -0.5, 0.0, 0.0], (100, 1))},
+         "probabilities must be >= 0"),
+        ("qirl", None, {"table/probabilities": np.full((100, 4), 0.3)}, "sum to 1.2"),
+        ("qirl-grover", None, {"table/amp_re": np.full((200, 4), 0.6)}, "squared amplitudes"),
+    ],
+)
+def test_policy_files_with_bad_states_or_distributions_are_refused(
+        env1: Scenario, tmp_path: Path, algorithm: str, meta_change: dict[str, Any] | None,
+        tables_change: dict[str, np.ndarray] | None, why: str) -> None:
+    r = train(env1, algorithm, 2, formulation="arrive" if algorithm == "qirl-grover" else None)
+    good = save_policy(r.agent, tmp_path / "good.npz")
+    bad = _rewrite(good, tmp_path / "bad.npz", meta_change, tables_change)
+    with pytest.raises(PolicyFileError, match=why) as err:
+        load_policy(bad)
+    assert str(err.value).startswith(f"{bad}: "), str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_policy_files_take_the_umask_mode(env1: Scenario, tmp_path: Path) -> None:
+    import os
+
+    r = train(env1, "qirl", 1)
+    old = os.umask(0o027)
+    try:
+        path = save_policy(r.agent, tmp_path / "p.npz")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o640
+    with pytest.raises(PolicyFileError, match="empty"):
+        save_policy(r.agent, "")

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from uavqirl.agents.base import Agent, get_algorithm
+from uavqirl.agents.generators import generator_from_state
 from uavqirl.model.mdp import build_model
 from uavqirl.model.scenario import Scenario
 
@@ -30,6 +31,11 @@ __all__ = ["POLICY_FORMAT", "POLICY_FORMAT_VERSION", "PolicyFileError", "load_po
 
 POLICY_FORMAT = "uavqirl-policy"
 POLICY_FORMAT_VERSION = 1
+NORM_TOL = 1e-6
+"""How far a row of probabilities (or of squared amplitudes) may sum from 1 in a policy file.
+
+Learning renormalises each row after every update, so saved rows are 1 to a few ulps; 1e-6
+leaves room for rounding and refuses tables that are not distributions."""
 
 
 class PolicyFileError(ValueError):
@@ -67,6 +73,8 @@ def save_policy(agent: Agent, path: str | Path) -> Path:
     """
     from uavqirl import __version__
 
+    if not str(path):
+        raise PolicyFileError("policy file path is empty: name a file to save the policy to")
     target = Path(path)
     state = agent.state_dict()
     tables = state.pop("tables")
@@ -93,6 +101,8 @@ def save_policy(agent: Agent, path: str | Path) -> Path:
             np.savez(fh, **entries)
             fh.flush()
             os.fsync(fh.fileno())
+        # mkstemp makes the file 0600; give it the mode of any other new file (0666 & ~umask).
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -140,6 +150,11 @@ def load_policy(path: str | Path) -> Agent:
     if missing:
         raise bad(f"metadata lacks {', '.join(missing)}")
     try:
+        generator_from_state(_from_jsonable(meta["rng_state"]))
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        detail = f"missing key {err}" if isinstance(err, KeyError) else str(err).splitlines()[0]
+        raise bad(f"rng_state: not a NumPy bit generator state ({detail})") from None
+    try:
         scenario = Scenario.from_toml(str(meta["scenario_toml"]), source=f"{name}:scenario")
         model = build_model(scenario, str(meta["formulation"]))
         state = {
@@ -156,4 +171,45 @@ def load_policy(path: str | Path) -> Agent:
     for k, v in agent.tables.items():
         if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
             raise bad(f"table {k!r} holds non-finite values")
+    problem = _distribution_problem(agent.tables)
+    if problem:
+        raise bad(problem)
     return agent
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _distribution_problem(tables: Mapping[str, np.ndarray]) -> str | None:
+    """Why the tables of action distributions are not distributions, or None.
+
+    ``probabilities`` (QiRL): each row non-negative and summing to 1; ``amp_re`` and ``amp_im``
+    (QiRL Grover): each row's squared magnitudes summing to 1 (both within `NORM_TOL`).
+    """
+    rows: np.ndarray | None = None
+    what = ""
+    if "probabilities" in tables:
+        p = np.asarray(tables["probabilities"], dtype=np.float64)
+        negative = np.argwhere(p < 0)
+        if negative.size:
+            s, a = (int(i) for i in negative[0])
+            return (f"table 'probabilities': state {s}, action {a} holds {float(p[s, a])!r}; "
+                    "probabilities must be >= 0")
+        rows, what = p.sum(axis=-1), "probabilities"
+    elif "amp_re" in tables and "amp_im" in tables:
+        re = np.asarray(tables["amp_re"], dtype=np.float64)
+        im = np.asarray(tables["amp_im"], dtype=np.float64)
+        rows, what = (re * re + im * im).sum(axis=-1), "amp_re, amp_im"
+    if rows is None:
+        return None
+    off = np.argwhere(np.abs(rows - 1.0) > NORM_TOL)
+    if off.size:
+        s = int(off[0][0])
+        kind = "squared amplitudes" if what.startswith("amp") else "probabilities"
+        return (f"table '{what}': state {s}'s {kind} sum to {float(rows[s])!r}; each state's "
+                f"must sum to 1 (within {NORM_TOL:g})")
+    return None

@@ -26,7 +26,8 @@ Conventions every command follows (so that scripts can rely on them):
 - Bad input (a scenario file, key or value, an option): exit status 2 and one line on stderr,
   ``uavqirl: error: <file>: <key> = <value>: <what is allowed>``; no traceback.
   Usage errors found by argparse use the same one-line form. Output files (``train --save``)
-  are checked before any work and written atomically.
+  are checked before any work and written atomically; an option naming a file or a folder
+  (``--save``, ``--resume``, ``--out``, a SCENARIO, a POLICY_FILE) may not be empty.
 - A failure that is not the input's (a sweep whose runs did not all finish, a file the system
   refuses to read or write): exit status 1 and one line on stderr, no traceback.
 - Readable output (summaries, tables, maps) fits in `TEXT_WIDTH` (100) columns.
@@ -188,7 +189,25 @@ def main(argv: list[str] | None = None) -> int:
             return code if isinstance(code, int) else (EXIT_OK if code is None else EXIT_USAGE)
     except KeyboardInterrupt:
         return _interrupted()
+    empty = _empty_path_option(args)
+    if empty:
+        print(f"{PROG}: error: {empty} \"\": must name a file or folder, not be empty",
+              file=sys.stderr)
+        return EXIT_USAGE
     return run_command(args.handler, args)
+
+
+PATH_OPTIONS = ("save", "resume", "out", "scenario", "policy")
+"""The options (``args`` attributes) that name a file or a folder: an empty one is an error,
+never "no file" (``train --save ""`` would save nothing) nor the current folder."""
+
+
+def _empty_path_option(args: argparse.Namespace) -> str | None:
+    """The first option of `PATH_OPTIONS` given as an empty string (``--save``), or None."""
+    for attr in PATH_OPTIONS:
+        if isinstance(getattr(args, attr, None), str) and getattr(args, attr) == "":
+            return attr if attr in ("scenario", "policy") else f"--{attr}"
+    return None
 
 
 __all__ = ["COMMANDS", "PROG", "TEXT_WIDTH", "Handler", "build_parser", "collected_data",
