@@ -627,7 +627,8 @@ def test_module_subprocess_warning_and_error(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------------
 # Hostile input: extreme rates on every verb, empty paths, terminal escapes
 # ---------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("change", [("uav", "altitude_m", 1e-300), ("channel", "carrier_hz", 1e-300),
+@pytest.mark.parametrize("change", [("uav", "altitude_m", 1e-300),
+                                    ("channel", "carrier_hz", 1e-300),
                                     ("rewards", "destination_factor", 1e300)])
 @pytest.mark.parametrize("verb", [["scenario", "show"], ["scenario", "show", "--json"],
                                   ["plan", "--objective", "esutr"],
@@ -658,4 +659,5 @@ def test_a_name_with_escape_codes_is_refused_not_printed(capsys: pytest.CaptureF
     path = write_toml(tmp_path / "x.toml", data)
     code, out, err = run(capsys, "scenario", "show", str(path))
     assert_one_error_line(code, out, err, "name = ", "must not contain control characters")
-    assert "\x1b" not in err and "\x07" not in err
+    assert "\x1b" not in err
+    assert "\x07" not in err
