@@ -614,3 +614,87 @@ def test_the_compiled_greedy_rollout_is_the_python_one() -> None:
     model = build_model(base, "arrive")
     with pytest.raises(ValueError, match="shape"):  # the compiled loop checks no index itself
         compiled_greedy_rollout(model, np.zeros((model.n_cells, 4)))
+
+
+# ---------------------------------------------------------------------------------------------
+# One bad run does not sink its sweep
+# ---------------------------------------------------------------------------------------------
+def overflowing_scenario() -> Scenario:
+    """paper-env1 with a finite boundary reward whose returns overflow (-inf): a run of it
+    trains, but its record cannot be stored. The sweep file's parser refuses it; built here
+    directly, it reaches the runner."""
+    data = Scenario.load("paper-env1").to_dict()
+    data["name"] = "overflowing"
+    data["rewards"] = {**data.get("rewards", {}), "boundary": -1e308}
+    return Scenario.from_dict(data)
+
+
+def test_a_failed_run_is_recorded_the_others_kept_and_resume_retries_it(tmp_path: Path) -> None:
+    from uavqirl.experiments.runner import RunsFailedError
+    from uavqirl.experiments.runs import failed_runs
+
+    good, bad = Scenario.load("paper-env1"), overflowing_scenario()
+    specs = [RunSpec("qirl", sc, "paper", s, 40, resolve_params("qirl", {}))
+             for sc in (good, bad) for s in (0, 1)]
+    info = {"kind": "sweep", "fingerprint": "bad-run", "source": "test"}
+    out = tmp_path / "out"
+    with pytest.raises(RunsFailedError) as caught:
+        run_specs(specs, out, info, workers=2, progress=False)
+    message = str(caught.value)
+    assert "\n" not in message
+    assert "2 of 4 runs failed" in message
+    assert f"uavqirl results {out} --failed" in message
+    # the good runs are kept, whole, as an uninterrupted run gives them
+    kept = finished_runs(out)
+    assert sorted(kept) == sorted(s.run_id for s in specs[:2])
+    for spec in specs[:2]:
+        assert comparable(kept[spec.run_id]) == comparable(execute(spec))
+    failed = failed_runs(out)
+    assert sorted(failed) == sorted(s.run_id for s in specs[2:])
+    for spec in specs[2:]:
+        record = failed[spec.run_id]
+        assert record["scenario"] == "overflowing"
+        assert record["seed"] == spec.seed
+        assert record["generation"] == 1
+        assert record["error"]  # what went wrong, in one line
+        assert "\n" not in record["error"]
+    # `results` lists the finished runs; the failed ones apart, with --failed
+    assert sorted(r["run_id"] for r in results_json(out)) == sorted(kept)
+    table = cli("results", out)
+    assert table.returncode == 0, table.stderr
+    assert f"2 failed runs, not listed above (why: uavqirl results {out} --failed" in table.stdout
+    listed = cli("results", out, "--failed", "--json")
+    assert listed.returncode == 0, listed.stderr
+    assert sorted(r["run_id"] for r in json.loads(listed.stdout)) == sorted(failed)
+    # --resume runs the failed runs again (and only them)
+    with pytest.raises(RunsFailedError):
+        run_specs(specs, out, info, workers=1, resume=True, progress=False)
+    assert {r["generation"] for r in failed_runs(out).values()} == {2}
+    assert {r["generation"] for r in finished_runs(out).values()} == {1}
+
+
+def test_a_shard_that_refuses_one_record_keeps_the_others(short_specs: list[RunSpec],
+                                                         tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    """A record the shard format refuses, in a batch written as one shard, fails alone."""
+    from uavqirl.experiments import runs
+    from uavqirl.experiments.runs import failed_runs
+
+    monkeypatch.setattr(runs, "SHARD_EVERY_S", 1e9)  # the whole batch in one shard
+    real = runs._execute
+
+    def poisoned(spec: RunSpec, *args: Any) -> dict[str, Any]:
+        record = real(spec, *args)
+        if spec is short_specs[1]:
+            record["final_return"] = float("inf")
+        return record
+
+    monkeypatch.setattr(runs, "_execute", poisoned)
+    info = {"kind": "sweep", "fingerprint": "poisoned", "source": "test"}
+    with ResultsDir(tmp_path / "out", info) as store:
+        done = execute_batch(short_specs, str(store.directory), store.generation)
+    ids = [s.run_id for s in short_specs]
+    assert [d[0] for d in done] == ids[:1] + ids[2:]
+    assert sorted(finished_runs(tmp_path / "out")) == sorted(ids[:1] + ids[2:])
+    assert list(failed_runs(tmp_path / "out")) == [ids[1]]

@@ -91,11 +91,24 @@ def cmd_sweep(args: argparse.Namespace) -> str:
 
 def cmd_results(args: argparse.Namespace) -> str:
     """``uavqirl results``."""
+    from uavqirl.experiments.runs import failed_runs
     from uavqirl.experiments.sweep import results
 
     if args.series and not args.json:
         raise ValueError("--series: only with --json (the curves do not fit a table)")
+    if args.failed and args.series:
+        raise ValueError("--failed: not with --series (a failed run has no curves)")
     rows = results(args.directory, series=args.series)
+    failed = list(failed_runs(args.directory).values())
+    if args.failed:
+        if args.json:
+            return json.dumps(failed, indent=1, allow_nan=False) + "\n"
+        lines = text_table(["scenario", "formulation", "algorithm", "seed", "run_id", "error"],
+                           [[f["scenario"], f["formulation"], f["algorithm"], str(f["seed"]),
+                             f["run_id"], f["error"]] for f in failed],
+                           [False, False, False, True, False, False])
+        lines.append(f"{len(failed)} failed runs")
+        return "\n".join(lines) + "\n"
     if args.json:
         return json.dumps(rows, indent=None if args.series else 1, allow_nan=False) + "\n"
     table = []
@@ -109,6 +122,9 @@ def cmd_results(args: argparse.Namespace) -> str:
                     "arrives", "hyperparameters"], table,
                    [False, False, False, True, True, True, False, False])
     lines.append(f"{len(rows)} finished runs")
+    if failed:
+        lines.append(f"{len(failed)} failed runs, not listed above (why: {PROG} results "
+                     f"{args.directory} --failed; --resume runs them again)")
     return "\n".join(lines) + "\n"
 
 
@@ -176,4 +192,8 @@ def add_results(sub: Any) -> None:
     p.add_argument("--series", action="store_true",
                    help="with --json: each row also has its checkpoints, its per-episode "
                         "curves (return, length, reached) and its greedy trajectory")
+    p.add_argument("--failed", action="store_true",
+                   help="list the failed runs instead (with --json: run_id, algorithm, "
+                        "scenario, scenario_path, formulation, seed, episodes, "
+                        "hyperparameters, error, generation)")
     p.set_defaults(handler=cmd_results)

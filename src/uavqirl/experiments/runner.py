@@ -13,8 +13,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uavqirl.experiments.runs import RunSpec
+from uavqirl.experiments.runs import RunSpec, failed_runs
 from uavqirl.experiments.store import ResultsDir
+
+
+class RunsFailedError(RuntimeError):
+    """Some runs of a sweep failed (each recorded with its error); the others were kept.
+
+    On the command line: exit status 1 and this one line.
+    """
 
 
 @dataclass
@@ -49,7 +56,9 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
     Runs already finished in ``out`` are skipped (``resume``); ``spec_info`` is what the
     directory records about what made it (`sweep_spec_info`). ``workers`` defaults to every
     core this process may use. Raises `uavqirl.experiments.store.StoreError` when ``out`` may
-    not be used, ValueError for a bad backend or worker count.
+    not be used, ValueError for a bad backend or worker count, `RunsFailedError` when some
+    runs failed (recorded with their errors, `uavqirl.experiments.runs.failed_runs`; the
+    others are kept, and ``resume`` runs the failed ones again).
     """
     # Looked up at each call (not at import): importing the runner stays light, and a
     # backend function replaced on its module (as tests do) is the one that runs.
@@ -87,6 +96,14 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
                 bar.close()
         # the runs the batches wrote (each shard is whole once written): no second listing
         missing = {run_id for run_id, _ in unique} - done - {r[0] for r in stats.runs}
+        failed = missing & set(failed_runs(store.directory)) if missing else set()
+        if failed:
+            others = len(missing) - len(failed)
+            raise RunsFailedError(
+                f"{out}: {len(failed)} of {len(unique)} runs failed"
+                + (f" and {others} did not finish" if others else "")
+                + f" (the others are kept; why: uavqirl results {out} --failed); "
+                "--resume runs them again")
         if missing:
             raise RuntimeError(f"{out}: {len(missing)} runs did not finish; run again with "
                                "--resume")

@@ -223,22 +223,128 @@ def _canonical(scenario: Scenario) -> Scenario:
     return known
 
 
+FAILED_PREFIX = "failed-"
+"""A failed run's record is ``DIR/runs/failed-ID.json`` (`write_failed_run`)."""
+
+FAILED_KEYS = ("run_id", "algorithm", "scenario", "scenario_path", "formulation", "seed",
+               "episodes", "hyperparameters", "error")
+"""The keys of a failed run's record (``generation`` added), in this order."""
+
+
+def error_line(err: BaseException) -> str:
+    """One line saying what went wrong: the exception's type and its message's first line."""
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+
+
+def failed_record(spec: RunSpec, err: BaseException) -> dict[str, Any]:
+    """The record of a run that raised ``err`` instead of finishing (`FAILED_KEYS`)."""
+    return {"run_id": spec.run_id, "algorithm": spec.algorithm, "scenario": spec.scenario.name,
+            "scenario_path": spec.scenario_path, "formulation": spec.formulation,
+            "seed": spec.seed, "episodes": spec.episodes,
+            "hyperparameters": spec.hyperparameters, "error": error_line(err)}
+
+
+def write_failed_run(directory: Path | str, generation: int, record: Mapping[str, Any]
+                     ) -> Path:
+    """Write a failed run's record, ``DIR/runs/failed-ID.json``, atomically.
+
+    Beside the shards, never in one: a failed run is not finished, so the store does not list
+    it and ``--resume`` runs it again. Only while ``generation`` is current (else
+    `uavqirl.experiments.locks.StaleGenerationError`, nothing written). Returns the file.
+    """
+    from uavqirl.experiments.atomic import atomic_write_bytes
+    from uavqirl.experiments.layout import RUNS_DIR
+    from uavqirl.experiments.locks import StaleGenerationError, read_generation, writers_lock
+
+    directory = Path(directory)
+    final = directory / RUNS_DIR / f"{FAILED_PREFIX}{record['run_id']}.json"
+    blob = json.dumps({**record, "generation": generation}, indent=1, allow_nan=False,
+                      default=str) + "\n"
+    with writers_lock(directory, exclusive=False):
+        current = read_generation(directory)
+        if current != generation:
+            raise StaleGenerationError(
+                f"{directory}: generation {generation} was superseded by {current}")
+        atomic_write_bytes(final, blob.encode("utf-8"), durable=False)
+    return final
+
+
+def failed_runs(directory: Path | str) -> dict[str, dict[str, Any]]:
+    """The failed runs of a results directory that no shard holds since, by run id, sorted.
+
+    A run that failed and then finished (``--resume``) is finished, not failed.
+    """
+    from uavqirl.experiments.layout import RUNS_DIR
+    from uavqirl.experiments.store import finished_ids
+
+    runs = Path(directory) / RUNS_DIR
+    if not runs.is_dir():
+        return {}
+    out: dict[str, dict[str, Any]] = {}
+    for p in sorted(runs.glob(f"{FAILED_PREFIX}*.json")):
+        try:
+            with open(p, encoding="utf-8") as fh:
+                record = json.load(fh)
+        except (OSError, ValueError):  # removed meanwhile, or not ours: not a failed run
+            continue
+        if isinstance(record, dict) and isinstance(record.get("run_id"), str):
+            out[record["run_id"]] = record
+    if out:
+        done = finished_ids(directory)
+        out = {k: v for k, v in out.items() if k not in done}
+    return out
+
+
+def _write_shard_or_fail(folder: Path, generation: int, pending: list[dict[str, Any]],
+                         specs: Mapping[str, RunSpec]) -> list[tuple[str, float, float]]:
+    """Write ``pending`` as one shard; a record the shard cannot hold is a failed run.
+
+    Where the shard as a whole cannot be written (a record the format refuses: a NaN or an
+    infinite return, say), each record is written alone, and those that still cannot be are
+    recorded as failed (`write_failed_run`). Returns (run_id, kernel s, wall s) per run written.
+    """
+    from uavqirl.experiments.locks import StaleGenerationError
+    from uavqirl.experiments.shards import write_run_shard
+
+    try:
+        write_run_shard(folder, generation, pending)
+        return [(r["run_id"], r["kernel_s"], r["wall_s"]) for r in pending]
+    except StaleGenerationError:
+        raise
+    except Exception:  # some record the format refuses: find it, keep the others
+        pass
+    out: list[tuple[str, float, float]] = []
+    for r in pending:
+        try:
+            write_run_shard(folder, generation, [r])
+        except StaleGenerationError:
+            raise
+        except Exception as err:
+            write_failed_run(folder, generation, failed_record(specs[r["run_id"]], err))
+            continue
+        out.append((r["run_id"], r["kernel_s"], r["wall_s"]))
+    return out
+
+
 def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
                   ) -> list[tuple[str, float, float]]:
     """Run a batch (one backend task) and write its finished runs into ``directory``.
 
     Runs are written in shards (`uavqirl.experiments.shards.write_run_shard`): whenever
-    `SHARD_EVERY_S` has passed since the last one, and at the end. Returns (run_id, kernel
-    seconds, wall seconds) per run written. Stops quietly, writing nothing more, if the
+    `SHARD_EVERY_S` has passed since the last one, and at the end. A run that raises an error
+    (an Exception) or whose record the shard refuses is recorded as failed
+    (`write_failed_run`, with its error in one line) and the batch goes on. Returns (run_id,
+    kernel seconds, wall seconds) per run written. Stops quietly, writing nothing more, if the
     directory was taken over by a newer generation.
     """
     from uavqirl.experiments.locks import StaleGenerationError
-    from uavqirl.experiments.shards import write_run_shard
 
     out: list[tuple[str, float, float]] = []
     folder = Path(directory)
     policy_dir = folder / "policies"
     pending: list[dict[str, Any]] = []
+    by_id: dict[str, RunSpec] = {}
     last = time.perf_counter()
     this_batch: dict[int, Scenario] = {}  # id of a spec's scenario -> the canonical one
     try:
@@ -246,14 +352,20 @@ def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
             scenario = this_batch.get(id(spec.scenario))
             if scenario is None:
                 scenario = this_batch[id(spec.scenario)] = _canonical(spec.scenario)
-            pending.append(_execute(spec, policy_dir, scenario))
+            try:
+                record = _execute(spec, policy_dir, scenario)
+            except Exception as err:  # one bad run does not sink the batch
+                write_failed_run(folder, generation, failed_record(spec, err))
+                continue
+            by_id[spec.run_id] = spec
+            pending.append(record)
             if time.perf_counter() - last >= SHARD_EVERY_S:
-                write_run_shard(folder, generation, pending)
-                out.extend((r["run_id"], r["kernel_s"], r["wall_s"]) for r in pending)
+                out.extend(_write_shard_or_fail(folder, generation, pending, by_id))
                 pending = []
+                by_id = {}
                 last = time.perf_counter()
-        write_run_shard(folder, generation, pending)
-        out.extend((r["run_id"], r["kernel_s"], r["wall_s"]) for r in pending)
+        if pending:
+            out.extend(_write_shard_or_fail(folder, generation, pending, by_id))
     except StaleGenerationError:
         pass
     return out
