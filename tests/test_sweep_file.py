@@ -694,3 +694,70 @@ def test_docs_examples_are_valid_sweep_files(tmp_path: Path) -> None:
     for i, block in enumerate(files + [head + f for f in fragments]):
         sweep = load_sweep(write(tmp_path, block, f"example{i}.toml"))
         assert sweep.runs()
+
+
+# ---------------------------------------------------------------------------------------------
+# Seeds beyond 64 bits, rewards whose returns overflow: refused up front
+# ---------------------------------------------------------------------------------------------
+SEED_SWEEP = """\
+[sweep]
+episodes = 10
+seeds = {seeds}
+scenarios = ["paper-env1"]
+[[sweep.algorithm]]
+name = "qirl"
+"""
+
+
+@pytest.mark.parametrize(("seeds", "key"), [("[1180591620717411303424]", "sweep.seeds[0]"),
+                                            ("[0, 9223372036854775808]", "sweep.seeds[1]"),
+                                            ("1180591620717411303424", "sweep.seeds")])
+def test_seeds_beyond_63_bits_are_refused_up_front(tmp_path: Path, seeds: str, key: str
+                                                   ) -> None:
+    path = write(tmp_path, SEED_SWEEP.format(seeds=seeds))
+    with pytest.raises(SweepError) as info:
+        load_sweep(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: {key} = ")
+    assert "\n" not in message
+    assert info.value.key == key
+
+
+def test_the_largest_seed_is_accepted_and_run_specs_refuse_a_larger_one(tmp_path: Path
+                                                                        ) -> None:
+    from uavqirl.experiments.runs import MAX_SEED
+
+    assert MAX_SEED == 2**63 - 1
+    sweep = load_sweep(write(tmp_path, SEED_SWEEP.format(seeds=f"[{MAX_SEED}]")))
+    assert [r.seed for r in sweep.runs()] == [MAX_SEED]
+    sc = Scenario.load("paper-env1")
+    for bad in (MAX_SEED + 1, -1, True):
+        with pytest.raises(ValueError, match="must be an integer in"):
+            RunSpec("qirl", sc, "paper", bad, 10, resolve_params("qirl", {}))
+
+
+@pytest.mark.parametrize(("key", "line", "value"), [
+    ("rewards.boundary", "boundary = 0.0", "boundary = -1e308"),
+    ("rewards.boundary", "boundary = 0.0", "boundary = 1e299"),
+    ("rewards.destination_factor", "destination_factor = 10.0", "destination_factor = 1e306"),
+])
+def test_a_scenario_whose_returns_overflow_is_refused_up_front(
+        tmp_path: Path, key: str, line: str, value: str) -> None:
+    text = preset_text("paper-env1").replace('name = "paper-env1"', 'name = "huge"')
+    assert line in text
+    scenario = write(tmp_path, text.replace(line, value), "huge.toml")
+    for entry in ('"huge.toml"', '{random = 2, users = 3, seed = 0, base = "huge.toml"}'):
+        path = write(tmp_path, SEED_SWEEP.format(seeds=2).replace(
+            'scenarios = ["paper-env1"]', f'scenarios = ["paper-env1", {entry}]'))
+        with pytest.raises(SweepError) as info:
+            load_sweep(path)
+        message = str(info.value)
+        assert "\n" not in message
+        assert message.startswith(f"{path}: sweep.scenarios[1]")
+        assert f"{scenario}: {key} = " in message
+        assert "would overflow" in message
+    # a large but harmless penalty is kept
+    fine = write(tmp_path, text.replace(line, line.split("=")[0] + "= 1e6"), "fine.toml")
+    path = write(tmp_path, SEED_SWEEP.format(seeds=1).replace(
+        'scenarios = ["paper-env1"]', f'scenarios = ["{fine.name}"]'))
+    assert len(load_sweep(path).runs()) == 1

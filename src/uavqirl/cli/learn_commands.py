@@ -89,6 +89,25 @@ def _count(minimum: int) -> Callable[[str], int]:
     return parse
 
 
+def _seed(text: str) -> int:
+    """An argparse type: a seed, an integer in [0, 2**63 - 1] (`uavqirl.experiments.runs.MAX_SEED`).
+
+    Refused up front where a sweep would refuse it too: a seed is a 64-bit integer wherever
+    it is stored.
+    """
+    from uavqirl.experiments.runs import seed_problem
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    problem = seed_problem(value)
+    if problem:
+        raise argparse.ArgumentTypeError(f"invalid value {text!r}: {problem}")
+    assert value is not None
+    return value
+
+
 def _check_writable(option: str, path: str) -> None:
     """Refuse, before any work, an output path that cannot be written.
 
@@ -242,7 +261,7 @@ def add_train(sub: Any) -> None:
                         "optional, must be the file's)")
     p.add_argument("--episodes", type=_count(0), required=True,
                    help="episodes to learn in this call (with --resume: more episodes)")
-    p.add_argument("--seed", type=_count(0), default=None,
+    p.add_argument("--seed", type=_seed, default=None,
                    help="the run's seed (default 0; with --resume the file's generator "
                         "continues, and --seed may only repeat the file's seed)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
@@ -271,7 +290,7 @@ def add_evaluate(sub: Any) -> None:
                    help="evaluate on another scenario of the same grid (default: its own)")
     p.add_argument("--episodes", type=_count(0), default=100,
                    help="episodes of the behaviour policy (default 100)")
-    p.add_argument("--seed", type=_count(0), default=0,
+    p.add_argument("--seed", type=_seed, default=0,
                    help="seed of those episodes (default 0)")
     p.add_argument("--json", action="store_true",
                    help="print a JSON object: greedy {return, esutr, reached_destination, "

@@ -29,6 +29,19 @@ from uavqirl.model.scenario import Scenario
 DEFAULT_THRESHOLD = 0.9
 DEFAULT_CHECKPOINT_EVERY = 50
 
+MAX_SEED = 2**63 - 1
+"""The largest seed (``train --seed``, ``evaluate --seed``, a sweep file's seeds): a seed is a
+signed 64-bit integer wherever it is stored (a run's record, the Parquet tables); larger ones
+are refused up front, not after the runs."""
+
+
+def seed_problem(seed: object) -> str | None:
+    """What is wrong with a seed (None: nothing): it must be an integer in [0, `MAX_SEED`]."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
+            or not 0 <= int(seed) <= MAX_SEED:
+        return f"must be an integer in [0, 2**63 - 1] (= {MAX_SEED})"
+    return None
+
 
 @dataclass(frozen=True)
 class RunSpec:
@@ -44,6 +57,12 @@ class RunSpec:
     checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
     threshold: float = DEFAULT_THRESHOLD
     save_policy: bool = field(default=False, compare=False)
+
+    def __post_init__(self) -> None:
+        """Refuse a seed out of range (ValueError), before any run starts."""
+        problem = seed_problem(self.seed)
+        if problem:
+            raise ValueError(f"seed {self.seed}: {problem}")
 
     @property
     def hyperparameters(self) -> dict[str, Any]:
