@@ -682,7 +682,7 @@ def test_a_shard_that_refuses_one_record_keeps_the_others(short_specs: list[RunS
     from uavqirl.experiments.runs import failed_runs
 
     monkeypatch.setattr(runs, "SHARD_EVERY_S", 1e9)  # the whole batch in one shard
-    real = runs._execute
+    real = getattr(runs, "_execute")  # noqa: B009 - the one function a batch calls per run
 
     def poisoned(spec: RunSpec, *args: Any) -> dict[str, Any]:
         record = real(spec, *args)
@@ -698,3 +698,75 @@ def test_a_shard_that_refuses_one_record_keeps_the_others(short_specs: list[RunS
     assert [d[0] for d in done] == ids[:1] + ids[2:]
     assert sorted(finished_runs(tmp_path / "out")) == sorted(ids[:1] + ids[2:])
     assert list(failed_runs(tmp_path / "out")) == [ids[1]]
+
+
+def test_reproduce_force_refuses_a_sweeps_directory(ref: Reference, tmp_path: Path) -> None:
+    """--force replaces a reproduction's folder only: a sweep's runs are never deleted."""
+    from tests.cli_errors import assert_one_error_line
+
+    out = tmp_path / "sweep-out"
+    shutil.copytree(ref.out, out)
+    before = sorted(p.name for p in (out / "runs").iterdir())
+    done = cli("reproduce", "--quick", "--force", "--out", out, "--seeds", "1", "--episodes",
+               "5", "--no-progress")
+    assert_one_error_line(done.returncode, done.stdout, done.stderr, str(out),
+                          "holds the results of a sweep, not a reproduction",
+                          "--force replaces only a reproduction's folder")
+    assert sorted(p.name for p in (out / "runs").iterdir()) == before
+    assert finished_runs(out).keys() == ref.records.keys()
+
+
+def test_workers_are_capped_at_the_runs_and_a_count_above_the_cores_warns(
+        ref: Reference, tmp_path: Path) -> None:
+    file = tmp_path / "three.toml"
+    file.write_text('[sweep]\nepisodes = 20\nseeds = 3\nscenarios = ["paper-env1"]\n'
+                    '[[sweep.algorithm]]\nname = "qirl"\n', encoding="utf-8")
+    many = os.cpu_count() or 1
+    many = max(500, 4 * many)
+    done = cli("sweep", file, "--out", tmp_path / "out", "--workers", str(many), "--no-progress")
+    assert done.returncode == 0, done.stderr
+    assert "on 3 local workers" in done.stdout
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith(f"warning: WorkersWarning: --workers {many} is above the ")
+    # in Python: the summary says how many ran
+    sweep = load_sweep(file)
+    summary = run_specs(sweep.runs(), tmp_path / "py", sweep_spec_info(sweep), workers=many,
+                        progress=False)
+    assert summary.workers == 3
+
+
+def test_a_ray_address_with_nothing_behind_it_gives_up_after_the_set_wait(
+        ref: Reference, tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    from tests.cli_errors import assert_one_error_line
+
+    with socket.socket() as probe:  # a port with nothing listening
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = tmp_path / "out"
+    start_s = time.monotonic()
+    done = subprocess.run(
+        [*UAVQIRL, "sweep", str(ref.file), "--out", str(out), "--backend", "ray", "--address",
+         f"127.0.0.1:{port}", "--no-progress"], capture_output=True, text=True,
+        timeout=TIMEOUT_S, check=False,
+        env={**os.environ, "UAVQIRL_RAY_CONNECT_TIMEOUT_S": "1.5"})
+    elapsed = time.monotonic() - start_s
+    assert_one_error_line(done.returncode, done.stdout, done.stderr,
+                          f"--address 127.0.0.1:{port}: no Ray cluster answers there",
+                          "after 1.5 s", "UAVQIRL_RAY_CONNECT_TIMEOUT_S")
+    assert elapsed < TIMEOUT_S
+    assert not out.exists()  # nothing half-made
+
+
+def test_the_ray_wait_is_a_positive_number_of_seconds(monkeypatch: pytest.MonkeyPatch) -> None:
+    from uavqirl.experiments.backends import RAY_CONNECT_TIMEOUT_S, ray_connect_timeout
+
+    monkeypatch.delenv("UAVQIRL_RAY_CONNECT_TIMEOUT_S", raising=False)
+    assert ray_connect_timeout() == RAY_CONNECT_TIMEOUT_S == 10.0
+    monkeypatch.setenv("UAVQIRL_RAY_CONNECT_TIMEOUT_S", "2.5")
+    assert ray_connect_timeout() == 2.5
+    for bad in ("nan", "0", "-1", "inf", "soon"):
+        monkeypatch.setenv("UAVQIRL_RAY_CONNECT_TIMEOUT_S", bad)
+        with pytest.raises(ValueError, match="must be a number of seconds > 0"):
+            ray_connect_timeout()

@@ -21,11 +21,29 @@ def _announce(args: argparse.Namespace, text: str) -> None:
         print(text, file=sys.stderr)
 
 
+class WorkersWarning(UserWarning):
+    """``--workers`` above the cores this process may use (the runs then share them)."""
+
+
+def _check_workers(args: argparse.Namespace) -> None:
+    """Warn (one line) where ``--workers`` exceeds the cores; the runner caps it at the runs."""
+    from uavqirl.experiments.backends import default_workers
+
+    cores = default_workers()
+    if args.workers is not None and args.workers > cores:
+        import warnings
+
+        warnings.warn(f"--workers {args.workers} is above the {cores} cores this process may "
+                      "use: the workers share them (and are never more than the runs to do)",
+                      WorkersWarning, stacklevel=2)
+
+
 def cmd_reproduce(args: argparse.Namespace) -> str:
     """``uavqirl reproduce``."""
     from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
     config = ReproduceConfig.make(args.seeds, args.episodes, args.quick)
+    _check_workers(args)
     if args.force and args.resume:
         raise ValueError("--force and --resume: give one of them")
     _announce(args, f"{PROG} reproduce: {len(config.algorithms)} algorithms x "
@@ -62,6 +80,7 @@ def cmd_sweep(args: argparse.Namespace) -> str:
     """``uavqirl sweep``."""
     from uavqirl.experiments.sweep import load_sweep, run_specs, sweep_spec_info
 
+    _check_workers(args)
     if args.study:
         from uavqirl.studies.robustness import run_study
 

@@ -268,6 +268,66 @@ def _ray_task(batch: list[RunSpec], directory: str, generation: int) -> BatchRes
     return execute_batch(batch, directory, generation)
 
 
+RAY_CONNECT_TIMEOUT_S = 10.0
+"""How long `run_ray` waits, by default, for something to answer at ``--address`` before it
+gives up with one line; the environment variable `RAY_CONNECT_TIMEOUT_ENV` changes it."""
+
+RAY_CONNECT_TIMEOUT_ENV = "UAVQIRL_RAY_CONNECT_TIMEOUT_S"
+"""The environment variable that sets `RAY_CONNECT_TIMEOUT_S` (seconds, a number > 0)."""
+
+
+def ray_connect_timeout() -> float:
+    """The wait for a Ray address: `RAY_CONNECT_TIMEOUT_ENV` if set, else the default."""
+    raw = os.environ.get(RAY_CONNECT_TIMEOUT_ENV)
+    if raw is None or raw.strip() == "":
+        return RAY_CONNECT_TIMEOUT_S
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < float("inf"):
+        raise ValueError(f"{RAY_CONNECT_TIMEOUT_ENV}={raw}: must be a number of seconds > 0")
+    return value
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """The ``host:port`` an address names (``ray://`` stripped); None for ``auto`` and the like."""
+    text = address.strip()
+    if "://" in text:
+        text = text.split("://", 1)[1]
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return None
+    return host.strip("[]"), int(port)
+
+
+def wait_for_ray_address(address: str, timeout_s: float) -> None:
+    """Wait until something accepts a connection at ``address``, at most ``timeout_s`` seconds.
+
+    ``ray.init`` on an address with nothing behind it retries for minutes, logging as it
+    goes; this gives up first, with one line (ValueError: exit status 2 on the command line).
+    """
+    import socket
+
+    target = _host_port(address)
+    if target is None:
+        return
+    deadline = time.monotonic() + timeout_s
+    reason = "no answer"
+    while True:
+        left = deadline - time.monotonic()
+        try:
+            with socket.create_connection(target, timeout=max(0.05, min(1.0, left))):
+                return
+        except OSError as err:
+            reason = err.strerror or type(err).__name__
+        if time.monotonic() >= deadline:
+            raise ValueError(f"--address {address}: no Ray cluster answers there ({reason}) "
+                             f"after {timeout_s:g} s; start one (ray start --head) or set "
+                             f"{RAY_CONNECT_TIMEOUT_ENV} to wait longer")
+        time.sleep(min(0.2, max(0.0, deadline - time.monotonic())))
+
+
 def _init_ray(address: str | None, workers: int) -> None:
     """Join the cluster at ``address``, or start a local one of ``workers`` CPUs."""
     import ray
@@ -275,6 +335,7 @@ def _init_ray(address: str | None, workers: int) -> None:
     if not address:
         ray.init(num_cpus=workers, **RAY_INIT_OPTIONS)
         return
+    wait_for_ray_address(address, ray_connect_timeout())
     try:
         ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING,
                  runtime_env=RAY_RUNTIME_ENV)

@@ -55,7 +55,8 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
 
     Runs already finished in ``out`` are skipped (``resume``); ``spec_info`` is what the
     directory records about what made it (`sweep_spec_info`). ``workers`` defaults to every
-    core this process may use. Raises `uavqirl.experiments.store.StoreError` when ``out`` may
+    core this process may use, and is capped at the number of runs to do. Raises
+    `uavqirl.experiments.store.StoreError` when ``out`` may
     not be used, ValueError for a bad backend or worker count, `RunsFailedError` when some
     runs failed (recorded with their errors, `uavqirl.experiments.runs.failed_runs`; the
     others are kept, and ``resume`` runs the failed ones again).
@@ -67,20 +68,26 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
         ProgressBar,
         default_workers,
         make_batches,
+        ray_connect_timeout,
         run_local,
         run_ray,
+        wait_for_ray_address,
     )
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend}: must be one of " + ", ".join(BACKENDS))
     n_workers = default_workers() if workers is None else workers
     if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
         raise ValueError(f"--workers {n_workers}: must be an integer >= 1")
+    if backend == "ray" and address:  # before the directory is touched: nothing half-made
+        wait_for_ray_address(address, ray_connect_timeout())
     unique = list({s.run_id: s for s in specs}.items())
     start = time.perf_counter()
     with ResultsDir(out, spec_info, resume=resume, force=force) as store:
         done = store.done()
         todo = [s for run_id, s in unique if run_id not in done]
         skipped = len(unique) - len(todo)
+        # never more workers than runs to do: each would be a process (or a Ray CPU) idle
+        n_workers = min(n_workers, max(1, len(todo)))
         batches = make_batches(todo, n_workers)
         bar = (ProgressBar(total=len(unique), initial=skipped, directory=store.directory)
                if progress else None)

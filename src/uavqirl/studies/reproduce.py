@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.experiments.runs import RunSpec, resolve_params
+from uavqirl.experiments.runs import MAX_SEED, RunSpec, resolve_params
 from uavqirl.model.scenario import Scenario, preset_names, preset_text
 
 SCENARIOS: tuple[str, ...] = ("paper-env1", "paper-env2")
@@ -114,8 +114,8 @@ class ReproduceConfig:
         """The default configuration, or the quick one, with explicit overrides."""
         s = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
         e = episodes if episodes is not None else (QUICK_EPISODES if quick else DEFAULT_EPISODES)
-        if s < 1:
-            raise ValueError(f"--seeds {s}: must be >= 1")
+        if s < 1 or s > MAX_SEED + 1:
+            raise ValueError(f"--seeds {s}: must be >= 1 (and seeds 0..N-1 at most 2**63 - 1)")
         if e < 1:
             raise ValueError(f"--episodes {e}: must be >= 1")
         return cls(seeds=s, episodes=e)
@@ -185,6 +185,32 @@ def _status(progress: bool, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
+def _check_replaceable(out: Path) -> None:
+    """Refuse ``--force`` on anything but a reproduction's folder (StoreError, one line).
+
+    ``--force`` deletes the runs of the folder it replaces; a sweep never deletes runs
+    (docs/sweep.md), so a sweep's results directory, or one whose maker cannot be read, is
+    never replaced. A folder that is absent, empty or not a results directory at all is left
+    to the store (which creates, uses or refuses it).
+    """
+    from uavqirl.experiments.atomic import read_json
+    from uavqirl.experiments.layout import SPEC_FILE
+    from uavqirl.experiments.store import StoreError
+
+    spec = out / SPEC_FILE
+    if not spec.is_file():
+        return
+    try:
+        kind = read_json(spec).get("kind")
+    except (OSError, ValueError, AttributeError):
+        kind = None
+    if kind != "reproduce":
+        what = f"the results of a {kind}" if isinstance(kind, str) else "results of unknown origin"
+        raise StoreError(f"{out}: holds {what}, not a reproduction; --force replaces only a "
+                         "reproduction's folder (a sweep's runs are never deleted): choose "
+                         "another --out")
+
+
 def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = None, *,
               force: bool = False, resume: bool = False, workers: int | None = None,
               progress: bool = True) -> dict[str, Any]:
@@ -204,6 +230,8 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
 
     start = time.perf_counter()
     config = config or ReproduceConfig()
+    if force:
+        _check_replaceable(Path(out))
     runs = config.runs()
     info = spec_info(config, runs)
     summary = run_specs(runs, out, info, workers=workers, resume=resume, force=force,
