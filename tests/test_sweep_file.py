@@ -732,7 +732,7 @@ def test_the_largest_seed_is_accepted_and_run_specs_refuse_a_larger_one(tmp_path
     assert [r.seed for r in sweep.runs()] == [MAX_SEED]
     sc = Scenario.load("paper-env1")
     for bad in (MAX_SEED + 1, -1, True):
-        with pytest.raises(ValueError, match="must be an integer in"):
+        with pytest.raises(ValueError, match="must be an integer >= 0 and <= 2"):
             RunSpec("qirl", sc, "paper", bad, 10, resolve_params("qirl", {}))
 
 

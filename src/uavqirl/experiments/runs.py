@@ -39,7 +39,7 @@ def seed_problem(seed: object) -> str | None:
     """What is wrong with a seed (None: nothing): it must be an integer in [0, `MAX_SEED`]."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
             or not 0 <= int(seed) <= MAX_SEED:
-        return f"must be an integer in [0, 2**63 - 1] (= {MAX_SEED})"
+        return f"must be an integer >= 0 and <= 2**63 - 1 (= {MAX_SEED})"
     return None
 
 
