@@ -21,11 +21,29 @@ def _announce(args: argparse.Namespace, text: str) -> None:
         print(text, file=sys.stderr)
 
 
+class WorkersWarning(UserWarning):
+    """``--workers`` above the cores this process may use (the runs then share them)."""
+
+
+def _check_workers(args: argparse.Namespace) -> None:
+    """Warn (one line) where ``--workers`` exceeds the cores; the runner caps it at the runs."""
+    from uavqirl.experiments.backends import default_workers
+
+    cores = default_workers()
+    if args.workers is not None and args.workers > cores:
+        import warnings
+
+        warnings.warn(f"--workers {args.workers} is above the {cores} cores this process may "
+                      "use: the workers share them (and are never more than the runs to do)",
+                      WorkersWarning, stacklevel=2)
+
+
 def cmd_reproduce(args: argparse.Namespace) -> str:
     """``uavqirl reproduce``."""
     from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
     config = ReproduceConfig.make(args.seeds, args.episodes, args.quick)
+    _check_workers(args)
     if args.force and args.resume:
         raise ValueError("--force and --resume: give one of them")
     _announce(args, f"{PROG} reproduce: {len(config.algorithms)} algorithms x "
@@ -62,6 +80,7 @@ def cmd_sweep(args: argparse.Namespace) -> str:
     """``uavqirl sweep``."""
     from uavqirl.experiments.sweep import load_sweep, run_specs, sweep_spec_info
 
+    _check_workers(args)
     if args.study:
         from uavqirl.studies.robustness import run_study
 
@@ -91,11 +110,24 @@ def cmd_sweep(args: argparse.Namespace) -> str:
 
 def cmd_results(args: argparse.Namespace) -> str:
     """``uavqirl results``."""
+    from uavqirl.experiments.runs import failed_runs
     from uavqirl.experiments.sweep import results
 
     if args.series and not args.json:
         raise ValueError("--series: only with --json (the curves do not fit a table)")
+    if args.failed and args.series:
+        raise ValueError("--failed: not with --series (a failed run has no curves)")
     rows = results(args.directory, series=args.series)
+    failed = list(failed_runs(args.directory).values())
+    if args.failed:
+        if args.json:
+            return json.dumps(failed, indent=1, allow_nan=False) + "\n"
+        lines = text_table(["scenario", "formulation", "algorithm", "seed", "run_id", "error"],
+                           [[f["scenario"], f["formulation"], f["algorithm"], str(f["seed"]),
+                             f["run_id"], f["error"]] for f in failed],
+                           [False, False, False, True, False, False])
+        lines.append(f"{len(failed)} failed runs")
+        return "\n".join(lines) + "\n"
     if args.json:
         return json.dumps(rows, indent=None if args.series else 1, allow_nan=False) + "\n"
     table = []
@@ -109,6 +141,9 @@ def cmd_results(args: argparse.Namespace) -> str:
                     "arrives", "hyperparameters"], table,
                    [False, False, False, True, True, True, False, False])
     lines.append(f"{len(rows)} finished runs")
+    if failed:
+        lines.append(f"{len(failed)} failed runs, not listed above (why: {PROG} results "
+                     f"{args.directory} --failed; --resume runs them again)")
     return "\n".join(lines) + "\n"
 
 
@@ -176,4 +211,8 @@ def add_results(sub: Any) -> None:
     p.add_argument("--series", action="store_true",
                    help="with --json: each row also has its checkpoints, its per-episode "
                         "curves (return, length, reached) and its greedy trajectory")
+    p.add_argument("--failed", action="store_true",
+                   help="list the failed runs instead (with --json: run_id, algorithm, "
+                        "scenario, scenario_path, formulation, seed, episodes, "
+                        "hyperparameters, error, generation)")
     p.set_defaults(handler=cmd_results)
