@@ -755,7 +755,7 @@ def test_a_scenario_whose_returns_overflow_is_refused_up_front(
         assert "\n" not in message
         assert message.startswith(f"{path}: sweep.scenarios[1]")
         assert f"{scenario}: {key} = " in message
-        assert "would overflow" in message
+        assert "must be finite and at most" in message
     # a large but harmless penalty is kept
     fine = write(tmp_path, text.replace(line, line.split("=")[0] + "= 1e6"), "fine.toml")
     path = write(tmp_path, SEED_SWEEP.format(seeds=1).replace(

@@ -136,38 +136,6 @@ def _fingerprint(runs: Sequence[RunSpec]) -> str:
 # ---------------------------------------------------------------------------------------------
 # Random layouts
 # ---------------------------------------------------------------------------------------------
-RETURN_LIMIT = 1e300
-"""The largest magnitude a return may reach, in bit/s x steps and in the learners' units
-(rewards divided by the largest cell rate): a sweep refuses, up front, a scenario whose
-boundary reward or bonus could take a run's return, or its values, past it (`reward_problem`);
-its runs' records could not hold the overflowed figures."""
-
-
-def reward_problem(scenario: Scenario) -> str | None:
-    """Why a run of ``scenario`` could overflow its figures (None: it cannot).
-
-    Every reward is bounded by max(|boundary|, bonus, largest rate); over ``max_steps`` steps,
-    in physical units and in the learners' units (divided by the largest cell rate), the
-    return must stay within `RETURN_LIMIT`.
-    """
-    with np.errstate(all="ignore"):
-        top = float(np.max(scenario.reward_field()))
-    if not np.isfinite(top) or top <= 0:
-        return None  # the scenario's own checks speak for the rate field
-    steps = max(1, scenario.max_steps)
-    unit = max(1.0, 1.0 / top)  # the learners' rewards are the physical ones / top
-    bound = RETURN_LIMIT / (steps * unit)
-    for key, value in (("rewards.boundary", abs(scenario.boundary)),
-                       ("rewards.destination_factor", abs(scenario.destination_factor) * top)):
-        if not value <= bound:
-            allowed = bound if key == "rewards.boundary" else bound / top
-            raw = scenario.boundary if key == "rewards.boundary" else scenario.destination_factor
-            return (f"{key} = {format_value(raw)}: returns over {steps} steps would overflow; "
-                    f"must be within +-{allowed:.3g} here (returns within {RETURN_LIMIT:g}, "
-                    f"also divided by the largest cell rate, {top:.3g} bit/s)")
-    return None
-
-
 def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Scenario]:
     """``count`` layouts of ``users`` ground users placed uniformly at random in the base area.
 
@@ -406,10 +374,6 @@ class _Reader:
         except ScenarioError as err:
             raise SweepError(f"{self.source}: {key} = {format_value(item)}: {err}",
                              key=key) from None
-        problem = reward_problem(scenario)
-        if problem:
-            raise SweepError(f"{self.source}: {key} = {format_value(item)}: {scenario.source}: "
-                             f"{problem}", key=key)
         return ScenarioEntry(scenario, str(path))
 
     def layouts(self, key: str, item: Mapping[str, Any]) -> list[ScenarioEntry]:

@@ -409,6 +409,10 @@ def _usable(v: float) -> bool:
 def _check_rates(s: Scenario, source: str) -> None:
     """The rate field, the arrival bonus and the largest return are finite (<= RATE_LIMIT).
 
+    The largest return is bounded in bit/s x steps and in the learners' units (rewards divided
+    by the largest cell rate); the one rule every layer relies on (a sweep's runs, the
+    learners' tables, the records) so that no figure overflows.
+
     Finite but extreme geometry or radio values (a near-zero altitude or carrier, huge powers
     against tiny noise) would otherwise give infinite rates that every later step trips over.
     """
@@ -461,6 +465,15 @@ def _check_rates(s: Scenario, source: str) -> None:
             source, f"{key} = {format_value(value)}: a return can reach floor(E/T) x "
             f"max(max R, abs(boundary)) + bonus = {s.max_steps} x {step} + "
             f"{format_value(bonus)} = {format_value(bound)} bit/s; it {limit}", key=key)
+    # The learners see rewards divided by max R: there too the largest return must be usable.
+    if max_rate > 0 and not _usable(bound / max_rate):
+        key = "rewards.boundary" if abs(s.boundary) > max_rate else "rewards.destination_factor"
+        value = s.boundary if key == "rewards.boundary" else s.destination_factor
+        raise ScenarioError(
+            source, f"{key} = {format_value(value)}: a return in the learners' units (rewards "
+            f"divided by max R = {format_value(max_rate)} bit/s) can reach "
+            f"{format_value(bound / max_rate)}; it must be finite and at most {RATE_LIMIT:g}",
+            key=key)
 
 
 __all__ = [
