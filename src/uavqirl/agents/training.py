@@ -38,7 +38,16 @@ from uavqirl.agents.policy_files import (
     save_policy,
 )
 from uavqirl.model import objectives
-from uavqirl.model.mdp import Evaluation, Model, build_model
+from uavqirl.model.limits import (
+    agent_bytes,
+    check_memory,
+    evaluate_episode_bytes,
+    grid_where,
+    model_bytes,
+    planner_bytes,
+    train_episode_bytes,
+)
+from uavqirl.model.mdp import Evaluation, Model, build_model, resolve_formulation
 from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
 
 __all__ = [
@@ -54,6 +63,7 @@ __all__ = [
     "run_generator",
     "save_policy",
     "train",
+    "train_memory",
     "train_with_greedy_cells",
     "warm_up",
 ]
@@ -287,6 +297,28 @@ def _check_count(name: str, value: Any, minimum: int) -> int:
     return int(value)
 
 
+def train_memory(scenario: Scenario, formulation: str | None, episodes: int,
+                 checkpoint_every: int | None = 50, model_built: bool = False) -> None:
+    """Refuse a training run whose estimate is over the memory limit, before any allocation.
+
+    The estimate (`uavqirl.model.limits`) counts the model (unless ``model_built``), the
+    learner's tables, the per-episode arrays and the exact planner that measures quality;
+    raises `uavqirl.model.limits.MemoryLimitError` (a ValueError).
+    """
+    n, m, users = scenario.n_cells, scenario.max_steps, len(scenario.users)
+    states = n if resolve_formulation(scenario, formulation) == "paper" else 2 * n
+    per_episode = train_episode_bytes(episodes, checkpoint_every or 0, m)
+    sizes = (agent_bytes(n, states) + planner_bytes(n, m) + model_bytes(n, users)
+             + (0 if model_built else model_bytes(n, users)))
+    if per_episode > sizes:
+        where, what = f"episodes = {episodes}", f"training's per-episode arrays ({episodes} " \
+            "episodes)"
+    else:
+        where, what = grid_where(scenario.source, scenario.cells, m), "training (the model, " \
+            "the learner's tables and the exact planner that measures quality)"
+    check_memory(per_episode + sizes, where, what)
+
+
 def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, seed: int = 0,
           params: Mapping[str, Any] | None = None, formulation: str | None = None,
           checkpoint_every: int | None = 50, resume: str | Path | None = None) -> TrainResult:
@@ -346,13 +378,16 @@ def train_with_greedy_cells(
     if resume is not None:
         agent = load_policy(resume)
         _check_resume(agent, resume, scenario, algorithm, params, formulation)
+        train_memory(agent.model.scenario, agent.model.formulation, n, every, model_built=True)
     else:
         if algorithm is None or scenario is None:
             raise ValueError("train needs a scenario and an algorithm (or resume=FILE)")
         cls = get_algorithm(algorithm)
         hyper = cls.resolve_hyperparameters(params)
         seed = _check_count("seed", seed, 0)
-        model = _model(as_scenario(scenario), formulation)
+        sc = as_scenario(scenario)
+        train_memory(sc, formulation, n, every)
+        model = _model(sc, formulation)
         agent = cls(model, hyper, run_generator(seed))
         agent.seed = seed
     compile_s = warm_up(type(agent), agent.model)
@@ -445,6 +480,8 @@ def evaluate(policy: Agent | str | Path, scenario: ScenarioLike | None = None,
     agent = load_policy(policy) if isinstance(policy, str | Path) else policy
     n = _check_count("episodes", episodes, 0)
     seed = _check_count("seed", seed, 0)
+    check_memory(evaluate_episode_bytes(n), f"episodes = {n}",
+                 f"evaluation's per-episode arrays ({n} episodes)")
     model = agent.model
     if scenario is not None:
         model = build_model(as_scenario(scenario), agent.model.formulation)

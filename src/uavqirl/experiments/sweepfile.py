@@ -16,6 +16,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -41,6 +42,10 @@ from uavqirl.model.scenario import (
 
 if TYPE_CHECKING:
     from uavqirl.agents import Hyperparameter
+
+MAX_RUNS = 1_000_000
+"""The most runs a sweep may have (`count_runs`), unless ``UAVQIRL_MAX_RUNS`` says otherwise."""
+MAX_RUNS_ENV = "UAVQIRL_MAX_RUNS"
 
 DEFAULT_LAYOUT_BASE = "paper-env1"
 """The scenario random layouts take everything but their users from, unless ``base`` is given."""
@@ -287,6 +292,7 @@ class _Reader:
                 raise self.missing(f"sweep.{key}", "[[sweep.algorithm]] table (one per "
                                    "algorithm, with its name)" if key == "algorithm"
                                    else f"key sweep.{key}")
+        self.check_run_count(sw)
         # In the order of docs/sweep.md, so that the first problem of a file is reported first.
         episodes = self.integer("sweep.episodes", sw["episodes"], 1)
         seeds = self.seeds(sw["seeds"])
@@ -302,6 +308,15 @@ class _Reader:
                      formulations=formulations, scenarios=tuple(scenarios),
                      algorithms=tuple(algorithms), checkpoint_every=checkpoint_every,
                      threshold=float(threshold), raw=data)
+
+    def check_run_count(self, sw: Mapping[str, Any]) -> None:
+        """Refuse, before expanding anything, a sweep of more than `max_runs` runs."""
+        count, factors = count_runs(sw)
+        limit = max_runs()
+        if count > limit:
+            raise SweepError(
+                f"{self.source}: sweep: {count} runs ({factors}): at most {limit} runs (set "
+                f"{MAX_RUNS_ENV} to raise it, or split the sweep)", key="sweep")
 
     def seeds(self, raw: Any) -> tuple[int, ...]:
         if isinstance(raw, list):
@@ -530,6 +545,54 @@ class _Reader:
         if spec.kind == "int":
             return [int(v) for v in np.rint(drawn)]
         return [float(v) for v in drawn]
+
+
+def max_runs() -> int:
+    """`MAX_RUNS`, or the integer in ``UAVQIRL_MAX_RUNS``; SweepError if that is not one."""
+    raw = os.environ.get(MAX_RUNS_ENV, "").strip()
+    if not raw:
+        return MAX_RUNS
+    try:
+        value = int(raw)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise SweepError(f"{MAX_RUNS_ENV} = {raw!r}: must be an integer >= 1")
+    return value
+
+
+def _length(raw: Any) -> int:
+    """A count in a sweep file's raw data: a list's length, a positive integer, else 1."""
+    if isinstance(raw, list):
+        return max(len(raw), 1)
+    return raw if _is_int(raw) and raw > 1 else 1
+
+
+def count_runs(sw: Mapping[str, Any]) -> tuple[int, str]:
+    """The runs of a raw ``[sweep]`` table, counted arithmetically (nothing is expanded).
+
+    Scenarios (a random-layouts table counts its ``random``) x formulations x the settings
+    of every algorithm (a grid's product of list lengths, a random table's ``samples``) x
+    seeds: an upper bound (a setting two tables share runs once). Malformed parts count 1
+    (validation reports them). Returns the count and its factors, as text.
+    """
+    scenarios = sw.get("scenarios")
+    n_scen = sum(_length(item.get("random")) if isinstance(item, dict) else 1
+                 for item in scenarios) if isinstance(scenarios, list) else 1
+    n_forms = _length(sw.get("formulations"))
+    n_settings = 0
+    algorithms = sw.get("algorithm")
+    for alg in algorithms if isinstance(algorithms, list) else [{}]:
+        n = 1
+        if isinstance(alg, dict) and isinstance(alg.get("grid"), dict):
+            n = math.prod(_length(v) if isinstance(v, list) else 1 for v in alg["grid"].values())
+        elif isinstance(alg, dict) and isinstance(alg.get("random"), dict):
+            n = _length(alg["random"].get("samples"))
+        n_settings += n
+    n_seeds = _length(sw.get("seeds"))
+    factors = (f"{n_scen} scenarios x {n_forms} formulations x {max(n_settings, 1)} "
+               f"hyperparameter settings x {n_seeds} seeds")
+    return n_scen * n_forms * max(n_settings, 1) * n_seeds, factors
 
 
 def sweep_spec_info(sweep: Sweep) -> dict[str, Any]:

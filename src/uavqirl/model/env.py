@@ -16,7 +16,8 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from uavqirl.model.mdp import ACTIONS, Model, build_model
+from uavqirl.model.limits import check_memory, env_bytes, grid_where, model_bytes
+from uavqirl.model.mdp import ACTIONS, Model, build_model, resolve_formulation
 from uavqirl.model.scenario import Scenario
 
 ENV_ID = "uavqirl/UAVUplink-v0"
@@ -175,6 +176,12 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
                 + ", ".join(repr(m) for m in self.metadata["render_modes"])
             )
         self.render_mode = render_mode
+        sc = self.scenario
+        paper = resolve_formulation(sc, formulation) == "paper"
+        check_memory(model_bytes(sc.n_cells, len(sc.users)) + env_bytes(sc.n_cells, paper),
+                     grid_where(sc.source, sc.cells),
+                     "the environment (its model" + (" and its transition table P)" if paper
+                                                     else ")"))
         self.model: Model = build_model(self.scenario, formulation)
         self.formulation = self.model.formulation
         self.observation_space = spaces.Discrete(self.model.n_states)

@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.model.limits import check_memory, grid_where, model_bytes
 from uavqirl.model.objectives import esutr
 from uavqirl.model.scenario import FORMULATIONS, Scenario
 
@@ -173,10 +174,16 @@ class Model:
 
 
 def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
-    """Build the MDP of ``scenario`` (formulation precedence: argument, scenario, ``paper``)."""
+    """Build the MDP of ``scenario`` (formulation precedence: argument, scenario, ``paper``).
+
+    Raises `uavqirl.model.limits.MemoryLimitError` (a ValueError), before any allocation, when
+    the estimate of its arrays (`uavqirl.model.limits.model_bytes`) is over the memory limit.
+    """
     name = resolve_formulation(scenario, formulation)
     n1, n2 = scenario.cells
     n = n1 * n2
+    check_memory(model_bytes(n, len(scenario.users)), grid_where(scenario.source, scenario.cells),
+                 f"the MDP of {n} cells and {len(scenario.users)} users")
     field = np.ascontiguousarray(scenario.reward_field().reshape(n), dtype=np.float64)
     ix, iy = np.divmod(np.arange(n), n2)
     next_cell = np.empty((n, 4), dtype=np.int64)

@@ -36,7 +36,9 @@ Every returned trajectory re-evaluates (`uavqirl.model.mdp.evaluate_trajectory`)
 value bit for bit: values are summed forward along the trajectory in the evaluator's order.
 
 Memory: each DP keeps one int8 table of (floor(E/T) + 1) x N1 N2 entries (100 x 100 cells and 900
-steps: about 9 MB) plus a few float vectors over the cells.
+steps: about 9 MB) plus a few float vectors over the cells. Both are estimated from the sizes
+before anything is allocated (`uavqirl.model.limits.planner_bytes`); over the memory limit the
+planner raises `uavqirl.model.limits.MemoryLimitError` (a ValueError).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.model.limits import check_memory, grid_where, model_bytes, planner_bytes
 from uavqirl.model.mdp import Model, build_model, resolve_formulation
 from uavqirl.model.scenario import ScenarioLike, as_scenario
 
@@ -58,6 +61,7 @@ __all__ = [
     "OBJECTIVES",
     "Plan",
     "best_shortest_path_esutr",
+    "check_plan_memory",
     "esutr_by_steps",
     "plan",
     "plan_model",
@@ -110,7 +114,22 @@ def _check_objective(objective: str) -> None:
 def _model(scenario: ScenarioLike | Model, formulation: str | None = None) -> Model:
     if isinstance(scenario, Model):
         return scenario
-    return build_model(as_scenario(scenario), formulation)
+    sc = as_scenario(scenario)
+    check_plan_memory(sc.source, sc.cells, sc.max_steps, len(sc.users))
+    return build_model(sc, formulation)
+
+
+def check_plan_memory(source: str, cells: tuple[int, int], max_steps: int, users: int = 0
+                      ) -> None:
+    """Refuse a plan whose estimate (its model's arrays, its tables) is over the memory limit.
+
+    ``users`` > 0 counts the model's arrays too (a plan that builds its model); raises
+    `uavqirl.model.limits.MemoryLimitError`, before any allocation.
+    """
+    n = cells[0] * cells[1]
+    estimate = planner_bytes(n, max_steps) + (model_bytes(n, users) if users else 0)
+    check_memory(estimate, grid_where(source, cells, max_steps),
+                 "the exact planner's tables over steps x cells")
 
 
 def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | None = None
@@ -124,7 +143,7 @@ def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | N
     _check_objective(objective)
     sc = as_scenario(scenario)
     resolve_formulation(sc, formulation)  # a bad formulation fails before any work
-    return plan_model(build_model(sc, formulation), objective)
+    return plan_model(_model(sc, formulation), objective)
 
 
 def plan_model(model: Model, objective: str = "return") -> Plan:
@@ -170,6 +189,7 @@ def return_dp(model: Model) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     Row 0 of ``choice`` is unused (no step is taken with 0 steps left).
     """
     m, n = model.max_steps, model.n_cells
+    _check_model_plan(model)
     nxt, reward, arrives = model.next_cell, model.reward, model.arrives
     arrive_rule = model.formulation_code == 1
     dist_next = model.distance[nxt]  # (n, 4): distance of the cell each action leads to
@@ -215,6 +235,11 @@ def _plan_return(model: Model) -> Plan:
 # ---------------------------------------------------------------------------------------------
 # Objective "esutr": forward DP over rebound-free walks
 # ---------------------------------------------------------------------------------------------
+def _check_model_plan(model: Model) -> None:
+    sc = model.scenario
+    check_plan_memory(sc.source, sc.cells, model.max_steps)
+
+
 def _predecessors(model: Model) -> NDArray[np.int64]:
     """``pred[c, a]``: the cell whose in-area move ``a`` leads to ``c``; ``n_cells`` if none.
 
@@ -239,6 +264,7 @@ def _esutr_dp(model: Model, f_max: int, stop_at_first: bool
     With ``stop_at_first`` the DP stops at the first f that reaches it (``sums`` is cut there).
     """
     n, dest = model.n_cells, model.destination
+    _check_model_plan(model)
     pred = _predecessors(model)
     rate = model.reward_field
     cur = np.full(n + 1, -np.inf)  # index n: the "no predecessor" pad, always -inf

@@ -118,7 +118,22 @@ class ReproduceConfig:
             raise ValueError(f"--seeds {s}: must be >= 1")
         if e < 1:
             raise ValueError(f"--episodes {e}: must be >= 1")
-        return cls(seeds=s, episodes=e)
+        config = cls(seeds=s, episodes=e)
+        config.check_sizes()
+        return config
+
+    def check_sizes(self) -> None:
+        """Refuse, before any work, more runs than a sweep may have or a run over the memory
+        limit (`uavqirl.model.limits`); ValueError subclasses."""
+        from uavqirl.experiments.sweepfile import MAX_RUNS_ENV, max_runs
+        from uavqirl.model.limits import check_memory, train_episode_bytes
+
+        count = self.seeds * len(self.algorithms) * len(self.scenarios) * len(self.formulations)
+        if count > max_runs():
+            raise ValueError(f"--seeds {self.seeds}: {count} runs, at most {max_runs()} (set "
+                             f"{MAX_RUNS_ENV} to raise it)")
+        check_memory(train_episode_bytes(self.episodes, 50, 0), f"--episodes {self.episodes}",
+                     f"each run's per-episode arrays ({self.episodes} episodes)")
 
     def overrides(self, algorithm: str) -> dict[str, Any]:
         """Hyperparameters that follow the run length: Q-learning anneals over the run."""

@@ -1,0 +1,212 @@
+"""Memory limits: what a command will allocate, estimated from the sizes alone, before it does.
+
+Every command that allocates in proportion to its input (the MDP's arrays over the cells, the
+exact planner's tables over steps x cells, the environment's transition table, a learner's
+tables, the per-episode arrays of ``train`` and ``evaluate``) first estimates its peak from the
+sizes alone with the functions here and refuses, with `MemoryLimitError` (a ValueError: exit
+status 2 and one line at the command line), when the estimate exceeds `memory_limit`. Nothing
+is allocated, run or written before the check.
+
+The limit (docs/design.md, "Interfaces")
+----------------------------------------
+``UAVQIRL_MEMORY_LIMIT`` (bytes, or a number with a unit: ``512MiB``, ``8GiB``, ``2GB``, ``1.5TiB``)
+when set; otherwise half the machine's physical memory (`DEFAULT_MEMORY_SHARE`): the other half
+stays for the system, the other workers of a sweep and the interpreter itself. Either way the
+limit is capped by the address space the process may still map under ``RLIMIT_AS`` (``ulimit
+-v``), since beyond that an allocation fails whatever the setting.
+
+The estimates are upper bounds of the peak (live arrays plus the temporaries numpy makes on the
+way), checked against the real allocation of small cases (``tests/test_limits.py``: within a
+factor of 2 above, never below).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+
+MEMORY_LIMIT_ENV = "UAVQIRL_MEMORY_LIMIT"
+"""The environment variable that sets the memory limit (bytes, or a number and a unit)."""
+DEFAULT_MEMORY_SHARE = 0.5
+"""The share of the machine's physical memory the limit defaults to."""
+FALLBACK_MEMORY_BYTES = 4 * 2**30
+"""The default limit where the machine's memory cannot be read (4 GiB)."""
+
+_UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9,
+          "gb": 10**9, "t": 10**12, "tb": 10**12, "kib": 2**10, "mib": 2**20, "gib": 2**30,
+          "tib": 2**40}
+_SIZE = re.compile(r"^\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)\s*$")
+
+# Bytes per unit of size, upper bounds of the peak (measured: tests/test_limits.py).
+CHANNEL_BYTES_PER_CELL_USER = 64
+"""The channel's rates of every user at every cell: distances, path losses, SNRs, rates."""
+MODEL_BYTES_PER_CELL = 192
+"""`uavqirl.model.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
+PLANNER_BYTES_PER_CELL = 256
+"""The exact planner's float vectors over the cells (besides its int8 steps x cells table)."""
+ENV_TABLE_BYTES_PER_CELL = 1400
+"""The environment's FrozenLake-style transition table ``P`` (Python objects, `paper` only)."""
+AGENT_BYTES_PER_STATE = 320
+"""A learner's tables, its greedy and behaviour tables and the compiled kernel's copies."""
+AGENT_BYTES_PER_CELL = 96
+"""The compiled kernels' scaled copy of the model's arrays."""
+TRAIN_BYTES_PER_EPISODE = 17
+"""``train``'s per-episode arrays: return (8), length (8), arrival (1)."""
+CHECKPOINT_BYTES = 48
+"""One checkpoint row of ``train`` (six float64 columns)."""
+EVALUATE_BYTES_PER_EPISODE = 56
+"""``evaluate``'s per-episode arrays (return, length, arrival, rebounds, rate sum) and masks."""
+
+
+class MemoryLimitError(ValueError):
+    """A command would allocate more than `memory_limit` (or the limit itself is malformed)."""
+
+
+def parse_size(text: str) -> int:
+    """Bytes of a size: ``"8GiB"``, ``"512 MiB"``, ``"2GB"``, ``"1e9"``; ValueError if none."""
+    m = _SIZE.match(text)
+    unit = m.group(2).lower() if m else ""
+    if m is None or unit not in _UNITS:
+        raise ValueError(f"{text!r} is not a size")
+    value = float(m.group(1)) * _UNITS[unit]
+    if not math.isfinite(value) or value < 1:
+        raise ValueError(f"{text!r} is not a size")
+    return int(value)
+
+
+def size_text(n: float) -> str:
+    """A byte count for people: ``12.3 GiB``, ``512.0 MiB``, ``900 B``."""
+    for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{int(n)} B"
+
+
+def physical_memory() -> int | None:
+    """The machine's physical memory in bytes (None where it cannot be read)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        return None
+
+
+def address_space_room() -> int | None:
+    """Bytes this process may still map under ``RLIMIT_AS``; None when it is unlimited."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return None
+    used = 0
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmSize:"):
+                    used = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError):  # pragma: no cover - no /proc: count the whole limit
+        pass
+    return max(int(soft) - used, 0)
+
+
+def memory_limit() -> tuple[int, str]:
+    """The memory limit in bytes and where it comes from (for messages).
+
+    Raises `MemoryLimitError` if ``UAVQIRL_MEMORY_LIMIT`` is set but is not a size.
+    """
+    raw = os.environ.get(MEMORY_LIMIT_ENV)
+    if raw is not None and raw.strip():
+        try:
+            limit = parse_size(raw)
+        except ValueError:
+            raise MemoryLimitError(
+                f"{MEMORY_LIMIT_ENV} = {raw!r}: must be a size in bytes, or a number and a "
+                "unit (e.g. 8GiB, 512MiB, 2GB)") from None
+        how = f"{MEMORY_LIMIT_ENV}={raw.strip()}"
+    else:
+        phys = physical_memory()
+        if phys is None:  # pragma: no cover - not POSIX
+            limit, how = FALLBACK_MEMORY_BYTES, "the default"
+        else:
+            limit = int(phys * DEFAULT_MEMORY_SHARE)
+            how = "half the machine's memory"
+        how += f"; set {MEMORY_LIMIT_ENV}, e.g. {MEMORY_LIMIT_ENV}=16GiB, to raise it"
+    room = address_space_room()
+    if room is not None and room < limit:
+        limit, how = room, "the address space left under ulimit -v (RLIMIT_AS)"
+    return limit, how
+
+
+def check_memory(estimate: float, where: str, what: str) -> None:
+    """Refuse, with `MemoryLimitError`, an ``estimate`` (bytes) over `memory_limit`.
+
+    ``where`` names the input (``"<file>: <key> = <value>"``), ``what`` what needs the memory.
+    """
+    limit, how = memory_limit()
+    if estimate > limit:
+        raise MemoryLimitError(
+            f"{where}: {what} needs about {size_text(estimate)}, over the memory limit of "
+            f"{size_text(limit)} ({how})")
+
+
+# ---------------------------------------------------------------------------------------------
+# Estimates, from the sizes alone (bytes at the peak)
+# ---------------------------------------------------------------------------------------------
+def model_bytes(n_cells: int, n_users: int) -> int:
+    """`uavqirl.model.mdp.build_model` of a scenario: the channel's rates and the MDP's arrays."""
+    return n_cells * (CHANNEL_BYTES_PER_CELL_USER * max(n_users, 1) + MODEL_BYTES_PER_CELL)
+
+
+def planner_bytes(n_cells: int, max_steps: int) -> int:
+    """The exact planner (`uavqirl.model.planning`): its int8 table and its vectors."""
+    return n_cells * (max_steps + 1 + PLANNER_BYTES_PER_CELL)
+
+
+def env_bytes(n_cells: int, paper: bool) -> int:
+    """The environment's own tables beyond its model (the ``P`` table under `paper`)."""
+    return n_cells * ENV_TABLE_BYTES_PER_CELL if paper else 0
+
+
+def agent_bytes(n_cells: int, n_states: int) -> int:
+    """A learner on a model: its tables and the compiled kernels' copies."""
+    return n_states * AGENT_BYTES_PER_STATE + n_cells * AGENT_BYTES_PER_CELL
+
+
+def train_episode_bytes(episodes: int, checkpoint_every: int, max_steps: int) -> int:
+    """``train``'s per-episode arrays, checkpoint rows and last rollout's cells."""
+    rows = episodes // checkpoint_every + 2 if checkpoint_every else 1
+    return episodes * TRAIN_BYTES_PER_EPISODE + rows * CHECKPOINT_BYTES + 8 * (max_steps + 1)
+
+
+def evaluate_episode_bytes(episodes: int) -> int:
+    """``evaluate``'s per-episode arrays."""
+    return episodes * EVALUATE_BYTES_PER_EPISODE
+
+
+__all__ = [
+    "DEFAULT_MEMORY_SHARE",
+    "MEMORY_LIMIT_ENV",
+    "MemoryLimitError",
+    "agent_bytes",
+    "check_memory",
+    "env_bytes",
+    "evaluate_episode_bytes",
+    "grid_where",
+    "memory_limit",
+    "model_bytes",
+    "parse_size",
+    "planner_bytes",
+    "size_text",
+    "train_episode_bytes",
+]
+
+
+def grid_where(source: str, cells: tuple[int, int], max_steps: int | None = None) -> str:
+    """The ``<file>: <key> = <value>`` of a scenario's sizes, for `check_memory`."""
+    where = f"{source}: area.cells = [{cells[0]}, {cells[1]}]"
+    if max_steps is not None:
+        where += f" with floor(E/T) = {max_steps} steps"
+    return where
