@@ -44,6 +44,7 @@ from uavqirl.model.limits import (
     evaluate_episode_bytes,
     grid_where,
     model_bytes,
+    model_kept_bytes,
     planner_bytes,
     train_episode_bytes,
 )
@@ -298,18 +299,18 @@ def _check_count(name: str, value: Any, minimum: int) -> int:
 
 
 def train_memory(scenario: Scenario, formulation: str | None, episodes: int,
-                 checkpoint_every: int | None = 50, model_built: bool = False) -> None:
+                 checkpoint_every: int | None = 50) -> None:
     """Refuse a training run whose estimate is over the memory limit, before any allocation.
 
-    The estimate (`uavqirl.model.limits`) counts the model (unless ``model_built``), the
-    learner's tables, the per-episode arrays and the exact planner that measures quality;
+    The estimate (`uavqirl.model.limits`) counts the run's model, the learner's tables, the
+    per-episode arrays and the exact planner that measures quality (with the model it builds);
     raises `uavqirl.model.limits.MemoryLimitError` (a ValueError).
     """
     n, m, users = scenario.n_cells, scenario.max_steps, len(scenario.users)
     states = n if resolve_formulation(scenario, formulation) == "paper" else 2 * n
     per_episode = train_episode_bytes(episodes, checkpoint_every or 0, m)
     sizes = (agent_bytes(n, states) + planner_bytes(n, m) + model_bytes(n, users)
-             + (0 if model_built else model_bytes(n, users)))
+             + model_kept_bytes(n))
     if per_episode > sizes:
         where, what = f"episodes = {episodes}", f"training's per-episode arrays ({episodes} " \
             "episodes)"
@@ -378,7 +379,7 @@ def train_with_greedy_cells(
     if resume is not None:
         agent = load_policy(resume)
         _check_resume(agent, resume, scenario, algorithm, params, formulation)
-        train_memory(agent.model.scenario, agent.model.formulation, n, every, model_built=True)
+        train_memory(agent.model.scenario, agent.model.formulation, n, every)
     else:
         if algorithm is None or scenario is None:
             raise ValueError("train needs a scenario and an algorithm (or resume=FILE)")

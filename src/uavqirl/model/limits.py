@@ -43,13 +43,15 @@ CHANNEL_BYTES_PER_CELL_USER = 64
 """The channel's rates of every user at every cell: distances, path losses, SNRs, rates."""
 MODEL_BYTES_PER_CELL = 192
 """`uavqirl.model.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
+MODEL_KEPT_BYTES_PER_CELL = 96
+"""A built model's own arrays, kept (its temporaries gone, the channel's rates shared)."""
 PLANNER_BYTES_PER_CELL = 256
 """The exact planner's float vectors over the cells (besides its int8 steps x cells table)."""
 ENV_TABLE_BYTES_PER_CELL = 1400
 """The environment's FrozenLake-style transition table ``P`` (Python objects, `paper` only)."""
-AGENT_BYTES_PER_STATE = 320
+AGENT_BYTES_PER_STATE = 160
 """A learner's tables, its greedy and behaviour tables and the compiled kernel's copies."""
-AGENT_BYTES_PER_CELL = 96
+AGENT_BYTES_PER_CELL = 48
 """The compiled kernels' scaled copy of the model's arrays."""
 TRAIN_BYTES_PER_EPISODE = 17
 """``train``'s per-episode arrays: return (8), length (8), arrival (1)."""
@@ -160,6 +162,11 @@ def model_bytes(n_cells: int, n_users: int) -> int:
     return n_cells * (CHANNEL_BYTES_PER_CELL_USER * max(n_users, 1) + MODEL_BYTES_PER_CELL)
 
 
+def model_kept_bytes(n_cells: int) -> int:
+    """A second model of the same scenario, once built (``train``'s, beside the planner's)."""
+    return n_cells * MODEL_KEPT_BYTES_PER_CELL
+
+
 def planner_bytes(n_cells: int, max_steps: int) -> int:
     """The exact planner (`uavqirl.model.planning`): its int8 table and its vectors."""
     return n_cells * (max_steps + 1 + PLANNER_BYTES_PER_CELL)
@@ -197,6 +204,7 @@ __all__ = [
     "grid_where",
     "memory_limit",
     "model_bytes",
+    "model_kept_bytes",
     "parse_size",
     "planner_bytes",
     "size_text",

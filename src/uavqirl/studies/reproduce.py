@@ -123,8 +123,11 @@ class ReproduceConfig:
         return config
 
     def check_sizes(self) -> None:
-        """Refuse, before any work, more runs than a sweep may have or a run over the memory
-        limit (`uavqirl.model.limits`); ValueError subclasses."""
+        """Refuse, before any work, too many runs or a run over the memory limit.
+
+        At most `uavqirl.experiments.sweepfile.max_runs` runs; each run's per-episode arrays
+        within `uavqirl.model.limits.memory_limit`. Raises ValueError subclasses.
+        """
         from uavqirl.experiments.sweepfile import MAX_RUNS_ENV, max_runs
         from uavqirl.model.limits import check_memory, train_episode_bytes
 
