@@ -150,7 +150,8 @@ def test_gym_make_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
     """)
     res = run_limited("-c", code)
     assert res.returncode == 3, res.stderr
-    assert "area.cells = [2000, 2000]" in res.stdout and "transition table" in res.stdout
+    assert "area.cells = [2000, 2000]" in res.stdout
+    assert "transition table" in res.stdout
 
 
 def test_reproduce_with_1e12_seeds_is_refused(tmp_path: Path) -> None:
@@ -167,7 +168,7 @@ def test_reproduce_with_1e11_episodes_is_refused(tmp_path: Path) -> None:
     assert not (tmp_path / "r").exists()
 
 
-@pytest.mark.parametrize("body, count", [
+@pytest.mark.parametrize(("body", "count"), [
     ('seeds = 1000000000000\n', "1000000000000 runs"),
     ('seeds = 1\n[sweep.algorithm.random]\nsamples = 10000000\n', "10000000 runs"),
     ('seeds = 10\n[sweep.algorithm.grid]\nalpha = [' + ", ".join(["0.1"] * 400) + ']\n'
@@ -216,7 +217,7 @@ def test_the_limit_is_a_sharp_threshold(tmp_path: Path, monkeypatch: pytest.Monk
 # ---------------------------------------------------------------------------------------------
 # The limit's setting
 # ---------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("text, value", [
+@pytest.mark.parametrize(("text", "value"), [
     ("123", 123), ("8GiB", 8 * 2**30), ("512 MiB", 512 * 2**20), ("2GB", 2 * 10**9),
     ("1.5TiB", int(1.5 * 2**40)), ("1e9", 10**9), ("4k", 4000),
 ])
@@ -303,7 +304,7 @@ def _warm(tmp_path: Path) -> None:
         train(small, algorithm, 3)
 
 
-@pytest.mark.parametrize("n, users", [(60, 1), (60, 5), (40, 20)])
+@pytest.mark.parametrize(("n", "users"), [(60, 1), (60, 5), (40, 20)])
 def test_model_estimate(tmp_path: Path, n: int, users: int) -> None:
     from uavqirl.model.mdp import build_model
 
@@ -345,7 +346,7 @@ TRAIN_CASES = [("qirl", 200_000), ("qlearning-egreedy", 200_000), ("qirl-grover"
                ("qlearning-boltzmann", 500)]
 
 
-@pytest.mark.parametrize("algorithm, episodes", TRAIN_CASES)
+@pytest.mark.parametrize(("algorithm", "episodes"), TRAIN_CASES)
 def test_train_estimate(tmp_path: Path, algorithm: str, episodes: int) -> None:
     from uavqirl.agents.training import train
 
