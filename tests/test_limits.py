@@ -258,7 +258,7 @@ def test_default_limit_is_half_the_memory(monkeypatch: pytest.MonkeyPatch) -> No
 
 
 def test_count_runs_is_arithmetic() -> None:
-    from uavqirl.experiments.sweepfile import count_runs
+    from uavqirl.model.limits import count_runs
 
     sw = {"seeds": [0, 5, 7], "formulations": ["paper", "arrive"],
           "scenarios": ["paper-env1", {"random": 4, "users": 3, "seed": 0}],

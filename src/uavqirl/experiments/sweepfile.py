@@ -16,7 +16,6 @@ import hashlib
 import itertools
 import json
 import math
-import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from uavqirl.experiments.runs import (
     RunSpec,
     resolve_params,
 )
+from uavqirl.model.limits import MAX_RUNS_ENV, count_runs, max_runs
 from uavqirl.model.scenario import (
     FORMULATIONS,
     Scenario,
@@ -42,10 +42,6 @@ from uavqirl.model.scenario import (
 
 if TYPE_CHECKING:
     from uavqirl.agents import Hyperparameter
-
-MAX_RUNS = 1_000_000
-"""The most runs a sweep may have (`count_runs`), unless ``UAVQIRL_MAX_RUNS`` says otherwise."""
-MAX_RUNS_ENV = "UAVQIRL_MAX_RUNS"
 
 DEFAULT_LAYOUT_BASE = "paper-env1"
 """The scenario random layouts take everything but their users from, unless ``base`` is given."""
@@ -545,54 +541,6 @@ class _Reader:
         if spec.kind == "int":
             return [int(v) for v in np.rint(drawn)]
         return [float(v) for v in drawn]
-
-
-def max_runs() -> int:
-    """`MAX_RUNS`, or the integer in ``UAVQIRL_MAX_RUNS``; SweepError if that is not one."""
-    raw = os.environ.get(MAX_RUNS_ENV, "").strip()
-    if not raw:
-        return MAX_RUNS
-    try:
-        value = int(raw)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise SweepError(f"{MAX_RUNS_ENV} = {raw!r}: must be an integer >= 1")
-    return value
-
-
-def _length(raw: Any) -> int:
-    """A count in a sweep file's raw data: a list's length, a positive integer, else 1."""
-    if isinstance(raw, list):
-        return max(len(raw), 1)
-    return raw if _is_int(raw) and raw > 1 else 1
-
-
-def count_runs(sw: Mapping[str, Any]) -> tuple[int, str]:
-    """The runs of a raw ``[sweep]`` table, counted arithmetically (nothing is expanded).
-
-    Scenarios (a random-layouts table counts its ``random``) x formulations x the settings
-    of every algorithm (a grid's product of list lengths, a random table's ``samples``) x
-    seeds: an upper bound (a setting two tables share runs once). Malformed parts count 1
-    (validation reports them). Returns the count and its factors, as text.
-    """
-    scenarios = sw.get("scenarios")
-    n_scen = sum(_length(item.get("random")) if isinstance(item, dict) else 1
-                 for item in scenarios) if isinstance(scenarios, list) else 1
-    n_forms = _length(sw.get("formulations"))
-    n_settings = 0
-    algorithms = sw.get("algorithm")
-    for alg in algorithms if isinstance(algorithms, list) else [{}]:
-        n = 1
-        if isinstance(alg, dict) and isinstance(alg.get("grid"), dict):
-            n = math.prod(_length(v) if isinstance(v, list) else 1 for v in alg["grid"].values())
-        elif isinstance(alg, dict) and isinstance(alg.get("random"), dict):
-            n = _length(alg["random"].get("samples"))
-        n_settings += n
-    n_seeds = _length(sw.get("seeds"))
-    factors = (f"{n_scen} scenarios x {n_forms} formulations x {max(n_settings, 1)} "
-               f"hyperparameter settings x {n_seeds} seeds")
-    return n_scen * n_forms * max(n_settings, 1) * n_seeds, factors
 
 
 def sweep_spec_info(sweep: Sweep) -> dict[str, Any]:

@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 import os
 import re
+from collections.abc import Mapping
+from typing import Any
 
 MEMORY_LIMIT_ENV = "UAVQIRL_MEMORY_LIMIT"
 """The environment variable that sets the memory limit (bytes, or a number and a unit)."""
@@ -57,11 +59,18 @@ TRAIN_BYTES_PER_EPISODE = 17
 """``train``'s per-episode arrays: return (8), length (8), arrival (1)."""
 CHECKPOINT_BYTES = 48
 """One checkpoint row of ``train`` (six float64 columns)."""
+MAX_RUNS = 1_000_000
+"""The most runs a sweep may have (`count_runs`), unless ``UAVQIRL_MAX_RUNS`` says otherwise."""
+MAX_RUNS_ENV = "UAVQIRL_MAX_RUNS"
 EVALUATE_BYTES_PER_EPISODE = 56
 """``evaluate``'s per-episode arrays (return, length, arrival, rebounds, rate sum) and masks."""
 
 
-class MemoryLimitError(ValueError):
+class LimitError(ValueError):
+    """A size over one of the limits here, or a limit's setting malformed."""
+
+
+class MemoryLimitError(LimitError):
     """A command would allocate more than `memory_limit` (or the limit itself is malformed)."""
 
 
@@ -193,15 +202,71 @@ def evaluate_episode_bytes(episodes: int) -> int:
     return episodes * EVALUATE_BYTES_PER_EPISODE
 
 
+# ---------------------------------------------------------------------------------------------
+# Runs of a sweep
+# ---------------------------------------------------------------------------------------------
+def max_runs() -> int:
+    """`MAX_RUNS`, or the integer in ``UAVQIRL_MAX_RUNS``; `LimitError` if that is not one."""
+    raw = os.environ.get(MAX_RUNS_ENV, "").strip()
+    if not raw:
+        return MAX_RUNS
+    try:
+        value = int(raw)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise LimitError(f"{MAX_RUNS_ENV} = {raw!r}: must be an integer >= 1")
+    return value
+
+
+def _length(raw: Any) -> int:
+    """A count in a sweep file's raw data: a list's length, a positive integer, else 1."""
+    if isinstance(raw, list):
+        return max(len(raw), 1)
+    return raw if isinstance(raw, int) and not isinstance(raw, bool) and raw > 1 else 1
+
+
+def count_runs(sw: Mapping[str, Any]) -> tuple[int, str]:
+    """The runs of a raw ``[sweep]`` table, counted arithmetically (nothing is expanded).
+
+    Scenarios (a random-layouts table counts its ``random``) x formulations x the settings
+    of every algorithm (a grid's product of list lengths, a random table's ``samples``) x
+    seeds: an upper bound (a setting two tables share runs once). Malformed parts count 1
+    (validation reports them). Returns the count and its factors, as text.
+    """
+    scenarios = sw.get("scenarios")
+    n_scen = sum(_length(item.get("random")) if isinstance(item, dict) else 1
+                 for item in scenarios) if isinstance(scenarios, list) else 1
+    n_forms = _length(sw.get("formulations"))
+    n_settings = 0
+    algorithms = sw.get("algorithm")
+    for alg in algorithms if isinstance(algorithms, list) else [{}]:
+        n = 1
+        if isinstance(alg, dict) and isinstance(alg.get("grid"), dict):
+            n = math.prod(_length(v) if isinstance(v, list) else 1 for v in alg["grid"].values())
+        elif isinstance(alg, dict) and isinstance(alg.get("random"), dict):
+            n = _length(alg["random"].get("samples"))
+        n_settings += n
+    n_seeds = _length(sw.get("seeds"))
+    factors = (f"{n_scen} scenarios x {n_forms} formulations x {max(n_settings, 1)} "
+               f"hyperparameter settings x {n_seeds} seeds")
+    return n_scen * n_forms * max(n_settings, 1) * n_seeds, factors
+
+
 __all__ = [
     "DEFAULT_MEMORY_SHARE",
+    "MAX_RUNS",
+    "MAX_RUNS_ENV",
     "MEMORY_LIMIT_ENV",
+    "LimitError",
     "MemoryLimitError",
     "agent_bytes",
     "check_memory",
+    "count_runs",
     "env_bytes",
     "evaluate_episode_bytes",
     "grid_where",
+    "max_runs",
     "memory_limit",
     "model_bytes",
     "model_kept_bytes",

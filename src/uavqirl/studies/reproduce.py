@@ -125,11 +125,10 @@ class ReproduceConfig:
     def check_sizes(self) -> None:
         """Refuse, before any work, too many runs or a run over the memory limit.
 
-        At most `uavqirl.experiments.sweepfile.max_runs` runs; each run's per-episode arrays
+        At most `uavqirl.model.limits.max_runs` runs; each run's per-episode arrays
         within `uavqirl.model.limits.memory_limit`. Raises ValueError subclasses.
         """
-        from uavqirl.experiments.sweepfile import MAX_RUNS_ENV, max_runs
-        from uavqirl.model.limits import check_memory, train_episode_bytes
+        from uavqirl.model.limits import MAX_RUNS_ENV, check_memory, max_runs, train_episode_bytes
 
         count = self.seeds * len(self.algorithms) * len(self.scenarios) * len(self.formulations)
         if count > max_runs():
