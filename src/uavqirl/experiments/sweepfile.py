@@ -32,6 +32,7 @@ from uavqirl.experiments.runs import (
     resolve_params,
     seed_problem,
 )
+from uavqirl.model.limits import MAX_RUNS_ENV, count_runs, max_runs
 from uavqirl.model.scenario import (
     FORMULATIONS,
     Scenario,
@@ -289,6 +290,7 @@ class _Reader:
                 raise self.missing(f"sweep.{key}", "[[sweep.algorithm]] table (one per "
                                    "algorithm, with its name)" if key == "algorithm"
                                    else f"key sweep.{key}")
+        self.check_run_count(sw)
         # In the order of docs/sweep.md, so that the first problem of a file is reported first.
         episodes = self.integer("sweep.episodes", sw["episodes"], 1)
         seeds = self.seeds(sw["seeds"])
@@ -304,6 +306,15 @@ class _Reader:
                      formulations=formulations, scenarios=tuple(scenarios),
                      algorithms=tuple(algorithms), checkpoint_every=checkpoint_every,
                      threshold=float(threshold), raw=data)
+
+    def check_run_count(self, sw: Mapping[str, Any]) -> None:
+        """Refuse, before expanding anything, a sweep of more than `max_runs` runs."""
+        count, factors = count_runs(sw)
+        limit = max_runs()
+        if count > limit:
+            raise SweepError(
+                f"{self.source}: sweep: {count} runs ({factors}): at most {limit} runs (set "
+                f"{MAX_RUNS_ENV} to raise it, or split the sweep)", key="sweep")
 
     def seeds(self, raw: Any) -> tuple[int, ...]:
         if isinstance(raw, list):
