@@ -101,9 +101,15 @@ def assert_refused(res: subprocess.CompletedProcess[str], *needles: str) -> None
 # Refused under an address-space limit, before the allocation
 # ---------------------------------------------------------------------------------------------
 def test_plan_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
+    # The rate field of 2000 x 2000 cells is refused when the scenario loads, before the planner.
     big = grid_scenario(tmp_path, 2000, 4000)
     res = run_limited("plan", str(big), "--objective", "return")
-    assert_refused(res, str(big), "area.cells = [2000, 2000]", "floor(E/T) = 4000",
+    assert_refused(res, str(big), "area.cells = [2000, 2000]", "the rate field of 4000000 cells",
+                   "needs about", "GiB", "memory limit", "RLIMIT_AS")
+    # 500 x 500 cells load and build their MDP; the planner's tables over 4000 steps do not fit.
+    large = grid_scenario(tmp_path, 500, 4000)
+    res = run_limited("plan", str(large), "--objective", "return")
+    assert_refused(res, str(large), "area.cells = [500, 500]", "floor(E/T) = 4000",
                    "needs about", "GiB", "memory limit", "RLIMIT_AS")
 
 
@@ -115,9 +121,10 @@ def test_a_raised_limit_is_still_capped_by_the_address_space(tmp_path: Path) -> 
 
 
 def test_train_on_a_huge_grid_is_refused(tmp_path: Path) -> None:
-    big = grid_scenario(tmp_path, 2000, 4000)
+    # 500 x 500 cells load (2000 x 2000 would be refused at load: the rate field)
+    big = grid_scenario(tmp_path, 500, 4000)
     res = run_limited("train", str(big), "--algorithm", "qirl", "--episodes", "10")
-    assert_refused(res, "area.cells = [2000, 2000]", "training", "memory limit")
+    assert_refused(res, "area.cells = [500, 500]", "training", "memory limit")
 
 
 def test_train_with_1e11_episodes_is_refused() -> None:
@@ -136,7 +143,8 @@ def test_evaluate_with_1e11_episodes_is_refused(tmp_path: Path) -> None:
 
 
 def test_gym_make_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
-    big = grid_scenario(tmp_path, 2000, 4000)
+    # 1000 x 1000 cells load (their rate field fits); the environment's table does not
+    big = grid_scenario(tmp_path, 1000, 4000)
     code = textwrap.dedent(f"""
         import gymnasium as gym
         from uavqirl.model.limits import MemoryLimitError
@@ -150,7 +158,7 @@ def test_gym_make_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
     """)
     res = run_limited("-c", code)
     assert res.returncode == 3, res.stderr
-    assert "area.cells = [2000, 2000]" in res.stdout
+    assert "area.cells = [1000, 1000]" in res.stdout
     assert "transition table" in res.stdout
 
 
@@ -193,7 +201,8 @@ def test_a_plan_that_fits_the_address_space_runs(tmp_path: Path) -> None:
     sc_path = grid_scenario(tmp_path, 250, 520, users=90)
     sc = Scenario.load(sc_path)
     estimate = (limits.planner_bytes(sc.n_cells, sc.max_steps)
-                + limits.model_bytes(sc.n_cells, len(sc.users)))
+                + limits.model_bytes(sc.n_cells)
+                + limits.rate_field_bytes(sc.n_cells, len(sc.users)))  # at load
     assert HEADROOM / 3 < estimate < HEADROOM  # a real share of the room, under it
     res = run_limited("plan", str(sc_path), "--objective", "return", "--json")
     assert res.returncode == 0, res.stderr
@@ -206,7 +215,7 @@ def test_the_limit_is_a_sharp_threshold(tmp_path: Path, monkeypatch: pytest.Monk
 
     sc = Scenario.load(grid_scenario(tmp_path, 20, 100))
     estimate = (limits.planner_bytes(sc.n_cells, sc.max_steps)
-                + limits.model_bytes(sc.n_cells, len(sc.users)))
+                + limits.model_bytes(sc.n_cells))
     monkeypatch.setenv(limits.MEMORY_LIMIT_ENV, str(estimate))
     assert plan(sc, "return").steps > 0
     monkeypatch.setenv(limits.MEMORY_LIMIT_ENV, str(estimate - 1))
@@ -310,7 +319,7 @@ def test_model_estimate(tmp_path: Path, n: int, users: int) -> None:
 
     _warm(tmp_path)
     sc = Scenario.load(grid_scenario(tmp_path, n, 4 * n, users))
-    ratio = limits.model_bytes(sc.n_cells, users) / _peak(lambda: build_model(sc))
+    ratio = limits.model_bytes(sc.n_cells) / _peak(lambda: build_model(sc))
     assert 1.0 <= ratio <= FACTOR, ratio
 
 
@@ -336,7 +345,7 @@ def test_env_estimate(tmp_path: Path, formulation: str) -> None:
 
     _warm(tmp_path)
     sc = Scenario.load(grid_scenario(tmp_path, 60, 240, formulation=formulation))
-    estimate = (limits.model_bytes(sc.n_cells, len(sc.users))
+    estimate = (limits.model_bytes(sc.n_cells)
                 + limits.env_bytes(sc.n_cells, formulation == "paper"))
     ratio = estimate / _peak(lambda: UAVUplinkEnv(sc))
     assert 1.0 <= ratio <= FACTOR, ratio
@@ -356,7 +365,7 @@ def test_train_estimate(tmp_path: Path, algorithm: str, episodes: int) -> None:
     sc = Scenario.load(grid_scenario(tmp_path, 60, steps))
     n, m = sc.n_cells, sc.max_steps
     estimate = (limits.train_episode_bytes(episodes, 50, m) + limits.agent_bytes(n, n)
-                + limits.planner_bytes(n, m) + limits.model_bytes(n, len(sc.users))
+                + limits.planner_bytes(n, m) + limits.model_bytes(n)
                 + limits.model_kept_bytes(n))
     ratio = estimate / _peak(lambda: train(sc, algorithm, episodes))
     assert 1.0 <= ratio <= FACTOR, ratio

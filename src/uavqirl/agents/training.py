@@ -306,10 +306,10 @@ def train_memory(scenario: Scenario, formulation: str | None, episodes: int,
     per-episode arrays and the exact planner that measures quality (with the model it builds);
     raises `uavqirl.model.limits.MemoryLimitError` (a ValueError).
     """
-    n, m, users = scenario.n_cells, scenario.max_steps, len(scenario.users)
+    n, m = scenario.n_cells, scenario.max_steps
     states = n if resolve_formulation(scenario, formulation) == "paper" else 2 * n
     per_episode = train_episode_bytes(episodes, checkpoint_every or 0, m)
-    sizes = (agent_bytes(n, states) + planner_bytes(n, m) + model_bytes(n, users)
+    sizes = (agent_bytes(n, states) + planner_bytes(n, m) + model_bytes(n)
              + model_kept_bytes(n))
     if per_episode > sizes:
         where, what = f"episodes = {episodes}", f"training's per-episode arrays ({episodes} " \

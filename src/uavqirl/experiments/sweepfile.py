@@ -290,10 +290,11 @@ class _Reader:
                 raise self.missing(f"sweep.{key}", "[[sweep.algorithm]] table (one per "
                                    "algorithm, with its name)" if key == "algorithm"
                                    else f"key sweep.{key}")
-        self.check_run_count(sw)
         # In the order of docs/sweep.md, so that the first problem of a file is reported first.
         episodes = self.integer("sweep.episodes", sw["episodes"], 1)
-        seeds = self.seeds(sw["seeds"])
+        seed_values = self.seeds(sw["seeds"])  # a count stays a range until the runs are counted
+        self.check_run_count(sw)
+        seeds = tuple(seed_values)
         checkpoint_every = self.integer(
             "sweep.checkpoint_every", sw.get("checkpoint_every", DEFAULT_CHECKPOINT_EVERY), 1)
         threshold = sw.get("threshold", DEFAULT_THRESHOLD)
@@ -316,7 +317,7 @@ class _Reader:
                 f"{self.source}: sweep: {count} runs ({factors}): at most {limit} runs (set "
                 f"{MAX_RUNS_ENV} to raise it, or split the sweep)", key="sweep")
 
-    def seeds(self, raw: Any) -> tuple[int, ...]:
+    def seeds(self, raw: Any) -> Sequence[int]:
         if isinstance(raw, list):
             if not raw:
                 raise self.error("sweep.seeds", raw, "must name at least one seed")
@@ -333,7 +334,7 @@ class _Reader:
         if not _is_int(raw) or not 1 <= raw <= MAX_SEED + 1:
             raise self.error("sweep.seeds", raw, "must be a count N >= 1 (seeds 0..N-1) or a "
                              "list of distinct integers >= 0")
-        return tuple(range(raw))
+        return range(raw)
 
     def formulations(self, raw: Any) -> tuple[str, ...]:
         allowed = ", ".join(format_value(f) for f in FORMULATIONS)

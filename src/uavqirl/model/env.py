@@ -178,7 +178,7 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         self.render_mode = render_mode
         sc = self.scenario
         paper = resolve_formulation(sc, formulation) == "paper"
-        check_memory(model_bytes(sc.n_cells, len(sc.users)) + env_bytes(sc.n_cells, paper),
+        check_memory(model_bytes(sc.n_cells) + env_bytes(sc.n_cells, paper),
                      grid_where(sc.source, sc.cells),
                      "the environment (its model" + (" and its transition table P)" if paper
                                                      else ")"))

@@ -166,9 +166,18 @@ def check_memory(estimate: float, where: str, what: str) -> None:
 # ---------------------------------------------------------------------------------------------
 # Estimates, from the sizes alone (bytes at the peak)
 # ---------------------------------------------------------------------------------------------
-def model_bytes(n_cells: int, n_users: int) -> int:
-    """`uavqirl.model.mdp.build_model` of a scenario: the channel's rates and the MDP's arrays."""
-    return n_cells * (CHANNEL_BYTES_PER_CELL_USER * max(n_users, 1) + MODEL_BYTES_PER_CELL)
+def rate_field_bytes(n_cells: int, n_users: int) -> int:
+    """The channel's rates of every user at every cell (`Scenario.user_rate_field`)."""
+    return n_cells * CHANNEL_BYTES_PER_CELL_USER * max(n_users, 1)
+
+
+def model_bytes(n_cells: int) -> int:
+    """`uavqirl.model.mdp.build_model` of a scenario: the MDP's arrays.
+
+    The channel's rates are the scenario's, computed (and checked, `rate_field_bytes`) when it
+    loads.
+    """
+    return n_cells * MODEL_BYTES_PER_CELL
 
 
 def model_kept_bytes(n_cells: int) -> int:

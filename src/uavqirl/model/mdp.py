@@ -182,7 +182,7 @@ def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
     name = resolve_formulation(scenario, formulation)
     n1, n2 = scenario.cells
     n = n1 * n2
-    check_memory(model_bytes(n, len(scenario.users)), grid_where(scenario.source, scenario.cells),
+    check_memory(model_bytes(n), grid_where(scenario.source, scenario.cells),
                  f"the MDP of {n} cells and {len(scenario.users)} users")
     field = np.ascontiguousarray(scenario.reward_field().reshape(n), dtype=np.float64)
     ix, iy = np.divmod(np.arange(n), n2)

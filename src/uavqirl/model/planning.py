@@ -127,7 +127,7 @@ def check_plan_memory(source: str, cells: tuple[int, int], max_steps: int, users
     `uavqirl.model.limits.MemoryLimitError`, before any allocation.
     """
     n = cells[0] * cells[1]
-    estimate = planner_bytes(n, max_steps) + (model_bytes(n, users) if users else 0)
+    estimate = planner_bytes(n, max_steps) + (model_bytes(n) if users else 0)
     check_memory(estimate, grid_where(source, cells, max_steps),
                  "the exact planner's tables over steps x cells")
 

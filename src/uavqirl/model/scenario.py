@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model import channel
+from uavqirl.model.limits import MemoryLimitError, check_memory, rate_field_bytes
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
     OPTIONAL_TABLES,
@@ -416,6 +417,13 @@ def _check_rates(s: Scenario, source: str) -> None:
     Finite but extreme geometry or radio values (a near-zero altitude or carrier, huge powers
     against tiny noise) would otherwise give infinite rates that every later step trips over.
     """
+    n_cells = s.cells[0] * s.cells[1]
+    try:  # the rate field is computed here, at load: its size is checked before it is
+        check_memory(rate_field_bytes(n_cells, len(s.users)),
+                     f"area.cells = {format_value(list(s.cells))}",
+                     f"the rate field of {n_cells} cells and {len(s.users)} users")
+    except MemoryLimitError as err:
+        raise ScenarioError(source, str(err), key="area.cells") from None
     limit = f"must be finite and at most {RATE_LIMIT:g} bit/s"
     hint = ("(an extreme uav.altitude_m, channel.carrier_hz, or the user's position_m, power_w, "
             "noise_w or bandwidth_hz)")
