@@ -398,3 +398,161 @@ def test_local_workers_are_forked_only_from_a_single_threaded_process() -> None:
         stop.set()
         other.join()
     assert start_method() == ("fork" if alone else "spawn")
+
+
+# ---------------------------------------------------------------------------------------------
+# Damaged files: checksums, reports, redone runs
+# ---------------------------------------------------------------------------------------------
+GOLDEN_SWEEP_DIR = Path(__file__).parent / "golden" / "sweep-dir"
+
+
+def flip_bit(path: Path, bit: int) -> None:
+    """Flip one bit of a file in place."""
+    data = bytearray(path.read_bytes())
+    data[bit // 8] ^= 1 << (bit % 8)
+    path.write_bytes(bytes(data))
+
+
+def series_record(run_id: str) -> dict[str, Any]:
+    return {"run_id": run_id, "final_return": 2.5, "curves": {"return": [1.0, 2.0, 3.5]},
+            "trajectory": [[0, 1], [1, 1]]}
+
+
+def test_every_flipped_bit_and_every_cut_of_a_shard_is_detected(tmp_path: Path) -> None:
+    with ResultsDir(tmp_path, SPEC) as store:
+        path = write_run_shard(tmp_path, store.generation,
+                               [series_record("a"), series_record("b")])
+    assert path is not None
+    good = path.read_bytes()
+    assert shards.shard_is_verified(path)
+    assert good[-79:].startswith(shards.CHECKSUM_TAG)
+    for bit in range(0, len(good) * 8, 7):  # a bit in every byte, all eight bit positions
+        flip_bit(path, bit)
+        with pytest.raises(shards.DamagedShardError, match=path.name):
+            shards.read_run_shard(path, series=False)
+        assert not shards.is_complete_shard(path)
+        path.write_bytes(good)
+    for size in range(len(good)):
+        path.write_bytes(good[:size])
+        with pytest.raises(shards.DamagedShardError, match="damaged shard"):
+            shards.shard_run_ids(path)
+    path.write_bytes(good)
+    assert [r["run_id"] for r in shards.read_run_shard(path)] == ["a", "b"]
+
+
+def test_a_damaged_shard_is_reported_skipped_and_redone_on_resume(tmp_path: Path) -> None:
+    with ResultsDir(tmp_path, SPEC) as store:
+        bad = write_run_shard(tmp_path, store.generation,
+                              [series_record("a"), series_record("b")])
+        write_run_shard(tmp_path, store.generation, [series_record("c")])
+    assert bad is not None
+    before = finished_runs(tmp_path)
+    flip_bit(bad, 8 * (len(bad.read_bytes()) // 2))
+    # readers skip it, with one warning naming the file; its runs are not finished
+    with pytest.warns(shards.DamagedShardWarning, match=bad.name) as caught:
+        assert list(finished_runs(tmp_path, series=False)) == ["c"]
+    assert len(caught) == 1
+    assert "\n" not in str(caught[0].message)
+    with pytest.warns(shards.DamagedShardWarning, match="not count as finished"):
+        assert finished_ids(tmp_path) == {"c"}
+    # an interrupted resume keeps the damaged file where it is
+    store = ResultsDir(tmp_path, SPEC, resume=True)
+    store.open()
+    with pytest.warns(shards.DamagedShardWarning, match=bad.name):
+        assert store.done() == {"c"}
+    store.close(finished=False)
+    assert bad.exists()
+    # a resume that redoes its runs moves it aside when it finishes, never before
+    with ResultsDir(tmp_path, SPEC, resume=True) as store:
+        with pytest.warns(shards.DamagedShardWarning, match="moved"):
+            assert store.done() == {"c"}
+        store.write_runs([series_record("a"), series_record("b")])
+        assert bad.exists()
+    assert not bad.exists()
+    assert (tmp_path / "damaged" / bad.name).is_file()
+    after = finished_runs(tmp_path)
+    assert {k: {f: v for f, v in r.items() if f != "generation"} for k, r in after.items()} == {
+        k: {f: v for f, v in r.items() if f != "generation"} for k, r in before.items()}
+
+
+def test_shards_written_before_the_checksums_read_unverified(tmp_path: Path) -> None:
+    old = shards.shard_files(GOLDEN_SWEEP_DIR)
+    assert old
+    assert not any(shards.shard_is_verified(p) for p in old)
+    assert all(shards.is_complete_shard(p) for p in old)
+    # such a shard cut short is damaged, as is one whose arrays' CRC no longer matches
+    import shutil
+
+    copy = tmp_path / "sweep-dir"
+    shutil.copytree(GOLDEN_SWEEP_DIR, copy)
+    cut, flipped = shards.shard_files(copy)[:2]
+    cut.write_bytes(cut.read_bytes()[:-30])
+    import zipfile
+
+    with zipfile.ZipFile(flipped) as archive:  # a bit inside the records' bytes
+        info = archive.getinfo("records.npy")
+        data = flipped.read_bytes()
+        start = info.header_offset + 30 + int.from_bytes(data[info.header_offset + 26:
+                                                              info.header_offset + 28], "little")
+        start += int.from_bytes(data[info.header_offset + 28:info.header_offset + 30], "little")
+    flip_bit(flipped, 8 * (start + info.file_size // 2))
+    with pytest.warns(shards.DamagedShardWarning) as caught:
+        ids = finished_ids(copy)
+    assert sorted(str(w.message).split(":")[0] for w in caught) == sorted(
+        [str(cut), str(flipped)])
+    assert len(ids) == len(finished_ids(GOLDEN_SWEEP_DIR)) - shards.shard_count(
+        cut.name) - shards.shard_count(flipped.name)
+
+
+def test_results_on_a_damaged_directory_reports_and_skips(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from uavqirl.cli.app import main
+
+    def run_cli(argv: list[str]) -> tuple[int, str, str]:
+        code = main(argv)
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    copy = tmp_path / "sweep-dir"
+    shutil.copytree(GOLDEN_SWEEP_DIR, copy)
+    code, out, err = run_cli(["results", str(copy), "--json"])
+    assert code == 0
+    whole = json.loads(out)
+    victim = shards.shard_files(copy)[0]
+    victim.write_bytes(b"")
+    lost = set(shards.shard_run_ids(GOLDEN_SWEEP_DIR / "runs" / victim.name))
+    code, out, err = run_cli(["results", str(copy), "--json"])
+    assert code == 0
+    assert [r for r in whole if r["run_id"] not in lost] == json.loads(out)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith(f"warning: DamagedShardWarning: {victim}: damaged shard (empty")
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(("name", "content", "needle"), [
+    ("state.json", b"", "damaged (empty file); delete it and run again with --resume"),
+    ("state.json", b'{"generation": "x"}', "generation = 'x'"),
+    ("state.json", b"\xff\xfe", "not UTF-8"),
+    ("spec.json", b'{"kind": "sweep", "finger', "damaged (not JSON: "),
+    ("spec.json", b"[1]", "not a JSON object"),
+])
+def test_a_damaged_bookkeeping_file_is_named(tmp_path: Path, name: str, content: bytes,
+                                             needle: str) -> None:
+    with ResultsDir(tmp_path, SPEC) as store:
+        write_run_file(tmp_path, store.generation, record("a"))
+    (tmp_path / name).write_bytes(content)
+    for resume in (True, False):
+        with pytest.raises(StoreError) as info:
+            ResultsDir(tmp_path, SPEC, resume=resume).open()
+        message = str(info.value)
+        assert message.startswith(f"{tmp_path / name}: damaged")
+        assert needle in message
+        assert "\n" not in message
+    assert (tmp_path / name).read_bytes() == content  # left as it was
+    if name == "state.json":  # what the message says to do works, and keeps the runs
+        (tmp_path / name).unlink()
+        with ResultsDir(tmp_path, SPEC, resume=True) as store:
+            assert store.done() == {"a"}

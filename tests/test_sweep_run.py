@@ -34,6 +34,7 @@ from tests.sweep_processes import (
 )
 from uavqirl.experiments.runs import RunSpec, comparable, execute, execute_batch, resolve_params
 from uavqirl.experiments.store import (
+    DamagedShardWarning,
     ResultsDir,
     StaleGenerationError,
     count_finished,
@@ -576,8 +577,10 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
     assert not is_complete_shard(tmp_path / "runs" / "absent.npz")
     # A single-run JSON file (the per-run format before shards) is no run: not read, left as is.
     (tmp_path / "runs" / "legacy.json").write_text('{"run_id":"legacy","x":3}\n')
-    with ResultsDir(tmp_path, info, resume=True) as store:
+    with ResultsDir(tmp_path, info, resume=True) as store, \
+            pytest.warns(DamagedShardWarning, match="damaged shard") as caught:
         assert store.done() == {"whole"}
+    assert sorted(str(w.message).split(":")[0] for w in caught) == sorted([str(cut), str(empty)])
     assert finished_runs(tmp_path) == {"whole": {"run_id": "whole", "x": 1, "generation": 1}}
     assert finished_runs(tmp_path, series=False) == finished_runs(tmp_path)
     assert count_finished(tmp_path) == 1

@@ -8,6 +8,7 @@ Layout::
     DIR/writers.lock     held shared by each run writer, exclusively by a takeover (briefly)
     DIR/runs/shard-TOKEN-N.npz   N finished runs, written atomically, tagged with a generation
     DIR/policies/ID.npz  saved policies, where the runs save them
+    DIR/damaged/         damaged shards, moved there by a finished ``--resume`` that redid them
 
 `uavqirl.experiments.locks` holds the two locks and the generation,
 `uavqirl.experiments.shards` the run files, `uavqirl.experiments.store` the directory itself.
@@ -21,6 +22,7 @@ LOCK_FILE = "lock"
 WRITERS_LOCK_FILE = "writers.lock"
 RUNS_DIR = "runs"
 POLICIES_DIR = "policies"
+DAMAGED_DIR = "damaged"
 
-__all__ = ["LOCK_FILE", "POLICIES_DIR", "RUNS_DIR", "SPEC_FILE", "STATE_FILE",
+__all__ = ["DAMAGED_DIR", "LOCK_FILE", "POLICIES_DIR", "RUNS_DIR", "SPEC_FILE", "STATE_FILE",
            "WRITERS_LOCK_FILE"]

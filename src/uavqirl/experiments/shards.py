@@ -13,10 +13,18 @@ the filesystem once when it stops, and a shard that a power loss or a kernel cra
 or cut short is recognised (`is_complete_shard`) and removed when the directory is next
 opened, so that its runs are done again. Each shard is written only while its writer's
 generation is current (`uavqirl.experiments.locks`).
+
+Each shard carries a SHA-256 checksum of its whole file, in the archive's zip comment (the last
+79 bytes: `CHECKSUM_TAG` and 64 hex digits of the digest of every byte before them), and every
+read checks it: a flipped bit or a cut anywhere in the file is found before anything is
+decoded (`DamagedShardError`). Shards written before the checksums (their archive ends without
+a comment) still read, unverified: only the zip format's own CRC-32 of each array guards them.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import secrets
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -38,6 +46,81 @@ SHARD_PREFIX = "shard-"
 SHARD_SUFFIX = ".npz"
 _BINARY = "_binary"  # where a shard's JSON says which arrays hold a record's curves, trajectory
 _FIELD = "field/"  # the arrays of the top-level numbers and booleans, one per key
+
+
+CHECKSUM_TAG = b"uavqirl-sha256:"
+"""What starts a shard's zip comment; 64 hex digits of the file's SHA-256 follow."""
+
+_DIGEST_HEX = 64
+_TRAILER = len(CHECKSUM_TAG) + _DIGEST_HEX
+_EOCD = b"PK\x05\x06"  # the zip format's end-of-central-directory record, 22 bytes
+_EOCD_SIZE = 22
+
+
+class DamagedShardError(ValueError):
+    """A shard file cannot be trusted: its checksum does not match, or it does not decode."""
+
+
+class DamagedShardWarning(UserWarning):
+    """A damaged shard was skipped: its runs do not count as finished (``--resume`` redoes them)."""
+
+
+def _seal(archive: bytes) -> bytes:
+    """``archive`` (a zip without a comment) with its checksum appended as its zip comment."""
+    if archive[-_EOCD_SIZE:-_EOCD_SIZE + 4] != _EOCD or archive[-2:] != b"\x00\x00":
+        raise ValueError("not a zip archive without a comment")  # pragma: no cover - NumPy's
+    body = archive[:-2] + _TRAILER.to_bytes(2, "little") + CHECKSUM_TAG
+    return body + hashlib.sha256(body).hexdigest().encode("ascii")
+
+
+def _damage(path: Path | str, why: str) -> str:
+    """The one-line message for a damaged shard: the file, why, what becomes of its runs."""
+    count = shard_count(Path(path).name)
+    runs = (f"its {count} run does" if count == 1 else f"its {count} runs do" if count
+            else "its runs do")
+    return (f"{path}: damaged shard ({why}); {runs} not count as finished and "
+            "'sweep --resume' runs them again")
+
+
+def _unseal(path: Path | str, raw: bytes) -> bool:
+    """Check a shard file's bytes: True where its checksum matches, False for an old shard.
+
+    Raises `DamagedShardError` for a checksum that does not match and for a file that is
+    neither a sealed shard nor a zip archive without a comment (a file cut short).
+    """
+    if not raw:
+        raise DamagedShardError(_damage(path, "empty file"))
+    tail = raw[-_TRAILER:]
+    if tail.startswith(CHECKSUM_TAG):
+        body, digest = raw[:-_DIGEST_HEX], tail[len(CHECKSUM_TAG):]
+        if hashlib.sha256(body).hexdigest().encode("ascii") != digest:
+            raise DamagedShardError(_damage(path, "SHA-256 checksum mismatch"))
+        return True
+    if raw[-_EOCD_SIZE:-_EOCD_SIZE + 4] == _EOCD and raw[-2:] == b"\x00\x00":
+        return False  # written before the checksums
+    raise DamagedShardError(_damage(path, f"cut short or overwritten at its end, {len(raw)} "
+                                   "bytes"))
+
+
+def _load(path: Path | str, series: bool) -> tuple[dict[str, NDArray[Any]], bool]:
+    """The arrays of a shard file (all read, so that the zip CRC of each is checked), verified.
+
+    Returns them (without the curves and trajectories unless ``series``) and whether the
+    checksum verified them (False: an old shard). Raises `DamagedShardError`; OSError where the
+    file cannot be read at all.
+    """
+    raw = Path(path).read_bytes()
+    verified = _unseal(path, raw)
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except Exception as err:  # a damaged archive raises whatever zipfile or NumPy meets first
+        raise DamagedShardError(_damage(path, f"unreadable archive: {type(err).__name__}")
+                                ) from None
+    if not series:
+        arrays = {k: v for k, v in arrays.items()
+                  if not (k.startswith("curve/") or k == "trajectories")}
+    return arrays, verified
 
 
 def _shard_name(count: int) -> str:
@@ -214,31 +297,47 @@ def decode_shard(arrays: Mapping[str, NDArray[Any]], series: bool = True
 
 
 def read_run_shard(path: Path | str, series: bool = True) -> list[dict[str, Any]]:
-    """The records of a shard file (without curves and trajectories unless ``series``)."""
-    with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-        names = [k for k in data.files
-                 if series or not (k.startswith("curve/") or k == "trajectories")]
-        return decode_shard({k: data[k] for k in names}, series=series)
+    """The records of a shard file (without curves and trajectories unless ``series``).
+
+    The whole file is read and checked (its checksum; for an old shard, each array's CRC-32 and
+    the records' decoding): `DamagedShardError` where it cannot be trusted.
+    """
+    arrays, _ = _load(path, series)
+    try:
+        records = decode_shard(arrays, series=series)
+        ids = [str(x) for x in arrays["run_ids"].tolist()]
+        if [str(r["run_id"]) for r in records] != ids:
+            raise ValueError("records and run ids differ")
+    except Exception as err:  # an old shard damaged inside its arrays decodes to nonsense
+        raise DamagedShardError(_damage(path, f"records do not decode: {type(err).__name__}")
+                                ) from None
+    return records
 
 
 def shard_run_ids(path: Path | str) -> list[str]:
-    """The run ids in a shard file (reads only their list)."""
-    with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-        return [str(x) for x in data["run_ids"].tolist()]
+    """The run ids in a shard file, once the whole file is checked (`read_run_shard`)."""
+    return [str(r["run_id"]) for r in read_run_shard(path, series=False)]
 
 
 def is_complete_shard(path: Path | str) -> bool:
-    """Whether a shard file is whole (its archive and its two index entries read back).
+    """Whether a shard file is whole and undamaged (`read_run_shard` reads it back).
 
-    A file cut short or emptied by a power loss (shards are not synced one by one) is not.
+    A file cut short or emptied by a power loss (shards are not synced one by one), or one with
+    a flipped bit, is not; nor is a file that cannot be read.
     """
     try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-            ids = data["run_ids"]
-            records = data["records"]
-            return len(orjson.loads(bytes(records))) == len(ids)
-    except Exception:  # a damaged archive raises whatever zipfile or NumPy meets first
+        read_run_shard(path, series=True)
+    except (DamagedShardError, OSError):
         return False
+    return True
+
+
+def shard_is_verified(path: Path | str) -> bool:
+    """Whether a shard file carries a checksum that matches (False: an old, unverified shard).
+
+    Raises `DamagedShardError` for a damaged one.
+    """
+    return _unseal(path, Path(path).read_bytes())
 
 
 def write_run_shard(directory: Path | str, generation: int,
@@ -253,13 +352,16 @@ def write_run_shard(directory: Path | str, generation: int,
         return None
     directory = Path(directory)
     arrays = encode_shard([{**r, "generation": generation} for r in records])
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    sealed = _seal(buffer.getvalue())
     final = directory / RUNS_DIR / _shard_name(len(records))
     with writers_lock(directory, exclusive=False):
         current = read_generation(directory)
         if current != generation:
             raise StaleGenerationError(
                 f"{directory}: generation {generation} was superseded by {current}")
-        atomic_write(final, lambda fh: np.savez(fh, **arrays), durable=False)
+        atomic_write(final, lambda fh: fh.write(sealed), durable=False)
     return final
 
 
@@ -274,14 +376,18 @@ def shard_files(directory: Path) -> list[Path]:
 
 
 __all__ = [
+    "CHECKSUM_TAG",
     "SHARD_PREFIX",
     "SHARD_SUFFIX",
+    "DamagedShardError",
+    "DamagedShardWarning",
     "decode_shard",
     "encode_shard",
     "is_complete_shard",
     "read_run_shard",
     "shard_count",
     "shard_files",
+    "shard_is_verified",
     "shard_run_ids",
     "write_run_shard",
 ]

@@ -28,8 +28,10 @@ imported from here as well.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -38,12 +40,14 @@ from uavqirl.experiments.atomic import (
     atomic_write,
     atomic_write_bytes,
     atomic_write_text,
+    fsync_dir,
     is_temporary,
     read_json,
     sync_filesystem,
     write_json,
 )
 from uavqirl.experiments.layout import (
+    DAMAGED_DIR,
     LOCK_FILE,
     POLICIES_DIR,
     RUNS_DIR,
@@ -63,6 +67,8 @@ from uavqirl.experiments.locks import (
     writers_lock,
 )
 from uavqirl.experiments.shards import (
+    DamagedShardError,
+    DamagedShardWarning,
     decode_shard,
     encode_shard,
     is_complete_shard,
@@ -81,26 +87,79 @@ class StoreError(ValueError):
     """A results directory cannot be used as asked (in use, different sweep, not ours, ...)."""
 
 
-def finished_runs(directory: Path | str, series: bool = True) -> dict[str, dict[str, Any]]:
+def _read_object(path: Path, remedy: str) -> dict[str, Any]:
+    """A bookkeeping file's JSON object; `StoreError` naming the file and ``remedy`` if damaged."""
+    try:
+        data = read_json(path)
+    except (ValueError, UnicodeDecodeError) as err:  # JSONDecodeError is a ValueError
+        if isinstance(err, json.JSONDecodeError):
+            why = ("empty file" if not err.doc.strip() else
+                   f"not JSON: {err.msg} at line {err.lineno} column {err.colno}")
+        else:
+            why = "not UTF-8 text"
+        raise StoreError(f"{path}: damaged ({why}); {remedy}") from None
+    if not isinstance(data, dict):
+        raise StoreError(f"{path}: damaged (not a JSON object); {remedy}")
+    return data
+
+
+def _state_generation(directory: Path) -> int:
+    """The generation ``state.json`` records (0 where there is none); `StoreError` if damaged."""
+    path = directory / STATE_FILE
+    if not path.is_file():
+        return 0
+    remedy = (f"delete it and run again with --resume (the finished runs in {directory} are "
+              "kept)")
+    state = _read_object(path, remedy)
+    generation = state.get("generation", 0)
+    if isinstance(generation, bool) or not isinstance(generation, int) or generation < 0:
+        raise StoreError(f"{path}: damaged (generation = {generation!r}, not an integer >= 0); "
+                         f"{remedy}")
+    return generation
+
+
+def _skip(err: DamagedShardError, path: Path, damaged: list[Path] | None) -> None:
+    """Report a damaged shard: into ``damaged`` where given, else as a `DamagedShardWarning`."""
+    if damaged is None:
+        warnings.warn(DamagedShardWarning(str(err)), stacklevel=3)
+    else:
+        damaged.append(path)
+
+
+def finished_runs(directory: Path | str, series: bool = True, *,
+                  damaged: list[Path] | None = None) -> dict[str, dict[str, Any]]:
     """Every finished run in a directory, by run id, in run-id order (temporary files ignored).
 
     Without ``series``, the records lack their per-episode ``curves`` and their
     ``trajectory`` (much quicker for a summary of many runs). A run found twice (which a
     sweep never writes) is kept once: its records are equal but for timings and generation,
-    and the first shard in name order wins.
+    and the first shard in name order wins. A damaged shard (`DamagedShardError`) is skipped:
+    its runs are not finished; it is appended to ``damaged`` where given, else reported with a
+    `DamagedShardWarning` (one line naming the file).
     """
     out: dict[str, dict[str, Any]] = {}
     for path in shard_files(Path(directory)):
-        for record in read_run_shard(path, series):
+        try:
+            records = read_run_shard(path, series)
+        except DamagedShardError as err:
+            _skip(err, path, damaged)
+            continue
+        for record in records:
             out.setdefault(record["run_id"], record)
     return dict(sorted(out.items()))
 
 
-def finished_ids(directory: Path | str) -> set[str]:
-    """Run ids already finished (from the id lists of the shards)."""
+def finished_ids(directory: Path | str, *, damaged: list[Path] | None = None) -> set[str]:
+    """Run ids already finished: those of the undamaged shards (each read whole and checked).
+
+    Damaged shards are skipped and reported as `finished_runs` does.
+    """
     ids: set[str] = set()
     for path in shard_files(Path(directory)):
-        ids.update(shard_run_ids(path))
+        try:
+            ids.update(shard_run_ids(path))
+        except DamagedShardError as err:
+            _skip(err, path, damaged)
     return ids
 
 
@@ -170,6 +229,7 @@ class ResultsDir:
         self.generation = 0
         self._owner: dict[str, Any] = {}
         self._lock_fd: int | None = None
+        self._damaged: list[Path] = []
 
     # -- context manager ------------------------------------------------------------------
     def __enter__(self) -> ResultsDir:
@@ -218,14 +278,17 @@ class ResultsDir:
         d = self.directory
         has_spec = (d / SPEC_FILE).is_file()
         if has_spec and not self.force:
-            self._check_reusable(read_json(d / SPEC_FILE))
-        state = read_json(d / STATE_FILE) if (d / STATE_FILE).is_file() else {}
-        self.generation = int(state.get("generation", 0)) + 1
+            force_hint = "; or --force to replace it" if self.spec.get("kind") == "reproduce" \
+                else ""
+            self._check_reusable(_read_object(
+                d / SPEC_FILE, f"it no longer says which sweep made {d}: restore it from a "
+                f"copy, or choose another --out{force_hint}"))
+        self.generation = _state_generation(d) + 1
         # Raise the generation first: from here on, writers of older generations give up.
         with writers_lock(d, exclusive=True, create=True):
             self._write_state(finished=False)
         if has_spec and self.force:
-            for sub in (RUNS_DIR, POLICIES_DIR):
+            for sub in (RUNS_DIR, POLICIES_DIR, DAMAGED_DIR):
                 shutil.rmtree(d / sub, ignore_errors=True)
         write_json(d / SPEC_FILE, self.spec)
         (d / RUNS_DIR).mkdir(exist_ok=True)
@@ -236,12 +299,9 @@ class ResultsDir:
                     if is_temporary(p):
                         with contextlib.suppress(FileNotFoundError):
                             p.unlink()
-        # A shard damaged by a power loss (empty or cut short) holds no runs: remove it, so that
-        # its runs are done again.
-        for p in shard_files(d):
-            if not is_complete_shard(p):
-                with contextlib.suppress(FileNotFoundError):
-                    p.unlink()
+        # A damaged shard (a power loss left it empty or cut short, a bit flipped) holds no
+        # runs: `done` skips it, so that its runs are done again, and `close` moves it away
+        # once they are (never before: a sweep never deletes runs).
 
     def _check_reusable(self, old_spec: dict[str, Any]) -> None:
         """Refuse a directory made for something else, or one not to be resumed."""
@@ -254,6 +314,7 @@ class ResultsDir:
                 f"{old_spec.get('source', 'an unknown source')}, whose runs differ from "
                 f"{self.spec.get('source', 'these')}'s); choose another --out{force_hint}")
         if not self.resume:
+            _state_generation(d)  # a damaged state.json is named first
             state = read_json(d / STATE_FILE) if (d / STATE_FILE).is_file() else {}
             status = "finished" if state.get("finished") else "interrupted"
             raise StoreError(f"{d}: holds {_a(status)} {kind} of this file; use --resume to "
@@ -272,9 +333,28 @@ class ResultsDir:
                 # Run files are not synced one by one: make them durable before the state that
                 # says the work finished.
                 sync_filesystem(self.directory)
+                if finished:
+                    self._set_damaged_aside()
                 self._write_state(finished)
         finally:
             self._release()
+
+    def _set_damaged_aside(self) -> None:
+        """Move the damaged shards `done` found into ``DIR/damaged/`` (their runs are redone).
+
+        Called once the sweep finished and its shards are synced: every run of the damaged
+        shards is safe in another shard by then.
+        """
+        if not self._damaged:
+            return
+        aside = self.directory / DAMAGED_DIR
+        aside.mkdir(exist_ok=True)
+        for path in self._damaged:
+            with contextlib.suppress(FileNotFoundError):
+                os.replace(path, aside / path.name)
+        fsync_dir(aside)
+        fsync_dir(self.directory / RUNS_DIR)
+        self._damaged = []
 
     def _release(self) -> None:
         if self._lock_fd is not None:
@@ -283,8 +363,24 @@ class ResultsDir:
 
     # -- contents -------------------------------------------------------------------------
     def done(self) -> set[str]:
-        """Ids of the runs already finished."""
-        return finished_ids(self.directory)
+        """Ids of the runs already finished (damaged shards skipped and reported).
+
+        Each damaged shard is reported with a `DamagedShardWarning` (one line naming the file);
+        a finished sweep moves it into ``DIR/damaged/`` when it closes.
+        """
+        damaged: list[Path] = []
+        ids = finished_ids(self.directory, damaged=damaged)
+        for path in damaged:
+            if path not in self._damaged:
+                self._damaged.append(path)
+        for path in damaged:
+            try:
+                read_run_shard(path, series=False)
+            except DamagedShardError as err:
+                warnings.warn(DamagedShardWarning(f"{err}; once they are, the file is moved "
+                                                  f"into {self.directory / DAMAGED_DIR}"),
+                              stacklevel=2)
+        return ids
 
     def write_runs(self, records: Sequence[Mapping[str, Any]]) -> None:
         """Write finished runs as one shard (atomically, generation-checked)."""
@@ -296,12 +392,15 @@ class ResultsDir:
 
 
 __all__ = [
+    "DAMAGED_DIR",
     "LOCK_FILE",
     "POLICIES_DIR",
     "RUNS_DIR",
     "SPEC_FILE",
     "STATE_FILE",
     "WRITERS_LOCK_FILE",
+    "DamagedShardError",
+    "DamagedShardWarning",
     "ResultsDir",
     "StaleGenerationError",
     "StoreError",
