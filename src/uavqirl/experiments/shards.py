@@ -10,9 +10,8 @@ values.
 Shards are written atomically (`uavqirl.experiments.atomic`) but not synced one by one: a
 sync costs milliseconds on a disk and would dominate a sweep of short runs. The sweep syncs
 the filesystem once when it stops, and a shard that a power loss or a kernel crash left empty
-or cut short is recognised (`is_complete_shard`) and removed when the directory is next
-opened, so that its runs are done again. Each shard is written only while its writer's
-generation is current (`uavqirl.experiments.locks`).
+or cut short is recognised (`DamagedShardError`), so that its runs are done again. Each shard
+is written only while its writer's generation is current (`uavqirl.experiments.locks`).
 
 Each shard carries a SHA-256 checksum of its whole file, in the archive's zip comment (the last
 79 bytes: `CHECKSUM_TAG` and 64 hex digits of the digest of every byte before them), and every

@@ -11,9 +11,10 @@ Rules:
 - Every file appears whole or not at all (`uavqirl.experiments.atomic`). The bookkeeping files
   are also flushed to disk before their rename, and the folder synced after it. Shards are not:
   instead the sweep syncs the filesystem once when it stops (`ResultsDir.close`, before
-  ``state.json`` records the outcome), and a shard that a power loss or a kernel crash left
-  empty or cut short is removed when the directory is next opened, so that its runs are done
-  again.
+  ``state.json`` records the outcome). A damaged shard (a power loss left it empty or cut
+  short, a bit flipped: each carries a checksum) is skipped by every reader and reported
+  (`DamagedShardWarning`); its runs are not done, so ``--resume`` redoes them, and moves the
+  file into ``DIR/damaged/`` once the sweep has finished.
 - One live sweep per directory, and generations (`uavqirl.experiments.locks`): the sweep holds
   ``DIR/lock`` for its whole life; a second sweep is refused with the owner's pid, host and
   start time. Each opening raises the generation before any work starts, so that no worker of
