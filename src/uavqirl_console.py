@@ -13,7 +13,11 @@ entry points): more machinery than this one small module.
 
 from __future__ import annotations
 
-from typing import Any
+# `typing` costs milliseconds that would come before the guard: its names are for annotations
+# only (postponed by the `__future__` import).
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from typing import Any
 
 EXIT_INTERRUPTED = 130
 

@@ -8,6 +8,7 @@ several moments while it runs and the whole file stays well under a minute.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import random
@@ -624,12 +625,10 @@ def test_the_compiled_greedy_rollout_is_the_python_one() -> None:
 # ---------------------------------------------------------------------------------------------
 def overflowing_scenario() -> Scenario:
     """paper-env1 with a finite boundary reward whose returns overflow (-inf): a run of it
-    trains, but its record cannot be stored. The sweep file's parser refuses it; built here
-    directly, it reaches the runner."""
-    data = Scenario.load("paper-env1").to_dict()
-    data["name"] = "overflowing"
-    data["rewards"] = {**data.get("rewards", {}), "boundary": -1e308}
-    return Scenario.from_dict(data)
+    trains, but its record cannot be stored. The loader refuses it; made past the loader
+    (`dataclasses.replace`), it reaches the runner, as a run failing for a reason no check
+    foresaw would."""
+    return dataclasses.replace(Scenario.load("paper-env1"), name="overflowing", boundary=-1e308)
 
 
 def test_a_failed_run_is_recorded_the_others_kept_and_resume_retries_it(tmp_path: Path) -> None:
