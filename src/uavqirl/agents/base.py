@@ -50,6 +50,7 @@ from uavqirl.agents.kernels import (
     kernel_model,
     rollout_table,
 )
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.mdp import Model, build_model
 from uavqirl.model.scenario import Scenario
 
@@ -68,9 +69,6 @@ __all__ = [
     "register_algorithm",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 TRACE_COLUMNS: tuple[str, ...] = (
     "cell", "steps_left", "state", "action", "next_cell", "next_state",

@@ -58,6 +58,7 @@ import numba.core.options
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.mdp import ACTIONS, Model, StepArrays, step_rule
 
 __all__ = [
@@ -174,9 +175,6 @@ class KernelModel(NamedTuple):
 
 Tables = tuple[Any, ...]
 """A learner's arrays, as its kernel takes them."""
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 
 _KERNEL_MODELS: weakref.WeakKeyDictionary[Model, KernelModel] = weakref.WeakKeyDictionary()

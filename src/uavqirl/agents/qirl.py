@@ -16,10 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents.base import (
-    BoolArray,
-    FloatArray,
     Hyperparameter,
-    IntArray,
     KernelAgent,
     register_algorithm,
 )
@@ -40,6 +37,7 @@ from uavqirl.agents.quantum import (
     reachable_interval_nb,
     target_probability_nb,
 )
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.mdp import Model
 
 __all__ = ["QIRL_HYPERPARAMETERS", "GroverTables", "QiRL", "QiRLGrover", "QiRLTables",

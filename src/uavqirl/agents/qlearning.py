@@ -15,11 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents.base import (
-    BoolArray,
-    FloatArray,
     Hyperparameter,
     HyperparameterError,
-    IntArray,
     KernelAgent,
     register_algorithm,
 )
@@ -35,6 +32,7 @@ from uavqirl.agents.kernels import (
     schedule_value,
     train_loop,
 )
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 
 __all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "QTables", "boltzmann_select",
            "egreedy_select", "q_update"]

@@ -38,6 +38,7 @@ from uavqirl.agents.policy_files import (
     save_policy,
 )
 from uavqirl.model import objectives
+from uavqirl.model.arrays import FloatArray, IntArray
 from uavqirl.model.limits import (
     agent_bytes,
     check_memory,
@@ -69,9 +70,6 @@ __all__ = [
     "warm_up",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -26,9 +26,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from uavqirl.model.arrays import FloatArray
+
 PathLossModel = Callable[[FloatArray, FloatArray, float], FloatArray]
 
 

@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.limits import check_memory, grid_where, model_bytes
 from uavqirl.model.objectives import esutr
 from uavqirl.model.scenario import FORMULATIONS, Scenario
@@ -50,9 +51,6 @@ ACTION_DELTAS: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (-1, 0), (1, 0))
 HOMEBOUND_SLACK = 1
 FORMULATION_CODES = {name: i for i, name in enumerate(FORMULATIONS)}
 
-IntArray = NDArray[np.int64]
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 
 def resolve_formulation(scenario: Scenario, formulation: str | None) -> str:
