@@ -7,6 +7,10 @@
   optimum return, under ``arrive`` its ESUTR / the ESUTR optimum (0 where it does not arrive or
   rebounds). Negative ratios (a negative boundary reward) and references <= 0 count as 0.
 - `episodes_to_threshold`: the first checkpoint at which quality reaches a threshold.
+- The four convergence figures of a run at a threshold theta (docs/outputs.md):
+  `greedy_episodes` (= `episodes_to_threshold`), `greedy_sustained_episodes`,
+  `behaviour_episodes` and `behaviour_sustained_episodes` (the moving mean of the behaviour
+  returns over `BEHAVIOUR_WINDOW` episodes against theta x the exact optimum return).
 
 Every layer that reports one of these (the learners' checkpoints, the runs of a sweep, the
 report's tables) calls these functions.
@@ -14,7 +18,14 @@ report's tables) calls these functions.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from uavqirl.model.arrays import BoolArray, FloatArray
+
+BEHAVIOUR_WINDOW = 20
+"""How many consecutive episodes the behaviour figures average (`behaviour_means`)."""
 
 
 def esutr(rate_sum: float, steps: int, reached: bool, rebounds: int) -> float | None:
@@ -52,3 +63,94 @@ def episodes_to_threshold(checkpoints: Iterable[tuple[int, float]], threshold: f
         if value >= threshold:
             return int(episode)
     return None
+
+
+def greedy_episodes(episodes: Sequence[int], qualities: Sequence[float], threshold: float
+                    ) -> int | None:
+    """The first checkpoint episode whose greedy quality is >= ``threshold``; None if none is.
+
+    ``episodes`` and ``qualities`` are the checkpoints' episodes and qualities, in episode
+    order. The same figure as `episodes_to_threshold` (a NaN quality never reaches it).
+    """
+    q = np.asarray(qualities, dtype=np.float64)
+    hits = np.flatnonzero(q >= threshold)
+    return int(episodes[int(hits[0])]) if hits.size else None
+
+
+def greedy_sustained_episodes(episodes: Sequence[int], qualities: Sequence[float],
+                              threshold: float) -> int | None:
+    """The first checkpoint episode from which greedy quality stays >= ``threshold``.
+
+    That is the episode of the first checkpoint i such that every checkpoint i, i+1, ..., the
+    last one included, has quality >= ``threshold``; None if the last checkpoint's quality is
+    below it (or there are no checkpoints). Checkpoints in episode order, as in
+    `greedy_episodes`.
+    """
+    q = np.asarray(qualities, dtype=np.float64)
+    if q.size == 0:
+        return None
+    misses = np.flatnonzero(~(q >= threshold))
+    first = 0 if misses.size == 0 else int(misses[-1]) + 1
+    return int(episodes[first]) if first < q.size else None
+
+
+def behaviour_means(returns: Sequence[float] | FloatArray) -> FloatArray:
+    """The moving means of the behaviour returns over `BEHAVIOUR_WINDOW` episodes.
+
+    Entry j is the mean over episodes j+1 .. j+W (episodes numbered from 1, W the window):
+    their returns summed in episode order, then divided by W, so every caller gets the same
+    bits. Empty where there are fewer than W episodes.
+    """
+    r = np.asarray(returns, dtype=np.float64)
+    w = BEHAVIOUR_WINDOW
+    n = r.size - w + 1
+    if n <= 0:
+        return np.zeros(0, dtype=np.float64)
+    total = r[0:n].copy()
+    for k in range(1, w):
+        total += r[k:k + n]
+    return total / w
+
+
+def _behaviour_hits(returns: Sequence[float] | FloatArray, optimum_return: float,
+                    threshold: float) -> BoolArray | None:
+    """Per episode e >= W (entry e - W): whether the moving mean ending at e is >= theta R*.
+
+    None where the optimum return is not > 0 (no behaviour figure is defined then).
+    """
+    if not float(optimum_return) > 0:
+        return None
+    return behaviour_means(returns) >= threshold * float(optimum_return)
+
+
+def behaviour_episodes(returns: Sequence[float] | FloatArray, optimum_return: float,
+                       threshold: float) -> int | None:
+    """The first episode e >= W whose moving mean return is >= ``threshold`` x R*.
+
+    W is `BEHAVIOUR_WINDOW` (20); the moving mean at e is `behaviour_means`' mean of the
+    behaviour returns of episodes e-W+1 .. e (episodes numbered from 1, ``returns[0]`` is
+    episode 1); R* is ``optimum_return``, the exact optimum return of the run's scenario and
+    formulation. None if no such e exists: fewer than W episodes, never reached, or R* <= 0
+    (or NaN: the ratio is then undefined, as `quality` counts it 0).
+    """
+    hits = _behaviour_hits(returns, optimum_return, threshold)
+    if hits is None:
+        return None
+    found = np.flatnonzero(hits)
+    return int(found[0]) + BEHAVIOUR_WINDOW if found.size else None
+
+
+def behaviour_sustained_episodes(returns: Sequence[float] | FloatArray, optimum_return: float,
+                                 threshold: float) -> int | None:
+    """The first episode e >= W from which the moving mean stays >= ``threshold`` x R*.
+
+    That is the first e >= W such that the moving mean (as in `behaviour_episodes`) ending at
+    every episode e, e+1, ..., the last one included, is >= ``threshold`` x R*; None if the
+    last episode's mean is below it, there are fewer than W episodes, or R* <= 0 (or NaN).
+    """
+    hits = _behaviour_hits(returns, optimum_return, threshold)
+    if hits is None or hits.size == 0:
+        return None
+    misses = np.flatnonzero(~hits)
+    first = 0 if misses.size == 0 else int(misses[-1]) + 1
+    return first + BEHAVIOUR_WINDOW if first < hits.size else None
