@@ -7,6 +7,8 @@ candidate checkpoint or episode, checking each one's condition directly.
 from __future__ import annotations
 
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,3 +191,63 @@ def test_figures_are_python_ints(theta):
     value = greedy_episodes(np.array([5, 10]), np.array([1.0, 1.0]), theta)
     assert type(value) is int
     assert type(behaviour_episodes(np.ones(30), 1.0, theta)) is int
+
+
+# ---------------------------------------------------------------------------------------------
+# The figures in run records and results directories
+# ---------------------------------------------------------------------------------------------
+GOLDEN_SWEEP = Path(__file__).parent / "golden" / "sweep-dir"
+
+
+def _expected(record):
+    cps = record["checkpoints"]
+    eps, q = [c["episode"] for c in cps], [c["quality"] for c in cps]
+    r, opt, theta = record["curves"]["return"], record["optimum_return"], record["threshold"]
+    return {"greedy_episodes": brute_greedy(eps, q, theta),
+            "greedy_sustained_episodes": brute_greedy_sustained(eps, q, theta),
+            "behaviour_episodes": brute_behaviour(r, opt, theta),
+            "behaviour_sustained_episodes": brute_behaviour_sustained(r, opt, theta)}
+
+
+def test_a_run_record_holds_the_four_figures():
+    from uavqirl.experiments.runs import CONVERGENCE_KEYS, RunSpec, execute, resolve_params
+    from uavqirl.model.scenario import Scenario
+
+    sc = Scenario.load("paper-env1")
+    spec = RunSpec("qlearning-egreedy", sc, "paper", 1, 120, resolve_params(
+        "qlearning-egreedy", {}), checkpoint_every=20, threshold=0.5)
+    record = execute(spec)
+    assert set(CONVERGENCE_KEYS) <= set(record)
+    assert {k: record[k] for k in CONVERGENCE_KEYS} == _expected(record)
+    assert record["greedy_episodes"] == record["episodes_to_threshold"]
+
+
+def test_a_results_directory_written_before_gets_them_on_read(tmp_path):
+    from uavqirl.experiments.results import results
+    from uavqirl.experiments.runs import CONVERGENCE_KEYS, with_convergence
+    from uavqirl.experiments.shards import read_run_shard
+    from uavqirl.experiments.store import finished_runs, shard_files
+
+    d = tmp_path / "old"
+    shutil.copytree(GOLDEN_SWEEP, d)
+    stored = [r for p in shard_files(d) for r in read_run_shard(p, True)]
+    assert stored
+    assert not any(k in r for r in stored for k in CONVERGENCE_KEYS)
+    full = finished_runs(d, series=True)
+    brief = finished_runs(d, series=False)
+    for run_id, record in full.items():
+        want = _expected(record)
+        assert {k: record[k] for k in CONVERGENCE_KEYS} == want
+        assert {k: brief[run_id][k] for k in CONVERGENCE_KEYS} == want
+        assert "curves" not in brief[run_id]
+        assert "trajectory" not in brief[run_id]
+    rows = results(d)
+    assert rows
+    assert all(set(CONVERGENCE_KEYS) <= set(row) for row in rows)
+    # a record without what a figure needs gets null
+    bare = with_convergence({"threshold": 0.9, "optimum_return": 1.0})
+    assert all(bare[k] is None for k in CONVERGENCE_KEYS)
+    greedy_only = with_convergence({"threshold": 0.9, "checkpoints": [
+        {"episode": 10, "quality": 0.95}]})
+    assert greedy_only["greedy_episodes"] == 10
+    assert greedy_only["behaviour_episodes"] is None

@@ -207,7 +207,9 @@ def add_results(sub: Any) -> None:
     p.add_argument("--json", action="store_true",
                    help="a JSON list: run_id, algorithm, scenario, scenario_path, formulation, "
                         "seed, hyperparameters, final_return, optimum_return, quality, "
-                        "episodes_to_threshold, greedy_esutr, reached_destination")
+                        "episodes_to_threshold, greedy_episodes, greedy_sustained_episodes, "
+                        "behaviour_episodes, behaviour_sustained_episodes (the convergence "
+                        "figures: null if never reached), greedy_esutr, reached_destination")
     p.add_argument("--series", action="store_true",
                    help="with --json: each row also has its checkpoints, its per-episode "
                         "curves (return, length, reached) and its greedy trajectory")

@@ -14,7 +14,9 @@ from uavqirl.experiments.store import SPEC_FILE, StoreError, finished_runs
 
 RESULT_KEYS = ("run_id", "algorithm", "scenario", "scenario_path", "formulation", "seed",
                "hyperparameters", "final_return", "optimum_return", "quality",
-               "episodes_to_threshold", "greedy_esutr", "reached_destination")
+               "episodes_to_threshold", "greedy_episodes", "greedy_sustained_episodes",
+               "behaviour_episodes", "behaviour_sustained_episodes", "greedy_esutr",
+               "reached_destination")
 """The keys of each row of `results` (``uavqirl results DIR --json``), in this order."""
 
 

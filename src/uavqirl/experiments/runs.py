@@ -3,8 +3,9 @@
 A run is one learner trained on one scenario under one formulation with one seed. `execute`
 trains it (`uavqirl.agents.training.train`) and returns its record: the figures of
 docs/design.md (`final_return`, `optimum_return`, `quality`, `episodes_to_threshold`,
-`greedy_esutr`, `reached_destination`, ...; quality and episodes-to-threshold as
-`uavqirl.model.objectives` defines them), the per-episode curves and the checkpoints. Sweeps
+the four convergence figures of `CONVERGENCE_KEYS`, `greedy_esutr`, `reached_destination`,
+...; quality, episodes-to-threshold and the convergence figures as `uavqirl.model.objectives`
+defines them), the per-episode curves and the checkpoints. Sweeps
 and reproductions run many of these through a backend (`uavqirl.experiments.backends`) into a
 results directory (`uavqirl.experiments.store`).
 """
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from uavqirl.model import objectives
 from uavqirl.model.objectives import episodes_to_threshold
 from uavqirl.model.scenario import Scenario
 
@@ -102,6 +104,61 @@ def optima(scenario: Scenario, formulation: str) -> dict[str, float]:
             "shortest_path_esutr": shortest.value}
 
 
+CONVERGENCE_KEYS = ("greedy_episodes", "greedy_sustained_episodes", "behaviour_episodes",
+                    "behaviour_sustained_episodes")
+"""A run's convergence figures at its threshold (`convergence_figures`), each None if never."""
+
+
+def convergence_figures(checkpoints: Iterable[Mapping[str, Any]] | None,
+                        returns: Iterable[float] | None, optimum_return: float | None,
+                        threshold: float) -> dict[str, int | None]:
+    """The four `CONVERGENCE_KEYS` of a run (`uavqirl.model.objectives` defines each).
+
+    From its checkpoints (``episode`` and ``quality``, in episode order), its behaviour
+    returns (one per episode, from episode 1) and its exact optimum return. Where the
+    checkpoints are None the greedy figures are None; where the returns or the optimum are,
+    the behaviour figures are.
+    """
+    out: dict[str, int | None] = dict.fromkeys(CONVERGENCE_KEYS)
+    if checkpoints is not None:
+        cps = list(checkpoints)
+        episodes = [int(cp["episode"]) for cp in cps]
+        qualities = [float(cp["quality"]) for cp in cps]
+        out["greedy_episodes"] = objectives.greedy_episodes(episodes, qualities, threshold)
+        out["greedy_sustained_episodes"] = objectives.greedy_sustained_episodes(
+            episodes, qualities, threshold)
+    if returns is not None and optimum_return is not None:
+        r = np.asarray(list(returns), dtype=np.float64)
+        out["behaviour_episodes"] = objectives.behaviour_episodes(r, optimum_return, threshold)
+        out["behaviour_sustained_episodes"] = objectives.behaviour_sustained_episodes(
+            r, optimum_return, threshold)
+    return out
+
+
+def with_convergence(record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` with any `CONVERGENCE_KEYS` it lacks computed (a record written before them).
+
+    Computed from what the record holds: the greedy figures from its ``checkpoints`` and
+    ``threshold``, the behaviour figures from its ``curves``' returns, ``optimum_return`` and
+    ``threshold``; None where it lacks what a figure needs. Changes ``record`` in place and
+    returns it; a record with all four keys is left as it is.
+    """
+    if all(k in record for k in CONVERGENCE_KEYS):
+        return record
+    threshold = record.get("threshold")
+    curves = record.get("curves")
+    returns = curves.get("return") if isinstance(curves, Mapping) else None
+    figures: dict[str, int | None] = dict.fromkeys(CONVERGENCE_KEYS)
+    if isinstance(threshold, int | float) and not isinstance(threshold, bool):
+        optimum = record.get("optimum_return")
+        figures = convergence_figures(
+            record.get("checkpoints"), returns,
+            float(optimum) if isinstance(optimum, int | float) else None, float(threshold))
+    for k in CONVERGENCE_KEYS:
+        record.setdefault(k, figures[k])
+    return record
+
+
 def _trajectory_figures(scenario: Scenario, cells: NDArray[np.int64]
                         ) -> tuple[NDArray[np.int64], float, list[float]]:
     """A trajectory of flat cells (``ix * N2 + iy``, the start included), with its figures.
@@ -150,6 +207,8 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
     greedy = result.greedy
     quality = result.checkpoints[-1]["quality"] if result.checkpoints else float("nan")
     pairs, bits, user_rates = _trajectory_figures(scenario, cells)
+    convergence = convergence_figures(result.checkpoints, result.episode_returns,
+                                      refs["optimum_return"], spec.threshold)
     record: dict[str, Any] = {
         "run_id": spec.run_id,
         "algorithm": spec.algorithm,
@@ -164,6 +223,7 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
         "quality": float(quality),
         "episodes_to_threshold": episodes_to_threshold(
             ((cp["episode"], cp["quality"]) for cp in result.checkpoints), spec.threshold),
+        **convergence,
         "threshold": spec.threshold,
         "greedy_esutr": greedy["esutr"],
         "esutr_optimum": refs["esutr_optimum"],

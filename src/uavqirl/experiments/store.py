@@ -127,6 +127,13 @@ def _skip(err: DamagedShardError, path: Path, damaged: list[Path] | None) -> Non
         damaged.append(path)
 
 
+def _without_series(record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` without its ``curves`` and ``trajectory`` (as a read without series)."""
+    record.pop("curves", None)
+    record.pop("trajectory", None)
+    return record
+
+
 def finished_runs(directory: Path | str, series: bool = True, *,
                   damaged: list[Path] | None = None) -> dict[str, dict[str, Any]]:
     """Every finished run in a directory, by run id, in run-id order (temporary files ignored).
@@ -136,16 +143,25 @@ def finished_runs(directory: Path | str, series: bool = True, *,
     sweep never writes) is kept once: its records are equal but for timings and generation,
     and the first shard in name order wins. A damaged shard (`DamagedShardError`) is skipped:
     its runs are not finished; it is appended to ``damaged`` where given, else reported with a
-    `DamagedShardWarning` (one line naming the file).
+    `DamagedShardWarning` (one line naming the file). A record written before the convergence
+    figures (`uavqirl.experiments.runs.CONVERGENCE_KEYS`) gets them computed from what it holds
+    (`uavqirl.experiments.runs.with_convergence`; None where it lacks what one needs).
     """
+    from uavqirl.experiments.runs import CONVERGENCE_KEYS, with_convergence
+
     out: dict[str, dict[str, Any]] = {}
     for path in shard_files(Path(directory)):
         try:
             records = read_run_shard(path, series)
+            if not series and any(k not in r for r in records for k in CONVERGENCE_KEYS):
+                # written before the convergence figures: they need the curves (read once)
+                records = [_without_series(with_convergence(r))
+                           for r in read_run_shard(path, True)]
         except DamagedShardError as err:
             _skip(err, path, damaged)
             continue
         for record in records:
+            with_convergence(record)
             out.setdefault(record["run_id"], record)
     return dict(sorted(out.items()))
 

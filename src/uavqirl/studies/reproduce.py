@@ -30,7 +30,13 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.experiments.runs import MAX_SEED, RunSpec, resolve_params
+from uavqirl.experiments.runs import (
+    CONVERGENCE_KEYS,
+    MAX_SEED,
+    RunSpec,
+    resolve_params,
+    with_convergence,
+)
 from uavqirl.model.scenario import Scenario, preset_names, preset_text
 
 SCENARIOS: tuple[str, ...] = ("paper-env1", "paper-env2")
@@ -406,6 +412,10 @@ def run_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     })
     for k in KEY_COLUMNS[:3]:
         episodes[k] = episodes[k].astype("str")
+    def convergence(rec: dict[str, Any]) -> dict[str, Any]:
+        full = with_convergence(dict(rec))  # computed where a record predates them
+        return {k: full[k] for k in CONVERGENCE_KEYS}
+
     cp_rows = [{**{k: rec[k] for k in KEY_COLUMNS}, "episode": cp["episode"],
                 "quality": cp["quality"], "greedy_return": cp["greedy_return"],
                 "greedy_esutr": cp["greedy_esutr"], "reached": cp["reached"]}
@@ -418,12 +428,14 @@ def run_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "esutr_optimum": rec["esutr_optimum"], "reached": rec["reached_destination"],
         "trajectory": json.dumps(rec["trajectory"]), "wall_s": rec["kernel_s"],
         "episodes_to_threshold": rec["episodes_to_threshold"],
+        **convergence(rec),
         "data_bits": rec["data_bits"],
         "user_mean_rate_bps": json.dumps(rec["user_mean_rate_bps"]),
     } for rec in records]
     runs = pd.DataFrame(run_rows)
     if not runs.empty:
-        runs["episodes_to_threshold"] = runs["episodes_to_threshold"].astype("Int64")
+        for k in ("episodes_to_threshold", *CONVERGENCE_KEYS):
+            runs[k] = runs[k].astype("Int64")
         runs["greedy_esutr"] = runs["greedy_esutr"].astype("Float64")
     checkpoints = pd.DataFrame(cp_rows)
     if not checkpoints.empty:
