@@ -20,6 +20,7 @@ import pytest
 
 import uavqirl.experiments.atomic as atomic
 import uavqirl.experiments.shards as shards
+from uavqirl.experiments.runs import CONVERGENCE_KEYS
 from uavqirl.experiments.store import (
     ResultsDir,
     StaleGenerationError,
@@ -42,6 +43,11 @@ OTHER = {"kind": "sweep", "fingerprint": "f2", "source": "b.toml"}
 def write_run_file(directory: Path, generation: int, rec: dict[str, Any]) -> None:
     """One run, written as a shard of its own."""
     write_run_shard(directory, generation, [rec])
+
+
+NO_CONVERGENCE = dict.fromkeys(CONVERGENCE_KEYS)
+"""What a read adds to these records, which predate the convergence figures and lack their
+inputs (`uavqirl.experiments.runs.with_convergence`)."""
 
 
 def record(run_id: str, value: float = 1.0) -> dict[str, Any]:
@@ -162,7 +168,8 @@ def test_fresh_directory_is_created(tmp_path: Path) -> None:
         rd.write_runs([record("r1")])
         assert rd.done() == {"r1"}
     assert read_json(out / "state.json")["finished"] is True
-    assert finished_runs(out) == {"r1": {"run_id": "r1", "final_return": 1.0, "generation": 1}}
+    assert finished_runs(out) == {"r1": {"run_id": "r1", "final_return": 1.0, "generation": 1,
+                                         **NO_CONVERGENCE}}
 
 
 def test_second_open_in_the_same_process_is_refused(tmp_path: Path) -> None:
@@ -245,7 +252,8 @@ def test_stale_writer_writes_nothing(tmp_path: Path) -> None:
             with pytest.raises(StaleGenerationError):
                 write_run_file(tmp_path, old, record("new"))
         assert finished_runs(tmp_path) == {
-            "kept": {"run_id": "kept", "final_return": 1.0, "generation": 1}}
+            "kept": {"run_id": "kept", "final_return": 1.0, "generation": 1,
+                     **NO_CONVERGENCE}}
         assert leftovers(tmp_path) == []
         write_run_file(tmp_path, rd.generation, record("new"))
     assert finished_ids(tmp_path) == {"kept", "new"}
