@@ -232,7 +232,8 @@ def test_a_results_directory_written_before_gets_them_on_read(tmp_path):
     shutil.copytree(GOLDEN_SWEEP, d)
     stored = [r for p in shard_files(d) for r in read_run_shard(p, True)]
     assert stored
-    assert not any(k in r for r in stored for k in CONVERGENCE_KEYS)
+    assert not any(k in r for r in stored for k in CONVERGENCE_KEYS), \
+        "the committed sweep-dir is meant to predate the convergence figures"
     full = finished_runs(d, series=True)
     brief = finished_runs(d, series=False)
     for run_id, record in full.items():

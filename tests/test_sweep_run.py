@@ -33,7 +33,14 @@ from tests.sweep_processes import (
     start,
     wait_for_runs,
 )
-from uavqirl.experiments.runs import RunSpec, comparable, execute, execute_batch, resolve_params
+from uavqirl.experiments.runs import (
+    CONVERGENCE_KEYS,
+    RunSpec,
+    comparable,
+    execute,
+    execute_batch,
+    resolve_params,
+)
 from uavqirl.experiments.store import (
     DamagedShardWarning,
     ResultsDir,
@@ -582,7 +589,9 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
             pytest.warns(DamagedShardWarning, match="damaged shard") as caught:
         assert store.done() == {"whole"}
     assert sorted(str(w.message).split(":")[0] for w in caught) == sorted([str(cut), str(empty)])
-    assert finished_runs(tmp_path) == {"whole": {"run_id": "whole", "x": 1, "generation": 1}}
+    # (the read adds the convergence figures this bare record lacks, null: no inputs)
+    assert finished_runs(tmp_path) == {"whole": {"run_id": "whole", "x": 1, "generation": 1,
+                                                 **dict.fromkeys(CONVERGENCE_KEYS)}}
     assert finished_runs(tmp_path, series=False) == finished_runs(tmp_path)
     assert count_finished(tmp_path) == 1
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted(
