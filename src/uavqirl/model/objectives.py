@@ -57,12 +57,11 @@ def episodes_to_threshold(checkpoints: Iterable[tuple[int, float]], threshold: f
                           ) -> int | None:
     """The first checkpoint episode whose quality is >= ``threshold``; None if none is.
 
-    ``checkpoints`` are ``(episode, quality)`` pairs in episode order.
+    ``checkpoints`` are ``(episode, quality)`` pairs in episode order: `greedy_episodes` of
+    them (one rule, two shapes of input).
     """
-    for episode, value in checkpoints:
-        if value >= threshold:
-            return int(episode)
-    return None
+    pairs = list(checkpoints)
+    return greedy_episodes([e for e, _ in pairs], [q for _, q in pairs], threshold)
 
 
 def greedy_episodes(episodes: Sequence[int], qualities: Sequence[float], threshold: float
@@ -70,7 +69,7 @@ def greedy_episodes(episodes: Sequence[int], qualities: Sequence[float], thresho
     """The first checkpoint episode whose greedy quality is >= ``threshold``; None if none is.
 
     ``episodes`` and ``qualities`` are the checkpoints' episodes and qualities, in episode
-    order. The same figure as `episodes_to_threshold` (a NaN quality never reaches it).
+    order (a NaN quality never reaches ``threshold``).
     """
     q = np.asarray(qualities, dtype=np.float64)
     hits = np.flatnonzero(q >= threshold)
