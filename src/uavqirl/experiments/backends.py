@@ -198,13 +198,18 @@ def run_local(batches: Sequence[list[RunSpec]], directory: str, generation: int,
             pending = {pool.submit(execute_batch, batch, directory, generation)
                        for batch in batches}
         while pending:
-            finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
-            stats.add((fut.result() for fut in finished), progress)
+            # Deferred, a Ctrl-C takes effect within POLL_S: raised inside wait() (which holds
+            # every future's lock) or inside the progress bar, it could leave a lock held, and
+            # the executor's thread then waits for it forever as the interpreter exits.
+            with sigint_deferred():
+                finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                stats.add((fut.result() for fut in finished), progress)
     except BaseException:
         with sigint_ignored():  # a second Ctrl-C cannot cut the stop short
             _terminate(pool)
         raise
-    pool.shutdown(wait=True)
+    with sigint_deferred():  # every run is in: the pool's exit, then the Ctrl-C (same reason)
+        pool.shutdown(wait=True)
     return stats
 
 
