@@ -55,7 +55,7 @@ SEEDS, EPISODES = 2, 60
 CONFIG = ReproduceConfig.make(seeds=SEEDS, episodes=EPISODES)  # the CLI's --seeds 2 --episodes 60
 CLI_ARGS = ["--seeds", str(SEEDS), "--episodes", str(EPISODES)]
 N_RUNS = len(ALGORITHMS) * len(PRESETS) * len(FORMULATIONS) * SEEDS
-CHECKPOINTS = [50, 60]  # every 50 episodes, and at the end
+CHECKPOINTS = [10, 20, 30, 40, 50, 60]  # every 10 episodes (reproduce's default), the last
 TABLES = ("episodes", "checkpoints", "runs", "optima")
 LABELS = {plots.algorithm_label(a): a for a in ALGORITHMS}
 
@@ -261,7 +261,7 @@ def test_quality_is_recomputed_from_the_greedy_rollouts(base: tuple[Path, dict[s
             expected = 0.0 if pd.isna(c["greedy_esutr"]) else c["greedy_esutr"] / esutr
         assert c["quality"] == pytest.approx(expected, rel=1e-12, abs=1e-15)
         assert 0.0 <= c["quality"] <= 1.0
-    keys = ["algorithm", "scenario", "formulation", "seed"]
+    keys = ["algorithm", "scenario", "formulation", "tuning", "seed"]
     assert sorted(cp["episode"].unique()) == CHECKPOINTS
     runs = table(out, "runs")
     last = cp[cp["episode"] == EPISODES].set_index(keys)
@@ -527,7 +527,7 @@ def test_interrupted_cli_run_resumes_to_the_uninterrupted_results(
     assert resumed.returncode == 0, resumed.stderr
     # the summary table, and the progress bar (runs done, elapsed, ETA) on stderr
     assert "quality (median)" in resumed.stdout
-    assert "episodes to q>=0.9" in resumed.stdout
+    assert "greedy q>=0.9 (episodes)" in resumed.stdout
     assert re.search(rf"{N_RUNS} runs \({N_RUNS - len(done)} run now, {len(done)} already "
                      r"done\)", resumed.stdout)
     assert f"runs: {N_RUNS}/{N_RUNS}" in resumed.stderr

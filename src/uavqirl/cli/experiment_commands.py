@@ -42,13 +42,16 @@ def cmd_reproduce(args: argparse.Namespace) -> str:
     """``uavqirl reproduce``."""
     from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
-    config = ReproduceConfig.make(args.seeds, args.episodes, args.quick)
+    config = ReproduceConfig.make(args.seeds, args.episodes, args.quick,
+                                  checkpoint_every=args.checkpoint_every,
+                                  tunings=args.hyperparameters)
     _check_workers(args)
     if args.force and args.resume:
         raise ValueError("--force and --resume: give one of them")
     _announce(args, f"{PROG} reproduce: {len(config.algorithms)} algorithms x "
                     f"{len(config.scenarios)} scenarios x {len(config.formulations)} formulations "
-                    f"x {config.seeds} seeds, {config.episodes} episodes each, into {args.out}")
+                    f"x {config.seeds} seeds x {len(config.tunings)} hyperparameter sets, "
+                    f"{config.episodes} episodes each, into {args.out}")
     summary = reproduce(args.out, config, force=args.force, resume=args.resume,
                         workers=args.workers, progress=not args.no_progress)
     return _reproduce_summary(summary)
@@ -59,20 +62,26 @@ def _reproduce_summary(summary: dict[str, Any]) -> str:
 
     out = summary["directory"]
     runs = pd.read_parquet(os.path.join(out, "runs.parquet"))
+    keys = ["scenario", "formulation", "algorithm"]
+    if "tuning" in runs.columns and runs["tuning"].nunique() > 1:
+        keys.insert(2, "tuning")
+
+    def median_of(g: Any, column: str) -> str:
+        known = g[column].dropna()
+        return "never" if known.empty else f"{int(known.median())} ({len(known)}/{len(g)})"
+
     rows = []
-    for (scen, form, alg), g in runs.groupby(["scenario", "formulation", "algorithm"],
-                                             sort=True):
-        e2t = g["episodes_to_threshold"].dropna()
-        rows.append([scen, form, alg, f"{g['quality'].median():.3f}",
-                     f"{g['reached'].mean() * 100:.0f} %",
-                     "never" if e2t.empty else f"{int(e2t.median())} ({len(e2t)}/{len(g)})",
+    for key, g in runs.groupby(keys, sort=True):
+        rows.append([*key, f"{g['quality'].median():.3f}", f"{g['reached'].mean() * 100:.0f} %",
+                     median_of(g, "greedy_episodes"), median_of(g, "behaviour_episodes"),
                      f"{g['wall_s'].mean():.2f}"])
-    lines = text_table(["scenario", "formulation", "algorithm", "quality (median)", "arrive",
-                    "episodes to q>=0.9", "learn s/run"], rows,
-                   [False, False, False, True, True, True, True])
+    lines = text_table([*keys, "quality (median)", "arrive", "greedy q>=0.9 (episodes)",
+                        "behaviour >=0.9 R* (episodes)", "learn s/run"], rows,
+                       [False] * len(keys) + [True] * 5)
     lines += ["", f"{summary['runs']} runs ({summary['ran']} run now, {summary['skipped']} "
                   f"already done) in {summary['total_wall_s']:.1f} s",
-              f"report: {summary['report_md']}", f"        {summary['report_html']}"]
+              f"report: {summary['report_md']}", f"        {summary['report_html']}",
+              f"verdicts: {os.path.join(out, 'verdicts.json')}"]
     return "\n".join(lines) + "\n"
 
 
@@ -155,7 +164,13 @@ def _workers_arg(p: argparse.ArgumentParser) -> None:
 
 def add_reproduce(sub: Any) -> None:
     """Add ``uavqirl reproduce`` to the subparsers."""
-    from uavqirl.studies.reproduce import DEFAULT_EPISODES, DEFAULT_OUT, DEFAULT_SEEDS
+    from uavqirl.studies.reproduce import (
+        DEFAULT_CHECKPOINT_EVERY,
+        DEFAULT_EPISODES,
+        DEFAULT_OUT,
+        DEFAULT_SEEDS,
+        DEFAULT_TUNINGS,
+    )
 
     p = sub.add_parser(
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
@@ -168,6 +183,13 @@ def add_reproduce(sub: Any) -> None:
     p.add_argument("--episodes", type=int, default=None,
                    help=f"episodes per run (default {DEFAULT_EPISODES}; --quick: fewer)")
     p.add_argument("--quick", action="store_true", help="fewer seeds and episodes")
+    p.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY,
+                   metavar="N", help="measure the greedy policy every N episodes (default "
+                                     f"{DEFAULT_CHECKPOINT_EVERY})")
+    p.add_argument("--hyperparameters", default=",".join(DEFAULT_TUNINGS),
+                   metavar="tuned|paper|paper,tuned",
+                   help="the learners' tuned defaults (default), the paper-faithful settings, "
+                        "or both side by side (docs/learners.md)")
     p.add_argument("--force", action="store_true", help="replace an existing results folder")
     p.add_argument("--resume", action="store_true",
                    help="finish an interrupted run (or rebuild a finished one's report)")

@@ -45,6 +45,12 @@ DEFAULT_SEEDS = 20
 DEFAULT_EPISODES = 2000
 QUICK_SEEDS = 4
 QUICK_EPISODES = 500
+DEFAULT_CHECKPOINT_EVERY = 10
+"""A reproduction measures the greedy policy every 10 episodes (a sweep's default is 50)."""
+TUNINGS: tuple[str, ...] = ("tuned", "paper")
+"""The hyperparameter sets a reproduction runs: the learners' defaults (``tuned``, from
+benchmarks/tuning.py) and the paper-faithful ones (``paper``: `Agent.paper_hyperparameters`)."""
+DEFAULT_TUNINGS: tuple[str, ...] = ("tuned",)
 DEFAULT_OUT = "results/reproduce"
 OUTPUT_FOLDERS = ("figures", "scenarios")
 """Folders of a reproduction's outputs (besides the results directory's own)."""
@@ -113,18 +119,38 @@ class ReproduceConfig:
     algorithms: tuple[str, ...] = field(default_factory=default_algorithms)
     scenarios: tuple[ScenarioRef, ...] = SCENARIOS
     formulations: tuple[str, ...] = FORMULATIONS
+    checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
+    tunings: tuple[str, ...] = DEFAULT_TUNINGS
+
+    def __post_init__(self) -> None:
+        """Refuse an unknown or repeated tuning, and a checkpoint interval below 1 (ValueError)."""
+        if not self.tunings or any(t not in TUNINGS for t in self.tunings) \
+                or len(set(self.tunings)) != len(self.tunings):
+            raise ValueError(f"--hyperparameters {','.join(self.tunings)}: one or both of "
+                             f"{', '.join(TUNINGS)}, comma-separated, each once")
+        if isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, int) \
+                or self.checkpoint_every < 1:
+            raise ValueError(f"--checkpoint-every {self.checkpoint_every}: must be an integer "
+                             ">= 1 (episodes between greedy measurements)")
 
     @classmethod
-    def make(cls, seeds: int | None = None, episodes: int | None = None, quick: bool = False
-             ) -> ReproduceConfig:
-        """The default configuration, or the quick one, with explicit overrides."""
+    def make(cls, seeds: int | None = None, episodes: int | None = None, quick: bool = False,
+             *, checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY,
+             tunings: Sequence[str] | str = DEFAULT_TUNINGS) -> ReproduceConfig:
+        """The default configuration, or the quick one, with explicit overrides.
+
+        ``tunings``: a sequence of `TUNINGS` or their comma-separated text (``"paper,tuned"``).
+        """
         s = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
         e = episodes if episodes is not None else (QUICK_EPISODES if quick else DEFAULT_EPISODES)
         if s < 1 or s > MAX_SEED + 1:
             raise ValueError(f"--seeds {s}: must be >= 1 (and seeds 0..N-1 at most 2**63 - 1)")
         if e < 1:
             raise ValueError(f"--episodes {e}: must be >= 1")
-        config = cls(seeds=s, episodes=e)
+        if isinstance(tunings, str):
+            tunings = tuple(t.strip() for t in tunings.split(","))
+        config = cls(seeds=s, episodes=e, checkpoint_every=checkpoint_every,
+                     tunings=tuple(tunings))
         config.check_sizes()
         return config
 
@@ -136,23 +162,33 @@ class ReproduceConfig:
         """
         from uavqirl.model.limits import MAX_RUNS_ENV, check_memory, max_runs, train_episode_bytes
 
-        count = self.seeds * len(self.algorithms) * len(self.scenarios) * len(self.formulations)
+        count = (self.seeds * len(self.algorithms) * len(self.scenarios)
+                 * len(self.formulations) * len(self.tunings))
         if count > max_runs():
             raise ValueError(f"--seeds {self.seeds}: {count} runs, at most {max_runs()} (set "
                              f"{MAX_RUNS_ENV} to raise it)")
-        check_memory(train_episode_bytes(self.episodes, 50, 0), f"--episodes {self.episodes}",
+        check_memory(train_episode_bytes(self.episodes, self.checkpoint_every, 0),
+                     f"--episodes {self.episodes}",
                      f"each run's per-episode arrays ({self.episodes} episodes)")
 
-    def overrides(self, algorithm: str) -> dict[str, Any]:
-        """Hyperparameters that follow the run length: Q-learning anneals over the run."""
+    def overrides(self, algorithm: str, tuning: str = "tuned") -> dict[str, Any]:
+        """What a run of ``algorithm`` changes from its defaults under ``tuning``.
+
+        ``paper``: the learner's `paper_hyperparameters`; under both, a learner that anneals
+        anneals over the whole run (``anneal_episodes`` = the episodes).
+        """
         from uavqirl.agents import get_algorithm
 
-        names = {h.name for h in get_algorithm(algorithm).hyperparameters}
-        return {"anneal_episodes": self.episodes} if "anneal_episodes" in names else {}
+        cls = get_algorithm(algorithm)
+        out = dict(cls.paper_hyperparameters) if tuning == "paper" else {}
+        if "anneal_episodes" in {h.name for h in cls.hyperparameters}:
+            out["anneal_episodes"] = self.episodes
+        return out
 
-    def hyperparameters(self) -> dict[str, dict[str, Any]]:
-        """Every hyperparameter of every algorithm, defaults included."""
-        return {a: dict(resolve_params(a, self.overrides(a))) for a in self.algorithms}
+    def hyperparameters(self, tuning: str | None = None) -> dict[str, dict[str, Any]]:
+        """Every hyperparameter of every algorithm under ``tuning`` (default: the first)."""
+        tuning = tuning or self.tunings[0]
+        return {a: dict(resolve_params(a, self.overrides(a, tuning))) for a in self.algorithms}
 
     def sources(self) -> list[ScenarioSource]:
         """The scenarios, resolved, in order (ValueError for two of the same name)."""
@@ -164,24 +200,44 @@ class ReproduceConfig:
                                  "differ (they name the results' rows and files)")
         return out
 
-    def runs(self) -> list[RunSpec]:
-        """Every run, QiRL's first seed saving its policy (for the policy map)."""
-        params = {a: resolve_params(a, self.overrides(a)) for a in self.algorithms}
+    def tuned_runs(self) -> list[tuple[str, RunSpec]]:
+        """Every (tuning, run) of the reproduction, in the tables' order.
+
+        QiRL's first seed saves its policy (for the policy map) under the first tuning. Where
+        a learner's paper-faithful set equals its defaults, both tunings name the same run (one
+        run id), which runs once and appears under each tuning in the tables.
+        """
         out = []
-        for src in self.sources():
-            for formulation in self.formulations:
-                for algorithm in self.algorithms:
-                    for seed in range(self.seeds):
-                        out.append(RunSpec(
-                            algorithm=algorithm, scenario=src.scenario, formulation=formulation,
-                            seed=seed, episodes=self.episodes, params=params[algorithm],
-                            scenario_path=src.path,
-                            save_policy=(algorithm == "qirl" and seed == 0)))
+        sources = self.sources()
+        for tuning in self.tunings:
+            params = {a: resolve_params(a, self.overrides(a, tuning)) for a in self.algorithms}
+            for src in sources:
+                for formulation in self.formulations:
+                    for algorithm in self.algorithms:
+                        for seed in range(self.seeds):
+                            out.append((tuning, RunSpec(
+                                algorithm=algorithm, scenario=src.scenario,
+                                formulation=formulation, seed=seed, episodes=self.episodes,
+                                params=params[algorithm], scenario_path=src.path,
+                                checkpoint_every=self.checkpoint_every,
+                                save_policy=(algorithm == "qirl" and seed == 0
+                                             and tuning == self.tunings[0]))))
         return out
+
+    def runs(self) -> list[RunSpec]:
+        """Every distinct run (`tuned_runs` without repeats), in order."""
+        out: dict[str, RunSpec] = {}
+        for _, spec in self.tuned_runs():
+            out.setdefault(spec.run_id, spec)
+        return list(out.values())
 
     def command(self) -> str:
         """The command line that runs this configuration (Python-only settings noted)."""
         text = f"uavqirl reproduce --seeds {self.seeds} --episodes {self.episodes}"
+        if self.checkpoint_every != DEFAULT_CHECKPOINT_EVERY:
+            text += f" --checkpoint-every {self.checkpoint_every}"
+        if self.tunings != DEFAULT_TUNINGS:
+            text += f" --hyperparameters {','.join(self.tunings)}"
         extra = []
         if tuple(self.algorithms) != default_algorithms():
             extra.append("algorithms " + ",".join(self.algorithms))
@@ -339,7 +395,8 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
     if missing:
         raise RuntimeError(f"{out}: {len(missing)} runs are not finished; run again with "
                            "--resume")
-    tables = run_tables([records[r.run_id] for r in runs])
+    tuned = config.tuned_runs()
+    tables = run_tables([records[r.run_id] for _, r in tuned], [t for t, _ in tuned])
     sources = config.sources()
     tables["optima"] = pd.DataFrame(optima_rows(sources, config.formulations))
     for name, frame in tables.items():
@@ -360,6 +417,9 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
         "seeds": list(range(config.seeds)),
         "episodes": config.episodes,
         "hyperparameters": config.hyperparameters(),
+        "tunings": list(config.tunings),
+        "hyperparameters_by_tuning": {t: config.hyperparameters(t) for t in config.tunings},
+        "checkpoint_every": config.checkpoint_every,
         "algorithms": list(config.algorithms),
         "scenarios": [s.scenario.name for s in sources],
         "scenario_files": files,
@@ -383,15 +443,24 @@ def _cores() -> int:
     return default_workers()
 
 
-KEY_COLUMNS = ("algorithm", "scenario", "formulation", "seed")
+KEY_COLUMNS = ("algorithm", "scenario", "formulation", "tuning", "seed")
+"""The columns that name a run in a reproduction's tables."""
 
 
-def run_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def run_tables(records: Sequence[dict[str, Any]], tunings: Sequence[str] | None = None
+               ) -> dict[str, Any]:
     """The episodes, checkpoints and runs tables (docs/outputs.md) of finished run records.
 
-    Rows in the order of ``records`` (episodes and checkpoints in their order within a run).
+    Rows in the order of ``records`` (episodes and checkpoints in their order within a run);
+    ``tunings``: each record's hyperparameter set (`TUNINGS`; default ``tuned`` for all), the
+    tables' ``tuning`` column.
     """
     import pandas as pd
+
+    labels = list(tunings) if tunings is not None else ["tuned"] * len(records)
+    if len(labels) != len(records):
+        raise ValueError(f"run_tables: {len(records)} records but {len(labels)} tunings")
+    records = [{**rec, "tuning": label} for rec, label in zip(records, labels, strict=True)]
 
     lengths = np.array([len(rec["curves"]["return"]) for rec in records], dtype=np.int64)
     if records:
@@ -410,7 +479,7 @@ def run_tables(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
            for k in KEY_COLUMNS},
         "episode": episode, **curves,
     })
-    for k in KEY_COLUMNS[:3]:
+    for k in KEY_COLUMNS[:4]:
         episodes[k] = episodes[k].astype("str")
     def convergence(rec: dict[str, Any]) -> dict[str, Any]:
         full = with_convergence(dict(rec))  # computed where a record predates them
