@@ -34,6 +34,7 @@ import difflib
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import numpy as np
@@ -175,6 +176,13 @@ class Agent(ABC):
     label: ClassVar[str] = ""  # how figures and reports name it; "" names it by ``name``
     colour: ClassVar[str] = ""  # its colour in every figure; "" picks a stable one by name
     hyperparameters: ClassVar[tuple[Hyperparameter, ...]] = ()
+    paper_hyperparameters: ClassVar[Mapping[str, Any]] = MappingProxyType({})
+    """The paper-faithful overrides of the defaults (empty: the defaults are the paper's).
+
+    What ``uavqirl reproduce --hyperparameters paper`` runs: the values the paper states
+    (gamma = 1, exploration annealed towards greedy), the tuned defaults for what it leaves
+    open (docs/learners.md, "Paper-faithful settings"). Checked valid at registration.
+    """
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
                  rng: np.random.Generator) -> None:
@@ -475,7 +483,8 @@ def register_algorithm(spec: type[Agent], *, replace: bool = False) -> type[Agen
     """Register an `Agent` subclass under its ``name`` (usable as a class decorator).
 
     Checks that the name is new (unless ``replace``), that the hyperparameter names are
-    distinct and that every default is valid. Returns the class.
+    distinct and that every default and the paper-faithful set (`Agent.paper_hyperparameters`)
+    are valid. Returns the class.
     """
     if not (isinstance(spec, type) and issubclass(spec, Agent)):
         raise TypeError(f"register_algorithm takes an Agent subclass, not {spec!r}")
@@ -491,6 +500,7 @@ def register_algorithm(spec: type[Agent], *, replace: bool = False) -> type[Agen
     for h in spec.hyperparameters:
         h.validate(h.default, name)
     spec.resolve_hyperparameters(None)
+    spec.resolve_hyperparameters(spec.paper_hyperparameters)
     ALGORITHMS[name] = spec
     return spec
 

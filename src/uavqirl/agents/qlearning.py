@@ -8,7 +8,9 @@ differ only in their ``select``.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any, ClassVar, NamedTuple
 
 import numba
 import numpy as np
@@ -230,6 +232,12 @@ class QLearningEpsilonGreedy(_QLearningBase):
     # 35 held-back ones (with gamma = 1 no epsilon schedule tried met them on half).
     hyperparameters = _common("epsilon", 1.0, 0.3, 0.0, 1.0, True, "exploration probability",
                               alpha=0.5, gamma=0.99)
+    # The paper: gamma = 1, epsilon annealed "alongside the learning progress" (here from 1,
+    # uniform, to 0.01, near greedy, geometrically over the run); a constant alpha (the tuned
+    # value: the paper gives none).
+    paper_hyperparameters: ClassVar[Mapping[str, Any]] = MappingProxyType(
+        {"gamma": 1.0, "alpha_schedule": "constant", "epsilon_initial": 1.0,
+         "epsilon_final": 0.01, "schedule": "exponential"})
     _explore = "epsilon"
     _kernel = staticmethod(qlearning_egreedy_kernel)
 
@@ -263,6 +271,12 @@ class QLearningBoltzmann(_QLearningBase):
     hyperparameters = _common("tau", 10.0, 0.01, 0.0, None, False,
                               "softmax temperature (units of the largest cell rate)",
                               alpha=0.5, gamma=0.99)
+    # The paper: gamma = 1, tau annealed "alongside the learning progress" (from the tuned
+    # tau_initial to 0.01, near greedy, geometrically over the run); a constant alpha (the
+    # tuned value: the paper gives none).
+    paper_hyperparameters: ClassVar[Mapping[str, Any]] = MappingProxyType(
+        {"gamma": 1.0, "alpha_schedule": "constant", "tau_final": 0.01,
+         "schedule": "exponential"})
     _explore = "tau"
     _kernel = staticmethod(qlearning_boltzmann_kernel)
 
