@@ -9,7 +9,8 @@ multiplied by a factor (`qirl_reinforce`), or complex amplitudes moved by one Gr
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, NamedTuple
+from types import MappingProxyType
+from typing import Any, ClassVar, NamedTuple
 
 import numba
 import numpy as np
@@ -292,6 +293,10 @@ _SIGN_RULE_DOC = """
 
 class _QiRLBase(KernelAgent):
     hyperparameters = QIRL_HYPERPARAMETERS
+    # The paper: gamma = 1 (Section III, Algorithm 1's input) and a constant alpha (Algorithm 1
+    # takes one alpha); it gives no alpha or k, so they keep the tuned defaults.
+    paper_hyperparameters: ClassVar[Mapping[str, Any]] = MappingProxyType(
+        {"gamma": 1.0, "alpha_schedule": "constant"})
 
     def _hp(self) -> FloatArray:
         return _qirl_hp(self.params)
