@@ -5,11 +5,11 @@ compiled kernel is checked against (tests/test_agents.py) and timed against
 AmpMem is a dict of lists (``defaultdict(lambda: [1/4] * 4)``) and V a dict; one Python loop
 plays the episodes through `uavqirl.model.mdp.Model.step`. It takes the same random numbers as the
 kernel (one ``rng.random()`` per step, collapse by inverse CDF), uses our sign rule (the factor
-is ``exp(sign * k * |R + V(s')|)``, sign -1 after a rebound or a decrease of V(s), +1
-otherwise) and applies the factor as the pseudocode says: a plain product followed by a
-renormalisation by the sum. Only where the product would overflow (x > 700) or where it
-underflows every weight to zero does it switch to the log domain. Independent of the kernel's
-stable formulas on purpose.
+is ``exp(sign * k * |R + gamma V(s')|)``, with the TD target R + gamma V(s'), sign -1 after a
+rebound or a decrease of V(s), +1 otherwise) and applies the factor as the pseudocode says: a
+plain product followed by a renormalisation by the sum. Only where the product would overflow
+(x > 700) or where it underflows every weight to zero does it switch to the log domain.
+Independent of the kernel's stable formulas on purpose.
 """
 
 from __future__ import annotations
@@ -97,8 +97,9 @@ def run_qirl(model: Model, episodes: int, rng: np.random.Generator, alpha: float
             v_old = value[s]
             v_next = 0.0 if step.terminated else value[step.state]
             value[s] = v_old + rate * (r + gamma * v_next - v_old)
-            # factor e^{k [R + V(s')]}: k < 0 after a rebound or a decrease of V(s)
-            signal = r + (0.0 if step.terminated else value[step.state])
+            # factor e^{k [R + gamma V(s')]} (the TD target; Algorithm 1's R + V(s') at
+            # gamma = 1): k < 0 after a rebound or a decrease of V(s)
+            signal = r + (0.0 if step.terminated else gamma * value[step.state])
             bad = step.bumped or value[s] < v_old
             x = -k * abs(signal) if bad else k * abs(signal)
             amp_mem[s] = _apply_factor(probs, a, x)

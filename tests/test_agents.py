@@ -512,6 +512,16 @@ def test_signal_sign_rule() -> None:
     x, v = signal([4.0], 0, 1.0, 0, False, True)
     assert v[0] == 4.0 + 0.5 * (1.0 + 4.0 - 4.0)
     assert x == pytest.approx(-0.1 * (1.0 + 4.5))
+    # gamma < 1: the signal is the TD target R + gamma V(s'), V(s') read after the update
+    hp[1] = 0.5
+    x, v = signal([0.0, 2.0], 0, 1.0, 1, False, False)
+    assert v[0] == 0.5 * (1.0 + 0.5 * 2.0)
+    assert x == pytest.approx(0.1 * (1.0 + 0.5 * 2.0))
+    x, v = signal([4.0], 0, 1.0, 0, False, True)  # a rebound: the new V(s), discounted
+    assert v[0] == 4.0 + 0.5 * (1.0 + 0.5 * 4.0 - 4.0)
+    assert x == pytest.approx(-0.1 * (1.0 + 0.5 * 3.5))
+    x, _ = signal([0.0, 2.0], 0, 1.0, 1, True, False)  # terminal: V(s') = 0 whatever gamma
+    assert x == pytest.approx(0.1)
 
 
 def test_learning_rate_and_schedules() -> None:
@@ -563,6 +573,9 @@ def test_probabilities_stay_on_the_simplex_for_1e8_updates() -> None:
 @pytest.mark.parametrize(("formulation", "boundary", "hyper"), [
     ("paper", 0.0, {}),
     ("arrive", -0.05, {"k": 0.5, "alpha": 0.3, "alpha_schedule": "robbins-monro"}),
+    # gamma < 1: the value update and the reinforcement signal both use R + gamma V(s')
+    ("paper", 0.0, {"gamma": 0.95, "alpha": 0.01}),
+    ("arrive", -0.05, {"gamma": 0.9, "k": 0.05, "alpha": 0.05}),
 ])
 def test_kernel_matches_the_plain_python_oracle(formulation: str, boundary: float,
                                                 hyper: dict[str, Any]) -> None:
@@ -635,11 +648,14 @@ def test_grover_updates_replay_through_explicit_matrices(env1: Scenario) -> None
     np.testing.assert_allclose(norms.sum(axis=1), 1.0, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("gamma", [1.0, 0.9])
 @pytest.mark.parametrize("formulation", FORMULATIONS)
 def test_grover_form_equals_exp_form_where_targets_are_reachable(env1: Scenario,
-                                                                 formulation: str) -> None:
+                                                                 formulation: str,
+                                                                 gamma: float) -> None:
+    """The same signal (gamma < 1 included) and, where reachable, the same update."""
     m = build_model(env1, formulation)
-    hyper = {"k": 0.001}
+    hyper = {"k": 0.001, "gamma": gamma}
     exp_form, grover = QiRL(m, hyper, rng(9)), QiRLGrover(m, hyper, rng(9))
     s_exp, s_grover = exp_form.learn(10), grover.learn(10)
     assert grover.clipped_updates == 0

@@ -61,7 +61,8 @@ QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
                    doc="discount factor (the paper: 1)"),
     Hyperparameter("k", 0.01, "float", low=0.0, low_inclusive=False,
                    doc="reinforcement strength: the chosen action's probability is "
-                       "multiplied by exp(+-k |R + V(s')|) (R in units of the largest rate)"),
+                       "multiplied by exp(+-k |R + gamma V(s')|) (R in units of the largest "
+                       "rate)"),
 )
 
 SMALLEST_NORMAL = float(np.finfo(np.float64).tiny)
@@ -108,9 +109,10 @@ def qirl_signal(
     """TD(0) update of V(s) (eq. 7) and the signed exponent x of the reinforcement factor.
 
     ``V(s) += alpha_n [R + gamma V(s') - V(s)]`` with V(s') = 0 where the episode terminated;
-    then ``x = sign k |R + V(s')|`` with V(s') read after the update (Algorithm 1's order, so
-    a rebound, s' = s, sees the new V(s)) and ``sign = -1`` if the move was a rebound or V(s)
-    decreased, ``+1`` otherwise (V unchanged counts as not decreased).
+    then ``x = sign k |R + gamma V(s')|``, the TD target of that update, with V(s') read after
+    the update (Algorithm 1's order, so a rebound, s' = s, sees the new V(s)) and ``sign = -1``
+    if the move was a rebound or V(s) decreased, ``+1`` otherwise (V unchanged counts as not
+    decreased). With gamma = 1 (the paper's) the target is Algorithm 1's ``R + V(s')``.
     """
     n = visits[s]
     visits[s] = n + 1
@@ -118,7 +120,8 @@ def qirl_signal(
     v_old = value[s]
     v_next = 0.0 if terminal else value[s2]
     value[s] = v_old + alpha * (r + hp[_GAMMA] * v_next - v_old)
-    signal = r + (0.0 if terminal else value[s2])
+    # the TD target; gamma = 1 gives the same bits as R + V(s') did (1.0 * v == v exactly)
+    signal = r + (0.0 if terminal else hp[_GAMMA] * value[s2])
     x: float = hp[_K] * abs(signal)
     if bumped or value[s] < v_old:
         x = -x
@@ -283,11 +286,13 @@ _SIGN_RULE_DOC = """
     ``exp(k [R + V(s')])`` with k < 0 after a "bad" move (a rebound, or V(s) decreased) and
     k > 0 otherwise. That assumes R + V(s') >= 0: with negative signals (a negative
     ``rewards.boundary``, or values that turn negative) the product would raise a bad action
-    and lower a good one. We use ``exp(sign * k * |R + V(s')|)``, sign = -1 for bad and +1
-    otherwise, k > 0 the hyperparameter: a bad event never raises the chosen action's
-    probability and a good one never lowers it. Where R + V(s') >= 0 this is the paper's rule.
-    V(s') is 0 where the episode terminated (arrival, or ``arrive``'s mission failure) and is
-    read after the update of V(s); at truncation it bootstraps.
+    and lower a good one. We use ``exp(sign * k * |R + gamma V(s')|)``, sign = -1 for bad and
+    +1 otherwise, k > 0 the hyperparameter: a bad event never raises the chosen action's
+    probability and a good one never lowers it. ``R + gamma V(s')`` is the TD target of the
+    value update; with the paper's gamma = 1 it is Algorithm 1's ``R + V(s')``, and where it is
+    >= 0 this is the paper's rule. V(s') is 0 where the episode terminated (arrival, or
+    ``arrive``'s mission failure) and is read after the update of V(s); at truncation it
+    bootstraps.
 """
 
 
