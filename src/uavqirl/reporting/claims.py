@@ -15,25 +15,36 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from uavqirl.reporting.data import ReportData, ReportTables, report_tables, settings_of
-from uavqirl.reporting.document import INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
+from uavqirl.reporting.document import (
+    CONTRADICTED,
+    INCONCLUSIVE,
+    NOT_APPLICABLE,
+    NOT_SUPPORTED,
+    SUPPORTED,
+)
 from uavqirl.reporting.statistics import mann_whitney_u, welch_interval
 from uavqirl.reporting.style import algorithm_label
 from uavqirl.reporting.summary import AlgorithmSummary, summarise_tables
 
 __all__ = [
     "CLAIMS",
+    "CONTRADICTED",
     "EQUIVALENCE_MARGIN",
     "INCONCLUSIVE",
     "MIN_SEEDS",
     "MUCH_FASTER_RATIO",
+    "NOT_APPLICABLE",
     "NOT_SUPPORTED",
     "SUBOPTIMAL_QUALITY",
     "SUPPORTED",
+    "SpeedTest",
     "Verdict",
     "claim_rules",
     "claim_verdicts",
+    "speed_verdict",
     "verdicts_of",
 ]
 
@@ -95,6 +106,82 @@ class Verdict:
     outcome: str  # "supported", "not supported" or "inconclusive"
     detail: str
     statistics: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class SpeedTest:
+    """The speed rule's verdict on "A converges faster than B", with the numbers it compared.
+
+    ``ratio`` is r = median A / median B (NaN where undefined: both medians +inf, or a group
+    empty); ``p_value`` the one-sided Mann-Whitney U p of "A smaller", ``p_value_opposite``
+    that of "A larger" (both NaN where a guard decided before any test); medians may be +inf.
+    """
+
+    verdict: str
+    ratio: float
+    p_value: float
+    p_value_opposite: float
+    median_a: float
+    median_b: float
+    reaching_a: int
+    reaching_b: int
+    n_a: int
+    n_b: int
+
+
+def _episodes(values: ArrayLike, name: str) -> NDArray[np.float64]:
+    x = np.asarray(values, dtype=np.float64).ravel()
+    if np.isnan(x).any():
+        raise ValueError(f"{name}: NaN episodes to threshold (a seed that never reaches it is "
+                         "+inf)")
+    return x
+
+
+def speed_verdict(a: ArrayLike, b: ArrayLike, *, claim_ratio: float, strict: bool,
+                  floor: float, alpha: float = 0.05) -> SpeedTest:
+    """The speed rule for the claim "A converges faster than B".
+
+    ``a``, ``b``: each seed's episodes to threshold (+inf: never reached). r = median A /
+    median B, 0 when only B's median is +inf, +inf when only A's is, undefined (NaN) when both
+    are. The claim is met when r < ``claim_ratio`` (``strict``) or r <= it. In order:
+
+    - inconclusive if either group has fewer than `MIN_SEEDS` seeds, if no seed of either
+      reaches the threshold, or if both medians sit at the metric's ``floor`` (the earliest
+      episode the metric can give); no test is made (p values NaN);
+    - otherwise one-sided Mann-Whitney U tests give p (A smaller) and p' (A larger);
+    - both medians +inf (some seed reaches): contradicted if p' < ``alpha``, else inconclusive;
+    - supported if r meets the claim and p < ``alpha``; else contradicted if p' < ``alpha``;
+      else not supported if r does not meet the claim; else inconclusive.
+    """
+    x, y = _episodes(a, "a"), _episodes(b, "b")
+    nan = math.nan
+    ma = float(np.median(x)) if x.size else nan
+    mb = float(np.median(y)) if y.size else nan
+    r = _ratio(ma, mb) if x.size and y.size else nan
+    reach_a, reach_b = int(np.isfinite(x).sum()), int(np.isfinite(y).sum())
+
+    def result(verdict: str, p: float = nan, p_opp: float = nan) -> SpeedTest:
+        return SpeedTest(verdict, r, p, p_opp, ma, mb, reach_a, reach_b, int(x.size),
+                         int(y.size))
+
+    if x.size < MIN_SEEDS or y.size < MIN_SEEDS:
+        return result(INCONCLUSIVE)
+    if reach_a == 0 and reach_b == 0:
+        return result(INCONCLUSIVE)
+    if ma <= floor and mb <= floor:
+        return result(INCONCLUSIVE)
+    p = mann_whitney_u(x, y, "less").p
+    p_opp = mann_whitney_u(x, y, "greater").p
+    if math.isnan(r):
+        return result(CONTRADICTED if p_opp < alpha else INCONCLUSIVE, p, p_opp)
+    meets = r < claim_ratio if strict else r <= claim_ratio
+    if meets and p < alpha:
+        return result(SUPPORTED, p, p_opp)
+    if p_opp < alpha:
+        return result(CONTRADICTED, p, p_opp)
+    if not meets:
+        return result(NOT_SUPPORTED, p, p_opp)
+    return result(INCONCLUSIVE, p, p_opp)
 
 
 def _fmt_e(v: float) -> str:

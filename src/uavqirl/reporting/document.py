@@ -16,11 +16,12 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["INCONCLUSIVE", "NOT_SUPPORTED", "OUTCOMES", "SUPPORTED", "Document", "to_html",
-           "to_markdown"]
+__all__ = ["CONTRADICTED", "INCONCLUSIVE", "NOT_APPLICABLE", "NOT_SUPPORTED", "OUTCOMES",
+           "SUPPORTED", "Document", "to_html", "to_markdown"]
 
 SUPPORTED, NOT_SUPPORTED, INCONCLUSIVE = "supported", "not supported", "inconclusive"
-OUTCOMES = (NOT_SUPPORTED, SUPPORTED, INCONCLUSIVE)
+CONTRADICTED, NOT_APPLICABLE = "contradicted", "not applicable"
+OUTCOMES = (NOT_SUPPORTED, SUPPORTED, CONTRADICTED, INCONCLUSIVE, NOT_APPLICABLE)
 """The verdict words of the report's claims and of the studies, "not supported" first (it
 starts with none of the others, but "supported" is in it)."""
 
@@ -101,6 +102,8 @@ figcaption { font-size: .86rem; color: #444; max-width: 48rem; }
 .supported { color: #006400; font-weight: 600; }
 .not-supported { color: #a00000; font-weight: 600; }
 .inconclusive { color: #7a5a00; font-weight: 600; }
+.contradicted { color: #6a006a; font-weight: 600; }
+.not-applicable { color: #555; font-weight: 600; }
 """
 
 

@@ -6,6 +6,7 @@
   ``scipy.stats.ttest_ind`` with ``equal_var=False``).
 - `mann_whitney_u`: the Mann-Whitney U test, normal approximation with tie correction and a
   continuity correction of 1/2 (``scipy.stats.mannwhitneyu``, ``method="asymptotic"``).
+- `holm`: Holm's step-down adjusted p-values of a family of tests.
 
 ``scipy.stats`` is imported by the functions that use it: its import takes about a second,
 which a figure or a command that computes no statistic does not pay.
@@ -21,7 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["MannWhitney", "mann_whitney_u", "t_interval", "t_quantile", "welch_interval"]
+__all__ = ["MannWhitney", "holm", "mann_whitney_u", "t_interval", "t_quantile",
+           "welch_interval"]
 
 ALTERNATIVES = ("less", "greater", "two-sided")
 """The alternatives `mann_whitney_u` tests."""
@@ -128,3 +130,25 @@ def mann_whitney_u(x: ArrayLike, y: ArrayLike, alternative: str = "less") -> Man
     else:
         z = max((abs(u - mu) - 0.5) / sd, 0.0)
     return MannWhitney(u, z, float(test.pvalue))
+
+
+def holm(p_values: ArrayLike) -> NDArray[np.float64]:
+    """Holm's step-down adjusted p-values of one family of tests, in the input's order.
+
+    With the m known p-values sorted p_(1) <= ... <= p_(m), the adjusted p_(i) is
+    min(1, max_{j <= i} (m - j + 1) p_(j)); rejecting where the adjusted p < alpha is Holm's
+    procedure at family-wise level alpha. NaN entries (no test) are not in the family and stay
+    NaN; ties keep their input order (their adjusted values are equal anyway).
+    """
+    p = np.asarray(p_values, dtype=np.float64).ravel()
+    out = np.full(p.shape, np.nan)
+    known = np.flatnonzero(~np.isnan(p))
+    if known.size == 0:
+        return out
+    if ((p[known] < 0) | (p[known] > 1)).any():
+        raise ValueError(f"holm: p-values outside [0, 1]: {p[known].tolist()}")
+    order = known[np.argsort(p[known], kind="stable")]
+    m = order.size
+    scaled = (m - np.arange(m)) * p[order]
+    out[order] = np.minimum(np.maximum.accumulate(scaled), 1.0)
+    return out
