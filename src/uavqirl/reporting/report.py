@@ -10,7 +10,9 @@ The report is assembled here from its parts, each in a module of its own:
 - `uavqirl.reporting.data`: `ReportData` (what a report is made from) and its tables;
 - `uavqirl.reporting.statistics`: the t- and Welch intervals and the Mann-Whitney U test;
 - `uavqirl.reporting.summary`: a setting's table rows (`summarise`, `episodes_to_threshold`);
+- `uavqirl.reporting.convergence`: the four convergence figures of every run, from the tables;
 - `uavqirl.reporting.claims`: the paper's claims (`CLAIMS`), their rules and `claim_verdicts`;
+- `uavqirl.reporting.verdicts`: the verdicts as records (``verdicts.json``) and their sections;
 - `uavqirl.reporting.facts`: what the paper's MDP rewards (`paper_mdp_facts`);
 - `uavqirl.reporting.document`: the document model and its Markdown and HTML renderings.
 
@@ -35,9 +37,7 @@ import pandas as pd
 from uavqirl.experiments.store import atomic_write_text
 from uavqirl.reporting.claims import (
     CLAIMS,
-    INCONCLUSIVE,
-    NOT_SUPPORTED,
-    SUPPORTED,
+    THRESHOLDS,
     Verdict,
     claim_rules,
     claim_verdicts,
@@ -63,6 +63,12 @@ from uavqirl.reporting.summary import (
     episodes_to_threshold,
     summarise,
     summarise_tables,
+)
+from uavqirl.reporting.verdicts import (
+    threshold_sweep_section,
+    verdict_records,
+    verdicts_section,
+    write_verdicts,
 )
 
 __all__ = [
@@ -93,6 +99,7 @@ class ReportPaths:
     markdown: Path
     html: Path
     figures: tuple[Path, ...]
+    verdicts: Path | None = None
 
 
 def _g(v: float, digits: int = 4) -> str:
@@ -164,14 +171,30 @@ def _definitions(threshold: float, confidence: float, smoothing: int) -> list[st
         "**quality** q ∈ [0, 1]: under `paper`, greedy return / exact optimum return; under "
         "`arrive`, greedy ESUTR / ESUTR optimum (0 where the rollout does not arrive or "
         "rebounds). Measured at checkpoints during training and after it (final quality).",
-        f"**episodes to threshold**: the first checkpoint episode at which q ≥ {threshold:g}, "
-        "the same threshold for every learner; a seed that never reaches it counts as +∞ in "
-        "medians and rank tests; the table's median is over seeds.",
+        f"**episodes to threshold** (θ = {threshold:g} in the tables and the headline, the "
+        "same for every learner), four metrics: `greedy`, the first checkpoint episode at "
+        "which q ≥ θ; `greedy-sustained`, the first checkpoint from which q stays ≥ θ at every "
+        "later checkpoint, the last included; `behaviour`, the first episode e ≥ 20 at which "
+        "the mean behaviour return of episodes e−19..e is ≥ θ × R* (R* the exact optimum "
+        "return of the setting); `behaviour-sustained`, the first such e from which that "
+        "moving mean stays ≥ θ × R* to the last episode. A seed that never reaches θ counts "
+        "as +∞ in medians and rank tests; the table's median is over seeds. A metric's "
+        "**floor** is the earliest episode it can give: the first checkpoint (greedy pair), "
+        "episode 20 (behaviour pair).",
         f"**{confidence:.0%} CI**: the t-interval mean ± t_{{(1+c)/2, n−1}} s/√n over seeds "
         "(s the sample standard deviation, n the seeds); a difference of means uses Welch's "
         "interval (Welch-Satterthwaite degrees of freedom).",
         "**Mann-Whitney U** (one-sided): U of the first sample from midranks of the pooled "
-        "seeds; normal approximation with tie correction and a continuity correction of 1/2.",
+        "seeds; normal approximation with tie correction and a continuity correction of 1/2. "
+        "p tests the claim's direction, p' the opposite one.",
+        "**Holm**: step-down adjusted p values, one family per metric and threshold (every "
+        "claim and setting tested under it; the claim's direction and the opposite each a "
+        "family); a row decided by a guard before any test, and C4 (an interval, not a test), "
+        "are in no family. 'verdict (Holm)' is the rule decided on the adjusted values.",
+        "**verdicts**: supported; contradicted (significantly the opposite); not supported "
+        "(the estimate misses the claim, not significantly the opposite); inconclusive (the "
+        "data cannot decide under the rule); not applicable (C3, C4 where fewer than half the "
+        "seeds of a compared learner arrive).",
         "**arrives**: seeds whose greedy rollout reaches the destination.",
         "**data**: Σ over the greedy trajectory's steps of the sum rate × T, in bits. **user "
         "mean rates**: each ground user's rate (bit/s) averaged over the greedy trajectory's "
@@ -185,14 +208,16 @@ def _definitions(threshold: float, confidence: float, smoothing: int) -> list[st
 
 
 def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.9,
-                 alpha: float = 0.05, confidence: float = 0.95, smoothing: int = 20
-                 ) -> ReportPaths:
-    """Write ``report.md``, ``report.html`` and ``figures/*.{png,svg}`` under ``out_dir``.
+                 alpha: float = 0.05, confidence: float = 0.95, smoothing: int = 20,
+                 thresholds: Sequence[float] = THRESHOLDS) -> ReportPaths:
+    """Write ``report.md``, ``report.html``, ``verdicts.json`` and ``figures/*`` under ``out_dir``.
 
-    ``threshold``: the quality every learner's episodes to threshold use (default 0.9);
-    ``alpha``: the significance level of the verdicts' tests; ``confidence``: of the intervals;
-    ``smoothing``: Fig. 3(a)'s moving-average window (episodes). Every file is written
-    atomically. Returns the paths.
+    ``threshold``: the quality every learner's episodes to threshold use in the tables and the
+    headline verdicts (default 0.9); ``thresholds``: those of the threshold sweep (the
+    headline's added); ``alpha``: the significance level of the verdicts' tests;
+    ``confidence``: of the intervals; ``smoothing``: Fig. 3(a)'s moving-average window
+    (episodes). The report's verdicts are rendered from the records ``verdicts.json`` holds.
+    Every file is written atomically. Returns the paths.
     """
     out = Path(out_dir)
     t = report_tables(data)
@@ -215,32 +240,18 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
           + ", ".join(f"`{a}`" for a in algorithms) + f"), {len(settings)} settings "
           "(scenario × formulation), "
           f"{t.runs.groupby(['algorithm', 'scenario', 'formulation'])['seed'].nunique().max()} "
-          f"seeds at most per algorithm and setting. Convergence is measured by the episodes "
-          f"until quality reaches {threshold:g} (the same threshold for every learner); "
-          "Definitions are at the end.")
+          f"seeds at most per algorithm and setting. Convergence is measured four ways (greedy, "
+          "greedy-sustained, behaviour, behaviour-sustained), each by the episodes until it "
+          f"reaches θ = {threshold:g} (the same threshold for every learner; other thresholds "
+          "in the threshold sweep); Definitions are at the end. The verdicts are also in "
+          "`verdicts.json`.")
 
-    verdicts = verdicts_of(t, settings, threshold, alpha, confidence)
-    rules = claim_rules(threshold, alpha, confidence)
-    doc.h(2, "Verdicts")
-    setting_names = [f"{s} · {f}" for s, f in settings]
-    summary_rows = []
-    for claim, text in CLAIMS.items():
-        mine = [v for v in verdicts if v.claim == claim]
-        counts = {o: sum(v.outcome == o for v in mine)
-                  for o in (SUPPORTED, NOT_SUPPORTED, INCONCLUSIVE)}
-        overall = (f"{counts[SUPPORTED]} supported, {counts[NOT_SUPPORTED]} not supported, "
-                   f"{counts[INCONCLUSIVE]} inconclusive")
-        summary_rows.append([f"{claim}: {text}", *[v.outcome for v in mine], overall])
-    doc.table(["claim", *setting_names, "over the settings"], summary_rows)
-    doc.p(f"Each verdict is computed from the runs by the rule below (significance level "
-          f"α = {alpha:g}); 'inconclusive' means the data cannot decide under that rule. "
-          "QiRL there is `qirl` (Algorithm 1); `qirl-grover` appears in the tables, not in the "
-          "verdicts. Seeds are independent runs, so the tests are unpaired.")
-    for claim, text in CLAIMS.items():
-        doc.h(3, f"{claim}: {text}")
-        doc.p(f"Rule: {rules[claim]}")
-        doc.ul(f"{v.scenario} · {v.formulation}: **{v.outcome}**: {v.detail}."
-               for v in verdicts if v.claim == claim)
+    thresholds = sorted({*map(float, thresholds), float(threshold)})
+    rows = verdicts_of(t, thresholds, alpha, confidence)
+    records = verdict_records(rows)
+    verdicts_section(doc, records, alpha=alpha, rules=claim_rules(threshold, alpha, confidence),
+                     threshold=threshold)
+    threshold_sweep_section(doc, records, thresholds)
 
     doc.h(2, "Results")
     doc.h(3, "Fig. 3(a): accumulated reward per episode")
@@ -295,9 +306,10 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
 
     markdown = to_markdown(doc)
     page = to_html(doc, title)
+    verdicts = write_verdicts(out, records)
     atomic_write_text(out / "report.md", markdown)
     atomic_write_text(out / "report.html", page)
-    return ReportPaths(out / "report.md", out / "report.html", tuple(figures))
+    return ReportPaths(out / "report.md", out / "report.html", tuple(figures), verdicts)
 
 
 def _mdp_section(doc: Document, data: ReportData, t: ReportTables,
