@@ -265,14 +265,24 @@ def test_threshold_is_the_same_for_every_learner(tiny: Scenario) -> None:
 # ---------------------------------------------------------------------------------------------
 # Verdicts
 # ---------------------------------------------------------------------------------------------
-def outcomes(data: rp.ReportData, formulation: str = "paper") -> dict[str, str]:
-    return {v.claim: v.outcome for v in rp.claim_verdicts(data)
-            if v.formulation == formulation}
+def outcomes(data: rp.ReportData, formulation: str = "paper", metric: str = "greedy"
+             ) -> dict[str, str]:
+    """Each claim's verdict at threshold 0.9: speed claims under ``metric``, C3 and C4 under
+    final quality."""
+    out = {}
+    for v in rp.claim_verdicts(data):
+        if v.formulation != formulation:
+            continue
+        if v.metric == "final-quality" or (v.metric == metric and v.threshold == 0.9):
+            assert v.claim not in out
+            out[v.claim] = v.verdict
+    return out
 
 
 def test_verdicts_supported_on_data_that_support_them(tiny: Scenario) -> None:
     got = outcomes(make_data(tiny))
-    assert got == {"C1": "supported", "C2": "supported", "C3": "supported", "C4": "supported"}
+    assert got == {"C1": "supported", "C2": "supported", "C3": "supported", "C4": "supported",
+                   "C5": "supported"}
 
 
 def test_verdicts_flip_when_the_data_do(tiny: Scenario) -> None:
@@ -280,31 +290,55 @@ def test_verdicts_flip_when_the_data_do(tiny: Scenario) -> None:
                                   "qlearning-boltzmann": FAST_ETT},
                        quality={"qirl": BAD_Q, "qlearning-boltzmann": GOOD_Q})
     got = outcomes(slower)
-    assert got == {"C1": "not supported", "C2": "not supported", "C3": "not supported",
-                   "C4": "not supported"}
+    # significantly slower / worse by more than the margin: the opposite, not just "not"
+    assert got == {"C1": "contradicted", "C2": "contradicted", "C3": "not supported",
+                   "C4": "contradicted", "C5": "not supported"}
+    c3 = outcomes(make_data(tiny, quality={"qlearning-boltzmann": GOOD_Q,
+                                           "qlearning-egreedy": BAD_Q}))["C3"]
+    assert c3 == "contradicted"  # Boltzmann significantly better
 
 
 def test_verdicts_inconclusive_cases(tiny: Scenario) -> None:
     never = [None] * 5
     got = outcomes(make_data(tiny, ett={"qirl": never, "qlearning-egreedy": never,
                                         "qlearning-boltzmann": never}))
-    assert got["C1"] == got["C2"] == "inconclusive"  # nobody converges: nothing to compare
+    assert got["C1"] == got["C2"] == got["C5"] == "inconclusive"  # nothing to compare
     (c1,) = [v for v in rp.claim_verdicts(make_data(tiny, ett={
         "qirl": never, "qlearning-egreedy": never}))
-        if v.claim == "C1" and v.formulation == "paper"]
-    assert c1.outcome == "inconclusive"
-    assert "neither reaches q ≥ 0.9" in c1.detail
+        if v.claim == "C1" and v.formulation == "paper" and v.metric == "greedy"
+        and v.threshold == 0.9]
+    assert c1.verdict == "inconclusive"
+    assert (c1.reaching_a, c1.reaching_b) == (0, 0)
+    assert math.isnan(c1.p_value)  # decided by the guard: no test, in no Holm family
+    assert math.isnan(c1.p_value_holm)
+    # every seed at the first checkpoint (the greedy floor): a floor, not a finding
+    got = outcomes(make_data(tiny, ett={"qirl": [10] * 5, "qlearning-egreedy": [10] * 5}))
+    assert got["C1"] == "inconclusive"
     # right direction (ratio 0.5) but no significance
     got = outcomes(make_data(tiny, ett={"qirl": [10, 10, 10, 100, 100],
                                         "qlearning-egreedy": [20, 30, 10, 10, 100]}))
     assert got["C1"] == "inconclusive"
-    # QiRL's quality interval straddles the margin
-    got = outcomes(make_data(tiny, quality={"qirl": [0.99, 0.6, 0.99, 0.7, 0.99]}))
+    # QiRL's quality interval straddles the margin, its mean within it (d = -0.03)
+    got = outcomes(make_data(tiny, quality={"qirl": [0.99, 0.85, 0.99, 0.88, 0.99]}))
     assert got["C4"] == "inconclusive"
     # Boltzmann slightly lower but within noise
     got = outcomes(make_data(tiny, quality={"qlearning-boltzmann": [0.94, 0.97, 0.93, 0.99,
                                                                     0.90]}))
     assert got["C3"] == "inconclusive"
+
+
+def test_trajectory_claims_not_applicable_where_flights_do_not_arrive(tiny: Scenario) -> None:
+    data = make_data(tiny)
+    runs = data.runs.copy()
+    # 2 of 5 ε-greedy seeds arrive under paper: fewer than half
+    egreedy = (runs["algorithm"] == "qlearning-egreedy") & (runs["formulation"] == "paper")
+    runs.loc[egreedy, "reached"] = runs.loc[egreedy, "seed"] < 2
+    data = rp.ReportData(episodes=data.episodes, checkpoints=data.checkpoints, runs=runs,
+                         optima=data.optima, scenarios=data.scenarios)
+    got = outcomes(data)
+    assert got["C3"] == got["C4"] == "not applicable"
+    assert got["C1"] == "supported"  # speed claims do not ask for arrival
+    assert outcomes(data, "arrive")["C3"] == "supported"
 
 
 def test_verdict_thresholds_of_the_rules(tiny: Scenario) -> None:
@@ -327,6 +361,11 @@ def test_verdict_thresholds_of_the_rules(tiny: Scenario) -> None:
     assert got["C4"] == "supported"
     got = outcomes(make_data(tiny, quality={"qlearning-egreedy": base,
                                             "qirl": [q - 0.08 for q in base]}))
+    assert got["C4"] == "contradicted"
+    # 0.08 below in the mean, but too noisy for the interval to clear the margin
+    noisy = [0.95, 0.99, 0.91, 0.97, 0.93]
+    got = outcomes(make_data(tiny, quality={"qlearning-egreedy": noisy,
+                                            "qirl": [0.99, 0.7, 0.99, 0.75, 0.92]}))
     assert got["C4"] == "not supported"
 
 
@@ -335,19 +374,65 @@ def test_verdict_numbers_and_rules_in_the_report(built: tuple[rp.ReportData, rp.
     data, paths = built
     text = paths.markdown.read_text(encoding="utf-8")
     table = markdown_table(text.replace("## Verdicts\n", "### Verdicts\n"), "Verdicts")
-    assert table["__header__"][1:3] == ["tiny · paper", "tiny · arrive"]
-    for claim in ("C1", "C2", "C3", "C4"):
+    assert table["__header__"][:4] == ["claim", "metric", "tiny · paper", "tiny · arrive"]
+    records = json.loads(paths.verdicts.read_text(encoding="utf-8"))
+    for claim in ("C1", "C2", "C3", "C4", "C5"):
         (row,) = [r for k, r in table.items() if k.startswith(f"{claim}:")]
-        assert row[1:3] == ["supported", "supported"]
+        metric = "final-quality" if claim in ("C3", "C4") else "behaviour"
+        assert row[1] == metric
+        for formulation, cell in zip(("paper", "arrive"), row[2:4], strict=True):
+            (rec,) = [r for r in records if r["claim"] == claim and r["metric"] == metric
+                      and r["formulation"] == formulation
+                      and r["threshold"] in (None, 0.9)]
+            assert cell == rec["verdict"]
     assert "Mann-Whitney" in text
     assert "Welch" in text
     assert "p < 0.05" in text
-    c1 = next(v for v in rp.claim_verdicts(data) if v.claim == "C1")
+    assert "## Threshold sweep" in text
+    c1 = next(v for v in rp.claim_verdicts(data)
+              if v.claim == "C1" and v.metric == "greedy" and v.threshold == 0.9)
     test = stats.mannwhitneyu(FAST_ETT, [80, 90, math.inf, 70, 100], alternative="less",
                               method="asymptotic", use_continuity=True)
-    assert c1.statistics["p"] == pytest.approx(test.pvalue)
-    assert c1.statistics["ratio"] == pytest.approx(20 / 90)
-    assert f"p = {test.pvalue:.3g}" in text
+    assert c1.p_value == pytest.approx(test.pvalue)
+    assert c1.ratio == pytest.approx(20 / 90)
+    assert f"| {test.pvalue:.3g} |" in text
+
+
+def test_verdicts_json_is_strict_and_has_every_field(
+        built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    _, paths = built
+    text = paths.verdicts.read_text(encoding="utf-8")
+    records = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict {c}"))
+    fields = {"claim", "scenario", "formulation", "tuning", "metric", "threshold", "verdict",
+              "a", "b", "ratio", "p_value", "p_value_opposite", "p_value_holm", "median_a",
+              "median_b", "reaching_a", "reaching_b", "n_a", "n_b", "rule"}
+    assert all(fields <= set(r) for r in records)
+    # 3 speed claims x 4 metrics x 4 thresholds + C3, C4, in each of the 2 settings
+    assert len(records) == (3 * 4 * 4 + 2) * 2
+    assert {r["tuning"] for r in records} == {"tuned"}
+    assert {r["threshold"] for r in records} == {0.8, 0.85, 0.9, 0.95, None}
+    assert all(r["p_value"] is None for r in records if r["claim"] == "C4")
+
+
+def test_two_tunings_are_two_settings(tiny: Scenario, tmp_path: Path) -> None:
+    data = make_data(tiny)
+    slow = make_data(tiny, ett={"qirl": SLOW_ETT, "qlearning-egreedy": FAST_ETT})
+
+    def both(name: str) -> pd.DataFrame:
+        return pd.concat([getattr(data, name).assign(tuning="tuned"),
+                          getattr(slow, name).assign(tuning="paper")], ignore_index=True)
+
+    two = rp.ReportData(episodes=both("episodes"), checkpoints=both("checkpoints"),
+                        runs=both("runs"), optima=data.optima, scenarios=data.scenarios)
+    verdicts = [v for v in rp.claim_verdicts(two)
+                if v.claim == "C1" and v.metric == "greedy" and v.threshold == 0.9
+                and v.formulation == "paper"]
+    assert {v.tuning: v.verdict for v in verdicts} == {"tuned": "supported",
+                                                       "paper": "contradicted"}
+    text = rp.build_report(two, tmp_path).markdown.read_text(encoding="utf-8")
+    table = markdown_table(text.replace("## Verdicts\n", "### Verdicts\n"), "Verdicts")
+    assert table["__header__"][2:] == ["tiny · paper · tuned", "tiny · paper · paper",
+                                       "tiny · arrive · tuned", "tiny · arrive · paper"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -410,7 +495,8 @@ def test_files_are_written_atomically(built: tuple[rp.ReportData, rp.ReportPaths
     root = paths.markdown.parent
     leftovers = [p for p in root.rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".")]
     assert leftovers == []
-    assert sorted(p.name for p in root.iterdir()) == ["figures", "report.html", "report.md"]
+    assert sorted(p.name for p in root.iterdir()) == ["figures", "report.html", "report.md",
+                                                      "verdicts.json"]
 
 
 @pytest.mark.slow
