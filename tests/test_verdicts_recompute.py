@@ -245,12 +245,11 @@ def expected_verdicts(episodes: pd.DataFrame, checkpoints: pd.DataFrame, runs: p
             for metric in METRICS:
                 floor_key = "greedy_floor" if metric.startswith("greedy") else "behaviour_floor"
                 for claim, (a, b, _, _) in SPEED.items():
-                    ga = sorted((k[4], v) for k, v in fig.items() if k[0] == a and k[1:4] == setting)
-                    gb = sorted((k[4], v) for k, v in fig.items() if k[0] == b and k[1:4] == setting)
-                    floors = [v[floor_key] for _, v in ga + gb if not math.isnan(v[floor_key])]
+                    ga = [v for k, v in sorted(fig.items()) if k[0] == a and k[1:4] == setting]
+                    gb = [v for k, v in sorted(fig.items()) if k[0] == b and k[1:4] == setting]
+                    floors = [v[floor_key] for v in ga + gb if not math.isnan(v[floor_key])]
                     floor = max(floors) if floors else math.nan
-                    row = speed(claim, [v[metric] for _, v in ga], [v[metric] for _, v in gb],
-                                floor)
+                    row = speed(claim, [v[metric] for v in ga], [v[metric] for v in gb], floor)
                     rows.append({**row, "claim": claim, "scenario": setting[0],
                                  "formulation": setting[1], "tuning": setting[2],
                                  "metric": metric, "threshold": theta, "a": a, "b": b})
