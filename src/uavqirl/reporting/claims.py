@@ -342,11 +342,17 @@ def settings_of_runs(runs: pd.DataFrame) -> list[tuple[str, str, str]]:
     return _sort_settings(list(zip(*(r[k].astype(str) for k in SETTING_KEYS), strict=True)))
 
 
-def _of(frame: pd.DataFrame, setting: tuple[str, str, str], algorithm: str) -> pd.DataFrame:
-    mask = (frame["algorithm"] == algorithm)
-    for key, value in zip(SETTING_KEYS, setting, strict=True):
-        mask &= frame[key] == value
-    return frame[mask].sort_values("seed", kind="stable")
+class _Groups:
+    """A table's rows per (setting, algorithm), each sorted by seed (grouped once)."""
+
+    def __init__(self, frame: pd.DataFrame) -> None:
+        self._empty = frame.iloc[0:0]
+        self._groups: dict[tuple[str, ...], pd.DataFrame] = {} if frame.empty else {
+            tuple(map(str, key)): rows.sort_values("seed", kind="stable")
+            for key, rows in frame.groupby([*SETTING_KEYS, "algorithm"], sort=False)}
+
+    def of(self, setting: tuple[str, str, str], algorithm: str) -> pd.DataFrame:
+        return self._groups.get((*setting, algorithm), self._empty)
 
 
 def _row(claim: str, setting: tuple[str, str, str], metric: str, threshold: float, a: str,
@@ -362,11 +368,11 @@ def _row(claim: str, setting: tuple[str, str, str], metric: str, threshold: floa
                    rule=rule, **fields)
 
 
-def _quality_rows(runs: pd.DataFrame, setting: tuple[str, str, str], rules: dict[str, str],
+def _quality_rows(runs: _Groups, setting: tuple[str, str, str], rules: dict[str, str],
                   alpha: float, confidence: float) -> list[Verdict]:
     out = []
     for claim, (a, b) in QUALITY_CLAIMS.items():
-        ra, rb = _of(runs, setting, a), _of(runs, setting, b)
+        ra, rb = runs.of(setting, a), runs.of(setting, b)
         qa = ra["quality"].to_numpy(dtype=np.float64)
         qb = rb["quality"].to_numpy(dtype=np.float64)
         arrived = (int(ra["reached"].sum()), int(rb["reached"].sum()))
@@ -436,13 +442,16 @@ def verdicts_of(t: ReportTables, thresholds: Sequence[float] = THRESHOLDS, alpha
     settings = _sort_settings(
         settings_of_runs(runs)
         + [s for table in figures.values() for s in settings_of_runs(table)])
+    groups = {threshold: _Groups(table) for threshold, table in figures.items()}
+    run_groups = _Groups(runs)
+    quality_rules = claim_rules(HEADLINE_THRESHOLD, alpha, confidence)
     out: list[Verdict] = []
     for setting in settings:
-        for threshold, table in figures.items():
+        for threshold, table in groups.items():
             rules = claim_rules(threshold, alpha, confidence)
             for metric, (column, floor_column) in METRICS.items():
                 for claim, c in SPEED_CLAIMS.items():
-                    ga, gb = _of(table, setting, c.a), _of(table, setting, c.b)
+                    ga, gb = table.of(setting, c.a), table.of(setting, c.b)
                     floors = pd.concat([ga[floor_column], gb[floor_column]])
                     floor = float(floors.max()) if floors.notna().any() else math.nan
                     s = speed_verdict(ga[column], gb[column], claim_ratio=c.ratio,
@@ -453,8 +462,7 @@ def verdicts_of(t: ReportTables, thresholds: Sequence[float] = THRESHOLDS, alpha
                                     median_b=s.median_b, reaching_a=s.reaching_a,
                                     reaching_b=s.reaching_b, n_a=s.n_a, n_b=s.n_b,
                                     floor=floor))
-        out += _quality_rows(runs, setting, claim_rules(HEADLINE_THRESHOLD, alpha, confidence),
-                             alpha, confidence)
+        out += _quality_rows(run_groups, setting, quality_rules, alpha, confidence)
     order = list(CLAIMS)
     out.sort(key=lambda v: (order.index(v.claim), settings.index(v.setting),
                             list(METRICS).index(v.metric) if v.metric in METRICS else 99,
