@@ -237,7 +237,7 @@ def threshold_sweep_section(doc: Document, records: Sequence[Mapping[str, Any]],
           f"θ = {HEADLINE_THRESHOLD:g}), under each metric and in each setting.")
     header = ["metric", "setting", *(f"θ = {t:g}" for t in thresholds)]
     for claim in SPEED_CLAIMS:
-        doc.h(3, f"{claim}: {CLAIMS[claim]}")
+        doc.h(3, f"{claim} across thresholds: {CLAIMS[claim]}")
         table = []
         for metric in METRICS:
             for s in settings:
