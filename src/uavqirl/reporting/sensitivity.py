@@ -56,9 +56,11 @@ class HeatMap:
 
 
 def tick_label(value: float) -> str:
-    """A grid value in at most two significant digits (``0.0005``, ``3.2``, ``5e-05``)."""
+    """A grid value in two significant digits: ``0.0005``, ``3.2``, ``100``, ``5e-5``."""
     text = f"{value:.2g}"
-    return text.replace("e-0", "e-").replace("e+0", "e")
+    if "e+" in text:  # 100 rather than 1e+02
+        return f"{float(text):.0f}"
+    return text.replace("e-0", "e-")
 
 
 def sensitivity_heatmaps(maps: Sequence[HeatMap], *, label: str = "median quality",

@@ -20,6 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.objectives import BEHAVIOUR_WINDOW
+from uavqirl.reporting.claims import MUCH_FASTER_RATIO, speed_verdict
+from uavqirl.reporting.document import CONTRADICTED, INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
 from uavqirl.studies.robustness import (
     ANNEAL,
     BASELINES,
@@ -38,9 +40,6 @@ from uavqirl.studies.robustness import (
 __all__ = ["CONTRADICTED", "INCONCLUSIVE", "NOT_SUPPORTED", "SUPPORTED", "analyse",
            "behaviour_verdicts", "bootstrap_sensitivity", "place", "sensitivity",
            "sensitivity_verdict"]
-
-SUPPORTED, CONTRADICTED = "supported", "contradicted"
-NOT_SUPPORTED, INCONCLUSIVE = "not supported", "inconclusive"
 
 BEHAVIOUR_METRICS = {"behaviour": "behaviour_episodes",
                      "behaviour-sustained": "behaviour_sustained_episodes"}
@@ -204,12 +203,13 @@ def sensitivity_verdict(grids: Mapping[str, Mapping[str, Any] | None], layouts: 
     {baseline: {"d_spread", "d_plateau", their bounds "d_spread_low", "d_spread_high",
     "d_plateau_low", "d_plateau_high"}}}``.
     """
-    baselines = [a for a in BASELINES if grids.get(a) is not None]
-    q = grids.get(QIRL)
+    present: dict[str, Mapping[str, Any]] = {a: g for a, g in grids.items() if g is not None}
+    baselines = [a for a in BASELINES if a in present]
+    q = present.get(QIRL)
     if q is None or not baselines:
         return {"verdict": INCONCLUSIVE, "reason": "QiRL or both baselines missing",
                 "comparisons": {}}
-    few = [a for a in (QIRL, *baselines) if int(grids[a]["settings"]) < 2]  # type: ignore[index]
+    few = [a for a in (QIRL, *baselines) if int(present[a]["settings"]) < 2]
     if few:
         return {"verdict": INCONCLUSIVE, "comparisons": {},
                 "reason": f"fewer than two settings for {', '.join(few)}: no sensitivity"}
@@ -218,20 +218,19 @@ def sensitivity_verdict(grids: Mapping[str, Mapping[str, Any] | None], layouts: 
                 "reason": f"{layouts} layouts, fewer than {MIN_LAYOUTS}"}
     draws = np.random.default_rng(np.random.SeedSequence(BOOTSTRAP_SEED)).integers(
         0, layouts, size=(BOOTSTRAP_RESAMPLES, layouts))
-    boot = {a: bootstrap_sensitivity(np.asarray(grids[a]["quality"]), draws)  # type: ignore[index]
+    boot = {a: bootstrap_sensitivity(np.asarray(present[a]["quality"]), draws)
             for a in (QIRL, *baselines)}
     s_q, w_q = float(q["spread"]), float(q["plateau"])
     comparisons: dict[str, dict[str, float]] = {}
     for b in baselines:
-        g = grids[b]
-        assert g is not None
+        g = present[b]
         c = {"d_spread": float(g["spread"]) - s_q, "d_plateau": w_q - float(g["plateau"])}
         c["d_spread_low"], c["d_spread_high"] = _bounds(boot[b][0] - boot[QIRL][0])
         c["d_plateau_low"], c["d_plateau_high"] = _bounds(boot[QIRL][1] - boot[b][1])
         comparisons[b] = c
     numbers = f"QiRL spread {s_q:.3f}, plateau {w_q:.2f}; " + "; ".join(
-        f"{b} spread {float(grids[b]['spread']):.3f}, "  # type: ignore[index]
-        f"plateau {float(grids[b]['plateau']):.2f} "  # type: ignore[index]
+        f"{b} spread {float(present[b]['spread']):.3f}, "
+        f"plateau {float(present[b]['plateau']):.2f} "
         f"(d_s {c['d_spread']:+.3f} [{c['d_spread_low']:+.3f}, {c['d_spread_high']:+.3f}], "
         f"d_w {c['d_plateau']:+.2f} [{c['d_plateau_low']:+.2f}, {c['d_plateau_high']:+.2f}])"
         for b, c in comparisons.items())
@@ -280,8 +279,6 @@ def behaviour_verdicts(form_rows: Sequence[Mapping[str, Any]], episodes: int
     `BEHAVIOUR_WINDOW`). One row per baseline, annealing length and metric, with the
     `SpeedTest`'s fields.
     """
-    from uavqirl.reporting.claims import MUCH_FASTER_RATIO, speed_verdict
-
     def default_runs(algorithm: str, anneal: int | None) -> list[Mapping[str, Any]]:
         want = centre(algorithm, episodes)
         if anneal is not None:
@@ -309,8 +306,10 @@ def behaviour_verdicts(form_rows: Sequence[Mapping[str, Any]], episodes: int
 
 
 def _grover_check(form_rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Per Grover-form setting: its median quality beside QiRL's at the same setting, and
-    on how many layouts the two forms' final qualities differ."""
+    """Per Grover-form setting: its median quality beside QiRL's at the same setting.
+
+    Also on how many layouts the two forms' final qualities differ, and by how much at most.
+    """
     settings: dict[str, dict[str, dict[str, float]]] = {}
     for r in form_rows:
         if r["algorithm"] in (QIRL, GROVER):
