@@ -36,6 +36,7 @@ from uavqirl.studies.robustness import (
 from uavqirl.studies.robustness_analysis import (
     analyse,
     behaviour_verdicts,
+    holm_adjust,
     place,
     sensitivity,
     sensitivity_verdict,
@@ -405,6 +406,22 @@ def test_behaviour_verdicts_compare_qirl_with_each_baseline_at_both_annealing_le
     assert got[(BASELINES[1], E // 2, "behaviour")]["test"].verdict == NOT_SUPPORTED
     s = got[(BASELINES[1], E, "behaviour-sustained")]["test"]
     assert (s.median_a, s.median_b) == (225.0, 425.0)
+
+    # Holm's step-down adjustment, one family per metric, by a plain loop
+    holm_adjust(out)
+    for metric in ("behaviour", "behaviour-sustained"):
+        family = [r for r in out if r["metric"] == metric]
+        for field, key in (("p_value", "p_holm"), ("p_value_opposite", "p_opposite_holm")):
+            ps = sorted((getattr(r["test"], field), i) for i, r in enumerate(family))
+            m, running = len(ps), 0.0
+            for rank, (p, i) in enumerate(ps):
+                running = max(running, (m - rank) * p)
+                assert family[i][key] == pytest.approx(min(1.0, running), rel=1e-12)
+        for r in family:
+            t = r["test"]
+            want = (r["p_holm"] < 0.05 if t.verdict == SUPPORTED else
+                    r["p_opposite_holm"] < 0.05 if t.verdict == CONTRADICTED else None)
+            assert r["holds_holm"] == want
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from uavqirl.model.objectives import BEHAVIOUR_WINDOW
 from uavqirl.reporting.claims import MUCH_FASTER_RATIO, speed_verdict
 from uavqirl.reporting.document import CONTRADICTED, INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
+from uavqirl.reporting.statistics import holm
 from uavqirl.studies.robustness import (
     ANNEAL,
     BASELINES,
@@ -38,12 +39,14 @@ from uavqirl.studies.robustness import (
 )
 
 __all__ = ["CONTRADICTED", "INCONCLUSIVE", "NOT_SUPPORTED", "SUPPORTED", "analyse",
-           "behaviour_verdicts", "bootstrap_sensitivity", "place", "sensitivity",
+           "behaviour_verdicts", "bootstrap_sensitivity", "holm_adjust", "place", "sensitivity",
            "sensitivity_verdict"]
 
 BEHAVIOUR_METRICS = {"behaviour": "behaviour_episodes",
                      "behaviour-sustained": "behaviour_sustained_episodes"}
 """The speed metrics of the annealing comparison and the result key of each."""
+SIGNIFICANCE = 0.05
+"""The level of the speed rule's tests (speed_verdict's default alpha)."""
 
 
 def place(algorithm: str, hyperparameters: Mapping[str, Any], episodes: int
@@ -184,6 +187,7 @@ def analyse(rows: Sequence[Mapping[str, Any]], *, episodes: int, threshold: floa
             {a: e["grid"] for a, e in table[form].items() if a != GROVER}, len(layouts))
         speed[form] = behaviour_verdicts(form_rows, episodes)
         grover[form] = _grover_check(form_rows)
+    holm_adjust([row for rows_ in speed.values() for row in rows_])
     return {"table": table, "verdicts": verdicts, "speed": speed, "grover": grover,
             "threshold": threshold, "episodes": episodes, "runs": len(rows),
             "layouts": len({r["scenario"] for r in rows})}
@@ -299,10 +303,30 @@ def behaviour_verdicts(form_rows: Sequence[Mapping[str, Any]], episodes: int
             for metric, key in BEHAVIOUR_METRICS.items():
                 test = speed_verdict(_episodes(qirl, key), _episodes(other, key),
                                      claim_ratio=ratio, strict=strict,
-                                     floor=float(BEHAVIOUR_WINDOW))
+                                     floor=float(BEHAVIOUR_WINDOW), alpha=SIGNIFICANCE)
                 out.append({"claim": claim, "baseline": baseline, ANNEAL: anneal,
                             "metric": metric, "test": test})
     return out
+
+
+def holm_adjust(rows: Sequence[dict[str, Any]]) -> None:
+    """Add Holm-adjusted p-values to `behaviour_verdicts` rows, one family per metric.
+
+    A family is every test under one metric (all formulations, baselines and annealing
+    lengths); ``p_holm`` adjusts ``p_value`` (QiRL faster), ``p_opposite_holm``
+    ``p_value_opposite`` (QiRL slower), each within its family (NaN: no test). ``holds_holm``
+    says whether a supported verdict keeps p_holm < 0.05, a contradicted one p_opposite_holm
+    < 0.05 (None for the other verdicts).
+    """
+    for metric in BEHAVIOUR_METRICS:
+        family = [r for r in rows if r["metric"] == metric]
+        p = holm([r["test"].p_value for r in family])
+        p_opp = holm([r["test"].p_value_opposite for r in family])
+        for r, a, b in zip(family, p, p_opp, strict=True):
+            r["p_holm"], r["p_opposite_holm"] = float(a), float(b)
+            verdict = r["test"].verdict
+            r["holds_holm"] = (bool(a < SIGNIFICANCE) if verdict == SUPPORTED else
+                               bool(b < SIGNIFICANCE) if verdict == CONTRADICTED else None)
 
 
 def _grover_check(form_rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:

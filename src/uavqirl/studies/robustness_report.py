@@ -211,7 +211,10 @@ def _speed(doc: Any, analysis: Mapping[str, Any]) -> None:
           "metrics (the layouts as replicates), by the speed rule: C1 (QiRL much faster "
           "than ε-greedy: median ratio r <= 0.5), C2 (QiRL faster than Boltzmann: r < 1); "
           "E = episodes to the threshold, +∞ where never reached; one-sided Mann-Whitney U "
-          f"tests; the floor of the behaviour metrics is episode {BEHAVIOUR_WINDOW}.")
+          f"tests; the floor of the behaviour metrics is episode {BEHAVIOUR_WINDOW}. Holm: "
+          "step-down adjusted p-values, one family per metric (every formulation, baseline "
+          "and annealing length); 'holds under Holm': whether a supported (contradicted) "
+          "verdict keeps its adjusted p (p slower) below 0.05.")
     body = []
     for form, rows in analysis["speed"].items():
         for row in rows:
@@ -219,10 +222,13 @@ def _speed(doc: Any, analysis: Mapping[str, Any]) -> None:
             body.append([f"`{form}`", row["claim"], row["baseline"],
                          f"{row[ANNEAL]} episodes", row["metric"], t.verdict, _num(t.ratio),
                          _p(t.p_value), _p(t.p_value_opposite),
+                         f"{_p(row.get('p_holm'))} / {_p(row.get('p_opposite_holm'))}",
+                         {True: "yes", False: "no", None: "-"}[row.get("holds_holm")],
                          f"{_episodes(t.median_a)} / {_episodes(t.median_b)}",
                          f"{t.reaching_a}/{t.n_a} / {t.reaching_b}/{t.n_b}"])
     doc.table(["formulation", "claim", "baseline", "annealed over", "metric", "verdict", "r",
-               "p (QiRL faster)", "p (QiRL slower)", "median E: QiRL / baseline",
+               "p (QiRL faster)", "p (QiRL slower)", "Holm: p / p (slower)",
+               "holds under Holm", "median E: QiRL / baseline",
                "reaching: QiRL / baseline"], body)
 
 
