@@ -106,7 +106,7 @@ def _stats(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "runs": len(runs), "quality": q, "median": q50, "q25": q25, "q75": q75,
         "arrive_share": float(np.mean([bool(r["reached_destination"]) for r in runs])),
     }
-    for key in ("behaviour_episodes", "behaviour_sustained_episodes", "greedy_episodes"):
+    for key in BEHAVIOUR_METRICS.values():
         e = [math.inf if r.get(key) is None else float(r[key]) for r in runs]
         out[key] = float(np.median(e))  # +inf where over half never reach it
         out[f"{key}_reached"] = sum(math.isfinite(v) for v in e)
