@@ -23,6 +23,7 @@ from uavqirl.studies.robustness import (
     GROVER,
     LAYOUT_BASE,
     LEARNING_RATE,
+    MIN_LAYOUTS,
     PLATEAU_MIN_SHARE,
     PLATEAU_TOLERANCE,
     SPREAD_FACTOR,
@@ -79,7 +80,7 @@ def _rule_items() -> list[str]:
         f"QiRL's plateau covers less than {PLATEAU_MIN_SHARE:.0%} of its grid",
         "else **inconclusive** (the measures favour QiRL, but not beyond the resampling "
         "noise), and wherever a learner of the rule is missing, a grid has fewer than two "
-        "settings, or there are fewer than 3 layouts"]
+        f"settings, or there are fewer than {MIN_LAYOUTS} layouts"]
 
 
 def write_report(analysis: Mapping[str, Any], out: Path,
