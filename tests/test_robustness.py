@@ -465,6 +465,22 @@ def test_the_quick_study_runs_end_to_end_and_reports_its_data(
         want = analyse(rows, episodes=60)["verdicts"][form]
         assert f"{form}: claim {want['verdict']} (" in text
         assert f"| `{form}` | {want['verdict']} |" in md
+        # the gamma row of the compact table
+        for alg in RULE:
+            d = centre(alg, 60)
+            cells_g = []
+            for g in GAMMAS:
+                q = [r["quality"] for r in rows if (r["formulation"], r["algorithm"]) == (
+                    form, alg) and r["hyperparameters"] == {**d, "gamma": g}]
+                assert len(q) == 3
+                cells_g.append(f"{np.median(q):.3f}" + "*" * (g == d["gamma"]))
+            last = "-"
+            if alg in BASELINES:
+                half = [r["quality"] for r in rows if (r["formulation"], r["algorithm"]) == (
+                    form, alg) and r["hyperparameters"] == {**d, "anneal_episodes": 30}]
+                assert len(half) == 3
+                last = f"{np.median(half):.3f}"
+            assert f"| `{form}` | {alg} | {' | '.join(cells_g)} | {last} |" in md
     assert "| `arrive` | C1 | qlearning-egreedy | 30 episodes | behaviour |" in md
     assert "3 random layouts" in md
     assert "60 episodes per run" in md

@@ -20,6 +20,7 @@ from uavqirl.reporting.sensitivity import HeatMap, sensitivity_heatmaps, tick_la
 from uavqirl.studies.robustness import (
     ANNEAL,
     BOOTSTRAP_RESAMPLES,
+    GAMMAS,
     GROVER,
     LAYOUT_BASE,
     LEARNING_RATE,
@@ -27,6 +28,7 @@ from uavqirl.studies.robustness import (
     PLATEAU_MIN_SHARE,
     PLATEAU_TOLERANCE,
     SPREAD_FACTOR,
+    centre,
 )
 
 __all__ = ["heatmaps", "write_report"]
@@ -151,7 +153,7 @@ def write_report(analysis: Mapping[str, Any], out: Path,
                    "Median quality over the layouts per setting: exploration parameter (rows) "
                    "by learning rate alpha (columns), one panel per learner and formulation, "
                    "one colour scale; the outlined cell is the learner's default.")
-    _gamma_anneal(doc, table)
+    _gamma_anneal(doc, table, int(analysis["episodes"]))
     _speed(doc, analysis)
     _grover(doc, analysis)
     doc.h(2, "Per setting")
@@ -185,13 +187,30 @@ def _stat_cells(s: Mapping[str, Any]) -> list[str]:
             f"({s['behaviour_sustained_episodes_reached']})"]
 
 
-def _gamma_anneal(doc: Any, table: Mapping[str, Any]) -> None:
+def _gamma_anneal(doc: Any, table: Mapping[str, Any], episodes: int) -> None:
     doc.h(2, "Discount factor and annealing length")
     doc.p("Each learner at its defaults but one: gamma in 0.95, 0.99, 1; for the baselines "
           "also annealed over half of the run (the rest anneal over the whole run). "
           "Behaviour episodes: the first episode at which the mean return of the last "
           f"{BEHAVIOUR_WINDOW} episodes reaches the threshold x the exact optimum return "
-          "(median over the layouts; never: more than half never reach it).")
+          "(median over the layouts; never: more than half never reach it). First the median "
+          "quality alone (the learner's default marked *), then every number.")
+    compact = []
+    for form, algs in table.items():
+        for alg, entry in algs.items():
+            if alg == GROVER:
+                continue
+            default = centre(alg, episodes)
+            cells = []
+            for g in GAMMAS:
+                row = next((r for r in entry["gamma"] if r["gamma"] == g), None)
+                mark = "*" if default["gamma"] == g else ""
+                cells.append("-" if row is None else f"{_num(row['median'])}{mark}")
+            half = next((r for r in entry["anneal"] if r[ANNEAL] == episodes // 2), None)
+            cells.append("-" if half is None else _num(half["median"]))
+            compact.append([f"`{form}`", alg, *cells])
+    doc.table(["formulation", "learner", *(f"gamma = {g:g}" for g in GAMMAS),
+               "annealed over half the run"], compact)
     body = []
     for form, algs in table.items():
         for alg, entry in algs.items():
