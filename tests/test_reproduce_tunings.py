@@ -46,7 +46,9 @@ def test_the_cli_refuses_bad_options_in_one_line(argv: list[str], tmp_path: Path
     out = tmp_path / "out"
     assert main(["reproduce", "--out", str(out), "--no-progress", *argv]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and argv[0] in err and argv[1] in err
+    assert "\n" not in err
+    assert argv[0] in err
+    assert argv[1] in err
     assert not out.exists()
 
 
@@ -69,7 +71,9 @@ def test_paper_runs_use_the_paper_faithful_overrides_on_top_of_the_defaults() ->
     assert [r.run_id for r in config.runs()] == list(dict.fromkeys(ids))
     # the policy saved for the map is the first set's QiRL seed 0, once per setting
     saved = [(t, s.scenario.name, s.formulation) for t, s in pairs if s.save_policy]
-    assert saved and {t for t, *_ in saved} == {"paper"} and len(saved) == len(set(saved))
+    assert saved
+    assert {t for t, *_ in saved} == {"paper"}
+    assert len(saved) == len(set(saved))
 
 
 def test_a_reproduction_of_both_sets_tables_every_run_under_each(tiny: Scenario,
@@ -106,5 +110,6 @@ def test_a_reproduction_of_both_sets_tables_every_run_under_each(tiny: Scenario,
             pd.testing.assert_frame_equal(a, b)
     assert shared == (len(config.tuned_runs()) - distinct) // config.seeds
     meta = json.loads((tmp_path / "r" / "meta.json").read_text())
-    assert meta["tunings"] == ["paper", "tuned"] and meta["checkpoint_every"] == 7
+    assert meta["tunings"] == ["paper", "tuned"]
+    assert meta["checkpoint_every"] == 7
     assert set(meta["hyperparameters_by_tuning"]) == {"paper", "tuned"}
