@@ -1,27 +1,39 @@
-"""Fig. 3(a), the accumulated reward (return) per training episode, and its statistics.
+"""Curves over training: Fig. 3(a)'s returns per episode and the greedy quality per checkpoint.
 
-`fig3a_returns` draws, per panel (scenario x formulation) and algorithm, the mean over seeds of
-each seed's trailing moving average (`moving_average`) and its t-interval band across seeds
-(`mean_ci_by_episode`), with the exact optimum return. Artists carry a ``gid``:
-``mean:ALGORITHM``, ``band:ALGORITHM``, ``optimum``.
+- `fig3a_returns`: per panel (scenario x formulation) and algorithm, the mean over seeds of each
+  seed's trailing moving average of the behaviour returns (`moving_average`) and its t-interval
+  band across seeds (`mean_ci_by_episode`), divided by the panel's exact optimum return; lines at
+  the optimum (1), at the threshold and, under ``paper``, at the best two-cell loop's return.
+- `fig_greedy_quality`: per panel and algorithm, the mean over seeds of the greedy quality at
+  each checkpoint (the verdicts' greedy metric) and its t-interval band
+  (`quality_by_checkpoint`), with the threshold.
+
+Each figure draws one tuning of the runs (`uavqirl.reporting.frames.of_tuning`). Artists carry
+a ``gid``: ``mean:ALGORITHM``, ``band:ALGORITHM``, ``optimum``, ``threshold``, ``loop``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import pandas as pd
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 from numpy.typing import ArrayLike, NDArray
 
-from uavqirl.reporting.frames import as_frame
-from uavqirl.reporting.statistics import t_quantile
+from uavqirl.model.scenario import Scenario
+from uavqirl.reporting.facts import loiter_return
+from uavqirl.reporting.frames import as_frame, of_tuning, tunings
+from uavqirl.reporting.statistics import t_interval, t_quantile
 from uavqirl.reporting.style import (
     ALGORITHM_LINESTYLES,
     COLUMN_WIDTH_IN,
+    LOOP_COLOUR,
     OPTIMUM_COLOUR,
+    THRESHOLD_COLOUR,
     TICK_PT,
     algorithm_colour,
     algorithm_label,
@@ -30,7 +42,11 @@ from uavqirl.reporting.style import (
     style_axes,
 )
 
-__all__ = ["fig3a_returns", "mean_ci_by_episode", "moving_average"]
+__all__ = ["LOOP_LABEL", "fig3a_returns", "fig_greedy_quality", "mean_ci_by_episode",
+           "moving_average", "quality_by_checkpoint"]
+
+LOOP_LABEL = "best two-cell loop (the loop the learners find; not a proven best)"
+"""The label of Fig. 3(a)'s line at the return of `uavqirl.reporting.facts.loiter_return`."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -82,93 +98,205 @@ def mean_ci_by_episode(episodes: pd.DataFrame, smoothing: int = 20, confidence: 
                         index=pd.Index(wide.index.to_numpy(), name="episode"))
 
 
+def quality_by_checkpoint(checkpoints: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
+    """Per checkpoint episode, across seeds: the mean greedy quality and its t half-width.
+
+    ``checkpoints`` holds one algorithm's rows of one setting (columns seed, episode, quality).
+    At each checkpoint episode, over the seeds that have it: `uavqirl.reporting.statistics.
+    t_interval` of their qualities (mean +- t_{(1+confidence)/2, n-1} s / sqrt(n), NaN where
+    n < 2). Returns a frame indexed by episode (ascending) with columns mean, half_width, n.
+    """
+    rows = []
+    for episode, group in checkpoints.groupby("episode", sort=True):
+        q = pd.to_numeric(group["quality"], errors="coerce").to_numpy(dtype=np.float64)
+        mean, half = t_interval(q, confidence)
+        rows.append((int(episode), mean, half, int(np.isfinite(q).sum())))
+    frame = pd.DataFrame(rows, columns=["episode", "mean", "half_width", "n"])
+    return frame.set_index("episode")
+
+
 # ---------------------------------------------------------------------------------------------
-# Fig. 3(a): accumulated reward per episode
+# Panels: one per scenario x formulation
+# ---------------------------------------------------------------------------------------------
+def _panels(frame: pd.DataFrame, width_in: float, height_in: float | None
+            ) -> tuple[Figure, Any, list[str], list[str]]:
+    scenarios = sorted(frame["scenario"].unique())
+    present = set(frame["formulation"].unique())  # unique() first: fast on Arrow-backed strings
+    formulations = [f for f in ("paper", "arrive") if f in present]
+    formulations += sorted(present - set(formulations))
+    nrows, ncols = len(scenarios), len(formulations)
+    height = height_in if height_in is not None else 0.55 + 1.45 * nrows
+    fig = new_figure(width_in, height)
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True)
+    return fig, axes, scenarios, formulations
+
+
+def _draw_mean_band(ax: Axes, algorithm: str, x: NDArray[np.float64], mean: NDArray[np.float64],
+                    half: NDArray[np.float64]) -> None:
+    colour = algorithm_colour(algorithm)
+    style = ALGORITHM_LINESTYLES.get(algorithm, "-")
+    (line,) = ax.plot(x, mean, color=colour, ls=style, lw=0.9, label=algorithm_label(algorithm),
+                      zorder=3.5 if style != "-" else 3)
+    line.set_gid(f"mean:{algorithm}")
+    ok = np.isfinite(half)
+    if ok.any():
+        band = ax.fill_between(x, mean - half, mean + half, where=ok, color=colour, alpha=0.22,
+                               lw=0, zorder=2)
+        band.set_gid(f"band:{algorithm}")
+
+
+def _finish_panel(ax: Axes, title: str, last_row: bool, first_col: bool, ylabel: str) -> None:
+    ax.set_title(title, pad=2)
+    ax.yaxis.set_major_locator(MaxNLocator(5))
+    ax.xaxis.set_major_locator(MaxNLocator(4, integer=True))
+    ax.grid(True, lw=0.3, alpha=0.5)
+    if last_row:
+        ax.set_xlabel("episode")
+    if first_col:
+        ax.set_ylabel(ylabel)
+    style_axes(ax)
+
+
+def _tuning_note(table: pd.DataFrame, tuning: str | None) -> str:
+    # named in the legend's title where the table holds a tuning column
+    if "tuning" not in table.columns:
+        return ""
+    return f"; hyperparameters: {tunings(table)[0] if tuning is None else tuning}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Fig. 3(a): accumulated reward per episode, over the optimum
 # ---------------------------------------------------------------------------------------------
 def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence: float = 0.95,
-                  width_in: float = COLUMN_WIDTH_IN, height_in: float | None = None) -> Figure:
-    """Fig. 3(a): the return of each training episode, one panel per scenario x formulation.
+                  threshold: float | None = 0.9, scenarios: Mapping[str, Scenario] | None = None,
+                  tuning: str | None = None, width_in: float = COLUMN_WIDTH_IN,
+                  height_in: float | None = None) -> Figure:
+    """Fig. 3(a): each training episode's return over the exact optimum return, per setting.
 
     Rows are scenarios, columns formulations. Per algorithm: the mean over seeds of each seed's
     trailing moving average of ``smoothing`` episodes (default 20; 1 = no smoothing), and a band
     of its ``confidence`` (default 95 %) t-interval across seeds, mean +- t_{n-1} s / sqrt(n)
-    (`mean_ci_by_episode`; no band where fewer than 2 seeds have the episode). The dashed black
-    line is the exact optimum return of the panel's formulation (``optima.optimum_return``).
-    Returns are behaviour-policy returns (exploration included), in physical units: the sum over
-    the episode's steps of the rewards in bit/s, arrival bonus included.
+    (`mean_ci_by_episode`; no band where fewer than 2 seeds have the episode), both divided by
+    the panel's exact optimum return (``optima.optimum_return`` of its scenario and
+    formulation). Returns are behaviour-policy returns (exploration included): the sum over the
+    episode's steps of the rewards in bit/s, arrival bonus included. Lines: the optimum (1,
+    dashed black), ``threshold`` (dotted grey; None: none) and, under ``paper`` for a scenario
+    in ``scenarios``, the return of the best two-cell loop (`uavqirl.reporting.facts.
+    loiter_return`) over the same optimum, labelled `LOOP_LABEL`. ``tuning``: which runs
+    (`uavqirl.reporting.frames.of_tuning`; None: "tuned" where present).
     """
-    ep = as_frame(episodes, ("algorithm", "scenario", "formulation", "seed", "episode", "return"),
-                  "episodes")
+    all_rows = as_frame(episodes, ("algorithm", "scenario", "formulation", "seed", "episode",
+                                   "return"), "episodes")
     opt = as_frame(optima, ("scenario", "formulation", "optimum_return"), "optima")
-    scenarios = sorted(ep["scenario"].unique())
-    present = set(ep["formulation"].unique())  # unique() first: fast on Arrow-backed strings
-    formulations = [f for f in ("paper", "arrive") if f in present]
-    formulations += sorted(present - set(formulations))
-    nrows, ncols = len(scenarios), len(formulations)
-    if nrows == 0:
-        raise ValueError("episodes: no rows to plot")
-    height = height_in if height_in is not None else 0.55 + 1.45 * nrows
-    fig = new_figure(width_in, height)
-    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True)
+    ep = of_tuning(all_rows, tuning)
+    if ep.empty:
+        raise ValueError("episodes: no rows to plot"
+                         + (f" with tuning = {tuning!r}" if tuning is not None else ""))
+    fig, axes, scenario_names, formulations = _panels(ep, width_in, height_in)
     algorithms = ordered_algorithms(ep["algorithm"].unique())
     # One pass over the rows (a boolean mask per panel and algorithm scans them all each time).
     groups = dict(iter(ep[["algorithm", "scenario", "formulation", "seed", "episode", "return"]]
                        .groupby(["scenario", "formulation", "algorithm"], sort=False)))
-    for r, scenario in enumerate(scenarios):
+    for r, scenario_name in enumerate(scenario_names):
         for c, formulation in enumerate(formulations):
             ax = axes[r][c]
+            ref = opt[(opt["scenario"] == scenario_name) & (opt["formulation"] == formulation)]
+            if ref.empty:
+                raise ValueError(f"optima: no row for scenario {scenario_name!r}, formulation "
+                                 f"{formulation!r}: Fig. 3(a) divides by its optimum return")
+            optimum = float(ref["optimum_return"].iloc[0])
+            if not optimum > 0:
+                raise ValueError(f"optima: optimum_return = {optimum:g} for {scenario_name!r}, "
+                                 f"{formulation!r}: must be > 0 to divide returns by it")
             for algorithm in algorithms:
-                rows = groups.get((scenario, formulation, algorithm))
+                rows = groups.get((scenario_name, formulation, algorithm))
                 if rows is None or rows.empty:
                     continue
                 stats = mean_ci_by_episode(rows, smoothing, confidence)
-                x = stats.index.to_numpy(dtype=np.float64)
-                colour = algorithm_colour(algorithm)
-                style = ALGORITHM_LINESTYLES.get(algorithm, "-")
-                (line,) = ax.plot(x, stats["mean"].to_numpy(), color=colour, ls=style,
-                                  lw=0.9, label=algorithm_label(algorithm),
-                                  zorder=3.5 if style != "-" else 3)
-                line.set_gid(f"mean:{algorithm}")
-                ok = np.isfinite(stats["half_width"].to_numpy())
-                if ok.any():
-                    m = stats["mean"].to_numpy()
-                    h = stats["half_width"].to_numpy()
-                    band = ax.fill_between(x, m - h, m + h, where=ok, color=colour, alpha=0.22,
-                                           lw=0, zorder=2)
-                    band.set_gid(f"band:{algorithm}")
-            ref = opt[(opt["scenario"] == scenario) & (opt["formulation"] == formulation)]
-            if not ref.empty:
-                line = ax.axhline(float(ref["optimum_return"].iloc[0]), color=OPTIMUM_COLOUR,
-                                  ls=(0, (4, 2)), lw=0.9, label="exact optimum", zorder=4)
-                line.set_gid("optimum")
-            ax.set_title(f"{scenario}, {formulation}", pad=2)
-            ax.yaxis.set_major_locator(MaxNLocator(5))
-            ax.xaxis.set_major_locator(MaxNLocator(4, integer=True))
-            ax.grid(True, lw=0.3, alpha=0.5)
-            if r == nrows - 1:
-                ax.set_xlabel("episode")
-            if c == 0:
-                ax.set_ylabel("return (bit/s × steps)")
-            style_axes(ax)
+                _draw_mean_band(ax, algorithm, stats.index.to_numpy(dtype=np.float64),
+                                stats["mean"].to_numpy() / optimum,
+                                stats["half_width"].to_numpy() / optimum)
+            line = ax.axhline(1.0, color=OPTIMUM_COLOUR, ls=(0, (4, 2)), lw=0.9,
+                              label="exact optimum", zorder=4)
+            line.set_gid("optimum")
+            if threshold is not None:
+                line = ax.axhline(threshold, color=THRESHOLD_COLOUR, ls=(0, (1, 1.5)), lw=0.9,
+                                  label=f"threshold θ = {threshold:g}", zorder=4)
+                line.set_gid("threshold")
+            if formulation == "paper" and scenarios is not None and scenario_name in scenarios:
+                loop = loiter_return(scenarios[scenario_name])[0]
+                line = ax.axhline(loop / optimum, color=LOOP_COLOUR, ls=(0, (6, 1.5, 1, 1.5)),
+                                  lw=0.8, label=LOOP_LABEL, zorder=4)
+                line.set_gid("loop")
+            _finish_panel(ax, f"{scenario_name}, {formulation}", r == len(scenario_names) - 1,
+                          c == 0, "return / exact optimum return")
     handles, labels = _unique_legend(axes)
     smooth_note = f"mean of {smoothing}-episode moving averages" if smoothing > 1 else "mean"
     fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=TICK_PT,
                frameon=False, handlelength=1.6, columnspacing=1.0,
-               title=f"{smooth_note} over seeds, {confidence:.0%} t-interval band",
+               title=f"behaviour return: {smooth_note} over seeds, {confidence:.0%} t-interval "
+                     f"band{_tuning_note(all_rows, tuning)}",
+               title_fontsize=TICK_PT)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# Greedy quality per checkpoint: the verdicts' greedy metric
+# ---------------------------------------------------------------------------------------------
+def fig_greedy_quality(checkpoints: Any, *, threshold: float = 0.9, confidence: float = 0.95,
+                       tuning: str | None = None, width_in: float = COLUMN_WIDTH_IN,
+                       height_in: float | None = None) -> Figure:
+    """The greedy quality at each checkpoint, one panel per scenario x formulation.
+
+    Rows are scenarios, columns formulations. Per algorithm: the mean over seeds of the quality
+    of the greedy rollout at each checkpoint episode and a band of its ``confidence`` t-interval
+    across seeds (`quality_by_checkpoint`); the dotted line is ``threshold``, the quality whose
+    first checkpoint is the greedy convergence figure. ``tuning``: which runs
+    (`uavqirl.reporting.frames.of_tuning`; None: "tuned" where present).
+    """
+    all_rows = as_frame(checkpoints, ("algorithm", "scenario", "formulation", "seed", "episode",
+                                      "quality"), "checkpoints")
+    cp = of_tuning(all_rows, tuning)
+    if cp.empty:
+        raise ValueError("checkpoints: no rows to plot"
+                         + (f" with tuning = {tuning!r}" if tuning is not None else ""))
+    fig, axes, scenario_names, formulations = _panels(cp, width_in, height_in)
+    algorithms = ordered_algorithms(cp["algorithm"].unique())
+    groups = dict(iter(cp[["algorithm", "scenario", "formulation", "seed", "episode", "quality"]]
+                       .groupby(["scenario", "formulation", "algorithm"], sort=False)))
+    for r, scenario_name in enumerate(scenario_names):
+        for c, formulation in enumerate(formulations):
+            ax = axes[r][c]
+            for algorithm in algorithms:
+                rows = groups.get((scenario_name, formulation, algorithm))
+                if rows is None or rows.empty:
+                    continue
+                stats = quality_by_checkpoint(rows, confidence)
+                _draw_mean_band(ax, algorithm, stats.index.to_numpy(dtype=np.float64),
+                                stats["mean"].to_numpy(), stats["half_width"].to_numpy())
+            line = ax.axhline(threshold, color=THRESHOLD_COLOUR, ls=(0, (1, 1.5)), lw=0.9,
+                              label=f"threshold θ = {threshold:g}", zorder=4)
+            line.set_gid("threshold")
+            ax.set_ylim(-0.03, 1.05)
+            _finish_panel(ax, f"{scenario_name}, {formulation}", r == len(scenario_names) - 1,
+                          c == 0, "greedy quality q")
+    handles, labels = _unique_legend(axes)
+    fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=TICK_PT,
+               frameon=False, handlelength=1.6, columnspacing=1.0,
+               title=f"greedy quality at each checkpoint: mean over seeds, {confidence:.0%} "
+                     f"t-interval band{_tuning_note(all_rows, tuning)}",
                title_fontsize=TICK_PT)
     return fig
 
 
 def _unique_legend(axes: Any) -> tuple[list[Any], list[str]]:
-    # one entry per label over every panel, the optimum's last
+    # one entry per label over every panel, the reference lines last (the optimum first)
     seen: dict[str, Any] = {}
     for ax in np.ravel(axes):
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             seen.setdefault(label, handle)
-    optimum = seen.pop("exact optimum", None)
-    labels = list(seen)
-    handles = [seen[k] for k in labels]
-    if optimum is not None:
-        handles.append(optimum)
-        labels.append("exact optimum")
-    return handles, labels
+    references = [k for k in seen if k == "exact optimum"]
+    references += [k for k in seen if k.startswith("threshold")]
+    references += [k for k in seen if k == LOOP_LABEL]
+    labels = [k for k in seen if k not in references] + references
+    return [seen[k] for k in labels], labels

@@ -2,7 +2,9 @@
 
 The report and the figures take the runner's tables as DataFrames, pyarrow Tables or mappings
 of columns (`as_frame`); trajectories and per-user rates are JSON strings in the Parquet files
-(`parse_json`, `as_trajectory`).
+(`parse_json`, `as_trajectory`). A run's hyperparameter set is its ``tuning`` ("tuned" or
+"paper"; a table without the column is all "tuned"): `tunings` lists a table's, `of_tuning`
+keeps one, so that no figure mixes two.
 """
 
 from __future__ import annotations
@@ -14,7 +16,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["as_frame", "as_trajectory", "parse_json"]
+__all__ = ["DEFAULT_TUNING", "as_frame", "as_trajectory", "of_tuning", "parse_json", "tunings"]
+
+DEFAULT_TUNING = "tuned"
+"""The tuning of every row of a table that has no ``tuning`` column."""
+_TUNING_ORDER = ("tuned", "paper")
 
 
 def as_frame(table: Any, columns: Sequence[str] = (), name: str = "table") -> pd.DataFrame:
@@ -48,3 +54,26 @@ def as_trajectory(value: Any) -> list[tuple[int, int]]:
     """A trajectory cell (JSON string or sequence of [ix, iy]) as a list of (ix, iy)."""
     cells = parse_json(value)
     return [(int(c[0]), int(c[1])) for c in cells]
+
+
+def tunings(table: pd.DataFrame) -> list[str]:
+    """The tunings of a table's rows: "tuned", then "paper", then any other, sorted.
+
+    A table without a ``tuning`` column (or with no rows) is all `DEFAULT_TUNING`.
+    """
+    if "tuning" not in table.columns or table.empty:
+        return [DEFAULT_TUNING]
+    present = {str(v) for v in table["tuning"].unique()}
+    return [t for t in _TUNING_ORDER if t in present] + sorted(present - set(_TUNING_ORDER))
+
+
+def of_tuning(table: pd.DataFrame, tuning: str | None = None) -> pd.DataFrame:
+    """The rows of one tuning (None: the first of `tunings`, so "tuned" where present).
+
+    A table without a ``tuning`` column is all `DEFAULT_TUNING`: asking it for another tuning
+    gives no rows.
+    """
+    chosen = tunings(table)[0] if tuning is None else tuning
+    if "tuning" not in table.columns:
+        return table if chosen == DEFAULT_TUNING else table.iloc[0:0]
+    return table[table["tuning"].astype(str) == chosen]

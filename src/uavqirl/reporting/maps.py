@@ -1,16 +1,18 @@
-"""Maps over the reward field: Fig. 3(b)/(c)'s trajectories and QiRL's policy.
-
-Reward-field heat maps share one grey ramp (`uavqirl.reporting.style.HEATMAP_CMAP`), so that
-trajectories (algorithm colours), ground users (red stars), the start (green disc) and the
-destination (white square, black rim) stand out on them.
+"""Maps over the reward field: Fig. 3(b)/(c)'s trajectories, and where all seeds fly.
 
 - `fig3_trajectories`: each algorithm's greedy trajectory (`representative_run`) over the
-  reward field, with visit counts and arrows so that loops and loitering show, beside the
-  exact optimum.
-- `qirl_policy_map`: QiRL's most probable action per state, shaded by its probability.
+  reward field, with visit counts and arrows so that loops and loitering show, beside a map of
+  the share of its seeds whose final greedy trajectory visits each cell (`seed_visits`), and
+  the exact optimum.
+- `qirl_policy_map` (from `uavqirl.reporting.policymap`): QiRL's most probable action in each
+  state it visited.
 
-Artists carry a ``gid``: ``reward-field``, ``users``, ``start``, ``destination``,
-``trajectory:ALGORITHM``, ``visits``, ``loop``, ``loop-visits``, ``moves``, ``policy``.
+Ground users are numbered 1..K in scenario order on every map, and no text label (a user's
+number, a visit count, a loop's count) covers a user, the start or the destination
+(`uavqirl.reporting.fieldmaps.LabelSpace`). Artists carry a ``gid``: ``reward-field``,
+``users``, ``user-numbers``, ``start``, ``destination``, ``trajectory:ALGORITHM``, ``visits``,
+``loop``, ``loop-visits``, ``moves``, ``seed-visits:ALGORITHM`` (the visit map's image), and
+the policy map's ``policy``, ``not-visited``.
 """
 
 from __future__ import annotations
@@ -32,25 +34,33 @@ from matplotlib.legend_handler import HandlerBase
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.text import Text
-from matplotlib.ticker import MaxNLocator
-from numpy.typing import ArrayLike
+from numpy.typing import NDArray
 
-from uavqirl.model.mdp import ACTION_DELTAS
 from uavqirl.model.scenario import Scenario
-from uavqirl.reporting.frames import as_frame, as_trajectory
+from uavqirl.reporting.fieldmaps import (
+    LabelSpace,
+    colourbar,
+    draw_field,
+    draw_markers,
+    extent,
+    field_norm,
+    label_size_cells,
+    setup_map_axes,
+    user_handle_kwargs,
+)
+from uavqirl.reporting.frames import as_frame, as_trajectory, of_tuning
+from uavqirl.reporting.policymap import qirl_policy_map
 from uavqirl.reporting.style import (
     ANNOTATION_PT,
     COLUMN_WIDTH_IN,
-    HEATMAP_CMAP,
+    DOUBLE_COLUMN_WIDTH_IN,
     LABEL_PT,
     OPTIMUM_COLOUR,
-    POLICY_CMAP,
     START_COLOUR,
     STROKE_PT,
     TICK_PT,
-    TITLE_PT,
-    USER_COLOUR,
     VISIT_LABEL_SHIFT,
+    VISITS_CMAP,
     algorithm_colour,
     algorithm_label,
     new_figure,
@@ -58,59 +68,7 @@ from uavqirl.reporting.style import (
     style_axes,
 )
 
-__all__ = ["fig3_trajectories", "qirl_policy_map", "representative_run"]
-
-
-# ---------------------------------------------------------------------------------------------
-# The reward field and the markers every map shares
-# ---------------------------------------------------------------------------------------------
-def _extent(scenario: Scenario) -> tuple[float, float, float, float]:
-    return (scenario.x_m[0], scenario.x_m[1], scenario.y_m[0], scenario.y_m[1])
-
-
-def _draw_field(ax: Axes, scenario: Scenario, norm: Normalize) -> AxesImage:
-    # reward_field() is [ix][iy]; an image is [row = y][column = x], hence the transpose.
-    image = ax.imshow(scenario.reward_field().T, origin="lower", extent=_extent(scenario),
-                      cmap=HEATMAP_CMAP, norm=norm, interpolation="nearest", zorder=0)
-    image.set_gid("reward-field")
-    ax.set_xlim(scenario.x_m)
-    ax.set_ylim(scenario.y_m)
-    ax.set_aspect("equal")
-    ax.xaxis.set_major_locator(MaxNLocator(4))
-    ax.yaxis.set_major_locator(MaxNLocator(4))
-    return image
-
-
-def _draw_markers(ax: Axes, scenario: Scenario) -> None:
-    ux = [u.position_m[0] for u in scenario.users]
-    uy = [u.position_m[1] for u in scenario.users]
-    (users,) = ax.plot(ux, uy, ls="none", marker="*", ms=7, color=USER_COLOUR, mec="darkred",
-                       mew=0.4, label="ground user", zorder=6, clip_on=True)
-    users.set_gid("users")
-    sx, sy = scenario.cell_centre_m(scenario.start_cell)
-    (start,) = ax.plot([sx], [sy], ls="none", marker="o", ms=5.5, color=START_COLOUR,
-                       mec="black", mew=0.6, label="start", zorder=7)
-    start.set_gid("start")
-    dx, dy = scenario.cell_centre_m(scenario.destination_cell)
-    (dest,) = ax.plot([dx], [dy], ls="none", marker="s", ms=5.5, mfc="white", mec="black",
-                      mew=1.0, label="destination", zorder=7)
-    dest.set_gid("destination")
-
-
-def _field_norm(scenario: Scenario) -> Normalize:
-    field = scenario.reward_field()
-    lo, hi = float(field.min()), float(field.max())
-    return Normalize(lo, hi if hi > lo else lo + 1.0)
-
-
-def _colourbar(fig: Figure, image: AxesImage, axes: Any, label: str) -> None:
-    bar = fig.colorbar(image, ax=list(np.ravel(axes)), location="bottom", shrink=0.8,
-                       aspect=35, pad=0.02)
-    bar.set_label(label, fontsize=LABEL_PT)
-    bar.ax.tick_params(labelsize=TICK_PT, length=2)
-    bar.ax.xaxis.get_offset_text().set_fontsize(TICK_PT)
-    bar.formatter.set_useMathText(True)  # type: ignore[attr-defined]
-    bar.ax.xaxis.set_major_locator(MaxNLocator(4))
+__all__ = ["fig3_trajectories", "qirl_policy_map", "representative_run", "seed_visits"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -125,8 +83,28 @@ def representative_run(runs: pd.DataFrame) -> pd.Series:
     return ordered.iloc[(len(ordered) - 1) // 2].drop(labels="_q")
 
 
+def seed_visits(runs: Any, cells: tuple[int, int]) -> NDArray[np.int64]:
+    """Per cell ``[ix][iy]``, how many runs' final greedy trajectories visit it.
+
+    ``runs`` holds one algorithm's rows of one setting (column ``trajectory``, a JSON list of
+    [ix, iy], start included); ``cells`` is (N1, N2). A run counts once per cell, however often
+    it flies over it.
+    """
+    table = as_frame(runs, ("trajectory",), "runs")
+    counts = np.zeros(cells, dtype=np.int64)
+    for value in table["trajectory"]:
+        visited = set(as_trajectory(value))
+        for ix, iy in visited:
+            if not (0 <= ix < cells[0] and 0 <= iy < cells[1]):
+                raise ValueError(f"runs: trajectory cell [{ix}, {iy}] outside the "
+                                 f"{cells[0]} x {cells[1]} grid")
+            counts[ix, iy] += 1
+    return counts
+
+
 def _draw_trajectory(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, int]],
-                     colour: str, gid: str, cell_pt: float = 9.0) -> tuple[bool, bool]:
+                     colour: str, gid: str, space: LabelSpace, cell_pt: float = 9.0
+                     ) -> tuple[bool, bool]:
     """The trajectory, its moves and its visit counts (`_draw_visits`) on ``ax``.
 
     Returns whether a cell's count and whether a loop box were drawn.
@@ -154,7 +132,7 @@ def _draw_trajectory(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[in
                            headlength=4.0, headaxislength=3.5, zorder=4, edgecolor="black",
                            linewidth=0.2)
         arrows.set_gid("moves")
-    return _draw_visits(ax, scenario, trajectory, cell_pt)
+    return _draw_visits(ax, scenario, trajectory, space, cell_pt)
 
 
 def _cell_groups(cells: Iterable[tuple[int, int]]) -> list[list[tuple[int, int]]]:
@@ -181,18 +159,8 @@ def _cell_groups(cells: Iterable[tuple[int, int]]) -> list[list[tuple[int, int]]
     return groups
 
 
-def _label_size_cells(text: str, cell_pt: float) -> tuple[float, float]:
-    """A conservative (width, height) of a visit label, in cells.
-
-    DejaVu Sans digits advance 0.64 em and stand 0.73 em tall; the white rim adds its width.
-    """
-    width_pt = len(text) * 0.64 * ANNOTATION_PT + STROKE_PT
-    height_pt = 0.73 * ANNOTATION_PT + STROKE_PT
-    return width_pt / cell_pt, height_pt / cell_pt
-
-
 def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, int]],
-                 cell_pt: float) -> tuple[bool, bool]:
+                 space: LabelSpace, cell_pt: float) -> tuple[bool, bool]:
     """Visit counts of the cells a trajectory is in more than once.
 
     The start is included; a rebound repeats the cell. Returns whether a cell's count and
@@ -203,9 +171,10 @@ def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, i
     even ix, the lower half of the others, so that side-by-side labels do not overlap; in the
     top and bottom rows both move away from the edge. A group of several cells whose labels
     would overlap, or would be wider than a cell (a loop flown hundreds of times, on cells
-    ``cell_pt`` points wide), is outlined instead by a dashed box (gid ``loop``) with one label
-    beside it (gid ``loop-visits``): ``N×`` (each of its cells visited N times) or ``N–M×``
-    (between N and M times).
+    ``cell_pt`` points wide), or a group where a label would cover a marker or another label
+    (``space``), is outlined instead by a dashed box (gid ``loop``) with one label beside it
+    (gid ``loop-visits``), where ``space`` has room: ``N×`` (each of its cells visited N
+    times) or ``N–M×`` (between N and M times).
     """
     counts = {c: n for c, n in Counter(trajectory).items() if n > 1}
     if not counts:
@@ -215,10 +184,6 @@ def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, i
     w, h = scenario.cell_size_m
     x0_m, y0_m = scenario.x_m[0], scenario.y_m[0]
     top = n2 - 1
-    markers = [((u.position_m[0] - x0_m) / w, (u.position_m[1] - y0_m) / h)
-               for u in scenario.users]  # in cell units, like the labels
-    markers += [(c[0] + 0.5, c[1] + 0.5) for c in (scenario.start_cell,
-                                                   scenario.destination_cell)]
     labelled = boxed = False
     for group in _cell_groups(counts):
         spots = {}  # cell -> label centre in cell units
@@ -227,16 +192,18 @@ def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, i
                 else 0.0
             up = 1 if cell[0] % 2 == 0 else -1
             spots[cell] = (cell[0] + 0.5, cell[1] + 0.5 + VISIT_LABEL_SHIFT * up + edge)
-        sizes = {c: _label_size_cells(str(counts[c]), cell_pt) for c in group}
+        sizes = {c: label_size_cells(str(counts[c]), cell_pt) for c in group}
         clash = any(abs(spots[a][0] - spots[b][0]) < (sizes[a][0] + sizes[b][0]) / 2
                     and abs(spots[a][1] - spots[b][1]) < (sizes[a][1] + sizes[b][1]) / 2
                     for a, b in itertools.combinations(group, 2))
         # labels wider than a cell would hide the loop they count: box it too
         wide = len(group) > 1 and max(w for w, _ in sizes.values()) > 1.0
-        if not (clash or wide):
+        covers = any(not space.free(*spots[c], *sizes[c]) for c in group)
+        if not (clash or wide or covers):
             labelled = True
             for cell in group:
                 x, y = spots[cell]
+                space.take(x, y, *sizes[cell])
                 text = ax.text(x0_m + x * w, y0_m + y * h, str(counts[cell]),
                                fontsize=ANNOTATION_PT, color="black", ha="center",
                                va="center", zorder=8, path_effects=stroke)
@@ -253,20 +220,31 @@ def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, i
         ax.add_patch(box)
         lo, hi = min(counts[c] for c in group), max(counts[c] for c in group)
         label = f"{lo}×" if lo == hi else f"{lo}–{hi}×"
-        lw_, lh_ = _label_size_cells(label, cell_pt)
-        x = min(max((gx0 + gx1) / 2, lw_ / 2), n1 - lw_ / 2)
-        # above the box or below it, where there is room, preferring a side whose label
-        # covers no marker (ground user, start, destination); else inside the box's top edge
-        sides = [y for y, room in ((gy1 + lh_ / 2, gy1 + lh_ <= n2),
-                                   (gy0 - lh_ / 2, gy0 - lh_ >= 0)) if room]
-        free = [y for y in sides if not any(abs(mx - x) < lw_ / 2 + 0.3
-                                            and abs(my - y) < lh_ / 2 + 0.3
-                                            for mx, my in markers)]
-        y = (free or sides or [gy1 - lh_ / 2])[0]
+        lw_, lh_ = label_size_cells(label, cell_pt)
+        x, y = space.place(_loop_label_spots((gx0, gx1, gy0, gy1), lw_, lh_, (n1, n2)),
+                           lw_, lh_)
         text = ax.text(x0_m + x * w, y0_m + y * h, label, fontsize=ANNOTATION_PT,
                        color="black", ha="center", va="center", zorder=8, path_effects=stroke)
         text.set_gid("loop-visits")
     return labelled, boxed
+
+
+def _loop_label_spots(box: tuple[int, int, int, int], lw: float, lh: float,
+                      size: tuple[int, int]) -> list[tuple[float, float]]:
+    """Candidate centres of a loop box's label (cell units), nearest first.
+
+    Above the box, below it, right of it, left of it, then the same a cell further out and
+    shifted sideways; x is kept inside the area.
+    """
+    gx0, gx1, gy0, gy1 = box
+    n1, _ = size
+    cx, cy = (gx0 + gx1) / 2, (gy0 + gy1) / 2
+    spots = []
+    for out in (0.0, 0.6, 1.2):
+        for shift in (0.0, 0.8, -0.8, 1.6, -1.6):
+            spots += [(cx + shift, gy1 + lh / 2 + out), (cx + shift, gy0 - lh / 2 - out)]
+        spots += [(gx1 + lw / 2 + 0.1 + out, cy), (gx0 - lw / 2 - 0.1 - out, cy)]
+    return [(min(max(x, lw / 2), n1 - lw / 2), y) for x, y in spots]
 
 
 class _VisitsKey:
@@ -291,28 +269,51 @@ class _VisitsKeyHandler(HandlerBase):
 _VISITS_KEY_HANDLER: dict[Any, Any] = {_VisitsKey: _VisitsKeyHandler()}
 
 
+def _draw_seed_visits(ax: Axes, scenario: Scenario, share: NDArray[np.float64],
+                      gid: str) -> AxesImage:
+    # share is [ix][iy]; the image is [row = y][column = x]
+    image = ax.imshow(share.T, origin="lower", extent=extent(scenario), cmap=VISITS_CMAP,
+                      norm=Normalize(0.0, 1.0), interpolation="nearest", zorder=0)
+    image.set_gid(gid)
+    setup_map_axes(ax, scenario)
+    return image
+
+
 def fig3_trajectories(scenario: Scenario, runs: Any,
                       optimum_trajectory: Sequence[Sequence[int]] | str, *,
                       optimum_label: str = "exact optimum", seed: int | None = None,
-                      width_in: float = COLUMN_WIDTH_IN, ncols: int = 2) -> Figure:
-    """Fig. 3(b)/(c): each algorithm's greedy trajectory over the reward field, and the optimum.
+                      visits: bool = True, tuning: str | None = None,
+                      width_in: float | None = None, ncols: int | None = None) -> Figure:
+    """Fig. 3(b)/(c): each algorithm's greedy trajectory, where its seeds fly, and the optimum.
 
-    ``runs`` holds the runs table's rows of one scenario and formulation. Per algorithm one
+    ``runs`` holds the runs table's rows of one scenario and formulation (one ``tuning``:
+    `uavqirl.reporting.frames.of_tuning`, None: "tuned" where present). Per algorithm one
     panel shows one run: the seed ``seed`` if given, else the run of median final quality
     (`representative_run`); its title gives the seed, the quality, the steps and whether it
-    arrives, and how many of the algorithm's seeds arrive. The last panel shows
-    ``optimum_trajectory`` (a list of [ix, iy] or its JSON), titled ``optimum_label``.
+    arrives, and how many of the algorithm's seeds arrive. With ``visits`` (default) a panel
+    beside it shows, per cell, the share of the algorithm's seeds whose final greedy trajectory
+    visits the cell (`seed_visits`). The last panel shows ``optimum_trajectory`` (a list of
+    [ix, iy] or its JSON), titled ``optimum_label``.
 
-    On each panel: the sum rate per cell (bit/s, shared colour bar), the ground users (red stars),
-    the start (green disc) and the destination (white square), the trajectory through the cell
-    centres, one arrow per distinct directed move, and the number of visits of every cell visited
-    more than once (loitering and loops show as counts): in the cell, or, for touching cells
-    whose labels would overlap or outgrow their cells (a loop flown hundreds of times), once
-    beside a dashed box around them (`_draw_visits`).
+    On each trajectory panel: the sum rate per cell (bit/s, shared colour bar), the ground users
+    (red stars, numbered 1..K in scenario order), the start (green disc) and the destination
+    (white square), the trajectory through the cell centres, one arrow per distinct directed
+    move, and the number of visits of every cell visited more than once (loitering and loops
+    show as counts): in the cell, or, for touching cells whose labels would overlap, outgrow
+    their cells (a loop flown hundreds of times) or cover a marker, once beside a dashed box
+    around them (`_draw_visits`). Width: ``width_in`` (default 7.16 in with ``visits``, 3.5 in
+    without), ``ncols`` panels a row (default 4 with ``visits``, 2 without).
     """
-    table = as_frame(runs, ("algorithm", "seed", "quality", "reached", "trajectory"), "runs")
+    table = of_tuning(as_frame(runs, ("algorithm", "seed", "quality", "reached", "trajectory"),
+                               "runs"), tuning)
+    if table.empty:
+        raise ValueError(f"runs: no rows with tuning = {tuning!r}")
+    width = width_in if width_in is not None else (DOUBLE_COLUMN_WIDTH_IN if visits
+                                                   else COLUMN_WIDTH_IN)
+    ncols = ncols if ncols is not None else (4 if visits else 2)
     algorithms = ordered_algorithms(table["algorithm"].unique())
-    panels: list[tuple[str, str, str, list[tuple[int, int]]]] = []
+    # panels: (kind, gid, colour, title, trajectory or visit share)
+    panels: list[tuple[str, str, str, str, Any]] = []
     for algorithm in algorithms:
         rows = table[table["algorithm"] == algorithm]
         if seed is not None:
@@ -324,39 +325,58 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
             run = representative_run(rows)
         trajectory = as_trajectory(run["trajectory"])
         arrived = int(rows["reached"].astype(bool).sum())
-        title = (f"{algorithm_label(algorithm)}\n"
-                 f"seed {int(run['seed'])}: q = {float(run['quality']):.2f}, "
-                 f"{len(trajectory) - 1} steps\n"
-                 f"arrives: {'yes' if bool(run['reached']) else 'no'} "
-                 f"({arrived}/{len(rows)} seeds)")
-        panels.append((f"trajectory:{algorithm}", algorithm_colour(algorithm), title, trajectory))
+        label = algorithm_label(algorithm)
+        arrives = "yes" if bool(run["reached"]) else "no"
+        if visits:  # the seeds' count goes to the visit map's title
+            title = (f"{label}\nseed {int(run['seed'])}: q = {float(run['quality']):.2f}\n"
+                     f"{len(trajectory) - 1} steps, arrives: {arrives}")
+        else:
+            title = (f"{label}\n"
+                     f"seed {int(run['seed'])}: q = {float(run['quality']):.2f}, "
+                     f"{len(trajectory) - 1} steps\n"
+                     f"arrives: {arrives} ({arrived}/{len(rows)} seeds)")
+        panels.append(("trajectory", f"trajectory:{algorithm}", algorithm_colour(algorithm),
+                       title, trajectory))
+        if visits:
+            share = seed_visits(rows, scenario.cells) / len(rows)
+            panels.append(("visits", f"seed-visits:{algorithm}", "",
+                           f"{label}\nall {len(rows)} seeds\n{arrived}/{len(rows)} arrive",
+                           share))
     optimum = as_trajectory(optimum_trajectory)
     arrives = optimum[-1] == scenario.destination_cell
-    panels.append(("trajectory:optimum", OPTIMUM_COLOUR,
+    panels.append(("trajectory", "trajectory:optimum", OPTIMUM_COLOUR,
                    f"{optimum_label}\n{len(optimum) - 1} steps\n"
                    f"arrives: {'yes' if arrives else 'no'}", optimum))
 
     ncols = max(1, min(ncols, len(panels)))
     nrows = math.ceil(len(panels) / ncols)
-    panel_in = (width_in - 0.45) / ncols
-    fig = new_figure(width_in, 0.75 + nrows * (panel_in + 0.3))
+    panel_in = (width - 0.45) / ncols
+    # a row: the panel, its three-line title and its ticks; under them the colour bars
+    height = (1.15 + nrows * (0.88 * panel_in + 0.62) if visits
+              else 0.75 + nrows * (panel_in + 0.3))
+    fig = new_figure(width, height)
     axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
-    norm = _field_norm(scenario)
+    norm = field_norm(scenario)
     # A cell's size on the page, in points (conservative: the laid-out panel is about 0.8 of
     # the planned width), to tell whether the visit labels of touching cells fit.
     span_m = max(scenario.x_m[1] - scenario.x_m[0], scenario.y_m[1] - scenario.y_m[0])
     cell_pt = 0.8 * panel_in * 72.0 * min(scenario.cell_size_m) / span_m
-    image = None
+    field_image = visits_image = None
     labelled = boxed = False
     for i, ax in enumerate(np.ravel(axes)):
         if i >= len(panels):
             ax.set_axis_off()
             continue
-        gid, colour, title, trajectory = panels[i]
-        image = _draw_field(ax, scenario, norm)
-        shown = _draw_trajectory(ax, scenario, trajectory, colour, gid, cell_pt)
-        labelled, boxed = labelled or shown[0], boxed or shown[1]
-        _draw_markers(ax, scenario)
+        kind, gid, colour, title, content = panels[i]
+        space = LabelSpace(scenario)
+        if kind == "trajectory":
+            field_image = draw_field(ax, scenario, norm)
+            draw_markers(ax, scenario, space, cell_pt)
+            shown = _draw_trajectory(ax, scenario, content, colour, gid, space, cell_pt)
+            labelled, boxed = labelled or shown[0], boxed or shown[1]
+        else:
+            visits_image = _draw_seed_visits(ax, scenario, content, gid)
+            draw_markers(ax, scenario, space, cell_pt)
         ax.set_title(title, pad=2, linespacing=1.1)
         if i % ncols == 0:
             ax.set_ylabel("y (m)")
@@ -364,15 +384,18 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
             ax.set_xlabel("x (m)")
             ax.tick_params(labelbottom=True)
         style_axes(ax)
-    assert image is not None  # at least the optimum's panel exists
-    _colourbar(fig, image, [ax for ax in np.ravel(axes) if ax.axison], "sum rate R (bit/s)")
+    assert field_image is not None  # at least the optimum's panel exists
+    shown_axes = [ax for ax in np.ravel(axes) if ax.axison]
+    colourbar(fig, field_image, shown_axes, "sum rate R (bit/s)")
+    if visits_image is not None:
+        colourbar(fig, visits_image, shown_axes,
+                  "share of the seeds whose final greedy trajectory visits the cell", pad=0.01)
     handles: list[Any] = [
-               Line2D([], [], ls="none", marker="*", ms=7, color=USER_COLOUR, mec="darkred",
-                      mew=0.4),
-               Line2D([], [], ls="none", marker="o", ms=5.5, color=START_COLOUR, mec="black",
-                      mew=0.6),
-               Line2D([], [], ls="none", marker="s", ms=5.5, mfc="white", mec="black", mew=1.0)]
-    labels = ["ground user", "start", "destination"]
+        Line2D([], [], **user_handle_kwargs()),
+        Line2D([], [], ls="none", marker="o", ms=5.5, color=START_COLOUR, mec="black",
+               mew=0.6),
+        Line2D([], [], ls="none", marker="s", ms=5.5, mfc="white", mec="black", mew=1.0)]
+    labels = ["ground user k\n(numbered in scenario order)", "start", "destination"]
     if labelled:
         handles.append(_VisitsKey())
         labels.append("visits of a cell\n(if more than one)")
@@ -382,84 +405,18 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
         labels.append("loop: each of its cells\nvisited N× (or N–M×)")
     title = f"{scenario.name}\ngreedy trajectories"
     spare = [ax for ax in np.ravel(axes) if not ax.axison]
-    if spare:  # the legend fills the empty panel
-        spare[0].legend(handles, labels, loc="center", fontsize=TICK_PT, frameon=False,
-                        title=title, title_fontsize=LABEL_PT, handletextpad=0.4,
-                        labelspacing=0.7, handler_map=_VISITS_KEY_HANDLER)
+    if spare:  # the legend fills the empty panels
+        # from the first empty panel's left edge over the empty ones to its right, outside
+        # the layout (a legend wider than its panel would widen that column)
+        wide_legend = len(spare) > 1
+        legend = spare[0].legend(handles, labels, loc="center left" if wide_legend else "center",
+                                 bbox_to_anchor=(0.0, 0.5) if wide_legend else None,
+                                 fontsize=TICK_PT, frameon=False, title=title,
+                                 title_fontsize=LABEL_PT, handletextpad=0.4, labelspacing=0.7,
+                                 handler_map=_VISITS_KEY_HANDLER, ncols=2 if wide_legend else 1)
+        legend.set_in_layout(False)
     else:
         fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=TICK_PT,
                    frameon=False, handletextpad=0.3, title=title.replace("\n", ": "),
                    title_fontsize=TICK_PT, handler_map=_VISITS_KEY_HANDLER)
-    return fig
-
-
-# ---------------------------------------------------------------------------------------------
-# QiRL's policy
-# ---------------------------------------------------------------------------------------------
-def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: str, *,
-                    title: str | None = None, width_in: float = COLUMN_WIDTH_IN) -> Figure:
-    """QiRL's most probable action in each state, as an arrow coloured by its probability.
-
-    ``probabilities`` is the (n_states, 4) table of action probabilities, row ``ix * N2 + iy``
-    for a cell under ``paper`` (N1 N2 rows); under ``arrive`` 2 N1 N2 rows, the outbound states
-    first, then the homebound ones (`uavqirl.model.mdp`), drawn as two panels. Actions: 0 +y, 1 -y,
-    2 -x, 3 +x; ties go to the lowest action (as the greedy rollout does). No arrow is drawn on
-    the destination, where the episode ends.
-    """
-    p = np.asarray(probabilities, dtype=np.float64)
-    n = scenario.n_cells
-    expected = {"paper": n, "arrive": 2 * n}
-    if formulation not in expected:
-        raise ValueError(f"formulation = {formulation!r}: must be 'paper' or 'arrive'")
-    if p.ndim != 2 or p.shape != (expected[formulation], 4):
-        raise ValueError(f"probabilities: shape {p.shape}, expected "
-                         f"({expected[formulation]}, 4) under {formulation!r}")
-    parts = ([("", p)] if formulation == "paper" else
-             [("outbound (slack > 1)", p[:n]), ("homebound (slack ≤ 1)", p[n:])])
-    ncols = len(parts)
-    panel_in = (width_in - 0.4) / ncols
-    fig = new_figure(width_in, 1.45 + panel_in)
-    axes = fig.subplots(1, ncols, squeeze=False, sharey=True)
-    norm = _field_norm(scenario)
-    pnorm = Normalize(0.25, 1.0)
-    n2 = scenario.cells[1]
-    w, h = scenario.cell_size_m
-    deltas = np.array(ACTION_DELTAS, dtype=np.float64)
-    destination = scenario.flat(scenario.destination_cell)
-    quiver = None
-    for ax, (label, table) in zip(axes[0], parts, strict=True):
-        field_image = _draw_field(ax, scenario, norm)
-        best = np.argmax(table, axis=1)
-        keep = np.arange(n) != destination
-        flat = np.arange(n)[keep]
-        ix, iy = np.divmod(flat, n2)
-        x = scenario.x_m[0] + (ix + 0.5) * w
-        y = scenario.y_m[0] + (iy + 0.5) * h
-        u = deltas[best[keep], 0] * 0.7 * w
-        v = deltas[best[keep], 1] * 0.7 * h
-        colours = table[keep, best[keep]]
-        quiver = ax.quiver(x, y, u, v, colours, cmap=POLICY_CMAP, norm=pnorm, pivot="middle",
-                           angles="xy", scale_units="xy", scale=1.0, width=0.014,
-                           headwidth=3.5, headlength=3.5, headaxislength=3.0, zorder=5,
-                           edgecolor="black", linewidth=0.25)
-        quiver.set_gid("policy")
-        _draw_markers(ax, scenario)
-        if label:
-            ax.set_title(label, pad=2)
-        ax.set_xlabel("x (m)")
-        style_axes(ax)
-    axes[0][0].set_ylabel("y (m)")
-    assert quiver is not None
-    bar = fig.colorbar(quiver, ax=list(axes[0]), location="bottom", shrink=0.8, aspect=35,
-                       pad=0.02)
-    bar.set_label("probability of the most probable action", fontsize=LABEL_PT)
-    bar.ax.tick_params(labelsize=TICK_PT, length=2)
-    field_bar = fig.colorbar(field_image, ax=list(axes[0]), location="bottom", shrink=0.8,
-                             aspect=35, pad=0.01)
-    field_bar.set_label("sum rate R (bit/s)", fontsize=LABEL_PT)
-    field_bar.ax.tick_params(labelsize=TICK_PT, length=2)
-    field_bar.ax.xaxis.set_major_locator(MaxNLocator(4))
-    fig.suptitle(title if title is not None else
-                 f"{scenario.name}, {formulation}: QiRL's most probable action",
-                 fontsize=TITLE_PT)
     return fig

@@ -35,17 +35,23 @@ __all__ = [
     "ALGORITHM_LINESTYLES",
     "ANNOTATION_PT",
     "COLUMN_WIDTH_IN",
+    "DOUBLE_COLUMN_WIDTH_IN",
     "EXTRA_COLOURS",
     "HEATMAP_CMAP",
     "LABEL_PT",
+    "LOOP_COLOUR",
     "MIN_FONT_PT",
+    "NOT_VISITED_COLOUR",
     "OPTIMUM_COLOUR",
     "POLICY_CMAP",
     "START_COLOUR",
     "STROKE_PT",
+    "THRESHOLD_COLOUR",
     "TICK_PT",
     "TITLE_PT",
     "USER_COLOUR",
+    "USER_NUMBER_COLOUR",
+    "VISITS_CMAP",
     "VISIT_LABEL_SHIFT",
     "algorithm_colour",
     "algorithm_label",
@@ -65,6 +71,8 @@ coincide."""
 
 COLUMN_WIDTH_IN = 3.5
 """IEEE single-column width (inches): the default figure width."""
+DOUBLE_COLUMN_WIDTH_IN = 7.16
+"""IEEE double-column (page) width (inches): the trajectories beside their visit maps."""
 MIN_FONT_PT = 7.0
 """No text in a figure is smaller than this (points)."""
 TICK_PT = 7.0
@@ -86,10 +94,20 @@ VISIT_LABEL_SHIFT = 0.25
 """A visit-count label is this many cell heights above (even ix) or below (odd ix) the centre."""
 USER_COLOUR = "red"
 """Ground users' stars."""
+USER_NUMBER_COLOUR = "darkred"
+"""Ground users' numbers (1..K, the scenario's order), beside their stars."""
+VISITS_CMAP = LinearSegmentedColormap.from_list("uavqirl-visits", ["#FFFFFF", "#3B1C6B"])
+"""Visit maps: the share of seeds whose greedy trajectory visits a cell (white = none)."""
+NOT_VISITED_COLOUR = "#B0B0B0"
+"""Policy maps: a state the learner never acted from (its row is the untrained one)."""
 START_COLOUR = "#1AA31A"
 """The start's disc."""
 OPTIMUM_COLOUR = "black"
 """The exact optimum: its line in Fig. 3(a), its trajectory on the maps."""
+LOOP_COLOUR = "#555555"
+"""Fig. 3(a) under ``paper``: the return of the best two-cell loop."""
+THRESHOLD_COLOUR = "#777777"
+"""The convergence threshold's line (quality or return over the optimum)."""
 
 
 def _registry() -> Mapping[str, type[Agent]]:
