@@ -14,6 +14,7 @@ a ``gid``: ``mean:ALGORITHM``, ``band:ALGORITHM``, ``optimum``, ``threshold``, `
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping
 from typing import Any
 
@@ -27,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.facts import loiter_return
 from uavqirl.reporting.frames import as_frame, of_tuning, tunings
-from uavqirl.reporting.statistics import t_interval, t_quantile
+from uavqirl.reporting.statistics import t_quantile
 from uavqirl.reporting.style import (
     ALGORITHM_LINESTYLES,
     COLUMN_WIDTH_IN,
@@ -102,17 +103,14 @@ def quality_by_checkpoint(checkpoints: pd.DataFrame, confidence: float = 0.95) -
     """Per checkpoint episode, across seeds: the mean greedy quality and its t half-width.
 
     ``checkpoints`` holds one algorithm's rows of one setting (columns seed, episode, quality).
-    At each checkpoint episode, over the seeds that have it: `uavqirl.reporting.statistics.
-    t_interval` of their qualities (mean +- t_{(1+confidence)/2, n-1} s / sqrt(n), NaN where
-    n < 2). Returns a frame indexed by episode (ascending) with columns mean, half_width, n.
+    At each checkpoint episode, over the seeds that have it: mean m, sample standard deviation
+    s (ddof 1), seeds n, and the half-width t_{(1+confidence)/2, n-1} s / sqrt(n) (NaN where
+    n < 2): `mean_ci_by_episode` of the qualities, unsmoothed. Returns a frame indexed by
+    episode (ascending) with columns mean, half_width, n.
     """
-    rows = []
-    for episode, group in checkpoints.groupby("episode", sort=True):
-        q = pd.to_numeric(group["quality"], errors="coerce").to_numpy(dtype=np.float64)
-        mean, half = t_interval(q, confidence)
-        rows.append((int(episode), mean, half, int(np.isfinite(q).sum())))
-    frame = pd.DataFrame(rows, columns=["episode", "mean", "half_width", "n"])
-    return frame.set_index("episode")
+    values = checkpoints[["seed", "episode"]].assign(
+        **{"return": pd.to_numeric(checkpoints["quality"], errors="coerce").astype(float)})
+    return mean_ci_by_episode(values, smoothing=1, confidence=confidence)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -229,13 +227,13 @@ def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence
                                   lw=0.8, label=LOOP_LABEL, zorder=4)
                 line.set_gid("loop")
             _finish_panel(ax, f"{scenario_name}, {formulation}", r == len(scenario_names) - 1,
-                          c == 0, "return / exact optimum return")
+                          c == 0, "return / optimum")
     handles, labels = _unique_legend(axes)
     smooth_note = f"mean of {smoothing}-episode moving averages" if smoothing > 1 else "mean"
     fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=TICK_PT,
                frameon=False, handlelength=1.6, columnspacing=1.0,
-               title=f"behaviour return: {smooth_note} over seeds, {confidence:.0%} t-interval "
-                     f"band{_tuning_note(all_rows, tuning)}",
+               title=f"behaviour return over the exact optimum return:\n{smooth_note} over "
+                     f"seeds, {confidence:.0%} t-interval band{_tuning_note(all_rows, tuning)}",
                title_fontsize=TICK_PT)
     return fig
 
@@ -283,7 +281,7 @@ def fig_greedy_quality(checkpoints: Any, *, threshold: float = 0.9, confidence: 
     handles, labels = _unique_legend(axes)
     fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=TICK_PT,
                frameon=False, handlelength=1.6, columnspacing=1.0,
-               title=f"greedy quality at each checkpoint: mean over seeds, {confidence:.0%} "
+               title=f"greedy quality at each checkpoint:\nmean over seeds, {confidence:.0%} "
                      f"t-interval band{_tuning_note(all_rows, tuning)}",
                title_fontsize=TICK_PT)
     return fig
@@ -299,4 +297,5 @@ def _unique_legend(axes: Any) -> tuple[list[Any], list[str]]:
     references += [k for k in seen if k.startswith("threshold")]
     references += [k for k in seen if k == LOOP_LABEL]
     labels = [k for k in seen if k not in references] + references
-    return [seen[k] for k in labels], labels
+    # a long label on lines of at most 36 characters (the loop's)
+    return [seen[k] for k in labels], [textwrap.fill(k, 36) for k in labels]

@@ -53,12 +53,15 @@ class QirlPolicy:
 
     ``probabilities`` has shape (n_states, 4): under ``paper`` one row per cell
     (``ix * N2 + iy``), under ``arrive`` 2 N1 N2 rows, the outbound states first. ``seed`` is
-    None where the policy file does not record it (its metadata's seed is null).
+    None where the policy file does not record it (its metadata's seed is null). ``visits``:
+    the learner's count of the steps taken from each state (the policy file's ``visits``
+    table), None where the file has none (a bare array).
     """
 
     seed: int | None
     probabilities: NDArray[np.float64]
     algorithm: str = "qirl"
+    visits: NDArray[np.int64] | None = None
 
 
 @dataclass(frozen=True)
@@ -116,12 +119,14 @@ class ReportData:
                     continue
                 info = json.loads(str(npz["metadata"][()]))
                 probabilities = np.asarray(npz["table/probabilities"], dtype=np.float64)
+                visits = (np.asarray(npz["table/visits"], dtype=np.int64)
+                          if "table/visits" in npz.files else None)
             sc = Scenario.from_toml(info["scenario_toml"], source=str(p))
             scenarios.setdefault(sc.name, sc)
             seed = info.get("seed")
             found.append((sc.name, info["formulation"],
                           QirlPolicy(None if seed is None else int(seed), probabilities,
-                                     info["algorithm"])))
+                                     info["algorithm"], visits)))
         policies: dict[tuple[str, str], QirlPolicy] = {}
         # the lowest seed of each setting; policies of unknown seed after those of known ones
         # (then in file order)

@@ -184,6 +184,7 @@ def draw_markers(ax: Axes, scenario: Scenario, space: LabelSpace | None = None,
                        color=USER_NUMBER_COLOUR, ha="center", va="center", zorder=9,
                        path_effects=stroke, fontweight="bold")
         text.set_gid("user-numbers")
+        text.set_in_layout(False)  # inside the area: no margin to make room for
     sx, sy = scenario.cell_centre_m(scenario.start_cell)
     (start,) = ax.plot([sx], [sy], ls="none", marker="o", ms=5.5, color=START_COLOUR,
                        mec="black", mew=0.6, label="start", zorder=7)
@@ -203,6 +204,6 @@ def colourbar(fig: Figure, mappable: Any, axes: Sequence[Axes], label: str, *,
     bar.set_label(label, fontsize=LABEL_PT)
     bar.ax.tick_params(labelsize=TICK_PT, length=2)
     bar.ax.xaxis.get_offset_text().set_fontsize(TICK_PT)
-    bar.formatter.set_useMathText(True)
+    bar.formatter.set_useMathText(True)  # type: ignore[attr-defined]
     bar.ax.xaxis.set_major_locator(MaxNLocator(4))
     return bar

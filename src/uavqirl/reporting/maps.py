@@ -208,6 +208,7 @@ def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, i
                                fontsize=ANNOTATION_PT, color="black", ha="center",
                                va="center", zorder=8, path_effects=stroke)
                 text.set_gid("visits")
+                text.set_in_layout(False)
             continue
         boxed = True
         gx0, gx1 = min(c[0] for c in group), max(c[0] for c in group) + 1
@@ -226,6 +227,7 @@ def _draw_visits(ax: Axes, scenario: Scenario, trajectory: Sequence[tuple[int, i
         text = ax.text(x0_m + x * w, y0_m + y * h, label, fontsize=ANNOTATION_PT,
                        color="black", ha="center", va="center", zorder=8, path_effects=stroke)
         text.set_gid("loop-visits")
+        text.set_in_layout(False)
     return labelled, boxed
 
 
@@ -326,15 +328,15 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
         trajectory = as_trajectory(run["trajectory"])
         arrived = int(rows["reached"].astype(bool).sum())
         label = algorithm_label(algorithm)
-        arrives = "yes" if bool(run["reached"]) else "no"
+        arrives_word = "yes" if bool(run["reached"]) else "no"
         if visits:  # the seeds' count goes to the visit map's title
             title = (f"{label}\nseed {int(run['seed'])}: q = {float(run['quality']):.2f}\n"
-                     f"{len(trajectory) - 1} steps, arrives: {arrives}")
+                     f"{len(trajectory) - 1} steps, arrives: {arrives_word}")
         else:
             title = (f"{label}\n"
                      f"seed {int(run['seed'])}: q = {float(run['quality']):.2f}, "
                      f"{len(trajectory) - 1} steps\n"
-                     f"arrives: {arrives} ({arrived}/{len(rows)} seeds)")
+                     f"arrives: {arrives_word} ({arrived}/{len(rows)} seeds)")
         panels.append(("trajectory", f"trajectory:{algorithm}", algorithm_colour(algorithm),
                        title, trajectory))
         if visits:
@@ -355,7 +357,9 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
     height = (1.15 + nrows * (0.88 * panel_in + 0.62) if visits
               else 0.75 + nrows * (panel_in + 0.3))
     fig = new_figure(width, height)
-    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
+    # Not shared axes: every panel has the same limits anyway (the area), and a layout of
+    # shared ones measures every sibling's ticks for each (twice the figure's drawing time).
+    axes = fig.subplots(nrows, ncols, squeeze=False)
     norm = field_norm(scenario)
     # A cell's size on the page, in points (conservative: the laid-out panel is about 0.8 of
     # the planned width), to tell whether the visit labels of touching cells fit.
@@ -380,9 +384,12 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
         ax.set_title(title, pad=2, linespacing=1.1)
         if i % ncols == 0:
             ax.set_ylabel("y (m)")
+        else:
+            ax.tick_params(labelleft=False)
         if i // ncols == nrows - 1 or i + ncols >= len(panels):
             ax.set_xlabel("x (m)")
-            ax.tick_params(labelbottom=True)
+        else:
+            ax.tick_params(labelbottom=False)
         style_axes(ax)
     assert field_image is not None  # at least the optimum's panel exists
     shown_axes = [ax for ax in np.ravel(axes) if ax.axison]

@@ -10,6 +10,8 @@ Artists carry a ``gid``: ``reward-field``, ``users``, ``user-numbers``, ``start`
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from matplotlib.collections import PatchCollection
 from matplotlib.colors import Normalize
@@ -113,7 +115,7 @@ def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: s
             cells = PatchCollection([Rectangle((x0 + i * w, y0 + j * h), w, h)
                                      for i, j in zip(gx, gy, strict=True)],
                                     facecolor=NOT_VISITED_COLOUR, edgecolor="white", lw=0.3,
-                                    zorder=1)
+                                    hatch="/////", zorder=1)
             cells.set_gid("not-visited")
             ax.add_collection(cells)
         ix, iy = np.divmod(states[keep], n2)
@@ -134,13 +136,13 @@ def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: s
     assert field_image is not None
     colourbar(fig, quiver, list(axes[0]), "probability of the most probable action")
     colourbar(fig, field_image, list(axes[0]), "sum rate R (bit/s)", pad=0.01)
-    handles = [Line2D([], [], **user_handle_kwargs())]
-    labels = ["ground user k (numbered in scenario order)"]
+    handles: list[Any] = [Line2D([], [], **user_handle_kwargs())]
+    labels = ["ground user k (scenario order)"]
     if any_masked:
         handles.append(Rectangle((0, 0), 1, 1, facecolor=NOT_VISITED_COLOUR,
-                                 edgecolor="white"))
-        labels.append("not visited (never acted from)" if visits is not None else
-                      "not updated (row still at 1/4 each)")
+                                 edgecolor="white", hatch="/////"))
+        labels.append("not visited (no step from it)" if visits is not None else
+                      "not visited (row still 1/4 each)")
     fig.legend(handles, labels, loc="outside lower center", ncols=len(handles),
                fontsize=TICK_PT, frameon=False, handletextpad=0.4, columnspacing=1.0)
     fig.suptitle(title if title is not None else

@@ -23,7 +23,6 @@ import datetime as _dt
 import json
 import math
 import platform
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +42,6 @@ from uavqirl.reporting.claims import (
     claim_verdicts,
     verdicts_of,
 )
-from uavqirl.reporting.curves import fig3a_returns
 from uavqirl.reporting.data import (
     QirlPolicy,
     ReportData,
@@ -54,8 +52,8 @@ from uavqirl.reporting.data import (
 )
 from uavqirl.reporting.document import Document, to_html, to_markdown
 from uavqirl.reporting.facts import paper_mdp_facts
-from uavqirl.reporting.frames import as_trajectory, parse_json
-from uavqirl.reporting.maps import fig3_trajectories, qirl_policy_map
+from uavqirl.reporting.frames import as_trajectory, parse_json, tunings
+from uavqirl.reporting.results import overview_figures, setting_figures, tables_of_tuning
 from uavqirl.reporting.statistics import MannWhitney, mann_whitney_u, t_interval, welch_interval
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure
 from uavqirl.reporting.summary import (
@@ -141,10 +139,6 @@ def table_header(threshold: float = 0.9, confidence: float = 0.95) -> list[str]:
         "ESUTR / optimum (%)", "arrives (seeds)", "data (bit, mean)",
         "user mean rates (bit/s, mean)", "wall time (s, mean)",
     ]
-
-
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text)
 
 
 def _definitions(threshold: float, confidence: float, smoothing: int) -> list[str]:
@@ -243,50 +237,34 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
                for v in verdicts if v.claim == claim)
 
     doc.h(2, "Results")
-    doc.h(3, "Fig. 3(a): accumulated reward per episode")
-    rel, png = figure(fig3a_returns(t.episodes, t.optima, smoothing=smoothing,
-                                    confidence=confidence), "fig3a_returns")
-    doc.figure(rel, png, f"Episode return (behaviour policy, physical units) per episode: mean "
-               f"over seeds of {smoothing}-episode moving averages with its {confidence:.0%} "
-               "t-interval band; dashed: the exact optimum return of the formulation.")
+    for block in overview_figures(data, t, threshold=threshold, confidence=confidence,
+                                  smoothing=smoothing):
+        doc.h(3, block.heading)
+        rel, png = figure(block.figure, block.name)
+        doc.figure(rel, png, block.caption)
     for scenario_name, formulation in settings:
-        scenario = scenario_of(data, scenario_name)
-        doc.h(3, f"{scenario_name} · {formulation}")
-        summaries = summarise_tables(t, scenario_name, formulation, threshold, confidence)
-        doc.table(table_header(threshold, confidence), [_row(s) for s in summaries])
-        opt = t.optima[(t.optima["scenario"] == scenario_name)
-                       & (t.optima["formulation"] == formulation)]
-        if opt.empty:
-            doc.p("No optimum for this setting in the optima table.")
-            continue
-        o = opt.iloc[0]
-        doc.p(f"Exact optimum return {_g(float(o['optimum_return']))} "
-              f"({len(as_trajectory(o['optimum_return_trajectory'])) - 1} steps); ESUTR "
-              f"optimum {_g(float(o['esutr_optimum']))} bit/s "
-              f"({len(as_trajectory(o['esutr_trajectory'])) - 1} steps); best shortest path "
-              f"ESUTR {_g(float(o['shortest_path_esutr']))} bit/s.")
-        runs = t.runs[(t.runs["scenario"] == scenario_name)
+        mine = t.runs[(t.runs["scenario"] == scenario_name)
                       & (t.runs["formulation"] == formulation)]
-        if formulation == "arrive":
-            reference, label = o["esutr_trajectory"], "ESUTR optimum (problem (3))"
-        else:
-            reference, label = o["optimum_return_trajectory"], "exact optimum (return)"
-        rel, png = figure(fig3_trajectories(scenario, runs, reference, optimum_label=label),
-                          f"fig3_trajectories_{_slug(scenario_name)}_{_slug(formulation)}")
-        doc.figure(rel, png, f"{scenario_name}, {formulation}: greedy trajectory of each "
-                   "algorithm's median-quality seed over the sum-rate field, and the "
-                   f"{label}. Numbers: visits of a cell visited more than once (a dashed "
-                   "box: a loop, its cells each visited N× or N–M×); arrows: directions "
-                   "flown.")
-        policy = data.policies.get((scenario_name, formulation))
-        if policy is not None:
-            rel, png = figure(qirl_policy_map(scenario, policy.probabilities, formulation),
-                              f"qirl_policy_{_slug(scenario_name)}_{_slug(formulation)}")
-            doc.figure(rel, png, f"{scenario_name}, {formulation}: QiRL's most probable "
-                       f"action per state after training ("
-                       + ("seed unknown" if policy.seed is None else f"seed {policy.seed}")
-                       + "), coloured by "
-                       "its probability.")
+        several = len(tunings(t.runs)) > 1
+        for tuning in tunings(mine):
+            doc.h(3, f"{scenario_name} · {formulation}" + (f" · {tuning}" if several else ""))
+            summaries = summarise_tables(tables_of_tuning(t, tuning), scenario_name,
+                                         formulation, threshold, confidence)
+            doc.table(table_header(threshold, confidence), [_row(s) for s in summaries])
+            opt = t.optima[(t.optima["scenario"] == scenario_name)
+                           & (t.optima["formulation"] == formulation)]
+            if opt.empty:
+                doc.p("No optimum for this setting in the optima table.")
+                continue
+            o = opt.iloc[0]
+            doc.p(f"Exact optimum return {_g(float(o['optimum_return']))} "
+                  f"({len(as_trajectory(o['optimum_return_trajectory'])) - 1} steps); ESUTR "
+                  f"optimum {_g(float(o['esutr_optimum']))} bit/s "
+                  f"({len(as_trajectory(o['esutr_trajectory'])) - 1} steps); best shortest "
+                  f"path ESUTR {_g(float(o['shortest_path_esutr']))} bit/s.")
+            for block in setting_figures(data, t, scenario_name, formulation, tuning):
+                rel, png = figure(block.figure, block.name)
+                doc.figure(rel, png, block.caption)
 
     _mdp_section(doc, data, t, settings)
     doc.h(2, "Definitions")

@@ -483,7 +483,8 @@ def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi
     paths = []
     for kind, scenario_name, formulation in figures:
         if kind == "fig3a":
-            fig, name = fig3a_returns(data.episodes, optima), "fig3a_returns"
+            fig = fig3a_returns(data.episodes, optima, scenarios=data.scenarios)
+            name = "fig3a_returns"
         else:
             scenario = data.scenarios.get(scenario_name) or Scenario.load(scenario_name)
             if kind == "trajectories":
