@@ -113,13 +113,17 @@ def test_fig3a_lines_bands_and_optimum(window: int) -> None:
         lines = [a for a in ax.get_lines() if (a.get_gid() or "").startswith("mean:")]
         assert sorted(a.get_gid() for a in lines) == sorted(f"mean:{a}" for a in ALGORITHMS)
         (optimum,) = by_gid(ax, "optimum")
-        assert np.allclose(optimum.get_ydata(), o["optimum_return"])
+        assert np.allclose(optimum.get_ydata(), 1.0)  # returns are over the optimum
         assert optimum.get_linestyle() == "--"
+        (threshold,) = by_gid(ax, "threshold")
+        assert np.allclose(threshold.get_ydata(), 0.9)
+        assert not by_gid(ax, "loop")  # no scenarios given: no loop line
         for algorithm in ALGORITHMS:
             rows = episodes[(episodes["scenario"] == o["scenario"])
                             & (episodes["formulation"] == o["formulation"])
                             & (episodes["algorithm"] == algorithm)]
             mean, half = reference_band(rows, window)
+            mean, half = mean / o["optimum_return"], half / o["optimum_return"]
             (line,) = by_gid(ax, f"mean:{algorithm}")
             assert np.allclose(line.get_xdata(), np.arange(1, 31))
             assert np.allclose(line.get_ydata(), mean)
@@ -176,7 +180,7 @@ def test_fig3a_legible_at_column_width() -> None:
     check_fonts(fig)
     ylabels = [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()]
     assert ylabels
-    assert all("bit/s" in y for y in ylabels)
+    assert all(y == "return / optimum" for y in ylabels)
 
 
 def test_moving_average_is_trailing_and_expanding() -> None:
@@ -253,7 +257,22 @@ def test_trajectories_show_visit_counts_and_directions(tiny: Scenario) -> None:
             assert x == pytest.approx(centre(cell)[0])  # inside that cell
             shown[cell] = int(text.get_text())
         repeated = {c: n for c, n in Counter(trajectory).items() if n > 1}
-        assert shown == repeated
+        # a repeated cell shows its count in the cell, or lies in a loop box whose one label
+        # gives the range of its cells' counts (where in-cell labels would cover a marker)
+        boxes = by_gid(ax, "loop")
+        labels = [t.get_text() for t in by_gid(ax, "loop-visits")]
+        assert len(labels) == len(boxes)
+        for cell, n in repeated.items():
+            if cell in shown:
+                assert shown[cell] == n
+                continue
+            x, y = centre(cell)
+            (box,) = [b for b in boxes if b.contains_point(ax.transData.transform((x, y)))]
+            inside = [m for c, m in repeated.items()
+                      if box.contains_point(ax.transData.transform(centre(c)))]
+            lo, hi = min(inside), max(inside)
+            assert (f"{lo}×" if lo == hi else f"{lo}–{hi}×") in labels
+        assert set(shown) <= set(repeated)
         moves = {(b[0] - a[0], b[1] - a[1]) for a, b in itertools.pairwise(trajectory)
                  if a != b}
         (arrows,) = by_gid(ax, "moves")
@@ -261,11 +280,16 @@ def test_trajectories_show_visit_counts_and_directions(tiny: Scenario) -> None:
         shown_moves = {(int(np.sign(u)), int(np.sign(v)))
                        for u, v in zip(arrows.U, arrows.V, strict=True)}
         assert shown_moves == moves
-    # the loop's panel reports seed 1 (median quality) and the arrival count
+    # the loop's panel reports seed 1 (median quality); its visit map the arrival count
     (ax,) = [ax for ax in fig.axes if by_gid(ax, "trajectory:qirl")]
     assert "seed 1" in ax.get_title()
-    assert "2/3 seeds" in ax.get_title()
     assert "arrives: no" in ax.get_title()
+    (ax,) = [ax for ax in fig.axes if by_gid(ax, "seed-visits:qirl")]
+    assert "2/3 arrive" in ax.get_title()
+    fig = plots.fig3_trajectories(tiny, trajectory_runs(), OPTIMUM, visits=False)
+    (ax,) = [ax for ax in fig.axes if by_gid(ax, "trajectory:qirl")]
+    assert "2/3 seeds" in ax.get_title()
+    assert not [ax for ax in fig.axes if by_gid(ax, "seed-visits:qirl")]
 
 
 def test_trajectories_seed_choice_and_legibility(tiny: Scenario) -> None:
@@ -273,6 +297,9 @@ def test_trajectories_seed_choice_and_legibility(tiny: Scenario) -> None:
     (ax,) = [ax for ax in fig.axes if by_gid(ax, "trajectory:qirl")]
     assert "seed 0" in ax.get_title()
     assert not by_gid(ax, "visits")  # seed 0 flies home, each cell once
+    assert fig.get_figwidth() == pytest.approx(7.16)  # beside the visit maps: a page wide
+    check_fonts(fig)
+    fig = plots.fig3_trajectories(tiny, trajectory_runs(), OPTIMUM, visits=False)
     assert fig.get_figwidth() == pytest.approx(3.5)
     check_fonts(fig)
     with pytest.raises(ValueError, match="seed 7"):
@@ -315,8 +342,10 @@ def test_policy_map_arrows_are_argmax_actions(tiny: Scenario, formulation: str) 
 
 
 def test_policy_map_ties_and_shape_errors(tiny: Scenario) -> None:
-    fig = plots.qirl_policy_map(tiny, np.full((9, 4), 0.25), "paper")
+    # every state visited (counts > 0), every row tied: the arrows show action 0
+    fig = plots.qirl_policy_map(tiny, np.full((9, 4), 0.25), "paper", visits=np.ones(9, int))
     (quiver,) = [a for ax in fig.axes for a in by_gid(ax, "policy")]
+    assert len(quiver.U) == 8
     assert np.all(np.asarray(quiver.U) == 0)  # action 0
     assert np.all(np.asarray(quiver.V) > 0)
     with pytest.raises(ValueError, match=r"\(18, 4\)"):
