@@ -365,8 +365,9 @@ def test_html_is_self_contained_and_embeds_the_figures(
     assert "url(" not in page
     assert "@import" not in page
     pngs = sorted(p for p in paths.figures if p.suffix == ".png")
-    # fig. 3(a), one trajectory figure per setting, the policy map of tiny · paper
-    assert [p.name for p in pngs] == sorted(["fig3a_returns.png",
+    # the greedy quality, fig. 3(a), one trajectory figure per setting, the policy map of
+    # tiny · paper
+    assert [p.name for p in pngs] == sorted(["greedy_quality.png", "fig3a_returns.png",
                                              "fig3_trajectories_tiny_paper.png",
                                              "fig3_trajectories_tiny_arrive.png",
                                              "qirl_policy_tiny_paper.png"])
