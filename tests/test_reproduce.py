@@ -592,7 +592,10 @@ def test_readme_figures_are_redrawn_smaller(base: tuple[Path, dict[str, Any]],
     for p in paths:
         data = p.read_bytes()
         width = int.from_bytes(data[16:20], "big")
-        assert width == round(plots.COLUMN_WIDTH_IN * 100)  # 3.5 in at 100 dpi
+        # at 100 dpi: 3.5 in, the trajectories beside their visit maps 7.16 in
+        inches = (plots.DOUBLE_COLUMN_WIDTH_IN if p.name.startswith("fig3_trajectories")
+                  else plots.COLUMN_WIDTH_IN)
+        assert width == round(inches * 100)
         assert len(data) < (out / "figures" / p.name).stat().st_size  # the report's: 300 dpi
     assert temporary_files(tmp_path) == []
     with pytest.raises(ValueError, match="figure kind"):

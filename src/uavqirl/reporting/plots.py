@@ -46,6 +46,7 @@ from uavqirl.reporting.statistics import t_quantile
 from uavqirl.reporting.style import (
     ALGORITHM_LINESTYLES,
     COLUMN_WIDTH_IN,
+    DOUBLE_COLUMN_WIDTH_IN,
     MIN_FONT_PT,
     algorithm_colour,
     algorithm_label,
@@ -56,6 +57,7 @@ from uavqirl.reporting.style import (
 __all__ = [
     "ALGORITHM_LINESTYLES",
     "COLUMN_WIDTH_IN",
+    "DOUBLE_COLUMN_WIDTH_IN",
     "MIN_FONT_PT",
     "algorithm_colour",
     "algorithm_label",
