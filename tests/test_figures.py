@@ -170,12 +170,16 @@ def test_fig3a_is_over_the_optimum_with_the_loop_under_paper(tiny: Scenario) -> 
     assert all(ax.get_ylabel() in ("", "return / optimum") for ax in fig.axes)
 
 
-def test_fig3a_refuses_an_optimum_it_cannot_divide_by(tiny: Scenario) -> None:
+def test_fig3a_draws_no_curve_without_an_optimum_to_divide_by(tiny: Scenario) -> None:
     episodes, optima = tiny_episodes(tiny)
-    with pytest.raises(ValueError, match="optimum_return = 0"):
-        plots.fig3a_returns(episodes, optima.assign(optimum_return=0.0))
-    with pytest.raises(ValueError, match="no row for scenario 'tiny', formulation 'arrive'"):
-        plots.fig3a_returns(episodes, optima[optima["formulation"] == "paper"])
+    for table, empty in ((optima.assign(optimum_return=0.0), ("paper", "arrive")),
+                         (optima[optima["formulation"] == "paper"], ("arrive",))):
+        fig = plots.fig3a_returns(episodes, table)
+        for formulation in ("paper", "arrive"):
+            ax = panel(fig, f"tiny, {formulation}")
+            drawn = bool(by_gid(ax, "mean:qirl"))
+            assert drawn == (formulation not in empty)
+            assert bool(by_gid(ax, "no-optimum")) == (formulation in empty)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,11 +9,13 @@
   (`quality_by_checkpoint`), with the threshold.
 
 Each figure draws one tuning of the runs (`uavqirl.reporting.frames.of_tuning`). Artists carry
-a ``gid``: ``mean:ALGORITHM``, ``band:ALGORITHM``, ``optimum``, ``threshold``, ``loop``.
+a ``gid``: ``mean:ALGORITHM``, ``band:ALGORITHM``, ``optimum``, ``threshold``, ``loop``,
+``no-optimum`` (the note of a panel with no optimum to divide by).
 """
 
 from __future__ import annotations
 
+import math
 import textwrap
 from collections.abc import Mapping
 from typing import Any
@@ -176,7 +178,8 @@ def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence
     of its ``confidence`` (default 95 %) t-interval across seeds, mean +- t_{n-1} s / sqrt(n)
     (`mean_ci_by_episode`; no band where fewer than 2 seeds have the episode), both divided by
     the panel's exact optimum return (``optima.optimum_return`` of its scenario and
-    formulation). Returns are behaviour-policy returns (exploration included): the sum over the
+    formulation; a panel whose optimum is missing or not positive says so and draws no curve).
+    Returns are behaviour-policy returns (exploration included): the sum over the
     episode's steps of the rewards in bit/s, arrival bonus included. Lines: the optimum (1,
     dashed black), ``threshold`` (dotted grey; None: none) and, under ``paper`` for a scenario
     in ``scenarios``, the return of the best two-cell loop (`uavqirl.reporting.facts.
@@ -199,13 +202,15 @@ def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence
         for c, formulation in enumerate(formulations):
             ax = axes[r][c]
             ref = opt[(opt["scenario"] == scenario_name) & (opt["formulation"] == formulation)]
-            if ref.empty:
-                raise ValueError(f"optima: no row for scenario {scenario_name!r}, formulation "
-                                 f"{formulation!r}: Fig. 3(a) divides by its optimum return")
-            optimum = float(ref["optimum_return"].iloc[0])
-            if not optimum > 0:
-                raise ValueError(f"optima: optimum_return = {optimum:g} for {scenario_name!r}, "
-                                 f"{formulation!r}: must be > 0 to divide returns by it")
+            optimum = float(ref["optimum_return"].iloc[0]) if not ref.empty else math.nan
+            if not optimum > 0:  # nothing to divide by: the panel says so
+                note = ax.text(0.5, 0.5, "no positive exact optimum\nin the optima table",
+                               transform=ax.transAxes, ha="center", va="center",
+                               fontsize=TICK_PT)
+                note.set_gid("no-optimum")
+                _finish_panel(ax, f"{scenario_name}, {formulation}",
+                              r == len(scenario_names) - 1, c == 0, "return / optimum")
+                continue
             for algorithm in algorithms:
                 rows = groups.get((scenario_name, formulation, algorithm))
                 if rows is None or rows.empty:
