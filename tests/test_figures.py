@@ -405,3 +405,20 @@ def test_results_figures_one_tuning_each(tiny: Scenario) -> None:
         (image,) = by_gid(ax, "seed-visits:qirl")
         trajectories = [t if tuning == "tuned" else t[:3] for t in TRAJECTORIES[:3]]
         assert np.allclose(image.get_array(), (brute_force_visits(trajectories) / 3).T)
+
+
+def test_report_draws_each_tuning_apart(tiny: Scenario, tmp_path: Any) -> None:
+    from uavqirl.reporting.report import build_report
+
+    paths = build_report(two_tuning_data(tiny), tmp_path)
+    names = sorted(p.name for p in paths.figures if p.suffix == ".png")
+    assert names == sorted(["greedy_quality.png", "fig3a_returns.png",
+                            "greedy_quality_paper.png", "fig3a_returns_paper.png",
+                            "fig3_trajectories_tiny_paper.png",
+                            "fig3_trajectories_tiny_arrive.png",
+                            "fig3_trajectories_tiny_paper_paper.png",
+                            "fig3_trajectories_tiny_arrive_paper.png"])
+    text = paths.markdown.read_text(encoding="utf-8")
+    for heading in ("tiny · paper · tuned", "tiny · paper · paper", "tiny · arrive · tuned",
+                    "tiny · arrive · paper"):
+        assert f"### {heading}\n" in text
