@@ -224,7 +224,7 @@ def test_seed_visits_against_brute_force(tiny: Scenario) -> None:
         assert isinstance(image, AxesImage)
         assert image.origin == "lower"
         share = brute_force_visits(trajectories) / len(trajectories)
-        assert np.allclose(image.get_array(), share.T)  # rows are y
+        assert np.allclose(np.asarray(image.get_array()), share.T)  # rows are y
         assert f"all {len(trajectories)} seeds" in ax.get_title()
     with pytest.raises(ValueError, match=r"cell \[5, 0\]"):
         plots.seed_visits(pd.DataFrame({"trajectory": ["[[5, 0]]"]}), tiny.cells)
@@ -404,7 +404,8 @@ def test_results_figures_one_tuning_each(tiny: Scenario) -> None:
         (ax,) = [ax for ax in block.figure.axes if by_gid(ax, "seed-visits:qirl")]
         (image,) = by_gid(ax, "seed-visits:qirl")
         trajectories = [t if tuning == "tuned" else t[:3] for t in TRAJECTORIES[:3]]
-        assert np.allclose(image.get_array(), (brute_force_visits(trajectories) / 3).T)
+        assert np.allclose(np.asarray(image.get_array()),
+                           (brute_force_visits(trajectories) / 3).T)
 
 
 def test_report_draws_each_tuning_apart(tiny: Scenario, tmp_path: Any) -> None:
