@@ -1,111 +1,166 @@
-"""Tuning harness for the learners' default hyperparameters, on random layouts only.
+"""Fair tuning of the learners' defaults: one budget, one kind of search space, one objective.
 
-Candidates (a small grid per algorithm, or settings given with ``--candidate``) are trained on
-many random ground-user layouts (`uavqirl.experiments.sweep.random_layouts`), under both
-formulations, for ``--episodes`` episodes (default 2000, the default budget) and ``--seeds``
-seeds each, and scored by the quality targets (docs/learners.md, "How the defaults were chosen"):
+Every tuned learner (``qirl``, ``qlearning-egreedy``, ``qlearning-boltzmann``; ``qirl-grover``
+shares ``qirl``'s hyperparameter specs, so ``qirl``'s result is its result too) gets the SAME
+budget: `N_CONFIGURATIONS` = 27 configurations, each trained on the same random layouts (never
+the presets), with the same seeds, for the same episodes, under both formulations. The grid is
+the product of three kinds of parameters, the same kinds for every learner:
 
-* ``paper``: quality (a) = greedy return / the exact optimum return; per layout the median over
-  the seeds; target (a) >= 0.85 for QiRL (both forms), >= 0.90 for Q-learning (set
-  for epsilon-greedy; Boltzmann is held to the same bar here);
-* ``arrive``: quality (b) = greedy ESUTR / the ESUTR optimum (0 where the greedy rollout does not
-  arrive or rebounds); per layout: the greedy rollout arrives in at least 90 % of the seeds, and
-  the median (b) is at least the best shortest path's (b) on the same layout.
+* gamma, the discount: ``GAMMAS`` = (0.95, 0.99, 1) for all, QiRL included;
+* alpha, the learning rate (constant);
+* the exploration parameter: QiRL's ``k``, epsilon-greedy's ``epsilon_final``, Boltzmann's
+  ``tau_initial``;
 
-Aggregates per candidate: the share of layouts meeting each target, the share meeting all of
-them (the ranking key, then the median qualities), and the medians over layouts of the
-per-layout medians. The presets are never used here: they, and the held-back layouts
-(``--layouts heldout``: other seeds of `random_layouts`), are for validation only.
+alpha and the exploration parameter on three points centred on the previous defaults
+(`CENTRES`) with the same spread for all: a factor ``SPREAD`` = 10^0.5 each side, in the value
+for a parameter on (0, inf) (log-spaced: ``k``, ``tau_initial``), in the odds p / (1 - p) for one
+on (0, 1) (logit-spaced: alpha, ``epsilon_final``), rounded to 3 significant digits. Everything
+else keeps the previous defaults (Q-learning anneals its exploration over anneal_episodes =
+``--episodes``, as ``uavqirl reproduce`` does).
+
+**Objective (one for all).** A run's final quality is its greedy quality at the last checkpoint
+(`uavqirl.model.objectives.quality`: greedy return / optimum return under ``paper``, greedy
+ESUTR / ESUTR optimum under ``arrive``). A configuration's objective is the mean over the
+layouts and both formulations of the median over the seeds of the final quality. The best
+objective wins; configurations within ``TIE`` = 0.005 of the best are tied, and among them the
+fastest wins: the smallest median, over all its runs, of ``greedy_episodes`` at
+``THRESHOLD`` = 0.9 (checkpoints every ``CHECKPOINT_EVERY`` = 10 episodes; a run that never
+reaches it counts as +inf), then the larger objective. Speed is reported both ways:
+``greedy_episodes`` and ``behaviour_episodes`` (the 20-episode moving mean of the behaviour
+return against 0.9 x the optimum return), from `uavqirl.model.objectives`.
+
+**Held-back check.** The chosen configuration and the previous defaults are then run on the
+held-back layouts (other seeds of `random_layouts`), same seeds and episodes, and ranked by the
+same rule; the chosen one becomes the default only if it ranks first there too.
 
 Layout sets (base: paper-env1, whose users are replaced; "short" also moves the destination to
-(190, 190) m and shortens the flight to 600 s, 300 steps):
+(190, 190) m and shortens the flight to 600 s, 300 steps)::
 
-    train    30 x 5 users (seed 11), 10 x 3 users (seed 12), 10 x 8 users (seed 13),
-             10 x 5 users on the "short" base (seed 14)
-    heldout  20 x 5 users (seed 99), 5 x 3 users (seed 98), 5 x 8 users (seed 97),
-             5 x 5 users on the "short" base (seed 96)
+    train    10 x 5 users (seed 11), 2 x 3 users (seed 12), 2 x 8 users (seed 13),
+             2 x 5 users on the "short" base (seed 14)
+    heldout  10 x 5 users (seed 99), 2 x 3 users (seed 98), 2 x 8 users (seed 97),
+             2 x 5 users on the "short" base (seed 96)
 
-Usage (nice it: it keeps two cores busy)::
+Usage (nice it: it keeps two cores busy; it resumes from its results file)::
 
-    nice -n 5 .venv/bin/python benchmarks/tuning.py --algorithm qirl --grid
-    nice -n 5 .venv/bin/python benchmarks/tuning.py --algorithm qlearning-egreedy \\
-        --candidate epsilon_final=0.001 --candidate epsilon_final=0.005,schedule=linear
-    nice -n 5 .venv/bin/python benchmarks/tuning.py --algorithm qirl --defaults --layouts heldout
-    .venv/bin/python benchmarks/tuning.py --summarise /tmp/uavqirl-tuning/results.jsonl
+    nice -n 10 .venv/bin/python benchmarks/tuning.py --grid                # all three learners
+    nice -n 10 .venv/bin/python benchmarks/tuning.py --heldout             # chosen vs previous
+    nice -n 10 .venv/bin/python benchmarks/tuning.py --defaults --learner qirl
+    .venv/bin/python benchmarks/tuning.py --summarise
+    .venv/bin/python benchmarks/tuning.py --record benchmarks/tuning_record.json
 
-A candidate is a change to ``BASELINE`` (the defaults before this tuning), so that results do
-not depend on what the specs' defaults are when they run; ``--defaults`` evaluates the current
-defaults. ``--every N [--offset I]`` takes every N-th layout (a spread subsample) and
-``--part I/N`` the I-th slice of the candidates, to keep each job short.
-
-Every finished (candidate, layout) is appended as one JSON line to ``--results`` (default
-``/tmp/uavqirl-tuning/results.jsonl``) and progress goes to ``--log``
-(``/tmp/uavqirl-tuning/tuning.log``); ``--summarise`` re-prints the tables from a results file.
+Each finished (learner, configuration, layout) is one JSON line of ``--results`` (default
+``/tmp/uavqirl-tuning/fair.jsonl``); progress goes to ``--log``.
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
+import math
 import multiprocessing as mp
 import statistics
 import sys
 import time
-from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from functools import cache, lru_cache
+from functools import cache
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from references import references  # benchmarks/references.py
 from uavqirl.agents import get_algorithm
-from uavqirl.agents.training import warm_up
+from uavqirl.agents.training import train_with_greedy_cells, warm_up
 from uavqirl.experiments.sweep import random_layouts
-from uavqirl.model.mdp import build_model, greedy_rollout
+from uavqirl.model import objectives
 from uavqirl.model.scenario import Scenario
 
 FORMULATIONS = ("paper", "arrive")
-PAPER_TARGET = {"qirl": 0.85, "qirl-grover": 0.85, "qlearning-egreedy": 0.90,
-                "qlearning-boltzmann": 0.90}
-ARRIVE_SHARE = 0.9  # the greedy rollout arrives in at least 9 of 10 seeds
+LEARNERS = ("qirl", "qlearning-egreedy", "qlearning-boltzmann")
+SHARES = {"qirl-grover": "qirl"}  # same hyperparameter specs: tuned once
+SEEDS = (0, 1, 2, 3, 4, 5)
+EPISODES = 2000
+CHECKPOINT_EVERY = 10
+THRESHOLD = 0.9
+TIE = 0.005
+SPREAD = 10 ** 0.5
+GAMMAS = (0.95, 0.99, 1.0)
+N_CONFIGURATIONS = 27
+
+# The previous defaults (before this tuning): the grids' centres and the held-back baseline.
+PREVIOUS: dict[str, dict[str, Any]] = {
+    "qirl": {"alpha": 0.0005, "alpha_schedule": "constant", "omega": 0.8, "gamma": 1.0,
+             "k": 0.01},
+    "qlearning-egreedy": {"alpha": 0.5, "alpha_schedule": "constant", "omega": 0.8,
+                          "gamma": 0.99, "epsilon_initial": 1.0, "epsilon_final": 0.3,
+                          "schedule": "exponential", "anneal_episodes": 2000},
+    "qlearning-boltzmann": {"alpha": 0.5, "alpha_schedule": "constant", "omega": 0.8,
+                            "gamma": 0.99, "tau_initial": 10.0, "tau_final": 0.01,
+                            "schedule": "exponential", "anneal_episodes": 2000},
+}
+EXPLORATION = {"qirl": "k", "qlearning-egreedy": "epsilon_final",
+               "qlearning-boltzmann": "tau_initial"}
+UNIT_INTERVAL = {"alpha", "epsilon_final"}  # on (0, 1): logit-spaced; the others log-spaced
 
 # (base, count, users, seed) per layout set
 LAYOUT_SETS: dict[str, tuple[tuple[str, int, int, int], ...]] = {
-    "train": (("paper-env1", 30, 5, 11), ("paper-env1", 10, 3, 12), ("paper-env1", 10, 8, 13),
-              ("short", 10, 5, 14)),
-    "heldout": (("paper-env1", 20, 5, 99), ("paper-env1", 5, 3, 98), ("paper-env1", 5, 8, 97),
-                ("short", 5, 5, 96)),
+    "train": (("paper-env1", 10, 5, 11), ("paper-env1", 2, 3, 12), ("paper-env1", 2, 8, 13),
+              ("short", 2, 5, 14)),
+    "heldout": (("paper-env1", 10, 5, 99), ("paper-env1", 2, 3, 98), ("paper-env1", 2, 8, 97),
+                ("short", 2, 5, 96)),
 }
-
-# Every candidate is a change to these settings (the defaults before this tuning), so that a
-# result does not depend on what the specs' defaults are when it runs. ``--defaults`` evaluates
-# the specs' current defaults, labelled by how they differ from this baseline.
-_Q_BASE = {"alpha": 0.1, "alpha_schedule": "constant", "omega": 0.8, "gamma": 1.0,
-           "schedule": "exponential", "anneal_episodes": 2000}
-BASELINE: dict[str, dict[str, Any]] = {
-    "qirl": {"alpha": 0.1, "alpha_schedule": "constant", "omega": 0.8, "gamma": 1.0, "k": 0.01},
-    "qlearning-egreedy": {**_Q_BASE, "epsilon_initial": 1.0, "epsilon_final": 0.01},
-    "qlearning-boltzmann": {**_Q_BASE, "tau_initial": 1.0, "tau_final": 0.01},
-}
-BASELINE["qirl-grover"] = BASELINE["qirl"]
-
-# The grids searched (each combination is one candidate; the rest as in BASELINE).
-GRIDS: dict[str, dict[str, Sequence[Any]]] = {
-    "qirl": {"k": (0.001, 0.003, 0.01, 0.03), "alpha": (0.05, 0.1, 0.3),
-             "alpha_schedule": ("constant", "robbins-monro")},
-    "qlearning-egreedy": {"epsilon_final": (0.001, 0.005, 0.01),
-                          "schedule": ("exponential", "linear"), "alpha": (0.1, 0.3)},
-    "qlearning-boltzmann": {"tau_initial": (0.1, 0.3, 1.0, 3.0), "tau_final": (0.001, 0.01),
-                            "schedule": ("exponential", "linear")},
-}
-GRIDS["qirl-grover"] = GRIDS["qirl"]
 
 
 # ---------------------------------------------------------------------------------------------
-# Layouts and references
+# The search space
+# ---------------------------------------------------------------------------------------------
+def _round(x: float) -> float:
+    return float(f"{x:.3g}")
+
+
+def spread(centre: float, unit_interval: bool) -> tuple[float, float, float]:
+    """Three points: centre / SPREAD, centre, centre * SPREAD (in the odds on (0, 1))."""
+    if unit_interval:
+        odds = centre / (1.0 - centre)
+        lo, hi = odds / SPREAD, odds * SPREAD
+        return _round(lo / (1.0 + lo)), centre, _round(hi / (1.0 + hi))
+    return _round(centre / SPREAD), centre, _round(centre * SPREAD)
+
+
+def search_space(learner: str) -> dict[str, tuple[float, ...]]:
+    """The searched values by parameter: gamma, alpha, the exploration parameter."""
+    base = PREVIOUS[learner]
+    explore = EXPLORATION[learner]
+    return {"gamma": GAMMAS, "alpha": spread(base["alpha"], True),
+            explore: spread(base[explore], explore in UNIT_INTERVAL)}
+
+
+def configurations(learner: str, episodes: int) -> list[dict[str, Any]]:
+    """The full hyperparameters of every configuration, in grid order."""
+    cls = get_algorithm(learner)
+    space = search_space(learner)
+    names = list(space)
+    out = []
+    for g in space[names[0]]:
+        for a in space[names[1]]:
+            for x in space[names[2]]:
+                params = {**PREVIOUS[learner], names[0]: g, names[1]: a, names[2]: x}
+                if "anneal_episodes" in params:
+                    params["anneal_episodes"] = episodes
+                out.append(cls.resolve_hyperparameters(params))
+    assert len(out) == N_CONFIGURATIONS
+    return out
+
+
+def previous_defaults(learner: str, episodes: int) -> dict[str, Any]:
+    """The previous defaults, full, as the grid runs them (annealing over ``episodes``)."""
+    params = dict(PREVIOUS[learner])
+    if "anneal_episodes" in params:
+        params["anneal_episodes"] = episodes
+    return get_algorithm(learner).resolve_hyperparameters(params)
+
+
+# ---------------------------------------------------------------------------------------------
+# Layouts
 # ---------------------------------------------------------------------------------------------
 @cache
 def base_scenario(name: str) -> Scenario:
@@ -128,46 +183,52 @@ def layout_set(name: str) -> tuple[Scenario, ...]:
     return tuple(out)
 
 
+def layout_records(name: str) -> list[dict[str, Any]]:
+    """How each layout of a set is made (base, users, seed, index) and its users' positions."""
+    out = []
+    for base, count, users, seed in LAYOUT_SETS[name]:
+        for i, sc in enumerate(random_layouts(base_scenario(base), count, users, seed)):
+            out.append({"name": sc.name, "base": base, "users": users, "seed": seed,
+                        "index": i, "positions_m": [list(u.position_m) for u in sc.users]})
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
-# One (candidate, layout): every seed under both formulations
+# One job: a configuration on one layout, every seed under both formulations
 # ---------------------------------------------------------------------------------------------
-def run_one(scenario: Scenario, algorithm: str, params: dict[str, Any], formulation: str,
+def run_one(scenario: Scenario, learner: str, params: dict[str, Any], formulation: str,
             seed: int, episodes: int) -> dict[str, Any]:
-    """One training run, exactly as `uavqirl.train` does it, measured at its end.
-
-    Returns (a), (b) (see the module docstring), whether the greedy rollout arrived and its
-    rebounds.
-    """
-    cls = get_algorithm(algorithm)
-    model = _model(scenario, formulation)
-    agent = cls(model, cls.resolve_hyperparameters(params),
-                np.random.default_rng(np.random.SeedSequence(seed)))
-    agent.learn(episodes)
-    ev = greedy_rollout(model, agent.greedy_table())
-    ref = references(scenario)
-    a = max(0.0, ev.total_return / ref[f"return_{formulation}"])
-    b = 0.0 if ev.esutr is None else ev.esutr / ref["esutr"]
-    return {"a": a, "b": b, "arrived": bool(ev.reached_destination), "rebounds": ev.rebounds}
-
-
-@lru_cache(maxsize=8)
-def _model(scenario: Scenario, formulation: str) -> Any:
-    return build_model(scenario, formulation)
+    """One training run as `uavqirl.train` does it, with its final quality and speed."""
+    result = train_with_greedy_cells(scenario, learner, episodes, seed, params, formulation,
+                                     CHECKPOINT_EVERY, greedy_trajectory=False)[0]
+    cps = result.checkpoints
+    ep = [c["episode"] for c in cps]
+    q = [c["quality"] for c in cps]
+    optimum = references(scenario)[f"return_{formulation}"]
+    returns = result.episode_returns
+    return {
+        "seed": seed, "quality": q[-1], "arrived": bool(cps[-1]["reached"]),
+        "greedy_episodes": objectives.greedy_episodes(ep, q, THRESHOLD),
+        "greedy_sustained_episodes": objectives.greedy_sustained_episodes(ep, q, THRESHOLD),
+        "behaviour_episodes": objectives.behaviour_episodes(returns, optimum, THRESHOLD),
+        "behaviour_sustained_episodes": objectives.behaviour_sustained_episodes(
+            returns, optimum, THRESHOLD),
+    }
 
 
-def task(job: tuple[str, int, str, str, tuple[tuple[str, Any], ...], tuple[int, ...], int]
+def task(job: tuple[str, str, int, tuple[tuple[str, Any], ...], tuple[int, ...], int]
          ) -> dict[str, Any]:
-    """A worker's unit: one candidate on one layout, all seeds, both formulations."""
-    set_name, index, label, algorithm, params_t, seeds, episodes = job
+    """A worker's unit: one configuration on one layout, all seeds, both formulations."""
+    learner, set_name, index, params_t, seeds, episodes = job
     scenario = layout_set(set_name)[index]
     params = dict(params_t)
     start = time.perf_counter()
-    out: dict[str, Any] = {"set": set_name, "layout": index, "scenario": scenario.name,
-                           "label": label, "algorithm": algorithm, "params": params,
-                           "episodes": episodes, "seeds": list(seeds),
-                           "shortest_b": references(scenario)["shortest_b"]}
+    out: dict[str, Any] = {"learner": learner, "set": set_name, "layout": index,
+                           "scenario": scenario.name, "params": params, "episodes": episodes,
+                           "seeds": list(seeds), "checkpoint_every": CHECKPOINT_EVERY,
+                           "threshold": THRESHOLD}
     for f in FORMULATIONS:
-        out[f] = [run_one(scenario, algorithm, params, f, s, episodes) for s in seeds]
+        out[f] = [run_one(scenario, learner, params, f, s, episodes) for s in seeds]
     out["wall_s"] = time.perf_counter() - start
     return out
 
@@ -176,159 +237,253 @@ def _init_worker() -> None:
     warm_up()
 
 
+def job_key(learner: str, set_name: str, index: int, params: dict[str, Any],
+            seeds: Sequence[int], episodes: int) -> str:
+    """What identifies a job's row in the results file."""
+    return json.dumps([learner, set_name, index, sorted(params.items()), list(seeds), episodes])
+
+
+def row_key(row: dict[str, Any]) -> str:
+    """`job_key` of a results row."""
+    return job_key(row["learner"], row["set"], row["layout"], row["params"], row["seeds"],
+                   row["episodes"])
+
+
 # ---------------------------------------------------------------------------------------------
-# Scoring
+# Scoring: one rule, used for the choice, the held-back check and the record
 # ---------------------------------------------------------------------------------------------
-def layout_score(row: dict[str, Any]) -> dict[str, Any]:
-    """Per-layout figures and target flags of one (candidate, layout) row."""
-    target = PAPER_TARGET[row["algorithm"]]
-    a_med = statistics.median(r["a"] for r in row["paper"])
-    b_med = statistics.median(r["b"] for r in row["arrive"])
-    arrivals = sum(r["arrived"] for r in row["arrive"])
-    n = len(row["arrive"])
-    paper_ok = a_med >= target
-    arrive_ok = arrivals >= ARRIVE_SHARE * n - 1e-9
-    b_ok = b_med >= row["shortest_b"] - 1e-12
-    return {"a": a_med, "b": b_med, "b_minus_shortest": b_med - row["shortest_b"],
-            "arrivals": arrivals, "seeds": n, "paper_ok": paper_ok, "arrive_ok": arrive_ok,
-            "b_ok": b_ok, "all_ok": paper_ok and arrive_ok and b_ok}
+def _median_or_inf(values: Iterable[int | None]) -> float:
+    return float(statistics.median(math.inf if v is None else v for v in values))
 
 
-def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One summary per (algorithm, candidate, layout set, episodes), best first."""
-    groups: dict[tuple[str, str, str, int], list[dict[str, Any]]] = defaultdict(list)
-    seen: set[tuple[Any, ...]] = set()
-    for row in rows:  # labelled afresh: a row's params may be partial (on top of BASELINE)
-        label = label_of(row["algorithm"], {**BASELINE[row["algorithm"]], **row["params"]})
-        key = (row["algorithm"], label, row["set"], row["episodes"])
-        if (*key, row["layout"], tuple(row["seeds"])) in seen:
-            continue  # the same setting run twice (e.g. a grid point equal to the defaults)
-        seen.add((*key, row["layout"], tuple(row["seeds"])))
-        groups[key].append(row)
-    out = []
-    for (algo, label, set_name, episodes), group in groups.items():
-        scores = [layout_score(r) for r in group]
-        n = len(scores)
+def score(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """A configuration's figures over its rows (one per layout, in layout order).
 
-        def share(key: str, scores: list[dict[str, Any]] = scores, n: int = n) -> float:
-            return sum(s[key] for s in scores) / n
-
-        out.append({
-            "algorithm": algo, "label": label, "set": set_name, "episodes": episodes,
-            "layouts": n, "seeds": scores[0]["seeds"],
-            "paper_ok": share("paper_ok"), "arrive_ok": share("arrive_ok"),
-            "b_ok": share("b_ok"), "all_ok": share("all_ok"),
-            "a_median": statistics.median(s["a"] for s in scores),
-            "a_min": min(s["a"] for s in scores),
-            "b_median": statistics.median(s["b"] for s in scores),
-            "b_minus_shortest_median": statistics.median(s["b_minus_shortest"] for s in scores),
-            "arrival_share": sum(s["arrivals"] for s in scores) / sum(s["seeds"] for s in scores),
-        })
-    out.sort(key=lambda s: (s["algorithm"], s["set"], s["episodes"], -s["all_ok"],
-                            -min(s["paper_ok"], s["arrive_ok"], s["b_ok"]),
-                            -(s["a_median"] + s["b_median"])))
+    ``objective``: the mean over layouts and formulations of the median final quality over the
+    seeds; ``speed``: the median over all runs of ``greedy_episodes`` (+inf = never); per
+    formulation the mean of the per-layout medians, the medians over all runs of the four
+    convergence figures (+inf where more than half never reach), the share of runs reaching
+    each, the share of arriving greedy flights, and the per-layout medians.
+    """
+    rows = sorted(rows, key=lambda r: r["layout"])
+    out: dict[str, Any] = {"layouts": len(rows), "runs": 0}
+    medians: list[float] = []
+    all_greedy: list[int | None] = []
+    for f in FORMULATIONS:
+        runs = [r for row in rows for r in row[f]]
+        per_layout = [float(statistics.median(r["quality"] for r in row[f])) for row in rows]
+        medians.extend(per_layout)
+        all_greedy.extend(r["greedy_episodes"] for r in runs)
+        out["runs"] += len(runs)
+        figures: dict[str, Any] = {"quality": statistics.fmean(per_layout),
+                                   "per_layout_quality": per_layout,
+                                   "arrived": sum(r["arrived"] for r in runs) / len(runs)}
+        for key in ("greedy_episodes", "greedy_sustained_episodes", "behaviour_episodes",
+                    "behaviour_sustained_episodes"):
+            figures[key] = _median_or_inf(r[key] for r in runs)
+            figures[f"{key}_reached"] = sum(r[key] is not None for r in runs) / len(runs)
+        out[f] = figures
+    out["objective"] = statistics.fmean(medians)
+    out["speed"] = _median_or_inf(all_greedy)
     return out
 
 
-def format_summary(summary: list[dict[str, Any]]) -> str:
-    """The summaries as a plain-text table."""
-    head = (f"{'algorithm':<20} {'candidate':<52} {'set':<8} {'ep':>5} {'L':>3} "
-            f"{'all':>5} {'(a)ok':>5} {'arr':>5} {'b>=sp':>5} {'med a':>6} {'min a':>6} "
-            f"{'med b':>6} {'b-sp':>6} {'arr%':>5}")
-    lines = [head, "-" * len(head)]
-    for s in summary:
+def best(scores: Sequence[dict[str, Any]]) -> int:
+    """The index of the winner: best objective; within `TIE` of it, the fastest, then the best."""
+    top = max(s["objective"] for s in scores)
+    tied = [i for i, s in enumerate(scores) if s["objective"] >= top - TIE]
+    return min(tied, key=lambda i: (scores[i]["speed"], -scores[i]["objective"], i))
+
+
+# ---------------------------------------------------------------------------------------------
+# Running
+# ---------------------------------------------------------------------------------------------
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """The results file's rows (none if it does not exist), the last copy of each job."""
+    if not path.exists():
+        return []
+    rows = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            row = json.loads(line)
+            rows[row_key(row)] = row
+    return list(rows.values())
+
+
+def rows_of(rows: list[dict[str, Any]], learner: str, set_name: str, params: dict[str, Any],
+            seeds: Sequence[int], episodes: int) -> list[dict[str, Any]]:
+    """The rows of one configuration on one layout set (complete or not)."""
+    return [r for r in rows if r["learner"] == learner and r["set"] == set_name
+            and r["params"] == params and r["seeds"] == list(seeds)
+            and r["episodes"] == episodes]
+
+
+def chosen_of(rows: list[dict[str, Any]], learner: str, episodes: int,
+              seeds: Sequence[int]) -> tuple[list[dict[str, Any]], list[dict[str, Any]], int]:
+    """The grid's configurations, their scores on the training layouts and the winner's index."""
+    configs = configurations(learner, episodes)
+    n = len(layout_set("train"))
+    scores = []
+    for c in configs:
+        mine = rows_of(rows, learner, "train", c, seeds, episodes)
+        if len(mine) != n:
+            raise SystemExit(f"{learner}: configuration {c} has {len(mine)} of {n} training "
+                             "layouts: run --grid first")
+        scores.append(score(mine))
+    return configs, scores, best(scores)
+
+
+def run_jobs(jobs: list[tuple[Any, ...]], results: Path, processes: int, say: Any) -> None:
+    """Run the jobs not yet in ``results``, appending one line each."""
+    done = {row_key(r) for r in read_rows(results)}
+    todo = [j for j in jobs if job_key(j[0], j[1], j[2], dict(j[3]), j[4], j[5]) not in done]
+    say(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {len(todo)} jobs to run "
+        f"({len(jobs) - len(todo)} already done), {processes} processes")
+    start = time.perf_counter()
+    with results.open("a", encoding="utf-8") as fh:
+        if processes > 1:
+            with mp.get_context("spawn").Pool(processes, initializer=_init_worker) as pool:
+                _collect(pool.imap_unordered(task, todo), len(todo), fh, say, start)
+        else:
+            _init_worker()
+            _collect(map(task, todo), len(todo), fh, say, start)
+    say(f"# jobs done in {time.perf_counter() - start:.0f} s")
+
+
+def _collect(it: Iterable[dict[str, Any]], total: int, fh: Any, say: Any, start: float) -> None:
+    for i, row in enumerate(it, 1):
+        fh.write(json.dumps(row) + "\n")
+        fh.flush()
+        if i % 25 == 0 or i == total:
+            say(f"  {i}/{total} done, {time.perf_counter() - start:.0f} s")
+
+
+def _jobs(learner: str, set_name: str, params: dict[str, Any], seeds: tuple[int, ...],
+          episodes: int) -> list[tuple[Any, ...]]:
+    return [(learner, set_name, i, tuple(sorted(params.items())), seeds, episodes)
+            for i in range(len(layout_set(set_name)))]
+
+
+# ---------------------------------------------------------------------------------------------
+# Reporting and the record
+# ---------------------------------------------------------------------------------------------
+def _num(x: float) -> float | None:
+    return None if math.isinf(x) else x
+
+
+def _jsonable(s: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in s.items():
+        out[k] = _jsonable(v) if isinstance(v, dict) else (_num(v) if isinstance(v, float)
+                                                           else v)
+    return out
+
+
+def describe(learner: str, params: dict[str, Any]) -> str:
+    """The searched values of a configuration, e.g. ``gamma=0.99 alpha=0.5 k=0.01``."""
+    return " ".join(f"{k}={params[k]:g}" for k in search_space(learner))
+
+
+def format_table(learner: str, configs: list[dict[str, Any]], scores: list[dict[str, Any]],
+                 chosen: int) -> str:
+    """The scores of a learner's grid as a plain-text table, best first."""
+    head = (f"{'configuration':<38} {'obj':>6} {'q paper':>7} {'q arr':>6} {'arr%':>5} "
+            f"{'greedy p':>8} {'greedy a':>8} {'behav p':>8} {'behav a':>8}")
+    lines = [f"## {learner}", head, "-" * len(head)]
+    order = sorted(range(len(scores)), key=lambda i: -scores[i]["objective"])
+    for i in order:
+        s = scores[i]
+        mark = " *" if i == chosen else ""
         lines.append(
-            f"{s['algorithm']:<20} {s['label']:<52} {s['set']:<8} {s['episodes']:>5} "
-            f"{s['layouts']:>3} {s['all_ok']:>5.2f} {s['paper_ok']:>5.2f} {s['arrive_ok']:>5.2f} "
-            f"{s['b_ok']:>5.2f} {s['a_median']:>6.3f} {s['a_min']:>6.3f} {s['b_median']:>6.3f} "
-            f"{s['b_minus_shortest_median']:>+6.3f} {100 * s['arrival_share']:>5.1f}")
+            f"{describe(learner, configs[i]):<38} {s['objective']:>6.3f} "
+            f"{s['paper']['quality']:>7.3f} {s['arrive']['quality']:>6.3f} "
+            f"{100 * s['arrive']['arrived']:>5.1f} "
+            f"{s['paper']['greedy_episodes']:>8.0f} {s['arrive']['greedy_episodes']:>8.0f} "
+            f"{s['paper']['behaviour_episodes']:>8.0f} "
+            f"{s['arrive']['behaviour_episodes']:>8.0f}{mark}")
     return "\n".join(lines)
+
+
+def heldout_check(rows: list[dict[str, Any]], learner: str, chosen: dict[str, Any],
+                  episodes: int, seeds: Sequence[int]) -> dict[str, Any] | None:
+    """Chosen against previous on the held-back layouts (None until both have run)."""
+    n = len(layout_set("heldout"))
+    prev = previous_defaults(learner, episodes)
+    cand = [chosen] if chosen == prev else [chosen, prev]
+    found = [rows_of(rows, learner, "heldout", c, seeds, episodes) for c in cand]
+    if any(len(f) != n for f in found):
+        return None
+    scores = [score(f) for f in found]
+    winner = best(scores)
+    return {"chosen": _jsonable(scores[0]), "previous": _jsonable(scores[-1]),
+            "adopted": "chosen" if winner == 0 else "previous"}
+
+
+def build_record(rows: list[dict[str, Any]], episodes: int, seeds: Sequence[int]
+                 ) -> dict[str, Any]:
+    """The tuning record (see the module docstring): everything tried, scored and chosen."""
+    learners: dict[str, Any] = {}
+    for learner in LEARNERS:
+        configs, scores, chosen = chosen_of(rows, learner, episodes, seeds)
+        check = heldout_check(rows, learner, configs[chosen], episodes, seeds)
+        if check is None:
+            raise SystemExit(f"{learner}: the held-back check has not run: run --heldout first")
+        adopted = (configs[chosen] if check["adopted"] == "chosen"
+                   else previous_defaults(learner, episodes))
+        wall = sum(r["wall_s"] for r in rows if r["learner"] == learner and r["set"] == "train"
+                   and r["params"] in configs)
+        learners[learner] = {
+            "search_space": {k: list(v) for k, v in search_space(learner).items()},
+            "budget": {"configurations": len(configs), "layouts": len(layout_set("train")),
+                       "seeds": len(seeds), "episodes": episodes,
+                       "formulations": len(FORMULATIONS)},
+            "layouts": [sc.name for sc in layout_set("train")],
+            "seeds": list(seeds),
+            "configurations": [{"hyperparameters": c, **_jsonable(s)}
+                               for c, s in zip(configs, scores, strict=True)],
+            "chosen": chosen,
+            "previous_defaults": previous_defaults(learner, episodes),
+            "heldout": check,
+            "defaults": adopted,
+            "cpu_s": round(wall, 1),
+        }
+    return {
+        "what": "Fair tuning of the learners' defaults (benchmarks/tuning.py)",
+        "objective": ("mean over layouts and both formulations of the median over seeds of the "
+                      "final greedy quality; within tie of the best, the smallest speed"),
+        "speed": (f"median over all runs of greedy_episodes at threshold {THRESHOLD} "
+                  "(checkpoints every checkpoint_every episodes; never = null, +inf)"),
+        "tie": TIE, "threshold": THRESHOLD, "checkpoint_every": CHECKPOINT_EVERY,
+        "episodes": episodes, "seeds": list(seeds), "formulations": list(FORMULATIONS),
+        "spread": SPREAD, "gammas": list(GAMMAS), "shares": dict(SHARES),
+        "layout_sets": {name: layout_records(name) for name in LAYOUT_SETS},
+        "learners": learners,
+    }
 
 
 # ---------------------------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------------------------
-def parse_candidate(text: str) -> dict[str, Any]:
-    """``name=value,name=value`` (values parsed by the algorithm's specs later)."""
-    out: dict[str, Any] = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        name, sep, value = part.partition("=")
-        if not sep:
-            raise SystemExit(f"--candidate {text!r}: expected NAME=VALUE[,NAME=VALUE...]")
-        out[name.strip()] = value.strip()
-    return out
-
-
-def label_of(algorithm: str, params: dict[str, Any]) -> str:
-    """A candidate's name: how it differs from the baseline ("baseline" if it does not)."""
-    base = BASELINE[algorithm]
-    diff = {k: v for k, v in params.items() if base.get(k) != v}
-    return ",".join(f"{k}={v}" for k, v in sorted(diff.items())) or "baseline"
-
-
-def candidates(args: argparse.Namespace) -> list[dict[str, Any]]:
-    """Complete settings (baseline + changes), validated, without repeats."""
-    cls = get_algorithm(args.algorithm)
-    changes: list[dict[str, Any]] = []
-    if args.grid:
-        grid = GRIDS[args.algorithm]
-        names = list(grid)
-        changes.extend(dict(zip(names, values, strict=True))
-                       for values in itertools.product(*(grid[n] for n in names)))
-    changes.extend(parse_candidate(c) for c in args.candidate)
-    out = [cls.resolve_hyperparameters({**BASELINE[args.algorithm], **c}) for c in changes]
-    if args.defaults or not out:
-        out.append(cls.resolve_hyperparameters(None))
-    unique: list[dict[str, Any]] = []
-    for c in out:
-        if c not in unique:
-            unique.append(c)
-    return unique
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--algorithm", default="qirl")
-    parser.add_argument("--grid", action="store_true", help="the algorithm's grid (GRIDS)")
-    parser.add_argument("--candidate", action="append", default=[],
-                        help="NAME=VALUE[,NAME=VALUE...] (repeatable)")
-    parser.add_argument("--defaults", action="store_true", help="also the current defaults")
+    parser.add_argument("--learner", action="append", choices=LEARNERS,
+                        help="only this learner (repeatable; default all three)")
+    parser.add_argument("--grid", action="store_true", help="the 27 configurations, training")
+    parser.add_argument("--heldout", action="store_true",
+                        help="the chosen configuration and the previous defaults, held back")
+    parser.add_argument("--defaults", action="store_true",
+                        help="the current defaults on --layouts")
     parser.add_argument("--layouts", default="train", choices=sorted(LAYOUT_SETS))
-    parser.add_argument("--limit", type=int, default=0, help="only the first N layouts")
-    parser.add_argument("--every", type=int, default=1,
-                        help="only every N-th layout (a subsample spread over the set)")
-    parser.add_argument("--offset", type=int, default=0,
-                        help="with --every: start at this layout index")
-    parser.add_argument("--part", default="1/1", metavar="I/N",
-                        help="only the I-th of N equal slices of the candidates (to keep "
-                             "each job short)")
-    parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--episodes", type=int, default=2000)
+    parser.add_argument("--seeds", type=int, default=len(SEEDS))
+    parser.add_argument("--episodes", type=int, default=EPISODES)
     parser.add_argument("--processes", type=int, default=2)
-    parser.add_argument("--results", default="/tmp/uavqirl-tuning/results.jsonl")
-    parser.add_argument("--log", default="/tmp/uavqirl-tuning/tuning.log")
-    parser.add_argument("--summarise", metavar="RESULTS",
-                        help="print the tables of a results file and exit")
-    parser.add_argument("--filter", default="", help="with --summarise: algorithm name")
+    parser.add_argument("--results", default="/tmp/uavqirl-tuning/fair.jsonl")
+    parser.add_argument("--log", default="/tmp/uavqirl-tuning/fair.log")
+    parser.add_argument("--summarise", action="store_true", help="print the grids' tables")
+    parser.add_argument("--record", metavar="FILE", help="write the tuning record (JSON)")
     args = parser.parse_args(argv)
-
-    if args.summarise:
-        stored = [json.loads(line) for line in Path(args.summarise).read_text().splitlines()
-                  if line.strip()]
-        if args.filter:
-            stored = [r for r in stored if r["algorithm"] == args.filter]
-        print(format_summary(summarise(stored)))
-        return 0
-
-    cands = candidates(args)
-    part, parts = (int(x) for x in args.part.split("/"))
-    cands = cands[part - 1::parts]
-    layouts = layout_set(args.layouts)
-    count = len(layouts) if args.limit <= 0 else min(args.limit, len(layouts))
+    learners = tuple(args.learner or LEARNERS)
     seeds = tuple(range(args.seeds))
-    indices = range(args.offset, count, max(1, args.every))
-    jobs = [(args.layouts, i, label_of(args.algorithm, c), args.algorithm,
-             tuple(sorted(c.items())), seeds, args.episodes) for c in cands for i in indices]
     results, log = Path(args.results), Path(args.log)
     results.parent.mkdir(parents=True, exist_ok=True)
     log.parent.mkdir(parents=True, exist_ok=True)
@@ -338,36 +493,45 @@ def main(argv: list[str] | None = None) -> int:
             fh.write(msg + "\n")
         print(msg, flush=True)
 
-    say(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} tuning {args.algorithm}: {len(cands)} "
-        f"candidates x {len(indices)} layouts ({args.layouts}) x {args.seeds} seeds x "
-        f"{len(FORMULATIONS)} formulations, {args.episodes} episodes, "
-        f"{args.processes} processes")
-    rows: list[dict[str, Any]] = []
-    start = time.perf_counter()
-    if args.processes > 1:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(args.processes, initializer=_init_worker) as pool:
-            it = pool.imap_unordered(task, jobs)
-            rows = _collect(it, len(jobs), results, say, start)
-    else:
-        _init_worker()
-        rows = _collect(map(task, jobs), len(jobs), results, say, start)
-    say(format_summary(summarise(rows)))
-    say(f"# done in {time.perf_counter() - start:.0f} s")
+    if args.grid:  # interleaved by learner, so that a partial run covers all of them
+        per = [[j for c in configurations(name, args.episodes)
+                for j in _jobs(name, "train", c, seeds, args.episodes)] for name in learners]
+        jobs = [j for group in zip(*per, strict=True) for j in group]
+        run_jobs(jobs, results, args.processes, say)
+    if args.heldout:
+        rows = read_rows(results)
+        jobs = []
+        for name in learners:
+            configs, _, chosen = chosen_of(rows, name, args.episodes, seeds)
+            for c in {json.dumps(sorted(p.items())): p for p in
+                      (configs[chosen], previous_defaults(name, args.episodes))}.values():
+                jobs.extend(_jobs(name, "heldout", c, seeds, args.episodes))
+        run_jobs(jobs, results, args.processes, say)
+    if args.defaults:
+        jobs = []
+        for name in learners:
+            cls = get_algorithm(name)
+            anneals = any(h.name == "anneal_episodes" for h in cls.hyperparameters)
+            current = cls.resolve_hyperparameters(
+                {"anneal_episodes": args.episodes} if anneals else None)
+            jobs.extend(_jobs(name, args.layouts, current, seeds, args.episodes))
+        run_jobs(jobs, results, args.processes, say)
+    if args.summarise:
+        rows = read_rows(results)
+        for name in learners:
+            configs, scores, chosen = chosen_of(rows, name, args.episodes, seeds)
+            print(format_table(name, configs, scores, chosen))
+            check = heldout_check(rows, name, configs[chosen], args.episodes, seeds)
+            if check is not None:
+                print(f"held back: chosen {check['chosen']['objective']:.4f} "
+                      f"(speed {check['chosen']['speed']}), previous "
+                      f"{check['previous']['objective']:.4f} (speed "
+                      f"{check['previous']['speed']}): adopted {check['adopted']}")
+    if args.record:
+        record = build_record(read_rows(results), args.episodes, seeds)
+        Path(args.record).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+        say(f"# record written to {args.record}")
     return 0
-
-
-def _collect(it: Iterable[dict[str, Any]], total: int, results: Path, say: Any,
-             start: float) -> list[dict[str, Any]]:
-    rows = []
-    with results.open("a", encoding="utf-8") as fh:
-        for i, row in enumerate(it, 1):
-            rows.append(row)
-            fh.write(json.dumps(row) + "\n")
-            fh.flush()
-            if i % 20 == 0 or i == total:
-                say(f"  {i}/{total} done, {time.perf_counter() - start:.0f} s")
-    return rows
 
 
 if __name__ == "__main__":
