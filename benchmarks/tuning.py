@@ -461,6 +461,55 @@ def build_record(rows: list[dict[str, Any]], episodes: int, seeds: Sequence[int]
     }
 
 
+def _ep(x: float | None) -> str:
+    return "never" if x is None or math.isinf(x) else f"{x:.0f}"
+
+
+def markdown(record: dict[str, Any], top: int = 5) -> str:
+    """docs/learners.md's results tables, from a record: per learner the best ``top``
+    configurations by objective, the previous defaults and the chosen one, then the held-back
+    check."""
+    head = ("| configuration | objective | (a) `paper` | (b) `arrive` | arrive | greedy "
+            "`paper` | greedy `arrive` | behaviour `paper` | behaviour `arrive` |\n"
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    out = []
+    for name, entry in record["learners"].items():
+        configs = entry["configurations"]
+        order = sorted(range(len(configs)), key=lambda i: -configs[i]["objective"])
+        prev = next(i for i, c in enumerate(configs)
+                    if c["hyperparameters"] == entry["previous_defaults"])
+        shown = [*order[:top], *(i for i in (prev, entry["chosen"]) if i not in order[:top])]
+        lines = [f"**{name}** (27 configurations; rank by objective)", "", head]
+        for i in shown:
+            c = configs[i]
+            tags = [t for t, j in (("chosen", entry["chosen"]), ("previous", prev)) if i == j]
+            label = describe(name, c["hyperparameters"]) + (f" ({', '.join(tags)})"
+                                                            if tags else "")
+            lines.append(
+                f"| {order.index(i) + 1}. {label} | {c['objective']:.3f} "
+                f"| {c['paper']['quality']:.3f} | {c['arrive']['quality']:.3f} "
+                f"| {100 * c['arrive']['arrived']:.0f} % "
+                f"| {_ep(c['paper']['greedy_episodes'])} "
+                f"| {_ep(c['arrive']['greedy_episodes'])} "
+                f"| {_ep(c['paper']['behaviour_episodes'])} "
+                f"| {_ep(c['arrive']['behaviour_episodes'])} |")
+        worst = min(c["objective"] for c in configs)
+        lines.append("")
+        lines.append(f"Objective range over the grid: {worst:.3f} to "
+                     f"{configs[order[0]]['objective']:.3f}.")
+        out.append("\n".join(lines))
+    rows = ["| learner | held back: chosen | previous defaults | adopted |",
+            "| --- | ---: | ---: | --- |"]
+    for name, entry in record["learners"].items():
+        h = entry["heldout"]
+        rows.append(f"| {name} | {h['chosen']['objective']:.3f} "
+                    f"(greedy {_ep(h['chosen']['speed'])}) | "
+                    f"{h['previous']['objective']:.3f} (greedy {_ep(h['previous']['speed'])}) "
+                    f"| {h['adopted']} |")
+    out.append("\n".join(rows))
+    return "\n\n".join(out)
+
+
 # ---------------------------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------------------------
@@ -481,7 +530,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log", default="/tmp/uavqirl-tuning/fair.log")
     parser.add_argument("--summarise", action="store_true", help="print the grids' tables")
     parser.add_argument("--record", metavar="FILE", help="write the tuning record (JSON)")
+    parser.add_argument("--markdown", metavar="RECORD",
+                        help="print docs/learners.md's tables from a record and exit")
     args = parser.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(Path(args.markdown).read_text(encoding="utf-8"))))
+        return 0
     learners = tuple(args.learner or LEARNERS)
     seeds = tuple(range(args.seeds))
     results, log = Path(args.results), Path(args.log)
