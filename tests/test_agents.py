@@ -342,11 +342,15 @@ def test_hyperparameters_validation_messages(env1: Scenario) -> None:
         assert cls.resolve_hyperparameters(None) == {h.name: h.default
                                                      for h in cls.hyperparameters}
     # the tuned defaults (docs/learners.md): one set per learner for both formulations
-    assert (QiRL.resolve_hyperparameters(None)["k"],
-            QiRL.resolve_hyperparameters(None)["alpha"]) == (0.01, 0.0005)
+    qi = QiRL.resolve_hyperparameters(None)
+    assert (qi["k"], qi["alpha"], qi["gamma"]) == (0.01, 0.000158, 0.95)
     eg = QLearningEpsilonGreedy.resolve_hyperparameters(None)
     assert (eg["alpha"], eg["gamma"], eg["epsilon_initial"], eg["epsilon_final"],
-            eg["schedule"], eg["anneal_episodes"]) == (0.5, 0.99, 1.0, 0.3, "exponential", 2000)
+            eg["schedule"], eg["anneal_episodes"]) == (0.76, 0.95, 1.0, 0.119, "exponential",
+                                                       2000)
+    bz = QLearningBoltzmann.resolve_hyperparameters(None)
+    assert (bz["alpha"], bz["gamma"], bz["tau_initial"], bz["tau_final"]) == (0.24, 0.95, 3.16,
+                                                                              0.01)
 
 
 # ---------------------------------------------------------------------------------------------

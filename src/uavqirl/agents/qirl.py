@@ -45,10 +45,10 @@ __all__ = ["QIRL_HYPERPARAMETERS", "GroverTables", "QiRL", "QiRLGrover", "QiRLTa
            "qirl_reinforce", "qirl_signal"]
 
 QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
-    # Defaults tuned on random layouts, not on the presets (docs/learners.md, "How the defaults
-    # were chosen"; benchmarks/tuning.py): alpha = 0.0005, k = 0.01, gamma = 1 met every target
-    # of the quality issue on 58 of 60 training layouts and 34 of 35 held-back ones.
-    Hyperparameter("alpha", 0.0005, "float", low=0.0, high=1.0, low_inclusive=False,
+    # Defaults from the fair tuning on random layouts, never the presets (docs/learners.md,
+    # "How the defaults were chosen"; benchmarks/tuning.py, benchmarks/tuning_record.json):
+    # alpha = 0.000158, k = 0.01, gamma = 0.95, the best of 27 by the stated objective.
+    Hyperparameter("alpha", 0.000158, "float", low=0.0, high=1.0, low_inclusive=False,
                    doc="learning rate of the TD(0) value update, eq. (7) (its initial value "
                        "under robbins-monro)"),
     Hyperparameter("alpha_schedule", "constant", "choice",
@@ -57,8 +57,9 @@ QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
                        "visits of s (Proposition 2: sum alpha = inf, sum alpha^2 < inf)"),
     Hyperparameter("omega", 0.8, "float", low=0.5, high=1.0, low_inclusive=False,
                    doc="exponent of the robbins-monro learning rate"),
-    Hyperparameter("gamma", 1.0, "float", low=0.0, high=1.0,
-                   doc="discount factor (the paper: 1)"),
+    Hyperparameter("gamma", 0.95, "float", low=0.0, high=1.0,
+                   doc="discount factor (the paper: 1; the tuned default discounts, see "
+                       "docs/learners.md)"),
     Hyperparameter("k", 0.01, "float", low=0.0, low_inclusive=False,
                    doc="reinforcement strength: the chosen action's probability is "
                        "multiplied by exp(+-k |R + gamma V(s')|) (R in units of the largest "

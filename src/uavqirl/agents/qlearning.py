@@ -227,11 +227,11 @@ class QLearningEpsilonGreedy(_QLearningBase):
     label = "Q-learning, ε-greedy"
     colour = "#D55E00"
     summary = "Q-learning, annealed epsilon-greedy exploration"
-    # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
-    # epsilon 1 -> 0.3, gamma = 0.99 met every target on all 60 training layouts and on 34 of
-    # 35 held-back ones (with gamma = 1 no epsilon schedule tried met them on half).
-    hyperparameters = _common("epsilon", 1.0, 0.3, 0.0, 1.0, True, "exploration probability",
-                              alpha=0.5, gamma=0.99)
+    # Defaults from the fair tuning on random layouts (docs/learners.md, benchmarks/tuning.py,
+    # benchmarks/tuning_record.json): alpha = 0.76, epsilon 1 -> 0.119, gamma = 0.95, tied
+    # (within 0.005) with the best of 27 by final quality and the fastest of those tied.
+    hyperparameters = _common("epsilon", 1.0, 0.119, 0.0, 1.0, True, "exploration probability",
+                              alpha=0.76, gamma=0.95)
     # The paper: gamma = 1, epsilon annealed "alongside the learning progress" (here from 1,
     # uniform, to 0.01, near greedy, geometrically over the run); a constant alpha (the tuned
     # value: the paper gives none).
@@ -265,12 +265,12 @@ class QLearningBoltzmann(_QLearningBase):
     label = "Q-learning, Boltzmann"
     colour = "#CC79A7"
     summary = "Q-learning, annealed Boltzmann (softmax) exploration"
-    # Defaults tuned on random layouts (docs/learners.md, benchmarks/tuning.py): alpha = 0.5,
-    # tau 10 -> 0.01, gamma = 0.99 met every target on all 60 training layouts and all 35
-    # held-back ones (tau_initial 7 to 10 works; 5 or 15 meet them on about 60 %).
-    hyperparameters = _common("tau", 10.0, 0.01, 0.0, None, False,
+    # Defaults from the fair tuning on random layouts (docs/learners.md, benchmarks/tuning.py,
+    # benchmarks/tuning_record.json): alpha = 0.24, tau 3.16 -> 0.01, gamma = 0.95, tied
+    # (within 0.005) with the best of 27 by final quality and the fastest of those tied.
+    hyperparameters = _common("tau", 3.16, 0.01, 0.0, None, False,
                               "softmax temperature (units of the largest cell rate)",
-                              alpha=0.5, gamma=0.99)
+                              alpha=0.24, gamma=0.95)
     # The paper: gamma = 1, tau annealed "alongside the learning progress" (from the tuned
     # tau_initial to 0.01, near greedy, geometrically over the run); a constant alpha (the
     # tuned value: the paper gives none).
