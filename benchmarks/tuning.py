@@ -45,6 +45,7 @@ Usage (nice it: it keeps two cores busy; it resumes from its results file)::
 
     nice -n 10 .venv/bin/python benchmarks/tuning.py --grid                # all three learners
     nice -n 10 .venv/bin/python benchmarks/tuning.py --heldout             # chosen vs previous
+    nice -n 10 .venv/bin/python benchmarks/tuning.py --paper     # paper-faithful sets, held back
     nice -n 10 .venv/bin/python benchmarks/tuning.py --defaults --learner qirl
     .venv/bin/python benchmarks/tuning.py --summarise
     .venv/bin/python benchmarks/tuning.py --record benchmarks/tuning_record.json
@@ -404,6 +405,15 @@ def format_table(learner: str, configs: list[dict[str, Any]], scores: list[dict[
     return "\n".join(lines)
 
 
+def paper_faithful(learner: str, episodes: int) -> dict[str, Any]:
+    """The learner's paper-faithful set (`Agent.paper_hyperparameters` over its defaults)."""
+    cls = get_algorithm(learner)
+    params = {**cls.resolve_hyperparameters(None), **cls.paper_hyperparameters}
+    if "anneal_episodes" in params:
+        params["anneal_episodes"] = episodes
+    return cls.resolve_hyperparameters(params)
+
+
 def heldout_check(rows: list[dict[str, Any]], learner: str, chosen: dict[str, Any],
                   episodes: int, seeds: Sequence[int]) -> dict[str, Any] | None:
     """Chosen against previous on the held-back layouts (None until both have run)."""
@@ -430,6 +440,11 @@ def build_record(rows: list[dict[str, Any]], episodes: int, seeds: Sequence[int]
             raise SystemExit(f"{learner}: the held-back check has not run: run --heldout first")
         adopted = (configs[chosen] if check["adopted"] == "chosen"
                    else previous_defaults(learner, episodes))
+        paper = paper_faithful(learner, episodes)
+        paper_rows = rows_of(rows, learner, "heldout", paper, seeds, episodes)
+        paper_entry = {"hyperparameters": paper,
+                       "heldout": (_jsonable(score(paper_rows))
+                                   if len(paper_rows) == len(layout_set("heldout")) else None)}
         wall = sum(r["wall_s"] for r in rows if r["learner"] == learner and r["set"] == "train"
                    and r["params"] in configs)
         learners[learner] = {
@@ -445,6 +460,7 @@ def build_record(rows: list[dict[str, Any]], episodes: int, seeds: Sequence[int]
             "previous_defaults": previous_defaults(learner, episodes),
             "heldout": check,
             "defaults": adopted,
+            "paper_faithful": paper_entry,
             "cpu_s": round(wall, 1),
         }
     return {
@@ -507,6 +523,24 @@ def markdown(record: dict[str, Any], top: int = 5) -> str:
                     f"{h['previous']['objective']:.3f} (greedy {_ep(h['previous']['speed'])}) "
                     f"| {h['adopted']} |")
     out.append("\n".join(rows))
+    rows = ["| learner, set (held back) | objective | (a) `paper` | (b) `arrive` | arrive "
+            "| greedy `paper` | greedy `arrive` | behaviour `paper` | behaviour `arrive` |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, entry in record["learners"].items():
+        for label, c in (("tuned defaults", entry["heldout"]["chosen"]
+                          if entry["heldout"]["adopted"] == "chosen"
+                          else entry["heldout"]["previous"]),
+                         ("paper-faithful", (entry.get("paper_faithful") or {}).get("heldout"))):
+            if c is None:
+                continue
+            rows.append(
+                f"| {name}, {label} | {c['objective']:.3f} | {c['paper']['quality']:.3f} "
+                f"| {c['arrive']['quality']:.3f} | {100 * c['arrive']['arrived']:.0f} % "
+                f"| {_ep(c['paper']['greedy_episodes'])} "
+                f"| {_ep(c['arrive']['greedy_episodes'])} "
+                f"| {_ep(c['paper']['behaviour_episodes'])} "
+                f"| {_ep(c['arrive']['behaviour_episodes'])} |")
+    out.append("\n".join(rows))
     return "\n\n".join(out)
 
 
@@ -520,6 +554,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--grid", action="store_true", help="the 27 configurations, training")
     parser.add_argument("--heldout", action="store_true",
                         help="the chosen configuration and the previous defaults, held back")
+    parser.add_argument("--paper", action="store_true",
+                        help="the paper-faithful sets on the held-back layouts")
     parser.add_argument("--defaults", action="store_true",
                         help="the current defaults on --layouts")
     parser.add_argument("--layouts", default="train", choices=sorted(LAYOUT_SETS))
@@ -560,6 +596,11 @@ def main(argv: list[str] | None = None) -> int:
             for c in {json.dumps(sorted(p.items())): p for p in
                       (configs[chosen], previous_defaults(name, args.episodes))}.values():
                 jobs.extend(_jobs(name, "heldout", c, seeds, args.episodes))
+        run_jobs(jobs, results, args.processes, say)
+    if args.paper:
+        jobs = [j for name in learners
+                for j in _jobs(name, "heldout", paper_faithful(name, args.episodes), seeds,
+                               args.episodes)]
         run_jobs(jobs, results, args.processes, say)
     if args.defaults:
         jobs = []
