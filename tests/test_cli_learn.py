@@ -427,7 +427,7 @@ def test_resume_mismatches(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     assert_one_error_line(*run(capsys, *resume, "--formulation", "arrive"),
                           str(policy), "'paper'", "'arrive'")
     assert_one_error_line(*run(capsys, *resume, "--param", "alpha=0.5"),
-                          str(policy), "alpha", "0.5", "0.0005")
+                          str(policy), "alpha", "0.5", "0.000158")
     assert_one_error_line(*run(capsys, *resume, "--seed", "7"), "--seed 7", str(policy), "6")
     assert_one_error_line(*run(capsys, "train", "paper-env2", *resume[1:]),
                           str(policy), "paper-env1")

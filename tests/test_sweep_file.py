@@ -178,9 +178,9 @@ def test_grid_scalar_values_and_repeats(tmp_path: Path) -> None:
 
 def test_same_setting_in_two_algorithm_tables_runs_once(tmp_path: Path) -> None:
     sweep = sweep_of(tmp_path, with_sweep(algorithm=[
-        {"name": "qirl", "grid": {"alpha": [0.0005, 0.2]}}, {"name": "qirl"}]))
+        {"name": "qirl", "grid": {"alpha": [0.000158, 0.2]}}, {"name": "qirl"}]))
     runs = sweep.runs()
-    assert len(runs) == 2 * 2  # alpha 0.0005 is the default: the second table adds nothing
+    assert len(runs) == 2 * 2  # alpha 0.000158 is the default: the second table adds nothing
     assert len({r.run_id for r in runs}) == len(runs)
 
 
