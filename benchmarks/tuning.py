@@ -1,45 +1,27 @@
 """Fair tuning of the learners' defaults: one budget, one kind of search space, one objective.
 
 Every tuned learner (``qirl``, ``qlearning-egreedy``, ``qlearning-boltzmann``; ``qirl-grover``
-shares ``qirl``'s hyperparameter specs, so ``qirl``'s result is its result too) gets the SAME
-budget: `N_CONFIGURATIONS` = 27 configurations, each trained on the same random layouts (never
-the presets), with the same seeds, for the same episodes, under both formulations. The grid is
-the product of three kinds of parameters, the same kinds for every learner:
-
-* gamma, the discount: ``GAMMAS`` = (0.95, 0.99, 1) for all, QiRL included;
-* alpha, the learning rate (constant);
-* the exploration parameter: QiRL's ``k``, epsilon-greedy's ``epsilon_final``, Boltzmann's
-  ``tau_initial``;
-
-alpha and the exploration parameter on three points centred on the previous defaults
-(`CENTRES`) with the same spread for all: a factor ``SPREAD`` = 10^0.5 each side, in the value
-for a parameter on (0, inf) (log-spaced: ``k``, ``tau_initial``), in the odds p / (1 - p) for one
-on (0, 1) (logit-spaced: alpha, ``epsilon_final``), rounded to 3 significant digits. Everything
-else keeps the previous defaults (Q-learning anneals its exploration over anneal_episodes =
-``--episodes``, as ``uavqirl reproduce`` does).
+shares ``qirl``'s specs, so ``qirl``'s result is its result) gets the SAME budget:
+`N_CONFIGURATIONS` = 27 configurations, each on the same random layouts (`LAYOUT_SETS`, never
+the presets; "short" moves paper-env1's destination to (190, 190) m, 600 s of flight), seeds
+and episodes, under both formulations. The grid: gamma in ``GAMMAS`` = (0.95, 0.99, 1) for all,
+x alpha x the exploration parameter (`EXPLORATION`: QiRL's ``k``, epsilon-greedy's
+``epsilon_final``, Boltzmann's ``tau_initial``), these two on three points centred on the
+previous defaults (`PREVIOUS`) a factor ``SPREAD`` = 10^0.5 apart, in the value on (0, inf)
+(log-spaced), in the odds p / (1 - p) on (0, 1) (logit-spaced), rounded to 3 significant
+digits. Everything else keeps the previous defaults (anneal_episodes = ``--episodes``, as
+``uavqirl reproduce`` sets it).
 
 **Objective (one for all).** A run's final quality is its greedy quality at the last checkpoint
-(`uavqirl.model.objectives.quality`: greedy return / optimum return under ``paper``, greedy
-ESUTR / ESUTR optimum under ``arrive``). A configuration's objective is the mean over the
-layouts and both formulations of the median over the seeds of the final quality. The best
-objective wins; configurations within ``TIE`` = 0.005 of the best are tied, and among them the
-fastest wins: the smallest median, over all its runs, of ``greedy_episodes`` at
-``THRESHOLD`` = 0.9 (checkpoints every ``CHECKPOINT_EVERY`` = 10 episodes; a run that never
-reaches it counts as +inf), then the larger objective. Speed is reported both ways:
-``greedy_episodes`` and ``behaviour_episodes`` (the 20-episode moving mean of the behaviour
-return against 0.9 x the optimum return), from `uavqirl.model.objectives`.
+(`uavqirl.model.objectives.quality`). A configuration's objective is the mean over the layouts
+and both formulations of the median over the seeds of the final quality. The best objective
+wins; within ``TIE`` = 0.005 of it, the fastest (`best`): the smallest median over all its runs
+of ``greedy_episodes`` at ``THRESHOLD`` = 0.9 (checkpoints every ``CHECKPOINT_EVERY`` = 10;
+never = +inf), then the larger objective. Speed is reported both ways, ``greedy_episodes`` and
+``behaviour_episodes`` (`uavqirl.model.objectives`).
 
-**Held-back check.** The chosen configuration and the previous defaults are then run on the
-held-back layouts (other seeds of `random_layouts`), same seeds and episodes, and ranked by the
-same rule; the chosen one becomes the default only if it ranks first there too.
-
-Layout sets (base: paper-env1, whose users are replaced; "short" also moves the destination to
-(190, 190) m and shortens the flight to 600 s, 300 steps)::
-
-    train    10 x 5 users (seed 11), 2 x 3 users (seed 12), 2 x 8 users (seed 13),
-             2 x 5 users on the "short" base (seed 14)
-    heldout  10 x 5 users (seed 99), 2 x 3 users (seed 98), 2 x 8 users (seed 97),
-             2 x 5 users on the "short" base (seed 96)
+**Held-back check.** The winner and the previous defaults run on the held-back layouts, ranked
+by the same rule; the winner becomes the default only if it ranks first there too.
 
 Usage (nice it: it keeps two cores busy; it resumes from its results file)::
 
@@ -385,24 +367,30 @@ def describe(learner: str, params: dict[str, Any]) -> str:
     return " ".join(f"{k}={params[k]:g}" for k in search_space(learner))
 
 
+HEAD = ("| configuration | objective | (a) `paper` | (b) `arrive` | arrive | greedy `paper` "
+        "| greedy `arrive` | behaviour `paper` | behaviour `arrive` |\n"
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+
+
+def _ep(x: float | None) -> str:
+    return "never" if x is None or math.isinf(x) else f"{x:.0f}"
+
+
+def cells(c: dict[str, Any]) -> str:
+    """A score's table cells: objective, qualities, arrivals, greedy and behaviour speed."""
+    speeds = " | ".join(_ep(c[f][k]) for k in ("greedy_episodes", "behaviour_episodes")
+                        for f in FORMULATIONS)
+    return (f"{c['objective']:.3f} | {c['paper']['quality']:.3f} | "
+            f"{c['arrive']['quality']:.3f} | {100 * c['arrive']['arrived']:.0f} % | {speeds}")
+
+
 def format_table(learner: str, configs: list[dict[str, Any]], scores: list[dict[str, Any]],
                  chosen: int) -> str:
-    """The scores of a learner's grid as a plain-text table, best first."""
-    head = (f"{'configuration':<38} {'obj':>6} {'q paper':>7} {'q arr':>6} {'arr%':>5} "
-            f"{'greedy p':>8} {'greedy a':>8} {'behav p':>8} {'behav a':>8}")
-    lines = [f"## {learner}", head, "-" * len(head)]
+    """The scores of a learner's whole grid as a table, best first (* the chosen)."""
     order = sorted(range(len(scores)), key=lambda i: -scores[i]["objective"])
-    for i in order:
-        s = scores[i]
-        mark = " *" if i == chosen else ""
-        lines.append(
-            f"{describe(learner, configs[i]):<38} {s['objective']:>6.3f} "
-            f"{s['paper']['quality']:>7.3f} {s['arrive']['quality']:>6.3f} "
-            f"{100 * s['arrive']['arrived']:>5.1f} "
-            f"{s['paper']['greedy_episodes']:>8.0f} {s['arrive']['greedy_episodes']:>8.0f} "
-            f"{s['paper']['behaviour_episodes']:>8.0f} "
-            f"{s['arrive']['behaviour_episodes']:>8.0f}{mark}")
-    return "\n".join(lines)
+    return "\n".join([f"## {learner}", HEAD] + [
+        f"| {describe(learner, configs[i])}{' *' if i == chosen else ''} | {cells(scores[i])} |"
+        for i in order])
 
 
 def paper_faithful(learner: str, episodes: int) -> dict[str, Any]:
@@ -477,17 +465,10 @@ def build_record(rows: list[dict[str, Any]], episodes: int, seeds: Sequence[int]
     }
 
 
-def _ep(x: float | None) -> str:
-    return "never" if x is None or math.isinf(x) else f"{x:.0f}"
-
-
 def markdown(record: dict[str, Any], top: int = 5) -> str:
     """docs/learners.md's results tables, from a record: per learner the best ``top``
     configurations by objective, the previous defaults and the chosen one, then the held-back
     check."""
-    head = ("| configuration | objective | (a) `paper` | (b) `arrive` | arrive | greedy "
-            "`paper` | greedy `arrive` | behaviour `paper` | behaviour `arrive` |\n"
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     out = []
     for name, entry in record["learners"].items():
         configs = entry["configurations"]
@@ -495,20 +476,13 @@ def markdown(record: dict[str, Any], top: int = 5) -> str:
         prev = next(i for i, c in enumerate(configs)
                     if c["hyperparameters"] == entry["previous_defaults"])
         shown = [*order[:top], *(i for i in (prev, entry["chosen"]) if i not in order[:top])]
-        lines = [f"**{name}** (27 configurations; rank by objective)", "", head]
+        lines = [f"**{name}** (27 configurations; rank by objective)", "", HEAD]
         for i in shown:
             c = configs[i]
             tags = [t for t, j in (("chosen", entry["chosen"]), ("previous", prev)) if i == j]
             label = describe(name, c["hyperparameters"]) + (f" ({', '.join(tags)})"
                                                             if tags else "")
-            lines.append(
-                f"| {order.index(i) + 1}. {label} | {c['objective']:.3f} "
-                f"| {c['paper']['quality']:.3f} | {c['arrive']['quality']:.3f} "
-                f"| {100 * c['arrive']['arrived']:.0f} % "
-                f"| {_ep(c['paper']['greedy_episodes'])} "
-                f"| {_ep(c['arrive']['greedy_episodes'])} "
-                f"| {_ep(c['paper']['behaviour_episodes'])} "
-                f"| {_ep(c['arrive']['behaviour_episodes'])} |")
+            lines.append(f"| {order.index(i) + 1}. {label} | {cells(c)} |")
         worst = min(c["objective"] for c in configs)
         lines.append("")
         lines.append(f"Objective range over the grid: {worst:.3f} to "
@@ -523,9 +497,7 @@ def markdown(record: dict[str, Any], top: int = 5) -> str:
                     f"{h['previous']['objective']:.3f} (greedy {_ep(h['previous']['speed'])}) "
                     f"| {h['adopted']} |")
     out.append("\n".join(rows))
-    rows = ["| learner, set (held back) | objective | (a) `paper` | (b) `arrive` | arrive "
-            "| greedy `paper` | greedy `arrive` | behaviour `paper` | behaviour `arrive` |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    rows = [HEAD.replace("| configuration |", "| learner, set (held back) |")]
     for name, entry in record["learners"].items():
         for label, c in (("tuned defaults", entry["heldout"]["chosen"]
                           if entry["heldout"]["adopted"] == "chosen"
@@ -533,13 +505,7 @@ def markdown(record: dict[str, Any], top: int = 5) -> str:
                          ("paper-faithful", (entry.get("paper_faithful") or {}).get("heldout"))):
             if c is None:
                 continue
-            rows.append(
-                f"| {name}, {label} | {c['objective']:.3f} | {c['paper']['quality']:.3f} "
-                f"| {c['arrive']['quality']:.3f} | {100 * c['arrive']['arrived']:.0f} % "
-                f"| {_ep(c['paper']['greedy_episodes'])} "
-                f"| {_ep(c['arrive']['greedy_episodes'])} "
-                f"| {_ep(c['paper']['behaviour_episodes'])} "
-                f"| {_ep(c['arrive']['behaviour_episodes'])} |")
+            rows.append(f"| {name}, {label} | {cells(c)} |")
     out.append("\n".join(rows))
     return "\n\n".join(out)
 
