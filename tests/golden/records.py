@@ -34,14 +34,18 @@ ALGORITHMS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 FORMULATIONS = ("paper", "arrive")
 TRAIN_EPISODES = 300
 TRAIN_SEED = 3
-# One non-default setting per learner, on the other preset.
+# One non-default setting per learner, on the other preset; the rest pinned to the defaults
+# the committed policy files were trained with, so that they stay comparable (evaluate) when
+# the defaults change.
 TRAIN_PARAMS = {
-    "qirl": ["k=0.3", "gamma=0.99"],
-    "qirl-grover": ["alpha=0.2"],
-    "qlearning-egreedy": ["epsilon_final=0.05", "gamma=0.99"],
-    "qlearning-boltzmann": ["tau_initial=2.0"],
+    "qirl": ["k=0.3", "gamma=0.99", "alpha=0.0005"],
+    "qirl-grover": ["alpha=0.2", "gamma=1.0"],
+    "qlearning-egreedy": ["epsilon_final=0.05", "gamma=0.99", "alpha=0.5"],
+    "qlearning-boltzmann": ["tau_initial=2.0", "alpha=0.5", "gamma=0.99"],
 }
 
+# The hyperparameters the learners' defaults had when the committed sweep-dir was written are
+# pinned, so that it stays the same sweep (and resumes) whatever the defaults are now.
 SWEEP = """\
 [sweep]
 episodes = 150
@@ -53,7 +57,7 @@ threshold = 0.85
 
 [[sweep.algorithm]]
 name = "qirl"
-grid = {k = [0.05, 0.2]}
+grid = {k = [0.05, 0.2], alpha = 0.0005, gamma = 1.0}
 
 [[sweep.algorithm]]
 name = "qlearning-egreedy"
@@ -61,12 +65,16 @@ name = "qlearning-egreedy"
 samples = 2
 seed = 4
 alpha = {low = 0.05, high = 0.5, log = true}
+gamma = {choices = [0.99]}
+epsilon_final = {choices = [0.3]}
 
 [[sweep.algorithm]]
 name = "qlearning-boltzmann"
+grid = {alpha = 0.5, gamma = 0.99, tau_initial = 10.0}
 
 [[sweep.algorithm]]
 name = "qirl-grover"
+grid = {alpha = 0.0005, gamma = 1.0}
 """
 
 LONG = 40
