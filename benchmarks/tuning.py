@@ -56,6 +56,7 @@ from uavqirl.agents.training import train_with_greedy_cells, warm_up
 from uavqirl.experiments.sweep import random_layouts
 from uavqirl.model import objectives
 from uavqirl.model.scenario import Scenario
+from uavqirl.studies.robustness import spread as robustness_spread
 
 FORMULATIONS = ("paper", "arrive")
 LEARNERS = ("qirl", "qlearning-egreedy", "qlearning-boltzmann")
@@ -101,12 +102,14 @@ def _round(x: float) -> float:
 
 
 def spread(centre: float, unit_interval: bool) -> tuple[float, float, float]:
-    """Three points: centre / SPREAD, centre, centre * SPREAD (in the odds on (0, 1))."""
-    if unit_interval:
-        odds = centre / (1.0 - centre)
-        lo, hi = odds / SPREAD, odds * SPREAD
-        return _round(lo / (1.0 + lo)), centre, _round(hi / (1.0 + hi))
-    return _round(centre / SPREAD), centre, _round(centre * SPREAD)
+    """Three points: centre / SPREAD, centre, centre * SPREAD (in the odds on (0, 1)).
+
+    The robustness study's spacing rule (`uavqirl.studies.robustness.spread`) at three points
+    a factor SPREAD apart, the outer two rounded to three significant digits.
+    """
+    lo, mid, hi = robustness_spread(centre, "unit" if unit_interval else "positive", points=3,
+                                    factor=SPREAD)
+    return _round(lo), mid, _round(hi)
 
 
 def search_space(learner: str) -> dict[str, tuple[float, ...]]:
