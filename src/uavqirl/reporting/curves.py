@@ -161,7 +161,7 @@ def _tuning_note(table: pd.DataFrame, tuning: str | None) -> str:
     # named in the legend's title where the table holds a tuning column
     if "tuning" not in table.columns:
         return ""
-    return f"; hyperparameters: {tunings(table)[0] if tuning is None else tuning}"
+    return f"\nhyperparameters: {tunings(table)[0] if tuning is None else tuning}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -234,10 +234,11 @@ def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence
             _finish_panel(ax, f"{scenario_name}, {formulation}", r == len(scenario_names) - 1,
                           c == 0, "return / optimum")
     handles, labels = _unique_legend(axes)
-    smooth_note = f"mean of {smoothing}-episode moving averages" if smoothing > 1 else "mean"
+    smooth_note = (f"each seed's {smoothing}-episode moving average" if smoothing > 1
+                   else "each seed's return")
     fig.legend(handles, labels, loc="outside upper center", ncols=2, fontsize=TICK_PT,
                frameon=False, handlelength=1.6, columnspacing=1.0,
-               title=f"behaviour return over the exact optimum return:\n{smooth_note} over "
+               title=f"behaviour return / exact optimum return:\n{smooth_note},\nmean over "
                      f"seeds, {confidence:.0%} t-interval band{_tuning_note(all_rows, tuning)}",
                title_fontsize=TICK_PT)
     return fig
