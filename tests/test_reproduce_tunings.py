@@ -76,8 +76,18 @@ def test_paper_runs_use_the_paper_faithful_overrides_on_top_of_the_defaults() ->
     assert len(saved) == len(set(saved))
 
 
-def test_a_reproduction_of_both_sets_tables_every_run_under_each(tiny: Scenario,
-                                                                 tmp_path: Path) -> None:
+def test_a_reproduction_of_both_sets_tables_every_run_under_each(
+        tiny: Scenario, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Boltzmann's paper-faithful set made its defaults here, so that one learner's two sets
+    # name the same runs (as a learner whose paper_hyperparameters are empty does)
+    overrides = ReproduceConfig.overrides
+
+    def same_for_boltzmann(self: ReproduceConfig, algorithm: str, tuning: str = "tuned"
+                           ) -> dict[str, object]:
+        return overrides(self, algorithm, "tuned" if algorithm == "qlearning-boltzmann"
+                         else tuning)
+
+    monkeypatch.setattr(ReproduceConfig, "overrides", same_for_boltzmann)
     config = ReproduceConfig(seeds=2, episodes=30, algorithms=ALGORITHMS, scenarios=(tiny,),
                              formulations=("arrive",), checkpoint_every=7,
                              tunings=("paper", "tuned"))
@@ -96,10 +106,9 @@ def test_a_reproduction_of_both_sets_tables_every_run_under_each(tiny: Scenario,
         cls = get_algorithm(row["algorithm"])
         params = json.loads(row["hyperparameters"])
         for name, value in cls.paper_hyperparameters.items():
-            if row["tuning"] == "paper":
+            if row["tuning"] == "paper" and row["algorithm"] != "qlearning-boltzmann":
                 assert params[name] == value
-    # a learner whose two sets agree (QiRL: the paper's gamma = 1 is its default) ran once,
-    # and its rows are the same under both
+    # the learner whose two sets agree ran once, and its rows are the same under both
     by = runs.set_index(keys)
     shared = 0
     for algorithm in ALGORITHMS:
@@ -108,7 +117,8 @@ def test_a_reproduction_of_both_sets_tables_every_run_under_each(tiny: Scenario,
         if (a["hyperparameters"] == b["hyperparameters"]).all():
             shared += 1
             pd.testing.assert_frame_equal(a, b)
-    assert shared == (len(config.tuned_runs()) - distinct) // config.seeds
+    assert shared == 1
+    assert distinct == len(config.tuned_runs()) - config.seeds
     meta = json.loads((tmp_path / "r" / "meta.json").read_text())
     assert meta["tunings"] == ["paper", "tuned"]
     assert meta["checkpoint_every"] == 7

@@ -33,6 +33,7 @@ from uavqirl.reporting.document import (
     NOT_SUPPORTED,
     SUPPORTED,
 )
+from uavqirl.reporting.frames import TUNING_ORDER
 from uavqirl.reporting.statistics import holm, mann_whitney_u, welch_interval
 
 __all__ = [
@@ -328,9 +329,9 @@ def claim_rules(threshold: float = HEADLINE_THRESHOLD, alpha: float = 0.05,
 
 def _sort_settings(pairs: Sequence[tuple[str, str, str]]) -> list[tuple[str, str, str]]:
     formulation = {"paper": 0, "arrive": 1}
-    tuning = {"tuned": 0, "paper": 1}
+    tuning = {name: i for i, name in enumerate(TUNING_ORDER)}
     return sorted(set(pairs), key=lambda p: (p[0], formulation.get(p[1], 2), p[1],
-                                             tuning.get(p[2], 2), p[2]))
+                                             tuning.get(p[2], len(tuning)), p[2]))
 
 
 def settings_of_runs(runs: pd.DataFrame) -> list[tuple[str, str, str]]:

@@ -22,7 +22,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from uavqirl.model import objectives
-from uavqirl.reporting.frames import as_frame
+from uavqirl.reporting.frames import DEFAULT_TUNING, as_frame, with_tuning
 
 __all__ = [
     "DEFAULT_TUNING",
@@ -38,8 +38,6 @@ RUN_KEYS = ("algorithm", "scenario", "formulation", "tuning", "seed")
 """The columns that name a run."""
 SETTING_KEYS = ("scenario", "formulation", "tuning")
 """The columns that name a setting."""
-DEFAULT_TUNING = "tuned"
-"""The tuning of a run in a table that has no ``tuning`` column."""
 
 METRICS: dict[str, tuple[str, str]] = {
     "greedy": ("greedy_episodes", "greedy_floor"),
@@ -57,13 +55,6 @@ _BEHAVIOUR: dict[str, Callable[..., int | None]] = {
     "behaviour_episodes": objectives.behaviour_episodes,
     "behaviour_sustained_episodes": objectives.behaviour_sustained_episodes,
 }
-
-
-def with_tuning(frame: pd.DataFrame) -> pd.DataFrame:
-    """``frame`` with a string ``tuning`` column: its own, else `DEFAULT_TUNING` in every row."""
-    if "tuning" in frame.columns:
-        return frame.assign(tuning=frame["tuning"].astype(str))
-    return frame.assign(tuning=DEFAULT_TUNING)
 
 
 def _figure(value: int | None) -> float:

@@ -16,11 +16,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["DEFAULT_TUNING", "as_frame", "as_trajectory", "of_tuning", "parse_json", "tunings"]
+__all__ = ["DEFAULT_TUNING", "TUNING_ORDER", "as_frame", "as_trajectory", "of_tuning", "parse_json",
+           "tunings", "with_tuning"]
 
 DEFAULT_TUNING = "tuned"
 """The tuning of every row of a table that has no ``tuning`` column."""
-_TUNING_ORDER = ("tuned", "paper")
+TUNING_ORDER = ("tuned", "paper")
+"""The report's order of the hyperparameter sets (others after them, sorted)."""
 
 
 def as_frame(table: Any, columns: Sequence[str] = (), name: str = "table") -> pd.DataFrame:
@@ -64,7 +66,7 @@ def tunings(table: pd.DataFrame) -> list[str]:
     if "tuning" not in table.columns or table.empty:
         return [DEFAULT_TUNING]
     present = {str(v) for v in table["tuning"].unique()}
-    return [t for t in _TUNING_ORDER if t in present] + sorted(present - set(_TUNING_ORDER))
+    return [t for t in TUNING_ORDER if t in present] + sorted(present - set(TUNING_ORDER))
 
 
 def of_tuning(table: pd.DataFrame, tuning: str | None = None) -> pd.DataFrame:
@@ -77,3 +79,10 @@ def of_tuning(table: pd.DataFrame, tuning: str | None = None) -> pd.DataFrame:
     if "tuning" not in table.columns:
         return table if chosen == DEFAULT_TUNING else table.iloc[0:0]
     return table[table["tuning"].astype(str) == chosen]
+
+
+def with_tuning(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` with a string ``tuning`` column: its own, else `DEFAULT_TUNING` in every row."""
+    if "tuning" in frame.columns:
+        return frame.assign(tuning=frame["tuning"].astype(str))
+    return frame.assign(tuning=DEFAULT_TUNING)

@@ -38,6 +38,7 @@ from uavqirl.experiments.runs import (
     with_convergence,
 )
 from uavqirl.model.scenario import Scenario, preset_names, preset_text
+from uavqirl.reporting.frames import DEFAULT_TUNING, TUNING_ORDER
 
 SCENARIOS: tuple[str, ...] = ("paper-env1", "paper-env2")
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
@@ -47,10 +48,10 @@ QUICK_SEEDS = 4
 QUICK_EPISODES = 500
 DEFAULT_CHECKPOINT_EVERY = 10
 """A reproduction measures the greedy policy every 10 episodes (a sweep's default is 50)."""
-TUNINGS: tuple[str, ...] = ("tuned", "paper")
+TUNINGS: tuple[str, ...] = TUNING_ORDER
 """The hyperparameter sets a reproduction runs: the learners' defaults (``tuned``, from
 benchmarks/tuning.py) and the paper-faithful ones (``paper``: `Agent.paper_hyperparameters`)."""
-DEFAULT_TUNINGS: tuple[str, ...] = ("tuned",)
+DEFAULT_TUNINGS: tuple[str, ...] = (DEFAULT_TUNING,)
 DEFAULT_OUT = "results/reproduce"
 OUTPUT_FOLDERS = ("figures", "scenarios")
 """Folders of a reproduction's outputs (besides the results directory's own)."""
@@ -171,7 +172,7 @@ class ReproduceConfig:
                      f"--episodes {self.episodes}",
                      f"each run's per-episode arrays ({self.episodes} episodes)")
 
-    def overrides(self, algorithm: str, tuning: str = "tuned") -> dict[str, Any]:
+    def overrides(self, algorithm: str, tuning: str = DEFAULT_TUNING) -> dict[str, Any]:
         """What a run of ``algorithm`` changes from its defaults under ``tuning``.
 
         ``paper``: the learner's `paper_hyperparameters`; under both, a learner that anneals
@@ -457,7 +458,7 @@ def run_tables(records: Sequence[dict[str, Any]], tunings: Sequence[str] | None 
     """
     import pandas as pd
 
-    labels = list(tunings) if tunings is not None else ["tuned"] * len(records)
+    labels = list(tunings) if tunings is not None else [DEFAULT_TUNING] * len(records)
     if len(labels) != len(records):
         raise ValueError(f"run_tables: {len(records)} records but {len(labels)} tunings")
     records = [{**rec, "tuning": label} for rec, label in zip(records, labels, strict=True)]
