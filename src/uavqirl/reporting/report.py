@@ -62,6 +62,7 @@ from uavqirl.reporting.summary import (
     summarise,
     summarise_tables,
 )
+from uavqirl.reporting.tunings import tuning_section
 from uavqirl.reporting.verdicts import (
     threshold_sweep_section,
     verdict_records,
@@ -246,6 +247,7 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
     verdicts_section(doc, records, alpha=alpha, rules=claim_rules(threshold, alpha, confidence),
                      threshold=threshold)
     threshold_sweep_section(doc, records, thresholds)
+    tuning_section(doc, t, records, threshold)
 
     doc.h(2, "Results")
     for block in overview_figures(data, t, threshold=threshold, confidence=confidence,
