@@ -523,6 +523,7 @@ def write_parquet(path: Path, frame: Any) -> None:
 
 
 README_FIGURES: tuple[tuple[str, str, str], ...] = (
+    ("greedy", "", ""),
     ("fig3a", "", ""),
     ("trajectories", "paper-env1", "paper"),
     ("trajectories", "paper-env1", "arrive"),
@@ -540,19 +541,29 @@ def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi
     These are the README's copies, smaller than the report's 300 dpi files, each written
     atomically.
 
-    ``figures`` lists (kind, scenario, formulation), kind ``fig3a`` (Fig. 3(a); scenario and
-    formulation ignored), ``trajectories`` or ``policy``; the files are named as the report's
-    (``fig3a_returns.png``, ``fig3_trajectories_S_F.png``, ``qirl_policy_S_F.png``).
+    ``figures`` lists (kind, scenario, formulation), kind ``greedy`` (the greedy quality per
+    checkpoint) or ``fig3a`` (Fig. 3(a); for both, scenario and formulation are ignored),
+    ``trajectories`` or ``policy``; the files are named as the report's
+    (``greedy_quality.png``, ``fig3a_returns.png``, ``fig3_trajectories_S_F.png``,
+    ``qirl_policy_S_F.png``). Where the runs have several hyperparameter sets, the figures
+    show the first (``tuned`` where present).
     """
     from uavqirl.experiments.store import atomic_write_bytes
-    from uavqirl.reporting.plots import fig3_trajectories, fig3a_returns, qirl_policy_map
+    from uavqirl.reporting.plots import (
+        fig3_trajectories,
+        fig3a_returns,
+        fig_greedy_quality,
+        qirl_policy_map,
+    )
     from uavqirl.reporting.report import ReportData
 
     data = ReportData.from_dir(results)
     runs, optima = data.runs, data.optima
     paths = []
     for kind, scenario_name, formulation in figures:
-        if kind == "fig3a":
+        if kind == "greedy":
+            fig, name = fig_greedy_quality(data.checkpoints), "greedy_quality"
+        elif kind == "fig3a":
             fig = fig3a_returns(data.episodes, optima, scenarios=data.scenarios)
             name = "fig3a_returns"
         else:
@@ -569,10 +580,12 @@ def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi
                 name = f"fig3_trajectories_{scenario_name}_{formulation}"
             elif kind == "policy":
                 policy = data.policies[(scenario_name, formulation)]
-                fig = qirl_policy_map(scenario, policy.probabilities, formulation)
+                fig = qirl_policy_map(scenario, policy.probabilities, formulation,
+                                      visits=policy.visits)
                 name = f"qirl_policy_{scenario_name}_{formulation}"
             else:
-                raise ValueError(f"figure kind {kind!r}: 'fig3a', 'trajectories' or 'policy'")
+                raise ValueError(f"figure kind {kind!r}: 'greedy', 'fig3a', 'trajectories' or "
+                                 "'policy'")
         buffer = io.BytesIO()
         fig.savefig(buffer, format="png", dpi=dpi, metadata={"Software": None})
         path = Path(out) / f"{name}.png"
