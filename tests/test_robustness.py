@@ -174,10 +174,12 @@ def test_place_names_the_parts_a_setting_belongs_to() -> None:
          ("anneal", e)], key=str)
     assert place("qlearning-egreedy", {**d, "alpha": 0.7, "epsilon_final": 0.1}, e) == [
         ("grid", (0.1, 0.7))]
-    assert place("qlearning-egreedy", {**d, "gamma": 0.95}, e) == [("gamma", 0.95)]
+    # a gamma of the row other than the default (the default itself is in every part)
+    off = next(g for g in GAMMAS if g != d["gamma"])
+    assert place("qlearning-egreedy", {**d, "gamma": off}, e) == [("gamma", off)]
     assert place("qlearning-egreedy", {**d, "anneal_episodes": 1000}, e) == [
         ("anneal", 1000)]
-    assert place("qlearning-egreedy", {**d, "gamma": 0.95, "alpha": 0.7}, e) == []
+    assert place("qlearning-egreedy", {**d, "gamma": off, "alpha": 0.7}, e) == []
     assert place("qlearning-egreedy", {**d, "schedule": "linear"}, e) == []
     q = centre("qirl", e)
     assert "anneal_episodes" not in q
