@@ -121,6 +121,32 @@ def test_a_changed_default_moves_the_grid(monkeypatch: pytest.MonkeyPatch) -> No
     assert axis("qirl", "k")[0] == pytest.approx(0.004)
 
 
+
+def test_the_grids_docs_sweep_md_lists_are_todays_specs_grids() -> None:
+    # docs/sweep.md writes each heat-map grid in its table of today's grids, the default in
+    # bold: the bold value must be the spec's default exactly, the others the grid's points to
+    # the two or three digits written (a stale table, after the defaults change, fails here)
+    text = (Path(__file__).resolve().parents[1] / "docs" / "sweep.md").read_text(
+        encoding="utf-8")
+    labels = {QIRL: "| QiRL |", BASELINES[0]: "| ε-greedy", BASELINES[1]: "| Boltzmann"}
+    for alg, label in labels.items():
+        rows = [line for line in text.splitlines() if line.startswith(label)]
+        assert len(rows) == 1, (alg, rows)
+        cells = [c.strip() for c in rows[0].strip("|").split("|")]
+        columns = {EXPLORATION[alg]: cells[1].split(" ", 1)[1], "alpha": cells[2]}
+        assert cells[1].split(" ", 1)[0] == EXPLORATION[alg]
+        for name, written in columns.items():
+            values = [v.strip() for v in written.split(",")]
+            grid = axis(alg, name)
+            assert len(values) == len(grid) == 5, (alg, name, values)
+            bold = [i for i, v in enumerate(values) if v.startswith("**")]
+            assert bold == [2], (alg, name, values)
+            default = next(float(s.default) for s in get_algorithm(alg).hyperparameters
+                           if s.name == name)
+            assert float(values[2].strip("*")) == default == grid[2], (alg, name)
+            for v, want in zip(values, grid, strict=True):
+                assert float(v.strip("*")) == pytest.approx(want, rel=0.03), (alg, name, v)
+
 # ---------------------------------------------------------------------------------------------
 # The definition and where each run belongs
 # ---------------------------------------------------------------------------------------------
