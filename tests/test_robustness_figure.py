@@ -61,9 +61,11 @@ def test_no_panel_is_an_error() -> None:
 
 
 @pytest.mark.parametrize(("value", "text"), [(0.0005, "0.0005"), (5.00225e-05, "5e-5"),
-                                             (3.1622, "3.2"), (100.0, "100"), (31.62, "32"),
-                                             (0.5754, "0.58"), (1.0, "1")])
-def test_tick_labels_have_two_significant_digits(value: float, text: str) -> None:
+                                             (3.1622, "3.16"), (100.0, "100"), (31.62, "31.6"),
+                                             (0.5754, "0.575"), (1.0, "1"), (0.000158, "0.000158"),
+                                             (1.5802e-05, "1.58e-5"), (0.119, "0.119"),
+                                             (1000.0, "1000"), (0.9693878, "0.969")])
+def test_tick_labels_have_three_significant_digits(value: float, text: str) -> None:
     assert tick_label(value) == text
 
 

@@ -56,8 +56,12 @@ class HeatMap:
 
 
 def tick_label(value: float) -> str:
-    """A grid value in two significant digits: ``0.0005``, ``3.2``, ``100``, ``5e-5``."""
-    text = f"{value:.2g}"
+    """A grid value in three significant digits: ``0.000158``, ``3.16``, ``100``, ``5e-5``.
+
+    Three, because the learners' defaults have three (two would write 0.119 as 0.12, and
+    the outlined default would not read as the default).
+    """
+    text = f"{value:.3g}"
     if "e+" in text:  # 100 rather than 1e+02
         return f"{float(text):.0f}"
     return text.replace("e-0", "e-")
