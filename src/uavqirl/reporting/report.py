@@ -197,8 +197,12 @@ def _definitions(threshold: float, confidence: float, smoothing: int) -> list[st
         "**wall time**: seconds spent learning (compilation excluded), mean over seeds.",
         f"**Fig. 3(a) curves**: per seed, the trailing moving average of the last {smoothing} "
         "episode returns (fewer at the start); per episode, the mean over seeds and its "
-        f"{confidence:.0%} t-interval as a band. Returns there are the behaviour policy's "
-        "(exploration included).",
+        f"{confidence:.0%} t-interval as a band, all divided by the setting's exact optimum "
+        "return (1 is the optimum). Returns there are the behaviour policy's (exploration "
+        "included). Under `paper`, the dash-dotted line is the return of the best two-cell "
+        "loop over the same optimum: the loop a cell-only policy finds, not a proven best.",
+        f"**greedy quality curves**: per checkpoint, the mean of q over the seeds and its "
+        f"{confidence:.0%} t-interval band; the dotted line is θ.",
     ]
 
 
