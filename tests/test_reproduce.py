@@ -155,9 +155,9 @@ def test_summary_and_files(base: tuple[Path, dict[str, Any]]) -> None:
     for name in ("episodes.parquet", "checkpoints.parquet", "runs.parquet", "optima.parquet",
                  "meta.json", "report.md", "report.html", "spec.json", "state.json"):
         assert (out / name).is_file(), name
-    figures = {"fig3a_returns"} | {f"{kind}_{s}_{f}" for kind in ("fig3_trajectories",
-                                                                   "qirl_policy")
-                                   for s in PRESETS for f in FORMULATIONS}
+    figures = {"fig3a_returns", "greedy_quality"} | {
+        f"{kind}_{s}_{f}" for kind in ("fig3_trajectories", "qirl_policy")
+        for s in PRESETS for f in FORMULATIONS}
     assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
         f"{name}.{ext}" for name in figures for ext in ("png", "svg"))
     for name in figures:
@@ -426,12 +426,13 @@ def test_figures_of_the_data(base: tuple[Path, dict[str, Any]]) -> None:
         for f in FORMULATIONS:
             (ax,) = [a for a in fig.axes if a.get_title() == f"{s}, {f}"]
             (optimum,) = with_gid(ax, "optimum")
-            assert np.allclose(optimum.get_ydata(), plan(Scenario.load(s), "return", f).value)
+            assert np.allclose(optimum.get_ydata(), 1.0)  # returns are over the optimum
+            best = plan(Scenario.load(s), "return", f).value
             for algorithm in ALGORITHMS:
                 rows = ep[(ep["scenario"] == s) & (ep["formulation"] == f)
                           & (ep["algorithm"] == algorithm)]
                 curves = np.array([moving_mean(g.sort_values("episode")["return"].to_numpy(),
-                                               20) for _, g in rows.groupby("seed")])
+                                               20) for _, g in rows.groupby("seed")]) / best
                 (mean,) = with_gid(ax, f"mean:{algorithm}")
                 assert np.allclose(mean.get_ydata(), curves.mean(axis=0))
                 assert with_gid(ax, f"band:{algorithm}")
@@ -569,8 +570,9 @@ def test_force_replaces_and_a_different_folder_is_refused(
     assert len(list((out / "policies").glob("*.npz"))) == 1
     # nothing of the reproduction it replaced is left to be mistaken for this one's
     assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
-        f"{name}.{ext}" for name in ("fig3a_returns", "fig3_trajectories_tiny4_arrive",
-                                     "qirl_policy_tiny4_arrive") for ext in ("png", "svg"))
+        f"{name}.{ext}" for name in ("fig3a_returns", "greedy_quality",
+                                     "fig3_trajectories_tiny4_arrive", "qirl_policy_tiny4_arrive")
+        for ext in ("png", "svg"))
     assert [p.name for p in (out / "scenarios").iterdir()] == ["tiny4.toml"]
     meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
     assert meta["seeds"] == [0]

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.objectives import BEHAVIOUR_WINDOW
-from uavqirl.reporting.claims import MUCH_FASTER_RATIO, speed_verdict
+from uavqirl.reporting.claims import SPEED_CLAIMS, speed_verdict
 from uavqirl.reporting.document import CONTRADICTED, INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
 from uavqirl.reporting.statistics import holm
 from uavqirl.studies.robustness import (
@@ -292,8 +292,8 @@ def behaviour_verdicts(form_rows: Sequence[Mapping[str, Any]], episodes: int
 
     qirl = default_runs(QIRL, None)
     out: list[dict[str, Any]] = []
-    claims = {"qlearning-egreedy": ("C1", MUCH_FASTER_RATIO, False),
-              "qlearning-boltzmann": ("C2", 1.0, True)}
+    # the report's speed claims whose faster learner is QiRL, by their slower one
+    claims = {c.b: (name, c.ratio, c.strict) for name, c in SPEED_CLAIMS.items() if c.a == QIRL}
     for baseline in BASELINES:
         claim, ratio, strict = claims[baseline]
         for anneal in (episodes, episodes // 2):
