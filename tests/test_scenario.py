@@ -304,9 +304,9 @@ def test_no_users(tmp_path: Path, users: Any) -> None:
     ("changes", "key", "value", "allowed"),
     [
         ({"channel__model": "free-spcae"}, "channel.model", '"free-spcae"',
-         'must be one of "free-space" (did you mean "free-space"?)'),
+         'must be one of "3gpp-uma-av", "al-hourani", "free-space" (did you mean "free-space"?)'),
         ({"channel__model": "two-ray"}, "channel.model", '"two-ray"',
-         'must be one of "free-space"'),
+         'must be one of "3gpp-uma-av", "al-hourani", "free-space"'),
         ({"mdp__formulation": "arive"}, "mdp.formulation", '"arive"',
          'must be one of "paper", "arrive" (did you mean "arrive"?)'),
         ({"mdp__formulation": ""}, "mdp.formulation", '""', 'must be one of "paper", "arrive"'),
@@ -509,8 +509,18 @@ bandwidth_hz = 2e6
 def test_required_keys_only_get_the_documented_defaults(tmp_path: Path) -> None:
     s = Scenario.load(write(tmp_path, REQUIRED_ONLY, name="my-field.toml"))
     defaults = {d: k.default for d, k in key_table() if not k.required and d != "name"}
+    # The keys whose default is not a value (None: the model's LoS mode, the environment's
+    # parameters, the noise given the other way) are left out of to_dict.
+    unset = {d for d, v in defaults.items() if v is None}
+    assert unset == {"channel.los", "channel.environment", "channel.a", "channel.b",
+                     "channel.eta_los_db", "channel.eta_nlos_db", "users[i].noise_w",
+                     "users[i].noise_psd_dbm_hz", "users[i].noise_figure_db"}
+    defaults = {d: v for d, v in defaults.items() if v is not None}
     assert defaults == {"channel.model": "free-space", "rewards.boundary": 0.0,
                         "rewards.destination_factor": 10.0, "mdp.formulation": "paper"}
+    assert s.los_mode == "los" and s.channel_los is None and s.channel_parameters == {}
+    assert set(s.to_dict()["channel"]) == {"model", "carrier_hz", "bandwidth_hz"}
+    assert set(s.to_dict()["users"][0]) == {"position_m", "power_w", "noise_w", "bandwidth_hz"}
     assert s.name == "my-field"  # the file's stem
     assert s.channel_model == defaults["channel.model"]
     assert s.boundary == defaults["rewards.boundary"]

@@ -56,12 +56,19 @@ returns in statistics cannot overflow."""
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class User:
-    """A ground user (GU) k: position on the ground, power, noise and bandwidth."""
+    """A ground user (GU) k: position on the ground, power, noise and bandwidth.
+
+    ``noise_w`` is the noise power sigma_k^2 in W, as given or, where the file gives
+    ``noise_psd_dbm_hz`` (and ``noise_figure_db``), computed from them and the bandwidth
+    (`uavqirl.model.channel.thermal_noise_w`); those two stay None for a user given ``noise_w``.
+    """
 
     position_m: tuple[float, float]
     power_w: float
     noise_w: float
     bandwidth_hz: float
+    noise_psd_dbm_hz: float | None = None
+    noise_figure_db: float | None = None
 
 
 @dataclass(frozen=True)
@@ -86,6 +93,14 @@ class Scenario:
     users: tuple[User, ...]
     # The defaults of the optional keys, as the format states them (scenario_format.TABLES).
     channel_model: str = SCENARIO_DEFAULTS["channel_model"]
+    # None: the model's default LoS mode (`channel.default_los_mode`); a file naming the
+    # default mode loads to None too, so that equal scenarios compare equal.
+    channel_los: str | None = SCENARIO_DEFAULTS["channel_los"]
+    channel_environment: str | None = SCENARIO_DEFAULTS["channel_environment"]
+    al_hourani_a: float | None = SCENARIO_DEFAULTS["al_hourani_a"]
+    al_hourani_b: float | None = SCENARIO_DEFAULTS["al_hourani_b"]
+    al_hourani_eta_los_db: float | None = SCENARIO_DEFAULTS["al_hourani_eta_los_db"]
+    al_hourani_eta_nlos_db: float | None = SCENARIO_DEFAULTS["al_hourani_eta_nlos_db"]
     boundary: float = SCENARIO_DEFAULTS["boundary"]
     destination_factor: float = SCENARIO_DEFAULTS["destination_factor"]
     formulation: str = SCENARIO_DEFAULTS["formulation"]
@@ -130,12 +145,21 @@ class Scenario:
 
     # -- writing --------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """The scenario as the TOML structure (every key explicit, defaults included)."""
+        """The scenario as the TOML structure (every key explicit, defaults included).
+
+        A key whose value is None (an optional key the scenario leaves out, with a default
+        that is not a value) is left out; a user given ``noise_psd_dbm_hz`` is written with
+        it, without the ``noise_w`` computed from it.
+        """
         out: dict[str, Any] = {"name": self.name}
         for table in SCENARIO_TABLES:
-            out[table] = {k.name: _toml_value(getattr(self, k.field)) for k in TABLES[table]}
-        out["users"] = [{k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]}
-                        for u in self.users]
+            out[table] = {k.name: _toml_value(getattr(self, k.field)) for k in TABLES[table]
+                          if getattr(self, k.field) is not None}
+        out["users"] = [
+            {k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]
+             if getattr(u, k.field) is not None
+             and not (k.name == "noise_w" and u.noise_psd_dbm_hz is not None)}
+            for u in self.users]
         return out
 
     def to_toml(self) -> str:
@@ -209,6 +233,23 @@ class Scenario:
         return np.asarray(xyz, dtype=np.float64)
 
     # -- channel --------------------------------------------------------------------------
+    @property
+    def los_mode(self) -> str:
+        """How line of sight enters the rate: ``channel.los``, or the model's default."""
+        if self.channel_los is not None:
+            return self.channel_los
+        return channel.default_los_mode(self.channel_model)
+
+    @property
+    def channel_parameters(self) -> dict[str, float]:
+        """The channel model's parameters (al-hourani: a, b, eta_los_db, eta_nlos_db)."""
+        if self.channel_model != "al-hourani" or self.channel_environment is None:
+            return {}
+        return channel.al_hourani_parameters(self.channel_environment, {
+            "a": self.al_hourani_a, "b": self.al_hourani_b,
+            "eta_los_db": self.al_hourani_eta_los_db,
+            "eta_nlos_db": self.al_hourani_eta_nlos_db})
+
     @cached_property
     def _user_rates(self) -> NDArray[np.float64]:
         users_xyz = np.array([[*u.position_m, 0.0] for u in self.users], dtype=np.float64)
@@ -220,6 +261,8 @@ class Scenario:
             np.array([u.bandwidth_hz for u in self.users]),
             self.carrier_hz,
             self.channel_model,
+            self.los_mode,
+            self.channel_parameters,
         )
         out = rates.reshape(self.cells[0], self.cells[1], len(self.users))
         out.flags.writeable = False
@@ -331,13 +374,14 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
         if not isinstance(raw, Mapping):
             raise ScenarioError(source, f"users[{i}] = {format_value(raw)}: must be a table "
                                 "([[users]])", key=f"users[{i}]")
-    users = []
-    for i, raw in enumerate(raw_users):
-        u = read_table(source, raw, "users", f"users[{i}].")
-        users.append(User(**{k.field: u[k.name] for k in TABLES["users"]}))
+    users = [_user(source, i, read_table(source, raw, "users", f"users[{i}]."))
+             for i, raw in enumerate(raw_users)]
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
+    _check_channel(tables["channel"], tables["uav"].get("altitude_m"), source)
+    if values["channel_los"] == channel.default_los_mode(values["channel_model"]):
+        values["channel_los"] = None  # the default, named: the same scenario as without it
     name = top.get("name", default_name)
     if "name" not in top and has_control_characters(name):
         raise ScenarioError(source, f"name = {format_value(name)} (the file's stem): must not "
@@ -347,6 +391,68 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     _check_consistency(scenario, source)
     _check_rates(scenario, source)
     return scenario
+
+
+def _user(source: str, i: int, u: dict[str, Any]) -> User:
+    """A user from its validated keys: exactly one of noise_w and noise_psd_dbm_hz."""
+    key = f"users[{i}]."
+    if "noise_w" in u and "noise_psd_dbm_hz" in u:
+        raise ScenarioError(
+            source, f"{key}noise_psd_dbm_hz = {format_value(u['noise_psd_dbm_hz'])}: give "
+            f"either {key}noise_w or {key}noise_psd_dbm_hz, not both (noise_w = "
+            f"{format_value(u['noise_w'])})", key=f"{key}noise_psd_dbm_hz")
+    if "noise_w" in u and "noise_figure_db" in u:
+        raise ScenarioError(
+            source, f"{key}noise_figure_db = {format_value(u['noise_figure_db'])}: only with "
+            f"{key}noise_psd_dbm_hz, not beside {key}noise_w", key=f"{key}noise_figure_db")
+    if "noise_psd_dbm_hz" in u:
+        noise = channel.thermal_noise_w(u["noise_psd_dbm_hz"], u.get("noise_figure_db", 0.0),
+                                        u["bandwidth_hz"])
+        if not (noise > 0 and math.isfinite(noise)):
+            raise ScenarioError(
+                source, f"{key}noise_psd_dbm_hz = {format_value(u['noise_psd_dbm_hz'])}: gives "
+                f"a noise power sigma^2 = {format_value(noise)} W; it must be > 0 and finite",
+                key=f"{key}noise_psd_dbm_hz")
+        return User(u["position_m"], u["power_w"], noise, u["bandwidth_hz"],
+                    u["noise_psd_dbm_hz"], u.get("noise_figure_db"))
+    if "noise_w" not in u:
+        raise ScenarioError(source, f"missing required key {key}noise_w (noise power "
+                            f"sigma_k^2, W; or {key}noise_psd_dbm_hz, dBm/Hz)",
+                            key=f"{key}noise_w")
+    return User(u["position_m"], u["power_w"], u["noise_w"], u["bandwidth_hz"])
+
+
+AL_HOURANI_KEYS = ("environment", "a", "b", "eta_los_db", "eta_nlos_db")
+"""The [channel] keys of the al-hourani model only."""
+
+
+def _check_channel(table: Mapping[str, Any], altitude_m: float | None, source: str) -> None:
+    """The rules between channel.model, its parameters, channel.los and the altitude."""
+    model = table.get("model", SCENARIO_DEFAULTS["channel_model"])
+    if model == "al-hourani" and "environment" not in table:
+        envs = ", ".join(format_value(e) for e in channel.AL_HOURANI_ENVIRONMENTS)
+        raise ScenarioError(source, f"missing required key channel.environment (one of {envs}; "
+                            'required with channel.model = "al-hourani")',
+                            key="channel.environment")
+    for name in AL_HOURANI_KEYS:
+        if model != "al-hourani" and name in table:
+            raise ScenarioError(
+                source, f"channel.{name} = {format_value(table[name])}: only with "
+                f'channel.model = "al-hourani" (the model is {format_value(model)})',
+                key=f"channel.{name}")
+    mode = table.get("los")
+    if mode == "map":
+        raise ScenarioError(source, 'channel.los = "map": needs a [map] (a city map with '
+                            "buildings), which the scenario lacks", key="channel.los")
+    if mode is not None and mode not in channel.los_modes(model):
+        modes = ", ".join(format_value(m) for m in channel.los_modes(model))
+        raise ScenarioError(
+            source, f"channel.los = {format_value(mode)}: channel model {format_value(model)} "
+            f"has no NLoS path loss; it supports {modes} only", key="channel.los")
+    problem = None if altitude_m is None else channel.altitude_problem(model, altitude_m)
+    if problem:
+        raise ScenarioError(source, f"uav.altitude_m = {format_value(altitude_m)}: {problem}",
+                            key="uav.altitude_m")
 
 
 def _inside(s: Scenario, p: tuple[float, float]) -> bool:

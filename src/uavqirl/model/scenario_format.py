@@ -187,11 +187,35 @@ TABLES: dict[str, tuple[Key, ...]] = {
     "channel": (
         Key("model", "string", "", "path-loss model (registry: uavqirl.model.channel)",
             required=False, default="free-space", attr="channel_model",
-            allowed="a registered model", check=_known(lambda: sorted(channel.CHANNEL_MODELS))),
+            allowed="a registered model", check=_known(channel.model_names)),
         Key("carrier_hz", "number", "Hz", "carrier frequency f of eq. (1)", allowed="> 0",
             check=_positive),
         Key("bandwidth_hz", "number", "Hz", "system bandwidth B of constraint (3e)",
             allowed="> 0, >= the users' bandwidths summed", check=_positive),
+        Key("los", "string", "", "how line of sight enters the rate (see docs/channel.md)",
+            required=False, attr="channel_los",
+            default_doc='"expected-path-loss" for a model with an NLoS path loss, else "los"',
+            allowed='"los", "expected-path-loss", "expected-rate", or "map" (needs a [map]); '
+            'a mode the model has', check=_known(lambda: list(channel.LOS_MODES))),
+        Key("environment", "string", "", "Al-Hourani environment: picks a, b, eta_los_db and "
+            "eta_nlos_db", required=False, attr="channel_environment",
+            default_doc='required with model "al-hourani"',
+            allowed='"suburban", "urban", "dense-urban" or "highrise"; al-hourani only',
+            check=_known(lambda: list(channel.AL_HOURANI_ENVIRONMENTS))),
+        Key("a", "number", "", "Al-Hourani S-curve parameter a (overrides the environment's)",
+            required=False, attr="al_hourani_a", default_doc="the environment's",
+            allowed="> 0; al-hourani only", check=_positive),
+        Key("b", "number", "1/deg", "Al-Hourani S-curve parameter b (overrides the "
+            "environment's)", required=False, attr="al_hourani_b",
+            default_doc="the environment's", allowed="> 0; al-hourani only", check=_positive),
+        Key("eta_los_db", "number", "dB", "Al-Hourani mean excess loss of LoS links eta_LoS "
+            "(overrides the environment's)", required=False, attr="al_hourani_eta_los_db",
+            default_doc="the environment's", allowed=">= 0; al-hourani only",
+            check=_non_negative),
+        Key("eta_nlos_db", "number", "dB", "Al-Hourani mean excess loss of NLoS links "
+            "eta_NLoS (overrides the environment's)", required=False,
+            attr="al_hourani_eta_nlos_db", default_doc="the environment's",
+            allowed=">= 0; al-hourani only", check=_non_negative),
     ),
     "rewards": (
         Key("boundary", "number", "bit/s", "reward of a rebound (a move out of the area)",
@@ -210,8 +234,17 @@ TABLES: dict[str, tuple[Key, ...]] = {
         Key("position_m", "number-pair", "m", "ground position [x, y] (z = 0)",
             allowed="any finite pair; outside the area is allowed"),
         Key("power_w", "number", "W", "transmit power P_k", allowed="> 0", check=_positive),
-        Key("noise_w", "number", "W", "noise power sigma_k^2", allowed="> 0", check=_positive),
+        Key("noise_w", "number", "W", "noise power sigma_k^2", required=False,
+            default_doc="required unless noise_psd_dbm_hz is given",
+            allowed="> 0; not beside noise_psd_dbm_hz", check=_positive),
         Key("bandwidth_hz", "number", "Hz", "bandwidth w_k", allowed="> 0", check=_positive),
+        Key("noise_psd_dbm_hz", "number", "dBm/Hz", "noise power spectral density N0 "
+            "(thermal: -174); sigma_k^2 = 10^((N0 + NF - 30) / 10) w_k", required=False,
+            default_doc="none: give it or noise_w", allowed="any finite number; not beside "
+            "noise_w"),
+        Key("noise_figure_db", "number", "dB", "receiver noise figure NF, added to "
+            "noise_psd_dbm_hz", required=False, default_doc="0",
+            allowed=">= 0; only with noise_psd_dbm_hz", check=_non_negative),
     ),
 }
 OPTIONAL_TABLES = ("rewards", "mdp")
