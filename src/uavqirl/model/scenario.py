@@ -374,12 +374,12 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
         if not isinstance(raw, Mapping):
             raise ScenarioError(source, f"users[{i}] = {format_value(raw)}: must be a table "
                                 "([[users]])", key=f"users[{i}]")
-    users = [_user(source, i, read_table(source, raw, "users", f"users[{i}]."))
+    users = [_user(source, i, read_table(source, raw, "users", f"users[{i}]."), raw)
              for i, raw in enumerate(raw_users)]
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
-    _check_channel(tables["channel"], tables["uav"].get("altitude_m"), source)
+    _check_channel(data["channel"], data["uav"].get("altitude_m"), source)
     if values["channel_los"] == channel.default_los_mode(values["channel_model"]):
         values["channel_los"] = None  # the default, named: the same scenario as without it
     name = top.get("name", default_name)
@@ -393,24 +393,24 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     return scenario
 
 
-def _user(source: str, i: int, u: dict[str, Any]) -> User:
-    """A user from its validated keys: exactly one of noise_w and noise_psd_dbm_hz."""
+def _user(source: str, i: int, u: dict[str, Any], raw: Mapping[str, Any]) -> User:
+    """A user from its validated keys (``raw``: as written): one of noise_w, noise_psd_dbm_hz."""
     key = f"users[{i}]."
     if "noise_w" in u and "noise_psd_dbm_hz" in u:
         raise ScenarioError(
-            source, f"{key}noise_psd_dbm_hz = {format_value(u['noise_psd_dbm_hz'])}: give "
+            source, f"{key}noise_psd_dbm_hz = {format_value(raw['noise_psd_dbm_hz'])}: give "
             f"either {key}noise_w or {key}noise_psd_dbm_hz, not both (noise_w = "
-            f"{format_value(u['noise_w'])})", key=f"{key}noise_psd_dbm_hz")
+            f"{format_value(raw['noise_w'])})", key=f"{key}noise_psd_dbm_hz")
     if "noise_w" in u and "noise_figure_db" in u:
         raise ScenarioError(
-            source, f"{key}noise_figure_db = {format_value(u['noise_figure_db'])}: only with "
+            source, f"{key}noise_figure_db = {format_value(raw['noise_figure_db'])}: only with "
             f"{key}noise_psd_dbm_hz, not beside {key}noise_w", key=f"{key}noise_figure_db")
     if "noise_psd_dbm_hz" in u:
         noise = channel.thermal_noise_w(u["noise_psd_dbm_hz"], u.get("noise_figure_db", 0.0),
                                         u["bandwidth_hz"])
         if not (noise > 0 and math.isfinite(noise)):
             raise ScenarioError(
-                source, f"{key}noise_psd_dbm_hz = {format_value(u['noise_psd_dbm_hz'])}: gives "
+                source, f"{key}noise_psd_dbm_hz = {format_value(raw['noise_psd_dbm_hz'])}: gives "
                 f"a noise power sigma^2 = {format_value(noise)} W; it must be > 0 and finite",
                 key=f"{key}noise_psd_dbm_hz")
         return User(u["position_m"], u["power_w"], noise, u["bandwidth_hz"],
@@ -427,7 +427,10 @@ AL_HOURANI_KEYS = ("environment", "a", "b", "eta_los_db", "eta_nlos_db")
 
 
 def _check_channel(table: Mapping[str, Any], altitude_m: float | None, source: str) -> None:
-    """The rules between channel.model, its parameters, channel.los and the altitude."""
+    """The rules between channel.model, its parameters, channel.los and the altitude.
+
+    ``table`` and ``altitude_m`` as written (already validated key by key), for the messages.
+    """
     model = table.get("model", SCENARIO_DEFAULTS["channel_model"])
     if model == "al-hourani" and "environment" not in table:
         envs = ", ".join(format_value(e) for e in channel.AL_HOURANI_ENVIRONMENTS)
