@@ -80,7 +80,8 @@ def uma_av(d2: float, d3: float, h: float, f: float) -> tuple[float, float, floa
     """(PL_LoS, PL_NLoS, P_LoS) of 3GPP TR 36.777 UMa-AV."""
     fg = f / 1e9
     los = 28.0 + 22 * math.log10(d3) + 20 * math.log10(fg)
-    nlos = -17.5 + (46 - 7 * math.log10(h)) * math.log10(d3) + 20 * math.log10(40 * math.pi * fg / 3)
+    nlos = (-17.5 + (46 - 7 * math.log10(h)) * math.log10(d3)
+            + 20 * math.log10(40 * math.pi * fg / 3))
     if h > 100:
         p = 1.0
     else:
@@ -142,10 +143,12 @@ def test_the_default_los_mode_is_expected_path_loss_and_naming_it_changes_nothin
     named = load({"model": "al-hourani", "environment": "urban", "los": "expected-path-loss"},
                  USERS)
     assert omitted.los_mode == named.los_mode == "expected-path-loss"
-    assert omitted == named and omitted.to_dict() == named.to_dict()
+    assert omitted == named
+    assert omitted.to_dict() == named.to_dict()
     assert np.array_equal(omitted.reward_field(), named.reward_field())
     other = load({"model": "al-hourani", "environment": "urban", "los": "expected-rate"}, USERS)
-    assert other != omitted and other.to_dict()["channel"]["los"] == "expected-rate"
+    assert other != omitted
+    assert other.to_dict()["channel"]["los"] == "expected-rate"
 
 
 def test_the_modes_order_as_jensen_and_the_los_bound_say() -> None:
@@ -166,7 +169,8 @@ def test_overrides_replace_single_parameters() -> None:
                             ENVIRONMENTS["highrise"], strict=True)) | {name: value}
         assert s.channel_parameters == expected
         again = Scenario.from_toml(s.to_toml())
-        assert again == s and np.array_equal(again.reward_field(), s.reward_field())
+        assert again == s
+        assert np.array_equal(again.reward_field(), s.reward_field())
         params = tuple(expected.values())
         assert s.user_rate_field()[2, 3, 0] == pytest.approx(
             reference_rate(s, USERS, 2, 3, 0, "expected-path-loss", params), rel=1e-11)
@@ -264,7 +268,8 @@ def test_thermal_noise_by_hand() -> None:
 @pytest.mark.parametrize("name", ["paper-env1", "paper-env2"])
 def test_free_space_field_is_bit_for_bit_the_vectorised_eq_1(name: str) -> None:
     s = Scenario.load(name)
-    assert s.los_mode == "los" and s.channel_los is None
+    assert s.los_mode == "los"
+    assert s.channel_los is None
     w, h = s.cell_size_m
     xs = s.x_m[0] + (np.arange(s.cells[0]) + 0.5) * w
     ys = s.y_m[0] + (np.arange(s.cells[1]) + 0.5) * h

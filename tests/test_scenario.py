@@ -518,7 +518,9 @@ def test_required_keys_only_get_the_documented_defaults(tmp_path: Path) -> None:
     defaults = {d: v for d, v in defaults.items() if v is not None}
     assert defaults == {"channel.model": "free-space", "rewards.boundary": 0.0,
                         "rewards.destination_factor": 10.0, "mdp.formulation": "paper"}
-    assert s.los_mode == "los" and s.channel_los is None and s.channel_parameters == {}
+    assert s.los_mode == "los"
+    assert s.channel_los is None
+    assert s.channel_parameters == {}
     assert set(s.to_dict()["channel"]) == {"model", "carrier_hz", "bandwidth_hz"}
     assert set(s.to_dict()["users"][0]) == {"position_m", "power_w", "noise_w", "bandwidth_hz"}
     assert s.name == "my-field"  # the file's stem

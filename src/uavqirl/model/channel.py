@@ -241,7 +241,7 @@ def al_hourani_parameters(environment: str, overrides: Mapping[str, float | None
 
 @register_los_channel_model("al-hourani")
 class AlHourani:
-    """PL_LoS = FSPL + eta_LoS, PL_NLoS = FSPL + eta_NLoS, P_LoS = 1 / (1 + a e^(-b (theta - a)))."""
+    """PL_LoS = FSPL + eta_LoS, PL_NLoS = FSPL + eta_NLoS, P_LoS = 1/(1 + a e^(-b (theta - a)))."""
 
     def los_db(self, uav_xyz: FloatArray, users_xyz: FloatArray, carrier_hz: float,
                params: Mapping[str, float]) -> FloatArray:
