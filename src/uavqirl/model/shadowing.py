@@ -56,7 +56,7 @@ MAX_EMBEDDING_CELLS = 2**22
 """The largest periodic grid (M1 M2 cells) the embedding may grow to."""
 GROWTH = 1.25
 """Each enlargement covers this many times the previous extent (metres) per axis."""
-_PAIRS_PER_BLOCK_BYTES = 32 * 2**20  # the complex working set of one block of user pairs
+_PAIRS_PER_BLOCK_BYTES = 8 * 2**20  # the complex working set of one block of user pairs
 
 
 class ShadowingError(ValueError):
@@ -217,8 +217,12 @@ def shadowing_fields(cells: tuple[int, int], cell_m: tuple[float, float], sigma_
     for first in range(0, pairs, block):
         count = min(block, pairs - first)
         draws = rng.standard_normal((count, 2, m1, m2))
-        y = scipy.fft.fft2(scale * (draws[:, 0] + 1j * draws[:, 1]), axes=(1, 2))
-        y = y[:, :n1, :n2]
+        z = np.empty((count, m1, m2), dtype=np.complex128)
+        z.real = draws[:, 0]
+        z.imag = draws[:, 1]
+        del draws
+        z *= scale
+        y = scipy.fft.fft2(z, axes=(1, 2), overwrite_x=True)[:, :n1, :n2]
         for j in range(count):
             user = 2 * (first + j)
             fields[user] = y[j].real
