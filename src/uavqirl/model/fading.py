@@ -39,7 +39,7 @@ _H = 0.4                      # lattice step in v = ln t
 _J_MIN, _J_MAX = -160, 120    # lattice v in [-64, 48]: t from 1.6e-28 to 7.0e20
 _TAYLOR_BELOW = 0.01          # nodes with t/a <= this use the cubic Taylor form of e^(-t/a)
 _DROP_ABOVE = 36.0            # nodes with t/a > this are dropped (weight below e^-36)
-_WINDOW = int(math.ceil(math.log(_DROP_ABOVE / _TAYLOR_BELOW) / _H)) + 1
+_WINDOW = math.ceil(math.log(_DROP_ABOVE / _TAYLOR_BELOW) / _H) + 1
 _CHUNK = 8192                 # mean SNRs per vectorised block (keeps temporaries in cache)
 _RAYLEIGH_SERIES_BELOW = 0.02  # a below this: e^(1/a) E1(1/a) from its asymptotic series
 _RAYLEIGH_SERIES_TERMS = 14
@@ -79,7 +79,11 @@ def validate_fading(fading: str, rician_k_db: float | None = None) -> float | No
     if (isinstance(rician_k_db, bool) or not isinstance(rician_k_db, int | float)
             or not math.isfinite(rician_k_db)):
         raise ValueError(f"channel.rician_k_db = {rician_k_db!r}: must be a finite number of dB")
-    k = 10.0 ** (float(rician_k_db) / 10.0)
+    k: float
+    try:
+        k = math.pow(10.0, float(rician_k_db) / 10.0)
+    except OverflowError:
+        k = math.inf
     if not math.isfinite(k) or k == 0.0:
         raise ValueError(f"channel.rician_k_db = {rician_k_db!r}: the K factor 10^(dB/10) "
                          "must be a positive finite number")
