@@ -12,8 +12,8 @@ path loss and ``g`` a power gain with ``E[g] = 1``, the same distribution for ev
   ``E[ln(1 + a g)] = int_0^inf (1 - M(t)) e^(-t/a) dt/t``.
 
 The quadrature is the trapezoidal rule in ``v = ln t`` on a fixed lattice ``v_j = j h``
-(``h = 0.4``), exact to a relative 1e-9 or so because the integrand is analytic in a strip
-of half-width pi/2 (the error falls like ``exp(-pi^2 / h)``). For one mean SNR ``a`` only the
+(``h = 0.4``): the integrand is analytic in a strip of half-width pi/2, so the error falls like
+``exp(-pi^2 / h)`` (measured: below 4e-10 relative). For one mean SNR ``a`` only the
 nodes with ``t_j / a`` in ``(0.01, 36]`` are evaluated; below, ``e^(-t/a)`` is replaced by its
 cubic Taylor polynomial summed with precomputed prefix sums, above, the weights are below
 ``e^-36`` and dropped. Every mean SNR is computed on its own (the result does not depend on the
