@@ -514,8 +514,17 @@ def test_required_keys_only_get_the_documented_defaults(tmp_path: Path) -> None:
     unset = {d for d, v in defaults.items() if v is None}
     assert unset == {"channel.los", "channel.environment", "channel.a", "channel.b",
                      "channel.eta_los_db", "channel.eta_nlos_db", "users[i].noise_w",
-                     "users[i].noise_psd_dbm_hz", "users[i].noise_figure_db"}
-    defaults = {d: v for d, v in defaults.items() if v is not None}
+                     "users[i].noise_psd_dbm_hz", "users[i].noise_figure_db",
+                     "channel.rician_k_db"}
+    # The keys to_dict leaves out while they hold their default (a file without them writes
+    # as before).
+    omitted = {d: k.default for d, k in key_table() if k.omit_default}
+    assert omitted == {"channel.shadowing_db": 0.0, "channel.shadowing_correlation_m": 0.0,
+                       "channel.shadowing_seed": 0, "channel.fading": "none",
+                       "channel.fading_rewards": "expected"}
+    assert (s.shadowing_db, s.shadowing_correlation_m, s.shadowing_seed, s.fading,
+            s.fading_rewards) == (0.0, 0.0, 0, "none", "expected")
+    defaults = {d: v for d, v in defaults.items() if v is not None and d not in omitted}
     assert defaults == {"channel.model": "free-space", "rewards.boundary": 0.0,
                         "rewards.destination_factor": 10.0, "mdp.formulation": "paper"}
     assert s.los_mode == "los"

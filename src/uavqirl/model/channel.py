@@ -48,6 +48,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from uavqirl.model import fading as fading_models
 from uavqirl.model.arrays import FloatArray
 
 PathLossModel = Callable[[FloatArray, FloatArray, float], FloatArray]
@@ -340,15 +341,23 @@ def _checked(loss_db: Any, model: str, expected: tuple[int, int]) -> FloatArray:
 
 
 def rates_from_loss_bps(loss_db: FloatArray, power_w: FloatArray, noise_w: FloatArray,
-                        bandwidth_hz: FloatArray) -> FloatArray:
-    """w_k log2(1 + Gamma_k) in bit/s from path losses in dB (any shape, users last).
+                        bandwidth_hz: FloatArray, fading: str = "none",
+                        rician_k_db: float | None = None) -> FloatArray:
+    """w_k E_g[log2(1 + Gamma_k g)] in bit/s from path losses in dB (any shape, users last).
 
-    log1p keeps full precision: with the paper's numbers Gamma is about 1e-8.
+    Without fading (g = 1) that is w_k log2(1 + Gamma_k), where log1p keeps full precision
+    (with the paper's numbers Gamma is about 1e-8); with fading the expectation is
+    `uavqirl.model.fading.expected_log2_1p`. An SNR that overflows gives an infinite rate.
     """
     with np.errstate(over="ignore", divide="ignore", under="ignore"):
         # Extreme but finite inputs overflow to inf here; the scenario loader refuses them.
         gamma = snr(loss_db, power_w, noise_w)
-        return np.asarray(bandwidth_hz * (np.log1p(gamma) / np.log(2.0)), dtype=np.float64)
+        if fading == "none":
+            return np.asarray(bandwidth_hz * (np.log1p(gamma) / np.log(2.0)), dtype=np.float64)
+        finite = np.isfinite(gamma)
+        per_hz = np.full(gamma.shape, np.inf)
+        per_hz[finite] = fading_models.expected_log2_1p(gamma[finite], fading, rician_k_db)
+        return np.asarray(bandwidth_hz * per_hz, dtype=np.float64)
 
 
 def user_rates_bps(
@@ -361,12 +370,24 @@ def user_rates_bps(
     model: str = "free-space",
     los: str | None = None,
     params: Mapping[str, float] | None = None,
+    shadowing_db: FloatArray | None = None,
+    fading: str = "none",
+    rician_k_db: float | None = None,
 ) -> FloatArray:
     """Each user's uplink rate w_k log2(1 + Gamma_k) in bit/s at each UAV position: shape (M, K).
 
     ``los`` is the LoS mode (None: the model's default, `default_los_mode`); ``params`` the
-    model's parameters (LoS models only; empty by default).
+    model's parameters (LoS models only; empty by default). ``shadowing_db`` (shape (M, K),
+    dB) is added to the path loss: after the averaging of ``expected-path-loss``, to PL_LoS
+    and PL_NLoS each under ``expected-rate``. Under ``fading`` ("rayleigh", "rician" with
+    ``rician_k_db``) each rate is the expectation over the fading, per LoS state under
+    ``expected-rate``.
     """
+    def rate(loss_db: FloatArray) -> FloatArray:
+        if shadowing_db is not None:
+            loss_db = loss_db + shadowing_db
+        return rates_from_loss_bps(loss_db, power_w, noise_w, bandwidth_hz, fading, rician_k_db)
+
     mode = default_los_mode(model) if los is None else los
     expected = (uav_xyz.shape[0], users_xyz.shape[0])
     if model in CHANNEL_MODELS:
@@ -374,7 +395,7 @@ def user_rates_bps(
             raise ValueError(f"channel model {model!r} has no NLoS path loss: LoS mode "
                              f"{mode!r} needs a model with one (it supports 'los' only)")
         loss_db = _checked(CHANNEL_MODELS[model](uav_xyz, users_xyz, carrier_hz), model, expected)
-        return rates_from_loss_bps(loss_db, power_w, noise_w, bandwidth_hz)
+        return rate(loss_db)
     if model not in LOS_CHANNEL_MODELS:
         known = ", ".join(model_names())
         raise ValueError(f"unknown channel model {model!r} (known: {known})")
@@ -385,14 +406,13 @@ def user_rates_bps(
     args = (uav_xyz, users_xyz, carrier_hz, dict(params or {}))
     los_db = _checked(los_model.los_db(*args), model, expected)
     if mode == "los":
-        return rates_from_loss_bps(los_db, power_w, noise_w, bandwidth_hz)
+        return rate(los_db)
     nlos_db = _checked(los_model.nlos_db(*args), model, expected)
     p = _checked(los_model.p_los(*args), model, expected)
     if mode == "expected-path-loss":
-        mean_db = p * los_db + (1.0 - p) * nlos_db
-        return rates_from_loss_bps(mean_db, power_w, noise_w, bandwidth_hz)
-    los_rate = rates_from_loss_bps(los_db, power_w, noise_w, bandwidth_hz)
-    nlos_rate = rates_from_loss_bps(nlos_db, power_w, noise_w, bandwidth_hz)
+        return rate(p * los_db + (1.0 - p) * nlos_db)
+    los_rate = rate(los_db)
+    nlos_rate = rate(nlos_db)
     with np.errstate(over="ignore", invalid="ignore"):
         return np.asarray(p * los_rate + (1.0 - p) * nlos_rate, dtype=np.float64)
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.model import channel
+from uavqirl.model import channel, shadowing
 from uavqirl.model.limits import MemoryLimitError, check_memory, rate_field_bytes
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
@@ -36,11 +36,13 @@ from uavqirl.model.scenario_format import (
     Key,
     ScenarioError,
     ScenarioWarning,
+    check_channel_keys,
     format_value,
     has_control_characters,
     key_table,
     read_table,
     syntax_error_line,
+    user_noise,
 )
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
@@ -101,6 +103,12 @@ class Scenario:
     al_hourani_b: float | None = SCENARIO_DEFAULTS["al_hourani_b"]
     al_hourani_eta_los_db: float | None = SCENARIO_DEFAULTS["al_hourani_eta_los_db"]
     al_hourani_eta_nlos_db: float | None = SCENARIO_DEFAULTS["al_hourani_eta_nlos_db"]
+    shadowing_db: float = SCENARIO_DEFAULTS["shadowing_db"]
+    shadowing_correlation_m: float = SCENARIO_DEFAULTS["shadowing_correlation_m"]
+    shadowing_seed: int = SCENARIO_DEFAULTS["shadowing_seed"]
+    fading: str = SCENARIO_DEFAULTS["fading"]
+    rician_k_db: float | None = SCENARIO_DEFAULTS["rician_k_db"]
+    fading_rewards: str = SCENARIO_DEFAULTS["fading_rewards"]
     boundary: float = SCENARIO_DEFAULTS["boundary"]
     destination_factor: float = SCENARIO_DEFAULTS["destination_factor"]
     formulation: str = SCENARIO_DEFAULTS["formulation"]
@@ -148,13 +156,15 @@ class Scenario:
         """The scenario as the TOML structure (every key explicit, defaults included).
 
         A key whose value is None (an optional key the scenario leaves out, with a default
-        that is not a value) is left out; a user given ``noise_psd_dbm_hz`` is written with
-        it, without the ``noise_w`` computed from it.
+        that is not a value) is left out, and so is a key marked ``omit_default`` while it
+        holds its default (so that a file without the key writes as before); a user given
+        ``noise_psd_dbm_hz`` is written with it, without the ``noise_w`` computed from it.
         """
         out: dict[str, Any] = {"name": self.name}
         for table in SCENARIO_TABLES:
             out[table] = {k.name: _toml_value(getattr(self, k.field)) for k in TABLES[table]
-                          if getattr(self, k.field) is not None}
+                          if getattr(self, k.field) is not None
+                          and not (k.omit_default and getattr(self, k.field) == k.default)}
         out["users"] = [
             {k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]
              if getattr(u, k.field) is not None
@@ -251,6 +261,22 @@ class Scenario:
             "eta_nlos_db": self.al_hourani_eta_nlos_db})
 
     @cached_property
+    def _shadowing(self) -> NDArray[np.float64] | None:
+        """Each user's shadowing in dB per flat cell, shape (N1 N2, K); None without any."""
+        if self.shadowing_db == 0:
+            return None
+        fields_ = shadowing.shadowing_fields(self.cells, self.cell_size_m, self.shadowing_db,
+                                             self.shadowing_correlation_m, self.shadowing_seed,
+                                             len(self.users))
+        return np.ascontiguousarray(fields_.reshape(len(self.users), -1).T)
+
+    def shadowing_field(self) -> NDArray[np.float64]:
+        """Each user's shadowing S_k (dB) over each cell centre, shape (N1, N2, K); 0 if none."""
+        if self._shadowing is None:
+            return np.zeros((*self.cells, len(self.users)))
+        return self._shadowing.reshape(self.cells[0], self.cells[1], len(self.users)).copy()
+
+    @cached_property
     def _user_rates(self) -> NDArray[np.float64]:
         users_xyz = np.array([[*u.position_m, 0.0] for u in self.users], dtype=np.float64)
         rates = channel.user_rates_bps(
@@ -263,6 +289,9 @@ class Scenario:
             self.channel_model,
             self.los_mode,
             self.channel_parameters,
+            shadowing_db=self._shadowing,
+            fading=self.fading,
+            rician_k_db=self.rician_k_db,
         )
         out = rates.reshape(self.cells[0], self.cells[1], len(self.users))
         out.flags.writeable = False
@@ -290,7 +319,7 @@ class Scenario:
         return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
 
 
-_CACHED = ("_centres_xyz", "_user_rates", "_reward_field", "_hash")
+_CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash")
 
 
 def _toml_value(value: Any) -> Any:
@@ -379,7 +408,7 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
-    _check_channel(data["channel"], data["uav"].get("altitude_m"), source)
+    check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source)
     if values["channel_los"] == channel.default_los_mode(values["channel_model"]):
         values["channel_los"] = None  # the default, named: the same scenario as without it
     name = top.get("name", default_name)
@@ -394,68 +423,9 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
 
 
 def _user(source: str, i: int, u: dict[str, Any], raw: Mapping[str, Any]) -> User:
-    """A user from its validated keys (``raw``: as written): one of noise_w, noise_psd_dbm_hz."""
-    key = f"users[{i}]."
-    if "noise_w" in u and "noise_psd_dbm_hz" in u:
-        raise ScenarioError(
-            source, f"{key}noise_psd_dbm_hz = {format_value(raw['noise_psd_dbm_hz'])}: give "
-            f"either {key}noise_w or {key}noise_psd_dbm_hz, not both (noise_w = "
-            f"{format_value(raw['noise_w'])})", key=f"{key}noise_psd_dbm_hz")
-    if "noise_w" in u and "noise_figure_db" in u:
-        raise ScenarioError(
-            source, f"{key}noise_figure_db = {format_value(raw['noise_figure_db'])}: only with "
-            f"{key}noise_psd_dbm_hz, not beside {key}noise_w", key=f"{key}noise_figure_db")
-    if "noise_psd_dbm_hz" in u:
-        noise = channel.thermal_noise_w(u["noise_psd_dbm_hz"], u.get("noise_figure_db", 0.0),
-                                        u["bandwidth_hz"])
-        if not (noise > 0 and math.isfinite(noise)):
-            raise ScenarioError(
-                source, f"{key}noise_psd_dbm_hz = {format_value(raw['noise_psd_dbm_hz'])}: gives "
-                f"a noise power sigma^2 = {format_value(noise)} W; it must be > 0 and finite",
-                key=f"{key}noise_psd_dbm_hz")
-        return User(u["position_m"], u["power_w"], noise, u["bandwidth_hz"],
-                    u["noise_psd_dbm_hz"], u.get("noise_figure_db"))
-    if "noise_w" not in u:
-        raise ScenarioError(source, f"missing required key {key}noise_w (noise power "
-                            f"sigma_k^2, W; or {key}noise_psd_dbm_hz, dBm/Hz)",
-                            key=f"{key}noise_w")
-    return User(u["position_m"], u["power_w"], u["noise_w"], u["bandwidth_hz"])
-
-
-AL_HOURANI_KEYS = ("environment", "a", "b", "eta_los_db", "eta_nlos_db")
-"""The [channel] keys of the al-hourani model only."""
-
-
-def _check_channel(table: Mapping[str, Any], altitude_m: float | None, source: str) -> None:
-    """The rules between channel.model, its parameters, channel.los and the altitude.
-
-    ``table`` and ``altitude_m`` as written (already validated key by key), for the messages.
-    """
-    model = table.get("model", SCENARIO_DEFAULTS["channel_model"])
-    if model == "al-hourani" and "environment" not in table:
-        envs = ", ".join(format_value(e) for e in channel.AL_HOURANI_ENVIRONMENTS)
-        raise ScenarioError(source, f"missing required key channel.environment (one of {envs}; "
-                            'required with channel.model = "al-hourani")',
-                            key="channel.environment")
-    for name in AL_HOURANI_KEYS:
-        if model != "al-hourani" and name in table:
-            raise ScenarioError(
-                source, f"channel.{name} = {format_value(table[name])}: only with "
-                f'channel.model = "al-hourani" (the model is {format_value(model)})',
-                key=f"channel.{name}")
-    mode = table.get("los")
-    if mode == "map":
-        raise ScenarioError(source, 'channel.los = "map": needs a [map] (a city map with '
-                            "buildings), which the scenario lacks", key="channel.los")
-    if mode is not None and mode not in channel.los_modes(model):
-        modes = ", ".join(format_value(m) for m in channel.los_modes(model))
-        raise ScenarioError(
-            source, f"channel.los = {format_value(mode)}: channel model {format_value(model)} "
-            f"has no NLoS path loss; it supports {modes} only", key="channel.los")
-    problem = None if altitude_m is None else channel.altitude_problem(model, altitude_m)
-    if problem:
-        raise ScenarioError(source, f"uav.altitude_m = {format_value(altitude_m)}: {problem}",
-                            key="uav.altitude_m")
+    """A user from its validated keys (``raw``: as written)."""
+    noise, psd, figure = user_noise(source, i, u, raw)
+    return User(u["position_m"], u["power_w"], noise, u["bandwidth_hz"], psd, figure)
 
 
 def _inside(s: Scenario, p: tuple[float, float]) -> bool:
@@ -538,6 +508,8 @@ def _check_rates(s: Scenario, source: str) -> None:
             "noise_w or bandwidth_hz)")
     try:
         rates = s.user_rate_field()
+    except shadowing.ShadowingError as err:
+        raise ScenarioError(source, str(err), key=err.key) from None
     except channel.NonFinitePathLoss as err:
         cell = list(s.unflat(err.position))
         key = f"users[{err.user}]"

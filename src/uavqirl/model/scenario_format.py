@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from uavqirl.model import channel
+from uavqirl.model import channel, fading
 
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
 """The MDP formulations (see `uavqirl.model.mdp`)."""
@@ -98,7 +98,7 @@ class Key:
     """
 
     name: str
-    kind: str  # "number", "integer-pair", "number-pair", "string"
+    kind: str  # "number", "integer", "integer-pair", "number-pair", "string"
     unit: str
     doc: str
     required: bool = True
@@ -107,6 +107,7 @@ class Key:
     check: Check | None = None
     default_doc: str = ""  # how the docs state a default that is not a value
     attr: str = ""
+    omit_default: bool = False  # Scenario.to_dict leaves the key out while it holds its default
 
     @property
     def field(self) -> str:
@@ -216,6 +217,27 @@ TABLES: dict[str, tuple[Key, ...]] = {
             "eta_NLoS (overrides the environment's)", required=False,
             attr="al_hourani_eta_nlos_db", default_doc="the environment's",
             allowed=">= 0; al-hourani only", check=_non_negative),
+        Key("shadowing_db", "number", "dB", "standard deviation sigma of each user's log-normal "
+            "shadowing field (see docs/shadowing.md)", required=False, default=0.0,
+            omit_default=True, allowed=">= 0", check=_non_negative),
+        Key("shadowing_correlation_m", "number", "m", "correlation distance d of the "
+            "shadowing, exp(-dist/d) between cell centres; 0: independent cells",
+            required=False, default=0.0, omit_default=True,
+            allowed=">= 0, and not too long for the grid", check=_non_negative),
+        Key("shadowing_seed", "integer", "", "seed of the shadowing fields (fixed per scenario)",
+            required=False, default=0, omit_default=True, allowed="integer >= 0",
+            check=lambda v: None if v >= 0 else "must be >= 0"),
+        Key("fading", "string", "", "small-scale fading of every link (see docs/fading.md)",
+            required=False, default="none", omit_default=True,
+            allowed='"none", "rayleigh" or "rician"',
+            check=_known(lambda: list(fading.FADING_MODELS))),
+        Key("rician_k_db", "number", "dB", "Rician K factor", required=False,
+            default_doc='required with fading "rician"',
+            allowed='any finite number; with fading "rician" only'),
+        Key("fading_rewards", "string", "", "the rewards the env and learners see: the expected "
+            "rates", required=False, default="expected", omit_default=True,
+            allowed='"expected" ("sampled" is not available yet)',
+            check=_known(lambda: ["expected", "sampled"])),
     ),
     "rewards": (
         Key("boundary", "number", "bit/s", "reward of a rebound (a move out of the area)",
@@ -323,6 +345,10 @@ def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
         if not isinstance(value, str):
             raise bad("must be a string")
         return value
+    if spec.kind == "integer":
+        if not (isinstance(value, int) and not isinstance(value, bool)):
+            raise bad("must be an integer")
+        return int(value)
     if spec.kind == "number":
         if not is_number(value):
             raise bad(f"must be a number{unit}")
@@ -373,3 +399,86 @@ def read_table(source: str, data: Mapping[str, Any], table: str, prefix: str
                                     f"{problem}{unit}", key=dotted)
         out[name] = value
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The rules between channel keys
+# ---------------------------------------------------------------------------------------------
+def user_noise(source: str, i: int, u: Mapping[str, Any], raw: Mapping[str, Any]
+               ) -> tuple[float, float | None, float | None]:
+    """User i's (noise_w, noise_psd_dbm_hz, noise_figure_db): exactly one form of noise.
+
+    ``u`` holds the user's validated keys (`read_table`), ``raw`` the same as written (for the
+    messages). ``noise_w`` is sigma^2 in W either way; the other two are None for a user
+    given ``noise_w``.
+    """
+    key = f"users[{i}]."
+    if "noise_w" in u and "noise_psd_dbm_hz" in u:
+        raise ScenarioError(
+            source, f"{key}noise_psd_dbm_hz = {format_value(raw['noise_psd_dbm_hz'])}: give "
+            f"either {key}noise_w or {key}noise_psd_dbm_hz, not both (noise_w = "
+            f"{format_value(raw['noise_w'])})", key=f"{key}noise_psd_dbm_hz")
+    if "noise_w" in u and "noise_figure_db" in u:
+        raise ScenarioError(
+            source, f"{key}noise_figure_db = {format_value(raw['noise_figure_db'])}: only with "
+            f"{key}noise_psd_dbm_hz, not beside {key}noise_w", key=f"{key}noise_figure_db")
+    if "noise_psd_dbm_hz" in u:
+        noise = channel.thermal_noise_w(u["noise_psd_dbm_hz"], u.get("noise_figure_db", 0.0),
+                                        u["bandwidth_hz"])
+        if not (noise > 0 and math.isfinite(noise)):
+            raise ScenarioError(
+                source, f"{key}noise_psd_dbm_hz = {format_value(raw['noise_psd_dbm_hz'])}: gives "
+                f"a noise power sigma^2 = {format_value(noise)} W; it must be > 0 and finite",
+                key=f"{key}noise_psd_dbm_hz")
+        return noise, u["noise_psd_dbm_hz"], u.get("noise_figure_db")
+    if "noise_w" not in u:
+        raise ScenarioError(source, f"missing required key {key}noise_w (noise power "
+                            f"sigma_k^2, W; or {key}noise_psd_dbm_hz, dBm/Hz)",
+                            key=f"{key}noise_w")
+    return u["noise_w"], None, None
+
+
+AL_HOURANI_KEYS = ("environment", "a", "b", "eta_los_db", "eta_nlos_db")
+"""The [channel] keys of the al-hourani model only."""
+
+
+def check_channel_keys(table: Mapping[str, Any], altitude_m: float | None, source: str) -> None:
+    """The rules between channel.model, its parameters, channel.los and the altitude.
+
+    ``table`` and ``altitude_m`` as written (already validated key by key), for the messages.
+    """
+    model = table.get("model", SCENARIO_DEFAULTS["channel_model"])
+    if model == "al-hourani" and "environment" not in table:
+        envs = ", ".join(format_value(e) for e in channel.AL_HOURANI_ENVIRONMENTS)
+        raise ScenarioError(source, f"missing required key channel.environment (one of {envs}; "
+                            'required with channel.model = "al-hourani")',
+                            key="channel.environment")
+    for name in AL_HOURANI_KEYS:
+        if model != "al-hourani" and name in table:
+            raise ScenarioError(
+                source, f"channel.{name} = {format_value(table[name])}: only with "
+                f'channel.model = "al-hourani" (the model is {format_value(model)})',
+                key=f"channel.{name}")
+    mode = table.get("los")
+    if mode == "map":
+        raise ScenarioError(source, 'channel.los = "map": needs a [map] (a city map with '
+                            "buildings), which the scenario lacks", key="channel.los")
+    if mode is not None and mode not in channel.los_modes(model):
+        modes = ", ".join(format_value(m) for m in channel.los_modes(model))
+        raise ScenarioError(
+            source, f"channel.los = {format_value(mode)}: channel model {format_value(model)} "
+            f"has no NLoS path loss; it supports {modes} only", key="channel.los")
+    try:
+        fading.validate_fading(table.get("fading", SCENARIO_DEFAULTS["fading"]),
+                               table.get("rician_k_db"))
+    except ValueError as err:
+        key = "channel.rician_k_db" if "rician_k_db" in str(err) else "channel.fading"
+        raise ScenarioError(source, str(err).replace("'", '"'), key=key) from None
+    if table.get("fading_rewards") == "sampled":
+        raise ScenarioError(source, 'channel.fading_rewards = "sampled": not available yet; '
+                            'the env and the learners see the expected rates ("expected")',
+                            key="channel.fading_rewards")
+    problem = None if altitude_m is None else channel.altitude_problem(model, altitude_m)
+    if problem:
+        raise ScenarioError(source, f"uav.altitude_m = {format_value(altitude_m)}: {problem}",
+                            key="uav.altitude_m")
