@@ -4,6 +4,7 @@ expected rate under fading (per LoS state under expected-rate), the keys and the
 from __future__ import annotations
 
 import math
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -197,3 +198,12 @@ def test_bad_shadowing_and_fading_values_exit_2_with_one_line(
     code = cli.main(["scenario", "validate", str(path)])
     out, err = capsys.readouterr()
     assert_one_error_line(code, out, err, str(path), needle)
+
+
+def test_a_pickled_scenario_recomputes_the_same_shadowed_faded_field() -> None:
+    s = load(model="3gpp-uma-av", fading="rician", rician_k_db=5.0, **SHADOW)
+    field = s.reward_field()
+    again = pickle.loads(pickle.dumps(s))
+    assert "_shadowing" not in again.__dict__
+    assert again == s
+    assert np.array_equal(again.reward_field(), field)
