@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.model import channel
+from uavqirl.model import channel, energy
 from uavqirl.model.limits import MemoryLimitError, check_memory, rate_field_bytes
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
@@ -78,7 +78,7 @@ class Scenario:
     altitude_m: float
     speed_mps: float
     slot_s: float
-    max_flight_s: float
+    max_flight_s: float | None  # under "flight-time"; None under "rotary-wing"
     start_m: tuple[float, float]
     destination_m: tuple[float, float]
     carrier_hz: float
@@ -89,6 +89,9 @@ class Scenario:
     boundary: float = SCENARIO_DEFAULTS["boundary"]
     destination_factor: float = SCENARIO_DEFAULTS["destination_factor"]
     formulation: str = SCENARIO_DEFAULTS["formulation"]
+    energy_model: str = SCENARIO_DEFAULTS["energy_model"]
+    energy_j: float | None = SCENARIO_DEFAULTS["energy_j"]  # under "rotary-wing" only
+    rotary_wing: energy.RotaryWing = energy.RotaryWing()  # [uav.rotary_wing]
     source: str = field(default="<memory>", compare=False)
 
     def __hash__(self) -> int:
@@ -133,7 +136,14 @@ class Scenario:
         """The scenario as the TOML structure (every key explicit, defaults included)."""
         out: dict[str, Any] = {"name": self.name}
         for table in SCENARIO_TABLES:
-            out[table] = {k.name: _toml_value(getattr(self, k.field)) for k in TABLES[table]}
+            out[table] = {k.name: _toml_value(getattr(self, k.field)) for k in TABLES[table]
+                          if getattr(self, k.field) is not None}
+        # A flight-time scenario writes the [uav] table it wrote before energy models existed.
+        if self.energy_model == SCENARIO_DEFAULTS["energy_model"]:
+            del out["uav"]["energy_model"]
+        else:
+            out["uav"][ROTARY_WING] = {k.name: getattr(self.rotary_wing, k.field)
+                                       for k in TABLES[f"uav.{ROTARY_WING}"]}
         out["users"] = [{k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]}
                         for u in self.users]
         return out
@@ -157,9 +167,27 @@ class Scenario:
                 (self.y_m[1] - self.y_m[0]) / self.cells[1])
 
     @property
+    def step_budget(self) -> tuple[str, float, float]:
+        """(key, budget, cost of one step) of the energy model (docs/energy.md).
+
+        ``("uav.max_flight_s", E, T)`` in seconds under ``flight-time``; ``("uav.energy_j", E,
+        P(V) T)`` in joules under ``rotary-wing``, P(V) the propulsion power at the speed V.
+        """
+        if self.energy_model == "rotary-wing":
+            assert self.energy_j is not None  # the loader requires it
+            return ("uav.energy_j", self.energy_j,
+                    self.rotary_wing.power_w(self.speed_mps) * self.slot_s)
+        assert self.max_flight_s is not None  # the loader requires it
+        return "uav.max_flight_s", self.max_flight_s, self.slot_s
+
+    @property
     def max_steps(self) -> int:
-        """floor(E/T): the most steps an episode has."""
-        return math.floor(self.max_flight_s / self.slot_s + 1e-9)
+        """The most steps an episode has: floor(E/T), or floor(E / (P(V) T)) under rotary-wing.
+
+        The one step budget the MDP, the environment, the learners and the planner use.
+        """
+        _, budget, cost = self.step_budget
+        return energy.budget_steps(budget, cost)
 
     def cell_of(self, point_m: tuple[float, float]) -> tuple[int, int]:
         """The cell [ix, iy] containing a point of the area; x = x_max lies in the last cell.
@@ -338,6 +366,7 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
+    values["rotary_wing"] = _rotary_wing(source, data["uav"], tables["uav"])
     name = top.get("name", default_name)
     if "name" not in top and has_control_characters(name):
         raise ScenarioError(source, f"name = {format_value(name)} (the file's stem): must not "
@@ -347,6 +376,38 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     _check_consistency(scenario, source)
     _check_rates(scenario, source)
     return scenario
+
+
+ROTARY_WING = "rotary_wing"
+"""The sub-table of ``[uav]`` that holds the rotary-wing propulsion parameters."""
+
+
+def _rotary_wing(source: str, raw_uav: Mapping[str, Any], uav: Mapping[str, Any]
+                 ) -> energy.RotaryWing:
+    """The ``[uav.rotary_wing]`` parameters; the keys each energy model requires or refuses."""
+    model = uav.get("energy_model", SCENARIO_DEFAULTS["energy_model"])
+    needed, refused = (("energy_j", "max_flight_s") if model == "rotary-wing"
+                       else ("max_flight_s", "energy_j"))
+    spec = {k.name: k for k in TABLES["uav"]}[needed]
+    if needed not in uav:
+        raise ScenarioError(source, f"missing required key uav.{needed} ({spec.doc}, "
+                            f"{spec.unit}; required with uav.energy_model = "
+                            f"{format_value(model)})", key=f"uav.{needed}")
+    for key in (refused, ROTARY_WING) if model != "rotary-wing" else (refused,):
+        if key in raw_uav:
+            rule = ("the budget is uav.energy_j" if model == "rotary-wing"
+                    else 'only with uav.energy_model = "rotary-wing"')
+            raise ScenarioError(source, f"uav.{key} = {format_value(raw_uav[key])}: refused with "
+                                f"uav.energy_model = {format_value(model)} ({rule})",
+                                key=f"uav.{key}")
+    raw = raw_uav.get(ROTARY_WING, {})
+    table = f"uav.{ROTARY_WING}"
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(source, f"{table} = {format_value(raw)}: must be a table "
+                            f"([{table}])", key=table)
+    values = read_table(source, raw, table, f"{table}.")
+    return energy.RotaryWing(**{k.field: values[k.name] for k in TABLES[table]
+                                if k.name in values})
 
 
 def _inside(s: Scenario, p: tuple[float, float]) -> bool:
@@ -381,11 +442,17 @@ def _check_consistency(s: Scenario, source: str) -> None:
             key="uav.destination_m")
     distance = (abs(s.start_cell[0] - s.destination_cell[0])
                 + abs(s.start_cell[1] - s.destination_cell[1]))
+    key, budget, cost = s.step_budget
     if s.max_steps < distance:
+        if key == "uav.max_flight_s":
+            raise ScenarioError(
+                source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is "
+                f"{distance} steps from the start but floor(E/T) = {s.max_steps}; need "
+                f"max_flight_s >= {distance * s.slot_s:.12g} s", key="uav.max_flight_s")
         raise ScenarioError(
-            source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is "
-            f"{distance} steps from the start but floor(E/T) = {s.max_steps}; need max_flight_s >= "
-            f"{distance * s.slot_s:.12g} s", key="uav.max_flight_s")
+            source, f"uav.energy_j = {format_value(budget)}: the destination is {distance} steps "
+            f"from the start but floor(E / (P(V) T)) = {s.max_steps} (one slot costs P(V) T = "
+            f"{cost:.12g} J); need energy_j >= {distance * cost:.12g} J", key="uav.energy_j")
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
@@ -401,6 +468,11 @@ def _check_consistency(s: Scenario, source: str) -> None:
                 "(one step moves one cell regardless)", ScenarioWarning,
                 stacklevel=_caller_level())
             break
+
+
+def _steps_rule(s: Scenario) -> str:
+    """How the scenario's step count is computed, as the messages state it."""
+    return "floor(E/T)" if s.step_budget[0] == "uav.max_flight_s" else "floor(E / (P(V) T))"
 
 
 def _usable(v: float) -> bool:
@@ -466,11 +538,12 @@ def _check_rates(s: Scenario, source: str) -> None:
             key="rewards.destination_factor")
     bound = float(s.max_steps) * max(max_rate, abs(s.boundary)) + bonus
     if not _usable(bound):
-        key = "rewards.boundary" if abs(s.boundary) > max_rate else "uav.max_flight_s"
-        value = s.boundary if key == "rewards.boundary" else s.max_flight_s
+        budget_key, budget, _ = s.step_budget
+        key = "rewards.boundary" if abs(s.boundary) > max_rate else budget_key
+        value = s.boundary if key == "rewards.boundary" else budget
         step = format_value(max(max_rate, abs(s.boundary)))
         raise ScenarioError(
-            source, f"{key} = {format_value(value)}: a return can reach floor(E/T) x "
+            source, f"{key} = {format_value(value)}: a return can reach {_steps_rule(s)} x "
             f"max(max R, abs(boundary)) + bonus = {s.max_steps} x {step} + "
             f"{format_value(bonus)} = {format_value(bound)} bit/s; it {limit}", key=key)
     # The learners see rewards divided by max R: there too the largest return must be usable.

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from uavqirl.model import channel
+from uavqirl.model import channel, energy
 
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
 """The MDP formulations (see `uavqirl.model.mdp`)."""
@@ -158,6 +158,13 @@ def _known(options: Callable[[], list[str]]) -> Check:
     return check
 
 
+def _rotary_wing_key(name: str, unit: str, doc: str) -> Key:
+    """A key of ``[uav.rotary_wing]``: optional, its default the `energy.RotaryWing` one."""
+    return Key(name, "number", unit, f"{doc} of the rotary-wing propulsion power (only under "
+               '"rotary-wing")', required=False, default=getattr(energy.RotaryWing(), name),
+               allowed="> 0", check=_positive)
+
+
 TABLES: dict[str, tuple[Key, ...]] = {
     "": (
         Key("name", "string", "", "scenario name", required=False,
@@ -176,14 +183,37 @@ TABLES: dict[str, tuple[Key, ...]] = {
         Key("altitude_m", "number", "m", "flight altitude H", allowed="> 0", check=_positive),
         Key("speed_mps", "number", "m/s", "speed V", allowed="> 0", check=_positive),
         Key("slot_s", "number", "s", "slot length T (one step)", allowed="> 0", check=_positive),
+        Key("energy_model", "string", "", "how the step budget is set: a flight time "
+            "(max_flight_s) or a propulsion energy (energy_j, see docs/energy.md)",
+            required=False, default=energy.ENERGY_MODELS[0],
+            allowed='"flight-time" or "rotary-wing"', check=_known(lambda: list(energy.ENERGY_MODELS))),
         Key("max_flight_s", "number", "s", "maximum flight time E; an episode has floor(E/T) "
-            "steps at most", allowed="> 0, and long enough to reach the destination",
+            "steps at most", required=False, default_doc='required under "flight-time"',
+            allowed='> 0, and long enough to reach the destination; only under "flight-time"',
+            check=_positive),
+        Key("energy_j", "number", "J", "energy budget E; every slot costs P(V) T and an episode "
+            "has floor(E / (P(V) T)) steps at most", required=False,
+            default_doc='required under "rotary-wing"',
+            allowed='> 0, and long enough to reach the destination; only under "rotary-wing"',
             check=_positive),
         Key("start_m", "number-pair", "m", "start position [x, y] (its cell is the start state)",
             allowed="inside the area"),
         Key("destination_m", "number-pair", "m", "destination [x, y] (its cell is terminal)",
             allowed="inside the area, in another cell than the start"),
     ),
+    "uav.rotary_wing": tuple(
+        _rotary_wing_key(*spec) for spec in (
+            ("weight_n", "N", "aircraft weight W"),
+            ("air_density_kg_m3", "kg/m^3", "air density rho"),
+            ("rotor_radius_m", "m", "rotor radius R"),
+            ("rotor_disc_area_m2", "m^2", "rotor disc area A"),
+            ("blade_angular_velocity_rad_s", "rad/s", "blade angular velocity Omega"),
+            ("tip_speed_mps", "m/s", "tip speed of the rotor blade U_tip"),
+            ("rotor_solidity", "", "rotor solidity s"),
+            ("fuselage_drag_ratio", "", "fuselage drag ratio d0"),
+            ("induced_power_correction", "", "incremental correction factor to induced power k"),
+            ("profile_drag_coefficient", "", "profile drag coefficient delta"),
+        )),
     "channel": (
         Key("model", "string", "", "path-loss model (registry: uavqirl.model.channel)",
             required=False, default="free-space", attr="channel_model",
@@ -259,10 +289,14 @@ def syntax_error_line(err: tomllib.TOMLDecodeError, text: str) -> tuple[int, str
     return line, message
 
 
+def _sub_table(table: str, key: str) -> str:
+    """The name in `TABLES` of the table ``key`` opens inside ``table`` (e.g. uav.rotary_wing)."""
+    return f"{table}.{key}" if table else key
+
+
 def _suggest(key: str, table: str, prefix: str) -> str:
     pool = [k.name for k in TABLES[table]]
-    if not table:
-        pool += [t for t in TABLES if t]
+    pool += [t.rpartition(".")[2] for t in TABLES if t and t.rpartition(".")[0] == table]
     close = difflib.get_close_matches(key, pool, n=1, cutoff=0.5)
     if close:
         return f" (did you mean {prefix}{close[0]}?)"
@@ -319,7 +353,7 @@ def read_table(source: str, data: Mapping[str, Any], table: str, prefix: str
     """
     specs = {k.name: k for k in TABLES[table]}
     for key in data:
-        if key not in specs and not (table == "" and key in TABLES and key):
+        if key not in specs and not (key and _sub_table(table, key) in TABLES):
             dotted = f"{prefix}{toml_key(key)}"
             raise ScenarioError(source, f"unknown key {dotted} = {format_value(data[key], 40)}"
                                 f"{_suggest(key, table, prefix)}", key=dotted)
