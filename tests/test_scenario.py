@@ -508,7 +508,9 @@ bandwidth_hz = 2e6
 
 def test_required_keys_only_get_the_documented_defaults(tmp_path: Path) -> None:
     s = Scenario.load(write(tmp_path, REQUIRED_ONLY, name="my-field.toml"))
-    defaults = {d: k.default for d, k in key_table() if not k.required and d != "name"}
+    # (the energy keys of [uav], all optional, are checked in tests/test_energy.py)
+    defaults = {d: k.default for d, k in key_table()
+                if not k.required and d != "name" and not d.startswith("uav.")}
     assert defaults == {"channel.model": "free-space", "rewards.boundary": 0.0,
                         "rewards.destination_factor": 10.0, "mdp.formulation": "paper"}
     assert s.name == "my-field"  # the file's stem

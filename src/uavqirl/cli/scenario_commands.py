@@ -43,7 +43,30 @@ def scenario_json_dict(scenario: Scenario) -> dict[str, Any]:
             for u in scenario.users
         ],
         "reward_field": scenario.reward_field().tolist(),
+        **({"energy": energy_json_dict(scenario)} if scenario.energy_model == "rotary-wing" else {}),
     }
+
+
+def energy_json_dict(scenario: Scenario) -> dict[str, Any]:
+    """The ``energy`` object of ``scenario show --json`` for a rotary-wing scenario."""
+    rw = scenario.rotary_wing
+    return {"model": scenario.energy_model, "energy_j": scenario.energy_j,
+            "power_w": rw.power_w(scenario.speed_mps), "hover_power_w": rw.hover_power_w,
+            "step_energy_j": scenario.step_budget[2]}
+
+
+def _budget_lines(s: Scenario) -> list[tuple[str, str]]:
+    """The uav and max_steps rows of ``scenario show``: flight time, or propulsion energy."""
+    uav = f"altitude {num(s.altitude_m)} m, speed {num(s.speed_mps)} m/s, slot {num(s.slot_s)} s"
+    if s.energy_model != "rotary-wing":
+        return [("uav", f"{uav}, max flight {num(s.max_flight_s)} s"),
+                ("max_steps", f"{s.max_steps} (floor(E/T))")]
+    e = energy_json_dict(s)
+    return [("uav", f"{uav}, energy {num(e['energy_j'])} J ({s.energy_model})"),
+            ("power", f"P(V) = {num(e['power_w'])} W at V = {num(s.speed_mps)} m/s, hover "
+                      f"P(0) = {num(e['hover_power_w'])} W, one slot P(V) T = "
+                      f"{num(e['step_energy_j'])} J"),
+            ("max_steps", f"{s.max_steps} (floor(E / (P(V) T)))")]
 
 
 def _userstext_table(scenario: Scenario) -> list[str]:
@@ -72,9 +95,7 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
         ("area", f"x {num(s.x_m[0])} .. {num(s.x_m[1])} m, y {num(s.y_m[0])} .. {num(s.y_m[1])} m"),
         ("grid", f"{s.cells[0]} x {s.cells[1]} cells (N1 along x, N2 along y), "
                  f"cell {num(w)} x {num(h)} m"),
-        ("uav", f"altitude {num(s.altitude_m)} m, speed {num(s.speed_mps)} m/s, "
-                f"slot {num(s.slot_s)} s, max flight {num(s.max_flight_s)} s"),
-        ("max_steps", f"{s.max_steps} (floor(E/T))"),
+        *_budget_lines(s),
         ("start", f"{pair_text(s.start_m)} m, cell {cell_text(s.start_cell)}"),
         ("destination", f"{pair_text(s.destination_m)} m, cell {cell_text(s.destination_cell)}"),
         ("channel", f"{s.channel_model}, carrier {num(s.carrier_hz)} Hz, "
