@@ -142,8 +142,7 @@ class Scenario:
         if self.energy_model == SCENARIO_DEFAULTS["energy_model"]:
             del out["uav"]["energy_model"]
         else:
-            out["uav"][ROTARY_WING] = {k.name: getattr(self.rotary_wing, k.field)
-                                       for k in TABLES[f"uav.{ROTARY_WING}"]}
+            out["uav"][ROTARY_WING] = _rotary_wing_table(self.rotary_wing)
         out["users"] = [{k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]}
                         for u in self.users]
         return out
@@ -423,6 +422,31 @@ def _caller_level() -> int:
     return level
 
 
+def _check_budget(s: Scenario, source: str) -> tuple[str, float, float]:
+    """The step budget (`Scenario.step_budget`), checked to give a finite step count."""
+    try:
+        key, budget, cost = s.step_budget
+    except (ArithmeticError, ValueError):  # extreme propulsion parameters
+        key, budget, cost = "uav.energy_j", s.energy_j or math.nan, math.nan
+    if not (math.isfinite(cost) and cost > 0):
+        raise ScenarioError(
+            source, f"uav.{ROTARY_WING} = {format_value(_rotary_wing_table(s.rotary_wing))}: one slot's "
+            f"propulsion energy P(V) T at V = {format_value(s.speed_mps)} m/s is "
+            + ("not computable (overflow)" if math.isnan(cost) else f"{format_value(cost)} J")
+            + "; it must be finite and > 0", key=f"uav.{ROTARY_WING}")
+    if not math.isfinite(budget / cost):
+        raise ScenarioError(
+            source, f"{key} = {format_value(budget)}: pays for {format_value(budget / cost)} "
+            f"slots of {cost:.12g} {'s' if key == 'uav.max_flight_s' else 'J'}; the step count must be "
+            "finite", key=key)
+    return key, budget, cost
+
+
+def _rotary_wing_table(rotary_wing: energy.RotaryWing) -> dict[str, float]:
+    """The ``[uav.rotary_wing]`` table of a `energy.RotaryWing`: key -> value."""
+    return {k.name: getattr(rotary_wing, k.field) for k in TABLES[f"uav.{ROTARY_WING}"]}
+
+
 def _check_consistency(s: Scenario, source: str) -> None:
     """The rules that involve several keys."""
     area = f"x in [{s.x_m[0]:.12g}, {s.x_m[1]:.12g}], y in [{s.y_m[0]:.12g}, {s.y_m[1]:.12g}]"
@@ -442,7 +466,7 @@ def _check_consistency(s: Scenario, source: str) -> None:
             key="uav.destination_m")
     distance = (abs(s.start_cell[0] - s.destination_cell[0])
                 + abs(s.start_cell[1] - s.destination_cell[1]))
-    key, budget, cost = s.step_budget
+    key, budget, cost = _check_budget(s, source)
     if s.max_steps < distance:
         if key == "uav.max_flight_s":
             raise ScenarioError(
