@@ -152,7 +152,8 @@ def test_every_user_of_the_step_budget_sees_the_energy_steps() -> None:
     for i in range(30):
         *_, terminated, truncated, _ = env.step(1 if i % 2 == 0 else 0)
         ended.append((terminated, truncated))
-    assert ended[-1] == (False, True) and not any(t or u for t, u in ended[:-1])
+    assert ended[-1] == (False, True)
+    assert not any(t or u for t, u in ended[:-1])
     # The planner's trajectories fit the budget: the best return loiters for all 30 steps.
     assert plan(s, "return", "paper").steps == 30
     assert plan(s, "return", "arrive").steps <= 30
@@ -164,7 +165,8 @@ def test_every_user_of_the_step_budget_sees_the_energy_steps() -> None:
 @pytest.mark.parametrize("name", ["paper-env1", "paper-env2"])
 def test_a_file_without_the_keys_is_unchanged(name: str) -> None:
     s = Scenario.load(name)
-    assert s.energy_model == "flight-time" and s.energy_j is None
+    assert s.energy_model == "flight-time"
+    assert s.energy_j is None
     assert s.max_steps == math.floor(1800 / 2 + 1e-9) == 900
     # to_dict (and the run ids hashed from it) writes the [uav] table it always wrote.
     assert list(s.to_dict()["uav"]) == ["altitude_m", "speed_mps", "slot_s", "max_flight_s",
@@ -278,7 +280,8 @@ def test_plan_and_train_run_on_a_rotary_wing_scenario(capsys: pytest.CaptureFixt
     code, out, _ = run(capsys, "plan", str(path), "--objective", "return", "--json")
     assert code == 0
     planned = json.loads(out)
-    assert planned["steps"] <= steps and planned["reached_destination"]
+    assert planned["steps"] <= steps
+    assert planned["reached_destination"]
     code, out, _ = run(capsys, "train", str(path), "--algorithm", "qlearning-egreedy",
                        "--episodes", "5", "--seed", "1", "--json")
     assert code == 0

@@ -43,7 +43,8 @@ def scenario_json_dict(scenario: Scenario) -> dict[str, Any]:
             for u in scenario.users
         ],
         "reward_field": scenario.reward_field().tolist(),
-        **({"energy": energy_json_dict(scenario)} if scenario.energy_model == "rotary-wing" else {}),
+        **({"energy": energy_json_dict(scenario)}
+           if scenario.energy_model == "rotary-wing" else {}),
     }
 
 
@@ -58,7 +59,7 @@ def energy_json_dict(scenario: Scenario) -> dict[str, Any]:
 def _budget_lines(s: Scenario) -> list[tuple[str, str]]:
     """The uav and max_steps rows of ``scenario show``: flight time, or propulsion energy."""
     uav = f"altitude {num(s.altitude_m)} m, speed {num(s.speed_mps)} m/s, slot {num(s.slot_s)} s"
-    if s.energy_model != "rotary-wing":
+    if s.max_flight_s is not None:  # flight-time
         return [("uav", f"{uav}, max flight {num(s.max_flight_s)} s"),
                 ("max_steps", f"{s.max_steps} (floor(E/T))")]
     e = energy_json_dict(s)

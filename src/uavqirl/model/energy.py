@@ -81,7 +81,7 @@ class RotaryWing:
     @property
     def induced_power_w(self) -> float:
         """Pi = (1 + k) W^1.5 / sqrt(2 rho A): the induced power in hover (W)."""
-        return ((1.0 + self.induced_power_correction) * self.weight_n ** 1.5
+        return ((1.0 + self.induced_power_correction) * math.pow(self.weight_n, 1.5)
                 / math.sqrt(2.0 * self.air_density_kg_m3 * self.rotor_disc_area_m2))
 
     @property
@@ -121,6 +121,10 @@ class RotaryWing:
         return self.power_w(0.0)
 
 
+DEFAULT_ROTARY_WING = RotaryWing()
+"""The published parameters (Zeng, Xu, Zhang, Table I)."""
+
+
 def budget_steps(budget: float, cost_per_step: float) -> int:
     """The steps a budget pays for: floor(budget / cost_per_step + 1e-9).
 
@@ -139,4 +143,4 @@ def budget_steps(budget: float, cost_per_step: float) -> int:
     return math.floor(budget / cost_per_step + STEP_TOLERANCE)
 
 
-__all__ = ["ENERGY_MODELS", "STEP_TOLERANCE", "RotaryWing", "budget_steps"]
+__all__ = ["DEFAULT_ROTARY_WING", "ENERGY_MODELS", "STEP_TOLERANCE", "RotaryWing", "budget_steps"]

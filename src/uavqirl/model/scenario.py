@@ -91,7 +91,7 @@ class Scenario:
     formulation: str = SCENARIO_DEFAULTS["formulation"]
     energy_model: str = SCENARIO_DEFAULTS["energy_model"]
     energy_j: float | None = SCENARIO_DEFAULTS["energy_j"]  # under "rotary-wing" only
-    rotary_wing: energy.RotaryWing = energy.RotaryWing()  # [uav.rotary_wing]
+    rotary_wing: energy.RotaryWing = energy.DEFAULT_ROTARY_WING  # [uav.rotary_wing]
     source: str = field(default="<memory>", compare=False)
 
     def __hash__(self) -> int:
@@ -430,15 +430,15 @@ def _check_budget(s: Scenario, source: str) -> tuple[str, float, float]:
         key, budget, cost = "uav.energy_j", s.energy_j or math.nan, math.nan
     if not (math.isfinite(cost) and cost > 0):
         raise ScenarioError(
-            source, f"uav.{ROTARY_WING} = {format_value(_rotary_wing_table(s.rotary_wing))}: one slot's "
-            f"propulsion energy P(V) T at V = {format_value(s.speed_mps)} m/s is "
+            source, f"uav.{ROTARY_WING} = {format_value(_rotary_wing_table(s.rotary_wing))}: one "
+            f"slot's propulsion energy P(V) T at V = {format_value(s.speed_mps)} m/s is "
             + ("not computable (overflow)" if math.isnan(cost) else f"{format_value(cost)} J")
             + "; it must be finite and > 0", key=f"uav.{ROTARY_WING}")
     if not math.isfinite(budget / cost):
         raise ScenarioError(
             source, f"{key} = {format_value(budget)}: pays for {format_value(budget / cost)} "
-            f"slots of {cost:.12g} {'s' if key == 'uav.max_flight_s' else 'J'}; the step count must be "
-            "finite", key=key)
+            f"slots of {cost:.12g} {'s' if key == 'uav.max_flight_s' else 'J'}; the step count "
+            "must be finite", key=key)
     return key, budget, cost
 
 

@@ -161,7 +161,7 @@ def _known(options: Callable[[], list[str]]) -> Check:
 def _rotary_wing_key(name: str, unit: str, doc: str) -> Key:
     """A key of ``[uav.rotary_wing]``: optional, its default the `energy.RotaryWing` one."""
     return Key(name, "number", unit, f"{doc} of the rotary-wing propulsion power (only under "
-               '"rotary-wing")', required=False, default=getattr(energy.RotaryWing(), name),
+               '"rotary-wing")', required=False, default=getattr(energy.DEFAULT_ROTARY_WING, name),
                allowed="> 0", check=_positive)
 
 
@@ -186,7 +186,8 @@ TABLES: dict[str, tuple[Key, ...]] = {
         Key("energy_model", "string", "", "how the step budget is set: a flight time "
             "(max_flight_s) or a propulsion energy (energy_j, see docs/energy.md)",
             required=False, default=energy.ENERGY_MODELS[0],
-            allowed='"flight-time" or "rotary-wing"', check=_known(lambda: list(energy.ENERGY_MODELS))),
+            allowed='"flight-time" or "rotary-wing"',
+            check=_known(lambda: list(energy.ENERGY_MODELS))),
         Key("max_flight_s", "number", "s", "maximum flight time E; an episode has floor(E/T) "
             "steps at most", required=False, default_doc='required under "flight-time"',
             allowed='> 0, and long enough to reach the destination; only under "flight-time"',
