@@ -282,10 +282,15 @@ def test_plan_and_train_run_on_a_rotary_wing_scenario(capsys: pytest.CaptureFixt
     planned = json.loads(out)
     assert planned["steps"] <= steps
     assert planned["reached_destination"]
+    policy = tmp_path / "policy.npz"
     code, out, _ = run(capsys, "train", str(path), "--algorithm", "qlearning-egreedy",
-                       "--episodes", "5", "--seed", "1", "--json")
+                       "--episodes", "5", "--seed", "1", "--save", str(policy), "--json")
     assert code == 0
     trained = json.loads(out)
+    # The policy file carries the rotary-wing scenario: evaluating it replays the same rollout.
+    code, out, _ = run(capsys, "evaluate", str(policy), "--json")
+    assert code == 0
+    assert json.loads(out)["greedy"] == trained["greedy"]
     assert max(trained["episode_lengths"]) <= steps
     assert len(trained["greedy"]["trajectory"]) <= steps + 1
     # No rollout beats the exact optimum of the same step budget.
