@@ -25,6 +25,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model import channel, energy
+from uavqirl.model.energy_keys import (
+    ROTARY_WING,
+    check_budget,
+    read_rotary_wing,
+    rotary_wing_table,
+)
 from uavqirl.model.limits import MemoryLimitError, check_memory, rate_field_bytes
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
@@ -142,7 +148,7 @@ class Scenario:
         if self.energy_model == SCENARIO_DEFAULTS["energy_model"]:
             del out["uav"]["energy_model"]
         else:
-            out["uav"][ROTARY_WING] = _rotary_wing_table(self.rotary_wing)
+            out["uav"][ROTARY_WING] = rotary_wing_table(self.rotary_wing)
         out["users"] = [{k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]}
                         for u in self.users]
         return out
@@ -365,7 +371,7 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
-    values["rotary_wing"] = _rotary_wing(source, data["uav"], tables["uav"])
+    values["rotary_wing"] = read_rotary_wing(source, data["uav"], tables["uav"])
     name = top.get("name", default_name)
     if "name" not in top and has_control_characters(name):
         raise ScenarioError(source, f"name = {format_value(name)} (the file's stem): must not "
@@ -375,38 +381,6 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     _check_consistency(scenario, source)
     _check_rates(scenario, source)
     return scenario
-
-
-ROTARY_WING = "rotary_wing"
-"""The sub-table of ``[uav]`` that holds the rotary-wing propulsion parameters."""
-
-
-def _rotary_wing(source: str, raw_uav: Mapping[str, Any], uav: Mapping[str, Any]
-                 ) -> energy.RotaryWing:
-    """The ``[uav.rotary_wing]`` parameters; the keys each energy model requires or refuses."""
-    model = uav.get("energy_model", SCENARIO_DEFAULTS["energy_model"])
-    needed, refused = (("energy_j", "max_flight_s") if model == "rotary-wing"
-                       else ("max_flight_s", "energy_j"))
-    spec = {k.name: k for k in TABLES["uav"]}[needed]
-    if needed not in uav:
-        raise ScenarioError(source, f"missing required key uav.{needed} ({spec.doc}, "
-                            f"{spec.unit}; required with uav.energy_model = "
-                            f"{format_value(model)})", key=f"uav.{needed}")
-    for key in (refused, ROTARY_WING) if model != "rotary-wing" else (refused,):
-        if key in raw_uav:
-            rule = ("the budget is uav.energy_j" if model == "rotary-wing"
-                    else 'only with uav.energy_model = "rotary-wing"')
-            raise ScenarioError(source, f"uav.{key} = {format_value(raw_uav[key])}: refused with "
-                                f"uav.energy_model = {format_value(model)} ({rule})",
-                                key=f"uav.{key}")
-    raw = raw_uav.get(ROTARY_WING, {})
-    table = f"uav.{ROTARY_WING}"
-    if not isinstance(raw, Mapping):
-        raise ScenarioError(source, f"{table} = {format_value(raw)}: must be a table "
-                            f"([{table}])", key=table)
-    values = read_table(source, raw, table, f"{table}.")
-    return energy.RotaryWing(**{k.field: values[k.name] for k in TABLES[table]
-                                if k.name in values})
 
 
 def _inside(s: Scenario, p: tuple[float, float]) -> bool:
@@ -420,31 +394,6 @@ def _caller_level() -> int:
     while frame is not None and frame.f_globals.get("__name__") == __name__:
         frame, level = frame.f_back, level + 1
     return level
-
-
-def _check_budget(s: Scenario, source: str) -> tuple[str, float, float]:
-    """The step budget (`Scenario.step_budget`), checked to give a finite step count."""
-    try:
-        key, budget, cost = s.step_budget
-    except (ArithmeticError, ValueError):  # extreme propulsion parameters
-        key, budget, cost = "uav.energy_j", s.energy_j or math.nan, math.nan
-    if not (math.isfinite(cost) and cost > 0):
-        raise ScenarioError(
-            source, f"uav.{ROTARY_WING} = {format_value(_rotary_wing_table(s.rotary_wing))}: one "
-            f"slot's propulsion energy P(V) T at V = {format_value(s.speed_mps)} m/s is "
-            + ("not computable (overflow)" if math.isnan(cost) else f"{format_value(cost)} J")
-            + "; it must be finite and > 0", key=f"uav.{ROTARY_WING}")
-    if not math.isfinite(budget / cost):
-        raise ScenarioError(
-            source, f"{key} = {format_value(budget)}: pays for {format_value(budget / cost)} "
-            f"slots of {cost:.12g} {'s' if key == 'uav.max_flight_s' else 'J'}; the step count "
-            "must be finite", key=key)
-    return key, budget, cost
-
-
-def _rotary_wing_table(rotary_wing: energy.RotaryWing) -> dict[str, float]:
-    """The ``[uav.rotary_wing]`` table of a `energy.RotaryWing`: key -> value."""
-    return {k.name: getattr(rotary_wing, k.field) for k in TABLES[f"uav.{ROTARY_WING}"]}
 
 
 def _check_consistency(s: Scenario, source: str) -> None:
@@ -466,7 +415,7 @@ def _check_consistency(s: Scenario, source: str) -> None:
             key="uav.destination_m")
     distance = (abs(s.start_cell[0] - s.destination_cell[0])
                 + abs(s.start_cell[1] - s.destination_cell[1]))
-    key, budget, cost = _check_budget(s, source)
+    key, budget, cost = check_budget(s, source)
     if s.max_steps < distance:
         if key == "uav.max_flight_s":
             raise ScenarioError(
