@@ -24,8 +24,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.model import channel, shadowing
-from uavqirl.model.limits import MemoryLimitError, check_memory, rate_field_bytes
+from uavqirl.model import channel, energy, shadowing
+from uavqirl.model.energy_keys import (
+    ROTARY_WING,
+    check_budget,
+    read_rotary_wing,
+    rotary_wing_table,
+)
+from uavqirl.model.scenario_checks import RATE_LIMIT, check_rates
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
     OPTIONAL_TABLES,
@@ -46,11 +52,6 @@ from uavqirl.model.scenario_format import (
 )
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
-RATE_LIMIT = 1e150
-"""The largest rate, bonus or return (bit/s) a scenario may give; far above any physical rate.
-
-Well inside float range, so that sums of returns, the learners' updates and the squares of
-returns in statistics cannot overflow."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -87,7 +88,7 @@ class Scenario:
     altitude_m: float
     speed_mps: float
     slot_s: float
-    max_flight_s: float
+    max_flight_s: float | None  # under "flight-time"; None under "rotary-wing"
     start_m: tuple[float, float]
     destination_m: tuple[float, float]
     carrier_hz: float
@@ -112,6 +113,9 @@ class Scenario:
     boundary: float = SCENARIO_DEFAULTS["boundary"]
     destination_factor: float = SCENARIO_DEFAULTS["destination_factor"]
     formulation: str = SCENARIO_DEFAULTS["formulation"]
+    energy_model: str = SCENARIO_DEFAULTS["energy_model"]
+    energy_j: float | None = SCENARIO_DEFAULTS["energy_j"]  # under "rotary-wing" only
+    rotary_wing: energy.RotaryWing = energy.DEFAULT_ROTARY_WING  # [uav.rotary_wing]
     source: str = field(default="<memory>", compare=False)
 
     def __hash__(self) -> int:
@@ -165,6 +169,11 @@ class Scenario:
             out[table] = {k.name: _toml_value(getattr(self, k.field)) for k in TABLES[table]
                           if getattr(self, k.field) is not None
                           and not (k.omit_default and getattr(self, k.field) == k.default)}
+        # A flight-time scenario writes the [uav] table it wrote before energy models existed.
+        if self.energy_model == SCENARIO_DEFAULTS["energy_model"]:
+            out["uav"].pop("energy_model", None)
+        else:
+            out["uav"][ROTARY_WING] = rotary_wing_table(self.rotary_wing)
         out["users"] = [
             {k.name: _toml_value(getattr(u, k.field)) for k in TABLES["users"]
              if getattr(u, k.field) is not None
@@ -191,9 +200,27 @@ class Scenario:
                 (self.y_m[1] - self.y_m[0]) / self.cells[1])
 
     @property
+    def step_budget(self) -> tuple[str, float, float]:
+        """(key, budget, cost of one step) of the energy model (docs/energy.md).
+
+        ``("uav.max_flight_s", E, T)`` in seconds under ``flight-time``; ``("uav.energy_j", E,
+        P(V) T)`` in joules under ``rotary-wing``, P(V) the propulsion power at the speed V.
+        """
+        if self.energy_model == "rotary-wing":
+            assert self.energy_j is not None  # the loader requires it
+            return ("uav.energy_j", self.energy_j,
+                    self.rotary_wing.power_w(self.speed_mps) * self.slot_s)
+        assert self.max_flight_s is not None  # the loader requires it
+        return "uav.max_flight_s", self.max_flight_s, self.slot_s
+
+    @property
     def max_steps(self) -> int:
-        """floor(E/T): the most steps an episode has."""
-        return math.floor(self.max_flight_s / self.slot_s + 1e-9)
+        """The most steps an episode has: floor(E/T), or floor(E / (P(V) T)) under rotary-wing.
+
+        The one step budget the MDP, the environment, the learners and the planner use.
+        """
+        _, budget, cost = self.step_budget
+        return energy.budget_steps(budget, cost)
 
     def cell_of(self, point_m: tuple[float, float]) -> tuple[int, int]:
         """The cell [ix, iy] containing a point of the area; x = x_max lies in the last cell.
@@ -411,6 +438,7 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source)
     if values["channel_los"] == channel.default_los_mode(values["channel_model"]):
         values["channel_los"] = None  # the default, named: the same scenario as without it
+    values["rotary_wing"] = read_rotary_wing(source, data["uav"], tables["uav"])
     name = top.get("name", default_name)
     if "name" not in top and has_control_characters(name):
         raise ScenarioError(source, f"name = {format_value(name)} (the file's stem): must not "
@@ -418,7 +446,7 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     scenario = Scenario(name=name, users=tuple(users), source=source,
                         **values)
     _check_consistency(scenario, source)
-    _check_rates(scenario, source)
+    check_rates(scenario, source)
     return scenario
 
 
@@ -460,11 +488,17 @@ def _check_consistency(s: Scenario, source: str) -> None:
             key="uav.destination_m")
     distance = (abs(s.start_cell[0] - s.destination_cell[0])
                 + abs(s.start_cell[1] - s.destination_cell[1]))
+    key, budget, cost = check_budget(s, source)
     if s.max_steps < distance:
+        if key == "uav.max_flight_s":
+            raise ScenarioError(
+                source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is "
+                f"{distance} steps from the start but floor(E/T) = {s.max_steps}; need "
+                f"max_flight_s >= {distance * s.slot_s:.12g} s", key="uav.max_flight_s")
         raise ScenarioError(
-            source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is "
-            f"{distance} steps from the start but floor(E/T) = {s.max_steps}; need max_flight_s >= "
-            f"{distance * s.slot_s:.12g} s", key="uav.max_flight_s")
+            source, f"uav.energy_j = {format_value(budget)}: the destination is {distance} steps "
+            f"from the start but floor(E / (P(V) T)) = {s.max_steps} (one slot costs P(V) T = "
+            f"{cost:.12g} J); need energy_j >= {distance * cost:.12g} J", key="uav.energy_j")
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
@@ -480,89 +514,6 @@ def _check_consistency(s: Scenario, source: str) -> None:
                 "(one step moves one cell regardless)", ScenarioWarning,
                 stacklevel=_caller_level())
             break
-
-
-def _usable(v: float) -> bool:
-    return math.isfinite(v) and abs(v) <= RATE_LIMIT
-
-
-def _check_rates(s: Scenario, source: str) -> None:
-    """The rate field, the arrival bonus and the largest return are finite (<= RATE_LIMIT).
-
-    The largest return is bounded in bit/s x steps and in the learners' units (rewards divided
-    by the largest cell rate); the one rule every layer relies on (a sweep's runs, the
-    learners' tables, the records) so that no figure overflows.
-
-    Finite but extreme geometry or radio values (a near-zero altitude or carrier, huge powers
-    against tiny noise) would otherwise give infinite rates that every later step trips over.
-    """
-    n_cells = s.cells[0] * s.cells[1]
-    try:  # the rate field is computed here, at load: its size is checked before it is
-        check_memory(rate_field_bytes(n_cells, len(s.users)),
-                     f"area.cells = {format_value(list(s.cells))}",
-                     f"the rate field of {n_cells} cells and {len(s.users)} users")
-    except MemoryLimitError as err:
-        raise ScenarioError(source, str(err), key="area.cells") from None
-    limit = f"must be finite and at most {RATE_LIMIT:g} bit/s"
-    hint = ("(an extreme uav.altitude_m, channel.carrier_hz, or the user's position_m, power_w, "
-            "noise_w or bandwidth_hz)")
-    try:
-        rates = s.user_rate_field()
-    except shadowing.ShadowingError as err:
-        raise ScenarioError(source, str(err), key=err.key) from None
-    except channel.NonFinitePathLoss as err:
-        cell = list(s.unflat(err.position))
-        key = f"users[{err.user}]"
-        raise ScenarioError(
-            source, f"{key}: non-finite path loss {format_value(err.value)} dB over cell {cell} "
-            f"(channel model {format_value(s.channel_model)}); it must be finite {hint}",
-            key=key) from None
-    except ValueError as err:  # a registered model that returned the wrong shape
-        raise ScenarioError(source, f"channel.model = {format_value(s.channel_model)}: {err}",
-                            key="channel.model") from None
-    bad = np.argwhere(~(np.isfinite(rates) & (np.abs(rates) <= RATE_LIMIT)))
-    if bad.size:
-        ix, iy, k = (int(i) for i in bad[0])
-        key = f"users[{k}]"
-        raise ScenarioError(
-            source, f"{key}: the rate over cell {[ix, iy]} is "
-            f"{format_value(float(rates[ix, iy, k]))} bit/s; it {limit} {hint}", key=key)
-    field_ = s.reward_field()
-    bad = np.argwhere(~(np.isfinite(field_) & (np.abs(field_) <= RATE_LIMIT)))
-    if bad.size:
-        ix, iy = (int(i) for i in bad[0])
-        raise ScenarioError(
-            source, f"users: the users' rates summed over cell {[ix, iy]} give R = "
-            f"{format_value(float(field_[ix, iy]))} bit/s; R {limit}", key="users")
-    if not _usable(s.boundary):
-        raise ScenarioError(
-            source, f"rewards.boundary = {format_value(s.boundary)}: {limit}",
-            key="rewards.boundary")
-    max_rate = float(np.max(field_))
-    bonus = s.destination_factor * max_rate
-    if not _usable(bonus):
-        raise ScenarioError(
-            source, f"rewards.destination_factor = {format_value(s.destination_factor)}: the "
-            f"arrival bonus destination_factor x max R = {format_value(bonus)} bit/s {limit}",
-            key="rewards.destination_factor")
-    bound = float(s.max_steps) * max(max_rate, abs(s.boundary)) + bonus
-    if not _usable(bound):
-        key = "rewards.boundary" if abs(s.boundary) > max_rate else "uav.max_flight_s"
-        value = s.boundary if key == "rewards.boundary" else s.max_flight_s
-        step = format_value(max(max_rate, abs(s.boundary)))
-        raise ScenarioError(
-            source, f"{key} = {format_value(value)}: a return can reach floor(E/T) x "
-            f"max(max R, abs(boundary)) + bonus = {s.max_steps} x {step} + "
-            f"{format_value(bonus)} = {format_value(bound)} bit/s; it {limit}", key=key)
-    # The learners see rewards divided by max R: there too the largest return must be usable.
-    if max_rate > 0 and not _usable(bound / max_rate):
-        key = "rewards.boundary" if abs(s.boundary) > max_rate else "rewards.destination_factor"
-        value = s.boundary if key == "rewards.boundary" else s.destination_factor
-        raise ScenarioError(
-            source, f"{key} = {format_value(value)}: a return in the learners' units (rewards "
-            f"divided by max R = {format_value(max_rate)} bit/s) can reach "
-            f"{format_value(bound / max_rate)}; it must be finite and at most {RATE_LIMIT:g}",
-            key=key)
 
 
 __all__ = [
