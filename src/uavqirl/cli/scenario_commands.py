@@ -20,7 +20,7 @@ from uavqirl.cli.output import (
     text_table,
 )
 from uavqirl.model.planning import OBJECTIVES
-from uavqirl.model.scenario import FORMULATIONS, Scenario, preset_names, preset_text
+from uavqirl.model.scenario import FORMULATIONS, Scenario, User, preset_names, preset_text
 
 if TYPE_CHECKING:
     from uavqirl.model.planning import Plan
@@ -37,15 +37,82 @@ def scenario_json_dict(scenario: Scenario) -> dict[str, Any]:
         "start_cell": list(scenario.start_cell),
         "destination_cell": list(scenario.destination_cell),
         "max_steps": scenario.max_steps,
-        "users": [
-            {"position_m": list(u.position_m), "power_w": u.power_w, "noise_w": u.noise_w,
-             "bandwidth_hz": u.bandwidth_hz}
-            for u in scenario.users
-        ],
+        "users": [{"position_m": list(u.position_m), "power_w": u.power_w, **_noise_given(u),
+                   "bandwidth_hz": u.bandwidth_hz} for u in scenario.users],
+        "radio": radio_json_dict(scenario),
         "reward_field": scenario.reward_field().tolist(),
         **({"energy": energy_json_dict(scenario)}
            if scenario.energy_model == "rotary-wing" else {}),
     }
+
+
+def _noise_given(u: User) -> dict[str, float]:
+    """A user's noise keys as the file gives them: ``noise_w``, or the PSD (and figure)."""
+    if u.noise_psd_dbm_hz is None:
+        return {"noise_w": u.noise_w}
+    return {"noise_psd_dbm_hz": u.noise_psd_dbm_hz,
+            **({} if u.noise_figure_db is None else {"noise_figure_db": u.noise_figure_db})}
+
+
+def radio_json_dict(scenario: Scenario) -> dict[str, Any]:
+    """The ``radio`` object of ``scenario show --json``.
+
+    ``model``, ``los`` (the mode in force, the model's default where the file names none),
+    ``fading`` and ``fading_rewards`` always; ``environment`` and ``parameters`` (a, b,
+    eta_los_db, eta_nlos_db) under al-hourani; ``rician_k_db`` under Rician fading;
+    ``shadowing`` (sigma_db, correlation_m, seed) where sigma > 0; ``noise_w``: each user's
+    sigma_k^2 in W, as given or computed from its noise PSD, figure and bandwidth.
+    """
+    s = scenario
+    out: dict[str, Any] = {"model": s.channel_model}
+    if s.channel_environment is not None:
+        out["environment"] = s.channel_environment
+    if s.channel_parameters:
+        out["parameters"] = dict(s.channel_parameters)
+    out["los"] = s.los_mode
+    out["fading"] = s.fading
+    if s.rician_k_db is not None:
+        out["rician_k_db"] = s.rician_k_db
+    out["fading_rewards"] = s.fading_rewards
+    if s.shadowing_db > 0:
+        out["shadowing"] = {"sigma_db": s.shadowing_db,
+                            "correlation_m": s.shadowing_correlation_m,
+                            "seed": s.shadowing_seed}
+    out["noise_w"] = [u.noise_w for u in s.users]
+    return out
+
+
+def _radio_lines(s: Scenario) -> list[tuple[str, str]]:
+    """The radio rows of ``scenario show``: LoS mode, model parameters, fading, shadowing."""
+    r = radio_json_dict(s)
+    rows = [("los", f"{r['los']}" + (" (the model's default)" if s.channel_los is None else ""))]
+    if "environment" in r:
+        p = r["parameters"]
+        rows.append(("environment", f"{r['environment']}: a {num(p['a'])}, b {num(p['b'])} "
+                                    f"1/deg, eta_LoS {num(p['eta_los_db'])} dB, eta_NLoS "
+                                    f"{num(p['eta_nlos_db'])} dB"))
+    fading = r["fading"]
+    if "rician_k_db" in r:
+        fading += f", K {num(r['rician_k_db'])} dB"
+    rows.append(("fading", f"{fading} (rewards: {r['fading_rewards']})"))
+    if "shadowing" in r:
+        sh = r["shadowing"]
+        rows.append(("shadowing", f"sigma {num(sh['sigma_db'])} dB, correlation "
+                                  f"{num(sh['correlation_m'])} m, seed {sh['seed']}"))
+    return rows
+
+
+def _noise_table(scenario: Scenario) -> list[str]:
+    """Each user's noise as given (PSD + figure, or W) and sigma_k^2 in W."""
+    rows = []
+    for k, u in enumerate(scenario.users):
+        if u.noise_psd_dbm_hz is None:
+            given = f"{num(u.noise_w)} W"
+        else:
+            given = (f"{num(u.noise_psd_dbm_hz)} dBm/Hz + NF "
+                     f"{num(u.noise_figure_db or 0.0)} dB over {num(u.bandwidth_hz)} Hz")
+        rows.append([str(k), given, num(u.noise_w)])
+    return text_table(["user", "noise as given", "sigma^2 (W)"], rows, [True, False, True])
 
 
 def energy_json_dict(scenario: Scenario) -> dict[str, Any]:
@@ -101,12 +168,14 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
         ("destination", f"{pair_text(s.destination_m)} m, cell {cell_text(s.destination_cell)}"),
         ("channel", f"{s.channel_model}, carrier {num(s.carrier_hz)} Hz, "
                     f"bandwidth {num(s.bandwidth_hz)} Hz"),
+        *_radio_lines(s),
         ("rewards", f"boundary {num(s.boundary)} bit/s, destination factor "
                     f"{num(s.destination_factor)} (bonus "
                     f"{rate_text(s.destination_factor * max_rate)} bit/s)"),
         ("formulation", s.formulation),
     ])
     lines += ["", f"users ({len(s.users)})", *_userstext_table(s)]
+    lines += ["", "noise per user", *_noise_table(s)]
     lines += ["", "reward field R (sum rate, bit/s) over the grid", *render_map(s)]
     return lines
 
@@ -238,7 +307,10 @@ def add_scenario(sub: Any) -> None:
     _scenario_arg(show)
     show.add_argument("--json", action="store_true",
                       help="print a JSON object: name, cells, start_cell, destination_cell, "
-                           "max_steps, users, reward_field (bit/s, [ix][iy])")
+                           "max_steps, users (noise as given), radio (model, environment and "
+                           "parameters, los, fading, rician_k_db, fading_rewards, shadowing, "
+                           "each user's noise_w sigma^2 in W), reward_field (bit/s, [ix][iy]); "
+                           "energy under rotary-wing")
     show.set_defaults(handler=cmd_scenario_show)
 
     validate = cmds.add_parser(

@@ -142,7 +142,9 @@ def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Sc
 
     Everything but the users comes from ``base``; each user takes the power and noise of the
     base's first user and the bandwidth min(w_0, B / users), so that constraint (3e),
-    sum w_k <= B, holds. Positions are rounded to the millimetre. Layout i draws from its own
+    sum w_k <= B, holds. The noise keeps its form: a first user given ``noise_w`` passes that
+    sigma^2 on; one given ``noise_psd_dbm_hz`` (and ``noise_figure_db``) passes those on, so
+    that each user's sigma^2 follows its own bandwidth. Positions are rounded to the millimetre. Layout i draws from its own
     stream, ``SeedSequence([seed, i])``: it does not depend on ``count``. Layout i is named
     ``{base.name}-random-s{seed}-u{users}-{i:03d}``.
     """
@@ -151,6 +153,11 @@ def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Sc
                          "need count >= 0, users >= 1 and seed >= 0")
     proto = base.users[0]
     width = min(proto.bandwidth_hz, base.bandwidth_hz / users)
+    noise: dict[str, float] = {"noise_w": proto.noise_w}
+    if proto.noise_psd_dbm_hz is not None:
+        noise = {"noise_psd_dbm_hz": proto.noise_psd_dbm_hz}
+        if proto.noise_figure_db is not None:
+            noise["noise_figure_db"] = proto.noise_figure_db
     data = base.to_dict()
     out = []
     for i in range(count):
@@ -159,8 +166,7 @@ def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Sc
         ys = rng.uniform(base.y_m[0], base.y_m[1], size=users)
         data["name"] = f"{base.name}-random-s{seed}-u{users}-{i:03d}"
         data["users"] = [{"position_m": [round(float(x), 3), round(float(y), 3)],
-                          "power_w": proto.power_w, "noise_w": proto.noise_w,
-                          "bandwidth_hz": width} for x, y in zip(xs, ys, strict=True)]
+                          "power_w": proto.power_w, **noise, "bandwidth_hz": width} for x, y in zip(xs, ys, strict=True)]
         out.append(Scenario.from_dict(data, source=f"random layout {i} of seed {seed}"))
     return out
 
