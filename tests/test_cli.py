@@ -104,7 +104,7 @@ def test_show_json_matches_scenario(capsys: pytest.CaptureFixture[str], name: st
     data = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
     s = Scenario.load(name)
     assert set(data) == {"name", "cells", "start_cell", "destination_cell", "max_steps", "users",
-                         "reward_field"}
+                         "radio", "reward_field"}
     assert data["name"] == s.name
     assert data["cells"] == list(s.cells)
     assert data["start_cell"] == list(s.start_cell)

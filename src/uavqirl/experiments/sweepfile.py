@@ -144,9 +144,9 @@ def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Sc
     base's first user and the bandwidth min(w_0, B / users), so that constraint (3e),
     sum w_k <= B, holds. The noise keeps its form: a first user given ``noise_w`` passes that
     sigma^2 on; one given ``noise_psd_dbm_hz`` (and ``noise_figure_db``) passes those on, so
-    that each user's sigma^2 follows its own bandwidth. Positions are rounded to the millimetre. Layout i draws from its own
-    stream, ``SeedSequence([seed, i])``: it does not depend on ``count``. Layout i is named
-    ``{base.name}-random-s{seed}-u{users}-{i:03d}``.
+    that each user's sigma^2 follows its own bandwidth. Positions are rounded to the
+    millimetre. Layout i draws from its own stream, ``SeedSequence([seed, i])``: it does not
+    depend on ``count``. Layout i is named ``{base.name}-random-s{seed}-u{users}-{i:03d}``.
     """
     if count < 0 or users < 1 or seed < 0:
         raise ValueError(f"random_layouts: count = {count}, users = {users}, seed = {seed}: "
@@ -166,7 +166,8 @@ def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Sc
         ys = rng.uniform(base.y_m[0], base.y_m[1], size=users)
         data["name"] = f"{base.name}-random-s{seed}-u{users}-{i:03d}"
         data["users"] = [{"position_m": [round(float(x), 3), round(float(y), 3)],
-                          "power_w": proto.power_w, **noise, "bandwidth_hz": width} for x, y in zip(xs, ys, strict=True)]
+                          "power_w": proto.power_w, **noise, "bandwidth_hz": width}
+                         for x, y in zip(xs, ys, strict=True)]
         out.append(Scenario.from_dict(data, source=f"random layout {i} of seed {seed}"))
     return out
 
