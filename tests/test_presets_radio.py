@@ -163,8 +163,10 @@ def test_planner_on_realistic_presets(name: str) -> None:
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])
 def test_training_on_realistic_presets(name: str, algorithm: str, formulation: str) -> None:
     result = uavqirl.train(name, algorithm, episodes=200, seed=0, formulation=formulation)
-    assert 0.0 <= result.greedy["quality"] <= 1.0
-    assert result.episodes_done == 200
+    last = result.checkpoints[-1]
+    assert (last["episode"], result.episodes_done) == (200, 200)
+    assert 0.0 <= last["quality"] <= 1.0
+    print(name, algorithm, formulation, "quality", last["quality"])
 
 
 # ---------------------------------------------------------------------------------------------
