@@ -181,6 +181,7 @@ def test_show_prints_the_radio_of_urban_env1(capsys: pytest.CaptureFixture[str])
             in out)
     assert "fading       none (rewards: expected)" in out
     assert "shadowing" not in out
+    assert max(len(line) for line in out.splitlines()) <= 100
     noise_rows = [line for line in out.splitlines() if "dBm/Hz" in line]
     assert len(noise_rows) == 5
     for k, line in enumerate(noise_rows):
