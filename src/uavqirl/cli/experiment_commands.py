@@ -41,10 +41,13 @@ def _check_workers(args: argparse.Namespace) -> None:
 def cmd_reproduce(args: argparse.Namespace) -> str:
     """``uavqirl reproduce``."""
     from uavqirl.studies.reproduce import ReproduceConfig, reproduce
+    from uavqirl.studies.suites import get_suite
 
     config = ReproduceConfig.make(args.seeds, args.episodes, args.quick,
                                   checkpoint_every=args.checkpoint_every,
-                                  tunings=args.hyperparameters)
+                                  tunings=args.hyperparameters, suite=args.suite)
+    if args.out is None:
+        args.out = get_suite(args.suite).out
     _check_workers(args)
     if args.force and args.resume:
         raise ValueError("--force and --resume: give one of them")
@@ -171,13 +174,21 @@ def add_reproduce(sub: Any) -> None:
         DEFAULT_SEEDS,
         DEFAULT_TUNINGS,
     )
+    from uavqirl.studies.suites import DEFAULT_SUITE, NOT_YET, SUITES
 
     p = sub.add_parser(
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
         description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
                     "paper-env2 under the 'paper' and 'arrive' formulations over many seeds, in "
                     "parallel; write the data (Parquet), the figures and report.md/.html.")
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default {DEFAULT_OUT})")
+    p.add_argument("--suite", default=DEFAULT_SUITE, metavar="|".join(SUITES),
+                   help="the worlds: 'paper' (default: paper-env1, paper-env2) or 'realistic' "
+                        "(paper-env1-thermal, paper-env2-thermal, urban-env1, uma-av-env1; "
+                        "expected fading only: sampled-fading rewards are not available yet); "
+                        f"{', '.join(NOT_YET)}: not available yet")
+    p.add_argument("--out", default=None,
+                   help=f"results folder (default {DEFAULT_OUT}; --suite realistic: "
+                        f"{SUITES['realistic'].out})")
     p.add_argument("--seeds", type=int, default=None,
                    help=f"seeds per setting (default {DEFAULT_SEEDS}; --quick: fewer)")
     p.add_argument("--episodes", type=int, default=None,

@@ -244,6 +244,8 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
           f"reaches θ = {threshold:g} (the same threshold for every learner; other thresholds "
           "in the threshold sweep); Definitions are at the end. The verdicts are also in "
           "`verdicts.json`.")
+    if data.meta.get("suite_note"):
+        doc.p(str(data.meta["suite_note"]))
 
     thresholds = sorted({*map(float, thresholds), float(threshold)})
     rows = verdicts_of(t, thresholds, alpha, confidence)

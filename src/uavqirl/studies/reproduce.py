@@ -1,6 +1,7 @@
 """`uavqirl reproduce`: the paper's Fig. 3, honestly and better.
 
-Runs QiRL, QiRL-Grover and the two Q-learning baselines on `paper-env1` and `paper-env2`, under
+Runs QiRL, QiRL-Grover and the two Q-learning baselines on a suite's scenarios (the ``paper``
+suite: `paper-env1` and `paper-env2`; the ``realistic`` one: `uavqirl.studies.suites`), under
 the `paper` formulation (as written) and the `arrive` one, over N seeds, in parallel, into a
 durable results directory (`uavqirl.experiments.store`: finished runs in shards, written atomically,
 so that ``--resume`` finishes an interrupted reproduction); then writes the data tables
@@ -37,10 +38,18 @@ from uavqirl.experiments.runs import (
     resolve_params,
     with_convergence,
 )
-from uavqirl.model.scenario import Scenario, preset_names, preset_text
+from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.frames import DEFAULT_TUNING, TUNING_ORDER
+from uavqirl.studies.suites import (
+    DEFAULT_SUITE,
+    SUITES,
+    ScenarioRef,
+    ScenarioSource,
+    get_suite,
+    resolve_scenario,
+)
 
-SCENARIOS: tuple[str, ...] = ("paper-env1", "paper-env2")
+SCENARIOS: tuple[str, ...] = SUITES[DEFAULT_SUITE].scenarios
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
 DEFAULT_SEEDS = 20
 DEFAULT_EPISODES = 2000
@@ -67,52 +76,14 @@ def default_algorithms() -> tuple[str, ...]:
     return BUILT_IN
 
 
-ScenarioRef = str | Path | Scenario
-"""A scenario of a reproduction: a preset name, a TOML file path or a `Scenario`."""
-
-
-@dataclass(frozen=True)
-class ScenarioSource:
-    """A scenario of a reproduction and where it came from.
-
-    ``source`` is ``preset:NAME``, the file's absolute path, or ``<memory>`` for a `Scenario`
-    object; ``path`` the file's absolute path (None for a preset or an object); ``text`` the
-    TOML the reproduction records (the preset's or the file's own text, comments included, when
-    it loads back to the same scenario; else `Scenario.to_toml`).
-    """
-
-    scenario: Scenario
-    source: str
-    path: str | None
-    text: str
-
-
-def resolve_scenario(ref: ScenarioRef) -> ScenarioSource:
-    """The scenario of a preset name, a file path or a `Scenario`, with its source and text."""
-    if isinstance(ref, Scenario):
-        return ScenarioSource(ref, "<memory>", None, ref.to_toml())
-    name = str(ref)
-    scenario = Scenario.load(name)
-    if Path(name).suffix != ".toml" and name in preset_names():
-        source, path, text = f"preset:{name}", None, preset_text(name)
-    else:
-        resolved = Path(name).resolve()
-        source = path = str(resolved)
-        text = resolved.read_text(encoding="utf-8")
-    try:
-        same = Scenario.from_toml(text, default_name=scenario.name) == scenario
-    except ValueError:
-        same = False
-    return ScenarioSource(scenario, source, path, text if same else scenario.to_toml())
-
-
 @dataclass(frozen=True)
 class ReproduceConfig:
     """What a reproduction runs: every algorithm on every scenario under every formulation.
 
     With seeds 0 .. ``seeds`` - 1, for ``episodes`` episodes each (default hyperparameters;
     Q-learning anneals over the run). ``scenarios`` are preset names, TOML file paths or
-    `Scenario` objects (their names must differ).
+    `Scenario` objects (their names must differ); ``suite`` (`uavqirl.studies.suites`) names
+    the world they come from (`make` takes the suite's scenarios).
     """
 
     seeds: int = DEFAULT_SEEDS
@@ -122,9 +93,11 @@ class ReproduceConfig:
     formulations: tuple[str, ...] = FORMULATIONS
     checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
     tunings: tuple[str, ...] = DEFAULT_TUNINGS
+    suite: str = DEFAULT_SUITE
 
     def __post_init__(self) -> None:
-        """Refuse an unknown or repeated tuning, and a checkpoint interval below 1 (ValueError)."""
+        """Refuse an unknown suite or tuning, a repeated tuning, a checkpoint interval below 1."""
+        get_suite(self.suite)
         if not self.tunings or any(t not in TUNINGS for t in self.tunings) \
                 or len(set(self.tunings)) != len(self.tunings):
             raise ValueError(f"--hyperparameters {','.join(self.tunings)}: one or both of "
@@ -137,11 +110,14 @@ class ReproduceConfig:
     @classmethod
     def make(cls, seeds: int | None = None, episodes: int | None = None, quick: bool = False,
              *, checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY,
-             tunings: Sequence[str] | str = DEFAULT_TUNINGS) -> ReproduceConfig:
+             tunings: Sequence[str] | str = DEFAULT_TUNINGS,
+             suite: str = DEFAULT_SUITE) -> ReproduceConfig:
         """The default configuration, or the quick one, with explicit overrides.
 
-        ``tunings``: a sequence of `TUNINGS` or their comma-separated text (``"paper,tuned"``).
+        ``tunings``: a sequence of `TUNINGS` or their comma-separated text (``"paper,tuned"``);
+        ``suite``: the scenarios are the suite's (`uavqirl.studies.suites.SUITES`).
         """
+        scenarios = get_suite(suite).scenarios
         s = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
         e = episodes if episodes is not None else (QUICK_EPISODES if quick else DEFAULT_EPISODES)
         if s < 1 or s > MAX_SEED + 1:
@@ -151,7 +127,7 @@ class ReproduceConfig:
         if isinstance(tunings, str):
             tunings = tuple(t.strip() for t in tunings.split(","))
         config = cls(seeds=s, episodes=e, checkpoint_every=checkpoint_every,
-                     tunings=tuple(tunings))
+                     tunings=tuple(tunings), scenarios=scenarios, suite=suite)
         config.check_sizes()
         return config
 
@@ -235,6 +211,8 @@ class ReproduceConfig:
     def command(self) -> str:
         """The command line that runs this configuration (Python-only settings noted)."""
         text = f"uavqirl reproduce --seeds {self.seeds} --episodes {self.episodes}"
+        if self.suite != DEFAULT_SUITE:
+            text += f" --suite {self.suite}"
         if self.checkpoint_every != DEFAULT_CHECKPOINT_EVERY:
             text += f" --checkpoint-every {self.checkpoint_every}"
         if self.tunings != DEFAULT_TUNINGS:
@@ -242,7 +220,7 @@ class ReproduceConfig:
         extra = []
         if tuple(self.algorithms) != default_algorithms():
             extra.append("algorithms " + ",".join(self.algorithms))
-        if tuple(str(s) for s in self.scenarios) != SCENARIOS:
+        if tuple(str(s) for s in self.scenarios) != get_suite(self.suite).scenarios:
             extra.append("scenarios " + ",".join(s.name if isinstance(s, Scenario) else str(s)
                                                  for s in self.scenarios))
         if tuple(self.formulations) != FORMULATIONS:
@@ -426,6 +404,8 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
         "scenario_files": files,
         "formulations": list(config.formulations),
         "command": config.command(),
+        **({"suite": config.suite, "suite_note": get_suite(config.suite).note}
+           if config.suite != DEFAULT_SUITE else {}),
     })
     paths = build_report(ReportData.from_dir(out), out)
     # Figures and scenario files of an earlier reproduction in this folder (replaced with

@@ -1,0 +1,109 @@
+"""The suites of `uavqirl reproduce`: which worlds a reproduction runs the learners in.
+
+- ``paper``: the paper's world, ``paper-env1`` and ``paper-env2`` (unit noise, free space);
+  the default, and exactly the reproduction of the paper's Fig. 3.
+- ``realistic``: the same learners and formulations on the paper's layouts with thermal noise
+  only (``paper-env1-thermal``, ``paper-env2-thermal``: -174 dBm/Hz, no noise figure, P = 1 W,
+  free space) and on the realistic radio presets ``urban-env1`` (Al-Hourani urban) and
+  ``uma-av-env1`` (3GPP UMa-AV, Rician). Rewards use the expected fading only (the rate
+  averaged over the fading); rewards drawn from sampled fading are not available yet.
+
+``city`` and ``multi`` are named as suites to come and refused, like any other name, with a
+one-line `SuiteError` naming ``--suite`` and the value.
+
+`resolve_scenario` turns a reproduction's scenario (a preset name, a file or a `Scenario`) into
+a `ScenarioSource`: the scenario with where it came from and the text the results record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from uavqirl.model.scenario import Scenario, preset_names, preset_text
+
+
+class SuiteError(ValueError):
+    """An unknown (or not yet available) suite: one line naming ``--suite`` and the value."""
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A suite: its name, its scenarios (preset names, in order), default folder and note.
+
+    ``note``: what the report's introduction says about the suite ("" for the paper's).
+    """
+
+    name: str
+    scenarios: tuple[str, ...]
+    out: str
+    note: str
+
+
+DEFAULT_SUITE = "paper"
+SUITES: dict[str, Suite] = {
+    "paper": Suite("paper", ("paper-env1", "paper-env2"), "results/reproduce", ""),
+    "realistic": Suite(
+        "realistic",
+        ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "uma-av-env1"),
+        "results/reproduce-realistic",
+        "Suite `realistic`: the paper's layouts with thermal noise only (paper-env1-thermal, "
+        "paper-env2-thermal: -174 dBm/Hz, P = 1 W, free space) and the realistic radio presets "
+        "urban-env1 (Al-Hourani urban) and uma-av-env1 (3GPP UMa-AV, Rician fading). Rewards "
+        "use the expected fading only (the rate averaged over the fading): rewards from "
+        "sampled fading are not available yet."),
+}
+"""Every available suite, by name."""
+NOT_YET: tuple[str, ...] = ("city", "multi")
+"""Suites named but not available yet."""
+
+
+def get_suite(name: str) -> Suite:
+    """The suite ``name`` (`SuiteError` for an unknown or not yet available one)."""
+    if name in SUITES:
+        return SUITES[name]
+    later = f"; {', '.join(NOT_YET)} are not available yet" if NOT_YET else ""
+    if name in NOT_YET:
+        raise SuiteError(f"--suite {name}: not available yet (available: "
+                         f"{', '.join(SUITES)})")
+    raise SuiteError(f"--suite {name!r}: unknown suite (available: {', '.join(SUITES)}{later})"
+                     .replace("\n", "\\n"))
+
+
+ScenarioRef = str | Path | Scenario
+"""A scenario of a reproduction: a preset name, a TOML file path or a `Scenario`."""
+
+
+@dataclass(frozen=True)
+class ScenarioSource:
+    """A scenario of a reproduction and where it came from.
+
+    ``source`` is ``preset:NAME``, the file's absolute path, or ``<memory>`` for a `Scenario`
+    object; ``path`` the file's absolute path (None for a preset or an object); ``text`` the
+    TOML the reproduction records (the preset's or the file's own text, comments included, when
+    it loads back to the same scenario; else `Scenario.to_toml`).
+    """
+
+    scenario: Scenario
+    source: str
+    path: str | None
+    text: str
+
+
+def resolve_scenario(ref: ScenarioRef) -> ScenarioSource:
+    """The scenario of a preset name, a file path or a `Scenario`, with its source and text."""
+    if isinstance(ref, Scenario):
+        return ScenarioSource(ref, "<memory>", None, ref.to_toml())
+    name = str(ref)
+    scenario = Scenario.load(name)
+    if Path(name).suffix != ".toml" and name in preset_names():
+        source, path, text = f"preset:{name}", None, preset_text(name)
+    else:
+        resolved = Path(name).resolve()
+        source = path = str(resolved)
+        text = resolved.read_text(encoding="utf-8")
+    try:
+        same = Scenario.from_toml(text, default_name=scenario.name) == scenario
+    except ValueError:
+        same = False
+    return ScenarioSource(scenario, source, path, text if same else scenario.to_toml())

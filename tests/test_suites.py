@@ -1,0 +1,125 @@
+"""`uavqirl reproduce --suite`: the suites' scenarios and runs, the thermal-noise presets, the
+option's errors, and a tiny reproduction of the realistic suite."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.cli_errors import assert_one_error_line
+from tests.shared import ALGORITHMS, FORMULATIONS
+from uavqirl.cli.app import main
+from uavqirl.model.scenario import Scenario
+from uavqirl.studies.reproduce import ReproduceConfig, reproduce
+from uavqirl.studies.suites import SUITES, SuiteError, get_suite
+
+REALISTIC = ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "uma-av-env1")
+
+
+def test_the_paper_suite_is_todays_reproduction() -> None:
+    config = ReproduceConfig.make(seeds=2, episodes=30)
+    assert config.suite == "paper"
+    assert config.scenarios == ("paper-env1", "paper-env2")
+    assert config.command() == "uavqirl reproduce --seeds 2 --episodes 30"
+    assert config == ReproduceConfig.make(seeds=2, episodes=30, suite="paper")
+    assert config.runs() == ReproduceConfig(seeds=2, episodes=30).runs()
+    assert get_suite("paper").out == "results/reproduce"
+
+
+def test_the_realistic_suite_runs_every_learner_on_its_four_worlds_both_formulations() -> None:
+    config = ReproduceConfig.make(seeds=2, episodes=30, suite="realistic")
+    assert config.scenarios == REALISTIC
+    assert config.command() == "uavqirl reproduce --seeds 2 --episodes 30 --suite realistic"
+    runs = config.runs()
+    expected = [(s, f, a, seed) for s in REALISTIC for f in FORMULATIONS for a in ALGORITHMS
+                for seed in range(2)]
+    assert [(r.scenario.name, r.formulation, r.algorithm, r.seed) for r in runs] == expected
+    assert len({r.run_id for r in runs}) == len(expected)
+    assert get_suite("realistic").out == "results/reproduce-realistic"
+    assert "sampled" in get_suite("realistic").note
+
+
+@pytest.mark.parametrize(("name", "needle"), [("city", "not available yet"),
+                                              ("multi", "not available yet"),
+                                              ("bogus", "unknown suite")])
+def test_unknown_suites_are_refused_naming_the_option_and_value(name: str, needle: str) -> None:
+    with pytest.raises(SuiteError, match=f"^--suite '?{name}'?: {needle}"):
+        ReproduceConfig.make(seeds=1, episodes=10, suite=name)
+    with pytest.raises(SuiteError, match=f"--suite '?{name}"):
+        ReproduceConfig(suite=name)
+    assert name not in SUITES
+
+
+@pytest.mark.parametrize("name", ["city", "multi", "nowhere"])
+def test_the_cli_refuses_an_unknown_suite_in_one_line(name: str, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    code = main(["reproduce", "--suite", name, "--out", str(out), "--no-progress"])
+    captured = capsys.readouterr()
+    assert_one_error_line(code, captured.out, captured.err, "--suite", name)
+    assert not out.exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# The thermal-noise presets: the paper's layouts, sigma^2 from -174 dBm/Hz over w_k
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(("name", "paper"), [("paper-env1-thermal", "paper-env1"),
+                                             ("paper-env2-thermal", "paper-env2")])
+@pytest.mark.parametrize("cell", [(0, 9), (6, 3)])
+def test_thermal_presets_rate_field_is_free_space_over_thermal_noise(
+        name: str, paper: str, cell: tuple[int, int]) -> None:
+    thermal, base = Scenario.load(name), Scenario.load(paper)
+    ix, iy = cell
+    x, y = 10.0 + 20.0 * ix, 10.0 + 20.0 * iy  # cell centres of the 200 m x 200 m, 10 x 10 grid
+    rates = thermal.user_rate_field()[ix, iy]
+    assert len(thermal.users) == len(base.users) == 5
+    total = 0.0
+    for k, (mine, theirs) in enumerate(zip(thermal.users, base.users, strict=True)):
+        assert tuple(mine.position_m) == tuple(theirs.position_m)
+        gx, gy = mine.position_m
+        d = math.sqrt((x - gx) ** 2 + (y - gy) ** 2 + 100.0 ** 2)
+        path_loss_db = 20 * math.log10(d) + 20 * math.log10(2e9) - 147.55  # free space
+        w = 2e6
+        sigma2 = 10 ** ((-174 - 30) / 10) * w
+        rate = w * math.log2(1 + 1.0 * 10 ** (-path_loss_db / 10) / sigma2)
+        assert rates[k] == pytest.approx(rate, rel=1e-12)
+        total += rate
+    assert thermal.reward_field()[ix, iy] == pytest.approx(total, rel=1e-12)
+
+
+def test_thermal_noise_flattens_the_paper_field() -> None:
+    for env in ("paper-env1", "paper-env2"):
+        paper = Scenario.load(env).reward_field()
+        thermal = Scenario.load(f"{env}-thermal").reward_field()
+        assert thermal.min() / thermal.max() > paper.min() / paper.max()
+
+
+# ---------------------------------------------------------------------------------------------
+# A tiny realistic reproduction
+# ---------------------------------------------------------------------------------------------
+def test_a_tiny_realistic_reproduction_writes_its_report_and_verdicts(tmp_path: Path) -> None:
+    config = ReproduceConfig(seeds=1, episodes=30, suite="realistic",
+                             algorithms=("qirl", "qlearning-egreedy"),
+                             scenarios=get_suite("realistic").scenarios)
+    out = tmp_path / "realistic"
+    summary = reproduce(out, config, workers=1, progress=False)
+    assert summary["runs"] == 4 * 2 * 2
+    meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
+    assert meta["scenarios"] == list(REALISTIC)
+    assert meta["suite"] == "realistic"
+    assert meta["command"].startswith("uavqirl reproduce --seeds 1 --episodes 30 --suite "
+                                      "realistic (algorithms qirl,qlearning-egreedy")
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert get_suite("realistic").note in report
+    for name in REALISTIC:
+        assert f"{name} · paper" in report and f"{name} · arrive" in report
+        assert (out / "scenarios" / f"{name}.toml").is_file()
+    verdicts = json.loads((out / "verdicts.json").read_text(encoding="utf-8"))
+    assert verdicts
+    runs = __import__("pandas").read_parquet(out / "runs.parquet")
+    assert sorted(set(runs["scenario"])) == sorted(REALISTIC)
+    assert np.isfinite(runs["seed"]).all()
