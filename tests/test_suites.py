@@ -7,7 +7,7 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
+import pandas as pd
 import pytest
 
 from tests.cli_errors import assert_one_error_line
@@ -116,10 +116,11 @@ def test_a_tiny_realistic_reproduction_writes_its_report_and_verdicts(tmp_path: 
     report = (out / "report.md").read_text(encoding="utf-8")
     assert get_suite("realistic").note in report
     for name in REALISTIC:
-        assert f"{name} · paper" in report and f"{name} · arrive" in report
+        assert f"{name} · paper" in report
+        assert f"{name} · arrive" in report
         assert (out / "scenarios" / f"{name}.toml").is_file()
     verdicts = json.loads((out / "verdicts.json").read_text(encoding="utf-8"))
     assert verdicts
-    runs = __import__("pandas").read_parquet(out / "runs.parquet")
+    runs = pd.read_parquet(out / "runs.parquet")
     assert sorted(set(runs["scenario"])) == sorted(REALISTIC)
-    assert np.isfinite(runs["seed"]).all()
+    assert set(runs["formulation"]) == set(FORMULATIONS)
