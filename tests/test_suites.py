@@ -64,6 +64,32 @@ def test_the_cli_refuses_an_unknown_suite_in_one_line(name: str, tmp_path: Path,
     assert not out.exists()
 
 
+@pytest.mark.parametrize(("argv", "folder", "suite"), [
+    ([], "results/reproduce", "paper"),
+    (["--suite", "paper"], "results/reproduce", "paper"),
+    (["--suite", "realistic"], "results/reproduce-realistic", "realistic"),
+    (["--suite", "realistic", "--out", "mine"], "mine", "realistic"),
+])
+def test_the_cli_passes_the_suite_and_its_default_folder(
+        argv: list[str], folder: str, suite: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    import uavqirl.studies.reproduce as module
+
+    seen: dict[str, object] = {}
+
+    def fake(out: str, config: ReproduceConfig, **_: object) -> dict[str, object]:
+        seen.update(out=out, config=config)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(module, "reproduce", fake)
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--seeds", "1", "--episodes", "5", "--no-progress", *argv])
+    config = seen["config"]
+    assert isinstance(config, ReproduceConfig)
+    assert seen["out"] == folder
+    assert config.suite == suite
+    assert config.scenarios == get_suite(suite).scenarios
+
+
 # ---------------------------------------------------------------------------------------------
 # The thermal-noise presets: the paper's layouts, sigma^2 from -174 dBm/Hz over w_k
 # ---------------------------------------------------------------------------------------------
