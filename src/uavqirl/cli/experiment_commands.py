@@ -179,7 +179,8 @@ def add_reproduce(sub: Any) -> None:
     p = sub.add_parser(
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
         description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
-                    "paper-env2 (--suite realistic: on the four scenarios it names) under the 'paper' and 'arrive' formulations over many seeds, in "
+                    "paper-env2 (--suite realistic: on the four scenarios it names) under the "
+                    "'paper' and 'arrive' formulations over many seeds, in "
                     "parallel; write the data (Parquet), the figures and report.md/.html.")
     p.add_argument("--suite", default=DEFAULT_SUITE, metavar="|".join(SUITES),
                    help="the worlds: 'paper' (default: paper-env1, paper-env2) or 'realistic' "
