@@ -131,6 +131,26 @@ def _panels(frame: pd.DataFrame, width_in: float, height_in: float | None
     return fig, axes, scenarios, formulations
 
 
+def _grouped_panels(all_rows: pd.DataFrame, value: str, name: str, tuning: str | None,
+                    width_in: float, height_in: float | None
+                    ) -> tuple[Figure, Any, list[str], list[str], list[str],
+                               dict[Any, pd.DataFrame]]:
+    """One tuning's rows, the panels for them, their algorithms and their rows per panel.
+
+    The rows are grouped by (scenario, formulation, algorithm) in one pass (a boolean mask per
+    panel and algorithm would scan them all each time). ValueError where no row is left.
+    """
+    rows = of_tuning(all_rows, tuning)
+    if rows.empty:
+        raise ValueError(f"{name}: no rows to plot"
+                         + (f" with tuning = {tuning!r}" if tuning is not None else ""))
+    fig, axes, scenario_names, formulations = _panels(rows, width_in, height_in)
+    algorithms = ordered_algorithms(rows["algorithm"].unique())
+    groups = dict(iter(rows[["algorithm", "scenario", "formulation", "seed", "episode", value]]
+                       .groupby(["scenario", "formulation", "algorithm"], sort=False)))
+    return fig, axes, scenario_names, formulations, algorithms, groups
+
+
 def _draw_mean_band(ax: Axes, algorithm: str, x: NDArray[np.float64], mean: NDArray[np.float64],
                     half: NDArray[np.float64]) -> None:
     colour = algorithm_colour(algorithm)
@@ -189,15 +209,8 @@ def fig3a_returns(episodes: Any, optima: Any, *, smoothing: int = 20, confidence
     all_rows = as_frame(episodes, ("algorithm", "scenario", "formulation", "seed", "episode",
                                    "return"), "episodes")
     opt = as_frame(optima, ("scenario", "formulation", "optimum_return"), "optima")
-    ep = of_tuning(all_rows, tuning)
-    if ep.empty:
-        raise ValueError("episodes: no rows to plot"
-                         + (f" with tuning = {tuning!r}" if tuning is not None else ""))
-    fig, axes, scenario_names, formulations = _panels(ep, width_in, height_in)
-    algorithms = ordered_algorithms(ep["algorithm"].unique())
-    # One pass over the rows (a boolean mask per panel and algorithm scans them all each time).
-    groups = dict(iter(ep[["algorithm", "scenario", "formulation", "seed", "episode", "return"]]
-                       .groupby(["scenario", "formulation", "algorithm"], sort=False)))
+    fig, axes, scenario_names, formulations, algorithms, groups = _grouped_panels(
+        all_rows, "return", "episodes", tuning, width_in, height_in)
     for r, scenario_name in enumerate(scenario_names):
         for c, formulation in enumerate(formulations):
             ax = axes[r][c]
@@ -260,14 +273,8 @@ def fig_greedy_quality(checkpoints: Any, *, threshold: float = 0.9, confidence: 
     """
     all_rows = as_frame(checkpoints, ("algorithm", "scenario", "formulation", "seed", "episode",
                                       "quality"), "checkpoints")
-    cp = of_tuning(all_rows, tuning)
-    if cp.empty:
-        raise ValueError("checkpoints: no rows to plot"
-                         + (f" with tuning = {tuning!r}" if tuning is not None else ""))
-    fig, axes, scenario_names, formulations = _panels(cp, width_in, height_in)
-    algorithms = ordered_algorithms(cp["algorithm"].unique())
-    groups = dict(iter(cp[["algorithm", "scenario", "formulation", "seed", "episode", "quality"]]
-                       .groupby(["scenario", "formulation", "algorithm"], sort=False)))
+    fig, axes, scenario_names, formulations, algorithms, groups = _grouped_panels(
+        all_rows, "quality", "checkpoints", tuning, width_in, height_in)
     for r, scenario_name in enumerate(scenario_names):
         for c, formulation in enumerate(formulations):
             ax = axes[r][c]
