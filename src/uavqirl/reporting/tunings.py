@@ -21,6 +21,7 @@ from uavqirl.reporting.data import ReportTables
 from uavqirl.reporting.document import Document
 from uavqirl.reporting.frames import tunings, with_tuning
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms
+from uavqirl.reporting.verdicts import same_threshold
 
 __all__ = ["tuning_rows", "tuning_section", "verdict_changes"]
 
@@ -77,7 +78,7 @@ def verdict_changes(records: Sequence[Mapping[str, Any]], threshold: float = 0.9
     """
     groups: dict[tuple[str, str, str, str], dict[str, str]] = {}
     for r in records:
-        if r.get("threshold") is None or not math.isclose(float(r["threshold"]), threshold):
+        if not same_threshold(r.get("threshold"), threshold):
             continue
         key = (str(r["claim"]), str(r["scenario"]), str(r["formulation"]), str(r["metric"]))
         groups.setdefault(key, {})[str(r["tuning"])] = str(r["verdict"])

@@ -33,6 +33,7 @@ __all__ = [
     "OUR_METRIC",
     "PAPER_METRIC",
     "VERDICTS_FILE",
+    "same_threshold",
     "setting_name",
     "threshold_sweep_section",
     "verdict_records",
@@ -125,7 +126,8 @@ def _median(value: Any, n: int) -> str:
     return f"{value:.4g}"
 
 
-def _same_threshold(a: Any, b: float) -> bool:
+def same_threshold(a: Any, b: float) -> bool:
+    """Whether a record's ``threshold`` (None: none) is the threshold ``b``."""
     return a is not None and abs(float(a) - b) < 1e-12
 
 
@@ -135,7 +137,7 @@ def _find(records: Sequence[Mapping[str, Any]], claim: str, setting: tuple[str, 
         if (r["claim"], r["scenario"], r["formulation"], r["tuning"], r["metric"]) != (
                 claim, *setting, metric):
             continue
-        if threshold is None or _same_threshold(r["threshold"], threshold):
+        if threshold is None or same_threshold(r["threshold"], threshold):
             return r
     return None
 
