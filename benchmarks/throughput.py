@@ -31,6 +31,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT))  # tests/test_agents.py imports tests.oracle_qirl
 
 from machine import cpu_name  # noqa: E402  (benchmarks/machine.py)
 from oracle_qirl import run_qirl  # noqa: E402
@@ -168,6 +169,8 @@ def main() -> None:
           " ratio: the same\n   algorithm, draws and episodes in plain Python (QiRL's oracle "
           "for both QiRL forms, tests/test_agents.py's Q-learning for the others))")
 
+    sampled_rows(args.scenario, args.formulation, args.episodes, args.repeats)
+
     print()
     print("compile time (s), reported apart from the throughput above")
     header = f"  {'learner':<22}{'this process':>22}"
@@ -191,6 +194,46 @@ def main() -> None:
               " then the first\n   learn_checkpointed(1, 1) (the greedy rollout's first"
               " compilation counts in the first learner's);\n   learners compiled in turn, so"
               " shared helpers count once)")
+
+
+def fading_variant(base: str, fading: str, rewards: str) -> Scenario:
+    """``base`` with thermal noise, ``fading`` and ``fading_rewards`` = ``rewards``.
+
+    The paper's layout keeps its users; free space has one LoS state, so only the gain is drawn.
+    """
+    data = Scenario.load(base).to_dict()
+    data["name"] = f"{data['name']}-{fading}-{rewards}"
+    for user in data["users"]:
+        user.pop("noise_w", None)
+        user["noise_psd_dbm_hz"] = -174.0
+    data["channel"]["fading"] = fading
+    if fading == "rician":
+        data["channel"]["rician_k_db"] = 10.0
+    data["channel"]["fading_rewards"] = rewards
+    return Scenario.from_dict(data)
+
+
+def sampled_rows(base: str, formulation: str, episodes: int, repeats: int) -> None:
+    """Steps/s with sampled-fading rewards beside expected ones, and the cost per user per step.
+
+    The same layout and radio (thermal noise, Rayleigh or Rician K = 10 dB fading), the rewards
+    either the expected rates or drawn each step (`uavqirl.model.fading.sampled_sum_rate`); the
+    cost per user per step is (1 / sampled rate - 1 / expected rate) / users.
+    """
+    print()
+    print(f"sampled-fading rewards on {base} ({formulation}): long run steps/s, best of "
+          f"{repeats}; target about <= 100 ns per user per step")
+    print(f"  {'learner':<21}{'fading':<10}{'expected':>14}{'sampled':>14}{'ns/user/step':>14}")
+    for fading in ("rayleigh", "rician"):
+        expected = build_model(fading_variant(base, fading, "expected"), formulation)
+        sampled = build_model(fading_variant(base, fading, "sampled"), formulation)
+        users = len(sampled.scenario.users)
+        for name in LEARNERS:
+            get_algorithm(name)(sampled, None, np.random.default_rng(0)).learn(1)  # compile
+            fast, _ = rate_of(name, expected, episodes, repeats)
+            slow, _ = rate_of(name, sampled, episodes, repeats)
+            cost_ns = (1.0 / slow - 1.0 / fast) / users * 1e9
+            print(f"  {name:<21}{fading:<10}{fast:>14,.0f}{slow:>14,.0f}{cost_ns:>14.1f}")
 
 
 def _kernel_of(name: str) -> Any:

@@ -52,6 +52,7 @@ from uavqirl.agents.kernels import (
     rollout_table,
 )
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+from uavqirl.model.fading import fading_generator_of
 from uavqirl.model.mdp import Model, build_model
 from uavqirl.model.scenario import Scenario
 
@@ -164,7 +165,12 @@ class Agent(ABC):
         Values by name; missing ones take the spec's default. Unknown names, values of the
         wrong kind or out of range raise `HyperparameterError`.
     rng:
-        The run's own generator (all randomness comes from it; its state advances).
+        The run's own generator (the actions' randomness comes from it; its state advances).
+    fading_rng:
+        The run's fading stream, drawn from only where the scenario samples fading rewards
+        (``channel.fading_rewards = "sampled"``; None otherwise, whatever is given): by default
+        `uavqirl.model.fading.fading_generator_of` ``(rng)``, the first child of the seed
+        sequence ``rng`` was seeded from (`uavqirl.model.fading.fading_generator` of the seed).
 
     Attributes ``episodes_done`` (learning episodes so far: the schedules' position) and
     ``seed`` (the seed the run was started from, when known, for the record) are saved with
@@ -185,12 +191,19 @@ class Agent(ABC):
     """
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, *,
+                 fading_rng: np.random.Generator | None = None) -> None:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy.random.Generator, not {type(rng).__name__}")
+        if fading_rng is not None and not isinstance(fading_rng, np.random.Generator):
+            raise TypeError("fading_rng must be a numpy.random.Generator or None, not "
+                            f"{type(fading_rng).__name__}")
         self.model = model
         self.params: dict[str, Any] = self.resolve_hyperparameters(hyperparameters)
         self.rng = rng
+        self.fading_rng: np.random.Generator | None = None
+        if model.fading.sampled:
+            self.fading_rng = fading_generator_of(rng) if fading_rng is None else fading_rng
         self.episodes_done = 0
         self.seed: int | None = None
         self._tables: dict[str, NDArray[Any]] = {
@@ -358,7 +371,9 @@ class Agent(ABC):
         """Everything needed to continue bitwise: tables (copies), hyperparameters, position.
 
         Keys: ``algorithm``, ``hyperparameters``, ``episodes_done``, ``seed``,
-        ``rng_state`` (``rng.bit_generator.state``), ``formulation``, ``scenario_toml``,
+        ``rng_state`` (``rng.bit_generator.state``), ``fading_rng_state`` (the fading
+        stream's, only where the scenario samples fading rewards), ``formulation``,
+        ``scenario_toml``,
         ``tables`` (name -> array).
         """
         return {
@@ -367,6 +382,8 @@ class Agent(ABC):
             "episodes_done": int(self.episodes_done),
             "seed": self.seed,
             "rng_state": self.rng.bit_generator.state,
+            **({} if self.fading_rng is None
+               else {"fading_rng_state": self.fading_rng.bit_generator.state}),
             "formulation": self.model.formulation,
             "scenario_toml": self.model.scenario.to_toml(),
             "tables": {k: v.copy() for k, v in self._tables.items()},
@@ -389,7 +406,12 @@ class Agent(ABC):
             raise ValueError(f"state is for formulation {state['formulation']!r}, the model is "
                              f"{model.formulation!r}")
         rng = generator_from_state(state["rng_state"])
-        agent = algo(model, state["hyperparameters"], rng)
+        fading_state = state.get("fading_rng_state")
+        if model.fading.sampled and fading_state is None:
+            raise ValueError("state has no fading_rng_state: the scenario samples fading "
+                             "rewards, so the run's fading stream must be saved with it")
+        fading_rng = None if fading_state is None else generator_from_state(fading_state)
+        agent = algo(model, state["hyperparameters"], rng, fading_rng=fading_rng)
         agent.episodes_done = _episode_count(state["episodes_done"])
         seed = state.get("seed")
         agent.seed = None if seed is None else int(seed)
@@ -436,9 +458,14 @@ class KernelAgent(Agent):
     _kernel: ClassVar[Any]
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
-                 rng: np.random.Generator) -> None:
-        super().__init__(model, hyperparameters, rng)
+                 rng: np.random.Generator, *,
+                 fading_rng: np.random.Generator | None = None) -> None:
+        super().__init__(model, hyperparameters, rng, fading_rng=fading_rng)
         self._m: KernelModel = kernel_model(model)
+
+    def _fading_stream(self) -> np.random.Generator:
+        # The kernels take a generator either way; with expected rewards it is never drawn from.
+        return _UNUSED_FADING_RNG if self.fading_rng is None else self.fading_rng
 
     @abstractmethod
     def _kernel_tables(self) -> Tables:
@@ -450,17 +477,21 @@ class KernelAgent(Agent):
 
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
              reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
-        self._kernel(self._m, self._kernel_tables(), self._hp(), self.rng, first_episode,
-                     returns, lengths, reached, NO_CHECKPOINTS, *_NO_CHECKPOINT_BUFFERS, trace,
-                     trace_rewards)
+        self._kernel(self._m, self._kernel_tables(), self._hp(), self.rng,
+                     self._fading_stream(), first_episode, returns, lengths, reached,
+                     NO_CHECKPOINTS, *_NO_CHECKPOINT_BUFFERS, trace, trace_rewards)
 
     def _run_checkpointed(self, first_episode: int, returns: FloatArray, lengths: IntArray,
                           reached: BoolArray, every: int, checkpoints: FloatArray,
                           cells: IntArray) -> int:
         return int(self._kernel(
-            self._m, self._kernel_tables(), self._hp(), self.rng, first_episode, returns,
-            lengths, reached, every, checkpoints, self._greedy_buffer(), cells, *NO_TRACE))
+            self._m, self._kernel_tables(), self._hp(), self.rng, self._fading_stream(),
+            first_episode, returns, lengths, reached, every, checkpoints, self._greedy_buffer(),
+            cells, *NO_TRACE))
 
+
+_UNUSED_FADING_RNG = np.random.default_rng(0)
+"""The fading stream the kernels get under expected rewards: never drawn from."""
 
 _NO_CHECKPOINT_BUFFERS: tuple[FloatArray, FloatArray, IntArray] = (
     np.zeros((0, len(CHECKPOINT_COLUMNS)), dtype=np.float64),

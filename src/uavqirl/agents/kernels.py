@@ -23,10 +23,10 @@ calls `train_loop` (episodes by `episode_loop`, greedy checkpoints on the way, o
 writes its greedy table, e.g.::
 
     @compiled_kernel
-    def my_kernel(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                  greedy, cells, trace, trace_rewards):
-        return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every,
-                          checkpoints, greedy, cells, trace, trace_rewards, my_begin,
+    def my_kernel(m, tables, hp, rng, fading_rng, first, returns, lengths, reached, every,
+                  checkpoints, greedy, cells, trace, trace_rewards):
+        return train_loop(m, tables, hp, rng, fading_rng, first, returns, lengths, reached,
+                          every, checkpoints, greedy, cells, trace, trace_rewards, my_begin,
                           my_select, my_update, copy_first_table)
 
 (`compiled_kernel` is ``numba.njit(cache=True)`` without Numba's reference-counting runtime.
@@ -59,6 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+from uavqirl.model.fading import FadingDraws, sampled_sum_rate
 from uavqirl.model.mdp import ACTIONS, Model, StepArrays, step_rule
 
 __all__ = [
@@ -102,7 +103,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 # file of the cached function itself, so a change here would otherwise go unseen.
 _DEPENDENCIES = tuple(
     str(importlib.util.find_spec(name).origin)  # type: ignore[union-attr]
-    for name in ("uavqirl.model.mdp", "uavqirl.agents.quantum", "uavqirl.agents.kernels")
+    for name in ("uavqirl.model.mdp", "uavqirl.model.fading", "uavqirl.agents.quantum",
+                 "uavqirl.agents.kernels")
 )
 
 
@@ -171,6 +173,7 @@ class KernelModel(NamedTuple):
     start_state: int
     max_steps: int
     reward_scale: float
+    fading: FadingDraws  # sampled-fading rewards' draws (empty arrays: expected rewards)
 
 
 Tables = tuple[Any, ...]
@@ -201,7 +204,8 @@ def kernel_model(model: Model) -> KernelModel:
     built = KernelModel(learner=learner, physical=physical,
                         reward_field=own(model.reward_field), start_cell=int(model.start),
                         start_state=int(model.initial_state()),
-                        max_steps=int(model.max_steps), reward_scale=float(model.reward_scale))
+                        max_steps=int(model.max_steps), reward_scale=float(model.reward_scale),
+                        fading=FadingDraws(*(own(x) for x in model.fading)))
     _KERNEL_MODELS[model] = built
     return built
 
@@ -327,7 +331,8 @@ def no_schedule(hp: NDArray[np.float64], episode: int) -> float:
 @numba.njit(inline="always")
 def episode_loop(
     m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator,
-    first_episode: int, returns: FloatArray, lengths: IntArray, reached: BoolArray,
+    fading_rng: np.random.Generator, first_episode: int, returns: FloatArray, lengths: IntArray,
+    reached: BoolArray,
     trace: IntArray, trace_rewards: FloatArray, begin: Callable[..., float],
     select: Callable[..., int], update: Callable[..., None],
 ) -> None:
@@ -336,6 +341,12 @@ def episode_loop(
     Writes each episode's return (physical units), length and arrival flag; where ``trace``
     has rows, records the first episode's steps (``TRACE_COLUMNS`` of `uavqirl.agents.base`)
     and the rewards the learner saw.
+
+    With sampled-fading rewards (``m.fading.sampled``) every step draws the users' fading from
+    ``fading_rng`` (`uavqirl.model.fading.sampled_sum_rate` at the new cell, rebounds,
+    arrivals and failures included), and a step into a cell that is neither a rebound nor the
+    episode's end earns that instantaneous sum rate instead of the cell's expected one;
+    ``rng`` (the actions) is untouched by it. Otherwise ``fading_rng`` is not drawn from.
     """
     tracing = trace.shape[0] > 0
     for e in range(returns.shape[0]):
@@ -348,6 +359,10 @@ def episode_loop(
         while True:
             a = select(tables, hp, explore, state, rng)
             nc, r, term, trunc, s2, bump, arrived = _step(m.learner, cell, left, a)
+            if m.fading.sampled:  # every step draws; a move into a cell earns what it drew
+                rate = sampled_sum_rate(m.fading, nc, fading_rng)
+                if not bump and not term:
+                    r = rate / m.reward_scale
             update(tables, hp, state, a, r, s2, term, bump)
             total += r
             if tracing and e == 0:
@@ -499,7 +514,8 @@ NO_CHECKPOINTS = -1
 @numba.njit(inline="always")
 def train_loop(
     m: KernelModel, tables: Tables, hp: FloatArray, rng: np.random.Generator,
-    first_episode: int, returns: FloatArray, lengths: IntArray, reached: BoolArray,
+    fading_rng: np.random.Generator, first_episode: int, returns: FloatArray, lengths: IntArray,
+    reached: BoolArray,
     every: int, checkpoints: FloatArray, greedy: FloatArray, cells: IntArray,
     trace: IntArray, trace_rewards: FloatArray, begin: Callable[..., float],
     select: Callable[..., int], update: Callable[..., None],
@@ -530,7 +546,7 @@ def train_loop(
         if every > 0:
             chunk = min(chunk, every - (first_episode + done) % every)
         stop = done + chunk
-        episode_loop(m, tables, hp, rng, first_episode + done, returns[done:stop],
+        episode_loop(m, tables, hp, rng, fading_rng, first_episode + done, returns[done:stop],
                      lengths[done:stop], reached[done:stop], trace, trace_rewards, begin,
                      select, update)
         done = stop

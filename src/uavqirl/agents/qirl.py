@@ -194,15 +194,16 @@ def _qirl_update(
 
 @compiled_kernel
 def qirl_kernel(
-    m: KernelModel, tables: QiRLTables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QiRLTables, hp: FloatArray, rng: np.random.Generator,
+    fading_rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
     """QiRL (exp form): `train_loop` with collapse, `qirl_reinforce`; greedy: the probabilities."""
-    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, no_schedule, _qirl_select,
-                      _qirl_update, copy_first_table)
+    return train_loop(m, tables, hp, rng, fading_rng, first, returns, lengths, reached,
+                      every, checkpoints, greedy, cells, trace, trace_rewards, no_schedule,
+                      _qirl_select, _qirl_update, copy_first_table)
 
 
 @numba.njit(inline="always")
@@ -268,15 +269,16 @@ def _grover_greedy(tables: GroverTables, out: FloatArray) -> None:
 
 @compiled_kernel
 def qirl_grover_kernel(
-    m: KernelModel, tables: GroverTables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: GroverTables, hp: FloatArray, rng: np.random.Generator,
+    fading_rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
     """QiRL (Grover form): `train_loop` with `grover_reinforce` (greedy table: |h|^2)."""
-    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, no_schedule, _grover_select,
-                      _grover_update, _grover_greedy)
+    return train_loop(m, tables, hp, rng, fading_rng, first, returns, lengths, reached,
+                      every, checkpoints, greedy, cells, trace, trace_rewards, no_schedule,
+                      _grover_select, _grover_update, _grover_greedy)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -388,12 +390,13 @@ class QiRLGrover(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign ru
     _kernel = staticmethod(qirl_grover_kernel)
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
-                 rng: np.random.Generator, record: int = 0) -> None:
+                 rng: np.random.Generator, record: int = 0, *,
+                 fading_rng: np.random.Generator | None = None) -> None:
         if isinstance(record, bool) or not isinstance(record, int) or record < 0:
             raise ValueError(f"record = {record!r}: must be an integer >= 0")
         self._rec_sa = np.zeros((record, 2), dtype=np.int64)
         self._rec_phases = np.zeros((record, 2), dtype=np.float64)
-        super().__init__(model, hyperparameters, rng)
+        super().__init__(model, hyperparameters, rng, fading_rng=fading_rng)
 
     def _initial_tables(self) -> dict[str, NDArray[Any]]:
         s = self.model.n_states

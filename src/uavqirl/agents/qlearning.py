@@ -144,28 +144,30 @@ def boltzmann_select(
 
 @compiled_kernel
 def qlearning_egreedy_kernel(
-    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator,
+    fading_rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
     """Q-learning with annealed epsilon-greedy exploration: `train_loop` with its hooks."""
-    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, _begin, egreedy_select, _update,
-                      copy_first_table)
+    return train_loop(m, tables, hp, rng, fading_rng, first, returns, lengths, reached,
+                      every, checkpoints, greedy, cells, trace, trace_rewards, _begin,
+                      egreedy_select, _update, copy_first_table)
 
 
 @compiled_kernel
 def qlearning_boltzmann_kernel(
-    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator, first: int,
+    m: KernelModel, tables: QTables, hp: FloatArray, rng: np.random.Generator,
+    fading_rng: np.random.Generator, first: int,
     returns: FloatArray, lengths: IntArray, reached: BoolArray, every: int,
     checkpoints: FloatArray, greedy: FloatArray, cells: IntArray, trace: IntArray,
     trace_rewards: FloatArray,
 ) -> int:
     """Q-learning with annealed Boltzmann exploration: `train_loop` with its hooks."""
-    return train_loop(m, tables, hp, rng, first, returns, lengths, reached, every, checkpoints,
-                      greedy, cells, trace, trace_rewards, _begin, boltzmann_select, _update,
-                      copy_first_table)
+    return train_loop(m, tables, hp, rng, fading_rng, first, returns, lengths, reached,
+                      every, checkpoints, greedy, cells, trace, trace_rewards, _begin,
+                      boltzmann_select, _update, copy_first_table)
 
 
 class _QLearningBase(KernelAgent):

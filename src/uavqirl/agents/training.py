@@ -39,6 +39,7 @@ from uavqirl.agents.policy_files import (
 )
 from uavqirl.model import objectives
 from uavqirl.model.arrays import FloatArray, IntArray
+from uavqirl.model.fading import fading_generator
 from uavqirl.model.limits import (
     agent_bytes,
     check_memory,
@@ -387,7 +388,8 @@ def train_with_greedy_cells(
         sc = as_scenario(scenario)
         train_memory(sc, formulation, n, every)
         model = _model(sc, formulation)
-        agent = cls(model, hyper, run_generator(seed))
+        agent = cls(model, hyper, run_generator(seed), fading_rng=(
+            fading_generator(seed) if model.fading.sampled else None))
         agent.seed = seed
     compile_s = warm_up(type(agent), agent.model)
 

@@ -44,7 +44,7 @@ only. Built in: ``free-space`` (a path-loss function), ``al-hourani`` and ``3gpp
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -360,6 +360,68 @@ def rates_from_loss_bps(loss_db: FloatArray, power_w: FloatArray, noise_w: Float
         return np.asarray(bandwidth_hz * per_hz, dtype=np.float64)
 
 
+class LinkLosses(NamedTuple):
+    """The path loss of every link (UAV position x user), in dB, as a LoS mode combines it.
+
+    ``los_db`` is the loss a link has (shadowing included): the one loss under ``los`` and
+    ``expected-path-loss`` (already averaged over the LoS states), the LoS state's under
+    ``expected-rate``; ``nlos_db`` and ``p_los`` are the NLoS state's loss and the LoS
+    probability under ``expected-rate``, None otherwise (one state: nothing to average after
+    the rate).
+    """
+
+    los_db: FloatArray
+    nlos_db: FloatArray | None
+    p_los: FloatArray | None
+
+
+def link_losses(
+    uav_xyz: FloatArray,
+    users_xyz: FloatArray,
+    carrier_hz: float,
+    model: str = "free-space",
+    los: str | None = None,
+    params: Mapping[str, float] | None = None,
+    shadowing_db: FloatArray | None = None,
+) -> LinkLosses:
+    """Each link's path loss under a channel model and LoS mode (`LinkLosses`): shape (M, K).
+
+    ``los`` is the LoS mode (None: the model's default, `default_los_mode`); ``params`` the
+    model's parameters (LoS models only; empty by default). ``shadowing_db`` (shape (M, K),
+    dB) is added to the path loss: after the averaging of ``expected-path-loss``, to PL_LoS
+    and PL_NLoS each under ``expected-rate``. The one place a LoS mode is applied to losses:
+    the expected rates (`user_rates_bps`) and the sampled-fading draws
+    (`uavqirl.model.fading.FadingDraws`) both start from it.
+    """
+    def shadowed(loss_db: FloatArray) -> FloatArray:
+        return loss_db if shadowing_db is None else loss_db + shadowing_db
+
+    mode = default_los_mode(model) if los is None else los
+    expected = (uav_xyz.shape[0], users_xyz.shape[0])
+    if model in CHANNEL_MODELS:
+        if mode != "los":
+            raise ValueError(f"channel model {model!r} has no NLoS path loss: LoS mode "
+                             f"{mode!r} needs a model with one (it supports 'los' only)")
+        loss_db = _checked(CHANNEL_MODELS[model](uav_xyz, users_xyz, carrier_hz), model, expected)
+        return LinkLosses(shadowed(loss_db), None, None)
+    if model not in LOS_CHANNEL_MODELS:
+        known = ", ".join(model_names())
+        raise ValueError(f"unknown channel model {model!r} (known: {known})")
+    if mode not in ("los", "expected-path-loss", "expected-rate"):
+        raise ValueError(f"LoS mode {mode!r} is not computed from the channel model alone "
+                         "(modes: los, expected-path-loss, expected-rate)")
+    los_model = LOS_CHANNEL_MODELS[model]
+    args = (uav_xyz, users_xyz, carrier_hz, dict(params or {}))
+    los_db = _checked(los_model.los_db(*args), model, expected)
+    if mode == "los":
+        return LinkLosses(shadowed(los_db), None, None)
+    nlos_db = _checked(los_model.nlos_db(*args), model, expected)
+    p = _checked(los_model.p_los(*args), model, expected)
+    if mode == "expected-path-loss":
+        return LinkLosses(shadowed(p * los_db + (1.0 - p) * nlos_db), None, None)
+    return LinkLosses(shadowed(los_db), shadowed(nlos_db), p)
+
+
 def user_rates_bps(
     uav_xyz: FloatArray,
     users_xyz: FloatArray,
@@ -376,43 +438,21 @@ def user_rates_bps(
 ) -> FloatArray:
     """Each user's uplink rate w_k log2(1 + Gamma_k) in bit/s at each UAV position: shape (M, K).
 
-    ``los`` is the LoS mode (None: the model's default, `default_los_mode`); ``params`` the
-    model's parameters (LoS models only; empty by default). ``shadowing_db`` (shape (M, K),
-    dB) is added to the path loss: after the averaging of ``expected-path-loss``, to PL_LoS
-    and PL_NLoS each under ``expected-rate``. Under ``fading`` ("rayleigh", "rician" with
-    ``rician_k_db``) each rate is the expectation over the fading, per LoS state under
-    ``expected-rate``.
+    The links' losses are `link_losses` (``los``, ``params`` and ``shadowing_db`` as there).
+    Under ``fading`` ("rayleigh", "rician" with ``rician_k_db``) each rate is the expectation
+    over the fading, per LoS state under ``expected-rate``, whose rate is then
+    P_LoS rate(PL_LoS) + (1 - P_LoS) rate(PL_NLoS).
     """
+    losses = link_losses(uav_xyz, users_xyz, carrier_hz, model, los, params, shadowing_db)
+
     def rate(loss_db: FloatArray) -> FloatArray:
-        if shadowing_db is not None:
-            loss_db = loss_db + shadowing_db
         return rates_from_loss_bps(loss_db, power_w, noise_w, bandwidth_hz, fading, rician_k_db)
 
-    mode = default_los_mode(model) if los is None else los
-    expected = (uav_xyz.shape[0], users_xyz.shape[0])
-    if model in CHANNEL_MODELS:
-        if mode != "los":
-            raise ValueError(f"channel model {model!r} has no NLoS path loss: LoS mode "
-                             f"{mode!r} needs a model with one (it supports 'los' only)")
-        loss_db = _checked(CHANNEL_MODELS[model](uav_xyz, users_xyz, carrier_hz), model, expected)
-        return rate(loss_db)
-    if model not in LOS_CHANNEL_MODELS:
-        known = ", ".join(model_names())
-        raise ValueError(f"unknown channel model {model!r} (known: {known})")
-    if mode not in ("los", "expected-path-loss", "expected-rate"):
-        raise ValueError(f"LoS mode {mode!r} is not computed from the channel model alone "
-                         "(modes: los, expected-path-loss, expected-rate)")
-    los_model = LOS_CHANNEL_MODELS[model]
-    args = (uav_xyz, users_xyz, carrier_hz, dict(params or {}))
-    los_db = _checked(los_model.los_db(*args), model, expected)
-    if mode == "los":
-        return rate(los_db)
-    nlos_db = _checked(los_model.nlos_db(*args), model, expected)
-    p = _checked(los_model.p_los(*args), model, expected)
-    if mode == "expected-path-loss":
-        return rate(p * los_db + (1.0 - p) * nlos_db)
-    los_rate = rate(los_db)
-    nlos_rate = rate(nlos_db)
+    if losses.nlos_db is None or losses.p_los is None:
+        return rate(losses.los_db)
+    p = losses.p_los
+    los_rate = rate(losses.los_db)
+    nlos_rate = rate(losses.nlos_db)
     with np.errstate(over="ignore", invalid="ignore"):
         return np.asarray(p * los_rate + (1.0 - p) * nlos_rate, dtype=np.float64)
 

@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from uavqirl.model.fading import fading_generator, sampled_sum_rate
 from uavqirl.model.limits import check_memory, env_bytes, grid_where, model_bytes
 from uavqirl.model.mdp import ACTIONS, Model, build_model, resolve_formulation
 from uavqirl.model.scenario import Scenario
@@ -78,8 +79,9 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     d(cell)`` and d is the Manhattan distance in cells to the destination.
 
     ## Starting State
-    The cell of the scenario's ``uav.start_m``, with floor(E/T) steps left. There is no
-    randomness: ``reset(seed=...)`` seeds ``np_random`` only for the Gymnasium contract.
+    The cell of the scenario's ``uav.start_m``, with floor(E/T) steps left. The dynamics use no
+    randomness: ``reset(seed=...)`` seeds ``np_random`` for the Gymnasium contract, and, where
+    the scenario samples fading rewards, the fading stream (see Rewards).
 
     ## Rewards
     In physical units (floats), as in `uavqirl.model.mdp`:
@@ -89,6 +91,17 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     - a rebound: ``rewards.boundary`` (bit/s, may be negative);
     - under `arrive`, a move that fails the mission (see Episode End): ``-bonus`` (the bonus
       repaid) instead of its usual reward; `arrive` therefore needs ``destination_factor > 0``.
+
+    With ``channel.fading_rewards = "sampled"`` every step draws each user's fading, in index
+    order (`uavqirl.model.fading.sampled_sum_rate`: under ``los = "expected-rate"`` first its
+    LoS state, then its gain), from the fading stream ``fading_np_random``:
+    `uavqirl.model.fading.fading_generator` of the seed given to `reset` (the seed's first
+    child seed sequence, apart from ``np_random``), kept across resets without a seed, from
+    fresh entropy if the first reset has none. A move into a cell (neither a rebound nor the
+    episode's end) then earns the instantaneous sum rate drawn there instead of R(s'); the
+    bonus, the boundary and failure rewards are unchanged. The reward's expectation is the
+    expected reward, and ``P`` holds the expected rewards. A learner of this package trained
+    with seed s draws the same fading as this environment reset with seed s.
 
     ## Episode End
     - Termination: the UAV arrives at the destination, also on the last allowed step; under
@@ -106,7 +119,8 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
 
     - ``cell``: ``[ix, iy]`` (ints), the UAV's cell;
     - ``position_m``: ``[x, y, H]`` (floats), that cell's centre at the flight altitude;
-    - ``rate_bps``: R of that cell (bit/s), whatever the reward was;
+    - ``rate_bps``: R of that cell (bit/s), whatever the reward was (with sampled fading
+      rewards, after a step: the instantaneous sum rate drawn there);
     - ``bumped``: whether this step was a rebound (False after `reset`);
     - ``steps_left``: steps remaining in the episode;
     - ``arrived``: whether the UAV has reached the destination.
@@ -196,6 +210,8 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         self._arrived = False
         self._last_action: int | None = None
         self._trajectory: list[int] = [self.model.start]
+        self._rate = float(self.model.reward_field[self.model.start])
+        self.fading_np_random: np.random.Generator | None = None  # the fading stream
 
     # -- the model ----------------------------------------------------------------------------
     @property
@@ -240,6 +256,8 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         if options:
             raise ValueError(f"options = {options!r}: UAVUplinkEnv.reset takes no options")
         super().reset(seed=seed)
+        if self.model.fading.sampled and (seed is not None or self.fading_np_random is None):
+            self.fading_np_random = fading_generator(seed)
         self._cell = self.model.start
         self._steps_left = self.model.max_steps
         self._ended = False
@@ -247,6 +265,7 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         self._arrived = False
         self._last_action = None
         self._trajectory = [self.model.start]
+        self._rate = float(self.model.reward_field[self.model.start])
         return int(self.model.initial_state()), self._info()
 
     def step(self, action: int | np.integer[Any]) -> tuple[int, float, bool, bool, dict[str, Any]]:
@@ -263,6 +282,12 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
                              "(0 forward, 1 backward, 2 left, 3 right)")
         a = int(action)
         res = self.model.step(self._cell, self._steps_left, a)
+        reward = res.reward
+        self._rate = float(self.model.reward_field[res.cell])
+        if self.fading_np_random is not None:  # sampled fading: every step draws
+            self._rate = sampled_sum_rate(self.model.fading, res.cell, self.fading_np_random)
+            if not res.bumped and not res.terminated:
+                reward = self._rate
         self._cell = res.cell
         self._steps_left -= 1
         self._bumped = res.bumped
@@ -270,7 +295,7 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         self._last_action = a
         self._ended = res.terminated or res.truncated
         self._trajectory.append(res.cell)
-        return res.state, res.reward, res.terminated, res.truncated, self._info()
+        return res.state, reward, res.terminated, res.truncated, self._info()
 
     def _info(self) -> dict[str, Any]:
         ix, iy = self.scenario.unflat(self._cell)
@@ -278,7 +303,7 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         return {
             "cell": [int(ix), int(iy)],
             "position_m": [float(x), float(y), float(self.scenario.altitude_m)],
-            "rate_bps": float(self.model.reward_field[self._cell]),
+            "rate_bps": self._rate,
             "bumped": self._bumped,
             "steps_left": int(self._steps_left),
             "arrived": self._arrived,

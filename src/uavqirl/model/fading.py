@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import Any, NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 from numpy.typing import ArrayLike
 from scipy import special
 
@@ -242,5 +244,151 @@ def sample_gain(rng: np.random.Generator, fading: str, rician_k_db: float | None
     return np.asarray((mu + s * z[..., 0]) ** 2 + (s * z[..., 1]) ** 2, dtype=np.float64)
 
 
-__all__ = ["FADING_MODELS", "expected_log2_1p", "rayleigh_ln", "sample_gain",
-           "validate_fading"]
+# ---------------------------------------------------------------------------------------------
+# Sampled-fading rewards: the per-step draws, one definition for the env and the learners
+# ---------------------------------------------------------------------------------------------
+FADING_CODES = {"none": 0, "rayleigh": 1, "rician": 2}
+"""`FadingDraws.kind` of each fading model."""
+
+
+class FadingDraws(NamedTuple):
+    """What a step's fading draws read: the links' mean SNRs and the fading model, as arrays.
+
+    Built by `uavqirl.model.scenario.Scenario.fading_draws`; `sampled_sum_rate`, `draw_link`
+    and `link_rate` read it (plain functions that the learners' kernels compile with Numba and
+    the environment calls as Python: one definition of a draw). ``sampled`` is False for
+    expected-fading rewards, and the arrays are then empty (nothing is drawn).
+
+    ``snr_los[c, k]`` is the mean SNR Gamma_bar of user k with the UAV over flat cell c (the
+    LoS state's under ``expected-rate``, the one state's otherwise); ``snr_nlos`` and ``p_los``
+    the NLoS state's mean SNR and the LoS probability (``two_states`` only; shape (0, K)
+    otherwise).
+    """
+
+    sampled: bool
+    kind: int  # FADING_CODES: 0 none (g = 1), 1 Rayleigh, 2 Rician
+    two_states: bool  # expected-rate: each user's LoS state is drawn before its gain
+    rician_mu: float  # sqrt(K / (K + 1))
+    rician_s: float  # sqrt(1 / (2 (K + 1)))
+    snr_los: FloatArray  # (n_cells, K)
+    snr_nlos: FloatArray  # (n_cells, K) or (0, K)
+    p_los: FloatArray  # (n_cells, K) or (0, K)
+    bandwidth_hz: FloatArray  # (K,)
+
+
+NO_FADING_DRAWS = FadingDraws(False, 0, False, 0.0, 0.0, np.zeros((0, 0)), np.zeros((0, 0)),
+                              np.zeros((0, 0)), np.zeros(0))
+"""The `FadingDraws` of expected-fading rewards: nothing to draw."""
+
+
+def fading_draws(snr_los: FloatArray, snr_nlos: FloatArray | None, p_los: FloatArray | None,
+                 bandwidth_hz: FloatArray, fading: str, rician_k_db: float | None
+                 ) -> FadingDraws:
+    """The `FadingDraws` of sampled-fading rewards from the links' mean SNRs, shape (n, K).
+
+    ``snr_nlos`` and ``p_los`` are given together (two LoS states, ``expected-rate``) or not
+    at all.
+    """
+    k = validate_fading(fading, rician_k_db)
+    mu = s = 0.0
+    if k is not None:
+        mu, s = math.sqrt(k / (k + 1.0)), math.sqrt(0.5 / (k + 1.0))
+    two = snr_nlos is not None and p_los is not None
+    users = snr_los.shape[1]
+
+    def own(x: FloatArray | None) -> FloatArray:
+        if x is None:
+            return np.zeros((0, users))
+        return np.ascontiguousarray(x, dtype=np.float64)
+
+    return FadingDraws(True, FADING_CODES[fading], two, mu, s, own(snr_los), own(snr_nlos),
+                       own(p_los), np.ascontiguousarray(bandwidth_hz, dtype=np.float64))
+
+
+@register_jitable(inline="always")
+def draw_link(f: FadingDraws, k: int, rng: np.random.Generator) -> tuple[float, float]:
+    """User ``k``'s draws for one step: ``(u, g)``, in this order, from ``rng``.
+
+    ``u = rng.random()`` decides the LoS state (LoS iff ``u < P_LoS``) under two LoS states,
+    and is not drawn (0.0) otherwise; then the gain: ``rng.standard_exponential()``
+    (Rayleigh), ``(mu + s z1)^2 + (s z2)^2`` with ``z1, z2 = rng.standard_normal()`` twice
+    (Rician), nothing (``g = 1``, no fading). The draws do not depend on the cell.
+    """
+    u = 0.0
+    if f.two_states:
+        u = rng.random()
+    g = 1.0
+    if f.kind == 1:
+        g = rng.standard_exponential()
+    elif f.kind == 2:
+        x = f.rician_mu + f.rician_s * rng.standard_normal()
+        y = f.rician_s * rng.standard_normal()
+        g = x * x + y * y
+    return u, g
+
+
+@register_jitable(inline="always")
+def link_rate(f: FadingDraws, cell: int, k: int, u: float, g: float) -> float:
+    """User ``k``'s instantaneous rate (bit/s) over flat ``cell`` with draws ``(u, g)``.
+
+    ``w_k log2(1 + Gamma_bar g)`` (computed as ``w_k log1p(Gamma_bar g) / ln 2``), with the
+    LoS state's mean SNR where ``u < P_LoS`` and the NLoS state's otherwise (two LoS states).
+    """
+    gamma = f.snr_los[cell, k]
+    if f.two_states and not u < f.p_los[cell, k]:
+        gamma = f.snr_nlos[cell, k]
+    rate: float = f.bandwidth_hz[k] * (math.log1p(gamma * g) / _LN2)
+    return rate
+
+
+@register_jitable(inline="always")
+def sampled_sum_rate(f: FadingDraws, cell: int, rng: np.random.Generator) -> float:
+    """One step's instantaneous sum rate over flat ``cell``: every user draws, in index order.
+
+    The users' `draw_link` draws one after the other (user 0 first), each user's rate by
+    `link_rate`, summed in index order. Its expectation is the expected field's rate of the
+    cell (`uavqirl.model.channel.user_rates_bps`, summed over the users).
+    """
+    total = 0.0
+    for k in range(f.bandwidth_hz.shape[0]):
+        u, g = draw_link(f, k, rng)
+        total += link_rate(f, cell, k, u, g)
+    return total
+
+
+def fading_generator(seed: int | None) -> np.random.Generator:
+    """The fading stream of a run with ``seed``: its own generator, apart from the actions'.
+
+    ``numpy.random.Generator(PCG64(SeedSequence(seed).spawn(1)[0]))``, i.e. the seed sequence
+    ``SeedSequence(seed, spawn_key=(0,))``: the first child of the seed sequence the run's
+    action generator is seeded from (``SeedSequence(seed)``), so the two streams are
+    independent and the actions' draws are those of a run with expected rewards. None seeds it
+    from fresh entropy.
+    """
+    if seed is None:
+        return np.random.Generator(np.random.PCG64(np.random.SeedSequence().spawn(1)[0]))
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(0,))))
+
+
+def fading_generator_of(rng: np.random.Generator) -> np.random.Generator:
+    """The fading stream that belongs to an action generator seeded from a `SeedSequence`.
+
+    For ``rng = numpy.random.default_rng(seed)`` (or seeded with ``SeedSequence(seed)``) that is
+    `fading_generator` ``(seed)``: the first child of its seed sequence, derived from the
+    sequence's entropy and spawn key (the generator's state and its sequence's spawn count are
+    left as they are). Raises ValueError for a generator without such a seed sequence.
+    """
+    seq: Any = getattr(rng.bit_generator, "seed_seq", None)
+    entropy = getattr(seq, "entropy", None)
+    if entropy is None:
+        raise ValueError("sampled fading rewards need the run's fading stream: pass "
+                         "fading_rng=uavqirl.model.fading.fading_generator(seed), or an rng "
+                         "made by numpy.random.default_rng(seed)")
+    key = (*tuple(getattr(seq, "spawn_key", ())), 0)
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+        entropy, spawn_key=key, pool_size=getattr(seq, "pool_size", 4))))
+
+
+__all__ = ["FADING_CODES", "FADING_MODELS", "NO_FADING_DRAWS", "FadingDraws", "draw_link",
+           "expected_log2_1p", "fading_draws", "fading_generator", "fading_generator_of",
+           "link_rate", "rayleigh_ln", "sample_gain", "sampled_sum_rate", "validate_fading"]

@@ -45,6 +45,8 @@ CHANNEL_BYTES_PER_CELL_USER = 64
 """The channel's rates of every user at every cell: distances, path losses, SNRs, rates."""
 MODEL_BYTES_PER_CELL = 192
 """`uavqirl.model.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
+FADING_BYTES_PER_CELL_USER = 160
+"""Sampled-fading rewards' draws: the mean SNRs and P_LoS, their temporaries, the kernel copies."""
 MODEL_KEPT_BYTES_PER_CELL = 96
 """A built model's own arrays, kept (its temporaries gone, the channel's rates shared)."""
 PLANNER_BYTES_PER_CELL = 256
@@ -180,6 +182,11 @@ def model_bytes(n_cells: int) -> int:
     return n_cells * MODEL_BYTES_PER_CELL
 
 
+def fading_draws_bytes(n_cells: int, n_users: int) -> int:
+    """A model's sampled-fading draws (`uavqirl.model.fading.FadingDraws`), where it has them."""
+    return n_cells * FADING_BYTES_PER_CELL_USER * max(n_users, 1)
+
+
 def model_kept_bytes(n_cells: int) -> int:
     """A second model of the same scenario, once built (``train``'s, beside the planner's)."""
     return n_cells * MODEL_KEPT_BYTES_PER_CELL
@@ -274,6 +281,7 @@ __all__ = [
     "count_runs",
     "env_bytes",
     "evaluate_episode_bytes",
+    "fading_draws_bytes",
     "grid_where",
     "max_runs",
     "memory_limit",

@@ -41,7 +41,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.limits import check_memory, grid_where, model_bytes
+from uavqirl.model.fading import FadingDraws
+from uavqirl.model.limits import check_memory, fading_draws_bytes, grid_where, model_bytes
 from uavqirl.model.objectives import esutr
 from uavqirl.model.scenario import FORMULATIONS, Scenario
 
@@ -141,6 +142,7 @@ class Model:
     bonus: float
     failure_reward: float  # `arrive`'s mission failure: -bonus (unused under `paper`)
     reward_scale: float
+    fading: FadingDraws  # sampled-fading rewards' draws (`Scenario.fading_draws`); else empty
 
     @property
     def formulation_code(self) -> int:
@@ -180,7 +182,9 @@ def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
     name = resolve_formulation(scenario, formulation)
     n1, n2 = scenario.cells
     n = n1 * n2
-    check_memory(model_bytes(n), grid_where(scenario.source, scenario.cells),
+    sampled = scenario.fading_rewards == "sampled"
+    check_memory(model_bytes(n) + (fading_draws_bytes(n, len(scenario.users)) if sampled else 0),
+                 grid_where(scenario.source, scenario.cells),
                  f"the MDP of {n} cells and {len(scenario.users)} users")
     field = np.ascontiguousarray(scenario.reward_field().reshape(n), dtype=np.float64)
     ix, iy = np.divmod(np.arange(n), n2)
@@ -214,6 +218,7 @@ def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
         reward=np.asarray(reward, dtype=np.float64), distance=distance, bonus=bonus,
         failure_reward=-bonus,
         reward_scale=max_rate if max_rate > 0 else 1.0,
+        fading=scenario.fading_draws(),
     )
 
 

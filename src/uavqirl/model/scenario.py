@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model import channel, energy, shadowing
+from uavqirl.model import fading as fading_models
 from uavqirl.model.energy_keys import (
     ROTARY_WING,
     check_budget,
@@ -303,12 +304,14 @@ class Scenario:
             return np.zeros((*self.cells, len(self.users)))
         return self._shadowing.reshape(self.cells[0], self.cells[1], len(self.users)).copy()
 
+    def _users_xyz(self) -> NDArray[np.float64]:
+        return np.array([[*u.position_m, 0.0] for u in self.users], dtype=np.float64)
+
     @cached_property
     def _user_rates(self) -> NDArray[np.float64]:
-        users_xyz = np.array([[*u.position_m, 0.0] for u in self.users], dtype=np.float64)
         rates = channel.user_rates_bps(
             self._centres_xyz,
-            users_xyz,
+            self._users_xyz(),
             np.array([u.power_w for u in self.users]),
             np.array([u.noise_w for u in self.users]),
             np.array([u.bandwidth_hz for u in self.users]),
@@ -323,6 +326,34 @@ class Scenario:
         out = rates.reshape(self.cells[0], self.cells[1], len(self.users))
         out.flags.writeable = False
         return out
+
+    def fading_draws(self) -> fading_models.FadingDraws:
+        """What sampled-fading rewards draw from (`uavqirl.model.fading.FadingDraws`).
+
+        Under ``channel.fading_rewards = "sampled"``: each link's mean SNR over each flat cell
+        (per LoS state under ``expected-rate``, with P_LoS), from the same losses as the
+        expected rate field (`uavqirl.model.channel.link_losses`). Under ``"expected"``:
+        `uavqirl.model.fading.NO_FADING_DRAWS` (nothing is drawn). Computed on each call.
+        """
+        if self.fading_rewards != "sampled":
+            return fading_models.NO_FADING_DRAWS
+        losses = channel.link_losses(self._centres_xyz, self._users_xyz(), self.carrier_hz,
+                                     self.channel_model, self.los_mode, self.channel_parameters,
+                                     self._shadowing)
+        power = np.array([u.power_w for u in self.users])
+        noise = np.array([u.noise_w for u in self.users])
+
+        def mean_snr(loss_db: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+            if loss_db is None:
+                return None
+            with np.errstate(over="ignore", divide="ignore", under="ignore"):
+                return channel.snr(loss_db, power, noise)
+
+        snr_los = mean_snr(losses.los_db)
+        assert snr_los is not None
+        return fading_models.fading_draws(
+            snr_los, mean_snr(losses.nlos_db), losses.p_los,
+            np.array([u.bandwidth_hz for u in self.users]), self.fading, self.rician_k_db)
 
     def user_rate_field(self) -> NDArray[np.float64]:
         """Each user's rate (bit/s) with the UAV over each cell centre: shape (N1, N2, K)."""

@@ -266,8 +266,9 @@ TABLES: dict[str, tuple[Key, ...]] = {
             default_doc='required with fading "rician"',
             allowed='any finite number; with fading "rician" only'),
         Key("fading_rewards", "string", "", "the rewards the env and learners see: the expected "
-            "rates", required=False, default="expected", omit_default=True,
-            allowed='"expected" ("sampled" is not available yet)',
+            'rates, or rates drawn each step from the fading ("sampled")', required=False,
+            default="expected", omit_default=True,
+            allowed='"expected", "sampled" (needs fading, or los = "expected-rate")',
             check=_known(lambda: ["expected", "sampled"])),
     ),
     "rewards": (
@@ -509,10 +510,14 @@ def check_channel_keys(table: Mapping[str, Any], altitude_m: float | None, sourc
     except ValueError as err:
         key = "channel.rician_k_db" if "rician_k_db" in str(err) else "channel.fading"
         raise ScenarioError(source, str(err).replace("'", '"'), key=key) from None
-    if table.get("fading_rewards") == "sampled":
-        raise ScenarioError(source, 'channel.fading_rewards = "sampled": not available yet; '
-                            'the env and the learners see the expected rates ("expected")',
-                            key="channel.fading_rewards")
+    fading_name = table.get("fading", SCENARIO_DEFAULTS["fading"])
+    los_mode = mode if mode is not None else channel.default_los_mode(model)
+    if (table.get("fading_rewards") == "sampled" and fading_name == "none"
+            and los_mode != "expected-rate"):
+        raise ScenarioError(
+            source, 'channel.fading_rewards = "sampled": nothing to sample (channel.fading = '
+            f'"none" and LoS mode {format_value(los_mode)}): give channel.fading "rayleigh" or '
+            '"rician", or channel.los = "expected-rate"', key="channel.fading_rewards")
     problem = None if altitude_m is None else channel.altitude_problem(model, altitude_m)
     if problem:
         raise ScenarioError(source, f"uav.altitude_m = {format_value(altitude_m)}: {problem}",
