@@ -14,7 +14,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from scipy import integrate, stats
+from scipy import integrate, special, stats
 
 import uavqirl
 from tests.shared import ALGORITHMS
@@ -22,7 +22,8 @@ from uavqirl.cli import app as cli
 from uavqirl.experiments.sweepfile import random_layouts
 from uavqirl.model.scenario import Scenario, preset_names, preset_text
 
-REALISTIC = ("urban-env1", "uma-av-env1")
+REALISTIC = ("urban-env1", "urban-env1-rayleigh", "urban-env1-rayleigh-sampled", "uma-av-env1",
+             "uma-av-env1-sampled")
 SIGMA2_W = 10 ** ((-174.0 + 9.0 - 30.0) / 10) * 2e6  # thermal noise + 9 dB NF over 2 MHz
 F_HZ = 2e9
 H_M = 100.0
@@ -58,6 +59,20 @@ def urban_rate(cell: tuple[int, int]) -> float:
         theta = math.degrees(math.atan2(H_M, d2))
         p = 1 / (1 + a * math.exp(-b * (theta - a)))
         total += _rate(_fspl(d3) + p * eta_los + (1 - p) * eta_nlos)
+    return total
+
+
+def urban_rayleigh_rate(cell: tuple[int, int]) -> float:
+    """Al-Hourani urban, expected rate over LoS/NLoS, Rayleigh: w e^(1/a) E1(1/a) / ln 2."""
+    a, b, eta_los, eta_nlos = 9.61, 0.16, 1.0, 20.0
+    total = 0.0
+    for user in USERS_M:
+        d2, d3 = _geometry(cell, user)
+        theta = math.degrees(math.atan2(H_M, d2))
+        p = 1 / (1 + a * math.exp(-b * (theta - a)))
+        for share, eta in ((p, eta_los), (1 - p, eta_nlos)):
+            snr = 0.1 * 10 ** (-(_fspl(d3) + eta) / 10) / SIGMA2_W
+            total += share * 2e6 * math.exp(1 / snr) * float(special.exp1(1 / snr)) / math.log(2)
     return total
 
 
@@ -121,8 +136,10 @@ def test_uma_av_env1_radio_keys() -> None:
         "3gpp-uma-av", "expected-rate", "rician", 10.0, "expected")
 
 
-@pytest.mark.parametrize(("name", "formula"), [("urban-env1", urban_rate),
-                                                ("uma-av-env1", uma_av_rate)])
+@pytest.mark.parametrize(("name", "formula"), [
+    ("urban-env1", urban_rate), ("urban-env1-rayleigh", urban_rayleigh_rate),
+    ("urban-env1-rayleigh-sampled", urban_rayleigh_rate), ("uma-av-env1", uma_av_rate),
+    ("uma-av-env1-sampled", uma_av_rate)])
 @pytest.mark.parametrize("cell", [(0, 9), (5, 4), (9, 3)])
 def test_rate_field_matches_the_formulas(name: str, formula: object, cell: tuple[int, int]
                                          ) -> None:
@@ -143,7 +160,10 @@ def test_field_shapes_against_paper_env1() -> None:
     print(shapes)
     assert shapes == {"paper-env1": (0.499, (5, 4), (0, 9)),
                       "urban-env1": (0.830, (5, 4), (0, 9)),
-                      "uma-av-env1": (0.912, (5, 4), (0, 9))}
+                      "urban-env1-rayleigh": (0.821, (5, 4), (0, 9)),
+                      "urban-env1-rayleigh-sampled": (0.821, (5, 4), (0, 9)),
+                      "uma-av-env1": (0.912, (5, 4), (0, 9)),
+                      "uma-av-env1-sampled": (0.912, (5, 4), (0, 9))}
 
 
 @pytest.mark.parametrize("name", REALISTIC)
@@ -228,7 +248,7 @@ def test_show_json_radio(capsys: pytest.CaptureFixture[str], name: str) -> None:
     assert data["users"] == tomllib.loads(preset_text(name))["users"]  # noise as given
     radio = data["radio"]
     assert radio["noise_w"] == [u.noise_w for u in s.users]
-    expected: dict[str, object] = {
+    expected: dict[str, dict[str, object]] = {
         "paper-env1": {"model": "free-space", "los": "los", "fading": "none",
                        "fading_rewards": "expected"},
         "urban-env1": {"model": "al-hourani", "environment": "urban",
@@ -236,10 +256,17 @@ def test_show_json_radio(capsys: pytest.CaptureFixture[str], name: str) -> None:
                                       "eta_nlos_db": 20.0},
                        "los": "expected-path-loss", "fading": "none",
                        "fading_rewards": "expected"},
+        "urban-env1-rayleigh": {"model": "al-hourani", "environment": "urban",
+                                "parameters": {"a": 9.61, "b": 0.16, "eta_los_db": 1.0,
+                                               "eta_nlos_db": 20.0},
+                                "los": "expected-rate", "fading": "rayleigh",
+                                "fading_rewards": "expected"},
         "uma-av-env1": {"model": "3gpp-uma-av", "los": "expected-rate", "fading": "rician",
                         "rician_k_db": 10.0, "fading_rewards": "expected"},
-    }[name]
-    assert {k: v for k, v in radio.items() if k != "noise_w"} == expected
+    }
+    for twin in ("urban-env1-rayleigh", "uma-av-env1"):
+        expected[f"{twin}-sampled"] = {**expected[twin], "fading_rewards": "sampled"}
+    assert {k: v for k, v in radio.items() if k != "noise_w"} == expected[name]
 
 
 # ---------------------------------------------------------------------------------------------

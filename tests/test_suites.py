@@ -17,7 +17,8 @@ from uavqirl.model.scenario import Scenario
 from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 from uavqirl.studies.suites import SUITES, SuiteError, get_suite
 
-REALISTIC = ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "uma-av-env1")
+REALISTIC = ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "urban-env1-rayleigh",
+             "urban-env1-rayleigh-sampled", "uma-av-env1", "uma-av-env1-sampled")
 
 
 def test_the_paper_suite_is_todays_reproduction() -> None:
@@ -30,7 +31,7 @@ def test_the_paper_suite_is_todays_reproduction() -> None:
     assert get_suite("paper").out == "results/reproduce"
 
 
-def test_the_realistic_suite_runs_every_learner_on_its_four_worlds_both_formulations() -> None:
+def test_the_realistic_suite_runs_every_learner_on_its_worlds_both_formulations() -> None:
     config = ReproduceConfig.make(seeds=2, episodes=30, suite="realistic")
     assert config.scenarios == REALISTIC
     assert config.command() == "uavqirl reproduce --seeds 2 --episodes 30 --suite realistic"
@@ -133,7 +134,7 @@ def test_a_tiny_realistic_reproduction_writes_its_report_and_verdicts(tmp_path: 
                              scenarios=get_suite("realistic").scenarios)
     out = tmp_path / "realistic"
     summary = reproduce(out, config, workers=1, progress=False)
-    assert summary["runs"] == 4 * 2 * 2
+    assert summary["runs"] == len(REALISTIC) * 2 * 2
     meta = json.loads((out / "meta.json").read_text(encoding="utf-8"))
     assert meta["scenarios"] == list(REALISTIC)
     assert meta["suite"] == "realistic"

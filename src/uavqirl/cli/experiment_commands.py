@@ -184,8 +184,9 @@ def add_reproduce(sub: Any) -> None:
                     "parallel; write the data (Parquet), the figures and report.md/.html.")
     p.add_argument("--suite", default=DEFAULT_SUITE, metavar="|".join(SUITES),
                    help="the worlds: 'paper' (default: paper-env1, paper-env2) or 'realistic' "
-                        "(paper-env1-thermal, paper-env2-thermal, urban-env1, uma-av-env1; "
-                        "expected fading only: sampled-fading rewards are not available yet); "
+                        "(thermal noise on the paper's layouts, Al-Hourani urban and 3GPP "
+                        "UMa-AV radios, expected and sampled fading rewards: "
+                        + ", ".join(SUITES["realistic"].scenarios) + "); "
                         f"{', '.join(NOT_YET)}: not available yet")
     p.add_argument("--out", default=None,
                    help=f"results folder (default {DEFAULT_OUT}; --suite realistic: "

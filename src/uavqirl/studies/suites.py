@@ -4,9 +4,11 @@
   the default, and exactly the reproduction of the paper's Fig. 3.
 - ``realistic``: the same learners and formulations on the paper's layouts with thermal noise
   only (``paper-env1-thermal``, ``paper-env2-thermal``: -174 dBm/Hz, no noise figure, P = 1 W,
-  free space) and on the realistic radio presets ``urban-env1`` (Al-Hourani urban) and
-  ``uma-av-env1`` (3GPP UMa-AV, Rician). Rewards use the expected fading only (the rate
-  averaged over the fading); rewards drawn from sampled fading are not available yet.
+  free space) and on the realistic radio presets ``urban-env1`` (Al-Hourani urban),
+  ``urban-env1-rayleigh`` (the same with Rayleigh fading, LoS states averaged after the rate)
+  and ``uma-av-env1`` (3GPP UMa-AV, Rician), each with expected-fading rewards, and the last
+  two again with rewards drawn from the fading each step (``urban-env1-rayleigh-sampled``,
+  ``uma-av-env1-sampled``: the same expected field, so the same optima).
 
 ``city`` and ``multi`` are named as suites to come and refused, like any other name, with a
 one-line `SuiteError` naming ``--suite`` and the value.
@@ -45,13 +47,16 @@ SUITES: dict[str, Suite] = {
     "paper": Suite("paper", ("paper-env1", "paper-env2"), "results/reproduce", ""),
     "realistic": Suite(
         "realistic",
-        ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "uma-av-env1"),
+        ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "urban-env1-rayleigh",
+         "urban-env1-rayleigh-sampled", "uma-av-env1", "uma-av-env1-sampled"),
         "results/reproduce-realistic",
         "Suite `realistic`: the paper's layouts with thermal noise only (paper-env1-thermal, "
         "paper-env2-thermal: -174 dBm/Hz, P = 1 W, free space) and the realistic radio presets "
-        "urban-env1 (Al-Hourani urban) and uma-av-env1 (3GPP UMa-AV, Rician fading). Rewards "
-        "use the expected fading only (the rate averaged over the fading): rewards from "
-        "sampled fading are not available yet."),
+        "urban-env1 (Al-Hourani urban), urban-env1-rayleigh (the same with Rayleigh fading) "
+        "and uma-av-env1 (3GPP UMa-AV, Rician fading K = 10 dB), whose rewards are the "
+        "expected rates; urban-env1-rayleigh-sampled and uma-av-env1-sampled are the last two "
+        "with rewards drawn from the fading each step (the same expected field and optima; "
+        "quality and checkpoints use the expected field)."),
 }
 """Every available suite, by name."""
 NOT_YET: tuple[str, ...] = ("city", "multi")
