@@ -18,7 +18,7 @@ import pytest
 
 from tests.shared import ALGORITHMS
 from uavqirl.agents import get_algorithm
-from uavqirl.agents.base import TRACE_COLUMNS, Agent
+from uavqirl.agents.base import Agent
 from uavqirl.agents.generators import run_generator
 from uavqirl.agents.training import train
 from uavqirl.cli.app import main
@@ -75,13 +75,8 @@ def plain_uma_av_draws(seed: int, cells: list[int]) -> list[float]:
 
 def first_episode(agent: Agent) -> tuple[np.ndarray, np.ndarray, int, float]:
     """A learner's first episode, traced: (trace rows, rewards seen, steps, return)."""
-    n = agent.model.max_steps
-    trace = np.zeros((n, len(TRACE_COLUMNS)), dtype=np.int64)
-    seen = np.zeros(n)
-    returns, lengths = np.zeros(1), np.zeros(1, dtype=np.int64)
-    agent._run(0, returns, lengths, np.zeros(1, dtype=bool), trace, seen)  # type: ignore[attr-defined]
-    steps = int(lengths[0])
-    return trace[:steps], seen[:steps], steps, float(returns[0])
+    stats, trace = agent.learn_traced()
+    return trace.steps, trace.rewards, int(stats.lengths[0]), float(stats.returns[0])
 
 
 def variant(base: str, **channel: Any) -> Scenario:
@@ -143,9 +138,10 @@ def test_a_steps_expected_reward_is_the_expected_fields_rate(name: str, cell: in
 def test_two_los_states_draw_nlos_with_its_probability() -> None:
     sc = Scenario.load("urban-env1-rayleigh-sampled")
     f = build_model(sc).fading
-    assert f.two_states and f.kind == 1
+    assert f.two_states
+    assert f.kind == 1
     p = f.p_los[0]
-    assert np.all((0 < p) & (p < 1))  # corner cell: both states possible
+    assert np.all((p > 0) & (p < 1))  # corner cell: both states possible
     # the LoS and NLoS mean SNRs differ by eta_NLoS - eta_LoS = 19 dB
     assert np.allclose(10 * np.log10(f.snr_los[0] / f.snr_nlos[0]), 19.0, atol=1e-9)
 
@@ -182,15 +178,17 @@ def test_rebounds_arrivals_and_bonus_keep_their_rewards() -> None:
     sc = Scenario.load("uma-av-env1-sampled")
     env = UAVUplinkEnv(sc, "paper")
     env.reset(seed=0)
-    _, reward, *_ , info = env.step(0)  # forward from the top row: a rebound
-    assert info["bumped"] and reward == sc.boundary
+    _, reward, *_, info = env.step(0)  # forward from the top row: a rebound
+    assert info["bumped"]
+    assert reward == sc.boundary
     model = env.model
     env.reset(seed=0)
     # fly the fewest steps to the destination: right along the top, then down
     actions = [3] * 9 + [1] * 9
     for a in actions:
         _, reward, term, _, _ = env.step(a)
-    assert term and reward == model.bonus
+    assert term
+    assert reward == model.bonus
 
 
 def test_env_reset_with_a_seed_restarts_the_stream() -> None:
@@ -201,7 +199,8 @@ def test_env_reset_with_a_seed_restarts_the_stream() -> None:
         runs.append([env.step(a)[1] for a in (3, 1, 3, 1, 2)])
     env.reset()  # no seed: the stream goes on
     third = [env.step(a)[1] for a in (3, 1, 3, 1, 2)]
-    assert runs[0] == runs[1] and third != runs[0]
+    assert runs[0] == runs[1]
+    assert third != runs[0]
 
 
 def test_expected_rewards_draw_nothing() -> None:
@@ -238,7 +237,7 @@ def _learn(model: Model, chunks: list[int], seed: int = 2) -> tuple[Agent, list[
 def test_learning_in_chunks_and_from_a_state_dict_continue_the_stream() -> None:
     model = build_model(Scenario.load("urban-env1-rayleigh-sampled"), "arrive")
     whole, r_whole = _learn(model, [30])
-    parts, r_parts = _learn(model, [10, 20])
+    _, r_parts = _learn(model, [10, 20])
     assert r_whole == r_parts
     half, r_half = _learn(model, [10])
     state = half.state_dict()
@@ -291,4 +290,6 @@ def test_the_cli_refuses_it_in_one_line(tmp_path: Any, capsys: pytest.CaptureFix
     assert main(["scenario", "validate", str(path)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1
-    assert "bad.toml" in err and "channel.fading_rewards" in err and "Traceback" not in err
+    assert "bad.toml" in err
+    assert "channel.fading_rewards" in err
+    assert "Traceback" not in err
