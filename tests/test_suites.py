@@ -17,8 +17,9 @@ from uavqirl.model.scenario import Scenario
 from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 from uavqirl.studies.suites import SUITES, SuiteError, get_suite
 
-REALISTIC = ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "urban-env1-rayleigh",
-             "urban-env1-rayleigh-sampled", "uma-av-env1", "uma-av-env1-sampled")
+REALISTIC = ("paper-env1", "paper-env2", "paper-env1-thermal", "paper-env2-thermal", "urban-env1",
+             "urban-env1-rayleigh", "urban-env1-rayleigh-sampled", "uma-av-env1",
+             "uma-av-env1-sampled")
 
 
 def test_the_paper_suite_is_todays_reproduction() -> None:
@@ -150,4 +151,13 @@ def test_a_tiny_realistic_reproduction_writes_its_report_and_verdicts(tmp_path: 
     assert verdicts
     runs = pd.read_parquet(out / "runs.parquet")
     assert sorted(set(runs["scenario"])) == sorted(REALISTIC)
+    # beside the paper's world: every twin pair in the meta and a row of each table
+    assert meta["suite_twins"] == dict(get_suite("realistic").twins)
+    assert "## Beside the paper's world" in report
+    section = report.split("## Beside the paper's world")[1].split("\n## ")[0]
+    for name, twin in get_suite("realistic").twins:
+        assert twin in meta["scenarios"]
+        assert f"| {name} |" in section
+        assert f"| {name} · arrive |" in section
+    assert "differ from the twin's" in section
     assert set(runs["formulation"]) == set(FORMULATIONS)

@@ -69,6 +69,7 @@ from uavqirl.reporting.verdicts import (
     verdicts_section,
     write_verdicts,
 )
+from uavqirl.reporting.worlds import worlds_section
 
 __all__ = [
     "CLAIMS",
@@ -254,6 +255,7 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
                      threshold=threshold)
     threshold_sweep_section(doc, records, thresholds)
     tuning_section(doc, t, records, threshold)
+    worlds_section(doc, data, t, records, threshold)
 
     doc.h(2, "Results")
     for block in overview_figures(data, t, threshold=threshold, confidence=confidence,

@@ -33,6 +33,7 @@ __all__ = [
     "OUR_METRIC",
     "PAPER_METRIC",
     "VERDICTS_FILE",
+    "find_record",
     "same_threshold",
     "setting_name",
     "threshold_sweep_section",
@@ -131,8 +132,10 @@ def same_threshold(a: Any, b: float) -> bool:
     return a is not None and abs(float(a) - b) < 1e-12
 
 
-def _find(records: Sequence[Mapping[str, Any]], claim: str, setting: tuple[str, str, str],
-          metric: str, threshold: float | None) -> Mapping[str, Any] | None:
+def find_record(records: Sequence[Mapping[str, Any]], claim: str,
+                setting: tuple[str, str, str], metric: str, threshold: float | None
+                ) -> Mapping[str, Any] | None:
+    """The record of a claim in a setting under a metric (at ``threshold``, or any); or None."""
     for r in records:
         if (r["claim"], r["scenario"], r["formulation"], r["tuning"], r["metric"]) != (
                 claim, *setting, metric):
@@ -160,7 +163,7 @@ def verdicts_section(doc: Document, records: Sequence[Mapping[str, Any]], *, alp
         for metric in metrics:
             cells = []
             for s in settings:
-                r = _find(records, claim, s, metric,
+                r = find_record(records, claim, s, metric,
                           threshold if metric != FINAL_QUALITY else None)
                 cells.append("—" if r is None else r["verdict"])
             label = f"{claim}: {text}" if metric == metrics[0] else claim
@@ -200,7 +203,7 @@ def verdicts_section(doc: Document, records: Sequence[Mapping[str, Any]], *, alp
             table = []
             for s, name in zip(settings, names, strict=True):
                 for metric in METRICS:
-                    r = _find(records, claim, s, metric, threshold)
+                    r = find_record(records, claim, s, metric, threshold)
                     if r is None:
                         continue
                     table.append([
@@ -216,7 +219,7 @@ def verdicts_section(doc: Document, records: Sequence[Mapping[str, Any]], *, alp
                       "b arrives", "p", "p'", "p (Holm)", "d [lo, hi]", "verdict (Holm)"]
             table = []
             for s, name in zip(settings, names, strict=True):
-                r = _find(records, claim, s, FINAL_QUALITY, None)
+                r = find_record(records, claim, s, FINAL_QUALITY, None)
                 if r is None:
                     continue
                 interval = "—" if r["difference"] is None else (
@@ -245,7 +248,7 @@ def threshold_sweep_section(doc: Document, records: Sequence[Mapping[str, Any]],
             for s in settings:
                 cells = []
                 for t in thresholds:
-                    r = _find(records, claim, s, metric, t)
+                    r = find_record(records, claim, s, metric, t)
                     cells.append("—" if r is None else r["verdict"])
                 table.append([metric, setting_name(s, len(tunings) > 1), *cells])
         doc.table(header, table)

@@ -40,6 +40,7 @@ from uavqirl.experiments.runs import (
 )
 from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.frames import DEFAULT_TUNING, TUNING_ORDER
+from uavqirl.reporting.worlds import TWINS_KEY
 from uavqirl.studies.suites import (
     DEFAULT_SUITE,
     SUITES,
@@ -404,7 +405,8 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
         "scenario_files": files,
         "formulations": list(config.formulations),
         "command": config.command(),
-        **({"suite": config.suite, "suite_note": get_suite(config.suite).note}
+        **({"suite": config.suite, "suite_note": get_suite(config.suite).note,
+            TWINS_KEY: dict(get_suite(config.suite).twins)}
            if config.suite != DEFAULT_SUITE else {}),
     })
     paths = build_report(ReportData.from_dir(out), out)

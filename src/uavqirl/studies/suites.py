@@ -2,9 +2,10 @@
 
 - ``paper``: the paper's world, ``paper-env1`` and ``paper-env2`` (unit noise, free space);
   the default, and exactly the reproduction of the paper's Fig. 3.
-- ``realistic``: the same learners and formulations on the paper's layouts with thermal noise
-  only (``paper-env1-thermal``, ``paper-env2-thermal``: -174 dBm/Hz, no noise figure, P = 1 W,
-  free space) and on the realistic radio presets ``urban-env1`` (Al-Hourani urban),
+- ``realistic``: the paper's world beside the same learners and formulations on the paper's
+  layouts with thermal noise only (``paper-env1-thermal``, ``paper-env2-thermal``: -174 dBm/Hz,
+  no noise figure, P = 1 W, free space) and on the realistic radio presets ``urban-env1``
+  (Al-Hourani urban),
   ``urban-env1-rayleigh`` (the same with Rayleigh fading, LoS states averaged after the rate)
   and ``uma-av-env1`` (3GPP UMa-AV, Rician), each with expected-fading rewards, and the last
   two again with rewards drawn from the fading each step (``urban-env1-rayleigh-sampled``,
@@ -33,13 +34,17 @@ class SuiteError(ValueError):
 class Suite:
     """A suite: its name, its scenarios (preset names, in order), default folder and note.
 
-    ``note``: what the report's introduction says about the suite ("" for the paper's).
+    ``note``: what the report's introduction says about the suite ("" for the paper's);
+    ``twins``: which paper-world scenario each scenario is compared with in the report
+    (section "Beside the paper's world"; both are among ``scenarios``).
     """
 
     name: str
     scenarios: tuple[str, ...]
     out: str
     note: str
+    twins: tuple[tuple[str, str], ...] = ()
+    """(scenario, its paper-world twin) pairs the report compares side by side."""
 
 
 DEFAULT_SUITE = "paper"
@@ -47,16 +52,22 @@ SUITES: dict[str, Suite] = {
     "paper": Suite("paper", ("paper-env1", "paper-env2"), "results/reproduce", ""),
     "realistic": Suite(
         "realistic",
-        ("paper-env1-thermal", "paper-env2-thermal", "urban-env1", "urban-env1-rayleigh",
-         "urban-env1-rayleigh-sampled", "uma-av-env1", "uma-av-env1-sampled"),
+        ("paper-env1", "paper-env2", "paper-env1-thermal", "paper-env2-thermal", "urban-env1",
+         "urban-env1-rayleigh", "urban-env1-rayleigh-sampled", "uma-av-env1",
+         "uma-av-env1-sampled"),
         "results/reproduce-realistic",
-        "Suite `realistic`: the paper's layouts with thermal noise only (paper-env1-thermal, "
+        "Suite `realistic`: the paper's world (paper-env1, paper-env2) beside its layouts with "
+        "thermal noise only (paper-env1-thermal, "
         "paper-env2-thermal: -174 dBm/Hz, P = 1 W, free space) and the realistic radio presets "
         "urban-env1 (Al-Hourani urban), urban-env1-rayleigh (the same with Rayleigh fading) "
         "and uma-av-env1 (3GPP UMa-AV, Rician fading K = 10 dB), whose rewards are the "
         "expected rates; urban-env1-rayleigh-sampled and uma-av-env1-sampled are the last two "
         "with rewards drawn from the fading each step (the same expected field and optima; "
-        "quality and checkpoints use the expected field)."),
+        "quality and checkpoints use the expected field).",
+        twins=(("paper-env1-thermal", "paper-env1"), ("paper-env2-thermal", "paper-env2"),
+               ("urban-env1", "paper-env1"), ("urban-env1-rayleigh", "paper-env1"),
+               ("urban-env1-rayleigh-sampled", "paper-env1"), ("uma-av-env1", "paper-env1"),
+               ("uma-av-env1-sampled", "paper-env1"))),
 }
 """Every available suite, by name."""
 NOT_YET: tuple[str, ...] = ("city", "multi")
