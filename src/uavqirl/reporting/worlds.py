@@ -141,10 +141,11 @@ def worlds_section(doc: Document, data: ReportData, t: ReportTables,
     changed = total = 0
     for s, w in pairs:
         for f in formulations:
-            mine, theirs = _headline(records, s, f, threshold), _headline(records, w, f, threshold)
+            own = _headline(records, s, f, threshold)
+            twin = _headline(records, w, f, threshold)
             cells = []
             for key in keys:
-                verdict, other = mine.get(key), theirs.get(key)
+                verdict, other = own.get(key), twin.get(key)
                 if verdict is None:
                     cells.append("—")
                     continue
