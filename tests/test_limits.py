@@ -16,6 +16,7 @@ import textwrap
 import tracemalloc
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.cli_errors import assert_one_error_line
@@ -368,4 +369,20 @@ def test_train_estimate(tmp_path: Path, algorithm: str, episodes: int) -> None:
                 + limits.planner_bytes(n, m) + limits.model_bytes(n)
                 + limits.model_kept_bytes(n))
     ratio = estimate / _peak(lambda: train(sc, algorithm, episodes))
+    assert 1.0 <= ratio <= FACTOR, ratio
+
+
+@pytest.mark.parametrize(("n", "users", "correlation_m"),
+                         [(40, 3, 0.0), (40, 3, 50.0), (30, 20, 30.0), (90, 2, 100.0)])
+def test_shadowing_estimate(n: int, users: int, correlation_m: float) -> None:
+    from uavqirl.model.shadowing import shadowing_fields
+
+    shadowing_fields((n, n), (10.0, 10.0), 4.0, correlation_m, 1, users)  # warm: imports, FFT plans
+
+    def generate_and_copy() -> None:
+        fields = shadowing_fields((n, n), (10.0, 10.0), 4.0, correlation_m, 1, users)
+        np.ascontiguousarray(fields.reshape(users, -1).T)  # the scenario's per-cell copy
+
+    estimate = limits.shadowing_bytes((n, n), users, correlation_m > 0)
+    ratio = estimate / _peak(generate_and_copy)
     assert 1.0 <= ratio <= FACTOR, ratio

@@ -45,6 +45,14 @@ CHANNEL_BYTES_PER_CELL_USER = 64
 """The channel's rates of every user at every cell: distances, path losses, SNRs, rates."""
 MODEL_BYTES_PER_CELL = 192
 """`uavqirl.model.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
+SHADOWING_BYTES_PER_CELL_USER = 24
+"""Each user's shadowing field over the cells: the generated fields and the scenario's copies."""
+SHADOWING_BYTES_PER_EMBEDDING_CELL = 48
+"""The circulant embedding (about 2 N1 x 2 N2 cells): its row, eigenvalues, square roots."""
+SHADOWING_BYTES_PER_DRAWN_CELL = 56
+"""One user pair's draws over the embedding: the normals, the complex field, its transform."""
+SHADOWING_BLOCK_BYTES = 8 * 2**20
+"""The complex working set of one block of user pairs (the generator's own bound)."""
 FADING_BYTES_PER_CELL_USER = 160
 """Sampled-fading rewards' draws: the mean SNRs and P_LoS, their temporaries, the kernel copies."""
 MODEL_KEPT_BYTES_PER_CELL = 96
@@ -173,6 +181,24 @@ def rate_field_bytes(n_cells: int, n_users: int) -> int:
     return n_cells * CHANNEL_BYTES_PER_CELL_USER * max(n_users, 1)
 
 
+def shadowing_bytes(cells: tuple[int, int], n_users: int, correlated: bool) -> int:
+    """`uavqirl.model.shadowing.shadowing_fields` of a scenario, and the scenario's copies.
+
+    A correlated field is drawn on a circulant embedding of about (2 N1) x (2 N2) cells (more
+    where a long correlation distance needs a larger one; the generator caps its size), user
+    pairs in blocks whose complex working set is at most `SHADOWING_BLOCK_BYTES`.
+    """
+    n1, n2 = cells
+    total = n1 * n2 * SHADOWING_BYTES_PER_CELL_USER * max(n_users, 1)
+    if correlated:
+        embedding = (2 * n1) * (2 * n2)
+        pairs = (max(n_users, 1) + 1) // 2
+        block = min(pairs, max(1, SHADOWING_BLOCK_BYTES // (16 * embedding)))
+        total += embedding * (SHADOWING_BYTES_PER_EMBEDDING_CELL
+                              + block * SHADOWING_BYTES_PER_DRAWN_CELL)
+    return total
+
+
 def model_bytes(n_cells: int) -> int:
     """`uavqirl.model.mdp.build_model` of a scenario: the MDP's arrays.
 
@@ -289,6 +315,7 @@ __all__ = [
     "model_kept_bytes",
     "parse_size",
     "planner_bytes",
+    "shadowing_bytes",
     "size_text",
     "train_episode_bytes",
 ]

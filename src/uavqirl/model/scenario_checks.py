@@ -13,7 +13,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from uavqirl.model import channel, shadowing
-from uavqirl.model.limits import MemoryLimitError, check_memory, rate_field_bytes
+from uavqirl.model.limits import (
+    MemoryLimitError,
+    check_memory,
+    rate_field_bytes,
+    shadowing_bytes,
+)
 from uavqirl.model.scenario_format import ScenarioError, format_value
 
 if TYPE_CHECKING:
@@ -49,7 +54,9 @@ def check_rates(s: Scenario, source: str) -> None:
     """
     n_cells = s.cells[0] * s.cells[1]
     try:  # the rate field is computed here, at load: its size is checked before it is
-        check_memory(rate_field_bytes(n_cells, len(s.users)),
+        shadow = 0 if s.shadowing_db == 0 else shadowing_bytes(
+            s.cells, len(s.users), s.shadowing_correlation_m > 0)
+        check_memory(rate_field_bytes(n_cells, len(s.users)) + shadow,
                      f"area.cells = {format_value(list(s.cells))}",
                      f"the rate field of {n_cells} cells and {len(s.users)} users")
     except MemoryLimitError as err:
