@@ -9,7 +9,13 @@ import pytest
 from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.data import OPTIMA_TABLE_COLUMNS, ReportData, report_tables
 from uavqirl.reporting.document import Document, to_markdown
-from uavqirl.reporting.worlds import TWINS_KEY, field_shape, radio_text, worlds_section
+from uavqirl.reporting.worlds import (
+    TWINS_KEY,
+    field_shape,
+    quality_floors,
+    radio_text,
+    worlds_section,
+)
 
 
 @pytest.mark.parametrize("name", ["paper-env1", "urban-env1", "uma-av-env1-sampled"])
@@ -76,3 +82,19 @@ def test_no_twins_no_section() -> None:
     worlds_section(doc, data, report_tables(data), [], 0.9)
     assert to_markdown(doc).strip() == ""
     assert np.isfinite(field_shape(Scenario.load("paper-env1"))["ratio"])
+
+
+def test_quality_floors_from_the_optima() -> None:
+    data = _tables({("qirl", "paper-env1"): [0.5]})
+    optima = pd.DataFrame([
+        {"scenario": "paper-env1", "formulation": "paper", "optimum_return": 200.0,
+         "optimum_return_trajectory": "[]", "esutr_optimum": 0.0, "esutr_trajectory": "[]",
+         "shortest_path_esutr": 0.0},
+        {"scenario": "paper-env1", "formulation": "arrive", "optimum_return": 1.0,
+         "optimum_return_trajectory": "[]", "esutr_optimum": 0.125, "esutr_trajectory": "[]",
+         "shortest_path_esutr": 0.0}])
+    data = ReportData(runs=data.runs, episodes=data.episodes, checkpoints=data.checkpoints,
+                      optima=optima, meta={})
+    sc = Scenario.load("paper-env1")  # 900 steps
+    floors = quality_floors(report_tables(data), sc, 0.1)
+    assert floors == {"paper": pytest.approx(900 * 0.1 / 200.0), "arrive": pytest.approx(0.8)}

@@ -5,7 +5,8 @@ paper-world scenario each of its scenarios is compared with (``suite_twins``: sc
 the same layout under the paper's unit-noise free-space radio). `worlds_section` then writes,
 from the run tables, the verdict records and the scenarios alone:
 
-- the rate fields' shape: range, min/max ratio, the peak and the lowest cell, beside the twin's;
+- the rate fields' shape: range, min/max ratio, the peak and the lowest cell, and the quality
+  floor of a flight without a rebound (`quality_floors`), beside the twin's;
 - each learner's median final quality per setting, beside the twin's;
 - the headline verdicts (at the report's threshold: the speed claims under the paper's metric
   and ours, C3 and C4 on final quality) of each setting, with the twin's where they differ, and
@@ -27,7 +28,7 @@ from uavqirl.reporting.frames import DEFAULT_TUNING, of_tuning
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms
 from uavqirl.reporting.verdicts import OUR_METRIC, PAPER_METRIC, find_record
 
-__all__ = ["TWINS_KEY", "field_shape", "radio_text", "worlds_section"]
+__all__ = ["TWINS_KEY", "field_shape", "quality_floors", "radio_text", "worlds_section"]
 
 TWINS_KEY = "suite_twins"
 """The ``meta.json`` key of a suite's twins: scenario name -> its paper-world scenario."""
@@ -61,6 +62,23 @@ def radio_text(scenario: Scenario) -> str:
     noise = {f"{u.noise_w:.3g} W" for u in scenario.users}
     parts.append("noise " + "/".join(sorted(noise)))
     return ", ".join(parts)
+
+
+def quality_floors(t: ReportTables, scenario: Scenario, low: float) -> dict[str, float]:
+    """The least greedy quality of a flight without a rebound, per formulation in the optima.
+
+    ``paper``: ``max_steps * low / optimum return`` (a flight of every step, none of them a
+    rebound, earns at least the lowest rate each step); ``arrive``: ``low / ESUTR optimum`` (an
+    arriving flight without a rebound). ``low`` is the field's lowest rate.
+    """
+    out = {}
+    opt = t.optima[t.optima["scenario"] == scenario.name]
+    for _, o in opt.iterrows():
+        if o["formulation"] == "paper" and float(o["optimum_return"]) > 0:
+            out["paper"] = min(1.0, scenario.max_steps * low / float(o["optimum_return"]))
+        elif o["formulation"] == "arrive" and float(o["esutr_optimum"]) > 0:
+            out["arrive"] = min(1.0, low / float(o["esutr_optimum"]))
+    return out
 
 
 def _median_quality(t: ReportTables, algorithm: str, scenario: str, formulation: str
@@ -109,9 +127,18 @@ def worlds_section(doc: Document, data: ReportData, t: ReportTables,
     for name in dict.fromkeys([w for _, w in pairs] + [s for s, _ in pairs]):
         sc = scenario_of(data, name)
         shape = field_shape(sc)
+        floors = quality_floors(t, sc, shape["low"])
         rows.append([name, radio_text(sc), f"{shape['low']:.4g} .. {shape['high']:.4g}",
-                     f"{shape['ratio']:.3f}", str(shape["peak"]), str(shape["lowest"])])
-    doc.table(["scenario", "radio", "R (bit/s)", "min/max", "peak cell", "lowest cell"], rows)
+                     f"{shape['ratio']:.3f}", str(shape["peak"]), str(shape["lowest"]),
+                     " / ".join(_q(floors.get(f)) for f in ("paper", "arrive"))])
+    doc.table(["scenario", "radio", "R (bit/s)", "min/max", "peak cell", "lowest cell",
+               "quality floor (paper / arrive)"], rows)
+    doc.p("Quality floor: the least quality a greedy flight can have without a rebound (under "
+          "`paper`: floor(E/T) steps at the lowest rate over the exact optimum return; under "
+          "`arrive`: an arriving flight's ESUTR is at least the lowest rate, over the ESUTR "
+          f"optimum). Where a floor is at or above θ = {threshold:g}, every such flight "
+          "reaches θ, and the speed claims under the greedy metric are decided at the first "
+          "checkpoint by construction, not by learning: read them with the floor in mind.")
     moved = [s for s, w in pairs
              if field_shape(scenario_of(data, s))["peak"] != field_shape(scenario_of(data, w))
              ["peak"]]
