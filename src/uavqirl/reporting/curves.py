@@ -166,7 +166,12 @@ def _draw_mean_band(ax: Axes, algorithm: str, x: NDArray[np.float64], mean: NDAr
 
 
 def _finish_panel(ax: Axes, title: str, last_row: bool, first_col: bool, ylabel: str) -> None:
-    ax.set_title(title, pad=2)
+    size: str | None = None
+    if len(title) > 24 and ", " in title:  # a long scenario name: the formulation below it
+        title = title.replace(", ", ",\n", 1)
+        if max(len(line) for line in title.splitlines()) > 22:
+            size = "small"
+    ax.set_title(title, pad=2, linespacing=1.1, fontsize=size)
     ax.yaxis.set_major_locator(MaxNLocator(5))
     ax.xaxis.set_major_locator(MaxNLocator(4, integer=True))
     ax.grid(True, lw=0.3, alpha=0.5)
