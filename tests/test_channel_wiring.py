@@ -185,7 +185,7 @@ BAD = [
     ({"fading": "rician"}, 'channel.rician_k_db: required with channel.fading = "rician"'),
     ({"fading": "rayleigh", "rician_k_db": 6}, "channel.rician_k_db = 6: given with"),
     ({"rician_k_db": 6}, 'channel.rician_k_db = 6: given with channel.fading = "none"'),
-    ({"fading_rewards": "sampled"}, 'channel.fading_rewards = "sampled": not available yet'),
+    ({"fading_rewards": "sampled"}, 'channel.fading_rewards = "sampled": nothing to sample'),
 ]
 
 
