@@ -517,7 +517,8 @@ def test_required_keys_only_get_the_documented_defaults(tmp_path: Path) -> None:
     assert unset == {"channel.los", "channel.environment", "channel.a", "channel.b",
                      "channel.eta_los_db", "channel.eta_nlos_db", "users[i].noise_w",
                      "users[i].noise_psd_dbm_hz", "users[i].noise_figure_db",
-                     "channel.rician_k_db"}
+                     "channel.rician_k_db", "map.image", "map.buildings", "map.no_fly",
+                     "map.landing", "map.building_height_m"}
     # The keys to_dict leaves out while they hold their default (a file without them writes
     # as before).
     omitted = {d: k.default for d, k in key_table() if k.omit_default}

@@ -69,13 +69,15 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     - 2: left (-x)
     - 3: right (+x)
 
-    A move that would leave the area is a rebound: the UAV stays in its cell for the slot.
+    A move that would leave the area, or enter a blocked cell of a city map (a no-fly zone, a
+    building at least as tall as the UAV), is a rebound: the UAV stays in its cell for the slot.
 
     ## Observation Space
     `Discrete(model.n_states)`. Under the `paper` formulation the observation is the cell,
     ``ix * N2 + iy`` (N1 * N2 values). Under `arrive` it is ``ix * N2 + iy + N1 * N2 *
     homebound`` (2 * N1 * N2 values), where ``homebound = slack <= 1``, ``slack = steps_left -
-    d(cell)`` and d is the Manhattan distance in cells to the destination.
+    d(cell)`` and d is the fewest steps to the destination through free cells (the
+    Manhattan distance in cells without a city map).
 
     ## Starting State
     The cell of the scenario's ``uav.start_m``, with floor(E/T) steps left. There is no

@@ -14,7 +14,7 @@ Formulations
 ``arrive``
     Same moves and rewards, and a mission rule: the UAV must reach the destination within
     floor(E/T) steps. With ``slack = steps_left - d(cell)``, where d is the fewest steps from the
-    cell to the destination (Manhattan distance in cells), the state is ``(cell, homebound)`` with
+    cell to the destination, the state is ``(cell, homebound)`` with
     ``homebound = slack <= 1``; the observation is ``cell + homebound * N1 * N2``. A move after
     which the destination can no longer be reached in the steps left (``slack < 0``) fails the
     mission: the episode terminates there and that step earns ``-bonus`` (the bonus repaid)
@@ -23,6 +23,16 @@ Formulations
     the UAV stays homebound. A policy of the learners' form can therefore loiter where the rates
     are best while outbound, then fly home when the homebound flag rises, and every episode ends
     terminated (arrival or failure), never truncated.
+
+City maps
+---------
+On a scenario with a ``[map]``, a move into a blocked cell (a no-fly zone, a building at least
+as tall as the UAV: `uavqirl.model.maps.CityMap.blocked`) is a rebound, exactly like a move out
+of the area: the UAV stays, the step is spent, it earns ``rewards.boundary``. d is the
+breadth-first distance through free cells (`uavqirl.model.scenario.Scenario.free_distance`; the
+Manhattan distance without a map; `uavqirl.model.maps.UNREACHABLE` where the destination cannot
+be reached, so a step into such a cell would fail the mission), and the bonus takes the
+largest rate over the free cells.
 
 The transition rule is `step_rule`, a plain function over the model's `StepArrays` that the
 learners' kernels compile with Numba; `Model.step` (the environment, the Python rollouts, the
@@ -137,7 +147,7 @@ class Model:
     bumped: BoolArray  # (n_cells, 4)
     arrives: BoolArray  # (n_cells, 4)
     reward: FloatArray  # (n_cells, 4), physical units
-    distance: IntArray  # (n_cells,) fewest steps to the destination
+    distance: IntArray  # (n_cells,) fewest steps to the destination through free cells
     bonus: float
     failure_reward: float  # `arrive`'s mission failure: -bonus (unused under `paper`)
     reward_scale: float
@@ -186,14 +196,17 @@ def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
     ix, iy = np.divmod(np.arange(n), n2)
     next_cell = np.empty((n, 4), dtype=np.int64)
     bumped = np.empty((n, 4), dtype=np.bool_)
+    free = scenario.free_cells().reshape(n)
     for a, (dx, dy) in enumerate(ACTION_DELTAS):
         jx, jy = ix + dx, iy + dy
         out = (jx < 0) | (jx >= n1) | (jy < 0) | (jy >= n2)
+        target = np.where(out, np.arange(n), jx * n2 + jy)
+        out |= ~free[target]  # a move into a blocked cell rebounds like one out of the area
         bumped[:, a] = out
-        next_cell[:, a] = np.where(out, np.arange(n), jx * n2 + jy)
+        next_cell[:, a] = np.where(out, np.arange(n), target)
     dest = scenario.flat(scenario.destination_cell)
     arrives = (next_cell == dest) & ~bumped
-    max_rate = float(field.max())
+    max_rate = float(field[free].max())  # the UAV only ever enters free cells
     bonus = scenario.destination_factor * max_rate
     if name == "arrive" and not bonus > 0:
         raise ValueError(
@@ -202,8 +215,7 @@ def build_model(scenario: Scenario, formulation: str | None = None) -> Model:
             "the bonus)"
         )
     reward = np.where(bumped, scenario.boundary, np.where(arrives, bonus, field[next_cell]))
-    dx_, dy_ = scenario.destination_cell
-    distance = (np.abs(ix - dx_) + np.abs(iy - dy_)).astype(np.int64)
+    distance = np.array(scenario.free_distance().reshape(n), dtype=np.int64)
     for arr in (field, next_cell, bumped, arrives, reward, distance):
         arr.flags.writeable = False
     return Model(

@@ -157,9 +157,10 @@ def plan_model(model: Model, objective: str = "return") -> Plan:
 def best_shortest_path_esutr(scenario: ScenarioLike | Model) -> Plan:
     """The best ESUTR among the trajectories with the fewest steps (no rebound, arriving).
 
-    That is best_{d}(destination) / d with d the fewest steps from the start to the destination
-    (the Manhattan distance in cells on the open grid). The quality benchmarks' reference for
-    "fly straight home".
+    That is best_{d}(destination) / d with d the fewest steps from the start to the destination:
+    the model's ``distance`` of the start, the breadth-first distance through free cells (the
+    Manhattan distance in cells on an open field). The quality benchmarks' reference for "fly
+    straight home".
     """
     return _plan_esutr(_model(scenario), shortest_only=True)
 
@@ -285,12 +286,15 @@ def _esutr_dp(model: Model, f_max: int, stop_at_first: bool
 
 
 def _plan_esutr(model: Model, shortest_only: bool) -> Plan:
-    sums, choice, pred = _esutr_dp(model, model.max_steps, stop_at_first=shortest_only)
+    f_max = int(model.distance[model.start]) if shortest_only else model.max_steps
+    sums, choice, pred = _esutr_dp(model, min(f_max, model.max_steps), stop_at_first=shortest_only)
     feasible = np.isfinite(sums)
     if not feasible.any():  # pragma: no cover - Scenario validation rules this out
         raise ValueError("the destination cannot be reached within floor(E/T) steps")
     if shortest_only:
         steps = sums.size - 1
+        if steps != f_max:  # pragma: no cover - the model's distance and the DP disagree
+            raise AssertionError(f"the fewest steps are {steps}, the model's distance {f_max}")
     else:
         lengths = np.arange(sums.size)
         ratio = np.full(sums.size, -np.inf)

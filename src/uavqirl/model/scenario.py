@@ -24,13 +24,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.model import channel, energy, shadowing
+from uavqirl.model import channel, energy, maps, shadowing
 from uavqirl.model.energy_keys import (
     ROTARY_WING,
-    check_budget,
     read_rotary_wing,
     rotary_wing_table,
 )
+from uavqirl.model.map_keys import check_flight, default_los_mode, map_table, read_map
 from uavqirl.model.scenario_checks import RATE_LIMIT, check_rates
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
@@ -116,6 +116,7 @@ class Scenario:
     energy_model: str = SCENARIO_DEFAULTS["energy_model"]
     energy_j: float | None = SCENARIO_DEFAULTS["energy_j"]  # under "rotary-wing" only
     rotary_wing: energy.RotaryWing = energy.DEFAULT_ROTARY_WING  # [uav.rotary_wing]
+    city_map: maps.CityMap | None = None  # [map]; None: an open field
     source: str = field(default="<memory>", compare=False)
 
     def __hash__(self) -> int:
@@ -163,6 +164,9 @@ class Scenario:
         that is not a value) is left out, and so is a key marked ``omit_default`` while it
         holds its default (so that a file without the key writes as before); a user given
         ``noise_psd_dbm_hz`` is written with it, without the ``noise_w`` computed from it.
+        A city map is written as its inline cell lists (``[map]`` ``buildings``, ``no_fly``,
+        ``landing``, ``building_height_m``), also when it was read from an image, so that the
+        file stands alone; a scenario without a map has no ``[map]``.
         """
         out: dict[str, Any] = {"name": self.name}
         for table in SCENARIO_TABLES:
@@ -179,6 +183,8 @@ class Scenario:
              if getattr(u, k.field) is not None
              and not (k.name == "noise_w" and u.noise_psd_dbm_hz is not None)}
             for u in self.users]
+        if self.city_map is not None:
+            out["map"] = map_table(self.city_map)
         return out
 
     def to_toml(self) -> str:
@@ -269,13 +275,75 @@ class Scenario:
         xyz = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, self.altitude_m)], axis=1)
         return np.asarray(xyz, dtype=np.float64)
 
+    # -- city map -------------------------------------------------------------------------
+    @cached_property
+    def _free(self) -> NDArray[np.bool_]:
+        if self.city_map is None:
+            free = np.ones(self.cells, dtype=np.bool_)
+        else:
+            free = ~self.city_map.blocked(self.altitude_m)
+        free.flags.writeable = False
+        return free
+
+    def free_cells(self) -> NDArray[np.bool_]:
+        """The cells the UAV may enter at its altitude, (N1, N2) bool: all without a map.
+
+        On a map every cell but the blocked ones (`uavqirl.model.maps.CityMap.blocked`).
+        """
+        return self._free
+
+    @cached_property
+    def _free_distance(self) -> NDArray[np.int64]:
+        dist = maps.bfs_distance(self._free, self.destination_cell)
+        dist.flags.writeable = False
+        return dist
+
+    def free_distance(self) -> NDArray[np.int64]:
+        """The fewest steps from each cell to the destination through free cells, (N1, N2).
+
+        `uavqirl.model.maps.bfs_distance` (the Manhattan distance without a map);
+        `uavqirl.model.maps.UNREACHABLE` where the destination cannot be reached.
+        """
+        return self._free_distance
+
     # -- channel --------------------------------------------------------------------------
     @property
     def los_mode(self) -> str:
-        """How line of sight enters the rate: ``channel.los``, or the model's default."""
+        """How line of sight enters the rate: ``channel.los``, or the default.
+
+        The default is ``map`` for a map with buildings and a model with an NLoS path loss,
+        else the model's (`uavqirl.model.channel.default_los_mode`).
+        """
         if self.channel_los is not None:
             return self.channel_los
-        return channel.default_los_mode(self.channel_model)
+        return default_los_mode(self.channel_model, self.city_map)
+
+    @cached_property
+    def _los(self) -> NDArray[np.bool_]:
+        assert self.city_map is not None  # `los` asks for a map first
+        users_m = np.array([u.position_m for u in self.users], dtype=np.float64)
+        out = maps.line_of_sight(self.city_map, self.altitude_m, (self.x_m[0], self.y_m[0]),
+                                 self.cell_size_m, users_m)
+        out.flags.writeable = False
+        return out
+
+    def los(self) -> NDArray[np.bool_]:
+        """Whether each link is in line of sight, (N1, N2, K) bool, True where LoS (read-only).
+
+        Under ``los = "map"`` the geometric rule over the city map
+        (`uavqirl.model.maps.line_of_sight`); all True under ``los``. The probabilistic modes
+        decide no single link: ValueError naming the mode.
+        """
+        mode = self.los_mode
+        if mode == "map" and self.city_map is not None:
+            return self._los
+        if mode == "los":
+            out = np.ones((*self.cells, len(self.users)), dtype=np.bool_)
+            out.flags.writeable = False
+            return out
+        raise ValueError(f"Scenario.los(): channel.los = {mode!r} averages over the LoS "
+                         "states with a probability and decides no single link (only 'map' "
+                         "and 'los' do)")
 
     @property
     def channel_parameters(self) -> dict[str, float]:
@@ -319,6 +387,8 @@ class Scenario:
             shadowing_db=self._shadowing,
             fading=self.fading,
             rician_k_db=self.rician_k_db,
+            **({"los_map": self.los().reshape(self.n_cells, len(self.users))}
+               if self.los_mode == "map" else {}),
         )
         out = rates.reshape(self.cells[0], self.cells[1], len(self.users))
         out.flags.writeable = False
@@ -346,7 +416,9 @@ class Scenario:
         return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
 
 
-_CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash")
+_CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash", "_free",
+           "_free_distance", "_los")
+
 
 
 def _toml_value(value: Any) -> Any:
@@ -435,15 +507,17 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
-    check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source)
-    if values["channel_los"] == channel.default_los_mode(values["channel_model"]):
+    city_map = read_map(source, tables["map"], values["cells"])
+    check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source,
+                       has_map=city_map is not None)
+    if values["channel_los"] == default_los_mode(values["channel_model"], city_map):
         values["channel_los"] = None  # the default, named: the same scenario as without it
     values["rotary_wing"] = read_rotary_wing(source, data["uav"], tables["uav"])
     name = top.get("name", default_name)
     if "name" not in top and has_control_characters(name):
         raise ScenarioError(source, f"name = {format_value(name)} (the file's stem): must not "
                             "contain control characters; set name in the file", key="name")
-    scenario = Scenario(name=name, users=tuple(users), source=source,
+    scenario = Scenario(name=name, users=tuple(users), source=source, city_map=city_map,
                         **values)
     _check_consistency(scenario, source)
     check_rates(scenario, source)
@@ -486,19 +560,7 @@ def _check_consistency(s: Scenario, source: str) -> None:
             source, f"uav.destination_m = {format_value(s.destination_m)}: lies in the start's "
             f"cell {list(s.start_cell)}; start and destination must be in different cells",
             key="uav.destination_m")
-    distance = (abs(s.start_cell[0] - s.destination_cell[0])
-                + abs(s.start_cell[1] - s.destination_cell[1]))
-    key, budget, cost = check_budget(s, source)
-    if s.max_steps < distance:
-        if key == "uav.max_flight_s":
-            raise ScenarioError(
-                source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is "
-                f"{distance} steps from the start but floor(E/T) = {s.max_steps}; need "
-                f"max_flight_s >= {distance * s.slot_s:.12g} s", key="uav.max_flight_s")
-        raise ScenarioError(
-            source, f"uav.energy_j = {format_value(budget)}: the destination is {distance} steps "
-            f"from the start but floor(E / (P(V) T)) = {s.max_steps} (one slot costs P(V) T = "
-            f"{cost:.12g} J); need energy_j >= {distance * cost:.12g} J", key="uav.energy_j")
+    check_flight(s, source)
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(

@@ -98,7 +98,7 @@ class Key:
     """
 
     name: str
-    kind: str  # "number", "integer", "integer-pair", "number-pair", "string"
+    kind: str  # "number", "integer", "integer-pair", "number-pair", "string", "cell-list"
     unit: str
     doc: str
     required: bool = True
@@ -226,7 +226,8 @@ TABLES: dict[str, tuple[Key, ...]] = {
             allowed="> 0, >= the users' bandwidths summed", check=_positive),
         Key("los", "string", "", "how line of sight enters the rate (see docs/channel.md)",
             required=False, attr="channel_los",
-            default_doc='"expected-path-loss" for a model with an NLoS path loss, else "los"',
+            default_doc='"map" over a [map] with buildings and a model with an NLoS path loss; '
+            'else "expected-path-loss" for a model with an NLoS path loss, else "los"',
             allowed='"los", "expected-path-loss", "expected-rate", or "map" (needs a [map]); '
             'a mode the model has', check=_known(lambda: list(channel.LOS_MODES))),
         Key("environment", "string", "", "Al-Hourani environment: picks a, b, eta_los_db and "
@@ -271,7 +272,8 @@ TABLES: dict[str, tuple[Key, ...]] = {
             check=_known(lambda: ["expected", "sampled"])),
     ),
     "rewards": (
-        Key("boundary", "number", "bit/s", "reward of a rebound (a move out of the area)",
+        Key("boundary", "number", "bit/s", "reward of a rebound (a move out of the area or "
+            "into a blocked cell of the map)",
             required=False, default=0.0,
             allowed="any finite number, at most 1e150 in size"),
         Key("destination_factor", "number", "", "arriving earns destination_factor x the "
@@ -282,6 +284,22 @@ TABLES: dict[str, tuple[Key, ...]] = {
         Key("formulation", "string", "", "MDP formulation (see docs/formulations.md)",
             required=False, default=FORMULATIONS[0], allowed='"paper" or "arrive"',
             check=_known(lambda: list(FORMULATIONS))),
+    ),
+    "map": (
+        Key("image", "string", "", "city map as a PNG (red: no-fly zone, green: building, "
+            "blue: start/landing zone; north-up, see docs/maps.md), path relative to the "
+            "scenario file", required=False, default_doc="none",
+            allowed="a PNG N1 pixels wide and N2 high; not beside the cell lists"),
+        Key("buildings", "cell-list", "cells", "building cells [[ix, iy], ...]",
+            required=False, default_doc="[]", allowed="cells of the grid; not beside map.image"),
+        Key("no_fly", "cell-list", "cells", "no-fly cells [[ix, iy], ...]", required=False,
+            default_doc="[]", allowed="cells of the grid; not beside map.image"),
+        Key("landing", "cell-list", "cells", "start/landing zone cells [[ix, iy], ...] (drawn; "
+            "no effect on flight)", required=False, default_doc="[]",
+            allowed="cells of the grid; not beside map.image"),
+        Key("building_height_m", "number", "m", "height h of every building; a building at "
+            "least as tall as the UAV blocks flight", required=False,
+            default_doc="taller than any UAV", allowed="> 0", check=_positive),
     ),
     "users": (
         Key("position_m", "number-pair", "m", "ground position [x, y] (z = 0)",
@@ -300,7 +318,7 @@ TABLES: dict[str, tuple[Key, ...]] = {
             allowed=">= 0; only with noise_psd_dbm_hz", check=_non_negative),
     ),
 }
-OPTIONAL_TABLES = ("rewards", "mdp")
+OPTIONAL_TABLES = ("rewards", "mdp", "map")
 REQUIRED_TABLES = ("area", "uav", "channel")
 SCENARIO_TABLES = ("area", "uav", "channel", "rewards", "mdp")
 """The tables of one value each (``[[users]]`` is an array), in the order of `TABLES`."""
@@ -390,6 +408,15 @@ def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
         if not _finite(value):
             raise bad(f"must be a finite number{unit}")
         return float(value)
+    if spec.kind == "cell-list":
+        if not isinstance(value, list):
+            raise bad("must be a list of cells [[ix, iy], ...]")
+        for i, cell in enumerate(value):
+            if not (isinstance(cell, list) and len(cell) == 2 and all(
+                    isinstance(v, int) and not isinstance(v, bool) for v in cell)):
+                raise ScenarioError(source, f"{dotted}[{i}] = {format_value(cell)}: must be a "
+                                    "cell [ix, iy] of two integers", key=f"{dotted}[{i}]")
+        return [(int(c[0]), int(c[1])) for c in value]
     # pairs
     if not isinstance(value, list) or len(value) != 2:
         what = "two integers" if spec.kind == "integer-pair" else "two numbers"
@@ -477,10 +504,12 @@ AL_HOURANI_KEYS = ("environment", "a", "b", "eta_los_db", "eta_nlos_db")
 """The [channel] keys of the al-hourani model only."""
 
 
-def check_channel_keys(table: Mapping[str, Any], altitude_m: float | None, source: str) -> None:
-    """The rules between channel.model, its parameters, channel.los and the altitude.
+def check_channel_keys(table: Mapping[str, Any], altitude_m: float | None, source: str,
+                       has_map: bool = False) -> None:
+    """The rules between channel.model, its parameters, channel.los, the map and the altitude.
 
-    ``table`` and ``altitude_m`` as written (already validated key by key), for the messages.
+    ``table`` and ``altitude_m`` as written (already validated key by key), for the messages;
+    ``has_map``: whether the scenario has a ``[map]`` (which ``los = "map"`` needs).
     """
     model = table.get("model", SCENARIO_DEFAULTS["channel_model"])
     if model == "al-hourani" and "environment" not in table:
@@ -495,7 +524,7 @@ def check_channel_keys(table: Mapping[str, Any], altitude_m: float | None, sourc
                 f'channel.model = "al-hourani" (the model is {format_value(model)})',
                 key=f"channel.{name}")
     mode = table.get("los")
-    if mode == "map":
+    if mode == "map" and not has_map:
         raise ScenarioError(source, 'channel.los = "map": needs a [map] (a city map with '
                             "buildings), which the scenario lacks", key="channel.los")
     if mode is not None and mode not in channel.los_modes(model):

@@ -1,0 +1,332 @@
+"""City maps: buildings, no-fly zones and landing zones over a scenario's grid.
+
+A `CityMap` holds three boolean layers over the cells, indexed ``[ix][iy]`` like every array of
+the package, and the buildings' height. This module states, once each:
+
+- the PNG convention (`read_png`, `write_png`): an image N1 pixels wide and N2 pixels high,
+  north-up, pixel (row r, column c) is cell (ix = c, iy = N2 - 1 - r); a nonzero red channel
+  marks a no-fly zone, green a building, blue a start/landing zone;
+- which cells are blocked at an altitude H (`CityMap.blocked`): the no-fly cells and the
+  building cells whose height is at least H (a building without a height is taller than any
+  UAV); every other cell is free;
+- the fewest steps from every cell to a target through free cells (`bfs_distance`), the
+  breadth-first distance the MDP, the planner and the scenario's validation all use;
+- the geometric line of sight between the UAV over each cell centre and each ground user
+  (`line_of_sight`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections import deque
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+
+__all__ = [
+    "UNREACHABLE",
+    "CityMap",
+    "bfs_distance",
+    "line_of_sight",
+    "read_png",
+    "write_png",
+]
+
+UNREACHABLE = int(np.iinfo(np.int32).max)
+"""The distance `bfs_distance` gives a cell from which the target cannot be reached (2**31 - 1).
+
+Larger than any step budget a model can hold (the planner's tables and the learners' arrays
+are bounded far below it by the memory limit), so that a rule such as ``steps_left <
+distance`` reads "out of reach" for it; small enough that differences of int64 never
+overflow."""
+
+_LAYERS = ("buildings", "no_fly", "landing")
+_CHANNEL = {"no_fly": 0, "buildings": 1, "landing": 2}  # the PNG channel of each layer
+
+
+def _layer(values: object, name: str) -> BoolArray:
+    array = np.array(values, dtype=np.bool_)
+    if array.ndim != 2:
+        raise ValueError(f"CityMap.{name} must be a 2-D array (N1, N2), not shape {array.shape}")
+    array.flags.writeable = False
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class CityMap:
+    """A city map over an N1 x N2 grid: three read-only bool layers ``[ix][iy]`` and a height.
+
+    ``buildings``: the cells a building occupies (its whole square, from the ground up);
+    ``no_fly``: the cells the UAV may never enter; ``landing``: the start/landing zones (drawn
+    and kept, no effect on flight); ``building_height_m``: the height h of every building in
+    m, or None for buildings taller than any UAV. Two maps are equal when their layers and
+    height are.
+    """
+
+    buildings: BoolArray
+    no_fly: BoolArray
+    landing: BoolArray
+    building_height_m: float | None = None
+
+    def __post_init__(self) -> None:
+        """Copy the layers as read-only bool arrays and check their shapes and the height."""
+        for name in _LAYERS:
+            object.__setattr__(self, name, _layer(getattr(self, name), name))
+        if not self.buildings.shape == self.no_fly.shape == self.landing.shape:
+            raise ValueError("CityMap layers must have one shape: buildings "
+                             f"{self.buildings.shape}, no_fly {self.no_fly.shape}, landing "
+                             f"{self.landing.shape}")
+        h = self.building_height_m
+        if h is not None and not (math.isfinite(h) and h > 0):
+            raise ValueError(f"CityMap.building_height_m = {h!r}: must be > 0 and finite, or "
+                             "None (taller than any UAV)")
+
+    @classmethod
+    def from_cells(cls, cells: tuple[int, int], buildings: Iterable[Sequence[int]] = (),
+                   no_fly: Iterable[Sequence[int]] = (), landing: Iterable[Sequence[int]] = (),
+                   building_height_m: float | None = None) -> CityMap:
+        """A map from lists of cells [ix, iy]; raises ValueError for a cell outside the grid."""
+        layers = {}
+        for name, given in zip(_LAYERS, (buildings, no_fly, landing), strict=True):
+            layer = np.zeros(cells, dtype=np.bool_)
+            for i, cell in enumerate(given):
+                ix, iy = (int(v) for v in cell)
+                if not (0 <= ix < cells[0] and 0 <= iy < cells[1]):
+                    raise ValueError(f"{name}[{i}] = [{ix}, {iy}]: outside the grid (ix in 0.."
+                                     f"{cells[0] - 1}, iy in 0..{cells[1] - 1})")
+                layer[ix, iy] = True
+            layers[name] = layer
+        return cls(**layers, building_height_m=building_height_m)
+
+    @property
+    def cells(self) -> tuple[int, int]:
+        """The grid (N1, N2) the map covers."""
+        n1, n2 = self.buildings.shape
+        return int(n1), int(n2)
+
+    def blocked(self, altitude_m: float) -> BoolArray:
+        """The cells the UAV cannot enter at altitude H: no-fly cells, buildings with h >= H."""
+        h = self.building_height_m
+        tall = self.buildings if h is None or h >= altitude_m else np.zeros_like(self.buildings)
+        out = self.no_fly | tall
+        out.flags.writeable = False
+        return out
+
+    def heights_m(self) -> FloatArray:
+        """Each cell's building height in m: 0 without a building, inf for an unbounded one."""
+        h = math.inf if self.building_height_m is None else self.building_height_m
+        return np.where(self.buildings, h, 0.0)
+
+    def cell_lists(self) -> dict[str, list[list[int]]]:
+        """Each layer as its sorted list of cells [ix, iy] (the scenario file's inline form)."""
+        return {name: [[int(ix), int(iy)] for ix, iy in np.argwhere(getattr(self, name))]
+                for name in _LAYERS}
+
+    def __eq__(self, other: object) -> bool:
+        """Equal layers and height."""
+        if not isinstance(other, CityMap):
+            return NotImplemented
+        return (self.building_height_m == other.building_height_m
+                and all(np.array_equal(getattr(self, n), getattr(other, n)) for n in _LAYERS))
+
+    def __hash__(self) -> int:
+        """The hash of the layers' bytes, their shape and the height."""
+        return hash((self.cells, self.building_height_m,
+                     *(getattr(self, n).tobytes() for n in _LAYERS)))
+
+
+# ---------------------------------------------------------------------------------------------
+# The PNG convention
+# ---------------------------------------------------------------------------------------------
+def read_png(path: str | Path, cells: tuple[int, int]) -> CityMap:
+    """The map of a PNG image (red: no-fly, green: building, blue: landing; north-up).
+
+    The image must be N1 pixels wide and N2 pixels high (``cells`` = (N1, N2)); pixel (row r,
+    column c) is cell (ix = c, iy = N2 - 1 - r). A palette, grey or alpha image is read as its
+    RGB colours. Raises ValueError for an unreadable file or a wrong size (naming both sizes);
+    the map's buildings have no height (set it with ``dataclasses.replace``).
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as image:
+            size = image.size
+            rgb = np.asarray(image.convert("RGB"))
+    except (OSError, UnidentifiedImageError) as err:
+        raise ValueError(f"cannot read the image: {err}") from None
+    if size != (cells[0], cells[1]):
+        raise ValueError(f"the image is {size[0]} x {size[1]} pixels (width x height) but the "
+                         f"grid is {cells[0]} x {cells[1]} cells (N1 x N2); they must be equal")
+    # rgb[r, c] is cell (c, N2 - 1 - r): the layer [ix][iy] is the channel flipped and transposed.
+    layers = {name: rgb[::-1, :, ch].T != 0 for name, ch in _CHANNEL.items()}
+    return CityMap(**layers)
+
+
+def png_pixels(city_map: CityMap) -> np.ndarray:
+    """The map's RGB image (N2 rows, N1 columns, uint8): 255 where a layer is set, else 0."""
+    n1, n2 = city_map.cells
+    rgb = np.zeros((n2, n1, 3), dtype=np.uint8)
+    for name, ch in _CHANNEL.items():
+        rgb[:, :, ch] = np.where(getattr(city_map, name).T[::-1], 255, 0)
+    return rgb
+
+
+def write_png(path: str | Path, city_map: CityMap) -> None:
+    """Write the map as a PNG in `read_png`'s convention, atomically (a temporary, renamed).
+
+    The height is not part of the image (it belongs to the scenario: ``map.building_height_m``).
+    """
+    from PIL import Image
+
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                               dir=target.parent if str(target.parent) else ".")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            Image.fromarray(png_pixels(city_map), mode="RGB").save(handle, format="PNG")
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+# ---------------------------------------------------------------------------------------------
+# Breadth-first distance through free cells
+# ---------------------------------------------------------------------------------------------
+def bfs_distance(free: BoolArray, target: tuple[int, int]) -> IntArray:
+    """The fewest steps from every cell to ``target`` through free cells, shape (N1, N2).
+
+    A step moves to one of the four neighbours inside the grid; every cell of the path,
+    ``target`` included, must be free (``free[ix, iy]``). A blocked cell, and a free cell from
+    which ``target`` cannot be reached, get `UNREACHABLE`; so does every cell when ``target``
+    itself is blocked. On a grid where every cell is free this is the Manhattan distance, which
+    is then computed in closed form.
+    """
+    free = np.asarray(free, dtype=np.bool_)
+    n1, n2 = free.shape
+    tx, ty = target
+    if free.all():
+        ix, iy = np.meshgrid(np.arange(n1), np.arange(n2), indexing="ij")
+        return (np.abs(ix - tx) + np.abs(iy - ty)).astype(np.int64)
+    dist = np.full(n1 * n2, UNREACHABLE, dtype=np.int64)
+    if not free[tx, ty]:
+        return dist.reshape(n1, n2)
+    open_ = free.ravel()
+    start = tx * n2 + ty
+    dist[start] = 0
+    queue = deque([start])
+    while queue:
+        c = queue.popleft()
+        ix, iy = divmod(c, n2)
+        d = dist[c] + 1
+        for nb, ok in ((c + n2, ix + 1 < n1), (c - n2, ix > 0), (c + 1, iy + 1 < n2),
+                       (c - 1, iy > 0)):
+            if ok and open_[nb] and dist[nb] == UNREACHABLE:
+                dist[nb] = d
+                queue.append(nb)
+    return dist.reshape(n1, n2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometric line of sight
+# ---------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _blocks(px: float, py: float, qx: float, qy: float, x0: float, y0: float,
+            altitude: float, height: float) -> bool:  # pragma: no cover - compiled
+    """Whether the block over the open unit square [x0, x0+1] x [y0, y0+1] cuts the segment.
+
+    Cell units; the segment runs from the UAV (px, py, H) to the user (qx, qy, 0). It is cut
+    iff some t in [0, 1] with p(t) inside the open square has H (1 - t) < h. The entry and exit
+    parameters of the square along each axis are fractions num / den with den > 0, compared by
+    cross-multiplication (a corner touch compares equal and does not cut).
+    """
+    dx, dy = qx - px, qy - py
+    if dx > 0:
+        lxn, hxn, xd = x0 - px, x0 + 1.0 - px, dx
+    elif dx < 0:
+        lxn, hxn, xd = px - x0 - 1.0, px - x0, -dx
+    elif x0 < px < x0 + 1.0:
+        lxn, hxn, xd = -1.0, 2.0, 1.0  # inside for every t: (-1, 2) covers [0, 1]
+    else:
+        return False
+    if dy > 0:
+        lyn, hyn, yd = y0 - py, y0 + 1.0 - py, dy
+    elif dy < 0:
+        lyn, hyn, yd = py - y0 - 1.0, py - y0, -dy
+    elif y0 < py < y0 + 1.0:
+        lyn, hyn, yd = -1.0, 2.0, 1.0
+    else:
+        return False
+    # entry a = max(lo_x, lo_y), exit b = min(hi_x, hi_y): blocked iff a < b, a < 1, b > 0
+    # and H (1 - b) < h (the height just before the exit is the lowest inside).
+    if not (lxn < xd and lyn < yd and hxn > 0.0 and hyn > 0.0):
+        return False
+    if not (lxn * yd < hyn * xd and lyn * xd < hxn * yd):
+        return False
+    return altitude * (xd - hxn) < height * xd and altitude * (yd - hyn) < height * yd
+
+
+@numba.njit(cache=True)
+def _los_kernel(heights: np.ndarray, altitude: float, users: np.ndarray, out: np.ndarray
+                ) -> None:  # pragma: no cover - compiled
+    n1, n2 = heights.shape
+    for i in range(n1):
+        px = i + 0.5
+        for j in range(n2):
+            py = j + 0.5
+            for k in range(users.shape[0]):
+                qx, qy = users[k, 0], users[k, 1]
+                xlo, xhi = min(px, qx), max(px, qx)
+                c_lo = max(0, int(math.floor(xlo)))
+                c_hi = min(n1 - 1, int(math.floor(xhi)))
+                clear = True
+                for c in range(c_lo, c_hi + 1):
+                    a, b = max(xlo, float(c)), min(xhi, float(c + 1))
+                    if qx == px:
+                        ya, yb = py, qy
+                    else:
+                        slope = (qy - py) / (qx - px)
+                        ya, yb = py + (a - px) * slope, py + (b - px) * slope
+                    r_lo = max(0, int(math.floor(min(ya, yb))) - 1)
+                    r_hi = min(n2 - 1, int(math.floor(max(ya, yb))) + 1)
+                    for r in range(r_lo, r_hi + 1):
+                        h = heights[c, r]
+                        if h > 0.0 and _blocks(px, py, qx, qy, float(c), float(r), altitude, h):
+                            clear = False
+                            break
+                    if not clear:
+                        break
+                out[i, j, k] = clear
+
+
+def line_of_sight(city_map: CityMap, altitude_m: float, origin_m: tuple[float, float],
+                  cell_size_m: tuple[float, float], users_m: FloatArray) -> BoolArray:
+    """Whether each link is in line of sight: bool (N1, N2, K), True where LoS.
+
+    The UAV flies over each cell centre at altitude H = ``altitude_m``; user k stands on the
+    ground at ``users_m[k]`` (x, y in m; outside the area allowed). A building fills its cell's
+    square from the ground to its height h (unbounded without ``building_height_m``); the
+    blocks' union is the city. A link is NLoS iff the open segment from the UAV to the user
+    meets the interior of a block: with p(t), t in [0, 1], the segment's horizontal projection
+    and H (1 - t) its height, some t with p(t) inside the open square of a building has
+    H (1 - t) < h. A segment that only touches the blocks' outer surface (a corner, an edge, a
+    roof) keeps LoS; a user inside a building's square is NLoS from everywhere. (The UAV is
+    never over a grid line, so a segment cannot run along the shared face of two blocks: the
+    union's interior is met exactly where some open square is.) Compiled with Numba; each link
+    tests only the cells its projection crosses.
+    """
+    users = np.asarray(users_m, dtype=np.float64).reshape(-1, 2)
+    w, h = cell_size_m
+    cell_units = np.column_stack([(users[:, 0] - origin_m[0]) / w,
+                                  (users[:, 1] - origin_m[1]) / h])
+    out = np.empty((*city_map.cells, users.shape[0]), dtype=np.bool_)
+    _los_kernel(np.ascontiguousarray(city_map.heights_m()), float(altitude_m),
+                np.ascontiguousarray(cell_units), out)
+    return out
