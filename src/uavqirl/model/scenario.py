@@ -17,7 +17,6 @@ import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from functools import cached_property
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -25,12 +24,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model import channel, energy, maps, shadowing
+from uavqirl.model import fading as fading_models
 from uavqirl.model.energy_keys import (
     ROTARY_WING,
     read_rotary_wing,
     rotary_wing_table,
 )
 from uavqirl.model.map_keys import check_flight, default_los_mode, map_table, read_map
+from uavqirl.model.preset_files import preset_names, preset_text, read_source
 from uavqirl.model.scenario_checks import RATE_LIMIT, check_rates
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
@@ -135,7 +136,7 @@ class Scenario:
     @classmethod
     def load(cls, name_or_path: str | Path) -> Scenario:
         """Load a preset by name (``paper-env1``, ...) or a TOML file by path."""
-        text, source, stem = _read_source(str(name_or_path))
+        text, source, stem = read_source(str(name_or_path))
         return cls.from_toml(text, source=source, default_name=stem)
 
     @classmethod
@@ -327,6 +328,12 @@ class Scenario:
         out.flags.writeable = False
         return out
 
+    def _los_map(self) -> NDArray[np.bool_] | None:
+        """`los` per flat cell, (N1 N2, K), under ``map``; None under the other modes."""
+        if self.los_mode != "map":
+            return None
+        return self.los().reshape(self.n_cells, len(self.users))
+
     def los(self) -> NDArray[np.bool_]:
         """Whether each link is in line of sight, (N1, N2, K) bool, True where LoS (read-only).
 
@@ -371,12 +378,14 @@ class Scenario:
             return np.zeros((*self.cells, len(self.users)))
         return self._shadowing.reshape(self.cells[0], self.cells[1], len(self.users)).copy()
 
+    def _users_xyz(self) -> NDArray[np.float64]:
+        return np.array([[*u.position_m, 0.0] for u in self.users], dtype=np.float64)
+
     @cached_property
     def _user_rates(self) -> NDArray[np.float64]:
-        users_xyz = np.array([[*u.position_m, 0.0] for u in self.users], dtype=np.float64)
         rates = channel.user_rates_bps(
             self._centres_xyz,
-            users_xyz,
+            self._users_xyz(),
             np.array([u.power_w for u in self.users]),
             np.array([u.noise_w for u in self.users]),
             np.array([u.bandwidth_hz for u in self.users]),
@@ -387,12 +396,39 @@ class Scenario:
             shadowing_db=self._shadowing,
             fading=self.fading,
             rician_k_db=self.rician_k_db,
-            **({"los_map": self.los().reshape(self.n_cells, len(self.users))}
-               if self.los_mode == "map" else {}),
+            los_map=self._los_map(),
         )
         out = rates.reshape(self.cells[0], self.cells[1], len(self.users))
         out.flags.writeable = False
         return out
+
+    def fading_draws(self) -> fading_models.FadingDraws:
+        """What sampled-fading rewards draw from (`uavqirl.model.fading.FadingDraws`).
+
+        Under ``channel.fading_rewards = "sampled"``: each link's mean SNR over each flat cell
+        (per LoS state under ``expected-rate``, with P_LoS), from the same losses as the
+        expected rate field (`uavqirl.model.channel.link_losses`). Under ``"expected"``:
+        `uavqirl.model.fading.NO_FADING_DRAWS` (nothing is drawn). Computed on each call.
+        """
+        if self.fading_rewards != "sampled":
+            return fading_models.NO_FADING_DRAWS
+        losses = channel.link_losses(self._centres_xyz, self._users_xyz(), self.carrier_hz,
+                                     self.channel_model, self.los_mode, self.channel_parameters,
+                                     self._shadowing, self._los_map())
+        power = np.array([u.power_w for u in self.users])
+        noise = np.array([u.noise_w for u in self.users])
+
+        def mean_snr(loss_db: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+            if loss_db is None:
+                return None
+            with np.errstate(over="ignore", divide="ignore", under="ignore"):
+                return channel.snr(loss_db, power, noise)
+
+        snr_los = mean_snr(losses.los_db)
+        assert snr_los is not None
+        return fading_models.fading_draws(
+            snr_los, mean_snr(losses.nlos_db), losses.p_los,
+            np.array([u.bandwidth_hz for u in self.users]), self.fading, self.rician_k_db)
 
     def user_rate_field(self) -> NDArray[np.float64]:
         """Each user's rate (bit/s) with the UAV over each cell centre: shape (N1, N2, K)."""
@@ -440,38 +476,6 @@ def as_scenario(scenario: ScenarioLike) -> Scenario:
     if isinstance(scenario, str | Path):
         return Scenario.load(scenario)
     raise TypeError(f"scenario must be a Scenario, a preset name or a path, not {scenario!r}")
-
-
-def preset_names() -> list[str]:
-    """Names of the built-in presets."""
-    folder = resources.files("uavqirl.model") / "presets"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
-
-
-def preset_text(name: str) -> str:
-    """A preset's TOML file, as shipped."""
-    if name not in preset_names():
-        raise ScenarioError(name, "no such preset (presets: " + ", ".join(preset_names()) + ")")
-    path = resources.files("uavqirl.model") / "presets" / f"{name}.toml"
-    return path.read_text(encoding="utf-8")
-
-
-def _read_source(name_or_path: str) -> tuple[str, str, str]:
-    """(text, source label, default name) of a preset name or a file path."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml" and name_or_path in preset_names():
-        return preset_text(name_or_path), f"preset:{name_or_path}", name_or_path
-    if not path.is_file():
-        hint = "no such file" if not path.exists() else "not a file"
-        raise ScenarioError(
-            name_or_path,
-            f"{hint}, and not a preset (presets: {', '.join(preset_names())})",
-        )
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(name_or_path, f"cannot read: {err}") from None
-    return text, str(path), path.stem
 
 
 def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
