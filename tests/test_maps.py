@@ -418,3 +418,26 @@ def test_planner_esutr_and_shortest_path_match_the_walks() -> None:
     assert shortest.steps == fewest
     best_short = max(esutr(w) for w in walks if len(w) - 1 == fewest)
     assert math.isclose(shortest.value, best_short, rel_tol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# Random layouts (sweeps) on a map
+# ---------------------------------------------------------------------------------------------
+def test_random_layouts_place_users_in_free_cells_only() -> None:
+    from uavqirl.experiments.sweepfile import random_layouts
+
+    table = {"buildings": [[1, 0], [1, 1], [2, 1], [3, 1]], "no_fly": [[4, 0]]}
+    base = Scenario.from_dict(map_data(map_table=table))
+    blocked = blocked_set(table)
+    layouts = random_layouts(base, 4, 30, seed=3)
+    cells = [s.cell_of(u.position_m) for s in layouts for u in s.users]
+    assert len(cells) == 120
+    assert not set(cells) & blocked
+    assert len(set(cells)) > 5  # spread over the free cells
+    assert all(s.city_map == base.city_map for s in layouts)
+    # the same draws as on the open field wherever the first draw was free
+    open_field = random_layouts(Scenario.from_dict(map_data()), 4, 30, seed=3)
+    kept = [(a.position_m, b.position_m) for s, t in zip(layouts, open_field, strict=True)
+            for a, b in zip(s.users, t.users, strict=True)
+            if s.cell_of(b.position_m) not in blocked]
+    assert kept and all(a == b for a, b in kept)
