@@ -13,6 +13,7 @@ Commands::
     uavqirl reproduce [--out DIR] [--seeds N] [--episodes N] [--quick] [--force | --resume]
     uavqirl sweep [SWEEP.toml | --study NAME] --out DIR [--backend B] [--resume]
     uavqirl results DIR [--json [--series]]
+    uavqirl map generate --kind {manhattan,mixed} --cells N1 N2 [--seed S] --out FILE.png
 
 A SCENARIO is a preset name (``paper-env1``, ...) or a path to a TOML scenario file. An
 ALGORITHM is any name in `uavqirl.agents.ALGORITHMS` (built in, or added with
@@ -35,9 +36,10 @@ Conventions every command follows (so that scripts can rely on them):
   on stderr, after a successful command; they never change the exit status.
 - Ctrl-C: exit status 130 and one line on stderr.
 
-The commands live in three modules, by what they work on: `uavqirl.cli.scenario_commands`
-(scenario, plan), `uavqirl.cli.learn_commands` (algorithms, train, evaluate) and
-`uavqirl.cli.experiment_commands` (reproduce, sweep, results); `uavqirl.cli.output` formats their
+The commands live in four modules, by what they work on: `uavqirl.cli.scenario_commands`
+(scenario, plan), `uavqirl.cli.learn_commands` (algorithms, train, evaluate),
+`uavqirl.cli.experiment_commands` (reproduce, sweep, results) and `uavqirl.cli.map_commands`
+(map generate); `uavqirl.cli.output` formats their
 text. This module holds the parser and runs a command under the conventions above.
 
 Adding a command: write ``cmd_NAME(args) -> str`` and ``add_NAME(subparsers)`` (which builds
@@ -57,6 +59,7 @@ from typing import Any, NoReturn
 from uavqirl import __version__
 from uavqirl.cli.experiment_commands import add_reproduce, add_results, add_sweep
 from uavqirl.cli.learn_commands import add_algorithms, add_evaluate, add_train
+from uavqirl.cli.map_commands import add_map
 from uavqirl.cli.output import PROG, TEXT_WIDTH, json_text, one_line
 from uavqirl.cli.scenario_commands import (
     add_plan,
@@ -83,7 +86,7 @@ class _Parser(argparse.ArgumentParser):
 
 COMMANDS: list[Callable[[Any], None]] = [
     add_scenario, add_plan, add_algorithms, add_train, add_evaluate, add_reproduce,
-    add_sweep, add_results,
+    add_sweep, add_results, add_map,
 ]
 """Each adds one top-level command (its parser and handler) to the subparsers."""
 

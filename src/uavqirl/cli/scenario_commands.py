@@ -85,7 +85,8 @@ def radio_json_dict(scenario: Scenario) -> dict[str, Any]:
 def _radio_lines(s: Scenario) -> list[tuple[str, str]]:
     """The radio rows of ``scenario show``: LoS mode, model parameters, fading, shadowing."""
     r = radio_json_dict(s)
-    rows = [("los", f"{r['los']}" + (" (the model's default)" if s.channel_los is None else ""))]
+    default = " (the default over a city map)" if r["los"] == "map" else " (the model's default)"
+    rows = [("los", f"{r['los']}" + (default if s.channel_los is None else ""))]
     if "environment" in r:
         p = r["parameters"]
         rows.append(("environment", f"{r['environment']}: a {num(p['a'])}, b {num(p['b'])} "
@@ -173,11 +174,61 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
                     f"{num(s.destination_factor)} (bonus "
                     f"{rate_text(s.destination_factor * max_rate)} bit/s)"),
         ("formulation", s.formulation),
+        *([_map_line(s)] if s.city_map is not None else []),
     ])
     lines += ["", f"users ({len(s.users)})", *_userstext_table(s)]
     lines += ["", "noise per user", *_noise_table(s)]
     lines += ["", "reward field R (sum rate, bit/s) over the grid", *render_map(s)]
+    if s.city_map is not None:
+        lines += ["", "city map (north up)", *city_map_lines(s)]
     return lines
+
+
+def _map_line(s: Scenario) -> tuple[str, str]:
+    """The ``map`` row of ``scenario show``: what the map holds and what blocks flight."""
+    city = s.city_map
+    assert city is not None
+    h = city.building_height_m
+    height = ("taller than any UAV" if h is None else
+              f"{num(h)} m, {'blocking' if h >= s.altitude_m else 'below'} H = "
+              f"{num(s.altitude_m)} m")
+    free = int(s.free_cells().sum())
+    return ("map", f"{int(city.buildings.sum())} building cells ({height}), "
+                   f"{int(city.no_fly.sum())} no-fly, {int(city.landing.sum())} landing; "
+                   f"{free} of {s.n_cells} cells free")
+
+
+def city_map_lines(s: Scenario) -> list[str]:
+    """The city map as text, north up: ``#`` a blocked building, ``b`` a building the UAV flies
+    over, ``X`` a no-fly cell, ``L`` a landing zone, ``.`` a free cell; ``S``, ``D`` and ``U``
+    mark the start, the destination and the users' cells (a user in a blocked cell shows the
+    cell's mark in lower case where it has one)."""
+    city = s.city_map
+    assert city is not None
+    n1, n2 = s.cells
+    label_w = len(str(n2 - 1))
+    width = 2 if label_w + 3 + 2 * n1 + 1 <= 100 else 1
+    blocked = s.free_cells()
+    users = {s.cell_of(u.position_m) for u in s.users
+             if s.x_m[0] <= u.position_m[0] <= s.x_m[1] and s.y_m[0] <= u.position_m[1] <= s.y_m[1]}
+    rows = []
+    for iy in range(n2 - 1, -1, -1):
+        row = ""
+        for ix in range(n1):
+            cell = (ix, iy)
+            mark = ("X" if city.no_fly[cell] else "#" if not blocked[cell]
+                    else "b" if city.buildings[cell] else "L" if city.landing[cell] else ".")
+            if cell == s.start_cell:
+                mark = "S"
+            elif cell == s.destination_cell:
+                mark = "D"
+            elif cell in users:
+                mark = "U"
+            row += mark * width
+        rows.append(f"{iy:>{label_w}} |{row}|")
+    legend = ("# building (blocked), b building below the UAV, X no-fly, L landing zone, "
+              ". free, S start, D destination, U users")
+    return [*rows, f"{'':>{label_w}}  ix 0 .. {n1 - 1} left to right", legend]
 
 
 def cmd_scenario_show(args: argparse.Namespace) -> str:
