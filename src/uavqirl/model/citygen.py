@@ -18,8 +18,8 @@ the same map on every machine:
     the quadrant at (3/4, 1/4) of the area (an airfield, a hospital's helipad zone).
 
 In both, the start/landing zones are the 2 x 2 corners (0, 0) and (N1 - 1, N2 - 1) (blue in the
-PNG), kept free of buildings and no-fly cells, and every free cell of the streets network
-connects them. The buildings have no height of their own: a scenario gives it
+PNG), kept free of buildings and no-fly cells, and the streets connect them (on a grid too
+small for the no-fly zone to leave a way round it, the zone is left out). The buildings have no height of their own: a scenario gives it
 (``map.building_height_m``).
 """
 
@@ -122,7 +122,15 @@ def generate_map(kind: str, cells: tuple[int, int], seed: int) -> CityMap:
     buildings &= ~landing
     no_fly &= ~landing
     city = CityMap(buildings, no_fly, landing)
-    distance = bfs_distance(~city.blocked(math.inf), (n1 - 1, n2 - 1))
-    if distance[0, 0] == UNREACHABLE:  # pragma: no cover - the streets connect the corners
+    if _connected(city):
+        return city
+    city = CityMap(buildings, np.zeros_like(no_fly), landing)  # a grid too small for the zone
+    if not _connected(city):  # pragma: no cover - the streets connect the corners
         raise AssertionError(f"{kind} map of seed {seed}: the landing zones are not connected")
     return city
+
+
+def _connected(city: CityMap) -> bool:
+    """Whether the two landing corners connect through cells free at any altitude."""
+    n1, n2 = city.cells
+    return bool(bfs_distance(~city.blocked(math.inf), (n1 - 1, n2 - 1))[0, 0] != UNREACHABLE)
