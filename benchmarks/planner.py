@@ -1,7 +1,8 @@
 """Benchmark of the exact planner (uavqirl.model.planning) on a large grid.
 
 A 2 km x 2 km area of 100 x 100 cells (20 m = V*T), 900 steps (E = 1800 s, T = 2 s), eight
-ground users; both objectives under both formulations. Each figure is the best of a few repeats
+ground users; both objectives under both formulations; then the same rows on a 50 x 50 city
+map (the city-mixed-50 preset) with a 300-step budget. Each figure is the best of a few repeats
 (seconds): "plan" times `plan_model` on a built model; "build + plan" also builds the model
 (rate field included) from a fresh `Scenario`, as `plan(scenario, ...)` does.
 
@@ -99,6 +100,34 @@ def main() -> None:
         t_total, _ = best_of(args.repeats, functools.partial(build_and_plan, fn, form))
         print(f"  {objective:<22} {formulation:<11} {t_plan:>8.3f} {t_total:>11.3f} "
               f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
+    city_map_rows(args.repeats, cases)
+
+
+def city_map_dict() -> dict[str, Any]:
+    """The 50 x 50 city preset (city-mixed-50) with a 300-step budget (E = 600 s)."""
+    data = Scenario.load("city-mixed-50").to_dict()
+    data["uav"]["max_flight_s"] = 300 * data["uav"]["slot_s"]
+    return data
+
+
+def city_map_rows(repeats: int, cases: list[tuple[str, str, Callable[[Model], Plan]]]) -> None:
+    """The rows "50 x 50 map, 300-step budget": city-mixed-50 (20 users, its buildings, a
+    no-fly zone, geometric LoS); "build+plan" includes the LoS and the rate field."""
+    scenario = Scenario.from_dict(city_map_dict())
+    print()
+    print(f"  50 x 50 map, 300-step budget (city-mixed-50: {len(scenario.users)} users, "
+          f"{int(scenario.free_cells().sum())} free cells, max_steps {scenario.max_steps})")
+    t_build, _ = best_of(repeats, lambda: build_model(Scenario.from_dict(city_map_dict())))
+    print(f"  model build alone (fresh Scenario, LoS and rate field included): {t_build:.3f} s")
+    for objective, formulation, fn in cases:
+        form = "paper" if formulation == "-" else formulation
+        model = build_model(scenario, form)
+        t_plan, p = best_of(repeats, functools.partial(fn, model))
+        t_total, _ = best_of(repeats, lambda fn=fn, form=form: fn(
+            build_model(Scenario.from_dict(city_map_dict()), form)))
+        print(f"  {objective:<22} {formulation:<11} {t_plan:>8.3f} {t_total:>11.3f} "
+              f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
+
 
 if __name__ == "__main__":
     main()

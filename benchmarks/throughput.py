@@ -12,6 +12,8 @@ warm (the same cache again, in another subprocess), each as the first ``learn(1)
 the first ``learn_checkpointed(1, 1)`` (together what `uavqirl.agents.training.warm_up`, and so
 ``uavqirl train``, pays before learning). Targets: >= 20 million agent steps/s and
 >= 150x the oracle for qirl and both Q-learning variants, >= 2 million for qirl-grover.
+Then sampled-fading rewards beside expected ones, and the city maps (city-manhattan-32 and the
+50 x 50 city-mixed-50) beside the base scenario: on the 50 x 50 map at least half its rate.
 """
 
 from __future__ import annotations
@@ -170,6 +172,7 @@ def main() -> None:
           "for both QiRL forms, tests/test_agents.py's Q-learning for the others))")
 
     sampled_rows(args.scenario, args.formulation, args.episodes, args.repeats)
+    map_rows(model, args.formulation, args.episodes, args.repeats)
 
     print()
     print("compile time (s), reported apart from the throughput above")
@@ -234,6 +237,30 @@ def sampled_rows(base: str, formulation: str, episodes: int, repeats: int) -> No
             slow, _ = rate_of(name, sampled, episodes, repeats)
             cost_ns = (1.0 / slow - 1.0 / fast) / users * 1e9
             print(f"  {name:<21}{fading:<10}{fast:>14,.0f}{slow:>14,.0f}{cost_ns:>14.1f}")
+
+
+MAP_PRESETS = ("city-manhattan-32", "city-mixed-50")
+
+
+def map_rows(base: Any, formulation: str, episodes: int, repeats: int) -> None:
+    """Steps/s on the city maps beside the base scenario's (the 10 x 10 figure by default).
+
+    Target: on the 50 x 50 map at least half the base's rate for every learner.
+    """
+    print()
+    print(f"city maps ({formulation}): long run steps/s, best of {repeats}; target on the "
+          "50 x 50 map: >= 0.5 x the base scenario's")
+    print(f"  {'learner':<21}{base.scenario.name:>18}" + "".join(f"{n:>20}" for n in MAP_PRESETS)
+          + f"{'50x50 / base':>14}")
+    models = [build_model(Scenario.load(n), formulation) for n in MAP_PRESETS]
+    for name in LEARNERS:
+        for m in models:
+            get_algorithm(name)(m, None, np.random.default_rng(0)).learn(1)  # compile, warm
+        ref, _ = rate_of(name, base, episodes, repeats)
+        rates = [rate_of(name, m, episodes, repeats)[0] for m in models]
+        ratio = rates[-1] / ref
+        print(f"  {name:<21}{ref:>18,.0f}" + "".join(f"{r:>20,.0f}" for r in rates)
+              + f"{ratio:>10.2f} {'met' if ratio >= 0.5 else 'NOT MET'}")
 
 
 def _kernel_of(name: str) -> Any:

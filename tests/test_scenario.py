@@ -354,7 +354,8 @@ def test_a_folder_is_not_a_file(tmp_path: Path) -> None:
 
 def test_unknown_preset_name() -> None:
     with pytest.raises(ScenarioError, match=r"paper-env3: no such file, and not a preset "
-                       r"\(presets: paper-env1, paper-env1-thermal, paper-env2"):
+                       r"\(presets: city-manhattan-32, city-mixed-50, paper-env1, "
+                       r"paper-env1-thermal, paper-env2"):
         Scenario.load("paper-env3")
 
 
