@@ -51,7 +51,8 @@ def flood(free: np.ndarray, start: tuple[int, int]) -> set[tuple[int, int]]:
 def test_layouts_keep_their_promises(kind: str, cells: tuple[int, int], seed: int) -> None:
     city = generate_map(kind, cells, seed)
     n1, n2 = cells
-    assert city.cells == cells and city.building_height_m is None
+    assert city.cells == cells
+    assert city.building_height_m is None
     corners = [(0, 0), (1, 0), (0, 1), (1, 1), (n1 - 1, n2 - 1), (n1 - 2, n2 - 1),
                (n1 - 1, n2 - 2), (n1 - 2, n2 - 2)]
     assert sorted(map(tuple, np.argwhere(city.landing))) == sorted(corners)
@@ -59,8 +60,10 @@ def test_layouts_keep_their_promises(kind: str, cells: tuple[int, int], seed: in
     free = ~(city.buildings | city.no_fly)
     assert (n1 - 1, n2 - 1) in flood(free, (0, 0))
     # streets along the outer rows and columns (the landing corners aside)
-    assert not city.buildings[0, :].any() and not city.buildings[:, 0].any()
-    assert not city.buildings[-1, :].any() and not city.buildings[:, -1].any()
+    assert not city.buildings[0, :].any()
+    assert not city.buildings[:, 0].any()
+    assert not city.buildings[-1, :].any()
+    assert not city.buildings[:, -1].any()
     if cells[0] >= 20:
         assert 0.1 < city.buildings.mean() < 0.7
         assert city.no_fly.any()
@@ -78,8 +81,10 @@ def test_manhattan_blocks_are_rectangles_between_streets() -> None:
     street_rows = [iy for iy in range(32) if not city.buildings[:, iy].any()]
     # every building cell lies between a street column and a street row on each side
     for ix, iy in np.argwhere(city.buildings):
-        assert any(c < ix for c in street_cols) and any(c > ix for c in street_cols)
-        assert any(r < iy for r in street_rows) and any(r > iy for r in street_rows)
+        assert any(c < ix for c in street_cols)
+        assert any(c > ix for c in street_cols)
+        assert any(r < iy for r in street_rows)
+        assert any(r > iy for r in street_rows)
     gaps = np.diff(street_cols)
     assert set(gaps[gaps > 1]) <= {4, 5}  # blocks 3 or 4 cells wide (parks widen none)
 
@@ -149,7 +154,8 @@ def test_preset_map_is_the_shipped_png_and_the_generators(name: str) -> None:
     assert shipped == generated
     for layer in ("buildings", "no_fly", "landing"):
         assert np.array_equal(getattr(s.city_map, layer), getattr(shipped, layer))
-    assert s.start_cell == (0, 0) and s.destination_cell == (n - 1, n - 1)
+    assert s.start_cell == (0, 0)
+    assert s.destination_cell == (n - 1, n - 1)
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -196,5 +202,6 @@ def test_show_prints_the_city_map(capsys: pytest.CaptureFixture[str]) -> None:
                 assert mark in "XU"
             elif s.city_map.buildings[ix, iy]:
                 assert mark == "#"
-    assert rows[31].split("|")[1][:2] == "SS" and rows[0].split("|")[1][-2:] == "DD"
+    assert rows[31].split("|")[1][:2] == "SS"
+    assert rows[0].split("|")[1][-2:] == "DD"
     assert any(line.startswith("map ") and "blocking H = 60 m" in line for line in lines)

@@ -98,7 +98,9 @@ def test_adjacent_buildings_leave_no_gap() -> None:
     # buildings (2, 1) and (2, 2) share the face y = 40; a line crossing it obliquely is
     # blocked on both sides; the UAV never flies over a grid line, so no line runs along it.
     los = los_of([[90.0, 50.0], [90.0, 40.0]], [[2, 1], [2, 2]])
-    assert not los[0, 1, 0] and not los[0, 1, 1] and not los[0, 2, 1]
+    assert not los[0, 1, 0]
+    assert not los[0, 1, 1]
+    assert not los[0, 2, 1]
 
 
 def test_the_map_is_not_transposed() -> None:
@@ -170,7 +172,8 @@ def test_los_matches_dense_sampling(seed: int) -> None:
 def test_map_mode_is_the_default_over_buildings_and_picks_the_loss_per_link() -> None:
     users = [[90.0, 30.0], [90.0, 70.0]]
     s = scenario(users, [[2, 1]])
-    assert s.los_mode == "map" and s.channel_los is None
+    assert s.los_mode == "map"
+    assert s.channel_los is None
     los = s.los()
     params = s.channel_parameters
     model = channel.LOS_CHANNEL_MODELS["al-hourani"]

@@ -144,8 +144,10 @@ def test_to_toml_round_trip_with_height_and_landing() -> None:
     table = {**WALL, "landing": [[0, 0], [4, 2]], "building_height_m": 30.0}
     s = Scenario.from_dict(map_data(map_table=table))
     back = Scenario.from_toml(s.to_toml())
-    assert back == s and hash(back) == hash(s)
-    assert back.city_map is not None and back.city_map.building_height_m == 30.0
+    assert back == s
+    assert hash(back) == hash(s)
+    assert back.city_map is not None
+    assert back.city_map.building_height_m == 30.0
     assert back.to_dict()["map"] == table
 
 
@@ -259,7 +261,8 @@ def test_bfs_matches_relaxation(seed: int) -> None:
 def test_bfs_on_an_open_grid_is_manhattan() -> None:
     free = np.ones((6, 4), dtype=bool)
     d = maps.bfs_distance(free, (1, 3))
-    assert d[5, 0] == 4 + 3 and d[1, 3] == 0
+    assert d[5, 0] == 4 + 3
+    assert d[1, 3] == 0
     np.testing.assert_array_equal(d, relaxed_distances(free, (1, 3)))
 
 
@@ -268,7 +271,8 @@ def test_model_distance_goes_around_the_wall() -> None:
     m = build_model(s)
     d = m.distance.reshape(s.cells)
     assert d[0, 0] == 7  # up to the gap at (2, 2), across, down: Manhattan would say 5
-    assert d[2, 0] == maps.UNREACHABLE and d[4, 0] == maps.UNREACHABLE
+    assert d[2, 0] == maps.UNREACHABLE
+    assert d[4, 0] == maps.UNREACHABLE
     np.testing.assert_array_equal(d, relaxed_distances(s.free_cells(), s.destination_cell))
 
 
@@ -306,10 +310,14 @@ def test_env_rebounds_off_a_building() -> None:
     env = gym.make("uavqirl/UAVUplink-v0", scenario=s)
     env.reset(seed=0)
     _, reward, terminated, truncated, info = env.step(3)  # right, into the building (2, 0)
-    assert info["cell"] == [1, 0] and info["bumped"]
-    assert reward == -0.25 and not (terminated or truncated)
+    assert info["cell"] == [1, 0]
+    assert info["bumped"]
+    assert reward == -0.25
+    assert not terminated
+    assert not truncated
     _, _, _, _, info = env.step(0)  # forward to (1, 1): free
-    assert info["cell"] == [1, 1] and not info["bumped"]
+    assert info["cell"] == [1, 1]
+    assert not info["bumped"]
 
 
 @pytest.mark.parametrize("algorithm", ["qirl", "qirl-grover", "qlearning-egreedy",
@@ -440,4 +448,5 @@ def test_random_layouts_place_users_in_free_cells_only() -> None:
     kept = [(a.position_m, b.position_m) for s, t in zip(layouts, open_field, strict=True)
             for a, b in zip(s.users, t.users, strict=True)
             if s.cell_of(b.position_m) not in blocked]
-    assert kept and all(a == b for a, b in kept)
+    assert kept
+    assert all(a == b for a, b in kept)

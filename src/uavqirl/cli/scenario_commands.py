@@ -199,10 +199,12 @@ def _map_line(s: Scenario) -> tuple[str, str]:
 
 
 def city_map_lines(s: Scenario) -> list[str]:
-    """The city map as text, north up: ``#`` a blocked building, ``b`` a building the UAV flies
-    over, ``X`` a no-fly cell, ``L`` a landing zone, ``.`` a free cell; ``S``, ``D`` and ``U``
-    mark the start, the destination and the users' cells (a user in a blocked cell shows the
-    cell's mark in lower case where it has one)."""
+    """The city map as text lines, north up.
+
+    ``#`` a blocked building, ``b`` a building the UAV flies over, ``X`` a no-fly cell, ``L`` a
+    landing zone, ``.`` a free cell; ``S``, ``D`` and ``U`` (over any of those) mark the start,
+    the destination and the cells holding users.
+    """
     city = s.city_map
     assert city is not None
     n1, n2 = s.cells

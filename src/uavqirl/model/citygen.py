@@ -19,8 +19,8 @@ the same map on every machine:
 
 In both, the start/landing zones are the 2 x 2 corners (0, 0) and (N1 - 1, N2 - 1) (blue in the
 PNG), kept free of buildings and no-fly cells, and the streets connect them (on a grid too
-small for the no-fly zone to leave a way round it, the zone is left out). The buildings have no height of their own: a scenario gives it
-(``map.building_height_m``).
+small for the no-fly zone to leave a way round it, the zone is left out). The buildings have
+no height of their own: a scenario gives it (``map.building_height_m``).
 """
 
 from __future__ import annotations
@@ -64,8 +64,12 @@ def _manhattan(rng: np.random.Generator, n1: int, n2: int) -> tuple[BoolArray, B
         if rng.random() >= 0.15:
             buildings[x0:x1, y0:y1] = True
     centre = ((n1 - 1) / 2, (n2 - 1) / 2)
-    (x0, x1), (y0, y1) = min(blocks, key=lambda b: (((b[0][0] + b[0][1] - 1) / 2 - centre[0]) ** 2
-                                                    + ((b[1][0] + b[1][1] - 1) / 2 - centre[1]) ** 2))
+
+    def off_centre(b: tuple[tuple[int, int], tuple[int, int]]) -> float:
+        return (((b[0][0] + b[0][1] - 1) / 2 - centre[0]) ** 2
+                + ((b[1][0] + b[1][1] - 1) / 2 - centre[1]) ** 2)
+
+    (x0, x1), (y0, y1) = min(blocks, key=off_centre)
     no_fly[x0 - 1:x1 + 1, y0 - 1:y1 + 1] = True
     return buildings, no_fly
 

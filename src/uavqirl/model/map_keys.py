@@ -65,7 +65,8 @@ def read_map(source: str, table: Mapping[str, Any], cells: tuple[int, int]
                                 f"({path})", key="map.image") from None
         return maps.CityMap(city.buildings, city.no_fly, city.landing, height)
     try:
-        return maps.CityMap.from_cells(cells, *(table.get(k, ()) for k in CELL_LISTS),
+        return maps.CityMap.from_cells(cells, table.get("buildings", ()),
+                                       table.get("no_fly", ()), table.get("landing", ()),
                                        building_height_m=height)
     except ValueError as err:
         key = f"map.{str(err).split(' = ')[0]}"

@@ -284,8 +284,8 @@ def _los_kernel(heights: np.ndarray, altitude: float, users: np.ndarray, out: np
             for k in range(users.shape[0]):
                 qx, qy = users[k, 0], users[k, 1]
                 xlo, xhi = min(px, qx), max(px, qx)
-                c_lo = max(0, int(math.floor(xlo)))
-                c_hi = min(n1 - 1, int(math.floor(xhi)))
+                c_lo = max(0, math.floor(xlo))
+                c_hi = min(n1 - 1, math.floor(xhi))
                 clear = True
                 for c in range(c_lo, c_hi + 1):
                     a, b = max(xlo, float(c)), min(xhi, float(c + 1))
@@ -294,8 +294,8 @@ def _los_kernel(heights: np.ndarray, altitude: float, users: np.ndarray, out: np
                     else:
                         slope = (qy - py) / (qx - px)
                         ya, yb = py + (a - px) * slope, py + (b - px) * slope
-                    r_lo = max(0, int(math.floor(min(ya, yb))) - 1)
-                    r_hi = min(n2 - 1, int(math.floor(max(ya, yb))) + 1)
+                    r_lo = max(0, math.floor(min(ya, yb)) - 1)
+                    r_hi = min(n2 - 1, math.floor(max(ya, yb)) + 1)
                     for r in range(r_lo, r_hi + 1):
                         h = heights[c, r]
                         if h > 0.0 and _blocks(px, py, qx, qy, float(c), float(r), altitude, h):
