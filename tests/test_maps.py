@@ -450,3 +450,15 @@ def test_random_layouts_place_users_in_free_cells_only() -> None:
             if s.cell_of(b.position_m) not in blocked]
     assert kept
     assert all(a == b for a, b in kept)
+
+
+def test_a_scenario_with_a_map_pickles() -> None:
+    import pickle
+
+    s = Scenario.from_dict(map_data(map_table={**WALL, "building_height_m": 120.0}))
+    back = pickle.loads(pickle.dumps(s))
+    assert back == s
+    assert hash(back) == hash(s)
+    assert back.city_map is not None
+    assert not back.city_map.buildings.flags.writeable
+    np.testing.assert_array_equal(back.free_cells(), s.free_cells())

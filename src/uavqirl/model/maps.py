@@ -129,6 +129,11 @@ class CityMap:
         return {name: [[int(ix), int(iy)] for ix, iy in np.argwhere(getattr(self, name))]
                 for name in _LAYERS}
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        """Unpickle: the fields, checked and read-only again (as `__post_init__` leaves them)."""
+        self.__dict__.update(state)
+        self.__post_init__()
+
     def __eq__(self, other: object) -> bool:
         """Equal layers and height."""
         if not isinstance(other, CityMap):
