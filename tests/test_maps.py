@@ -462,3 +462,14 @@ def test_a_scenario_with_a_map_pickles() -> None:
     assert back.city_map is not None
     assert not back.city_map.buildings.flags.writeable
     np.testing.assert_array_equal(back.free_cells(), s.free_cells())
+
+
+@pytest.mark.parametrize("formulation", ["paper", "arrive"])
+def test_planner_matches_the_shared_brute_force_on_a_map(formulation: str) -> None:
+    from tests.test_planning import brute_force_return, memo_return
+
+    s = Scenario.from_dict(map_data(cells=(4, 3), dest=(3, 0), max_steps=8, map_table=TINY,
+                                    formulation=formulation, boundary=-2e-4))
+    m = build_model(s)
+    assert math.isclose(plan(s, "return").value, brute_force_return(m), rel_tol=1e-12)
+    assert math.isclose(memo_return(m), brute_force_return(m), rel_tol=1e-12)
