@@ -35,6 +35,7 @@ __all__ = [
     "CityMap",
     "bfs_distance",
     "line_of_sight",
+    "png_pixels",
     "read_png",
     "write_png",
 ]
