@@ -45,8 +45,25 @@ def test_the_realistic_suite_runs_every_learner_on_its_worlds_both_formulations(
     assert "sampled" in get_suite("realistic").note
 
 
-@pytest.mark.parametrize(("name", "needle"), [("city", "not available yet"),
-                                              ("multi", "not available yet"),
+def test_the_city_suite_runs_longer_with_sparser_checkpoints_unless_told() -> None:
+    city = get_suite("city")
+    assert city.scenarios == ("city-manhattan-32", "city-mixed-50")
+    for name in city.scenarios:
+        assert Scenario.load(name).city_map is not None
+    config = ReproduceConfig.make(seeds=2, suite="city")
+    assert (config.episodes, config.checkpoint_every) == (20000, 100)
+    assert config.command() == ("uavqirl reproduce --seeds 2 --episodes 20000 --suite city "
+                                "--checkpoint-every 100")
+    quick = ReproduceConfig.make(quick=True, suite="city")
+    assert quick.episodes == 2000
+    told = ReproduceConfig.make(seeds=1, episodes=300, checkpoint_every=30, suite="city")
+    assert (told.episodes, told.checkpoint_every) == (300, 30)
+    paper = ReproduceConfig.make(seeds=1)
+    assert (paper.episodes, paper.checkpoint_every) == (2000, 10)  # the paper's suite unchanged
+    assert "20000 episodes" in city.note
+
+
+@pytest.mark.parametrize(("name", "needle"), [("multi", "not available yet"),
                                               ("bogus", "unknown suite")])
 def test_unknown_suites_are_refused_naming_the_option_and_value(name: str, needle: str) -> None:
     with pytest.raises(SuiteError, match=f"^--suite '?{name}'?: {needle}"):
@@ -56,7 +73,7 @@ def test_unknown_suites_are_refused_naming_the_option_and_value(name: str, needl
     assert name not in SUITES
 
 
-@pytest.mark.parametrize("name", ["city", "multi", "nowhere"])
+@pytest.mark.parametrize("name", ["multi", "nowhere"])
 def test_the_cli_refuses_an_unknown_suite_in_one_line(name: str, tmp_path: Path,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
@@ -71,6 +88,7 @@ def test_the_cli_refuses_an_unknown_suite_in_one_line(name: str, tmp_path: Path,
     (["--suite", "paper"], "results/reproduce", "paper"),
     (["--suite", "realistic"], "results/reproduce-realistic", "realistic"),
     (["--suite", "realistic", "--out", "mine"], "mine", "realistic"),
+    (["--suite", "city"], "results/reproduce-city", "city"),
 ])
 def test_the_cli_passes_the_suite_and_its_default_folder(
         argv: list[str], folder: str, suite: str, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -161,3 +179,25 @@ def test_a_tiny_realistic_reproduction_writes_its_report_and_verdicts(tmp_path: 
         assert f"| {name} · arrive |" in section
     assert "differ from the twin's" in section
     assert set(runs["formulation"]) == set(FORMULATIONS)
+
+
+@pytest.mark.slow
+def test_a_tiny_city_reproduction_flies_around_the_buildings(tmp_path: Path) -> None:
+    config = ReproduceConfig(seeds=1, episodes=40, suite="city", checkpoint_every=20,
+                             algorithms=("qirl", "qlearning-egreedy"),
+                             scenarios=get_suite("city").scenarios)
+    out = tmp_path / "city"
+    summary = reproduce(out, config, workers=1, progress=False)
+    assert summary["runs"] == 2 * 2 * 2
+    runs = pd.read_parquet(out / "runs.parquet")
+    for _, run in runs.iterrows():
+        sc = Scenario.load(str(run["scenario"]))
+        free = sc.free_cells()
+        cells = json.loads(run["trajectory"]) if isinstance(run["trajectory"], str) \
+            else run["trajectory"]
+        assert all(free[int(c[0]), int(c[1])] for c in cells)  # never inside a blocked cell
+    optima = pd.read_parquet(out / "optima.parquet")
+    assert set(optima["scenario"]) == set(get_suite("city").scenarios)
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert get_suite("city").note in report
+    assert "city-mixed-50 · arrive" in report

@@ -179,26 +179,29 @@ def add_reproduce(sub: Any) -> None:
     p = sub.add_parser(
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
         description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
-                    "paper-env2 (--suite realistic: on the four scenarios it names) under the "
+                    "paper-env2 (--suite realistic, city: on the scenarios they name) under the "
                     "'paper' and 'arrive' formulations over many seeds, in "
                     "parallel; write the data (Parquet), the figures and report.md/.html.")
     p.add_argument("--suite", default=DEFAULT_SUITE, metavar="|".join(SUITES),
                    help="the worlds: 'paper' (default: paper-env1, paper-env2) or 'realistic' "
                         "(thermal noise on the paper's layouts, Al-Hourani urban and 3GPP "
                         "UMa-AV radios, expected and sampled fading rewards: "
-                        + ", ".join(SUITES["realistic"].scenarios) + "); "
+                        + ", ".join(SUITES["realistic"].scenarios) + ") or 'city' (city maps: "
+                        + ", ".join(SUITES["city"].scenarios) + "); "
                         f"{', '.join(NOT_YET)}: not available yet")
     p.add_argument("--out", default=None,
                    help=f"results folder (default {DEFAULT_OUT}; --suite realistic: "
-                        f"{SUITES['realistic'].out})")
+                        f"{SUITES['realistic'].out}, --suite city: {SUITES['city'].out})")
     p.add_argument("--seeds", type=int, default=None,
                    help=f"seeds per setting (default {DEFAULT_SEEDS}; --quick: fewer)")
     p.add_argument("--episodes", type=int, default=None,
-                   help=f"episodes per run (default {DEFAULT_EPISODES}; --quick: fewer)")
+                   help=f"episodes per run (default {DEFAULT_EPISODES}, --suite city: "
+                        f"{SUITES['city'].episodes}; --quick: fewer)")
     p.add_argument("--quick", action="store_true", help="fewer seeds and episodes")
-    p.add_argument("--checkpoint-every", type=int, default=DEFAULT_CHECKPOINT_EVERY,
+    p.add_argument("--checkpoint-every", type=int, default=None,
                    metavar="N", help="measure the greedy policy every N episodes (default "
-                                     f"{DEFAULT_CHECKPOINT_EVERY})")
+                                     f"{DEFAULT_CHECKPOINT_EVERY}, --suite city: "
+                                     f"{SUITES['city'].checkpoint_every})")
     p.add_argument("--hyperparameters", default=",".join(DEFAULT_TUNINGS),
                    metavar="tuned|paper|paper,tuned",
                    help="the learners' tuned defaults (default), the paper-faithful settings, "

@@ -110,17 +110,27 @@ class ReproduceConfig:
 
     @classmethod
     def make(cls, seeds: int | None = None, episodes: int | None = None, quick: bool = False,
-             *, checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY,
+             *, checkpoint_every: int | None = None,
              tunings: Sequence[str] | str = DEFAULT_TUNINGS,
              suite: str = DEFAULT_SUITE) -> ReproduceConfig:
         """The default configuration, or the quick one, with explicit overrides.
 
         ``tunings``: a sequence of `TUNINGS` or their comma-separated text (``"paper,tuned"``);
-        ``suite``: the scenarios are the suite's (`uavqirl.studies.suites.SUITES`).
+        ``suite``: the scenarios are the suite's (`uavqirl.studies.suites.SUITES`), and so are
+        the episodes and the checkpoint interval where the suite sets them and the call does
+        not (a city grid needs more episodes than the paper's).
         """
-        scenarios = get_suite(suite).scenarios
+        chosen = get_suite(suite)
+        scenarios = chosen.scenarios
         s = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
-        e = episodes if episodes is not None else (QUICK_EPISODES if quick else DEFAULT_EPISODES)
+        if episodes is not None:
+            e = episodes
+        elif quick:
+            e = chosen.quick_episodes or QUICK_EPISODES
+        else:
+            e = chosen.episodes or DEFAULT_EPISODES
+        if checkpoint_every is None:
+            checkpoint_every = chosen.checkpoint_every or DEFAULT_CHECKPOINT_EVERY
         if s < 1 or s > MAX_SEED + 1:
             raise ValueError(f"--seeds {s}: must be >= 1 (and seeds 0..N-1 at most 2**63 - 1)")
         if e < 1:

@@ -11,8 +11,11 @@
   two again with rewards drawn from the fading each step (``urban-env1-rayleigh-sampled``,
   ``uma-av-env1-sampled``: the same expected field, so the same optima).
 
-``city`` and ``multi`` are named as suites to come and refused, like any other name, with a
-one-line `SuiteError` naming ``--suite`` and the value.
+- ``city``: the learners over the generated city maps ``city-manhattan-32`` and
+  ``city-mixed-50`` (buildings, no-fly zones, LoS from the map), with ten times the episodes.
+
+``multi`` is named as a suite to come and refused, like any other unknown name, with a one-line
+`SuiteError` naming ``--suite`` and the value.
 
 `resolve_scenario` turns a reproduction's scenario (a preset name, a file or a `Scenario`) into
 a `ScenarioSource`: the scenario with where it came from and the text the results record.
@@ -45,6 +48,12 @@ class Suite:
     note: str
     twins: tuple[tuple[str, str], ...] = ()
     """(scenario, its paper-world twin) pairs the report compares side by side."""
+    episodes: int | None = None
+    """Episodes per run unless ``--episodes`` says otherwise (None: the reproduction's 2000)."""
+    quick_episodes: int | None = None
+    """Episodes per run under ``--quick`` (None: the reproduction's quick number)."""
+    checkpoint_every: int | None = None
+    """Episodes between greedy measurements unless ``--checkpoint-every`` says (None: 10)."""
 
 
 DEFAULT_SUITE = "paper"
@@ -68,9 +77,22 @@ SUITES: dict[str, Suite] = {
                ("urban-env1", "paper-env1"), ("urban-env1-rayleigh", "paper-env1"),
                ("urban-env1-rayleigh-sampled", "paper-env1"), ("uma-av-env1", "paper-env1"),
                ("uma-av-env1-sampled", "paper-env1"))),
+    "city": Suite(
+        "city",
+        ("city-manhattan-32", "city-mixed-50"),
+        "results/reproduce-city",
+        "Suite `city`: the learners over our two generated city maps, city-manhattan-32 (32 x "
+        "32 cells, the UAV at 60 m below 80 m buildings: it flies the streets) and "
+        "city-mixed-50 (50 x 50 cells, 40 m buildings it flies over), Al-Hourani urban with the "
+        "line of sight decided by the buildings (los = map), thermal noise, ten users in free "
+        "cells. Moves into buildings taller than the UAV and into no-fly zones rebound; the "
+        "arrive formulation's slack counts the breadth-first distance through free cells. Runs "
+        "are 20000 episodes (ten times the paper's: the grids have 10 to 25 times its cells), "
+        "the greedy policy measured every 100.",
+        episodes=20000, quick_episodes=2000, checkpoint_every=100),
 }
 """Every available suite, by name."""
-NOT_YET: tuple[str, ...] = ("city", "multi")
+NOT_YET: tuple[str, ...] = ("multi",)
 """Suites named but not available yet."""
 
 
