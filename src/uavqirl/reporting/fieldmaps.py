@@ -65,8 +65,12 @@ def extent(scenario: Scenario) -> tuple[float, float, float, float]:
 
 
 def field_norm(scenario: Scenario) -> Normalize:
-    """The colour scale of the reward field: its smallest to its largest cell rate."""
-    field = scenario.reward_field()
+    """The colour scale of the reward field: its smallest to its largest rate over free cells.
+
+    Free cells are the cells the UAV may enter (`Scenario.free_cells`): every cell on an open
+    field; on a city map the blocked cells, covered by the map, do not stretch the scale.
+    """
+    field = scenario.reward_field()[scenario.free_cells()]
     lo, hi = float(field.min()), float(field.max())
     return Normalize(lo, hi if hi > lo else lo + 1.0)
 
@@ -166,7 +170,9 @@ def draw_markers(ax: Axes, scenario: Scenario, space: LabelSpace | None = None,
 
     Each user's number (gid ``user-numbers``, one text per user, in scenario order) goes to
     the first of `USER_NUMBER_OFFSETS` where its box is free in ``space`` (a new `LabelSpace`
-    when None), on cells ``cell_pt`` points wide. Returns the space, numbers taken.
+    when None), on cells ``cell_pt`` points wide. Where the number is wider than a cell (a
+    large grid), the offsets are multiplied by its width plus the star's, in cells, so that it
+    stays beside its star rather than over it. Returns the space, numbers taken.
     """
     space = space if space is not None else LabelSpace(scenario)
     ux = [u.position_m[0] for u in scenario.users]
@@ -177,9 +183,13 @@ def draw_markers(ax: Axes, scenario: Scenario, space: LabelSpace | None = None,
     w_m, h_m = scenario.cell_size_m
     x0, y0 = scenario.x_m[0], scenario.y_m[0]
     stroke = [patheffects.withStroke(linewidth=STROKE_PT, foreground="white")]
+    star_cells = (user_handle_kwargs()["ms"] + 2 * user_handle_kwargs()["mew"]) / cell_pt
     for k, (mx, my) in enumerate(space.markers[: len(scenario.users)], start=1):
         lw, lh = label_size_cells(str(k), cell_pt)
-        x, y = space.place(((mx + dx, my + dy) for dx, dy in USER_NUMBER_OFFSETS), lw, lh)
+        # on cells narrower than the label the offsets grow with it, clear of the star
+        scale = 1.0 if lw <= 1.0 else lw + star_cells
+        x, y = space.place(((mx + dx * scale, my + dy * scale)
+                            for dx, dy in USER_NUMBER_OFFSETS), lw, lh)
         text = ax.text(x0 + x * w_m, y0 + y * h_m, str(k), fontsize=ANNOTATION_PT,
                        color=USER_NUMBER_COLOUR, ha="center", va="center", zorder=9,
                        path_effects=stroke, fontweight="bold")

@@ -11,8 +11,9 @@ Ground users are numbered 1..K in scenario order on every map, and no text label
 number, a visit count, a loop's count) covers a user, the start or the destination
 (`uavqirl.reporting.fieldmaps.LabelSpace`). Artists carry a ``gid``: ``reward-field``,
 ``users``, ``user-numbers``, ``start``, ``destination``, ``trajectory:ALGORITHM``, ``visits``,
-``loop``, ``loop-visits``, ``moves``, ``seed-visits:ALGORITHM`` (the visit map's image), and
-the policy map's ``policy``, ``not-visited``.
+``loop``, ``loop-visits``, ``moves``, ``seed-visits:ALGORITHM`` (the visit map's image), the
+city map's layers on every panel (`uavqirl.reporting.citymaps`: ``map-blocked``, ``map-below``,
+``map-no-fly``, ``map-landing``), and the policy map's ``policy``, ``not-visited``.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from matplotlib.text import Text
 from numpy.typing import NDArray
 
 from uavqirl.model.scenario import Scenario
+from uavqirl.reporting.citymaps import draw_city_map
 from uavqirl.reporting.fieldmaps import (
     LabelSpace,
     colourbar,
@@ -297,7 +299,8 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
     visits the cell (`seed_visits`). The last panel shows ``optimum_trajectory`` (a list of
     [ix, iy] or its JSON), titled ``optimum_label``.
 
-    On each trajectory panel: the sum rate per cell (bit/s, shared colour bar), the ground users
+    On each trajectory panel: the sum rate per cell (bit/s, shared colour bar), the city map
+    (`uavqirl.reporting.citymaps.draw_city_map`, also on the visit maps), the ground users
     (red stars, numbered 1..K in scenario order), the start (green disc) and the destination
     (white square), the trajectory through the cell centres, one arrow per distinct directed
     move, and the number of visits of every cell visited more than once (loitering and loops
@@ -367,6 +370,7 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
     cell_pt = 0.8 * panel_in * 72.0 * min(scenario.cell_size_m) / span_m
     field_image = visits_image = None
     labelled = boxed = False
+    map_entries: list[tuple[Any, str]] = []
     for i, ax in enumerate(np.ravel(axes)):
         if i >= len(panels):
             ax.set_axis_off()
@@ -375,11 +379,13 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
         space = LabelSpace(scenario)
         if kind == "trajectory":
             field_image = draw_field(ax, scenario, norm)
+            map_entries = draw_city_map(ax, scenario)
             draw_markers(ax, scenario, space, cell_pt)
             shown = _draw_trajectory(ax, scenario, content, colour, gid, space, cell_pt)
             labelled, boxed = labelled or shown[0], boxed or shown[1]
         else:
             visits_image = _draw_seed_visits(ax, scenario, content, gid)
+            draw_city_map(ax, scenario)
             draw_markers(ax, scenario, space, cell_pt)
         ax.set_title(title, pad=2, linespacing=1.1)
         if i % ncols == 0:
@@ -403,6 +409,8 @@ def fig3_trajectories(scenario: Scenario, runs: Any,
                mew=0.6),
         Line2D([], [], ls="none", marker="s", ms=5.5, mfc="white", mec="black", mew=1.0)]
     labels = ["ground user k\n(numbered in scenario order)", "start", "destination"]
+    handles += [handle for handle, _ in map_entries]
+    labels += [label for _, label in map_entries]
     if labelled:
         handles.append(_VisitsKey())
         labels.append("visits of a cell\n(if more than one)")

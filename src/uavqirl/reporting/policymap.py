@@ -5,7 +5,8 @@ an arrow there would show a tie broken by action order, not something learned: s
 are drawn as grey cells, "not visited" (`unvisited_states`), with no arrow.
 
 Artists carry a ``gid``: ``reward-field``, ``users``, ``user-numbers``, ``start``,
-``destination``, ``policy``, ``not-visited``.
+``destination``, ``policy``, ``not-visited``, and the city map's layers (``map-blocked``,
+``map-below``, ``map-no-fly``, ``map-landing``: `uavqirl.reporting.citymaps`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uavqirl.model.mdp import ACTION_DELTAS
 from uavqirl.model.scenario import Scenario
+from uavqirl.reporting.citymaps import draw_city_map
 from uavqirl.reporting.fieldmaps import (
     colourbar,
     draw_field,
@@ -74,7 +76,10 @@ def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: s
     first, then the homebound ones (`uavqirl.model.mdp`), drawn as two panels. Actions: 0 +y,
     1 -y, 2 -x, 3 +x; ties go to the lowest action (as the greedy rollout does). States never
     visited (`unvisited_states`, from ``visits`` where given) are grey cells without an arrow;
-    no arrow is drawn on the destination, where the episode ends. Users are numbered 1..K.
+    no arrow is drawn on the destination, where the episode ends. On a city map the arrows and
+    grey cells are on free cells only (`Scenario.free_cells`): a blocked cell is drawn as the
+    map draws it (`uavqirl.reporting.citymaps.draw_city_map`), never as "not visited". Users
+    are numbered 1..K.
     """
     p = np.asarray(probabilities, dtype=np.float64)
     n = scenario.n_cells
@@ -103,12 +108,14 @@ def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: s
     cell_pt = 0.8 * panel_in * 72.0 * min(scenario.cell_size_m) / span_m
     quiver = field_image = None
     any_masked = False
+    map_entries: list[tuple[Any, str]] = []
+    free = np.ravel(scenario.free_cells())  # state ix * N2 + iy, the C order of [ix][iy]
     for ax, (label, table, hidden) in zip(axes[0], parts, strict=True):
         field_image = draw_field(ax, scenario, norm)
         best = np.argmax(table, axis=1)
         states = np.arange(n)
-        keep = (states != destination) & ~hidden
-        grey = (states != destination) & hidden
+        keep = (states != destination) & ~hidden & free
+        grey = (states != destination) & hidden & free
         if grey.any():
             any_masked = True
             gx, gy = np.divmod(states[grey], n2)
@@ -126,6 +133,7 @@ def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: s
                            width=0.014, headwidth=3.5, headlength=3.5, headaxislength=3.0,
                            zorder=5, edgecolor="black", linewidth=0.25)
         quiver.set_gid("policy")
+        map_entries = draw_city_map(ax, scenario)
         draw_markers(ax, scenario, cell_pt=cell_pt)
         if label:
             ax.set_title(label, pad=2)
@@ -138,12 +146,14 @@ def qirl_policy_map(scenario: Scenario, probabilities: ArrayLike, formulation: s
     colourbar(fig, field_image, list(axes[0]), "sum rate R (bit/s)", pad=0.01)
     handles: list[Any] = [Line2D([], [], **user_handle_kwargs())]
     labels = ["ground user k (scenario order)"]
+    handles += [handle for handle, _ in map_entries]
+    labels += [label for _, label in map_entries]
     if any_masked:
         handles.append(Rectangle((0, 0), 1, 1, facecolor=NOT_VISITED_COLOUR,
                                  edgecolor="white", hatch="/////"))
         labels.append("not visited (no step from it)" if visits is not None else
                       "not visited (row still 1/4 each)")
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(handles),
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(handles), 2),
                fontsize=TICK_PT, frameon=False, handletextpad=0.4, columnspacing=1.0)
     fig.suptitle(title if title is not None else
                  f"{scenario.name}, {formulation}: QiRL's most probable action",
