@@ -39,6 +39,14 @@ TRAJECTORY_RGB = (255, 255, 255)
 UAV_RGB = (0, 0, 0)
 USER_RGB = (255, 255, 255)
 USER_BORDER_RGB = (0, 0, 0)
+BLOCKED_RGB = (64, 64, 64)
+"""A building cell the UAV cannot enter (at least as tall as it flies), on a city map."""
+NO_FLY_RGB = (210, 25, 25)
+"""A no-fly cell, on a city map."""
+LOW_BUILDING_RGB = (150, 150, 150)
+"""The outline of a building lower than the UAV (it flies over it)."""
+LANDING_RGB = (40, 80, 255)
+"""The border of a start/landing zone."""
 _FRAME_PX = 3  # thickness of the start and destination frames
 _PATH_PX = 3  # thickness of the trajectory line
 _TILE_D2 = np.add.outer((np.arange(CELL_PX) - CELL_PX // 2) ** 2,
@@ -138,12 +146,17 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
 
     ## Rendering
     - ``"ansi"``: a text grid, y increasing upwards (top line iy = N2 - 1), three characters a
-      cell: ``S`` start, ``D`` destination, ``*`` a cell with a user, ``.`` otherwise; the UAV's
-      cell is in brackets, e.g. ``[S]``. A last line gives the step, cell, rate and last action.
+      cell: ``S`` start, ``D`` destination, ``*`` a cell with a user; on a city map ``#`` a
+      building the UAV cannot enter, ``X`` a no-fly cell, ``b`` a building it flies over, ``L``
+      a landing zone; ``.`` otherwise (in that order of precedence); the UAV's cell is in
+      brackets, e.g. ``[S]``. A last line gives the step, cell, rate and last action.
     - ``"rgb_array"``: a uint8 image of shape (N2 * 24, N1 * 24, 3), y upwards: the rate heat map
-      (dark blue lowest to yellow highest), a green frame on the start cell and a light-blue one
-      on the destination, users as white squares with a black border, the trajectory so far as a
-      white line and the UAV as a black disc with a white rim.
+      (dark blue lowest to yellow highest, scaled over the free cells), on a city map a
+      blocking building's cells dark grey (`BLOCKED_RGB`), no-fly cells red (`NO_FLY_RGB`), a
+      lower building outlined in grey and the landing zones' border blue, then a green frame
+      on the start cell and a light-blue one on the destination, users as white squares with a
+      black border, the trajectory so far as a white line and the UAV as a black disc with a
+      white rim.
 
     ## Arguments
     ```python
@@ -344,7 +357,7 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
             for ix in range(n1):
                 cell = (ix, iy)
                 mark = ("S" if cell == start else "D" if cell == dest
-                        else "*" if cell in users else ".")
+                        else "*" if cell in users else self._map_mark(cell))
                 row.append(f"[{mark}]" if cell == here else f" {mark} ")
             lines.append("".join(row))
         last = "-" if self._last_action is None else ACTIONS[self._last_action]
@@ -356,6 +369,18 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         )
         return "\n".join(lines) + "\n"
 
+    def _map_mark(self, cell: tuple[int, int]) -> str:
+        """A cell's ``ansi`` character on the city map (``.`` off it, or without a map)."""
+        city = self.scenario.city_map
+        if city is None:
+            return "."
+        free = self.scenario.free_cells()[cell]
+        if city.no_fly[cell]:
+            return "X"
+        if city.buildings[cell]:
+            return "b" if free else "#"
+        return "L" if city.landing[cell] else "."
+
     def _pixel_of_cell(self, cell: int) -> tuple[int, int]:
         """(row, column) of a cell's centre pixel; row 0 is the top (iy = N2 - 1)."""
         ix, iy = self.scenario.unflat(cell)
@@ -365,14 +390,44 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
     def _heat_map(self) -> NDArray[np.uint8]:
         if self._background is None:
             field = self.reward_field
-            lo, hi = float(field.min()), float(field.max())
+            free = self.scenario.free_cells()  # every cell without a map
+            lo, hi = float(field[free].min()), float(field[free].max())
             t = (field - lo) / (hi - lo) if hi > lo else np.full(field.shape, 0.5)
             stops = np.linspace(0.0, 1.0, len(_HEAT_RAMP))
             rgb = np.stack([np.interp(t, stops, _HEAT_RAMP[:, c]) for c in range(3)], axis=-1)
             # [ix][iy] -> image rows top-down (iy descending), columns ix.
             image = np.round(rgb[:, ::-1, :].transpose(1, 0, 2)).astype(np.uint8)
             self._background = np.repeat(np.repeat(image, CELL_PX, axis=0), CELL_PX, axis=1)
+            self._draw_city_map(self._background)
         return self._background
+
+    def _draw_city_map(self, img: NDArray[np.uint8]) -> None:
+        """The city map's layers on the heat map (see ## Rendering); nothing without a map."""
+        city = self.scenario.city_map
+        if city is None:
+            return
+        n1, n2 = self.scenario.cells
+        free = self.scenario.free_cells()
+        landing = np.pad(city.landing, 1)
+        for ix in range(n1):
+            for iy in range(n2):
+                r0, c0 = (n2 - 1 - iy) * CELL_PX, ix * CELL_PX
+                tile = img[r0:r0 + CELL_PX, c0:c0 + CELL_PX]
+                if city.no_fly[ix, iy]:
+                    tile[:] = NO_FLY_RGB
+                elif city.buildings[ix, iy] and not free[ix, iy]:
+                    tile[:] = BLOCKED_RGB
+                elif city.buildings[ix, iy]:
+                    tile[0] = tile[-1] = tile[:, 0] = tile[:, -1] = LOW_BUILDING_RGB
+                if city.landing[ix, iy]:  # the zone's border: edges to a cell outside it
+                    if not landing[ix + 1, iy + 2]:
+                        tile[:2] = LANDING_RGB
+                    if not landing[ix + 1, iy]:
+                        tile[-2:] = LANDING_RGB
+                    if not landing[ix, iy + 1]:
+                        tile[:, :2] = LANDING_RGB
+                    if not landing[ix + 2, iy + 1]:
+                        tile[:, -2:] = LANDING_RGB
 
     def _render_rgb(self) -> NDArray[np.uint8]:
         img = self._heat_map().copy()

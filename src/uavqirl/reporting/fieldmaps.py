@@ -17,6 +17,7 @@ cell is 1 x 1, so cell (ix, iy) spans [ix, ix + 1] x [iy, iy + 1].
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -164,6 +165,13 @@ class LabelSpace:
         return x, y
 
 
+def _nearest_user(spot: tuple[float, float], stars: Sequence[tuple[float, float]],
+                  cell_m: tuple[float, float]) -> int:
+    """The index of the star nearest ``spot`` (cell units), measured in metres."""
+    d = [math.hypot((spot[0] - x) * cell_m[0], (spot[1] - y) * cell_m[1]) for x, y in stars]
+    return d.index(min(d))
+
+
 def draw_markers(ax: Axes, scenario: Scenario, space: LabelSpace | None = None,
                  cell_pt: float = 9.0) -> LabelSpace:
     """The ground users (numbered 1..K in scenario order), the start and the destination.
@@ -171,8 +179,9 @@ def draw_markers(ax: Axes, scenario: Scenario, space: LabelSpace | None = None,
     Each user's number (gid ``user-numbers``, one text per user, in scenario order) goes to
     the first of `USER_NUMBER_OFFSETS` where its box is free in ``space`` (a new `LabelSpace`
     when None), on cells ``cell_pt`` points wide. Where the number is wider than a cell (a
-    large grid), the offsets are multiplied by its width plus the star's, in cells, so that it
-    stays beside its star rather than over it. Returns the space, numbers taken.
+    large grid), the offsets along x (y) are multiplied by its width (height) plus the star's
+    size, in cells, so that it stays beside its star rather than over it, and only the offsets
+    nearer its own star than any other are tried (where one is). Returns the space, numbers taken.
     """
     space = space if space is not None else LabelSpace(scenario)
     ux = [u.position_m[0] for u in scenario.users]
@@ -184,12 +193,15 @@ def draw_markers(ax: Axes, scenario: Scenario, space: LabelSpace | None = None,
     x0, y0 = scenario.x_m[0], scenario.y_m[0]
     stroke = [patheffects.withStroke(linewidth=STROKE_PT, foreground="white")]
     star_cells = (user_handle_kwargs()["ms"] + 2 * user_handle_kwargs()["mew"]) / cell_pt
+    stars = space.markers[: len(scenario.users)]
     for k, (mx, my) in enumerate(space.markers[: len(scenario.users)], start=1):
         lw, lh = label_size_cells(str(k), cell_pt)
         # on cells narrower than the label the offsets grow with it, clear of the star
-        scale = 1.0 if lw <= 1.0 else lw + star_cells
-        x, y = space.place(((mx + dx * scale, my + dy * scale)
-                            for dx, dy in USER_NUMBER_OFFSETS), lw, lh)
+        sx, sy = (1.0, 1.0) if lw <= 1.0 else (lw + star_cells, lh + star_cells)
+        spots = [(mx + dx * sx, my + dy * sy) for dx, dy in USER_NUMBER_OFFSETS]
+        if lw > 1.0:  # offsets that far: keep the number nearer its star than any other
+            spots = [p for p in spots if _nearest_user(p, stars, (w_m, h_m)) == k - 1] or spots
+        x, y = space.place(spots, lw, lh)
         text = ax.text(x0 + x * w_m, y0 + y * h_m, str(k), fontsize=ANNOTATION_PT,
                        color=USER_NUMBER_COLOUR, ha="center", va="center", zorder=9,
                        path_effects=stroke, fontweight="bold")

@@ -8,6 +8,10 @@ shade of ``RAMP`` scaled linearly between the field's minimum and maximum; marke
 
 ``S`` start, ``D`` destination, ``U`` a cell holding one or more ground users, ``o`` a cell a
 trajectory visits once, ``2``-``9`` one it visits that often, ``+`` more than 9 times.
+
+On a city map a blocked cell (a no-fly cell or a building at least as tall as the UAV flies,
+`Scenario.free_cells`) is drawn ``/`` instead of its shade, and the shades are scaled over the
+free cells: the UAV never collects over a blocked cell.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from uavqirl.model.scenario import Scenario
 
 RAMP = " .:-=~#%@"
 """Shades from the field's minimum (left) to its maximum (right); no marker character in it."""
-START, DESTINATION, USER, VISITED, MANY = "S", "D", "U", "o", "+"
+START, DESTINATION, USER, VISITED, MANY, BLOCKED = "S", "D", "U", "o", "+", "/"
 MAX_WIDTH = 100
 
 
@@ -95,7 +99,8 @@ def render_map(
     width = next((w for w in (3, 2, 1) if indent + n1 * w + 1 <= max_width), 0)
     if width == 0:
         return [f"(map omitted: {n1} cells across do not fit in {max_width} columns)"]
-    shades = shade_levels(values)
+    free = scenario.free_cells()  # every cell without a map
+    shades = shade_levels(np.where(free, values, values[free].min()))
     users, outside = user_cells(scenario)
     visits = Counter((int(c[0]), int(c[1])) for c in trajectory) if trajectory else Counter()
     start, dest = scenario.start_cell, scenario.destination_cell
@@ -114,7 +119,7 @@ def render_map(
                 marks.append(visit_mark(visits[cell]))
             if cell in users:
                 marks.append(USER)
-            text = [RAMP[shades[ix, iy]]] * width
+            text = [RAMP[shades[ix, iy]] if free[ix, iy] else BLOCKED] * width
             slots = [1, 2] if width == 3 else list(range(width))
             for slot, mark in zip(slots, marks, strict=False):
                 text[slot] = mark
@@ -123,7 +128,7 @@ def render_map(
     lines.append(" " * (indent - 1) + "+" + "-" * (n1 * width) + "+")
     lines.append(_column_labels(n1, width, indent))
 
-    lo, hi = float(np.min(values)), float(np.max(values))
+    lo, hi = float(np.min(values[free])), float(np.max(values[free]))
     (x0, x1), (y0, y1) = scenario.x_m, scenario.y_m
     axes = [f"x {x0:g} .. {x1:g} m (ix 0..{n1 - 1}, left to right)",
             f"y {y0:g} .. {y1:g} m (iy 0..{n2 - 1}, bottom to top)"]
@@ -134,6 +139,8 @@ def render_map(
     if trajectory:
         key += f", {VISITED} visited once, 2-9 visits, {MANY} more than 9"
     lines.append(key)
+    if not free.all():
+        lines.append(f"{BLOCKED} blocked cell (no-fly, or a building the UAV cannot fly over)")
     if outside:
         lines.append(f"{outside} user(s) outside the area, not drawn")
     return lines
