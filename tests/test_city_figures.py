@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,9 +19,12 @@ import pandas as pd
 import pytest
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from PIL import Image
 
+from tests.cli_errors import assert_one_error_line
 from tests.test_figures import by_gid, check_labels_cover_no_marker
 from uavqirl import Scenario, train
+from uavqirl.cli import app as cli
 from uavqirl.model import env as env_module
 from uavqirl.model.planning import plan
 from uavqirl.reporting import citymaps, plots
@@ -232,7 +236,8 @@ def test_env_frames_mark_the_map() -> None:
         if cell not in blocked_cells(None):
             centre_px = tuple(int(v) for v in tile(cell)[px // 2 - 4, px // 2 - 4])
             assert centre_px not in map_colours, cell
-    # the landing zone (0, 0)-(0, 1) (the start's frame over (0, 0)): blue on its outer edges, not between its two cells
+    # the landing zone (0, 0)-(0, 1), the start's frame over (0, 0): blue on its outer
+    # edges, not between its two cells
     assert np.all(tile((0, 1))[:2, 6:-6] == env_module.LANDING_RGB)
     assert not np.any(np.all(tile((0, 1))[-2:, 6:-6] == env_module.LANDING_RGB, axis=-1))
     assert np.all(tile((0, 1))[6:-6, -2:] == env_module.LANDING_RGB)  # (1, 1) is outside
@@ -308,3 +313,27 @@ def test_user_numbers_stay_clear_of_the_stars_on_a_large_grid() -> None:
     s = Scenario.load("city-mixed-50")
     fig = citymaps.rate_field_figure(s)
     assert check_labels_cover_no_marker(fig, s) == len(s.users)
+
+
+def test_scenario_show_figure(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    s = city(None)
+    source = tmp_path / "city.toml"
+    source.write_text(s.to_toml(), encoding="utf-8")
+    out_png = tmp_path / "field.png"
+    code = cli.main(["scenario", "show", str(source), "--figure", str(out_png)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"wrote {out_png}" in out
+    assert "/ blocked cell" in out  # the text map beside it
+    with Image.open(out_png) as image:
+        assert image.size[0] > 300
+    bad = tmp_path / "field.gif"
+    code = cli.main(["scenario", "show", str(source), "--figure", str(bad)])
+    out, err = capsys.readouterr()
+    assert_one_error_line(code, out, err, "--figure", "field.gif", ".png")
+    assert not bad.exists()
+    missing = tmp_path / "nowhere" / "field.svg"
+    code = cli.main(["scenario", "show", str(source), "--figure", str(missing)])
+    out, err = capsys.readouterr()
+    assert_one_error_line(code, out, err, "--figure", "does not exist")

@@ -2,7 +2,7 @@
 
 Commands::
 
-    uavqirl scenario show SCENARIO [--json]
+    uavqirl scenario show SCENARIO [--json] [--figure FILE]
     uavqirl scenario validate SCENARIO...
     uavqirl scenario export PRESET
     uavqirl plan SCENARIO --objective {return,esutr} [--formulation {paper,arrive}] [--json]

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import io
+import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -233,12 +236,54 @@ def city_map_lines(s: Scenario) -> list[str]:
     return [*rows, f"{'':>{label_w}}  ix 0 .. {n1 - 1} left to right", legend]
 
 
+FIGURE_FORMATS = ("png", "svg", "pdf")
+"""The file types ``scenario show --figure`` writes (by the file's suffix)."""
+
+
+def _check_figure_path(path: str) -> str:
+    """The format of a ``--figure`` path; refuses, before any work, a path it cannot write."""
+    suffix = os.path.splitext(path)[1].lower().lstrip(".")
+    if suffix not in FIGURE_FORMATS:
+        raise ValueError(f"--figure {path}: must name a ." + ", .".join(FIGURE_FORMATS)
+                         + " file")
+    target = os.path.abspath(path)
+    if os.path.isdir(target):
+        raise ValueError(f"--figure {path}: is a directory; give a file path")
+    folder = os.path.dirname(target)
+    if not os.path.isdir(folder):
+        raise ValueError(f"--figure {path}: the folder {folder} does not exist")
+    return suffix
+
+
+def write_field_figure(scenario: Scenario, path: str, dpi: int = 200) -> None:
+    """The rate field and city map (`uavqirl.reporting.citymaps.rate_field_figure`) to ``path``.
+
+    PNG (``dpi``), SVG or PDF by the suffix, rendered whole and then written atomically.
+    """
+    from uavqirl.experiments.store import atomic_write_bytes
+    from uavqirl.reporting.citymaps import rate_field_figure
+
+    fmt = _check_figure_path(path)
+    buffer = io.BytesIO()
+    meta = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
+    rate_field_figure(scenario).savefig(buffer, format=fmt, dpi=dpi, metadata=meta[fmt])
+    atomic_write_bytes(Path(path), buffer.getvalue())
+
+
 def cmd_scenario_show(args: argparse.Namespace) -> str:
-    """``uavqirl scenario show``."""
+    """``uavqirl scenario show``; with ``--figure FILE`` also the rate field's figure."""
+    if args.figure is not None:
+        _check_figure_path(args.figure)
     scenario = Scenario.load(args.scenario)
+    if args.figure is not None:
+        write_field_figure(scenario, args.figure)
     if args.json:
         return json_text(scenario_json_dict(scenario))
-    return "\n".join(scenario_summary_lines(scenario)) + "\n"
+    text = "\n".join(scenario_summary_lines(scenario)) + "\n"
+    if args.figure is not None:
+        text += f"\nwrote {args.figure}: the rate field with the map, users, start and " \
+                "destination\n"
+    return text
 
 
 def cmd_scenario_validate(args: argparse.Namespace) -> str:
@@ -364,6 +409,10 @@ def add_scenario(sub: Any) -> None:
                            "parameters, los, fading, rician_k_db, fading_rewards, shadowing, "
                            "each user's noise_w sigma^2 in W), reward_field (bit/s, [ix][iy]); "
                            "energy under rotary-wing")
+    show.add_argument("--figure", default=None, metavar="FILE",
+                      help="also draw the rate field with the city map (buildings, no-fly and "
+                           "landing zones), the users, start and destination to FILE (.png, "
+                           ".svg or .pdf, written atomically)")
     show.set_defaults(handler=cmd_scenario_show)
 
     validate = cmds.add_parser(
