@@ -238,16 +238,19 @@ def _loop_label_spots(box: tuple[int, int, int, int], lw: float, lh: float,
     """Candidate centres of a loop box's label (cell units), nearest first.
 
     Above the box, below it, right of it, left of it, then the same a cell further out and
-    shifted sideways; x is kept inside the area.
+    shifted sideways; x is kept inside the area, and so is y where the label is taller than a
+    cell (a large grid, where a label above a box in the top rows would cover the title).
     """
     gx0, gx1, gy0, gy1 = box
-    n1, _ = size
+    n1, n2 = size
     cx, cy = (gx0 + gx1) / 2, (gy0 + gy1) / 2
     spots = []
     for out in (0.0, 0.6, 1.2):
         for shift in (0.0, 0.8, -0.8, 1.6, -1.6):
             spots += [(cx + shift, gy1 + lh / 2 + out), (cx + shift, gy0 - lh / 2 - out)]
         spots += [(gx1 + lw / 2 + 0.1 + out, cy), (gx0 - lw / 2 - 0.1 - out, cy)]
+    if lh > 1.0:
+        spots = [(x, min(max(y, lh / 2), n2 - lh / 2)) for x, y in spots]
     return [(min(max(x, lw / 2), n1 - lw / 2), y) for x, y in spots]
 
 
