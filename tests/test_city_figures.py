@@ -28,6 +28,7 @@ from uavqirl.cli import app as cli
 from uavqirl.model import env as env_module
 from uavqirl.model.planning import plan
 from uavqirl.reporting import citymaps, plots
+from uavqirl.reporting.fieldmaps import field_norm
 from uavqirl.reporting.textmap import render_map
 
 SIDE_M = 20.0
@@ -42,7 +43,8 @@ def centre(cell: tuple[int, int]) -> tuple[float, float]:
     return ((cell[0] + 0.5) * SIDE_M, (cell[1] + 0.5) * SIDE_M)
 
 
-def city(height_m: float | None = None, formulation: str = "paper") -> Scenario:
+def city(height_m: float | None = None, formulation: str = "paper",
+         users: list[list[float]] | None = None) -> Scenario:
     """The 6 x 4 map: tall buildings (no height) or buildings of ``height_m``."""
     table: dict[str, Any] = {"buildings": WALL, "no_fly": NO_FLY, "landing": LANDING}
     if height_m is not None:
@@ -56,7 +58,7 @@ def city(height_m: float | None = None, formulation: str = "paper") -> Scenario:
         "channel": {"carrier_hz": 2e9, "bandwidth_hz": 10e6},
         "mdp": {"formulation": formulation},
         "users": [{"position_m": p, "power_w": 1.0, "noise_w": 1e-12, "bandwidth_hz": 1e6}
-                  for p in ([50.0, 30.0], [70.0, 70.0], [110.0, 10.0])],
+                  for p in (users or [[50.0, 30.0], [70.0, 70.0], [110.0, 10.0]])],
         "map": table,
     })
 
@@ -337,3 +339,15 @@ def test_scenario_show_figure(capsys: pytest.CaptureFixture[str], tmp_path: Path
     code = cli.main(["scenario", "show", str(source), "--figure", str(missing)])
     out, err = capsys.readouterr()
     assert_one_error_line(code, out, err, "--figure", "does not exist")
+
+
+def test_field_colour_scale_runs_over_the_free_cells(tiny: Scenario) -> None:
+    field = tiny.reward_field()
+    norm = field_norm(tiny)
+    assert (norm.vmin, norm.vmax) == (float(field.min()), float(field.max()))  # open field
+    s = city(None, users=[[50.0, 30.0]])  # the one user inside the wall: the peak is blocked
+    field = s.reward_field()
+    free = [field[c] for c in ALL_CELLS if c not in blocked_cells(None)]
+    norm = field_norm(s)
+    assert (norm.vmin, norm.vmax) == (min(free), max(free))
+    assert (norm.vmin, norm.vmax) != (float(field.min()), float(field.max()))  # it matters here
