@@ -213,7 +213,7 @@ def city_map_lines(s: Scenario) -> list[str]:
     n1, n2 = s.cells
     label_w = len(str(n2 - 1))
     width = 2 if label_w + 3 + 2 * n1 + 1 <= 100 else 1
-    blocked = s.free_cells()
+    free = s.free_cells()
     users = {s.cell_of(u.position_m) for u in s.users
              if s.x_m[0] <= u.position_m[0] <= s.x_m[1] and s.y_m[0] <= u.position_m[1] <= s.y_m[1]}
     rows = []
@@ -221,7 +221,7 @@ def city_map_lines(s: Scenario) -> list[str]:
         row = ""
         for ix in range(n1):
             cell = (ix, iy)
-            mark = ("X" if city.no_fly[cell] else "#" if not blocked[cell]
+            mark = ("X" if city.no_fly[cell] else "#" if not free[cell]
                     else "b" if city.buildings[cell] else "L" if city.landing[cell] else ".")
             if cell == s.start_cell:
                 mark = "S"

@@ -25,7 +25,11 @@ from uavqirl.reporting.frames import of_tuning, tunings
 from uavqirl.reporting.maps import fig3_trajectories
 from uavqirl.reporting.policymap import qirl_policy_map
 
-__all__ = ["FigureBlock", "overview_figures", "setting_figures", "tables_of_tuning"]
+__all__ = ["LARGE_GRID_CELLS", "FigureBlock", "overview_figures", "setting_figures",
+           "tables_of_tuning"]
+
+LARGE_GRID_CELLS = 20
+"""Grids with more cells than this along an axis get two trajectory panels a row, not four."""
 
 
 @dataclass(frozen=True)
@@ -121,7 +125,8 @@ def setting_figures(data: ReportData, tables: ReportTables, scenario_name: str,
             "dashed box: a loop, its cells each visited N× or N–M×); arrows: directions flown; "
             "dark red numbers: the ground users 1..K in scenario order (the order of the "
             "user mean rates in the table)." + note,
-            fig3_trajectories(scenario, runs, reference, optimum_label=label)))
+            fig3_trajectories(scenario, runs, reference, optimum_label=label,
+                              ncols=2 if max(scenario.cells) > LARGE_GRID_CELLS else None)))
     policy = data.policies.get((scenario_name, formulation))
     if policy is not None and tuning == all_tunings[0]:
         seed = "seed unknown" if policy.seed is None else f"seed {policy.seed}"
