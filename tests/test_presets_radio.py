@@ -50,28 +50,32 @@ def _rate(loss_db: float) -> float:
     return 2e6 * math.log2(1 + 0.1 * 10 ** (-loss_db / 10) / SIGMA2_W)
 
 
-def urban_rate(cell: tuple[int, int]) -> float:
-    """Al-Hourani urban, expected path loss (dB), summed over the users."""
-    a, b, eta_los, eta_nlos = 9.61, 0.16, 1.0, 20.0
-    total = 0.0
+URBAN_ETA_LOS_DB, URBAN_ETA_NLOS_DB = 1.0, 20.0
+
+
+def _urban_links(cell: tuple[int, int]) -> list[tuple[float, float]]:
+    """(FSPL in dB, P_LoS) of each user's link under Al-Hourani urban (a 9.61, b 0.16)."""
+    a, b = 9.61, 0.16
+    links = []
     for user in USERS_M:
         d2, d3 = _geometry(cell, user)
         theta = math.degrees(math.atan2(H_M, d2))
-        p = 1 / (1 + a * math.exp(-b * (theta - a)))
-        total += _rate(_fspl(d3) + p * eta_los + (1 - p) * eta_nlos)
-    return total
+        links.append((_fspl(d3), 1 / (1 + a * math.exp(-b * (theta - a)))))
+    return links
+
+
+def urban_rate(cell: tuple[int, int]) -> float:
+    """Al-Hourani urban, expected path loss (dB), summed over the users."""
+    return sum(_rate(fspl + p * URBAN_ETA_LOS_DB + (1 - p) * URBAN_ETA_NLOS_DB)
+               for fspl, p in _urban_links(cell))
 
 
 def urban_rayleigh_rate(cell: tuple[int, int]) -> float:
     """Al-Hourani urban, expected rate over LoS/NLoS, Rayleigh: w e^(1/a) E1(1/a) / ln 2."""
-    a, b, eta_los, eta_nlos = 9.61, 0.16, 1.0, 20.0
     total = 0.0
-    for user in USERS_M:
-        d2, d3 = _geometry(cell, user)
-        theta = math.degrees(math.atan2(H_M, d2))
-        p = 1 / (1 + a * math.exp(-b * (theta - a)))
-        for share, eta in ((p, eta_los), (1 - p, eta_nlos)):
-            snr = 0.1 * 10 ** (-(_fspl(d3) + eta) / 10) / SIGMA2_W
+    for fspl, p in _urban_links(cell):
+        for share, eta in ((p, URBAN_ETA_LOS_DB), (1 - p, URBAN_ETA_NLOS_DB)):
+            snr = 0.1 * 10 ** (-(fspl + eta) / 10) / SIGMA2_W
             total += share * 2e6 * math.exp(1 / snr) * float(special.exp1(1 / snr)) / math.log(2)
     return total
 
