@@ -34,8 +34,10 @@ def scenario_json_dict(scenario: Scenario) -> dict[str, Any]:
     return {
         "name": scenario.name,
         "cells": list(scenario.cells),
-        "start_cell": list(scenario.start_cell),
-        "destination_cell": list(scenario.destination_cell),
+        **({"start_cell": list(scenario.start_cell),
+            "destination_cell": list(scenario.destination_cell)} if scenario.n_uavs == 1 else
+           {"start_cells": [list(c) for c in scenario.uav_start_cells()],
+            "destination_cells": [list(c) for c in scenario.uav_destination_cells()]}),
         "max_steps": scenario.max_steps,
         "users": [{"position_m": list(u.position_m), "power_w": u.power_w, **_noise_given(u),
                    "bandwidth_hz": u.bandwidth_hz} for u in scenario.users],
@@ -164,8 +166,7 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
         ("grid", f"{s.cells[0]} x {s.cells[1]} cells (N1 along x, N2 along y), "
                  f"cell {num(w)} x {num(h)} m"),
         *_budget_lines(s),
-        ("start", f"{pair_text(s.start_m)} m, cell {cell_text(s.start_cell)}"),
-        ("destination", f"{pair_text(s.destination_m)} m, cell {cell_text(s.destination_cell)}"),
+        *_uav_lines(s),
         ("channel", f"{s.channel_model}, carrier {num(s.carrier_hz)} Hz, "
                     f"bandwidth {num(s.bandwidth_hz)} Hz"),
         *_radio_lines(s),
@@ -176,8 +177,22 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
     ])
     lines += ["", f"users ({len(s.users)})", *_userstext_table(s)]
     lines += ["", "noise per user", *_noise_table(s)]
-    lines += ["", "reward field R (sum rate, bit/s) over the grid", *render_map(s)]
+    if s.n_uavs == 1:
+        lines += ["", "reward field R (sum rate, bit/s) over the grid", *render_map(s)]
     return lines
+
+
+def _uav_lines(s: Scenario) -> list[tuple[str, str]]:
+    """The start and destination lines: one pair, or one pair of lines per UAV."""
+    rows = []
+    many = s.n_uavs > 1
+    for j, (start, dest) in enumerate(zip(s.uav_starts_m(), s.uav_destinations_m(),
+                                          strict=True)):
+        tag = f" (UAV {j})" if many else ""
+        rows += [(f"start{tag}", f"{pair_text(start)} m, cell {cell_text(s.cell_of(start))}"),
+                 (f"destination{tag}", f"{pair_text(dest)} m, cell "
+                                      f"{cell_text(s.cell_of(dest))}")]
+    return rows
 
 
 def cmd_scenario_show(args: argparse.Namespace) -> str:

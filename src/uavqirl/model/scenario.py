@@ -15,7 +15,7 @@ import math
 import tomllib
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -50,8 +50,12 @@ from uavqirl.model.scenario_format import (
     syntax_error_line,
     user_noise,
 )
+from uavqirl.model.uav_keys import MultiUAVError, as_toml, check_uavs, uav_points
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
+
+Point = tuple[float, float]
+"""A position [x, y] in metres."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -89,8 +93,9 @@ class Scenario:
     speed_mps: float
     slot_s: float
     max_flight_s: float | None  # under "flight-time"; None under "rotary-wing"
-    start_m: tuple[float, float]
-    destination_m: tuple[float, float]
+    # One pair for one UAV; a tuple of pairs (two or more), one per UAV, for a team.
+    start_m: Point | tuple[Point, ...]
+    destination_m: Point | tuple[Point, ...]
     carrier_hz: float
     bandwidth_hz: float
     users: tuple[User, ...]
@@ -247,13 +252,62 @@ class Scenario:
 
     @property
     def start_cell(self) -> tuple[int, int]:
-        """The start state's cell."""
-        return self.cell_of(self.start_m)
+        """The start state's cell (one UAV; a team raises `MultiUAVError`)."""
+        return self.cell_of(self._one_uav("uav.start_m", self.start_m))
 
     @property
     def destination_cell(self) -> tuple[int, int]:
-        """The destination (terminal) cell."""
-        return self.cell_of(self.destination_m)
+        """The destination (terminal) cell (one UAV; a team raises `MultiUAVError`)."""
+        return self.cell_of(self._one_uav("uav.destination_m", self.destination_m))
+
+    # -- several UAVs ---------------------------------------------------------------------
+    @property
+    def n_uavs(self) -> int:
+        """The number of UAVs: 1 for a pair ``uav.start_m``, else the length of its list."""
+        return len(uav_points(self.start_m))
+
+    def uav_starts_m(self) -> tuple[Point, ...]:
+        """Each UAV's start [x, y] (one entry for one UAV)."""
+        return uav_points(self.start_m)
+
+    def uav_destinations_m(self) -> tuple[Point, ...]:
+        """Each UAV's destination [x, y] (one entry for one UAV)."""
+        return uav_points(self.destination_m)
+
+    def uav_start_cells(self) -> tuple[tuple[int, int], ...]:
+        """Each UAV's start cell [ix, iy]."""
+        return tuple(self.cell_of(p) for p in self.uav_starts_m())
+
+    def uav_destination_cells(self) -> tuple[tuple[int, int], ...]:
+        """Each UAV's destination cell [ix, iy]."""
+        return tuple(self.cell_of(p) for p in self.uav_destinations_m())
+
+    def uav_scenario(self, j: int) -> Scenario:
+        """UAV ``j``'s own one-UAV scenario: this one with its start and destination.
+
+        Its rate field is this scenario's (shared, not recomputed). For one UAV, ``j = 0``
+        gives this scenario itself.
+        """
+        if not 0 <= j < self.n_uavs:
+            raise ValueError(f"UAV {j!r}: the scenario has UAVs 0..{self.n_uavs - 1}")
+        if self.n_uavs == 1:
+            return self
+        one = replace(self, start_m=self.uav_starts_m()[j],
+                      destination_m=self.uav_destinations_m()[j])
+        for name in _CACHED[:4]:  # the same rates: hand the computed arrays over
+            if name in self.__dict__:
+                object.__setattr__(one, name, self.__dict__[name])
+        return one
+
+    def _one_uav(self, key: str, value: Point | tuple[Point, ...]) -> Point:
+        """``value`` as one pair; a team's list raises `MultiUAVError`."""
+        if self.n_uavs != 1:
+            raise MultiUAVError(
+                self.source, f"{key} = {format_value(as_toml(value))}: the scenario has "
+                f"{self.n_uavs} UAVs, and this part flies one; for a team use "
+                "uavqirl.multi.parallel_env, uavqirl.plan (two UAVs) or "
+                "uavqirl.agents.team.train_team", key=key)
+        return uav_points(value)[0]
 
     def cell_centre_m(self, cell: tuple[int, int]) -> tuple[float, float]:
         """Centre [x, y] of a cell, where the UAV flies."""
@@ -350,8 +404,11 @@ _CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash"
 
 
 def _toml_value(value: Any) -> Any:
-    """A field's value as TOML holds it: a pair (a tuple) as a list."""
+    """A field's value as TOML holds it: a pair (a tuple) as a list, a tuple of pairs likewise."""
+    if isinstance(value, tuple) and value and isinstance(value[0], tuple):
+        return as_toml(value)
     return list(value) if isinstance(value, tuple) else value
+
 
 
 # ---------------------------------------------------------------------------------------------
@@ -456,10 +513,6 @@ def _user(source: str, i: int, u: dict[str, Any], raw: Mapping[str, Any]) -> Use
     return User(u["position_m"], u["power_w"], noise, u["bandwidth_hz"], psd, figure)
 
 
-def _inside(s: Scenario, p: tuple[float, float]) -> bool:
-    return s.x_m[0] <= p[0] <= s.x_m[1] and s.y_m[0] <= p[1] <= s.y_m[1]
-
-
 def _caller_level() -> int:
     """The stacklevel of the first frame outside this module (the code that loaded the file)."""
     here = inspect.currentframe()  # this function's frame; level 1 is its caller's
@@ -471,34 +524,13 @@ def _caller_level() -> int:
 
 def _check_consistency(s: Scenario, source: str) -> None:
     """The rules that involve several keys."""
-    area = f"x in [{s.x_m[0]:.12g}, {s.x_m[1]:.12g}], y in [{s.y_m[0]:.12g}, {s.y_m[1]:.12g}]"
-    for key, point in (("uav.start_m", s.start_m), ("uav.destination_m", s.destination_m)):
-        if not _inside(s, point):
-            raise ScenarioError(source, f"{key} = {format_value(point)}: must lie inside the area "
-                                f"({area})", key=key)
     if s.formulation == "arrive" and not s.destination_factor > 0:
         raise ScenarioError(
             source, f"rewards.destination_factor = {format_value(s.destination_factor)}: the "
             '"arrive" formulation ([mdp] formulation) needs destination_factor > 0 (a failed '
             "mission repays the bonus)", key="rewards.destination_factor")
-    if s.start_cell == s.destination_cell:
-        raise ScenarioError(
-            source, f"uav.destination_m = {format_value(s.destination_m)}: lies in the start's "
-            f"cell {list(s.start_cell)}; start and destination must be in different cells",
-            key="uav.destination_m")
-    distance = (abs(s.start_cell[0] - s.destination_cell[0])
-                + abs(s.start_cell[1] - s.destination_cell[1]))
     key, budget, cost = check_budget(s, source)
-    if s.max_steps < distance:
-        if key == "uav.max_flight_s":
-            raise ScenarioError(
-                source, f"uav.max_flight_s = {format_value(s.max_flight_s)}: the destination is "
-                f"{distance} steps from the start but floor(E/T) = {s.max_steps}; need "
-                f"max_flight_s >= {distance * s.slot_s:.12g} s", key="uav.max_flight_s")
-        raise ScenarioError(
-            source, f"uav.energy_j = {format_value(budget)}: the destination is {distance} steps "
-            f"from the start but floor(E / (P(V) T)) = {s.max_steps} (one slot costs P(V) T = "
-            f"{cost:.12g} J); need energy_j >= {distance * cost:.12g} J", key="uav.energy_j")
+    check_uavs(s, source, key, budget, cost)
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
@@ -516,8 +548,10 @@ def _check_consistency(s: Scenario, source: str) -> None:
             break
 
 
+
 __all__ = [
     "FORMULATIONS", "OPTIONAL_TABLES", "RATE_LIMIT", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
-    "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning", "User", "as_scenario",
-    "format_value", "key_table", "preset_names", "preset_text", "syntax_error_line",
+    "MultiUAVError", "Point", "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning",
+    "User", "as_scenario", "format_value", "key_table", "preset_names", "preset_text",
+    "syntax_error_line", "uav_points",
 ]

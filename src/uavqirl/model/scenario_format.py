@@ -198,10 +198,13 @@ TABLES: dict[str, tuple[Key, ...]] = {
             default_doc='required under "rotary-wing"',
             allowed='> 0, and long enough to reach the destination; only under "rotary-wing"',
             check=_positive),
-        Key("start_m", "number-pair", "m", "start position [x, y] (its cell is the start state)",
-            allowed="inside the area"),
-        Key("destination_m", "number-pair", "m", "destination [x, y] (its cell is terminal)",
-            allowed="inside the area, in another cell than the start"),
+        Key("start_m", "number-pairs", "m", "start position [x, y] (its cell is the start "
+            "state), or a list of them, one per UAV",
+            allowed="inside the area; a list: distinct cells, as many as destinations"),
+        Key("destination_m", "number-pairs", "m", "destination [x, y] (its cell is terminal), "
+            "or a list of them, one per UAV",
+            allowed="inside the area, in another cell than the start; a list: distinct cells, "
+            "each reachable from its UAV's start"),
     ),
     "uav.rotary_wing": tuple(
         _rotary_wing_key(*spec) for spec in (
@@ -390,6 +393,8 @@ def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
         if not _finite(value):
             raise bad(f"must be a finite number{unit}")
         return float(value)
+    if spec.kind == "number-pairs":
+        return _coerce_points(value, bad, unit)
     # pairs
     if not isinstance(value, list) or len(value) != 2:
         what = "two integers" if spec.kind == "integer-pair" else "two numbers"
@@ -403,6 +408,34 @@ def _coerce(source: str, dotted: str, spec: Key, value: Any) -> Any:
     if not all(_finite(v) for v in value):
         raise bad(f"must be a list of two finite numbers{unit}")
     return (float(value[0]), float(value[1]))
+
+
+def _coerce_points(value: Any, bad: Callable[[str], ScenarioError], unit: str) -> Any:
+    """A pair [x, y] as a tuple, or a list of pairs (one per UAV) as a tuple of tuples.
+
+    A list of one pair is that pair: one UAV, the same scenario as the pair written alone.
+    """
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    def pair(v: Any) -> tuple[float, float] | None:
+        if isinstance(v, list) and len(v) == 2 and all(number(x) for x in v):
+            return (float(v[0]), float(v[1]))
+        return None
+
+    if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
+        points = [pair(v) for v in value]
+        if any(p is None for p in points):
+            raise bad(f"must be a pair [x, y] or a list of pairs [[x, y], ...]{unit}")
+        if not all(_finite(x) for p in points if p is not None for x in p):
+            raise bad(f"must hold finite numbers{unit}")
+        return points[0] if len(points) == 1 else tuple(points)
+    one = pair(value)
+    if one is None:
+        raise bad(f"must be a list of two numbers{unit} (or a list of such pairs, one per UAV)")
+    if not all(_finite(v) for v in one):
+        raise bad(f"must be a list of two finite numbers{unit}")
+    return one
 
 
 def read_table(source: str, data: Mapping[str, Any], table: str, prefix: str
