@@ -1,0 +1,380 @@
+"""Several UAVs on one grid: the team's joint step, its one definition.
+
+A team is built from one single-UAV `uavqirl.model.mdp.Model` per UAV (`build_model` of the
+scenario with that UAV's start and destination, `Scenario.uav_scenario`), so each UAV's moves,
+rebounds at the edge (or at a blocked cell), arrivals and fewest steps home are the arrays of
+the one single-UAV definition. What the team adds is `team_step`, a plain function over
+`TeamArrays` that the environment (`uavqirl.model.team_env`), the exact two-UAV planner
+(`uavqirl.model.team_planning`) and the team learners (`uavqirl.agents.team`) all run, compiled
+with Numba (`team_step_nb`).
+
+One joint step, every flying UAV j with action a_j and target t_j = ``next_cell[j, c_j, a_j]``:
+
+1. j rebounds (stays) if its own move rebounds (``bumped[j, c_j, a_j]``: out of the area or
+   into a blocked cell).
+2. Then, in rounds until nothing changes, each round decided for all UAVs at once: a moving UAV
+   rebounds if its target is the target of another moving UAV (both rebound), or the cell of a
+   flying UAV that stays, or if it and another moving UAV would swap cells. Arrived and failed
+   UAVs occupy no cell. A collision rebound is a rebound like any other.
+3. A moving UAV whose new cell is its destination arrives.
+4. Under ``arrive``, a UAV that has not arrived and whose destination is now farther than the
+   steps left fails (and stops flying).
+5. The serving UAVs are those that moved and neither arrived nor failed. Each user associates
+   with the serving UAV at whose new cell its expected rate (``Scenario.user_rate_field``) is
+   highest, ties to the lower index; with no serving UAV it is not served.
+6. Rewards per UAV: arrival the bonus ``destination_factor * max R``; a rebound
+   ``rewards.boundary``; a failure ``-bonus`` (instead of the step's other reward); a serving
+   UAV the rates of its users at its new cell, summed over all users in the order of R's sum
+   (`served_rate`; the others counted as 0), so that a UAV serving every user earns R(s')
+   bit for bit. The team reward is the sum over the flying UAVs, in index order.
+
+Under ``arrive`` each UAV has its own homebound flag (``steps_left - d_j(cell) <= 1`` after the
+step), its state ``cell + homebound * N1 N2`` as in the single-UAV MDP. The episode has one
+clock: when the steps run out, the UAVs still flying are truncated. With one UAV this is the
+single-UAV step (`uavqirl.model.mdp.step_rule`) exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple, cast
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+from uavqirl.model.mdp import HOMEBOUND_SLACK, Model, build_model, resolve_formulation
+from uavqirl.model.scenario import ScenarioLike, as_scenario
+
+__all__ = [
+    "ARRIVED",
+    "FAILED",
+    "FLYING",
+    "TeamArrays",
+    "TeamBuffers",
+    "TeamModel",
+    "build_team_model",
+    "served_rate",
+    "team_step",
+    "team_step_nb",
+]
+
+NDArrayInt8 = NDArray[np.int8]
+"""The type of a status vector."""
+
+FLYING, ARRIVED, FAILED = 0, 1, 2
+"""A UAV's status codes (int8)."""
+
+
+class TeamArrays(NamedTuple):
+    """What `team_step` reads of a team: the UAVs' single-UAV arrays, stacked, and constants."""
+
+    next_cell: IntArray  # (U, n_cells, 4)
+    bumped: BoolArray  # (U, n_cells, 4)
+    arrives: BoolArray  # (U, n_cells, 4)
+    distance: IntArray  # (U, n_cells): fewest steps to each UAV's own destination
+    user_rates: FloatArray  # (n_cells, K): each user's expected rate over each cell, bit/s
+    reward_field: FloatArray  # (n_cells,): R, the users' rates summed
+    bonus: float
+    boundary: float
+    failure_reward: float
+    formulation: int  # 0 paper, 1 arrive
+    n_cells: int
+
+
+class TeamBuffers(NamedTuple):
+    """`team_step`'s outputs per UAV (and its scratch arrays), overwritten by every step."""
+
+    cell: IntArray  # (U,) the new cells (a UAV that no longer flies keeps its last cell)
+    status: NDArrayInt8  # (U,) FLYING, ARRIVED or FAILED after the step
+    reward: FloatArray  # (U,) each UAV's reward of the step (0 for a UAV not flying)
+    rebounded: BoolArray  # (U,)
+    arrived: BoolArray  # (U,)
+    state: IntArray  # (U,) each UAV's state index (cell, and homebound under arrive)
+    target: IntArray  # (U,) scratch
+    moving: BoolArray  # (U,) scratch
+    conflict: BoolArray  # (U,) scratch
+    serving: IntArray  # (K,) the UAV each user associates with, -1 for none
+
+
+def new_buffers(n_uavs: int, n_users: int) -> TeamBuffers:
+    """Fresh `TeamBuffers` for ``n_uavs`` UAVs and ``n_users`` users."""
+    return TeamBuffers(
+        cell=np.zeros(n_uavs, np.int64), status=np.zeros(n_uavs, np.int8),
+        reward=np.zeros(n_uavs), rebounded=np.zeros(n_uavs, np.bool_),
+        arrived=np.zeros(n_uavs, np.bool_), state=np.zeros(n_uavs, np.int64),
+        target=np.zeros(n_uavs, np.int64), moving=np.zeros(n_uavs, np.bool_),
+        conflict=np.zeros(n_uavs, np.bool_), serving=np.zeros(n_users, np.int64))
+
+
+@numba.njit(inline="always")
+def _term(rates: FloatArray, cell: int, serving: IntArray, j: int, k: int) -> float:
+    """User k's rate over ``cell`` if UAV j serves it, else 0."""
+    value: float = rates[cell, k] if serving[k] == j else 0.0
+    return value
+
+
+@numba.njit
+def _served_block(rates: FloatArray, cell: int, serving: IntArray, j: int, lo: int, n: int
+                ) -> float:
+    """`served_rate` of at most 128 users (NumPy's base case of its pairwise sum)."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += _term(rates, cell, serving, j, i)
+        return res
+    if n <= 128:
+        r0 = _term(rates, cell, serving, j, lo)
+        r1 = _term(rates, cell, serving, j, lo + 1)
+        r2 = _term(rates, cell, serving, j, lo + 2)
+        r3 = _term(rates, cell, serving, j, lo + 3)
+        r4 = _term(rates, cell, serving, j, lo + 4)
+        r5 = _term(rates, cell, serving, j, lo + 5)
+        r6 = _term(rates, cell, serving, j, lo + 6)
+        r7 = _term(rates, cell, serving, j, lo + 7)
+        i = 8
+        full = n - n % 8
+        while i < full:
+            k = lo + i
+            r0 += _term(rates, cell, serving, j, k)
+            r1 += _term(rates, cell, serving, j, k + 1)
+            r2 += _term(rates, cell, serving, j, k + 2)
+            r3 += _term(rates, cell, serving, j, k + 3)
+            r4 += _term(rates, cell, serving, j, k + 4)
+            r5 += _term(rates, cell, serving, j, k + 5)
+            r6 += _term(rates, cell, serving, j, k + 6)
+            r7 += _term(rates, cell, serving, j, k + 7)
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += _term(rates, cell, serving, j, lo + i)
+            i += 1
+        return res
+    return 0.0  # not reached: n <= 128
+
+
+MAX_TEAM_USERS = 7184
+"""The most users a team scenario may have (the depth of `served_rate`'s fixed tree)."""
+
+
+def _split_level(inner: Callable[..., float]) -> Callable[..., float]:
+    """A level of the pairwise sum: at most 128 terms summed directly, else two halves."""
+
+    def level(rates: FloatArray, cell: int, serving: IntArray, j: int, lo: int, n: int
+              ) -> float:
+        if n <= 128:
+            return _leaf(rates, cell, serving, j, lo, n)
+        half = n // 2
+        half -= half % 8
+        return (inner(rates, cell, serving, j, lo, half)
+                + inner(rates, cell, serving, j, lo + half, n - half))
+
+    return cast(Callable[..., float], numba.njit(level))
+
+
+# NumPy's pairwise sum splits in halves recursively; Numba can neither cache nor reliably link a
+# recursive function, so the recursion is unrolled into six levels (up to MAX_TEAM_USERS terms).
+_leaf = cast(Callable[..., float], _served_block)
+_LEVELS = [_leaf]
+for _ in range(6):
+    _LEVELS.append(_split_level(_LEVELS[-1]))
+_served_top = _LEVELS[-1]
+
+
+@numba.njit(inline="always")
+def served_rate(rates: FloatArray, cell: int, serving: IntArray, j: int) -> float:
+    """UAV j's users' rates over ``cell`` (``serving[k] == j``), the other users as 0.
+
+    Summed in the order of NumPy's sum of a row (the pairwise sum: below 8 terms one by one,
+    up to 128 in eight interleaved partial sums, above that split in halves at a multiple of
+    8), the order in which R = ``np.sum(user_rates, axis=-1)`` is summed: a UAV that serves
+    every user earns R of its cell bit for bit.
+    """
+    value: float = _served_top(rates, cell, serving, j, 0, rates.shape[1])
+    return value
+
+
+def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: int,
+              actions: IntArray, out: TeamBuffers) -> tuple[float, bool, bool]:
+    """One joint step (the module docstring) from ``cells`` with ``steps_left`` steps left.
+
+    ``status[j]`` is FLYING, ARRIVED or FAILED before the step; the actions of UAVs that no
+    longer fly are ignored. Writes ``out`` (new cells, statuses, rewards, flags, states,
+    associations). Returns (team reward, whether no UAV flies any more, whether the step
+    budget ran out with UAVs still flying: those are truncated).
+    """
+    u_count = cells.shape[0]
+    left = steps_left - 1
+    for j in range(u_count):
+        out.status[j] = status[j]
+        out.cell[j] = cells[j]
+        out.reward[j] = 0.0
+        out.rebounded[j] = False
+        out.arrived[j] = False
+        out.moving[j] = False
+        out.target[j] = cells[j]
+        if status[j] == FLYING:
+            a = actions[j]
+            out.target[j] = t.next_cell[j, cells[j], a]
+            out.rebounded[j] = t.bumped[j, cells[j], a]
+            out.moving[j] = not out.rebounded[j]
+    # collisions: rounds until no moving UAV rebounds
+    changed = True
+    while changed:
+        changed = False
+        for j in range(u_count):
+            out.conflict[j] = False
+            if not out.moving[j]:
+                continue
+            for i in range(u_count):
+                if i == j or status[i] != FLYING:
+                    continue
+                if out.moving[i]:
+                    if out.target[i] == out.target[j] or (
+                            out.target[i] == cells[j] and out.target[j] == cells[i]):
+                        out.conflict[j] = True
+                elif cells[i] == out.target[j]:
+                    out.conflict[j] = True
+        for j in range(u_count):
+            if out.conflict[j]:
+                out.moving[j] = False
+                out.rebounded[j] = True
+                changed = True
+    # arrivals, failures, rewards other than rates, states
+    n_serving = 0
+    last = -1
+    for j in range(u_count):
+        if status[j] != FLYING:
+            continue
+        a = actions[j]
+        nc = out.target[j] if out.moving[j] else cells[j]
+        out.cell[j] = nc
+        if out.moving[j] and t.arrives[j, cells[j], a]:
+            out.arrived[j] = True
+            out.status[j] = ARRIVED
+            out.reward[j] = t.bonus
+        elif t.formulation == 1 and left < t.distance[j, nc]:
+            out.status[j] = FAILED  # `arrive`: the destination is out of reach
+            out.reward[j] = t.failure_reward
+        elif out.rebounded[j]:
+            out.reward[j] = t.boundary
+        else:
+            n_serving += 1
+            last = j
+        state = nc
+        if t.formulation == 1 and left - t.distance[j, nc] <= HOMEBOUND_SLACK:
+            state = nc + t.n_cells
+        out.state[j] = state
+    # association and the serving UAVs' rates
+    n_users = t.user_rates.shape[1]
+    if n_serving == 1:
+        out.reward[last] = t.reward_field[out.cell[last]]  # every user is its own
+        for k in range(n_users):
+            out.serving[k] = last
+    else:
+        for k in range(n_users):
+            best = -1
+            best_rate = 0.0
+            for j in range(u_count):
+                if (status[j] == FLYING and out.moving[j] and out.status[j] == FLYING):
+                    rate = t.user_rates[out.cell[j], k]
+                    if best < 0 or rate > best_rate:
+                        best = j
+                        best_rate = rate
+            out.serving[k] = best
+        if n_serving > 1:
+            for j in range(u_count):
+                if status[j] == FLYING and out.moving[j] and out.status[j] == FLYING:
+                    out.reward[j] = served_rate(t.user_rates, out.cell[j], out.serving, j)
+    total = 0.0
+    flying = False
+    for j in range(u_count):
+        if status[j] == FLYING:
+            total += out.reward[j]
+        if out.status[j] == FLYING:
+            flying = True
+    truncated = flying and left <= 0
+    return total, not flying, truncated
+
+
+team_step_nb = cast(Callable[..., tuple[float, bool, bool]],
+                    numba.njit(team_step, inline="always"))
+"""`team_step`, compiled (inlined into the compiled loops that call it)."""
+
+
+@numba.njit(cache=True)
+def team_step_kernel(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: int,
+                     actions: IntArray, out: TeamBuffers) -> tuple[float, bool, bool]:
+    """`team_step` as a compiled function of its own (the environment's step)."""
+    return team_step_nb(t, cells, status, steps_left, actions, out)
+
+
+@dataclass(frozen=True, eq=False)
+class TeamModel:
+    """A team's MDP under one formulation: one single-UAV `Model` per UAV and `TeamArrays`."""
+
+    scenario: object  # the team's `uavqirl.Scenario`
+    formulation: str
+    models: tuple[Model, ...]
+    arrays: TeamArrays
+    max_steps: int
+    bonus: float
+    reward_scale: float
+
+    @property
+    def n_uavs(self) -> int:
+        """The number of UAVs."""
+        return len(self.models)
+
+    @property
+    def starts(self) -> IntArray:
+        """Each UAV's start cell (flat index)."""
+        return np.array([m.start for m in self.models], dtype=np.int64)
+
+    def initial_states(self) -> IntArray:
+        """Each UAV's state at the start of an episode."""
+        return np.array([m.initial_state() for m in self.models], dtype=np.int64)
+
+    def step(self, cells: IntArray, status: NDArrayInt8, steps_left: int, actions: IntArray,
+             out: TeamBuffers) -> tuple[float, bool, bool]:
+        """One joint step (`team_step`, compiled)."""
+        total, done, truncated = team_step_kernel(self.arrays, cells, status, steps_left,
+                                                  actions, out)
+        return float(total), bool(done), bool(truncated)
+
+
+def build_team_model(scenario: ScenarioLike, formulation: str | None = None) -> TeamModel:
+    """The team MDP of ``scenario`` (one UAV or several), formulation precedence as usual.
+
+    Raises ValueError for sampled fading rewards (not available for teams: the team's rewards
+    are the expected rates).
+    """
+    sc = as_scenario(scenario)
+    name = resolve_formulation(sc, formulation)
+    if sc.fading_rewards != "expected":
+        raise ValueError(f"{sc.source}: channel.fading_rewards = {sc.fading_rewards!r}: a team "
+                         'of UAVs sees the expected rates only ("expected")')
+    if len(sc.users) > MAX_TEAM_USERS:
+        raise ValueError(f"{sc.source}: users: {len(sc.users)} users; a team scenario may have "
+                         f"at most {MAX_TEAM_USERS}")
+    models = tuple(build_model(sc.uav_scenario(j), name) for j in range(sc.n_uavs))
+    first = models[0]
+    n1, n2 = sc.cells
+    # private writeable copies: Numba types read-only arrays apart (and a recursive function
+    # such as `served_rate` cannot be resolved for both kinds)
+    rates = np.array(sc.user_rate_field().reshape(n1 * n2, len(sc.users)), dtype=np.float64,
+                     order="C")
+    arrays = TeamArrays(
+        next_cell=np.ascontiguousarray(np.stack([m.next_cell for m in models])),
+        bumped=np.ascontiguousarray(np.stack([m.bumped for m in models])),
+        arrives=np.ascontiguousarray(np.stack([m.arrives for m in models])),
+        distance=np.ascontiguousarray(np.stack([m.distance for m in models])),
+        user_rates=rates, reward_field=np.array(first.reward_field),
+        bonus=float(first.bonus), boundary=float(sc.boundary),
+        failure_reward=float(first.failure_reward), formulation=first.formulation_code,
+        n_cells=first.n_cells)
+    return TeamModel(scenario=sc, formulation=name, models=models, arrays=arrays,
+                     max_steps=first.max_steps, bonus=float(first.bonus),
+                     reward_scale=float(first.reward_scale))
