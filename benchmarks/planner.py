@@ -1,9 +1,11 @@
 """Benchmark of the exact planner (uavqirl.model.planning) on a large grid.
 
 A 2 km x 2 km area of 100 x 100 cells (20 m = V*T), 900 steps (E = 1800 s, T = 2 s), eight
-ground users; both objectives under both formulations. Each figure is the best of a few repeats
-(seconds): "plan" times `plan_model` on a built model; "build + plan" also builds the model
-(rate field included) from a fresh `Scenario`, as `plan(scenario, ...)` does.
+ground users; both objectives under both formulations. The last rows time the exact team
+planner for two UAVs (uavqirl.model.team_planning) on the 10 x 10 paper grid with 900 steps.
+Each figure is the best of a few repeats (seconds): "plan" times `plan_model` on a built
+model; "build + plan" also builds the model (rate field included) from a fresh `Scenario`, as
+`plan(scenario, ...)` does.
 
     .venv/bin/python benchmarks/planner.py [--repeats N]
 """
@@ -99,6 +101,35 @@ def main() -> None:
         t_total, _ = best_of(args.repeats, functools.partial(build_and_plan, fn, form))
         print(f"  {objective:<22} {formulation:<11} {t_plan:>8.3f} {t_total:>11.3f} "
               f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
+
+    team_rows(args.repeats)
+
+
+def team_dict() -> dict[str, Any]:
+    """The two-UAV row's scenario: paper-env1 (10 x 10, 900 steps) with a second UAV."""
+    data = Scenario.load("paper-env1").to_dict()
+    data["uav"]["start_m"] = [[10.0, 190.0], [190.0, 190.0]]
+    data["uav"]["destination_m"] = [[190.0, 10.0], [10.0, 10.0]]
+    return data
+
+
+def team_rows(repeats: int) -> None:
+    """The row "two UAVs, 10 x 10, 900 steps": the exact team planner (one core, compiled)."""
+    from uavqirl.model.team import build_team_model
+    from uavqirl.model.team_planning import plan_team_model
+
+    scenario = Scenario.from_dict(team_dict())
+    print()
+    print(f"  two UAVs, {scenario.cells[0]} x {scenario.cells[1]}, {scenario.max_steps} steps "
+          f"(paper-env1 users, starts {[list(c) for c in scenario.uav_start_cells()]}, "
+          f"destinations {[list(c) for c in scenario.uav_destination_cells()]})")
+    for formulation in ("paper", "arrive"):
+        team = build_team_model(scenario, formulation)
+        plan_team_model(team)  # compiles (cached on disk after the first run)
+        t_plan, p = best_of(repeats, functools.partial(plan_team_model, team))
+        print(f"  {'team return':<22} {formulation:<11} {t_plan:>8.3f} {'':>11} "
+              f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
+
 
 if __name__ == "__main__":
     main()

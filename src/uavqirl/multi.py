@@ -14,12 +14,13 @@ from typing import TYPE_CHECKING
 
 from uavqirl.model.team import TeamModel, build_team_model, team_step
 from uavqirl.model.team_env import OBSERVATIONS, TeamUplinkEnv
+from uavqirl.model.team_planning import TeamPlan, plan_team
 
 if TYPE_CHECKING:
     from uavqirl.model.scenario import Scenario
 
-__all__ = ["OBSERVATIONS", "TeamModel", "TeamUplinkEnv", "build_team_model", "parallel_env",
-           "team_step"]
+__all__ = ["OBSERVATIONS", "TeamModel", "TeamPlan", "TeamUplinkEnv", "build_team_model",
+           "parallel_env", "plan_team", "team_step"]
 
 
 def parallel_env(scenario: str | Path | Scenario = "paper-env1", formulation: str | None = None,

@@ -296,7 +296,29 @@ def cmd_plan(args: argparse.Namespace) -> str:
     result = plan(scenario, args.objective, args.formulation)
     if args.json:
         return json_text(result.to_json_dict())
+    if scenario.n_uavs > 1:
+        return "\n".join(team_plan_lines(scenario, result)) + "\n"
     return "\n".join(plan_summary_lines(scenario, result)) + "\n"
+
+
+def team_plan_lines(scenario: Scenario, result: Plan) -> list[str]:
+    """The readable report of a two-UAV `uavqirl.model.team_planning.TeamPlan`."""
+    from uavqirl.model.team_planning import TeamPlan
+
+    assert isinstance(result, TeamPlan)
+    lines = field_lines([
+        ("scenario", scenario.name),
+        ("objective", f"{result.objective} (the team return), formulation {result.formulation}"),
+        ("value", f"{rate_text(result.value)} bit/s x steps"),
+        ("steps", str(result.steps)),
+    ])
+    for j, path in enumerate(result.trajectories):
+        how = ("arrives" if result.arrived[j] else "fails" if result.failed[j]
+               else "still flying at the end")
+        lines.append(f"UAV {j}: {len(path) - 1} steps from {cell_text(path[0])} to "
+                     f"{cell_text(path[-1])}, {how}; cells "
+                     + " ".join(cell_text(c) for c in path))
+    return lines
 
 
 # ---------------------------------------------------------------------------------------------

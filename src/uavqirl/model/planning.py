@@ -138,10 +138,16 @@ def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | N
 
     ``formulation`` (precedence: this argument, the scenario's ``[mdp]``, ``paper``) defines the
     MDP of the ``return`` objective; ``esutr`` is problem (3) whatever the formulation.
-    Raises ValueError for an unknown objective or formulation.
+    Raises ValueError for an unknown objective or formulation. A scenario of two UAVs gets the
+    exact team optimum (`uavqirl.model.team_planning.plan_team`, a `TeamPlan`: objective
+    ``return`` only); three or more UAVs are refused.
     """
     _check_objective(objective)
     sc = as_scenario(scenario)
+    if sc.n_uavs > 1:
+        from uavqirl.model.team_planning import plan_team
+
+        return plan_team(sc, objective, formulation)
     resolve_formulation(sc, formulation)  # a bad formulation fails before any work
     return plan_model(_model(sc, formulation), objective)
 
