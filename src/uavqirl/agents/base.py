@@ -475,6 +475,10 @@ class KernelAgent(Agent):
     def _hp(self) -> FloatArray:
         """The hyperparameters as the kernel takes them."""
 
+    def kernel_hyperparameters(self) -> FloatArray:
+        """The hyperparameters as the kernels take them (the team learners share them)."""
+        return self._hp()
+
     def _run(self, first_episode: int, returns: FloatArray, lengths: IntArray,
              reached: BoolArray, trace: IntArray, trace_rewards: FloatArray) -> None:
         self._kernel(self._m, self._kernel_tables(), self._hp(), self.rng,

@@ -42,7 +42,7 @@ from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.mdp import Model
 
 __all__ = ["QIRL_HYPERPARAMETERS", "GroverTables", "QiRL", "QiRLGrover", "QiRLTables",
-           "qirl_reinforce", "qirl_signal"]
+           "qirl_reinforce", "qirl_select", "qirl_signal", "qirl_update"]
 
 QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
     # Defaults from the fair tuning on random layouts, never the presets (docs/learners.md,
@@ -190,6 +190,12 @@ def _qirl_update(
 ) -> None:
     x = qirl_signal(tables.value, tables.visits, hp, s, r, s2, terminal, bumped)
     qirl_reinforce(tables.probabilities, s, a, x)
+
+
+qirl_select = _qirl_select
+"""QiRL's ``select`` (collapse of the state's row), for loops other than `train_loop`."""
+qirl_update = _qirl_update
+"""QiRL's ``update`` (TD(0) of V, then the reinforcement of the action), likewise."""
 
 
 @compiled_kernel

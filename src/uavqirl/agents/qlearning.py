@@ -37,7 +37,7 @@ from uavqirl.agents.kernels import (
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 
 __all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "QTables", "boltzmann_select",
-           "egreedy_select", "q_update"]
+           "egreedy_select", "q_begin", "q_learner_update", "q_update"]
 
 
 def _common(explore: str, initial: float, final: float, low: float, high: float | None,
@@ -140,6 +140,12 @@ def boltzmann_select(
     w2 = exp_nonpositive((q[s, 2] - m) * inv_tau)
     w3 = exp_nonpositive((q[s, 3] - m) * inv_tau)
     return inverse_cdf(w0, w1, w2, w3, rng.random() * (w0 + w1 + w2 + w3))
+
+
+q_begin = _begin
+"""The Q-learners' ``begin`` (epsilon or tau of an episode), for loops other than `train_loop`."""
+q_learner_update = _update
+"""The Q-learners' ``update`` (`q_update` of the step), likewise."""
 
 
 @compiled_kernel

@@ -53,6 +53,16 @@ def quality(formulation: str, greedy_return: float, greedy_esutr: float | None,
     return max(0.0, float(value) / reference)
 
 
+def team_quality(greedy_return: float, any_failed: bool, optimum_return: float) -> float:
+    """A team's greedy quality: its team return / the exact team optimum, in both formulations.
+
+    0 where a UAV of the greedy rollout fails; negative ratios and references <= 0 count as 0.
+    """
+    if any_failed or not optimum_return > 0:
+        return 0.0
+    return max(0.0, float(greedy_return) / optimum_return)
+
+
 def episodes_to_threshold(checkpoints: Iterable[tuple[int, float]], threshold: float
                           ) -> int | None:
     """The first checkpoint episode whose quality is >= ``threshold``; None if none is.

@@ -116,8 +116,7 @@ def _term(rates: FloatArray, cell: int, serving: IntArray, j: int, k: int) -> fl
     return value
 
 
-@numba.njit
-def _served_block(rates: FloatArray, cell: int, serving: IntArray, j: int, lo: int, n: int
+def _served_block_py(rates: FloatArray, cell: int, serving: IntArray, j: int, lo: int, n: int
                 ) -> float:
     """`served_rate` of at most 128 users (NumPy's base case of its pairwise sum)."""
     if n < 8:
@@ -176,7 +175,8 @@ def _split_level(inner: Callable[..., float]) -> Callable[..., float]:
 
 # NumPy's pairwise sum splits in halves recursively; Numba can neither cache nor reliably link a
 # recursive function, so the recursion is unrolled into six levels (up to MAX_TEAM_USERS terms).
-_leaf = cast(Callable[..., float], _served_block)
+_leaf = cast(Callable[..., float], numba.njit(_served_block_py))
+_served_block_inline = cast(Callable[..., float], numba.njit(_served_block_py, inline="always"))
 _LEVELS = [_leaf]
 for _ in range(6):
     _LEVELS.append(_split_level(_LEVELS[-1]))
@@ -192,7 +192,11 @@ def served_rate(rates: FloatArray, cell: int, serving: IntArray, j: int) -> floa
     8), the order in which R = ``np.sum(user_rates, axis=-1)`` is summed: a UAV that serves
     every user earns R of its cell bit for bit.
     """
-    value: float = _served_top(rates, cell, serving, j, 0, rates.shape[1])
+    n = rates.shape[1]
+    if n <= 128:  # the usual case: one block, inlined
+        small: float = _served_block_inline(rates, cell, serving, j, 0, n)
+        return small
+    value: float = _served_top(rates, cell, serving, j, 0, n)
     return value
 
 

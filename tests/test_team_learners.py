@@ -1,0 +1,74 @@
+"""Team learners: one UAV learns what the single learner learns; two UAVs learn and are scored."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uavqirl.agents.base import get_algorithm
+from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
+from uavqirl.model.mdp import build_model
+from uavqirl.model.objectives import team_quality
+from uavqirl.model.scenario import Scenario
+from uavqirl.model.team import build_team_model
+
+
+def two_uavs() -> Scenario:
+    data = Scenario.load("paper-env1").to_dict()
+    data["uav"]["start_m"] = [[10, 190], [190, 190]]
+    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
+    return Scenario.from_dict(data)
+
+
+@pytest.mark.parametrize("formulation", ["paper", "arrive"])
+@pytest.mark.parametrize("algorithm", TEAM_ALGORITHMS)
+def test_a_team_of_one_learns_the_single_learners_tables(algorithm: str,
+                                                         formulation: str) -> None:
+    sc = Scenario.load("paper-env1")
+    agent = get_algorithm(algorithm)(build_model(sc, formulation), None,
+                                     np.random.default_rng(np.random.SeedSequence(4)))
+    stats = agent.learn(30)
+    team = train_team(sc, algorithm, seed=4, episodes=30, formulation=formulation, every=0,
+                      plan=False)
+    for name, table in agent.tables.items():
+        if name in team.tables[0]:
+            assert np.array_equal(team.tables[0][name], table), name
+    assert list(team.lengths) == list(stats.lengths)
+
+
+def test_two_uavs_learn_and_are_scored_against_the_team_optimum() -> None:
+    team = build_team_model(two_uavs(), "arrive")
+    result = train_team(team, "qlearning-egreedy", seed=0, episodes=400, every=100,
+                        optimum=150.0)
+    assert list(result.checkpoints[:, 0]) == [100, 200, 300, 400]
+    assert result.returns.shape == (400,)
+    for row, q in zip(result.checkpoints, result.qualities, strict=True):
+        assert q == team_quality(row[1], bool(row[3]), 150.0)
+        assert q >= 0.0
+    assert result.final_quality == result.qualities[-1]
+
+
+def test_the_others_observation_indexes_a_larger_table() -> None:
+    result = train_team(two_uavs(), "qirl", seed=1, episodes=3, every=0, observation="others",
+                        plan=False)
+    n_states = 100  # paper: the cell
+    assert result.tables[0]["probabilities"].shape == (n_states * 101, 4)
+    assert np.isnan(result.qualities).all()
+
+
+def test_team_quality_rule() -> None:
+    assert team_quality(75.0, False, 150.0) == 0.5
+    assert team_quality(75.0, True, 150.0) == 0.0
+    assert team_quality(-5.0, False, 150.0) == 0.0
+    assert team_quality(5.0, False, 0.0) == 0.0
+
+
+@pytest.mark.parametrize(("kwargs", "text"), [
+    ({"algorithm": "qirl-grover"}, "algorithm"),
+    ({"observation": "all"}, "observation"),
+    ({"episodes": 0}, "episodes"),
+    ({"every": -1}, "every"),
+])
+def test_bad_arguments_are_refused(kwargs: dict[str, object], text: str) -> None:
+    with pytest.raises(ValueError, match=text):
+        train_team(two_uavs(), **kwargs)  # type: ignore[arg-type]
