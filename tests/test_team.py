@@ -135,7 +135,7 @@ def test_association_and_rewards_against_plain_loops() -> None:
     users = [(x, y) for x in (5, 37, 71, 99) for y in (13, 50, 88)]
     team_sc = grid_team([(10, 10), (30, 10), (50, 10)], [(90, 90), (70, 90), (50, 90)],
                         users=users)
-    team = build_team_model(team_sc, "paper")
+    team = build_team_model(team_sc, "paper", pair_table=False)  # associates every step
     rates = team_sc.user_rate_field().reshape(25, -1)
     out = new_buffers(3, len(users))
     rng = np.random.default_rng(7)
@@ -157,7 +157,7 @@ def test_association_and_rewards_against_plain_loops() -> None:
 def test_equal_rates_go_to_the_lower_index() -> None:
     """One user at the centre of (2, 2); UAVs in (1, 2) and (3, 2) are equally far."""
     team_sc = grid_team([(10, 10), (30, 10)], [(90, 90), (70, 90)], users=[(50, 50)])
-    team = build_team_model(team_sc, "paper")
+    team = build_team_model(team_sc, "paper", pair_table=False)
     out = new_buffers(2, 1)
     for order in ([c(0, 2), c(4, 2)], [c(4, 2), c(0, 2)]):
         acts = np.array([RIGHT, LEFT] if order[0] == c(0, 2) else [LEFT, RIGHT])
@@ -212,3 +212,26 @@ def test_sampled_fading_and_too_many_users_are_refused() -> None:
     sc = replace(THREE, fading_rewards="sampled")
     with pytest.raises(ValueError, match=r"channel\.fading_rewards = 'sampled'"):
         build_team_model(sc)
+
+
+@pytest.mark.parametrize("formulation", ["paper", "arrive"])
+def test_the_pair_table_gives_the_rewards_of_associating_every_step(formulation: str) -> None:
+    users = [(x, y) for x in (5, 37, 71, 99) for y in (13, 50, 88)]
+    sc = grid_team([(10, 10), (30, 10), (50, 10)], [(90, 90), (70, 90), (50, 90)], users=users)
+    looked_up = build_team_model(sc, formulation)
+    associated = build_team_model(sc, formulation, pair_table=False)
+    assert looked_up.arrays.pair_reward.shape == (625, 2)
+    assert associated.arrays.pair_reward.shape == (0, 2)
+    out_a, out_b = new_buffers(3, len(users)), new_buffers(3, len(users))
+    rng = np.random.default_rng(11)
+    for _ in range(3000):
+        cells = rng.choice(25, size=3, replace=False)
+        status = rng.choice(np.array([FLYING, FLYING, ARRIVED], np.int8), size=3)
+        acts = rng.integers(0, 4, size=3)
+        left = int(rng.integers(1, 12))
+        ra = looked_up.step(cells, status, left, acts, out_a)
+        rb = associated.step(cells, status, left, acts, out_b)
+        assert ra == rb
+        assert list(out_a.reward) == list(out_b.reward)
+        assert list(out_a.cell) == list(out_b.cell)
+        assert list(out_a.state) == list(out_b.state)

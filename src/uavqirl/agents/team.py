@@ -74,6 +74,18 @@ def _observe(state: int, j: int, cells: IntArray, status: Any, others: int, n_ow
 
 
 @numba.njit(inline="always")
+def _qirl_view(stack: QiRLTables, j: int) -> QiRLTables:
+    """UAV j's QiRL tables: views of the team's stacked arrays."""
+    return QiRLTables(stack.probabilities[j], stack.value[j], stack.visits[j])
+
+
+@numba.njit(inline="always")
+def _q_view(stack: QTables, j: int) -> QTables:
+    """UAV j's Q-learning tables: views of the team's stacked arrays."""
+    return QTables(stack.q[j], stack.visits[j])
+
+
+@numba.njit(inline="always")
 def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray,
             max_steps: int, others: int, n_own: int, cells: IntArray, status: Any,
             obs: IntArray, acts: IntArray, out: TeamBuffers) -> tuple[float, int, bool, bool]:
@@ -89,7 +101,7 @@ def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray
     steps = 0
     while True:
         for j in range(u):
-            acts[j] = greedy_action(tables[j][0], obs[j]) if status[j] == FLYING else 0
+            acts[j] = greedy_action(tables[0][j], obs[j]) if status[j] == FLYING else 0
         r, done, truncated = _joint_step(t, cells, status, left, acts, out)
         total += r
         steps += 1
@@ -118,6 +130,7 @@ def team_train_loop(
     checkpoints: FloatArray,
     cells: IntArray, status: Any, obs: IntArray, acts: IntArray, out: TeamBuffers,
     begin: Callable[..., float], select: Callable[..., int], update: Callable[..., None],
+    view: Callable[..., Any],
 ) -> int:
     """Learn ``len(returns)`` team episodes (module docstring); returns checkpoint rows written.
 
@@ -141,8 +154,8 @@ def team_train_loop(
         while True:
             n_steps += 1
             for j in range(u):
-                acts[j] = select(tables[j], hp, explore, obs[j], rng) if status[j] == FLYING \
-                    else 0
+                acts[j] = select(view(tables, j), hp, explore, obs[j], rng) \
+                    if status[j] == FLYING else 0
             r, done, truncated = _joint_step(t, cells, status, left, acts, out)
             total += r
             seen = r / scale
@@ -150,8 +163,8 @@ def team_train_loop(
                 if status[j] == FLYING:
                     s2 = _observe(out.state[j], j, out.cell, out.status, others, n_own,
                                   t.n_cells)
-                    update(tables[j], hp, obs[j], acts[j], seen, s2, out.status[j] != FLYING,
-                           out.rebounded[j])
+                    update(view(tables, j), hp, obs[j], acts[j], seen, s2,
+                           out.status[j] != FLYING, out.rebounded[j])
                     obs[j] = s2
             for j in range(u):
                 cells[j] = out.cell[j]
@@ -183,7 +196,8 @@ def team_qirl_kernel(t: TeamArrays, tables: Any, hp: FloatArray, rng: np.random.
     """A team of QiRL learners: `team_train_loop` with QiRL's own functions."""
     return team_train_loop(t, tables, hp, rng, starts, start_states, max_steps, scale, others,
                            n_own, first_episode, returns, lengths, every, checkpoints, cells,
-                           status, obs, acts, out, no_schedule, qirl_select, qirl_update)
+                           status, obs, acts, out, no_schedule, qirl_select, qirl_update,
+                           _qirl_view)
 
 
 @compiled_kernel
@@ -196,7 +210,8 @@ def team_egreedy_kernel(t: TeamArrays, tables: Any, hp: FloatArray, rng: np.rand
     """A team of epsilon-greedy Q-learners."""
     return team_train_loop(t, tables, hp, rng, starts, start_states, max_steps, scale, others,
                            n_own, first_episode, returns, lengths, every, checkpoints, cells,
-                           status, obs, acts, out, q_begin, egreedy_select, q_learner_update)
+                           status, obs, acts, out, q_begin, egreedy_select, q_learner_update,
+                           _q_view)
 
 
 @compiled_kernel
@@ -209,7 +224,8 @@ def team_boltzmann_kernel(t: TeamArrays, tables: Any, hp: FloatArray,
     """A team of Boltzmann Q-learners."""
     return team_train_loop(t, tables, hp, rng, starts, start_states, max_steps, scale, others,
                            n_own, first_episode, returns, lengths, every, checkpoints, cells,
-                           status, obs, acts, out, q_begin, boltzmann_select, q_learner_update)
+                           status, obs, acts, out, q_begin, boltzmann_select, q_learner_update,
+                           _q_view)
 
 
 _KERNELS: dict[str, tuple[Callable[..., int], Any]] = {
@@ -286,10 +302,11 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     agents = [_uav_agent(algorithm, team, j, hyperparameters) for j in range(team.n_uavs)]
     n_own = team.models[0].n_states
     copies = team.arrays.n_cells + 1 if observation == "others" else 1
-    tables = tuple(
-        table_type(**{f: np.ascontiguousarray(np.concatenate([a.tables[f]] * copies))
-                      for f in table_type._fields})
-        for a in agents)
+    # UAV j's tables are entry j of stacked arrays (the kernels take views of them)
+    tables = table_type(**{
+        f: np.ascontiguousarray(np.stack([np.concatenate([a.tables[f]] * copies)
+                                          for a in agents]))
+        for f in table_type._fields})
     u = team.n_uavs
     rows = episodes // every + 1 if every > 0 else 1
     checkpoints = np.zeros((rows, len(TEAM_CHECKPOINT_COLUMNS)))
@@ -314,4 +331,4 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
         algorithm=algorithm, formulation=team.formulation, observation=observation, seed=seed,
         returns=returns, lengths=lengths, checkpoints=checkpoints, qualities=qualities,
         optimum=optimum,
-        tables=tuple({f: getattr(tb, f) for f in table_type._fields} for tb in tables))
+        tables=tuple({f: getattr(tables, f)[j] for f in table_type._fields} for j in range(u)))

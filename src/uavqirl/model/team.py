@@ -52,9 +52,11 @@ __all__ = [
     "ARRIVED",
     "FAILED",
     "FLYING",
+    "PAIR_TABLE_LIMIT",
     "TeamArrays",
     "TeamBuffers",
     "TeamModel",
+    "associate",
     "build_team_model",
     "served_rate",
     "team_step",
@@ -77,6 +79,10 @@ class TeamArrays(NamedTuple):
     distance: IntArray  # (U, n_cells): fewest steps to each UAV's own destination
     user_rates: FloatArray  # (n_cells, K): each user's expected rate over each cell, bit/s
     reward_field: FloatArray  # (n_cells,): R, the users' rates summed
+    # (n_cells^2, 2): two serving UAVs' rewards by their cells, `associate` computed once for
+    # every pair (the learners' and the planner's team); (0, 2): computed every step (the env,
+    # whose infos name each UAV's users)
+    pair_reward: FloatArray
     bonus: float
     boundary: float
     failure_reward: float
@@ -93,7 +99,7 @@ class TeamBuffers(NamedTuple):
     rebounded: BoolArray  # (U,)
     arrived: BoolArray  # (U,)
     state: IntArray  # (U,) each UAV's state index (cell, and homebound under arrive)
-    target: IntArray  # (U,) scratch
+    target: IntArray  # (U,) scratch (the targets, then the serving UAVs)
     moving: BoolArray  # (U,) scratch
     conflict: BoolArray  # (U,) scratch
     serving: IntArray  # (K,) the UAV each user associates with, -1 for none
@@ -200,6 +206,50 @@ def served_rate(rates: FloatArray, cell: int, serving: IntArray, j: int) -> floa
     return value
 
 
+@numba.njit(inline="always")
+def associate(rates: FloatArray, cells: IntArray, serving_uavs: IntArray, m: int,
+              serving: IntArray, reward: FloatArray) -> None:
+    """Users to the serving UAVs ``serving_uavs[:m]`` (in index order), and those UAVs' rates.
+
+    ``serving[k]`` becomes the UAV of highest expected rate ``rates[cells[j], k]`` for user k,
+    ties to the lower index; ``reward[j]`` the rates of UAV j's users (`served_rate`).
+    """
+    for k in range(rates.shape[1]):
+        best = serving_uavs[0]
+        best_rate = rates[cells[best], k]
+        for q in range(1, m):
+            j = serving_uavs[q]
+            rate = rates[cells[j], k]
+            if rate > best_rate:  # ties stay with the lower index
+                best = j
+                best_rate = rate
+        serving[k] = best
+    for q in range(m):
+        j = serving_uavs[q]
+        reward[j] = served_rate(rates, cells[j], serving, j)
+
+
+@numba.njit(cache=True)
+def _pair_rewards(rates: FloatArray, out: FloatArray) -> None:
+    """``out[c0 * n + c1]``: the rewards of two serving UAVs over cells c0 and c1 (`associate`)."""
+    n = rates.shape[0]
+    cells = np.zeros(2, np.int64)
+    order = np.array([0, 1], dtype=np.int64)
+    serving = np.zeros(rates.shape[1], np.int64)
+    reward = np.zeros(2)
+    for c0 in range(n):
+        for c1 in range(n):
+            cells[0] = c0
+            cells[1] = c1
+            associate(rates, cells, order, 2, serving, reward)
+            out[c0 * n + c1, 0] = reward[0]
+            out[c0 * n + c1, 1] = reward[1]
+
+
+PAIR_TABLE_LIMIT = 1 << 20
+"""The most cell pairs (N1 N2)^2 for which a team keeps the two serving UAVs' rewards."""
+
+
 def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: int,
               actions: IntArray, out: TeamBuffers) -> tuple[float, bool, bool]:
     """One joint step (the module docstring) from ``cells`` with ``steps_left`` steps left.
@@ -248,7 +298,6 @@ def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: i
                 changed = True
     # arrivals, failures, rewards other than rates, states
     n_serving = 0
-    last = -1
     for j in range(u_count):
         if status[j] != FLYING:
             continue
@@ -265,8 +314,8 @@ def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: i
         elif out.rebounded[j]:
             out.reward[j] = t.boundary
         else:
+            out.target[n_serving] = j  # the serving UAVs, in index order (target is spent)
             n_serving += 1
-            last = j
         state = nc
         if t.formulation == 1 and left - t.distance[j, nc] <= HOMEBOUND_SLACK:
             state = nc + t.n_cells
@@ -274,24 +323,21 @@ def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: i
     # association and the serving UAVs' rates
     n_users = t.user_rates.shape[1]
     if n_serving == 1:
+        last = out.target[0]
         out.reward[last] = t.reward_field[out.cell[last]]  # every user is its own
         for k in range(n_users):
             out.serving[k] = last
-    else:
+    elif n_serving == 0:
         for k in range(n_users):
-            best = -1
-            best_rate = 0.0
-            for j in range(u_count):
-                if (status[j] == FLYING and out.moving[j] and out.status[j] == FLYING):
-                    rate = t.user_rates[out.cell[j], k]
-                    if best < 0 or rate > best_rate:
-                        best = j
-                        best_rate = rate
-            out.serving[k] = best
-        if n_serving > 1:
-            for j in range(u_count):
-                if status[j] == FLYING and out.moving[j] and out.status[j] == FLYING:
-                    out.reward[j] = served_rate(t.user_rates, out.cell[j], out.serving, j)
+            out.serving[k] = -1
+    elif n_serving == 2 and t.pair_reward.shape[0] > 0:  # two serving: looked up
+        a = out.target[0]
+        b = out.target[1]
+        p = out.cell[a] * t.n_cells + out.cell[b]
+        out.reward[a] = t.pair_reward[p, 0]
+        out.reward[b] = t.pair_reward[p, 1]
+    else:
+        associate(t.user_rates, out.cell, out.target, n_serving, out.serving, out.reward)
     total = 0.0
     flying = False
     for j in range(u_count):
@@ -349,8 +395,13 @@ class TeamModel:
         return float(total), bool(done), bool(truncated)
 
 
-def build_team_model(scenario: ScenarioLike, formulation: str | None = None) -> TeamModel:
+def build_team_model(scenario: ScenarioLike, formulation: str | None = None,
+                     pair_table: bool = True) -> TeamModel:
     """The team MDP of ``scenario`` (one UAV or several), formulation precedence as usual.
+
+    ``pair_table``: keep the two serving UAVs' rewards for every pair of cells (where there
+    are at most `PAIR_TABLE_LIMIT` pairs and two UAVs or more): the same values, looked up
+    instead of associated every step (``TeamBuffers.serving`` is then not written for them).
 
     Raises ValueError for sampled fading rewards (not available for teams: the team's rewards
     are the expected rates).
@@ -370,12 +421,16 @@ def build_team_model(scenario: ScenarioLike, formulation: str | None = None) -> 
     # such as `served_rate` cannot be resolved for both kinds)
     rates = np.array(sc.user_rate_field().reshape(n1 * n2, len(sc.users)), dtype=np.float64,
                      order="C")
+    pairs = np.zeros((0, 2))
+    if pair_table and sc.n_uavs > 1 and sc.n_cells ** 2 <= PAIR_TABLE_LIMIT:
+        pairs = np.zeros((sc.n_cells ** 2, 2))
+        _pair_rewards(rates, pairs)
     arrays = TeamArrays(
         next_cell=np.ascontiguousarray(np.stack([m.next_cell for m in models])),
         bumped=np.ascontiguousarray(np.stack([m.bumped for m in models])),
         arrives=np.ascontiguousarray(np.stack([m.arrives for m in models])),
         distance=np.ascontiguousarray(np.stack([m.distance for m in models])),
-        user_rates=rates, reward_field=np.array(first.reward_field),
+        user_rates=rates, reward_field=np.array(first.reward_field), pair_reward=pairs,
         bonus=float(first.bonus), boundary=float(sc.boundary),
         failure_reward=float(first.failure_reward), formulation=first.formulation_code,
         n_cells=first.n_cells)

@@ -84,7 +84,7 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
         self.scenario = sc
         self.render_mode = render_mode
         self.observation = observation
-        self.model: TeamModel = build_team_model(sc, formulation)
+        self.model: TeamModel = build_team_model(sc, formulation, pair_table=False)
         self.formulation = self.model.formulation
         u = self.model.n_uavs
         self.possible_agents = [f"uav_{j}" for j in range(u)]
