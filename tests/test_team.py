@@ -88,7 +88,8 @@ def test_collision_examples_worked_by_hand(name: str, cells: list[int], status: 
         if compiled:
             team.step(np.array(cells), st, 50, np.array(actions), out)
         else:
-            team_step(team.arrays, np.array(cells), st, 50, np.array(actions), out)
+            team_step(team.arrays, np.array(cells), st, 50, np.array(actions), out,
+                      np.random.default_rng(0))
         flying = st == FLYING
         assert list(out.cell[flying]) == list(np.array(want_cells)[flying])
         assert list(out.rebounded[flying]) == list(np.array(want_rebound)[flying])
@@ -206,12 +207,68 @@ def test_one_uav_is_the_single_env_bit_for_bit(formulation: str, scenario: str) 
     assert len(ends) >= 2  # the episodes end in more than one way
 
 
-def test_sampled_fading_and_too_many_users_are_refused() -> None:
-    from dataclasses import replace
+def two_sampled() -> Scenario:
+    """A preset with sampled Rayleigh fading rewards, flown by two UAVs."""
+    data = Scenario.load("urban-env1-rayleigh-sampled").to_dict()
+    data["uav"]["start_m"] = [[10, 190], [190, 190]]
+    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
+    return Scenario.from_dict(data)
 
-    sc = replace(THREE, fading_rewards="sampled")
-    with pytest.raises(ValueError, match=r"channel\.fading_rewards = 'sampled'"):
-        build_team_model(sc)
+
+@pytest.mark.parametrize("formulation", ["paper", "arrive"])
+def test_one_uav_with_sampled_fading_is_the_single_env_bit_for_bit(formulation: str) -> None:
+    sc = Scenario.load("urban-env1-rayleigh-sampled")
+    single = UAVUplinkEnv(sc, formulation)
+    team = parallel_env(sc, formulation)
+    rng = np.random.default_rng(5)
+    for episode in range(3):
+        single.reset(seed=episode)
+        team.reset(seed=episode)
+        while team.agents:
+            a = int(rng.integers(4))
+            _, r1, term1, trunc1, info1 = single.step(a)
+            _, r, term, trunc, info = team.step({"uav_0": a})
+            assert (r["uav_0"], term["uav_0"], trunc["uav_0"]) == (r1, term1, trunc1)
+            if not info1["bumped"] and not term1:
+                assert info["uav_0"]["rate_bps"] == info1["rate_bps"]
+
+
+def test_sampled_fading_every_user_draws_and_served_users_send_at_the_drawn_rate() -> None:
+    """Two serving UAVs: a plain loop over the users with a copy of the fading stream."""
+    from uavqirl.model.fading import draw_link, link_rate
+
+    sc = two_sampled()
+    team = build_team_model(sc, "paper")
+    assert team.arrays.pair_reward.shape[0] == 0  # association every step
+    out = new_buffers(2, len(sc.users))
+    rng = np.random.default_rng(9)
+    stream = np.random.default_rng(17)
+    for _ in range(200):
+        cells = rng.choice(100, size=2, replace=False)
+        acts = rng.integers(0, 4, size=2)
+        replay = np.random.default_rng(17)
+        replay.bit_generator.state = stream.bit_generator.state
+        team.step(cells, np.zeros(2, np.int8), 100, acts, out, stream)
+        want = [0.0, 0.0]
+        for k in range(len(sc.users)):
+            u, g = draw_link(team.arrays.fading, k, replay)
+            j = out.serving[k]
+            if j >= 0:
+                want[j] += link_rate(team.arrays.fading, int(out.cell[j]), k, u, g)
+        assert replay.bit_generator.state == stream.bit_generator.state
+        for j in range(2):
+            if not out.rebounded[j] and not out.arrived[j]:  # the serving UAVs
+                assert out.reward[j] == want[j]
+
+
+def test_the_planner_and_greedy_rollouts_use_the_expected_field() -> None:
+    sc = two_sampled()
+    team = build_team_model(sc, "paper")
+    assert team.arrays.fading.sampled
+    assert not team.expected().arrays.fading.sampled
+    with pytest.raises(ValueError, match="fading stream"):
+        team.step(team.starts, np.zeros(2, np.int8), 10, np.zeros(2, np.int64),
+                  new_buffers(2, len(sc.users)))
 
 
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])

@@ -20,11 +20,12 @@ def two_uavs() -> Scenario:
     return Scenario.from_dict(data)
 
 
+@pytest.mark.parametrize("preset", ["paper-env1", "urban-env1-rayleigh-sampled"])
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])
 @pytest.mark.parametrize("algorithm", TEAM_ALGORITHMS)
-def test_a_team_of_one_learns_the_single_learners_tables(algorithm: str,
-                                                         formulation: str) -> None:
-    sc = Scenario.load("paper-env1")
+def test_a_team_of_one_learns_the_single_learners_tables(algorithm: str, formulation: str,
+                                                         preset: str) -> None:
+    sc = Scenario.load(preset)
     agent = get_algorithm(algorithm)(build_model(sc, formulation), None,
                                      np.random.default_rng(np.random.SeedSequence(4)))
     stats = agent.learn(30)

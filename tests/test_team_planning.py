@@ -38,6 +38,7 @@ def tiny(max_flight_s: float, boundary: float, users: Any, starts: Any = ((10, 1
 def brute_force(team: TeamModel) -> float:
     """The best team return over every joint action sequence (the Python joint step)."""
     out = new_buffers(2, team.arrays.user_rates.shape[1])
+    unused = np.random.default_rng(0)  # expected rewards: nothing is drawn
     best = -np.inf
 
     def fly(cells: np.ndarray, status: np.ndarray, left: int, acc: float) -> None:
@@ -45,7 +46,7 @@ def brute_force(team: TeamModel) -> float:
         for a0 in range(4 if status[0] == FLYING else 1):
             for a1 in range(4 if status[1] == FLYING else 1):
                 r, done, truncated = team_step(team.arrays, cells, status, left,
-                                               np.array([a0, a1]), out)
+                                               np.array([a0, a1]), out, unused)
                 if done or truncated:
                     best = max(best, acc + r)
                 else:

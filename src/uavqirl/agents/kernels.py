@@ -103,8 +103,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 # file of the cached function itself, so a change here would otherwise go unseen.
 _DEPENDENCIES = tuple(
     str(importlib.util.find_spec(name).origin)  # type: ignore[union-attr]
-    for name in ("uavqirl.model.mdp", "uavqirl.model.fading", "uavqirl.agents.quantum",
-                 "uavqirl.agents.kernels")
+    for name in ("uavqirl.model.mdp", "uavqirl.model.fading", "uavqirl.model.team",
+                 "uavqirl.agents.quantum", "uavqirl.agents.kernels")
 )
 
 

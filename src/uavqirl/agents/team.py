@@ -45,6 +45,7 @@ from uavqirl.agents.qlearning import (
     q_learner_update,
 )
 from uavqirl.model.arrays import FloatArray, IntArray
+from uavqirl.model.fading import fading_generator
 from uavqirl.model.objectives import team_quality
 from uavqirl.model.scenario import ScenarioLike, as_scenario
 from uavqirl.model.team import FLYING, TeamArrays, TeamBuffers, TeamModel, build_team_model
@@ -88,8 +89,12 @@ def _q_view(stack: QTables, j: int) -> QTables:
 @numba.njit(inline="always")
 def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray,
             max_steps: int, others: int, n_own: int, cells: IntArray, status: Any,
-            obs: IntArray, acts: IntArray, out: TeamBuffers) -> tuple[float, int, bool, bool]:
-    """The greedy team rollout: (team return, steps, every UAV arrived, a UAV failed)."""
+            obs: IntArray, acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator
+            ) -> tuple[float, int, bool, bool]:
+    """The greedy team rollout: (team return, steps, every UAV arrived, a UAV failed).
+
+    ``t`` has expected-rate rewards (nothing is drawn from ``unused_rng``).
+    """
     u = starts.shape[0]
     for j in range(u):
         cells[j] = starts[j]
@@ -102,7 +107,7 @@ def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray
     while True:
         for j in range(u):
             acts[j] = greedy_action(tables[0][j], obs[j]) if status[j] == FLYING else 0
-        r, done, truncated = _joint_step(t, cells, status, left, acts, out)
+        r, done, truncated = _joint_step(t, cells, status, left, acts, out, unused_rng)
         total += r
         steps += 1
         for j in range(u):
@@ -124,7 +129,8 @@ def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray
 
 @numba.njit(inline="always")
 def team_train_loop(
-    t: TeamArrays, tables: Any, hp: FloatArray, rng: np.random.Generator, starts: IntArray,
+    t: TeamArrays, t_eval: TeamArrays, tables: Any, hp: FloatArray, rng: np.random.Generator,
+    fading_rng: np.random.Generator, starts: IntArray,
     start_states: IntArray, max_steps: int, scale: float, others: int, n_own: int,
     first_episode: int, returns: FloatArray, lengths: IntArray, every: int,
     checkpoints: FloatArray,
@@ -156,7 +162,7 @@ def team_train_loop(
             for j in range(u):
                 acts[j] = select(view(tables, j), hp, explore, obs[j], rng) \
                     if status[j] == FLYING else 0
-            r, done, truncated = _joint_step(t, cells, status, left, acts, out)
+            r, done, truncated = _joint_step(t, cells, status, left, acts, out, fading_rng)
             total += r
             seen = r / scale
             for j in range(u):
@@ -176,8 +182,9 @@ def team_train_loop(
         lengths[e] = n_steps
         life = first_episode + e + 1
         if every >= 0 and ((every > 0 and life % every == 0) or e == n_episodes - 1):
-            g, steps, arrived, failed = _greedy(t, tables, starts, start_states, max_steps,
-                                                others, n_own, cells, status, obs, acts, out)
+            g, steps, arrived, failed = _greedy(t_eval, tables, starts, start_states,
+                                                max_steps, others, n_own, cells, status, obs,
+                                                acts, out, fading_rng)
             checkpoints[n_rows, 0] = life
             checkpoints[n_rows, 1] = g
             checkpoints[n_rows, 2] = 1.0 if arrived else 0.0
@@ -188,44 +195,47 @@ def team_train_loop(
 
 
 @compiled_kernel
-def team_qirl_kernel(t: TeamArrays, tables: Any, hp: FloatArray, rng: np.random.Generator,
+def team_qirl_kernel(t: TeamArrays, t_eval: TeamArrays, tables: Any, hp: FloatArray,
+                     rng: np.random.Generator, fading_rng: np.random.Generator,
                      starts: IntArray, start_states: IntArray, max_steps: int, scale: float,
                      others: int, n_own: int, first_episode: int, returns: FloatArray,
                      lengths: IntArray, every: int, checkpoints: FloatArray, cells: IntArray,
                      status: Any, obs: IntArray, acts: IntArray, out: TeamBuffers) -> int:
     """A team of QiRL learners: `team_train_loop` with QiRL's own functions."""
-    return team_train_loop(t, tables, hp, rng, starts, start_states, max_steps, scale, others,
-                           n_own, first_episode, returns, lengths, every, checkpoints, cells,
-                           status, obs, acts, out, no_schedule, qirl_select, qirl_update,
-                           _qirl_view)
+    return team_train_loop(t, t_eval, tables, hp, rng, fading_rng, starts, start_states,
+                           max_steps, scale, others, n_own, first_episode, returns, lengths,
+                           every, checkpoints, cells, status, obs, acts, out, no_schedule,
+                           qirl_select, qirl_update, _qirl_view)
 
 
 @compiled_kernel
-def team_egreedy_kernel(t: TeamArrays, tables: Any, hp: FloatArray, rng: np.random.Generator,
+def team_egreedy_kernel(t: TeamArrays, t_eval: TeamArrays, tables: Any, hp: FloatArray,
+                        rng: np.random.Generator, fading_rng: np.random.Generator,
                         starts: IntArray, start_states: IntArray, max_steps: int,
                         scale: float, others: int, n_own: int, first_episode: int,
                         returns: FloatArray, lengths: IntArray, every: int,
                         checkpoints: FloatArray, cells: IntArray, status: Any,
                         obs: IntArray, acts: IntArray, out: TeamBuffers) -> int:
     """A team of epsilon-greedy Q-learners."""
-    return team_train_loop(t, tables, hp, rng, starts, start_states, max_steps, scale, others,
-                           n_own, first_episode, returns, lengths, every, checkpoints, cells,
-                           status, obs, acts, out, q_begin, egreedy_select, q_learner_update,
-                           _q_view)
+    return team_train_loop(t, t_eval, tables, hp, rng, fading_rng, starts, start_states,
+                           max_steps, scale, others, n_own, first_episode, returns, lengths,
+                           every, checkpoints, cells, status, obs, acts, out, q_begin,
+                           egreedy_select, q_learner_update, _q_view)
 
 
 @compiled_kernel
-def team_boltzmann_kernel(t: TeamArrays, tables: Any, hp: FloatArray,
-                          rng: np.random.Generator, starts: IntArray, start_states: IntArray,
+def team_boltzmann_kernel(t: TeamArrays, t_eval: TeamArrays, tables: Any, hp: FloatArray,
+                          rng: np.random.Generator, fading_rng: np.random.Generator,
+                          starts: IntArray, start_states: IntArray,
                           max_steps: int, scale: float, others: int, n_own: int,
                           first_episode: int, returns: FloatArray, lengths: IntArray,
                           every: int, checkpoints: FloatArray, cells: IntArray, status: Any,
                           obs: IntArray, acts: IntArray, out: TeamBuffers) -> int:
     """A team of Boltzmann Q-learners."""
-    return team_train_loop(t, tables, hp, rng, starts, start_states, max_steps, scale, others,
-                           n_own, first_episode, returns, lengths, every, checkpoints, cells,
-                           status, obs, acts, out, q_begin, boltzmann_select, q_learner_update,
-                           _q_view)
+    return team_train_loop(t, t_eval, tables, hp, rng, fading_rng, starts, start_states,
+                           max_steps, scale, others, n_own, first_episode, returns, lengths,
+                           every, checkpoints, cells, status, obs, acts, out, q_begin,
+                           boltzmann_select, q_learner_update, _q_view)
 
 
 _KERNELS: dict[str, tuple[Callable[..., int], Any]] = {
@@ -313,7 +323,9 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     returns = np.zeros(episodes)
     lengths = np.zeros(episodes, np.int64)
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-    n = kernel(team.arrays, tables, agents[0].kernel_hyperparameters(), rng, team.starts,
+    fading_rng = fading_generator(seed)  # the run's fading stream (drawn from if sampled)
+    n = kernel(team.arrays, team.expected().arrays, tables, agents[0].kernel_hyperparameters(),
+               rng, fading_rng, team.starts,
                team.initial_states(), team.max_steps, team.reward_scale,
                1 if observation == "others" else 0, n_own, 0, returns, lengths, every,
                checkpoints,

@@ -37,14 +37,15 @@ single-UAV step (`uavqirl.model.mdp.step_rule`) exactly.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import NamedTuple, cast
+from dataclasses import dataclass, replace
+from typing import Any, NamedTuple, cast
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+from uavqirl.model.fading import NO_FADING_DRAWS, FadingDraws, draw_link, link_rate
 from uavqirl.model.mdp import HOMEBOUND_SLACK, Model, build_model, resolve_formulation
 from uavqirl.model.scenario import ScenarioLike, as_scenario
 
@@ -58,6 +59,7 @@ __all__ = [
     "TeamModel",
     "associate",
     "build_team_model",
+    "drawn_rates",
     "served_rate",
     "team_step",
     "team_step_nb",
@@ -83,6 +85,7 @@ class TeamArrays(NamedTuple):
     # every pair (the learners' and the planner's team); (0, 2): computed every step (the env,
     # whose infos name each UAV's users)
     pair_reward: FloatArray
+    fading: FadingDraws  # sampled-fading rewards' draws (empty arrays: expected rewards)
     bonus: float
     boundary: float
     failure_reward: float
@@ -246,18 +249,40 @@ def _pair_rewards(rates: FloatArray, out: FloatArray) -> None:
             out[c0 * n + c1, 1] = reward[1]
 
 
+@numba.njit(cache=True)
+def drawn_rates(f: FadingDraws, cells: IntArray, serving_uavs: IntArray, m: int,
+                serving: IntArray, reward: FloatArray, fading_rng: np.random.Generator) -> None:
+    """Sampled fading: the serving UAVs' ``reward`` from one draw of every user's fading.
+
+    Every user draws (`uavqirl.model.fading.draw_link`) in index order, served or not; a
+    served user adds its drawn rate (`link_rate`) at its UAV's cell to that UAV's reward, in
+    index order (the others add nothing: with one UAV serving all, the single-UAV sum).
+    """
+    for q in range(m):
+        reward[serving_uavs[q]] = 0.0
+    for k in range(serving.shape[0]):
+        u, g = draw_link(f, k, fading_rng)
+        j = serving[k]
+        if j >= 0:
+            reward[j] += link_rate(f, cells[j], k, u, g)
+
+
 PAIR_TABLE_LIMIT = 1 << 20
 """The most cell pairs (N1 N2)^2 for which a team keeps the two serving UAVs' rewards."""
 
 
 def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: int,
-              actions: IntArray, out: TeamBuffers) -> tuple[float, bool, bool]:
+              actions: IntArray, out: TeamBuffers, fading_rng: np.random.Generator
+              ) -> tuple[float, bool, bool]:
     """One joint step (the module docstring) from ``cells`` with ``steps_left`` steps left.
 
     ``status[j]`` is FLYING, ARRIVED or FAILED before the step; the actions of UAVs that no
     longer fly are ignored. Writes ``out`` (new cells, statuses, rewards, flags, states,
-    associations). Returns (team reward, whether no UAV flies any more, whether the step
-    budget ran out with UAVs still flying: those are truncated).
+    associations). With sampled-fading rewards every user draws its fading from
+    ``fading_rng`` (`uavqirl.model.fading.draw_link`, in index order, served or not) and a
+    served user's rate is the instantaneous one (`link_rate`) at its UAV's new cell; otherwise
+    ``fading_rng`` is not drawn from. Returns (team reward, whether no UAV flies any more,
+    whether the step budget ran out with UAVs still flying: those are truncated).
     """
     u_count = cells.shape[0]
     left = steps_left - 1
@@ -338,6 +363,9 @@ def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: i
         out.reward[b] = t.pair_reward[p, 1]
     else:
         associate(t.user_rates, out.cell, out.target, n_serving, out.serving, out.reward)
+    if t.fading.sampled:  # every user draws; a served user sends at the drawn rate
+        drawn_rates(t.fading, out.cell, out.target, n_serving, out.serving, out.reward,
+                    fading_rng)
     total = 0.0
     flying = False
     for j in range(u_count):
@@ -356,9 +384,26 @@ team_step_nb = cast(Callable[..., tuple[float, bool, bool]],
 
 @numba.njit(cache=True)
 def team_step_kernel(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: int,
-                     actions: IntArray, out: TeamBuffers) -> tuple[float, bool, bool]:
+                     actions: IntArray, out: TeamBuffers, fading_rng: np.random.Generator
+                     ) -> tuple[float, bool, bool]:
     """`team_step` as a compiled function of its own (the environment's step)."""
-    return team_step_nb(t, cells, status, steps_left, actions, out)
+    return team_step_nb(t, cells, status, steps_left, actions, out, fading_rng)
+
+
+_UNUSED_FADING_RNG = np.random.default_rng(0)  # expected rewards draw nothing from it
+
+
+def _own(x: Any) -> Any:
+    """A private writeable C-contiguous copy of an array (Numba types read-only ones apart)."""
+    return np.array(x, order="C") if isinstance(x, np.ndarray) else x
+
+
+def _own_draws(f: FadingDraws) -> FadingDraws:
+    """`FadingDraws` with private copies of its arrays."""
+    return FadingDraws(*(_own(x) for x in f))
+
+
+_NO_DRAWS = _own_draws(NO_FADING_DRAWS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -378,6 +423,12 @@ class TeamModel:
         """The number of UAVs."""
         return len(self.models)
 
+    def expected(self) -> TeamModel:
+        """The team with expected-rate rewards (the planner's and the greedy rollouts')."""
+        if not self.arrays.fading.sampled:
+            return self
+        return replace(self, arrays=self.arrays._replace(fading=_NO_DRAWS))
+
     @property
     def starts(self) -> IntArray:
         """Each UAV's start cell (flat index)."""
@@ -388,10 +439,15 @@ class TeamModel:
         return np.array([m.initial_state() for m in self.models], dtype=np.int64)
 
     def step(self, cells: IntArray, status: NDArrayInt8, steps_left: int, actions: IntArray,
-             out: TeamBuffers) -> tuple[float, bool, bool]:
-        """One joint step (`team_step`, compiled)."""
-        total, done, truncated = team_step_kernel(self.arrays, cells, status, steps_left,
-                                                  actions, out)
+             out: TeamBuffers, fading_rng: np.random.Generator | None = None
+             ) -> tuple[float, bool, bool]:
+        """One joint step (`team_step`, compiled); ``fading_rng`` for sampled fading only."""
+        if self.arrays.fading.sampled and fading_rng is None:
+            raise ValueError("sampled fading rewards: pass the run's fading stream "
+                             "(fading_rng)")
+        total, done, truncated = team_step_kernel(
+            self.arrays, cells, status, steps_left, actions, out,
+            _UNUSED_FADING_RNG if fading_rng is None else fading_rng)
         return float(total), bool(done), bool(truncated)
 
 
@@ -403,14 +459,10 @@ def build_team_model(scenario: ScenarioLike, formulation: str | None = None,
     are at most `PAIR_TABLE_LIMIT` pairs and two UAVs or more): the same values, looked up
     instead of associated every step (``TeamBuffers.serving`` is then not written for them).
 
-    Raises ValueError for sampled fading rewards (not available for teams: the team's rewards
-    are the expected rates).
+    Under sampled-fading rewards the team's arrays hold the fading draws (`team_step`).
     """
     sc = as_scenario(scenario)
     name = resolve_formulation(sc, formulation)
-    if sc.fading_rewards != "expected":
-        raise ValueError(f"{sc.source}: channel.fading_rewards = {sc.fading_rewards!r}: a team "
-                         'of UAVs sees the expected rates only ("expected")')
     if len(sc.users) > MAX_TEAM_USERS:
         raise ValueError(f"{sc.source}: users: {len(sc.users)} users; a team scenario may have "
                          f"at most {MAX_TEAM_USERS}")
@@ -422,7 +474,8 @@ def build_team_model(scenario: ScenarioLike, formulation: str | None = None,
     rates = np.array(sc.user_rate_field().reshape(n1 * n2, len(sc.users)), dtype=np.float64,
                      order="C")
     pairs = np.zeros((0, 2))
-    if pair_table and sc.n_uavs > 1 and sc.n_cells ** 2 <= PAIR_TABLE_LIMIT:
+    sampled = first.fading.sampled  # the association is needed every step: no pair table
+    if pair_table and not sampled and sc.n_uavs > 1 and sc.n_cells ** 2 <= PAIR_TABLE_LIMIT:
         pairs = np.zeros((sc.n_cells ** 2, 2))
         _pair_rewards(rates, pairs)
     arrays = TeamArrays(
@@ -431,6 +484,7 @@ def build_team_model(scenario: ScenarioLike, formulation: str | None = None,
         arrives=np.ascontiguousarray(np.stack([m.arrives for m in models])),
         distance=np.ascontiguousarray(np.stack([m.distance for m in models])),
         user_rates=rates, reward_field=np.array(first.reward_field), pair_reward=pairs,
+        fading=_own_draws(first.fading),
         bonus=float(first.bonus), boundary=float(sc.boundary),
         failure_reward=float(first.failure_reward), formulation=first.formulation_code,
         n_cells=first.n_cells)

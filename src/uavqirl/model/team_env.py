@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
 from uavqirl.model.env import CELL_PX, DESTINATION_RGB, START_RGB, USER_BORDER_RGB, USER_RGB
+from uavqirl.model.fading import fading_generator
 from uavqirl.model.mdp import ACTIONS
 from uavqirl.model.scenario import Scenario
 from uavqirl.model.team import FLYING, TeamModel, build_team_model, new_buffers
@@ -62,7 +63,11 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
     it served in the step, summed; 0 when it served none), ``served_users`` (their indices),
     ``steps_left`` and ``team_reward``.
 
-    ``reset(seed=...)`` seeds ``np_random`` (the dynamics are deterministic). ``render_mode``:
+    ``reset(seed=...)`` seeds ``np_random`` (the dynamics are deterministic) and, with
+    sampled-fading rewards, the fading stream ``fading_np_random``
+    (`uavqirl.model.fading.fading_generator` of the seed, as in the single-UAV environment;
+    every step every user draws from it in index order, and a served user's rate is the
+    drawn one). ``render_mode``:
     ``"ansi"`` (a text grid: digit j marks UAV j, ``S``/``D`` starts and destinations, ``*``
     users) or ``"rgb_array"`` (a grey heat map of R, each UAV's start framed and its destination
     framed in its colour, its path and its disc in its colour, users as white squares).
@@ -103,6 +108,7 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
         self._left = self.model.max_steps
         self._paths: list[list[int]] = [[int(c)] for c in self._cells]
         self.np_random, _ = seeding.np_random(None)
+        self.fading_np_random: np.random.Generator | None = None  # sampled fading's stream
 
     @functools.cache  # noqa: B019 - one space object per agent, as required
     def observation_space(self, agent: str) -> spaces.Space[Any]:
@@ -131,6 +137,8 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
         if seed is not None or not hasattr(self, "_seeded"):
             self.np_random, _ = seeding.np_random(seed)
             self._seeded = True
+            if self.model.arrays.fading.sampled:
+                self.fading_np_random = fading_generator(seed)
         self.agents = list(self.possible_agents)
         self._cells = self.model.starts.copy()
         self._status[:] = FLYING
@@ -166,7 +174,7 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
                 acts[j] = int(a)
         before = list(self.agents)
         total, _, truncated = self.model.step(self._cells, self._status, self._left, acts,
-                                              self._out)
+                                              self._out, self.fading_np_random)
         out = self._out
         self._left -= 1
         self._cells = out.cell.copy()

@@ -88,7 +88,7 @@ def team_planner_bytes(n_cells: int, max_steps: int) -> int:
 
 @numba.njit(cache=True)
 def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status: Any,
-             acts: IntArray, out: TeamBuffers) -> FloatArray:
+             acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator) -> FloatArray:
     """Backward DP (module docstring); fills ``choice`` and returns V at max_steps."""
     n = t.n_cells
     side = n + 1
@@ -118,7 +118,8 @@ def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status
                     continue
                 acts[0] = a0
                 acts[1] = a1
-                total, done, _truncated = team_step_nb(t, cells, status, k, acts, out)
+                total, done, _truncated = team_step_nb(t, cells, status, k, acts, out,
+                                                    unused_rng)
                 q = total
                 if not done:
                     q0 = out.cell[0] if out.status[0] == FLYING else n
@@ -159,12 +160,13 @@ def plan_team_model(team: TeamModel) -> TeamPlan:
     """`plan_team` on an already built `uavqirl.model.team.TeamModel` of two UAVs."""
     if team.n_uavs != 2:
         raise ValueError(f"a team of {team.n_uavs} UAVs: the exact planner solves two")
+    team = team.expected()  # exact for the expected return: a step's reward is its mean
     n, m = team.arrays.n_cells, team.max_steps
     side = n + 1
     choice = np.zeros((m + 1, side * side), dtype=np.int8)
     out = new_buffers(2, team.arrays.user_rates.shape[1])
     _team_dp(team.arrays, m, choice, np.zeros(2, np.int64), np.zeros(2, np.int8),
-             np.zeros(2, np.int64), out)
+             np.zeros(2, np.int64), out, np.random.default_rng(0))
     cells = team.starts.copy()
     status = np.zeros(2, np.int8)
     paths = [[int(c)] for c in cells]
