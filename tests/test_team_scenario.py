@@ -127,3 +127,29 @@ def test_the_cli_refuses_a_team_where_it_flies_one_uav(tmp_path: Path) -> None:
     assert run.returncode == 2
     assert run.stderr.count("\n") == 1
     assert "2 UAVs" in run.stderr
+
+
+def test_a_team_on_a_city_map_checks_each_uav_and_rebounds_at_buildings() -> None:
+    import numpy as np
+
+    from uavqirl.model.team import build_team_model, new_buffers
+
+    data = team_dict()
+    data["map"] = {"buildings": [[1, 9], [5, 5]], "no_fly": [[8, 8]]}
+    s = Scenario.from_dict(data)
+    team = build_team_model(s, "paper")
+    out = new_buffers(2, len(s.users))
+    # UAV 0 at [0, 9] moves right into the building [1, 9]: a rebound; UAV 1 moves freely
+    team.step(team.starts, np.zeros(2, np.int8), 900, np.array([3, 2]), out)
+    assert list(out.rebounded) == [True, False]
+    assert list(out.cell) == [9, 89]
+    # UAV 1's distance home goes round the map (breadth-first), as for one UAV
+    assert list(team.arrays.distance[1]) == list(build_model(s.uav_scenario(1)).distance)
+    data["map"] = {"no_fly": [[9, 9]]}
+    with pytest.raises(ScenarioError, match=r"uav\.start_m\[1\] = \[190\.0, 190\.0\]: lies in "
+                       r"cell \[9, 9\], which is blocked") as err:
+        Scenario.from_dict(data)
+    assert err.value.key == "uav.start_m[1]"
+    data["map"] = {"no_fly": [[8, 0], [9, 1]]}
+    with pytest.raises(ScenarioError, match=r"uav\.destination_m\[0\] = .*cannot be reached"):
+        Scenario.from_dict(data)

@@ -15,23 +15,23 @@ import math
 import tomllib
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from functools import cached_property
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.model import channel, energy, shadowing
+from uavqirl.model import channel, energy, maps, shadowing
 from uavqirl.model import fading as fading_models
 from uavqirl.model.energy_keys import (
     ROTARY_WING,
-    check_budget,
     read_rotary_wing,
     rotary_wing_table,
 )
+from uavqirl.model.map_keys import default_los_mode, map_table, read_map
+from uavqirl.model.preset_files import preset_names, preset_text, read_source
 from uavqirl.model.scenario_checks import RATE_LIMIT, check_rates
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
@@ -51,12 +51,9 @@ from uavqirl.model.scenario_format import (
     syntax_error_line,
     user_noise,
 )
-from uavqirl.model.uav_keys import MultiUAVError, as_toml, check_uavs, uav_points
+from uavqirl.model.uav_keys import MultiUAVError, Point, UAVTeam, as_toml, check_uavs, one_point
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
-
-Point = tuple[float, float]
-"""A position [x, y] in metres."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -80,7 +77,7 @@ class User:
 
 
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(UAVTeam):
     """A validated, immutable scenario. Build it with `Scenario.load` or `Scenario.from_dict`.
 
     Arrays are indexed ``[ix][iy]``; a flat cell index is ``ix * N2 + iy``.
@@ -122,6 +119,7 @@ class Scenario:
     energy_model: str = SCENARIO_DEFAULTS["energy_model"]
     energy_j: float | None = SCENARIO_DEFAULTS["energy_j"]  # under "rotary-wing" only
     rotary_wing: energy.RotaryWing = energy.DEFAULT_ROTARY_WING  # [uav.rotary_wing]
+    city_map: maps.CityMap | None = None  # [map]; None: an open field
     source: str = field(default="<memory>", compare=False)
 
     def __hash__(self) -> int:
@@ -140,7 +138,7 @@ class Scenario:
     @classmethod
     def load(cls, name_or_path: str | Path) -> Scenario:
         """Load a preset by name (``paper-env1``, ...) or a TOML file by path."""
-        text, source, stem = _read_source(str(name_or_path))
+        text, source, stem = read_source(str(name_or_path))
         return cls.from_toml(text, source=source, default_name=stem)
 
     @classmethod
@@ -169,6 +167,9 @@ class Scenario:
         that is not a value) is left out, and so is a key marked ``omit_default`` while it
         holds its default (so that a file without the key writes as before); a user given
         ``noise_psd_dbm_hz`` is written with it, without the ``noise_w`` computed from it.
+        A city map is written as its inline cell lists (``[map]`` ``buildings``, ``no_fly``,
+        ``landing``, ``building_height_m``), also when it was read from an image, so that the
+        file stands alone; a scenario without a map has no ``[map]``.
         """
         out: dict[str, Any] = {"name": self.name}
         for table in SCENARIO_TABLES:
@@ -185,6 +186,8 @@ class Scenario:
              if getattr(u, k.field) is not None
              and not (k.name == "noise_w" and u.noise_psd_dbm_hz is not None)}
             for u in self.users]
+        if self.city_map is not None:
+            out["map"] = map_table(self.city_map)
         return out
 
     def to_toml(self) -> str:
@@ -254,61 +257,12 @@ class Scenario:
     @property
     def start_cell(self) -> tuple[int, int]:
         """The start state's cell (one UAV; a team raises `MultiUAVError`)."""
-        return self.cell_of(self._one_uav("uav.start_m", self.start_m))
+        return self.cell_of(one_point(self, "uav.start_m", self.start_m))
 
     @property
     def destination_cell(self) -> tuple[int, int]:
         """The destination (terminal) cell (one UAV; a team raises `MultiUAVError`)."""
-        return self.cell_of(self._one_uav("uav.destination_m", self.destination_m))
-
-    # -- several UAVs ---------------------------------------------------------------------
-    @property
-    def n_uavs(self) -> int:
-        """The number of UAVs: 1 for a pair ``uav.start_m``, else the length of its list."""
-        return len(uav_points(self.start_m))
-
-    def uav_starts_m(self) -> tuple[Point, ...]:
-        """Each UAV's start [x, y] (one entry for one UAV)."""
-        return uav_points(self.start_m)
-
-    def uav_destinations_m(self) -> tuple[Point, ...]:
-        """Each UAV's destination [x, y] (one entry for one UAV)."""
-        return uav_points(self.destination_m)
-
-    def uav_start_cells(self) -> tuple[tuple[int, int], ...]:
-        """Each UAV's start cell [ix, iy]."""
-        return tuple(self.cell_of(p) for p in self.uav_starts_m())
-
-    def uav_destination_cells(self) -> tuple[tuple[int, int], ...]:
-        """Each UAV's destination cell [ix, iy]."""
-        return tuple(self.cell_of(p) for p in self.uav_destinations_m())
-
-    def uav_scenario(self, j: int) -> Scenario:
-        """UAV ``j``'s own one-UAV scenario: this one with its start and destination.
-
-        Its rate field is this scenario's (shared, not recomputed). For one UAV, ``j = 0``
-        gives this scenario itself.
-        """
-        if not 0 <= j < self.n_uavs:
-            raise ValueError(f"UAV {j!r}: the scenario has UAVs 0..{self.n_uavs - 1}")
-        if self.n_uavs == 1:
-            return self
-        one = replace(self, start_m=self.uav_starts_m()[j],
-                      destination_m=self.uav_destinations_m()[j])
-        for name in _CACHED[:4]:  # the same rates: hand the computed arrays over
-            if name in self.__dict__:
-                object.__setattr__(one, name, self.__dict__[name])
-        return one
-
-    def _one_uav(self, key: str, value: Point | tuple[Point, ...]) -> Point:
-        """``value`` as one pair; a team's list raises `MultiUAVError`."""
-        if self.n_uavs != 1:
-            raise MultiUAVError(
-                self.source, f"{key} = {format_value(as_toml(value))}: the scenario has "
-                f"{self.n_uavs} UAVs, and this part flies one; for a team use "
-                "uavqirl.multi.parallel_env, uavqirl.plan (two UAVs) or "
-                "uavqirl.agents.team.train_team", key=key)
-        return uav_points(value)[0]
+        return self.cell_of(one_point(self, "uav.destination_m", self.destination_m))
 
     def cell_centre_m(self, cell: tuple[int, int]) -> tuple[float, float]:
         """Centre [x, y] of a cell, where the UAV flies."""
@@ -324,13 +278,81 @@ class Scenario:
         xyz = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, self.altitude_m)], axis=1)
         return np.asarray(xyz, dtype=np.float64)
 
+    # -- city map -------------------------------------------------------------------------
+    @cached_property
+    def _free(self) -> NDArray[np.bool_]:
+        if self.city_map is None:
+            free = np.ones(self.cells, dtype=np.bool_)
+        else:
+            free = ~self.city_map.blocked(self.altitude_m)
+        free.flags.writeable = False
+        return free
+
+    def free_cells(self) -> NDArray[np.bool_]:
+        """The cells the UAV may enter at its altitude, (N1, N2) bool: all without a map.
+
+        On a map every cell but the blocked ones (`uavqirl.model.maps.CityMap.blocked`).
+        """
+        return self._free
+
+    @cached_property
+    def _free_distance(self) -> NDArray[np.int64]:
+        dist = maps.bfs_distance(self._free, self.destination_cell)
+        dist.flags.writeable = False
+        return dist
+
+    def free_distance(self) -> NDArray[np.int64]:
+        """The fewest steps from each cell to the destination through free cells, (N1, N2).
+
+        `uavqirl.model.maps.bfs_distance` (the Manhattan distance without a map);
+        `uavqirl.model.maps.UNREACHABLE` where the destination cannot be reached.
+        """
+        return self._free_distance
+
     # -- channel --------------------------------------------------------------------------
     @property
     def los_mode(self) -> str:
-        """How line of sight enters the rate: ``channel.los``, or the model's default."""
+        """How line of sight enters the rate: ``channel.los``, or the default.
+
+        The default is ``map`` for a map with buildings and a model with an NLoS path loss,
+        else the model's (`uavqirl.model.channel.default_los_mode`).
+        """
         if self.channel_los is not None:
             return self.channel_los
-        return channel.default_los_mode(self.channel_model)
+        return default_los_mode(self.channel_model, self.city_map)
+
+    @cached_property
+    def _los(self) -> NDArray[np.bool_]:
+        assert self.city_map is not None  # `los` asks for a map first
+        users_m = np.array([u.position_m for u in self.users], dtype=np.float64)
+        out = maps.line_of_sight(self.city_map, self.altitude_m, (self.x_m[0], self.y_m[0]),
+                                 self.cell_size_m, users_m)
+        out.flags.writeable = False
+        return out
+
+    def _los_map(self) -> NDArray[np.bool_] | None:
+        """`los` per flat cell, (N1 N2, K), under ``map``; None under the other modes."""
+        if self.los_mode != "map":
+            return None
+        return self.los().reshape(self.n_cells, len(self.users))
+
+    def los(self) -> NDArray[np.bool_]:
+        """Whether each link is in line of sight, (N1, N2, K) bool, True where LoS (read-only).
+
+        Under ``los = "map"`` the geometric rule over the city map
+        (`uavqirl.model.maps.line_of_sight`); all True under ``los``. The probabilistic modes
+        decide no single link: ValueError naming the mode.
+        """
+        mode = self.los_mode
+        if mode == "map" and self.city_map is not None:
+            return self._los
+        if mode == "los":
+            out = np.ones((*self.cells, len(self.users)), dtype=np.bool_)
+            out.flags.writeable = False
+            return out
+        raise ValueError(f"Scenario.los(): channel.los = {mode!r} averages over the LoS "
+                         "states with a probability and decides no single link (only 'map' "
+                         "and 'los' do)")
 
     @property
     def channel_parameters(self) -> dict[str, float]:
@@ -376,6 +398,7 @@ class Scenario:
             shadowing_db=self._shadowing,
             fading=self.fading,
             rician_k_db=self.rician_k_db,
+            los_map=self._los_map(),
         )
         out = rates.reshape(self.cells[0], self.cells[1], len(self.users))
         out.flags.writeable = False
@@ -393,7 +416,7 @@ class Scenario:
             return fading_models.NO_FADING_DRAWS
         losses = channel.link_losses(self._centres_xyz, self._users_xyz(), self.carrier_hz,
                                      self.channel_model, self.los_mode, self.channel_parameters,
-                                     self._shadowing)
+                                     self._shadowing, self._los_map())
         power = np.array([u.power_w for u in self.users])
         noise = np.array([u.noise_w for u in self.users])
 
@@ -431,7 +454,9 @@ class Scenario:
         return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
 
 
-_CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash")
+_CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash", "_free",
+           "_free_distance", "_los")
+
 
 
 def _toml_value(value: Any) -> Any:
@@ -456,38 +481,6 @@ def as_scenario(scenario: ScenarioLike) -> Scenario:
     if isinstance(scenario, str | Path):
         return Scenario.load(scenario)
     raise TypeError(f"scenario must be a Scenario, a preset name or a path, not {scenario!r}")
-
-
-def preset_names() -> list[str]:
-    """Names of the built-in presets."""
-    folder = resources.files("uavqirl.model") / "presets"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
-
-
-def preset_text(name: str) -> str:
-    """A preset's TOML file, as shipped."""
-    if name not in preset_names():
-        raise ScenarioError(name, "no such preset (presets: " + ", ".join(preset_names()) + ")")
-    path = resources.files("uavqirl.model") / "presets" / f"{name}.toml"
-    return path.read_text(encoding="utf-8")
-
-
-def _read_source(name_or_path: str) -> tuple[str, str, str]:
-    """(text, source label, default name) of a preset name or a file path."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml" and name_or_path in preset_names():
-        return preset_text(name_or_path), f"preset:{name_or_path}", name_or_path
-    if not path.is_file():
-        hint = "no such file" if not path.exists() else "not a file"
-        raise ScenarioError(
-            name_or_path,
-            f"{hint}, and not a preset (presets: {', '.join(preset_names())})",
-        )
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(name_or_path, f"cannot read: {err}") from None
-    return text, str(path), path.stem
 
 
 def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
@@ -523,15 +516,17 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
-    check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source)
-    if values["channel_los"] == channel.default_los_mode(values["channel_model"]):
+    city_map = read_map(source, tables["map"], values["cells"])
+    check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source,
+                       has_map=city_map is not None)
+    if values["channel_los"] == default_los_mode(values["channel_model"], city_map):
         values["channel_los"] = None  # the default, named: the same scenario as without it
     values["rotary_wing"] = read_rotary_wing(source, data["uav"], tables["uav"])
     name = top.get("name", default_name)
     if "name" not in top and has_control_characters(name):
         raise ScenarioError(source, f"name = {format_value(name)} (the file's stem): must not "
                             "contain control characters; set name in the file", key="name")
-    scenario = Scenario(name=name, users=tuple(users), source=source,
+    scenario = Scenario(name=name, users=tuple(users), source=source, city_map=city_map,
                         **values)
     _check_consistency(scenario, source)
     check_rates(scenario, source)
@@ -560,8 +555,7 @@ def _check_consistency(s: Scenario, source: str) -> None:
             source, f"rewards.destination_factor = {format_value(s.destination_factor)}: the "
             '"arrive" formulation ([mdp] formulation) needs destination_factor > 0 (a failed '
             "mission repays the bonus)", key="rewards.destination_factor")
-    key, budget, cost = check_budget(s, source)
-    check_uavs(s, source, key, budget, cost)
+    check_uavs(s, source)
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
@@ -584,5 +578,5 @@ __all__ = [
     "FORMULATIONS", "OPTIONAL_TABLES", "RATE_LIMIT", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
     "MultiUAVError", "Point", "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning",
     "User", "as_scenario", "format_value", "key_table", "preset_names", "preset_text",
-    "syntax_error_line", "uav_points",
+    "syntax_error_line",
 ]
