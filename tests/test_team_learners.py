@@ -73,3 +73,13 @@ def test_team_quality_rule() -> None:
 def test_bad_arguments_are_refused(kwargs: dict[str, object], text: str) -> None:
     with pytest.raises(ValueError, match=text):
         train_team(two_uavs(), **kwargs)  # type: ignore[arg-type]
+
+
+def test_uavqirl_multi_train_is_train_team() -> None:
+    import uavqirl.multi
+
+    a = uavqirl.multi.train(two_uavs(), "qlearning-egreedy", seed=2, episodes=5, every=0,
+                            plan=False)
+    b = train_team(two_uavs(), "qlearning-egreedy", seed=2, episodes=5, every=0, plan=False)
+    assert np.array_equal(a.returns, b.returns)
+    assert np.array_equal(a.tables[1]["q"], b.tables[1]["q"])

@@ -10,17 +10,18 @@ docs/multi.md states the rules.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from uavqirl.model.team import TeamModel, build_team_model, team_step
 from uavqirl.model.team_env import OBSERVATIONS, TeamUplinkEnv
 from uavqirl.model.team_planning import TeamPlan, plan_team
 
 if TYPE_CHECKING:
+    from uavqirl.agents.team import TeamTraining
     from uavqirl.model.scenario import Scenario
 
 __all__ = ["OBSERVATIONS", "TeamModel", "TeamPlan", "TeamUplinkEnv", "build_team_model",
-           "parallel_env", "plan_team", "team_step"]
+           "parallel_env", "plan_team", "team_step", "train"]
 
 
 def parallel_env(scenario: str | Path | Scenario = "paper-env1", formulation: str | None = None,
@@ -34,3 +35,17 @@ def parallel_env(scenario: str | Path | Scenario = "paper-env1", formulation: st
     """
     return TeamUplinkEnv(scenario, formulation, render_mode, observation)
 
+
+
+def train(scenario: str | Path | Scenario, algorithm: str = "qirl", seed: int = 0,
+          episodes: int = 2000, formulation: str | None = None, observation: str = "own",
+          every: int = 50, **options: Any) -> TeamTraining:
+    """Train a team of independent learners (`uavqirl.agents.team.train_team`) for one seed.
+
+    Returns a `uavqirl.agents.team.TeamTraining`: the episodes' team returns and joint steps,
+    the checkpoints and their team qualities against the exact team optimum (two UAVs).
+    """
+    from uavqirl.agents.team import train_team
+
+    return train_team(scenario, algorithm, seed, episodes, formulation, observation, every,
+                      **options)
