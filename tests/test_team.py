@@ -292,3 +292,19 @@ def test_the_pair_table_gives_the_rewards_of_associating_every_step(formulation:
         assert list(out_a.reward) == list(out_b.reward)
         assert list(out_a.cell) == list(out_b.cell)
         assert list(out_a.state) == list(out_b.state)
+
+
+def test_four_uavs_rotating_round_a_block_all_move() -> None:
+    """No two swap, no two share a target, none stays: the rule lets a rotation through."""
+    four = grid_team([(10, 10), (30, 10), (50, 10), (70, 10)],
+                     [(90, 90), (70, 90), (50, 90), (30, 90)])
+    team = build_team_model(four, "paper")
+    out = new_buffers(4, len(four.users))
+    cells = np.array([c(1, 1), c(2, 1), c(2, 2), c(1, 2)])
+    team.step(cells, np.zeros(4, np.int8), 50, np.array([RIGHT, UP, LEFT, DOWN]), out)
+    assert list(out.cell) == [c(2, 1), c(2, 2), c(1, 2), c(1, 1)]
+    assert not out.rebounded.any()
+    # one UAV of the four stays (its move out of the area): the ring behind it rebounds
+    cells = np.array([c(0, 0), c(1, 0), c(1, 1), c(0, 1)])
+    team.step(cells, np.zeros(4, np.int8), 50, np.array([LEFT, LEFT, DOWN, DOWN]), out)
+    assert out.rebounded.all()
