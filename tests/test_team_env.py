@@ -83,3 +83,20 @@ def test_render_modes_and_seeding() -> None:
         parallel_env(two_uavs(), render_mode="human")
     with pytest.raises(ValueError, match="observation"):
         parallel_env(two_uavs(), observation="all")
+
+
+def test_render_shows_a_city_maps_blocked_cells() -> None:
+    data = two_uavs().to_dict()
+    data["map"] = {"buildings": [[4, 4]], "no_fly": [[6, 6]]}
+    sc = Scenario.from_dict(data)
+    env = parallel_env(sc, render_mode="ansi")
+    env.reset(seed=0)
+    text = env.render()
+    assert isinstance(text, str)
+    assert text.splitlines()[9 - 4][3 * 4:3 * 4 + 3] == " # "
+    rgb = parallel_env(sc, render_mode="rgb_array")
+    rgb.reset(seed=0)
+    frame = rgb.render()
+    assert isinstance(frame, np.ndarray)
+    r, c = (9 - 6) * 24 + 12, 6 * 24 + 12  # the no-fly cell's centre pixel
+    assert tuple(frame[r, c]) == (210, 25, 25)

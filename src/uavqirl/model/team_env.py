@@ -18,7 +18,15 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from uavqirl.model.env import CELL_PX, DESTINATION_RGB, START_RGB, USER_BORDER_RGB, USER_RGB
+from uavqirl.model.env import (
+    BLOCKED_RGB,
+    CELL_PX,
+    DESTINATION_RGB,
+    NO_FLY_RGB,
+    START_RGB,
+    USER_BORDER_RGB,
+    USER_RGB,
+)
 from uavqirl.model.fading import fading_generator
 from uavqirl.model.mdp import ACTIONS
 from uavqirl.model.scenario import Scenario
@@ -69,7 +77,8 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
     every step every user draws from it in index order, and a served user's rate is the
     drawn one). ``render_mode``:
     ``"ansi"`` (a text grid: digit j marks UAV j, ``S``/``D`` starts and destinations, ``*``
-    users) or ``"rgb_array"`` (a grey heat map of R, each UAV's start framed and its destination
+    users, ``#`` cells blocked by a city map) or ``"rgb_array"`` (a grey heat map of R, blocked
+    cells dark grey and no-fly cells red on a map, each UAV's start framed and its destination
     framed in its colour, its path and its disc in its colour, users as white squares).
     """
 
@@ -233,13 +242,14 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
         users = {sc.cell_of(p) for p in self._users_in_area()}
         here = {sc.unflat(int(self._cells[j])): j for j in range(self.model.n_uavs)
                 if self._status[j] == FLYING}
+        free = sc.free_cells()
         lines = []
         for iy in reversed(range(n2)):
             row = []
             for ix in range(n1):
                 cell = (ix, iy)
                 mark = ("S" if cell in starts else "D" if cell in dests
-                        else "*" if cell in users else ".")
+                        else "*" if cell in users else "#" if not free[cell] else ".")
                 row.append(f"[{here[cell] % 10}]" if cell in here else f" {mark} ")
             lines.append("".join(row))
         status = ", ".join(
@@ -261,6 +271,10 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
         lo, hi = float(field.min()), float(field.max())
         t = (field - lo) / (hi - lo) if hi > lo else np.full(field.shape, 0.5)
         rgb = _GREY[0] + t[..., None] * (_GREY[1] - _GREY[0])
+        city = sc.city_map
+        if city is not None:  # blocked cells dark grey, no-fly zones red
+            rgb[~sc.free_cells()] = BLOCKED_RGB
+            rgb[city.no_fly] = NO_FLY_RGB
         image = np.round(rgb[:, ::-1, :].transpose(1, 0, 2)).astype(np.uint8)
         img = np.repeat(np.repeat(image, CELL_PX, axis=0), CELL_PX, axis=1)
         for j in range(self.model.n_uavs):
