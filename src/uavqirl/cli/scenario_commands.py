@@ -37,8 +37,10 @@ def scenario_json_dict(scenario: Scenario) -> dict[str, Any]:
     return {
         "name": scenario.name,
         "cells": list(scenario.cells),
-        "start_cell": list(scenario.start_cell),
-        "destination_cell": list(scenario.destination_cell),
+        **({"start_cell": list(scenario.start_cell),
+            "destination_cell": list(scenario.destination_cell)} if scenario.n_uavs == 1 else
+           {"start_cells": [list(c) for c in scenario.uav_start_cells()],
+            "destination_cells": [list(c) for c in scenario.uav_destination_cells()]}),
         "max_steps": scenario.max_steps,
         "users": [{"position_m": list(u.position_m), "power_w": u.power_w, **_noise_given(u),
                    "bandwidth_hz": u.bandwidth_hz} for u in scenario.users],
@@ -168,8 +170,7 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
         ("grid", f"{s.cells[0]} x {s.cells[1]} cells (N1 along x, N2 along y), "
                  f"cell {num(w)} x {num(h)} m"),
         *_budget_lines(s),
-        ("start", f"{pair_text(s.start_m)} m, cell {cell_text(s.start_cell)}"),
-        ("destination", f"{pair_text(s.destination_m)} m, cell {cell_text(s.destination_cell)}"),
+        *_uav_lines(s),
         ("channel", f"{s.channel_model}, carrier {num(s.carrier_hz)} Hz, "
                     f"bandwidth {num(s.bandwidth_hz)} Hz"),
         *_radio_lines(s),
@@ -181,8 +182,9 @@ def scenario_summary_lines(scenario: Scenario) -> list[str]:
     ])
     lines += ["", f"users ({len(s.users)})", *_userstext_table(s)]
     lines += ["", "noise per user", *_noise_table(s)]
-    lines += ["", "reward field R (sum rate, bit/s) over the grid", *render_map(s)]
-    if s.city_map is not None:
+    if s.n_uavs == 1:
+        lines += ["", "reward field R (sum rate, bit/s) over the grid", *render_map(s)]
+    if s.city_map is not None and s.n_uavs == 1:
         lines += ["", "city map (north up)", *city_map_lines(s)]
     return lines
 
@@ -234,6 +236,19 @@ def city_map_lines(s: Scenario) -> list[str]:
     legend = ("# building (blocked), b building below the UAV, X no-fly, L landing zone, "
               ". free, S start, D destination, U users")
     return [*rows, f"{'':>{label_w}}  ix 0 .. {n1 - 1} left to right", legend]
+
+
+def _uav_lines(s: Scenario) -> list[tuple[str, str]]:
+    """The start and destination lines: one pair, or one pair of lines per UAV."""
+    rows = []
+    many = s.n_uavs > 1
+    for j, (start, dest) in enumerate(zip(s.uav_starts_m(), s.uav_destinations_m(),
+                                          strict=True)):
+        tag = f" (UAV {j})" if many else ""
+        rows += [(f"start{tag}", f"{pair_text(start)} m, cell {cell_text(s.cell_of(start))}"),
+                 (f"destination{tag}", f"{pair_text(dest)} m, cell "
+                                      f"{cell_text(s.cell_of(dest))}")]
+    return rows
 
 
 FIGURE_FORMATS = ("png", "svg", "pdf")
@@ -379,7 +394,29 @@ def cmd_plan(args: argparse.Namespace) -> str:
     result = plan(scenario, args.objective, args.formulation)
     if args.json:
         return json_text(result.to_json_dict())
+    if scenario.n_uavs > 1:
+        return "\n".join(team_plan_lines(scenario, result)) + "\n"
     return "\n".join(plan_summary_lines(scenario, result)) + "\n"
+
+
+def team_plan_lines(scenario: Scenario, result: Plan) -> list[str]:
+    """The readable report of a two-UAV `uavqirl.model.team_planning.TeamPlan`."""
+    from uavqirl.model.team_planning import TeamPlan
+
+    assert isinstance(result, TeamPlan)
+    lines = field_lines([
+        ("scenario", scenario.name),
+        ("objective", f"{result.objective} (the team return), formulation {result.formulation}"),
+        ("value", f"{rate_text(result.value)} bit/s x steps"),
+        ("steps", str(result.steps)),
+    ])
+    for j, path in enumerate(result.trajectories):
+        how = ("arrives" if result.arrived[j] else "fails" if result.failed[j]
+               else "still flying at the end")
+        lines.append(f"UAV {j}: {len(path) - 1} steps from {cell_text(path[0])} to "
+                     f"{cell_text(path[-1])}, {how}; cells "
+                     + " ".join(cell_text(c) for c in path))
+    return lines
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ from uavqirl.model.energy_keys import (
     read_rotary_wing,
     rotary_wing_table,
 )
-from uavqirl.model.map_keys import check_flight, default_los_mode, map_table, read_map
+from uavqirl.model.map_keys import default_los_mode, map_table, read_map
 from uavqirl.model.preset_files import preset_names, preset_text, read_source
 from uavqirl.model.scenario_checks import RATE_LIMIT, check_rates
 from uavqirl.model.scenario_format import (
@@ -51,6 +51,7 @@ from uavqirl.model.scenario_format import (
     syntax_error_line,
     user_noise,
 )
+from uavqirl.model.uav_keys import MultiUAVError, Point, UAVTeam, as_toml, check_uavs, one_point
 
 REL_TOL = 1e-9  # tolerance of the "cell side equals V*T" and bandwidth-sum checks
 
@@ -76,7 +77,7 @@ class User:
 
 
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(UAVTeam):
     """A validated, immutable scenario. Build it with `Scenario.load` or `Scenario.from_dict`.
 
     Arrays are indexed ``[ix][iy]``; a flat cell index is ``ix * N2 + iy``.
@@ -90,8 +91,9 @@ class Scenario:
     speed_mps: float
     slot_s: float
     max_flight_s: float | None  # under "flight-time"; None under "rotary-wing"
-    start_m: tuple[float, float]
-    destination_m: tuple[float, float]
+    # One pair for one UAV; a tuple of pairs (two or more), one per UAV, for a team.
+    start_m: Point | tuple[Point, ...]
+    destination_m: Point | tuple[Point, ...]
     carrier_hz: float
     bandwidth_hz: float
     users: tuple[User, ...]
@@ -254,13 +256,13 @@ class Scenario:
 
     @property
     def start_cell(self) -> tuple[int, int]:
-        """The start state's cell."""
-        return self.cell_of(self.start_m)
+        """The start state's cell (one UAV; a team raises `MultiUAVError`)."""
+        return self.cell_of(one_point(self, "uav.start_m", self.start_m))
 
     @property
     def destination_cell(self) -> tuple[int, int]:
-        """The destination (terminal) cell."""
-        return self.cell_of(self.destination_m)
+        """The destination (terminal) cell (one UAV; a team raises `MultiUAVError`)."""
+        return self.cell_of(one_point(self, "uav.destination_m", self.destination_m))
 
     def cell_centre_m(self, cell: tuple[int, int]) -> tuple[float, float]:
         """Centre [x, y] of a cell, where the UAV flies."""
@@ -458,8 +460,11 @@ _CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash"
 
 
 def _toml_value(value: Any) -> Any:
-    """A field's value as TOML holds it: a pair (a tuple) as a list."""
+    """A field's value as TOML holds it: a pair (a tuple) as a list, a tuple of pairs likewise."""
+    if isinstance(value, tuple) and value and isinstance(value[0], tuple):
+        return as_toml(value)
     return list(value) if isinstance(value, tuple) else value
+
 
 
 # ---------------------------------------------------------------------------------------------
@@ -534,10 +539,6 @@ def _user(source: str, i: int, u: dict[str, Any], raw: Mapping[str, Any]) -> Use
     return User(u["position_m"], u["power_w"], noise, u["bandwidth_hz"], psd, figure)
 
 
-def _inside(s: Scenario, p: tuple[float, float]) -> bool:
-    return s.x_m[0] <= p[0] <= s.x_m[1] and s.y_m[0] <= p[1] <= s.y_m[1]
-
-
 def _caller_level() -> int:
     """The stacklevel of the first frame outside this module (the code that loaded the file)."""
     here = inspect.currentframe()  # this function's frame; level 1 is its caller's
@@ -549,22 +550,12 @@ def _caller_level() -> int:
 
 def _check_consistency(s: Scenario, source: str) -> None:
     """The rules that involve several keys."""
-    area = f"x in [{s.x_m[0]:.12g}, {s.x_m[1]:.12g}], y in [{s.y_m[0]:.12g}, {s.y_m[1]:.12g}]"
-    for key, point in (("uav.start_m", s.start_m), ("uav.destination_m", s.destination_m)):
-        if not _inside(s, point):
-            raise ScenarioError(source, f"{key} = {format_value(point)}: must lie inside the area "
-                                f"({area})", key=key)
     if s.formulation == "arrive" and not s.destination_factor > 0:
         raise ScenarioError(
             source, f"rewards.destination_factor = {format_value(s.destination_factor)}: the "
             '"arrive" formulation ([mdp] formulation) needs destination_factor > 0 (a failed '
             "mission repays the bonus)", key="rewards.destination_factor")
-    if s.start_cell == s.destination_cell:
-        raise ScenarioError(
-            source, f"uav.destination_m = {format_value(s.destination_m)}: lies in the start's "
-            f"cell {list(s.start_cell)}; start and destination must be in different cells",
-            key="uav.destination_m")
-    check_flight(s, source)
+    check_uavs(s, source)
     total = sum(u.bandwidth_hz for u in s.users)
     if total > s.bandwidth_hz * (1 + REL_TOL):
         raise ScenarioError(
@@ -582,8 +573,10 @@ def _check_consistency(s: Scenario, source: str) -> None:
             break
 
 
+
 __all__ = [
     "FORMULATIONS", "OPTIONAL_TABLES", "RATE_LIMIT", "REL_TOL", "REQUIRED_TABLES", "TABLES", "Key",
-    "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning", "User", "as_scenario",
-    "format_value", "key_table", "preset_names", "preset_text", "syntax_error_line",
+    "MultiUAVError", "Point", "Scenario", "ScenarioError", "ScenarioLike", "ScenarioWarning",
+    "User", "as_scenario", "format_value", "key_table", "preset_names", "preset_text",
+    "syntax_error_line",
 ]
