@@ -1,0 +1,62 @@
+"""Draw the two-UAV picture of docs/multi.md with the package's own functions.
+
+    .venv/bin/python benchmarks/team_figures.py [--out docs/figures] [--formulation arrive]
+
+Plans the exact team optimum (`uavqirl.multi.plan_team`) of two UAVs on the paper's Env. 1
+geometry (paper-env1 with UAV 0 from (10, 190) to (190, 10), as in the paper, and UAV 1 from
+(190, 190) to (10, 10)) and draws its joint trajectory with
+`uavqirl.reporting.team_figures.team_trajectories_figure` (each UAV in its colour, each user in
+the colour of the UAV that served it most) into ``team_paper-env1_{formulation}.png`` (PNG,
+200 dpi, written atomically). Prints the team optimum and the planner's time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import time
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from uavqirl.experiments.store import atomic_write_bytes
+from uavqirl.model.scenario import Scenario
+from uavqirl.multi import plan_team
+from uavqirl.reporting.team_figures import team_trajectories_figure
+
+
+def two_uav_env1() -> Scenario:
+    """paper-env1 with a second UAV from the north-east corner to the south-west one."""
+    data = Scenario.load("paper-env1").to_dict()
+    data["name"] = "paper-env1-two-uavs"
+    data["uav"]["start_m"] = [[10, 190], [190, 190]]
+    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
+    return Scenario.from_dict(data)
+
+
+def save(fig: Figure, path: Path, dpi: int = 200) -> None:
+    """Write ``fig`` as PNG atomically (no software tag: the same bytes every run)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi, metadata={"Software": None})
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="docs/figures")
+    ap.add_argument("--formulation", default="arrive", choices=("paper", "arrive"))
+    args = ap.parse_args()
+    sc = two_uav_env1()
+    start = time.perf_counter()
+    best = plan_team(sc, "return", args.formulation)
+    print(f"team optimum ({args.formulation}): {best.value:.6g} in {best.steps} joint steps, "
+          f"arrived {list(best.arrived)}; planner {time.perf_counter() - start:.1f} s")
+    out = Path(args.out)
+    save(team_trajectories_figure(
+        sc, best.trajectories, best.arrived,
+        title=f"exact team optimum, two UAVs, paper-env1 geometry ({args.formulation})"),
+        out / f"team_paper-env1_{args.formulation}.png")
+
+
+if __name__ == "__main__":
+    main()
