@@ -87,11 +87,11 @@ def test_read_png_is_north_up_with_x_along_columns(tmp_path: Path) -> None:
     assert city.building_height_m is None
 
 
-def test_write_png_round_trip_and_pixels(tmp_path: Path) -> None:
+def test_png_bytes_round_trip_and_pixels(tmp_path: Path) -> None:
     city = maps.CityMap.from_cells((4, 2), buildings=[[0, 0], [3, 1]], no_fly=[[1, 1]],
                                    landing=[[2, 0]])
     path = tmp_path / "w.png"
-    maps.write_png(path, city)
+    path.write_bytes(maps.png_bytes(city))
     assert maps.read_png(path, (4, 2)) == city
     with Image.open(path) as image:
         assert image.size == (4, 2)

@@ -6,8 +6,9 @@ import argparse
 import os
 from typing import Any
 
+from uavqirl.experiments.atomic import atomic_write_bytes
 from uavqirl.model.citygen import MAP_KINDS, MIN_CELLS, generate_map
-from uavqirl.model.maps import write_png
+from uavqirl.model.maps import png_bytes
 
 
 def _check_out(path: str) -> None:
@@ -37,7 +38,7 @@ def cmd_map_generate(args: argparse.Namespace) -> str:
         raise ValueError(f"--seed {args.seed}: {problem}")
     _check_out(args.out)
     city = generate_map(args.kind, (n1, n2), args.seed)
-    write_png(args.out, city)
+    atomic_write_bytes(args.out, png_bytes(city))
     return (f"wrote {args.out}: {args.kind} map, {n1} x {n2} cells, seed {args.seed}: "
             f"{int(city.buildings.sum())} building cells, {int(city.no_fly.sum())} no-fly, "
             f"{int(city.landing.sum())} landing (start (0, 0), destination ({n1 - 1}, "

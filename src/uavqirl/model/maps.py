@@ -3,7 +3,7 @@
 A `CityMap` holds three boolean layers over the cells, indexed ``[ix][iy]`` like every array of
 the package, and the buildings' height. This module states, once each:
 
-- the PNG convention (`read_png`, `write_png`): an image N1 pixels wide and N2 pixels high,
+- the PNG convention (`read_png`, `png_bytes`): an image N1 pixels wide and N2 pixels high,
   north-up, pixel (row r, column c) is cell (ix = c, iy = N2 - 1 - r); a nonzero red channel
   marks a no-fly zone, green a building, blue a start/landing zone;
 - which cells are blocked at an altitude H (`CityMap.blocked`): the no-fly cells and the
@@ -17,9 +17,8 @@ the package, and the buildings' height. This module states, once each:
 
 from __future__ import annotations
 
+import io
 import math
-import os
-import tempfile
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -35,9 +34,9 @@ __all__ = [
     "CityMap",
     "bfs_distance",
     "line_of_sight",
+    "png_bytes",
     "png_pixels",
     "read_png",
-    "write_png",
 ]
 
 UNREACHABLE = int(np.iinfo(np.int32).max)
@@ -184,23 +183,16 @@ def png_pixels(city_map: CityMap) -> np.ndarray:
     return rgb
 
 
-def write_png(path: str | Path, city_map: CityMap) -> None:
-    """Write the map as a PNG in `read_png`'s convention, atomically (a temporary, renamed).
+def png_bytes(city_map: CityMap) -> bytes:
+    """The map as PNG file contents in `read_png`'s convention (write them atomically).
 
     The height is not part of the image (it belongs to the scenario: ``map.building_height_m``).
     """
     from PIL import Image
 
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                               dir=target.parent if str(target.parent) else ".")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            Image.fromarray(png_pixels(city_map), mode="RGB").save(handle, format="PNG")
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    Image.fromarray(png_pixels(city_map), mode="RGB").save(buffer, format="PNG")
+    return buffer.getvalue()
 
 
 # ---------------------------------------------------------------------------------------------
