@@ -87,6 +87,17 @@ def _q_view(stack: QTables, j: int) -> QTables:
 
 
 @numba.njit(inline="always")
+def _start_episode(starts: IntArray, start_states: IntArray, cells: IntArray, status: Any,
+                   obs: IntArray, others: int, n_own: int, n_cells: int) -> None:
+    """Every UAV at its start, flying, with its first observation (learning and greedy alike)."""
+    for j in range(starts.shape[0]):
+        cells[j] = starts[j]
+        status[j] = FLYING
+    for j in range(starts.shape[0]):
+        obs[j] = _observe(start_states[j], j, cells, status, others, n_own, n_cells)
+
+
+@numba.njit(inline="always")
 def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray,
             max_steps: int, others: int, n_own: int, cells: IntArray, status: Any,
             obs: IntArray, acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator
@@ -96,11 +107,7 @@ def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray
     ``t`` has expected-rate rewards (nothing is drawn from ``unused_rng``).
     """
     u = starts.shape[0]
-    for j in range(u):
-        cells[j] = starts[j]
-        status[j] = FLYING
-    for j in range(u):
-        obs[j] = _observe(start_states[j], j, cells, status, others, n_own, t.n_cells)
+    _start_episode(starts, start_states, cells, status, obs, others, n_own, t.n_cells)
     left = max_steps
     total = 0.0
     steps = 0
@@ -149,11 +156,7 @@ def team_train_loop(
     n_episodes = returns.shape[0]
     for e in range(n_episodes):
         explore = begin(hp, first_episode + e)
-        for j in range(u):
-            cells[j] = starts[j]
-            status[j] = FLYING
-        for j in range(u):
-            obs[j] = _observe(start_states[j], j, cells, status, others, n_own, t.n_cells)
+        _start_episode(starts, start_states, cells, status, obs, others, n_own, t.n_cells)
         left = max_steps
         total = 0.0
         n_steps = 0

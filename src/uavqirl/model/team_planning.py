@@ -66,13 +66,14 @@ class TeamPlan(Plan):
     failed: tuple[bool, ...] = ()
 
     def to_json_dict(self) -> dict[str, Any]:
-        """The fields of ``uavqirl plan --json`` for a team (``value`` as for one UAV)."""
+        """The fields of ``uavqirl plan --json`` for a team (``value`` as for one UAV).
+
+        A `Plan`'s fields without its single ``trajectory``, then the team's.
+        """
+        common = super().to_json_dict()
+        del common["trajectory"]
         return {
-            "objective": self.objective,
-            "formulation": self.formulation,
-            "value": float(self.value),
-            "steps": int(self.steps),
-            "reached_destination": bool(self.reached_destination),
+            **common,
             "n_uavs": len(self.trajectories),
             "trajectories": [[[int(ix), int(iy)] for ix, iy in t] for t in self.trajectories],
             "arrived": [bool(a) for a in self.arrived],
