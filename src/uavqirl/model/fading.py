@@ -365,9 +365,7 @@ def fading_generator(seed: int | None) -> np.random.Generator:
     independent and the actions' draws are those of a run with expected rewards. None seeds it
     from fresh entropy.
     """
-    if seed is None:
-        return np.random.Generator(np.random.PCG64(np.random.SeedSequence().spawn(1)[0]))
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(0,))))
+    return _first_child(np.random.SeedSequence(seed))
 
 
 def fading_generator_of(rng: np.random.Generator) -> np.random.Generator:
@@ -379,14 +377,22 @@ def fading_generator_of(rng: np.random.Generator) -> np.random.Generator:
     left as they are). Raises ValueError for a generator without such a seed sequence.
     """
     seq: Any = getattr(rng.bit_generator, "seed_seq", None)
-    entropy = getattr(seq, "entropy", None)
-    if entropy is None:
+    if getattr(seq, "entropy", None) is None:
         raise ValueError("sampled fading rewards need the run's fading stream: pass "
                          "fading_rng=uavqirl.model.fading.fading_generator(seed), or an rng "
                          "made by numpy.random.default_rng(seed)")
-    key = (*tuple(getattr(seq, "spawn_key", ())), 0)
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(
-        entropy, spawn_key=key, pool_size=getattr(seq, "pool_size", 4))))
+    return _first_child(seq)
+
+
+def _first_child(seq: Any) -> np.random.Generator:
+    """A generator on the first child of ``seq``: ``seq.spawn(1)[0]`` without spawning.
+
+    The child is derived from the sequence's entropy, spawn key and pool size alone, so the
+    parent's count of spawned children (and any generator seeded from it) is left as it is.
+    """
+    child = np.random.SeedSequence(seq.entropy, spawn_key=(*tuple(seq.spawn_key), 0),
+                                   pool_size=seq.pool_size)
+    return np.random.Generator(np.random.PCG64(child))
 
 
 __all__ = ["FADING_CODES", "FADING_MODELS", "NO_FADING_DRAWS", "FadingDraws", "draw_link",

@@ -410,8 +410,13 @@ class Scenario(UAVTeam):
         Under ``channel.fading_rewards = "sampled"``: each link's mean SNR over each flat cell
         (per LoS state under ``expected-rate``, with P_LoS), from the same losses as the
         expected rate field (`uavqirl.model.channel.link_losses`). Under ``"expected"``:
-        `uavqirl.model.fading.NO_FADING_DRAWS` (nothing is drawn). Computed on each call.
+        `uavqirl.model.fading.NO_FADING_DRAWS` (nothing is drawn). Computed once per scenario
+        (the models of both formulations share it; do not modify its arrays).
         """
+        return self._fading_draws
+
+    @cached_property
+    def _fading_draws(self) -> fading_models.FadingDraws:
         if self.fading_rewards != "sampled":
             return fading_models.NO_FADING_DRAWS
         losses = channel.link_losses(self._centres_xyz, self._users_xyz(), self.carrier_hz,
@@ -454,8 +459,8 @@ class Scenario(UAVTeam):
         return {k: v for k, v in self.__dict__.items() if k not in _CACHED}
 
 
-_CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_hash", "_free",
-           "_free_distance", "_los")
+_CACHED = ("_centres_xyz", "_shadowing", "_user_rates", "_reward_field", "_fading_draws",
+           "_hash", "_free", "_free_distance", "_los")
 
 
 

@@ -123,10 +123,12 @@ def worlds_section(doc: Document, data: ReportData, t: ReportTables,
           "checkpoints use), each learner's median final quality (greedy rollout over the "
           "exact optimum, over the seeds) and the headline verdicts. The verdicts are decided "
           "by the same rules as above; a twin's verdict is shown where it differs.")
+    names = list(dict.fromkeys([w for _, w in pairs] + [s for s, _ in pairs]))
+    shapes = {name: field_shape(scenario_of(data, name)) for name in names}
     rows = []
-    for name in dict.fromkeys([w for _, w in pairs] + [s for s, _ in pairs]):
+    for name in names:
         sc = scenario_of(data, name)
-        shape = field_shape(sc)
+        shape = shapes[name]
         floors = quality_floors(t, sc, shape["low"])
         rows.append([name, radio_text(sc), f"{shape['low']:.4g} .. {shape['high']:.4g}",
                      f"{shape['ratio']:.3f}", str(shape["peak"]), str(shape["lowest"]),
@@ -139,11 +141,8 @@ def worlds_section(doc: Document, data: ReportData, t: ReportTables,
           f"optimum). Where a floor is at or above θ = {threshold:g}, every such flight "
           "reaches θ, and the speed claims under the greedy metric are decided at the first "
           "checkpoint by construction, not by learning: read them with the floor in mind.")
-    moved = [s for s, w in pairs
-             if field_shape(scenario_of(data, s))["peak"] != field_shape(scenario_of(data, w))
-             ["peak"]]
-    ratios = {s: field_shape(scenario_of(data, s))["ratio"] for s, _ in pairs}
-    flatter = [s for s, w in pairs if ratios[s] > field_shape(scenario_of(data, w))["ratio"]]
+    moved = [s for s, w in pairs if shapes[s]["peak"] != shapes[w]["peak"]]
+    flatter = [s for s, w in pairs if shapes[s]["ratio"] > shapes[w]["ratio"]]
     doc.p(f"{len(flatter)} of {len(pairs)} scenarios have a flatter field than their twin "
           "(a higher min/max ratio: the log in the rate compresses the differences between "
           "cells once the SNR is far above 1); the peak moves in "
