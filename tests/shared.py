@@ -6,6 +6,8 @@ registry and the presets against them. Fixtures built on these live in ``tests/c
 
 from __future__ import annotations
 
+from uavqirl.model.scenario import Scenario
+
 ALGORITHMS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 """The built-in learners, in registration order."""
 PRESETS = ("paper-env1", "paper-env2")
@@ -40,3 +42,14 @@ bandwidth_hz = 2e6
 """
 """3 x 3 cells of 20 m: start (0, 2) top left, destination (2, 0) bottom right, 10 steps, two
 users (the figure and report tests)."""
+
+
+def two_uavs(preset: str = "paper-env1", max_flight_s: float | None = None) -> Scenario:
+    """``preset`` flown by two UAVs: UAV 0 from (10, 190) to (190, 10), as one UAV flies the
+    paper's presets, UAV 1 from (190, 190) to (10, 10); ``max_flight_s`` replaces E if given."""
+    data = Scenario.load(preset).to_dict()
+    data["uav"]["start_m"] = [[10, 190], [190, 190]]
+    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
+    if max_flight_s is not None:
+        data["uav"]["max_flight_s"] = max_flight_s
+    return Scenario.from_dict(data)

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tests.shared import two_uavs
 from uavqirl.model.env import UAVUplinkEnv
 from uavqirl.model.scenario import Scenario
 from uavqirl.model.team import (
@@ -209,10 +210,7 @@ def test_one_uav_is_the_single_env_bit_for_bit(formulation: str, scenario: str) 
 
 def two_sampled() -> Scenario:
     """A preset with sampled Rayleigh fading rewards, flown by two UAVs."""
-    data = Scenario.load("urban-env1-rayleigh-sampled").to_dict()
-    data["uav"]["start_m"] = [[10, 190], [190, 190]]
-    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
-    return Scenario.from_dict(data)
+    return two_uavs("urban-env1-rayleigh-sampled")
 
 
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])

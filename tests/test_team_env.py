@@ -6,15 +6,9 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
+from tests.shared import two_uavs
 from uavqirl.model.scenario import Scenario
 from uavqirl.multi import TeamUplinkEnv, parallel_env
-
-
-def two_uavs() -> Scenario:
-    data = Scenario.load("paper-env1").to_dict()
-    data["uav"]["start_m"] = [[10, 190], [190, 190]]
-    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
-    return Scenario.from_dict(data)
 
 
 @pytest.mark.parametrize("observation", ["own", "others"])

@@ -9,17 +9,10 @@ matplotlib.use("Agg")
 import numpy as np
 import pytest
 
+from tests.shared import two_uavs
 from uavqirl.model.scenario import Scenario
 from uavqirl.multi import parallel_env
 from uavqirl.reporting.team_figures import UAV_COLOURS, serving_steps, team_trajectories_figure
-
-
-def two_uavs(steps_s: float = 1800.0) -> Scenario:
-    data = Scenario.load("paper-env1").to_dict()
-    data["uav"]["start_m"] = [[10, 190], [190, 190]]
-    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
-    data["uav"]["max_flight_s"] = steps_s
-    return Scenario.from_dict(data)
 
 
 def rollout(scenario: Scenario, formulation: str, seed: int
@@ -50,7 +43,7 @@ def rollout(scenario: Scenario, formulation: str, seed: int
     ("arrive", 44.0, 4)])
 def test_serving_steps_match_the_envs_served_users(formulation: str, steps_s: float,
                                                    seed: int) -> None:
-    sc = two_uavs(steps_s)
+    sc = two_uavs(max_flight_s=steps_s)
     paths, arrived, served = rollout(sc, formulation, seed)
     derived = serving_steps(sc, paths, arrived)
     assert derived.shape == (len(served), len(sc.users))
@@ -61,7 +54,7 @@ def test_serving_steps_match_the_envs_served_users(formulation: str, steps_s: fl
 
 
 def test_the_figure_draws_each_uav_in_its_colour() -> None:
-    sc = two_uavs(120.0)
+    sc = two_uavs(max_flight_s=120.0)
     paths, arrived, _ = rollout(sc, "paper", 0)
     fig = team_trajectories_figure(sc, paths, arrived)
     ax = fig.axes[0]

@@ -5,19 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.shared import two_uavs
 from uavqirl.agents.base import get_algorithm
 from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
 from uavqirl.model.mdp import build_model
 from uavqirl.model.objectives import team_quality
 from uavqirl.model.scenario import Scenario
 from uavqirl.model.team import build_team_model
-
-
-def two_uavs() -> Scenario:
-    data = Scenario.load("paper-env1").to_dict()
-    data["uav"]["start_m"] = [[10, 190], [190, 190]]
-    data["uav"]["destination_m"] = [[190, 10], [10, 10]]
-    return Scenario.from_dict(data)
 
 
 @pytest.mark.parametrize("preset", ["paper-env1", "urban-env1-rayleigh-sampled"])
