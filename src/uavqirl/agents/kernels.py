@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.fading import FadingDraws, sampled_sum_rate
+from uavqirl.model.fading import FadingDraws, sampled_step_reward
 from uavqirl.model.mdp import ACTIONS, Model, StepArrays, step_rule
 
 __all__ = [
@@ -343,7 +343,7 @@ def episode_loop(
     and the rewards the learner saw.
 
     With sampled-fading rewards (``m.fading.sampled``) every step draws the users' fading from
-    ``fading_rng`` (`uavqirl.model.fading.sampled_sum_rate` at the new cell, rebounds,
+    ``fading_rng`` (`uavqirl.model.fading.sampled_step_reward` at the new cell, rebounds,
     arrivals and failures included), and a step into a cell that is neither a rebound nor the
     episode's end earns that instantaneous sum rate instead of the cell's expected one;
     ``rng`` (the actions) is untouched by it. Otherwise ``fading_rng`` is not drawn from.
@@ -360,9 +360,8 @@ def episode_loop(
             a = select(tables, hp, explore, state, rng)
             nc, r, term, trunc, s2, bump, arrived = _step(m.learner, cell, left, a)
             if m.fading.sampled:  # every step draws; a move into a cell earns what it drew
-                rate = sampled_sum_rate(m.fading, nc, fading_rng)
-                if not bump and not term:
-                    r = rate / m.reward_scale
+                r, _ = sampled_step_reward(m.fading, nc, fading_rng, r, bump, term,
+                                           m.reward_scale)
             update(tables, hp, state, a, r, s2, term, bump)
             total += r
             if tracing and e == 0:

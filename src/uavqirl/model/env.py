@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from uavqirl.model.fading import fading_generator, sampled_sum_rate
+from uavqirl.model.fading import fading_generator, sampled_step_reward
 from uavqirl.model.limits import check_memory, env_bytes, grid_where, model_bytes
 from uavqirl.model.mdp import ACTIONS, Model, build_model, resolve_formulation
 from uavqirl.model.scenario import Scenario
@@ -298,11 +298,12 @@ class UAVUplinkEnv(gym.Env[int | np.int64, int | np.int64]):
         a = int(action)
         res = self.model.step(self._cell, self._steps_left, a)
         reward = res.reward
-        self._rate = float(self.model.reward_field[res.cell])
-        if self.fading_np_random is not None:  # sampled fading: every step draws
-            self._rate = sampled_sum_rate(self.model.fading, res.cell, self.fading_np_random)
-            if not res.bumped and not res.terminated:
-                reward = self._rate
+        if self.fading_np_random is None:
+            self._rate = float(self.model.reward_field[res.cell])
+        else:  # sampled fading: every step draws
+            reward, self._rate = sampled_step_reward(self.model.fading, res.cell,
+                                                     self.fading_np_random, res.reward,
+                                                     res.bumped, res.terminated, 1.0)
         self._cell = res.cell
         self._steps_left -= 1
         self._bumped = res.bumped

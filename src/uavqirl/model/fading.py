@@ -356,6 +356,23 @@ def sampled_sum_rate(f: FadingDraws, cell: int, rng: np.random.Generator) -> flo
     return total
 
 
+@register_jitable(inline="always")
+def sampled_step_reward(f: FadingDraws, cell: int, rng: np.random.Generator, reward: float,
+                        bumped: bool, terminated: bool, scale: float) -> tuple[float, float]:
+    """A step's reward under sampled fading, and the sum rate drawn: ``(reward, rate)``.
+
+    Every step draws (`sampled_sum_rate` at the new ``cell``); a move into a cell that is
+    neither a rebound nor the episode's end (arrival or failure) earns the drawn rate divided
+    by ``scale`` (the learners' reward scale; 1 for physical units), any other step keeps
+    ``reward`` (the bonus, the boundary or the failure reward). The one rule the environment
+    and the learners' kernels apply.
+    """
+    rate = sampled_sum_rate(f, cell, rng)
+    if not bumped and not terminated:
+        return rate / scale, rate
+    return reward, rate
+
+
 def fading_generator(seed: int | None) -> np.random.Generator:
     """The fading stream of a run with ``seed``: its own generator, apart from the actions'.
 
@@ -397,4 +414,5 @@ def _first_child(seq: Any) -> np.random.Generator:
 
 __all__ = ["FADING_CODES", "FADING_MODELS", "NO_FADING_DRAWS", "FadingDraws", "draw_link",
            "expected_log2_1p", "fading_draws", "fading_generator", "fading_generator_of",
-           "link_rate", "rayleigh_ln", "sample_gain", "sampled_sum_rate", "validate_fading"]
+           "link_rate", "rayleigh_ln", "sample_gain", "sampled_step_reward", "sampled_sum_rate",
+           "validate_fading"]
