@@ -147,7 +147,7 @@ def cmd_results(args: argparse.Namespace) -> str:
         hp = ",".join(f"{k}={value_text(v)}" for k, v in sorted(r["hyperparameters"].items()))
         e2t = r["episodes_to_threshold"]
         table.append([r["scenario"], r["formulation"], r["algorithm"], str(r["seed"]),
-                      f"{r['quality']:.3f}", "-" if e2t is None else str(e2t),
+                      "-" if r["quality"] is None else f"{r['quality']:.3f}", "-" if e2t is None else str(e2t),
                       "yes" if r["reached_destination"] else "no", hp[:40]])
     lines = text_table(["scenario", "formulation", "algorithm", "seed", "quality", "ep.to q",
                     "arrives", "hyperparameters"], table,
@@ -174,12 +174,13 @@ def add_reproduce(sub: Any) -> None:
         DEFAULT_SEEDS,
         DEFAULT_TUNINGS,
     )
-    from uavqirl.studies.suites import DEFAULT_SUITE, NOT_YET, SUITES
+    from uavqirl.studies.suites import DEFAULT_SUITE, SUITES
 
     p = sub.add_parser(
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
         description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
-                    "paper-env2 (--suite realistic, city: on the scenarios they name) under the "
+                    "paper-env2 (--suite realistic, city: on the scenarios they name; --suite "
+                    "multi: teams of two UAVs of QiRL and both Q-learners) under the "
                     "'paper' and 'arrive' formulations over many seeds, in "
                     "parallel; write the data (Parquet), the figures and report.md/.html.")
     p.add_argument("--suite", default=DEFAULT_SUITE, metavar="|".join(SUITES),
@@ -187,11 +188,12 @@ def add_reproduce(sub: Any) -> None:
                         "(thermal noise on the paper's layouts, Al-Hourani urban and 3GPP "
                         "UMa-AV radios, expected and sampled fading rewards: "
                         + ", ".join(SUITES["realistic"].scenarios) + ") or 'city' (city maps: "
-                        + ", ".join(SUITES["city"].scenarios) + "); "
-                        f"{', '.join(NOT_YET)}: not available yet")
+                        + ", ".join(SUITES["city"].scenarios) + ") or 'multi' (two UAVs: "
+                        + ", ".join(SUITES["multi"].scenarios) + ")")
     p.add_argument("--out", default=None,
                    help=f"results folder (default {DEFAULT_OUT}; --suite realistic: "
-                        f"{SUITES['realistic'].out}, --suite city: {SUITES['city'].out})")
+                        f"{SUITES['realistic'].out}, --suite city: {SUITES['city'].out}, "
+                        f"--suite multi: {SUITES['multi'].out})")
     p.add_argument("--seeds", type=int, default=None,
                    help=f"seeds per setting (default {DEFAULT_SEEDS}; --quick: fewer)")
     p.add_argument("--episodes", type=int, default=None,

@@ -157,9 +157,18 @@ def cmd_train(args: argparse.Namespace) -> str:
         raise ValueError("train needs SCENARIO and --algorithm ALGORITHM (or --resume FILE); "
                          "algorithms: 'uavqirl algorithms'")
     params = _params(args.param)
+    seed = 0 if args.seed is None else args.seed
+    if args.resume is None:
+        scenario = Scenario.load(args.scenario)
+        if scenario.n_uavs > 1:
+            from uavqirl.cli.team_train import team_train
+
+            return team_train(args, scenario, params, seed)
+        if args.observation != "own":
+            raise ValueError(f"--observation {args.observation}: {scenario.name} has one UAV "
+                             "(its observation is its own state)")
     if args.save:
         _check_writable("--save", args.save)
-    seed = 0 if args.seed is None else args.seed
     if args.resume is not None and args.seed is not None:
         # The file's generator continues; a --seed can only restate the run's own seed.
         saved = load_policy(args.resume).seed
@@ -269,6 +278,9 @@ def add_train(sub: Any) -> None:
                         "defaults; see 'uavqirl algorithms')")
     p.add_argument("--formulation", choices=FORMULATIONS, default=None,
                    help="MDP formulation (default: the scenario's [mdp], else 'paper')")
+    p.add_argument("--observation", choices=("own", "others"), default="own",
+                   help="a team's observation per UAV: 'own' (its own state, default) or "
+                        "'others' (and the other UAV's cell; two UAVs); one UAV: own")
     p.add_argument("--save", metavar="FILE",
                    help="save the policy (.npz) to FILE, atomically (checked before training)")
     p.add_argument("--resume", metavar="FILE",

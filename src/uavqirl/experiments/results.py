@@ -27,10 +27,16 @@ curves (``return``, ``length``, ``reached``: lists, one entry per episode) and t
 rollout's cells."""
 
 
+TEAM_RESULT_KEYS = ("n_uavs", "observation", "uav_arrived", "uav_failed")
+"""What a team run's row adds (`uavqirl.experiments.team_runs`); with ``series`` also
+``uav_steps`` (how many of ``trajectory``'s cells are each UAV's) and ``serving``."""
+
+
 def results(directory: str | Path, *, series: bool = False) -> list[dict[str, Any]]:
     """Every finished run of a results directory, summarised (``uavqirl results --json``).
 
-    One row per run, with the `RESULT_KEYS` (and, with ``series``, the `SERIES_KEYS`), sorted
+    One row per run, with the `RESULT_KEYS` (and, with ``series``, the `SERIES_KEYS`; a team
+    run's row adds `TEAM_RESULT_KEYS`), sorted
     by scenario, formulation, algorithm, hyperparameters and seed. Raises
     `uavqirl.experiments.store.StoreError` for a folder that is not a results directory.
     """
@@ -43,7 +49,9 @@ def results(directory: str | Path, *, series: bool = False) -> list[dict[str, An
         absent = [k for k in keys if k not in record]
         if absent:
             raise StoreError(f"{d}: run {run_id} lacks {', '.join(absent)}")
-        rows.append({k: record[k] for k in keys})
+        team = TEAM_RESULT_KEYS + ("uav_steps", "serving") if series else TEAM_RESULT_KEYS
+        rows.append({k: record[k] for k in keys}
+                    | {k: record[k] for k in team if "n_uavs" in record})
     rows.sort(key=lambda r: (r["scenario"], r["formulation"], r["algorithm"],
                              json.dumps(r["hyperparameters"], sort_keys=True), r["seed"]))
     return rows

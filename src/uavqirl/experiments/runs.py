@@ -59,12 +59,17 @@ class RunSpec:
     checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
     threshold: float = DEFAULT_THRESHOLD
     save_policy: bool = field(default=False, compare=False)
+    observation: str = "own"
+    """What each UAV of a team run observes (`uavqirl.agents.team.TEAM_OBSERVATIONS`); a
+    one-UAV run observes its own state."""
 
     def __post_init__(self) -> None:
-        """Refuse a seed out of range (ValueError), before any run starts."""
+        """Refuse a seed out of range or an unknown observation (ValueError), before any run."""
         problem = seed_problem(self.seed)
         if problem:
             raise ValueError(f"seed {self.seed}: {problem}")
+        if self.observation not in ("own", "others"):
+            raise ValueError(f"observation = {self.observation!r}: must be 'own' or 'others'")
 
     @property
     def hyperparameters(self) -> dict[str, Any]:
@@ -80,6 +85,8 @@ class RunSpec:
             "seed": self.seed, "episodes": self.episodes, "hyperparameters": self.hyperparameters,
             "checkpoint_every": self.checkpoint_every, "threshold": self.threshold,
         }
+        if self.observation != "own":  # the ids of runs that predate the key stay as they were
+            key["observation"] = self.observation
         blob = json.dumps(key, sort_keys=True, separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
@@ -199,6 +206,10 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
 
     start = time.perf_counter()
     scenario = spec.scenario if scenario is None else scenario
+    if scenario.n_uavs > 1:
+        from uavqirl.experiments.team_runs import execute_team
+
+        return execute_team(spec, scenario)
     result, cells = train_with_greedy_cells(
         scenario, spec.algorithm, spec.episodes, seed=spec.seed, params=spec.hyperparameters,
         formulation=spec.formulation, checkpoint_every=spec.checkpoint_every,

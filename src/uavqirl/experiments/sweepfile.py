@@ -33,6 +33,7 @@ from uavqirl.experiments.runs import (
     resolve_params,
     seed_problem,
 )
+from uavqirl.experiments.team_runs import team_mismatch
 from uavqirl.model.limits import MAX_RUNS_ENV, count_runs, max_runs
 from uavqirl.model.scenario import (
     FORMULATIONS,
@@ -330,6 +331,10 @@ class _Reader:
         formulations = self.formulations(sw["formulations"]) if "formulations" in sw else None
         scenarios = self.scenarios(sw["scenarios"])
         algorithms = self.algorithms(sw["algorithm"])
+        wrong = team_mismatch([e.scenario for e in scenarios], [a.name for a in algorithms])
+        if wrong is not None:
+            i, rule = wrong
+            raise self.error(f"sweep.algorithm[{i}].name", algorithms[i].name, rule)
         return Sweep(source=self.source, episodes=episodes, seeds=seeds,
                      formulations=formulations, scenarios=tuple(scenarios),
                      algorithms=tuple(algorithms), checkpoint_every=checkpoint_every,

@@ -290,7 +290,7 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
     _mdp_section(doc, data, t, settings)
     doc.h(2, "Definitions")
     doc.ul(_definitions(threshold, confidence, smoothing))
-    _provenance(doc, data, t)
+    provenance_section(doc, data, t)
 
     markdown = to_markdown(doc)
     page = to_html(doc, title)
@@ -377,7 +377,8 @@ def _mdp_section(doc: Document, data: ReportData, t: ReportTables,
           "greedy ESUTR over the ESUTR optimum (0 for a rollout that does not arrive).")
 
 
-def _provenance(doc: Document, data: ReportData, t: ReportTables) -> None:
+def provenance_section(doc: Document, data: ReportData, t: ReportTables) -> None:
+    """The section "Provenance": the results' metadata, hyperparameters, the writer."""
     from uavqirl import __version__
 
     doc.h(2, "Provenance")

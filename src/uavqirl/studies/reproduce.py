@@ -12,7 +12,7 @@ each file atomically, with the directory's lock held.
   `default_algorithms`: the learners it runs by default (the built-in ones).
 - `reproduce`: runs it into a folder and writes everything; returns a summary with timings.
 - `write_outputs`: the tables, meta.json and the report from a folder's finished runs.
-- `run_tables`: the episodes, checkpoints and runs tables of run records.
+- the tables themselves (episodes, checkpoints, runs, optima): `uavqirl.studies.tables`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import io
-import json
 import platform
 import sys
 import time
@@ -29,15 +28,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from uavqirl.experiments.runs import (
-    CONVERGENCE_KEYS,
     MAX_SEED,
     RunSpec,
     resolve_params,
-    with_convergence,
 )
+from uavqirl.experiments.team_runs import team_mismatch
 from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.frames import DEFAULT_TUNING, TUNING_ORDER
 from uavqirl.reporting.worlds import TWINS_KEY
@@ -49,6 +45,7 @@ from uavqirl.studies.suites import (
     get_suite,
     resolve_scenario,
 )
+from uavqirl.studies.tables import optima_rows, run_tables, write_parquet
 
 SCENARIOS: tuple[str, ...] = SUITES[DEFAULT_SUITE].scenarios
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
@@ -138,7 +135,8 @@ class ReproduceConfig:
         if isinstance(tunings, str):
             tunings = tuple(t.strip() for t in tunings.split(","))
         config = cls(seeds=s, episodes=e, checkpoint_every=checkpoint_every,
-                     tunings=tuple(tunings), scenarios=scenarios, suite=suite)
+                     tunings=tuple(tunings), scenarios=scenarios, suite=suite,
+                     algorithms=chosen.algorithms or default_algorithms())
         config.check_sizes()
         return config
 
@@ -179,14 +177,32 @@ class ReproduceConfig:
         return {a: dict(resolve_params(a, self.overrides(a, tuning))) for a in self.algorithms}
 
     def sources(self) -> list[ScenarioSource]:
-        """The scenarios, resolved, in order (ValueError for two of the same name)."""
+        """The scenarios, resolved, in order.
+
+        ValueError for two of the same name, for teams beside one-UAV scenarios (a report is
+        of one kind) and for a team with a learner that cannot make one
+        (`uavqirl.agents.team.TEAM_ALGORITHMS`).
+        """
         out = [resolve_scenario(ref) for ref in self.scenarios]
         names = [s.scenario.name for s in out]
         for i, name in enumerate(names):
             if name in names[:i]:
                 raise ValueError(f"scenarios: two scenarios are named {name!r}; names must "
                                  "differ (they name the results' rows and files)")
+        teams = [s.scenario.name for s in out if s.scenario.n_uavs > 1]
+        if teams and len(teams) < len(out):
+            single = next(s.scenario.name for s in out if s.scenario.n_uavs == 1)
+            raise ValueError(f"scenarios: {teams[0]} has several UAVs and {single} one; a "
+                             "reproduction's scenarios are all teams or all one-UAV")
+        wrong = team_mismatch([s.scenario for s in out], self.algorithms)
+        if wrong is not None:
+            raise ValueError(f"algorithms: {self.algorithms[wrong[0]]} {wrong[1]}")
         return out
+
+    @property
+    def teams(self) -> bool:
+        """Whether the scenarios are teams of several UAVs (`sources` refuses a mixture)."""
+        return any(s.scenario.n_uavs > 1 for s in self.sources())
 
     def tuned_runs(self) -> list[tuple[str, RunSpec]]:
         """Every (tuning, run) of the reproduction, in the tables' order.
@@ -209,7 +225,8 @@ class ReproduceConfig:
                                 params=params[algorithm], scenario_path=src.path,
                                 checkpoint_every=self.checkpoint_every,
                                 save_policy=(algorithm == "qirl" and seed == 0
-                                             and tuning == self.tunings[0]))))
+                                             and tuning == self.tunings[0]
+                                             and src.scenario.n_uavs == 1))))
         return out
 
     def runs(self) -> list[RunSpec]:
@@ -229,7 +246,7 @@ class ReproduceConfig:
         if self.tunings != DEFAULT_TUNINGS:
             text += f" --hyperparameters {','.join(self.tunings)}"
         extra = []
-        if tuple(self.algorithms) != default_algorithms():
+        if tuple(self.algorithms) != (get_suite(self.suite).algorithms or default_algorithms()):
             extra.append("algorithms " + ",".join(self.algorithms))
         if tuple(str(s) for s in self.scenarios) != get_suite(self.suite).scenarios:
             extra.append("scenarios " + ",".join(s.name if isinstance(s, Scenario) else str(s)
@@ -338,34 +355,6 @@ def _holding(out: Path, info: dict[str, Any]) -> Iterator[None]:
         yield
 
 
-def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
-                ) -> list[dict[str, Any]]:
-    """The optima table's rows (docs/outputs.md).
-
-    Per scenario and formulation: the exact optimum return and a trajectory that attains it,
-    the ESUTR optimum (problem (3), the same for every formulation) and its trajectory, and the
-    best shortest path's ESUTR.
-    """
-    from uavqirl.model.planning import best_shortest_path_esutr, plan
-
-    rows = []
-    for src in sources:
-        scenario = src.scenario
-        esutr = plan(scenario, "esutr")
-        shortest = best_shortest_path_esutr(scenario).value
-        for formulation in formulations:
-            ret = plan(scenario, "return", formulation)
-            rows.append({
-                "scenario": scenario.name, "formulation": formulation,
-                "optimum_return": ret.value,
-                "optimum_return_trajectory": json.dumps([list(c) for c in ret.trajectory]),
-                "esutr_optimum": esutr.value,
-                "esutr_trajectory": json.dumps([list(c) for c in esutr.trajectory]),
-                "shortest_path_esutr": shortest,
-            })
-    return rows
-
-
 def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
                   ) -> dict[str, Path]:
     """The tables, meta.json, scenarios/ and the report, from ``out``'s finished runs.
@@ -419,7 +408,12 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
             TWINS_KEY: dict(get_suite(config.suite).twins)}
            if config.suite != DEFAULT_SUITE else {}),
     })
-    paths = build_report(ReportData.from_dir(out), out)
+    if config.teams:
+        from uavqirl.reporting.team_report import build_team_report
+
+        paths = build_team_report(ReportData.from_dir(out), out)
+    else:
+        paths = build_report(ReportData.from_dir(out), out)
     # Figures and scenario files of an earlier reproduction in this folder (replaced with
     # --force by one of other settings) would be mistaken for this one's: remove them.
     keep = {*paths.figures, *(out / f["file"] for f in files.values())}
@@ -434,84 +428,6 @@ def _cores() -> int:
     from uavqirl.experiments.backends import default_workers
 
     return default_workers()
-
-
-KEY_COLUMNS = ("algorithm", "scenario", "formulation", "tuning", "seed")
-"""The columns that name a run in a reproduction's tables."""
-
-
-def run_tables(records: Sequence[dict[str, Any]], tunings: Sequence[str] | None = None
-               ) -> dict[str, Any]:
-    """The episodes, checkpoints and runs tables (docs/outputs.md) of finished run records.
-
-    Rows in the order of ``records`` (episodes and checkpoints in their order within a run);
-    ``tunings``: each record's hyperparameter set (`TUNINGS`; default ``tuned`` for all), the
-    tables' ``tuning`` column.
-    """
-    import pandas as pd
-
-    labels = list(tunings) if tunings is not None else [DEFAULT_TUNING] * len(records)
-    if len(labels) != len(records):
-        raise ValueError(f"run_tables: {len(records)} records but {len(labels)} tunings")
-    records = [{**rec, "tuning": label} for rec, label in zip(records, labels, strict=True)]
-
-    lengths = np.array([len(rec["curves"]["return"]) for rec in records], dtype=np.int64)
-    if records:
-        episode = np.concatenate([np.arange(1, n + 1, dtype=np.int64) for n in lengths])
-        curves = {k: np.concatenate([np.asarray(rec["curves"][k], dtype=dtype)
-                                     for rec in records])
-                  for k, dtype in (("return", np.float64), ("length", np.int64),
-                                   ("reached", np.bool_))}
-    else:
-        episode = np.zeros(0, dtype=np.int64)
-        curves = {"return": np.zeros(0), "length": np.zeros(0, dtype=np.int64),
-                  "reached": np.zeros(0, dtype=np.bool_)}
-    episodes = pd.DataFrame({
-        **{k: np.repeat(np.array([rec[k] for rec in records],
-                                 dtype=np.int64 if k == "seed" else object), lengths)
-           for k in KEY_COLUMNS},
-        "episode": episode, **curves,
-    })
-    for k in KEY_COLUMNS[:4]:
-        episodes[k] = episodes[k].astype("str")
-    def convergence(rec: dict[str, Any]) -> dict[str, Any]:
-        full = with_convergence(dict(rec))  # computed where a record predates them
-        return {k: full[k] for k in CONVERGENCE_KEYS}
-
-    cp_rows = [{**{k: rec[k] for k in KEY_COLUMNS}, "episode": cp["episode"],
-                "quality": cp["quality"], "greedy_return": cp["greedy_return"],
-                "greedy_esutr": cp["greedy_esutr"], "reached": cp["reached"]}
-               for rec in records for cp in rec["checkpoints"]]
-    run_rows = [{
-        **{k: rec[k] for k in KEY_COLUMNS}, "episodes": rec["episodes"],
-        "hyperparameters": json.dumps(rec["hyperparameters"], sort_keys=True),
-        "final_return": rec["final_return"], "optimum_return": rec["optimum_return"],
-        "quality": rec["quality"], "greedy_esutr": rec["greedy_esutr"],
-        "esutr_optimum": rec["esutr_optimum"], "reached": rec["reached_destination"],
-        "trajectory": json.dumps(rec["trajectory"]), "wall_s": rec["kernel_s"],
-        "episodes_to_threshold": rec["episodes_to_threshold"],
-        **convergence(rec),
-        "data_bits": rec["data_bits"],
-        "user_mean_rate_bps": json.dumps(rec["user_mean_rate_bps"]),
-    } for rec in records]
-    runs = pd.DataFrame(run_rows)
-    if not runs.empty:
-        for k in ("episodes_to_threshold", *CONVERGENCE_KEYS):
-            runs[k] = runs[k].astype("Int64")
-        runs["greedy_esutr"] = runs["greedy_esutr"].astype("Float64")
-    checkpoints = pd.DataFrame(cp_rows)
-    if not checkpoints.empty:
-        checkpoints["greedy_esutr"] = checkpoints["greedy_esutr"].astype("Float64")
-    return {"episodes": episodes, "checkpoints": checkpoints, "runs": runs}
-
-
-def write_parquet(path: Path, frame: Any) -> None:
-    """Write a DataFrame as Parquet, atomically."""
-    from uavqirl.experiments.store import atomic_write_bytes
-
-    buf = io.BytesIO()
-    frame.to_parquet(buf, index=False)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 README_FIGURES: tuple[tuple[str, str, str], ...] = (

@@ -14,8 +14,11 @@
 - ``city``: the learners over the generated city maps ``city-manhattan-32`` and
   ``city-mixed-50`` (buildings, no-fly zones, LoS from the map), with ten times the episodes.
 
-``multi`` is named as a suite to come and refused, like any other unknown name, with a one-line
-`SuiteError` naming ``--suite`` and the value.
+- ``multi``: teams of two UAVs (`uavqirl.agents.team`: independent QiRL, epsilon-greedy and
+  Boltzmann learners on the team reward) on the paper's Env. 1 (``team-paper-env1``) and on a
+  small street grid (``team-city-16``), measured against the exact team optimum.
+
+An unknown name is refused with a one-line `SuiteError` naming ``--suite`` and the value.
 
 `resolve_scenario` turns a reproduction's scenario (a preset name, a file or a `Scenario`) into
 a `ScenarioSource`: the scenario with where it came from and the text the results record.
@@ -30,7 +33,7 @@ from uavqirl.model.scenario import Scenario, preset_names, preset_text
 
 
 class SuiteError(ValueError):
-    """An unknown (or not yet available) suite: one line naming ``--suite`` and the value."""
+    """An unknown suite: one line naming ``--suite`` and the value."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,8 @@ class Suite:
     """Episodes per run under ``--quick`` (None: the reproduction's quick number)."""
     checkpoint_every: int | None = None
     """Episodes between greedy measurements unless ``--checkpoint-every`` says (None: 10)."""
+    algorithms: tuple[str, ...] | None = None
+    """The learners it runs (None: the reproduction's default, the built-in four)."""
 
 
 DEFAULT_SUITE = "paper"
@@ -90,21 +95,32 @@ SUITES: dict[str, Suite] = {
         "are 20000 episodes (ten times the paper's: the grids have 10 to 25 times its cells), "
         "the greedy policy measured every 100.",
         episodes=20000, quick_episodes=2000, checkpoint_every=100),
+    "multi": Suite(
+        "multi",
+        ("team-paper-env1", "team-city-16"),
+        "results/reproduce-multi",
+        "Suite `multi`: teams of two UAVs. team-paper-env1 is the paper's Env. 1 flown by two "
+        "UAVs (UAV 0 as the paper's one, from (10, 190) to (190, 10); UAV 1 from (190, 190) "
+        "to (10, 10)); team-city-16 a 16 x 16 street grid (20 m cells, 80 m buildings above "
+        "UAVs at 60 m, a no-fly zone in the centre, Al-Hourani urban with LoS from the map, "
+        "six users), UAV 0 flying from the south-west corner to the north-east one and UAV 1 "
+        "the other way. Each UAV learns its own table (QiRL, or Q-learning with epsilon-greedy "
+        "or Boltzmann exploration) over its own state from the team reward; a move into a "
+        "cell another UAV takes or holds rebounds; each user is served by the serving UAV "
+        "that gives it the highest expected rate. Quality is the greedy team return over the "
+        "exact team optimum (dynamic programming over the joint state), under both "
+        "formulations, 0 where a greedy UAV fails. The claims' learners are the team's.",
+        episodes=2000, quick_episodes=300, checkpoint_every=10,
+        algorithms=("qirl", "qlearning-egreedy", "qlearning-boltzmann")),
 }
 """Every available suite, by name."""
-NOT_YET: tuple[str, ...] = ("multi",)
-"""Suites named but not available yet."""
 
 
 def get_suite(name: str) -> Suite:
-    """The suite ``name`` (`SuiteError` for an unknown or not yet available one)."""
+    """The suite ``name`` (`SuiteError` for an unknown one)."""
     if name in SUITES:
         return SUITES[name]
-    later = f"; {', '.join(NOT_YET)} are not available yet" if NOT_YET else ""
-    if name in NOT_YET:
-        raise SuiteError(f"--suite {name}: not available yet (available: "
-                         f"{', '.join(SUITES)})")
-    raise SuiteError(f"--suite {name!r}: unknown suite (available: {', '.join(SUITES)}{later})"
+    raise SuiteError(f"--suite {name!r}: unknown suite (available: {', '.join(SUITES)})"
                      .replace("\n", "\\n"))
 
 
