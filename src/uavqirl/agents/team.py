@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -52,7 +52,8 @@ from uavqirl.model.team import FLYING, TeamArrays, TeamBuffers, TeamModel, build
 from uavqirl.model.team import new_buffers as new_team_buffers
 from uavqirl.model.team import team_step_nb as _joint_step
 
-__all__ = ["TEAM_ALGORITHMS", "TEAM_CHECKPOINT_COLUMNS", "TEAM_OBSERVATIONS", "TeamTraining",
+__all__ = ["TEAM_ALGORITHMS", "TEAM_CHECKPOINT_COLUMNS", "TEAM_OBSERVATIONS", "TeamRecording",
+           "TeamTraining",
            "train_team"]
 
 TEAM_ALGORITHMS: tuple[str, ...] = ("qirl", "qlearning-egreedy", "qlearning-boltzmann")
@@ -61,6 +62,21 @@ TEAM_OBSERVATIONS: tuple[str, ...] = ("own", "others")
 """What each UAV's table is indexed by (module docstring)."""
 TEAM_CHECKPOINT_COLUMNS = ("episode", "return", "all_arrived", "any_failed", "steps")
 """The columns of the checkpoint rows `train_team` writes (float64)."""
+
+
+class TeamRecording(NamedTuple):
+    """The last checkpoint's greedy rollout, recorded by the kernel (`TeamTraining`).
+
+    ``arrays``: the team's expected-rate arrays without the pair table, so that every step
+    associates and writes ``TeamBuffers.serving`` (the same rewards bit for bit);
+    ``path`` (max_steps + 1, U), ``flown`` (U,) and ``served`` (max_steps, K) as `_greedy`
+    fills them.
+    """
+
+    arrays: TeamArrays
+    path: IntArray
+    flown: IntArray
+    served: IntArray
 
 
 @numba.njit(inline="always")
@@ -100,14 +116,22 @@ def _start_episode(starts: IntArray, start_states: IntArray, cells: IntArray, st
 @numba.njit(inline="always")
 def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray,
             max_steps: int, others: int, n_own: int, cells: IntArray, status: Any,
-            obs: IntArray, acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator
+            obs: IntArray, acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator,
+            record: bool, path: IntArray, flown: IntArray, served: IntArray
             ) -> tuple[float, int, bool, bool]:
     """The greedy team rollout: (team return, steps, every UAV arrived, a UAV failed).
 
-    ``t`` has expected-rate rewards (nothing is drawn from ``unused_rng``).
+    ``t`` has expected-rate rewards (nothing is drawn from ``unused_rng``). With ``record``,
+    ``path[s, j]`` becomes UAV j's cell after step s (its start at s = 0) while it flies,
+    ``flown[j]`` the steps it flew and ``served[s]`` the step's association
+    (``TeamBuffers.serving``: ``t`` must then associate every step, no pair table).
     """
     u = starts.shape[0]
     _start_episode(starts, start_states, cells, status, obs, others, n_own, t.n_cells)
+    if record:
+        for j in range(u):
+            path[0, j] = cells[j]
+            flown[j] = 0
     left = max_steps
     total = 0.0
     steps = 0
@@ -116,6 +140,13 @@ def _greedy(t: TeamArrays, tables: Any, starts: IntArray, start_states: IntArray
             acts[j] = greedy_action(tables[0][j], obs[j]) if status[j] == FLYING else 0
         r, done, truncated = _joint_step(t, cells, status, left, acts, out, unused_rng)
         total += r
+        if record:
+            for j in range(u):
+                if status[j] == FLYING:
+                    path[steps + 1, j] = out.cell[j]
+                    flown[j] = steps + 1
+            for k in range(served.shape[1]):
+                served[steps, k] = out.serving[k]
         steps += 1
         for j in range(u):
             cells[j] = out.cell[j]
@@ -142,14 +173,16 @@ def team_train_loop(
     first_episode: int, returns: FloatArray, lengths: IntArray, every: int,
     checkpoints: FloatArray,
     cells: IntArray, status: Any, obs: IntArray, acts: IntArray, out: TeamBuffers,
-    begin: Callable[..., float], select: Callable[..., int], update: Callable[..., None],
+    recording: TeamRecording, begin: Callable[..., float], select: Callable[..., int],
+    update: Callable[..., None],
     view: Callable[..., Any],
 ) -> int:
     """Learn ``len(returns)`` team episodes (module docstring); returns checkpoint rows written.
 
     A checkpoint (a greedy team rollout, a row of `TEAM_CHECKPOINT_COLUMNS`) is taken whenever
     the episodes over the team's life reach a multiple of ``every`` (> 0) and after the last
-    episode; ``every`` < 0 takes none.
+    episode; ``every`` < 0 takes none. The rollout after the last episode is recorded into
+    ``recording`` (on its arrays: the same returns as ``t_eval``'s).
     """
     u = starts.shape[0]
     n_rows = 0
@@ -185,9 +218,11 @@ def team_train_loop(
         lengths[e] = n_steps
         life = first_episode + e + 1
         if every >= 0 and ((every > 0 and life % every == 0) or e == n_episodes - 1):
-            g, steps, arrived, failed = _greedy(t_eval, tables, starts, start_states,
-                                                max_steps, others, n_own, cells, status, obs,
-                                                acts, out, fading_rng)
+            last = e == n_episodes - 1
+            g, steps, arrived, failed = _greedy(
+                recording.arrays if last else t_eval, tables, starts, start_states, max_steps,
+                others, n_own, cells, status, obs, acts, out, fading_rng, last,
+                recording.path, recording.flown, recording.served)
             checkpoints[n_rows, 0] = life
             checkpoints[n_rows, 1] = g
             checkpoints[n_rows, 2] = 1.0 if arrived else 0.0
@@ -203,11 +238,13 @@ def team_qirl_kernel(t: TeamArrays, t_eval: TeamArrays, tables: Any, hp: FloatAr
                      starts: IntArray, start_states: IntArray, max_steps: int, scale: float,
                      others: int, n_own: int, first_episode: int, returns: FloatArray,
                      lengths: IntArray, every: int, checkpoints: FloatArray, cells: IntArray,
-                     status: Any, obs: IntArray, acts: IntArray, out: TeamBuffers) -> int:
+                     status: Any, obs: IntArray, acts: IntArray, out: TeamBuffers,
+                     recording: TeamRecording) -> int:
     """A team of QiRL learners: `team_train_loop` with QiRL's own functions."""
     return team_train_loop(t, t_eval, tables, hp, rng, fading_rng, starts, start_states,
                            max_steps, scale, others, n_own, first_episode, returns, lengths,
-                           every, checkpoints, cells, status, obs, acts, out, no_schedule,
+                           every, checkpoints, cells, status, obs, acts, out, recording,
+                           no_schedule,
                            qirl_select, qirl_update, _qirl_view)
 
 
@@ -218,11 +255,13 @@ def team_egreedy_kernel(t: TeamArrays, t_eval: TeamArrays, tables: Any, hp: Floa
                         scale: float, others: int, n_own: int, first_episode: int,
                         returns: FloatArray, lengths: IntArray, every: int,
                         checkpoints: FloatArray, cells: IntArray, status: Any,
-                        obs: IntArray, acts: IntArray, out: TeamBuffers) -> int:
+                        obs: IntArray, acts: IntArray, out: TeamBuffers,
+                        recording: TeamRecording) -> int:
     """A team of epsilon-greedy Q-learners."""
     return team_train_loop(t, t_eval, tables, hp, rng, fading_rng, starts, start_states,
                            max_steps, scale, others, n_own, first_episode, returns, lengths,
-                           every, checkpoints, cells, status, obs, acts, out, q_begin,
+                           every, checkpoints, cells, status, obs, acts, out, recording,
+                           q_begin,
                            egreedy_select, q_learner_update, _q_view)
 
 
@@ -233,11 +272,13 @@ def team_boltzmann_kernel(t: TeamArrays, t_eval: TeamArrays, tables: Any, hp: Fl
                           max_steps: int, scale: float, others: int, n_own: int,
                           first_episode: int, returns: FloatArray, lengths: IntArray,
                           every: int, checkpoints: FloatArray, cells: IntArray, status: Any,
-                          obs: IntArray, acts: IntArray, out: TeamBuffers) -> int:
+                          obs: IntArray, acts: IntArray, out: TeamBuffers,
+                          recording: TeamRecording) -> int:
     """A team of Boltzmann Q-learners."""
     return team_train_loop(t, t_eval, tables, hp, rng, fading_rng, starts, start_states,
                            max_steps, scale, others, n_own, first_episode, returns, lengths,
-                           every, checkpoints, cells, status, obs, acts, out, q_begin,
+                           every, checkpoints, cells, status, obs, acts, out, recording,
+                           q_begin,
                            boltzmann_select, q_learner_update, _q_view)
 
 
@@ -257,6 +298,12 @@ class TeamTraining:
     ``checkpoints`` (rows, 5) of `TEAM_CHECKPOINT_COLUMNS`; ``qualities`` the team quality at
     each checkpoint; ``optimum`` the exact team optimum they are measured against (None when
     not computed); ``tables[j]`` UAV j's arrays (the single learner's table names).
+
+    The greedy team rollout of the last checkpoint, as the compiled loop recorded it:
+    ``trajectories[j]`` UAV j's flat cells (``ix * N2 + iy``), its start first, then its cell
+    after each joint step it flew (the step it arrived or failed included), length 1 + its
+    steps; ``serving`` (steps, K) the UAV each user associated with in each joint step (the
+    joint step's own association), -1 where none served it.
     """
 
     algorithm: str
@@ -269,6 +316,23 @@ class TeamTraining:
     qualities: FloatArray
     optimum: float | None
     tables: tuple[dict[str, Any], ...]
+    trajectories: tuple[IntArray, ...]
+    serving: IntArray
+
+    @property
+    def greedy_return(self) -> float:
+        """The team return of the last checkpoint's greedy rollout (physical units)."""
+        return float(self.checkpoints[-1, 1])
+
+    @property
+    def all_arrived(self) -> bool:
+        """Whether every UAV of the last checkpoint's greedy rollout arrived."""
+        return bool(self.checkpoints[-1, 2])
+
+    @property
+    def any_failed(self) -> bool:
+        """Whether a UAV of the last checkpoint's greedy rollout failed (``arrive``)."""
+        return bool(self.checkpoints[-1, 3])
 
     @property
     def final_quality(self) -> float:
@@ -325,16 +389,23 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     checkpoints = np.zeros((rows, len(TEAM_CHECKPOINT_COLUMNS)))
     returns = np.zeros(episodes)
     lengths = np.zeros(episodes, np.int64)
+    n_users = team.arrays.user_rates.shape[1]
+    expected = team.expected().arrays
+    recording = TeamRecording(
+        expected._replace(pair_reward=np.zeros((0, 2))),
+        np.zeros((team.max_steps + 1, u), np.int64), np.zeros(u, np.int64),
+        np.zeros((team.max_steps, n_users), np.int64))
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     fading_rng = fading_generator(seed)  # the run's fading stream (drawn from if sampled)
-    n = kernel(team.arrays, team.expected().arrays, tables, agents[0].kernel_hyperparameters(),
+    n = kernel(team.arrays, expected, tables, agents[0].kernel_hyperparameters(),
                rng, fading_rng, team.starts,
                team.initial_states(), team.max_steps, team.reward_scale,
                1 if observation == "others" else 0, n_own, 0, returns, lengths, every,
                checkpoints,
                np.zeros(u, np.int64), np.zeros(u, np.int8), np.zeros(u, np.int64),
-               np.zeros(u, np.int64), new_team_buffers(u, team.arrays.user_rates.shape[1]))
+               np.zeros(u, np.int64), new_team_buffers(u, n_users), recording)
     checkpoints = checkpoints[:n]
+    steps = int(checkpoints[-1, 4])
     if optimum is None and plan and team.n_uavs == 2:
         from uavqirl.model.team_planning import plan_team_model
 
@@ -346,4 +417,6 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
         algorithm=algorithm, formulation=team.formulation, observation=observation, seed=seed,
         returns=returns, lengths=lengths, checkpoints=checkpoints, qualities=qualities,
         optimum=optimum,
-        tables=tuple({f: getattr(tables, f)[j] for f in table_type._fields} for j in range(u)))
+        tables=tuple({f: getattr(tables, f)[j] for f in table_type._fields} for j in range(u)),
+        trajectories=tuple(recording.path[:recording.flown[j] + 1, j].copy() for j in range(u)),
+        serving=recording.served[:steps].copy())
