@@ -7,6 +7,7 @@ learner's own training and a replay in the team environment.
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 from typing import Any
@@ -154,7 +155,8 @@ def test_a_team_record_reads_the_one_uav_keys_for_the_team(formulation: str) -> 
     failed = any(record["uav_failed"])
     assert record["quality"] == team_quality(record["final_return"], failed, optimum)
     assert record["reached_destination"] == all(record["uav_arrived"])
-    assert record["greedy_esutr"] is None and record["esutr_optimum"] is None
+    assert record["greedy_esutr"] is None
+    assert record["esutr_optimum"] is None
     # the learner's own training, measured the same way
     training = train_team(team(), s.algorithm, s.seed, episodes=s.episodes,
                           formulation=formulation, every=10, optimum=optimum)
@@ -166,7 +168,7 @@ def test_a_team_record_reads_the_one_uav_keys_for_the_team(formulation: str) -> 
     paths = split_trajectory(record)
     assert [p[0] for p in paths] == [list(c) for c in team().uav_start_cells()]
     for p in paths:
-        assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1 for a, b in zip(p, p[1:]))
+        assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1 for a, b in itertools.pairwise(p))
     serving = np.array(record["serving"])
     assert serving.shape == (max(len(p) for p in paths) - 1, len(team().users))
     total, served = replay(team(), formulation, paths)
@@ -221,7 +223,9 @@ def test_train_a_team_prints_the_team(team_file: Path, capsys: pytest.CaptureFix
     code, out, err = run(capsys, "train", str(team_file), "--algorithm", "qlearning-boltzmann",
                          "--episodes", "120", "--formulation", "arrive", "--seed", "2")
     assert (code, err) == (0, "")
-    assert "2 UAVs" in out and "team optimum" in out and "UAV 1" in out
+    assert "2 UAVs" in out
+    assert "team optimum" in out
+    assert "UAV 1" in out
     code, out, err = run(capsys, "train", str(team_file), "--algorithm", "qlearning-boltzmann",
                          "--episodes", "120", "--formulation", "arrive", "--seed", "2",
                          "--json")
@@ -234,7 +238,8 @@ def test_train_a_team_prints_the_team(team_file: Path, capsys: pytest.CaptureFix
     assert doc["optimum_return"] == plan_team(team(), "return", "arrive").value
     assert [len(t) for t in doc["greedy"]["trajectories"]] == [len(t) for t in
                                                                training.trajectories]
-    assert doc["n_uavs"] == 2 and doc["observation"] == "own"
+    assert doc["n_uavs"] == 2
+    assert doc["observation"] == "own"
 
 
 @pytest.mark.parametrize(("extra", "needles"), [
@@ -320,7 +325,8 @@ def test_the_multi_suite_names_two_teams_and_the_team_learners() -> None:
     for name in multi.scenarios:
         assert Scenario.load(name).n_uavs == 2
     config = ReproduceConfig.make(seeds=2, suite="multi")
-    assert config.algorithms == TEAM_ALGORITHMS and config.episodes == 2000
+    assert config.algorithms == TEAM_ALGORITHMS
+    assert config.episodes == 2000
     assert config.command() == "uavqirl reproduce --seeds 2 --episodes 2000 --suite multi"
     assert all(not r.save_policy for r in config.runs())
     assert "multi" in SUITES

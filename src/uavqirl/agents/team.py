@@ -44,11 +44,19 @@ from uavqirl.agents.qlearning import (
     q_begin,
     q_learner_update,
 )
-from uavqirl.model.arrays import FloatArray, IntArray
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.fading import fading_generator
 from uavqirl.model.objectives import team_quality
 from uavqirl.model.scenario import ScenarioLike, as_scenario
-from uavqirl.model.team import FLYING, TeamArrays, TeamBuffers, TeamModel, build_team_model
+from uavqirl.model.team import (
+    ARRIVED,
+    FAILED,
+    FLYING,
+    TeamArrays,
+    TeamBuffers,
+    TeamModel,
+    build_team_model,
+)
 from uavqirl.model.team import new_buffers as new_team_buffers
 from uavqirl.model.team import team_step_nb as _joint_step
 
@@ -70,13 +78,14 @@ class TeamRecording(NamedTuple):
     ``arrays``: the team's expected-rate arrays without the pair table, so that every step
     associates and writes ``TeamBuffers.serving`` (the same rewards bit for bit);
     ``path`` (max_steps + 1, U), ``flown`` (U,) and ``served`` (max_steps, K) as `_greedy`
-    fills them.
+    fills them; ``reached`` (episodes,): whether every UAV arrived in each learning episode.
     """
 
     arrays: TeamArrays
     path: IntArray
     flown: IntArray
     served: IntArray
+    reached: BoolArray
 
 
 @numba.njit(inline="always")
@@ -216,6 +225,10 @@ def team_train_loop(
                 break
         returns[e] = total
         lengths[e] = n_steps
+        every_one = True
+        for j in range(u):
+            every_one = every_one and status[j] == ARRIVED
+        recording.reached[e] = every_one
         life = first_episode + e + 1
         if every >= 0 and ((every > 0 and life % every == 0) or e == n_episodes - 1):
             last = e == n_episodes - 1
@@ -318,6 +331,12 @@ class TeamTraining:
     tables: tuple[dict[str, Any], ...]
     trajectories: tuple[IntArray, ...]
     serving: IntArray
+    reached: BoolArray
+    """(episodes,): whether every UAV arrived in each learning episode."""
+    uav_arrived: tuple[bool, ...]
+    """Whether each UAV arrived in the last checkpoint's greedy rollout."""
+    uav_failed: tuple[bool, ...]
+    """Whether each UAV failed there (``arrive``: its destination out of reach)."""
 
     @property
     def greedy_return(self) -> float:
@@ -394,15 +413,16 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     recording = TeamRecording(
         expected._replace(pair_reward=np.zeros((0, 2))),
         np.zeros((team.max_steps + 1, u), np.int64), np.zeros(u, np.int64),
-        np.zeros((team.max_steps, n_users), np.int64))
+        np.zeros((team.max_steps, n_users), np.int64), np.zeros(episodes, np.bool_))
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     fading_rng = fading_generator(seed)  # the run's fading stream (drawn from if sampled)
+    status = np.zeros(u, np.int8)  # after the kernel: how each UAV left the last rollout
     n = kernel(team.arrays, expected, tables, agents[0].kernel_hyperparameters(),
                rng, fading_rng, team.starts,
                team.initial_states(), team.max_steps, team.reward_scale,
                1 if observation == "others" else 0, n_own, 0, returns, lengths, every,
                checkpoints,
-               np.zeros(u, np.int64), np.zeros(u, np.int8), np.zeros(u, np.int64),
+               np.zeros(u, np.int64), status, np.zeros(u, np.int64),
                np.zeros(u, np.int64), new_team_buffers(u, n_users), recording)
     checkpoints = checkpoints[:n]
     steps = int(checkpoints[-1, 4])
@@ -419,4 +439,6 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
         optimum=optimum,
         tables=tuple({f: getattr(tables, f)[j] for f in table_type._fields} for j in range(u)),
         trajectories=tuple(recording.path[:recording.flown[j] + 1, j].copy() for j in range(u)),
-        serving=recording.served[:steps].copy())
+        serving=recording.served[:steps].copy(), reached=recording.reached,
+        uav_arrived=tuple(bool(v == ARRIVED) for v in status),
+        uav_failed=tuple(bool(v == FAILED) for v in status))

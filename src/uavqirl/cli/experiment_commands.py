@@ -147,7 +147,8 @@ def cmd_results(args: argparse.Namespace) -> str:
         hp = ",".join(f"{k}={value_text(v)}" for k, v in sorted(r["hyperparameters"].items()))
         e2t = r["episodes_to_threshold"]
         table.append([r["scenario"], r["formulation"], r["algorithm"], str(r["seed"]),
-                      "-" if r["quality"] is None else f"{r['quality']:.3f}", "-" if e2t is None else str(e2t),
+                      "-" if r["quality"] is None else f"{r['quality']:.3f}",
+                      "-" if e2t is None else str(e2t),
                       "yes" if r["reached_destination"] else "no", hp[:40]])
     lines = text_table(["scenario", "formulation", "algorithm", "seed", "quality", "ep.to q",
                     "arrives", "hyperparameters"], table,

@@ -49,7 +49,7 @@ def results(directory: str | Path, *, series: bool = False) -> list[dict[str, An
         absent = [k for k in keys if k not in record]
         if absent:
             raise StoreError(f"{d}: run {run_id} lacks {', '.join(absent)}")
-        team = TEAM_RESULT_KEYS + ("uav_steps", "serving") if series else TEAM_RESULT_KEYS
+        team = (*TEAM_RESULT_KEYS, "uav_steps", "serving") if series else TEAM_RESULT_KEYS
         rows.append({k: record[k] for k in keys}
                     | {k: record[k] for k in team if "n_uavs" in record})
     rows.sort(key=lambda r: (r["scenario"], r["formulation"], r["algorithm"],

@@ -118,7 +118,7 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
                           optimum=optimum, plan=False)
     kernel_s = time.perf_counter() - t0
     n2 = scenario.cells[1]
-    checkpoints = [{
+    checkpoints: list[dict[str, Any]] = [{
         "episode": int(row[0]),
         "quality": None if optimum is None else float(q),
         "greedy_return": float(row[1]),
@@ -126,7 +126,7 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
         "reached": bool(row[2]),
         "failed": bool(row[3]),
     } for row, q in zip(training.checkpoints, training.qualities, strict=True)]
-    qualities = [(cp["episode"], cp["quality"]) for cp in checkpoints
+    qualities = [(int(cp["episode"]), float(cp["quality"])) for cp in checkpoints
                  if cp["quality"] is not None]
     convergence = _convergence(checkpoints, training.returns, optimum, spec.threshold)
     trajectories = training.trajectories

@@ -24,7 +24,7 @@ joint state grows as (N1 N2)^U).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numba
@@ -64,6 +64,9 @@ class TeamPlan(Plan):
     trajectories: tuple[tuple[tuple[int, int], ...], ...] = ()
     arrived: tuple[bool, ...] = ()
     failed: tuple[bool, ...] = ()
+    serving: tuple[tuple[int, ...], ...] = ()
+    """Per joint step, per user, the UAV that served it (-1: none), as the joint step
+    associates."""
 
     def to_json_dict(self) -> dict[str, Any]:
         """The fields of ``uavqirl plan --json`` for a team (``value`` as for one UAV).
@@ -78,6 +81,7 @@ class TeamPlan(Plan):
             "trajectories": [[[int(ix), int(iy)] for ix, iy in t] for t in self.trajectories],
             "arrived": [bool(a) for a in self.arrived],
             "failed": [bool(f) for f in self.failed],
+            "serving": [list(row) for row in self.serving],
         }
 
 
@@ -171,11 +175,17 @@ def plan_team_model(team: TeamModel) -> TeamPlan:
     cells = team.starts.copy()
     status = np.zeros(2, np.int8)
     paths = [[int(c)] for c in cells]
+    serving = []
+    # forward along the choices without the pair table: every step associates and says whom
+    # each user was served by (the same rewards bit for bit)
+    forward = replace(team, arrays=team.arrays._replace(pair_reward=np.zeros((0, 2))))
     total, left, steps = 0.0, m, 0
     while left > 0 and (status == FLYING).any():
         p = [int(cells[j]) if status[j] == FLYING else n for j in range(2)]
         a = int(choice[left, p[0] * side + p[1]])
-        reward, done, truncated = team.step(cells, status, left, np.array([a // 4, a % 4]), out)
+        reward, done, truncated = forward.step(cells, status, left, np.array([a // 4, a % 4]),
+                                               out)
+        serving.append(tuple(int(v) for v in out.serving))
         total += reward
         steps += 1
         left -= 1
@@ -191,4 +201,5 @@ def plan_team_model(team: TeamModel) -> TeamPlan:
         objective="return", formulation=team.formulation, value=total, steps=steps,
         reached_destination=all(arrived), trajectory=[],
         trajectories=tuple(tuple(unflat(c) for c in path) for path in paths),
-        arrived=arrived, failed=tuple(bool(s == FAILED) for s in status))
+        arrived=arrived, failed=tuple(bool(s == FAILED) for s in status),
+        serving=tuple(serving))

@@ -18,7 +18,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -54,6 +53,17 @@ def team_paths(trajectory: Any, uav_steps: Any) -> list[list[list[int]]]:
         out.append([[int(c[0]), int(c[1])] for c in cells[i:i + int(n)]])
         i += int(n)
     return out
+
+
+def _flat(scenario: Any, paths: list[list[list[int]]]) -> list[list[int]]:
+    """Cells [ix, iy] as flat cells ``ix * N2 + iy`` (what the team figure takes)."""
+    n2 = scenario.cells[1]
+    return [[int(c[0]) * n2 + int(c[1]) for c in p] for p in paths]
+
+
+def _serving(text: Any, users: int) -> np.ndarray:
+    """A JSON ``serving`` column as a (steps, K) array."""
+    return np.asarray(parse_json(text), dtype=np.int64).reshape(-1, users)
 
 
 def _g(v: float) -> str:
@@ -202,17 +212,18 @@ def _setting(doc: Document, data: ReportData, t: Any, name: str, formulation: st
     o = t.optima[(t.optima["scenario"] == name) & (t.optima["formulation"] == formulation)]
     if not o.empty and isinstance(o.iloc[0]["optimum_return_trajectory"], str):
         paths = parse_json(o.iloc[0]["optimum_return_trajectory"])
-        fig = team_trajectories_figure(scenario, paths, None,
+        serving = _serving(o.iloc[0]["optimum_serving"], len(scenario.users))
+        fig = team_trajectories_figure(scenario, _flat(scenario, paths), serving,
                                        title=f"{name} · {formulation}: the exact team optimum")
         figure(fig, f"team_optimum_{name}_{formulation}",
                f"The exact team optimum of {name} under `{formulation}`: each UAV's flight "
-               "in its colour (start a disc, destination a square).")
+               "in its colour (start a disc, destination a square), each user in the colour "
+               "of the UAV that served it in the most steps.")
     for algorithm in ordered_algorithms(runs["algorithm"].unique()):
         run = representative_run(runs[runs["algorithm"] == algorithm])
         paths = team_paths(run["trajectory"], run["uav_steps"])
-        serving = np.asarray(json.loads(run["serving"]), dtype=np.int64)
         fig = team_trajectories_figure(
-            scenario, paths, serving.reshape(-1, len(scenario.users)),
+            scenario, _flat(scenario, paths), _serving(run["serving"], len(scenario.users)),
             title=f"{name} · {formulation}: {algorithm_label(algorithm)}, seed "
                   f"{int(run['seed'])}, q = {float(run['quality']):.3f}")
         figure(fig, f"team_trajectories_{name}_{formulation}_{algorithm}",

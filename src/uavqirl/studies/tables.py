@@ -60,22 +60,24 @@ def team_optima_rows(scenario: Scenario, formulations: Sequence[str]) -> list[di
     """A team scenario's rows of the optima table: the exact team optimum per formulation.
 
     ``optimum_return_trajectory`` holds every UAV's cells (a list per UAV, the team planner's
-    joint trajectory); the ESUTR columns are empty (the ESUTR is one UAV's figure). Two UAVs
+    joint trajectory) and ``optimum_serving`` the UAV serving each user in each of its steps
+    (-1: none); the ESUTR columns are empty (the ESUTR is one UAV's figure). Two UAVs
     only: more have no exact optimum (`uavqirl.model.team_planning`), and their rows say None.
     """
     from uavqirl.experiments.team_runs import team_plan
 
     rows = []
     for formulation in formulations:
-        value, paths = None, None
+        value, paths, serving = None, None, None
         team = team_plan(scenario, formulation)
         if team is not None:
             value = team.value
             paths = json.dumps([[list(c) for c in t] for t in team.trajectories])
+            serving = json.dumps([list(row) for row in team.serving])
         rows.append({"scenario": scenario.name, "formulation": formulation,
                      "optimum_return": value, "optimum_return_trajectory": paths,
                      "esutr_optimum": None, "esutr_trajectory": None,
-                     "shortest_path_esutr": None})
+                     "shortest_path_esutr": None, "optimum_serving": serving})
     return rows
 
 
