@@ -63,8 +63,8 @@ def test_the_city_suite_runs_longer_with_sparser_checkpoints_unless_told() -> No
     assert "20000 episodes" in city.note
 
 
-@pytest.mark.parametrize(("name", "needle"), [("multi", "not available yet"),
-                                              ("bogus", "unknown suite")])
+@pytest.mark.parametrize(("name", "needle"), [("bogus", "unknown suite"),
+                                              ("Multi", "unknown suite")])
 def test_unknown_suites_are_refused_naming_the_option_and_value(name: str, needle: str) -> None:
     with pytest.raises(SuiteError, match=f"^--suite '?{name}'?: {needle}"):
         ReproduceConfig.make(seeds=1, episodes=10, suite=name)
@@ -73,7 +73,7 @@ def test_unknown_suites_are_refused_naming_the_option_and_value(name: str, needl
     assert name not in SUITES
 
 
-@pytest.mark.parametrize("name", ["multi", "nowhere"])
+@pytest.mark.parametrize("name", ["multi-uav", "nowhere"])
 def test_the_cli_refuses_an_unknown_suite_in_one_line(name: str, tmp_path: Path,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"

@@ -262,7 +262,10 @@ def add_train(sub: Any) -> None:
     p = sub.add_parser(
         "train", help="train a learner and measure it against the exact optimum",
         description="Train a learner in its compiled kernel, then report its greedy rollout "
-                    "and quality. Same seed, bitwise the same result.")
+                    "and quality. Same seed, bitwise the same result. A scenario of several "
+                    "UAVs trains a team: every UAV its own table of the learner (qirl, "
+                    "qlearning-egreedy, qlearning-boltzmann), measured against the exact team "
+                    "optimum.")
     p.add_argument("scenario", nargs="?", metavar="SCENARIO",
                    help="a preset name or a TOML scenario file (optional with --resume)")
     p.add_argument("--algorithm", metavar="ALGORITHM",

@@ -278,13 +278,21 @@ def prepare_workers(specs: Iterable[RunSpec]) -> None:
     """Load, in this process, the compiled kernels that ``specs`` will run.
 
     From Numba's on-disk cache (compiled there first where it is cold): workers forked from
-    this process inherit them instead of loading them one by one.
+    this process inherit them instead of loading them one by one. The exact team optima the
+    team runs measure against are computed here too, once (`team_runs.team_plan`'s cache, which
+    forked workers inherit and the reproduction's optima table reads), rather than once in
+    every worker.
     """
     from uavqirl.agents.kernels import trajectory_figures
     from uavqirl.agents.training import warm_up
+    from uavqirl.experiments.team_runs import team_plan
 
-    for algorithm in sorted({s.algorithm for s in specs}):
+    specs = list(specs)
+    for algorithm in sorted({s.algorithm for s in specs if s.scenario.n_uavs == 1}):
         warm_up(algorithm)
+    for scenario, formulation in dict.fromkeys((s.scenario, s.formulation) for s in specs
+                                               if s.scenario.n_uavs > 1):
+        team_plan(scenario, formulation)
     trajectory_figures(np.zeros((1, 1)), 1, np.zeros(2, dtype=np.int64),
                        np.zeros((2, 2), dtype=np.int64), np.zeros(1))
 
