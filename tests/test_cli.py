@@ -103,13 +103,18 @@ def test_show_json_matches_scenario(capsys: pytest.CaptureFixture[str], name: st
     assert (code, err) == (0, "")
     data = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
     s = Scenario.load(name)
-    assert set(data) == {"name", "cells", "start_cell", "destination_cell", "max_steps", "users",
-                         "radio", "reward_field"}
+    ends = ({"start_cell", "destination_cell"} if s.n_uavs == 1
+            else {"start_cells", "destination_cells"})
+    assert set(data) == {"name", "cells", "max_steps", "users", "radio", "reward_field", *ends}
     assert data["name"] == s.name
     assert data["cells"] == list(s.cells)
-    assert data["start_cell"] == list(s.start_cell)
-    assert data["destination_cell"] == list(s.destination_cell)
-    assert data["max_steps"] == s.max_steps == 900
+    if s.n_uavs == 1:
+        assert data["start_cell"] == list(s.start_cell)
+        assert data["destination_cell"] == list(s.destination_cell)
+    else:
+        assert data["start_cells"] == [list(c) for c in s.uav_start_cells()]
+        assert data["destination_cells"] == [list(c) for c in s.uav_destination_cells()]
+    assert data["max_steps"] == s.max_steps == (300 if name == "team-city-16" else 900)
     assert data["reward_field"] == s.reward_field().tolist()
     assert len(data["reward_field"]) == s.cells[0]
     assert all(len(col) == s.cells[1] for col in data["reward_field"])
