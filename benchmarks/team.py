@@ -3,7 +3,9 @@
 paper-env1 with a second UAV (starts [0, 9] and [9, 9], destinations [9, 0] and [0, 0]), 900
 steps; each learner (default hyperparameters, observation "own") learns 2000 episodes without
 checkpoints after a short warm-up (compilation). A joint step moves every flying UAV once. The
-last rows are a team of one UAV (paper-env1), beside the single learner on the same scenario.
+columns: two UAVs, a team of one UAV (paper-env1), the single learner on the same scenario, and
+the ratio of two UAVs' joint steps to the single learner's steps (two learners select and update
+per joint step: 0.5 is the ceiling where the joint step itself costs nothing).
 
     .venv/bin/python benchmarks/team.py [--episodes N]
 """
@@ -57,14 +59,15 @@ def main() -> None:
     print("uavqirl team learners benchmark: million joint steps per second")
     print(f"  numpy {np.__version__}, python {platform.python_version()}, "
           f"{args.episodes} episodes per figure")
-    print(f"  {'algorithm':<22} {'formulation':<11} {'2 UAVs':>8} {'1 UAV':>8} {'single':>8}")
+    print(f"  {'algorithm':<22} {'formulation':<11} {'2 UAVs':>8} {'1 UAV':>8} {'single':>8} "
+          f"{'2/single':>8}")
     for formulation in ("paper", "arrive"):
         for algorithm in TEAM_ALGORITHMS:
             two = team_rate(two_uavs(), formulation, algorithm, args.episodes)
             one = team_rate(Scenario.load("paper-env1"), formulation, algorithm, args.episodes)
             single = single_rate(formulation, algorithm, args.episodes)
             print(f"  {algorithm:<22} {formulation:<11} {two / 1e6:>8.2f} {one / 1e6:>8.2f} "
-                  f"{single / 1e6:>8.2f}")
+                  f"{single / 1e6:>8.2f} {two / single:>8.2f}")
 
 
 if __name__ == "__main__":

@@ -286,95 +286,112 @@ def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: i
     """
     u_count = cells.shape[0]
     left = steps_left - 1
+    n_moving = 0
     for j in range(u_count):
+        c = cells[j]
+        flying = status[j] == FLYING
         out.status[j] = status[j]
-        out.cell[j] = cells[j]
+        out.cell[j] = c
         out.reward[j] = 0.0
-        out.rebounded[j] = False
         out.arrived[j] = False
-        out.moving[j] = False
-        out.target[j] = cells[j]
-        if status[j] == FLYING:
+        target = c
+        bumped = False
+        if flying:
             a = actions[j]
-            out.target[j] = t.next_cell[j, cells[j], a]
-            out.rebounded[j] = t.bumped[j, cells[j], a]
-            out.moving[j] = not out.rebounded[j]
-    # collisions: rounds until no moving UAV rebounds
-    changed = True
+            target = t.next_cell[j, c, a]
+            bumped = t.bumped[j, c, a]
+            n_moving += not bumped
+        out.target[j] = target
+        out.rebounded[j] = bumped
+        out.moving[j] = flying and not bumped
+    # collisions: rounds until no moving UAV rebounds (none with fewer than two UAVs or none
+    # moving); each round decides every moving UAV on the moves at its start
+    changed = u_count > 1 and n_moving > 0
     while changed:
         changed = False
         for j in range(u_count):
-            out.conflict[j] = False
-            if not out.moving[j]:
-                continue
-            for i in range(u_count):
-                if i == j or status[i] != FLYING:
-                    continue
-                if out.moving[i]:
-                    if out.target[i] == out.target[j] or (
-                            out.target[i] == cells[j] and out.target[j] == cells[i]):
-                        out.conflict[j] = True
-                elif cells[i] == out.target[j]:
-                    out.conflict[j] = True
-        for j in range(u_count):
-            if out.conflict[j]:
-                out.moving[j] = False
-                out.rebounded[j] = True
-                changed = True
-    # arrivals, failures, rewards other than rates, states
+            conflict = False
+            if out.moving[j]:
+                tj = out.target[j]
+                cj = cells[j]
+                for i in range(u_count):
+                    if i == j or status[i] != FLYING:
+                        continue
+                    if out.moving[i]:
+                        ti = out.target[i]
+                        if ti == tj or (ti == cj and tj == cells[i]):
+                            conflict = True  # the same target, or a swap
+                    elif cells[i] == tj:
+                        conflict = True  # into the cell of a UAV that stays
+            out.conflict[j] = conflict
+            changed = changed or conflict
+        if changed:
+            for j in range(u_count):
+                if out.conflict[j]:
+                    out.moving[j] = False
+                    out.rebounded[j] = True
+    # arrivals, failures, rewards other than rates, states; the serving UAVs in index order
+    # (into ``target``, spent), the first two also kept aside with their new cells
     n_serving = 0
+    first = second = -1
+    first_cell = second_cell = 0
     for j in range(u_count):
         if status[j] != FLYING:
             continue
-        a = actions[j]
-        nc = out.target[j] if out.moving[j] else cells[j]
+        c = cells[j]
+        moving = out.moving[j]
+        nc = out.target[j] if moving else c
         out.cell[j] = nc
-        if out.moving[j] and t.arrives[j, cells[j], a]:
+        d = t.distance[j, nc] if t.formulation == 1 else 0
+        if moving and t.arrives[j, c, actions[j]]:
             out.arrived[j] = True
             out.status[j] = ARRIVED
             out.reward[j] = t.bonus
-        elif t.formulation == 1 and left < t.distance[j, nc]:
+        elif t.formulation == 1 and left < d:
             out.status[j] = FAILED  # `arrive`: the destination is out of reach
             out.reward[j] = t.failure_reward
         elif out.rebounded[j]:
             out.reward[j] = t.boundary
         else:
-            out.target[n_serving] = j  # the serving UAVs, in index order (target is spent)
+            out.target[n_serving] = j
+            if n_serving == 0:
+                first = j
+                first_cell = nc
+            elif n_serving == 1:
+                second = j
+                second_cell = nc
             n_serving += 1
         state = nc
-        if t.formulation == 1 and left - t.distance[j, nc] <= HOMEBOUND_SLACK:
+        if t.formulation == 1 and left - d <= HOMEBOUND_SLACK:
             state = nc + t.n_cells
         out.state[j] = state
     # association and the serving UAVs' rates
     n_users = t.user_rates.shape[1]
     if n_serving == 1:
-        last = out.target[0]
-        out.reward[last] = t.reward_field[out.cell[last]]  # every user is its own
+        out.reward[first] = t.reward_field[first_cell]  # every user is its own
         for k in range(n_users):
-            out.serving[k] = last
+            out.serving[k] = first
     elif n_serving == 0:
         for k in range(n_users):
             out.serving[k] = -1
     elif n_serving == 2 and t.pair_reward.shape[0] > 0:  # two serving: looked up
-        a = out.target[0]
-        b = out.target[1]
-        p = out.cell[a] * t.n_cells + out.cell[b]
-        out.reward[a] = t.pair_reward[p, 0]
-        out.reward[b] = t.pair_reward[p, 1]
+        p = first_cell * t.n_cells + second_cell
+        out.reward[first] = t.pair_reward[p, 0]
+        out.reward[second] = t.pair_reward[p, 1]
     else:
         associate(t.user_rates, out.cell, out.target, n_serving, out.serving, out.reward)
     if t.fading.sampled:  # every user draws; a served user sends at the drawn rate
         drawn_rates(t.fading, out.cell, out.target, n_serving, out.serving, out.reward,
                     fading_rng)
     total = 0.0
-    flying = False
+    still = False
     for j in range(u_count):
         if status[j] == FLYING:
             total += out.reward[j]
         if out.status[j] == FLYING:
-            flying = True
-    truncated = flying and left <= 0
-    return total, not flying, truncated
+            still = True
+    truncated = still and left <= 0
+    return total, not still, truncated
 
 
 team_step_nb = cast(Callable[..., tuple[float, bool, bool]],
