@@ -110,7 +110,7 @@ def test_the_single_env_refuses_a_team() -> None:
         UAVUplinkEnv(Scenario.from_dict(team_dict()))
 
 
-def test_the_cli_refuses_a_team_where_it_flies_one_uav(tmp_path: Path) -> None:
+def test_the_cli_trains_a_team_and_refuses_what_cannot_make_one(tmp_path: Path) -> None:
     text = preset_text("paper-env1")
     text = text.replace("start_m = [10, 190]", "start_m = [[10, 190], [190, 190]]")
     text = text.replace("destination_m = [190, 10]", "destination_m = [[190, 10], [10, 10]]")
@@ -121,8 +121,14 @@ def test_the_cli_refuses_a_team_where_it_flies_one_uav(tmp_path: Path) -> None:
                           capture_output=True, text=True, check=False)
     assert show.returncode == 0, show.stderr
     assert "start (UAV 1)" in show.stdout
+    # train trains a team of a learner that makes one, and refuses the others in one line
     run = subprocess.run([sys.executable, "-m", "uavqirl", "train", str(path), "--algorithm",
                           "qirl", "--episodes", "1"], capture_output=True, text=True,
+                         check=False)
+    assert run.returncode == 0, run.stderr
+    assert "2 UAVs" in run.stdout
+    run = subprocess.run([sys.executable, "-m", "uavqirl", "train", str(path), "--algorithm",
+                          "qirl-grover", "--episodes", "1"], capture_output=True, text=True,
                          check=False)
     assert run.returncode == 2
     assert run.stderr.count("\n") == 1
