@@ -166,6 +166,14 @@ def with_convergence(record: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
+def spec_keys(spec: RunSpec, hyperparameters: Mapping[str, Any]) -> dict[str, Any]:
+    """The keys a run's record opens with: what names the run (one-UAV and team runs alike)."""
+    return {"run_id": spec.run_id, "algorithm": spec.algorithm, "scenario": spec.scenario.name,
+            "scenario_path": spec.scenario_path, "formulation": spec.formulation,
+            "seed": spec.seed, "episodes": spec.episodes,
+            "hyperparameters": dict(hyperparameters)}
+
+
 def _trajectory_figures(scenario: Scenario, cells: NDArray[np.int64]
                         ) -> tuple[NDArray[np.int64], float, list[float]]:
     """A trajectory of flat cells (``ix * N2 + iy``, the start included), with its figures.
@@ -221,14 +229,7 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
     convergence = convergence_figures(result.checkpoints, result.episode_returns,
                                       refs["optimum_return"], spec.threshold)
     record: dict[str, Any] = {
-        "run_id": spec.run_id,
-        "algorithm": spec.algorithm,
-        "scenario": spec.scenario.name,
-        "scenario_path": spec.scenario_path,
-        "formulation": spec.formulation,
-        "seed": spec.seed,
-        "episodes": spec.episodes,
-        "hyperparameters": dict(result.hyperparameters),
+        **spec_keys(spec, dict(result.hyperparameters)),
         "final_return": float(greedy["return"]),
         "optimum_return": refs["optimum_return"],
         "quality": float(quality),
@@ -337,10 +338,7 @@ def error_line(err: BaseException) -> str:
 
 def failed_record(spec: RunSpec, err: BaseException) -> dict[str, Any]:
     """The record of a run that raised ``err`` instead of finishing (`FAILED_KEYS`)."""
-    return {"run_id": spec.run_id, "algorithm": spec.algorithm, "scenario": spec.scenario.name,
-            "scenario_path": spec.scenario_path, "formulation": spec.formulation,
-            "seed": spec.seed, "episodes": spec.episodes,
-            "hyperparameters": spec.hyperparameters, "error": error_line(err)}
+    return {**spec_keys(spec, spec.hyperparameters), "error": error_line(err)}
 
 
 def write_failed_run(directory: Path | str, generation: int, record: Mapping[str, Any]

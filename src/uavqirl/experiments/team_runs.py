@@ -108,6 +108,7 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
     hands one-UAV records to the shard writer.
     """
     from uavqirl.agents.team import train_team
+    from uavqirl.experiments.runs import spec_keys
 
     start = time.perf_counter()
     optimum = team_optimum(scenario, spec.formulation)
@@ -134,14 +135,7 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
     bits, user_rates = _delivered(scenario, trajectories, training.serving)
     last = checkpoints[-1]
     record: dict[str, Any] = {
-        "run_id": spec.run_id,
-        "algorithm": spec.algorithm,
-        "scenario": spec.scenario.name,
-        "scenario_path": spec.scenario_path,
-        "formulation": spec.formulation,
-        "seed": spec.seed,
-        "episodes": spec.episodes,
-        "hyperparameters": spec.hyperparameters,
+        **spec_keys(spec, spec.hyperparameters),
         "final_return": last["greedy_return"],
         "optimum_return": optimum,
         "quality": last["quality"],

@@ -291,12 +291,16 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
     doc.h(2, "Definitions")
     doc.ul(_definitions(threshold, confidence, smoothing))
     provenance_section(doc, data, t)
+    return write_report_files(out, doc, title, records, figures)
 
-    markdown = to_markdown(doc)
-    page = to_html(doc, title)
+
+def write_report_files(out: Path, doc: Document, title: str,
+                       records: Sequence[Mapping[str, Any]], figures: Sequence[Path]
+                       ) -> ReportPaths:
+    """Write a report's ``report.md``, ``report.html`` and ``verdicts.json``, atomically."""
     verdicts = write_verdicts(out, records)
-    atomic_write_text(out / "report.md", markdown)
-    atomic_write_text(out / "report.html", page)
+    atomic_write_text(out / "report.md", to_markdown(doc))
+    atomic_write_text(out / "report.html", to_html(doc, title))
     return ReportPaths(out / "report.md", out / "report.html", tuple(figures), verdicts)
 
 

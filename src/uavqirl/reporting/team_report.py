@@ -25,21 +25,19 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from uavqirl.experiments.store import atomic_write_text
 from uavqirl.reporting.claims import THRESHOLDS, claim_rules, verdicts_of
 from uavqirl.reporting.curves import fig_greedy_quality
 from uavqirl.reporting.data import ReportData, report_tables, scenario_of, settings_of
-from uavqirl.reporting.document import Document, to_html, to_markdown
+from uavqirl.reporting.document import Document
 from uavqirl.reporting.frames import parse_json
 from uavqirl.reporting.maps import representative_run
-from uavqirl.reporting.report import ReportPaths, provenance_section
+from uavqirl.reporting.report import ReportPaths, provenance_section, write_report_files
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure
 from uavqirl.reporting.team_figures import team_trajectories_figure
 from uavqirl.reporting.verdicts import (
     threshold_sweep_section,
     verdict_records,
     verdicts_section,
-    write_verdicts,
 )
 
 __all__ = ["build_team_report", "team_paths"]
@@ -184,12 +182,7 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
         "counted as infinite; in brackets the seeds that reach θ).",
     ])
     provenance_section(doc, data, t)
-    markdown = to_markdown(doc)
-    page = to_html(doc, title)
-    verdicts = write_verdicts(out, records)
-    atomic_write_text(out / "report.md", markdown)
-    atomic_write_text(out / "report.html", page)
-    return ReportPaths(out / "report.md", out / "report.html", tuple(figures), verdicts)
+    return write_report_files(out, doc, title, records, figures)
 
 
 def _setting(doc: Document, data: ReportData, t: Any, name: str, formulation: str,
