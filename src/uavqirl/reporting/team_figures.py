@@ -64,11 +64,13 @@ def team_trajectories_figure(scenario: Scenario, trajectories: Sequence[Sequence
         (line,) = ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.6, zorder=5,
                           solid_capstyle="round")
         line.set_gid(f"uav-path-{j}")
+        # starts above destinations, the squares larger: a start that is another UAV's
+        # destination shows both
         ax.plot([xy[0, 0]], [xy[0, 1]], ls="none", marker="o", ms=6, color=colour, mec="black",
-                mew=0.6, zorder=7)
+                mew=0.6, zorder=8)
         dest = destinations[j]
         dx, dy = centre((int(dest[0]), int(dest[1])))
-        ax.plot([dx], [dy], ls="none", marker="s", ms=6, mfc="white", mec=colour, mew=1.6,
+        ax.plot([dx], [dy], ls="none", marker="s", ms=9, mfc="white", mec=colour, mew=1.6,
                 zorder=7)
         handles.append(Line2D([], [], color=colour, lw=1.6, marker="o", ms=5, mec="black",
                               mew=0.6))
