@@ -67,6 +67,21 @@ CASES = [
 
 
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])
+@pytest.mark.parametrize("flight", [8.0, 10.0])
+def test_the_dp_on_a_map_is_the_brute_force_optimum(formulation: str, flight: float) -> None:
+    """A building in the middle of the top row: UAV 1 must go round through the bottom row,
+    where UAV 0 flies (the planner skips joint states in blocked cells)."""
+    data = tiny(flight, -0.01, [(30, 30), (55, 5)]).to_dict()
+    data["map"] = {"buildings": [[1, 1]]}
+    sc = Scenario.from_dict(data)
+    assert not sc.free_cells()[1, 1]
+    team = build_team_model(sc, formulation)
+    result = plan_team(sc, "return", formulation)
+    assert result.value == pytest.approx(brute_force(team), rel=1e-12, abs=1e-15)
+    assert all(tuple(c) != (1, 1) for path in result.trajectories for c in path)
+
+
+@pytest.mark.parametrize("formulation", ["paper", "arrive"])
 @pytest.mark.parametrize(("flight", "boundary", "users"), CASES)
 def test_the_dp_is_the_brute_force_optimum(formulation: str, flight: float, boundary: float,
                                            users: Any) -> None:

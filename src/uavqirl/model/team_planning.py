@@ -30,7 +30,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from uavqirl.model.arrays import FloatArray, IntArray
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.limits import check_memory, grid_where
 from uavqirl.model.mdp import resolve_formulation
 from uavqirl.model.planning import Plan
@@ -93,8 +93,14 @@ def team_planner_bytes(n_cells: int, max_steps: int) -> int:
 
 @numba.njit(cache=True)
 def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status: Any,
-             acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator) -> FloatArray:
-    """Backward DP (module docstring); fills ``choice`` and returns V at max_steps."""
+             acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator,
+             free: BoolArray) -> FloatArray:
+    """Backward DP (module docstring); fills ``choice`` and returns V at max_steps.
+
+    ``free[c]``: whether a UAV may be in cell c (``n_cells + 1`` entries, the last, "gone",
+    true). A joint state with a UAV in a blocked cell is never reached (a move into one
+    rebounds, and starts are free), so it is skipped: its value is never read.
+    """
     n = t.n_cells
     side = n + 1
     joint = side * side
@@ -107,7 +113,7 @@ def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status
             if p0 == n and p1 == n:
                 cur[s] = 0.0
                 continue
-            if p0 == p1:  # two flying UAVs never share a cell
+            if p0 == p1 or not (free[p0] and free[p1]):  # never reached
                 cur[s] = -np.inf
                 continue
             cells[0] = p0 if p0 < n else 0
@@ -170,8 +176,9 @@ def plan_team_model(team: TeamModel) -> TeamPlan:
     side = n + 1
     choice = np.zeros((m + 1, side * side), dtype=np.int8)
     out = new_buffers(2, team.arrays.user_rates.shape[1])
+    free = np.append(team.models[0].scenario.free_cells().reshape(-1), True)
     _team_dp(team.arrays, m, choice, np.zeros(2, np.int64), np.zeros(2, np.int8),
-             np.zeros(2, np.int64), out, np.random.default_rng(0))
+             np.zeros(2, np.int64), out, np.random.default_rng(0), free)
     cells = team.starts.copy()
     status = np.zeros(2, np.int8)
     paths = [[int(c)] for c in cells]
