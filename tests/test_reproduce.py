@@ -96,13 +96,16 @@ def table(out: Path, name: str) -> pd.DataFrame:
     return pd.read_parquet(out / f"{name}.parquet")
 
 
-def documented_columns(name: str) -> list[str]:
-    """The columns docs/outputs.md lists for a table, in its order."""
+def documented_columns(name: str, teams: bool = False) -> list[str]:
+    """The columns docs/outputs.md lists for a table, in its order (a team reproduction's
+    tables: ``teams``, with the rows whose meaning says "teams only")."""
     text = (ROOT / "docs" / "outputs.md").read_text(encoding="utf-8")
     section = text.split(f"### {name}\n", 1)[1].split("\n### ", 1)[0]
     columns: list[str] = []
     for line in section.splitlines():
         if not line.startswith("| ") or line.startswith("| column"):
+            continue
+        if line.split("|")[-2].strip().startswith("teams only") and not teams:
             continue
         first = line.split("|")[1].strip()
         columns += [c.strip() for c in first.split(",")]

@@ -17,6 +17,7 @@ import pandas as pd
 import pytest
 
 from tests.cli_errors import assert_one_error_line
+from tests.test_reproduce import documented_columns
 from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
 from uavqirl.cli import app as cli
 from uavqirl.experiments.runs import RunSpec, comparable, execute, resolve_params
@@ -380,6 +381,8 @@ def test_reproduce_writes_the_team_report(team_file: Path, tmp_path: Path) -> No
     runs = pd.read_parquet(out / "runs.parquet")
     assert set(TEAM_RECORD_KEYS) <= set(runs.columns)
     optima = pd.read_parquet(out / "optima.parquet")
+    for name, frame in (("runs", runs), ("optima", optima)):
+        assert list(frame.columns) == documented_columns(name, teams=True), name
     for formulation in ("paper", "arrive"):
         row = optima[optima["formulation"] == formulation].iloc[0]
         assert row["optimum_return"] == plan_team(team(), "return", formulation).value
