@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -517,6 +518,23 @@ def test_console_script_subprocess(tmp_path: Path) -> None:
     assert json.loads(proc.stdout)["objective"] == "esutr"
 
 
+@pytest.fixture
+def python_sigint() -> Iterator[None]:
+    """Python's own SIGINT handler while a test runs.
+
+    A process started in the background of a shell ignores SIGINT, and so (by design) does the
+    resent Ctrl-C; the test of the hook must not depend on how pytest was started.
+    """
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.usefixtures("python_sigint")
 def test_a_ctrl_c_lost_in_a_finalizer_is_sent_again(monkeypatch: pytest.MonkeyPatch) -> None:
     """Python cannot raise a KeyboardInterrupt out of a weakref callback (it prints "Exception
     ignored" and goes on); the console script's hook sends it again, outside."""
