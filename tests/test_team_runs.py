@@ -166,7 +166,7 @@ def test_a_team_record_reads_the_one_uav_keys_for_the_team(formulation: str) -> 
     assert [cp["quality"] for cp in record["checkpoints"]] == training.qualities.tolist()
     assert record["steps_total"] == int(training.lengths.sum())
     # the greedy flight: each UAV from its start, one cell a step, served users as the env
-    paths = split_trajectory(record)
+    paths = split_trajectory(record["trajectory"], record["uav_steps"])
     assert [p[0] for p in paths] == [list(c) for c in team().uav_start_cells()]
     for p in paths:
         assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1 for a, b in itertools.pairwise(p))
@@ -181,7 +181,7 @@ def test_data_bits_count_the_users_served_at_their_uavs_cells() -> None:
     record = execute(spec(formulation="paper", episodes=80))
     s = team()
     field = s.user_rate_field()
-    paths = split_trajectory(record)
+    paths = split_trajectory(record["trajectory"], record["uav_steps"])
     bits = 0.0
     per_user = np.zeros(len(s.users))
     for t, row in enumerate(record["serving"]):
@@ -200,7 +200,8 @@ def test_team_runs_are_deterministic_and_survive_a_shard() -> None:
     assert comparable(a) == comparable(b)
     back = decode_shard(encode_shard([a]))[0]
     assert comparable(back) == comparable(a)
-    assert split_trajectory(back) == split_trajectory(a)
+    assert (split_trajectory(back["trajectory"], back["uav_steps"])
+            == split_trajectory(a["trajectory"], a["uav_steps"]))
 
 
 def test_the_observation_names_a_run_only_when_it_is_not_own() -> None:

@@ -52,6 +52,7 @@ from uavqirl.model.team import (
     ARRIVED,
     FAILED,
     FLYING,
+    OBSERVATIONS,
     TeamArrays,
     TeamBuffers,
     TeamModel,
@@ -66,8 +67,8 @@ __all__ = ["TEAM_ALGORITHMS", "TEAM_CHECKPOINT_COLUMNS", "TEAM_OBSERVATIONS", "T
 
 TEAM_ALGORITHMS: tuple[str, ...] = ("qirl", "qlearning-egreedy", "qlearning-boltzmann")
 """The learners a team can be made of."""
-TEAM_OBSERVATIONS: tuple[str, ...] = ("own", "others")
-"""What each UAV's table is indexed by (module docstring)."""
+TEAM_OBSERVATIONS: tuple[str, ...] = OBSERVATIONS
+"""What each UAV's table is indexed by (module docstring; `uavqirl.model.team.OBSERVATIONS`)."""
 TEAM_CHECKPOINT_COLUMNS = ("episode", "return", "all_arrived", "any_failed", "steps")
 """The columns of the checkpoint rows `train_team` writes (float64)."""
 
@@ -409,15 +410,15 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     returns = np.zeros(episodes)
     lengths = np.zeros(episodes, np.int64)
     n_users = team.arrays.user_rates.shape[1]
-    expected = team.expected().arrays
+    expected = team.expected()
     recording = TeamRecording(
-        expected._replace(pair_reward=np.zeros((0, 2))),
+        expected.associating().arrays,
         np.zeros((team.max_steps + 1, u), np.int64), np.zeros(u, np.int64),
         np.zeros((team.max_steps, n_users), np.int64), np.zeros(episodes, np.bool_))
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     fading_rng = fading_generator(seed)  # the run's fading stream (drawn from if sampled)
     status = np.zeros(u, np.int8)  # after the kernel: how each UAV left the last rollout
-    n = kernel(team.arrays, expected, tables, agents[0].kernel_hyperparameters(),
+    n = kernel(team.arrays, expected.arrays, tables, agents[0].kernel_hyperparameters(),
                rng, fading_rng, team.starts,
                team.initial_states(), team.max_steps, team.reward_scale,
                1 if observation == "others" else 0, n_own, 0, returns, lengths, every,

@@ -19,6 +19,7 @@ from uavqirl.cli.output import (
     wrapped_field_lines,
 )
 from uavqirl.model.scenario import FORMULATIONS, Scenario
+from uavqirl.model.team import OBSERVATIONS
 
 
 def cmd_algorithms(args: argparse.Namespace) -> str:
@@ -281,7 +282,7 @@ def add_train(sub: Any) -> None:
                         "defaults; see 'uavqirl algorithms')")
     p.add_argument("--formulation", choices=FORMULATIONS, default=None,
                    help="MDP formulation (default: the scenario's [mdp], else 'paper')")
-    p.add_argument("--observation", choices=("own", "others"), default="own",
+    p.add_argument("--observation", choices=OBSERVATIONS, default="own",
                    help="a team's observation per UAV: 'own' (its own state, default) or "
                         "'others' (and the other UAV's cell; two UAVs); one UAV: own")
     p.add_argument("--save", metavar="FILE",

@@ -46,8 +46,7 @@ def team_train(args: argparse.Namespace, scenario: Scenario, params: dict[str, s
                         formulation=args.formulation, observation=args.observation,
                         every=50, hyperparameters=hyperparameters)
     wall_s = time.perf_counter() - t0
-    n2 = scenario.cells[1]
-    paths = [[[int(c) // n2, int(c) % n2] for c in t] for t in result.trajectories]
+    paths = [[list(scenario.unflat(c)) for c in t] for t in result.trajectories]
     if args.json:
         return json_text({
             "algorithm": result.algorithm, "scenario": scenario.name,

@@ -68,7 +68,9 @@ class RunSpec:
         problem = seed_problem(self.seed)
         if problem:
             raise ValueError(f"seed {self.seed}: {problem}")
-        if self.observation not in ("own", "others"):
+        from uavqirl.model.team import OBSERVATIONS
+
+        if self.observation not in OBSERVATIONS:
             raise ValueError(f"observation = {self.observation!r}: must be 'own' or 'others'")
 
     @property

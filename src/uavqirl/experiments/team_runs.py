@@ -35,7 +35,7 @@ import numpy as np
 
 from uavqirl.model import objectives
 from uavqirl.model.scenario import Scenario
-from uavqirl.model.team_planning import TeamPlan
+from uavqirl.model.team_planning import TeamPlan, plan_team
 
 if TYPE_CHECKING:
     from uavqirl.experiments.runs import RunSpec
@@ -56,11 +56,7 @@ def team_plan(scenario: Scenario, formulation: str) -> TeamPlan | None:
     """
     if scenario.n_uavs != 2:
         return None
-    from uavqirl.model.team_planning import plan_team
-
-    plan = plan_team(scenario, "return", formulation)
-    assert isinstance(plan, TeamPlan)
-    return plan
+    return plan_team(scenario, "return", formulation)
 
 
 def team_optimum(scenario: Scenario, formulation: str) -> float | None:
@@ -118,7 +114,6 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
                           every=spec.checkpoint_every, hyperparameters=spec.hyperparameters,
                           optimum=optimum, plan=False)
     kernel_s = time.perf_counter() - t0
-    n2 = scenario.cells[1]
     checkpoints: list[dict[str, Any]] = [{
         "episode": int(row[0]),
         "quality": None if optimum is None else float(q),
@@ -131,7 +126,7 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
                  if cp["quality"] is not None]
     convergence = _convergence(checkpoints, training.returns, optimum, spec.threshold)
     trajectories = training.trajectories
-    pairs = np.concatenate([np.stack([t // n2, t % n2], axis=1) for t in trajectories])
+    pairs = np.array([scenario.unflat(c) for t in trajectories for c in t], dtype=np.int64)
     bits, user_rates = _delivered(scenario, trajectories, training.serving)
     last = checkpoints[-1]
     record: dict[str, Any] = {
@@ -147,7 +142,7 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
         "esutr_optimum": None,
         "shortest_path_esutr": None,
         "reached_destination": last["reached"],
-        "trajectory": pairs.astype(np.int64),
+        "trajectory": pairs,
         "data_bits": bits,
         "user_mean_rate_bps": user_rates,
         "curves": {"return": training.returns, "length": training.lengths,
@@ -177,11 +172,15 @@ def _convergence(checkpoints: list[dict[str, Any]], returns: np.ndarray,
     return convergence_figures(checkpoints, returns, optimum, threshold)
 
 
-def split_trajectory(record: dict[str, Any]) -> list[list[list[int]]]:
-    """A team record's ``trajectory`` cut into each UAV's cells (by ``uav_steps``)."""
+def split_trajectory(trajectory: Sequence[Sequence[int]], uav_steps: Sequence[int]
+                     ) -> list[list[list[int]]]:
+    """A team record's ``trajectory`` cut into each UAV's cells [ix, iy], by ``uav_steps``.
+
+    The record holds every UAV's cells one after the other, UAV 0's first.
+    """
     out = []
     i = 0
-    for n in record["uav_steps"]:
-        out.append([list(map(int, c)) for c in record["trajectory"][i:i + n]])
-        i += n
+    for n in uav_steps:
+        out.append([[int(c[0]), int(c[1])] for c in trajectory[i:i + int(n)]])
+        i += int(n)
     return out

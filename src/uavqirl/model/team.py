@@ -53,6 +53,7 @@ __all__ = [
     "ARRIVED",
     "FAILED",
     "FLYING",
+    "OBSERVATIONS",
     "PAIR_TABLE_LIMIT",
     "TeamArrays",
     "TeamBuffers",
@@ -70,6 +71,10 @@ NDArrayInt8 = NDArray[np.int8]
 
 FLYING, ARRIVED, FAILED = 0, 1, 2
 """A UAV's status codes (int8)."""
+
+OBSERVATIONS: tuple[str, ...] = ("own", "others")
+"""What a UAV of a team observes (the environment's agents, the team learners' tables): its
+own state, or its own state and the other UAVs' cells."""
 
 
 class TeamArrays(NamedTuple):
@@ -445,6 +450,16 @@ class TeamModel:
         if not self.arrays.fading.sampled:
             return self
         return replace(self, arrays=self.arrays._replace(fading=_NO_DRAWS))
+
+    def associating(self) -> TeamModel:
+        """The team without its pair table: every step associates.
+
+        Each step then fills ``TeamBuffers.serving`` (the same rewards bit for bit): for the
+        rollouts that record whom each user was served by.
+        """
+        if self.arrays.pair_reward.shape[0] == 0:
+            return self
+        return replace(self, arrays=self.arrays._replace(pair_reward=np.zeros((0, 2))))
 
     @property
     def starts(self) -> IntArray:

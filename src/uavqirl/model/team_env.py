@@ -30,12 +30,9 @@ from uavqirl.model.env import (
 from uavqirl.model.fading import fading_generator
 from uavqirl.model.mdp import ACTIONS
 from uavqirl.model.scenario import Scenario
-from uavqirl.model.team import FLYING, TeamModel, build_team_model, new_buffers
+from uavqirl.model.team import FLYING, OBSERVATIONS, TeamModel, build_team_model, new_buffers
 
 __all__ = ["OBSERVATIONS", "UAV_RGB", "TeamUplinkEnv"]
-
-OBSERVATIONS: tuple[str, ...] = ("own", "others")
-"""What each agent observes: its own state, or its own state and the other UAVs' cells."""
 
 UAV_RGB: tuple[tuple[int, int, int], ...] = (
     (230, 60, 40), (40, 120, 230), (250, 190, 20), (150, 60, 200), (30, 170, 90),

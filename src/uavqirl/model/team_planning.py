@@ -24,7 +24,7 @@ joint state grows as (N1 N2)^U).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numba
@@ -183,9 +183,7 @@ def plan_team_model(team: TeamModel) -> TeamPlan:
     status = np.zeros(2, np.int8)
     paths = [[int(c)] for c in cells]
     serving = []
-    # forward along the choices without the pair table: every step associates and says whom
-    # each user was served by (the same rewards bit for bit)
-    forward = replace(team, arrays=team.arrays._replace(pair_reward=np.zeros((0, 2))))
+    forward = team.associating()  # every step says whom each user was served by
     total, left, steps = 0.0, m, 0
     while left > 0 and (status == FLYING).any():
         p = [int(cells[j]) if status[j] == FLYING else n for j in range(2)]

@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from uavqirl.experiments.team_runs import split_trajectory
+from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.claims import THRESHOLDS, claim_rules, verdicts_of
 from uavqirl.reporting.curves import fig_greedy_quality
 from uavqirl.reporting.data import ReportData, report_tables, scenario_of, settings_of
@@ -40,23 +42,12 @@ from uavqirl.reporting.verdicts import (
     verdicts_section,
 )
 
-__all__ = ["build_team_report", "team_paths"]
+__all__ = ["build_team_report"]
 
 
-def team_paths(trajectory: Any, uav_steps: Any) -> list[list[list[int]]]:
-    """A team run's ``trajectory`` (every UAV's cells, one after the other) cut per UAV."""
-    cells = parse_json(trajectory)
-    out, i = [], 0
-    for n in parse_json(uav_steps):
-        out.append([[int(c[0]), int(c[1])] for c in cells[i:i + int(n)]])
-        i += int(n)
-    return out
-
-
-def _flat(scenario: Any, paths: list[list[list[int]]]) -> list[list[int]]:
-    """Cells [ix, iy] as flat cells ``ix * N2 + iy`` (what the team figure takes)."""
-    n2 = scenario.cells[1]
-    return [[int(c[0]) * n2 + int(c[1]) for c in p] for p in paths]
+def _flat(scenario: Scenario, paths: list[list[list[int]]]) -> list[list[int]]:
+    """Cells [ix, iy] as flat cells (`Scenario.flat`: what the team figure takes)."""
+    return [[scenario.flat((int(c[0]), int(c[1]))) for c in p] for p in paths]
 
 
 def _serving(text: Any, users: int) -> np.ndarray:
@@ -86,7 +77,7 @@ def _episodes(values: pd.Series, total: int) -> str:
     return f"{med} ({len(reached)}/{total})"
 
 
-def _one_uav_optimum(data: ReportData, name: str, formulation: str) -> float | None:
+def _one_uav_optimum(data: ReportData, name: str, formulation: str) -> float:
     """What UAV 0 alone earns at best (its one-UAV optimum return), for comparison."""
     from uavqirl.model.planning import plan
 
@@ -153,7 +144,7 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
         alone = _one_uav_optimum(data, name, formulation)
         rows.append([name, formulation, _g(value),
                      ", ".join(f"UAV {j}: {len(p) - 1}" for j, p in enumerate(paths)),
-                     f"{_g(alone)} ({alone / value:.1%})" if alone else "—"])
+                     f"{_g(alone)} ({alone / value:.1%})"])
     doc.table(["scenario", "formulation", "team optimum return", "steps flown",
                "UAV 0 alone"], rows)
 
@@ -214,7 +205,7 @@ def _setting(doc: Document, data: ReportData, t: Any, name: str, formulation: st
                "of the UAV that served it in the most steps.")
     for algorithm in ordered_algorithms(runs["algorithm"].unique()):
         run = representative_run(runs[runs["algorithm"] == algorithm])
-        paths = team_paths(run["trajectory"], run["uav_steps"])
+        paths = split_trajectory(parse_json(run["trajectory"]), parse_json(run["uav_steps"]))
         fig = team_trajectories_figure(
             scenario, _flat(scenario, paths), _serving(run["serving"], len(scenario.users)),
             title=f"{name} · {formulation}: {algorithm_label(algorithm)}, seed "

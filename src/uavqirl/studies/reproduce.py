@@ -199,11 +199,6 @@ class ReproduceConfig:
             raise ValueError(f"algorithms: {self.algorithms[wrong[0]]} {wrong[1]}")
         return out
 
-    @property
-    def teams(self) -> bool:
-        """Whether the scenarios are teams of several UAVs (`sources` refuses a mixture)."""
-        return any(s.scenario.n_uavs > 1 for s in self.sources())
-
     def tuned_runs(self) -> list[tuple[str, RunSpec]]:
         """Every (tuning, run) of the reproduction, in the tables' order.
 
@@ -408,7 +403,7 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
             TWINS_KEY: dict(get_suite(config.suite).twins)}
            if config.suite != DEFAULT_SUITE else {}),
     })
-    if config.teams:
+    if any(src.scenario.n_uavs > 1 for src in sources):  # all teams (`sources` refuses a mix)
         from uavqirl.reporting.team_report import build_team_report
 
         paths = build_team_report(ReportData.from_dir(out), out)
