@@ -3,13 +3,17 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Every install takes the versions the tests ran with (constraints.txt, the lock file).
+INSTALL := $(BIN)/python -m pip install --quiet --constraint constraints.txt
+# The tests run in parallel (pytest-xdist), one worker per core unless WORKERS says otherwise.
+WORKERS ?= auto
 
-.PHONY: demo test test-fast lint install clean
+.PHONY: demo test test-fast test-golden-baseline lint install lock clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,ray,quantum]"
+	$(INSTALL) -e ".[dev,ray,quantum]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -19,17 +23,36 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/uavqirl reproduce --resume
 
-# Every test (CI runs this one).
+# Every test (CI runs this one), the ten slowest named at the end.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(WORKERS) --durations=10
 
-# The tests not marked slow: about a minute, for the edit-test loop.
+# The tests not marked slow, for the edit-test loop.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n $(WORKERS) -m "not slow"
+
+# The golden records again, with NumPy held to its baseline dispatch, where they must be
+# reproduced bit for bit (CI runs this after `make test`; docs/design.md, "Determinism").
+test-golden-baseline: $(STAMP)
+	$(BIN)/python tests/golden/records.py --test -q -n $(WORKERS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
+
+# Resolve constraints.txt afresh: the newest versions the ranges allow, installed together in a
+# throw-away environment with every extra and the packages later work pins (LOCK_ALSO).
+# An upgrade of the lock is a commit of its own, after `make test` passed with it.
+LOCK_ALSO := "optuna>=4,<6" "rejax==0.1.3" "gymnax==0.0.9"
+lock:
+	rm -rf .lock-venv
+	$(PYTHON) -m venv .lock-venv
+	.lock-venv/bin/python -m pip install --quiet --upgrade pip
+	.lock-venv/bin/python -m pip install --quiet -e ".[dev,ray,quantum]" $(LOCK_ALSO)
+	sed -n '/^#/p' constraints.txt > .lock-venv/constraints.txt
+	.lock-venv/bin/python -m pip freeze --exclude-editable >> .lock-venv/constraints.txt
+	mv .lock-venv/constraints.txt constraints.txt
+	rm -rf .lock-venv
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 from tests.shared import ALGORITHMS, FORMULATIONS, PRESETS, TINY_TOML
@@ -30,3 +34,17 @@ def preset(request: pytest.FixtureRequest) -> str:
 def formulation(request: pytest.FixtureRequest) -> str:
     """Each formulation in turn."""
     return str(request.param)
+
+
+WARM_UP = "from uavqirl.agents.training import warm_up; warm_up()"
+"""Compiles (or loads) the learners' Numba kernels, which most test files use."""
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """With pytest-xdist, warm Numba's on-disk cache in the controller before the workers
+    start, so that they load compiled kernels instead of compiling (and saving) the same ones
+    at the same moment. A worker, or a run without xdist, does nothing here."""
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    subprocess.run([sys.executable, "-c", WARM_UP], check=True, env=dict(os.environ),
+                   capture_output=True)

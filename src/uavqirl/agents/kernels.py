@@ -48,6 +48,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import inspect
+import os
 import weakref
 from collections.abc import Callable
 from pathlib import Path
@@ -138,7 +139,11 @@ def _refresh_if_stale(dispatcher: Any, func: Callable[..., Any]) -> None:
         pass
     try:
         cache.flush()
-        stamp.write_text(fingerprint, encoding="ascii")
+        # Written whole or not at all: another process (a parallel test worker, a sweep's
+        # worker) reading it half-written would flush the cache again.
+        partial = stamp.with_name(f".{stamp.name}.{os.getpid()}.tmp")
+        partial.write_text(fingerprint, encoding="ascii")
+        os.replace(partial, stamp)
     except OSError:  # an unwritable cache: Numba will not save to it either
         pass
 
