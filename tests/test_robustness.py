@@ -18,9 +18,9 @@ import pytest
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.base import Hyperparameter
 from uavqirl.cli.app import main
-from uavqirl.experiments.sweep import parse_sweep, results
+from uavqirl.experiments.sweeps.sweep import parse_sweep, results
 from uavqirl.reporting.document import CONTRADICTED, INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
-from uavqirl.studies import robustness
+from uavqirl.studies import robustness, robustness_design
 from uavqirl.studies.robustness import (
     BASELINES,
     EXPLORATION,
@@ -116,7 +116,7 @@ def test_a_changed_default_moves_the_grid(monkeypatch: pytest.MonkeyPatch) -> No
             Hyperparameter("k", 0.04, "float", low=0.0, low_inclusive=False)
             if s.name == "k" else s for s in real.hyperparameters)
 
-    monkeypatch.setattr(robustness, "get_algorithm", lambda name: Moved)
+    monkeypatch.setattr(robustness_design, "get_algorithm", lambda name: Moved)
     assert axis("qirl", "k") == spread(0.04, "positive")
     assert axis("qirl", "k")[0] == pytest.approx(0.004)
 
@@ -459,7 +459,7 @@ def test_behaviour_verdicts_compare_qirl_with_each_baseline_at_both_annealing_le
 def test_the_quick_study_runs_end_to_end_and_reports_its_data(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setattr(robustness, "QUICK_EPISODES", 60)
+    monkeypatch.setattr(robustness_design, "QUICK_EPISODES", 60)
     out = tmp_path / "study"
     assert main(["sweep", "--study", "robustness", "--quick", "--out", str(out),
                  "--workers", "2", "--no-progress"]) == 0

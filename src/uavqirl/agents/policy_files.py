@@ -23,8 +23,9 @@ import numpy as np
 
 from uavqirl.agents.base import Agent, get_algorithm
 from uavqirl.agents.generators import generator_from_state
-from uavqirl.model.mdp import build_model
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import build_model
+from uavqirl.version import __version__
 
 __all__ = ["POLICY_FORMAT", "POLICY_FORMAT_VERSION", "PolicyFileError", "load_policy",
            "save_policy"]
@@ -71,8 +72,6 @@ def save_policy(agent: Agent, path: str | Path) -> Path:
     Atomic: written to a temporary file in the same folder, then moved over ``path``; an
     existing file is replaced. Returns the path.
     """
-    from uavqirl import __version__
-
     if not str(path):
         raise PolicyFileError("policy file path is empty: name a file to save the policy to")
     target = Path(path)

@@ -1,0 +1,5 @@
+"""Several UAVs.
+
+The joint step and the team model (`team`), and the PettingZoo environment
+(`team_env`).
+"""
