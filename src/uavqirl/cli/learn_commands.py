@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from uavqirl.cli.output import (
+    check_writable,
     json_text,
     rate_text,
     text_table,
@@ -109,28 +108,6 @@ def _seed(text: str) -> int:
     return value
 
 
-def _check_writable(option: str, path: str) -> None:
-    """Refuse, before any work, an output path that cannot be written.
-
-    That is a directory, or a missing or unwritable folder (probed by creating and removing a
-    temporary file there).
-    """
-    target = os.path.abspath(path)
-    if os.path.isdir(target):
-        raise ValueError(f"{option} {path}: is a directory; give a file path")
-    folder = os.path.dirname(target)
-    if not os.path.isdir(folder):
-        why = "is not a folder" if os.path.exists(folder) else "does not exist"
-        raise ValueError(f"{option} {path}: {folder} {why}")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".uavqirl-probe.", dir=folder)
-    except OSError as err:
-        raise ValueError(f"{option} {path}: cannot write to the folder {folder} "
-                         f"({err.strerror or err})") from None
-    os.close(fd)
-    os.unlink(probe)
-
-
 def _greedyfield_lines(greedy: dict[str, Any]) -> list[tuple[str, str]]:
     esutr = greedy["esutr"]
     return [
@@ -169,7 +146,7 @@ def cmd_train(args: argparse.Namespace) -> str:
             raise ValueError(f"--observation {args.observation}: {scenario.name} has one UAV "
                              "(its observation is its own state)")
     if args.save:
-        _check_writable("--save", args.save)
+        check_writable("--save", args.save)
     if args.resume is not None and args.seed is not None:
         # The file's generator continues; a --seed can only restate the run's own seed.
         saved = load_policy(args.resume).seed

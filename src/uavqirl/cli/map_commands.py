@@ -3,40 +3,34 @@
 from __future__ import annotations
 
 import argparse
-import os
 from typing import Any
 
+from uavqirl.cli.output import check_writable
 from uavqirl.experiments.atomic import atomic_write_bytes
 from uavqirl.model.citygen import MAP_KINDS, MIN_CELLS, generate_map
+from uavqirl.model.limits import check_memory, citygen_bytes
 from uavqirl.model.maps import png_bytes
 
 
-def _check_out(path: str) -> None:
-    """Refuse, before any work, an output path that is not a writable ``.png`` file path."""
-    if not path.lower().endswith(".png"):
-        raise ValueError(f"--out {path}: must name a .png file")
-    target = os.path.abspath(path)
-    if os.path.isdir(target):
-        raise ValueError(f"--out {path}: is a directory; give a file path")
-    folder = os.path.dirname(target)
-    if not os.path.isdir(folder):
-        why = "is not a folder" if os.path.exists(folder) else "does not exist"
-        raise ValueError(f"--out {path}: {folder} {why}")
-    if not os.access(folder, os.W_OK):
-        raise ValueError(f"--out {path}: cannot write to the folder {folder}")
-
-
 def cmd_map_generate(args: argparse.Namespace) -> str:
-    """``uavqirl map generate``: draw a layout, write it atomically, say what it holds."""
+    """``uavqirl map generate``: draw a layout, write it atomically, say what it holds.
+
+    Every input is checked before any work: the grid (its sides, and what generating it takes
+    against the memory limit), the seed, the output path (a ``.png`` in a folder where a file
+    can be created).
+    """
     from uavqirl.experiments.runs import seed_problem
 
     n1, n2 = args.cells
     if n1 < MIN_CELLS or n2 < MIN_CELLS:
         raise ValueError(f"--cells {n1} {n2}: both sides must be integers >= {MIN_CELLS}")
+    check_memory(citygen_bytes((n1, n2)), f"--cells {n1} {n2}", "generating the map")
     problem = seed_problem(args.seed)
     if problem:
         raise ValueError(f"--seed {args.seed}: {problem}")
-    _check_out(args.out)
+    if not args.out.lower().endswith(".png"):
+        raise ValueError(f"--out {args.out}: must name a .png file")
+    check_writable("--out", args.out)
     city = generate_map(args.kind, (n1, n2), args.seed)
     atomic_write_bytes(args.out, png_bytes(city))
     return (f"wrote {args.out}: {args.kind} map, {n1} x {n2} cells, seed {args.seed}: "

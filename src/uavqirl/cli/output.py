@@ -7,6 +7,8 @@ most, numbers written the same way) and JSON is written one way (`json_text`).
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import textwrap
 import unicodedata
 from collections.abc import Sequence
@@ -98,3 +100,26 @@ def wrapped_field_lines(pairs: Sequence[tuple[str, str]]) -> list[str]:
 def value_text(v: Any) -> str:
     """A hyperparameter value: a string quoted, a float short."""
     return f'"{v}"' if isinstance(v, str) else num(v) if isinstance(v, float) else str(v)
+
+
+def check_writable(option: str, path: str) -> None:
+    """Refuse, before any work, an output path that cannot be written.
+
+    That is a directory, or a missing or unwritable folder (probed by creating and removing a
+    temporary file there, as the atomic writer will: a folder that lets no file be created,
+    such as ``/proc``, is refused here, naming ``path``, not later naming the temporary file).
+    """
+    target = os.path.abspath(path)
+    if os.path.isdir(target):
+        raise ValueError(f"{option} {path}: is a directory; give a file path")
+    folder = os.path.dirname(target)
+    if not os.path.isdir(folder):
+        why = "is not a folder" if os.path.exists(folder) else "does not exist"
+        raise ValueError(f"{option} {path}: {folder} {why}")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".uavqirl-probe.", dir=folder)
+    except OSError as err:
+        raise ValueError(f"{option} {path}: cannot write to the folder {folder} "
+                         f"({err.strerror or err})") from None
+    os.close(fd)
+    os.unlink(probe)

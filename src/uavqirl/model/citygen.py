@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from uavqirl.model.arrays import BoolArray
+from uavqirl.model.limits import check_memory, citygen_bytes
 from uavqirl.model.maps import UNREACHABLE, CityMap, bfs_distance
 
 __all__ = ["MAP_KINDS", "MIN_CELLS", "generate_map"]
@@ -99,8 +100,9 @@ def _mixed(rng: np.random.Generator, n1: int, n2: int) -> tuple[BoolArray, BoolA
     radius = max(2.0, min(n1, n2) / 12)
     cx = 0.75 * (n1 - 1) + float(rng.uniform(-1, 1))
     cy = 0.25 * (n2 - 1) + float(rng.uniform(-1, 1))
-    ix, iy = np.meshgrid(np.arange(n1), np.arange(n2), indexing="ij")
-    no_fly = (ix - cx) ** 2 + (iy - cy) ** 2 <= radius ** 2
+    # (ix - cx)^2 + (iy - cy)^2 <= r^2, broadcast: a float a row and a column, not a grid of them
+    no_fly = ((np.arange(n1) - cx) ** 2)[:, None] + ((np.arange(n2) - cy) ** 2)[None, :] \
+        <= radius ** 2
     return buildings, no_fly
 
 
@@ -109,7 +111,9 @@ def generate_map(kind: str, cells: tuple[int, int], seed: int) -> CityMap:
 
     The start/landing zones are the 2 x 2 corners at (0, 0) and (N1 - 1, N2 - 1); they are
     free and connected through free cells (buildings taller than any UAV count as blocked).
-    Raises ValueError for an unknown kind, a side below `MIN_CELLS` or a negative seed.
+    Raises ValueError for an unknown kind, a side below `MIN_CELLS` or a negative seed, and,
+    before anything is allocated, `uavqirl.model.limits.MemoryLimitError` for a grid whose
+    generation and PNG (`uavqirl.model.limits.citygen_bytes`) exceed the memory limit.
     """
     if kind not in MAP_KINDS:
         raise ValueError(f"kind = {kind!r}: must be one of " + ", ".join(map(repr, MAP_KINDS)))
@@ -118,6 +122,7 @@ def generate_map(kind: str, cells: tuple[int, int], seed: int) -> CityMap:
         raise ValueError(f"cells = [{n1}, {n2}]: both sides must be >= {MIN_CELLS}")
     if seed < 0:
         raise ValueError(f"seed = {seed}: must be >= 0")
+    check_memory(citygen_bytes((n1, n2)), f"cells = [{n1}, {n2}]", "generating the map")
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     buildings, no_fly = (_manhattan if kind == "manhattan" else _mixed)(rng, n1, n2)
     landing = np.zeros((n1, n2), dtype=np.bool_)

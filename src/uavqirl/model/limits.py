@@ -43,6 +43,20 @@ _SIZE = re.compile(r"^\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)
 # Bytes per unit of size, upper bounds of the peak (measured: tests/test_limits.py).
 CHANNEL_BYTES_PER_CELL_USER = 64
 """The channel's rates of every user at every cell: distances, path losses, SNRs, rates."""
+LOAD_BYTES_PER_CELL = 48
+"""Loading a scenario besides its rate field: the cell centres (and their temporaries), the free
+cells, the reward field, the rates' checks."""
+DISTANCE_BYTES_PER_CELL = 17
+"""`uavqirl.model.maps.bfs_distance`, once per UAV at load: distances, queue, free cells."""
+MAP_BYTES_PER_CELL = 6
+"""A city map's three layers and their copies."""
+LOS_BYTES_PER_CELL = 8
+"""Line of sight over a map (`uavqirl.model.maps.line_of_sight`): the buildings' heights."""
+LOS_BYTES_PER_CELL_USER = 1
+"""Line of sight over a map: one bool a link."""
+CITYGEN_BYTES_PER_CELL = 40
+"""``uavqirl map generate``: the layers and their copies, the connectivity check (a breadth-first
+distance), then the pixels, their temporaries and Pillow's image."""
 MODEL_BYTES_PER_CELL = 192
 """`uavqirl.model.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
 SHADOWING_BYTES_PER_CELL_USER = 24
@@ -181,6 +195,33 @@ def rate_field_bytes(n_cells: int, n_users: int) -> int:
     return n_cells * CHANNEL_BYTES_PER_CELL_USER * max(n_users, 1)
 
 
+def scenario_bytes(cells: tuple[int, int], n_users: int, n_uavs: int = 1, *,
+                   has_map: bool = False, image_bytes: int = 0,
+                   shadowing: bool | None = None) -> int:
+    """Loading a scenario (`uavqirl.model.scenario.Scenario.load`), from its sizes alone.
+
+    The rate field (`rate_field_bytes`) and its shadowing (``shadowing``: None without any,
+    else whether it is correlated; `shadowing_bytes`), the cell centres, the free cells and the
+    reward field, one breadth-first distance per UAV (``n_uavs``), and over a map its layers
+    and line of sight; a map image is decoded first, alone (``image_bytes``, its peak:
+    `uavqirl.model.maps.png_map_bytes`), so the larger of the two phases counts.
+    """
+    n = cells[0] * cells[1]
+    k = max(n_users, 1)
+    per_cell = LOAD_BYTES_PER_CELL + DISTANCE_BYTES_PER_CELL * max(n_uavs, 1)
+    if has_map:
+        per_cell += MAP_BYTES_PER_CELL + LOS_BYTES_PER_CELL + LOS_BYTES_PER_CELL_USER * k
+    total = n * per_cell + rate_field_bytes(n, n_users)
+    if shadowing is not None:
+        total += shadowing_bytes(cells, n_users, shadowing)
+    return max(total, image_bytes)
+
+
+def citygen_bytes(cells: tuple[int, int]) -> int:
+    """``uavqirl map generate`` over ``cells``: the layout drawn, checked and encoded."""
+    return cells[0] * cells[1] * CITYGEN_BYTES_PER_CELL
+
+
 def shadowing_bytes(cells: tuple[int, int], n_users: int, correlated: bool) -> int:
     """`uavqirl.model.shadowing.shadowing_fields` of a scenario, and the scenario's copies.
 
@@ -304,6 +345,7 @@ __all__ = [
     "MemoryLimitError",
     "agent_bytes",
     "check_memory",
+    "citygen_bytes",
     "count_runs",
     "env_bytes",
     "evaluate_episode_bytes",
@@ -315,6 +357,7 @@ __all__ = [
     "model_kept_bytes",
     "parse_size",
     "planner_bytes",
+    "scenario_bytes",
     "shadowing_bytes",
     "size_text",
     "train_episode_bytes",

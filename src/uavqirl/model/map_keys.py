@@ -1,7 +1,8 @@
 """The city map's keys in a scenario file (``[map]``, docs/maps.md) and the rules they obey.
 
-`read_map` turns the validated ``[map]`` table into a `uavqirl.model.maps.CityMap` (an image
-or cell lists, never both); `check_flight` checks that start and destination are free cells
+`map_image` checks a map image's path and PNG header (before anything is decoded), `read_map`
+turns the validated ``[map]`` table into a `uavqirl.model.maps.CityMap` (an image or cell
+lists, never both); `check_flight` checks that start and destination are free cells
 and that the destination can be reached through free cells within the step budget;
 `map_table` writes a map back as the inline cell lists. The keys themselves (type, unit,
 default, range) are in `uavqirl.model.scenario_format.TABLES`, the map's rules in
@@ -15,14 +16,15 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from uavqirl.model import channel, maps
+from uavqirl.model import channel, maps, png
 from uavqirl.model.energy_keys import check_budget
 from uavqirl.model.scenario_format import ScenarioError, format_value
 
 if TYPE_CHECKING:
     from uavqirl.model.scenario import Scenario
 
-__all__ = ["CELL_LISTS", "check_flight", "default_los_mode", "map_table", "read_map"]
+__all__ = ["CELL_LISTS", "check_flight", "default_los_mode", "map_image", "map_table",
+           "read_map"]
 
 CELL_LISTS = ("buildings", "no_fly", "landing")
 """The keys of ``[map]`` that list cells (the inline form of a map)."""
@@ -40,29 +42,54 @@ def _image_path(source: str, image: str) -> Path:
     return Path(source).parent / path
 
 
+def map_image(source: str, table: Mapping[str, Any], cells: tuple[int, int]
+              ) -> tuple[Path, png.PngHeader] | None:
+    """The ``map.image`` path and its PNG header, checked before anything is decoded.
+
+    None without ``map.image``. Raises `ScenarioError` (key ``map.image``) for an image beside
+    cell lists, a path that is not a regular file, a file that is not a PNG and an image of
+    the wrong size (`uavqirl.model.maps.png_header`); the loader checks what decoding it takes
+    against the memory limit next, before `read_map` decodes it.
+    """
+    if "image" not in table:
+        return None
+    given = [k for k in CELL_LISTS if k in table]
+    if given:
+        raise ScenarioError(
+            source, f"map.image = {format_value(table['image'])}: give either map.image or "
+            f"the cell lists (map.{', map.'.join(CELL_LISTS)}), not both (map.{given[0]} is "
+            "given too)", key="map.image")
+    path = _image_path(source, table["image"])
+    try:
+        return path, maps.png_header(path, cells)
+    except ValueError as err:
+        raise _image_error(source, table, path, err) from None
+
+
+def _image_error(source: str, table: Mapping[str, Any], path: Path, err: ValueError
+                 ) -> ScenarioError:
+    return ScenarioError(source, f"map.image = {format_value(table['image'])}: {err} ({path})",
+                         key="map.image")
+
+
 def read_map(source: str, table: Mapping[str, Any], cells: tuple[int, int]
              ) -> maps.CityMap | None:
     """The scenario's map from its ``[map]`` keys (validated one by one); None without any.
 
-    Raises `ScenarioError` for an image beside cell lists, an unreadable image or one of the
-    wrong size, and a cell outside the grid.
+    Raises `ScenarioError` for an image beside cell lists, a path that is not a regular file,
+    a file that is not a PNG, a corrupt image or one of the wrong size (`map_image`), and a
+    cell outside the grid.
     """
     if not table:
         return None
     height = table.get("building_height_m")
-    if "image" in table:
-        given = [k for k in CELL_LISTS if k in table]
-        if given:
-            raise ScenarioError(
-                source, f"map.image = {format_value(table['image'])}: give either map.image or "
-                f"the cell lists (map.{', map.'.join(CELL_LISTS)}), not both (map.{given[0]} is "
-                "given too)", key="map.image")
-        path = _image_path(source, table["image"])
+    image = map_image(source, table, cells)
+    if image is not None:
+        path = image[0]
         try:
             city = maps.read_png(path, cells)
         except ValueError as err:
-            raise ScenarioError(source, f"map.image = {format_value(table['image'])}: {err} "
-                                f"({path})", key="map.image") from None
+            raise _image_error(source, table, path, err) from None
         return maps.CityMap(city.buildings, city.no_fly, city.landing, height)
     try:
         return maps.CityMap.from_cells(cells, table.get("buildings", ()),

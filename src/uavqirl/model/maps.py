@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import io
 import math
-from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from uavqirl.model import png
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+from uavqirl.model.limits import check_memory
 
 __all__ = [
     "UNREACHABLE",
@@ -35,6 +36,8 @@ __all__ = [
     "bfs_distance",
     "line_of_sight",
     "png_bytes",
+    "png_header",
+    "png_map_bytes",
     "png_pixels",
     "read_png",
 ]
@@ -150,28 +153,51 @@ class CityMap:
 # ---------------------------------------------------------------------------------------------
 # The PNG convention
 # ---------------------------------------------------------------------------------------------
+def png_header(path: str | Path, cells: tuple[int, int]) -> png.PngHeader:
+    """The header of a map's PNG, checked before anything is decoded (`uavqirl.model.png`).
+
+    Raises ValueError for a path that is not a regular file (a FIFO, a device, a folder: not
+    opened for reading), a file that is not a PNG (whatever its name), a malformed header, and
+    an image that is not N1 pixels wide and N2 high (``cells`` = (N1, N2), both sizes named).
+    """
+    header = png.read_header(path)
+    if (header.width, header.height) != (cells[0], cells[1]):
+        raise ValueError(f"the image is {header.width} x {header.height} pixels (width x "
+                         f"height) but the grid is {cells[0]} x {cells[1]} cells (N1 x N2); "
+                         "they must be equal")
+    return header
+
+
 def read_png(path: str | Path, cells: tuple[int, int]) -> CityMap:
     """The map of a PNG image (red: no-fly, green: building, blue: landing; north-up).
 
     The image must be N1 pixels wide and N2 pixels high (``cells`` = (N1, N2)); pixel (row r,
-    column c) is cell (ix = c, iy = N2 - 1 - r). A palette, grey or alpha image is read as its
-    RGB colours. Raises ValueError for an unreadable file or a wrong size (naming both sizes);
-    the map's buildings have no height (set it with ``dataclasses.replace``).
+    column c) is cell (ix = c, iy = N2 - 1 - r). A layer is set where its channel's sample is
+    nonzero at the image's bit depth; a grey sample is its own red, green and blue, a palette
+    index its entry's, and alpha is ignored (`uavqirl.model.png`). Raises ValueError for a file
+    that is not a regular file or not a PNG, a corrupt one, a wrong size (naming both sizes)
+    and, before decoding, `uavqirl.model.limits.MemoryLimitError` for an image whose decoding
+    exceeds the memory limit; the map's buildings have no height (set it with
+    ``dataclasses.replace``).
     """
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as image:
-            size = image.size
-            rgb = np.asarray(image.convert("RGB"))
-    except (OSError, UnidentifiedImageError) as err:
-        raise ValueError(f"cannot read the image: {err}") from None
-    if size != (cells[0], cells[1]):
-        raise ValueError(f"the image is {size[0]} x {size[1]} pixels (width x height) but the "
-                         f"grid is {cells[0]} x {cells[1]} cells (N1 x N2); they must be equal")
+    header = png_header(path, cells)
+    check_memory(png_map_bytes(header), str(path),
+                 f"decoding the {header.width} x {header.height} image")
+    rgb = png.channels_set(path, header)
     # rgb[r, c] is cell (c, N2 - 1 - r): the layer [ix][iy] is the channel flipped and transposed.
-    layers = {name: rgb[::-1, :, ch].T != 0 for name, ch in _CHANNEL.items()}
-    return CityMap(**layers)
+    def layer(name: str) -> BoolArray:
+        return rgb[::-1, :, _CHANNEL[name]].T
+
+    return CityMap(layer("buildings"), layer("no_fly"), layer("landing"))
+
+
+def png_map_bytes(header: png.PngHeader) -> int:
+    """What `read_png` allocates at its peak, from the header alone.
+
+    The decoding (`uavqirl.model.png.decode_bytes`) and the map's layers (a byte a cell each,
+    and their copies).
+    """
+    return png.decode_bytes(header) + 6 * header.width * header.height
 
 
 def png_pixels(city_map: CityMap) -> np.ndarray:
@@ -205,31 +231,50 @@ def bfs_distance(free: BoolArray, target: tuple[int, int]) -> IntArray:
     ``target`` included, must be free (``free[ix, iy]``). A blocked cell, and a free cell from
     which ``target`` cannot be reached, get `UNREACHABLE`; so does every cell when ``target``
     itself is blocked. On a grid where every cell is free this is the Manhattan distance, which
-    is then computed in closed form.
+    is then computed in closed form. Allocates at most 17 bytes a cell (the distances, the
+    queue, a copy of ``free``: `uavqirl.model.limits.DISTANCE_BYTES_PER_CELL`).
     """
     free = np.asarray(free, dtype=np.bool_)
     n1, n2 = free.shape
     tx, ty = target
     if free.all():
-        ix, iy = np.meshgrid(np.arange(n1), np.arange(n2), indexing="ij")
-        return (np.abs(ix - tx) + np.abs(iy - ty)).astype(np.int64)
+        return (np.abs(np.arange(n1, dtype=np.int64) - tx)[:, None]
+                + np.abs(np.arange(n2, dtype=np.int64) - ty)[None, :])
     dist = np.full(n1 * n2, UNREACHABLE, dtype=np.int64)
-    if not free[tx, ty]:
-        return dist.reshape(n1, n2)
-    open_ = free.ravel()
-    start = tx * n2 + ty
+    if free[tx, ty]:
+        _bfs(np.ascontiguousarray(free).ravel(), n1, n2, tx * n2 + ty, dist,
+             np.empty(n1 * n2, dtype=np.int64))
+    return dist.reshape(n1, n2)
+
+
+@numba.njit(cache=True)
+def _bfs(open_: np.ndarray, n1: int, n2: int, start: int, dist: np.ndarray, queue: np.ndarray
+         ) -> None:  # pragma: no cover - compiled
+    """Breadth-first from ``start`` over the flat cells ``open_``, into ``dist``.
+
+    ``queue`` holds each cell once (a cell is queued when its distance is set).
+    """
     dist[start] = 0
-    queue = deque([start])
-    while queue:
-        c = queue.popleft()
-        ix, iy = divmod(c, n2)
+    queue[0] = start
+    head, tail = 0, 1
+    while head < tail:
+        c = queue[head]
+        head += 1
+        ix, iy = c // n2, c % n2
         d = dist[c] + 1
-        for nb, ok in ((c + n2, ix + 1 < n1), (c - n2, ix > 0), (c + 1, iy + 1 < n2),
-                       (c - 1, iy > 0)):
+        for k in range(4):
+            if k == 0:
+                nb, ok = c + n2, ix + 1 < n1
+            elif k == 1:
+                nb, ok = c - n2, ix > 0
+            elif k == 2:
+                nb, ok = c + 1, iy + 1 < n2
+            else:
+                nb, ok = c - 1, iy > 0
             if ok and open_[nb] and dist[nb] == UNREACHABLE:
                 dist[nb] = d
-                queue.append(nb)
-    return dist.reshape(n1, n2)
+                queue[tail] = nb
+                tail += 1
 
 
 # ---------------------------------------------------------------------------------------------

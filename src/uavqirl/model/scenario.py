@@ -32,7 +32,7 @@ from uavqirl.model.energy_keys import (
 )
 from uavqirl.model.map_keys import default_los_mode, map_table, read_map
 from uavqirl.model.preset_files import preset_names, preset_text, read_source
-from uavqirl.model.scenario_checks import RATE_LIMIT, check_rates
+from uavqirl.model.scenario_checks import RATE_LIMIT, check_load_memory, check_rates
 from uavqirl.model.scenario_format import (
     FORMULATIONS,
     OPTIONAL_TABLES,
@@ -521,6 +521,7 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
+    check_load_memory(source, values, len(users), tables["map"])  # before anything large
     city_map = read_map(source, tables["map"], values["cells"])
     check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source,
                        has_map=city_map is not None)

@@ -1,36 +1,70 @@
-"""The loader's last check: a scenario's rates, arrival bonus and largest return are usable.
+"""The loader's size check, first, and its last check, that the rates are usable.
 
-`check_rates` computes the rate field (its size checked against the memory limit first) and
-refuses, with a one-line `ScenarioError`, a field, a bonus or a largest return that is not
-finite or exceeds `RATE_LIMIT` (in bit/s x steps and in the learners' units).
+`check_load_memory` estimates, from the sizes alone and before anything large is allocated
+(a map image decoded, the distances through free cells, the rate field), what loading the
+scenario takes (`uavqirl.model.limits.scenario_bytes`) and refuses it over the memory limit
+with a one-line `ScenarioMemoryError`. `check_rates` computes the rate field and refuses, with a
+one-line `ScenarioError`, a field, a bonus or a largest return that is not finite or exceeds
+`RATE_LIMIT` (in bit/s x steps and in the learners' units).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uavqirl.model import channel, shadowing
-from uavqirl.model.limits import (
-    MemoryLimitError,
-    check_memory,
-    rate_field_bytes,
-    shadowing_bytes,
-)
+from uavqirl.model import channel, maps, shadowing
+from uavqirl.model.limits import MemoryLimitError, check_memory, grid_where, scenario_bytes
+from uavqirl.model.map_keys import map_image
 from uavqirl.model.scenario_format import ScenarioError, format_value
+from uavqirl.model.uav_keys import uav_points
 
 if TYPE_CHECKING:
     from uavqirl.model.scenario import Scenario
 
-__all__ = ["RATE_LIMIT", "check_rates"]
+__all__ = ["RATE_LIMIT", "ScenarioMemoryError", "check_load_memory", "check_rates"]
 
 RATE_LIMIT = 1e150
 """The largest rate, bonus or return (bit/s) a scenario may give; far above any physical rate.
 
 Well inside float range, so that sums of returns, the learners' updates and the squares of
 returns in statistics cannot overflow."""
+
+
+class ScenarioMemoryError(ScenarioError, MemoryLimitError):
+    """Loading a scenario would exceed the memory limit.
+
+    Both a `ScenarioError` (``source``, ``key`` = ``area.cells``) and a
+    `uavqirl.model.limits.MemoryLimitError`.
+    """
+
+
+def check_load_memory(source: str, values: Mapping[str, Any], n_users: int,
+                      map_table: Mapping[str, Any]) -> None:
+    """Refuse, before anything large is allocated, a scenario too large to load.
+
+    ``values`` are the scenario's validated fields (``cells``, ``start_m``, the shadowing's),
+    ``map_table`` its ``[map]`` keys. A map image's path and header are checked first
+    (`uavqirl.model.map_keys.map_image`: a regular file, a PNG, the grid's size), then the
+    estimate (`uavqirl.model.limits.scenario_bytes`) against the memory limit: a
+    `ScenarioMemoryError` naming ``area.cells``.
+    """
+    cells = values["cells"]
+    image = map_image(source, map_table, cells)
+    shadow = None if values["shadowing_db"] == 0 else values["shadowing_correlation_m"] > 0
+    estimate = scenario_bytes(cells, n_users, len(uav_points(values["start_m"])),
+                              has_map=bool(map_table), shadowing=shadow,
+                              image_bytes=0 if image is None else maps.png_map_bytes(image[1]))
+    n_cells = cells[0] * cells[1]
+    what = f"the rate field of {n_cells} cells and {n_users} users"
+    what += ", the distances through free cells" + (" and the map" if map_table else "")
+    try:
+        check_memory(estimate, grid_where(source, cells), f"loading the scenario ({what})")
+    except MemoryLimitError as err:
+        raise ScenarioMemoryError(source, str(err)[len(source) + 2:], key="area.cells") from None
 
 
 def _steps_rule(s: Scenario) -> str:
@@ -51,16 +85,8 @@ def check_rates(s: Scenario, source: str) -> None:
 
     Finite but extreme geometry or radio values (a near-zero altitude or carrier, huge powers
     against tiny noise) would otherwise give infinite rates that every later step trips over.
+    The rate field's size was checked before (`check_load_memory`).
     """
-    n_cells = s.cells[0] * s.cells[1]
-    try:  # the rate field is computed here, at load: its size is checked before it is
-        shadow = 0 if s.shadowing_db == 0 else shadowing_bytes(
-            s.cells, len(s.users), s.shadowing_correlation_m > 0)
-        check_memory(rate_field_bytes(n_cells, len(s.users)) + shadow,
-                     f"area.cells = {format_value(list(s.cells))}",
-                     f"the rate field of {n_cells} cells and {len(s.users)} users")
-    except MemoryLimitError as err:
-        raise ScenarioError(source, str(err), key="area.cells") from None
     limit = f"must be finite and at most {RATE_LIMIT:g} bit/s"
     hint = ("(an extreme uav.altitude_m, channel.carrier_hz, or the user's position_m, power_w, "
             "noise_w or bandwidth_hz)")
