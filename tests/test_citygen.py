@@ -122,6 +122,10 @@ def test_map_generate_writes_the_generators_png(capsys: pytest.CaptureFixture[st
     (["--out", "NOWHERE/m.png"], ["--out NOWHERE/m.png", "does not exist"]),
     (["--out", "m.txt"], ["--out m.txt", ".png"]),
     (["--kind", "downtown"], ["--kind", "downtown"]),
+    (["--cells", "1000000000", "1000000000"],
+     ["--cells 1000000000 1000000000", "generating the map", "memory limit"]),
+    pytest.param(["--out", "/proc/o.png"], ["--out /proc/o.png", "cannot write to the folder"],
+                 marks=pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="/proc")),
 ])
 def test_map_generate_bad_input_exits_2(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                                         monkeypatch: pytest.MonkeyPatch, args: list[str],
@@ -135,6 +139,38 @@ def test_map_generate_bad_input_exits_2(capsys: pytest.CaptureFixture[str], tmp_
     code, out, err = run(capsys, *argv)
     assert_one_error_line(code, out, err, *needles)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_map_generate_obeys_the_memory_limit(capsys: pytest.CaptureFixture[str],
+                                            tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("UAVQIRL_MEMORY_LIMIT", "100MB")
+    out = tmp_path / "m.png"
+    code, text, err = run(capsys, "map", "generate", "--kind", "mixed", "--cells", "3000",
+                          "3000", "--out", str(out))
+    assert_one_error_line(code, text, err, "--cells 3000 3000", "UAVQIRL_MEMORY_LIMIT=100MB")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("kind", MAP_KINDS)
+def test_map_generate_estimate(kind: str) -> None:
+    import gc
+    import tracemalloc
+
+    from uavqirl.model.limits import citygen_bytes
+
+    def generate_and_encode() -> None:
+        maps.png_bytes(generate_map(kind, (400, 300), 5))
+
+    generate_and_encode()  # warm: imports, compiled search
+    gc.collect()
+    tracemalloc.start()
+    try:
+        generate_and_encode()
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert 1.0 <= citygen_bytes((400, 300)) / peak <= 2.0
 
 
 # ---------------------------------------------------------------------------------------------

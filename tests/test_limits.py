@@ -114,6 +114,33 @@ def test_plan_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
                    "needs about", "GiB", "memory limit", "RLIMIT_AS")
 
 
+@pytest.mark.parametrize(("n", "env"), [(20000, {}), (5000, {limits.MEMORY_LIMIT_ENV: "100MB"})])
+def test_a_huge_grid_is_refused_before_its_distances(tmp_path: Path, n: int,
+                                                     env: dict[str, str]) -> None:
+    # The distances through free cells (and the map) come before the rate field at load: the
+    # estimate of the whole load is checked before either, with room for neither in the child.
+    big = grid_scenario(tmp_path, n, 4 * n, users=1)
+    code = textwrap.dedent(f"""
+        import resource
+        from uavqirl.model.limits import MemoryLimitError
+        from uavqirl.model.scenario import Scenario
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        try:
+            Scenario.load({str(big)!r})
+        except MemoryLimitError as err:
+            grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+            print("refused", grown, err)
+            sys.exit(3)
+    """)
+    res = run_limited("-c", code, env=env)
+    assert res.returncode == 3, res.stderr
+    assert f"area.cells = [{n}, {n}]" in res.stdout
+    assert "loading the scenario" in res.stdout
+    assert int(res.stdout.split()[1]) < 64 * 1024  # kB: nothing large was allocated
+    validate = run_limited("scenario", "validate", str(big), env=env)
+    assert_refused(validate, str(big), f"area.cells = [{n}, {n}]", "memory limit")
+
+
 def test_a_raised_limit_is_still_capped_by_the_address_space(tmp_path: Path) -> None:
     big = grid_scenario(tmp_path, 2000, 4000)
     res = run_limited("plan", str(big), "--objective", "esutr",
@@ -369,6 +396,48 @@ def test_train_estimate(tmp_path: Path, algorithm: str, episodes: int) -> None:
                 + limits.planner_bytes(n, m) + limits.model_bytes(n)
                 + limits.model_kept_bytes(n))
     ratio = estimate / _peak(lambda: train(sc, algorithm, episodes))
+    assert 1.0 <= ratio <= FACTOR, ratio
+
+
+def _map_scenario(tmp_path: Path, n: int, users: int, image: bool) -> Path:
+    """An n x n grid over a generated city (its image or its cell lists), Al-Hourani "urban"
+    (line of sight from the map: los = "map")."""
+    from uavqirl.model.citygen import generate_map
+    from uavqirl.model.map_keys import map_table
+    from uavqirl.model.maps import png_bytes
+
+    city = generate_map("mixed", (n, n), 1)
+    text = grid_scenario(tmp_path, n, 4 * n, users).read_text().replace(
+        "carrier_hz = 2e9", 'model = "al-hourani"\nenvironment = "urban"\ncarrier_hz = 2e9')
+    text = text.replace(f"start_m = [10, {20 * n - 10}]", "start_m = [10, 10]").replace(
+        f"destination_m = [{20 * n - 10}, 10]", f"destination_m = [{20 * n - 10}, {20 * n - 10}]")
+    if image:
+        (tmp_path / "city.png").write_bytes(png_bytes(city))
+        text += '[map]\nimage = "city.png"\nbuilding_height_m = 40\n'
+    else:
+        cells = map_table(city)
+        text += "[map]\nbuilding_height_m = 40\n" + "".join(
+            f"{k} = {v}\n" for k, v in cells.items())
+    path = tmp_path / f"city-{n}-{users}-{image}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(("n", "users", "city"), [(200, 1, None), (150, 10, None),
+                                                  (200, 1, "image"), (150, 8, "lists")])
+def test_load_estimate(tmp_path: Path, n: int, users: int, city: str | None) -> None:
+    from uavqirl.model.maps import png_header, png_map_bytes
+
+    path = (grid_scenario(tmp_path, n, 4 * n, users) if city is None
+            else _map_scenario(tmp_path, n, users, city == "image"))
+    import tomllib
+
+    data = tomllib.loads(path.read_text())  # parsed outside: the text's size, not the grid's
+    Scenario.from_dict(data, source=str(path))  # warm: imports, compiled kernels
+    image = png_map_bytes(png_header(tmp_path / "city.png", (n, n))) if city == "image" else 0
+    estimate = limits.scenario_bytes((n, n), users, has_map=city is not None,
+                                     image_bytes=image)
+    ratio = estimate / _peak(lambda: Scenario.from_dict(data, source=str(path)))
     assert 1.0 <= ratio <= FACTOR, ratio
 
 

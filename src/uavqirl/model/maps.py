@@ -194,10 +194,10 @@ def read_png(path: str | Path, cells: tuple[int, int]) -> CityMap:
 def png_map_bytes(header: png.PngHeader) -> int:
     """What `read_png` allocates at its peak, from the header alone.
 
-    The decoding (`uavqirl.model.png.decode_bytes`) and the map's layers (a byte a cell each,
-    and their copies).
+    The decoding (`uavqirl.model.png.decode_bytes`); the map's layers and their copies (six
+    bytes a cell) come after the inflated data is gone, and take less.
     """
-    return png.decode_bytes(header) + 6 * header.width * header.height
+    return png.decode_bytes(header)
 
 
 def png_pixels(city_map: CityMap) -> np.ndarray:

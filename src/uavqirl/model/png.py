@@ -39,7 +39,7 @@ _COLOUR_TYPES = {0: (1, (1, 2, 4, 8, 16)), 2: (3, (8, 16)), 3: (1, (1, 2, 4, 8))
                  4: (2, (8, 16)), 6: (4, (8, 16))}  # colour type: samples a pixel, bit depths
 _ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2),
           (0, 1, 1, 2))  # (x0, y0, dx, dy) of the seven passes
-_PIECE = 1 << 20  # bytes read (and inflated) at a time
+_PIECE = 1 << 16  # bytes read (and inflated) at a time
 
 
 @dataclass(frozen=True)
@@ -150,9 +150,12 @@ def _refuse_format(head: bytes) -> PngHeader:
 def decode_bytes(header: PngHeader) -> int:
     """An upper bound of what `channels_set` allocates at its peak, from the header alone."""
     n = header.width * header.height
-    # the inflated data and the pieces on their way; the result, a pass's samples (a byte
-    # each) and its channels (three bools, four for grey)
-    return header.raw_bytes() + 3 * _PIECE + n * (header.samples + 8)
+    # The inflated data and the pieces on their way; the result and a pass's channels (three
+    # bools each), with a margin; a 16-bit sample's two bytes merged (a byte a sample), grey
+    # compared (a bool), low depths unpacked (a byte and a temporary).
+    extra = header.samples if header.bit_depth == 16 else 0
+    extra += (header.colour_type in (0, 4)) + 2 * (header.bit_depth < 8)
+    return header.raw_bytes() + 3 * _PIECE + n * (8 + extra)
 
 
 def channels_set(path: str | Path, header: PngHeader) -> BoolArray:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uavqirl.model import channel, maps, shadowing
-from uavqirl.model.limits import MemoryLimitError, check_memory, grid_where, scenario_bytes
+from uavqirl.model.limits import MemoryLimitError, check_memory, scenario_bytes
 from uavqirl.model.map_keys import map_image
 from uavqirl.model.scenario_format import ScenarioError, format_value
 from uavqirl.model.uav_keys import uav_points
@@ -62,9 +62,10 @@ def check_load_memory(source: str, values: Mapping[str, Any], n_users: int,
     what = f"the rate field of {n_cells} cells and {n_users} users"
     what += ", the distances through free cells" + (" and the map" if map_table else "")
     try:
-        check_memory(estimate, grid_where(source, cells), f"loading the scenario ({what})")
-    except MemoryLimitError as err:
-        raise ScenarioMemoryError(source, str(err)[len(source) + 2:], key="area.cells") from None
+        check_memory(estimate, f"area.cells = {format_value(list(cells))}",
+                     f"loading the scenario ({what})")
+    except MemoryLimitError as err:  # over the limit, or the limit's setting malformed
+        raise ScenarioMemoryError(source, str(err), key="area.cells") from None
 
 
 def _steps_rule(s: Scenario) -> str:
