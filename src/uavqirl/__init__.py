@@ -100,6 +100,7 @@ MOVED: dict[str, str] = {
     "uavqirl.model.energy": "uavqirl.model.world.energy",
     "uavqirl.model.maps": "uavqirl.model.world.maps",
     "uavqirl.model.citygen": "uavqirl.model.world.citygen",
+    "uavqirl.model.png": "uavqirl.model.world.png",
     "uavqirl.model.mdp": "uavqirl.model.uav.mdp",
     "uavqirl.model.env": "uavqirl.model.uav.env",
     "uavqirl.model.team": "uavqirl.model.teams.team",

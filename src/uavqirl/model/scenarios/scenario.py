@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.model.scenarios.checks import RATE_LIMIT, check_rates
+from uavqirl.model.scenarios.checks import RATE_LIMIT, check_load_memory, check_rates
 from uavqirl.model.scenarios.energy_keys import (
     ROTARY_WING,
     read_rotary_wing,
@@ -530,6 +530,7 @@ def _build(data: Mapping[str, Any], source: str, default_name: str) -> Scenario:
     # Every attribute from its key; an optional key left out takes its default from TABLES.
     values = {k.field: tables[t].get(k.name, k.default) for t in SCENARIO_TABLES
               for k in TABLES[t]}
+    check_load_memory(source, values, len(users), tables["map"])  # before anything large
     city_map = read_map(source, tables["map"], values["cells"])
     check_channel_keys(data["channel"], data["uav"].get("altitude_m"), source,
                        has_map=city_map is not None)
