@@ -684,3 +684,34 @@ def test_a_name_with_escape_codes_is_refused_not_printed(capsys: pytest.CaptureF
     assert_one_error_line(code, out, err, "name = ", "must not contain control characters")
     assert "\x1b" not in err
     assert "\x07" not in err
+
+
+# ---------------------------------------------------------------------------------------------
+# reproduce's terminal summary
+# ---------------------------------------------------------------------------------------------
+def test_reproduce_summary_medians_count_never_as_infinity(tmp_path: Path) -> None:
+    """The summary's medians of episodes to θ follow the report's rule: a seed that never
+    reaches θ (null in runs.parquet) counts as +inf, an even count averages the middle two;
+    the expected cells are worked by hand."""
+    import pandas as pd
+
+    from uavqirl.cli.experiment_commands import reproduce_summary
+
+    greedy = {"qirl": [1400, 1501, None, 1300], "qlearning-egreedy": [60, None, None, None]}
+    behaviour = {"qirl": [None, None, 10, 20], "qlearning-egreedy": [5, 7, 9, 11]}
+    rows = [{"scenario": "s", "formulation": "paper", "algorithm": a, "seed": i,
+             "quality": 0.5, "reached": False, "wall_s": 1.0,
+             "greedy_episodes": greedy[a][i], "behaviour_episodes": behaviour[a][i]}
+            for a in greedy for i in range(4)]
+    frame = pd.DataFrame(rows).astype({"greedy_episodes": "Int64",
+                                       "behaviour_episodes": "Int64"})
+    frame.to_parquet(tmp_path / "runs.parquet")
+    text = reproduce_summary({"directory": str(tmp_path), "runs": 8, "ran": 8, "skipped": 0,
+                              "total_wall_s": 1.0, "report_md": "r.md", "report_html": "r.html"})
+    lines = {line.split()[2]: line for line in text.splitlines()[1:3]}
+    # qirl greedy: 1300, 1400, 1501, inf -> (1400 + 1501) / 2; behaviour: 10, 20, inf, inf
+    assert "1450.5 (3/4 reached)" in lines["qirl"]
+    assert "never (2/4 reached)" in lines["qirl"]
+    # ε-greedy greedy: 60, inf, inf, inf -> never; behaviour 5, 7, 9, 11 -> 8
+    assert "never (1/4 reached)" in lines["qlearning-egreedy"]
+    assert "8 (4/4 reached)" in lines["qlearning-egreedy"]

@@ -9,6 +9,7 @@ grid, simulated here with the paper's rules typed in again.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import itertools
 import json
 import math
@@ -205,18 +206,19 @@ def test_report_tables_equal_the_data(built: tuple[rp.ReportData, rp.ReportPaths
     data, paths = built
     text = paths.markdown.read_text(encoding="utf-8")
     runs = data.runs
-    expected_ett = {"qirl": "20", "qirl-grover": "20", "qlearning-egreedy": "90",
-                    "qlearning-boltzmann": "50"}
+    # medians over the 5 seeds, never as +inf: sorted SLOW_ETT is 70, 80, 90, 100, never
+    expected_ett = {"qirl": "20 (5/5 reached)", "qirl-grover": "20 (5/5 reached)",
+                    "qlearning-egreedy": "90 (4/5 reached)",
+                    "qlearning-boltzmann": "50 (5/5 reached)"}
     for formulation in ("paper", "arrive"):
         table = markdown_table(text, f"tiny · {formulation}")
-        assert table["__header__"][2] == "episodes to q ≥ 0.9 (median)"
+        assert table["__header__"][2] == "episodes to q ≥ 0.9 (median; seeds reached)"
         for algorithm in ALGORITHMS:
             row = table[LABELS[algorithm]]
             r = runs[(runs["algorithm"] == algorithm) & (runs["formulation"] == formulation)]
             assert row[1] == "5"
             assert row[2] == expected_ett[algorithm]
-            ett = SLOW_ETT if algorithm == "qlearning-egreedy" else FAST_ETT
-            assert row[3] == f"{sum(e is not None for e in ett)}/5"
+            row = row[:3] + row[2:]  # the columns below as they were numbered
             mean, half = numbers(row[4])
             final = r["final_return"].to_numpy()
             assert mean == pytest.approx(final.mean(), rel=1e-3)
@@ -245,8 +247,24 @@ def test_never_reaching_seeds_show_as_never(tiny: Scenario, tmp_path: Path) -> N
     assert list(boltz.episodes_to_threshold) == [math.inf] * 3 + [30.0, math.inf]
     text = rp.build_report(data, tmp_path).markdown.read_text(encoding="utf-8")
     row = markdown_table(text, "tiny · paper")[LABELS["qlearning-boltzmann"]]
-    assert row[2] == f"never (> {BUDGET})"
-    assert row[3] == "1/5"
+    assert row[2] == "never (1/5 reached)"
+
+
+@pytest.mark.slow
+def test_an_even_count_of_seeds_takes_the_mean_of_the_middle_two(tiny: Scenario,
+                                                                  tmp_path: Path) -> None:
+    # seed 4 left out: ε-greedy's 20, 30, never, 40 -> sorted 20, 30, 40, +inf -> 35;
+    # Boltzmann's 30, never, never, 50 -> 30, 50, +inf, +inf -> (50 + inf) / 2: never
+    data = make_data(tiny, ett={"qlearning-egreedy": [20, 30, None, 40, 90],
+                                "qlearning-boltzmann": [30, None, None, 50, 60]})
+    keep = {name: frame[frame["seed"] != 4] for name, frame in
+            (("episodes", data.episodes), ("checkpoints", data.checkpoints),
+             ("runs", data.runs))}
+    data = dataclasses.replace(data, **keep)
+    text = rp.build_report(data, tmp_path).markdown.read_text(encoding="utf-8")
+    table = markdown_table(text, "tiny · paper")
+    assert table[LABELS["qlearning-egreedy"]][2] == "35 (3/4 reached)"
+    assert table[LABELS["qlearning-boltzmann"]][2] == "never (2/4 reached)"
 
 
 def test_threshold_is_the_same_for_every_learner(tiny: Scenario) -> None:
@@ -396,6 +414,35 @@ def test_verdict_numbers_and_rules_in_the_report(built: tuple[rp.ReportData, rp.
     assert c1.p_value == pytest.approx(test.pvalue)
     assert c1.ratio == pytest.approx(20 / 90)
     assert f"| {test.pvalue:.3g} |" in text
+
+
+def test_verdict_details_show_medians_whole_with_the_seeds_reached(
+        built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    """A median of episodes in the details is shown as the report's tables show it: not cut
+    to four digits (1450.5, 12345), 'never' for +inf (null), with the seeds that reached."""
+    from uavqirl.reporting.claims import claim_rules
+    from uavqirl.reporting.document import Document, to_markdown
+    from uavqirl.reporting.verdicts import verdicts_section
+
+    _, paths = built
+    records = json.loads(paths.verdicts.read_text(encoding="utf-8"))
+    for r in records:
+        if (r["claim"], r["formulation"], r["metric"], r["threshold"]) == (
+                "C1", "paper", "greedy", 0.9):
+            r.update(median_a=1450.5, reaching_a=3, n_a=4, median_b=None, reaching_b=1, n_b=4)
+        if (r["claim"], r["formulation"], r["metric"], r["threshold"]) == (
+                "C2", "paper", "greedy", 0.9):
+            r.update(median_a=12345.0, reaching_a=4, n_a=4)
+    doc = Document()
+    verdicts_section(doc, records, alpha=0.05, rules=claim_rules())
+    text = to_markdown(doc)
+    c1 = text.split("### C1:", 1)[1].split("### C2:", 1)[0]
+    (row,) = [ln for ln in c1.splitlines() if ln.startswith("| tiny · paper | greedy |")]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[4:6] == ["1450.5 (3/4 reached)", "never (1/4 reached)"]
+    c2 = text.split("### C2:", 1)[1].split("### C3:", 1)[0]
+    (row,) = [ln for ln in c2.splitlines() if ln.startswith("| tiny · paper | greedy |")]
+    assert [c.strip() for c in row.strip("|").split("|")][4] == "12345 (4/4 reached)"
 
 
 def test_verdicts_json_is_strict_and_has_every_field(
@@ -579,3 +626,4 @@ def test_missing_columns_are_named(tiny: Scenario, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"runs: missing column.*wall_s"):
         rp.build_report(bad, tmp_path)
     assert list(tmp_path.iterdir()) == []
+

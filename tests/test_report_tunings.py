@@ -59,6 +59,14 @@ def test_the_rows_are_the_medians_of_what_the_runs_recorded(both: Path) -> None:
         for key, column in (("behaviour", "behaviour_episodes"), ("greedy", "greedy_episodes")):
             recorded = [math.inf if pd.isna(v) else float(v) for v in g[column]]
             assert r[key] == _median(recorded), (r, key)
+            assert r[f"{key}_reached"] == sum(map(math.isfinite, recorded))
+    # the section shows each median with the seeds that reached θ, 'never' for +inf
+    report = (both / "report.md").read_text(encoding="utf-8")
+    section = report.split("## Tuned and paper-faithful hyperparameters", 1)[1]
+    for r in rows:
+        cells = [("never" if math.isinf(r[k]) else f"{r[k]:g}")
+                 + f" ({r[f'{k}_reached']}/{r['seeds']} reached)" for k in ("behaviour", "greedy")]
+        assert f"| {cells[0]} | {cells[1]} |" in section, (r, cells)
     # in the report's order: paper before arrive, tuned before paper within a learner
     order = [(r["formulation"], r["tuning"]) for r in rows if r["algorithm"] == "qirl"]
     assert order == [("paper", "tuned"), ("paper", "paper"), ("arrive", "tuned"),

@@ -362,9 +362,9 @@ def test_report_tables_are_the_data(base: tuple[Path, dict[str, Any]]) -> None:
                 hit = c.loc[c["quality"] >= 0.9, "episode"]
                 per_seed.append(float(hit.min()) if not hit.empty else math.inf)
             median = float(np.median(per_seed))
-            cell = row["episodes to q ≥ 0.9 (median)"]
-            assert cell == (f"never (> {EPISODES})" if math.isinf(median) else f"{median:g}")
-            assert row["seeds reaching q ≥ 0.9"] == f"{sum(map(math.isfinite, per_seed))}/{n}"
+            cell = row["episodes to q ≥ 0.9 (median; seeds reached)"]
+            assert cell == ("never" if math.isinf(median) else f"{median:g}") \
+                + f" ({sum(map(math.isfinite, per_seed))}/{n} reached)"
             final = mine["final_return"].to_numpy()
             half = stats.t.ppf(0.975, n - 1) * final.std(ddof=1) / math.sqrt(n)
             mean_text, half_text = row["final return (mean ± 95% CI)"].split(" ± ")

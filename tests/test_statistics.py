@@ -206,3 +206,41 @@ def test_intervals_match_tables_and_scipy() -> None:
     assert (d, lo, hi) == pytest.approx((x.mean() - y.mean(), ci.low, ci.high))
     assert st.welch_interval([1, 1, 1], [0.5, 0.5]) == (0.5, 0.5, 0.5)
 
+
+
+# ---------------------------------------------------------------------------------------------
+# Medians of episodes to threshold: "never" is +inf, an even count averages the middle two
+# ---------------------------------------------------------------------------------------------
+INF = math.inf
+
+
+@pytest.mark.parametrize(("values", "median", "reached", "text"), [
+    # odd count, one never: sorted 1400, 1500, inf -> the middle one
+    ([1500, INF, 1400], 1500.0, 2, "1500 (2/3 reached)"),
+    # odd count, most never: the median is never
+    ([INF, 30, INF], INF, 1, "never (1/3 reached)"),
+    # even count: sorted 1300, 1400, 1501, inf -> (1400 + 1501) / 2, not truncated
+    ([1400, 1501, INF, 1300], 1450.5, 3, "1450.5 (3/4 reached)"),
+    # even count with +inf among the middle two: (200 + inf) / 2 = +inf
+    ([100, INF, INF, 200], INF, 2, "never (2/4 reached)"),
+    # even count, all reached
+    ([20, 30, 70, 40], 35.0, 4, "35 (4/4 reached)"),
+    # NaN is no figure (a seed without checkpoints): left out, not "never"
+    ([math.nan, 10, 21], 15.5, 2, "15.5 (2/2 reached)"),
+    ([], math.nan, 0, "—"),
+])
+def test_episodes_median_counts_never_as_infinity(values: list[float], median: float,
+                                                  reached: int, text: str) -> None:
+    got = st.episodes_median(values)
+    assert (got.median == median) or (math.isnan(median) and math.isnan(got.median))
+    assert got.reached == reached
+    assert got.text == text
+
+
+def test_never_as_inf_reads_null_as_never() -> None:
+    import pandas as pd
+
+    column = pd.Series([60, None, None], dtype="Int64")  # the runs table: null is never
+    assert st.never_as_inf(column).tolist() == [60.0, INF, INF]
+    assert st.never_as_inf([None, 5.0, math.nan]).tolist() == [INF, 5.0, INF]
+    assert st.episodes_median(st.never_as_inf(column)).text == "never (1/3 reached)"

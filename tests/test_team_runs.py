@@ -392,6 +392,19 @@ def test_reproduce_writes_the_team_report(team_file: Path, tmp_path: Path) -> No
     assert "team_optimum_tiny-team_arrive.png" in figures
     assert "team_trajectories_tiny-team_paper_qirl.png" in figures
     assert (out / "report.html").is_file()
+    # each median of episodes to θ with a seed that never reaches it (null) as +inf, worked
+    # here by hand
+    for formulation in ("paper", "arrive"):
+        section = text.split(f"### tiny-team · {formulation}\n", 1)[1].split("\n### ", 1)[0]
+        for algorithm in TEAM_ALGORITHMS:
+            mine = runs[(runs["formulation"] == formulation) & (runs["algorithm"] == algorithm)]
+            cells = []
+            for column in ("greedy_episodes", "behaviour_episodes"):
+                e = sorted(float("inf") if pd.isna(v) else float(v) for v in mine[column])
+                median = e[1]  # of 3 seeds, the middle one
+                cells.append(("never" if median == float("inf") else f"{median:g}")
+                             + f" ({sum(v != float('inf') for v in e)}/3 reached)")
+            assert f"| {cells[0]} | {cells[1]} |" in section, (formulation, algorithm, cells)
 
 
 def _records(verdicts: Any) -> list[dict[str, Any]]:

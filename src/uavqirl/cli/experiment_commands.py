@@ -57,11 +57,18 @@ def cmd_reproduce(args: argparse.Namespace) -> str:
                     f"{config.episodes} episodes each, into {args.out}")
     summary = reproduce(args.out, config, force=args.force, resume=args.resume,
                         workers=args.workers, progress=not args.no_progress)
-    return _reproduce_summary(summary)
+    return reproduce_summary(summary)
 
 
-def _reproduce_summary(summary: dict[str, Any]) -> str:
+def reproduce_summary(summary: dict[str, Any]) -> str:
+    """The terminal summary of a reproduction: its runs table per setting, then its files.
+
+    ``summary`` as `uavqirl.studies.reproduce.reproduce` returns it. The medians of episodes
+    to threshold are `uavqirl.reporting.statistics.episodes_median`, as in the report.
+    """
     import pandas as pd
+
+    from uavqirl.reporting.statistics import episodes_median, never_as_inf
 
     out = summary["directory"]
     runs = pd.read_parquet(os.path.join(out, "runs.parquet"))
@@ -70,8 +77,8 @@ def _reproduce_summary(summary: dict[str, Any]) -> str:
         keys.insert(2, "tuning")
 
     def median_of(g: Any, column: str) -> str:
-        known = g[column].dropna()
-        return "never" if known.empty else f"{int(known.median())} ({len(known)}/{len(g)})"
+        # null in the runs table is "never": +inf in the median, as in the report
+        return episodes_median(never_as_inf(g[column])).text
 
     rows = []
     for key, g in runs.groupby(keys, sort=True):

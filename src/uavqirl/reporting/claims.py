@@ -34,7 +34,12 @@ from uavqirl.reporting.document import (
     SUPPORTED,
 )
 from uavqirl.reporting.frames import TUNING_ORDER
-from uavqirl.reporting.statistics import holm, mann_whitney_u, welch_interval
+from uavqirl.reporting.statistics import (
+    episodes_median,
+    holm,
+    mann_whitney_u,
+    welch_interval,
+)
 
 __all__ = [
     "CLAIMS",
@@ -176,7 +181,8 @@ def speed_verdict(a: ArrayLike, b: ArrayLike, *, claim_ratio: float, strict: boo
                   floor: float, alpha: float = 0.05) -> SpeedTest:
     """The speed rule for the claim "A converges faster than B".
 
-    ``a``, ``b``: each seed's episodes to threshold (+inf: never reached). r = median A /
+    ``a``, ``b``: each seed's episodes to threshold (+inf: never reached); medians by
+    `uavqirl.reporting.statistics.episodes_median`. r = median A /
     median B, 0 when only B's median is +inf, +inf when only A's is, undefined (NaN) when both
     are. The claim is met when r < ``claim_ratio`` (``strict``) or r <= it. In order:
 
@@ -188,10 +194,10 @@ def speed_verdict(a: ArrayLike, b: ArrayLike, *, claim_ratio: float, strict: boo
     """
     x, y = _episodes(a, "a"), _episodes(b, "b")
     nan = math.nan
-    ma = float(np.median(x)) if x.size else nan
-    mb = float(np.median(y)) if y.size else nan
+    ea, eb = episodes_median(x), episodes_median(y)
+    ma, mb = ea.median, eb.median
     r = _ratio(ma, mb) if x.size and y.size else nan
-    reach_a, reach_b = int(np.isfinite(x).sum()), int(np.isfinite(y).sum())
+    reach_a, reach_b = ea.reached, eb.reached
 
     def result(verdict: str, p: float = nan, p_opp: float = nan) -> SpeedTest:
         return SpeedTest(verdict, r, p, p_opp, ma, mb, reach_a, reach_b, int(x.size),

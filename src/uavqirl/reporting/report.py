@@ -109,14 +109,6 @@ def _g(v: float, digits: int = 4) -> str:
 
 
 def _row(s: AlgorithmSummary) -> list[str]:
-    median_e = s.median_episodes_to_threshold
-    known = s.known_episodes_to_threshold.size
-    if math.isnan(median_e):
-        ett = "n/a"
-    elif math.isinf(median_e):
-        ett = f"never (> {s.episodes_budget})"
-    else:
-        ett = f"{median_e:g}"
     mean, half = s.final_return_ci
     final = f"{_g(mean)} ± {_g(half)}" if not math.isnan(half) else f"{_g(mean)} (n = 1)"
     qm, qlo, qhi = s.quality_stats
@@ -126,8 +118,7 @@ def _row(s: AlgorithmSummary) -> list[str]:
     return [
         algorithm_label(s.algorithm),
         str(s.n),
-        ett,
-        f"{s.seeds_reaching_threshold}/{known}",
+        s.episodes_median.text,
         final,
         f"{qm:.3f} [{qlo:.3f}, {qhi:.3f}]",
         f"{_g(esutr)} ({s.esutr_defined}/{s.n})",
@@ -142,8 +133,8 @@ def _row(s: AlgorithmSummary) -> list[str]:
 def table_header(threshold: float = 0.9, confidence: float = 0.95) -> list[str]:
     """The columns of a setting's table (docs/outputs.md defines each)."""
     return [
-        "algorithm", "seeds", f"episodes to q ≥ {threshold:g} (median)",
-        f"seeds reaching q ≥ {threshold:g}", f"final return (mean ± {confidence:.0%} CI)",
+        "algorithm", "seeds", f"episodes to q ≥ {threshold:g} (median; seeds reached)",
+        f"final return (mean ± {confidence:.0%} CI)",
         "quality (median [min, max])", "greedy ESUTR (bit/s, median; seeds defined)",
         "ESUTR / optimum (%)", "arrives (seeds)", "data (bit, mean)",
         "user mean rates (bit/s, mean)", "wall time (s, mean)",
@@ -174,7 +165,9 @@ def _definitions(threshold: float, confidence: float, smoothing: int) -> list[st
         "the mean behaviour return of episodes e−19..e is ≥ θ × R* (R* the exact optimum "
         "return of the setting); `behaviour-sustained`, the first such e from which that "
         "moving mean stays ≥ θ × R* to the last episode. A seed that never reaches θ counts "
-        "as +∞ in medians and rank tests; the table's median is over seeds. A metric's "
+        "as +∞ in every median and rank test; a median over seeds (of an even count, the "
+        "mean of the middle two) is shown with the seeds that reached θ, `never` where it "
+        "is +∞. A metric's "
         "**floor** is the earliest episode it can give: the first checkpoint (greedy pair), "
         "episode 20 (behaviour pair).",
         f"**{confidence:.0%} CI**: the t-interval mean ± t_{{(1+c)/2, n−1}} s/√n over seeds "
@@ -240,7 +233,8 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
           + ", ".join(f"`{a}`" for a in algorithms) + f"), {len(settings)} settings "
           "(scenario × formulation), "
           f"{t.runs.groupby(['algorithm', 'scenario', 'formulation'])['seed'].nunique().max()} "
-          f"seeds at most per algorithm and setting. Convergence is measured four ways (greedy, "
+          f"seeds at most per algorithm and setting. Convergence is measured "
+          "four ways (greedy, "
           "greedy-sustained, behaviour, behaviour-sustained), each by the episodes until it "
           f"reaches θ = {threshold:g} (the same threshold for every learner; other thresholds "
           "in the threshold sweep); Definitions are at the end. The verdicts are also in "

@@ -7,6 +7,11 @@
 - `mann_whitney_u`: the Mann-Whitney U test, normal approximation with tie correction and a
   continuity correction of 1/2 (``scipy.stats.mannwhitneyu``, ``method="asymptotic"``).
 - `holm`: Holm's step-down adjusted p-values of a family of tests.
+- `episodes_median`: the median of seeds' episodes to a threshold, a seed that never reaches
+  it counted as +inf, with how many reached (`EpisodesMedian`, its `text`: ``1450 (18/20
+  reached)``, ``never (3/20 reached)``); `never_as_inf` reads a column where null is "never".
+  Every median of episodes to threshold the toolkit shows (the terminal summary, the reports'
+  tables, the verdicts) is this one.
 
 ``scipy.stats`` is imported by the functions that use it: its import takes about a second,
 which a figure or a command that computes no statistic does not pay.
@@ -22,8 +27,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["MannWhitney", "holm", "mann_whitney_u", "t_interval", "t_quantile",
-           "welch_interval"]
+__all__ = ["EpisodesMedian", "MannWhitney", "episodes_median", "episodes_text", "holm",
+           "mann_whitney_u", "never_as_inf", "t_interval", "t_quantile", "welch_interval"]
 
 ALTERNATIVES = ("less", "greater", "two-sided")
 """The alternatives `mann_whitney_u` tests."""
@@ -152,3 +157,68 @@ def holm(p_values: ArrayLike) -> NDArray[np.float64]:
     scaled = (m - np.arange(m)) * p[order]
     out[order] = np.minimum(np.maximum.accumulate(scaled), 1.0)
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Medians of episodes to a threshold
+# ---------------------------------------------------------------------------------------------
+def episodes_text(value: float) -> str:
+    """An episode count or a median of them: ``1450``, ``1450.5`` (never truncated), ``never``.
+
+    +inf is ``never``; NaN (no seed) is ``—``.
+    """
+    if math.isnan(value):
+        return "—"
+    if math.isinf(value):
+        return "never"
+    return f"{value:.15g}"
+
+
+@dataclass(frozen=True)
+class EpisodesMedian:
+    """The median over seeds of episodes to a threshold, and how many seeds reached it.
+
+    ``median``: +inf where it is a seed that never reached (at least half never did), NaN
+    where there is no seed; ``reached``: seeds with a finite figure; ``seeds``: all of them.
+    """
+
+    median: float
+    reached: int
+    seeds: int
+
+    @property
+    def text(self) -> str:
+        """``1450 (18/20 reached)``, ``never (3/20 reached)``; ``—`` without seeds."""
+        if self.seeds == 0:
+            return "—"
+        return f"{episodes_text(self.median)} ({self.reached}/{self.seeds} reached)"
+
+
+def episodes_median(values: ArrayLike) -> EpisodesMedian:
+    """The median of seeds' episodes to a threshold, a seed that never reaches it as +inf.
+
+    ``values``: one figure per seed, +inf for "never"; NaN entries (a seed without the
+    figure, e.g. without checkpoints) are left out. The median of an even count is the mean
+    of the middle two (``numpy.median``): with one of them +inf, +inf.
+    """
+    x = _known(values)
+    median = float(np.median(x)) if x.size else math.nan
+    return EpisodesMedian(median, int(np.isfinite(x).sum()), int(x.size))
+
+
+def never_as_inf(values: Any) -> NDArray[np.float64]:
+    """A column of episodes to threshold whose null (None, NaN) means "never", as floats.
+
+    The runs table's and a run record's convergence figures are null where never reached;
+    `episodes_median` counts +inf as never and leaves NaN out, so this is how they are read.
+    """
+    x = np.array([_float(v) for v in np.asarray(values, dtype=object).ravel()],
+                 dtype=np.float64)
+    return np.where(np.isnan(x), math.inf, x)
+
+
+def _float(value: Any) -> float:
+    try:
+        return float(value)
+    except TypeError:  # None, pandas.NA
+        return math.nan

@@ -24,7 +24,7 @@ from uavqirl.reporting.data import (
     report_tables,
 )
 from uavqirl.reporting.frames import as_frame, parse_json
-from uavqirl.reporting.statistics import t_interval
+from uavqirl.reporting.statistics import EpisodesMedian, episodes_median, t_interval
 from uavqirl.reporting.style import ordered_algorithms
 
 __all__ = ["AlgorithmSummary", "episodes_to_threshold", "summarise", "summarise_tables"]
@@ -83,15 +83,19 @@ class AlgorithmSummary:
         return e[~np.isnan(e)]
 
     @property
+    def episodes_median(self) -> EpisodesMedian:
+        """`uavqirl.reporting.statistics.episodes_median` of the seeds with checkpoints."""
+        return episodes_median(self.known_episodes_to_threshold)
+
+    @property
     def median_episodes_to_threshold(self) -> float:
         """Median over seeds, a seed that never reaches the threshold counted as +inf."""
-        e = self.known_episodes_to_threshold
-        return float(np.median(e)) if e.size else math.nan
+        return self.episodes_median.median
 
     @property
     def seeds_reaching_threshold(self) -> int:
         """Seeds whose quality reaches the threshold at some checkpoint."""
-        return int(np.isfinite(self.known_episodes_to_threshold).sum())
+        return self.episodes_median.reached
 
     @property
     def final_return_ci(self) -> tuple[float, float]:
@@ -168,3 +172,4 @@ def summarise_tables(t: ReportTables, scenario: str, formulation: str, threshold
             esutr_optimum=esutr_optimum, confidence=confidence,
         ))
     return out
+

@@ -34,6 +34,7 @@ from uavqirl.reporting.document import Document
 from uavqirl.reporting.frames import parse_json
 from uavqirl.reporting.maps import representative_run
 from uavqirl.reporting.report import ReportPaths, provenance_section, write_report_files
+from uavqirl.reporting.statistics import episodes_median, never_as_inf
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure
 from uavqirl.reporting.team_figures import team_trajectories_figure
 from uavqirl.reporting.verdicts import (
@@ -67,14 +68,9 @@ def _median_iqr(values: pd.Series) -> str:
     return f"{med:.3f} [{q1:.3f}, {q3:.3f}]"
 
 
-def _episodes(values: pd.Series, total: int) -> str:
-    v = pd.to_numeric(values, errors="coerce")
-    reached = v.dropna()
-    if reached.empty:
-        return f"never (0/{total})"
-    median = float(np.median(np.where(v.isna(), np.inf, v)))
-    med = "never" if not np.isfinite(median) else f"{median:.0f}"
-    return f"{med} ({len(reached)}/{total})"
+def _episodes(values: pd.Series) -> str:
+    # null in the runs table is "never": +inf in the median
+    return episodes_median(never_as_inf(values)).text
 
 
 def _one_uav_optimum(data: ReportData, name: str, formulation: str) -> float:
@@ -112,7 +108,8 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
     seeds = t.runs.groupby(["algorithm", "scenario", "formulation"])["seed"].nunique().max()
     doc.p(f"{len(t.runs)} runs of teams: {len(algorithms)} learners ("
           + ", ".join(f"`{a}`" for a in algorithms) + f"), {len(settings)} settings (scenario "
-          f"× formulation), {seeds} seeds at most per learner and setting. Every UAV of a team "
+          f"× formulation), {seeds} seeds at most per learner and setting. "
+          "Every UAV of a team "
           "learns its own table of the learner named, over its own state, from the team "
           "reward. A team's quality is its greedy team return over the exact team optimum "
           "(dynamic programming over the joint state of both UAVs), under both formulations, "
@@ -169,8 +166,9 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
         "**arrives**: every UAV of the greedy rollout arrived; **a UAV fails**: under "
         "`arrive`, a UAV's destination moved out of reach of the steps left.",
         f"**episodes to θ**: the four convergence metrics as for one UAV, at θ = "
-        f"{threshold:g}; the table's figure is the greedy one (median over seeds, never "
-        "counted as infinite; in brackets the seeds that reach θ).",
+        f"{threshold:g}; the table shows the greedy and the behaviour ones (median over "
+        "seeds, a seed that never reaches θ counted as +∞, 'never' where the median is; in "
+        "brackets the seeds that reach θ).",
     ])
     provenance_section(doc, data, t)
     return write_report_files(out, doc, title, records, figures)
@@ -188,8 +186,7 @@ def _setting(doc: Document, data: ReportData, t: Any, name: str, formulation: st
         failed = sum(any(parse_json(v)) for v in r["uav_failed"])
         rows.append([algorithm_label(algorithm), str(len(r)), _median_iqr(r["quality"]),
                      f"{int(r['reached'].sum())}/{len(r)}", f"{failed}/{len(r)}",
-                     _episodes(r["greedy_episodes"], len(r)),
-                     _episodes(r["behaviour_episodes"], len(r))])
+                     _episodes(r["greedy_episodes"]), _episodes(r["behaviour_episodes"])])
     doc.table(["learner (a team of it)", "seeds", "final team quality, median [IQR]",
                "every UAV arrives", "a UAV fails", f"greedy episodes to θ = {threshold:g}",
                "behaviour episodes to θ"], rows)

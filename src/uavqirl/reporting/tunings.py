@@ -20,6 +20,7 @@ from uavqirl.reporting.convergence import convergence_table
 from uavqirl.reporting.data import ReportTables
 from uavqirl.reporting.document import Document
 from uavqirl.reporting.frames import tunings, with_tuning
+from uavqirl.reporting.statistics import EpisodesMedian, episodes_median
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms
 from uavqirl.reporting.verdicts import same_threshold
 
@@ -39,7 +40,9 @@ def tuning_rows(t: ReportTables, threshold: float = 0.9) -> list[dict[str, Any]]
     Each row: ``scenario``, ``formulation``, ``algorithm``, ``tuning``, ``seeds``,
     ``quality`` (median final quality), ``arrived`` (seeds whose final greedy flight arrives),
     ``behaviour`` and ``greedy`` (median episodes to ``threshold``, +inf for a seed that never
-    reaches it, so +inf where most never do). In the report's order.
+    reaches it, so +inf where most never do: `uavqirl.reporting.statistics.episodes_median`)
+    and ``behaviour_reached``, ``greedy_reached`` (the seeds that reach it). In the report's
+    order.
     """
     runs = with_tuning(t.runs)
     figures = convergence_table(t.episodes, t.checkpoints, t.optima, threshold)
@@ -58,13 +61,15 @@ def tuning_rows(t: ReportTables, threshold: float = 0.9) -> list[dict[str, Any]]
                 g = mine[(mine["algorithm"] == algorithm) & (mine["tuning"] == tuning)]
                 if g.empty:
                     continue
+                medians = {key: episodes_median(g[f"{key}_episodes"].astype(float))
+                           for key in ("behaviour", "greedy")}
                 rows.append({
                     "scenario": scenario, "formulation": formulation, "algorithm": algorithm,
                     "tuning": tuning, "seeds": len(g),
                     "quality": _median(g["quality"].astype(float)),
                     "arrived": int(g["reached"].astype(bool).sum()),
-                    "behaviour": _median(g["behaviour_episodes"].astype(float)),
-                    "greedy": _median(g["greedy_episodes"].astype(float)),
+                    **{key: m.median for key, m in medians.items()},
+                    **{f"{key}_reached": m.reached for key, m in medians.items()},
                 })
     return rows
 
@@ -86,10 +91,8 @@ def verdict_changes(records: Sequence[Mapping[str, Any]], threshold: float = 0.9
             for (c, s, f, m), v in groups.items() if len(set(v.values())) > 1]
 
 
-def _episodes(value: float) -> str:
-    if math.isnan(value):
-        return "—"
-    return "never" if math.isinf(value) else f"{value:g}"
+def _episodes(row: Mapping[str, Any], key: str) -> str:
+    return EpisodesMedian(row[key], row[f"{key}_reached"], row["seeds"]).text
 
 
 def tuning_section(doc: Document, t: ReportTables, records: Sequence[Mapping[str, Any]],
@@ -104,17 +107,18 @@ def tuning_section(doc: Document, t: ReportTables, records: Sequence[Mapping[str
           "docs/learners.md) and `paper` (γ = 1 for every learner and the exploration annealed "
           "over the run, as the paper describes; the values it does not publish as chosen "
           "there). Medians over seeds; episodes to θ = "
-          f"{threshold:g} under the paper's metric (behaviour) and ours (greedy), 'never' "
-          "where most seeds never reach it.")
+          f"{threshold:g} under the paper's metric (behaviour) and ours (greedy), a seed that "
+          "never reaches θ counted as +∞ ('never' where the median is), with the seeds that "
+          "reach it.")
     rows = tuning_rows(t, threshold)
     table = []
     for r in rows:
         table.append([f"{r['scenario']} · {r['formulation']}", algorithm_label(r["algorithm"]),
                       r["tuning"], f"{r['quality']:.3f}", f"{r['arrived']}/{r['seeds']}",
-                      _episodes(r["behaviour"]), _episodes(r["greedy"])])
+                      _episodes(r, "behaviour"), _episodes(r, "greedy")])
     doc.table(["setting", "algorithm", "hyperparameters", "final quality (median)",
-               "greedy flight arrives", "behaviour episodes (median)",
-               "greedy episodes (median)"], table)
+               "greedy flight arrives", "behaviour episodes (median; seeds reached)",
+               "greedy episodes (median; seeds reached)"], table)
     changes = verdict_changes(records, threshold)
     if not changes:
         doc.p(f"No verdict at θ = {threshold:g} differs between the two sets.")

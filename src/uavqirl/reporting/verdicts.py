@@ -27,6 +27,7 @@ from uavqirl.reporting.claims import (
 )
 from uavqirl.reporting.convergence import METRICS
 from uavqirl.reporting.document import Document
+from uavqirl.reporting.statistics import EpisodesMedian
 from uavqirl.reporting.style import algorithm_label
 
 __all__ = [
@@ -121,10 +122,11 @@ def _ratio(r: Mapping[str, Any]) -> str:
     return "∞"
 
 
-def _median(value: Any, n: int) -> str:
-    if value is None:
-        return "never" if n else "—"
-    return f"{value:.4g}"
+def _episodes(r: Mapping[str, Any], side: str) -> str:
+    """A record's median episodes of learner ``side`` (``a``, ``b``) with its seeds reached."""
+    n, median = int(r[f"n_{side}"]), r[f"median_{side}"]
+    value = float(median) if median is not None else math.inf if n else math.nan
+    return EpisodesMedian(value, int(r[f"reaching_{side}"] or 0), n).text
 
 
 def same_threshold(a: Any, b: float) -> bool:
@@ -197,8 +199,8 @@ def verdicts_section(doc: Document, records: Sequence[Mapping[str, Any]], *, alp
             c = SPEED_CLAIMS[claim]
             doc.p(f"A = {algorithm_label(c.a)}, B = {algorithm_label(c.b)}; E in episodes, "
                   f"θ = {threshold:g}.")
-            header = ["setting", "metric", "verdict", "r", "median E(A)", "median E(B)",
-                      "A reaching", "B reaching", "p", "p'", "p (Holm)", "p' (Holm)",
+            header = ["setting", "metric", "verdict", "r", "median E(A) (seeds reached)",
+                      "median E(B) (seeds reached)", "p", "p'", "p (Holm)", "p' (Holm)",
                       "verdict (Holm)"]
             table = []
             for s, name in zip(settings, names, strict=True):
@@ -207,9 +209,8 @@ def verdicts_section(doc: Document, records: Sequence[Mapping[str, Any]], *, alp
                     if r is None:
                         continue
                     table.append([
-                        name, metric, r["verdict"], _ratio(r), _median(r["median_a"], r["n_a"]),
-                        _median(r["median_b"], r["n_b"]), f"{r['reaching_a']}/{r['n_a']}",
-                        f"{r['reaching_b']}/{r['n_b']}", _fmt(r["p_value"]),
+                        name, metric, r["verdict"], _ratio(r), _episodes(r, "a"),
+                        _episodes(r, "b"), _fmt(r["p_value"]),
                         _fmt(r["p_value_opposite"]), _fmt(r["p_value_holm"]),
                         _fmt(r["p_value_opposite_holm"]), r["verdict_holm"]])
         else:
