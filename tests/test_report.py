@@ -627,3 +627,16 @@ def test_missing_columns_are_named(tiny: Scenario, tmp_path: Path) -> None:
         rp.build_report(bad, tmp_path)
     assert list(tmp_path.iterdir()) == []
 
+
+def test_checkpoint_spacings_are_read_from_the_checkpoints() -> None:
+    from uavqirl.reporting.summary import checkpoint_spacings
+
+    def run(seed: int, episodes: list[int]) -> list[dict[str, Any]]:
+        return [{"algorithm": "qirl", "scenario": "s", "formulation": "paper", "seed": seed,
+                 "episode": e} for e in episodes]
+
+    # every 10 and a last one after episode 15; one checkpoint only (after episode 100);
+    # every 30 to 90, then 100
+    table = pd.DataFrame(run(0, [10, 15]) + run(1, [100]) + run(2, [30, 60, 90, 100]))
+    assert checkpoint_spacings(table) == [10, 30, 100]
+    assert checkpoint_spacings(table.iloc[0:0]) == []

@@ -60,7 +60,31 @@ def test_the_city_suite_runs_longer_with_sparser_checkpoints_unless_told() -> No
     assert (told.episodes, told.checkpoint_every) == (300, 30)
     paper = ReproduceConfig.make(seeds=1)
     assert (paper.episodes, paper.checkpoint_every) == (2000, 10)  # the paper's suite unchanged
-    assert "20000 episodes" in city.note
+
+
+@pytest.mark.parametrize("name", list(SUITES))
+def test_a_suites_report_states_the_budget_that_ran_not_the_suites_defaults(
+        name: str, tiny: Scenario, tmp_path: Path) -> None:
+    """``reproduce --quick`` or ``--episodes`` runs another budget than a suite's default: the
+    report's introduction says what the tables hold (here 100 episodes, checkpoints every
+    10), and the suite's note, which it repeats, names no budget at all."""
+    from tests.test_report import BUDGET, make_data
+    from uavqirl.reporting.report import ReportData, build_report
+    from uavqirl.studies.reproduce import DEFAULT_EPISODES, QUICK_EPISODES
+
+    suite = get_suite(name)
+    assert "episode" not in suite.note.lower()
+    assert "measured every" not in suite.note
+    data = make_data(tiny)
+    data = ReportData(data.episodes, data.checkpoints, data.runs, data.optima, data.scenarios,
+                      data.policies, {**data.meta, "suite": name, "suite_note": suite.note})
+    text = build_report(data, tmp_path).markdown.read_text(encoding="utf-8")
+    intro = text.split("\n## Verdicts", 1)[0]
+    assert f"Each run learned for {BUDGET} episodes, its greedy policy measured every 10 " \
+           "episodes and after the last." in intro
+    for default in {suite.episodes, suite.quick_episodes, DEFAULT_EPISODES, QUICK_EPISODES,
+                    suite.checkpoint_every} - {None, BUDGET, 10}:
+        assert str(default) not in intro, default
 
 
 @pytest.mark.parametrize(("name", "needle"), [("bogus", "unknown suite"),
@@ -200,4 +224,7 @@ def test_a_tiny_city_reproduction_flies_around_the_buildings(tmp_path: Path) -> 
     assert set(optima["scenario"]) == set(get_suite("city").scenarios)
     report = (out / "report.md").read_text(encoding="utf-8")
     assert get_suite("city").note in report
+    assert "Each run learned for 40 episodes, its greedy policy measured every 20 episodes" \
+        in report  # what ran, not the suite's 20000 and 100
+    assert "20000" not in report
     assert "city-mixed-50 · arrive" in report

@@ -392,8 +392,10 @@ def test_reproduce_writes_the_team_report(team_file: Path, tmp_path: Path) -> No
     assert "team_optimum_tiny-team_arrive.png" in figures
     assert "team_trajectories_tiny-team_paper_qirl.png" in figures
     assert (out / "report.html").is_file()
-    # each median of episodes to θ with a seed that never reaches it (null) as +inf, worked
-    # here by hand
+    # the budget that ran (not the multi suite's 2000 or 300), and each median of episodes
+    # to θ with a seed that never reaches it (null) as +inf, worked here by hand
+    assert "Each run learned for 80 episodes, its greedy policy measured every 10 episodes" \
+        in text
     for formulation in ("paper", "arrive"):
         section = text.split(f"### tiny-team · {formulation}\n", 1)[1].split("\n### ", 1)[0]
         for algorithm in TEAM_ALGORITHMS:

@@ -58,6 +58,7 @@ from uavqirl.reporting.statistics import MannWhitney, mann_whitney_u, t_interval
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure
 from uavqirl.reporting.summary import (
     AlgorithmSummary,
+    budget_text,
     episodes_to_threshold,
     summarise,
     summarise_tables,
@@ -233,7 +234,7 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
           + ", ".join(f"`{a}`" for a in algorithms) + f"), {len(settings)} settings "
           "(scenario × formulation), "
           f"{t.runs.groupby(['algorithm', 'scenario', 'formulation'])['seed'].nunique().max()} "
-          f"seeds at most per algorithm and setting. Convergence is measured "
+          f"seeds at most per algorithm and setting. {budget_text(t)} Convergence is measured "
           "four ways (greedy, "
           "greedy-sustained, behaviour, behaviour-sustained), each by the episodes until it "
           f"reaches θ = {threshold:g} (the same threshold for every learner; other thresholds "

@@ -4,6 +4,8 @@
   threshold (`uavqirl.model.objectives.episodes_to_threshold` on each run's checkpoints).
 - `AlgorithmSummary`: one algorithm's seeds in one setting, with the statistics a row shows.
 - `summarise`: the rows of one setting, in the algorithms' order.
+- `budget_text`: what the runs' budget was (episodes per run, greedy measurements), read from
+  the tables: what ran, never a suite's defaults.
 """
 
 from __future__ import annotations
@@ -23,11 +25,12 @@ from uavqirl.reporting.data import (
     ReportTables,
     report_tables,
 )
-from uavqirl.reporting.frames import as_frame, parse_json
+from uavqirl.reporting.frames import as_frame, parse_json, with_tuning
 from uavqirl.reporting.statistics import EpisodesMedian, episodes_median, t_interval
 from uavqirl.reporting.style import ordered_algorithms
 
-__all__ = ["AlgorithmSummary", "episodes_to_threshold", "summarise", "summarise_tables"]
+__all__ = ["AlgorithmSummary", "budget_text", "checkpoint_spacings", "episodes_to_threshold",
+           "summarise", "summarise_tables"]
 
 RUN_KEYS = ["algorithm", "scenario", "formulation", "seed"]
 """The columns that name a run."""
@@ -173,3 +176,42 @@ def summarise_tables(t: ReportTables, scenario: str, formulation: str, threshold
         ))
     return out
 
+
+def checkpoint_spacings(checkpoints: Any) -> list[int]:
+    """The episodes between a run's greedy measurements, over the runs of a checkpoints table.
+
+    Per run (with its tuning), the most common gap between its checkpoint episodes, the first
+    counted from episode 0 (ties: the smaller gap); the gap to the last checkpoint, taken
+    after the last episode and so maybe closer, counts only where it is the run's one gap.
+    The distinct values, ascending.
+    """
+    cp = with_tuning(as_frame(checkpoints, ("algorithm", "scenario", "formulation", "seed",
+                                            "episode"), "checkpoints"))
+    out: set[int] = set()
+    for _, run in cp.groupby([*RUN_KEYS, "tuning"], sort=False)["episode"]:
+        episodes = np.sort(pd.to_numeric(run).to_numpy(dtype=np.int64))
+        gaps = np.diff(episodes, prepend=0)
+        values, counts = np.unique(gaps[:-1] if gaps.size > 1 else gaps, return_counts=True)
+        out.add(int(values[np.argmax(counts)]))  # the first of the most common: the smaller
+    return sorted(out)
+
+
+def _counts(values: list[int]) -> str:
+    return (str(values[0]) if len(values) == 1
+            else ", ".join(map(str, values[:-1])) + f" or {values[-1]}")
+
+
+def budget_text(t: ReportTables) -> str:
+    """The runs' budget in a sentence, from the runs table and the checkpoints table.
+
+    Episodes per run (``runs.episodes``) and the episodes between greedy measurements
+    (`checkpoint_spacings`): what ran, whatever a suite's defaults are.
+    """
+    episodes = sorted({int(e) for e in pd.to_numeric(t.runs["episodes"]).dropna()})
+    spacing = checkpoint_spacings(t.checkpoints)
+    text = (f"Each run learned for {_counts(episodes)} episodes" if episodes
+            else "The runs table records no episode budget")
+    if spacing:
+        text += (f", its greedy policy measured every {_counts(spacing)} episodes and after "
+                 "the last")
+    return text + "."

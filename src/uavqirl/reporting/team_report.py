@@ -36,6 +36,7 @@ from uavqirl.reporting.maps import representative_run
 from uavqirl.reporting.report import ReportPaths, provenance_section, write_report_files
 from uavqirl.reporting.statistics import episodes_median, never_as_inf
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure
+from uavqirl.reporting.summary import budget_text
 from uavqirl.reporting.team_figures import team_trajectories_figure
 from uavqirl.reporting.verdicts import (
     threshold_sweep_section,
@@ -108,7 +109,7 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
     seeds = t.runs.groupby(["algorithm", "scenario", "formulation"])["seed"].nunique().max()
     doc.p(f"{len(t.runs)} runs of teams: {len(algorithms)} learners ("
           + ", ".join(f"`{a}`" for a in algorithms) + f"), {len(settings)} settings (scenario "
-          f"× formulation), {seeds} seeds at most per learner and setting. "
+          f"× formulation), {seeds} seeds at most per learner and setting. {budget_text(t)} "
           "Every UAV of a team "
           "learns its own table of the learner named, over its own state, from the team "
           "reward. A team's quality is its greedy team return over the exact team optimum "

@@ -12,7 +12,8 @@
   ``uma-av-env1-sampled``: the same expected field, so the same optima).
 
 - ``city``: the learners over the generated city maps ``city-manhattan-32`` and
-  ``city-mixed-50`` (buildings, no-fly zones, LoS from the map), with ten times the episodes.
+  ``city-mixed-50`` (buildings, no-fly zones, LoS from the map), with ten times the episodes
+  by default (the grids have 10 to 25 times the paper's cells).
 
 - ``multi``: teams of two UAVs (`uavqirl.agents.team`: independent QiRL, epsilon-greedy and
   Boltzmann learners on the team reward) on the paper's Env. 1 (``team-paper-env1``) and on a
@@ -49,6 +50,7 @@ class Suite:
     scenarios: tuple[str, ...]
     out: str
     note: str
+    """States no budget: the report says what ran (episodes, checkpoints) from the tables."""
     twins: tuple[tuple[str, str], ...] = ()
     """(scenario, its paper-world twin) pairs the report compares side by side."""
     episodes: int | None = None
@@ -91,9 +93,7 @@ SUITES: dict[str, Suite] = {
         "city-mixed-50 (50 x 50 cells, 40 m buildings it flies over), Al-Hourani urban with the "
         "line of sight decided by the buildings (los = map), thermal noise, ten users in free "
         "cells. Moves into buildings taller than the UAV and into no-fly zones rebound; the "
-        "arrive formulation's slack counts the breadth-first distance through free cells. Runs "
-        "are 20000 episodes (ten times the paper's: the grids have 10 to 25 times its cells), "
-        "the greedy policy measured every 100.",
+        "arrive formulation's slack counts the breadth-first distance through free cells.",
         episodes=20000, quick_episodes=2000, checkpoint_every=100),
     "multi": Suite(
         "multi",
