@@ -201,6 +201,11 @@ def test_results_with_series_add_the_curves_checkpoints_and_trajectory(ref: Refe
     done = cli("results", ref.out, "--json", "--series")
     assert done.returncode == 0, done.stderr
     rows = json.loads(done.stdout)
+    # one JSON style with or without the series: indented by one space, as --json is
+    plain = cli("results", ref.out, "--json").stdout
+    for text in (plain, done.stdout):
+        assert text == json.dumps(json.loads(text), indent=1) + "\n"
+    assert done.stdout.count("\n") > len(rows) * EPISODES  # each curve's entries on lines
     assert [{k: v for k, v in r.items() if k in RESULT_KEYS} for r in rows] == ref.rows
     for r in rows:
         assert list(r) == [*RESULT_KEYS, *SERIES_KEYS]

@@ -148,7 +148,8 @@ def cmd_results(args: argparse.Namespace) -> str:
         lines.append(f"{len(failed)} failed runs")
         return "\n".join(lines) + "\n"
     if args.json:
-        return json.dumps(rows, indent=None if args.series else 1, allow_nan=False) + "\n"
+        # one JSON style, with or without the series: indented
+        return json.dumps(rows, indent=1, allow_nan=False) + "\n"
     table = []
     for r in rows:
         hp = ",".join(f"{k}={value_text(v)}" for k, v in sorted(r["hyperparameters"].items()))
