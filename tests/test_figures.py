@@ -112,9 +112,34 @@ def test_greedy_quality_figure_draws_those_numbers_and_the_threshold() -> None:
                 vertices = np.concatenate([p.vertices for p in band.get_paths()])
                 for e, (m, h) in zip(range(10, 101, 10), expected, strict=True):
                     ys = vertices[np.isclose(vertices[:, 0], e), 1]
-                    assert np.isclose(ys, m + h).any()
-                    assert np.isclose(ys, m - h).any()
+                    # drawn within [0, 1], where q lies
+                    assert np.isclose(ys, min(m + h, 1.0)).any()
+                    assert np.isclose(ys, max(m - h, 0.0)).any()
     assert any("greedy quality" in ax.get_ylabel() for ax in fig.axes)
+
+
+def test_greedy_quality_bands_are_drawn_within_0_and_1() -> None:
+    """Qualities near 1 (and near 0) over few seeds: the 95 % intervals reach past [0, 1];
+    the drawn bands stop at 0 and 1, the intervals themselves are kept."""
+    rows = [("qirl", "s", "paper", seed, e, q)
+            for seed, qs in enumerate([[1.0, 0.0], [1.0, 0.1], [0.6, 0.0]])
+            for e, q in zip((10, 20), qs, strict=True)]
+    cp = pd.DataFrame(rows, columns=["algorithm", "scenario", "formulation", "seed",
+                                     "episode", "quality"])
+    # episode 10: 1, 1, 0.6 -> mean 0.8667 + 4.303 * 0.2309 / sqrt(3) = 1.44 above 1;
+    # episode 20: 0, 0.1, 0 -> mean 0.0333 - 4.303 * 0.0577 / sqrt(3) = -0.11 below 0
+    high = loop_mean_half([1.0, 1.0, 0.6])
+    low = loop_mean_half([0.0, 0.1, 0.0])
+    assert high[0] + high[1] > 1.4
+    assert low[0] - low[1] < -0.1
+    stats = plots.quality_by_checkpoint(cp)
+    assert stats.loc[10, "half_width"] == pytest.approx(high[1])  # not clipped
+    fig = plots.fig_greedy_quality(cp)
+    (band,) = by_gid(panel(fig, "s, paper"), "band:qirl")
+    ys = np.concatenate([p.vertices for p in band.get_paths()])[:, 1]
+    assert ys.min() == 0.0
+    assert ys.max() == 1.0
+    assert ((ys >= 0.0) & (ys <= 1.0)).all()
 
 
 def test_figures_never_mix_tunings() -> None:

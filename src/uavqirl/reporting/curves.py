@@ -6,7 +6,7 @@
   the optimum (1), at the threshold and, under ``paper``, at the best two-cell loop's return.
 - `fig_greedy_quality`: per panel and algorithm, the mean over seeds of the greedy quality at
   each checkpoint (the verdicts' greedy metric) and its t-interval band
-  (`quality_by_checkpoint`), with the threshold.
+  (`quality_by_checkpoint`), drawn clipped to [0, 1], with the threshold.
 
 Each figure draws one tuning of the runs (`uavqirl.reporting.frames.of_tuning`). Artists carry
 a ``gid``: ``mean:ALGORITHM``, ``band:ALGORITHM``, ``optimum``, ``threshold``, ``loop``,
@@ -45,9 +45,13 @@ from uavqirl.reporting.style import (
     style_axes,
 )
 
-__all__ = ["LOOP_LABEL", "fig3a_returns", "fig_greedy_quality", "mean_ci_by_episode",
-           "moving_average", "quality_by_checkpoint"]
+__all__ = ["LOOP_LABEL", "QUALITY_RANGE", "fig3a_returns", "fig_greedy_quality",
+           "mean_ci_by_episode", "moving_average", "quality_by_checkpoint"]
 
+QUALITY_RANGE = (0.0, 1.0)
+"""The range of a quality q: the greedy quality's band is drawn clipped to it. (Fig. 3(a)'s
+ratio has no such range: a failed ``arrive`` episode earns -bonus, and rewards drawn from the
+fading can beat the expected field's optimum; its band is drawn as computed.)"""
 LOOP_LABEL = "best two-cell loop (the loop the learners find; not a proven best)"
 """The label of Fig. 3(a)'s line at the return of `uavqirl.reporting.facts.loiter_return`."""
 
@@ -152,7 +156,13 @@ def _grouped_panels(all_rows: pd.DataFrame, value: str, name: str, tuning: str |
 
 
 def _draw_mean_band(ax: Axes, algorithm: str, x: NDArray[np.float64], mean: NDArray[np.float64],
-                    half: NDArray[np.float64]) -> None:
+                    half: NDArray[np.float64], bounds: tuple[float, float] | None = None
+                    ) -> None:
+    """Draw the mean line and its band mean +- half.
+
+    ``bounds``: the range the quantity lies in, to which the drawn band is clipped (the
+    interval itself is left as it is).
+    """
     colour = algorithm_colour(algorithm)
     style = ALGORITHM_LINESTYLES.get(algorithm, "-")
     (line,) = ax.plot(x, mean, color=colour, ls=style, lw=0.9, label=algorithm_label(algorithm),
@@ -160,7 +170,10 @@ def _draw_mean_band(ax: Axes, algorithm: str, x: NDArray[np.float64], mean: NDAr
     line.set_gid(f"mean:{algorithm}")
     ok = np.isfinite(half)
     if ok.any():
-        band = ax.fill_between(x, mean - half, mean + half, where=ok, color=colour, alpha=0.22,
+        low, high = mean - half, mean + half
+        if bounds is not None:
+            low, high = np.clip(low, *bounds), np.clip(high, *bounds)
+        band = ax.fill_between(x, low, high, where=ok, color=colour, alpha=0.22,
                                lw=0, zorder=2)
         band.set_gid(f"band:{algorithm}")
 
@@ -272,7 +285,9 @@ def fig_greedy_quality(checkpoints: Any, *, threshold: float = 0.9, confidence: 
 
     Rows are scenarios, columns formulations. Per algorithm: the mean over seeds of the quality
     of the greedy rollout at each checkpoint episode and a band of its ``confidence`` t-interval
-    across seeds (`quality_by_checkpoint`); the dotted line is ``threshold``, the quality whose
+    across seeds (`quality_by_checkpoint`), drawn clipped to `QUALITY_RANGE` (q lies in
+    [0, 1]; the interval `quality_by_checkpoint` gives is not clipped); the dotted line is
+    ``threshold``, the quality whose
     first checkpoint is the greedy convergence figure. ``tuning``: which runs
     (`uavqirl.reporting.frames.of_tuning`; None: "tuned" where present).
     """
@@ -289,7 +304,8 @@ def fig_greedy_quality(checkpoints: Any, *, threshold: float = 0.9, confidence: 
                     continue
                 stats = quality_by_checkpoint(rows, confidence)
                 _draw_mean_band(ax, algorithm, stats.index.to_numpy(dtype=np.float64),
-                                stats["mean"].to_numpy(), stats["half_width"].to_numpy())
+                                stats["mean"].to_numpy(), stats["half_width"].to_numpy(),
+                                bounds=QUALITY_RANGE)
             line = ax.axhline(threshold, color=THRESHOLD_COLOUR, ls=(0, (1, 1.5)), lw=0.9,
                               label=f"threshold θ = {threshold:g}", zorder=4)
             line.set_gid("threshold")

@@ -197,7 +197,8 @@ def _definitions(threshold: float, confidence: float, smoothing: int) -> list[st
         "included). Under `paper`, the dash-dotted line is the return of the best two-cell "
         "loop over the same optimum: the loop a cell-only policy finds, not a proven best.",
         f"**greedy quality curves**: per checkpoint, the mean of q over the seeds and its "
-        f"{confidence:.0%} t-interval band; the dotted line is θ.",
+        f"{confidence:.0%} t-interval band, drawn clipped to [0, 1] (q's range; the interval "
+        "may reach past it); the dotted line is θ.",
     ]
 
 
