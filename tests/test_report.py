@@ -640,3 +640,77 @@ def test_checkpoint_spacings_are_read_from_the_checkpoints() -> None:
     table = pd.DataFrame(run(0, [10, 15]) + run(1, [100]) + run(2, [30, 60, 90, 100]))
     assert checkpoint_spacings(table) == [10, 30, 100]
     assert checkpoint_spacings(table.iloc[0:0]) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# Findings: the report's opening paragraph, generated from the verdicts
+# ---------------------------------------------------------------------------------------------
+def record(claim: str, formulation: str, metric: str, verdict: str, **numbers: Any
+           ) -> dict[str, Any]:
+    """A verdict record typed in by hand, with the fields the findings read."""
+    a, b = {"C1": ("qirl", "qlearning-egreedy"), "C4": ("qirl", "qlearning-egreedy")}[claim]
+    return {"claim": claim, "scenario": "e", "formulation": formulation, "tuning": "tuned",
+            "metric": metric, "threshold": None if metric == "final-quality" else 0.9,
+            "verdict": verdict, "a": a, "b": b, "n_a": 5, "n_b": 5, "ratio": None,
+            "median_a": None, "median_b": None, "difference": None, **numbers}
+
+
+def test_findings_say_which_claims_hold_and_fail_and_change_with_a_verdict() -> None:
+    from uavqirl.reporting.verdicts import findings_text
+
+    records = [
+        record("C1", "paper", "behaviour", "supported", ratio=0.3),
+        record("C1", "arrive", "behaviour", "supported", ratio=0.4),
+        record("C1", "paper", "greedy", "contradicted", ratio=2.5),
+        record("C1", "arrive", "greedy", "contradicted", ratio=2.5),
+        record("C4", "paper", "final-quality", "supported", difference=0.01),
+        record("C4", "arrive", "final-quality", "supported", difference=-0.02),
+    ]
+    text = findings_text(records)
+    assert text.startswith("**Findings.** Over 2 settings, at θ = 0.9 and α = 0.05")
+    assert ("C1, QiRL converges much faster than Q-learning with ε-greedy exploration, holds "
+            "under the paper's metric (behaviour: supported in 2 of 2 settings; r 0.3 to 0.4) "
+            "and fails under ours (greedy: contradicted in 2 of 2 settings; r 2.5).") in text
+    assert ("holds under final quality (supported in 2 of 2 settings; d -0.02 to 0.01).") \
+        in text
+    # one verdict changes: the paragraph says so, with the new number
+    records[1] = record("C1", "arrive", "behaviour", "contradicted", ratio=3.0)
+    records[5] = record("C4", "arrive", "final-quality", "not supported", difference=-0.2)
+    changed = findings_text(records)
+    assert ("holds in some settings and fails in others under the paper's metric (behaviour: "
+            "supported in 1, contradicted in 1 of 2 settings; r 0.3 to 3)") in changed
+    assert ("holds in some settings and fails in others under final quality (supported in 1, "
+            "not supported in 1 of 2 settings; d -0.2 to 0.01)") in changed
+    # only B never reaches θ: r = 0; only A: r = ∞ (a null ratio with A's median null)
+    records[2] = record("C1", "paper", "greedy", "contradicted", median_b=40.0)
+    assert "r 2.5 to ∞" in findings_text(records)
+
+
+def test_the_report_opens_with_the_findings(built: tuple[rp.ReportData, rp.ReportPaths],
+                                            tiny: Scenario, tmp_path: Path) -> None:
+    _, paths = built
+    text = paths.markdown.read_text(encoding="utf-8")
+    first = text.split("\n\n")[1]  # the paragraph after the title
+    assert first.startswith("**Findings.** Over 2 settings")
+    assert text.index("**Findings.**") < text.index(" runs: ") < text.index("## Verdicts")
+    # the constructed data support every claim under our metric in both settings, with the
+    # medians typed in above: r = 20/90 (C1), 20/50 (C2), 50/90 (C5); median final qualities
+    # 0.72 (BAD_Q) and 0.97 (GOOD_Q); d = 0 (both GOOD_Q)
+    for claim, r in (("C1", "0.222"), ("C2", "0.4"), ("C5", "0.556")):
+        sentence = first.split(f"{claim}, ", 1)[1].split(". C", 1)[0]
+        assert f"holds under ours (greedy: supported in 2 of 2 settings; r {r})" in sentence \
+            or f"and ours (greedy: supported in 2 of 2 settings; r {r})" in sentence
+    assert ("holds under final quality (supported in 2 of 2 settings; median q 0.72 "
+            "(Q-learning, Boltzmann) against 0.97 (Q-learning, ε-greedy))") in first
+    assert "holds under final quality (supported in 2 of 2 settings; d 0)" in first
+    page = paths.html.read_text(encoding="utf-8")
+    assert page.index("<p><strong>Findings.</strong> Over 2 settings") < page.index(" runs: ")
+    # the same report of data where QiRL is the slower learner: the findings turn
+    slower = make_data(tiny, ett={"qirl": SLOW_ETT, "qlearning-egreedy": FAST_ETT,
+                                  "qlearning-boltzmann": FAST_ETT},
+                       quality={"qirl": BAD_Q, "qlearning-boltzmann": GOOD_Q})
+    turned = rp.build_report(slower, tmp_path).markdown.read_text(encoding="utf-8")
+    first = turned.split("\n\n")[1]
+    assert "ours (greedy: contradicted in 2 of 2 settings" in first
+    assert "C4, QiRL's trajectory is as good as ε-greedy's (\"equivalently optimal\"), fails" \
+        in first

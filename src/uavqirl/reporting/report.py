@@ -65,6 +65,7 @@ from uavqirl.reporting.summary import (
 )
 from uavqirl.reporting.tunings import tuning_section
 from uavqirl.reporting.verdicts import (
+    findings_text,
     threshold_sweep_section,
     verdict_records,
     verdicts_section,
@@ -226,9 +227,12 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
         figures.extend([png, svg])
         return f"figures/{png.name}", png.read_bytes()
 
+    thresholds = sorted({*map(float, thresholds), float(threshold)})
+    records = verdict_records(verdicts_of(t, thresholds, alpha, confidence))
     doc = Document()
     title = "uavqirl report: the paper's Fig. 3 and its claims"
     doc.h(1, title)
+    doc.p(findings_text(records, threshold=threshold, alpha=alpha))
     n_runs = len(t.runs)
     algorithms = ordered_algorithms(t.runs["algorithm"].unique())
     doc.p(f"{n_runs} runs: {len(algorithms)} algorithms ("
@@ -244,9 +248,6 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
     if data.meta.get("suite_note"):
         doc.p(str(data.meta["suite_note"]))
 
-    thresholds = sorted({*map(float, thresholds), float(threshold)})
-    rows = verdicts_of(t, thresholds, alpha, confidence)
-    records = verdict_records(rows)
     verdicts_section(doc, records, alpha=alpha, rules=claim_rules(threshold, alpha, confidence),
                      threshold=threshold)
     threshold_sweep_section(doc, records, thresholds)

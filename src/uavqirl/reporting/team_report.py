@@ -39,6 +39,7 @@ from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_fi
 from uavqirl.reporting.summary import budget_text
 from uavqirl.reporting.team_figures import team_trajectories_figure
 from uavqirl.reporting.verdicts import (
+    findings_text,
     threshold_sweep_section,
     verdict_records,
     verdicts_section,
@@ -102,9 +103,12 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
         figures.extend([png, svg])
         doc.figure(f"figures/{png.name}", png.read_bytes(), caption)
 
+    thresholds = sorted({*map(float, thresholds), float(threshold)})
+    records = verdict_records(verdicts_of(t, thresholds, alpha, confidence))
     doc = Document()
     title = "uavqirl report: teams of UAVs and the paper's claims"
     doc.h(1, title)
+    doc.p(findings_text(records, threshold=threshold, alpha=alpha))
     algorithms = ordered_algorithms(t.runs["algorithm"].unique())
     seeds = t.runs.groupby(["algorithm", "scenario", "formulation"])["seed"].nunique().max()
     doc.p(f"{len(t.runs)} runs of teams: {len(algorithms)} learners ("
@@ -119,8 +123,6 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
     if data.meta.get("suite_note"):
         doc.p(str(data.meta["suite_note"]))
 
-    thresholds = sorted({*map(float, thresholds), float(threshold)})
-    records = verdict_records(verdicts_of(t, thresholds, alpha, confidence))
     doc.p("The claims are the paper's, about one UAV; here each learner's place is taken by a "
           "team of it, and the rules are unchanged. Under `arrive` the quality of a team is "
           "its return over the team optimum (not an ESUTR ratio as for one UAV).")

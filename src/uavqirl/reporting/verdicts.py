@@ -4,7 +4,9 @@
 (docs/outputs.md lists their fields; +inf, NaN and undefined numbers are null);
 `write_verdicts` writes them atomically as strict JSON; `verdicts_section` and
 `threshold_sweep_section` render the report's Verdicts and threshold-sweep sections from those
-same records, so that the report and the file show one set of numbers.
+same records, so that the report and the file show one set of numbers; `findings_text` is the
+paragraph the report opens with, generated from them: which claims hold and which fail, under
+each headline metric, with the numbers that decided.
 """
 
 from __future__ import annotations
@@ -18,10 +20,15 @@ from typing import Any
 from uavqirl.experiments.atomic import write_json
 from uavqirl.reporting.claims import (
     CLAIMS,
+    CONTRADICTED,
     FINAL_QUALITY,
     HEADLINE_THRESHOLD,
+    INCONCLUSIVE,
+    NOT_APPLICABLE,
+    NOT_SUPPORTED,
     QUALITY_CLAIMS,
     SPEED_CLAIMS,
+    SUPPORTED,
     THRESHOLDS,
     Verdict,
 )
@@ -35,6 +42,7 @@ __all__ = [
     "PAPER_METRIC",
     "VERDICTS_FILE",
     "find_record",
+    "findings_text",
     "same_threshold",
     "setting_name",
     "threshold_sweep_section",
@@ -253,3 +261,99 @@ def threshold_sweep_section(doc: Document, records: Sequence[Mapping[str, Any]],
                     cells.append("—" if r is None else r["verdict"])
                 table.append([metric, setting_name(s, len(tunings) > 1), *cells])
         doc.table(header, table)
+
+
+# ---------------------------------------------------------------------------------------------
+# Findings: the report's opening paragraph, from the records
+# ---------------------------------------------------------------------------------------------
+_FAILS = (CONTRADICTED, NOT_SUPPORTED)
+_METRIC_WORDS = {PAPER_METRIC: ("the paper's metric", f"{PAPER_METRIC}: "),
+                 OUR_METRIC: ("ours", f"{OUR_METRIC}: "), FINAL_QUALITY: ("final quality", "")}
+
+
+def _status(verdicts: Sequence[str]) -> str:
+    """What a claim's verdicts over the settings say, in a few words."""
+    n, held = len(verdicts), sum(v == SUPPORTED for v in verdicts)
+    failed = sum(v in _FAILS for v in verdicts)
+    if held == n:
+        return "holds"
+    if failed == n:
+        return "fails"
+    if held and failed:
+        return "holds in some settings and fails in others"
+    if held:
+        return "holds where the data decide"
+    if failed:
+        return "fails where the data decide"
+    return "is undecided"
+
+
+def _span(values: Sequence[float]) -> str:
+    """``0.31`` or ``0.31 to 2.4`` (+inf as ∞)."""
+    def one(v: float) -> str:
+        return "∞" if math.isinf(v) else f"{v:.3g}"
+
+    lo, hi = min(values), max(values)
+    return one(lo) if lo == hi else f"{one(lo)} to {one(hi)}"
+
+
+def _key_numbers(claim: str, rows: Sequence[Mapping[str, Any]]) -> str:
+    """The numbers that decided a claim's verdicts over the settings, in words."""
+    if claim in SPEED_CLAIMS:
+        ratios = [float(r["ratio"]) if r["ratio"] is not None else math.inf for r in rows
+                  if r["ratio"] is not None or (r["n_a"] and r["n_b"] and r["median_a"] is None
+                                                and r["median_b"] is not None)]
+        return f"r {_span(ratios)}" if ratios else ""
+    if claim == "C4":
+        d = [float(r["difference"]) for r in rows if r["difference"] is not None]
+        return f"d {_span(d)}" if d else ""
+    a = [float(r["median_a"]) for r in rows if r["median_a"] is not None]
+    b = [float(r["median_b"]) for r in rows if r["median_b"] is not None]
+    return (f"median q {_span(a)} ({algorithm_label(rows[0]['a'])}) against {_span(b)} "
+            f"({algorithm_label(rows[0]['b'])})") if a and b else ""
+
+
+def findings_text(records: Sequence[Mapping[str, Any]], *,
+                  threshold: float = HEADLINE_THRESHOLD, alpha: float = 0.05) -> str:
+    """The report's opening paragraph: what the verdicts found, claim by claim.
+
+    Each claim of `CLAIMS`, under each headline metric (the speed claims under `PAPER_METRIC`
+    and `OUR_METRIC` at ``threshold``, C3 and C4 under final quality): whether it holds
+    (supported in every setting), fails (contradicted or not supported in every one), holds
+    or fails where the data decide, both, or is undecided; the verdicts counted over the
+    settings; and the numbers the rules compared (the speed claims' r, C3's median final
+    qualities, C4's d), from lowest to highest over the settings. From ``records`` alone
+    (`verdict_records`), so it changes with them.
+    """
+    settings = _settings(records)
+    n = len(settings)
+    if not n:
+        return "**Findings.** No verdicts: the runs decide none of the paper's claims."
+    sentences = []
+    for claim, text in CLAIMS.items():
+        metrics = [PAPER_METRIC, OUR_METRIC] if claim in SPEED_CLAIMS else [FINAL_QUALITY]
+        clauses: list[tuple[str, str]] = []  # (status, "under ... (numbers)")
+        for metric in metrics:
+            rows = [r for s in settings
+                    if (r := find_record(records, claim, s, metric,
+                                         None if metric == FINAL_QUALITY else threshold))]
+            if not rows:
+                continue
+            verdicts = [str(r["verdict"]) for r in rows]
+            counts = ", ".join(f"{word} in {verdicts.count(word)}" for word in
+                               (SUPPORTED, CONTRADICTED, NOT_SUPPORTED, INCONCLUSIVE,
+                                NOT_APPLICABLE) if word in verdicts)
+            numbers = _key_numbers(claim, rows)
+            phrase, name = _METRIC_WORDS[metric]
+            clauses.append((_status(verdicts), f"{phrase} ({name}{counts} of {len(rows)} "
+                            "settings" + (f"; {numbers}" if numbers else "") + ")"))
+        if not clauses:
+            continue
+        if len({status for status, _ in clauses}) == 1:  # fails under both: said once
+            said = f"{clauses[0][0]} under " + " and ".join(c for _, c in clauses)
+        else:
+            said = " and ".join(f"{status} under {c}" for status, c in clauses)
+        sentences.append(f"{claim}, {text.rstrip('.')}, {said}.")
+    return (f"**Findings.** Over {n} settings, at θ = {threshold:g} and α = {alpha:g} (r: the "
+            "claim's first learner's median episodes to θ over the second's; d: the "
+            "difference of their mean final qualities): " + " ".join(sentences))
