@@ -714,3 +714,13 @@ def test_the_report_opens_with_the_findings(built: tuple[rp.ReportData, rp.Repor
     assert "ours (greedy: contradicted in 2 of 2 settings" in first
     assert "C4, QiRL's trajectory is as good as ε-greedy's (\"equivalently optimal\"), fails" \
         in first
+
+
+def test_the_greedy_quality_caption_says_its_bands_are_clipped(
+        built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    _, paths = built
+    text = paths.markdown.read_text(encoding="utf-8")
+    (caption,) = re.findall(r"\n\*(Quality q of the greedy rollout[^\n]*)\*\n", text)
+    assert "band, drawn clipped to the range of q, 0 to 1" in caption
+    (fig3a,) = re.findall(r"\n\*(Episode return of the behaviour policy[^\n]*)\*\n", text)
+    assert "clipped" not in fig3a  # a return over the optimum has no fixed range

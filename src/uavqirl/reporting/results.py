@@ -75,7 +75,7 @@ def overview_figures(data: ReportData, tables: ReportTables, *, threshold: float
             f"Quality q of the greedy rollout at each checkpoint (under `paper` greedy return / "
             f"exact optimum return; under `arrive` greedy ESUTR / ESUTR optimum, 0 where it "
             f"does not arrive): mean over seeds with its {confidence:.0%} t-interval band, "
-            "drawn clipped to [0, 1], the range of q (the interval itself may reach past). "
+            "drawn clipped to the range of q, 0 to 1 (the interval itself may reach past). "
             f"Dotted: the threshold θ = {threshold:g}; a run's greedy convergence episode is "
             "its first checkpoint at or above it (sustained: from which it stays there)." + note,
             fig_greedy_quality(tables.checkpoints, threshold=threshold, confidence=confidence,

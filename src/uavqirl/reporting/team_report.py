@@ -151,8 +151,8 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
     doc.h(2, "Results")
     fig = fig_greedy_quality(t.checkpoints, threshold=threshold, confidence=confidence)
     figure(fig, "team_greedy_quality", "Greedy team quality at each checkpoint: mean over "
-           f"seeds and its {confidence:.0%} t-interval band, drawn clipped to [0, 1], the range "
-           "of q (the interval itself may reach past); the dotted line is θ.")
+           f"seeds and its {confidence:.0%} t-interval band, drawn clipped to the range of q, 0 "
+           "to 1 (the interval itself may reach past); the dotted line is θ.")
     for name, formulation in settings:
         _setting(doc, data, t, name, formulation, threshold, figure)
 
