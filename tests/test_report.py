@@ -9,6 +9,7 @@ grid, simulated here with the paper's rules typed in again.
 from __future__ import annotations
 
 import base64
+import dataclasses
 import itertools
 import json
 import math
@@ -205,18 +206,19 @@ def test_report_tables_equal_the_data(built: tuple[rp.ReportData, rp.ReportPaths
     data, paths = built
     text = paths.markdown.read_text(encoding="utf-8")
     runs = data.runs
-    expected_ett = {"qirl": "20", "qirl-grover": "20", "qlearning-egreedy": "90",
-                    "qlearning-boltzmann": "50"}
+    # medians over the 5 seeds, never as +inf: sorted SLOW_ETT is 70, 80, 90, 100, never
+    expected_ett = {"qirl": "20 (5/5 reached)", "qirl-grover": "20 (5/5 reached)",
+                    "qlearning-egreedy": "90 (4/5 reached)",
+                    "qlearning-boltzmann": "50 (5/5 reached)"}
     for formulation in ("paper", "arrive"):
         table = markdown_table(text, f"tiny · {formulation}")
-        assert table["__header__"][2] == "episodes to q ≥ 0.9 (median)"
+        assert table["__header__"][2] == "episodes to q ≥ 0.9 (median; seeds reached)"
         for algorithm in ALGORITHMS:
             row = table[LABELS[algorithm]]
             r = runs[(runs["algorithm"] == algorithm) & (runs["formulation"] == formulation)]
             assert row[1] == "5"
             assert row[2] == expected_ett[algorithm]
-            ett = SLOW_ETT if algorithm == "qlearning-egreedy" else FAST_ETT
-            assert row[3] == f"{sum(e is not None for e in ett)}/5"
+            row = row[:3] + row[2:]  # the columns below as they were numbered
             mean, half = numbers(row[4])
             final = r["final_return"].to_numpy()
             assert mean == pytest.approx(final.mean(), rel=1e-3)
@@ -245,8 +247,24 @@ def test_never_reaching_seeds_show_as_never(tiny: Scenario, tmp_path: Path) -> N
     assert list(boltz.episodes_to_threshold) == [math.inf] * 3 + [30.0, math.inf]
     text = rp.build_report(data, tmp_path).markdown.read_text(encoding="utf-8")
     row = markdown_table(text, "tiny · paper")[LABELS["qlearning-boltzmann"]]
-    assert row[2] == f"never (> {BUDGET})"
-    assert row[3] == "1/5"
+    assert row[2] == "never (1/5 reached)"
+
+
+@pytest.mark.slow
+def test_an_even_count_of_seeds_takes_the_mean_of_the_middle_two(tiny: Scenario,
+                                                                  tmp_path: Path) -> None:
+    # seed 4 left out: ε-greedy's 20, 30, never, 40 -> sorted 20, 30, 40, +inf -> 35;
+    # Boltzmann's 30, never, never, 50 -> 30, 50, +inf, +inf -> (50 + inf) / 2: never
+    data = make_data(tiny, ett={"qlearning-egreedy": [20, 30, None, 40, 90],
+                                "qlearning-boltzmann": [30, None, None, 50, 60]})
+    keep = {name: frame[frame["seed"] != 4] for name, frame in
+            (("episodes", data.episodes), ("checkpoints", data.checkpoints),
+             ("runs", data.runs))}
+    data = dataclasses.replace(data, **keep)
+    text = rp.build_report(data, tmp_path).markdown.read_text(encoding="utf-8")
+    table = markdown_table(text, "tiny · paper")
+    assert table[LABELS["qlearning-egreedy"]][2] == "35 (3/4 reached)"
+    assert table[LABELS["qlearning-boltzmann"]][2] == "never (2/4 reached)"
 
 
 def test_threshold_is_the_same_for_every_learner(tiny: Scenario) -> None:
@@ -396,6 +414,35 @@ def test_verdict_numbers_and_rules_in_the_report(built: tuple[rp.ReportData, rp.
     assert c1.p_value == pytest.approx(test.pvalue)
     assert c1.ratio == pytest.approx(20 / 90)
     assert f"| {test.pvalue:.3g} |" in text
+
+
+def test_verdict_details_show_medians_whole_with_the_seeds_reached(
+        built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    """A median of episodes in the details is shown as the report's tables show it: not cut
+    to four digits (1450.5, 12345), 'never' for +inf (null), with the seeds that reached."""
+    from uavqirl.reporting.document import Document, to_markdown
+    from uavqirl.reporting.judgement.claims import claim_rules
+    from uavqirl.reporting.judgement.verdicts import verdicts_section
+
+    _, paths = built
+    records = json.loads(paths.verdicts.read_text(encoding="utf-8"))
+    for r in records:
+        if (r["claim"], r["formulation"], r["metric"], r["threshold"]) == (
+                "C1", "paper", "greedy", 0.9):
+            r.update(median_a=1450.5, reaching_a=3, n_a=4, median_b=None, reaching_b=1, n_b=4)
+        if (r["claim"], r["formulation"], r["metric"], r["threshold"]) == (
+                "C2", "paper", "greedy", 0.9):
+            r.update(median_a=12345.0, reaching_a=4, n_a=4)
+    doc = Document()
+    verdicts_section(doc, records, alpha=0.05, rules=claim_rules())
+    text = to_markdown(doc)
+    c1 = text.split("### C1:", 1)[1].split("### C2:", 1)[0]
+    (row,) = [ln for ln in c1.splitlines() if ln.startswith("| tiny · paper | greedy |")]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[4:6] == ["1450.5 (3/4 reached)", "never (1/4 reached)"]
+    c2 = text.split("### C2:", 1)[1].split("### C3:", 1)[0]
+    (row,) = [ln for ln in c2.splitlines() if ln.startswith("| tiny · paper | greedy |")]
+    assert [c.strip() for c in row.strip("|").split("|")][4] == "12345 (4/4 reached)"
 
 
 def test_verdicts_json_is_strict_and_has_every_field(
@@ -579,3 +626,101 @@ def test_missing_columns_are_named(tiny: Scenario, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"runs: missing column.*wall_s"):
         rp.build_report(bad, tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_checkpoint_spacings_are_read_from_the_checkpoints() -> None:
+    from uavqirl.reporting.numbers.summary import checkpoint_spacings
+
+    def run(seed: int, episodes: list[int]) -> list[dict[str, Any]]:
+        return [{"algorithm": "qirl", "scenario": "s", "formulation": "paper", "seed": seed,
+                 "episode": e} for e in episodes]
+
+    # every 10 and a last one after episode 15; one checkpoint only (after episode 100);
+    # every 30 to 90, then 100
+    table = pd.DataFrame(run(0, [10, 15]) + run(1, [100]) + run(2, [30, 60, 90, 100]))
+    assert checkpoint_spacings(table) == [10, 30, 100]
+    assert checkpoint_spacings(table.iloc[0:0]) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# Findings: the report's opening paragraph, generated from the verdicts
+# ---------------------------------------------------------------------------------------------
+def record(claim: str, formulation: str, metric: str, verdict: str, **numbers: Any
+           ) -> dict[str, Any]:
+    """A verdict record typed in by hand, with the fields the findings read."""
+    a, b = {"C1": ("qirl", "qlearning-egreedy"), "C4": ("qirl", "qlearning-egreedy")}[claim]
+    return {"claim": claim, "scenario": "e", "formulation": formulation, "tuning": "tuned",
+            "metric": metric, "threshold": None if metric == "final-quality" else 0.9,
+            "verdict": verdict, "a": a, "b": b, "n_a": 5, "n_b": 5, "ratio": None,
+            "median_a": None, "median_b": None, "difference": None, **numbers}
+
+
+def test_findings_say_which_claims_hold_and_fail_and_change_with_a_verdict() -> None:
+    from uavqirl.reporting.judgement.verdicts import findings_text
+
+    records = [
+        record("C1", "paper", "behaviour", "supported", ratio=0.3),
+        record("C1", "arrive", "behaviour", "supported", ratio=0.4),
+        record("C1", "paper", "greedy", "contradicted", ratio=2.5),
+        record("C1", "arrive", "greedy", "contradicted", ratio=2.5),
+        record("C4", "paper", "final-quality", "supported", difference=0.01),
+        record("C4", "arrive", "final-quality", "supported", difference=-0.02),
+    ]
+    text = findings_text(records)
+    assert text.startswith("**Findings.** Over 2 settings, at θ = 0.9 and α = 0.05")
+    assert ("C1, QiRL converges much faster than Q-learning with ε-greedy exploration, holds "
+            "under the paper's metric (behaviour: supported in 2 of 2 settings; r 0.3 to 0.4) "
+            "and fails under ours (greedy: contradicted in 2 of 2 settings; r 2.5).") in text
+    assert ("holds under final quality (supported in 2 of 2 settings; d -0.02 to 0.01).") \
+        in text
+    # one verdict changes: the paragraph says so, with the new number
+    records[1] = record("C1", "arrive", "behaviour", "contradicted", ratio=3.0)
+    records[5] = record("C4", "arrive", "final-quality", "not supported", difference=-0.2)
+    changed = findings_text(records)
+    assert ("holds in some settings and fails in others under the paper's metric (behaviour: "
+            "supported in 1, contradicted in 1 of 2 settings; r 0.3 to 3)") in changed
+    assert ("holds in some settings and fails in others under final quality (supported in 1, "
+            "not supported in 1 of 2 settings; d -0.2 to 0.01)") in changed
+    # only B never reaches θ: r = 0; only A: r = ∞ (a null ratio with A's median null)
+    records[2] = record("C1", "paper", "greedy", "contradicted", median_b=40.0)
+    assert "r 2.5 to ∞" in findings_text(records)
+
+
+def test_the_report_opens_with_the_findings(built: tuple[rp.ReportData, rp.ReportPaths],
+                                            tiny: Scenario, tmp_path: Path) -> None:
+    _, paths = built
+    text = paths.markdown.read_text(encoding="utf-8")
+    first = text.split("\n\n")[1]  # the paragraph after the title
+    assert first.startswith("**Findings.** Over 2 settings")
+    assert text.index("**Findings.**") < text.index(" runs: ") < text.index("## Verdicts")
+    # the constructed data support every claim under our metric in both settings, with the
+    # medians typed in above: r = 20/90 (C1), 20/50 (C2), 50/90 (C5); median final qualities
+    # 0.72 (BAD_Q) and 0.97 (GOOD_Q); d = 0 (both GOOD_Q)
+    for claim, r in (("C1", "0.222"), ("C2", "0.4"), ("C5", "0.556")):
+        sentence = first.split(f"{claim}, ", 1)[1].split(". C", 1)[0]
+        assert f"holds under ours (greedy: supported in 2 of 2 settings; r {r})" in sentence \
+            or f"and ours (greedy: supported in 2 of 2 settings; r {r})" in sentence
+    assert ("holds under final quality (supported in 2 of 2 settings; median q 0.72 "
+            "(Q-learning, Boltzmann) against 0.97 (Q-learning, ε-greedy))") in first
+    assert "holds under final quality (supported in 2 of 2 settings; d 0)" in first
+    page = paths.html.read_text(encoding="utf-8")
+    assert page.index("<p><strong>Findings.</strong> Over 2 settings") < page.index(" runs: ")
+    # the same report of data where QiRL is the slower learner: the findings turn
+    slower = make_data(tiny, ett={"qirl": SLOW_ETT, "qlearning-egreedy": FAST_ETT,
+                                  "qlearning-boltzmann": FAST_ETT},
+                       quality={"qirl": BAD_Q, "qlearning-boltzmann": GOOD_Q})
+    turned = rp.build_report(slower, tmp_path).markdown.read_text(encoding="utf-8")
+    first = turned.split("\n\n")[1]
+    assert "ours (greedy: contradicted in 2 of 2 settings" in first
+    assert "C4, QiRL's trajectory is as good as ε-greedy's (\"equivalently optimal\"), fails" \
+        in first
+
+
+def test_the_greedy_quality_caption_says_its_bands_are_clipped(
+        built: tuple[rp.ReportData, rp.ReportPaths]) -> None:
+    _, paths = built
+    text = paths.markdown.read_text(encoding="utf-8")
+    (caption,) = re.findall(r"\n\*(Quality q of the greedy rollout[^\n]*)\*\n", text)
+    assert "band, drawn clipped to the range of q, 0 to 1" in caption
+    (fig3a,) = re.findall(r"\n\*(Episode return of the behaviour policy[^\n]*)\*\n", text)
+    assert "clipped" not in fig3a  # a return over the optimum has no fixed range

@@ -57,11 +57,18 @@ def cmd_reproduce(args: argparse.Namespace) -> str:
                     f"{config.episodes} episodes each, into {args.out}")
     summary = reproduce(args.out, config, force=args.force, resume=args.resume,
                         workers=args.workers, progress=not args.no_progress)
-    return _reproduce_summary(summary)
+    return reproduce_summary(summary)
 
 
-def _reproduce_summary(summary: dict[str, Any]) -> str:
+def reproduce_summary(summary: dict[str, Any]) -> str:
+    """The terminal summary of a reproduction: its runs table per setting, then its files.
+
+    ``summary`` as `uavqirl.studies.reproduce.reproduce` returns it. The medians of episodes
+    to threshold are `uavqirl.reporting.numbers.statistics.episodes_median`, as in the report.
+    """
     import pandas as pd
+
+    from uavqirl.reporting.numbers.statistics import episodes_median, never_as_inf
 
     out = summary["directory"]
     runs = pd.read_parquet(os.path.join(out, "runs.parquet"))
@@ -70,8 +77,8 @@ def _reproduce_summary(summary: dict[str, Any]) -> str:
         keys.insert(2, "tuning")
 
     def median_of(g: Any, column: str) -> str:
-        known = g[column].dropna()
-        return "never" if known.empty else f"{int(known.median())} ({len(known)}/{len(g)})"
+        # null in the runs table is "never": +inf in the median, as in the report
+        return episodes_median(never_as_inf(g[column])).text
 
     rows = []
     for key, g in runs.groupby(keys, sort=True):
@@ -141,7 +148,8 @@ def cmd_results(args: argparse.Namespace) -> str:
         lines.append(f"{len(failed)} failed runs")
         return "\n".join(lines) + "\n"
     if args.json:
-        return json.dumps(rows, indent=None if args.series else 1, allow_nan=False) + "\n"
+        # one JSON style, with or without the series: indented
+        return json.dumps(rows, indent=1, allow_nan=False) + "\n"
     table = []
     for r in rows:
         hp = ",".join(f"{k}={value_text(v)}" for k, v in sorted(r["hyperparameters"].items()))

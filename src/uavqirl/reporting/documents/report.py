@@ -51,6 +51,7 @@ from uavqirl.reporting.judgement.claims import (
     verdicts_of,
 )
 from uavqirl.reporting.judgement.verdicts import (
+    findings_text,
     threshold_sweep_section,
     verdict_records,
     verdicts_section,
@@ -74,6 +75,7 @@ from uavqirl.reporting.numbers.statistics import (
 )
 from uavqirl.reporting.numbers.summary import (
     AlgorithmSummary,
+    budget_text,
     episodes_to_threshold,
     summarise,
     summarise_tables,
@@ -118,14 +120,6 @@ def _g(v: float, digits: int = 4) -> str:
 
 
 def _row(s: AlgorithmSummary) -> list[str]:
-    median_e = s.median_episodes_to_threshold
-    known = s.known_episodes_to_threshold.size
-    if math.isnan(median_e):
-        ett = "n/a"
-    elif math.isinf(median_e):
-        ett = f"never (> {s.episodes_budget})"
-    else:
-        ett = f"{median_e:g}"
     mean, half = s.final_return_ci
     final = f"{_g(mean)} ± {_g(half)}" if not math.isnan(half) else f"{_g(mean)} (n = 1)"
     qm, qlo, qhi = s.quality_stats
@@ -135,8 +129,7 @@ def _row(s: AlgorithmSummary) -> list[str]:
     return [
         algorithm_label(s.algorithm),
         str(s.n),
-        ett,
-        f"{s.seeds_reaching_threshold}/{known}",
+        s.episodes_median.text,
         final,
         f"{qm:.3f} [{qlo:.3f}, {qhi:.3f}]",
         f"{_g(esutr)} ({s.esutr_defined}/{s.n})",
@@ -151,8 +144,8 @@ def _row(s: AlgorithmSummary) -> list[str]:
 def table_header(threshold: float = 0.9, confidence: float = 0.95) -> list[str]:
     """The columns of a setting's table (docs/outputs.md defines each)."""
     return [
-        "algorithm", "seeds", f"episodes to q ≥ {threshold:g} (median)",
-        f"seeds reaching q ≥ {threshold:g}", f"final return (mean ± {confidence:.0%} CI)",
+        "algorithm", "seeds", f"episodes to q ≥ {threshold:g} (median; seeds reached)",
+        f"final return (mean ± {confidence:.0%} CI)",
         "quality (median [min, max])", "greedy ESUTR (bit/s, median; seeds defined)",
         "ESUTR / optimum (%)", "arrives (seeds)", "data (bit, mean)",
         "user mean rates (bit/s, mean)", "wall time (s, mean)",
@@ -183,7 +176,9 @@ def _definitions(threshold: float, confidence: float, smoothing: int) -> list[st
         "the mean behaviour return of episodes e−19..e is ≥ θ × R* (R* the exact optimum "
         "return of the setting); `behaviour-sustained`, the first such e from which that "
         "moving mean stays ≥ θ × R* to the last episode. A seed that never reaches θ counts "
-        "as +∞ in medians and rank tests; the table's median is over seeds. A metric's "
+        "as +∞ in every median and rank test; a median over seeds (of an even count, the "
+        "mean of the middle two) is shown with the seeds that reached θ, `never` where it "
+        "is +∞. A metric's "
         "**floor** is the earliest episode it can give: the first checkpoint (greedy pair), "
         "episode 20 (behaviour pair).",
         f"**{confidence:.0%} CI**: the t-interval mean ± t_{{(1+c)/2, n−1}} s/√n over seeds "
@@ -212,7 +207,8 @@ def _definitions(threshold: float, confidence: float, smoothing: int) -> list[st
         "included). Under `paper`, the dash-dotted line is the return of the best two-cell "
         "loop over the same optimum: the loop a cell-only policy finds, not a proven best.",
         f"**greedy quality curves**: per checkpoint, the mean of q over the seeds and its "
-        f"{confidence:.0%} t-interval band; the dotted line is θ.",
+        f"{confidence:.0%} t-interval band, drawn clipped to [0, 1] (q's range; the interval "
+        "may reach past it); the dotted line is θ.",
     ]
 
 
@@ -240,16 +236,20 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
         figures.extend([png, svg])
         return f"figures/{png.name}", png.read_bytes()
 
+    thresholds = sorted({*map(float, thresholds), float(threshold)})
+    records = verdict_records(verdicts_of(t, thresholds, alpha, confidence))
     doc = Document()
     title = "uavqirl report: the paper's Fig. 3 and its claims"
     doc.h(1, title)
+    doc.p(findings_text(records, threshold=threshold, alpha=alpha))
     n_runs = len(t.runs)
     algorithms = ordered_algorithms(t.runs["algorithm"].unique())
     doc.p(f"{n_runs} runs: {len(algorithms)} algorithms ("
           + ", ".join(f"`{a}`" for a in algorithms) + f"), {len(settings)} settings "
           "(scenario × formulation), "
           f"{t.runs.groupby(['algorithm', 'scenario', 'formulation'])['seed'].nunique().max()} "
-          f"seeds at most per algorithm and setting. Convergence is measured four ways (greedy, "
+          f"seeds at most per algorithm and setting. {budget_text(t)} Convergence is measured "
+          "four ways (greedy, "
           "greedy-sustained, behaviour, behaviour-sustained), each by the episodes until it "
           f"reaches θ = {threshold:g} (the same threshold for every learner; other thresholds "
           "in the threshold sweep); Definitions are at the end. The verdicts are also in "
@@ -257,9 +257,6 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
     if data.meta.get("suite_note"):
         doc.p(str(data.meta["suite_note"]))
 
-    thresholds = sorted({*map(float, thresholds), float(threshold)})
-    rows = verdicts_of(t, thresholds, alpha, confidence)
-    records = verdict_records(rows)
     verdicts_section(doc, records, alpha=alpha, rules=claim_rules(threshold, alpha, confidence),
                      threshold=threshold)
     threshold_sweep_section(doc, records, thresholds)
@@ -392,7 +389,7 @@ def _mdp_section(doc: Document, data: ReportData, t: ReportTables,
 
 def provenance_section(doc: Document, data: ReportData, t: ReportTables) -> None:
     """The section "Provenance": the results' metadata, hyperparameters, the writer."""
-    from uavqirl.version import __version__
+    from uavqirl import __version__
 
     doc.h(2, "Provenance")
     meta = dict(data.meta)

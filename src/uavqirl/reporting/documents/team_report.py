@@ -34,12 +34,15 @@ from uavqirl.reporting.figures.maps import representative_run
 from uavqirl.reporting.figures.team_figures import team_trajectories_figure
 from uavqirl.reporting.judgement.claims import THRESHOLDS, claim_rules, verdicts_of
 from uavqirl.reporting.judgement.verdicts import (
+    findings_text,
     threshold_sweep_section,
     verdict_records,
     verdicts_section,
 )
 from uavqirl.reporting.numbers.data import ReportData, report_tables, scenario_of, settings_of
 from uavqirl.reporting.numbers.frames import parse_json
+from uavqirl.reporting.numbers.statistics import episodes_median, never_as_inf
+from uavqirl.reporting.numbers.summary import budget_text
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms, save_figure
 
 __all__ = ["build_team_report"]
@@ -67,14 +70,9 @@ def _median_iqr(values: pd.Series) -> str:
     return f"{med:.3f} [{q1:.3f}, {q3:.3f}]"
 
 
-def _episodes(values: pd.Series, total: int) -> str:
-    v = pd.to_numeric(values, errors="coerce")
-    reached = v.dropna()
-    if reached.empty:
-        return f"never (0/{total})"
-    median = float(np.median(np.where(v.isna(), np.inf, v)))
-    med = "never" if not np.isfinite(median) else f"{median:.0f}"
-    return f"{med} ({len(reached)}/{total})"
+def _episodes(values: pd.Series) -> str:
+    # null in the runs table is "never": +inf in the median
+    return episodes_median(never_as_inf(values)).text
 
 
 def _one_uav_optimum(data: ReportData, name: str, formulation: str) -> float:
@@ -105,14 +103,18 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
         figures.extend([png, svg])
         doc.figure(f"figures/{png.name}", png.read_bytes(), caption)
 
+    thresholds = sorted({*map(float, thresholds), float(threshold)})
+    records = verdict_records(verdicts_of(t, thresholds, alpha, confidence))
     doc = Document()
     title = "uavqirl report: teams of UAVs and the paper's claims"
     doc.h(1, title)
+    doc.p(findings_text(records, threshold=threshold, alpha=alpha))
     algorithms = ordered_algorithms(t.runs["algorithm"].unique())
     seeds = t.runs.groupby(["algorithm", "scenario", "formulation"])["seed"].nunique().max()
     doc.p(f"{len(t.runs)} runs of teams: {len(algorithms)} learners ("
           + ", ".join(f"`{a}`" for a in algorithms) + f"), {len(settings)} settings (scenario "
-          f"× formulation), {seeds} seeds at most per learner and setting. Every UAV of a team "
+          f"× formulation), {seeds} seeds at most per learner and setting. {budget_text(t)} "
+          "Every UAV of a team "
           "learns its own table of the learner named, over its own state, from the team "
           "reward. A team's quality is its greedy team return over the exact team optimum "
           "(dynamic programming over the joint state of both UAVs), under both formulations, "
@@ -121,8 +123,6 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
     if data.meta.get("suite_note"):
         doc.p(str(data.meta["suite_note"]))
 
-    thresholds = sorted({*map(float, thresholds), float(threshold)})
-    records = verdict_records(verdicts_of(t, thresholds, alpha, confidence))
     doc.p("The claims are the paper's, about one UAV; here each learner's place is taken by a "
           "team of it, and the rules are unchanged. Under `arrive` the quality of a team is "
           "its return over the team optimum (not an ESUTR ratio as for one UAV).")
@@ -151,7 +151,8 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
     doc.h(2, "Results")
     fig = fig_greedy_quality(t.checkpoints, threshold=threshold, confidence=confidence)
     figure(fig, "team_greedy_quality", "Greedy team quality at each checkpoint: mean over "
-           f"seeds and its {confidence:.0%} t-interval band; the dotted line is θ.")
+           f"seeds and its {confidence:.0%} t-interval band, drawn clipped to the range of q, 0 "
+           "to 1 (the interval itself may reach past); the dotted line is θ.")
     for name, formulation in settings:
         _setting(doc, data, t, name, formulation, threshold, figure)
 
@@ -169,8 +170,9 @@ def build_team_report(data: ReportData, out_dir: str | Path, *, threshold: float
         "**arrives**: every UAV of the greedy rollout arrived; **a UAV fails**: under "
         "`arrive`, a UAV's destination moved out of reach of the steps left.",
         f"**episodes to θ**: the four convergence metrics as for one UAV, at θ = "
-        f"{threshold:g}; the table's figure is the greedy one (median over seeds, never "
-        "counted as infinite; in brackets the seeds that reach θ).",
+        f"{threshold:g}; the table shows the greedy and the behaviour ones (median over "
+        "seeds, a seed that never reaches θ counted as +∞, 'never' where the median is; in "
+        "brackets the seeds that reach θ).",
     ])
     provenance_section(doc, data, t)
     return write_report_files(out, doc, title, records, figures)
@@ -188,8 +190,7 @@ def _setting(doc: Document, data: ReportData, t: Any, name: str, formulation: st
         failed = sum(any(parse_json(v)) for v in r["uav_failed"])
         rows.append([algorithm_label(algorithm), str(len(r)), _median_iqr(r["quality"]),
                      f"{int(r['reached'].sum())}/{len(r)}", f"{failed}/{len(r)}",
-                     _episodes(r["greedy_episodes"], len(r)),
-                     _episodes(r["behaviour_episodes"], len(r))])
+                     _episodes(r["greedy_episodes"]), _episodes(r["behaviour_episodes"])])
     doc.table(["learner (a team of it)", "seeds", "final team quality, median [IQR]",
                "every UAV arrives", "a UAV fails", f"greedy episodes to θ = {threshold:g}",
                "behaviour episodes to θ"], rows)
