@@ -419,7 +419,8 @@ class QiRLGrover(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign ru
     @property
     def amplitudes(self) -> NDArray[np.complex128]:
         """The amplitudes h (n_states, 4), complex."""
-        return self._tables["amp_re"] + 1j * self._tables["amp_im"]
+        amplitudes: NDArray[np.complex128] = self._tables["amp_re"] + 1j * self._tables["amp_im"]
+        return amplitudes
 
     @property
     def clipped_updates(self) -> int:
