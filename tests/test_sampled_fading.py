@@ -9,6 +9,7 @@ means against the quadrature of the expected field, and resumed training against
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -20,7 +21,7 @@ from tests.shared import ALGORITHMS
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.base import Agent
 from uavqirl.agents.generators import run_generator
-from uavqirl.agents.training import train
+from uavqirl.agents.training import save_policy, train
 from uavqirl.cli.app import main
 from uavqirl.model.env import UAVUplinkEnv
 from uavqirl.model.fading import (
@@ -264,6 +265,44 @@ def test_train_seeds_the_fading_stream_and_measures_on_the_expected_field() -> N
     flown = evaluate_trajectory(build_model(Scenario.load("uma-av-env1")),
                                 [tuple(c) for c in result.greedy["trajectory"]])
     assert math.isclose(flown.total_return, last["greedy_return"], rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_a_policy_file_resumes_the_stream_as_one_run(algorithm: str, tmp_path: Any) -> None:
+    """150 episodes saved to a file, then 50 resumed from it, equal one run of 200 bitwise."""
+    first = train("uma-av-env1-sampled", algorithm, episodes=150, seed=4)
+    path = save_policy(first.agent, tmp_path / "p.npz")
+    second = train(None, None, 50, resume=path)
+    whole = train("uma-av-env1-sampled", algorithm, episodes=200, seed=4)
+    for k in whole.agent.tables:
+        assert np.array_equal(second.agent.tables[k], whole.agent.tables[k]), k
+    for agent in (second.agent, whole.agent):
+        assert agent.fading_rng is not None
+    assert second.agent.rng.bit_generator.state == whole.agent.rng.bit_generator.state
+    assert (second.agent.fading_rng.bit_generator.state  # type: ignore[union-attr]
+            == whole.agent.fading_rng.bit_generator.state)  # type: ignore[union-attr]
+    for field in ("episode_returns", "episode_lengths", "episode_reached"):
+        assert np.array_equal(getattr(second, field), getattr(whole, field)[150:]), field
+    assert second.checkpoints == whole.checkpoints[3:]
+    assert second.episodes_done == 200
+
+
+def test_the_cli_saves_evaluates_and_resumes_a_sampled_policy(
+        tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    half, whole = tmp_path / "half.npz", tmp_path / "whole.npz"
+    common = ["--algorithm", "qirl", "--seed", "1", "--json"]
+    assert main(["train", "uma-av-env1-sampled", *common, "--episodes", "30",
+                 "--save", str(half)]) == 0
+    assert main(["train", "uma-av-env1-sampled", *common, "--episodes", "50",
+                 "--save", str(whole)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(whole), "--episodes", "5", "--json"]) == 0
+    evaluated = json.loads(capsys.readouterr().out)
+    assert evaluated["greedy"] == train("uma-av-env1-sampled", "qirl", 50, seed=1).greedy
+    assert main(["train", "--resume", str(half), "--episodes", "20", "--json"]) == 0
+    resumed = json.loads(capsys.readouterr().out)
+    once = train("uma-av-env1-sampled", "qirl", 50, seed=1)
+    assert resumed["episode_returns"] == [float(v) for v in once.episode_returns[30:]]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -5,8 +5,10 @@ Policy files are ``.npz`` archives without pickles: one array per learned table 
 (``"uavqirl-policy"``), ``format_version``, ``package_version``, ``algorithm``,
 ``hyperparameters``, ``formulation``, ``scenario_toml`` (the scenario as a TOML file),
 ``episodes_done`` (the schedules' position), ``seed``, ``rng_state`` (the generator's
-``bit_generator.state``) and ``tables`` (name -> dtype and shape). Resuming from one continues
-bitwise as if training had never stopped. `uavqirl.agents.training` re-exports these names.
+``bit_generator.state``), ``fading_rng_state`` (the fading stream's state, only where the
+scenario samples fading rewards: docs/fading.md) and ``tables`` (name -> dtype and shape).
+Resuming from one continues bitwise as if training had never stopped.
+`uavqirl.agents.training` re-exports these names.
 """
 
 from __future__ import annotations
@@ -89,6 +91,8 @@ def save_policy(agent: Agent, path: str | Path) -> Path:
         "episodes_done": state["episodes_done"],
         "seed": state["seed"],
         "rng_state": _jsonable(state["rng_state"]),
+        **({} if "fading_rng_state" not in state
+           else {"fading_rng_state": _jsonable(state["fading_rng_state"])}),
         "tables": {k: {"dtype": str(v.dtype), "shape": list(v.shape)} for k, v in tables.items()},
     }
     text = json.dumps(meta, allow_nan=False)
@@ -149,18 +153,21 @@ def load_policy(path: str | Path) -> Agent:
     missing = [k for k in required if k not in meta]
     if missing:
         raise bad(f"metadata lacks {', '.join(missing)}")
-    try:
-        generator_from_state(_from_jsonable(meta["rng_state"]))
-    except (KeyError, TypeError, ValueError, AttributeError) as err:
-        detail = f"missing key {err}" if isinstance(err, KeyError) else str(err).splitlines()[0]
-        raise bad(f"rng_state: not a NumPy bit generator state ({detail})") from None
+    streams = [k for k in ("rng_state", "fading_rng_state") if k in meta]
+    for key in streams:
+        try:
+            generator_from_state(_from_jsonable(meta[key]))
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            detail = (f"missing key {err}" if isinstance(err, KeyError)
+                      else str(err).splitlines()[0])
+            raise bad(f"{key}: not a NumPy bit generator state ({detail})") from None
     try:
         scenario = Scenario.from_toml(str(meta["scenario_toml"]), source=f"{name}:scenario")
         model = build_model(scenario, str(meta["formulation"]))
         state = {
             "algorithm": meta["algorithm"], "hyperparameters": meta["hyperparameters"],
             "episodes_done": meta["episodes_done"], "seed": meta.get("seed"),
-            "rng_state": _from_jsonable(meta["rng_state"]),
+            **{k: _from_jsonable(meta[k]) for k in streams},
             "formulation": meta["formulation"], "scenario_toml": meta["scenario_toml"],
             "tables": arrays,
         }
