@@ -668,6 +668,42 @@ def test_unusable_rates_are_one_error_line_on_every_verb(
     assert_one_error_line(code, out, err, str(path), "must be finite")
 
 
+HUGE = "1" + "0" * 300  # 10**300 as an option's text
+
+
+@pytest.mark.parametrize("argv", [
+    ["train", PRESET, "--algorithm", "qirl", "--episodes", HUGE],
+    ["train", PRESET, "--algorithm", "qirl", "--episodes", "-" + HUGE],
+    ["train", PRESET, "--algorithm", "qirl", "--episodes", "1", "--seed", HUGE],
+    ["train", PRESET, "--algorithm", "qlearning-egreedy", "--episodes", "1", "--param",
+     f"anneal_episodes=-{HUGE}"],
+    ["reproduce", "--seeds", HUGE],
+], ids=["episodes", "negative-episodes", "seed", "param", "reproduce-seeds"])
+def test_huge_numbers_are_written_compactly_in_errors(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, argv: list[str]) -> None:
+    if argv[0] == "reproduce":
+        argv = [*argv, "--out", str(tmp_path / "out")]
+    code, out, err = run(capsys, *argv)
+    assert_one_error_line(code, out, err, "1e+300")
+    assert not re.search(r"[0-9]{21}", err), err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(("value", "text"), [
+    (0, "0"), (-5, "-5"), (2**63, "9223372036854775808"), (10**20 - 1, "9" * 20),
+    (10**20, "1e+20"), (10**300, "1e+300"), (-(10**300), "-1e+300"),
+    (3 * 10**400 + 7, "3.0000000000000000e+400"), (1e300, "1e+300"), (0.5, "0.5"),
+])
+def test_format_number_keeps_64_bit_integers_and_shortens_the_rest(value: float,
+                                                                 text: str) -> None:
+    from uavqirl.model.numbers import format_input, format_number
+
+    assert format_number(value) == text
+    assert format_input(value) == text
+    if isinstance(value, int) and abs(value) >= 10**20:
+        assert format_input(str(value)) == text  # the same number given as text
+
+
 def test_an_empty_save_path_is_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path
                                        ) -> None:
     code, out, err = run(capsys, "train", PRESET, "--algorithm", "qirl", "--episodes", "1",

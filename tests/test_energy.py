@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -242,6 +243,34 @@ def test_bad_values_get_one_line_and_exit_2(capsys: pytest.CaptureFixture[str], 
     path = write(tmp_path, data)
     code, out, err = run(capsys, "scenario", "validate", str(path))
     assert_one_error_line(code, out, err, key, value)
+
+
+STEP_LIMIT = 2**31 - 1
+"""The documented largest step count (docs/energy.md), typed in again."""
+
+
+@pytest.mark.parametrize(("data", "key", "value"), [
+    (_flight_time(max_flight_s=2e19), "uav.max_flight_s", "= 2e+19"),
+    (_flight_time(max_flight_s=1e300), "uav.max_flight_s", "= 1e+300"),
+    (_flight_time(max_flight_s=2.0 * (STEP_LIMIT + 1)), "uav.max_flight_s", "4294967296"),
+    (_with(energy_j=1e300), "uav.energy_j", "= 1e+300"),
+], ids=["2e19", "1e300", "one-over", "energy-1e300"])
+def test_a_step_budget_over_the_limit_is_refused_compactly(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, data: dict[str, Any], key: str,
+        value: str) -> None:
+    path = write(tmp_path, data)
+    code, out, err = run(capsys, "scenario", "validate", str(path))
+    assert_one_error_line(code, out, err, key, value, str(STEP_LIMIT))
+    assert not re.search(r"[0-9]{21}", err), err  # no 300-digit integers
+
+
+def test_the_largest_step_budget_loads_and_the_env_runs_on_it() -> None:
+    s = Scenario.from_dict(_flight_time(max_flight_s=2.0 * STEP_LIMIT))
+    assert s.max_steps == STEP_LIMIT
+    env = UAVUplinkEnv(s, formulation="arrive")
+    env.reset(seed=0)
+    _, _, terminated, truncated, info = env.step(3)
+    assert (terminated, truncated, info["steps_left"]) == (False, False, STEP_LIMIT - 1)
 
 
 def test_flight_time_without_max_flight_s_names_it(capsys: pytest.CaptureFixture[str],

@@ -199,7 +199,9 @@ def test_nan_or_infinite(tmp_path: Path, changes: dict[str, Any], key: str, valu
 
 def test_integer_too_large_for_a_float(tmp_path: Path) -> None:
     text = tomli_w.dumps(base()).replace("altitude_m = 100", "altitude_m = " + "9" * 400)
-    expect(tmp_path, text, "uav.altitude_m", "uav.altitude_m = 999", "finite")
+    # written compactly (docs/energy.md): not 400 digits
+    expect(tmp_path, text, "uav.altitude_m", "uav.altitude_m = 9.9999999999999999e+399",
+           "finite")
 
 
 @pytest.mark.parametrize(
@@ -725,7 +727,11 @@ RATES = "must be finite and at most 1e+150 bit/s"
         ({"rewards__boundary": -1e149}, "rewards.boundary", ("900 x 1e+149", RATES)),
         ({"rewards__destination_factor": 1e300}, "rewards.destination_factor",
          ("destination_factor x max R", RATES)),
-        ({"uav__max_flight_s": 1e300}, "uav.max_flight_s", ("a return can reach", RATES)),
+        ({"uav__max_flight_s": 1e300}, "uav.max_flight_s",
+         ("pays for 5e+299 slots", "at most 2**31 - 1 = 2147483647 steps")),
+        # Rates under the limit (one user's about 3e147 bit/s), 900 steps of them over it.
+        ({"users__0__power_w": 1e18, "users__0__bandwidth_hz": 1e146,
+          "channel__bandwidth_hz": 1e150}, "uav.max_flight_s", ("a return can reach", RATES)),
     ],
 )
 def test_unusable_rates_are_refused_at_load(tmp_path: Path, changes: dict[str, Any], key: str,

@@ -13,6 +13,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from uavqirl.model.numbers import format_input
+
 __all__ = ["Hyperparameter", "HyperparameterError"]
 
 
@@ -70,7 +72,8 @@ class Hyperparameter:
         refused; an ``int`` accepts an integral float (``2000.0``).
         """
         where = f"{algorithm}: " if algorithm else ""
-        bad = f"{where}hyperparameter {self.name} = {value!r}: must be {self.allowed()}"
+        bad = (f"{where}hyperparameter {self.name} = {format_input(value)}: must be "
+               f"{self.allowed()}")
         if self.kind == "choice":
             if not isinstance(value, str) or value not in self.choices:
                 raise HyperparameterError(bad)

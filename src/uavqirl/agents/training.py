@@ -51,6 +51,7 @@ from uavqirl.model.limits import (
     train_episode_bytes,
 )
 from uavqirl.model.mdp import Evaluation, Model, build_model, resolve_formulation
+from uavqirl.model.numbers import format_input, format_number
 from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
 
 __all__ = [
@@ -293,7 +294,7 @@ def _cached_model(scenario: Scenario, source: str, formulation: str | None) -> M
 
 def _check_count(name: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name} = {value!r}: must be an integer >= {minimum}")
+        raise ValueError(f"{name} = {format_input(value)}: must be an integer >= {minimum}")
     return int(value)
 
 
@@ -311,8 +312,8 @@ def train_memory(scenario: Scenario, formulation: str | None, episodes: int,
     sizes = (agent_bytes(n, states) + planner_bytes(n, m) + model_bytes(n)
              + model_kept_bytes(n))
     if per_episode > sizes:
-        where, what = f"episodes = {episodes}", f"training's per-episode arrays ({episodes} " \
-            "episodes)"
+        shown = format_number(episodes)
+        where, what = f"episodes = {shown}", f"training's per-episode arrays ({shown} episodes)"
     else:
         where, what = grid_where(scenario.source, scenario.cells, m), "training (the model, " \
             "the learner's tables and the exact planner that measures quality)"
@@ -481,8 +482,8 @@ def evaluate(policy: Agent | str | Path, scenario: ScenarioLike | None = None,
     agent = load_policy(policy) if isinstance(policy, str | Path) else policy
     n = _check_count("episodes", episodes, 0)
     seed = _check_count("seed", seed, 0)
-    check_memory(evaluate_episode_bytes(n), f"episodes = {n}",
-                 f"evaluation's per-episode arrays ({n} episodes)")
+    check_memory(evaluate_episode_bytes(n), f"episodes = {format_number(n)}",
+                 f"evaluation's per-episode arrays ({format_number(n)} episodes)")
     model = agent.model
     if scenario is not None:
         model = build_model(as_scenario(scenario), agent.model.formulation)

@@ -18,6 +18,7 @@ from uavqirl.cli.output import (
     wrap_lines,
     wrapped_field_lines,
 )
+from uavqirl.model.numbers import format_input
 from uavqirl.model.scenario import FORMULATIONS, Scenario
 from uavqirl.model.team import OBSERVATIONS
 
@@ -81,10 +82,10 @@ def _count(minimum: int) -> Callable[[str], int]:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"invalid value {text!r}: must be an integer >= {minimum}") from None
+                f"invalid value {format_input(text)}: must be an integer >= {minimum}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(
-                f"invalid value {text!r}: must be an integer >= {minimum}")
+                f"invalid value {format_input(text)}: must be an integer >= {minimum}")
         return value
 
     return parse
@@ -104,7 +105,7 @@ def _seed(text: str) -> int:
         value = None
     problem = seed_problem(value)
     if problem:
-        raise argparse.ArgumentTypeError(f"invalid value {text!r}: {problem}")
+        raise argparse.ArgumentTypeError(f"invalid value {format_input(text)}: {problem}")
     assert value is not None
     return value
 

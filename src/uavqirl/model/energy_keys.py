@@ -2,8 +2,9 @@
 
 `read_rotary_wing` reads the ``[uav.rotary_wing]`` sub-table and checks the budget key each
 energy model requires and the keys it refuses; `check_budget` checks that a scenario's step
-budget pays for a finite number of steps. The keys themselves (type, unit, default, range) are
-in `uavqirl.model.scenario_format.TABLES`; the physics in `uavqirl.model.energy`.
+budget pays for a finite number of steps, at most `uavqirl.model.limits.MAX_STEPS`. The keys
+themselves (type, unit, default, range) are in `uavqirl.model.scenario_format.TABLES`; the
+physics in `uavqirl.model.energy`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from uavqirl.model import energy
+from uavqirl.model.limits import MAX_STEPS
 from uavqirl.model.scenario_format import (
     SCENARIO_DEFAULTS,
     TABLES,
@@ -60,7 +62,10 @@ def read_rotary_wing(source: str, raw_uav: Mapping[str, Any], uav: Mapping[str, 
 
 
 def check_budget(s: Scenario, source: str) -> tuple[str, float, float]:
-    """The step budget (`Scenario.step_budget`), checked to give a finite step count."""
+    """The step budget (`Scenario.step_budget`), checked to give a finite step count.
+
+    The count floor(budget / cost) must be at most `uavqirl.model.limits.MAX_STEPS`.
+    """
     try:
         key, budget, cost = s.step_budget
     except (ArithmeticError, ValueError):  # extreme propulsion parameters
@@ -71,11 +76,17 @@ def check_budget(s: Scenario, source: str) -> tuple[str, float, float]:
             f"slot's propulsion energy P(V) T at V = {format_value(s.speed_mps)} m/s is "
             + ("not computable (overflow)" if math.isnan(cost) else f"{format_value(cost)} J")
             + "; it must be finite and > 0", key=f"uav.{ROTARY_WING}")
+    unit = "s" if key == "uav.max_flight_s" else "J"
     if not math.isfinite(budget / cost):
         raise ScenarioError(
             source, f"{key} = {format_value(budget)}: pays for {format_value(budget / cost)} "
-            f"slots of {cost:.12g} {'s' if key == 'uav.max_flight_s' else 'J'}; the step count "
-            "must be finite", key=key)
+            f"slots of {cost:.12g} {unit}; the step count must be finite", key=key)
+    steps = energy.budget_steps(budget, cost)
+    if steps > MAX_STEPS:
+        raise ScenarioError(
+            source, f"{key} = {format_value(budget)}: pays for {format_value(steps)} slots of "
+            f"{cost:.12g} {unit}; an episode may have at most 2**31 - 1 = {MAX_STEPS} steps "
+            f"({key} < {(MAX_STEPS + 1) * cost:.12g} {unit})", key=key)
     return key, budget, cost
 
 

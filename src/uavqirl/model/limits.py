@@ -28,6 +28,8 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+from uavqirl.model.numbers import format_number
+
 MEMORY_LIMIT_ENV = "UAVQIRL_MEMORY_LIMIT"
 """The environment variable that sets the memory limit (bytes, or a number and a unit)."""
 DEFAULT_MEMORY_SHARE = 0.5
@@ -69,6 +71,13 @@ TRAIN_BYTES_PER_EPISODE = 17
 """``train``'s per-episode arrays: return (8), length (8), arrival (1)."""
 CHECKPOINT_BYTES = 48
 """One checkpoint row of ``train`` (six float64 columns)."""
+MAX_STEPS = 2**31 - 1
+"""The most steps an episode may have: floor(E/T) (or floor(E / (P(V) T))) at most 2**31 - 1.
+
+A scenario over it is refused when it is loaded (`uavqirl.model.energy_keys.check_budget`).
+Every step count and steps-left figure (the tables, the kernels, the environment, the planners,
+the team models; int64 throughout, int32 where they meet `uavqirl.model.maps.UNREACHABLE`) and
+every memory estimate holds it; about 136 years of flight in slots of 2 s."""
 MAX_RUNS = 1_000_000
 """The most runs a sweep may have (`count_runs`), unless ``UAVQIRL_MAX_RUNS`` says otherwise."""
 MAX_RUNS_ENV = "UAVQIRL_MAX_RUNS"
@@ -97,10 +106,14 @@ def parse_size(text: str) -> int:
 
 
 def size_text(n: float) -> str:
-    """A byte count for people: ``12.3 GiB``, ``512.0 MiB``, ``900 B``."""
+    """A byte count for people: ``12.3 GiB``, ``512.0 MiB``, ``900 B``, ``1.64e+288 TiB``."""
     for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if n >= scale:
-            return f"{n / scale:.1f} {unit}"
+            try:
+                value = n / scale
+            except OverflowError:  # an integer count beyond the float range
+                return f"{format_number(int(n) // scale)} {unit}"
+            return f"{value:.1f} {unit}" if value < 1e6 else f"{value:.3g} {unit}"
     return f"{int(n)} B"
 
 
@@ -299,6 +312,7 @@ __all__ = [
     "DEFAULT_MEMORY_SHARE",
     "MAX_RUNS",
     "MAX_RUNS_ENV",
+    "MAX_STEPS",
     "MEMORY_LIMIT_ENV",
     "LimitError",
     "MemoryLimitError",

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from uavqirl.model import channel, energy, fading
+from uavqirl.model.numbers import format_number
 
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
 """The MDP formulations (see `uavqirl.model.mdp`)."""
@@ -61,7 +62,7 @@ def format_value(value: Any, limit: int = 80) -> str:
         text = "{" + ", ".join(f"{toml_key(k)} = {format_value(v, limit)}"
                                for k, v in value.items()) + "}"
     elif isinstance(value, int | float):
-        text = repr(value)  # nan, inf and -inf read as in TOML
+        text = format_number(value)  # nan, inf and -inf read as in TOML; 1e+300, not 301 digits
     else:
         text = str(value)  # dates and times
     return text if len(text) <= limit else text[: limit - 3] + "..."

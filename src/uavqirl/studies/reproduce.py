@@ -34,6 +34,7 @@ from uavqirl.experiments.runs import (
     resolve_params,
 )
 from uavqirl.experiments.team_runs import team_mismatch
+from uavqirl.model.numbers import format_number
 from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.frames import DEFAULT_TUNING, TUNING_ORDER
 from uavqirl.reporting.worlds import TWINS_KEY
@@ -129,9 +130,10 @@ class ReproduceConfig:
         if checkpoint_every is None:
             checkpoint_every = chosen.checkpoint_every or DEFAULT_CHECKPOINT_EVERY
         if s < 1 or s > MAX_SEED + 1:
-            raise ValueError(f"--seeds {s}: must be >= 1 (and seeds 0..N-1 at most 2**63 - 1)")
+            raise ValueError(f"--seeds {format_number(s)}: must be >= 1 (and seeds 0..N-1 at "
+                             "most 2**63 - 1)")
         if e < 1:
-            raise ValueError(f"--episodes {e}: must be >= 1")
+            raise ValueError(f"--episodes {format_number(e)}: must be >= 1")
         if isinstance(tunings, str):
             tunings = tuple(t.strip() for t in tunings.split(","))
         config = cls(seeds=s, episodes=e, checkpoint_every=checkpoint_every,
