@@ -726,7 +726,7 @@ def test_seeds_beyond_63_bits_are_refused_up_front(tmp_path: Path, seeds: str, k
 
 def test_the_largest_seed_is_accepted_and_run_specs_refuse_a_larger_one(tmp_path: Path
                                                                         ) -> None:
-    from uavqirl.experiments.runs import MAX_SEED
+    from uavqirl.model.limits import MAX_SEED
 
     assert MAX_SEED == 2**63 - 1
     sweep = load_sweep(write(tmp_path, SEED_SWEEP.format(seeds=f"[{MAX_SEED}]")))

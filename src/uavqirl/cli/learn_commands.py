@@ -92,12 +92,12 @@ def _count(minimum: int) -> Callable[[str], int]:
 
 
 def _seed(text: str) -> int:
-    """An argparse type: a seed, an integer in [0, 2**63 - 1] (`uavqirl.experiments.runs.MAX_SEED`).
+    """An argparse type: a seed, an integer in [0, 2**63 - 1] (`uavqirl.model.limits.MAX_SEED`).
 
     Refused up front where a sweep would refuse it too: a seed is a 64-bit integer wherever
     it is stored.
     """
-    from uavqirl.experiments.runs import seed_problem
+    from uavqirl.model.limits import seed_problem
 
     try:
         value = int(text)

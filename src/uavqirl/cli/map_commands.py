@@ -28,7 +28,7 @@ def _check_out(path: str) -> None:
 
 def cmd_map_generate(args: argparse.Namespace) -> str:
     """``uavqirl map generate``: draw a layout, write it atomically, say what it holds."""
-    from uavqirl.experiments.runs import seed_problem
+    from uavqirl.model.limits import seed_problem
 
     n1, n2 = args.cells
     if n1 < MIN_CELLS or n2 < MIN_CELLS:

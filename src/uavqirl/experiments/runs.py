@@ -25,24 +25,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model import objectives
+from uavqirl.model.limits import seed_problem
 from uavqirl.model.objectives import episodes_to_threshold
 from uavqirl.model.scenario import Scenario
 
 DEFAULT_THRESHOLD = 0.9
 DEFAULT_CHECKPOINT_EVERY = 50
 
-MAX_SEED = 2**63 - 1
-"""The largest seed (``train --seed``, ``evaluate --seed``, a sweep file's seeds): a seed is a
-signed 64-bit integer wherever it is stored (a run's record, the Parquet tables); larger ones
-are refused up front, not after the runs."""
-
-
-def seed_problem(seed: object) -> str | None:
-    """What is wrong with a seed (None: nothing): it must be an integer in [0, `MAX_SEED`]."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
-            or not 0 <= int(seed) <= MAX_SEED:
-        return f"must be an integer >= 0 and <= 2**63 - 1 (= {MAX_SEED})"
-    return None
 
 
 @dataclass(frozen=True)

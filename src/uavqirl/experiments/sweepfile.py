@@ -28,13 +28,11 @@ from numpy.typing import NDArray
 from uavqirl.experiments.runs import (
     DEFAULT_CHECKPOINT_EVERY,
     DEFAULT_THRESHOLD,
-    MAX_SEED,
     RunSpec,
     resolve_params,
-    seed_problem,
 )
 from uavqirl.experiments.team_runs import team_mismatch
-from uavqirl.model.limits import MAX_RUNS_ENV, count_runs, max_runs
+from uavqirl.model.limits import MAX_RUNS_ENV, MAX_SEED, count_runs, max_runs, seed_problem
 from uavqirl.model.scenario import (
     FORMULATIONS,
     Scenario,

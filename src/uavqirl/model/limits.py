@@ -28,7 +28,9 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from uavqirl.model.numbers import format_number
+import numpy as np
+
+from uavqirl.model.numbers import format_input, format_number
 
 MEMORY_LIMIT_ENV = "UAVQIRL_MEMORY_LIMIT"
 """The environment variable that sets the memory limit (bytes, or a number and a unit)."""
@@ -78,11 +80,40 @@ A scenario over it is refused when it is loaded (`uavqirl.model.energy_keys.chec
 Every step count and steps-left figure (the tables, the kernels, the environment, the planners,
 the team models; int64 throughout, int32 where they meet `uavqirl.model.maps.UNREACHABLE`) and
 every memory estimate holds it; about 136 years of flight in slots of 2 s."""
+MAX_SEED = 2**63 - 1
+"""The largest seed (``train --seed``, ``evaluate --seed``, a sweep file's seeds, ``seed=`` of
+every Python entry point): a seed is a signed 64-bit integer wherever it is stored (a run's
+record, the Parquet tables, a policy file); larger ones are refused up front, not after the
+runs. `seed_problem` and `check_seed` state the rule."""
 MAX_RUNS = 1_000_000
 """The most runs a sweep may have (`count_runs`), unless ``UAVQIRL_MAX_RUNS`` says otherwise."""
 MAX_RUNS_ENV = "UAVQIRL_MAX_RUNS"
 EVALUATE_BYTES_PER_EPISODE = 56
 """``evaluate``'s per-episode arrays (return, length, arrival, rebounds, rate sum) and masks."""
+
+
+def seed_problem(seed: object) -> str | None:
+    """What is wrong with a seed (None: nothing): it must be an integer in [0, `MAX_SEED`]."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
+            or not 0 <= int(seed) <= MAX_SEED:
+        return f"must be an integer >= 0 and <= 2**63 - 1 (= {MAX_SEED})"
+    return None
+
+
+def check_seed(seed: object, name: str = "seed") -> int:
+    """``seed`` as an int, or `SeedError` ``name = value: must be ...`` (`seed_problem`).
+
+    The one rule of the command line (``--seed``), sweep files and the Python entry points.
+    """
+    problem = seed_problem(seed)
+    if problem:
+        raise SeedError(f"{name} = {format_input(seed)}: {problem}")
+    assert isinstance(seed, int | np.integer)
+    return int(seed)
+
+
+class SeedError(ValueError):
+    """A seed outside [0, `MAX_SEED`] or not an integer (bad input: exit status 2)."""
 
 
 class LimitError(ValueError):
@@ -312,12 +343,15 @@ __all__ = [
     "DEFAULT_MEMORY_SHARE",
     "MAX_RUNS",
     "MAX_RUNS_ENV",
+    "MAX_SEED",
     "MAX_STEPS",
     "MEMORY_LIMIT_ENV",
     "LimitError",
     "MemoryLimitError",
+    "SeedError",
     "agent_bytes",
     "check_memory",
+    "check_seed",
     "count_runs",
     "env_bytes",
     "evaluate_episode_bytes",
@@ -329,6 +363,7 @@ __all__ = [
     "model_kept_bytes",
     "parse_size",
     "planner_bytes",
+    "seed_problem",
     "shadowing_bytes",
     "size_text",
     "train_episode_bytes",

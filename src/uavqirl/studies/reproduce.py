@@ -29,11 +29,11 @@ from pathlib import Path
 from typing import Any
 
 from uavqirl.experiments.runs import (
-    MAX_SEED,
     RunSpec,
     resolve_params,
 )
 from uavqirl.experiments.team_runs import team_mismatch
+from uavqirl.model.limits import MAX_SEED
 from uavqirl.model.numbers import format_number
 from uavqirl.model.scenario import Scenario
 from uavqirl.reporting.frames import DEFAULT_TUNING, TUNING_ORDER
