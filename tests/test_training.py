@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import subprocess
 import sys
 import zipfile
@@ -268,6 +269,70 @@ def test_bad_policy_files_say_which_file_and_why(env1: Scenario, tmp_path: Path)
         assert message.startswith(str(path)), message
         assert "\n" not in message, message
         assert isinstance(err.value, ValueError)
+
+
+def _changed(entries: dict[str, np.ndarray], table: str, index: tuple[int, ...], value: Any
+             ) -> dict[str, np.ndarray]:
+    arr = entries[f"table/{table}"].copy()
+    arr[index] = value
+    return {f"table/{table}": arr}
+
+
+# (algorithm, hyperparameters, change: metadata or (table, index, value), what the message says)
+IMPOSSIBLE = [
+    ("qirl", None, ("visits", (3,), -1), "table 'visits': entry [3] holds -1"),
+    ("qirl", None, ("visits", (0,), 2**62), "table 'visits': entry [0] holds 4611686018427387904"),
+    ("qlearning-egreedy", {"alpha_schedule": "robbins-monro"}, ("visits", (5, 2), -1),
+     "table 'visits': entry [5, 2] holds -1"),
+    ("qirl-grover", None, ("counters", (0,), -7), "table 'counters': entry [0] holds -7"),
+    ("qirl", None, ("value", (0,), np.nan), "table 'value' holds non-finite values"),
+    ("qirl", None, ("probabilities", (0, 0), 0.9), "state 0's probabilities sum to"),
+    ("qirl", None, {"episodes_done": -4}, "episodes_done = -4: must be an integer >= 0"),
+    ("qirl", None, {"episodes_done": 2**63}, "episodes_done = 9223372036854775808"),
+    ("qirl", None, {"seed": -1}, "seed = -1: must be an integer >= 0"),
+    ("qirl", None, {"seed": "x"}, "seed = 'x': must be an integer >= 0"),
+]
+
+
+@pytest.mark.parametrize(("algorithm", "params", "change", "why"), IMPOSSIBLE,
+                         ids=[f"{c[0]}-{i}" for i, c in enumerate(IMPOSSIBLE)])
+def test_impossible_arrays_and_counts_are_refused_when_read(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], algorithm: str,
+        params: dict[str, Any] | None, change: Any, why: str) -> None:
+    from tests.cli_errors import assert_one_error_line
+    from uavqirl.cli.app import main
+
+    r = train("paper-env1", algorithm, 20, seed=1, params=params)  # 20 x 900 steps at most
+    good = save_policy(r.agent, tmp_path / "good.npz")
+    with np.load(good, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    path = tmp_path / "bad.npz"
+    if isinstance(change, dict):
+        _rewrite(good, path, meta_change=change)
+    else:
+        _rewrite(good, path, tables_change=_changed(entries, *change))
+    with pytest.raises(PolicyFileError, match=re.escape(why)):
+        load_policy(path)
+    for argv in (["evaluate", str(path), "--episodes", "2"],
+                 ["train", "--resume", str(path), "--episodes", "2"]):
+        capsys.readouterr()
+        code = main(argv)
+        captured = capsys.readouterr()
+        assert_one_error_line(code, captured.out, captured.err, str(path), why)
+
+
+def test_the_largest_possible_count_is_accepted(tmp_path: Path) -> None:
+    r = train("paper-env1", "qirl", 2, seed=1)  # at most 2 x 900 updates of one state
+    good = save_policy(r.agent, tmp_path / "good.npz")
+    with np.load(good, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    path = _rewrite(good, tmp_path / "edge.npz",
+                    tables_change=_changed(entries, "visits", (0,), 2 * 900))
+    assert load_policy(path).tables["visits"][0] == 1800
+    over = _rewrite(good, tmp_path / "over.npz",
+                    tables_change=_changed(entries, "visits", (0,), 2 * 900 + 1))
+    with pytest.raises(PolicyFileError, match="2 x 900 = 1800"):
+        load_policy(over)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -182,6 +182,11 @@ class Agent(ABC):
     label: ClassVar[str] = ""  # how figures and reports name it; "" names it by ``name``
     colour: ClassVar[str] = ""  # its colour in every figure; "" picks a stable one by name
     hyperparameters: ClassVar[tuple[Hyperparameter, ...]] = ()
+    count_tables: ClassVar[tuple[str, ...]] = ()
+    """The tables that count updates (``visits``): integers from 0 to the steps learned so far.
+
+    Each learning step makes one update, so no entry exceeds ``episodes_done`` x floor(E/T);
+    `uavqirl.agents.policy_files.load_policy` refuses a file where one does."""
     paper_hyperparameters: ClassVar[Mapping[str, Any]] = MappingProxyType({})
     """The paper-faithful overrides of the defaults (empty: the defaults are the paper's).
 

@@ -25,7 +25,9 @@ import numpy as np
 
 from uavqirl.agents.base import Agent, get_algorithm
 from uavqirl.agents.generators import generator_from_state
+from uavqirl.model.limits import seed_problem
 from uavqirl.model.mdp import build_model
+from uavqirl.model.numbers import format_input, format_number
 from uavqirl.model.scenario import Scenario
 
 __all__ = ["POLICY_FORMAT", "POLICY_FORMAT_VERSION", "PolicyFileError", "load_policy",
@@ -33,6 +35,11 @@ __all__ = ["POLICY_FORMAT", "POLICY_FORMAT_VERSION", "PolicyFileError", "load_po
 
 POLICY_FORMAT = "uavqirl-policy"
 POLICY_FORMAT_VERSION = 1
+MAX_EPISODES_DONE = 2**62
+"""The most learning episodes a policy file may record (``episodes_done``).
+
+Far beyond any run (`train`'s per-episode arrays cap a call at about 10^9 episodes), and low
+enough that the kernels' 64-bit episode indices and a resumed run's count cannot overflow."""
 NORM_TOL = 1e-6
 """How far a row of probabilities (or of squared amplitudes) may sum from 1 in a policy file.
 
@@ -153,6 +160,13 @@ def load_policy(path: str | Path) -> Agent:
     missing = [k for k in required if k not in meta]
     if missing:
         raise bad(f"metadata lacks {', '.join(missing)}")
+    episodes = meta["episodes_done"]
+    if isinstance(episodes, bool) or not isinstance(episodes, int) \
+            or not 0 <= episodes <= MAX_EPISODES_DONE:
+        raise bad(f"episodes_done = {format_input(episodes)}: must be an integer >= 0 and "
+                  f"<= 2**62 (= {MAX_EPISODES_DONE})")
+    if meta.get("seed") is not None and seed_problem(meta["seed"]):
+        raise bad(f"seed = {format_input(meta['seed'])}: {seed_problem(meta['seed'])} (or null)")
     streams = [k for k in ("rng_state", "fading_rng_state") if k in meta]
     for key in streams:
         try:
@@ -178,7 +192,7 @@ def load_policy(path: str | Path) -> Agent:
     for k, v in agent.tables.items():
         if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
             raise bad(f"table {k!r} holds non-finite values")
-    problem = _distribution_problem(agent.tables)
+    problem = _distribution_problem(agent.tables) or _count_problem(agent)
     if problem:
         raise bad(problem)
     return agent
@@ -189,6 +203,26 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def _count_problem(agent: Agent) -> str | None:
+    """Why the agent's update counts (`Agent.count_tables`) are impossible, or None.
+
+    Each entry is an integer from 0 to ``episodes_done`` x floor(E/T), the most learning steps
+    the episodes can have had (one update each).
+    """
+    most = agent.episodes_done * agent.model.max_steps
+    bound = min(most, int(np.iinfo(np.int64).max))  # the tables are int64
+    for name in agent.count_tables:
+        counts = agent.tables[name]
+        outside = np.argwhere((counts < 0) | (counts > bound))
+        if outside.size:
+            index = [int(i) for i in outside[0]]
+            value = format_number(int(counts[tuple(index)]))
+            return (f"table {name!r}: entry {index} holds {value}; update counts must be "
+                    f"integers from 0 to episodes_done x floor(E/T) = {agent.episodes_done} x "
+                    f"{agent.model.max_steps} = {format_number(most)}")
+    return None
 
 
 def _distribution_problem(tables: Mapping[str, np.ndarray]) -> str | None:

@@ -307,6 +307,7 @@ _SIGN_RULE_DOC = """
 
 class _QiRLBase(KernelAgent):
     hyperparameters = QIRL_HYPERPARAMETERS
+    count_tables: ClassVar[tuple[str, ...]] = ("visits",)
     # The paper: gamma = 1 (Section III, Algorithm 1's input) and a constant alpha (Algorithm 1
     # takes one alpha); it gives no alpha or k, so they keep the tuned defaults.
     paper_hyperparameters: ClassVar[Mapping[str, Any]] = MappingProxyType(
@@ -394,6 +395,7 @@ class QiRLGrover(_QiRLBase):  # noqa: D101 (its __doc__ is composed: the sign ru
     colour = "#56B4E9"
     summary = "QiRL, exact Grover form (one flexible-phase Grover operator per update)"
     _kernel = staticmethod(qirl_grover_kernel)
+    count_tables: ClassVar[tuple[str, ...]] = ("visits", "counters")  # [updates, clipped]
 
     def __init__(self, model: Model, hyperparameters: Mapping[str, Any] | None,
                  rng: np.random.Generator, record: int = 0, *,

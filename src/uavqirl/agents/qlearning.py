@@ -180,6 +180,7 @@ class _QLearningBase(KernelAgent):
     """Shared parts of the two Q-learning agents (tables, hyperparameter array, schedule)."""
 
     _explore = ""
+    count_tables: ClassVar[tuple[str, ...]] = ("visits",)
 
     def _kernel_tables(self) -> QTables:
         return QTables(self._tables["q"], self._tables["visits"])
