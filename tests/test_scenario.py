@@ -766,6 +766,51 @@ def test_large_but_usable_rates_load_unchanged(tmp_path: Path) -> None:
     assert float(np.max(s.reward_field())) > 1e9
 
 
+def _urban(**channel: Any) -> dict[str, Any]:
+    """urban-env1 (Al-Hourani, urban) with ``[channel]`` keys added."""
+    data = Scenario.load("urban-env1").to_dict()
+    data["channel"].update(channel)
+    return data
+
+
+@pytest.mark.parametrize(("channel", "key", "named", "not_named", "what"), [
+    # PL >= FSPL + 1e4 dB on every link: 10^(-1000) x P / sigma^2 is 0 in float64.
+    ({"eta_los_db": 1e4, "eta_nlos_db": 1e4}, "channel.eta_los_db",
+     ("channel.eta_los_db = 10000.0", "channel.eta_nlos_db = 10000.0"), (),
+     "the rate of every cell is 0 bit/s"),
+    # a and b here raise P_LoS (more LoS links): they are not the cause
+    ({"eta_los_db": 1e4, "a": 5.0, "b": 0.5}, "channel.eta_los_db",
+     ("channel.eta_los_db = 10000.0",), ("channel.a", "channel.b"),
+     "the rate of every cell is 0 bit/s"),
+    # sigma = 1e4 dB: some cell's shadowing gain is 10^(hundreds), its SNR infinite
+    ({"shadowing_db": 1e4}, "channel.shadowing_db", ("channel.shadowing_db = 10000.0",), (),
+     "inf bit/s"),
+], ids=["eta", "eta-not-a-b", "shadowing"])
+def test_unusable_radio_settings_are_refused_naming_their_keys(
+        tmp_path: Path, channel: dict[str, Any], key: str, named: tuple[str, ...],
+        not_named: tuple[str, ...], what: str) -> None:
+    err = expect(tmp_path, _urban(**channel), key, *named, what)
+    for other in not_named:
+        assert other not in str(err)
+    assert "destination_factor" not in str(err)
+
+
+def test_a_zero_rate_field_is_refused_on_the_command_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tests.cli_errors import assert_one_error_line
+    from uavqirl.cli.app import main
+
+    path = write(tmp_path, _urban(eta_los_db=1e4, eta_nlos_db=1e4))
+    for argv in (["scenario", "validate", str(path)],
+                 ["train", str(path), "--algorithm", "qirl", "--episodes", "1",
+                  "--formulation", "arrive"],
+                 ["plan", str(path), "--objective", "return", "--formulation", "arrive"]):
+        code = main(argv)
+        captured = capsys.readouterr()
+        assert_one_error_line(code, captured.out, captured.err, str(path),
+                              "channel.eta_los_db = 10000.0", "the rate of every cell is 0")
+
+
 # ---------------------------------------------------------------------------------------------
 # Control characters (terminal escape codes) in names
 # ---------------------------------------------------------------------------------------------

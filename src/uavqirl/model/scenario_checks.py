@@ -7,8 +7,9 @@ finite or exceeds `RATE_LIMIT` (in bit/s x steps and in the learners' units).
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,12 +20,12 @@ from uavqirl.model.limits import (
     rate_field_bytes,
     shadowing_bytes,
 )
-from uavqirl.model.scenario_format import ScenarioError, format_value
+from uavqirl.model.scenario_format import TABLES, ScenarioError, format_value
 
 if TYPE_CHECKING:
     from uavqirl.model.scenario import Scenario
 
-__all__ = ["RATE_LIMIT", "check_rates"]
+__all__ = ["RADIO_KEYS", "RATE_LIMIT", "check_rates", "radio_culprits"]
 
 RATE_LIMIT = 1e150
 """The largest rate, bonus or return (bit/s) a scenario may give; far above any physical rate.
@@ -40,6 +41,61 @@ def _steps_rule(s: Scenario) -> str:
 
 def _usable(v: float) -> bool:
     return math.isfinite(v) and abs(v) <= RATE_LIMIT
+
+
+RADIO_KEYS = ("a", "b", "eta_los_db", "eta_nlos_db", "shadowing_db")
+"""The optional ``[channel]`` keys that can drive every rate to 0 or to infinity on their own
+(an excess loss, an S-curve parameter, the shadowing's sigma): messages about unusable rates
+name those of them that cause the problem (`radio_culprits`)."""
+
+
+def _largest_rate(s: Scenario) -> float | None:
+    """A scenario's largest cell rate; None unless its rates are usable.
+
+    Usable: finite, at most `RATE_LIMIT` and positive somewhere.
+    """
+    try:
+        rates = s.user_rate_field()
+    except (ValueError, ArithmeticError):
+        return None
+    if not np.all(np.isfinite(rates) & (np.abs(rates) <= RATE_LIMIT)):
+        return None
+    largest = float(np.max(s.reward_field()))
+    return largest if largest > 0 else None
+
+
+def radio_culprits(s: Scenario) -> list[str]:
+    """The `RADIO_KEYS` (``key = value``) that make a scenario's rates unusable.
+
+    Found by putting the keys set away from their defaults back: if with all of them at their
+    defaults the rates are usable (finite, at most `RATE_LIMIT`, positive somewhere), the
+    culprits are those that, kept alone, make the rates unusable or lower the largest rate
+    (an excess loss of 1e4 dB on LoS and on NLoS links: both); else there are none (the cause is
+    elsewhere: the geometry, the powers, the noise).
+    """
+    keys = [k for k in TABLES["channel"] if k.name in RADIO_KEYS
+            and getattr(s, k.field) != k.default]
+
+    def largest_without(chosen: list[Any]) -> float | None:
+        return _largest_rate(dataclasses.replace(s, **{k.field: k.default for k in chosen}))
+
+    reference = largest_without(keys) if keys else None
+    if reference is None:
+        return []
+    culprits = [k for k in keys
+                if (alone := largest_without([o for o in keys if o is not k])) is None
+                or alone < reference]
+    return [f"channel.{k.name} = {format_value(getattr(s, k.field))}"
+            for k in culprits or keys]
+
+
+def _culprit_error(s: Scenario, source: str, message: str) -> ScenarioError | None:
+    """The error naming `radio_culprits` first, when there are any."""
+    culprits = radio_culprits(s)
+    if not culprits:
+        return None
+    return ScenarioError(source, f"{', '.join(culprits)}: {message}",
+                         key=culprits[0].split(" = ")[0])
 
 
 def check_rates(s: Scenario, source: str) -> None:
@@ -82,7 +138,9 @@ def check_rates(s: Scenario, source: str) -> None:
     if bad.size:
         ix, iy, k = (int(i) for i in bad[0])
         key = f"users[{k}]"
-        raise ScenarioError(
+        what = (f"{key}'s rate over cell {[ix, iy]} is "
+                f"{format_value(float(rates[ix, iy, k]))} bit/s; it {limit}")
+        raise _culprit_error(s, source, what) or ScenarioError(
             source, f"{key}: the rate over cell {[ix, iy]} is "
             f"{format_value(float(rates[ix, iy, k]))} bit/s; it {limit} {hint}", key=key)
     field_ = s.reward_field()
@@ -97,6 +155,12 @@ def check_rates(s: Scenario, source: str) -> None:
             source, f"rewards.boundary = {format_value(s.boundary)}: {limit}",
             key="rewards.boundary")
     max_rate = float(np.max(field_))
+    if not max_rate > 0:
+        what = ("the rate of every cell is 0 bit/s (every user's SNR P / (sigma^2 10^(PL/10)) "
+                "or rate underflows); the rate must be > 0 somewhere (the arrival bonus and the "
+                "learners' reward scale are multiples of the largest rate)")
+        raise _culprit_error(s, source, what) or ScenarioError(
+            source, f"users: {what} {hint}", key="users")
     bonus = s.destination_factor * max_rate
     if not _usable(bonus):
         raise ScenarioError(
