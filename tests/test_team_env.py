@@ -94,3 +94,19 @@ def test_render_shows_a_city_maps_blocked_cells() -> None:
     assert isinstance(frame, np.ndarray)
     r, c = (9 - 6) * 24 + 12, 6 * 24 + 12  # the no-fly cell's centre pixel
     assert tuple(frame[r, c]) == (210, 25, 25)
+
+
+def test_unknown_agents_are_refused_by_step_and_the_spaces() -> None:
+    env = parallel_env("team-paper-env1")
+    env.reset(seed=0)
+    known = "'uav_0', 'uav_1'"
+    with pytest.raises(ValueError, match=f"unknown agent 'uav_7'; the agents are {known}"):
+        env.step({"uav_0": 0, "uav_1": 0, "uav_7": 1})
+    for space in (env.action_space, env.observation_space):
+        with pytest.raises(ValueError, match=f"unknown agent 'uav_7'; the agents are {known}"):
+            space("uav_7")
+    # nothing moved: the refused step did not happen
+    obs, _ = env.reset(seed=0)
+    again, *_ = env.step({"uav_0": 3, "uav_1": 3})
+    assert again != obs
+    assert env.action_space("uav_1").n == 4

@@ -335,6 +335,35 @@ def test_the_largest_possible_count_is_accepted(tmp_path: Path) -> None:
         load_policy(over)
 
 
+SEED_RULE = "must be an integer >= 0 and <= 2**63 - 1"  # the command line's (docs/design.md)
+
+
+def _entry_points() -> dict[str, Any]:
+    from uavqirl import multi
+    from uavqirl import train as package_train
+    from uavqirl.model.citygen import generate_map
+
+    return {
+        "uavqirl.train": lambda s: package_train("paper-env1", "qirl", 1, seed=s),
+        "evaluate": lambda s: evaluate(train("paper-env1", "qirl", 1).agent, episodes=1,
+                                       seed=s),
+        "multi.train": lambda s: multi.train("team-paper-env1", seed=s, episodes=1, plan=False),
+        "generate_map": lambda s: generate_map("manhattan", (16, 16), s),
+    }
+
+
+@pytest.mark.parametrize("entry", ["uavqirl.train", "evaluate", "multi.train", "generate_map"])
+@pytest.mark.parametrize("seed", [-1, 2**63, True, 1.5])
+def test_every_python_entry_point_takes_the_command_lines_seeds(entry: str, seed: Any) -> None:
+    with pytest.raises(ValueError, match=re.escape(f"seed = {seed!r}: {SEED_RULE}")):
+        _entry_points()[entry](seed)
+
+
+@pytest.mark.parametrize("entry", ["uavqirl.train", "evaluate", "multi.train", "generate_map"])
+def test_the_largest_seed_the_command_line_takes_is_taken(entry: str) -> None:
+    _entry_points()[entry](2**63 - 1)
+
+
 # ---------------------------------------------------------------------------------------------
 # evaluate
 # ---------------------------------------------------------------------------------------------

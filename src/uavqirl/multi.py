@@ -42,8 +42,10 @@ def train(scenario: str | Path | Scenario, algorithm: str = "qirl", seed: int = 
           every: int = 50, **options: Any) -> TeamTraining:
     """Train a team of independent learners (`uavqirl.agents.team.train_team`) for one seed.
 
-    Returns a `uavqirl.agents.team.TeamTraining`: the episodes' team returns and joint steps,
-    the checkpoints and their team qualities against the exact team optimum (two UAVs).
+    ``seed`` is an integer in [0, 2**63 - 1], the command line's rule
+    (`uavqirl.model.limits.check_seed`: a `ValueError` naming it otherwise). Returns a
+    `uavqirl.agents.team.TeamTraining`: the episodes' team returns and joint steps, the
+    checkpoints and their team qualities against the exact team optimum (two UAVs).
     """
     from uavqirl.agents.team import train_team
 

@@ -46,6 +46,7 @@ from uavqirl.agents.qlearning import (
 )
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.fading import fading_generator
+from uavqirl.model.limits import check_seed
 from uavqirl.model.objectives import team_quality
 from uavqirl.model.scenario import ScenarioLike, as_scenario
 from uavqirl.model.team import (
@@ -377,11 +378,13 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     """Train a team of independent learners for one seed (module docstring).
 
     ``scenario``: a scenario (one UAV or several) or a built `TeamModel`; ``algorithm`` one of
-    `TEAM_ALGORITHMS`; the run's generator is ``default_rng(SeedSequence(seed))``;
+    `TEAM_ALGORITHMS`; the run's generator is ``default_rng(SeedSequence(seed))``, ``seed``
+    an integer in [0, 2**63 - 1] (`uavqirl.model.limits.check_seed`, the command line's rule);
     checkpoints every ``every`` episodes and after the last. Qualities are measured against
     ``optimum``, or, when it is None and ``plan`` is true, the exact team optimum of two UAVs
     (`uavqirl.model.team_planning.plan_team_model`; NaN qualities for other team sizes).
     """
+    seed = check_seed(seed)
     if algorithm not in _KERNELS:
         raise ValueError(f"algorithm = {algorithm!r}: a team is made of one of "
                          + ", ".join(repr(a) for a in TEAM_ALGORITHMS))

@@ -43,6 +43,7 @@ from uavqirl.model.fading import fading_generator
 from uavqirl.model.limits import (
     agent_bytes,
     check_memory,
+    check_seed,
     evaluate_episode_bytes,
     grid_where,
     model_bytes,
@@ -336,8 +337,9 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
     episodes:
         Learning episodes to play in this call (>= 0).
     seed:
-        Seeds the run's generator, ``np.random.default_rng(np.random.SeedSequence(seed))``.
-        Ignored with ``resume`` (the file's generator state continues).
+        Seeds the run's generator, ``np.random.default_rng(np.random.SeedSequence(seed))``:
+        an integer in [0, 2**63 - 1], the command line's rule (`uavqirl.model.limits.
+        check_seed`). Ignored with ``resume`` (the file's generator state continues).
     params:
         Hyperparameters by name (the rest take their defaults); validated before any work
         (`uavqirl.agents.HyperparameterError`). With ``resume``: None, or values equal to the
@@ -385,7 +387,7 @@ def train_with_greedy_cells(
             raise ValueError("train needs a scenario and an algorithm (or resume=FILE)")
         cls = get_algorithm(algorithm)
         hyper = cls.resolve_hyperparameters(params)
-        seed = _check_count("seed", seed, 0)
+        seed = check_seed(seed)
         sc = as_scenario(scenario)
         train_memory(sc, formulation, n, every)
         model = _model(sc, formulation)
@@ -477,11 +479,11 @@ def evaluate(policy: Agent | str | Path, scenario: ScenarioLike | None = None,
         or tau-policy where its schedule stands), run by a compiled kernel without learning,
         one uniform draw per step from ``np.random.default_rng(np.random.SeedSequence(seed))``.
     seed:
-        Seed of those draws (the policy's own generator is not touched).
+        Seed of those draws (the policy's own generator is not touched), in [0, 2**63 - 1].
     """
     agent = load_policy(policy) if isinstance(policy, str | Path) else policy
     n = _check_count("episodes", episodes, 0)
-    seed = _check_count("seed", seed, 0)
+    seed = check_seed(seed)
     check_memory(evaluate_episode_bytes(n), f"episodes = {format_number(n)}",
                  f"evaluation's per-episode arrays ({format_number(n)} episodes)")
     model = agent.model

@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from uavqirl.model.arrays import BoolArray
+from uavqirl.model.limits import check_seed
 from uavqirl.model.maps import UNREACHABLE, CityMap, bfs_distance
 
 __all__ = ["MAP_KINDS", "MIN_CELLS", "generate_map"]
@@ -109,15 +110,15 @@ def generate_map(kind: str, cells: tuple[int, int], seed: int) -> CityMap:
 
     The start/landing zones are the 2 x 2 corners at (0, 0) and (N1 - 1, N2 - 1); they are
     free and connected through free cells (buildings taller than any UAV count as blocked).
-    Raises ValueError for an unknown kind, a side below `MIN_CELLS` or a negative seed.
+    Raises ValueError for an unknown kind, a side below `MIN_CELLS` or a seed outside [0,
+    2**63 - 1] (`uavqirl.model.limits.check_seed`).
     """
     if kind not in MAP_KINDS:
         raise ValueError(f"kind = {kind!r}: must be one of " + ", ".join(map(repr, MAP_KINDS)))
     n1, n2 = (int(c) for c in cells)
     if n1 < MIN_CELLS or n2 < MIN_CELLS:
         raise ValueError(f"cells = [{n1}, {n2}]: both sides must be >= {MIN_CELLS}")
-    if seed < 0:
-        raise ValueError(f"seed = {seed}: must be >= 0")
+    seed = check_seed(seed)
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     buildings, no_fly = (_manhattan if kind == "manhattan" else _mixed)(rng, n1, n2)
     landing = np.zeros((n1, n2), dtype=np.bool_)

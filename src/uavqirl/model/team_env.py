@@ -116,14 +116,25 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
         self.np_random, _ = seeding.np_random(None)
         self.fading_np_random: np.random.Generator | None = None  # sampled fading's stream
 
+    def _known(self, agent: object, where: str) -> None:
+        """Refuse an agent that is not one of ``possible_agents`` (ValueError naming both)."""
+        if agent not in self._spaces:
+            raise ValueError(f"{where}: unknown agent {agent!r}; the agents are "
+                             + ", ".join(repr(a) for a in self.possible_agents))
+
     @functools.cache  # noqa: B019 - one space object per agent, as required
     def observation_space(self, agent: str) -> spaces.Space[Any]:
-        """The agent's observation space (see the class docstring)."""
+        """The agent's observation space (see the class docstring); ValueError for no agent."""
+        self._known(agent, "observation_space")
         return self._spaces[agent]
 
     @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Space[Any]:
-        """`Discrete(4)`: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x)."""
+        """`Discrete(4)`: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x).
+
+        ValueError for an agent that is not one of ``possible_agents``.
+        """
+        self._known(agent, "action_space")
         return self._action_space
 
     def _observe(self, j: int) -> Any:
@@ -165,9 +176,15 @@ class TeamUplinkEnv(ParallelEnv):  # type: ignore[misc]
     def step(self, actions: dict[str, Any]) -> tuple[
             dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool],
             dict[str, dict[str, Any]]]:
-        """One joint step: ``actions`` has an action for every agent in ``agents``."""
+        """One joint step: ``actions`` has an action for every agent in ``agents``.
+
+        A key that is not one of ``possible_agents`` is refused (ValueError naming it and the
+        agents); an action for an agent that has already left the episode is ignored.
+        """
         if not self.agents:
             raise RuntimeError("TeamUplinkEnv: the episode has ended; call reset() first")
+        for agent in actions:
+            self._known(agent, "actions")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions: no action for {', '.join(missing)}")
