@@ -720,3 +720,40 @@ def test_a_name_with_escape_codes_is_refused_not_printed(capsys: pytest.CaptureF
     assert_one_error_line(code, out, err, "name = ", "must not contain control characters")
     assert "\x1b" not in err
     assert "\x07" not in err
+
+
+# ---------------------------------------------------------------------------------------------
+# scenario list
+# ---------------------------------------------------------------------------------------------
+def _preset_facts(name: str) -> tuple[list[int], int, int]:
+    """(cells, users, UAVs) read from the preset's TOML text with tomllib alone."""
+    import tomllib
+
+    data = tomllib.loads(preset_text(name))
+    start = data["uav"]["start_m"]
+    uavs = len(start) if isinstance(start[0], list) else 1
+    return list(data["area"]["cells"]), len(data["users"]), uavs
+
+
+def test_scenario_list_names_every_preset_with_its_sizes(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, "scenario", "list", "--json")
+    assert (code, err) == (0, "")
+    rows = json.loads(out)["presets"]
+    assert [r["name"] for r in rows] == sorted(preset_names())
+    assert "team-city-16" in [r["name"] for r in rows]
+    for r in rows:
+        assert set(r) == {"name", "cells", "users", "uavs", "description"}
+        assert (r["cells"], r["users"], r["uavs"]) == _preset_facts(r["name"]), r["name"]
+        assert r["description"]
+        assert "\n" not in r["description"]
+    assert {r["name"]: r["uavs"] for r in rows}["team-paper-env1"] == 2
+    code, out, err = run(capsys, "scenario", "list")
+    assert (code, err) == (0, "")
+    lines = out.splitlines()
+    assert len(lines) == len(rows) + 1
+    for r, line in zip(rows, lines[1:], strict=True):
+        cells = "{} x {}".format(*r["cells"])
+        assert line.split()[0] == r["name"]
+        assert cells in line
+        assert line.endswith(r["description"])

@@ -23,6 +23,7 @@ from uavqirl.cli.output import (
     text_table,
 )
 from uavqirl.model.planning import OBJECTIVES
+from uavqirl.model.preset_files import preset_description
 from uavqirl.model.scenario import FORMULATIONS, Scenario, User, preset_names, preset_text
 
 if TYPE_CHECKING:
@@ -310,6 +311,28 @@ def cmd_scenario_validate(args: argparse.Namespace) -> str:
     return "\n".join(lines) + "\n"
 
 
+def preset_rows() -> list[dict[str, Any]]:
+    """The presets for ``scenario list``: name, cells, users, UAVs and description each."""
+    rows = []
+    for name in preset_names():
+        scenario = Scenario.load(name)
+        rows.append({"name": name, "cells": list(scenario.cells), "users": len(scenario.users),
+                     "uavs": scenario.n_uavs, "description": preset_description(name)})
+    return rows
+
+
+def cmd_scenario_list(args: argparse.Namespace) -> str:
+    """``uavqirl scenario list``: one line per preset (``--json``: ``{"presets": [...]}``)."""
+    rows = preset_rows()
+    if args.json:
+        return json_text({"presets": rows})
+    width = max(len(r["name"]) for r in rows)
+    lines = [f"{'preset':<{width}}  {'cells':>7}  users  UAVs  description"]
+    lines += [f"{r['name']:<{width}}  {'{} x {}'.format(*r['cells']):>7}  {r['users']:>5}  "
+              f"{r['uavs']:>4}  {r['description']}" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
 def cmd_scenario_export(args: argparse.Namespace) -> str:
     """``uavqirl scenario export``: the preset's TOML file, byte for byte."""
     return preset_text(args.preset)
@@ -430,10 +453,19 @@ def _scenario_arg(parser: argparse.ArgumentParser, nargs: str | None = None) -> 
 
 
 def add_scenario(sub: Any) -> None:
-    """Add ``uavqirl scenario`` (show, validate, export) to the subparsers."""
-    p = sub.add_parser("scenario", help="show, validate or export scenarios",
+    """Add ``uavqirl scenario`` (list, show, validate, export) to the subparsers."""
+    p = sub.add_parser("scenario", help="list, show, validate or export scenarios",
                        description="Inspect scenario files and presets.")
     cmds = p.add_subparsers(dest="scenario_command", metavar="COMMAND", required=True)
+
+    listing = cmds.add_parser(
+        "list", help="list the presets",
+        description="List the presets a SCENARIO argument may name: name, cells (N1 x N2), "
+                    "users, UAVs and a one-line description.")
+    listing.add_argument("--json", action="store_true",
+                         help='print a JSON object {"presets": [{name, cells: [N1, N2], '
+                              'users, uavs, description}]}')
+    listing.set_defaults(handler=cmd_scenario_list)
 
     show = cmds.add_parser(
         "show", help="describe a scenario and map its reward field",
