@@ -1,6 +1,7 @@
 """uavqirl.agents.training: train, checkpoints and quality, reproducibility, policy files, evaluate.
 
-References: the exact planner (`uavqirl.model.planning.plan`) for quality, another process for
+References: the exact planner (`uavqirl.model.planners.planning.plan`) for quality, another process
+for
 reproducibility, an uninterrupted run for resuming, and plain Python for the behaviour-policy
 evaluator.
 """
@@ -31,9 +32,9 @@ from uavqirl.agents.training import (
     save_policy,
     train,
 )
-from uavqirl.model.mdp import build_model, greedy_rollout
-from uavqirl.model.planning import plan
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.planners.planning import plan
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import build_model, greedy_rollout
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 DESIGN_KEYS = {"episode_returns", "episode_lengths", "episode_reached", "steps_total", "wall_s",
@@ -341,7 +342,7 @@ SEED_RULE = "must be an integer >= 0 and <= 2**63 - 1"  # the command line's (do
 def _entry_points() -> dict[str, Any]:
     from uavqirl import multi
     from uavqirl import train as package_train
-    from uavqirl.model.citygen import generate_map
+    from uavqirl.model.world.citygen import generate_map
 
     return {
         "uavqirl.train": lambda s: package_train("paper-env1", "qirl", 1, seed=s),

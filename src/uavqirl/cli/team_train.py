@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from uavqirl.cli.output import json_text, rate_text, value_text, wrapped_field_lines
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 
 __all__ = ["team_train"]
 

@@ -48,7 +48,7 @@ _SIZE = re.compile(r"^\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)
 CHANNEL_BYTES_PER_CELL_USER = 64
 """The channel's rates of every user at every cell: distances, path losses, SNRs, rates."""
 MODEL_BYTES_PER_CELL = 192
-"""`uavqirl.model.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
+"""`uavqirl.model.uav.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
 SHADOWING_BYTES_PER_CELL_USER = 24
 """Each user's shadowing field over the cells: the generated fields and the scenario's copies."""
 SHADOWING_BYTES_PER_EMBEDDING_CELL = 48
@@ -76,9 +76,10 @@ CHECKPOINT_BYTES = 48
 MAX_STEPS = 2**31 - 1
 """The most steps an episode may have: floor(E/T) (or floor(E / (P(V) T))) at most 2**31 - 1.
 
-A scenario over it is refused when it is loaded (`uavqirl.model.energy_keys.check_budget`).
+A scenario over it is refused when it is loaded
+(`uavqirl.model.scenarios.energy_keys.check_budget`).
 Every step count and steps-left figure (the tables, the kernels, the environment, the planners,
-the team models; int64 throughout, int32 where they meet `uavqirl.model.maps.UNREACHABLE`) and
+the team models; int64 throughout, int32 where they meet `uavqirl.model.world.maps.UNREACHABLE`) and
 every memory estimate holds it; about 136 years of flight in slots of 2 s."""
 MAX_SEED = 2**63 - 1
 """The largest seed (``train --seed``, ``evaluate --seed``, a sweep file's seeds, ``seed=`` of
@@ -226,7 +227,7 @@ def rate_field_bytes(n_cells: int, n_users: int) -> int:
 
 
 def shadowing_bytes(cells: tuple[int, int], n_users: int, correlated: bool) -> int:
-    """`uavqirl.model.shadowing.shadowing_fields` of a scenario, and the scenario's copies.
+    """`uavqirl.model.world.shadowing.shadowing_fields` of a scenario, and the scenario's copies.
 
     A correlated field is drawn on a circulant embedding of about (2 N1) x (2 N2) cells (more
     where a long correlation distance needs a larger one; the generator caps its size), user
@@ -244,7 +245,7 @@ def shadowing_bytes(cells: tuple[int, int], n_users: int, correlated: bool) -> i
 
 
 def model_bytes(n_cells: int) -> int:
-    """`uavqirl.model.mdp.build_model` of a scenario: the MDP's arrays.
+    """`uavqirl.model.uav.mdp.build_model` of a scenario: the MDP's arrays.
 
     The channel's rates are the scenario's, computed (and checked, `rate_field_bytes`) when it
     loads.
@@ -253,7 +254,8 @@ def model_bytes(n_cells: int) -> int:
 
 
 def fading_draws_bytes(n_cells: int, n_users: int) -> int:
-    """A model's sampled-fading draws (`uavqirl.model.fading.FadingDraws`), where it has them."""
+    """A model's sampled-fading draws (`uavqirl.model.world.fading.FadingDraws`), where it has
+    them."""
     return n_cells * FADING_BYTES_PER_CELL_USER * max(n_users, 1)
 
 
@@ -263,7 +265,7 @@ def model_kept_bytes(n_cells: int) -> int:
 
 
 def planner_bytes(n_cells: int, max_steps: int) -> int:
-    """The exact planner (`uavqirl.model.planning`): its int8 table and its vectors."""
+    """The exact planner (`uavqirl.model.planners.planning`): its int8 table and its vectors."""
     return n_cells * (max_steps + 1 + PLANNER_BYTES_PER_CELL)
 
 
