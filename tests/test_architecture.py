@@ -93,7 +93,8 @@ def test_the_import_walker_sees_lazy_relative_and_private_imports() -> None:
 # Rooms inside a layer, and no circles between files ------------------------------------------
 
 ROOMS: dict[str, tuple[str, ...]] = {
-    "model": ("arrays", "limits", "world", "scenarios", "objectives", "uav", "teams", "planners"),
+    "model": ("arrays", "numbers", "limits", "world", "scenarios", "objectives", "uav", "teams",
+              "planners"),
     "experiments": ("records", "storage", "team_runs", "runs", "sweeps"),
     "reporting": ("style", "document", "numbers", "judgement", "figures", "documents"),
 }

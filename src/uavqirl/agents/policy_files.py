@@ -5,8 +5,10 @@ Policy files are ``.npz`` archives without pickles: one array per learned table 
 (``"uavqirl-policy"``), ``format_version``, ``package_version``, ``algorithm``,
 ``hyperparameters``, ``formulation``, ``scenario_toml`` (the scenario as a TOML file),
 ``episodes_done`` (the schedules' position), ``seed``, ``rng_state`` (the generator's
-``bit_generator.state``) and ``tables`` (name -> dtype and shape). Resuming from one continues
-bitwise as if training had never stopped. `uavqirl.agents.training` re-exports these names.
+``bit_generator.state``), ``fading_rng_state`` (the fading stream's state, only where the
+scenario samples fading rewards: docs/fading.md) and ``tables`` (name -> dtype and shape).
+Resuming from one continues bitwise as if training had never stopped.
+`uavqirl.agents.training` re-exports these names.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import numpy as np
 
 from uavqirl.agents.base import Agent, get_algorithm
 from uavqirl.agents.generators import generator_from_state
+from uavqirl.model.limits import seed_problem
+from uavqirl.model.numbers import format_input, format_number
 from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.model.uav.mdp import build_model
 from uavqirl.version import __version__
@@ -32,6 +36,11 @@ __all__ = ["POLICY_FORMAT", "POLICY_FORMAT_VERSION", "PolicyFileError", "load_po
 
 POLICY_FORMAT = "uavqirl-policy"
 POLICY_FORMAT_VERSION = 1
+MAX_EPISODES_DONE = 2**62
+"""The most learning episodes a policy file may record (``episodes_done``).
+
+Far beyond any run (`train`'s per-episode arrays cap a call at about 10^9 episodes), and low
+enough that the kernels' 64-bit episode indices and a resumed run's count cannot overflow."""
 NORM_TOL = 1e-6
 """How far a row of probabilities (or of squared amplitudes) may sum from 1 in a policy file.
 
@@ -88,6 +97,8 @@ def save_policy(agent: Agent, path: str | Path) -> Path:
         "episodes_done": state["episodes_done"],
         "seed": state["seed"],
         "rng_state": _jsonable(state["rng_state"]),
+        **({} if "fading_rng_state" not in state
+           else {"fading_rng_state": _jsonable(state["fading_rng_state"])}),
         "tables": {k: {"dtype": str(v.dtype), "shape": list(v.shape)} for k, v in tables.items()},
     }
     text = json.dumps(meta, allow_nan=False)
@@ -148,18 +159,28 @@ def load_policy(path: str | Path) -> Agent:
     missing = [k for k in required if k not in meta]
     if missing:
         raise bad(f"metadata lacks {', '.join(missing)}")
-    try:
-        generator_from_state(_from_jsonable(meta["rng_state"]))
-    except (KeyError, TypeError, ValueError, AttributeError) as err:
-        detail = f"missing key {err}" if isinstance(err, KeyError) else str(err).splitlines()[0]
-        raise bad(f"rng_state: not a NumPy bit generator state ({detail})") from None
+    episodes = meta["episodes_done"]
+    if isinstance(episodes, bool) or not isinstance(episodes, int) \
+            or not 0 <= episodes <= MAX_EPISODES_DONE:
+        raise bad(f"episodes_done = {format_input(episodes)}: must be an integer >= 0 and "
+                  f"<= 2**62 (= {MAX_EPISODES_DONE})")
+    if meta.get("seed") is not None and seed_problem(meta["seed"]):
+        raise bad(f"seed = {format_input(meta['seed'])}: {seed_problem(meta['seed'])} (or null)")
+    streams = [k for k in ("rng_state", "fading_rng_state") if k in meta]
+    for key in streams:
+        try:
+            generator_from_state(_from_jsonable(meta[key]))
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            detail = (f"missing key {err}" if isinstance(err, KeyError)
+                      else str(err).splitlines()[0])
+            raise bad(f"{key}: not a NumPy bit generator state ({detail})") from None
     try:
         scenario = Scenario.from_toml(str(meta["scenario_toml"]), source=f"{name}:scenario")
         model = build_model(scenario, str(meta["formulation"]))
         state = {
             "algorithm": meta["algorithm"], "hyperparameters": meta["hyperparameters"],
             "episodes_done": meta["episodes_done"], "seed": meta.get("seed"),
-            "rng_state": _from_jsonable(meta["rng_state"]),
+            **{k: _from_jsonable(meta[k]) for k in streams},
             "formulation": meta["formulation"], "scenario_toml": meta["scenario_toml"],
             "tables": arrays,
         }
@@ -170,7 +191,7 @@ def load_policy(path: str | Path) -> Agent:
     for k, v in agent.tables.items():
         if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
             raise bad(f"table {k!r} holds non-finite values")
-    problem = _distribution_problem(agent.tables)
+    problem = _distribution_problem(agent.tables) or _count_problem(agent)
     if problem:
         raise bad(problem)
     return agent
@@ -181,6 +202,26 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def _count_problem(agent: Agent) -> str | None:
+    """Why the agent's update counts (`Agent.count_tables`) are impossible, or None.
+
+    Each entry is an integer from 0 to ``episodes_done`` x floor(E/T), the most learning steps
+    the episodes can have had (one update each).
+    """
+    most = agent.episodes_done * agent.model.max_steps
+    bound = min(most, int(np.iinfo(np.int64).max))  # the tables are int64
+    for name in agent.count_tables:
+        counts = agent.tables[name]
+        outside = np.argwhere((counts < 0) | (counts > bound))
+        if outside.size:
+            index = [int(i) for i in outside[0]]
+            value = format_number(int(counts[tuple(index)]))
+            return (f"table {name!r}: entry {index} holds {value}; update counts must be "
+                    f"integers from 0 to episodes_done x floor(E/T) = {agent.episodes_done} x "
+                    f"{agent.model.max_steps} = {format_number(most)}")
+    return None
 
 
 def _distribution_problem(tables: Mapping[str, np.ndarray]) -> str | None:

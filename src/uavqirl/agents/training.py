@@ -42,6 +42,7 @@ from uavqirl.model.arrays import FloatArray, IntArray
 from uavqirl.model.limits import (
     agent_bytes,
     check_memory,
+    check_seed,
     evaluate_episode_bytes,
     grid_where,
     model_bytes,
@@ -49,6 +50,7 @@ from uavqirl.model.limits import (
     planner_bytes,
     train_episode_bytes,
 )
+from uavqirl.model.numbers import format_input, format_number
 from uavqirl.model.scenarios.scenario import Scenario, ScenarioLike, as_scenario
 from uavqirl.model.uav.mdp import Evaluation, Model, build_model, resolve_formulation
 from uavqirl.model.world.fading import fading_generator
@@ -295,7 +297,7 @@ def _cached_model(scenario: Scenario, source: str, formulation: str | None) -> M
 
 def _check_count(name: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name} = {value!r}: must be an integer >= {minimum}")
+        raise ValueError(f"{name} = {format_input(value)}: must be an integer >= {minimum}")
     return int(value)
 
 
@@ -313,8 +315,8 @@ def train_memory(scenario: Scenario, formulation: str | None, episodes: int,
     sizes = (agent_bytes(n, states) + planner_bytes(n, m) + model_bytes(n)
              + model_kept_bytes(n))
     if per_episode > sizes:
-        where, what = f"episodes = {episodes}", f"training's per-episode arrays ({episodes} " \
-            "episodes)"
+        shown = format_number(episodes)
+        where, what = f"episodes = {shown}", f"training's per-episode arrays ({shown} episodes)"
     else:
         where, what = grid_where(scenario.source, scenario.cells, m), "training (the model, " \
             "the learner's tables and the exact planner that measures quality)"
@@ -337,8 +339,9 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
     episodes:
         Learning episodes to play in this call (>= 0).
     seed:
-        Seeds the run's generator, ``np.random.default_rng(np.random.SeedSequence(seed))``.
-        Ignored with ``resume`` (the file's generator state continues).
+        Seeds the run's generator, ``np.random.default_rng(np.random.SeedSequence(seed))``:
+        an integer in [0, 2**63 - 1], the command line's rule (`uavqirl.model.limits.
+        check_seed`). Ignored with ``resume`` (the file's generator state continues).
     params:
         Hyperparameters by name (the rest take their defaults); validated before any work
         (`uavqirl.agents.HyperparameterError`). With ``resume``: None, or values equal to the
@@ -386,7 +389,7 @@ def train_with_greedy_cells(
             raise ValueError("train needs a scenario and an algorithm (or resume=FILE)")
         cls = get_algorithm(algorithm)
         hyper = cls.resolve_hyperparameters(params)
-        seed = _check_count("seed", seed, 0)
+        seed = check_seed(seed)
         sc = as_scenario(scenario)
         train_memory(sc, formulation, n, every)
         model = _model(sc, formulation)
@@ -478,13 +481,13 @@ def evaluate(policy: Agent | str | Path, scenario: ScenarioLike | None = None,
         or tau-policy where its schedule stands), run by a compiled kernel without learning,
         one uniform draw per step from ``np.random.default_rng(np.random.SeedSequence(seed))``.
     seed:
-        Seed of those draws (the policy's own generator is not touched).
+        Seed of those draws (the policy's own generator is not touched), in [0, 2**63 - 1].
     """
     agent = load_policy(policy) if isinstance(policy, str | Path) else policy
     n = _check_count("episodes", episodes, 0)
-    seed = _check_count("seed", seed, 0)
-    check_memory(evaluate_episode_bytes(n), f"episodes = {n}",
-                 f"evaluation's per-episode arrays ({n} episodes)")
+    seed = check_seed(seed)
+    check_memory(evaluate_episode_bytes(n), f"episodes = {format_number(n)}",
+                 f"evaluation's per-episode arrays ({format_number(n)} episodes)")
     model = agent.model
     if scenario is not None:
         model = build_model(as_scenario(scenario), agent.model.formulation)

@@ -17,6 +17,7 @@ from uavqirl.cli.output import (
     wrap_lines,
     wrapped_field_lines,
 )
+from uavqirl.model.numbers import format_input
 from uavqirl.model.scenarios.scenario import FORMULATIONS, Scenario
 from uavqirl.model.teams.team import OBSERVATIONS
 
@@ -80,22 +81,22 @@ def _count(minimum: int) -> Callable[[str], int]:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"invalid value {text!r}: must be an integer >= {minimum}") from None
+                f"invalid value {format_input(text)}: must be an integer >= {minimum}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(
-                f"invalid value {text!r}: must be an integer >= {minimum}")
+                f"invalid value {format_input(text)}: must be an integer >= {minimum}")
         return value
 
     return parse
 
 
 def _seed(text: str) -> int:
-    """An argparse type: a seed, an integer in [0, 2**63 - 1] (`uavqirl.experiments.runs.MAX_SEED`).
+    """An argparse type: a seed, an integer in [0, 2**63 - 1] (`uavqirl.model.limits.MAX_SEED`).
 
     Refused up front where a sweep would refuse it too: a seed is a 64-bit integer wherever
     it is stored.
     """
-    from uavqirl.experiments.runs import seed_problem
+    from uavqirl.model.limits import seed_problem
 
     try:
         value = int(text)
@@ -103,7 +104,7 @@ def _seed(text: str) -> int:
         value = None
     problem = seed_problem(value)
     if problem:
-        raise argparse.ArgumentTypeError(f"invalid value {text!r}: {problem}")
+        raise argparse.ArgumentTypeError(f"invalid value {format_input(text)}: {problem}")
     assert value is not None
     return value
 

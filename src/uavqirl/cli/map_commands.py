@@ -19,7 +19,7 @@ def cmd_map_generate(args: argparse.Namespace) -> str:
     against the memory limit), the seed, the output path (a ``.png`` in a folder where a file
     can be created).
     """
-    from uavqirl.experiments.runs import seed_problem
+    from uavqirl.model.limits import seed_problem
 
     n1, n2 = args.cells
     if n1 < MIN_CELLS or n2 < MIN_CELLS:

@@ -28,6 +28,10 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
+from uavqirl.model.numbers import format_input, format_number
+
 MEMORY_LIMIT_ENV = "UAVQIRL_MEMORY_LIMIT"
 """The environment variable that sets the memory limit (bytes, or a number and a unit)."""
 DEFAULT_MEMORY_SHARE = 0.5
@@ -83,11 +87,48 @@ TRAIN_BYTES_PER_EPISODE = 17
 """``train``'s per-episode arrays: return (8), length (8), arrival (1)."""
 CHECKPOINT_BYTES = 48
 """One checkpoint row of ``train`` (six float64 columns)."""
+MAX_STEPS = 2**31 - 1
+"""The most steps an episode may have: floor(E/T) (or floor(E / (P(V) T))) at most 2**31 - 1.
+
+A scenario over it is refused when it is loaded
+(`uavqirl.model.scenarios.energy_keys.check_budget`).
+Every step count and steps-left figure (the tables, the kernels, the environment, the planners,
+the team models; int64 throughout, int32 where they meet `uavqirl.model.world.maps.UNREACHABLE`) and
+every memory estimate holds it; about 136 years of flight in slots of 2 s."""
+MAX_SEED = 2**63 - 1
+"""The largest seed (``train --seed``, ``evaluate --seed``, a sweep file's seeds, ``seed=`` of
+every Python entry point): a seed is a signed 64-bit integer wherever it is stored (a run's
+record, the Parquet tables, a policy file); larger ones are refused up front, not after the
+runs. `seed_problem` and `check_seed` state the rule."""
 MAX_RUNS = 1_000_000
 """The most runs a sweep may have (`count_runs`), unless ``UAVQIRL_MAX_RUNS`` says otherwise."""
 MAX_RUNS_ENV = "UAVQIRL_MAX_RUNS"
 EVALUATE_BYTES_PER_EPISODE = 56
 """``evaluate``'s per-episode arrays (return, length, arrival, rebounds, rate sum) and masks."""
+
+
+def seed_problem(seed: object) -> str | None:
+    """What is wrong with a seed (None: nothing): it must be an integer in [0, `MAX_SEED`]."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
+            or not 0 <= int(seed) <= MAX_SEED:
+        return f"must be an integer >= 0 and <= 2**63 - 1 (= {MAX_SEED})"
+    return None
+
+
+def check_seed(seed: object, name: str = "seed") -> int:
+    """``seed`` as an int, or `SeedError` ``name = value: must be ...`` (`seed_problem`).
+
+    The one rule of the command line (``--seed``), sweep files and the Python entry points.
+    """
+    problem = seed_problem(seed)
+    if problem:
+        raise SeedError(f"{name} = {format_input(seed)}: {problem}")
+    assert isinstance(seed, int | np.integer)
+    return int(seed)
+
+
+class SeedError(ValueError):
+    """A seed outside [0, `MAX_SEED`] or not an integer (bad input: exit status 2)."""
 
 
 class LimitError(ValueError):
@@ -111,10 +152,14 @@ def parse_size(text: str) -> int:
 
 
 def size_text(n: float) -> str:
-    """A byte count for people: ``12.3 GiB``, ``512.0 MiB``, ``900 B``."""
+    """A byte count for people: ``12.3 GiB``, ``512.0 MiB``, ``900 B``, ``1.64e+288 TiB``."""
     for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if n >= scale:
-            return f"{n / scale:.1f} {unit}"
+            try:
+                value = n / scale
+            except OverflowError:  # an integer count beyond the float range
+                return f"{format_number(int(n) // scale)} {unit}"
+            return f"{value:.1f} {unit}" if value < 1e6 else f"{value:.3g} {unit}"
     return f"{int(n)} B"
 
 
@@ -343,11 +388,15 @@ __all__ = [
     "DEFAULT_MEMORY_SHARE",
     "MAX_RUNS",
     "MAX_RUNS_ENV",
+    "MAX_SEED",
+    "MAX_STEPS",
     "MEMORY_LIMIT_ENV",
     "LimitError",
     "MemoryLimitError",
+    "SeedError",
     "agent_bytes",
     "check_memory",
+    "check_seed",
     "citygen_bytes",
     "count_runs",
     "env_bytes",
@@ -361,6 +410,7 @@ __all__ = [
     "parse_size",
     "planner_bytes",
     "scenario_bytes",
+    "seed_problem",
     "shadowing_bytes",
     "size_text",
     "train_episode_bytes",

@@ -20,6 +20,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from uavqirl.model.numbers import format_number
 from uavqirl.model.world import channel, energy, fading
 
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
@@ -62,7 +63,7 @@ def format_value(value: Any, limit: int = 80) -> str:
         text = "{" + ", ".join(f"{toml_key(k)} = {format_value(v, limit)}"
                                for k, v in value.items()) + "}"
     elif isinstance(value, int | float):
-        text = repr(value)  # nan, inf and -inf read as in TOML
+        text = format_number(value)  # nan, inf and -inf read as in TOML; 1e+300, not 301 digits
     else:
         text = str(value)  # dates and times
     return text if len(text) <= limit else text[: limit - 3] + "..."
