@@ -8,7 +8,7 @@ INSTALL := $(BIN)/python -m pip install --quiet --constraint constraints.txt
 # The tests run in parallel (pytest-xdist), one worker per core unless WORKERS says otherwise.
 WORKERS ?= auto
 
-.PHONY: demo test test-fast test-golden-baseline lint install lock clean
+.PHONY: demo test test-fast test-golden-baseline lint bench install lock clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,11 @@ test-fast: $(STAMP)
 # reproduced bit for bit (CI runs this after `make test`; docs/design.md, "Determinism").
 test-golden-baseline: $(STAMP)
 	$(BIN)/python tests/golden/records.py --test -q -n $(WORKERS)
+
+# The benchmarks the README's and docs' speed figures come from, into benchmarks/record.json
+# (on an idle machine: minutes), and the README's speed table rewritten from it.
+bench: $(STAMP)
+	$(BIN)/python benchmarks/record.py --readme
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

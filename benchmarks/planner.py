@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+import figures  # benchmarks/figures.py
 from uavqirl.model.planners.planning import Plan, best_shortest_path_esutr, plan_model
 from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.model.uav.mdp import Model, build_model
@@ -102,8 +103,11 @@ def main() -> None:
         t_total, _ = best_of(args.repeats, functools.partial(build_and_plan, fn, form))
         print(f"  {objective:<22} {formulation:<11} {t_plan:>8.3f} {t_total:>11.3f} "
               f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
+        figures.note("planner", f"grid100_{objective.replace(' ', '_')}_{formulation}_plan_s",
+                     t_plan, "s")
     city_map_rows(args.repeats, cases)
     team_rows(args.repeats)
+    figures.save()
 
 
 def city_map_dict() -> dict[str, Any]:
@@ -156,6 +160,8 @@ def team_rows(repeats: int) -> None:
         t_plan, p = best_of(repeats, functools.partial(plan_team_model, team))
         print(f"  {'team return':<22} {formulation:<11} {t_plan:>8.3f} {'':>11} "
               f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
+        if formulation == "paper":
+            figures.note("planner", "team_paper_env1_plan_s", t_plan, "s")
 
 
 if __name__ == "__main__":

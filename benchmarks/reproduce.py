@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import figures  # benchmarks/figures.py
 import uavqirl
 from uavqirl.experiments.sweeps.backends import default_workers
 from uavqirl.studies.reproduce import (
@@ -62,6 +63,11 @@ def run_case(label: str, args: list[str], workers: int | None, env: dict[str, st
             "outputs_s": out_s, "learn_s": wall - out_s,
             "error": proc.stderr.strip().splitlines()[-1] if proc.returncode else "",
             "load": os.getloadavg()[0]}
+
+
+RECORDED = {"--quick, warm cache": "quick_wall_s", "default, warm cache": "default_wall_s",
+            "--quick, cold cache": "quick_cold_wall_s"}
+"""The cases whose wall time the benchmark record keeps (benchmarks/record.py)."""
 
 
 def main() -> None:
@@ -103,6 +109,9 @@ def main() -> None:
         status = "" if r["rc"] == 0 else f"  FAILED (exit {r['rc']}): {r['error']}"
         print(f"{label:<28} {r['wall_s']:8.1f} {r['learn_s']:8.1f} {r['outputs_s']:9.1f} "
               f"{r['load']:5.2f}{status}", flush=True)
+        if r["rc"] == 0 and label in RECORDED:
+            figures.note("reproduce", RECORDED[label], r["wall_s"], "s")
+    figures.save()
     if not opts.skip_cold:
         for p in sorted(Path(cold).rglob("*"), reverse=True):
             p.unlink() if p.is_file() else p.rmdir()

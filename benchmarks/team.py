@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+import figures  # benchmarks/figures.py
 from uavqirl.agents.base import get_algorithm
 from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
 from uavqirl.model.scenarios.scenario import Scenario
@@ -68,6 +69,9 @@ def main() -> None:
             single = single_rate(formulation, algorithm, args.episodes)
             print(f"  {algorithm:<22} {formulation:<11} {two / 1e6:>8.2f} {one / 1e6:>8.2f} "
                   f"{single / 1e6:>8.2f} {two / single:>8.2f}")
+            figures.note("team", f"{algorithm}_{formulation}_two_uavs_steps_per_s", two,
+                         "joint steps/s")
+    figures.save()
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))  # tests/test_agents.py imports tests.oracle_qirl
 
+import figures  # noqa: E402  (benchmarks/figures.py)
 from machine import cpu_name  # noqa: E402  (benchmarks/machine.py)
 from oracle_qirl import run_qirl  # noqa: E402
 from test_agents import python_qlearning  # noqa: E402
@@ -150,6 +151,7 @@ def main() -> None:
         compile_here[name] = (elapsed, hit)
 
     oracle_rate, oracle_steps = python_rate("qirl", model, args.oracle_episodes, args.repeats)
+    figures.note("throughput", "oracle_steps_per_s", oracle_rate, "agent steps/s")
     print()
     print(f"  plain-Python QiRL oracle (tests/oracle_qirl.py): {oracle_steps:,} agent steps, "
           f"{oracle_rate:,.0f} steps/s (best of {args.repeats})")
@@ -159,6 +161,7 @@ def main() -> None:
           f"{'plain Python':>14}{'ratio':>8}")
     for name in LEARNERS:
         rate, _ = rate_of(name, model, args.episodes, args.repeats)
+        figures.note("throughput", f"{name}_steps_per_s", rate, "agent steps/s")
         short, _ = rate_of(name, model, args.oracle_episodes, max(args.repeats, 5))
         py_rate, _ = python_rate(name, model, args.oracle_episodes, args.repeats)
         low, ratio = TARGETS[name]
@@ -173,6 +176,7 @@ def main() -> None:
 
     sampled_rows(args.scenario, args.formulation, args.episodes, args.repeats)
     map_rows(model, args.formulation, args.episodes, args.repeats)
+    figures.save()
 
     print()
     print("compile time (s), reported apart from the throughput above")
