@@ -36,8 +36,16 @@ def formulation(request: pytest.FixtureRequest) -> str:
     return str(request.param)
 
 
-WARM_UP = "from uavqirl.agents.training import warm_up; warm_up()"
-"""Compiles (or loads) the learners' Numba kernels, which most test files use."""
+WARM_UP = """\
+from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
+from uavqirl.agents.training import warm_up
+warm_up()
+for algorithm in TEAM_ALGORITHMS:
+    for observation in ("own", "others"):
+        train_team("team-paper-env1", algorithm, episodes=1, observation=observation, plan=False)
+"""
+"""Compiles (or loads) the learners' and team learners' Numba kernels, which most test files
+use."""
 
 
 def pytest_configure(config: pytest.Config) -> None:
