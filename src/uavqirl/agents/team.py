@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numba
 import numpy as np
@@ -47,7 +47,7 @@ from uavqirl.agents.qlearning import (
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.fading import fading_generator
 from uavqirl.model.objectives import team_quality
-from uavqirl.model.scenario import ScenarioLike, as_scenario
+from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
 from uavqirl.model.team import (
     ARRIVED,
     FAILED,
@@ -60,6 +60,7 @@ from uavqirl.model.team import (
 )
 from uavqirl.model.team import new_buffers as new_team_buffers
 from uavqirl.model.team import team_step_nb as _joint_step
+from uavqirl.model.team_planning import check_team_memory, plan_team_model
 
 __all__ = ["TEAM_ALGORITHMS", "TEAM_CHECKPOINT_COLUMNS", "TEAM_OBSERVATIONS", "TeamRecording",
            "TeamTraining",
@@ -391,10 +392,17 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
         raise ValueError(f"episodes = {episodes!r}: must be an integer >= 1")
     if not isinstance(every, int) or every < 0:
         raise ValueError(f"every = {every!r}: must be an integer >= 0 (0: the last episode only)")
-    team = (scenario if isinstance(scenario, TeamModel)
-            else build_team_model(as_scenario(scenario), formulation))
-    if observation == "others" and team.n_uavs != 2:
-        raise ValueError(f"observation = 'others': defined for two UAVs, not {team.n_uavs}")
+    built = scenario if isinstance(scenario, TeamModel) else None
+    sc = cast(Scenario, built.scenario) if built is not None else \
+        as_scenario(cast(ScenarioLike, scenario))
+    if observation == "others" and sc.n_uavs != 2:
+        raise ValueError(f"observation = 'others': defined for two UAVs, not {sc.n_uavs}")
+    # every allocation of the run (the model, the tables, the planner) estimated first
+    check_team_memory(sc, built.formulation if built is not None else formulation,
+                      model=built is None,
+                      plan=optimum is None and plan, observation=observation,
+                      episodes=episodes, every=every)
+    team = built if built is not None else build_team_model(sc, formulation)
     kernel, table_type = _KERNELS[algorithm]
     agents = [_uav_agent(algorithm, team, j, hyperparameters) for j in range(team.n_uavs)]
     n_own = team.models[0].n_states
@@ -428,8 +436,6 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     checkpoints = checkpoints[:n]
     steps = int(checkpoints[-1, 4])
     if optimum is None and plan and team.n_uavs == 2:
-        from uavqirl.model.team_planning import plan_team_model
-
         optimum = plan_team_model(team).value
     qualities = np.array([
         team_quality(row[1], bool(row[3]), optimum) if optimum is not None else np.nan

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uavqirl.experiments.runs import RunSpec, failed_runs
+from uavqirl.experiments.runs import RunSpec, check_runs_memory, failed_runs
 from uavqirl.experiments.store import ResultsDir
 
 
@@ -53,6 +53,8 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
               resume: bool = False, force: bool = False, progress: bool = True) -> SweepSummary:
     """Execute runs into a results directory, durably (see `uavqirl.experiments.store`).
 
+    Every run's memory is estimated first (`uavqirl.experiments.runs.check_runs_memory`):
+    over the limit, `uavqirl.model.limits.MemoryLimitError` before ``out`` is touched.
     Runs already finished in ``out`` are skipped (``resume``); ``spec_info`` is what the
     directory records about what made it (`sweep_spec_info`). ``workers`` defaults to every
     core this process may use, and is capped at the number of runs to do. Raises
@@ -81,6 +83,7 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
     if backend == "ray" and address:  # before the directory is touched: nothing half-made
         wait_for_ray_address(address, ray_connect_timeout())
     unique = list({s.run_id: s for s in specs}.items())
+    check_runs_memory(s for _, s in unique)  # before the directory is made: nothing half-made
     start = time.perf_counter()
     with ResultsDir(out, spec_info, resume=resume, force=force) as store:
         done = store.done()

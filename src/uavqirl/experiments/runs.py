@@ -277,6 +277,31 @@ def comparable(record: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k not in DETERMINISTIC_EXCLUDE}
 
 
+def check_runs_memory(specs: Iterable[RunSpec]) -> None:
+    """Refuse, before any work, runs of which one would need more than the memory limit.
+
+    Each distinct (scenario, formulation, episodes, checkpoints, observation) is estimated
+    once, as its run would estimate it (`uavqirl.agents.training.train_memory` for one UAV,
+    `uavqirl.model.team_planning.check_team_memory` for a team, its exact optimum included);
+    raises `uavqirl.model.limits.MemoryLimitError`. A sweep calls it before it makes its
+    results directory: nothing half-made.
+    """
+    from uavqirl.agents.training import train_memory
+    from uavqirl.model.team_planning import check_team_memory
+
+    seen: set[tuple[int, str, int, int, str]] = set()
+    for s in specs:
+        key = (id(s.scenario), s.formulation, s.episodes, s.checkpoint_every, s.observation)
+        if key in seen:
+            continue
+        seen.add(key)
+        if s.scenario.n_uavs > 1:
+            check_team_memory(s.scenario, s.formulation, observation=s.observation,
+                              episodes=s.episodes, every=s.checkpoint_every)
+        else:
+            train_memory(s.scenario, s.formulation, s.episodes, s.checkpoint_every)
+
+
 def prepare_workers(specs: Iterable[RunSpec]) -> None:
     """Load, in this process, the compiled kernels that ``specs`` will run.
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from uavqirl.model import objectives
 from uavqirl.model.scenario import Scenario
-from uavqirl.model.team_planning import TeamPlan, plan_team
+from uavqirl.model.team_planning import TeamPlan, check_team_memory, plan_team
 
 if TYPE_CHECKING:
     from uavqirl.experiments.runs import RunSpec
@@ -107,6 +107,8 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
     from uavqirl.experiments.runs import spec_keys
 
     start = time.perf_counter()
+    check_team_memory(scenario, spec.formulation, observation=spec.observation,
+                      episodes=spec.episodes, every=spec.checkpoint_every)
     optimum = team_optimum(scenario, spec.formulation)
     t0 = time.perf_counter()
     training = train_team(scenario, spec.algorithm, spec.seed, episodes=spec.episodes,

@@ -74,6 +74,12 @@ MAX_RUNS = 1_000_000
 MAX_RUNS_ENV = "UAVQIRL_MAX_RUNS"
 EVALUATE_BYTES_PER_EPISODE = 56
 """``evaluate``'s per-episode arrays (return, length, arrival, rebounds, rate sum) and masks."""
+TEAM_PAIR_BYTES = 16
+"""A team's pair table: the two serving UAVs' rewards (two float64) for one pair of cells."""
+TEAM_BYTES_PER_CELL = 64
+"""A team's stacked copies of every UAV's model arrays (moves, rebounds, arrivals, distances)."""
+TEAM_BYTES_PER_STATE = 112
+"""A team's stacked table per state (each UAV's copy, stacked field by field: measured)."""
 
 
 class LimitError(ValueError):
@@ -239,6 +245,35 @@ def train_episode_bytes(episodes: int, checkpoint_every: int, max_steps: int) ->
     return episodes * TRAIN_BYTES_PER_EPISODE + rows * CHECKPOINT_BYTES + 8 * (max_steps + 1)
 
 
+def team_model_bytes(n_uavs: int, n_cells: int, n_users: int, pair_table: bool,
+                     sampled: bool) -> int:
+    """`uavqirl.model.team.build_team_model`: a model per UAV, the users' rates, the pair table.
+
+    ``pair_table``: whether the team keeps the two serving UAVs' rewards of every cell pair;
+    ``sampled``: sampled-fading rewards (each UAV's model then holds its fading draws).
+    """
+    per_uav = (model_bytes(n_cells) + TEAM_BYTES_PER_CELL * n_cells
+               + (fading_draws_bytes(n_cells, n_users) if sampled else 0))
+    return (n_uavs * per_uav + 8 * n_cells * max(n_users, 1)
+            + (TEAM_PAIR_BYTES * n_cells**2 if pair_table else 0))
+
+
+def team_learner_bytes(n_uavs: int, own_states: int, copies: int, n_cells: int, n_users: int,
+                       episodes: int, every: int, max_steps: int) -> int:
+    """`uavqirl.agents.team.train_team`'s learners and arrays, beside the team model.
+
+    Every UAV's own learner (``own_states`` states: `agent_bytes`) and its part of the team's
+    stacked tables (``own_states x copies`` states: ``copies`` is N1 N2 + 1 under the
+    ``others`` observation, else 1), the per-episode arrays, the checkpoint rows (one every
+    ``every`` episodes and after the last) and the recorded greedy rollout.
+    """
+    rows = episodes // every + 1 if every > 0 else 1
+    return (n_uavs * (own_states * copies * TEAM_BYTES_PER_STATE
+                      + agent_bytes(n_cells, own_states))
+            + episodes * TRAIN_BYTES_PER_EPISODE + rows * CHECKPOINT_BYTES
+            + 8 * (max_steps + 1) * (n_uavs + 1) + 8 * max_steps * max(n_users, 1))
+
+
 def evaluate_episode_bytes(episodes: int) -> int:
     """``evaluate``'s per-episode arrays."""
     return episodes * EVALUATE_BYTES_PER_EPISODE
@@ -317,6 +352,8 @@ __all__ = [
     "planner_bytes",
     "shadowing_bytes",
     "size_text",
+    "team_learner_bytes",
+    "team_model_bytes",
     "train_episode_bytes",
 ]
 

@@ -61,6 +61,7 @@ __all__ = [
     "associate",
     "build_team_model",
     "drawn_rates",
+    "has_pair_table",
     "served_rate",
     "team_step",
     "team_step_nb",
@@ -274,6 +275,14 @@ def drawn_rates(f: FadingDraws, cells: IntArray, serving_uavs: IntArray, m: int,
 
 PAIR_TABLE_LIMIT = 1 << 20
 """The most cell pairs (N1 N2)^2 for which a team keeps the two serving UAVs' rewards."""
+
+
+def has_pair_table(n_uavs: int, n_cells: int, sampled: bool) -> bool:
+    """Whether a team keeps its pair table (`build_team_model`).
+
+    It does with two UAVs or more, expected-rate rewards and at most `PAIR_TABLE_LIMIT` pairs.
+    """
+    return not sampled and n_uavs > 1 and n_cells ** 2 <= PAIR_TABLE_LIMIT
 
 
 def team_step(t: TeamArrays, cells: IntArray, status: NDArrayInt8, steps_left: int,
@@ -507,7 +516,7 @@ def build_team_model(scenario: ScenarioLike, formulation: str | None = None,
                      order="C")
     pairs = np.zeros((0, 2))
     sampled = first.fading.sampled  # the association is needed every step: no pair table
-    if pair_table and not sampled and sc.n_uavs > 1 and sc.n_cells ** 2 <= PAIR_TABLE_LIMIT:
+    if pair_table and has_pair_table(sc.n_uavs, sc.n_cells, sampled):
         pairs = np.zeros((sc.n_cells ** 2, 2))
         _pair_rewards(rates, pairs)
     arrays = TeamArrays(

@@ -31,10 +31,16 @@ import numba
 import numpy as np
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.limits import check_memory, grid_where
+from uavqirl.model.limits import (
+    TRAIN_BYTES_PER_EPISODE,
+    check_memory,
+    grid_where,
+    team_learner_bytes,
+    team_model_bytes,
+)
 from uavqirl.model.mdp import resolve_formulation
 from uavqirl.model.planning import Plan
-from uavqirl.model.scenario import ScenarioLike, as_scenario
+from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
 from uavqirl.model.team import (
     ARRIVED,
     FAILED,
@@ -43,11 +49,13 @@ from uavqirl.model.team import (
     TeamBuffers,
     TeamModel,
     build_team_model,
+    has_pair_table,
     new_buffers,
     team_step_nb,
 )
 
-__all__ = ["TeamPlan", "plan_team", "plan_team_model", "team_planner_bytes"]
+__all__ = ["TeamPlan", "check_team_memory", "plan_team", "plan_team_model",
+           "team_planner_bytes"]
 
 
 @dataclass(frozen=True)
@@ -89,6 +97,43 @@ def team_planner_bytes(n_cells: int, max_steps: int) -> int:
     """The two-UAV planner's tables: the int8 argmax table and two float value vectors."""
     joint = (n_cells + 1) ** 2
     return (max_steps + 1) * joint + 2 * 8 * joint
+
+
+def check_team_memory(scenario: Scenario, formulation: str | None = None, *,
+                      model: bool = True, plan: bool = True, observation: str | None = None,
+                      episodes: int = 0, every: int = 0) -> None:
+    """Refuse, before anything is allocated, a team's work whose estimate is over the limit.
+
+    The one check of every team command (``plan``, ``train``, a run of a sweep or a
+    reproduction). It counts the team model (`uavqirl.model.team.build_team_model`; not with
+    ``model`` false: built already), the exact two-UAV planner's tables (with ``plan``, for two
+    UAVs) and, with an ``observation``, the team learners of
+    `uavqirl.agents.team.train_team` (every UAV's table, ``episodes`` per-episode arrays, a
+    checkpoint every ``every``); raises `uavqirl.model.limits.MemoryLimitError` (a ValueError:
+    one line with the estimate and the limit).
+    """
+    n, m, u = scenario.n_cells, scenario.max_steps, scenario.n_uavs
+    users = len(scenario.users)
+    sampled = scenario.fading_rewards == "sampled"
+    sizes = team_model_bytes(u, n, users, has_pair_table(u, n, sampled), sampled) if model else 0
+    planning = plan and u == 2
+    if planning:
+        sizes += team_planner_bytes(n, m)
+    where = grid_where(scenario.source, scenario.cells, m)
+    what = ("the two-UAV planner's tables over steps x joint states" if planning
+            else f"the team model of {u} UAVs")
+    if observation is not None:
+        own = n if resolve_formulation(scenario, formulation) == "paper" else 2 * n
+        copies = n + 1 if observation == "others" else 1
+        learners = team_learner_bytes(u, own, copies, n, users, episodes, every, m)
+        per_episode = episodes * TRAIN_BYTES_PER_EPISODE
+        if per_episode > sizes + learners - per_episode:  # the episodes' arrays dominate
+            where = f"episodes = {episodes}"
+        sizes += learners
+        what = (f"a team of {u} learners (observation {observation})"
+                + (" and the exact two-UAV planner that measures their quality"
+                   if planning else ""))
+    check_memory(sizes, where, what)
 
 
 @numba.njit(cache=True)
@@ -161,9 +206,7 @@ def plan_team(scenario: ScenarioLike, objective: str = "return",
                          "planner solves two UAVs (one: uavqirl.plan; three or more: the "
                          "joint state space grows as (N1 N2)^U and is not planned)")
     name = resolve_formulation(sc, formulation)
-    check_memory(team_planner_bytes(sc.n_cells, sc.max_steps),
-                 grid_where(sc.source, sc.cells, sc.max_steps),
-                 "the two-UAV planner's tables over steps x joint states")
+    check_team_memory(sc, name)
     return plan_team_model(build_team_model(sc, name))
 
 
