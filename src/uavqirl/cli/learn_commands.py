@@ -14,6 +14,7 @@ from uavqirl.cli.output import (
     json_text,
     rate_text,
     text_table,
+    throughput_text,
     value_text,
     wrap_lines,
     wrapped_field_lines,
@@ -188,7 +189,6 @@ def cmd_train(args: argparse.Namespace) -> str:
         return json_text(result.to_json_dict())
     scenario = result.agent.model.scenario
     last = result.checkpoints[-1] if result.checkpoints else None
-    steps_per_s = result.steps_total / result.wall_s if result.wall_s > 0 else 0.0
     arrivals = int(np.sum(result.episode_reached))
     lines = wrapped_field_lines([
         ("scenario", f"{scenario.name} ({scenario.source})"),
@@ -200,7 +200,8 @@ def cmd_train(args: argparse.Namespace) -> str:
         ("hyperparameters", ", ".join(f"{k}={value_text(v)}"
                                       for k, v in result.hyperparameters.items())),
         ("agent-steps", f"{result.steps_total} in {result.wall_s:.3f} s of learning "
-                        f"({steps_per_s / 1e6:.1f} M/s; compiling took {result.compile_s:.2f} "
+                        f"({throughput_text(result.steps_total, result.wall_s)}; compiling "
+                        f"took {result.compile_s:.2f} "
                         "s apart)"),
         ("arrivals", f"{arrivals} of {result.episodes} episodes"),
         ("quality", "-" if last is None else f"{last['quality']:.4f} ("

@@ -51,6 +51,21 @@ def rate_text(v: float) -> str:
     return f"{v:.4g}"
 
 
+def throughput_text(count: float, seconds: float, unit: str = "steps") -> str:
+    """A throughput to three significant digits, its prefix chosen by size.
+
+    ``12.3 M steps/s``, ``456 k steps/s``, ``78.9 steps/s``: the figure is never rounded to
+    zero. ``not measured`` where no time was measured.
+    """
+    if seconds <= 0:
+        return "not measured"
+    rate = count / seconds
+    for prefix, scale in (("G ", 1e9), ("M ", 1e6), ("k ", 1e3)):
+        if float(f"{rate:.3g}") >= scale:
+            return f"{rate / scale:.3g} {prefix}{unit}/s"
+    return f"{rate:.3g} {unit}/s"
+
+
 def json_text(obj: dict[str, Any]) -> str:
     """A JSON object with one top-level key per line and compact values (no NaN, no Infinity)."""
     items = [f"  {json.dumps(k)}: {json.dumps(v, allow_nan=False)}" for k, v in obj.items()]

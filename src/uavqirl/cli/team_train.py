@@ -13,7 +13,13 @@ import time
 
 import numpy as np
 
-from uavqirl.cli.output import json_text, rate_text, value_text, wrapped_field_lines
+from uavqirl.cli.output import (
+    json_text,
+    rate_text,
+    throughput_text,
+    value_text,
+    wrapped_field_lines,
+)
 from uavqirl.model.scenario import Scenario
 
 __all__ = ["team_train"]
@@ -82,7 +88,7 @@ def team_train(args: argparse.Namespace, scenario: Scenario, params: dict[str, s
         ("hyperparameters", ", ".join(f"{k}={value_text(v)}"
                                       for k, v in hyperparameters.items())),
         ("joint steps", f"{steps} in {wall_s:.3f} s with compiling and planning "
-                        f"({steps / wall_s / 1e6:.1f} M/s)" if wall_s > 0 else str(steps)),
+                        f"({throughput_text(steps, wall_s, 'joint steps')})"),
         ("all arrive", f"{int(result.reached.sum())} of {args.episodes} episodes"),
         ("team optimum", "not computed (the exact team optimum is for two UAVs)"
          if result.optimum is None else f"{rate_text(result.optimum)} (team return)"),

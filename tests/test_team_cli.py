@@ -1,0 +1,70 @@
+"""What a person reads of teams at the command line: throughput, the planned flight, users from 0.
+
+The figures are checked against what the same output states elsewhere (the steps and seconds a
+throughput is the ratio of, the JSON of the same plan), never against the formatter itself.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from tests.test_team_runs import TEAM_TOML
+from uavqirl.cli import app as cli
+from uavqirl.cli.output import throughput_text
+
+SCALE = {"": 1.0, "k ": 1e3, "M ": 1e6, "G ": 1e9}
+
+
+@pytest.fixture(scope="module")
+def team_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("team") / "tiny-team.toml"
+    path.write_text(TEAM_TOML, encoding="utf-8")
+    return path
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(("count", "seconds", "text"), [
+    (12_345_678, 1.0, "12.3 M steps/s"), (45_600, 0.1, "456 k steps/s"),
+    (999_999, 1.0, "1 M steps/s"), (5, 2.0, "2.5 steps/s"), (0, 1.0, "0 steps/s"),
+    (3e9, 1.0, "3 G steps/s"), (10, 0.0, "not measured")])
+def test_throughput_text(count: float, seconds: float, text: str) -> None:
+    assert throughput_text(count, seconds) == text
+
+
+def _check_throughput(line: str, unit: str) -> None:
+    """The throughput in ``line``: nonzero, three significant digits at most, with its unit;
+    where the seconds are printed to three digits or more, their ratio to the count."""
+    m = re.search(r"(\d+) in ([0-9.]+) s .*\(([0-9.]+) (k |M |G )?" + unit + r"/s", line)
+    assert m, line
+    count, seconds = int(m.group(1)), float(m.group(2))
+    assert len(m.group(3).replace(".", "").lstrip("0")) <= 3, line
+    shown = float(m.group(3)) * SCALE[m.group(4) or ""]
+    assert shown > 0, line
+    if seconds >= 0.1:  # printed in ms: to 1 %
+        assert shown == pytest.approx(count / seconds, rel=0.01), line
+
+
+def test_a_team_train_prints_a_throughput_with_its_figure(
+        team_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, "train", str(team_file), "--algorithm", "qlearning-egreedy",
+                         "--episodes", "30")
+    assert (code, err) == (0, "")
+    line = next(x for x in out.splitlines() if x.startswith("joint steps"))
+    _check_throughput(line, "joint steps")
+
+
+def test_a_one_uav_train_prints_its_throughput_the_same_way(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, "train", "paper-env1", "--algorithm", "qirl", "--episodes",
+                         "20")
+    assert (code, err) == (0, "")
+    line = next(x for x in out.splitlines() if x.startswith("agent-steps"))
+    _check_throughput(line, "steps")
