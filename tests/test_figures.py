@@ -250,8 +250,8 @@ def check_labels_cover_no_marker(fig: Figure, scenario: Scenario) -> int:
         if not by_gid(ax, "users"):
             continue
         numbers = by_gid(ax, "user-numbers")
-        assert [t.get_text() for t in numbers] == [str(k + 1) for k in
-                                                   range(len(scenario.users))]
+        # users from 0, as in the scenario files' keys, scenario show and plan
+        assert [t.get_text() for t in numbers] == [str(k) for k in range(len(scenario.users))]
         stars = by_gid(ax, "users")[0]
         xy = np.column_stack([stars.get_xdata(), stars.get_ydata()])
         assert np.allclose(xy, [u.position_m[:2] for u in scenario.users])  # scenario order

@@ -6,6 +6,7 @@ throughput is the ratio of, the JSON of the same plan), never against the format
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -68,3 +69,18 @@ def test_a_one_uav_train_prints_its_throughput_the_same_way(
     assert (code, err) == (0, "")
     line = next(x for x in out.splitlines() if x.startswith("agent-steps"))
     _check_throughput(line, "steps")
+
+
+def test_a_team_train_numbers_users_from_0(team_file: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "train", str(team_file), "--algorithm", "qlearning-egreedy",
+                       "--episodes", "30")
+    assert code == 0
+    code, js, _ = run(capsys, "train", str(team_file), "--algorithm", "qlearning-egreedy",
+                      "--episodes", "30", "--json")
+    serving = json.loads(js)["greedy"]["serving"]
+    rows = [x for x in out.splitlines() if x.startswith("user ")]
+    assert [r.split()[1] for r in rows] == ["0", "1", "2"]  # the three [[users]] of the file
+    for k, row in enumerate(rows):
+        counts = [sum(1 for step in serving if step[k] == j) for j in range(2)]
+        assert f"served {counts[0]} steps by UAV 0, {counts[1]} steps by UAV 1" in row

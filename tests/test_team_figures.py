@@ -56,3 +56,18 @@ def test_a_user_never_served_is_grey_and_bad_serving_is_refused() -> None:
     assert faces[2] == UAV_COLOURS[1].lower()
     with pytest.raises(ValueError, match="serving"):
         team_trajectories_figure(sc, paths, serving[:, :3])
+
+
+def test_users_are_numbered_from_0_as_in_the_scenario() -> None:
+    # the labels Matplotlib drew, read back: user k is the k-th [[users]] table (0-based, as
+    # in the keys users[k], scenario show and plan), each label at its own user
+    sc = two_uavs(max_flight_s=80.0)
+    paths = [np.array([9, 19]), np.array([99, 89])]
+    serving = np.array([[0, -1, 1, 1, 0]])
+    fig = team_trajectories_figure(sc, paths, serving)
+    texts = {tuple(t.xy): t.get_text() for t in fig.axes[0].texts if hasattr(t, "xy")}
+    for k, user in enumerate(sc.users):
+        label = texts[tuple(user.position_m[:2])]
+        assert label.split(":")[0] == str(k), (k, label)
+    assert texts[tuple(sc.users[0].position_m[:2])] == "0: UAV 0, 1"
+    assert texts[tuple(sc.users[1].position_m[:2])] == "1"

@@ -102,7 +102,7 @@ def team_train(args: argparse.Namespace, scenario: Scenario, params: dict[str, s
     served = np.asarray(result.serving)
     for k in range(served.shape[1] if served.ndim == 2 else 0):
         counts = [int((served[:, k] == j).sum()) for j in range(scenario.n_uavs)]
-        fields.append((f"user {k + 1}", "served " + ", ".join(
+        fields.append((f"user {k}", "served " + ", ".join(
             f"{c} steps by UAV {j}" for j, c in enumerate(counts))))
     return "\n".join(wrapped_field_lines(fields)) + "\n"
 

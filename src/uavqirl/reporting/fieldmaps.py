@@ -194,13 +194,13 @@ def draw_markers(ax: Axes, scenario: Scenario, space: LabelSpace | None = None,
     stroke = [patheffects.withStroke(linewidth=STROKE_PT, foreground="white")]
     star_cells = (user_handle_kwargs()["ms"] + 2 * user_handle_kwargs()["mew"]) / cell_pt
     stars = space.markers[: len(scenario.users)]
-    for k, (mx, my) in enumerate(space.markers[: len(scenario.users)], start=1):
+    for k, (mx, my) in enumerate(space.markers[: len(scenario.users)]):  # users from 0
         lw, lh = label_size_cells(str(k), cell_pt)
         # on cells narrower than the label the offsets grow with it, clear of the star
         sx, sy = (1.0, 1.0) if lw <= 1.0 else (lw + star_cells, lh + star_cells)
         spots = [(mx + dx * sx, my + dy * sy) for dx, dy in USER_NUMBER_OFFSETS]
         if lw > 1.0:  # offsets that far: keep the number nearer its star than any other
-            spots = [p for p in spots if _nearest_user(p, stars, (w_m, h_m)) == k - 1] or spots
+            spots = [p for p in spots if _nearest_user(p, stars, (w_m, h_m)) == k] or spots
         x, y = space.place(spots, lw, lh)
         text = ax.text(x0 + x * w_m, y0 + y * h_m, str(k), fontsize=ANNOTATION_PT,
                        color=USER_NUMBER_COLOUR, ha="center", va="center", zorder=9,

@@ -82,7 +82,7 @@ def team_trajectories_figure(scenario: Scenario, trajectories: Sequence[Sequence
         counts = np.bincount(served[:, k][served[:, k] >= 0], minlength=len(trajectories))
         best = int(np.argmax(counts)) if counts.sum() else -1
         colours.append(NEVER_SERVED_COLOUR if best < 0 else UAV_COLOURS[best % len(UAV_COLOURS)])
-        ax.annotate(f"{k + 1}" + (f": UAV {best}, {int(counts[best])}" if best >= 0 else ""),
+        ax.annotate(f"{k}" + (f": UAV {best}, {int(counts[best])}" if best >= 0 else ""),
                     user.position_m, xytext=(4, 4), textcoords="offset points",
                     fontsize=TICK_PT - 1, zorder=9)
     users = ax.scatter([u.position_m[0] for u in scenario.users],
