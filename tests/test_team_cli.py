@@ -14,7 +14,9 @@ import pytest
 
 from tests.test_team_runs import TEAM_TOML
 from uavqirl.cli import app as cli
-from uavqirl.cli.output import throughput_text
+from uavqirl.cli.output import TEXT_WIDTH, throughput_text
+from uavqirl.model.scenario import Scenario
+from uavqirl.model.team_planning import plan_team
 
 SCALE = {"": 1.0, "k ": 1e3, "M ": 1e6, "G ": 1e9}
 
@@ -84,3 +86,50 @@ def test_a_team_train_numbers_users_from_0(team_file: Path,
     for k, row in enumerate(rows):
         counts = [sum(1 for step in serving if step[k] == j) for j in range(2)]
         assert f"served {counts[0]} steps by UAV 0, {counts[1]} steps by UAV 1" in row
+
+
+def _plan_cells(text: str) -> list[list[list[int]]]:
+    """Each UAV's cells as the readable plan lists them (the rows under ``UAV j: ...``)."""
+    paths: list[list[list[int]]] = []
+    for line in text.splitlines():
+        if line.startswith("UAV "):
+            paths.append([])
+        elif paths and line.startswith("  "):
+            paths[-1] += [[int(a), int(b)] for a, b in re.findall(r"\[(\d+), (\d+)\]", line)]
+    return paths
+
+
+def test_a_team_plan_is_readable_within_the_text_width(
+        team_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, "plan", str(team_file), "--objective", "return",
+                         "--no-progress")
+    assert (code, err) == (0, "")
+    assert max(len(line) for line in out.splitlines()) <= TEXT_WIDTH, out
+    code, js, _ = run(capsys, "plan", str(team_file), "--objective", "return", "--json",
+                      "--no-progress")
+    doc = json.loads(js)
+    assert _plan_cells(out) == doc["trajectories"]
+    assert f"UAV 0: {len(doc['trajectories'][0]) - 1} steps" in out
+
+
+def test_a_team_plan_shows_its_progress_on_stderr_only(
+        team_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, quiet, err = run(capsys, "plan", str(team_file), "--objective", "return", "--json",
+                           "--no-progress")
+    assert (code, err) == (0, "")
+    code, out, err = run(capsys, "plan", str(team_file), "--objective", "return", "--json")
+    assert code == 0
+    assert out == quiet  # --json's stdout unchanged
+    steps = Scenario.from_toml(TEAM_TOML).max_steps
+    assert "planning tiny-team" in err
+    assert f"{steps}/{steps}" in err
+
+
+def test_planning_in_parts_gives_the_same_plan() -> None:
+    sc = Scenario.from_toml(TEAM_TOML)
+    done: list[int] = []
+    for formulation in ("paper", "arrive"):
+        whole = plan_team(sc, "return", formulation)
+        parts = plan_team(sc, "return", formulation, progress=done.append)
+        assert parts == whole
+    assert sum(done) == 2 * sc.max_steps

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.cli.output import (
+    TEXT_WIDTH,
     cell_text,
     field_lines,
     json_text,
@@ -391,12 +392,39 @@ def cmd_plan(args: argparse.Namespace) -> str:
     from uavqirl.model.planning import plan
 
     scenario = Scenario.load(args.scenario)
-    result = plan(scenario, args.objective, args.formulation)
+    if scenario.n_uavs > 1 and not args.no_progress:
+        result = _plan_team_with_progress(scenario, args.objective, args.formulation)
+    else:
+        result = plan(scenario, args.objective, args.formulation)
     if args.json:
         return json_text(result.to_json_dict())
     if scenario.n_uavs > 1:
         return "\n".join(team_plan_lines(scenario, result)) + "\n"
     return "\n".join(plan_summary_lines(scenario, result)) + "\n"
+
+
+def _plan_team_with_progress(scenario: Scenario, objective: str, formulation: str | None
+                             ) -> Plan:
+    """`uavqirl.model.team_planning.plan_team` with a progress bar on stderr (steps planned).
+
+    The bar appears with the first steps planned, after every check: a refusal stays one line.
+    """
+    from uavqirl.experiments.backends import ProgressBar
+    from uavqirl.model.team_planning import plan_team
+
+    bars: list[ProgressBar] = []
+
+    def advance(steps: int) -> None:
+        if not bars:
+            bars.append(ProgressBar(scenario.max_steps, desc=f"planning {scenario.name} "
+                                    "(steps of the backward pass)"))
+        bars[0](steps)
+
+    try:
+        return plan_team(scenario, objective, formulation, progress=advance)
+    finally:
+        for bar in bars:
+            bar.close()
 
 
 def team_plan_lines(scenario: Scenario, result: Plan) -> list[str]:
@@ -413,10 +441,20 @@ def team_plan_lines(scenario: Scenario, result: Plan) -> list[str]:
     for j, path in enumerate(result.trajectories):
         how = ("arrives" if result.arrived[j] else "fails" if result.failed[j]
                else "still flying at the end")
-        lines.append(f"UAV {j}: {len(path) - 1} steps from {cell_text(path[0])} to "
-                     f"{cell_text(path[-1])}, {how}; cells "
-                     + " ".join(cell_text(c) for c in path))
+        lines += ["", f"UAV {j}: {len(path) - 1} steps from {cell_text(path[0])} to "
+                      f"{cell_text(path[-1])}, {how}; its cells, start included:",
+                  *_cell_rows([cell_text(c) for c in path])]
     return lines
+
+
+def _cell_rows(cells: list[str], indent: str = "  ") -> list[str]:
+    """Cells one after the other in rows of at most `TEXT_WIDTH` columns, never split."""
+    rows = [indent]
+    for c in cells:
+        if len(rows[-1]) > len(indent) and len(rows[-1]) + 1 + len(c) > TEXT_WIDTH:
+            rows.append(indent)
+        rows[-1] += ("" if rows[-1] == indent else " ") + c
+    return rows
 
 
 # ---------------------------------------------------------------------------------------------
@@ -487,4 +525,6 @@ def add_plan(sub: Any) -> None:
     p.add_argument("--json", action="store_true",
                    help="print a JSON object: objective, formulation, value, steps, "
                         "reached_destination, trajectory (list of [ix, iy], start included)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar on stderr while a team is planned")
     p.set_defaults(handler=cmd_plan)

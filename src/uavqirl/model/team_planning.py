@@ -24,6 +24,7 @@ joint state grows as (N1 N2)^U).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -137,11 +138,13 @@ def check_team_memory(scenario: Scenario, formulation: str | None = None, *,
 
 
 @numba.njit(cache=True)
-def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status: Any,
-             acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator,
-             free: BoolArray) -> FloatArray:
-    """Backward DP (module docstring); fills ``choice`` and returns V at max_steps.
+def _team_dp(t: TeamArrays, k_first: int, k_last: int, choice: Any, cells: IntArray,
+             status: Any, acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator,
+             free: BoolArray, prev: FloatArray, cur: FloatArray) -> None:
+    """Backward DP (module docstring) over steps left k_first..k_last; fills ``choice``.
 
+    ``prev`` holds V at k_first - 1 (zeros at k = 0) and ``cur`` is scratch; the two swap every
+    step, so V at k_last ends in ``prev`` after an even number of steps, else in ``cur``.
     ``free[c]``: whether a UAV may be in cell c (``n_cells + 1`` entries, the last, "gone",
     true). A joint state with a UAV in a blocked cell is never reached (a move into one
     rebounds, and starts are free), so it is skipped: its value is never read.
@@ -149,9 +152,7 @@ def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status
     n = t.n_cells
     side = n + 1
     joint = side * side
-    prev = np.zeros(joint)
-    cur = np.zeros(joint)
-    for k in range(1, max_steps + 1):
+    for k in range(k_first, k_last + 1):
         for s in range(joint):
             p0 = s // side
             p1 = s % side
@@ -187,13 +188,15 @@ def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status
             cur[s] = best
             choice[k, s] = best_a
         prev, cur = cur, prev
-    return prev
 
 
 def plan_team(scenario: ScenarioLike, objective: str = "return",
-              formulation: str | None = None) -> TeamPlan:
+              formulation: str | None = None,
+              progress: Callable[[int], None] | None = None) -> TeamPlan:
     """The exact team optimum of a scenario of two UAVs (objective ``return`` only).
 
+    ``progress``, if given, is called with the steps of the backward pass done since its last
+    call (a few hundred calls in all, floor(E/T) steps together), after the memory check.
     Raises ValueError for another objective, for one UAV (use `uavqirl.model.planning.plan`)
     and for three or more UAVs (the joint state space grows as (N1 N2)^U: refused).
     """
@@ -207,10 +210,15 @@ def plan_team(scenario: ScenarioLike, objective: str = "return",
                          "joint state space grows as (N1 N2)^U and is not planned)")
     name = resolve_formulation(sc, formulation)
     check_team_memory(sc, name)
-    return plan_team_model(build_team_model(sc, name))
+    return plan_team_model(build_team_model(sc, name), progress)
 
 
-def plan_team_model(team: TeamModel) -> TeamPlan:
+PROGRESS_CHUNKS = 100
+"""How many parts `plan_team_model`'s backward pass is cut into for its progress calls."""
+
+
+def plan_team_model(team: TeamModel, progress: Callable[[int], None] | None = None
+                    ) -> TeamPlan:
     """`plan_team` on an already built `uavqirl.model.team.TeamModel` of two UAVs."""
     if team.n_uavs != 2:
         raise ValueError(f"a team of {team.n_uavs} UAVs: the exact planner solves two")
@@ -220,8 +228,17 @@ def plan_team_model(team: TeamModel) -> TeamPlan:
     choice = np.zeros((m + 1, side * side), dtype=np.int8)
     out = new_buffers(2, team.arrays.user_rates.shape[1])
     free = np.append(team.models[0].scenario.free_cells().reshape(-1), True)
-    _team_dp(team.arrays, m, choice, np.zeros(2, np.int64), np.zeros(2, np.int8),
-             np.zeros(2, np.int64), out, np.random.default_rng(0), free)
+    buffers = (np.zeros(2, np.int64), np.zeros(2, np.int8), np.zeros(2, np.int64))
+    prev, cur = np.zeros(side * side), np.zeros(side * side)
+    chunk = max(1, -(-m // PROGRESS_CHUNKS)) if progress is not None else max(m, 1)
+    for k_first in range(1, m + 1, chunk):  # the same steps in the same order, in parts
+        k_last = min(k_first + chunk - 1, m)
+        _team_dp(team.arrays, k_first, k_last, choice, *buffers, out,
+                 np.random.default_rng(0), free, prev, cur)
+        if (k_last - k_first + 1) % 2:
+            prev, cur = cur, prev
+        if progress is not None:
+            progress(k_last - k_first + 1)
     cells = team.starts.copy()
     status = np.zeros(2, np.int8)
     paths = [[int(c)] for c in cells]
