@@ -133,3 +133,19 @@ def test_planning_in_parts_gives_the_same_plan() -> None:
         parts = plan_team(sc, "return", formulation, progress=done.append)
         assert parts == whole
     assert sum(done) == 2 * sc.max_steps
+
+
+def test_a_sweep_of_teams_says_it_plans_their_optima_before_the_runs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from uavqirl.experiments.runs import RunSpec, resolve_params
+    from uavqirl.experiments.sweep import run_specs
+
+    sc = Scenario.from_toml(TEAM_TOML)
+    specs = [RunSpec(algorithm="qlearning-egreedy", scenario=sc, formulation=f, seed=0,
+                     episodes=5, params=resolve_params("qlearning-egreedy", {}))
+             for f in ("paper", "arrive")]
+    capsys.readouterr()
+    run_specs(specs, tmp_path / "out", {"kind": "sweep", "source": "s"}, workers=1)
+    err = capsys.readouterr().err
+    assert "planning team optima: 2/2" in err, err
+    assert err.index("planning team optima") < err.index("runs:"), err

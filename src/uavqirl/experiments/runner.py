@@ -48,6 +48,31 @@ class SweepSummary:
         return self.kernel_s / denom if denom > 0 else 0.0
 
 
+def _plan_team_optima(specs: Sequence[RunSpec], progress: bool) -> None:
+    """The exact optima of the two-UAV runs to do, each computed once, with a stage bar.
+
+    ``planning team optima k/n`` on stderr while they are computed (minutes on large teams),
+    before the runs' bar; they stay in `uavqirl.experiments.team_runs.team_plan`'s cache, which
+    the forked workers inherit.
+    """
+    from uavqirl.experiments.backends import ProgressBar
+    from uavqirl.experiments.team_runs import team_plan
+
+    pairs = list(dict.fromkeys((s.scenario, s.formulation) for s in specs
+                               if s.scenario.n_uavs == 2))
+    if not pairs:
+        return
+    bar = ProgressBar(total=len(pairs), desc="planning team optima") if progress else None
+    try:
+        for scenario, formulation in pairs:
+            team_plan(scenario, formulation)
+            if bar:
+                bar(1)
+    finally:
+        if bar:
+            bar.close()
+
+
 def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, Any], *,
               backend: str = "local", address: str | None = None, workers: int | None = None,
               resume: bool = False, force: bool = False, progress: bool = True) -> SweepSummary:
@@ -92,6 +117,8 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
         # never more workers than runs to do: each would be a process (or a Ray CPU) idle
         n_workers = min(n_workers, max(1, len(todo)))
         batches = make_batches(todo, n_workers)
+        if backend == "local":  # the workers fork with the optima (prepare_workers)
+            _plan_team_optima(todo, progress)
         bar = (ProgressBar(total=len(unique), initial=skipped, directory=store.directory)
                if progress else None)
         try:
