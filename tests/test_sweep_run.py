@@ -781,3 +781,38 @@ def test_the_ray_wait_is_a_positive_number_of_seconds(monkeypatch: pytest.Monkey
         monkeypatch.setenv("UAVQIRL_RAY_CONNECT_TIMEOUT_S", bad)
         with pytest.raises(ValueError, match="must be a number of seconds > 0"):
             ray_connect_timeout()
+
+
+def test_resume_after_a_map_png_changed_names_the_scenario_and_its_map(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tests.cli_errors import assert_one_error_line
+    from uavqirl.cli import app as cli
+    from uavqirl.model import maps
+
+    def draw(buildings: list[list[int]]) -> None:
+        png.write_bytes(maps.png_bytes(maps.CityMap.from_cells((4, 4), buildings)))
+
+    png = tmp_path / "city.png"
+    draw([[1, 1]])
+    scenario = tmp_path / "city.toml"
+    scenario.write_text(
+        'name = "city4"\n[area]\nx_m = [0, 80]\ny_m = [0, 80]\ncells = [4, 4]\n'
+        "[uav]\naltitude_m = 100\nspeed_mps = 10\nslot_s = 2\nmax_flight_s = 24\n"
+        "start_m = [10, 70]\ndestination_m = [70, 10]\n"
+        "[channel]\ncarrier_hz = 2e9\nbandwidth_hz = 10e6\n"
+        "[[users]]\nposition_m = [30, 30]\npower_w = 1.0\nnoise_w = 1.0\n"
+        'bandwidth_hz = 2e6\n[map]\nimage = "city.png"\n', encoding="utf-8")
+    assert Scenario.load(scenario).city_map is not None
+    sweep = tmp_path / "sw.toml"
+    sweep.write_text('[sweep]\nepisodes = 3\nseeds = 1\nscenarios = ["city.toml"]\n'
+                     '[[sweep.algorithm]]\nname = "qirl"\n', encoding="utf-8")
+    out = tmp_path / "out"
+    argv = ["sweep", str(sweep), "--out", str(out), "--workers", "1", "--no-progress"]
+    assert cli.main(argv) == 0
+    capsys.readouterr()
+    draw([[2, 2]])  # the same file name, other contents
+    code = cli.main([*argv, "--resume"])
+    stdout, err = capsys.readouterr()
+    assert_one_error_line(code, stdout, err, str(out), "scenario city4", str(scenario),
+                          f"its map file {png}", "contents changed", "since the sweep")
+    assert "whose runs differ from" not in err

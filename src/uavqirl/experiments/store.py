@@ -29,13 +29,14 @@ imported from here as well.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import shutil
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uavqirl.experiments.atomic import (
     atomic_write,
@@ -79,6 +80,9 @@ from uavqirl.experiments.shards import (
     shard_run_ids,
     write_run_shard,
 )
+
+if TYPE_CHECKING:
+    from uavqirl.model.scenario import Scenario
 
 # What a results directory holds before its spec.json is written (a creator that died at once).
 _BOOKKEEPING = frozenset({STATE_FILE, LOCK_FILE, WRITERS_LOCK_FILE, RUNS_DIR})
@@ -195,6 +199,45 @@ def count_finished(directory: Path | str) -> int:
 
 def _a(word: str) -> str:
     return ("an " if word[:1] in "aeiou" else "a ") + word
+
+
+def _digest(data: Any) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def scenario_digest(scenario: Scenario) -> dict[str, Any]:
+    """What a results directory records of a sweep's scenario, to say later what changed.
+
+    Its name, file (``source``), a digest of everything but the map and one of the map (its
+    cells as read: a PNG's contents), and the map's image file where it has one.
+    """
+    data = scenario.to_dict()
+    city = scenario.city_map
+    return {"name": scenario.name, "source": scenario.source,
+            "digest": _digest({k: v for k, v in data.items() if k != "map"}),
+            "map_digest": _digest(data.get("map")),
+            "map_image": None if city is None else city.image}
+
+
+def _changed_scenario(old: dict[str, Any], new: dict[str, Any]) -> str | None:
+    """Which scenario of a sweep changed since its directory was made, in words; None if none.
+
+    Read from the ``scenarios`` both specs record (`uavqirl.experiments.sweepfile.
+    scenario_digest`): the same name and file, another digest.
+    """
+    before = {(s.get("name"), s.get("source")): s for s in old.get("scenarios") or []
+              if isinstance(s, dict)}
+    for now in new.get("scenarios") or []:
+        was = before.get((now.get("name"), now.get("source")))
+        if was is None or was == now:
+            continue
+        what = f"scenario {now['name']} ({now['source']})"
+        if was.get("digest") == now.get("digest") and now.get("map_image"):
+            return f"{what}: its map file {now['map_image']}'s contents changed"
+        if was.get("digest") == now.get("digest"):
+            return f"{what}: its city map changed"
+        return f"{what}: its file's contents changed"
+    return None
 
 
 def _is_fresh(directory: Path) -> bool:
@@ -326,6 +369,11 @@ class ResultsDir:
         kind = str(old_spec.get("kind", "sweep"))
         force_hint = " (or --force to replace it)" if self.spec.get("kind") == "reproduce" else ""
         if old_spec.get("fingerprint") != self.spec.get("fingerprint"):
+            changed = _changed_scenario(old_spec, self.spec)
+            if changed:
+                raise StoreError(f"{d}: {changed} since the sweep in it started, so its runs "
+                                 f"differ; restore it to --resume, or choose another "
+                                 f"--out{force_hint}")
             raise StoreError(
                 f"{d}: holds the results of a different {kind} (made by "
                 f"{old_spec.get('source', 'an unknown source')}, whose runs differ from "
@@ -433,6 +481,7 @@ __all__ = [
     "read_generation",
     "read_json",
     "read_run_shard",
+    "scenario_digest",
     "shard_count",
     "shard_run_ids",
     "write_json",

@@ -33,6 +33,7 @@ from uavqirl.experiments.runs import (
     resolve_params,
     seed_problem,
 )
+from uavqirl.experiments.store import scenario_digest
 from uavqirl.experiments.team_runs import team_mismatch
 from uavqirl.model.limits import MAX_RUNS_ENV, count_runs, max_runs
 from uavqirl.model.scenario import (
@@ -589,4 +590,7 @@ def sweep_spec_info(sweep: Sweep) -> dict[str, Any]:
     """
     runs = sweep.runs()
     return {"kind": "sweep", "source": sweep.source, "fingerprint": _fingerprint(runs),
-            "runs": len(runs), "sweep": json.loads(json.dumps(sweep.raw, default=str))}
+            "runs": len(runs), "sweep": json.loads(json.dumps(sweep.raw, default=str)),
+            "scenarios": [scenario_digest(e.scenario) for e in sweep.scenarios
+                          if not e.scenario.source.startswith("random layout")]}
+

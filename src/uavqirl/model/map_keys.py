@@ -63,7 +63,7 @@ def read_map(source: str, table: Mapping[str, Any], cells: tuple[int, int]
         except ValueError as err:
             raise ScenarioError(source, f"map.image = {format_value(table['image'])}: {err} "
                                 f"({path})", key="map.image") from None
-        return maps.CityMap(city.buildings, city.no_fly, city.landing, height)
+        return maps.CityMap(city.buildings, city.no_fly, city.landing, height, image=str(path))
     try:
         return maps.CityMap.from_cells(cells, table.get("buildings", ()),
                                        table.get("no_fly", ()), table.get("landing", ()),

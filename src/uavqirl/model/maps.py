@@ -74,6 +74,9 @@ class CityMap:
     no_fly: BoolArray
     landing: BoolArray
     building_height_m: float | None = None
+    image: str | None = None
+    """The PNG file the map was read from (``map.image``, resolved), for messages; None for
+    cell lists. Not part of the map: equality and hash ignore it."""
 
     def __post_init__(self) -> None:
         """Copy the layers as read-only bool arrays and check their shapes and the height."""
@@ -103,7 +106,8 @@ class CityMap:
                                      f"{cells[0] - 1}, iy in 0..{cells[1] - 1})")
                 layer[ix, iy] = True
             layers[name] = layer
-        return cls(**layers, building_height_m=building_height_m)
+        return cls(layers["buildings"], layers["no_fly"], layers["landing"],
+                   building_height_m=building_height_m)
 
     @property
     def cells(self) -> tuple[int, int]:
