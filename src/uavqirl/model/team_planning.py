@@ -95,9 +95,12 @@ class TeamPlan(Plan):
 
 
 def team_planner_bytes(n_cells: int, max_steps: int) -> int:
-    """The two-UAV planner's tables: the int8 argmax table and two float value vectors."""
+    """The two-UAV planner's tables: the int8 argmax table and three float vectors' worth.
+
+    Two value vectors, and room for the forward pass (a third vector's worth).
+    """
     joint = (n_cells + 1) ** 2
-    return (max_steps + 1) * joint + 2 * 8 * joint
+    return (max_steps + 1) * joint + 3 * 8 * joint
 
 
 def check_team_memory(scenario: Scenario, formulation: str | None = None, *,
