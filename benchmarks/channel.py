@@ -1,4 +1,5 @@
-"""Benchmark of the rate field under the channel models (uavqirl.model.channel) on a large grid.
+"""Benchmark of the rate field under the channel models (uavqirl.model.world.channel) on a large
+grid.
 
 A 2 km x 2 km area of 100 x 100 cells (20 m), UAV at 100 m, 100 users placed uniformly at
 random (seed 1), P = 0.1 W, -174 dBm/Hz with a 9 dB noise figure over 1 MHz each. Each figure
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 
 CASES: tuple[dict[str, Any], ...] = (
     {},

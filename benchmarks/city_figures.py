@@ -6,15 +6,16 @@
 Writes, atomically, as PNG (200 dpi):
 
 - ``city-manhattan-32.png``, ``city-mixed-50.png``: each preset's rate field with its map,
-  users, start and destination (`uavqirl.reporting.citymaps.rate_field_figure`, the figure of
+  users, start and destination (`uavqirl.reporting.figures.citymaps.rate_field_figure`, the figure
+  of
   ``uavqirl scenario show NAME --figure FILE``);
 - ``fig3_trajectories_city-manhattan-32_arrive.png``: Q-learning (epsilon-greedy) trained
   ``--episodes`` episodes under ``arrive`` on city-manhattan-32 with seeds 0 .. ``--seeds`` - 1
   (`uavqirl.train`, as ``uavqirl train`` runs it), its greedy trajectory of median final
-  quality and where all seeds fly, beside the ESUTR optimum (`uavqirl.model.planning.plan`),
-  drawn by the report's `uavqirl.reporting.plots.fig3_trajectories`;
+  quality and where all seeds fly, beside the ESUTR optimum (`uavqirl.model.planners.planning.plan`),
+  drawn by the report's `uavqirl.reporting.figures.plots.fig3_trajectories`;
 - ``qirl_policy_city-manhattan-32_arrive.png``: QiRL (seed 0, the same episodes) trained the
-  same way, its policy map (`uavqirl.reporting.plots.qirl_policy_map`).
+  same way, its policy map (`uavqirl.reporting.figures.plots.qirl_policy_map`).
 
 Prints each run's final quality (greedy ESUTR / ESUTR optimum) and whether it arrives.
 """
@@ -31,11 +32,11 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from uavqirl import Scenario, train
-from uavqirl.experiments.store import atomic_write_bytes
+from uavqirl.experiments.storage.store import atomic_write_bytes
 from uavqirl.model import objectives
-from uavqirl.model.planning import plan
-from uavqirl.reporting import plots
-from uavqirl.reporting.citymaps import rate_field_figure
+from uavqirl.model.planners.planning import plan
+from uavqirl.reporting.figures import plots
+from uavqirl.reporting.figures.citymaps import rate_field_figure
 from uavqirl.reporting.style import DOUBLE_COLUMN_WIDTH_IN
 
 PRESETS = ("city-manhattan-32", "city-mixed-50")

@@ -38,8 +38,8 @@ from pathlib import Path
 from typing import Any
 
 from uavqirl.cli.app import main as cli
-from uavqirl.experiments.shards import shard_files
-from uavqirl.experiments.store import finished_runs
+from uavqirl.experiments.storage.shards import shard_files
+from uavqirl.experiments.storage.store import finished_runs
 
 SWEEP = """\
 [sweep]

@@ -1,4 +1,5 @@
-"""Speed (and, with ``--accuracy``, accuracy) of the fading expectations (uavqirl.model.fading).
+"""Speed (and, with ``--accuracy``, accuracy) of the fading expectations
+(uavqirl.model.world.fading).
 
 The workload is the rate field of a 100 x 100 grid with 100 users: 10^6 mean SNRs, drawn once
 (fixed seed) log-uniform over 1e-3 .. 1e6 (a realistic field's spread), evaluated by
@@ -23,7 +24,7 @@ import numpy as np
 import scipy
 from scipy import integrate, special
 
-from uavqirl.model.fading import expected_log2_1p
+from uavqirl.model.world.fading import expected_log2_1p
 
 CASES: list[tuple[str, float | None]] = [("none", None), ("rayleigh", None), ("rician", 0.0),
                                          ("rician", 10.0), ("rician", 30.0)]

@@ -5,7 +5,7 @@
 The map is the city-mixed-50 preset's (its buildings at 40 m and, for the second row,
 unbounded); the users are drawn uniformly over the area (seed 0). Prints the best of
 ``--repeats`` (seconds) for: the geometric line of sight of every link
-(`uavqirl.model.maps.line_of_sight`, after one call that compiles or loads it), the whole
+(`uavqirl.model.world.maps.line_of_sight`, after one call that compiles or loads it), the whole
 rate field of a fresh scenario (LoS included, as loading computes it), and the breadth-first
 distance through free cells. Target: the rate field, LoS included, well under a second.
 """
@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.model import maps
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.world import maps
 
 
 def best_of(repeats: int, fn: Callable[[], Any]) -> float:

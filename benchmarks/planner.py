@@ -1,9 +1,9 @@
-"""Benchmark of the exact planner (uavqirl.model.planning) on a large grid.
+"""Benchmark of the exact planner (uavqirl.model.planners.planning) on a large grid.
 
 A 2 km x 2 km area of 100 x 100 cells (20 m = V*T), 900 steps (E = 1800 s, T = 2 s), eight
 ground users; both objectives under both formulations; then the same rows on a 50 x 50 city
 map (the city-mixed-50 preset) with a 300-step budget; the last rows time the exact team planner
-for two UAVs (uavqirl.model.team_planning) on the 10 x 10 paper grid with 900 steps. Each
+for two UAVs (uavqirl.model.planners.team_planning) on the 10 x 10 paper grid with 900 steps. Each
 figure is the best of a few repeats (seconds): "plan" times `plan_model` on a built model;
 "build + plan" also builds the model (rate field included) from a fresh `Scenario`, as
 `plan(scenario, ...)` does.
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.model.mdp import Model, build_model
-from uavqirl.model.planning import Plan, best_shortest_path_esutr, plan_model
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.planners.planning import Plan, best_shortest_path_esutr, plan_model
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import Model, build_model
 
 N_CELLS = 100
 SIDE_M = 2000.0
@@ -142,8 +142,8 @@ def team_dict() -> dict[str, Any]:
 
 def team_rows(repeats: int) -> None:
     """The row "two UAVs, 10 x 10, 900 steps": the exact team planner (one core, compiled)."""
-    from uavqirl.model.team import build_team_model
-    from uavqirl.model.team_planning import plan_team_model
+    from uavqirl.model.planners.team_planning import plan_team_model
+    from uavqirl.model.teams.team import build_team_model
 
     scenario = Scenario.from_dict(team_dict())
     print()

@@ -11,7 +11,8 @@ Two measures of a run's greedy rollout (docs/design.md's "quality" is (a) under 
 For each preset x formulation x learner x episodes in {500, 1000, 2000, 5000} (separate runs of
 `uavqirl.train`, seeds 0-9) it prints (a) and (b) as median [min, max] over the seeds, how many
 seeds' greedy rollouts arrive, and, for reference, the (b) of the best shortest path
-(`uavqirl.model.planning.best_shortest_path_esutr`: the ESUTR optimum over the trajectories of the
+(`uavqirl.model.planners.planning.best_shortest_path_esutr`: the ESUTR optimum over the
+trajectories of the
 fewest steps). Then the targets at 2000 episodes on the presets, and a held-back section:
 10 random layouts that no tuning saw (``random_layouts(paper-env1, 10, 5, seed=99)``) x 10
 seeds at 2000 episodes, with the share of layouts meeting each target.
@@ -42,8 +43,8 @@ from typing import Any
 from references import references  # benchmarks/references.py
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.training import train, warm_up
-from uavqirl.experiments.sweep import random_layouts
-from uavqirl.model.scenario import Scenario
+from uavqirl.experiments.sweeps.sweep import random_layouts
+from uavqirl.model.scenarios.scenario import Scenario
 
 LEARNERS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 SHORT = {"qirl": "qirl", "qirl-grover": "qirl-grover", "qlearning-egreedy": "egreedy",

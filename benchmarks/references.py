@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from functools import cache
 
-from uavqirl.model.planning import best_shortest_path_esutr, plan
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.planners.planning import best_shortest_path_esutr, plan
+from uavqirl.model.scenarios.scenario import Scenario
 
 
 @cache

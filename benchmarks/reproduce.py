@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import uavqirl
-from uavqirl.experiments.backends import default_workers
+from uavqirl.experiments.sweeps.backends import default_workers
 from uavqirl.studies.reproduce import (
     DEFAULT_EPISODES,
     DEFAULT_SEEDS,

@@ -1,4 +1,4 @@
-"""Benchmark of the shadowing fields (uavqirl.model.shadowing) on a large grid.
+"""Benchmark of the shadowing fields (uavqirl.model.world.shadowing) on a large grid.
 
 A 2 km x 2 km area of 100 x 100 cells (20 m), 100 users, sigma 8 dB, several correlation
 distances. Each figure is the best of a few repeats (seconds, one process, warm), with the
@@ -14,7 +14,7 @@ import platform
 import time
 import tracemalloc
 
-from uavqirl.model.shadowing import embedding_eigenvalues, shadowing_fields
+from uavqirl.model.world.shadowing import embedding_eigenvalues, shadowing_fields
 
 CELLS = (100, 100)
 CELL_M = (20.0, 20.0)

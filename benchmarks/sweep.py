@@ -7,7 +7,7 @@
 Builds a sweep of ``--runs`` runs of ``--episodes`` episodes on one scenario (default: 10,000
 runs of 200 episodes of paper-env1, its own formulation), half QiRL and half epsilon-greedy
 Q-learning by default, over a small grid of hyperparameters and as many seeds as it takes. It
-runs the whole sweep with `uavqirl.experiments.sweep.run_specs` (the code ``uavqirl sweep``
+runs the whole sweep with `uavqirl.experiments.sweeps.sweep.run_specs` (the code ``uavqirl sweep``
 runs: batches, workers, shards written atomically and generation-checked, progress) into a
 fresh results directory, once per backend, and prints for each:
 
@@ -51,10 +51,10 @@ import numpy as np
 
 from machine import cpu_name  # benchmarks/machine.py
 from uavqirl.agents.training import warm_up
-from uavqirl.experiments.backends import default_workers, make_batches
 from uavqirl.experiments.runs import RunSpec
-from uavqirl.experiments.store import finished_runs
-from uavqirl.experiments.sweep import SweepSummary, parse_sweep, run_specs
+from uavqirl.experiments.storage.store import finished_runs
+from uavqirl.experiments.sweeps.backends import default_workers, make_batches
+from uavqirl.experiments.sweeps.sweep import SweepSummary, parse_sweep, run_specs
 
 GRIDS: dict[str, dict[str, list[Any]]] = {
     "qirl": {"k": [0.005, 0.01, 0.02, 0.05, 0.1]},
@@ -88,7 +88,8 @@ def spec_info(runs: list[RunSpec]) -> dict[str, Any]:
 
 def wait_for_ray_workers(workers: int) -> None:
     """Return once ``workers`` Ray worker processes have started and loaded the kernels (their
-    setup hook, `uavqirl.experiments.backends.ray_worker_setup`, runs before their first task)."""
+    setup hook, `uavqirl.experiments.sweeps.backends.ray_worker_setup`, runs before their first
+    task)."""
     import ray
 
     @ray.remote(num_cpus=1)
@@ -182,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                 except ImportError:
                     print("\n[ray] skipped: Ray is not installed (pip install \"uavqirl[ray]\")")
                     continue
-                from uavqirl.experiments.backends import RAY_INIT_OPTIONS
+                from uavqirl.experiments.sweeps.backends import RAY_INIT_OPTIONS
 
                 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
                 t = time.perf_counter()

@@ -20,9 +20,9 @@ import numpy as np
 
 from uavqirl.agents.base import get_algorithm
 from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
-from uavqirl.model.mdp import build_model
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team import build_team_model
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.teams.team import build_team_model
+from uavqirl.model.uav.mdp import build_model
 
 
 def two_uavs() -> Scenario:

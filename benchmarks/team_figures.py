@@ -7,7 +7,8 @@ Trains a team of two independent learners (`uavqirl.multi.train`) on the paper's
 geometry (paper-env1 with UAV 0 from (10, 190) to (190, 10), as in the paper, and UAV 1 from
 (190, 190) to (10, 10)) and draws the greedy rollout its last checkpoint recorded (each UAV's
 cells and, per joint step, the UAV serving each user) with
-`uavqirl.reporting.team_figures.team_trajectories_figure` (each UAV in its colour, each user in
+`uavqirl.reporting.figures.team_figures.team_trajectories_figure` (each UAV in its colour, each
+user in
 the colour of the UAV that served it most) into ``team_paper-env1_{formulation}.png`` (PNG,
 200 dpi, written atomically). Prints the greedy team return, the exact team optimum it is
 measured against and the team quality.
@@ -23,10 +24,10 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from uavqirl.agents.team import TEAM_ALGORITHMS
-from uavqirl.experiments.store import atomic_write_bytes
-from uavqirl.model.scenario import Scenario
+from uavqirl.experiments.storage.store import atomic_write_bytes
+from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.multi import train
-from uavqirl.reporting.team_figures import team_trajectories_figure
+from uavqirl.reporting.figures.team_figures import team_trajectories_figure
 
 
 def two_uav_env1() -> Scenario:

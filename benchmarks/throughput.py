@@ -39,8 +39,8 @@ from machine import cpu_name  # noqa: E402  (benchmarks/machine.py)
 from oracle_qirl import run_qirl  # noqa: E402
 from test_agents import python_qlearning  # noqa: E402
 from uavqirl.agents import ALGORITHMS, get_algorithm  # noqa: E402
-from uavqirl.model.mdp import build_model  # noqa: E402
-from uavqirl.model.scenario import Scenario  # noqa: E402
+from uavqirl.model.scenarios.scenario import Scenario  # noqa: E402
+from uavqirl.model.uav.mdp import build_model  # noqa: E402
 
 LEARNERS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 TARGETS = {"qirl": (20e6, 150.0), "qirl-grover": (2e6, None),
@@ -50,8 +50,8 @@ _COMPILE_CHILD = """
 import json, sys, time
 import numpy as np
 from uavqirl.agents import get_algorithm
-from uavqirl.model.mdp import build_model
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.uav.mdp import build_model
+from uavqirl.model.scenarios.scenario import Scenario
 model = build_model(Scenario.load(sys.argv[1]), sys.argv[2])
 out = {}
 for name in sys.argv[3:]:
@@ -220,7 +220,8 @@ def sampled_rows(base: str, formulation: str, episodes: int, repeats: int) -> No
     """Steps/s with sampled-fading rewards beside expected ones, and the cost per user per step.
 
     The same layout and radio (thermal noise, Rayleigh or Rician K = 10 dB fading), the rewards
-    either the expected rates or drawn each step (`uavqirl.model.fading.sampled_sum_rate`); the
+    either the expected rates or drawn each step (`uavqirl.model.world.fading.sampled_sum_rate`);
+    the
     cost per user per step is (1 / sampled rate - 1 / expected rate) / users.
     """
     print()

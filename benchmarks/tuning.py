@@ -53,9 +53,9 @@ from typing import Any
 from references import references  # benchmarks/references.py
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.training import train_with_greedy_cells, warm_up
-from uavqirl.experiments.sweep import random_layouts
+from uavqirl.experiments.sweeps.sweep import random_layouts
 from uavqirl.model import objectives
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.studies.robustness import spread as robustness_spread
 
 FORMULATIONS = ("paper", "arrive")

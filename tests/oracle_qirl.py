@@ -3,7 +3,8 @@ compiled kernel is checked against (tests/test_agents.py) and timed against
 (benchmarks/throughput.py).
 
 AmpMem is a dict of lists (``defaultdict(lambda: [1/4] * 4)``) and V a dict; one Python loop
-plays the episodes through `uavqirl.model.mdp.Model.step`. It takes the same random numbers as the
+plays the episodes through `uavqirl.model.uav.mdp.Model.step`. It takes the same random numbers as
+the
 kernel (one ``rng.random()`` per step, collapse by inverse CDF), uses our sign rule (the factor
 is ``exp(sign * k * |R + gamma V(s')|)``, with the TD target R + gamma V(s'), sign -1 after a
 rebound or a decrease of V(s), +1 otherwise) and applies the factor as the pseudocode says: a
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uavqirl.model.mdp import Model
+from uavqirl.model.uav.mdp import Model
 
 LOG_DOMAIN_ABOVE = 700.0  # exp(709.78) overflows a float64
 

@@ -6,7 +6,7 @@ registry and the presets against them. Fixtures built on these live in ``tests/c
 
 from __future__ import annotations
 
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 
 ALGORITHMS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 """The built-in learners, in registration order."""

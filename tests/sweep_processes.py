@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from uavqirl.experiments.store import finished_ids
+from uavqirl.experiments.storage.store import finished_ids
 
 TIMEOUT_S = 180  # per command: generous, for a loaded CI machine
 

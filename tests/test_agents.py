@@ -1,6 +1,6 @@
 """The learners (uavqirl.agents): registry, contract, kernels against the model, the oracle.
 
-References are independent of the kernels: `uavqirl.model.mdp.Model.step` and the Gymnasium
+References are independent of the kernels: `uavqirl.model.uav.mdp.Model.step` and the Gymnasium
 environment for the dynamics, the plain-Python Algorithm 1 of tests/oracle_qirl.py, a plain
 Python Q-learning written here, explicit Grover matrices (`uavqirl.agents.quantum.grover_operator`),
 and closed forms.
@@ -46,9 +46,9 @@ from uavqirl.agents.kernels import (
 )
 from uavqirl.agents.qirl import grover_reinforce, qirl_reinforce, qirl_signal
 from uavqirl.agents.qlearning import QTables, boltzmann_select
-from uavqirl.model.env import ENV_ID
-from uavqirl.model.mdp import Model, build_model, greedy_rollout, step_rule
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.env import ENV_ID
+from uavqirl.model.uav.mdp import Model, build_model, greedy_rollout, step_rule
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 TINY = 1e-300  # below this, probabilities are in or next to the subnormal range (see the oracle)

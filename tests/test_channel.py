@@ -9,14 +9,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uavqirl.model import channel
-from uavqirl.model.channel import (
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioError
+from uavqirl.model.world import channel
+from uavqirl.model.world.channel import (
     CHANNEL_MODELS,
     register_channel_model,
     unregister_channel_model,
     user_rates_bps,
 )
-from uavqirl.model.scenario import Scenario, ScenarioError
 
 
 def scenario(users: list[dict[str, Any]] | None = None, **changes: Any) -> Scenario:

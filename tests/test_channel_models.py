@@ -14,8 +14,8 @@ import tomli_w
 
 from tests.cli_errors import assert_one_error_line
 from uavqirl.cli import app as cli
-from uavqirl.model import channel
-from uavqirl.model.scenario import Scenario, ScenarioError
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioError
+from uavqirl.model.world import channel
 
 ENVIRONMENTS = {  # (a, b, eta_LoS dB, eta_NLoS dB), as Al-Hourani et al. tabulate them
     "suburban": (4.88, 0.43, 0.1, 21.0),

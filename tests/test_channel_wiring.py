@@ -15,8 +15,8 @@ from scipy import integrate, special
 
 from tests.cli_errors import assert_one_error_line
 from uavqirl.cli import app as cli
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.shadowing import shadowing_fields
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.world.shadowing import shadowing_fields
 
 URBAN = (9.61, 0.16, 1.0, 20.0)  # Al-Hourani urban: a, b, eta_LoS, eta_NLoS
 USERS = [

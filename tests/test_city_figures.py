@@ -25,11 +25,11 @@ from tests.cli_errors import assert_one_error_line
 from tests.test_figures import by_gid, check_labels_cover_no_marker
 from uavqirl import Scenario, train
 from uavqirl.cli import app as cli
-from uavqirl.model import env as env_module
-from uavqirl.model.planning import plan
-from uavqirl.reporting import citymaps, plots
-from uavqirl.reporting.fieldmaps import field_norm
-from uavqirl.reporting.textmap import render_map
+from uavqirl.model.planners.planning import plan
+from uavqirl.model.uav import env as env_module
+from uavqirl.reporting.figures import citymaps, plots
+from uavqirl.reporting.figures.fieldmaps import field_norm
+from uavqirl.reporting.figures.textmap import render_map
 
 SIDE_M = 20.0
 N1, N2 = 6, 4

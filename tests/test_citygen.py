@@ -15,13 +15,13 @@ from PIL import Image
 
 from tests.cli_errors import assert_one_error_line
 from uavqirl.cli import app as cli
-from uavqirl.model import maps
-from uavqirl.model.citygen import MAP_KINDS, generate_map
-from uavqirl.model.planning import plan
-from uavqirl.model.scenario import Scenario, preset_names
+from uavqirl.model.planners.planning import plan
+from uavqirl.model.scenarios.scenario import Scenario, preset_names
+from uavqirl.model.world import maps
+from uavqirl.model.world.citygen import MAP_KINDS, generate_map
 
 PRESETS = {"city-manhattan-32": ("manhattan", 32, 1), "city-mixed-50": ("mixed", 50, 2)}
-PRESET_MAPS = Path(__file__).resolve().parents[1] / "src/uavqirl/model/presets/maps"
+PRESET_MAPS = Path(__file__).resolve().parents[1] / "src/uavqirl/model/scenarios/presets/maps"
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

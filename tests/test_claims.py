@@ -1,4 +1,5 @@
-"""Tests of the speed rule, `uavqirl.reporting.claims.speed_verdict`: every branch reached.
+"""Tests of the speed rule, `uavqirl.reporting.judgement.claims.speed_verdict`: every branch
+reached.
 
 Each case states seeds' episodes to threshold chosen to land in one branch; the p values are
 checked against ``scipy.stats.mannwhitneyu`` called here, the medians and ratio against
@@ -13,7 +14,7 @@ import statistics as pystats
 import pytest
 from scipy import stats
 
-from uavqirl.reporting.claims import speed_verdict
+from uavqirl.reporting.judgement.claims import speed_verdict
 
 INF = math.inf
 

@@ -1,4 +1,4 @@
-"""Tests of `uavqirl.reporting.statistics.holm`: a hand example, the procedure brute-forced.
+"""Tests of `uavqirl.reporting.numbers.statistics.holm`: a hand example, the procedure brute-forced.
 
 The brute force runs Holm's step-down procedure itself (reject the smallest p while
 p_(k) <= alpha / (m - k + 1), stop at the first that fails) at every candidate level and takes,
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from uavqirl.reporting.statistics import holm
+from uavqirl.reporting.numbers.statistics import holm
 
 
 def holm_rejects(p: list[float], alpha: float) -> set[int]:

@@ -20,9 +20,9 @@ import tomli_w
 from tests.cli_errors import assert_one_error_line
 from uavqirl import __version__
 from uavqirl.cli import app as cli
-from uavqirl.model.mdp import build_model, evaluate_trajectory
-from uavqirl.model.scenario import Scenario, preset_names, preset_text
-from uavqirl.reporting import textmap
+from uavqirl.model.scenarios.scenario import Scenario, preset_names, preset_text
+from uavqirl.model.uav.mdp import build_model, evaluate_trajectory
+from uavqirl.reporting.figures import textmap
 
 PRESET = "paper-env1"
 ROW = re.compile(r"^ *(\d+) \|(.*)\|$")
@@ -439,7 +439,7 @@ def test_value_error_from_handler_is_one_line(capsys: pytest.CaptureFixture[str]
     def bad_plan(*args: object, **kwargs: object) -> None:
         raise ValueError("objective = 'x':\nmust be one of 'return', 'esutr'")
 
-    monkeypatch.setattr("uavqirl.model.planning.plan", bad_plan)
+    monkeypatch.setattr("uavqirl.model.planners.planning.plan", bad_plan)
     assert_one_error_line(*run(capsys, "plan", PRESET, "--objective", "esutr"),
                           "objective = 'x': must be one of")
 
@@ -449,7 +449,7 @@ def test_keyboard_interrupt(capsys: pytest.CaptureFixture[str],
     def interrupted(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("uavqirl.model.planning.plan", interrupted)
+    monkeypatch.setattr("uavqirl.model.planners.planning.plan", interrupted)
     code, out, err = run(capsys, "plan", PRESET, "--objective", "esutr")
     assert (code, out) == (130, "")
     assert err.splitlines() == ["uavqirl: interrupted"]

@@ -26,8 +26,8 @@ from uavqirl.agents import ALGORITHMS, QIRL_HYPERPARAMETERS, Hyperparameter, QiR
 from uavqirl.agents import register_algorithm as register
 from uavqirl.agents.training import evaluate, load_policy
 from uavqirl.cli import app as cli
-from uavqirl.model.mdp import build_model, evaluate_trajectory
-from uavqirl.model.scenario import FORMULATIONS, Scenario
+from uavqirl.model.scenarios.scenario import FORMULATIONS, Scenario
+from uavqirl.model.uav.mdp import build_model, evaluate_trajectory
 
 PRESET = "paper-env1"
 EPISODES = 40
@@ -528,8 +528,8 @@ def test_run_command_error_lines(capsys: pytest.CaptureFixture[str], exc: Except
 
 def test_store_and_sweep_errors_exit_2(capsys: pytest.CaptureFixture[str],
                                        tmp_path: Path) -> None:
-    from uavqirl.experiments.store import StoreError
-    from uavqirl.experiments.sweep import SweepError
+    from uavqirl.experiments.storage.store import StoreError
+    from uavqirl.experiments.sweeps.sweep import SweepError
 
     for exc in (StoreError(f"{tmp_path}: in use by process 1"),
                 SweepError("s.toml: algorithms[0].name = 'x': unknown")):
@@ -544,7 +544,7 @@ def test_store_and_sweep_errors_exit_2(capsys: pytest.CaptureFixture[str],
 def test_sweep_runs_not_finished_is_exit_1(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
     """`run_specs`' RuntimeError ("runs did not finish") through the real ``sweep`` command."""
-    import uavqirl.experiments.sweep as sweep_module
+    import uavqirl.experiments.sweeps.sweep as sweep_module
 
     def unfinished(specs: object, out: object, *args: object, **kwargs: object) -> None:
         raise RuntimeError(f"{out}: 2 runs did not finish; run again with --resume")
@@ -577,7 +577,7 @@ def test_bug_keeps_its_traceback() -> None:
 # textmap: the legend stays within 100 columns
 # ---------------------------------------------------------------------------------------------
 def test_map_legend_splits_long_axes() -> None:
-    from uavqirl.reporting.textmap import render_map
+    from uavqirl.reporting.figures.textmap import render_map
 
     data = Scenario.load(PRESET).to_dict()
     shift = -1234567.25

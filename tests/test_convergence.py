@@ -211,7 +211,7 @@ def _expected(record):
 
 def test_a_run_record_holds_the_four_figures():
     from uavqirl.experiments.runs import CONVERGENCE_KEYS, RunSpec, execute, resolve_params
-    from uavqirl.model.scenario import Scenario
+    from uavqirl.model.scenarios.scenario import Scenario
 
     sc = Scenario.load("paper-env1")
     spec = RunSpec("qlearning-egreedy", sc, "paper", 1, 120, resolve_params(
@@ -223,10 +223,10 @@ def test_a_run_record_holds_the_four_figures():
 
 
 def test_a_results_directory_written_before_gets_them_on_read(tmp_path):
-    from uavqirl.experiments.results import results
     from uavqirl.experiments.runs import CONVERGENCE_KEYS, with_convergence
-    from uavqirl.experiments.shards import read_run_shard
-    from uavqirl.experiments.store import finished_runs, shard_files
+    from uavqirl.experiments.storage.results import results
+    from uavqirl.experiments.storage.shards import read_run_shard
+    from uavqirl.experiments.storage.store import finished_runs, shard_files
 
     d = tmp_path / "old"
     shutil.copytree(GOLDEN_SWEEP, d)

@@ -17,12 +17,12 @@ import tomli_w
 
 from tests.cli_errors import assert_one_error_line
 from uavqirl.cli import app as cli
-from uavqirl.model.energy import RotaryWing, budget_steps
-from uavqirl.model.env import UAVUplinkEnv
-from uavqirl.model.mdp import build_model
-from uavqirl.model.planning import plan
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.scenario_format import key_table
+from uavqirl.model.planners.planning import plan
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.scenarios.scenario_format import key_table
+from uavqirl.model.uav.env import UAVUplinkEnv
+from uavqirl.model.uav.mdp import build_model
+from uavqirl.model.world.energy import RotaryWing, budget_steps
 
 DEFAULTS = {"weight_n": 20.0, "air_density_kg_m3": 1.225, "rotor_radius_m": 0.4,
             "rotor_disc_area_m2": 0.503, "blade_angular_velocity_rad_s": 300.0,

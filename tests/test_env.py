@@ -2,8 +2,8 @@
 
 `Reference` re-derives the MDP from a scenario's TOML structure alone, as docs/design.md states
 it (cell arithmetic, eq. (1)-(2) per user with `math`, bonus, boundary, the `arrive` rule of the
-`uavqirl.model.mdp` docstring); it shares no code with `uavqirl.model.mdp`,
-`uavqirl.model.channel` or `uavqirl.model.scenario`.
+`uavqirl.model.uav.mdp` docstring); it shares no code with `uavqirl.model.uav.mdp`,
+`uavqirl.model.world.channel` or `uavqirl.model.scenarios.scenario`.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from gymnasium.wrappers import TimeLimit
 
 from tests.shared import FORMULATIONS, PRESETS
 from uavqirl import Scenario
-from uavqirl.model.env import CELL_PX, ENV_ID, UAVUplinkEnv, register_envs
+from uavqirl.model.uav.env import CELL_PX, ENV_ID, UAVUplinkEnv, register_envs
 
 # docs/design.md: 0 forward (+y), 1 backward (-y), 2 left (-x), 3 right (+x).
 MOVES = {0: (0, 1), 1: (0, -1), 2: (-1, 0), 3: (1, 0)}
@@ -129,7 +129,7 @@ class Reference:
 
 
 def preset_data(name: str) -> dict[str, Any]:
-    text = (resources.files("uavqirl.model") / "presets" / f"{name}.toml").read_text(
+    text = (resources.files("uavqirl.model.scenarios") / "presets" / f"{name}.toml").read_text(
         encoding="utf-8")
     return tomllib.loads(text)
 
@@ -241,7 +241,7 @@ def test_register_is_idempotent() -> None:
     spec = gym.spec(ENV_ID)
     register_envs()  # would warn "Overriding environment" (an error here) if it re-registered
     assert gym.spec(ENV_ID) is spec
-    assert spec.entry_point == "uavqirl.model.env:UAVUplinkEnv"
+    assert spec.entry_point == "uavqirl.model.uav.env:UAVUplinkEnv"
     assert spec.max_episode_steps is None
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import integrate, special, stats
 
-from uavqirl.model.fading import (
+from uavqirl.model.world.fading import (
     FADING_MODELS,
     expected_log2_1p,
     rayleigh_ln,

@@ -24,12 +24,12 @@ from matplotlib.image import AxesImage
 
 from tests.shared import ALGORITHMS
 from uavqirl import Scenario, train
-from uavqirl.reporting import plots
-from uavqirl.reporting.curves import LOOP_LABEL
-from uavqirl.reporting.data import ReportData, report_tables
-from uavqirl.reporting.facts import loiter_return
-from uavqirl.reporting.frames import of_tuning, tunings
-from uavqirl.reporting.results import overview_figures, setting_figures
+from uavqirl.reporting.documents.results import overview_figures, setting_figures
+from uavqirl.reporting.figures import plots
+from uavqirl.reporting.figures.curves import LOOP_LABEL
+from uavqirl.reporting.numbers.data import ReportData, report_tables
+from uavqirl.reporting.numbers.facts import loiter_return
+from uavqirl.reporting.numbers.frames import of_tuning, tunings
 
 CELL = 20.0
 # Student t quantiles t_{0.975, df} (tables)
@@ -409,7 +409,7 @@ def test_results_figures_one_tuning_each(tiny: Scenario) -> None:
 
 
 def test_report_draws_each_tuning_apart(tiny: Scenario, tmp_path: Any) -> None:
-    from uavqirl.reporting.report import build_report
+    from uavqirl.reporting.documents.report import build_report
 
     paths = build_report(two_tuning_data(tiny), tmp_path)
     names = sorted(p.name for p in paths.figures if p.suffix == ".png")

@@ -21,7 +21,7 @@ import pytest
 
 from tests.cli_errors import assert_one_error_line
 from uavqirl.model import limits
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="RLIMIT_AS and /proc: Linux")
 
@@ -31,8 +31,8 @@ HEADROOM = 768 * 2**20
 CHILD = textwrap.dedent("""
     import os, resource, sys
     import numpy
-    import uavqirl.agents.training, uavqirl.cli.app, uavqirl.experiments.sweepfile
-    import uavqirl.model.env, uavqirl.model.planning, uavqirl.studies.reproduce
+    import uavqirl.agents.training, uavqirl.cli.app, uavqirl.experiments.sweeps.sweepfile
+    import uavqirl.model.uav.env, uavqirl.model.planners.planning, uavqirl.studies.reproduce
     def vm_size():
         with open("/proc/self/status") as f:
             for line in f:
@@ -149,7 +149,7 @@ def test_gym_make_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
     code = textwrap.dedent(f"""
         import gymnasium as gym
         from uavqirl.model.limits import MemoryLimitError
-        from uavqirl.model.env import register_envs
+        from uavqirl.model.uav.env import register_envs
         register_envs()
         try:
             gym.make("uavqirl/UAVUplink-v0", scenario={str(big)!r})
@@ -212,7 +212,7 @@ def test_a_plan_that_fits_the_address_space_runs(tmp_path: Path) -> None:
 
 def test_the_limit_is_a_sharp_threshold(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
                                         ) -> None:
-    from uavqirl.model.planning import plan
+    from uavqirl.model.planners.planning import plan
 
     sc = Scenario.load(grid_scenario(tmp_path, 20, 100))
     estimate = (limits.planner_bytes(sc.n_cells, sc.max_steps)
@@ -302,9 +302,9 @@ def _warm(tmp_path: Path) -> None:
     """First calls import and cache what later calls reuse: keep that out of the peaks."""
     from uavqirl.agents import BUILT_IN
     from uavqirl.agents.training import train
-    from uavqirl.model.env import UAVUplinkEnv
-    from uavqirl.model.mdp import build_model
-    from uavqirl.model.planning import plan_model
+    from uavqirl.model.planners.planning import plan_model
+    from uavqirl.model.uav.env import UAVUplinkEnv
+    from uavqirl.model.uav.mdp import build_model
 
     small = Scenario.load(grid_scenario(tmp_path, 5, 20))
     for objective in ("return", "esutr"):
@@ -316,7 +316,7 @@ def _warm(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("n", "users"), [(60, 1), (60, 5), (40, 20)])
 def test_model_estimate(tmp_path: Path, n: int, users: int) -> None:
-    from uavqirl.model.mdp import build_model
+    from uavqirl.model.uav.mdp import build_model
 
     _warm(tmp_path)
     sc = Scenario.load(grid_scenario(tmp_path, n, 4 * n, users))
@@ -329,8 +329,8 @@ def test_model_estimate(tmp_path: Path, n: int, users: int) -> None:
 @pytest.mark.parametrize("steps", [120, 600])
 def test_planner_estimate(tmp_path: Path, objective: str, formulation: str, steps: int
                           ) -> None:
-    from uavqirl.model.mdp import build_model
-    from uavqirl.model.planning import plan_model
+    from uavqirl.model.planners.planning import plan_model
+    from uavqirl.model.uav.mdp import build_model
 
     _warm(tmp_path)
     model = build_model(Scenario.load(grid_scenario(tmp_path, 50, steps,
@@ -342,7 +342,7 @@ def test_planner_estimate(tmp_path: Path, objective: str, formulation: str, step
 
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])
 def test_env_estimate(tmp_path: Path, formulation: str) -> None:
-    from uavqirl.model.env import UAVUplinkEnv
+    from uavqirl.model.uav.env import UAVUplinkEnv
 
     _warm(tmp_path)
     sc = Scenario.load(grid_scenario(tmp_path, 60, 240, formulation=formulation))
@@ -375,7 +375,7 @@ def test_train_estimate(tmp_path: Path, algorithm: str, episodes: int) -> None:
 @pytest.mark.parametrize(("n", "users", "correlation_m"),
                          [(40, 3, 0.0), (40, 3, 50.0), (30, 20, 30.0), (90, 2, 100.0)])
 def test_shadowing_estimate(n: int, users: int, correlation_m: float) -> None:
-    from uavqirl.model.shadowing import shadowing_fields
+    from uavqirl.model.world.shadowing import shadowing_fields
 
     shadowing_fields((n, n), (10.0, 10.0), 4.0, correlation_m, 1, users)  # warm: imports, FFT plans
 

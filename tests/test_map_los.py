@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uavqirl.model import channel
-from uavqirl.model.scenario import Scenario, ScenarioError
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioError
+from uavqirl.model.world import channel
 
 N1, N2, SIDE = 6, 4, 20.0
 H = 60.0

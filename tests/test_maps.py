@@ -19,10 +19,10 @@ import pytest
 from PIL import Image
 
 from uavqirl.agents import get_algorithm
-from uavqirl.model import maps
-from uavqirl.model.mdp import ACTION_DELTAS, build_model
-from uavqirl.model.planning import best_shortest_path_esutr, plan
-from uavqirl.model.scenario import Scenario, ScenarioError
+from uavqirl.model.planners.planning import best_shortest_path_esutr, plan
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioError
+from uavqirl.model.uav.mdp import ACTION_DELTAS, build_model
+from uavqirl.model.world import maps
 
 SIDE_M = 20.0
 
@@ -432,7 +432,7 @@ def test_planner_esutr_and_shortest_path_match_the_walks() -> None:
 # Random layouts (sweeps) on a map
 # ---------------------------------------------------------------------------------------------
 def test_random_layouts_place_users_in_free_cells_only() -> None:
-    from uavqirl.experiments.sweepfile import random_layouts
+    from uavqirl.experiments.sweeps.sweepfile import random_layouts
 
     table = {"buildings": [[1, 0], [1, 1], [2, 1], [3, 1]], "no_fly": [[4, 0]]}
     base = Scenario.from_dict(map_data(map_table=table))

@@ -1,4 +1,4 @@
-"""Tests of the exact planner (uavqirl.model.planning) against independent references.
+"""Tests of the exact planner (uavqirl.model.planners.planning) against independent references.
 
 References: brute force over every action sequence with the model's own step function
 (`Model.step`), brute force over every rebound-free walk built from the scenario's geometry and
@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 
 from tests.shared import FORMULATIONS, PRESETS
-from uavqirl.model.mdp import ACTION_DELTAS, Model, build_model, evaluate_trajectory
-from uavqirl.model.planning import (
+from uavqirl.model.planners.planning import (
     OBJECTIVES,
     Plan,
     best_shortest_path_esutr,
@@ -27,7 +26,8 @@ from uavqirl.model.planning import (
     plan_model,
     return_dp,
 )
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import ACTION_DELTAS, Model, build_model, evaluate_trajectory
 
 SIDE_M = 20.0  # cell side = V * T = 10 m/s * 2 s: no ScenarioWarning
 

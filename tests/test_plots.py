@@ -1,4 +1,5 @@
-"""Tests of uavqirl.reporting.plots: the figures' artists checked against values computed here.
+"""Tests of uavqirl.reporting.figures.plots: the figures' artists checked against values computed
+here.
 
 References are independent of the module: means, sample deviations and Student t quantiles
 typed in from tables, cell centres from the scenario's numbers, action directions from the
@@ -33,7 +34,8 @@ from tests.shared import ALGORITHMS
 from uavqirl import Scenario
 from uavqirl.agents import ALGORITHMS as REGISTRY
 from uavqirl.agents import QiRL
-from uavqirl.reporting import plots, style
+from uavqirl.reporting import style
+from uavqirl.reporting.figures import plots
 
 CELL = 20.0
 # Student t quantiles t_{0.975, df} (tables): df = 1..5

@@ -19,8 +19,8 @@ from scipy import integrate, special, stats
 import uavqirl
 from tests.shared import ALGORITHMS
 from uavqirl.cli import app as cli
-from uavqirl.experiments.sweepfile import random_layouts
-from uavqirl.model.scenario import Scenario, preset_names, preset_text
+from uavqirl.experiments.sweeps.sweepfile import random_layouts
+from uavqirl.model.scenarios.scenario import Scenario, preset_names, preset_text
 
 REALISTIC = ("urban-env1", "urban-env1-rayleigh", "urban-env1-rayleigh-sampled", "uma-av-env1",
              "uma-av-env1-sampled")

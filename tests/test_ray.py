@@ -23,10 +23,10 @@ import pytest
 ray = pytest.importorskip("ray", reason='Ray is an optional extra: pip install "uavqirl[ray]"')
 
 from tests.sweep_processes import UAVQIRL, finish, start, wait_for_runs  # noqa: E402
-from uavqirl.experiments.backends import RAY_INIT_OPTIONS  # noqa: E402
 from uavqirl.experiments.runs import comparable  # noqa: E402
-from uavqirl.experiments.store import finished_runs  # noqa: E402
-from uavqirl.experiments.sweep import load_sweep, results, run_specs, sweep_spec_info  # noqa: E402
+from uavqirl.experiments.storage.store import finished_runs  # noqa: E402
+from uavqirl.experiments.sweeps.backends import RAY_INIT_OPTIONS  # noqa: E402
+from uavqirl.experiments.sweeps.sweep import load_sweep, results, run_specs, sweep_spec_info  # noqa: E402
 
 pytestmark = pytest.mark.slow  # a Ray cluster per test: `make test-fast` leaves them out
 

@@ -1,4 +1,4 @@
-"""Tests of uavqirl.reporting.report on constructed data with known values.
+"""Tests of uavqirl.reporting.documents.report on constructed data with known values.
 
 The report's tables are parsed back and compared with statistics computed here; the verdicts
 are checked to flip when the data do; the statistics are checked against scipy and t tables;
@@ -24,7 +24,7 @@ from scipy import stats
 
 from tests.shared import ALGORITHMS, TINY_TOML
 from uavqirl import Scenario
-from uavqirl.reporting import report as rp
+from uavqirl.reporting.documents import report as rp
 
 T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,
         4: 2.7764451051977987, 5: 2.5705818366147395}

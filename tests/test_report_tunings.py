@@ -17,9 +17,9 @@ import pandas as pd
 import pytest
 
 from tests.shared import ALGORITHMS, TINY_TOML
-from uavqirl.model.scenario import Scenario
-from uavqirl.reporting.data import ReportData, report_tables
-from uavqirl.reporting.tunings import tuning_rows, verdict_changes
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.reporting.documents.tunings import tuning_rows, verdict_changes
+from uavqirl.reporting.numbers.data import ReportData, report_tables
 from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
 

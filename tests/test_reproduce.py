@@ -36,16 +36,16 @@ from tests.shared import ALGORITHMS, FORMULATIONS, PRESETS
 from uavqirl import Scenario, plan
 from uavqirl.cli.app import main
 from uavqirl.experiments.runs import comparable, resolve_params
-from uavqirl.experiments.store import (
+from uavqirl.experiments.storage.store import (
     StoreError,
     count_finished,
     finished_ids,
     finished_runs,
     is_complete_shard,
 )
-from uavqirl.model.scenario import preset_text
-from uavqirl.reporting import plots
-from uavqirl.reporting.report import ReportData
+from uavqirl.model.scenarios.scenario import preset_text
+from uavqirl.reporting.documents.report import ReportData
+from uavqirl.reporting.figures import plots
 from uavqirl.studies.reproduce import ReproduceConfig, readme_figures, reproduce
 
 pytestmark = pytest.mark.slow  # whole reproductions: `make test-fast` leaves them out

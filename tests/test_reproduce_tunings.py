@@ -16,7 +16,7 @@ import pytest
 from tests.shared import ALGORITHMS
 from uavqirl.agents import get_algorithm
 from uavqirl.cli.app import main
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
 

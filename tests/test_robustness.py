@@ -18,7 +18,7 @@ import pytest
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.base import Hyperparameter
 from uavqirl.cli.app import main
-from uavqirl.experiments.sweep import parse_sweep, results
+from uavqirl.experiments.sweeps.sweep import parse_sweep, results
 from uavqirl.reporting.document import CONTRADICTED, INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
 from uavqirl.studies import robustness
 from uavqirl.studies.robustness import (

@@ -1,4 +1,4 @@
-"""The robustness study's heat-maps (`uavqirl.reporting.sensitivity`): one panel per learner
+"""The robustness study's heat-maps (`uavqirl.reporting.figures.sensitivity`): one panel per learner
 and formulation, every value written in its cell, the default outlined, one colour scale."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 from matplotlib.image import AxesImage
 from matplotlib.patches import Rectangle
 
-from uavqirl.reporting.sensitivity import HeatMap, sensitivity_heatmaps, tick_label
+from uavqirl.reporting.figures.sensitivity import HeatMap, sensitivity_heatmaps, tick_label
 from uavqirl.studies.robustness_report import heatmaps
 
 

@@ -22,15 +22,15 @@ from uavqirl.agents.base import Agent
 from uavqirl.agents.generators import run_generator
 from uavqirl.agents.training import train
 from uavqirl.cli.app import main
-from uavqirl.model.env import UAVUplinkEnv
-from uavqirl.model.fading import (
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioError
+from uavqirl.model.uav.env import UAVUplinkEnv
+from uavqirl.model.uav.mdp import Model, build_model, evaluate_trajectory
+from uavqirl.model.world.fading import (
     fading_draws,
     fading_generator,
     fading_generator_of,
     sampled_sum_rate,
 )
-from uavqirl.model.mdp import Model, build_model, evaluate_trajectory
-from uavqirl.model.scenario import Scenario, ScenarioError
 
 SIGMA2_W = 10 ** ((-174.0 + 9.0 - 30.0) / 10) * 2e6  # thermal noise + 9 dB NF over 2 MHz
 USERS_M = [(30, 50), (70, 150), (110, 90), (170, 130), (150, 30)]

@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 import tomli_w
 
-from uavqirl.model import channel
-from uavqirl.model.scenario import (
+from uavqirl.model.scenarios.scenario import (
     FORMULATIONS,
     Scenario,
     ScenarioError,
@@ -25,6 +24,7 @@ from uavqirl.model.scenario import (
     preset_names,
     preset_text,
 )
+from uavqirl.model.world import channel
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "scenario.md"
 

@@ -9,7 +9,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from uavqirl.model.shadowing import (
+from uavqirl.model.world.shadowing import (
     EIGENVALUE_ROUNDOFF,
     ShadowingError,
     embedding_eigenvalues,

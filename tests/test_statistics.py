@@ -1,4 +1,5 @@
-"""Tests of uavqirl.reporting.statistics: against t tables, scipy, and the hand-written tests.
+"""Tests of uavqirl.reporting.numbers.statistics: against t tables, scipy, and the hand-written
+tests.
 
 The report computed its statistics by hand before they came from `scipy.stats`; those
 functions are kept here (`reference_*`) as the reference, and the scipy-based ones must give
@@ -18,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 from scipy.special import stdtrit
 
-from uavqirl.reporting import statistics as st
+from uavqirl.reporting.numbers import statistics as st
 
 T975 = {1: 12.706204736174707, 2: 4.302652729749464, 3: 3.182446305284263,
         4: 2.7764451051977987, 5: 2.5705818366147395}

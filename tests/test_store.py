@@ -1,4 +1,4 @@
-"""Results directories (uavqirl.experiments.store, atomic, locks, shards).
+"""Results directories (uavqirl.experiments.storage.store, atomic, locks, shards).
 
 Atomic files, the owner-naming lock, generations.
 """
@@ -18,10 +18,10 @@ from typing import Any
 
 import pytest
 
-import uavqirl.experiments.atomic as atomic
-import uavqirl.experiments.shards as shards
+import uavqirl.experiments.storage.atomic as atomic
+import uavqirl.experiments.storage.shards as shards
 from uavqirl.experiments.runs import CONVERGENCE_KEYS
-from uavqirl.experiments.store import (
+from uavqirl.experiments.storage.store import (
     ResultsDir,
     StaleGenerationError,
     StoreError,
@@ -192,7 +192,7 @@ def test_second_open_in_the_same_process_is_refused(tmp_path: Path) -> None:
 
 HOLDER = textwrap.dedent("""
     import sys, time
-    from uavqirl.experiments.store import ResultsDir
+    from uavqirl.experiments.storage.store import ResultsDir
     rd = ResultsDir(sys.argv[1], {"kind": "sweep", "fingerprint": "f1", "source": "a.toml"})
     rd.open()
     rd.write_runs([{"run_id": "from-child", "final_return": 0.0}])
@@ -393,7 +393,7 @@ def test_close_is_idempotent_and_runs_are_listed_in_id_order(tmp_path: Path) -> 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is used on Linux only")
 def test_local_workers_are_forked_only_from_a_single_threaded_process() -> None:
-    from uavqirl.experiments.backends import start_method
+    from uavqirl.experiments.sweeps.backends import start_method
 
     alone = threading.active_count() == 1
     assert start_method() == ("fork" if alone else "spawn")

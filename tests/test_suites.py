@@ -13,7 +13,7 @@ import pytest
 from tests.cli_errors import assert_one_error_line
 from tests.shared import ALGORITHMS, FORMULATIONS
 from uavqirl.cli.app import main
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 from uavqirl.studies.suites import SUITES, SuiteError, get_suite
 

@@ -18,8 +18,8 @@ import tomli_w
 
 from uavqirl.agents import ALGORITHMS, get_algorithm
 from uavqirl.experiments.runs import RunSpec, resolve_params
-from uavqirl.experiments.store import ResultsDir, StoreError, write_run_shard
-from uavqirl.experiments.sweep import (
+from uavqirl.experiments.storage.store import ResultsDir, StoreError, write_run_shard
+from uavqirl.experiments.sweeps.sweep import (
     ALGORITHM_KEYS,
     DISTRIBUTION_KEYS,
     RANDOM_LAYOUT_KEYS,
@@ -35,7 +35,7 @@ from uavqirl.experiments.sweep import (
     run_specs,
     sweep_spec_info,
 )
-from uavqirl.model.scenario import Scenario, preset_text
+from uavqirl.model.scenarios.scenario import Scenario, preset_text
 
 MINIMAL = """\
 [sweep]
@@ -636,8 +636,8 @@ def test_run_specs_skips_finished_runs_and_results_summarises_them(tmp_path: Pat
 
 def test_run_specs_refuses_bad_options_and_reports_unfinished_runs(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import uavqirl.experiments.backends as backends
-    from uavqirl.experiments.store import read_json
+    import uavqirl.experiments.sweeps.backends as backends
+    from uavqirl.experiments.storage.store import read_json
 
     sweep = load_sweep(write(tmp_path, MINIMAL))
     runs, info = sweep.runs(), sweep_spec_info(sweep)

@@ -41,7 +41,7 @@ from uavqirl.experiments.runs import (
     execute_batch,
     resolve_params,
 )
-from uavqirl.experiments.store import (
+from uavqirl.experiments.storage.store import (
     DamagedShardWarning,
     ResultsDir,
     StaleGenerationError,
@@ -53,16 +53,16 @@ from uavqirl.experiments.store import (
     read_json,
     write_run_shard,
 )
-from uavqirl.experiments.sweep import (
+from uavqirl.experiments.sweeps.sweep import (
     RESULT_KEYS,
     SERIES_KEYS,
     load_sweep,
     run_specs,
     sweep_spec_info,
 )
-from uavqirl.model.mdp import build_model, evaluate_trajectory, greedy_rollout
-from uavqirl.model.planning import plan
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.planners.planning import plan
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import build_model, evaluate_trajectory, greedy_rollout
 
 EPISODES = 5000
 SWEEP = f"""\
@@ -401,7 +401,7 @@ def test_a_stopped_pool_leaves_no_worker_and_prints_nothing_whatever_the_timing(
     import threading
     from concurrent.futures import ProcessPoolExecutor
 
-    from uavqirl.experiments.backends import run_local
+    from uavqirl.experiments.sweeps.backends import run_local
 
     owner = ProcessPoolExecutor if slow == "shutdown" else multiprocessing.process.BaseProcess
     original = getattr(owner, slow)
@@ -428,7 +428,7 @@ def test_a_stopped_pool_leaves_no_worker_and_prints_nothing_whatever_the_timing(
 
 
 def test_a_deferred_ctrl_c_comes_after_the_block_and_in_place_of_its_error() -> None:
-    from uavqirl.experiments.signals import sigint_deferred
+    from uavqirl.experiments.sweeps.signals import sigint_deferred
 
     before = signal.getsignal(signal.SIGINT)
     finished = []
@@ -600,9 +600,9 @@ def test_a_shard_damaged_by_a_power_loss_is_removed_on_open(tmp_path: Path) -> N
 
 def test_the_compiled_greedy_rollout_is_the_python_one() -> None:
     # `uavqirl.agents.training` rolls greedy policies out in a compiled loop (checkpoints, the final
-    # rollout); `uavqirl.model.mdp.greedy_rollout` is the plain Python definition.
+    # rollout); `uavqirl.model.uav.mdp.greedy_rollout` is the plain Python definition.
     from uavqirl.agents.training import compiled_greedy_rollout
-    from uavqirl.experiments.sweep import random_layouts
+    from uavqirl.experiments.sweeps.sweep import random_layouts
 
     rng = np.random.default_rng(5)
     base = Scenario.load("paper-env1")
@@ -641,8 +641,8 @@ def overflowing_scenario() -> Scenario:
 
 
 def test_a_failed_run_is_recorded_the_others_kept_and_resume_retries_it(tmp_path: Path) -> None:
-    from uavqirl.experiments.runner import RunsFailedError
     from uavqirl.experiments.runs import failed_runs
+    from uavqirl.experiments.sweeps.runner import RunsFailedError
 
     good, bad = Scenario.load("paper-env1"), overflowing_scenario()
     specs = [RunSpec("qirl", sc, "paper", s, 40, resolve_params("qirl", {}))
@@ -771,7 +771,7 @@ def test_a_ray_address_with_nothing_behind_it_gives_up_after_the_set_wait(
 
 
 def test_the_ray_wait_is_a_positive_number_of_seconds(monkeypatch: pytest.MonkeyPatch) -> None:
-    from uavqirl.experiments.backends import RAY_CONNECT_TIMEOUT_S, ray_connect_timeout
+    from uavqirl.experiments.sweeps.backends import RAY_CONNECT_TIMEOUT_S, ray_connect_timeout
 
     monkeypatch.delenv("UAVQIRL_RAY_CONNECT_TIMEOUT_S", raising=False)
     assert ray_connect_timeout() == RAY_CONNECT_TIMEOUT_S == 10.0
@@ -787,7 +787,7 @@ def test_resume_after_a_map_png_changed_names_the_scenario_and_its_map(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from tests.cli_errors import assert_one_error_line
     from uavqirl.cli import app as cli
-    from uavqirl.model import maps
+    from uavqirl.model.world import maps
 
     def draw(buildings: list[list[int]]) -> None:
         png.write_bytes(maps.png_bytes(maps.CityMap.from_cells((4, 4), buildings)))

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from tests.shared import two_uavs
-from uavqirl.model.env import UAVUplinkEnv
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team import (
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.teams.team import (
     ARRIVED,
     FAILED,
     FLYING,
@@ -20,6 +19,7 @@ from uavqirl.model.team import (
     served_rate,
     team_step,
 )
+from uavqirl.model.uav.env import UAVUplinkEnv
 from uavqirl.multi import parallel_env
 
 
@@ -233,7 +233,7 @@ def test_one_uav_with_sampled_fading_is_the_single_env_bit_for_bit(formulation: 
 
 def test_sampled_fading_every_user_draws_and_served_users_send_at_the_drawn_rate() -> None:
     """Two serving UAVs: a plain loop over the users with a copy of the fading stream."""
-    from uavqirl.model.fading import draw_link, link_rate
+    from uavqirl.model.world.fading import draw_link, link_rate
 
     sc = two_sampled()
     team = build_team_model(sc, "paper")

@@ -9,7 +9,7 @@ import pytest
 
 from tests.shared import TINY_TOML, two_uavs
 from uavqirl.agents.team import TEAM_ALGORITHMS, TeamTraining, train_team
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.multi import parallel_env
 
 

@@ -15,8 +15,8 @@ import pytest
 from tests.test_team_runs import TEAM_TOML
 from uavqirl.cli import app as cli
 from uavqirl.cli.output import TEXT_WIDTH, throughput_text
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team_planning import plan_team
+from uavqirl.model.planners.team_planning import plan_team
+from uavqirl.model.scenarios.scenario import Scenario
 
 SCALE = {"": 1.0, "k ": 1e3, "M ": 1e6, "G ": 1e9}
 
@@ -138,7 +138,7 @@ def test_planning_in_parts_gives_the_same_plan() -> None:
 def test_a_sweep_of_teams_says_it_plans_their_optima_before_the_runs(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from uavqirl.experiments.runs import RunSpec, resolve_params
-    from uavqirl.experiments.sweep import run_specs
+    from uavqirl.experiments.sweeps.sweep import run_specs
 
     sc = Scenario.from_toml(TEAM_TOML)
     specs = [RunSpec(algorithm="qlearning-egreedy", scenario=sc, formulation=f, seed=0,

@@ -7,7 +7,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from tests.shared import two_uavs
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.multi import TeamUplinkEnv, parallel_env
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from tests.shared import two_uavs
 from uavqirl.agents.team import train_team
-from uavqirl.reporting.team_figures import (
+from uavqirl.reporting.figures.team_figures import (
     NEVER_SERVED_COLOUR,
     UAV_COLOURS,
     team_trajectories_figure,

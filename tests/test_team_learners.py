@@ -8,10 +8,10 @@ import pytest
 from tests.shared import two_uavs
 from uavqirl.agents.base import get_algorithm
 from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
-from uavqirl.model.mdp import build_model
 from uavqirl.model.objectives import team_quality
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team import build_team_model
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.teams.team import build_team_model
+from uavqirl.model.uav.mdp import build_model
 
 
 @pytest.mark.parametrize("preset", ["paper-env1", "urban-env1-rayleigh-sampled"])

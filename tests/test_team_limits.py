@@ -1,6 +1,6 @@
 """A team's memory, estimated before it is taken: ``plan``, ``train``, runs and sweeps of teams.
 
-Every team command goes through `uavqirl.model.team_planning.check_team_memory` before it
+Every team command goes through `uavqirl.model.planners.team_planning.check_team_memory` before it
 builds the team model, the learners' tables or the exact planner's tables: over the limit it
 refuses in one line with the estimate and the limit, and a sweep refuses before it makes its
 results directory. The estimates are checked against the real allocation (tracemalloc): never
@@ -22,10 +22,10 @@ from tests.test_limits import assert_refused, grid_scenario, run_limited
 from uavqirl.agents.team import train_team
 from uavqirl.cli import app as cli
 from uavqirl.experiments.runs import RunSpec, resolve_params
-from uavqirl.experiments.sweep import run_specs
+from uavqirl.experiments.sweeps.sweep import run_specs
 from uavqirl.model import limits
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team_planning import plan_team, team_planner_bytes
+from uavqirl.model.planners.team_planning import plan_team, team_planner_bytes
+from uavqirl.model.scenarios.scenario import Scenario
 
 
 def team_scenario(tmp_path: Path, n: int, steps: int, formulation: str = "paper") -> Path:

@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uavqirl.model.planning import plan
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team import FLYING, TeamModel, build_team_model, new_buffers, team_step
-from uavqirl.model.team_planning import TeamPlan, plan_team
+from uavqirl.model.planners.planning import plan
+from uavqirl.model.planners.team_planning import TeamPlan, plan_team
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.teams.team import FLYING, TeamModel, build_team_model, new_buffers, team_step
 
 
 def tiny(max_flight_s: float, boundary: float, users: Any, starts: Any = ((10, 10), (50, 30)),

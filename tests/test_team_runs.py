@@ -21,16 +21,16 @@ from tests.test_reproduce import documented_columns
 from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
 from uavqirl.cli import app as cli
 from uavqirl.experiments.runs import RunSpec, comparable, execute, resolve_params
-from uavqirl.experiments.shards import decode_shard, encode_shard
-from uavqirl.experiments.sweep import load_sweep, run_specs
-from uavqirl.experiments.sweepfile import SweepError
+from uavqirl.experiments.storage.shards import decode_shard, encode_shard
+from uavqirl.experiments.sweeps.sweep import load_sweep, run_specs
+from uavqirl.experiments.sweeps.sweepfile import SweepError
 from uavqirl.experiments.team_runs import TEAM_RECORD_KEYS, split_trajectory, team_optimum
-from uavqirl.model import maps
-from uavqirl.model.citygen import generate_map
-from uavqirl.model.mdp import ACTION_DELTAS
 from uavqirl.model.objectives import team_quality
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team_planning import plan_team
+from uavqirl.model.planners.team_planning import plan_team
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import ACTION_DELTAS
+from uavqirl.model.world import maps
+from uavqirl.model.world.citygen import generate_map
 from uavqirl.multi import parallel_env
 from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 from uavqirl.studies.suites import SUITES, get_suite
@@ -287,7 +287,7 @@ grid = {{ alpha = [0.1, 0.5] }}
     summary = run_specs(runs, out, {"kind": "sweep", "source": str(sweep)}, workers=1,
                         progress=False)
     assert summary.ran == len(runs)
-    from uavqirl.experiments.sweep import results
+    from uavqirl.experiments.sweeps.sweep import results
 
     rows = results(out)
     assert {r["n_uavs"] for r in rows} == {2}
@@ -344,7 +344,7 @@ def test_team_paper_env1_is_paper_env1_with_a_second_uav() -> None:
 def test_team_city_16_is_its_generated_map() -> None:
     s = Scenario.load("team-city-16")
     shipped = maps.read_png(Path(__file__).resolve().parents[1]
-                            / "src/uavqirl/model/presets/maps/team-city-16.png", (16, 16))
+                            / "src/uavqirl/model/scenarios/presets/maps/team-city-16.png", (16, 16))
     generated = generate_map("manhattan", (16, 16), 4)
     assert shipped == generated
     assert s.city_map is not None

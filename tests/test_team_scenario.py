@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
-from uavqirl.model.mdp import build_model
-from uavqirl.model.scenario import Scenario, ScenarioError, preset_text
-from uavqirl.model.uav_keys import MultiUAVError
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioError, preset_text
+from uavqirl.model.scenarios.uav_keys import MultiUAVError
+from uavqirl.model.uav.mdp import build_model
 
 
 def team_dict(starts: Any = ((10, 190), (190, 190)),
@@ -104,7 +104,7 @@ def test_single_uav_parts_refuse_a_team_naming_the_team_interfaces() -> None:
 
 
 def test_the_single_env_refuses_a_team() -> None:
-    from uavqirl.model.env import UAVUplinkEnv
+    from uavqirl.model.uav.env import UAVUplinkEnv
 
     with pytest.raises(MultiUAVError, match=r"uavqirl\.multi\.parallel_env"):
         UAVUplinkEnv(Scenario.from_dict(team_dict()))
@@ -138,7 +138,7 @@ def test_the_cli_trains_a_team_and_refuses_what_cannot_make_one(tmp_path: Path) 
 def test_a_team_on_a_city_map_checks_each_uav_and_rebounds_at_buildings() -> None:
     import numpy as np
 
-    from uavqirl.model.team import build_team_model, new_buffers
+    from uavqirl.model.teams.team import build_team_model, new_buffers
 
     data = team_dict()
     data["map"] = {"buildings": [[1, 9], [5, 5]], "no_fly": [[8, 8]]}

@@ -1,6 +1,7 @@
 """uavqirl.agents.training: train, checkpoints and quality, reproducibility, policy files, evaluate.
 
-References: the exact planner (`uavqirl.model.planning.plan`) for quality, another process for
+References: the exact planner (`uavqirl.model.planners.planning.plan`) for quality, another process
+for
 reproducibility, an uninterrupted run for resuming, and plain Python for the behaviour-policy
 evaluator.
 """
@@ -30,9 +31,9 @@ from uavqirl.agents.training import (
     save_policy,
     train,
 )
-from uavqirl.model.mdp import build_model, greedy_rollout
-from uavqirl.model.planning import plan
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.planners.planning import plan
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import build_model, greedy_rollout
 
 BUILTIN = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
 DESIGN_KEYS = {"episode_returns", "episode_lengths", "episode_reached", "steps_total", "wall_s",

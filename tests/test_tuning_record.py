@@ -19,8 +19,8 @@ from typing import Any
 import pytest
 
 from uavqirl.agents import get_algorithm
-from uavqirl.experiments.sweep import random_layouts
-from uavqirl.model.scenario import Scenario, preset_names
+from uavqirl.experiments.sweeps.sweep import random_layouts
+from uavqirl.model.scenarios.scenario import Scenario, preset_names
 
 RECORD = Path(__file__).resolve().parents[1] / "benchmarks" / "tuning_record.json"
 EXPLORATION = {"qirl": "k", "qlearning-egreedy": "epsilon_final",

@@ -24,8 +24,8 @@ from scipy import stats
 
 from tests.shared import TINY_TOML
 from uavqirl import Scenario
-from uavqirl.reporting.convergence import convergence_table
-from uavqirl.reporting.report import ReportData, build_report
+from uavqirl.reporting.documents.report import ReportData, build_report
+from uavqirl.reporting.numbers.convergence import convergence_table
 from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
 INF = math.inf

@@ -1,4 +1,4 @@
-"""The report's comparison of worlds (`uavqirl.reporting.worlds`) on hand-made inputs."""
+"""The report's comparison of worlds (`uavqirl.reporting.documents.worlds`) on hand-made inputs."""
 
 from __future__ import annotations
 
@@ -6,16 +6,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uavqirl.model.scenario import Scenario
-from uavqirl.reporting.data import OPTIMA_TABLE_COLUMNS, ReportData, report_tables
+from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.reporting.document import Document, to_markdown
-from uavqirl.reporting.worlds import (
+from uavqirl.reporting.documents.worlds import (
     TWINS_KEY,
     field_shape,
     quality_floors,
     radio_text,
     worlds_section,
 )
+from uavqirl.reporting.numbers.data import OPTIMA_TABLE_COLUMNS, ReportData, report_tables
 
 
 @pytest.mark.parametrize("name", ["paper-env1", "urban-env1", "uma-av-env1-sampled"])

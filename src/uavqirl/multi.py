@@ -1,7 +1,7 @@
 """Several UAVs: the PettingZoo environment, the team's joint step and its exact optimum.
 
 ``uavqirl.multi.parallel_env(scenario=..., formulation=...)`` makes a PettingZoo
-``ParallelEnv`` (`uavqirl.model.team_env.TeamUplinkEnv`) of the scenario's UAVs (a scenario
+``ParallelEnv`` (`uavqirl.model.teams.team_env.TeamUplinkEnv`) of the scenario's UAVs (a scenario
 whose ``uav.start_m`` and ``uav.destination_m`` are lists of pairs, docs/scenario.md); the
 code lives beside the single-UAV environment in `uavqirl.model` and this module re-exports it.
 docs/multi.md states the rules.
@@ -12,13 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from uavqirl.model.team import TeamModel, build_team_model, team_step
-from uavqirl.model.team_env import OBSERVATIONS, TeamUplinkEnv
-from uavqirl.model.team_planning import TeamPlan, plan_team
+from uavqirl.model.planners.team_planning import TeamPlan, plan_team
+from uavqirl.model.teams.team import TeamModel, build_team_model, team_step
+from uavqirl.model.teams.team_env import OBSERVATIONS, TeamUplinkEnv
 
 if TYPE_CHECKING:
     from uavqirl.agents.team import TeamTraining
-    from uavqirl.model.scenario import Scenario
+    from uavqirl.model.scenarios.scenario import Scenario
 
 __all__ = ["OBSERVATIONS", "TeamModel", "TeamPlan", "TeamUplinkEnv", "build_team_model",
            "parallel_env", "plan_team", "team_step", "train"]

@@ -52,9 +52,9 @@ from uavqirl.agents.kernels import (
     rollout_table,
 )
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.fading import fading_generator_of
-from uavqirl.model.mdp import Model, build_model
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import Model, build_model
+from uavqirl.model.world.fading import fading_generator_of
 
 __all__ = [
     "ALGORITHMS",
@@ -160,7 +160,7 @@ class Agent(ABC):
     Parameters
     ----------
     model:
-        The MDP (`uavqirl.model.mdp.build_model`); its formulation fixes the state space.
+        The MDP (`uavqirl.model.uav.mdp.build_model`); its formulation fixes the state space.
     hyperparameters:
         Values by name; missing ones take the spec's default. Unknown names, values of the
         wrong kind or out of range raise `HyperparameterError`.
@@ -169,8 +169,9 @@ class Agent(ABC):
     fading_rng:
         The run's fading stream, drawn from only where the scenario samples fading rewards
         (``channel.fading_rewards = "sampled"``; None otherwise, whatever is given): by default
-        `uavqirl.model.fading.fading_generator_of` ``(rng)``, the first child of the seed
-        sequence ``rng`` was seeded from (`uavqirl.model.fading.fading_generator` of the seed).
+        `uavqirl.model.world.fading.fading_generator_of` ``(rng)``, the first child of the seed
+        sequence ``rng`` was seeded from (`uavqirl.model.world.fading.fading_generator` of the
+        seed).
 
     Attributes ``episodes_done`` (learning episodes so far: the schedules' position) and
     ``seed`` (the seed the run was started from, when known, for the record) are saved with
@@ -278,7 +279,8 @@ class Agent(ABC):
     def learn_checkpointed(self, episodes: int, every: int) -> Checkpointed:
         """`learn` ``episodes`` episodes, measuring the greedy policy on the way.
 
-        A greedy rollout (`uavqirl.model.mdp.greedy_rollout` of `greedy_table`, bitwise) is taken
+        A greedy rollout (`uavqirl.model.uav.mdp.greedy_rollout` of `greedy_table`, bitwise) is
+        taken
         whenever `episodes_done` reaches a multiple of ``every`` and after the last episode
         (``every`` = 0: after the last one only; none for 0 episodes). The tables, the
         generator and the statistics end bitwise as after `learn` in chunks with rollouts in

@@ -1,7 +1,7 @@
 """The one episode loop all compiled learners share, and the behaviour-policy evaluator.
 
 `episode_loop` plays learning episodes on a model with the dynamics of
-`uavqirl.model.mdp.step_rule` (compiled here with Numba: the environment, the planner and the
+`uavqirl.model.uav.mdp.step_rule` (compiled here with Numba: the environment, the planner and the
 kernels share one definition of a step). It is generic over a learner through three
 njit-compiled functions passed in:
 
@@ -38,7 +38,8 @@ function may not take functions as arguments but may inline a loop that does.) `
 rate = 1); the returns written out are in physical units.
 
 Numba's on-disk cache checks only the file of the cached function; `compiled_kernel` adds a
-stamp of the files compiled into the kernels (`uavqirl.model.mdp`, `uavqirl.agents.quantum`, this
+stamp of the files compiled into the kernels (`uavqirl.model.uav.mdp`, `uavqirl.agents.quantum`,
+this
 module), so that editing `step_rule` or a helper recompiles the learners instead of running
 stale code.
 """
@@ -59,8 +60,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.fading import FadingDraws, sampled_step_reward
-from uavqirl.model.mdp import ACTIONS, Model, StepArrays, step_rule
+from uavqirl.model.uav.mdp import ACTIONS, Model, StepArrays, step_rule
+from uavqirl.model.world.fading import FadingDraws, sampled_step_reward
 
 __all__ = [
     "CHECKPOINT_COLUMNS",
@@ -103,7 +104,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 # file of the cached function itself, so a change here would otherwise go unseen.
 _DEPENDENCIES = tuple(
     str(importlib.util.find_spec(name).origin)  # type: ignore[union-attr]
-    for name in ("uavqirl.model.mdp", "uavqirl.model.fading", "uavqirl.model.team",
+    for name in ("uavqirl.model.uav.mdp", "uavqirl.model.world.fading", "uavqirl.model.teams.team",
                  "uavqirl.agents.quantum", "uavqirl.agents.kernels")
 )
 
@@ -148,7 +149,7 @@ def compiled_kernel(func: F) -> F:
 
     A kernel must not allocate arrays (pass every buffer in). Helpers it calls should be
     ``numba.njit(inline="always")``, like `episode_loop`, so that they are compiled into it.
-    Its on-disk cache is dropped whenever `uavqirl.model.mdp`, `uavqirl.agents.quantum`, this
+    Its on-disk cache is dropped whenever `uavqirl.model.uav.mdp`, `uavqirl.agents.quantum`, this
     module or the kernel's own file changes.
     """
     dispatcher = numba.njit(cache=True, **_KERNEL_OPTIONS)(func)
@@ -343,7 +344,7 @@ def episode_loop(
     and the rewards the learner saw.
 
     With sampled-fading rewards (``m.fading.sampled``) every step draws the users' fading from
-    ``fading_rng`` (`uavqirl.model.fading.sampled_step_reward` at the new cell, rebounds,
+    ``fading_rng`` (`uavqirl.model.world.fading.sampled_step_reward` at the new cell, rebounds,
     arrivals and failures included), and a step into a cell that is neither a rebound nor the
     episode's end earns that instantaneous sum rate instead of the cell's expected one;
     ``rng`` (the actions) is untouched by it. Otherwise ``fading_rng`` is not drawn from.
@@ -445,7 +446,7 @@ class RolloutFigures(NamedTuple):
 @numba.njit(inline="always")
 def greedy_rollout(m: KernelModel, table: FloatArray, cells: IntArray
                    ) -> tuple[int, float, bool, int, float]:
-    """`uavqirl.model.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
+    """`uavqirl.model.uav.mdp.greedy_rollout`, compiled: the same steps and the same sums, bitwise.
 
     Steps ``m.physical`` (physical rewards). Writes the cells visited, the start included, into
     ``cells`` (length >= max_steps + 1). Returns the fields of `RolloutFigures`. The action is

@@ -23,8 +23,8 @@ import numpy as np
 
 from uavqirl.agents.base import Agent, get_algorithm
 from uavqirl.agents.generators import generator_from_state
-from uavqirl.model.mdp import build_model
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.model.uav.mdp import build_model
 
 __all__ = ["POLICY_FORMAT", "POLICY_FORMAT_VERSION", "PolicyFileError", "load_policy",
            "save_policy"]

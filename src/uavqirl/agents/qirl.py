@@ -39,7 +39,7 @@ from uavqirl.agents.quantum import (
     target_probability_nb,
 )
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.mdp import Model
+from uavqirl.model.uav.mdp import Model
 
 __all__ = ["QIRL_HYPERPARAMETERS", "GroverTables", "QiRL", "QiRLGrover", "QiRLTables",
            "qirl_reinforce", "qirl_select", "qirl_signal", "qirl_update"]

@@ -4,7 +4,7 @@ Each UAV j learns its own table with the single-UAV learner's own compiled ``sel
 ``update`` (`uavqirl.agents.qirl.qirl_select` / `qirl_update`, `uavqirl.agents.qlearning`'s
 `egreedy_select`, `boltzmann_select`, `q_begin`, `q_learner_update`), its own hyperparameters
 (the algorithm's defaults unless given) and the same initial table. Every joint step of an
-episode (`uavqirl.model.team.team_step`, compiled in) each flying UAV selects an action from
+episode (`uavqirl.model.teams.team.team_step`, compiled in) each flying UAV selects an action from
 its table at its observation, in index order from the run's one generator; then each one that
 was flying updates its table with the **team reward** of the step (divided by the largest cell
 rate, as the single learners see rewards), its next observation, whether it terminated (arrived
@@ -21,7 +21,8 @@ Observations (``observation``):
 
 Team quality (`uavqirl.model.objectives.team_quality`): the greedy team return (every UAV
 following the argmax of its table, ties to the lowest action) over the exact team optimum
-(`uavqirl.model.team_planning`), 0 where a greedy UAV fails. `train_team` trains a team for a
+(`uavqirl.model.planners.team_planning`), 0 where a greedy UAV fails. `train_team` trains a team
+for a
 seed and gives per-episode team returns and checkpoint qualities.
 """
 
@@ -45,10 +46,10 @@ from uavqirl.agents.qlearning import (
     q_learner_update,
 )
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.fading import fading_generator
 from uavqirl.model.objectives import team_quality
-from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
-from uavqirl.model.team import (
+from uavqirl.model.planners.team_planning import check_team_memory, plan_team_model
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioLike, as_scenario
+from uavqirl.model.teams.team import (
     ARRIVED,
     FAILED,
     FLYING,
@@ -58,9 +59,9 @@ from uavqirl.model.team import (
     TeamModel,
     build_team_model,
 )
-from uavqirl.model.team import new_buffers as new_team_buffers
-from uavqirl.model.team import team_step_nb as _joint_step
-from uavqirl.model.team_planning import check_team_memory, plan_team_model
+from uavqirl.model.teams.team import new_buffers as new_team_buffers
+from uavqirl.model.teams.team import team_step_nb as _joint_step
+from uavqirl.model.world.fading import fading_generator
 
 __all__ = ["TEAM_ALGORITHMS", "TEAM_CHECKPOINT_COLUMNS", "TEAM_OBSERVATIONS", "TeamRecording",
            "TeamTraining",
@@ -69,7 +70,8 @@ __all__ = ["TEAM_ALGORITHMS", "TEAM_CHECKPOINT_COLUMNS", "TEAM_OBSERVATIONS", "T
 TEAM_ALGORITHMS: tuple[str, ...] = ("qirl", "qlearning-egreedy", "qlearning-boltzmann")
 """The learners a team can be made of."""
 TEAM_OBSERVATIONS: tuple[str, ...] = OBSERVATIONS
-"""What each UAV's table is indexed by (module docstring; `uavqirl.model.team.OBSERVATIONS`)."""
+"""What each UAV's table is indexed by (module docstring;
+`uavqirl.model.teams.team.OBSERVATIONS`)."""
 TEAM_CHECKPOINT_COLUMNS = ("episode", "return", "all_arrived", "any_failed", "steps")
 """The columns of the checkpoint rows `train_team` writes (float64)."""
 
@@ -381,7 +383,7 @@ def train_team(scenario: ScenarioLike | TeamModel, algorithm: str = "qirl", seed
     `TEAM_ALGORITHMS`; the run's generator is ``default_rng(SeedSequence(seed))``;
     checkpoints every ``every`` episodes and after the last. Qualities are measured against
     ``optimum``, or, when it is None and ``plan`` is true, the exact team optimum of two UAVs
-    (`uavqirl.model.team_planning.plan_team_model`; NaN qualities for other team sizes).
+    (`uavqirl.model.planners.team_planning.plan_team_model`; NaN qualities for other team sizes).
     """
     if algorithm not in _KERNELS:
         raise ValueError(f"algorithm = {algorithm!r}: a team is made of one of "

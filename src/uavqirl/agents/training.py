@@ -39,7 +39,6 @@ from uavqirl.agents.policy_files import (
 )
 from uavqirl.model import objectives
 from uavqirl.model.arrays import FloatArray, IntArray
-from uavqirl.model.fading import fading_generator
 from uavqirl.model.limits import (
     agent_bytes,
     check_memory,
@@ -50,8 +49,9 @@ from uavqirl.model.limits import (
     planner_bytes,
     train_episode_bytes,
 )
-from uavqirl.model.mdp import Evaluation, Model, build_model, resolve_formulation
-from uavqirl.model.scenario import Scenario, ScenarioLike, as_scenario
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioLike, as_scenario
+from uavqirl.model.uav.mdp import Evaluation, Model, build_model, resolve_formulation
+from uavqirl.model.world.fading import fading_generator
 
 __all__ = [
     "POLICY_FORMAT",
@@ -151,7 +151,7 @@ class PolicyEvaluation:
 # ---------------------------------------------------------------------------------------------
 @lru_cache(maxsize=64)
 def _reference(scenario: Scenario, formulation: str) -> float:
-    from uavqirl.model.planning import plan
+    from uavqirl.model.planners.planning import plan
 
     if formulation == "paper":
         return float(plan(scenario, "return", formulation).value)
@@ -172,7 +172,8 @@ def _model_reference(model: Model) -> float:
 def quality(model: Model, evaluation: Evaluation) -> float:
     """The quality of a greedy rollout, in [0, 1]: `uavqirl.model.objectives.quality`.
 
-    ``paper``: greedy return / exact optimum return (`uavqirl.model.planning.plan`, objective
+    ``paper``: greedy return / exact optimum return (`uavqirl.model.planners.planning.plan`,
+    objective
     ``return``); ``arrive``: greedy ESUTR / ESUTR optimum (objective ``esutr``), 0 where the
     rollout does not arrive or rebounds. Negative ratios (a negative boundary reward) count as 0;
     so does a reference <= 0.
@@ -189,7 +190,7 @@ def _quality(model: Model, greedy_return: float, greedy_esutr: float | None) -> 
 
 
 def compiled_greedy_rollout(model: Model, table: FloatArray) -> tuple[Evaluation, IntArray]:
-    """`uavqirl.model.mdp.greedy_rollout` (bitwise the same figures), in a compiled loop.
+    """`uavqirl.model.uav.mdp.greedy_rollout` (bitwise the same figures), in a compiled loop.
 
     Returns the Evaluation with an empty trajectory, and the flat cells visited (start
     included): building the trajectory's list in Python costs more than the rollout, and the
@@ -231,7 +232,8 @@ def _greedy_dict(ev: Evaluation, pairs: IntArray | None) -> dict[str, Any]:
 def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, Any], Evaluation]:
     """The greedy rollout of ``agent`` on ``model`` (default: its own) as a JSON-able dict.
 
-    The same as `uavqirl.model.mdp.greedy_rollout` of ``agent.greedy_table()``, bitwise (run in a
+    The same as `uavqirl.model.uav.mdp.greedy_rollout` of ``agent.greedy_table()``, bitwise (run in
+    a
     compiled loop), and that Evaluation.
     """
     m = agent.model if model is None else model
@@ -277,7 +279,7 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
 
 
 def _model(scenario: Scenario, formulation: str | None) -> Model:
-    """`uavqirl.model.mdp.build_model`, cached per process.
+    """`uavqirl.model.uav.mdp.build_model`, cached per process.
 
     A model is immutable (frozen, read-only arrays) and many runs of a sweep share one.
     """

@@ -114,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
 # Running a command: errors, warnings, output
 # ---------------------------------------------------------------------------------------------
 def _warning_line(w: warnings.WarningMessage) -> str:
-    from uavqirl.model.scenario import ScenarioWarning
+    from uavqirl.model.scenarios.scenario import ScenarioWarning
 
     text = one_line(str(w.message))
     if issubclass(w.category, ScenarioWarning):

@@ -27,7 +27,7 @@ class WorkersWarning(UserWarning):
 
 def _check_workers(args: argparse.Namespace) -> None:
     """Warn (one line) where ``--workers`` exceeds the cores; the runner caps it at the runs."""
-    from uavqirl.experiments.backends import default_workers
+    from uavqirl.experiments.sweeps.backends import default_workers
 
     cores = default_workers()
     if args.workers is not None and args.workers > cores:
@@ -90,7 +90,7 @@ def _reproduce_summary(summary: dict[str, Any]) -> str:
 
 def cmd_sweep(args: argparse.Namespace) -> str:
     """``uavqirl sweep``."""
-    from uavqirl.experiments.sweep import load_sweep, run_specs, sweep_spec_info
+    from uavqirl.experiments.sweeps.sweep import load_sweep, run_specs, sweep_spec_info
 
     _check_workers(args)
     if args.study:
@@ -123,7 +123,7 @@ def cmd_sweep(args: argparse.Namespace) -> str:
 def cmd_results(args: argparse.Namespace) -> str:
     """``uavqirl results``."""
     from uavqirl.experiments.runs import failed_runs
-    from uavqirl.experiments.sweep import results
+    from uavqirl.experiments.sweeps.sweep import results
 
     if args.series and not args.json:
         raise ValueError("--series: only with --json (the curves do not fit a table)")
@@ -218,7 +218,7 @@ def add_reproduce(sub: Any) -> None:
 
 def add_sweep(sub: Any) -> None:
     """Add ``uavqirl sweep`` to the subparsers."""
-    from uavqirl.experiments.backends import BACKENDS
+    from uavqirl.experiments.sweeps.backends import BACKENDS
 
     p = sub.add_parser(
         "sweep", help="run a sweep (hyperparameters x scenarios x seeds), durably",

@@ -19,8 +19,8 @@ from uavqirl.cli.output import (
     wrap_lines,
     wrapped_field_lines,
 )
-from uavqirl.model.scenario import FORMULATIONS, Scenario
-from uavqirl.model.team import OBSERVATIONS
+from uavqirl.model.scenarios.scenario import FORMULATIONS, Scenario
+from uavqirl.model.teams.team import OBSERVATIONS
 
 
 def cmd_algorithms(args: argparse.Namespace) -> str:
@@ -145,7 +145,7 @@ def _greedyfield_lines(greedy: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def _greedy_map(scenario: Scenario, greedy: dict[str, Any]) -> list[str]:
-    from uavqirl.reporting.textmap import render_map
+    from uavqirl.reporting.figures.textmap import render_map
 
     return ["", "greedy trajectory over the reward field R (bit/s)",
             *render_map(scenario, [tuple(c) for c in greedy["trajectory"]])]

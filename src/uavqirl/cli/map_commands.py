@@ -6,9 +6,9 @@ import argparse
 import os
 from typing import Any
 
-from uavqirl.experiments.atomic import atomic_write_bytes
-from uavqirl.model.citygen import MAP_KINDS, MIN_CELLS, generate_map
-from uavqirl.model.maps import png_bytes
+from uavqirl.experiments.storage.atomic import atomic_write_bytes
+from uavqirl.model.world.citygen import MAP_KINDS, MIN_CELLS, generate_map
+from uavqirl.model.world.maps import png_bytes
 
 
 def _check_out(path: str) -> None:

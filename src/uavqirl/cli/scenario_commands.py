@@ -23,11 +23,11 @@ from uavqirl.cli.output import (
     rate_text,
     text_table,
 )
-from uavqirl.model.planning import OBJECTIVES
-from uavqirl.model.scenario import FORMULATIONS, Scenario, User, preset_names, preset_text
+from uavqirl.model.planners.planning import OBJECTIVES
+from uavqirl.model.scenarios.scenario import FORMULATIONS, Scenario, User, preset_names, preset_text
 
 if TYPE_CHECKING:
-    from uavqirl.model.planning import Plan
+    from uavqirl.model.planners.planning import Plan
 
 
 # ---------------------------------------------------------------------------------------------
@@ -159,7 +159,7 @@ def _userstext_table(scenario: Scenario) -> list[str]:
 
 def scenario_summary_lines(scenario: Scenario) -> list[str]:
     """The readable description of a scenario (without the map)."""
-    from uavqirl.reporting.textmap import render_map
+    from uavqirl.reporting.figures.textmap import render_map
 
     s = scenario
     w, h = s.cell_size_m
@@ -272,12 +272,13 @@ def _check_figure_path(path: str) -> str:
 
 
 def write_field_figure(scenario: Scenario, path: str, dpi: int = 200) -> None:
-    """The rate field and city map (`uavqirl.reporting.citymaps.rate_field_figure`) to ``path``.
+    """The rate field and city map (`uavqirl.reporting.figures.citymaps.rate_field_figure`) to
+    ``path``.
 
     PNG (``dpi``), SVG or PDF by the suffix, rendered whole and then written atomically.
     """
-    from uavqirl.experiments.store import atomic_write_bytes
-    from uavqirl.reporting.citymaps import rate_field_figure
+    from uavqirl.experiments.storage.store import atomic_write_bytes
+    from uavqirl.reporting.figures.citymaps import rate_field_figure
 
     fmt = _check_figure_path(path)
     buffer = io.BytesIO()
@@ -351,9 +352,10 @@ def _datatext_table(scenario: Scenario, trajectory: Sequence[Sequence[int]]) -> 
 
 
 def plan_summary_lines(scenario: Scenario, result: Plan) -> list[str]:
-    """The readable report of a `uavqirl.model.planning.Plan` (the header, data table and map)."""
-    from uavqirl.model.mdp import build_model, evaluate_trajectory
-    from uavqirl.reporting.textmap import render_map
+    """The readable report of a `uavqirl.model.planners.planning.Plan` (the header, data table and
+    map)."""
+    from uavqirl.model.uav.mdp import build_model, evaluate_trajectory
+    from uavqirl.reporting.figures.textmap import render_map
 
     ev = evaluate_trajectory(build_model(scenario, result.formulation), result.trajectory)
     if result.objective == "esutr":
@@ -389,7 +391,7 @@ def plan_summary_lines(scenario: Scenario, result: Plan) -> list[str]:
 
 def cmd_plan(args: argparse.Namespace) -> str:
     """``uavqirl plan``."""
-    from uavqirl.model.planning import plan
+    from uavqirl.model.planners.planning import plan
 
     scenario = Scenario.load(args.scenario)
     if scenario.n_uavs > 1 and not args.no_progress:
@@ -405,12 +407,13 @@ def cmd_plan(args: argparse.Namespace) -> str:
 
 def _plan_team_with_progress(scenario: Scenario, objective: str, formulation: str | None
                              ) -> Plan:
-    """`uavqirl.model.team_planning.plan_team` with a progress bar on stderr (steps planned).
+    """`uavqirl.model.planners.team_planning.plan_team` with a progress bar on stderr (steps
+    planned).
 
     The bar appears with the first steps planned, after every check: a refusal stays one line.
     """
-    from uavqirl.experiments.backends import ProgressBar
-    from uavqirl.model.team_planning import plan_team
+    from uavqirl.experiments.sweeps.backends import ProgressBar
+    from uavqirl.model.planners.team_planning import plan_team
 
     bars: list[ProgressBar] = []
 
@@ -428,8 +431,8 @@ def _plan_team_with_progress(scenario: Scenario, objective: str, formulation: st
 
 
 def team_plan_lines(scenario: Scenario, result: Plan) -> list[str]:
-    """The readable report of a two-UAV `uavqirl.model.team_planning.TeamPlan`."""
-    from uavqirl.model.team_planning import TeamPlan
+    """The readable report of a two-UAV `uavqirl.model.planners.team_planning.TeamPlan`."""
+    from uavqirl.model.planners.team_planning import TeamPlan
 
     assert isinstance(result, TeamPlan)
     lines = field_lines([

@@ -20,7 +20,7 @@ from uavqirl.cli.output import (
     value_text,
     wrapped_field_lines,
 )
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 
 __all__ = ["team_train"]
 

@@ -6,8 +6,8 @@ docs/design.md (`final_return`, `optimum_return`, `quality`, `episodes_to_thresh
 the four convergence figures of `CONVERGENCE_KEYS`, `greedy_esutr`, `reached_destination`,
 ...; quality, episodes-to-threshold and the convergence figures as `uavqirl.model.objectives`
 defines them), the per-episode curves and the checkpoints. Sweeps
-and reproductions run many of these through a backend (`uavqirl.experiments.backends`) into a
-results directory (`uavqirl.experiments.store`).
+and reproductions run many of these through a backend (`uavqirl.experiments.sweeps.backends`) into a
+results directory (`uavqirl.experiments.storage.store`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from uavqirl.model import objectives
 from uavqirl.model.objectives import episodes_to_threshold
-from uavqirl.model.scenario import Scenario
+from uavqirl.model.scenarios.scenario import Scenario
 
 DEFAULT_THRESHOLD = 0.9
 DEFAULT_CHECKPOINT_EVERY = 50
@@ -68,7 +68,7 @@ class RunSpec:
         problem = seed_problem(self.seed)
         if problem:
             raise ValueError(f"seed {self.seed}: {problem}")
-        from uavqirl.model.team import OBSERVATIONS
+        from uavqirl.model.teams.team import OBSERVATIONS
 
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"observation = {self.observation!r}: must be 'own' or 'others'")
@@ -104,7 +104,7 @@ def resolve_params(algorithm: str, params: Mapping[str, Any] | None) -> tuple[tu
 @lru_cache(maxsize=256)
 def optima(scenario: Scenario, formulation: str) -> dict[str, float]:
     """The exact references of a scenario and formulation (cached per process)."""
-    from uavqirl.model.planning import best_shortest_path_esutr, plan
+    from uavqirl.model.planners.planning import best_shortest_path_esutr, plan
 
     ret = plan(scenario, "return", formulation)
     esutr = plan(scenario, "esutr", formulation)
@@ -208,7 +208,7 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
              ) -> dict[str, Any]:
     """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array.
 
-    That is what `uavqirl.experiments.shards.write_run_shard` stores in binary form.
+    That is what `uavqirl.experiments.storage.shards.write_run_shard` stores in binary form.
     ``scenario``: an equal scenario to use instead of ``spec.scenario`` (the canonical one of
     `execute_batch`).
     """
@@ -282,12 +282,13 @@ def check_runs_memory(specs: Iterable[RunSpec]) -> None:
 
     Each distinct (scenario, formulation, episodes, checkpoints, observation) is estimated
     once, as its run would estimate it (`uavqirl.agents.training.train_memory` for one UAV,
-    `uavqirl.model.team_planning.check_team_memory` for a team, its exact optimum included);
+    `uavqirl.model.planners.team_planning.check_team_memory` for a team, its exact optimum
+    included);
     raises `uavqirl.model.limits.MemoryLimitError`. A sweep calls it before it makes its
     results directory: nothing half-made.
     """
     from uavqirl.agents.training import train_memory
-    from uavqirl.model.team_planning import check_team_memory
+    from uavqirl.model.planners.team_planning import check_team_memory
 
     seen: set[tuple[int, str, int, int, str]] = set()
     for s in specs:
@@ -374,11 +375,15 @@ def write_failed_run(directory: Path | str, generation: int, record: Mapping[str
 
     Beside the shards, never in one: a failed run is not finished, so the store does not list
     it and ``--resume`` runs it again. Only while ``generation`` is current (else
-    `uavqirl.experiments.locks.StaleGenerationError`, nothing written). Returns the file.
+    `uavqirl.experiments.storage.locks.StaleGenerationError`, nothing written). Returns the file.
     """
-    from uavqirl.experiments.atomic import atomic_write_bytes
-    from uavqirl.experiments.layout import RUNS_DIR
-    from uavqirl.experiments.locks import StaleGenerationError, read_generation, writers_lock
+    from uavqirl.experiments.storage.atomic import atomic_write_bytes
+    from uavqirl.experiments.storage.layout import RUNS_DIR
+    from uavqirl.experiments.storage.locks import (
+        StaleGenerationError,
+        read_generation,
+        writers_lock,
+    )
 
     directory = Path(directory)
     final = directory / RUNS_DIR / f"{FAILED_PREFIX}{record['run_id']}.json"
@@ -398,8 +403,8 @@ def failed_runs(directory: Path | str) -> dict[str, dict[str, Any]]:
 
     A run that failed and then finished (``--resume``) is finished, not failed.
     """
-    from uavqirl.experiments.layout import RUNS_DIR
-    from uavqirl.experiments.store import finished_ids
+    from uavqirl.experiments.storage.layout import RUNS_DIR
+    from uavqirl.experiments.storage.store import finished_ids
 
     runs = Path(directory) / RUNS_DIR
     if not runs.is_dir():
@@ -427,8 +432,8 @@ def _write_shard_or_fail(folder: Path, generation: int, pending: list[dict[str, 
     infinite return, say), each record is written alone, and those that still cannot be are
     recorded as failed (`write_failed_run`). Returns (run_id, kernel s, wall s) per run written.
     """
-    from uavqirl.experiments.locks import StaleGenerationError
-    from uavqirl.experiments.shards import write_run_shard
+    from uavqirl.experiments.storage.locks import StaleGenerationError
+    from uavqirl.experiments.storage.shards import write_run_shard
 
     try:
         write_run_shard(folder, generation, pending)
@@ -454,14 +459,14 @@ def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
                   ) -> list[tuple[str, float, float]]:
     """Run a batch (one backend task) and write its finished runs into ``directory``.
 
-    Runs are written in shards (`uavqirl.experiments.shards.write_run_shard`): whenever
+    Runs are written in shards (`uavqirl.experiments.storage.shards.write_run_shard`): whenever
     `SHARD_EVERY_S` has passed since the last one, and at the end. A run that raises an error
     (an Exception) or whose record the shard refuses is recorded as failed
     (`write_failed_run`, with its error in one line) and the batch goes on. Returns (run_id,
     kernel seconds, wall seconds) per run written. Stops quietly, writing nothing more, if the
     directory was taken over by a newer generation.
     """
-    from uavqirl.experiments.locks import StaleGenerationError
+    from uavqirl.experiments.storage.locks import StaleGenerationError
 
     out: list[tuple[str, float, float]] = []
     folder = Path(directory)

@@ -7,7 +7,8 @@ record with the keys of a one-UAV record, read for the team:
 
 - ``final_return``, ``quality``, ``reached_destination``: the greedy team rollout after the last
   episode (its team return, its team quality against ``optimum_return``, every UAV arrived);
-- ``optimum_return``: the exact team optimum (`uavqirl.model.team_planning`, two UAVs; None for
+- ``optimum_return``: the exact team optimum (`uavqirl.model.planners.team_planning`, two UAVs;
+None for
   more, and then every quality is None);
 - ``checkpoints``, ``curves``, the four convergence figures and ``episodes_to_threshold``:
   as for one UAV, with the team return and team quality (the episode curve ``reached``: every
@@ -34,8 +35,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uavqirl.model import objectives
-from uavqirl.model.scenario import Scenario
-from uavqirl.model.team_planning import TeamPlan, check_team_memory, plan_team
+from uavqirl.model.planners.team_planning import TeamPlan, check_team_memory, plan_team
+from uavqirl.model.scenarios.scenario import Scenario
 
 if TYPE_CHECKING:
     from uavqirl.experiments.runs import RunSpec

@@ -44,7 +44,7 @@ _SIZE = re.compile(r"^\s*([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)
 CHANNEL_BYTES_PER_CELL_USER = 64
 """The channel's rates of every user at every cell: distances, path losses, SNRs, rates."""
 MODEL_BYTES_PER_CELL = 192
-"""`uavqirl.model.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
+"""`uavqirl.model.uav.mdp.build_model`: its arrays over (cell, action) and their temporaries."""
 SHADOWING_BYTES_PER_CELL_USER = 24
 """Each user's shadowing field over the cells: the generated fields and the scenario's copies."""
 SHADOWING_BYTES_PER_EMBEDDING_CELL = 48
@@ -188,7 +188,7 @@ def rate_field_bytes(n_cells: int, n_users: int) -> int:
 
 
 def shadowing_bytes(cells: tuple[int, int], n_users: int, correlated: bool) -> int:
-    """`uavqirl.model.shadowing.shadowing_fields` of a scenario, and the scenario's copies.
+    """`uavqirl.model.world.shadowing.shadowing_fields` of a scenario, and the scenario's copies.
 
     A correlated field is drawn on a circulant embedding of about (2 N1) x (2 N2) cells (more
     where a long correlation distance needs a larger one; the generator caps its size), user
@@ -206,7 +206,7 @@ def shadowing_bytes(cells: tuple[int, int], n_users: int, correlated: bool) -> i
 
 
 def model_bytes(n_cells: int) -> int:
-    """`uavqirl.model.mdp.build_model` of a scenario: the MDP's arrays.
+    """`uavqirl.model.uav.mdp.build_model` of a scenario: the MDP's arrays.
 
     The channel's rates are the scenario's, computed (and checked, `rate_field_bytes`) when it
     loads.
@@ -215,7 +215,8 @@ def model_bytes(n_cells: int) -> int:
 
 
 def fading_draws_bytes(n_cells: int, n_users: int) -> int:
-    """A model's sampled-fading draws (`uavqirl.model.fading.FadingDraws`), where it has them."""
+    """A model's sampled-fading draws (`uavqirl.model.world.fading.FadingDraws`), where it has
+    them."""
     return n_cells * FADING_BYTES_PER_CELL_USER * max(n_users, 1)
 
 
@@ -225,7 +226,7 @@ def model_kept_bytes(n_cells: int) -> int:
 
 
 def planner_bytes(n_cells: int, max_steps: int) -> int:
-    """The exact planner (`uavqirl.model.planning`): its int8 table and its vectors."""
+    """The exact planner (`uavqirl.model.planners.planning`): its int8 table and its vectors."""
     return n_cells * (max_steps + 1 + PLANNER_BYTES_PER_CELL)
 
 
@@ -247,7 +248,8 @@ def train_episode_bytes(episodes: int, checkpoint_every: int, max_steps: int) ->
 
 def team_model_bytes(n_uavs: int, n_cells: int, n_users: int, pair_table: bool,
                      sampled: bool) -> int:
-    """`uavqirl.model.team.build_team_model`: a model per UAV, the users' rates, the pair table.
+    """`uavqirl.model.teams.team.build_team_model`: a model per UAV, the users' rates, the pair
+    table.
 
     ``pair_table``: whether the team keeps the two serving UAVs' rewards of every cell pair;
     ``sampled``: sampled-fading rewards (each UAV's model then holds its fading draws).

@@ -26,7 +26,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LinearSegmentedColormap
 from matplotlib.figure import Figure
 
-from uavqirl.experiments.store import atomic_write_bytes
+from uavqirl.experiments.storage.store import atomic_write_bytes
 
 if TYPE_CHECKING:
     from uavqirl.agents.base import Agent
@@ -142,7 +142,7 @@ def save_figure(fig: Figure, path_without_suffix: str | Path, dpi: int = 300
                 ) -> tuple[Path, Path]:
     """Save ``fig`` as ``PATH.png`` (``dpi``, default 300) and ``PATH.svg``, each atomically.
 
-    Each file is written by `uavqirl.experiments.store.atomic_write_bytes` (a temporary file
+    Each file is written by `uavqirl.experiments.storage.store.atomic_write_bytes` (a temporary file
     beside it, then os.replace). The suffixes are appended (``fig3.env1`` gives
     ``fig3.env1.png``). Returns both paths.
     """

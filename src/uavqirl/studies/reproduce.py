@@ -3,7 +3,7 @@
 Runs QiRL, QiRL-Grover and the two Q-learning baselines on a suite's scenarios (the ``paper``
 suite: `paper-env1` and `paper-env2`; the ``realistic`` one: `uavqirl.studies.suites`), under
 the `paper` formulation (as written) and the `arrive` one, over N seeds, in parallel, into a
-durable results directory (`uavqirl.experiments.store`: finished runs in shards, written atomically,
+durable results directory (`uavqirl.experiments.storage.store`: finished runs in shards, written atomically,
 so that ``--resume`` finishes an interrupted reproduction); then writes the data tables
 (Parquet), ``meta.json``, ``scenarios/*.toml``, the figures and the report (docs/outputs.md),
 each file atomically, with the directory's lock held.
@@ -34,9 +34,9 @@ from uavqirl.experiments.runs import (
     resolve_params,
 )
 from uavqirl.experiments.team_runs import team_mismatch
-from uavqirl.model.scenario import Scenario
-from uavqirl.reporting.frames import DEFAULT_TUNING, TUNING_ORDER
-from uavqirl.reporting.worlds import TWINS_KEY
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.reporting.documents.worlds import TWINS_KEY
+from uavqirl.reporting.numbers.frames import DEFAULT_TUNING, TUNING_ORDER
 from uavqirl.studies.suites import (
     DEFAULT_SUITE,
     SUITES,
@@ -274,9 +274,9 @@ def _check_replaceable(out: Path) -> None:
     never replaced. A folder that is absent, empty or not a results directory at all is left
     to the store (which creates, uses or refuses it).
     """
-    from uavqirl.experiments.atomic import read_json
-    from uavqirl.experiments.layout import SPEC_FILE
-    from uavqirl.experiments.store import StoreError
+    from uavqirl.experiments.storage.atomic import read_json
+    from uavqirl.experiments.storage.layout import SPEC_FILE
+    from uavqirl.experiments.storage.store import StoreError
 
     spec = out / SPEC_FILE
     if not spec.is_file():
@@ -299,7 +299,7 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
 
     An existing results folder is refused unless ``resume`` (finish it: only the runs not yet
     done are run; a finished one gets its outputs rebuilt) or ``force`` (start afresh), with
-    `uavqirl.experiments.store.StoreError`. ``workers``: processes (default: every core this
+    `uavqirl.experiments.storage.store.StoreError`. ``workers``: processes (default: every core this
     process may use); ``progress``: a progress bar (runs done, elapsed, ETA) and a status line
     on stderr.
 
@@ -307,7 +307,7 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
     ``learning_wall_s`` (the runs), ``outputs_wall_s`` (tables, figures, report) and
     ``total_wall_s``, and ``report_md`` and ``report_html``.
     """
-    from uavqirl.experiments.sweep import run_specs
+    from uavqirl.experiments.sweeps.sweep import run_specs
 
     start = time.perf_counter()
     config = config or ReproduceConfig()
@@ -338,7 +338,7 @@ def _holding(out: Path, info: dict[str, Any]) -> Iterator[None]:
     finished only once they are all written (an interrupted write leaves it 'interrupted', for
     ``--resume``). Temporary files an interrupted write left behind are removed first.
     """
-    from uavqirl.experiments.store import ResultsDir
+    from uavqirl.experiments.storage.store import ResultsDir
 
     with ResultsDir(out, info, resume=True):
         for name in OUTPUT_FOLDERS:
@@ -360,8 +360,8 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
     import pandas as pd
 
     import uavqirl
-    from uavqirl.experiments.store import atomic_write_text, finished_runs, write_json
-    from uavqirl.reporting.report import ReportData, build_report
+    from uavqirl.experiments.storage.store import atomic_write_text, finished_runs, write_json
+    from uavqirl.reporting.documents.report import ReportData, build_report
 
     out = Path(out)
     records = finished_runs(out)
@@ -404,7 +404,7 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
            if config.suite != DEFAULT_SUITE else {}),
     })
     if any(src.scenario.n_uavs > 1 for src in sources):  # all teams (`sources` refuses a mix)
-        from uavqirl.reporting.team_report import build_team_report
+        from uavqirl.reporting.documents.team_report import build_team_report
 
         paths = build_team_report(ReportData.from_dir(out), out)
     else:
@@ -420,7 +420,7 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
 
 
 def _cores() -> int:
-    from uavqirl.experiments.backends import default_workers
+    from uavqirl.experiments.sweeps.backends import default_workers
 
     return default_workers()
 
@@ -451,14 +451,14 @@ def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi
     ``qirl_policy_S_F.png``). Where the runs have several hyperparameter sets, the figures
     show the first (``tuned`` where present).
     """
-    from uavqirl.experiments.store import atomic_write_bytes
-    from uavqirl.reporting.plots import (
+    from uavqirl.experiments.storage.store import atomic_write_bytes
+    from uavqirl.reporting.documents.report import ReportData
+    from uavqirl.reporting.figures.plots import (
         fig3_trajectories,
         fig3a_returns,
         fig_greedy_quality,
         qirl_policy_map,
     )
-    from uavqirl.reporting.report import ReportData
 
     data = ReportData.from_dir(results)
     runs, optima = data.runs, data.optima

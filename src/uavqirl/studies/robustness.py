@@ -46,7 +46,8 @@ layouts drawn for every learner and setting):
 **Behaviour verdicts at two annealing lengths**: QiRL at its defaults against each baseline at
 its defaults, annealed over the whole run and over half of it, on ``behaviour_episodes`` and
 ``behaviour_sustained_episodes`` (the layouts as replicates), by the speed rule
-(`uavqirl.reporting.claims.speed_verdict`): C1 against epsilon-greedy (ratio <= 0.5), C2 against
+(`uavqirl.reporting.judgement.claims.speed_verdict`): C1 against epsilon-greedy (ratio <= 0.5), C2
+against
 Boltzmann (ratio < 1).
 
 Outputs, in ``OUT/report/``: ``robustness.md``, a self-contained ``robustness.html`` and the
@@ -218,7 +219,7 @@ def run_study(name: str, out: str | Path, *, quick: bool = False, backend: str =
 
     The summary has one line per formulation with its verdict, and the report's paths.
     """
-    from uavqirl.experiments.sweep import parse_sweep, results, run_specs, sweep_spec_info
+    from uavqirl.experiments.sweeps.sweep import parse_sweep, results, run_specs, sweep_spec_info
     from uavqirl.studies.robustness_analysis import analyse
     from uavqirl.studies.robustness_report import write_report
 

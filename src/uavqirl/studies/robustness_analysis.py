@@ -1,6 +1,6 @@
 """The robustness study's numbers: sensitivity per learner, the rule, the behaviour verdicts.
 
-`analyse` turns a results directory's rows (`uavqirl.experiments.sweep.results`) into the
+`analyse` turns a results directory's rows (`uavqirl.experiments.sweeps.sweep.results`) into the
 study's table: each run is placed by how its hyperparameters differ from its learner's study
 default (`uavqirl.studies.robustness.centre`): in the exploration x alpha heat-map, in the gamma
 row or in the annealing row (the default belongs to all three). `sensitivity` gives a grid's
@@ -20,9 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.model.objectives import BEHAVIOUR_WINDOW
-from uavqirl.reporting.claims import SPEED_CLAIMS, speed_verdict
 from uavqirl.reporting.document import CONTRADICTED, INCONCLUSIVE, NOT_SUPPORTED, SUPPORTED
-from uavqirl.reporting.statistics import holm
+from uavqirl.reporting.judgement.claims import SPEED_CLAIMS, speed_verdict
+from uavqirl.reporting.numbers.statistics import holm
 from uavqirl.studies.robustness import (
     ANNEAL,
     BASELINES,
@@ -279,7 +279,7 @@ def behaviour_verdicts(form_rows: Sequence[Mapping[str, Any]], episodes: int
     QiRL at its study default against each baseline at its default with ``anneal_episodes``
     = ``episodes`` and = ``episodes // 2``, on ``behaviour_episodes`` and
     ``behaviour_sustained_episodes`` (null = +inf), the layouts as replicates, by
-    `uavqirl.reporting.claims.speed_verdict` (floor: the first episode of a moving mean,
+    `uavqirl.reporting.judgement.claims.speed_verdict` (floor: the first episode of a moving mean,
     `BEHAVIOUR_WINDOW`). One row per baseline, annealing length and metric, with the
     `SpeedTest`'s fields.
     """

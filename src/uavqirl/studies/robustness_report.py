@@ -2,7 +2,7 @@
 
 `write_report` renders an `uavqirl.studies.robustness_analysis.analyse` result: the verdicts
 and the rule, sensitivity per learner and formulation, the heat-maps
-(`uavqirl.reporting.sensitivity`), the discount and annealing-length table, the behaviour
+(`uavqirl.reporting.figures.sensitivity`), the discount and annealing-length table, the behaviour
 verdicts at both annealing lengths, the Grover form beside QiRL, and every heat-map setting's
 numbers.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from uavqirl.model.objectives import BEHAVIOUR_WINDOW
-from uavqirl.reporting.sensitivity import HeatMap, sensitivity_heatmaps, tick_label
+from uavqirl.reporting.figures.sensitivity import HeatMap, sensitivity_heatmaps, tick_label
 from uavqirl.studies.robustness import (
     ANNEAL,
     BOOTSTRAP_RESAMPLES,
@@ -92,7 +92,7 @@ def write_report(analysis: Mapping[str, Any], out: Path,
     The figure is ``robustness.png`` and ``.svg``; returns the two reports' paths.
     ``definition`` (the study's sweep mapping) adds its episodes and grids to the report.
     """
-    from uavqirl.experiments.store import atomic_write_text
+    from uavqirl.experiments.storage.store import atomic_write_text
     from uavqirl.reporting.document import Document, to_html, to_markdown
     from uavqirl.reporting.style import save_figure
 

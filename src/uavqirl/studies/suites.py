@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from uavqirl.model.scenario import Scenario, preset_names, preset_text
+from uavqirl.model.scenarios.scenario import Scenario, preset_names, preset_text
 
 
 class SuiteError(ValueError):

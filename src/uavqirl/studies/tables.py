@@ -2,7 +2,7 @@
 
 - `run_tables`: the episodes, checkpoints and runs tables of finished run records (a team
   run's own columns added, `uavqirl.experiments.team_runs`);
-- `optima_rows`: the optima table's rows, one UAV's (`uavqirl.model.planning`) or a team's
+- `optima_rows`: the optima table's rows, one UAV's (`uavqirl.model.planners.planning`) or a team's
   (`team_optima_rows`, the exact two-UAV team optimum);
 - `write_parquet`: a table written as Parquet, atomically.
 """
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from uavqirl.experiments.runs import CONVERGENCE_KEYS, with_convergence
-from uavqirl.model.scenario import Scenario
-from uavqirl.reporting.frames import DEFAULT_TUNING
+from uavqirl.model.scenarios.scenario import Scenario
+from uavqirl.reporting.numbers.frames import DEFAULT_TUNING
 from uavqirl.studies.suites import ScenarioSource
 
 __all__ = ["KEY_COLUMNS", "optima_rows", "run_tables", "team_optima_rows", "write_parquet"]
@@ -33,7 +33,7 @@ def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
     the ESUTR optimum (problem (3), the same for every formulation) and its trajectory, and the
     best shortest path's ESUTR.
     """
-    from uavqirl.model.planning import best_shortest_path_esutr, plan
+    from uavqirl.model.planners.planning import best_shortest_path_esutr, plan
 
     rows = []
     for src in sources:
@@ -62,7 +62,8 @@ def team_optima_rows(scenario: Scenario, formulations: Sequence[str]) -> list[di
     ``optimum_return_trajectory`` holds every UAV's cells (a list per UAV, the team planner's
     joint trajectory) and ``optimum_serving`` the UAV serving each user in each of its steps
     (-1: none); the ESUTR columns are empty (the ESUTR is one UAV's figure). Two UAVs
-    only: more have no exact optimum (`uavqirl.model.team_planning`), and their rows say None.
+    only: more have no exact optimum (`uavqirl.model.planners.team_planning`), and their rows say
+    None.
     """
     from uavqirl.experiments.team_runs import team_plan
 
@@ -163,7 +164,7 @@ def _team_columns(record: dict[str, Any]) -> dict[str, Any]:
 
 def write_parquet(path: Path, frame: Any) -> None:
     """Write a DataFrame as Parquet, atomically."""
-    from uavqirl.experiments.store import atomic_write_bytes
+    from uavqirl.experiments.storage.store import atomic_write_bytes
 
     buf = io.BytesIO()
     frame.to_parquet(buf, index=False)
