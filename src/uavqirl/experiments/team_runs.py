@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uavqirl.model import objectives
-from uavqirl.model.planners.team_planning import TeamPlan, plan_team
+from uavqirl.model.planners.team_planning import TeamPlan, check_team_memory, plan_team
 from uavqirl.model.scenarios.scenario import Scenario
 
 if TYPE_CHECKING:
@@ -108,6 +108,8 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
     from uavqirl.experiments.records import spec_keys
 
     start = time.perf_counter()
+    check_team_memory(scenario, spec.formulation, observation=spec.observation,
+                      episodes=spec.episodes, every=spec.checkpoint_every)
     optimum = team_optimum(scenario, spec.formulation)
     t0 = time.perf_counter()
     training = train_team(scenario, spec.algorithm, spec.seed, episodes=spec.episodes,

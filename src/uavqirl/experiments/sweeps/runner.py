@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uavqirl.experiments.runs import RunSpec, failed_runs
+from uavqirl.experiments.runs import RunSpec, check_runs_memory, failed_runs
 from uavqirl.experiments.storage.store import ResultsDir
 
 
@@ -48,11 +48,38 @@ class SweepSummary:
         return self.kernel_s / denom if denom > 0 else 0.0
 
 
+def _plan_team_optima(specs: Sequence[RunSpec], progress: bool) -> None:
+    """The exact optima of the two-UAV runs to do, each computed once, with a stage bar.
+
+    ``planning team optima k/n`` on stderr while they are computed (minutes on large teams),
+    before the runs' bar; they stay in `uavqirl.experiments.team_runs.team_plan`'s cache, which
+    the forked workers inherit.
+    """
+    from uavqirl.experiments.sweeps.backends import ProgressBar
+    from uavqirl.experiments.team_runs import team_plan
+
+    pairs = list(dict.fromkeys((s.scenario, s.formulation) for s in specs
+                               if s.scenario.n_uavs == 2))
+    if not pairs:
+        return
+    bar = ProgressBar(total=len(pairs), desc="planning team optima") if progress else None
+    try:
+        for scenario, formulation in pairs:
+            team_plan(scenario, formulation)
+            if bar:
+                bar(1)
+    finally:
+        if bar:
+            bar.close()
+
+
 def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, Any], *,
               backend: str = "local", address: str | None = None, workers: int | None = None,
               resume: bool = False, force: bool = False, progress: bool = True) -> SweepSummary:
     """Execute runs into a results directory, durably (see `uavqirl.experiments.storage.store`).
 
+    Every run's memory is estimated first (`uavqirl.experiments.runs.check_runs_memory`):
+    over the limit, `uavqirl.model.limits.MemoryLimitError` before ``out`` is touched.
     Runs already finished in ``out`` are skipped (``resume``); ``spec_info`` is what the
     directory records about what made it (`sweep_spec_info`). ``workers`` defaults to every
     core this process may use, and is capped at the number of runs to do. Raises
@@ -81,6 +108,7 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
     if backend == "ray" and address:  # before the directory is touched: nothing half-made
         wait_for_ray_address(address, ray_connect_timeout())
     unique = list({s.run_id: s for s in specs}.items())
+    check_runs_memory(s for _, s in unique)  # before the directory is made: nothing half-made
     start = time.perf_counter()
     with ResultsDir(out, spec_info, resume=resume, force=force) as store:
         done = store.done()
@@ -89,6 +117,8 @@ def run_specs(specs: Sequence[RunSpec], out: str | Path, spec_info: dict[str, An
         # never more workers than runs to do: each would be a process (or a Ray CPU) idle
         n_workers = min(n_workers, max(1, len(todo)))
         batches = make_batches(todo, n_workers)
+        if backend == "local":  # the workers fork with the optima (prepare_workers)
+            _plan_team_optima(todo, progress)
         bar = (ProgressBar(total=len(unique), initial=skipped, directory=store.directory)
                if progress else None)
         try:

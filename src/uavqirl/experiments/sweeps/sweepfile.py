@@ -31,6 +31,7 @@ from uavqirl.experiments.runs import (
     RunSpec,
     resolve_params,
 )
+from uavqirl.experiments.storage.store import scenario_digest
 from uavqirl.experiments.team_runs import team_mismatch
 from uavqirl.model.limits import MAX_RUNS_ENV, MAX_SEED, count_runs, max_runs, seed_problem
 from uavqirl.model.scenarios.scenario import (
@@ -587,4 +588,7 @@ def sweep_spec_info(sweep: Sweep) -> dict[str, Any]:
     """
     runs = sweep.runs()
     return {"kind": "sweep", "source": sweep.source, "fingerprint": _fingerprint(runs),
-            "runs": len(runs), "sweep": json.loads(json.dumps(sweep.raw, default=str))}
+            "runs": len(runs), "sweep": json.loads(json.dumps(sweep.raw, default=str)),
+            "scenarios": [scenario_digest(e.scenario) for e in sweep.scenarios
+                          if not e.scenario.source.startswith("random layout")]}
+

@@ -24,6 +24,7 @@ joint state grows as (N1 N2)^U).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,9 +32,15 @@ import numba
 import numpy as np
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.limits import check_memory, grid_where
+from uavqirl.model.limits import (
+    TRAIN_BYTES_PER_EPISODE,
+    check_memory,
+    grid_where,
+    team_learner_bytes,
+    team_model_bytes,
+)
 from uavqirl.model.planners.plans import Plan
-from uavqirl.model.scenarios.scenario import ScenarioLike, as_scenario
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioLike, as_scenario
 from uavqirl.model.teams.team import (
     ARRIVED,
     FAILED,
@@ -42,12 +49,14 @@ from uavqirl.model.teams.team import (
     TeamBuffers,
     TeamModel,
     build_team_model,
+    has_pair_table,
     new_buffers,
     team_step_nb,
 )
 from uavqirl.model.uav.mdp import resolve_formulation
 
-__all__ = ["TeamPlan", "plan_team", "plan_team_model", "team_planner_bytes"]
+__all__ = ["TeamPlan", "check_team_memory", "plan_team", "plan_team_model",
+           "team_planner_bytes"]
 
 
 @dataclass(frozen=True)
@@ -86,17 +95,59 @@ class TeamPlan(Plan):
 
 
 def team_planner_bytes(n_cells: int, max_steps: int) -> int:
-    """The two-UAV planner's tables: the int8 argmax table and two float value vectors."""
+    """The two-UAV planner's tables: the int8 argmax table and three float vectors' worth.
+
+    Two value vectors, and room for the forward pass (a third vector's worth).
+    """
     joint = (n_cells + 1) ** 2
-    return (max_steps + 1) * joint + 2 * 8 * joint
+    return (max_steps + 1) * joint + 3 * 8 * joint
+
+
+def check_team_memory(scenario: Scenario, formulation: str | None = None, *,
+                      model: bool = True, plan: bool = True, observation: str | None = None,
+                      episodes: int = 0, every: int = 0) -> None:
+    """Refuse, before anything is allocated, a team's work whose estimate is over the limit.
+
+    The one check of every team command (``plan``, ``train``, a run of a sweep or a
+    reproduction). It counts the team model (`uavqirl.model.teams.team.build_team_model`; not with
+    ``model`` false: built already), the exact two-UAV planner's tables (with ``plan``, for two
+    UAVs) and, with an ``observation``, the team learners of
+    `uavqirl.agents.team.train_team` (every UAV's table, ``episodes`` per-episode arrays, a
+    checkpoint every ``every``); raises `uavqirl.model.limits.MemoryLimitError` (a ValueError:
+    one line with the estimate and the limit).
+    """
+    n, m, u = scenario.n_cells, scenario.max_steps, scenario.n_uavs
+    users = len(scenario.users)
+    sampled = scenario.fading_rewards == "sampled"
+    sizes = team_model_bytes(u, n, users, has_pair_table(u, n, sampled), sampled) if model else 0
+    planning = plan and u == 2
+    if planning:
+        sizes += team_planner_bytes(n, m)
+    where = grid_where(scenario.source, scenario.cells, m)
+    what = ("the two-UAV planner's tables over steps x joint states" if planning
+            else f"the team model of {u} UAVs")
+    if observation is not None:
+        own = n if resolve_formulation(scenario, formulation) == "paper" else 2 * n
+        copies = n + 1 if observation == "others" else 1
+        learners = team_learner_bytes(u, own, copies, n, users, episodes, every, m)
+        per_episode = episodes * TRAIN_BYTES_PER_EPISODE
+        if per_episode > sizes + learners - per_episode:  # the episodes' arrays dominate
+            where = f"episodes = {episodes}"
+        sizes += learners
+        what = (f"a team of {u} learners (observation {observation})"
+                + (" and the exact two-UAV planner that measures their quality"
+                   if planning else ""))
+    check_memory(sizes, where, what)
 
 
 @numba.njit(cache=True)
-def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status: Any,
-             acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator,
-             free: BoolArray) -> FloatArray:
-    """Backward DP (module docstring); fills ``choice`` and returns V at max_steps.
+def _team_dp(t: TeamArrays, k_first: int, k_last: int, choice: Any, cells: IntArray,
+             status: Any, acts: IntArray, out: TeamBuffers, unused_rng: np.random.Generator,
+             free: BoolArray, prev: FloatArray, cur: FloatArray) -> None:
+    """Backward DP (module docstring) over steps left k_first..k_last; fills ``choice``.
 
+    ``prev`` holds V at k_first - 1 (zeros at k = 0) and ``cur`` is scratch; the two swap every
+    step, so V at k_last ends in ``prev`` after an even number of steps, else in ``cur``.
     ``free[c]``: whether a UAV may be in cell c (``n_cells + 1`` entries, the last, "gone",
     true). A joint state with a UAV in a blocked cell is never reached (a move into one
     rebounds, and starts are free), so it is skipped: its value is never read.
@@ -104,9 +155,7 @@ def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status
     n = t.n_cells
     side = n + 1
     joint = side * side
-    prev = np.zeros(joint)
-    cur = np.zeros(joint)
-    for k in range(1, max_steps + 1):
+    for k in range(k_first, k_last + 1):
         for s in range(joint):
             p0 = s // side
             p1 = s % side
@@ -142,13 +191,15 @@ def _team_dp(t: TeamArrays, max_steps: int, choice: Any, cells: IntArray, status
             cur[s] = best
             choice[k, s] = best_a
         prev, cur = cur, prev
-    return prev
 
 
 def plan_team(scenario: ScenarioLike, objective: str = "return",
-              formulation: str | None = None) -> TeamPlan:
+              formulation: str | None = None,
+              progress: Callable[[int], None] | None = None) -> TeamPlan:
     """The exact team optimum of a scenario of two UAVs (objective ``return`` only).
 
+    ``progress``, if given, is called with the steps of the backward pass done since its last
+    call (a few hundred calls in all, floor(E/T) steps together), after the memory check.
     Raises ValueError for another objective, for one UAV (use
     `uavqirl.model.planners.planning.plan`) and for three or more UAVs (the joint state space
     grows as (N1 N2)^U: refused).
@@ -162,13 +213,16 @@ def plan_team(scenario: ScenarioLike, objective: str = "return",
                          "planner solves two UAVs (one: uavqirl.plan; three or more: the "
                          "joint state space grows as (N1 N2)^U and is not planned)")
     name = resolve_formulation(sc, formulation)
-    check_memory(team_planner_bytes(sc.n_cells, sc.max_steps),
-                 grid_where(sc.source, sc.cells, sc.max_steps),
-                 "the two-UAV planner's tables over steps x joint states")
-    return plan_team_model(build_team_model(sc, name))
+    check_team_memory(sc, name)
+    return plan_team_model(build_team_model(sc, name), progress)
 
 
-def plan_team_model(team: TeamModel) -> TeamPlan:
+PROGRESS_CHUNKS = 100
+"""How many parts `plan_team_model`'s backward pass is cut into for its progress calls."""
+
+
+def plan_team_model(team: TeamModel, progress: Callable[[int], None] | None = None
+                    ) -> TeamPlan:
     """`plan_team` on an already built `uavqirl.model.teams.team.TeamModel` of two UAVs."""
     if team.n_uavs != 2:
         raise ValueError(f"a team of {team.n_uavs} UAVs: the exact planner solves two")
@@ -178,8 +232,17 @@ def plan_team_model(team: TeamModel) -> TeamPlan:
     choice = np.zeros((m + 1, side * side), dtype=np.int8)
     out = new_buffers(2, team.arrays.user_rates.shape[1])
     free = np.append(team.models[0].scenario.free_cells().reshape(-1), True)
-    _team_dp(team.arrays, m, choice, np.zeros(2, np.int64), np.zeros(2, np.int8),
-             np.zeros(2, np.int64), out, np.random.default_rng(0), free)
+    buffers = (np.zeros(2, np.int64), np.zeros(2, np.int8), np.zeros(2, np.int64))
+    prev, cur = np.zeros(side * side), np.zeros(side * side)
+    chunk = max(1, -(-m // PROGRESS_CHUNKS)) if progress is not None else max(m, 1)
+    for k_first in range(1, m + 1, chunk):  # the same steps in the same order, in parts
+        k_last = min(k_first + chunk - 1, m)
+        _team_dp(team.arrays, k_first, k_last, choice, *buffers, out,
+                 np.random.default_rng(0), free, prev, cur)
+        if (k_last - k_first + 1) % 2:
+            prev, cur = cur, prev
+        if progress is not None:
+            progress(k_last - k_first + 1)
     cells = team.starts.copy()
     status = np.zeros(2, np.int8)
     paths = [[int(c)] for c in cells]

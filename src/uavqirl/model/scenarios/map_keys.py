@@ -90,7 +90,7 @@ def read_map(source: str, table: Mapping[str, Any], cells: tuple[int, int]
             city = maps.read_png(path, cells)
         except ValueError as err:
             raise _image_error(source, table, path, err) from None
-        return maps.CityMap(city.buildings, city.no_fly, city.landing, height)
+        return maps.CityMap(city.buildings, city.no_fly, city.landing, height, image=str(path))
     try:
         return maps.CityMap.from_cells(cells, table.get("buildings", ()),
                                        table.get("no_fly", ()), table.get("landing", ()),
