@@ -36,16 +36,16 @@ def formulation(request: pytest.FixtureRequest) -> str:
     return str(request.param)
 
 
-WARM_UP = """\
-from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
-from uavqirl.agents.training import warm_up
-warm_up()
-for algorithm in TEAM_ALGORITHMS:
-    for observation in ("own", "others"):
-        train_team("team-paper-env1", algorithm, episodes=1, observation=observation, plan=False)
-"""
-"""Compiles (or loads) the learners' and team learners' Numba kernels, which most test files
-use."""
+WARM_UP = (
+    "from uavqirl.agents.training import warm_up; warm_up()",
+    "from uavqirl.agents.team import TEAM_ALGORITHMS, train_team\n"
+    "for algorithm in TEAM_ALGORITHMS:\n"
+    "    for observation in ('own', 'others'):\n"
+    "        train_team('team-paper-env1', algorithm, episodes=1, observation=observation,\n"
+    "                   plan=False)\n",
+)
+"""Compile (or load) the learners' and the team learners' Numba kernels, which most test
+files use: two processes, one a core, each its own kernels."""
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -54,5 +54,10 @@ def pytest_configure(config: pytest.Config) -> None:
     at the same moment. A worker, or a run without xdist, does nothing here."""
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
-    subprocess.run([sys.executable, "-c", WARM_UP], check=True, env=dict(os.environ),
-                   capture_output=True)
+    warming = [subprocess.Popen([sys.executable, "-c", code], env=dict(os.environ),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+               for code in WARM_UP]
+    for process in warming:
+        _, err = process.communicate()
+        if process.returncode:
+            raise pytest.UsageError(f"warming the Numba kernels failed: {err.decode()[-2000:]}")

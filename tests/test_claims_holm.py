@@ -62,6 +62,7 @@ def test_matches_the_brute_force_procedure() -> None:
         assert got.tolist() == pytest.approx(brute_force_holm(p.tolist()), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_matches_statsmodels() -> None:
     multitest = pytest.importorskip("statsmodels.stats.multitest")
     rng = np.random.default_rng(3)

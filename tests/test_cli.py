@@ -629,6 +629,7 @@ def test_the_console_script_at_any_moment_of_a_ctrl_c() -> None:
             assert err == "", delay
 
 
+@pytest.mark.slow
 def test_module_subprocess_warning_and_error(tmp_path: Path) -> None:
     """In a real process (default warning filters) a warning is one line, an error one line."""
     data = preset_dict()
@@ -782,6 +783,7 @@ def test_scenario_list_names_every_preset_with_its_sizes(
     assert (code, err) == (0, "")
     lines = out.splitlines()
     assert len(lines) == len(rows) + 1
+    assert max(len(line) for line in lines) <= 100
     for r, line in zip(rows, lines[1:], strict=True):
         cells = "{} x {}".format(*r["cells"])
         assert line.split()[0] == r["name"]

@@ -309,6 +309,7 @@ LOOPS_OVER_USERS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["paper-env1", "paper-env2"])
 def test_users_numbered_and_no_label_covers_a_marker(preset: str) -> None:
     scenario = Scenario.load(preset)
@@ -433,6 +434,7 @@ def test_results_figures_one_tuning_each(tiny: Scenario) -> None:
                            (brute_force_visits(trajectories) / 3).T)
 
 
+@pytest.mark.slow
 def test_report_draws_each_tuning_apart(tiny: Scenario, tmp_path: Any) -> None:
     from uavqirl.reporting.documents.report import build_report
 

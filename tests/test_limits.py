@@ -101,6 +101,7 @@ def assert_refused(res: subprocess.CompletedProcess[str], *needles: str) -> None
 # ---------------------------------------------------------------------------------------------
 # Refused under an address-space limit, before the allocation
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_plan_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
     # The rate field of 2000 x 2000 cells is refused when the scenario loads, before the planner.
     big = grid_scenario(tmp_path, 2000, 4000)
@@ -114,6 +115,7 @@ def test_plan_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
                    "needs about", "GiB", "memory limit", "RLIMIT_AS")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("n", "env"), [(20000, {}), (5000, {limits.MEMORY_LIMIT_ENV: "100MB"})])
 def test_a_huge_grid_is_refused_before_its_distances(tmp_path: Path, n: int,
                                                      env: dict[str, str]) -> None:
@@ -161,6 +163,7 @@ def test_train_with_1e11_episodes_is_refused() -> None:
     assert_refused(res, "episodes = 100000000000", "TiB", "memory limit")
 
 
+@pytest.mark.slow
 def test_evaluate_with_1e11_episodes_is_refused(tmp_path: Path) -> None:
     policy = tmp_path / "p.npz"
     saved = run_limited("train", "paper-env1", "--algorithm", "qirl", "--episodes", "5",
@@ -170,6 +173,7 @@ def test_evaluate_with_1e11_episodes_is_refused(tmp_path: Path) -> None:
     assert_refused(res, "episodes = 100000000000", "memory limit")
 
 
+@pytest.mark.slow
 def test_gym_make_of_a_huge_grid_is_refused(tmp_path: Path) -> None:
     # 1000 x 1000 cells load (their rate field fits); the environment's table does not
     big = grid_scenario(tmp_path, 1000, 4000)
@@ -210,6 +214,7 @@ def test_reproduce_with_1e11_episodes_is_refused(tmp_path: Path) -> None:
     ('seeds = 10\n[sweep.algorithm.grid]\nalpha = [' + ", ".join(["0.1"] * 400) + ']\n'
      'gamma = [' + ", ".join(["0.9"] * 400) + ']\n', "1600000 runs"),
 ])
+@pytest.mark.slow
 def test_a_sweep_of_too_many_runs_is_refused_before_expansion(tmp_path: Path, body: str,
                                                                count: str) -> None:
     sweep = tmp_path / "big.toml"
@@ -225,6 +230,7 @@ def test_a_sweep_of_too_many_runs_is_refused_before_expansion(tmp_path: Path, bo
 # ---------------------------------------------------------------------------------------------
 # Just under the limit: runs
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_plan_that_fits_the_address_space_runs(tmp_path: Path) -> None:
     sc_path = grid_scenario(tmp_path, 250, 520, users=90)
     sc = Scenario.load(sc_path)
@@ -383,6 +389,7 @@ TRAIN_CASES = [("qirl", 200_000), ("qlearning-egreedy", 200_000), ("qirl-grover"
                ("qlearning-boltzmann", 500)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("algorithm", "episodes"), TRAIN_CASES)
 def test_train_estimate(tmp_path: Path, algorithm: str, episodes: int) -> None:
     from uavqirl.agents.training import train

@@ -341,6 +341,7 @@ def test_a_bomb_of_the_grid_size_is_refused_before_decoding(
         maps.read_png(bomb, (60000, 60000))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["validate", "show", "plan", "sweep"])
 def test_a_bomb_in_a_scenario_is_one_line(bomb: Path, tmp_path: Path, command: str) -> None:
     scenario = tmp_path / "s.toml"
@@ -384,6 +385,7 @@ def _peak(fn: object) -> int:
         tracemalloc.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("depth", "colour", "interlace"),
                          [(8, 2, False), (16, 2, False), (16, 6, False), (8, 0, True),
                           (16, 0, False), (1, 0, False), (4, 3, False), (16, 4, False),

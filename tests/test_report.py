@@ -387,6 +387,7 @@ def test_verdict_thresholds_of_the_rules(tiny: Scenario) -> None:
     assert got["C4"] == "not supported"
 
 
+@pytest.mark.slow
 def test_verdict_numbers_and_rules_in_the_report(built: tuple[rp.ReportData, rp.ReportPaths]
                                                  ) -> None:
     data, paths = built
@@ -461,6 +462,7 @@ def test_verdicts_json_is_strict_and_has_every_field(
     assert all(r["p_value"] is None for r in records if r["claim"] == "C4")
 
 
+@pytest.mark.slow
 def test_two_tunings_are_two_settings(tiny: Scenario, tmp_path: Path) -> None:
     data = make_data(tiny)
     slow = make_data(tiny, ett={"qirl": SLOW_ETT, "qlearning-egreedy": FAST_ETT})
@@ -686,6 +688,7 @@ def test_findings_say_which_claims_hold_and_fail_and_change_with_a_verdict() -> 
     assert "r 2.5 to ∞" in findings_text(records)
 
 
+@pytest.mark.slow
 def test_the_report_opens_with_the_findings(built: tuple[rp.ReportData, rp.ReportPaths],
                                             tiny: Scenario, tmp_path: Path) -> None:
     _, paths = built

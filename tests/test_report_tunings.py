@@ -46,6 +46,7 @@ def _median(values: list[float]) -> float:
     return math.inf if math.isinf(a) or math.isinf(b) else (a + b) / 2
 
 
+@pytest.mark.slow
 def test_the_rows_are_the_medians_of_what_the_runs_recorded(both: Path) -> None:
     runs = pd.read_parquet(both / "runs.parquet")
     rows = tuning_rows(report_tables(ReportData.from_dir(both)), 0.9)

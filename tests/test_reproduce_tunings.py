@@ -76,6 +76,7 @@ def test_paper_runs_use_the_paper_faithful_overrides_on_top_of_the_defaults() ->
     assert len(saved) == len(set(saved))
 
 
+@pytest.mark.slow
 def test_a_reproduction_of_both_sets_tables_every_run_under_each(
         tiny: Scenario, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # Boltzmann's paper-faithful set made its defaults here, so that one learner's two sets

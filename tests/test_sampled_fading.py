@@ -123,6 +123,7 @@ def test_compiled_and_python_draws_are_the_same_bits(fading: str, two_states: bo
     assert a.bit_generator.state == b.bit_generator.state  # the same number of draws
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["urban-env1-rayleigh-sampled", "uma-av-env1-sampled"])
 @pytest.mark.parametrize("cell", [0, 44, 91])
 def test_a_steps_expected_reward_is_the_expected_fields_rate(name: str, cell: int) -> None:

@@ -62,6 +62,7 @@ def test_the_city_suite_runs_longer_with_sparser_checkpoints_unless_told() -> No
     assert (paper.episodes, paper.checkpoint_every) == (2000, 10)  # the paper's suite unchanged
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(SUITES))
 def test_a_suites_report_states_the_budget_that_ran_not_the_suites_defaults(
         name: str, tiny: Scenario, tmp_path: Path) -> None:
@@ -171,6 +172,7 @@ def test_thermal_noise_flattens_the_paper_field() -> None:
 # ---------------------------------------------------------------------------------------------
 # A tiny realistic reproduction
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_tiny_realistic_reproduction_writes_its_report_and_verdicts(tmp_path: Path) -> None:
     config = ReproduceConfig(seeds=1, episodes=30, suite="realistic",
                              algorithms=("qirl", "qlearning-egreedy"),

@@ -136,6 +136,7 @@ def ref(tmp_path_factory: pytest.TempPathFactory) -> Reference:
 # ---------------------------------------------------------------------------------------------
 # An uninterrupted sweep, its summary, progress and results
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_sweep_summary_progress_and_results_json(ref: Reference) -> None:
     assert ref.rc == 0, ref.stderr
     assert ref.stdout.startswith(f"{TOTAL} runs: {TOTAL} run now, 0 already done; ")
@@ -187,6 +188,7 @@ def test_sweep_summary_progress_and_results_json(ref: Reference) -> None:
     assert listing.stdout.rstrip().endswith(f"{TOTAL} finished runs")
 
 
+@pytest.mark.slow
 def test_resuming_a_finished_sweep_runs_nothing(ref: Reference, tmp_path: Path) -> None:
     out = tmp_path / "finished"
     shutil.copytree(ref.out, out)
@@ -197,6 +199,7 @@ def test_resuming_a_finished_sweep_runs_nothing(ref: Reference, tmp_path: Path) 
     assert results_json(out) == ref.rows
 
 
+@pytest.mark.slow
 def test_results_with_series_add_the_curves_checkpoints_and_trajectory(ref: Reference) -> None:
     done = cli("results", ref.out, "--json", "--series")
     assert done.returncode == 0, done.stderr
@@ -238,6 +241,7 @@ def test_run_files_agree_with_an_independent_evaluation(ref: Reference) -> None:
         assert r["wall_s"] >= r["kernel_s"]
 
 
+@pytest.mark.slow
 def test_sweep_seed_is_train_seed(ref: Reference) -> None:
     rec = next(r for r in ref.records.values() if r["algorithm"] == "qirl"
                and r["formulation"] == "arrive" and r["seed"] == 2
@@ -482,6 +486,7 @@ def test_forked_workers_do_not_hold_the_lock(ref: Reference, tmp_path: Path) -> 
     assert results_json(out) == ref.rows
 
 
+@pytest.mark.slow
 def test_a_directory_of_another_sweep_file_is_refused(ref: Reference, tmp_path: Path) -> None:
     other = tmp_path / "other.toml"
     other.write_text(SWEEP.replace("seeds = 3", "seeds = [0, 1, 7]"), encoding="utf-8")
@@ -645,6 +650,7 @@ def overflowing_scenario() -> Scenario:
     return dataclasses.replace(Scenario.load("paper-env1"), name="overflowing", boundary=-1e308)
 
 
+@pytest.mark.slow
 def test_a_failed_run_is_recorded_the_others_kept_and_resume_retries_it(tmp_path: Path) -> None:
     from uavqirl.experiments.runs import failed_runs
     from uavqirl.experiments.sweeps.runner import RunsFailedError
@@ -732,6 +738,7 @@ def test_reproduce_force_refuses_a_sweeps_directory(ref: Reference, tmp_path: Pa
     assert finished_runs(out).keys() == ref.records.keys()
 
 
+@pytest.mark.slow
 def test_workers_are_capped_at_the_runs_and_a_count_above_the_cores_warns(
         ref: Reference, tmp_path: Path) -> None:
     file = tmp_path / "three.toml"
@@ -752,6 +759,7 @@ def test_workers_are_capped_at_the_runs_and_a_count_above_the_cores_warns(
     assert summary.workers == 3
 
 
+@pytest.mark.slow
 def test_a_ray_address_with_nothing_behind_it_gives_up_after_the_set_wait(
         ref: Reference, tmp_path: Path) -> None:
     pytest.importorskip("ray")

@@ -76,6 +76,7 @@ COLLISIONS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "cells", "status", "actions", "want_cells", "want_rebound",
                           "want_arrived"), COLLISIONS, ids=[row[0] for row in COLLISIONS])
 def test_collision_examples_worked_by_hand(name: str, cells: list[int], status: list[int],

@@ -169,6 +169,7 @@ def _warm(tmp_path: Path) -> None:
             train_team(small, algorithm, 0, 3, observation=observation)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("n", "steps", "formulation", "observation", "episodes"), [
     (12, 30, "paper", "others", 10), (40, 160, "paper", "own", 200_000),
     (30, 120, "arrive", "own", 10)])
@@ -188,6 +189,7 @@ def test_team_learner_estimate(tmp_path: Path, n: int, steps: int, formulation: 
     assert 1.0 <= ratio <= FACTOR, ratio
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("n", "steps"), [(12, 30), (16, 32)])
 def test_team_planner_estimate(tmp_path: Path, n: int, steps: int) -> None:
     _warm(tmp_path)

@@ -66,6 +66,7 @@ CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])
 @pytest.mark.parametrize("flight", [8.0, 10.0])
 def test_the_dp_on_a_map_is_the_brute_force_optimum(formulation: str, flight: float) -> None:
@@ -123,6 +124,7 @@ def test_plan_dispatches_a_team_and_refuses_what_it_cannot_plan() -> None:
         plan_team(Scenario.load("paper-env1"))
 
 
+@pytest.mark.slow
 def test_cli_plan_json_keeps_value(tmp_path: Path) -> None:
     path = tmp_path / "team.toml"
     path.write_text(tiny(8.0, 0.0, [(30, 30)]).to_toml())

@@ -368,6 +368,7 @@ def test_reproduce_refuses_teams_beside_one_uav_and_learners_without_teams(team_
         ReproduceConfig(seeds=1, episodes=5, scenarios=(str(team_file),)).sources()
 
 
+@pytest.mark.slow
 def test_reproduce_writes_the_team_report(team_file: Path, tmp_path: Path) -> None:
     config = ReproduceConfig(seeds=3, episodes=80, algorithms=TEAM_ALGORITHMS,
                              scenarios=(str(team_file),), suite="multi", checkpoint_every=10)

@@ -110,6 +110,7 @@ def test_the_single_env_refuses_a_team() -> None:
         UAVUplinkEnv(Scenario.from_dict(team_dict()))
 
 
+@pytest.mark.slow
 def test_the_cli_trains_a_team_and_refuses_what_cannot_make_one(tmp_path: Path) -> None:
     text = preset_text("paper-env1")
     text = text.replace("start_m = [10, 190]", "start_m = [[10, 190], [190, 190]]")

@@ -432,6 +432,7 @@ def synthetic(tmp_path: Path) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_synthetic_tables_recompute_and_reach_every_word(tmp_path: Path) -> None:
     out = synthetic(tmp_path)
     tiny = Scenario.from_toml(TINY_TOML.replace('name = "tiny"', 'name = "syn"'))

@@ -16,27 +16,22 @@ __all__ = ["PRESET_DESCRIPTIONS", "preset_description", "preset_names", "preset_
            "read_source"]
 
 PRESET_DESCRIPTIONS: dict[str, str] = {
-    "city-manhattan-32": "a Manhattan-like city on 32 x 32 cells of 20 m: blocks, streets, "
-                         "parks, a central no-fly zone",
-    "city-mixed-50": "a mixed urban city on 50 x 50 cells of 20 m: districts, lots, a park, a "
-                     "round no-fly zone",
-    "paper-env1": "the paper's Env. 1: five users spread over the area, unit noise, free space",
-    "paper-env1-thermal": "paper-env1 with thermal noise (-174 dBm/Hz) in place of the unit "
-                          "noise",
-    "paper-env2": "the paper's Env. 2: five users clustered north-east of the centre",
-    "paper-env2-thermal": "paper-env2 with thermal noise (-174 dBm/Hz) in place of the unit "
-                          "noise",
-    "team-city-16": "two UAVs over a small Manhattan-like city on 16 x 16 cells of 20 m",
-    "team-paper-env1": "paper-env1 flown by two UAVs, one along each diagonal",
-    "uma-av-env1": "paper-env1's layout under the 3GPP UMa-AV channel, Rician fading (K = 10 "
-                   "dB), thermal noise",
+    "city-manhattan-32": "Manhattan-like city, 32 x 32 cells, no-fly zone",
+    "city-mixed-50": "mixed city, 50 x 50 cells, round no-fly zone",
+    "paper-env1": "the paper's Env. 1: five users spread out",
+    "paper-env1-thermal": "paper-env1 under thermal noise (-174 dBm/Hz)",
+    "paper-env2": "the paper's Env. 2: five users clustered NE",
+    "paper-env2-thermal": "paper-env2 under thermal noise (-174 dBm/Hz)",
+    "team-city-16": "two UAVs over a 16 x 16 Manhattan-like city",
+    "team-paper-env1": "paper-env1 flown by two UAVs, one per diagonal",
+    "uma-av-env1": "paper-env1 under 3GPP UMa-AV, Rician K = 10 dB",
     "uma-av-env1-sampled": "uma-av-env1 with sampled-fading rewards",
-    "urban-env1": "paper-env1's layout under the Al-Hourani urban channel, thermal noise, "
-                  "P = 0.1 W",
-    "urban-env1-rayleigh": "urban-env1 with Rayleigh fading, LoS states averaged after the rate",
-    "urban-env1-rayleigh-sampled": "urban-env1-rayleigh with sampled-fading rewards",
+    "urban-env1": "paper-env1 under Al-Hourani urban, P = 0.1 W",
+    "urban-env1-rayleigh": "urban-env1 with Rayleigh fading",
+    "urban-env1-rayleigh-sampled": "urban-env1-rayleigh, sampled-fading rewards",
 }
-"""One line per preset, for ``uavqirl scenario list`` (the files' header comments say more)."""
+"""One short line per preset, for ``uavqirl scenario list`` (its lines stay within 100
+columns; the files' header comments say more)."""
 
 
 def preset_names() -> list[str]:
