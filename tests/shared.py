@@ -6,6 +6,9 @@ registry and the presets against them. Fixtures built on these live in ``tests/c
 
 from __future__ import annotations
 
+import gc
+import tracemalloc
+
 from uavqirl.model.scenarios.scenario import Scenario
 
 ALGORITHMS = ("qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann")
@@ -53,3 +56,16 @@ def two_uavs(preset: str = "paper-env1", max_flight_s: float | None = None) -> S
     if max_flight_s is not None:
         data["uav"]["max_flight_s"] = max_flight_s
     return Scenario.from_dict(data)
+
+
+def traced_peak(fn: object) -> int:
+    """The peak of memory Python's allocators traced while ``fn()`` ran (bytes): what the
+    memory estimates are checked against (at or above it, at most twice it)."""
+    assert callable(fn)
+    gc.collect()
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()

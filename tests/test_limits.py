@@ -8,18 +8,17 @@ against the real allocation of small cases (tracemalloc): never below it, at mos
 
 from __future__ import annotations
 
-import gc
 import os
 import subprocess
 import sys
 import textwrap
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.cli_errors import assert_one_error_line
+from tests.shared import traced_peak
 from uavqirl.model import limits
 from uavqirl.model.scenarios.scenario import Scenario
 
@@ -320,17 +319,6 @@ def test_count_runs_is_arithmetic() -> None:
 FACTOR = 2.0
 
 
-def _peak(fn: object) -> int:
-    assert callable(fn)
-    gc.collect()
-    tracemalloc.start()
-    try:
-        fn()
-        return tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
-
-
 def _warm(tmp_path: Path) -> None:
     """First calls import and cache what later calls reuse: keep that out of the peaks."""
     from uavqirl.agents import BUILT_IN
@@ -353,7 +341,7 @@ def test_model_estimate(tmp_path: Path, n: int, users: int) -> None:
 
     _warm(tmp_path)
     sc = Scenario.load(grid_scenario(tmp_path, n, 4 * n, users))
-    ratio = limits.model_bytes(sc.n_cells) / _peak(lambda: build_model(sc))
+    ratio = limits.model_bytes(sc.n_cells) / traced_peak(lambda: build_model(sc))
     assert 1.0 <= ratio <= FACTOR, ratio
 
 
@@ -369,7 +357,7 @@ def test_planner_estimate(tmp_path: Path, objective: str, formulation: str, step
     model = build_model(Scenario.load(grid_scenario(tmp_path, 50, steps,
                                                     formulation=formulation)))
     ratio = (limits.planner_bytes(model.n_cells, model.max_steps)
-             / _peak(lambda: plan_model(model, objective)))
+             / traced_peak(lambda: plan_model(model, objective)))
     assert 1.0 <= ratio <= FACTOR, ratio
 
 
@@ -381,7 +369,7 @@ def test_env_estimate(tmp_path: Path, formulation: str) -> None:
     sc = Scenario.load(grid_scenario(tmp_path, 60, 240, formulation=formulation))
     estimate = (limits.model_bytes(sc.n_cells)
                 + limits.env_bytes(sc.n_cells, formulation == "paper"))
-    ratio = estimate / _peak(lambda: UAVUplinkEnv(sc))
+    ratio = estimate / traced_peak(lambda: UAVUplinkEnv(sc))
     assert 1.0 <= ratio <= FACTOR, ratio
 
 
@@ -402,7 +390,7 @@ def test_train_estimate(tmp_path: Path, algorithm: str, episodes: int) -> None:
     estimate = (limits.train_episode_bytes(episodes, 50, m) + limits.agent_bytes(n, n)
                 + limits.planner_bytes(n, m) + limits.model_bytes(n)
                 + limits.model_kept_bytes(n))
-    ratio = estimate / _peak(lambda: train(sc, algorithm, episodes))
+    ratio = estimate / traced_peak(lambda: train(sc, algorithm, episodes))
     assert 1.0 <= ratio <= FACTOR, ratio
 
 
@@ -444,7 +432,7 @@ def test_load_estimate(tmp_path: Path, n: int, users: int, city: str | None) -> 
     image = png_map_bytes(png_header(tmp_path / "city.png", (n, n))) if city == "image" else 0
     estimate = limits.scenario_bytes((n, n), users, has_map=city is not None,
                                      image_bytes=image)
-    ratio = estimate / _peak(lambda: Scenario.from_dict(data, source=str(path)))
+    ratio = estimate / traced_peak(lambda: Scenario.from_dict(data, source=str(path)))
     assert 1.0 <= ratio <= FACTOR, ratio
 
 
@@ -460,5 +448,5 @@ def test_shadowing_estimate(n: int, users: int, correlation_m: float) -> None:
         np.ascontiguousarray(fields.reshape(users, -1).T)  # the scenario's per-cell copy
 
     estimate = limits.shadowing_bytes((n, n), users, correlation_m > 0)
-    ratio = estimate / _peak(generate_and_copy)
+    ratio = estimate / traced_peak(generate_and_copy)
     assert 1.0 <= ratio <= FACTOR, ratio

@@ -10,11 +10,9 @@ peaks measured with tracemalloc or under an address-space limit.
 
 from __future__ import annotations
 
-import gc
 import os
 import struct
 import subprocess
-import tracemalloc
 import zlib
 from pathlib import Path
 
@@ -23,6 +21,7 @@ import pytest
 from PIL import Image
 
 from tests.cli_errors import assert_one_error_line
+from tests.shared import traced_peak
 from tests.test_limits import run_limited
 from uavqirl.model import limits
 from uavqirl.model.scenarios.scenario import Scenario, ScenarioError
@@ -374,17 +373,6 @@ def test_a_13000_pixel_png_is_refused_before_decoding(tmp_path: Path) -> None:
                           "area.cells = [13000, 13000]", "loading the scenario", "100MB")
 
 
-def _peak(fn: object) -> int:
-    assert callable(fn)
-    gc.collect()
-    tracemalloc.start()
-    try:
-        fn()
-        return tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize(("depth", "colour", "interlace"),
                          [(8, 2, False), (16, 2, False), (16, 6, False), (8, 0, True),
@@ -398,7 +386,7 @@ def test_the_decoding_estimate_bounds_its_peak(tmp_path: Path, depth: int, colou
     path = tmp_path / "m.png"
     path.write_bytes(encode(samples, depth, colour, interlace=interlace, palette=palette))
     maps.read_png(path, (w, h))  # warm: the compiled filters
-    ratio = maps.png_map_bytes(maps.png_header(path, (w, h))) / _peak(
+    ratio = maps.png_map_bytes(maps.png_header(path, (w, h))) / traced_peak(
         lambda: maps.read_png(path, (w, h)))
     assert 1.0 <= ratio <= 2.0, ratio
 

@@ -9,15 +9,14 @@ below it, at most twice it.
 
 from __future__ import annotations
 
-import gc
 import re
-import tracemalloc
 from pathlib import Path
 
 import pytest
 
 import uavqirl.agents.team as team_module
 from tests.cli_errors import assert_one_error_line
+from tests.shared import traced_peak
 from tests.test_limits import assert_refused, grid_scenario, run_limited
 from uavqirl.agents.team import train_team
 from uavqirl.cli import app as cli
@@ -149,17 +148,6 @@ def test_a_sweep_refuses_a_one_uav_run_over_the_limit_up_front(
 FACTOR = 2.0
 
 
-def _peak(fn: object) -> int:
-    assert callable(fn)
-    gc.collect()
-    tracemalloc.start()
-    try:
-        fn()
-        return tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
-
-
 def _warm(tmp_path: Path) -> None:
     """Compile and import first: keep that out of the peaks."""
     small = Scenario.load(team_scenario(tmp_path, 3, 8, "arrive"))
@@ -183,7 +171,7 @@ def test_team_learner_estimate(tmp_path: Path, n: int, steps: int, formulation: 
     estimate = (limits.team_model_bytes(2, cells, 3, cells**2 <= 1 << 20, False)
                 + limits.team_learner_bytes(2, own, cells + 1 if observation == "others"
                                             else 1, cells, 3, episodes, 50, steps))
-    ratio = estimate / _peak(lambda: train_team(sc, algorithm, 0, episodes,
+    ratio = estimate / traced_peak(lambda: train_team(sc, algorithm, 0, episodes,
                                                 observation=observation, every=50,
                                                 plan=False))
     assert 1.0 <= ratio <= FACTOR, ratio
@@ -197,5 +185,5 @@ def test_team_planner_estimate(tmp_path: Path, n: int, steps: int) -> None:
     cells = sc.n_cells
     estimate = (limits.team_model_bytes(2, cells, 3, True, False)
                 + team_planner_bytes(cells, steps))
-    ratio = estimate / _peak(lambda: plan_team(sc))
+    ratio = estimate / traced_peak(lambda: plan_team(sc))
     assert 1.0 <= ratio <= FACTOR, ratio
