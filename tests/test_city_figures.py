@@ -339,6 +339,11 @@ def test_scenario_show_figure(capsys: pytest.CaptureFixture[str], tmp_path: Path
     code = cli.main(["scenario", "show", str(source), "--figure", str(missing)])
     out, err = capsys.readouterr()
     assert_one_error_line(code, out, err, "--figure", "does not exist")
+    # a folder where no file can be created is refused up front, naming the path asked for
+    code = cli.main(["scenario", "show", str(source), "--figure", "/proc/field.png"])
+    out, err = capsys.readouterr()
+    assert_one_error_line(code, out, err, "--figure /proc/field.png", "cannot write")
+    assert ".tmp" not in err
 
 
 def test_field_colour_scale_runs_over_the_free_cells(tiny: Scenario) -> None:

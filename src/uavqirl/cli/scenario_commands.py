@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from uavqirl.cli.output import (
     TEXT_WIDTH,
     cell_text,
+    check_writable,
     field_lines,
     json_text,
     num,
@@ -263,12 +264,7 @@ def _check_figure_path(path: str) -> str:
     if suffix not in FIGURE_FORMATS:
         raise ValueError(f"--figure {path}: must name a ." + ", .".join(FIGURE_FORMATS)
                          + " file")
-    target = os.path.abspath(path)
-    if os.path.isdir(target):
-        raise ValueError(f"--figure {path}: is a directory; give a file path")
-    folder = os.path.dirname(target)
-    if not os.path.isdir(folder):
-        raise ValueError(f"--figure {path}: the folder {folder} does not exist")
+    check_writable("--figure", path)
     return suffix
 
 
