@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
+
+from uavqirl.experiments.storage.atomic import atomic_write_text
 
 RECORD_ENV = "UAVQIRL_BENCH_RECORD"
 _NOTED: dict[str, dict[str, dict[str, Any]]] = {}
@@ -23,12 +24,8 @@ def note(benchmark: str, key: str, value: float, unit: str) -> None:
 
 
 def write_json(path: Path, data: Any) -> None:
-    """``data`` as indented JSON to ``path``, atomically (a temporary file renamed over it)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=1, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
+    """``data`` as indented JSON, keys sorted, to ``path`` with the package's atomic writer."""
+    atomic_write_text(path, json.dumps(data, indent=1, sort_keys=True) + "\n")
 
 
 def save() -> None:
