@@ -1,8 +1,15 @@
 """Hyperparameter specs: the one place where a learner's defaults and allowed values live.
 
-`Hyperparameter` describes one (name, default, kind, bounds or choices, a line of doc) and
-validates values given to it (`HyperparameterError` for a bad one); an algorithm lists its
-specs in its ``hyperparameters`` class attribute (`uavqirl.agents.base.Agent`).
+`Hyperparameter` describes one (name, default, kind, bounds or choices, a line of doc, and
+where a tuner searches it: `Search`) and validates values given to it (`HyperparameterError`
+for a bad one); an algorithm lists its specs in its ``hyperparameters`` class attribute
+(`uavqirl.agents.base.Agent`).
+
+**Validity is not the search.** ``low``/``high`` say what a value may be; ``search`` (a
+`Search`, or None: not searched, the default kept) says where ``uavqirl tune`` looks, on the
+scale `scale_of` gives by the spacing rule the robustness grids use: log-spaced on (0, inf) (and
+for integers from 1 up), logit-spaced on (0, 1), linear elsewhere. A value on a closed bound the
+scale cannot reach (gamma = 1 on the logit scale) is searched as a ladder: `Search.values`.
 """
 
 from __future__ import annotations
@@ -15,11 +22,71 @@ import numpy as np
 
 from uavqirl.model.numbers import format_input
 
-__all__ = ["Hyperparameter", "HyperparameterError"]
+__all__ = ["GAMMA_SEARCH", "Hyperparameter", "HyperparameterError", "Scale", "Search", "ladder",
+           "scale_of"]
+
+Scale = Literal["log", "logit", "linear", "categorical"]
 
 
 class HyperparameterError(ValueError):
     """An unknown algorithm or hyperparameter, or a value out of range. One-line message."""
+
+
+@dataclass(frozen=True)
+class Search:
+    """Where a tuner searches a hyperparameter (`Hyperparameter.search`).
+
+    Parameters
+    ----------
+    low, high:
+        The searched range, inside the validity range, on the hyperparameter's scale
+        (`scale_of`); for an integer with ``relative_to = "episodes"`` these are fractions of
+        the run's episodes (a schedule length is searched relative to the run).
+    values:
+        A finite ladder (or a choice's searched subset) instead of a range: searched as
+        categories, in order. A ``choice`` with neither searches all its choices.
+    relative_to:
+        None, or ``"episodes"``: ``low`` and ``high`` scale with the episodes of each run.
+    """
+
+    low: float | None = None
+    high: float | None = None
+    values: tuple[float | int | str, ...] = ()
+    relative_to: Literal["episodes"] | None = None
+
+
+def scale_of(spec: Hyperparameter) -> Scale:
+    """The scale a hyperparameter is spaced and searched on (one rule for grids and tuner).
+
+    ``"categorical"`` for a choice; ``"log"`` for a number on
+    (0, inf) or an integer bounded below by 1 and not above; ``"logit"`` for a float on (0, 1)
+    (bounds 0 and 1, whether they are allowed or not); ``"linear"`` otherwise. A ladder
+    (`Search.values`) is searched as categories in its own order, whatever the scale.
+    """
+    if spec.kind == "choice":
+        return "categorical"
+    if spec.high is None and spec.low is not None and (
+            (spec.kind == "float" and spec.low == 0.0)
+            or (spec.kind == "int" and spec.low >= 1)):
+        return "log"
+    if spec.kind == "float" and spec.low == 0.0 and spec.high == 1.0:
+        return "logit"
+    return "linear"
+
+
+def ladder(low: float, high: float, points: int, *, then: tuple[float, ...] = ()
+           ) -> tuple[float, ...]:
+    """``points`` values logit-spaced from ``low`` to ``high``, then ``then``.
+
+    Rounded to 3 significant digits; ``then``: a closed bound the logit scale cannot reach,
+    such as gamma = 1.
+    """
+    if points < 2 or not 0.0 < low < high < 1.0:
+        raise ValueError(f"ladder({low}, {high}, {points}): need 0 < low < high < 1 and "
+                         "points >= 2")
+    lo, hi = math.log(low / (1 - low)), math.log(high / (1 - high))
+    odds = [math.exp(lo + (hi - lo) * i / (points - 1)) for i in range(points)]
+    return tuple(float(f"{o / (1 + o):.3g}") for o in odds) + tuple(then)
 
 
 @dataclass(frozen=True)
@@ -42,6 +109,9 @@ class Hyperparameter:
         The allowed strings of a ``choice``.
     doc:
         One line: what it is, with its unit where it has one.
+    search:
+        Where ``uavqirl tune`` searches it (`Search`), or None: not searched (kept at its
+        default, or the base set's value).
     """
 
     name: str
@@ -53,6 +123,26 @@ class Hyperparameter:
     high_inclusive: bool = True
     choices: tuple[str, ...] = ()
     doc: str = ""
+    search: Search | None = None
+
+    def __post_init__(self) -> None:
+        """Check that the searched range lies inside the valid one (a declaration error)."""
+        s = self.search
+        if s is None:
+            return
+        if s.values:
+            for v in s.values:
+                self.validate(v)
+        elif self.kind == "choice":
+            return
+        elif s.low is None or s.high is None or not s.low < s.high:
+            raise ValueError(f"hyperparameter {self.name}: search needs low < high, or values")
+        elif s.relative_to is None:
+            self.validate(s.low)
+            self.validate(s.high)
+        elif not 0.0 < s.low < s.high <= 1.0:
+            raise ValueError(f"hyperparameter {self.name}: a search relative to the episodes "
+                             "needs 0 < low < high <= 1")
 
     def allowed(self) -> str:
         """The allowed values, in words (for messages and ``uavqirl algorithms``)."""
@@ -121,4 +211,14 @@ class Hyperparameter:
         else:
             out.update(low=self.low, high=self.high, low_inclusive=self.low_inclusive,
                        high_inclusive=self.high_inclusive)
+        out["scale"] = scale_of(self)
+        s = self.search
+        out["search"] = None if s is None else {
+            "low": s.low, "high": s.high, "values": list(s.values or (
+                self.choices if self.kind == "choice" else ())), "relative_to": s.relative_to}
         return out
+
+
+GAMMA_SEARCH = Search(values=ladder(0.9, 0.999, 5, then=(1.0,)))
+"""Every learner's gamma search: 0.9, 0.967, 0.99, 0.997, 0.999 (logit-spaced) and 1 (the
+paper's, which no logit-spaced range reaches)."""

@@ -21,6 +21,7 @@ from uavqirl.agents.base import (
     KernelAgent,
     register_algorithm,
 )
+from uavqirl.agents.hyperparameters import GAMMA_SEARCH, Search
 from uavqirl.agents.kernels import (
     N_ACTIONS,
     KernelModel,
@@ -50,7 +51,7 @@ QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
     # alpha = 0.000158, k = 0.01, gamma = 0.95, the best of 27 by the stated objective.
     Hyperparameter("alpha", 0.000158, "float", low=0.0, high=1.0, low_inclusive=False,
                    doc="learning rate of the TD(0) value update, eq. (7) (its initial value "
-                       "under robbins-monro)"),
+                       "under robbins-monro)", search=Search(1e-5, 0.1)),
     Hyperparameter("alpha_schedule", "constant", "choice",
                    choices=("constant", "robbins-monro"),
                    doc="constant alpha, or alpha / (1 + n(s))^omega with n(s) the earlier "
@@ -59,11 +60,11 @@ QIRL_HYPERPARAMETERS: tuple[Hyperparameter, ...] = (
                    doc="exponent of the robbins-monro learning rate"),
     Hyperparameter("gamma", 0.95, "float", low=0.0, high=1.0,
                    doc="discount factor (the paper: 1; the tuned default discounts, see "
-                       "docs/learners.md)"),
+                       "docs/learners.md)", search=GAMMA_SEARCH),
     Hyperparameter("k", 0.01, "float", low=0.0, low_inclusive=False,
                    doc="reinforcement strength: the chosen action's probability is "
                        "multiplied by exp(+-k |R + gamma V(s')|) (R in units of the largest "
-                       "rate)"),
+                       "rate)", search=Search(1e-3, 1.0)),
 )
 
 SMALLEST_NORMAL = float(np.finfo(np.float64).tiny)

@@ -22,6 +22,7 @@ from uavqirl.agents.base import (
     KernelAgent,
     register_algorithm,
 )
+from uavqirl.agents.hyperparameters import GAMMA_SEARCH, Search
 from uavqirl.agents.kernels import (
     N_ACTIONS,
     KernelModel,
@@ -41,11 +42,15 @@ __all__ = ["QLearningBoltzmann", "QLearningEpsilonGreedy", "QTables", "boltzmann
 
 
 def _common(explore: str, initial: float, final: float, low: float, high: float | None,
-            low_inclusive: bool, what: str, alpha: float, gamma: float
+            low_inclusive: bool, what: str, alpha: float, gamma: float,
+            initial_search: Search | None, final_search: Search | None
             ) -> tuple[Hyperparameter, ...]:
+    # Searched by ``uavqirl tune`` (`Search`): alpha, gamma (a ladder up to 1, the paper's),
+    # the exploration parameter named by the caller and the schedule's length and shape.
     return (
         Hyperparameter("alpha", alpha, "float", low=0.0, high=1.0, low_inclusive=False,
-                       doc="learning rate (its initial value under robbins-monro)"),
+                       doc="learning rate (its initial value under robbins-monro)",
+                       search=Search(0.01, 0.99)),
         Hyperparameter("alpha_schedule", "constant", "choice",
                        choices=("constant", "robbins-monro"),
                        doc="constant alpha, or alpha / (1 + n(s,a))^omega with n(s,a) the "
@@ -54,18 +59,20 @@ def _common(explore: str, initial: float, final: float, low: float, high: float 
                        doc="exponent of the robbins-monro learning rate"),
         Hyperparameter("gamma", gamma, "float", low=0.0, high=1.0,
                        doc="discount factor (the paper: 1; the tuned default discounts, see "
-                           "docs/learners.md)"),
+                           "docs/learners.md)", search=GAMMA_SEARCH),
         Hyperparameter(f"{explore}_initial", initial, "float", low=low, high=high,
-                       low_inclusive=low_inclusive, doc=f"{what} at episode 0"),
+                       low_inclusive=low_inclusive, doc=f"{what} at episode 0",
+                       search=initial_search),
         Hyperparameter(f"{explore}_final", final, "float", low=low, high=high,
                        low_inclusive=low_inclusive,
-                       doc=f"{what} from episode anneal_episodes on"),
+                       doc=f"{what} from episode anneal_episodes on", search=final_search),
         Hyperparameter("schedule", "exponential", "choice", choices=("linear", "exponential"),
                        doc=f"annealing of {explore}: linear, or geometric (exponential) from "
-                           "initial to final"),
+                           "initial to final", search=Search()),
         Hyperparameter("anneal_episodes", 2000, "int", low=1,
                        doc=f"episodes over which {explore} anneals (absolute episode count: "
-                           "resumed training continues the schedule)"),
+                           "resumed training continues the schedule)",
+                       search=Search(0.05, 1.0, relative_to="episodes")),
     )
 
 
@@ -240,7 +247,8 @@ class QLearningEpsilonGreedy(_QLearningBase):
     # benchmarks/tuning_record.json): alpha = 0.76, epsilon 1 -> 0.119, gamma = 0.95, tied
     # (within 0.005) with the best of 27 by final quality and the fastest of those tied.
     hyperparameters = _common("epsilon", 1.0, 0.119, 0.0, 1.0, True, "exploration probability",
-                              alpha=0.76, gamma=0.95)
+                              alpha=0.76, gamma=0.95, initial_search=None,
+                              final_search=Search(0.001, 0.5))
     # The paper: gamma = 1, epsilon annealed "alongside the learning progress" (here from 1,
     # uniform, to 0.01, near greedy, geometrically over the run); a constant alpha (the tuned
     # value: the paper gives none).
@@ -279,7 +287,8 @@ class QLearningBoltzmann(_QLearningBase):
     # (within 0.005) with the best of 27 by final quality and the fastest of those tied.
     hyperparameters = _common("tau", 3.16, 0.01, 0.0, None, False,
                               "softmax temperature (units of the largest cell rate)",
-                              alpha=0.24, gamma=0.95)
+                              alpha=0.24, gamma=0.95, initial_search=Search(0.1, 100.0),
+                              final_search=None)
     # The paper: gamma = 1, tau annealed "alongside the learning progress" (from the tuned
     # tau_initial to 0.01, near greedy, geometrically over the run); a constant alpha (the
     # tuned value: the paper gives none).

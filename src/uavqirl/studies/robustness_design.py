@@ -17,6 +17,7 @@ import numpy as np
 
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.base import Hyperparameter
+from uavqirl.agents.hyperparameters import scale_of
 from uavqirl.experiments.runs import DEFAULT_CHECKPOINT_EVERY, DEFAULT_THRESHOLD
 
 __all__ = [
@@ -70,11 +71,11 @@ def domain(spec: Hyperparameter) -> Domain:
     (0, 1) (the bounds themselves are never grid points, whether the spec allows them or not).
     Any other spec raises ValueError.
     """
-    if spec.kind == "float" and spec.low == 0.0:
-        if spec.high is None:
-            return "positive"
-        if spec.high == 1.0:
-            return "unit"
+    scale = scale_of(spec) if spec.kind == "float" else None
+    if scale == "log":
+        return "positive"
+    if scale == "logit":
+        return "unit"
     raise ValueError(f"hyperparameter {spec.name}: {spec.allowed()}: no equal-spread grid "
                      "(only (0, inf) and (0, 1) have one)")
 
