@@ -61,9 +61,11 @@ __all__ = [
     "PolicyEvaluation",
     "PolicyFileError",
     "TrainResult",
+    "checkpoint_dicts",
     "evaluate",
     "greedy_summary",
     "load_policy",
+    "new_agent",
     "quality",
     "run_generator",
     "save_policy",
@@ -362,6 +364,28 @@ def train(scenario: ScenarioLike | None, algorithm: str | None, episodes: int, s
                                    checkpoint_every, resume)[0]
 
 
+def new_agent(scenario: ScenarioLike, algorithm: str, seed: int = 0,
+              params: Mapping[str, Any] | None = None, formulation: str | None = None, *,
+              episodes: int = 0, checkpoint_every: int = 0) -> Agent:
+    """The untrained learner a `train` run starts from: validated, seeded, memory checked.
+
+    Exactly `train`'s set-up (the run's generator `run_generator` (seed), the fading stream
+    where rewards are sampled), so that ``agent.learn_checkpointed`` in any chunks gives `train`'s
+    run bitwise (the tuner, `uavqirl.studies.tuning`, trains its runs side by side this way).
+    ``episodes`` and ``checkpoint_every`` size the memory check (`train_memory`).
+    """
+    cls = get_algorithm(algorithm)
+    hyper = cls.resolve_hyperparameters(params)
+    seed = check_seed(seed)
+    sc = as_scenario(scenario)
+    train_memory(sc, formulation, episodes, checkpoint_every)
+    model = _model(sc, formulation)
+    agent = cls(model, hyper, run_generator(seed), fading_rng=(
+        fading_generator(seed) if model.fading.sampled else None))
+    agent.seed = seed
+    return agent
+
+
 def train_with_greedy_cells(
     scenario: ScenarioLike | None, algorithm: str | None, episodes: int, seed: int = 0,
     params: Mapping[str, Any] | None = None, formulation: str | None = None,
@@ -387,15 +411,8 @@ def train_with_greedy_cells(
     else:
         if algorithm is None or scenario is None:
             raise ValueError("train needs a scenario and an algorithm (or resume=FILE)")
-        cls = get_algorithm(algorithm)
-        hyper = cls.resolve_hyperparameters(params)
-        seed = check_seed(seed)
-        sc = as_scenario(scenario)
-        train_memory(sc, formulation, n, every)
-        model = _model(sc, formulation)
-        agent = cls(model, hyper, run_generator(seed), fading_rng=(
-            fading_generator(seed) if model.fading.sampled else None))
-        agent.seed = seed
+        agent = new_agent(scenario, algorithm, seed, params, formulation, episodes=n,
+                          checkpoint_every=every)
     compile_s = warm_up(type(agent), agent.model)
 
     # One call: the episodes and the greedy rollouts at the checkpoints (compiled together
@@ -405,7 +422,7 @@ def train_with_greedy_cells(
     wall = time.perf_counter() - start
     stats = done.stats
     model = agent.model
-    checkpoints = _checkpoint_dicts(model, done.checkpoints)
+    checkpoints = checkpoint_dicts(model, done.checkpoints)
     if not checkpoints:  # no episodes: the rollout of the tables as they are
         ev, cells = compiled_greedy_rollout(model, agent.greedy_table())
     else:  # the last checkpoint is the trained policy's rollout
@@ -422,7 +439,7 @@ def train_with_greedy_cells(
     ), cells
 
 
-def _checkpoint_dicts(model: Model, rows: FloatArray) -> list[dict[str, Any]]:
+def checkpoint_dicts(model: Model, rows: FloatArray) -> list[dict[str, Any]]:
     """`TrainResult.checkpoints` from `Agent.learn_checkpointed`'s rows.
 
     Each row's rollout's ESUTR and quality (`uavqirl.model.objectives`), column by column.

@@ -67,6 +67,7 @@ from uavqirl.cli.scenario_commands import (
     collected_data,
     scenario_json_dict,
 )
+from uavqirl.cli.tune_command import add_tune
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 1, 2, 130, 141
 
@@ -86,7 +87,7 @@ class _Parser(argparse.ArgumentParser):
 
 COMMANDS: list[Callable[[Any], None]] = [
     add_scenario, add_plan, add_algorithms, add_train, add_evaluate, add_reproduce,
-    add_sweep, add_results, add_map,
+    add_sweep, add_results, add_tune, add_map,
 ]
 """Each adds one top-level command (its parser and handler) to the subparsers."""
 

@@ -1,0 +1,12 @@
+"""`uavqirl tune`: hyperparameter search on Optuna, one study per learner, equal budgets.
+
+- `uavqirl.studies.tuning.space`: the search space, read from each learner's hyperparameter
+  table (`uavqirl.agents.Search`), as Optuna distributions.
+- `uavqirl.studies.tuning.objective`: the objective, the tie rule and the held-back rule, the
+  one definition `benchmarks/tuning.py` uses too.
+- `uavqirl.studies.tuning.trials`: one trial: its runs trained side by side, checkpoint group by
+  checkpoint group, for the pruner.
+- `uavqirl.studies.tuning.engine`: the studies in an Optuna storage: resume, workers,
+  progress, the held-back check and the hyperparameter-set file.
+- `uavqirl.studies.tuning.report`: ``--report DIR``: figures and report.md.
+"""

@@ -1,0 +1,469 @@
+"""`uavqirl tune`: search each learner's hyperparameters with an equal budget, on Optuna.
+
+`TuneConfig` says what to tune on what; `tune` runs it:
+
+1. **Equal budgets.** Every learner gets the same ``trials`` x scenarios x formulations x seeds
+   x episodes (`TuneConfig.budget`, printed at the start and recorded); a trial is all its runs,
+   interleaved by checkpoint group (`uavqirl.studies.tuning.trials`) so that the pruner reads
+   one objective per group.
+2. **The search.** One Optuna study per learner (`uavqirl.studies.tuning.studies`), a seeded TPE
+   sampler over the learner's declared space (`uavqirl.studies.tuning.space`), the pruner of
+   ``--pruner``; the objective and the tie rule of `uavqirl.studies.tuning.objective`. A study
+   finishes exactly ``trials`` trials (complete or pruned), whatever the workers or the kills:
+   a trial first counts the trials numbered before it that are finished, running or waiting,
+   and steps aside (failed, marked ``surplus``) when they already make up the budget.
+3. **The defaults** run once on the same runs (the history's reference line).
+4. **Held back.** The winner and the defaults run on seeds the search never used (and on the
+   ``holdout`` scenarios where given); `uavqirl.studies.tuning.objective.compare` says whether
+   the tuned set is better beyond the resampling noise.
+5. **The set file** (``--out``, `uavqirl.agents.hyperparameter_sets` format) with its
+   provenance; ``--report DIR`` adds the figures and report.md.
+
+Several workers (``workers`` > 1) are processes sharing the study through its storage; on
+several machines, start ``uavqirl tune ... --resume --storage postgresql://...`` on each
+(docs/tuning.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.trial import TrialState
+
+from uavqirl.agents import get_algorithm
+from uavqirl.model.limits import MAX_SEED
+from uavqirl.model.numbers import format_number
+from uavqirl.studies.suites import ScenarioRef, resolve_scenario
+from uavqirl.studies.tuning.objective import (
+    OBJECTIVE_TEXT,
+    RunScore,
+    best,
+)
+from uavqirl.studies.tuning.space import Dimension, describe, search_space, suggest
+from uavqirl.studies.tuning.studies import (
+    FINISHED,
+    GRACE_S,
+    HEARTBEAT_S,
+    PRUNERS,
+    StudyError,
+    counts,
+    make_pruner,
+    make_sampler,
+    open_storage,
+    open_study,
+    quiet_optuna,
+)
+from uavqirl.studies.tuning.trials import Runs, TrialOutcome, run_setting, rung_ends
+
+__all__ = ["DEFAULT_EPISODES", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "TuneConfig", "TuneError",
+           "base_params", "best_trial", "study_name", "tune"]
+
+DEFAULT_TRIALS = 50
+DEFAULT_SEEDS = 5
+DEFAULT_EPISODES = 2000
+DEFAULT_RUNGS = 10
+HOLDOUT_SEEDS = 10
+HOLDOUT_FIRST_SEED = 1_000_000
+"""Held-back seeds start here: far from any seed a search uses (0 .. seeds - 1)."""
+
+
+class TuneError(ValueError):
+    """Bad tune input: one line naming the option and the value."""
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """What a tune runs. See `tune`; the command line's options have the same names."""
+
+    scenarios: tuple[ScenarioRef, ...]
+    algorithms: tuple[str, ...]
+    trials: int = DEFAULT_TRIALS
+    episodes: int = DEFAULT_EPISODES
+    seeds: int = DEFAULT_SEEDS
+    formulations: tuple[str, ...] = ("paper", "arrive")
+    checkpoint_every: int | None = None
+    """Episodes between greedy measurements (None: 10, or episodes / 200 for long runs)."""
+    rungs: int = DEFAULT_RUNGS
+    pruner: str = "median"
+    sampler_seed: int = 0
+    out: str = "tune/hyperparameters.toml"
+    storage: str | None = None
+    """An Optuna storage URL (None: ``sqlite:///`` the out file's stem + ``.db`` beside it)."""
+    study: str | None = None
+    """The studies' name prefix (None: the out file's stem)."""
+    resume: bool = False
+    workers: int = 1
+    timeout: float | None = None
+    holdout: tuple[ScenarioRef, ...] = ()
+    holdout_seeds: int = HOLDOUT_SEEDS
+    report: str | None = None
+    heartbeat_s: float = HEARTBEAT_S
+    grace_s: float = GRACE_S
+    progress: bool = True
+    command: str = ""
+    set_name: str | None = None
+    """The set's name in its file (None: the out file's stem)."""
+
+    def __post_init__(self) -> None:
+        """Refuse bad values in one line (`TuneError`) before any work."""
+        def count(option: str, value: Any, low: int, high: int = MAX_SEED) -> None:
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                shown = format_number(value) if isinstance(value, int | float) else repr(value)
+                raise TuneError(f"--{option} {shown}: must be an integer >= {low}")
+        count("trials", self.trials, 1)
+        count("episodes", self.episodes, 1, 2**31 - 1)
+        count("seeds", self.seeds, 1, 10**6)
+        count("workers", self.workers, 1, 64)
+        count("rungs", self.rungs, 1, 1000)
+        count("holdout-seeds", self.holdout_seeds, 0, 10**6)
+        if self.checkpoint_every is not None:
+            count("checkpoint-every", self.checkpoint_every, 1, 2**31 - 1)
+        if not self.algorithms:
+            raise TuneError("--algorithm: name at least one learner")
+        for a in self.algorithms:
+            try:
+                get_algorithm(a)
+            except ValueError as err:
+                raise TuneError(f"--algorithm {a}: {err}") from None
+        if len(set(self.algorithms)) != len(self.algorithms):
+            raise TuneError("--algorithm: each learner once")
+        if not self.scenarios:
+            raise TuneError("SCENARIO: name at least one scenario")
+        bad = [f for f in self.formulations if f not in ("paper", "arrive")]
+        if bad or not self.formulations or len(set(self.formulations)) != len(self.formulations):
+            raise TuneError(f"--formulation {','.join(self.formulations)}: paper and/or arrive, "
+                            "each once")
+        if self.pruner not in PRUNERS:
+            raise TuneError(f"--pruner {self.pruner}: one of {', '.join(PRUNERS)}")
+        if self.timeout is not None and not (self.timeout > 0 and math.isfinite(self.timeout)):
+            raise TuneError(f"--timeout {self.timeout}: must be a number of seconds > 0")
+        if not str(self.out).endswith(".toml"):
+            raise TuneError(f"--out {self.out}: the hyperparameter-set file must end in .toml")
+
+    @property
+    def every(self) -> int:
+        """The checkpoint interval in episodes."""
+        if self.checkpoint_every is not None:
+            return self.checkpoint_every
+        return 10 if self.episodes <= 5000 else max(10, self.episodes // 200)
+
+    @property
+    def storage_url(self) -> str:
+        """The storage URL (the default: a SQLite file beside ``out``)."""
+        if self.storage is not None:
+            return self.storage
+        return "sqlite:///" + str(Path(self.out).resolve().with_suffix(".db"))
+
+    @property
+    def study_prefix(self) -> str:
+        """The studies' name prefix."""
+        return self.study or Path(self.out).stem
+
+    def runs(self) -> Runs:
+        """The runs of every trial (scenarios resolved)."""
+        scenarios = tuple(resolve_scenario(s).scenario for s in self.scenarios)
+        names = [s.name for s in scenarios]
+        dup = next((n for i, n in enumerate(names) if n in names[:i]), None)
+        if dup is not None:
+            raise TuneError(f"SCENARIO: two scenarios are named {dup!r}; names must differ")
+        teams = [s.name for s in scenarios if s.n_uavs > 1]
+        if teams:
+            raise TuneError(f"SCENARIO {teams[0]}: a team; uavqirl tune tunes one-UAV learners")
+        return Runs(scenarios, tuple(self.formulations), tuple(range(self.seeds)),
+                    self.episodes, self.every, self.rungs)
+
+    def budget(self, runs: Runs) -> dict[str, int]:
+        """Every learner's budget: trials x scenarios x formulations x seeds x episodes."""
+        return {"trials": self.trials, "scenarios": len(runs.scenarios),
+                "formulations": len(runs.formulations), "seeds": len(runs.seeds),
+                "episodes": self.episodes, "checkpoint_every": self.every,
+                "runs_per_trial": runs.count,
+                "episodes_per_learner": self.trials * runs.count * self.episodes}
+
+
+def study_name(prefix: str, algorithm: str) -> str:
+    """The study of one learner: ``{prefix}/{algorithm}``."""
+    return f"{prefix}/{algorithm}"
+
+
+def base_params(algorithm: str, episodes: int) -> dict[str, Any]:
+    """The defaults a trial starts from: the learner's own, annealing over the run."""
+    cls = get_algorithm(algorithm)
+    out: dict[str, Any] = {}
+    if any(h.name == "anneal_episodes" for h in cls.hyperparameters):
+        out["anneal_episodes"] = episodes
+    return cls.resolve_hyperparameters(out)
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def definition(config: TuneConfig, algorithm: str, runs: Runs,
+               space: Mapping[str, Dimension]) -> dict[str, Any]:
+    """What a study is: resuming it with anything else is refused."""
+    return {
+        "algorithm": algorithm,
+        "space": {k: {kk: vv for kk, vv in v.items() if vv is not None}
+                  for k, v in describe(space).items()},
+        "base": base_params(algorithm, config.episodes),
+        "budget": config.budget(runs),
+        "rungs": config.rungs,
+        "scenarios": {s.name: _digest(s.to_toml()) for s in runs.scenarios},
+        "formulations": list(runs.formulations),
+        "seeds": list(runs.seeds),
+        "objective": OBJECTIVE_TEXT,
+        "pruner": config.pruner,
+        "sampler": f"TPE seed {config.sampler_seed}",
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# One study's search
+# ---------------------------------------------------------------------------------------------
+class SurplusTrial(Exception):
+    """A trial beyond the budget (others already finish it): failed, marked ``surplus``."""
+
+
+@dataclass
+class _Search:
+    """Everything a worker needs to run trials of one study (picklable)."""
+
+    config: TuneConfig
+    algorithm: str
+    runs: Runs
+    worker: int = 0
+    surplus: bool = False
+
+    def params(self, searched: Mapping[str, Any]) -> dict[str, Any]:
+        full = {**base_params(self.algorithm, self.config.episodes), **searched}
+        return get_algorithm(self.algorithm).resolve_hyperparameters(full)
+
+    def objective(self, trial: optuna.Trial) -> float:
+        before = [t for t in trial.study.get_trials(deepcopy=False)
+                  if t.number < trial.number
+                  and (t.state in FINISHED or t.state in (TrialState.RUNNING, TrialState.WAITING))]
+        if len(before) >= self.config.trials:
+            trial.set_user_attr("surplus", True)
+            self.surplus = True
+            raise SurplusTrial
+        space = search_space(self.algorithm, self.config.episodes)
+        searched = suggest(trial, space)
+        trial.set_user_attr("searched", searched)
+        trial.set_user_attr("worker", self.worker)
+
+        def report(step: int, value: float) -> bool:
+            trial.report(value, step)
+            return trial.should_prune()
+
+        start = time.perf_counter()
+        outcome = run_setting(self.algorithm, self.params(searched), self.runs, report)
+        _record(trial, outcome, time.perf_counter() - start)
+        if outcome.pruned:
+            raise optuna.TrialPruned()
+        return outcome.objective
+
+
+def _record(trial: optuna.Trial, outcome: TrialOutcome, wall: float) -> None:
+    trial.set_user_attr("speed", None if math.isinf(outcome.speed) else outcome.speed)
+    trial.set_user_attr("wall_s", wall)
+    trial.set_user_attr("train_s", outcome.train_s)
+    trial.set_user_attr("episodes_played", outcome.episodes_played)
+    trial.set_user_attr("runs", [r.to_json_dict() for r in outcome.runs])
+
+
+def _stop_when_done(search: _Search
+                    ) -> Callable[[optuna.Study, optuna.trial.FrozenTrial], None]:
+    def callback(study: optuna.Study, _trial: optuna.trial.FrozenTrial) -> None:
+        c = counts(study)
+        if c["complete"] + c["pruned"] >= search.config.trials \
+                or c["failed"] > search.config.trials or search.surplus:
+            study.stop()
+    return callback
+
+
+def _open(search: _Search, resume: bool) -> optuna.Study:
+    c = search.config
+    storage = open_storage(c.storage_url, c.heartbeat_s, c.grace_s)
+    space = search_space(search.algorithm, c.episodes)
+    first = rung_ends(c.episodes, c.every, c.rungs)[0]
+    return open_study(storage, c.storage_url, study_name(c.study_prefix, search.algorithm),
+                      definition(c, search.algorithm, search.runs, space), resume,
+                      make_sampler(c.sampler_seed, search.worker, c.workers),
+                      make_pruner(c.pruner, first, c.episodes))
+
+
+def _optimize(search: _Search, deadline: float | None,
+              progress: Callable[[optuna.Study], None] | None = None) -> None:
+    """Run trials of the study until its budget is finished (or the deadline passes).
+
+    Trials running elsewhere count towards the budget while their heartbeats beat; this
+    worker waits for them rather than start trials beyond the budget.
+    """
+    trials = search.config.trials
+    with quiet_optuna():
+        study = _open(search, resume=True)
+        callbacks = [_stop_when_done(search)]
+        if progress is not None:
+            callbacks.append(lambda s, _t: progress(s))
+        while True:
+            c = counts(study)
+            finished = c["complete"] + c["pruned"]
+            if finished >= trials or c["failed"] > trials:
+                return
+            timeout = None if deadline is None else deadline - time.monotonic()
+            if timeout is not None and timeout <= 0:
+                return
+            optuna.storages.fail_stale_trials(study)
+            c = counts(study)
+            if c["running"] and c["running"] + finished >= trials and not c["waiting"]:
+                time.sleep(min(1.0, search.config.heartbeat_s))
+                if progress is not None:
+                    progress(study)
+                continue
+            search.surplus = False
+            study.optimize(search.objective, timeout=timeout, callbacks=callbacks,
+                           catch=(SurplusTrial,), gc_after_trial=False)
+
+
+def _worker(search: _Search, deadline: float | None) -> None:
+    """A worker process: its own sampler stream, the shared study."""
+    _optimize(search, deadline)
+
+
+def _wait_for_stale(study: optuna.Study, grace_s: float, say: Callable[[str], None]) -> None:
+    """Before resuming: tell trials left running by a killed tune from live ones."""
+    running = counts(study)["running"]
+    if not running:
+        return
+    say(f"  {running} trial(s) marked running: waiting up to {grace_s:.0f} s for their "
+        "heartbeats (a dead worker's trial is then run again)")
+    end = time.monotonic() + grace_s + 1
+    while time.monotonic() < end:
+        optuna.storages.fail_stale_trials(study)
+        if not counts(study)["running"]:
+            return
+        time.sleep(0.5)
+
+
+def search(config: TuneConfig, algorithm: str, runs: Runs, say: Callable[[str], None],
+           deadline: float | None) -> optuna.Study:
+    """One learner's study, run to its budget; returns the study."""
+    job = _Search(config, algorithm, runs)
+    with quiet_optuna():
+        study = _open(job, config.resume)
+        _wait_for_stale(study, config.grace_s, say)
+    bar = _Progress(algorithm, config.trials, enabled=config.progress)
+    bar.update(study)
+    try:
+        if config.workers == 1:
+            _optimize(job, deadline, bar.update)
+        else:
+            ctx = mp.get_context("spawn")
+            procs = [ctx.Process(target=_worker, args=(replace(job, worker=i), deadline),
+                                 daemon=True) for i in range(config.workers)]
+            for p in procs:
+                p.start()
+            while any(p.is_alive() for p in procs):
+                time.sleep(0.5)
+                bar.update(study)
+            for p in procs:
+                p.join()
+            bad = [p.exitcode for p in procs if p.exitcode]
+            if bad:
+                raise TuneError(f"--workers {config.workers}: a worker exited with status "
+                                f"{bad[0]}")
+            _optimize(job, deadline, bar.update)  # what dead workers left (nothing, usually)
+    finally:
+        bar.update(study)
+        bar.close()
+    return study
+
+
+class _Progress:
+    """A one-line bar on stderr: trials finished of the budget, pruned, best so far."""
+
+    def __init__(self, algorithm: str, total: int, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        bar_class = type("_Bar", (tqdm,), {"monitor_interval": 0})
+        self.bar = bar_class(total=total, desc=algorithm, unit="trial", file=sys.stderr,
+                             disable=not enabled, dynamic_ncols=True,
+                             bar_format="{desc}: {n_fmt}/{total_fmt} trials |{bar}| {postfix} "
+                                        "elapsed {elapsed}, ETA {remaining}")
+
+    def update(self, study: optuna.Study) -> None:
+        c = counts(study)
+        done = min(self.bar.total, c["complete"] + c["pruned"])
+        values = [t.value for t in study.get_trials(deepcopy=False,
+                                                    states=(TrialState.COMPLETE,))
+                  if t.value is not None]
+        self.bar.set_postfix_str(f"{c['pruned']} pruned, best "
+                                 + (f"{max(values):.3f}" if values else "-"), refresh=False)
+        if done > self.bar.n:
+            self.bar.update(done - self.bar.n)
+        else:
+            self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
+    """The winner among the complete trials by the tie rule (None: none complete)."""
+    done = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+            if t.value is not None]
+    if not done:
+        return None
+    scores = [(float(t.value), math.inf if t.user_attrs.get("speed") is None
+               else float(t.user_attrs["speed"])) for t in done]  # type: ignore[arg-type]
+    return done[best(scores)]
+
+
+def scores_of(records: Sequence[Mapping[str, Any]]) -> list[RunScore]:
+    """`RunScore` objects from their plain form (user attributes)."""
+    return [RunScore(r["scenario"], r["formulation"], int(r["seed"]), float(r["quality"]),
+                     r["greedy_episodes"], bool(r["arrived"])) for r in records]
+
+
+def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run the tune; returns its summary (also in the set file's provenance).
+
+    See the module docstring. ``say`` prints the budget and what is done.
+    """
+    from uavqirl.studies.tuning.results import finish
+
+    runs = config.runs()
+    holdout = tuple(resolve_scenario(s).scenario for s in config.holdout)
+    budget = config.budget(runs)
+    say(f"tune: {', '.join(config.algorithms)} on {', '.join(s.name for s in runs.scenarios)} "
+        f"({', '.join(runs.formulations)})")
+    say(f"  budget per learner (equal): {config.trials} trials x {budget['scenarios']} "
+        f"scenarios x {budget['formulations']} formulations x {budget['seeds']} seeds x "
+        f"{format_number(config.episodes)} episodes = "
+        f"{format_number(budget['episodes_per_learner'])} episodes; checkpoints every "
+        f"{config.every}, {config.rungs} groups for the {config.pruner} pruner")
+    say(f"  storage {config.storage_url}, studies {study_name(config.study_prefix, '*')}")
+    for a in config.algorithms:
+        search_space(a, config.episodes)  # refuse a learner with nothing to search, up front
+    if config.storage is None:  # the default SQLite file lives beside the set file
+        Path(config.out).resolve().parent.mkdir(parents=True, exist_ok=True)
+    deadline = None if config.timeout is None else time.monotonic() + config.timeout
+    studies: dict[str, optuna.Study] = {}
+    for algorithm in config.algorithms:
+        start = time.perf_counter()
+        studies[algorithm] = search(config, algorithm, runs, say, deadline)
+        say(f"  {algorithm}: searched in {time.perf_counter() - start:.0f} s")
+    return finish(config, runs, holdout, studies, say)
+
+
+__all__ += ["StudyError", "scores_of", "search"]

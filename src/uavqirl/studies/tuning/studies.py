@@ -1,0 +1,168 @@
+"""The Optuna side of a tune: storages, studies, their definitions, samplers and pruners.
+
+Each learner's search is one Optuna study, ``{study}/{learner}``, in one storage (default a
+SQLite file; any URL Optuna's `optuna.storages.RDBStorage` accepts: ``sqlite:///FILE``,
+``postgresql://USER:PASSWORD@HOST/DB``, ``mysql://...``). Storages run with heartbeats
+(`HEARTBEAT_S`, `GRACE_S`): a trial whose worker stopped beating for longer than the grace period
+is failed and run again (`optuna.storages.RetryFailedTrialCallback`), so a killed tune or a dead
+worker's trial is told from a live one's.
+
+A study records its **definition** (user attribute ``definition``: the learner, search space,
+budget, scenarios, objective, pruner and sampler seed); `open_study` refuses to resume a study
+with another definition, naming the first key that differs.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+import optuna
+from optuna.trial import TrialState
+
+__all__ = ["FINISHED", "GRACE_S", "HEARTBEAT_S", "PRUNERS", "StudyError", "counts",
+           "definition_difference", "make_pruner", "make_sampler", "open_storage",
+           "open_study", "quiet_optuna"]
+
+HEARTBEAT_S = 5
+"""Seconds between a running trial's heartbeats."""
+GRACE_S = 15
+"""A running trial whose last heartbeat is older than this is taken for dead."""
+PRUNERS = ("median", "halving", "none")
+FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
+"""The states a trial counts towards ``--trials`` in."""
+STARTUP_TRIALS = 5
+"""The median pruner compares only after this many finished trials."""
+
+
+class StudyError(ValueError):
+    """A storage that cannot be opened, a study that exists or differs: one line."""
+
+
+@contextmanager
+def quiet_optuna() -> Iterator[None]:
+    """Optuna's experimental and deprecation warnings and its info logging silenced.
+
+    By name (`optuna.exceptions.ExperimentalWarning`, FutureWarning, DeprecationWarning from
+    optuna), inside this block only: the package's own warnings stay errors in the tests.
+    """
+    level = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        warnings.filterwarnings("ignore", category=FutureWarning, module="optuna")
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module="optuna")
+        try:
+            yield
+        finally:
+            optuna.logging.set_verbosity(level)
+
+
+def open_storage(url: str, heartbeat_s: float = HEARTBEAT_S, grace_s: float = GRACE_S
+                 ) -> optuna.storages.RDBStorage:
+    """The storage at ``url``, with heartbeats; `StudyError` (one line) if it cannot open."""
+    try:
+        with quiet_optuna():
+            return optuna.storages.RDBStorage(
+                url, heartbeat_interval=int(max(1, heartbeat_s)),
+                grace_period=int(max(2, grace_s)),
+                failed_trial_callback=_retry_callback()(max_retry=3),
+                engine_kwargs={"pool_pre_ping": True})
+    except Exception as err:  # SQLAlchemy's and the drivers' errors: say so in one line
+        text = " ".join(str(err).split())[:200]
+        raise StudyError(f"--storage {url}: cannot open it ({type(err).__name__}: {text})"
+                         ) from None
+
+
+def _retry_callback() -> Any:
+    """Optuna's callback that runs a stale trial again (renamed in Optuna 4.9)."""
+    new = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
+    return new if new is not None else optuna.storages.RetryFailedTrialCallback
+
+
+def definition_difference(stored: Mapping[str, Any], wanted: Mapping[str, Any],
+                          where: str = "") -> str | None:
+    """The first key (dotted) whose value differs between two definitions, with both values."""
+    for key in sorted(set(stored) | set(wanted)):
+        a, b = stored.get(key), wanted.get(key)
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            inner = definition_difference(a, b, f"{where}{key}.")
+            if inner is not None:
+                return inner
+        elif a != b:
+            return f"{where}{key} = {_short(a)} there, {_short(b)} now"
+    return None
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def make_sampler(seed: int, worker: int = 0, workers: int = 1) -> optuna.samplers.BaseSampler:
+    """Optuna's TPE sampler seeded ``seed`` + ``worker`` (several workers: constant liar)."""
+    with quiet_optuna():
+        return optuna.samplers.TPESampler(seed=seed + worker, constant_liar=workers > 1)
+
+
+def make_pruner(name: str, first_rung: int, episodes: int) -> optuna.pruners.BasePruner:
+    """The pruner of ``--pruner``.
+
+    ``median``: below the median of earlier trials at the same checkpoint group (after
+    `STARTUP_TRIALS` trials and a quarter of the episodes); ``halving``: successive halving from
+    the first group, keeping a third; ``none``: never.
+    """
+    if name == "median":
+        return optuna.pruners.MedianPruner(n_startup_trials=STARTUP_TRIALS,
+                                           n_warmup_steps=episodes // 4)
+    if name == "halving":
+        return optuna.pruners.SuccessiveHalvingPruner(min_resource=first_rung,
+                                                      reduction_factor=3)
+    if name == "none":
+        return optuna.pruners.NopPruner()
+    raise StudyError(f"--pruner {name}: one of {', '.join(PRUNERS)}")
+
+
+def open_study(storage: optuna.storages.BaseStorage, url: str, name: str,
+               definition: Mapping[str, Any], resume: bool,
+               sampler: optuna.samplers.BaseSampler, pruner: optuna.pruners.BasePruner
+               ) -> optuna.Study:
+    """The study ``name``: made (recording ``definition``), or resumed after the check.
+
+    Without ``resume`` an existing study is refused; with it a missing one is made, and one
+    with another definition is refused, naming what differs.
+    """
+    with quiet_optuna():
+        names = {s.study_name for s in optuna.get_all_study_summaries(storage)}
+        if name in names:
+            if not resume:
+                raise StudyError(f"--study: {name} already exists in {url}; add --resume to "
+                                 "continue it, or name another study")
+            study = optuna.load_study(study_name=name, storage=storage, sampler=sampler,
+                                      pruner=pruner)
+            stored = study.user_attrs.get("definition", {})
+            differs = definition_difference(stored, definition)
+            if differs is not None:
+                raise StudyError(f"--resume: study {name} in {url} was made with another "
+                                 f"definition: {differs}")
+            return study
+        study = optuna.create_study(study_name=name, storage=storage, sampler=sampler,
+                                    pruner=pruner, direction="maximize")
+        study.set_user_attr("definition", dict(definition))
+        return study
+
+
+def counts(study: optuna.Study) -> dict[str, int]:
+    """Trials by state: complete, pruned, failed (surplus trials apart), running, waiting."""
+    out = {"complete": 0, "pruned": 0, "failed": 0, "running": 0, "waiting": 0, "surplus": 0}
+    names = {TrialState.COMPLETE: "complete", TrialState.PRUNED: "pruned",
+             TrialState.FAIL: "failed", TrialState.RUNNING: "running",
+             TrialState.WAITING: "waiting"}
+    for t in study.get_trials(deepcopy=False):
+        if t.state == TrialState.FAIL and t.user_attrs.get("surplus"):
+            out["surplus"] += 1
+        elif t.state in names:
+            out[names[t.state]] += 1
+    return out
