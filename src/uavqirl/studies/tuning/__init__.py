@@ -1,0 +1,1 @@
+"""Tuning: the learners' hyperparameters searched with Optuna (one study per learner), reported."""
