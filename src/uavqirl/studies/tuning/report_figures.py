@@ -21,7 +21,7 @@ import numpy as np
 import optuna
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import MaxNLocator, NullFormatter
 from optuna.trial import FrozenTrial, TrialState
 
 from uavqirl.experiments.storage.atomic import atomic_write_bytes
@@ -143,15 +143,18 @@ def history_figure(learner: str, study: optuna.Study, defaults_value: float | No
     colour = algorithm_colour(learner)
     fig = new_figure(COLUMN_WIDTH_IN, 2.7)
     ax = fig.subplots()
+    if complete:
+        ax.scatter([t.number for t in complete], [float(t.value) for t in complete
+                                                  if t.value is not None],
+                   s=12, color=colour, label="complete", zorder=3)
     if pruned:
         ax.scatter([n for n, _ in pruned], [v for _, v in pruned], marker="x", s=16,
                    linewidths=0.9, color=PRUNED_COLOUR, label="pruned (last intermediate value)",
                    zorder=2)
     if complete:
         numbers = [t.number for t in complete]
-        values = [float(t.value) for t in complete if t.value is not None]
-        ax.scatter(numbers, values, s=12, color=colour, label="complete", zorder=3)
-        best = list(np.maximum.accumulate(values))
+        best = list(np.maximum.accumulate([float(t.value) for t in complete
+                                           if t.value is not None]))
         last = max([numbers[-1], *(n for n, _ in pruned)])
         ax.step([*numbers, last], [*best, best[-1]], where="post", color=colour, linewidth=1.2,
                 label="best so far", zorder=4)
@@ -265,6 +268,17 @@ def _padded_limits(scale: str, low: Any, high: Any) -> tuple[float, float] | Non
     return _BACKWARD[scale](a - pad), _BACKWARD[scale](b + pad)
 
 
+def _logit_ticks(ax: Axes) -> None:
+    """Plain decimal ticks on a logit axis: 0.001, 0.01, 0.1, 0.5, 0.9, 0.99, 0.999, ..."""
+    low, high = ax.get_xlim()
+    decades = [10.0**-k for k in range(12, 0, -1)]
+    ticks = [p for p in (*decades, 0.5, *(1 - d for d in decades[::-1])) if low <= p <= high]
+    if len(ticks) > 7:  # every other decade, 0.5 kept
+        ticks = [p for i, p in enumerate(ticks) if p == 0.5 or (i - ticks.index(0.5)) % 2 == 0]
+    ax.set_xticks(ticks, [f"{p:.12g}" for p in ticks], rotation=45 if len(ticks) > 4 else 0)
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
 def _category(value: Any, choices: list[Any]) -> int:
     for i, c in enumerate(choices):
         if value_text(c) == value_text(value):  # by text: 1, 1.0 and True are three choices
@@ -295,6 +309,8 @@ def _slice_panel(ax: Axes, name: str, spec: Mapping[str, Any], points: list[tupl
             ax.set_xlim(*limits)
     ax.scatter(xs, [y for _, y in points], s=10, color=colour, alpha=0.75, zorder=3,
                label="complete trial")
+    if scale == "logit":
+        _logit_ticks(ax)
     if best is not None:
         ax.scatter([best_x], [best[1]], s=50, marker="*", color="black", zorder=4, label="best")
     if isinstance(default_x, int | float) and not isinstance(default_x, bool):
