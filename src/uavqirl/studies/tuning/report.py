@@ -152,7 +152,7 @@ def _header(summary: Mapping[str, Any], learners: Sequence[str]) -> list[str]:
         f"- Tuning scenarios: {_names(summary['scenarios'])}",
         f"- Held-back scenarios: {_names(summary['holdout_scenarios'])}",
         f"- Formulations: {_names(summary['formulations'])}",
-        f"- Budget, the same for every learner: {format_number(budget['trials'])} trials; "
+        f"- Budget, the same for every learner: {format_number(budget['trials'])} trials each; "
         f"each trial {format_number(budget['runs_per_trial'])} runs "
         f"({format_number(budget['scenarios'])} scenarios × "
         f"{format_number(budget['formulations'])} formulations × "
@@ -279,6 +279,7 @@ def write_report(folder: str | Path, studies: Mapping[str, optuna.Study],
     missing = [a for a in learners if a not in summary["learners"]]
     if missing:
         raise ValueError(f"the summary has no entry for learner(s) {', '.join(missing)}")
+    files = {a: figure_names(a) for a in learners}  # every id checked before a file is written
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
@@ -286,14 +287,14 @@ def write_report(folder: str | Path, studies: Mapping[str, optuna.Study],
     for a in learners:
         study, entry = studies[a], summary["learners"][a]
         space = summary.get("space", {}).get(a, {})
-        names = figure_names(a)
+        names = files[a]
         complete = len(trials_in(study, TrialState.COMPLETE))
         best = entry["best"]
         notes: dict[str, str] = {}
         drawn: dict[str, Figure | None] = {
             "history": history_figure(a, study, entry["defaults_value"]),
             "slice": slice_figure(a, study, space, entry["defaults"],
-                                   None if best is None else best["trial"]),
+                                  None if best is None else best["trial"]),
         }
         if drawn["history"] is None:
             notes["history"] = "no trial has a value (none complete, none pruned after a report)."
