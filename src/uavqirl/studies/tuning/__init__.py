@@ -4,9 +4,12 @@
   table (`uavqirl.agents.Search`), as Optuna distributions.
 - `uavqirl.studies.tuning.objective`: the objective, the tie rule and the held-back rule, the
   one definition `benchmarks/tuning.py` uses too.
+- `uavqirl.studies.tuning.studies`: storages, studies, their definitions, samplers, pruners.
 - `uavqirl.studies.tuning.trials`: one trial: its runs trained side by side, checkpoint group by
   checkpoint group, for the pruner.
 - `uavqirl.studies.tuning.engine`: the studies in an Optuna storage: resume, workers,
   progress, the held-back check and the hyperparameter-set file.
-- `uavqirl.studies.tuning.report`: ``--report DIR``: figures and report.md.
+- `uavqirl.studies.tuning.results`: the winners, the defaults, the held-back check, the file.
+- `uavqirl.studies.tuning.report` (figures in `uavqirl.studies.tuning.report_figures`):
+  ``--report DIR``: figures and report.md.
 """
