@@ -23,6 +23,7 @@ def cmd_tune(args: argparse.Namespace) -> str:
         resume=args.resume, workers=args.workers, timeout=args.timeout,
         holdout=tuple(args.holdout or ()), holdout_seeds=args.holdout_seeds,
         report=args.report, progress=not args.no_progress,
+        heartbeat_s=args.heartbeat, grace_s=3 * args.heartbeat,
         command="uavqirl tune " + " ".join(shlex.quote(a) for a in sys.argv[2:])
         if len(sys.argv) > 1 and sys.argv[1] == "tune" else "",
         set_name=args.name)
@@ -43,7 +44,7 @@ def add_tune(sub: Any) -> None:
         DEFAULT_TRIALS,
         HOLDOUT_SEEDS,
     )
-    from uavqirl.studies.tuning.studies import PRUNERS
+    from uavqirl.studies.tuning.studies import HEARTBEAT_S, PRUNERS
 
     p = sub.add_parser(
         "tune", help="tune the learners' hyperparameters for your scenarios (Optuna)",
@@ -90,6 +91,9 @@ def add_tune(sub: Any) -> None:
                    help="continue the studies (refused if their definition differs)")
     p.add_argument("--workers", type=int, default=1,
                    help="worker processes sharing each study (default 1)")
+    p.add_argument("--heartbeat", type=int, default=HEARTBEAT_S, metavar="SECONDS",
+                   help=f"seconds between a running trial's heartbeats (default {HEARTBEAT_S}); "
+                        "a trial silent for three of them is taken for dead and run again")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
                    help="start no trial after this many seconds (budgets may then differ; "
                         "--resume continues)")

@@ -144,6 +144,9 @@ class TuneConfig:
                             "each once")
         if self.pruner not in PRUNERS:
             raise TuneError(f"--pruner {self.pruner}: one of {', '.join(PRUNERS)}")
+        if not (1 <= self.heartbeat_s <= 3600 and self.grace_s >= 2 * self.heartbeat_s):
+            raise TuneError(f"--heartbeat {self.heartbeat_s}: must be a number of seconds in "
+                            "[1, 3600]")
         if self.timeout is not None and not (self.timeout > 0 and math.isfinite(self.timeout)):
             raise TuneError(f"--timeout {self.timeout}: must be a number of seconds > 0")
         if not str(self.out).endswith(".toml"):
@@ -424,8 +427,8 @@ def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
             if t.value is not None]
     if not done:
         return None
-    scores = [(float(t.value), math.inf if t.user_attrs.get("speed") is None
-               else float(t.user_attrs["speed"])) for t in done]  # type: ignore[arg-type]
+    scores = [(float(t.value or 0.0), math.inf if t.user_attrs.get("speed") is None
+               else float(t.user_attrs["speed"])) for t in done]
     return done[best(scores)]
 
 
@@ -444,6 +447,12 @@ def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, An
 
     runs = config.runs()
     holdout = tuple(resolve_scenario(s).scenario for s in config.holdout)
+    for a in config.algorithms:
+        search_space(a, config.episodes)  # refuse a learner with nothing to search, up front
+    if config.storage is None:  # the default SQLite file lives beside the set file
+        Path(config.out).resolve().parent.mkdir(parents=True, exist_ok=True)
+    with quiet_optuna():
+        open_storage(config.storage_url, config.heartbeat_s, config.grace_s)  # opens, or says
     budget = config.budget(runs)
     say(f"tune: {', '.join(config.algorithms)} on {', '.join(s.name for s in runs.scenarios)} "
         f"({', '.join(runs.formulations)})")
@@ -453,10 +462,6 @@ def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, An
         f"{format_number(budget['episodes_per_learner'])} episodes; checkpoints every "
         f"{config.every}, {config.rungs} groups for the {config.pruner} pruner")
     say(f"  storage {config.storage_url}, studies {study_name(config.study_prefix, '*')}")
-    for a in config.algorithms:
-        search_space(a, config.episodes)  # refuse a learner with nothing to search, up front
-    if config.storage is None:  # the default SQLite file lives beside the set file
-        Path(config.out).resolve().parent.mkdir(parents=True, exist_ok=True)
     deadline = None if config.timeout is None else time.monotonic() + config.timeout
     studies: dict[str, optuna.Study] = {}
     for algorithm in config.algorithms:

@@ -18,7 +18,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from uavqirl.agents import get_algorithm
+from uavqirl.agents import Agent, get_algorithm
 from uavqirl.agents.training import checkpoint_dicts, new_agent, warm_up
 from uavqirl.model.limits import agent_bytes, check_memory
 from uavqirl.model.scenarios.scenario import Scenario
@@ -88,7 +88,7 @@ def run_setting(algorithm: str, params: Mapping[str, Any], runs: Runs,
     """
     cls = get_algorithm(algorithm)
     keys = [(sc, f, s) for sc in runs.scenarios for f in runs.formulations for s in runs.seeds]
-    agents = []
+    agents: list[Agent] = []
     for sc, f, s in keys:
         agent = new_agent(sc, algorithm, s, params, f, episodes=runs.episodes,
                           checkpoint_every=runs.checkpoint_every)
