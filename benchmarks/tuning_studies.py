@@ -48,9 +48,10 @@ REALISTIC_LAYOUTS = 2
 REALISTIC_SEED = 41
 
 STUDIES = {
-    "city": {"episodes": 20000, "checkpoint_every": 100, "trials": 60, "seeds": 4,
+    "city": {"episodes": 20000, "checkpoint_every": 100, "trials": 60, "seeds": 4, "groups": 10,
              "holdout": ("city-manhattan-32", "city-mixed-50")},
     "realistic": {"episodes": 2000, "checkpoint_every": 10, "trials": 60, "seeds": 4,
+                  "groups": 10,
                   "holdout": ("paper-env1-thermal", "paper-env2-thermal", "urban-env1",
                               "urban-env1-rayleigh", "uma-av-env1")},
 }
@@ -104,6 +105,7 @@ def run_study(name: str, workers: int, extra: list[str]) -> int:
                *(a for learner in LEARNERS for a in ("--algorithm", learner)),
                "--trials", str(spec["trials"]), "--episodes", str(spec["episodes"]),
                "--seeds", str(spec["seeds"]), "--checkpoint-every", str(spec["checkpoint_every"]),
+               "--groups", str(spec["groups"]),
                "--out", str(OUT / f"{name}.toml"), "--name", name, "--study", name,
                "--report", str(OUT / name), "--workers", str(workers), "--resume",
                *(a for h in spec["holdout"] for a in ("--holdout", h)), *extra]

@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import math
 import multiprocessing as mp
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -61,8 +62,9 @@ from uavqirl.studies.tuning.studies import (
     open_storage,
     open_study,
     quiet_optuna,
+    warmup_steps,
 )
-from uavqirl.studies.tuning.trials import Runs, TrialOutcome, run_setting, rung_ends
+from uavqirl.studies.tuning.trials import Runs, run_setting, rung_ends
 
 __all__ = ["DEFAULT_EPISODES", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "TuneConfig", "TuneError",
            "base_params", "best_trial", "study_name", "tune"]
@@ -70,7 +72,7 @@ __all__ = ["DEFAULT_EPISODES", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "TuneConfig", 
 DEFAULT_TRIALS = 50
 DEFAULT_SEEDS = 5
 DEFAULT_EPISODES = 2000
-DEFAULT_RUNGS = 10
+DEFAULT_RUNGS = 5
 HOLDOUT_SEEDS = 10
 HOLDOUT_FIRST_SEED = 1_000_000
 """Held-back seeds start here: far from any seed a search uses (0 .. seeds - 1)."""
@@ -259,35 +261,58 @@ class _Search:
             trial.set_user_attr("surplus", True)
             self.surplus = True
             raise SurplusTrial
+        clock = time.perf_counter()
         space = search_space(self.algorithm, self.config.episodes)
         searched = suggest(trial, space)
         trial.set_user_attr("searched", searched)
-        trial.set_user_attr("worker", self.worker)
+        optuna_s = [time.perf_counter() - clock]  # Optuna's own time inside the trial
+
+        asks_from = _first_pruning_step(self.config)
 
         def report(step: int, value: float) -> bool:
+            clock = time.perf_counter()
             trial.report(value, step)
-            return trial.should_prune()
+            prune = step >= asks_from and trial.should_prune()  # the pruner's own rule first
+            optuna_s[0] += time.perf_counter() - clock
+            return prune
 
         start = time.perf_counter()
         outcome = run_setting(self.algorithm, self.params(searched), self.runs, report)
-        _record(trial, outcome, time.perf_counter() - start)
+        wall = time.perf_counter() - start
+        trial.set_user_attr("result", {
+            "speed": None if math.isinf(outcome.speed) else outcome.speed, "wall_s": wall,
+            "train_s": outcome.train_s, "episodes_played": outcome.episodes_played,
+            "worker": self.worker, "optuna_s": optuna_s[0]})
         if outcome.pruned:
             raise optuna.TrialPruned()
         return outcome.objective
 
 
-def _record(trial: optuna.Trial, outcome: TrialOutcome, wall: float) -> None:
-    trial.set_user_attr("speed", None if math.isinf(outcome.speed) else outcome.speed)
-    trial.set_user_attr("wall_s", wall)
-    trial.set_user_attr("train_s", outcome.train_s)
-    trial.set_user_attr("episodes_played", outcome.episodes_played)
-    trial.set_user_attr("runs", [r.to_json_dict() for r in outcome.runs])
+def _first_pruning_step(config: TuneConfig) -> float:
+    """The first episode count at which the pruner can prune (before it, it is not asked)."""
+    if config.pruner == "none":
+        return math.inf
+    if config.pruner == "median":
+        return warmup_steps(config.episodes)
+    return 0
 
 
-def _stop_when_done(search: _Search
-                    ) -> Callable[[optuna.Study, optuna.trial.FrozenTrial], None]:
+def trial_result(trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
+    """What a finished trial recorded (its user attribute ``result``), {} for one without.
+
+    ``speed`` (median greedy episodes to the threshold, None: never), ``wall_s``, ``train_s``,
+    ``episodes_played``, ``worker``, ``optuna_s`` (Optuna's time inside the trial).
+    """
+    return dict(trial.user_attrs.get("result") or {})
+
+
+def _stop_when_done(search: _Search, progress: Callable[[optuna.Study, dict[str, Any]], None]
+                    | None) -> Callable[[optuna.Study, optuna.trial.FrozenTrial], None]:
+    """After each trial: stop once the budget is finished; show progress (one storage read)."""
     def callback(study: optuna.Study, _trial: optuna.trial.FrozenTrial) -> None:
         c = counts(study)
+        if progress is not None:
+            progress(study, c)
         if c["complete"] + c["pruned"] >= search.config.trials \
                 or c["failed"] > search.config.trials or search.surplus:
             study.stop()
@@ -295,18 +320,25 @@ def _stop_when_done(search: _Search
 
 
 def _open(search: _Search, resume: bool) -> optuna.Study:
+    """The study, its sampler seeded exactly where this one process makes it (repeatable)."""
     c = search.config
     storage = open_storage(c.storage_url, c.heartbeat_s, c.grace_s)
     space = search_space(search.algorithm, c.episodes)
     first = rung_ends(c.episodes, c.every, c.rungs)[0]
-    return open_study(storage, c.storage_url, study_name(c.study_prefix, search.algorithm),
-                      definition(c, search.algorithm, search.runs, space), resume,
-                      make_sampler(c.sampler_seed, search.worker, c.workers),
-                      make_pruner(c.pruner, first, c.episodes))
+    study = open_study(storage, c.storage_url, study_name(c.study_prefix, search.algorithm),
+                       definition(c, search.algorithm, search.runs, space), resume,
+                       make_sampler(c.sampler_seed, exact=False, worker=search.worker,
+                                    workers=c.workers),
+                       make_pruner(c.pruner, first, c.episodes))
+    if c.workers == 1 and not study.get_trials(deepcopy=False) \
+            and study.user_attrs.get("created_here") == os.getpid():
+        study.sampler = make_sampler(c.sampler_seed, exact=True)
+    return study
 
 
 def _optimize(search: _Search, deadline: float | None,
-              progress: Callable[[optuna.Study], None] | None = None) -> None:
+              progress: Callable[[optuna.Study, dict[str, Any]], None] | None = None,
+              study: optuna.Study | None = None) -> None:
     """Run trials of the study until its budget is finished (or the deadline passes).
 
     Trials running elsewhere count towards the budget while their heartbeats beat; this
@@ -314,10 +346,9 @@ def _optimize(search: _Search, deadline: float | None,
     """
     trials = search.config.trials
     with quiet_optuna():
-        study = _open(search, resume=True)
-        callbacks = [_stop_when_done(search)]
-        if progress is not None:
-            callbacks.append(lambda s, _t: progress(s))
+        if study is None:
+            study = _open(search, resume=True)
+        callbacks = [_stop_when_done(search, progress)]
         while True:
             c = counts(study)
             finished = c["complete"] + c["pruned"]
@@ -331,7 +362,7 @@ def _optimize(search: _Search, deadline: float | None,
             if c["running"] and c["running"] + finished >= trials and not c["waiting"]:
                 time.sleep(min(1.0, search.config.heartbeat_s))
                 if progress is not None:
-                    progress(study)
+                    progress(study, counts(study))
                 continue
             search.surplus = False
             study.optimize(search.objective, timeout=timeout, callbacks=callbacks,
@@ -369,7 +400,7 @@ def search(config: TuneConfig, algorithm: str, runs: Runs, say: Callable[[str], 
     bar.update(study)
     try:
         if config.workers == 1:
-            _optimize(job, deadline, bar.update)
+            _optimize(job, deadline, bar.update, study)
         else:
             ctx = mp.get_context("spawn")
             procs = [ctx.Process(target=_worker, args=(replace(job, worker=i), deadline),
@@ -404,14 +435,14 @@ class _Progress:
                              bar_format="{desc}: {n_fmt}/{total_fmt} trials |{bar}| {postfix} "
                                         "elapsed {elapsed}, ETA {remaining}")
 
-    def update(self, study: optuna.Study) -> None:
-        c = counts(study)
+    def update(self, study: optuna.Study, c: dict[str, Any] | None = None) -> None:
+        if self.bar.disable:
+            return
+        c = counts(study) if c is None else c
         done = min(self.bar.total, c["complete"] + c["pruned"])
-        values = [t.value for t in study.get_trials(deepcopy=False,
-                                                    states=(TrialState.COMPLETE,))
-                  if t.value is not None]
+        best = c["best"]
         self.bar.set_postfix_str(f"{c['pruned']} pruned, best "
-                                 + (f"{max(values):.3f}" if values else "-"), refresh=False)
+                                 + ("-" if best is None else f"{best:.3f}"), refresh=False)
         if done > self.bar.n:
             self.bar.update(done - self.bar.n)
         else:
@@ -427,8 +458,9 @@ def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
             if t.value is not None]
     if not done:
         return None
-    scores = [(float(t.value or 0.0), math.inf if t.user_attrs.get("speed") is None
-               else float(t.user_attrs["speed"])) for t in done]
+    speeds = [trial_result(t).get("speed") for t in done]
+    scores = [(float(t.value or 0.0), math.inf if v is None else float(v))
+              for t, v in zip(done, speeds, strict=True)]
     return done[best(scores)]
 
 
@@ -471,4 +503,4 @@ def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, An
     return finish(config, runs, holdout, studies, say)
 
 
-__all__ += ["StudyError", "scores_of", "search"]
+__all__ += ["StudyError", "scores_of", "search", "trial_result"]

@@ -21,8 +21,9 @@ are COMPLETE, PRUNED, FAIL or RUNNING (RUNNING and FAIL trials are drawn nowhere
 - ``trial.user_attrs["searched"]``: ``{name: value}``, the decoded value of each searched
   hyperparameter (``trial.params`` hold Optuna's own coordinates, log10-odds maybe, and are
   never shown);
-- ``trial.user_attrs["speed"]``: the median greedy episodes to the threshold over the trial's
-  runs, None for never; ``trial.user_attrs["wall_s"]``: its wall time (seconds).
+- ``trial.user_attrs["result"]``: what the trial recorded (`uavqirl.studies.tuning.engine.
+  trial_result`: speed, wall time, training time, episodes played); the report reads the
+  summary's figures instead.
 
 ``summary`` is plain data::
 

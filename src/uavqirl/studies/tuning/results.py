@@ -32,6 +32,7 @@ from uavqirl.studies.tuning.engine import (
     base_params,
     best_trial,
     study_name,
+    trial_result,
 )
 from uavqirl.studies.tuning.objective import OBJECTIVE_TEXT, compare
 from uavqirl.studies.tuning.space import describe, search_space
@@ -118,7 +119,7 @@ def finish(config: TuneConfig, runs: Runs, holdout: Sequence[Scenario],
                 "study": study_name(config.study_prefix, algorithm),
                 "trials": {"complete": c["complete"], "pruned": c["pruned"],
                            "failed": c["failed"]},
-                "wall_s": sum(float(t.user_attrs.get("wall_s", 0.0))
+                "wall_s": sum(float(trial_result(t).get("wall_s", 0.0))
                               for t in study.get_trials(deepcopy=False)),
                 "defaults": {k: defaults[k] for k in space},
                 "best": None, "heldout": None,
@@ -128,7 +129,7 @@ def finish(config: TuneConfig, runs: Runs, holdout: Sequence[Scenario],
             if trial is not None:
                 searched = dict(trial.user_attrs["searched"])
                 entry["best"] = {"trial": trial.number, "value": trial.value,
-                                 "speed": trial.user_attrs.get("speed"),
+                                 "speed": trial_result(trial).get("speed"),
                                  "hyperparameters": searched}
                 entry["heldout"] = _heldout(study, algorithm, trial, runs, holdout, config,
                                             say)

@@ -14,17 +14,19 @@ with another definition, naming the first key that differs.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
+import numpy as np
 import optuna
 from optuna.trial import TrialState
 
 __all__ = ["FINISHED", "GRACE_S", "HEARTBEAT_S", "PRUNERS", "StudyError", "counts",
            "definition_difference", "make_pruner", "make_sampler", "open_storage",
-           "open_study", "quiet_optuna"]
+           "open_study", "quiet_optuna", "warmup_steps"]
 
 HEARTBEAT_S = 5
 """Seconds between a running trial's heartbeats."""
@@ -65,15 +67,38 @@ def open_storage(url: str, heartbeat_s: float = HEARTBEAT_S, grace_s: float = GR
     """The storage at ``url``, with heartbeats; `StudyError` (one line) if it cannot open."""
     try:
         with quiet_optuna():
-            return optuna.storages.RDBStorage(
+            storage = optuna.storages.RDBStorage(
                 url, heartbeat_interval=int(max(1, heartbeat_s)),
                 grace_period=int(max(2, grace_s)),
                 failed_trial_callback=_retry_callback()(max_retry=3),
                 engine_kwargs={"pool_pre_ping": True})
+            if url.startswith("sqlite"):
+                _write_ahead(storage)
+            return storage
     except Exception as err:  # SQLAlchemy's and the drivers' errors: say so in one line
         text = " ".join(str(err).split())[:200]
         raise StudyError(f"--storage {url}: cannot open it ({type(err).__name__}: {text})"
                          ) from None
+
+
+def _write_ahead(storage: optuna.storages.RDBStorage) -> None:
+    """SQLite in write-ahead-log mode, synchronised at checkpoints (``synchronous = NORMAL``).
+
+    A trial makes a few dozen small commits (its intermediate values, its result); each of
+    SQLite's default full syncs costs milliseconds, more than a short trial's training. In WAL
+    mode a killed process loses nothing committed (only a power cut can lose the last
+    commits), and readers do not block the writer (several workers on one file).
+    """
+    import sqlalchemy
+
+    def pragmas(connection: Any, _record: Any) -> None:
+        cursor = connection.cursor()
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.close()
+
+    sqlalchemy.event.listen(storage.engine, "connect", pragmas)
+    storage.engine.dispose()  # the connections made so far: without the pragmas
 
 
 def _retry_callback() -> Any:
@@ -101,10 +126,24 @@ def _short(value: Any) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
-def make_sampler(seed: int, worker: int = 0, workers: int = 1) -> optuna.samplers.BaseSampler:
-    """Optuna's TPE sampler seeded ``seed`` + ``worker`` (several workers: constant liar)."""
+def make_sampler(seed: int, *, exact: bool, worker: int = 0, workers: int = 1
+                 ) -> optuna.samplers.BaseSampler:
+    """Optuna's TPE sampler (several workers: with the constant liar).
+
+    ``exact``: seeded ``seed`` itself, for one process that makes the study (so that such a
+    tune is repeatable); otherwise (a resumed study, several workers or processes) seeded from
+    ``seed``, the worker's index and the process id, so that no two workers draw the same
+    settings.
+    """
+    if not exact:
+        seed = int(np.random.SeedSequence([seed, worker, os.getpid()]).generate_state(1)[0])
     with quiet_optuna():
-        return optuna.samplers.TPESampler(seed=seed + worker, constant_liar=workers > 1)
+        return optuna.samplers.TPESampler(seed=seed, constant_liar=workers > 1)
+
+
+def warmup_steps(episodes: int) -> int:
+    """The median pruner's warm-up: no trial is pruned before a quarter of its episodes."""
+    return episodes // 4
 
 
 def make_pruner(name: str, first_rung: int, episodes: int) -> optuna.pruners.BasePruner:
@@ -116,7 +155,7 @@ def make_pruner(name: str, first_rung: int, episodes: int) -> optuna.pruners.Bas
     """
     if name == "median":
         return optuna.pruners.MedianPruner(n_startup_trials=STARTUP_TRIALS,
-                                           n_warmup_steps=episodes // 4)
+                                           n_warmup_steps=warmup_steps(episodes))
     if name == "halving":
         return optuna.pruners.SuccessiveHalvingPruner(min_resource=first_rung,
                                                       reduction_factor=3)
@@ -148,15 +187,27 @@ def open_study(storage: optuna.storages.BaseStorage, url: str, name: str,
                 raise StudyError(f"--resume: study {name} in {url} was made with another "
                                  f"definition: {differs}")
             return study
-        study = optuna.create_study(study_name=name, storage=storage, sampler=sampler,
-                                    pruner=pruner, direction="maximize")
+        try:
+            study = optuna.create_study(study_name=name, storage=storage, sampler=sampler,
+                                        pruner=pruner, direction="maximize")
+        except optuna.exceptions.DuplicatedStudyError:  # another process made it just now
+            if not resume:
+                raise StudyError(f"--study: {name} already exists in {url}; add --resume to "
+                                 "continue it, or name another study") from None
+            return open_study(storage, url, name, definition, resume, sampler, pruner)
         study.set_user_attr("definition", dict(definition))
+        study.set_user_attr("created_here", os.getpid())
         return study
 
 
-def counts(study: optuna.Study) -> dict[str, int]:
-    """Trials by state: complete, pruned, failed (surplus trials apart), running, waiting."""
-    out = {"complete": 0, "pruned": 0, "failed": 0, "running": 0, "waiting": 0, "surplus": 0}
+def counts(study: optuna.Study) -> dict[str, Any]:
+    """Trials by state, and the best value, from one read of the storage.
+
+    Complete, pruned, failed (surplus trials apart), running, waiting; ``best``: the largest
+    complete value (None: none).
+    """
+    out: dict[str, Any] = {"complete": 0, "pruned": 0, "failed": 0, "running": 0,
+                           "waiting": 0, "surplus": 0, "best": None}
     names = {TrialState.COMPLETE: "complete", TrialState.PRUNED: "pruned",
              TrialState.FAIL: "failed", TrialState.RUNNING: "running",
              TrialState.WAITING: "waiting"}
@@ -165,4 +216,7 @@ def counts(study: optuna.Study) -> dict[str, int]:
             out["surplus"] += 1
         elif t.state in names:
             out[names[t.state]] += 1
+        if t.state == TrialState.COMPLETE and t.value is not None \
+                and (out["best"] is None or t.value > out["best"]):
+            out["best"] = t.value
     return out
