@@ -9,6 +9,11 @@ name raises `HyperparameterError`, a ValueError); `register_algorithm` adds one 
 ``qlearning-egreedy``    Q-learning, annealed epsilon-greedy (`QLearningEpsilonGreedy`)
 ``qlearning-boltzmann``  Q-learning, annealed Boltzmann (`QLearningBoltzmann`)
 
+Hyperparameter sets (`uavqirl.agents.hyperparameter_sets`): `load_set` reads ``tuned`` (the
+defaults), ``paper`` (`Agent.paper_hyperparameters`), a shipped set (`set_names`) or a set file
+into a `HyperparameterSet`, whose ``overrides`` are what a run changes from the defaults;
+`set_to_toml` writes a set file's text.
+
 Every learner runs its episodes in a compiled Numba kernel built on the one shared episode loop
 (`uavqirl.agents.kernels.episode_loop`) and draws all randomness from its own generator.
 """
@@ -28,6 +33,17 @@ from uavqirl.agents.base import (
     register_algorithm,
 )
 from uavqirl.agents.generators import generator_from_state
+from uavqirl.agents.hyperparameter_sets import (
+    SET_FORMAT,
+    SET_VERSION,
+    SHARES,
+    HyperparameterSet,
+    HyperparameterSetError,
+    is_set_file,
+    load_set,
+    set_names,
+    set_to_toml,
+)
 from uavqirl.agents.qirl import QIRL_HYPERPARAMETERS, QiRL, QiRLGrover
 from uavqirl.agents.qlearning import QLearningBoltzmann, QLearningEpsilonGreedy
 
@@ -38,11 +54,16 @@ __all__ = [
     "ALGORITHMS",
     "BUILT_IN",
     "QIRL_HYPERPARAMETERS",
+    "SET_FORMAT",
+    "SET_VERSION",
+    "SHARES",
     "TRACE_COLUMNS",
     "Agent",
     "EpisodeStats",
     "Hyperparameter",
     "HyperparameterError",
+    "HyperparameterSet",
+    "HyperparameterSetError",
     "KernelAgent",
     "QLearningBoltzmann",
     "QLearningEpsilonGreedy",
@@ -51,5 +72,9 @@ __all__ = [
     "Trace",
     "generator_from_state",
     "get_algorithm",
+    "is_set_file",
+    "load_set",
     "register_algorithm",
+    "set_names",
+    "set_to_toml",
 ]
