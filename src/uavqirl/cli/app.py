@@ -7,10 +7,12 @@ Commands::
     uavqirl scenario export PRESET
     uavqirl plan SCENARIO --objective {return,esutr} [--formulation {paper,arrive}] [--json]
     uavqirl algorithms [--json]
-    uavqirl train [SCENARIO] --algorithm A --episodes N [--seed S] [--param NAME=VALUE ...]
-                  [--formulation F] [--save FILE] [--resume FILE] [--json]
+    uavqirl train [SCENARIO] --algorithm A --episodes N [--seed S] [--hyperparameters SET|FILE]
+                  [--param NAME=VALUE ...] [--formulation F] [--save FILE] [--resume FILE]
+                  [--json]
     uavqirl evaluate POLICY_FILE [--scenario S] [--episodes N] [--seed S] [--json]
     uavqirl reproduce [--out DIR] [--seeds N] [--episodes N] [--quick] [--force | --resume]
+                      [--hyperparameters SET,SET|FILE,...]
     uavqirl sweep [SWEEP.toml | --study NAME] --out DIR [--backend B] [--resume]
     uavqirl results DIR [--json [--series]]
     uavqirl map generate --kind {manhattan,mixed} --cells N1 N2 [--seed S] --out FILE.png

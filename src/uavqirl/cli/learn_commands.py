@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from uavqirl.cli.output import (
 from uavqirl.model.numbers import format_input
 from uavqirl.model.scenarios.scenario import FORMULATIONS, Scenario
 from uavqirl.model.teams.team import OBSERVATIONS
+
+if TYPE_CHECKING:
+    from uavqirl.agents.hyperparameter_sets import HyperparameterSet
 
 
 def cmd_algorithms(args: argparse.Namespace) -> str:
@@ -51,7 +54,8 @@ def cmd_algorithms(args: argparse.Namespace) -> str:
             if h.doc:
                 lines += wrap_lines(h.doc, "      ", "      ")
         lines.append("")
-    lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid")
+    lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid; start "
+                 "from a set with --hyperparameters SET|FILE")
     return "\n".join(lines) + "\n"
 
 
@@ -129,6 +133,19 @@ def _greedy_map(scenario: Scenario, greedy: dict[str, Any]) -> list[str]:
             *render_map(scenario, [tuple(c) for c in greedy["trajectory"]])]
 
 
+def _hyperparameter_set(args: argparse.Namespace) -> HyperparameterSet | None:
+    """``train --hyperparameters SET|FILE`` read (None without it); refused with --resume."""
+    if args.hyperparameters is None:
+        return None
+    if args.resume is not None:
+        raise ValueError(f"--hyperparameters {args.hyperparameters} with --resume "
+                         f"{args.resume}: the policy file's hyperparameters continue; leave "
+                         "--hyperparameters out")
+    from uavqirl.agents.hyperparameter_sets import load_set
+
+    return load_set(args.hyperparameters)
+
+
 def cmd_train(args: argparse.Namespace) -> str:
     """``uavqirl train``: `uavqirl.agents.training.train` with the same arguments."""
     from uavqirl.agents.training import load_policy, save_policy, train
@@ -136,14 +153,18 @@ def cmd_train(args: argparse.Namespace) -> str:
     if args.resume is None and (args.scenario is None or args.algorithm is None):
         raise ValueError("train needs SCENARIO and --algorithm ALGORITHM (or --resume FILE); "
                          "algorithms: 'uavqirl algorithms'")
-    params = _params(args.param)
+    params: dict[str, Any] = _params(args.param)
+    hp_set = _hyperparameter_set(args)
+    if hp_set is not None:  # the set's values are the base; each --param overrides one
+        params = {**hp_set.overrides(args.algorithm, args.episodes), **params}
     seed = 0 if args.seed is None else args.seed
     if args.resume is None:
         scenario = Scenario.load(args.scenario)
         if scenario.n_uavs > 1:
             from uavqirl.cli.team_train import team_train
 
-            return team_train(args, scenario, params, seed)
+            return team_train(args, scenario, params, seed,
+                              set_name=None if hp_set is None else hp_set.name)
         if args.observation != "own":
             raise ValueError(f"--observation {args.observation}: {scenario.name} has one UAV "
                              "(its observation is its own state)")
@@ -164,7 +185,10 @@ def cmd_train(args: argparse.Namespace) -> str:
             raise ValueError(f"--save {args.save}: cannot write ({err.strerror or err})"
                              ) from None
     if args.json:
-        return json_text(result.to_json_dict())
+        data = result.to_json_dict()
+        if hp_set is not None:
+            data["hyperparameter_set"] = hp_set.name
+        return json_text(data)
     scenario = result.agent.model.scenario
     last = result.checkpoints[-1] if result.checkpoints else None
     arrivals = int(np.sum(result.episode_reached))
@@ -175,6 +199,8 @@ def cmd_train(args: argparse.Namespace) -> str:
         ("seed", str(result.seed)),
         ("episodes", f"{result.episodes} this call, {result.episodes_done} in all"
                      + (f" (resumed from {args.resume})" if args.resume else "")),
+        *([] if hp_set is None else [("hyperparameter set",
+                                      f"{hp_set.name} ({hp_set.origin()})")]),
         ("hyperparameters", ", ".join(f"{k}={value_text(v)}"
                                       for k, v in result.hyperparameters.items())),
         ("agent-steps", f"{result.steps_total} in {result.wall_s:.3f} s of learning "
@@ -256,9 +282,13 @@ def add_train(sub: Any) -> None:
     p.add_argument("--seed", type=_seed, default=None,
                    help="the run's seed (default 0; with --resume the file's generator "
                         "continues, and --seed may only repeat the file's seed)")
+    p.add_argument("--hyperparameters", metavar="SET|FILE", default=None,
+                   help="start from a hyperparameter set: tuned (the defaults, annealing over "
+                        "the run), paper, a shipped set or a set file (.toml or a path); "
+                        "docs/learners.md, 'Hyperparameter sets'")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
-                   help="a hyperparameter, once each (repeatable; the rest take their "
-                        "defaults; see 'uavqirl algorithms')")
+                   help="a hyperparameter, once each (repeatable; overrides the set's value; "
+                        "the rest take their defaults; see 'uavqirl algorithms')")
     p.add_argument("--formulation", choices=FORMULATIONS, default=None,
                    help="MDP formulation (default: the scenario's [mdp], else 'paper')")
     p.add_argument("--observation", choices=OBSERVATIONS, default="own",

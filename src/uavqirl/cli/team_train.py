@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -34,9 +36,13 @@ def _refuse_single_options(args: argparse.Namespace, scenario: Scenario) -> None
                              "the same --seed: the same bits)")
 
 
-def team_train(args: argparse.Namespace, scenario: Scenario, params: dict[str, str],
-               seed: int) -> str:
-    """Train a team on ``scenario`` for ``train``'s arguments; returns the text to print."""
+def team_train(args: argparse.Namespace, scenario: Scenario, params: Mapping[str, Any],
+               seed: int, *, set_name: str | None = None) -> str:
+    """Train a team on ``scenario`` for ``train``'s arguments; returns the text to print.
+
+    ``params``: the hyperparameters given (a set's, then ``--param``'s); ``set_name``: the
+    label of the ``--hyperparameters`` set they started from, if any.
+    """
     from uavqirl.agents.team import TEAM_ALGORITHMS, train_team
     from uavqirl.experiments.runs import resolve_params
 
@@ -59,6 +65,7 @@ def team_train(args: argparse.Namespace, scenario: Scenario, params: dict[str, s
             "formulation": result.formulation, "observation": result.observation,
             "seed": seed, "episodes": args.episodes, "n_uavs": scenario.n_uavs,
             "hyperparameters": hyperparameters,
+            **({} if set_name is None else {"hyperparameter_set": set_name}),
             "episode_returns": result.returns.tolist(),
             "episode_lengths": result.lengths.tolist(),
             "episode_reached": result.reached.tolist(),
@@ -85,6 +92,7 @@ def team_train(args: argparse.Namespace, scenario: Scenario, params: dict[str, s
         ("formulation", result.formulation),
         ("seed", str(seed)),
         ("episodes", str(args.episodes)),
+        *([] if set_name is None else [("hyperparameter set", set_name)]),
         ("hyperparameters", ", ".join(f"{k}={value_text(v)}"
                                       for k, v in hyperparameters.items())),
         ("joint steps", f"{steps} in {wall_s:.3f} s with compiling and planning "
