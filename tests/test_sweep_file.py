@@ -185,6 +185,94 @@ def test_same_setting_in_two_algorithm_tables_runs_once(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
+# A hyperparameter set as the settings' base (sweep.hyperparameters)
+# ---------------------------------------------------------------------------------------------
+SET_FILE = """\
+format = "uavqirl-hyperparameter-set"
+version = 1
+name = "base"
+[hyperparameters.qirl]
+alpha = 0.002
+gamma = 0.9
+k = 0.05
+[hyperparameters.qlearning-egreedy]
+alpha = 0.4
+anneal_episodes = 7
+"""
+
+
+def test_a_set_file_is_the_base_of_the_grid_relative_to_the_sweep_file(tmp_path: Path) -> None:
+    write(tmp_path / "sets", SET_FILE, "base.toml")
+    sweep = sweep_of(tmp_path / "sweeps", with_sweep(
+        hyperparameters="../sets/base.toml",
+        algorithm=[{"name": "qirl", "grid": {"k": [0.3, 0.5]}},
+                   {"name": "qirl-grover"},
+                   {"name": "qlearning-egreedy", "grid": {"alpha": 0.6}}]))
+    qirl = {"alpha": 0.002, "alpha_schedule": "constant", "omega": 0.8, "gamma": 0.9}
+    by_algorithm: dict[str, set[tuple[tuple[str, Any], ...]]] = {}
+    for run in sweep.runs():
+        by_algorithm.setdefault(run.algorithm, set()).add(tuple(sorted(run.params)))
+    assert by_algorithm["qirl"] == {tuple(sorted({**qirl, "k": 0.3}.items())),
+                                    tuple(sorted({**qirl, "k": 0.5}.items()))}
+    # qirl-grover shares qirl's table: it takes the set's qirl values
+    assert by_algorithm["qirl-grover"] == {tuple(sorted({**qirl, "k": 0.05}.items()))}
+    # the set's anneal_episodes (7) survives; the grid's alpha overrides the set's
+    (egreedy,) = by_algorithm["qlearning-egreedy"]
+    assert dict(egreedy) == {**defaults("qlearning-egreedy"), "alpha": 0.6,
+                             "anneal_episodes": 7}
+    assert sweep.hyperparameter_set is not None
+    assert sweep.hyperparameter_set.name == "file:base"
+    info = sweep_spec_info(sweep)
+    assert info["hyperparameter_set"]["path"] == str((tmp_path / "sets" / "base.toml").resolve())
+    assert info["hyperparameter_set"]["values"]["qirl"] == {"alpha": 0.002, "gamma": 0.9,
+                                                           "k": 0.05}
+
+
+def test_the_tuned_set_anneals_over_the_sweeps_episodes(tmp_path: Path) -> None:
+    sweep = sweep_of(tmp_path, with_sweep(hyperparameters="tuned", algorithm=[
+        {"name": "qlearning-boltzmann"}, {"name": "qirl"}]))
+    settings = {a.name: dict(s) for a in sweep.algorithms for s in a.settings}
+    assert settings["qlearning-boltzmann"] == {**defaults("qlearning-boltzmann"),
+                                               "anneal_episodes": 10}
+    assert settings["qirl"] == defaults("qirl")
+    # without the key: the defaults, and no record of a set
+    plain = sweep_of(tmp_path, with_sweep(algorithm=[{"name": "qlearning-boltzmann"}]))
+    assert dict(plain.algorithms[0].settings[0]) == defaults("qlearning-boltzmann")
+    assert "hyperparameter_set" not in sweep_spec_info(plain)
+
+
+@pytest.mark.parametrize(("value", "expected"), [
+    ("fast", ['sweep.hyperparameters = "fast"', "no such set", "tuned, paper"]),
+    ("missing.toml", ['sweep.hyperparameters = "missing.toml"', "missing.toml: no such "
+                      "hyperparameter-set file"]),
+    (3, ["sweep.hyperparameters = 3: must be a hyperparameter set name"]),
+])
+def test_a_bad_set_is_refused_in_one_line(tmp_path: Path, value: Any,
+                                          expected: list[str]) -> None:
+    path = write(tmp_path, tomli_w.dumps({"sweep": with_sweep(hyperparameters=value)}))
+    with pytest.raises(SweepError) as info:
+        load_sweep(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ")
+    assert "\n" not in message
+    for fragment in expected:
+        assert fragment in message, message
+
+
+def test_a_set_without_the_learner_is_refused_naming_the_algorithm(tmp_path: Path) -> None:
+    write(tmp_path, SET_FILE, "base.toml")
+    path = write(tmp_path, tomli_w.dumps({"sweep": with_sweep(
+        hyperparameters="base.toml", algorithm=[{"name": "qlearning-boltzmann"}])}))
+    with pytest.raises(SweepError) as info:
+        load_sweep(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f'{path}: sweep.algorithm[0].name = "qlearning-boltzmann"')
+    assert "no hyperparameters for qlearning-boltzmann (the set has: qirl, " \
+           "qlearning-egreedy)" in message
+
+
+# ---------------------------------------------------------------------------------------------
 # Random samples
 # ---------------------------------------------------------------------------------------------
 def sample_of(tmp_path: Path, table: dict[str, Any], algorithm: str = "qlearning-egreedy",
@@ -691,6 +779,7 @@ def test_docs_examples_are_valid_sweep_files(tmp_path: Path) -> None:
     assert len(files) >= 2
     assert len(fragments) >= 2
     scenario_file(tmp_path / "scenarios", "dense")
+    write(tmp_path / "sets", SET_FILE, "city.toml")
     head = '[sweep]\nepisodes = 10\nseeds = 1\nscenarios = ["paper-env1"]\n'
     for i, block in enumerate(files + [head + f for f in fragments]):
         sweep = load_sweep(write(tmp_path, block, f"example{i}.toml"))

@@ -5,7 +5,8 @@ The names of the three parts, in one place (what docs/sweep.md shows):
 - the sweep file, `uavqirl.experiments.sweeps.sweepfile`: `load_sweep` reads and validates a file
   into a `Sweep` (every problem raises `SweepError`), `parse_sweep` a parsed mapping;
   `Sweep.runs` expands it; `sweep_spec_info` is what its results directory records;
-  `random_layouts` makes the random ground-user layouts it may name;
+  `random_layouts` (`uavqirl.experiments.sweeps.layouts`) makes the random ground-user layouts
+  it may name;
 - the runner, `uavqirl.experiments.sweeps.runner`: `run_specs` executes runs into a results
 directory
   (`uavqirl.experiments.storage.store`) and returns a `SweepSummary`;
@@ -16,6 +17,7 @@ directory
 from __future__ import annotations
 
 from uavqirl.experiments.storage.results import RESULT_KEYS, SERIES_KEYS, results
+from uavqirl.experiments.sweeps.layouts import random_layouts
 from uavqirl.experiments.sweeps.runner import SweepSummary, run_specs
 from uavqirl.experiments.sweeps.sweepfile import (
     ALGORITHM_KEYS,
@@ -32,7 +34,6 @@ from uavqirl.experiments.sweeps.sweepfile import (
     SweepError,
     load_sweep,
     parse_sweep,
-    random_layouts,
     sweep_spec_info,
 )
 

@@ -1,7 +1,8 @@
 """Sweep files: a TOML file (docs/sweep.md) read, validated and expanded into runs.
 
 A sweep names episodes, seeds, formulations, scenarios (presets, files, generated random
-layouts) and, per algorithm, a grid or a random sample of hyperparameters. Every run is the run
+layouts), optionally a hyperparameter set the settings start from and, per algorithm, a grid or
+a random sample of hyperparameters. Every run is the run
 ``uavqirl train`` gives for the same scenario, algorithm, seed, hyperparameters and formulation.
 
 `load_sweep` reads and validates a file into a `Sweep` (every problem raises `SweepError`, one
@@ -23,7 +24,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from uavqirl.experiments.runs import (
     DEFAULT_CHECKPOINT_EVERY,
@@ -32,6 +32,7 @@ from uavqirl.experiments.runs import (
     resolve_params,
 )
 from uavqirl.experiments.storage.store import scenario_digest
+from uavqirl.experiments.sweeps.layouts import random_layouts
 from uavqirl.experiments.team_runs import team_mismatch
 from uavqirl.model.limits import MAX_RUNS_ENV, MAX_SEED, count_runs, max_runs, seed_problem
 from uavqirl.model.scenarios.scenario import (
@@ -44,7 +45,7 @@ from uavqirl.model.scenarios.scenario import (
 )
 
 if TYPE_CHECKING:
-    from uavqirl.agents import Hyperparameter
+    from uavqirl.agents import Hyperparameter, HyperparameterSet
 
 DEFAULT_LAYOUT_BASE = "paper-env1"
 """The scenario random layouts take everything but their users from, unless ``base`` is given."""
@@ -98,6 +99,8 @@ class Sweep:
     checkpoint_every: int = DEFAULT_CHECKPOINT_EVERY
     threshold: float = DEFAULT_THRESHOLD
     raw: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    hyperparameter_set: HyperparameterSet | None = field(default=None, compare=False)
+    """The set of ``sweep.hyperparameters`` (the settings' base), None without the key."""
 
     def runs(self) -> list[RunSpec]:
         """Every run of the sweep, once each, in a stable order.
@@ -136,67 +139,10 @@ def _fingerprint(runs: Sequence[RunSpec]) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
-# Random layouts
-# ---------------------------------------------------------------------------------------------
-def random_layouts(base: Scenario, count: int, users: int, seed: int) -> list[Scenario]:
-    """``count`` layouts of ``users`` ground users placed uniformly at random in the base area.
-
-    Everything but the users comes from ``base``; each user takes the power and noise of the
-    base's first user and the bandwidth min(w_0, B / users), so that constraint (3e),
-    sum w_k <= B, holds. The noise keeps its form: a first user given ``noise_w`` passes that
-    sigma^2 on; one given ``noise_psd_dbm_hz`` (and ``noise_figure_db``) passes those on, so
-    that each user's sigma^2 follows its own bandwidth. Positions are rounded to the
-    millimetre. On a city map every user stands in a free cell (`Scenario.free_cells`): a
-    position in a blocked cell is drawn again, the blocked ones of a round in index order,
-    until none is left. Layout i draws from its own stream, ``SeedSequence([seed, i])``: it does
-    not depend on ``count``. Layout i is named ``{base.name}-random-s{seed}-u{users}-{i:03d}``.
-    """
-    if count < 0 or users < 1 or seed < 0:
-        raise ValueError(f"random_layouts: count = {count}, users = {users}, seed = {seed}: "
-                         "need count >= 0, users >= 1 and seed >= 0")
-    proto = base.users[0]
-    width = min(proto.bandwidth_hz, base.bandwidth_hz / users)
-    noise: dict[str, float] = {"noise_w": proto.noise_w}
-    if proto.noise_psd_dbm_hz is not None:
-        noise = {"noise_psd_dbm_hz": proto.noise_psd_dbm_hz}
-        if proto.noise_figure_db is not None:
-            noise["noise_figure_db"] = proto.noise_figure_db
-    data = base.to_dict()
-    out = []
-    for i in range(count):
-        rng = np.random.default_rng(np.random.SeedSequence([seed, i]))
-        xs = rng.uniform(base.x_m[0], base.x_m[1], size=users)
-        ys = rng.uniform(base.y_m[0], base.y_m[1], size=users)
-        if base.city_map is not None:  # on a city map: only in free cells
-            _redraw_blocked(base, rng, xs, ys)
-        data["name"] = f"{base.name}-random-s{seed}-u{users}-{i:03d}"
-        data["users"] = [{"position_m": [round(float(x), 3), round(float(y), 3)],
-                          "power_w": proto.power_w, **noise, "bandwidth_hz": width}
-                         for x, y in zip(xs, ys, strict=True)]
-        out.append(Scenario.from_dict(data, source=f"random layout {i} of seed {seed}"))
-    return out
-
-
-def _redraw_blocked(base: Scenario, rng: np.random.Generator, xs: NDArray[np.float64],
-                    ys: NDArray[np.float64]) -> None:
-    """Draw again, in place, the positions (rounded to the mm) that lie in a blocked cell."""
-    free = base.free_cells()
-    if not free.any():  # pragma: no cover - a scenario's start is a free cell
-        raise ValueError(f"{base.source}: the map has no free cell to place users in")
-    while True:
-        bad = [i for i, (x, y) in enumerate(zip(xs, ys, strict=True))
-               if not free[base.cell_of((round(float(x), 3), round(float(y), 3)))]]
-        if not bad:
-            return
-        xs[bad] = rng.uniform(base.x_m[0], base.x_m[1], size=len(bad))
-        ys[bad] = rng.uniform(base.y_m[0], base.y_m[1], size=len(bad))
-
-
-# ---------------------------------------------------------------------------------------------
 # Reading and validating
 # ---------------------------------------------------------------------------------------------
 SWEEP_KEYS = ("episodes", "seeds", "scenarios", "formulations", "checkpoint_every", "threshold",
-              "algorithm")
+              "hyperparameters", "algorithm")
 REQUIRED_SWEEP_KEYS = ("episodes", "seeds", "scenarios", "algorithm")
 ALGORITHM_KEYS = ("name", "grid", "random")
 RANDOM_LAYOUT_KEYS = ("random", "users", "seed", "base")
@@ -208,7 +154,7 @@ DISTRIBUTION_FORMS = "{low = A, high = B} or {low = A, high = B, log = true} or 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file (raises `SweepError`).
 
-    Relative scenario paths in it are read from the sweep file's folder.
+    Relative scenario and hyperparameter-set paths in it are read from the sweep file's folder.
     """
     path = Path(path)
     source = str(path)
@@ -232,8 +178,8 @@ def parse_sweep(data: Mapping[str, Any], source: str = "<sweep>",
                 base_dir: str | Path | None = None) -> Sweep:
     """Validate a parsed sweep mapping (the TOML structure) into a `Sweep`.
 
-    ``source`` names it in messages; relative scenario paths resolve against ``base_dir``
-    (default: the current folder).
+    ``source`` names it in messages; relative scenario and hyperparameter-set paths resolve
+    against ``base_dir`` (default: the current folder).
     """
     reader = _Reader(source, Path(base_dir if base_dir is not None else ".").resolve())
     return reader.sweep(data)
@@ -329,7 +275,8 @@ class _Reader:
             raise self.error("sweep.threshold", threshold, "must be a number in (0, 1]")
         formulations = self.formulations(sw["formulations"]) if "formulations" in sw else None
         scenarios = self.scenarios(sw["scenarios"])
-        algorithms = self.algorithms(sw["algorithm"])
+        base = self.base_set(sw["hyperparameters"]) if "hyperparameters" in sw else None
+        algorithms = self.algorithms(sw["algorithm"], base, episodes)
         wrong = team_mismatch([e.scenario for e in scenarios], [a.name for a in algorithms])
         if wrong is not None:
             i, rule = wrong
@@ -337,7 +284,7 @@ class _Reader:
         return Sweep(source=self.source, episodes=episodes, seeds=seeds,
                      formulations=formulations, scenarios=tuple(scenarios),
                      algorithms=tuple(algorithms), checkpoint_every=checkpoint_every,
-                     threshold=float(threshold), raw=data)
+                     threshold=float(threshold), raw=data, hyperparameter_set=base)
 
     def check_run_count(self, sw: Mapping[str, Any]) -> None:
         """Refuse, before expanding anything, a sweep of more than `max_runs` runs."""
@@ -437,8 +384,21 @@ class _Reader:
         return [ScenarioEntry(s, None) for s in random_layouts(base, count, users, seed)]
 
     # -- algorithms -------------------------------------------------------------------------
-    def algorithms(self, raw: Any) -> list[AlgorithmEntry]:
-        from uavqirl.agents import ALGORITHMS
+    def base_set(self, raw: Any) -> HyperparameterSet:
+        """``sweep.hyperparameters``: a set name or a set file (relative: the sweep's folder)."""
+        from uavqirl.agents import HyperparameterSetError, is_set_file, load_set
+
+        if not isinstance(raw, str) or not raw:
+            raise self.error("sweep.hyperparameters", raw, "must be a hyperparameter set name "
+                             "or a set file path (a string)")
+        try:
+            return load_set(raw, relative_to=self.base_dir if is_set_file(raw) else None)
+        except HyperparameterSetError as err:
+            raise self.error("sweep.hyperparameters", raw, str(err)) from None
+
+    def algorithms(self, raw: Any, base: HyperparameterSet | None = None, episodes: int = 1
+                   ) -> list[AlgorithmEntry]:
+        from uavqirl.agents import ALGORITHMS, HyperparameterSetError
 
         if not isinstance(raw, list) or not raw or not all(isinstance(a, dict) for a in raw):
             raise self.error("sweep.algorithm", raw, "must be one or more [[sweep.algorithm]] "
@@ -467,6 +427,13 @@ class _Reader:
                 combos = self.sample(where, name, alg["random"])
             else:
                 where, combos = prefix, [{}]
+            if base is not None:  # the set's values, then the grid's or the sample's
+                try:
+                    start = base.overrides(name, episodes)
+                except HyperparameterSetError as err:
+                    raise self.error(f"{prefix}.name", name, f"sweep.hyperparameters: {err}"
+                                     ) from None
+                combos = [{**start, **combo} for combo in combos]
             out.append(AlgorithmEntry(name, self.settings(where, name, combos)))
         return out
 
@@ -584,11 +551,14 @@ class _Reader:
 def sweep_spec_info(sweep: Sweep) -> dict[str, Any]:
     """What a sweep's results directory records about the sweep that made it (``spec.json``).
 
-    Its kind, source (the file), fingerprint, runs (how many) and the file's content.
+    Its kind, source (the file), fingerprint, runs (how many), the file's content and, where
+    it names one, its hyperparameter set (`uavqirl.agents.HyperparameterSet.to_json_dict`).
     """
     runs = sweep.runs()
+    hp_set = sweep.hyperparameter_set
     return {"kind": "sweep", "source": sweep.source, "fingerprint": _fingerprint(runs),
             "runs": len(runs), "sweep": json.loads(json.dumps(sweep.raw, default=str)),
             "scenarios": [scenario_digest(e.scenario) for e in sweep.scenarios
-                          if not e.scenario.source.startswith("random layout")]}
+                          if not e.scenario.source.startswith("random layout")],
+            **({} if hp_set is None else {"hyperparameter_set": hp_set.to_json_dict()})}
 
