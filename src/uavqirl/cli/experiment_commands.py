@@ -214,9 +214,11 @@ def add_reproduce(sub: Any) -> None:
                                      f"{DEFAULT_CHECKPOINT_EVERY}, --suite city: "
                                      f"{SUITES['city'].checkpoint_every})")
     p.add_argument("--hyperparameters", default=",".join(DEFAULT_TUNINGS),
-                   metavar="tuned|paper|paper,tuned",
-                   help="the learners' tuned defaults (default), the paper-faithful settings, "
-                        "or both side by side (docs/learners.md)")
+                   metavar="SET[,SET...]",
+                   help="the hyperparameter sets, comma-separated, each once, side by side: "
+                        "tuned (the learners' defaults, the default), paper (the "
+                        "paper-faithful settings), a shipped set or a set file (.toml or a "
+                        "path); docs/learners.md, 'Hyperparameter sets'")
     p.add_argument("--force", action="store_true", help="replace an existing results folder")
     p.add_argument("--resume", action="store_true",
                    help="finish an interrupted run (or rebuild a finished one's report)")

@@ -26,7 +26,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uavqirl.experiments.runs import (
     RunSpec,
@@ -48,6 +48,9 @@ from uavqirl.studies.suites import (
 )
 from uavqirl.studies.tables import optima_rows, run_tables, write_parquet
 
+if TYPE_CHECKING:
+    from uavqirl.agents import HyperparameterSet
+
 SCENARIOS: tuple[str, ...] = SUITES[DEFAULT_SUITE].scenarios
 FORMULATIONS: tuple[str, ...] = ("paper", "arrive")
 DEFAULT_SEEDS = 20
@@ -57,8 +60,10 @@ QUICK_EPISODES = 500
 DEFAULT_CHECKPOINT_EVERY = 10
 """A reproduction measures the greedy policy every 10 episodes (a sweep's default is 50)."""
 TUNINGS: tuple[str, ...] = TUNING_ORDER
-"""The hyperparameter sets a reproduction runs: the learners' defaults (``tuned``, from
-benchmarks/tuning.py) and the paper-faithful ones (``paper``: `Agent.paper_hyperparameters`)."""
+"""The built-in hyperparameter sets: the learners' defaults (``tuned``, from
+benchmarks/tuning.py) and the paper-faithful ones (``paper``: `Agent.paper_hyperparameters`).
+Beside them a reproduction runs any set `uavqirl.agents.load_set` reads: a shipped set by name,
+or a set file (docs/learners.md, "Hyperparameter sets")."""
 DEFAULT_TUNINGS: tuple[str, ...] = (DEFAULT_TUNING,)
 DEFAULT_OUT = "results/reproduce"
 OUTPUT_FOLDERS = ("figures", "scenarios")
@@ -82,7 +87,10 @@ class ReproduceConfig:
     With seeds 0 .. ``seeds`` - 1, for ``episodes`` episodes each (default hyperparameters;
     Q-learning anneals over the run). ``scenarios`` are preset names, TOML file paths or
     `Scenario` objects (their names must differ); ``suite`` (`uavqirl.studies.suites`) names
-    the world they come from (`make` takes the suite's scenarios).
+    the world they come from (`make` takes the suite's scenarios). ``tunings`` are the
+    hyperparameter sets, as given: references `uavqirl.agents.load_set` reads (``tuned``,
+    ``paper``, a shipped set's name, a set file); the tables label each by its set's ``name``
+    (`label`).
     """
 
     seeds: int = DEFAULT_SEEDS
@@ -95,12 +103,36 @@ class ReproduceConfig:
     suite: str = DEFAULT_SUITE
 
     def __post_init__(self) -> None:
-        """Refuse an unknown suite or tuning, a repeated tuning, a checkpoint interval below 1."""
+        """Refuse an unknown suite or tuning, a repeated tuning, a checkpoint interval below 1.
+
+        Every set is read here (a file once: `hyperparameter_set` keeps it); a bad one, a file
+        without values for one of the algorithms, or two sets of the same label are refused
+        in one line.
+        """
+        from uavqirl.agents import ALGORITHMS, load_set
+
         get_suite(self.suite)
-        if not self.tunings or any(t not in TUNINGS for t in self.tunings) \
-                or len(set(self.tunings)) != len(self.tunings):
-            raise ValueError(f"--hyperparameters {','.join(self.tunings)}: one or both of "
-                             f"{', '.join(TUNINGS)}, comma-separated, each once")
+        given = ",".join(self.tunings)
+        if not self.tunings or len(set(self.tunings)) != len(self.tunings):
+            raise ValueError(f"--hyperparameters {given}: {', '.join(TUNINGS)}, shipped sets "
+                             "or set files, comma-separated, each once")
+        sets = {}
+        try:
+            for ref in self.tunings:
+                sets[ref] = hp_set = load_set(ref)
+                if hp_set.kind == "file":
+                    for algorithm in self.algorithms:
+                        if algorithm in ALGORITHMS:
+                            hp_set.values_for(algorithm)
+        except ValueError as err:
+            raise ValueError(f"--hyperparameters {given}: {err}") from None
+        labels = [s.name for s in sets.values()]
+        for i, label in enumerate(labels):
+            if label in labels[:i]:
+                raise ValueError(f"--hyperparameters {given}: two sets are labelled {label} "
+                                 "(the label is a file's name key, else its stem: give one "
+                                 "file another name)")
+        object.__setattr__(self, "_sets", sets)
         if isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, int) \
                 or self.checkpoint_every < 1:
             raise ValueError(f"--checkpoint-every {self.checkpoint_every}: must be an integer "
@@ -113,7 +145,8 @@ class ReproduceConfig:
              suite: str = DEFAULT_SUITE) -> ReproduceConfig:
         """The default configuration, or the quick one, with explicit overrides.
 
-        ``tunings``: a sequence of `TUNINGS` or their comma-separated text (``"paper,tuned"``);
+        ``tunings``: a sequence of set references (`TUNINGS`, shipped sets, set files) or
+        their comma-separated text (``"paper,tuned"``, ``"tuned,my-sets/city.toml"``);
         ``suite``: the scenarios are the suite's (`uavqirl.studies.suites.SUITES`), and so are
         the episodes and the checkpoint interval where the suite sets them and the call does
         not (a city grid needs more episodes than the paper's).
@@ -159,19 +192,35 @@ class ReproduceConfig:
                      f"--episodes {self.episodes}",
                      f"each run's per-episode arrays ({self.episodes} episodes)")
 
+    def hyperparameter_set(self, tuning: str = DEFAULT_TUNING) -> HyperparameterSet:
+        """The set ``tuning`` names (`uavqirl.agents.load_set`; one of ``tunings``: read once)."""
+        from uavqirl.agents import load_set
+
+        known: dict[str, HyperparameterSet] = self.__dict__.get("_sets", {})
+        return known[tuning] if tuning in known else load_set(tuning)
+
+    def label(self, tuning: str) -> str:
+        """What the tables' ``tuning`` column shows for ``tuning``: its set's name.
+
+        ``tuned`` and ``paper`` as they are, a shipped set by its name, a file by ``file:`` and
+        its ``name`` key (else its stem).
+        """
+        return self.hyperparameter_set(tuning).name
+
     def overrides(self, algorithm: str, tuning: str = DEFAULT_TUNING) -> dict[str, Any]:
         """What a run of ``algorithm`` changes from its defaults under ``tuning``.
 
-        ``paper``: the learner's `paper_hyperparameters`; under both, a learner that anneals
-        anneals over the whole run (``anneal_episodes`` = the episodes).
+        `uavqirl.agents.HyperparameterSet.overrides` at this reproduction's episodes:
+        ``paper``: the learner's `paper_hyperparameters`; under both built-in sets a learner
+        that anneals anneals over the whole run (``anneal_episodes`` = the episodes); a file:
+        its values for the learner as given (a tuned ``anneal_episodes`` is kept).
         """
-        from uavqirl.agents import get_algorithm
+        return self.hyperparameter_set(tuning).overrides(algorithm, self.episodes)
 
-        cls = get_algorithm(algorithm)
-        out = dict(cls.paper_hyperparameters) if tuning == "paper" else {}
-        if "anneal_episodes" in {h.name for h in cls.hyperparameters}:
-            out["anneal_episodes"] = self.episodes
-        return out
+    def set_records(self) -> dict[str, dict[str, Any]]:
+        """What each set was, by label: its reference, name, kind, file, values, provenance."""
+        return {self.label(t): {"reference": t, **self.hyperparameter_set(t).to_json_dict()}
+                for t in self.tunings}
 
     def hyperparameters(self, tuning: str | None = None) -> dict[str, dict[str, Any]]:
         """Every hyperparameter of every algorithm under ``tuning`` (default: the first)."""
@@ -202,8 +251,9 @@ class ReproduceConfig:
         return out
 
     def tuned_runs(self) -> list[tuple[str, RunSpec]]:
-        """Every (tuning, run) of the reproduction, in the tables' order.
+        """Every (tuning's label, run) of the reproduction, in the tables' order.
 
+        The label is the set's name (`label`), what the tables' ``tuning`` column shows.
         QiRL's first seed saves its policy (for the policy map) under the first tuning. Where
         a learner's paper-faithful set equals its defaults, both tunings name the same run (one
         run id), which runs once and appears under each tuning in the tables.
@@ -212,11 +262,12 @@ class ReproduceConfig:
         sources = self.sources()
         for tuning in self.tunings:
             params = {a: resolve_params(a, self.overrides(a, tuning)) for a in self.algorithms}
+            label = self.label(tuning)
             for src in sources:
                 for formulation in self.formulations:
                     for algorithm in self.algorithms:
                         for seed in range(self.seeds):
-                            out.append((tuning, RunSpec(
+                            out.append((label, RunSpec(
                                 algorithm=algorithm, scenario=src.scenario,
                                 formulation=formulation, seed=seed, episodes=self.episodes,
                                 params=params[algorithm], scenario_path=src.path,
@@ -254,12 +305,18 @@ class ReproduceConfig:
 
 
 def spec_info(config: ReproduceConfig, runs: Sequence[RunSpec]) -> dict[str, Any]:
-    """What the results directory records about the reproduction that made it (spec.json)."""
+    """What the results directory records about the reproduction that made it (spec.json).
+
+    With a set other than ``tuned`` and ``paper``, also what each set was
+    (`ReproduceConfig.set_records`, key ``hyperparameter_sets``).
+    """
     ids = sorted(r.run_id for r in runs)
+    files = any(config.hyperparameter_set(t).kind == "file" for t in config.tunings)
     return {
         "kind": "reproduce",
         "source": config.command(),
         "fingerprint": hashlib.sha256("\n".join(ids).encode()).hexdigest()[:24],
+        **({"hyperparameter_sets": config.set_records()} if files else {}),
     }
 
 
@@ -393,8 +450,10 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
         "seeds": list(range(config.seeds)),
         "episodes": config.episodes,
         "hyperparameters": config.hyperparameters(),
-        "tunings": list(config.tunings),
-        "hyperparameters_by_tuning": {t: config.hyperparameters(t) for t in config.tunings},
+        "tunings": [config.label(t) for t in config.tunings],
+        "hyperparameters_by_tuning": {config.label(t): config.hyperparameters(t)
+                                      for t in config.tunings},
+        "hyperparameter_sets": config.set_records(),
         "checkpoint_every": config.checkpoint_every,
         "algorithms": list(config.algorithms),
         "scenarios": [s.scenario.name for s in sources],

@@ -260,7 +260,7 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
     verdicts_section(doc, records, alpha=alpha, rules=claim_rules(threshold, alpha, confidence),
                      threshold=threshold)
     threshold_sweep_section(doc, records, thresholds)
-    tuning_section(doc, t, records, threshold)
+    tuning_section(doc, t, records, threshold, data.meta.get("hyperparameter_sets"))
     worlds_section(doc, data, t, records, threshold)
 
     doc.h(2, "Results")

@@ -25,7 +25,7 @@ from uavqirl.reporting.document import Document
 from uavqirl.reporting.judgement.claims import CLAIMS, FINAL_QUALITY, SPEED_CLAIMS
 from uavqirl.reporting.judgement.verdicts import OUR_METRIC, PAPER_METRIC, find_record
 from uavqirl.reporting.numbers.data import ReportData, ReportTables, scenario_of
-from uavqirl.reporting.numbers.frames import DEFAULT_TUNING, of_tuning
+from uavqirl.reporting.numbers.frames import DEFAULT_TUNING, of_tuning, tunings
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms
 
 __all__ = ["TWINS_KEY", "field_shape", "quality_floors", "radio_text", "worlds_section"]
@@ -83,7 +83,7 @@ def quality_floors(t: ReportTables, scenario: Scenario, low: float) -> dict[str,
 
 def _median_quality(t: ReportTables, algorithm: str, scenario: str, formulation: str
                     ) -> float | None:
-    runs = of_tuning(t.runs, DEFAULT_TUNING)
+    runs = of_tuning(t.runs)  # the first hyperparameter set ("tuned" where present)
     q = runs[(runs["algorithm"] == algorithm) & (runs["scenario"] == scenario)
              & (runs["formulation"] == formulation)]["quality"]
     return float(np.median(q)) if len(q) else None
@@ -94,10 +94,10 @@ def _q(value: float | None) -> str:
 
 
 def _headline(records: Sequence[Mapping[str, Any]], scenario: str, formulation: str,
-              threshold: float) -> dict[tuple[str, str], str]:
-    """The headline verdicts of one setting (default tuning): (claim, metric) -> verdict."""
+              threshold: float, tuning: str = DEFAULT_TUNING) -> dict[tuple[str, str], str]:
+    """The headline verdicts of one setting under one tuning: (claim, metric) -> verdict."""
     out = {}
-    setting = (scenario, formulation, DEFAULT_TUNING)
+    setting = (scenario, formulation, tuning)
     for claim in CLAIMS:
         metrics = (PAPER_METRIC, OUR_METRIC) if claim in SPEED_CLAIMS else (FINAL_QUALITY,)
         for metric in metrics:
@@ -150,6 +150,8 @@ def worlds_section(doc: Document, data: ReportData, t: ReportTables,
 
     algorithms = ordered_algorithms(t.runs["algorithm"].unique())
     formulations = list(dict.fromkeys(t.runs["formulation"]))
+    several = len(tunings(t.runs)) > 1
+    first = tunings(t.runs)[0]  # the set the section shows ("tuned" where present)
     rows = []
     for s, w in pairs:
         for f in formulations:
@@ -159,7 +161,8 @@ def worlds_section(doc: Document, data: ReportData, t: ReportTables,
                 cells.append(f"{_q(mine)} ({_q(theirs)})")
             rows.append([f"{s} · {f}", *cells])
     doc.table(["setting", *[algorithm_label(a) for a in algorithms]], rows)
-    doc.p("Median final quality over the seeds, the twin's in parentheses.")
+    doc.p("Median final quality over the seeds, the twin's in parentheses"
+          + (f"; here and below, of the hyperparameter set `{first}`." if several else "."))
 
     keys = [(c, m) for c in CLAIMS
             for m in ((PAPER_METRIC, OUR_METRIC) if c in SPEED_CLAIMS else (FINAL_QUALITY,))]
@@ -167,8 +170,8 @@ def worlds_section(doc: Document, data: ReportData, t: ReportTables,
     changed = total = 0
     for s, w in pairs:
         for f in formulations:
-            own = _headline(records, s, f, threshold)
-            twin = _headline(records, w, f, threshold)
+            own = _headline(records, s, f, threshold, first)
+            twin = _headline(records, w, f, threshold, first)
             cells = []
             for key in keys:
                 verdict, other = own.get(key), twin.get(key)

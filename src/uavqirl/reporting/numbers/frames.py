@@ -2,9 +2,10 @@
 
 The report and the figures take the runner's tables as DataFrames, pyarrow Tables or mappings
 of columns (`as_frame`); trajectories and per-user rates are JSON strings in the Parquet files
-(`parse_json`, `as_trajectory`). A run's hyperparameter set is its ``tuning`` ("tuned" or
-"paper"; a table without the column is all "tuned"): `tunings` lists a table's, `of_tuning`
-keeps one, so that no figure mixes two.
+(`parse_json`, `as_trajectory`). A run's hyperparameter set is its ``tuning``, the set's name
+(`uavqirl.agents.HyperparameterSet.name`: "tuned", "paper", a shipped set's name such as
+"city", or "file:NAME" for a set file; a table without the column is all "tuned"): `tunings`
+lists a table's, `of_tuning` keeps one, so that no figure mixes two.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ __all__ = ["DEFAULT_TUNING", "TUNING_ORDER", "as_frame", "as_trajectory", "of_tu
 DEFAULT_TUNING = "tuned"
 """The tuning of every row of a table that has no ``tuning`` column."""
 TUNING_ORDER = ("tuned", "paper")
-"""The report's order of the hyperparameter sets (others after them, sorted)."""
+"""The report's order of the hyperparameter sets (others, shipped sets and files, after them,
+sorted by name)."""
 
 
 def as_frame(table: Any, columns: Sequence[str] = (), name: str = "table") -> pd.DataFrame:
