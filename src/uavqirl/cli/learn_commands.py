@@ -54,8 +54,8 @@ def cmd_algorithms(args: argparse.Namespace) -> str:
             if h.doc:
                 lines += wrap_lines(h.doc, "      ", "      ")
         lines.append("")
-    lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid; start "
-                 "from a set with --hyperparameters SET|FILE")
+    lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid; start")
+    lines.append("from a hyperparameter set with --hyperparameters SET|FILE (docs/learners.md)")
     return "\n".join(lines) + "\n"
 
 
