@@ -219,7 +219,8 @@ def set_names() -> tuple[str, ...]:
     """The sets known by name: ``tuned``, ``paper``, then the shipped ones, sorted.
 
     A shipped set is a TOML file of the package's ``uavqirl/agents/sets/`` folder, named by its
-    stem (``city.toml``: ``city``).
+    stem (``city.toml``: ``city``); a file named like a built-in set (``tuned.toml``) is
+    ignored.
     """
     return (*BUILT_IN_SETS, *_shipped())
 
@@ -248,7 +249,10 @@ def load_set(ref: str, *, relative_to: str | Path | None = None) -> Hyperparamet
     Returns
     -------
     HyperparameterSet
-        The set, its values validated.
+        The set, its values validated. Its ``name``, what the results' ``tuning`` column
+        shows: ``tuned``, ``paper``, a shipped set's name (loaded by that name), and for a file
+        loaded by its path ``file:`` and the file's ``name`` key, else its stem
+        (``file:mymap``).
 
     Raises
     ------
