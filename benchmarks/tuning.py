@@ -12,18 +12,27 @@ previous defaults (`PREVIOUS`) a factor ``SPREAD`` = 10^0.5 apart, in the value 
 digits. Everything else keeps the previous defaults (anneal_episodes = ``--episodes``, as
 ``uavqirl reproduce`` sets it).
 
-**Objective (one for all).** A run's final quality is its greedy quality at the last checkpoint
-(`uavqirl.model.objectives.quality`). A configuration's objective is the mean over the layouts
-and both formulations of the median over the seeds of the final quality. The best objective
-wins; within ``TIE`` = 0.005 of it, the fastest (`best`): the smallest median over all its runs
-of ``greedy_episodes`` at ``THRESHOLD`` = 0.9 (checkpoints every ``CHECKPOINT_EVERY`` = 10;
-never = +inf), then the larger objective. Speed is reported both ways, ``greedy_episodes`` and
+**Objective (one for all, and the tuner's).** `uavqirl tune`'s objective and tie rule, defined
+once in `uavqirl.studies.tuning.objective`: a run's final quality is its greedy quality at the
+last checkpoint (`uavqirl.model.objectives.quality`); a configuration's objective is the mean
+over the layouts and both formulations of the median over the seeds of the final quality. The
+best objective wins; within ``TIE`` = 0.005 of it, the fastest (`best`): the smallest median
+over all its runs of ``greedy_episodes`` at ``THRESHOLD`` = 0.9 (checkpoints every
+``CHECKPOINT_EVERY`` = 10; never = +inf), then the larger objective.
+
+**The engine.** The grid is one Optuna study per learner (``grid/LEARNER``) with a grid sampler
+over the 27 points, in the storage ``--storage`` (SQLite by default); each trial evaluates its
+configuration on every training layout with the tuner's `uavqirl.studies.tuning.trials.
+run_setting` (each run exactly ``uavqirl train``'s) and keeps the per-layout rows as a user
+attribute. The other evaluations (held back, paper-faithful, the defaults) are kept as the
+study's user attributes. Workers (``--processes``) share a study; an interrupted grid resumes
+with the points not finished. Speed is reported both ways, ``greedy_episodes`` and
 ``behaviour_episodes`` (`uavqirl.model.objectives`).
 
 **Held-back check.** The winner and the previous defaults run on the held-back layouts, ranked
 by the same rule; the winner becomes the default only if it ranks first there too.
 
-Usage (nice it: it keeps two cores busy; it resumes from its results file)::
+Usage (nice it: it keeps two cores busy; it resumes from its storage)::
 
     nice -n 10 .venv/bin/python benchmarks/tuning.py --grid                # all three learners
     nice -n 10 .venv/bin/python benchmarks/tuning.py --heldout             # chosen vs previous
@@ -32,13 +41,13 @@ Usage (nice it: it keeps two cores busy; it resumes from its results file)::
     .venv/bin/python benchmarks/tuning.py --summarise
     .venv/bin/python benchmarks/tuning.py --record benchmarks/tuning_record.json
 
-Each finished (learner, configuration, layout) is one JSON line of ``--results`` (default
-``/tmp/uavqirl-tuning/fair.jsonl``); progress goes to ``--log``.
+The store defaults to ``sqlite:////tmp/uavqirl-tuning/grid.db``; progress goes to ``--log``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import multiprocessing as mp
@@ -50,13 +59,21 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import optuna
+
 from references import references  # benchmarks/references.py
 from uavqirl.agents import get_algorithm
-from uavqirl.agents.training import train_with_greedy_cells, warm_up
+from uavqirl.agents.training import warm_up
 from uavqirl.experiments.sweeps.sweep import random_layouts
 from uavqirl.model import objectives
 from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.studies.robustness import spread as robustness_spread
+from uavqirl.studies.tuning.objective import THRESHOLD, TIE, RunScore
+from uavqirl.studies.tuning.objective import best as tuning_best
+from uavqirl.studies.tuning.objective import objective as tuning_objective
+from uavqirl.studies.tuning.objective import speed as tuning_speed
+from uavqirl.studies.tuning.studies import open_storage, quiet_optuna
+from uavqirl.studies.tuning.trials import Runs, run_setting
 
 FORMULATIONS = ("paper", "arrive")
 LEARNERS = ("qirl", "qlearning-egreedy", "qlearning-boltzmann")
@@ -64,8 +81,6 @@ SHARES = {"qirl-grover": "qirl"}  # same hyperparameter specs: tuned once
 SEEDS = (0, 1, 2, 3, 4, 5)
 EPISODES = 2000
 CHECKPOINT_EVERY = 10
-THRESHOLD = 0.9
-TIE = 0.005
 SPREAD = 10 ** 0.5
 GAMMAS = (0.95, 0.99, 1.0)
 N_CONFIGURATIONS = 27
@@ -180,20 +195,17 @@ def layout_records(name: str) -> list[dict[str, Any]]:
 
 
 # ---------------------------------------------------------------------------------------------
-# One job: a configuration on one layout, every seed under both formulations
+# One evaluation: a configuration on a layout set, every seed under both formulations, run by
+# the tuner's engine (`uavqirl.studies.tuning.trials.run_setting`)
 # ---------------------------------------------------------------------------------------------
-def run_one(scenario: Scenario, learner: str, params: dict[str, Any], formulation: str,
-            seed: int, episodes: int) -> dict[str, Any]:
-    """One training run as `uavqirl.train` does it, with its final quality and speed."""
-    result = train_with_greedy_cells(scenario, learner, episodes, seed, params, formulation,
-                                     CHECKPOINT_EVERY, greedy_trajectory=False)[0]
-    cps = result.checkpoints
-    ep = [c["episode"] for c in cps]
-    q = [c["quality"] for c in cps]
+def run_figures(scenario: Scenario, formulation: str, seed: int,
+                checkpoints: list[dict[str, Any]], returns: Any) -> dict[str, Any]:
+    """One run's figures: its final quality and both metrics' speed (the record's columns)."""
+    ep = [c["episode"] for c in checkpoints]
+    q = [c["quality"] for c in checkpoints]
     optimum = references(scenario)[f"return_{formulation}"]
-    returns = result.episode_returns
     return {
-        "seed": seed, "quality": q[-1], "arrived": bool(cps[-1]["reached"]),
+        "seed": seed, "quality": q[-1], "arrived": bool(checkpoints[-1]["reached"]),
         "greedy_episodes": objectives.greedy_episodes(ep, q, THRESHOLD),
         "greedy_sustained_episodes": objectives.greedy_sustained_episodes(ep, q, THRESHOLD),
         "behaviour_episodes": objectives.behaviour_episodes(returns, optimum, THRESHOLD),
@@ -202,37 +214,32 @@ def run_one(scenario: Scenario, learner: str, params: dict[str, Any], formulatio
     }
 
 
-def task(job: tuple[str, str, int, tuple[tuple[str, Any], ...], tuple[int, ...], int]
-         ) -> dict[str, Any]:
-    """A worker's unit: one configuration on one layout, all seeds, both formulations."""
-    learner, set_name, index, params_t, seeds, episodes = job
-    scenario = layout_set(set_name)[index]
-    params = dict(params_t)
+def evaluate(learner: str, set_name: str, params: dict[str, Any], seeds: Sequence[int],
+             episodes: int) -> list[dict[str, Any]]:
+    """The rows (one per layout, in order) of a configuration on a layout set."""
+    layouts = layout_set(set_name)
+    runs = Runs(layouts, FORMULATIONS, tuple(seeds), episodes, CHECKPOINT_EVERY, 1)
     start = time.perf_counter()
-    out: dict[str, Any] = {"learner": learner, "set": set_name, "layout": index,
-                           "scenario": scenario.name, "params": params, "episodes": episodes,
-                           "seeds": list(seeds), "checkpoint_every": CHECKPOINT_EVERY,
-                           "threshold": THRESHOLD}
-    for f in FORMULATIONS:
-        out[f] = [run_one(scenario, learner, params, f, s, episodes) for s in seeds]
-    out["wall_s"] = time.perf_counter() - start
-    return out
+    outcome = run_setting(learner, params, runs, describe=run_figures)
+    wall = time.perf_counter() - start
+    per = len(FORMULATIONS) * len(seeds)  # the runs are scenario-major, then formulation
+    rows = []
+    for i, sc in enumerate(layouts):
+        mine = outcome.details[i * per:(i + 1) * per]
+        row: dict[str, Any] = {"learner": learner, "set": set_name, "layout": i,
+                               "scenario": sc.name, "params": params, "episodes": episodes,
+                               "seeds": list(seeds), "checkpoint_every": CHECKPOINT_EVERY,
+                               "threshold": THRESHOLD, "wall_s": wall / len(layouts)}
+        for j, f in enumerate(FORMULATIONS):
+            row[f] = mine[j * len(seeds):(j + 1) * len(seeds)]
+        rows.append(row)
+    return rows
 
 
-def _init_worker() -> None:
-    warm_up()
-
-
-def job_key(learner: str, set_name: str, index: int, params: dict[str, Any],
-            seeds: Sequence[int], episodes: int) -> str:
-    """What identifies a job's row in the results file."""
-    return json.dumps([learner, set_name, index, sorted(params.items()), list(seeds), episodes])
-
-
-def row_key(row: dict[str, Any]) -> str:
-    """`job_key` of a results row."""
-    return job_key(row["learner"], row["set"], row["layout"], row["params"], row["seeds"],
-                   row["episodes"])
+def job_key(learner: str, set_name: str, params: dict[str, Any], seeds: Sequence[int],
+            episodes: int) -> str:
+    """What identifies an evaluation's rows in the store."""
+    return json.dumps([learner, set_name, sorted(params.items()), list(seeds), episodes])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -242,24 +249,25 @@ def _median_or_inf(values: Iterable[int | None]) -> float:
     return float(statistics.median(math.inf if v is None else v for v in values))
 
 
+def run_scores(rows: list[dict[str, Any]]) -> list[RunScore]:
+    """The rows' runs as the tuner's objective reads them."""
+    return [RunScore(row["scenario"], f, r["seed"], r["quality"], r["greedy_episodes"],
+                     r["arrived"]) for row in rows for f in FORMULATIONS for r in row[f]]
+
+
 def score(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """A configuration's figures over its rows (one per layout, in layout order).
 
-    ``objective``: the mean over layouts and formulations of the median final quality over the
-    seeds; ``speed``: the median over all runs of ``greedy_episodes`` (+inf = never); per
+    ``objective`` and ``speed``: the tuner's (`uavqirl.studies.tuning.objective`); per
     formulation the mean of the per-layout medians, the medians over all runs of the four
     convergence figures (+inf where more than half never reach), the share of runs reaching
     each, the share of arriving greedy flights, and the per-layout medians.
     """
     rows = sorted(rows, key=lambda r: r["layout"])
     out: dict[str, Any] = {"layouts": len(rows), "runs": 0}
-    medians: list[float] = []
-    all_greedy: list[int | None] = []
     for f in FORMULATIONS:
         runs = [r for row in rows for r in row[f]]
         per_layout = [float(statistics.median(r["quality"] for r in row[f])) for row in rows]
-        medians.extend(per_layout)
-        all_greedy.extend(r["greedy_episodes"] for r in runs)
         out["runs"] += len(runs)
         figures: dict[str, Any] = {"quality": statistics.fmean(per_layout),
                                    "per_layout_quality": per_layout,
@@ -269,31 +277,132 @@ def score(rows: list[dict[str, Any]]) -> dict[str, Any]:
             figures[key] = _median_or_inf(r[key] for r in runs)
             figures[f"{key}_reached"] = sum(r[key] is not None for r in runs) / len(runs)
         out[f] = figures
-    out["objective"] = statistics.fmean(medians)
-    out["speed"] = _median_or_inf(all_greedy)
+    scores = run_scores(rows)
+    out["objective"] = tuning_objective(scores)
+    out["speed"] = tuning_speed(scores)
     return out
 
 
 def best(scores: Sequence[dict[str, Any]]) -> int:
-    """The index of the winner: best objective; within `TIE` of it, the fastest, then the best."""
-    top = max(s["objective"] for s in scores)
-    tied = [i for i, s in enumerate(scores) if s["objective"] >= top - TIE]
-    return min(tied, key=lambda i: (scores[i]["speed"], -scores[i]["objective"], i))
+    """The index of the winner by the tuner's tie rule (`uavqirl.studies.tuning.objective`)."""
+    return tuning_best([(s["objective"], s["speed"]) for s in scores])
 
 
 # ---------------------------------------------------------------------------------------------
-# Running
+# Running: the grid is an Optuna study per learner with a grid sampler; the other evaluations
+# (held back, paper-faithful, the current defaults) are kept in the same storage
 # ---------------------------------------------------------------------------------------------
-def read_rows(path: Path) -> list[dict[str, Any]]:
-    """The results file's rows (none if it does not exist), the last copy of each job."""
-    if not path.exists():
-        return []
-    rows = {}
-    for line in path.read_text(encoding="utf-8").splitlines():
-        if line.strip():
-            row = json.loads(line)
-            rows[row_key(row)] = row
-    return list(rows.values())
+def grid_name(learner: str) -> str:
+    return f"grid/{learner}"
+
+
+def _open(storage: str, learner: str, create: bool) -> optuna.Study:
+    space = {k: list(v) for k, v in search_space(learner).items()}
+    sampler = optuna.samplers.GridSampler(space, seed=0)
+    with quiet_optuna():
+        if create:
+            return optuna.create_study(study_name=grid_name(learner),
+                                       storage=open_storage(storage), sampler=sampler,
+                                       direction="maximize", load_if_exists=True)
+        return optuna.load_study(study_name=grid_name(learner), storage=open_storage(storage),
+                                 sampler=sampler)
+
+
+def grid_worker(job: tuple[str, str, tuple[int, ...], int]) -> str:
+    """A worker process: one learner's grid study, its grid sampler's points one by one.
+
+    One process per study (the grid sampler takes the points not yet visited; a point a killed
+    run left running is failed by its heartbeat and run again).
+    """
+    storage, learner, seeds, episodes = job
+    warm_up()
+    study = _open(storage, learner, create=True)
+    keys = list(search_space(learner))
+    configs = {tuple(c[k] for k in keys): c for c in configurations(learner, episodes)}
+
+    def objective(trial: optuna.Trial) -> float:
+        point = tuple(trial.suggest_categorical(k, list(v))
+                      for k, v in search_space(learner).items())
+        rows = evaluate(learner, "train", configs[point], seeds, episodes)
+        trial.set_user_attr("rows", rows)
+        return float(score(rows)["objective"])
+
+    with quiet_optuna():
+        done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+        if done < N_CONFIGURATIONS:
+            study.optimize(objective, n_trials=N_CONFIGURATIONS - done)
+    return learner
+
+
+def run_grid(storage: str, learners: Sequence[str], seeds: tuple[int, ...], episodes: int,
+             processes: int, say: Any) -> None:
+    """Every learner's 27 configurations on the training layouts, a process per learner."""
+    say(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} grids of {', '.join(learners)}, "
+        f"{min(processes, len(learners))} processes")
+    start = time.perf_counter()
+    jobs = [(storage, learner, seeds, episodes) for learner in learners]
+    for learner in learners:
+        _open(storage, learner, create=True)  # made here: the workers do not race to make it
+    if processes > 1:
+        with mp.get_context("spawn").Pool(min(processes, len(learners))) as pool:
+            for name in pool.imap_unordered(grid_worker, jobs):
+                say(f"  {name} done, {time.perf_counter() - start:.0f} s")
+    else:
+        for job in jobs:
+            say(f"  {grid_worker(job)} done, {time.perf_counter() - start:.0f} s")
+
+
+def _evaluation(job: tuple[str, str, dict[str, Any], tuple[int, ...], int]
+                ) -> tuple[str, list[dict[str, Any]]]:
+    learner, set_name, params, seeds, episodes = job
+    warm_up()
+    return job_key(learner, set_name, params, seeds, episodes), evaluate(
+        learner, set_name, params, seeds, episodes)
+
+
+def run_evaluations(storage: str, jobs: list[tuple[str, str, dict[str, Any], tuple[int, ...],
+                                                  int]], processes: int, say: Any) -> None:
+    """Evaluations outside the grid, kept as user attributes of the learner's study."""
+    todo = []
+    for job in jobs:
+        study = _open(storage, job[0], create=True)
+        if f"rows:{job_key(*job)}" not in study.user_attrs:
+            todo.append(job)
+    say(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {len(todo)} evaluations to run "
+        f"({len(jobs) - len(todo)} already done), {processes} processes")
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(processes) if processes > 1 else contextlib.nullcontext() as pool:
+        results = pool.imap_unordered(_evaluation, todo) if pool else map(_evaluation, todo)
+        for key, rows in results:
+            learner = rows[0]["learner"]
+            with quiet_optuna():
+                _open(storage, learner, create=True).set_user_attr(f"rows:{key}", rows)
+
+
+def read_rows(storage: str) -> list[dict[str, Any]]:
+    """Every finished evaluation's rows in the store (none for a learner not started).
+
+    A grid point two workers happened to run both is read once (the first trial's rows).
+    """
+    out: list[dict[str, Any]] = []
+    for learner in LEARNERS:
+        try:
+            study = _open(storage, learner, create=False)
+        except KeyError:
+            continue
+        with quiet_optuna():
+            for t in study.get_trials(deepcopy=False,
+                                      states=(optuna.trial.TrialState.COMPLETE,)):
+                out.extend(t.user_attrs["rows"])
+            for key, rows in study.user_attrs.items():
+                if key.startswith("rows:"):
+                    out.extend(rows)
+    seen: dict[tuple[str, int], dict[str, Any]] = {}
+    for row in out:
+        key = (job_key(row["learner"], row["set"], row["params"], row["seeds"],
+                       row["episodes"]), row["layout"])
+        seen.setdefault(key, row)
+    return list(seen.values())
 
 
 def rows_of(rows: list[dict[str, Any]], learner: str, set_name: str, params: dict[str, Any],
@@ -317,37 +426,6 @@ def chosen_of(rows: list[dict[str, Any]], learner: str, episodes: int,
                              "layouts: run --grid first")
         scores.append(score(mine))
     return configs, scores, best(scores)
-
-
-def run_jobs(jobs: list[tuple[Any, ...]], results: Path, processes: int, say: Any) -> None:
-    """Run the jobs not yet in ``results``, appending one line each."""
-    done = {row_key(r) for r in read_rows(results)}
-    todo = [j for j in jobs if job_key(j[0], j[1], j[2], dict(j[3]), j[4], j[5]) not in done]
-    say(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {len(todo)} jobs to run "
-        f"({len(jobs) - len(todo)} already done), {processes} processes")
-    start = time.perf_counter()
-    with results.open("a", encoding="utf-8") as fh:
-        if processes > 1:
-            with mp.get_context("spawn").Pool(processes, initializer=_init_worker) as pool:
-                _collect(pool.imap_unordered(task, todo), len(todo), fh, say, start)
-        else:
-            _init_worker()
-            _collect(map(task, todo), len(todo), fh, say, start)
-    say(f"# jobs done in {time.perf_counter() - start:.0f} s")
-
-
-def _collect(it: Iterable[dict[str, Any]], total: int, fh: Any, say: Any, start: float) -> None:
-    for i, row in enumerate(it, 1):
-        fh.write(json.dumps(row) + "\n")
-        fh.flush()
-        if i % 25 == 0 or i == total:
-            say(f"  {i}/{total} done, {time.perf_counter() - start:.0f} s")
-
-
-def _jobs(learner: str, set_name: str, params: dict[str, Any], seeds: tuple[int, ...],
-          episodes: int) -> list[tuple[Any, ...]]:
-    return [(learner, set_name, i, tuple(sorted(params.items())), seeds, episodes)
-            for i in range(len(layout_set(set_name)))]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -531,7 +609,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=len(SEEDS))
     parser.add_argument("--episodes", type=int, default=EPISODES)
     parser.add_argument("--processes", type=int, default=2)
-    parser.add_argument("--results", default="/tmp/uavqirl-tuning/fair.jsonl")
+    parser.add_argument("--storage", default="sqlite:////tmp/uavqirl-tuning/grid.db",
+                        help="the Optuna storage of the grid's studies (any RDB URL)")
     parser.add_argument("--log", default="/tmp/uavqirl-tuning/fair.log")
     parser.add_argument("--summarise", action="store_true", help="print the grids' tables")
     parser.add_argument("--record", metavar="FILE", help="write the tuning record (JSON)")
@@ -543,34 +622,31 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     learners = tuple(args.learner or LEARNERS)
     seeds = tuple(range(args.seeds))
-    results, log = Path(args.results), Path(args.log)
-    results.parent.mkdir(parents=True, exist_ok=True)
+    log = Path(args.log)
     log.parent.mkdir(parents=True, exist_ok=True)
+    if args.storage.startswith("sqlite:///"):
+        Path(args.storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    storage = args.storage
 
     def say(msg: str) -> None:
         with log.open("a", encoding="utf-8") as fh:
             fh.write(msg + "\n")
         print(msg, flush=True)
 
-    if args.grid:  # interleaved by learner, so that a partial run covers all of them
-        per = [[j for c in configurations(name, args.episodes)
-                for j in _jobs(name, "train", c, seeds, args.episodes)] for name in learners]
-        jobs = [j for group in zip(*per, strict=True) for j in group]
-        run_jobs(jobs, results, args.processes, say)
+    if args.grid:
+        run_grid(storage, learners, seeds, args.episodes, args.processes, say)
     if args.heldout:
-        rows = read_rows(results)
+        rows = read_rows(storage)
         jobs = []
         for name in learners:
             configs, _, chosen = chosen_of(rows, name, args.episodes, seeds)
             for c in {json.dumps(sorted(p.items())): p for p in
                       (configs[chosen], previous_defaults(name, args.episodes))}.values():
-                jobs.extend(_jobs(name, "heldout", c, seeds, args.episodes))
-        run_jobs(jobs, results, args.processes, say)
+                jobs.append((name, "heldout", c, seeds, args.episodes))
+        run_evaluations(storage, jobs, args.processes, say)
     if args.paper:
-        jobs = [j for name in learners
-                for j in _jobs(name, "heldout", paper_faithful(name, args.episodes), seeds,
-                               args.episodes)]
-        run_jobs(jobs, results, args.processes, say)
+        run_evaluations(storage, [(name, "heldout", paper_faithful(name, args.episodes), seeds,
+                                   args.episodes) for name in learners], args.processes, say)
     if args.defaults:
         jobs = []
         for name in learners:
@@ -578,10 +654,10 @@ def main(argv: list[str] | None = None) -> int:
             anneals = any(h.name == "anneal_episodes" for h in cls.hyperparameters)
             current = cls.resolve_hyperparameters(
                 {"anneal_episodes": args.episodes} if anneals else None)
-            jobs.extend(_jobs(name, args.layouts, current, seeds, args.episodes))
-        run_jobs(jobs, results, args.processes, say)
+            jobs.append((name, args.layouts, current, seeds, args.episodes))
+        run_evaluations(storage, jobs, args.processes, say)
     if args.summarise:
-        rows = read_rows(results)
+        rows = read_rows(storage)
         for name in learners:
             configs, scores, chosen = chosen_of(rows, name, args.episodes, seeds)
             print(format_table(name, configs, scores, chosen))
@@ -592,7 +668,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{check['previous']['objective']:.4f} (speed "
                       f"{check['previous']['speed']}): adopted {check['adopted']}")
     if args.record:
-        record = build_record(read_rows(results), args.episodes, seeds)
+        record = build_record(read_rows(storage), args.episodes, seeds)
         Path(args.record).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
         say(f"# record written to {args.record}")
     return 0

@@ -21,7 +21,7 @@ from tests.cli_errors import assert_one_error_line
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.training import train
 from uavqirl.cli.app import main
-from uavqirl.studies.tuning.engine import TuneConfig, TuneError, base_params, tune
+from uavqirl.studies.tuning.engine import TuneConfig, TuneError, base_params
 from uavqirl.studies.tuning.objective import (
     NO_DIFFERENCE,
     TIE,
@@ -35,6 +35,7 @@ from uavqirl.studies.tuning.objective import (
 from uavqirl.studies.tuning.space import search_space
 from uavqirl.studies.tuning.studies import StudyError, quiet_optuna
 from uavqirl.studies.tuning.trials import Runs, run_setting, rung_ends
+from uavqirl.studies.tuning.tune import tune
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = {"trials": 4, "episodes": 60, "seeds": 2, "formulations": ("paper",),

@@ -12,7 +12,8 @@ __all__ = ["add_tune", "cmd_tune"]
 
 def cmd_tune(args: argparse.Namespace) -> str:
     """``uavqirl tune``: run the studies, write the set file (and the report); say the result."""
-    from uavqirl.studies.tuning.engine import TuneConfig, tune
+    from uavqirl.studies.tuning.engine import TuneConfig
+    from uavqirl.studies.tuning.tune import tune
 
     config = TuneConfig(
         scenarios=tuple(args.scenarios), algorithms=tuple(args.algorithm or ()),

@@ -7,9 +7,10 @@
 - `uavqirl.studies.tuning.studies`: storages, studies, their definitions, samplers, pruners.
 - `uavqirl.studies.tuning.trials`: one trial: its runs trained side by side, checkpoint group by
   checkpoint group, for the pruner.
-- `uavqirl.studies.tuning.engine`: the studies in an Optuna storage: resume, workers,
-  progress, the held-back check and the hyperparameter-set file.
+- `uavqirl.studies.tuning.engine`: what a tune runs (`TuneConfig`) and each learner's study:
+  resume, workers, progress.
 - `uavqirl.studies.tuning.results`: the winners, the defaults, the held-back check, the file.
+- `uavqirl.studies.tuning.tune`: `tune`, the whole run (the command's).
 - `uavqirl.studies.tuning.report` (figures in `uavqirl.studies.tuning.report_figures`):
   ``--report DIR``: figures and report.md.
 """

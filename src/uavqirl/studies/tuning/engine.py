@@ -1,6 +1,6 @@
-"""`uavqirl tune`: search each learner's hyperparameters with an equal budget, on Optuna.
+"""The tune's search: what to tune on what (`TuneConfig`) and each learner's study (`search`).
 
-`TuneConfig` says what to tune on what; `tune` runs it:
+`uavqirl.studies.tuning.tune.tune` runs a `TuneConfig`:
 
 1. **Equal budgets.** Every learner gets the same ``trials`` x scenarios x formulations x seeds
    x episodes (`TuneConfig.budget`, printed at the start and recorded); a trial is all its runs,
@@ -67,7 +67,7 @@ from uavqirl.studies.tuning.studies import (
 from uavqirl.studies.tuning.trials import Runs, run_setting, rung_ends
 
 __all__ = ["DEFAULT_EPISODES", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "TuneConfig", "TuneError",
-           "base_params", "best_trial", "study_name", "tune"]
+           "base_params", "best_trial", "study_name"]
 
 DEFAULT_TRIALS = 50
 DEFAULT_SEEDS = 5
@@ -468,39 +468,6 @@ def scores_of(records: Sequence[Mapping[str, Any]]) -> list[RunScore]:
     """`RunScore` objects from their plain form (user attributes)."""
     return [RunScore(r["scenario"], r["formulation"], int(r["seed"]), float(r["quality"]),
                      r["greedy_episodes"], bool(r["arrived"])) for r in records]
-
-
-def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the tune; returns its summary (also in the set file's provenance).
-
-    See the module docstring. ``say`` prints the budget and what is done.
-    """
-    from uavqirl.studies.tuning.results import finish
-
-    runs = config.runs()
-    holdout = tuple(resolve_scenario(s).scenario for s in config.holdout)
-    for a in config.algorithms:
-        search_space(a, config.episodes)  # refuse a learner with nothing to search, up front
-    if config.storage is None:  # the default SQLite file lives beside the set file
-        Path(config.out).resolve().parent.mkdir(parents=True, exist_ok=True)
-    with quiet_optuna():
-        open_storage(config.storage_url, config.heartbeat_s, config.grace_s)  # opens, or says
-    budget = config.budget(runs)
-    say(f"tune: {', '.join(config.algorithms)} on {', '.join(s.name for s in runs.scenarios)} "
-        f"({', '.join(runs.formulations)})")
-    say(f"  budget per learner (equal): {config.trials} trials x {budget['scenarios']} "
-        f"scenarios x {budget['formulations']} formulations x {budget['seeds']} seeds x "
-        f"{format_number(config.episodes)} episodes = "
-        f"{format_number(budget['episodes_per_learner'])} episodes; checkpoints every "
-        f"{config.every}, {config.rungs} groups for the {config.pruner} pruner")
-    say(f"  storage {config.storage_url}, studies {study_name(config.study_prefix, '*')}")
-    deadline = None if config.timeout is None else time.monotonic() + config.timeout
-    studies: dict[str, optuna.Study] = {}
-    for algorithm in config.algorithms:
-        start = time.perf_counter()
-        studies[algorithm] = search(config, algorithm, runs, say, deadline)
-        say(f"  {algorithm}: searched in {time.perf_counter() - start:.0f} s")
-    return finish(config, runs, holdout, studies, say)
 
 
 __all__ += ["StudyError", "scores_of", "search", "trial_result"]

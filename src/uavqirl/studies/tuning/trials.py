@@ -18,8 +18,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from uavqirl.agents import Agent, get_algorithm
 from uavqirl.agents.training import checkpoint_dicts, new_agent, warm_up
+from uavqirl.model.arrays import FloatArray
 from uavqirl.model.limits import agent_bytes, check_memory
 from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.studies.tuning.objective import RunScore, objective, run_score, speed
@@ -65,6 +68,8 @@ class TrialOutcome:
     train_s: float
     pruned: bool = False
     intermediate: list[tuple[int, float]] = field(default_factory=list)
+    details: list[Any] = field(default_factory=list)
+    """What ``describe`` said of each run (in the runs' order), when given."""
 
 
 def rung_ends(episodes: int, every: int, rungs: int) -> list[int]:
@@ -77,14 +82,19 @@ def rung_ends(episodes: int, every: int, rungs: int) -> list[int]:
 
 Report = Callable[[int, float], bool]
 """Called after each group with (episodes done, objective so far); True: prune the trial."""
+Describe = Callable[[Scenario, str, int, list[dict[str, Any]], FloatArray], Any]
+"""Called per run at the end with (scenario, formulation, seed, checkpoints, episode returns)."""
 
 
 def run_setting(algorithm: str, params: Mapping[str, Any], runs: Runs,
-                report: Report | None = None) -> TrialOutcome:
+                report: Report | None = None, describe: Describe | None = None
+                ) -> TrialOutcome:
     """Train every run of ``runs`` with ``params`` (full hyperparameters) and score them.
 
     ``report`` (the pruner) is called after each group but the last; when it answers True the
     runs stop there and the outcome is marked ``pruned`` (scored at that group's checkpoint).
+    ``describe`` (for callers that keep more of each run than its score, such as
+    ``benchmarks/tuning.py``) gets each run's checkpoints and episode returns at the end.
     """
     cls = get_algorithm(algorithm)
     keys = [(sc, f, s) for sc in runs.scenarios for f in runs.formulations for s in runs.seeds]
@@ -100,6 +110,7 @@ def run_setting(algorithm: str, params: Mapping[str, Any], runs: Runs,
     for agent in {(type(a), a.model): a for a in agents}.values():
         warm_up(cls, agent.model)
     checkpoints: list[list[dict[str, Any]]] = [[] for _ in keys]
+    returns: list[list[FloatArray]] = [[] for _ in keys]
     done, train_s, pruned = 0, 0.0, False
     intermediate: list[tuple[int, float]] = []
     ends = rung_ends(runs.episodes, runs.checkpoint_every, runs.rungs)
@@ -108,6 +119,8 @@ def run_setting(algorithm: str, params: Mapping[str, Any], runs: Runs,
         for i, agent in enumerate(agents):
             step = agent.learn_checkpointed(end - done, runs.checkpoint_every)
             checkpoints[i] += checkpoint_dicts(agent.model, step.checkpoints)
+            if describe is not None:
+                returns[i].append(step.stats.returns)
         train_s += time.perf_counter() - start
         done = end
         scores = [run_score(sc.name, f, s, cps) for (sc, f, s), cps in zip(keys, checkpoints,
@@ -117,6 +130,9 @@ def run_setting(algorithm: str, params: Mapping[str, Any], runs: Runs,
         if end != ends[-1] and report is not None and report(done, value):
             pruned = True
             break
+    details = [] if describe is None else [
+        describe(sc, f, s, cps, np.concatenate(r)) for (sc, f, s), cps, r
+        in zip(keys, checkpoints, returns, strict=True)]
     return TrialOutcome(objective=value, speed=speed(scores), runs=scores,
                         episodes_played=done * len(keys), train_s=train_s, pruned=pruned,
-                        intermediate=intermediate)
+                        intermediate=intermediate, details=details)

@@ -1,0 +1,55 @@
+"""`uavqirl tune`: search each learner's hyperparameters with an equal budget, then finish.
+
+`tune` runs a `uavqirl.studies.tuning.engine.TuneConfig`: each learner's study
+(`uavqirl.studies.tuning.engine.search`), then the winners, the held-back check and the files
+(`uavqirl.studies.tuning.results.finish`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import optuna
+
+from uavqirl.model.numbers import format_number
+from uavqirl.studies.suites import resolve_scenario
+from uavqirl.studies.tuning.engine import TuneConfig, search, study_name
+from uavqirl.studies.tuning.results import finish
+from uavqirl.studies.tuning.space import search_space
+from uavqirl.studies.tuning.studies import open_storage, quiet_optuna
+
+__all__ = ["tune"]
+
+
+def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run the tune; returns its summary (also in the set file's provenance).
+
+    See the module docstring. ``say`` prints the budget and what is done.
+    """
+    runs = config.runs()
+    holdout = tuple(resolve_scenario(s).scenario for s in config.holdout)
+    for a in config.algorithms:
+        search_space(a, config.episodes)  # refuse a learner with nothing to search, up front
+    if config.storage is None:  # the default SQLite file lives beside the set file
+        Path(config.out).resolve().parent.mkdir(parents=True, exist_ok=True)
+    with quiet_optuna():
+        open_storage(config.storage_url, config.heartbeat_s, config.grace_s)  # opens, or says
+    budget = config.budget(runs)
+    say(f"tune: {', '.join(config.algorithms)} on {', '.join(s.name for s in runs.scenarios)} "
+        f"({', '.join(runs.formulations)})")
+    say(f"  budget per learner (equal): {config.trials} trials x {budget['scenarios']} "
+        f"scenarios x {budget['formulations']} formulations x {budget['seeds']} seeds x "
+        f"{format_number(config.episodes)} episodes = "
+        f"{format_number(budget['episodes_per_learner'])} episodes; checkpoints every "
+        f"{config.every}, {config.rungs} groups for the {config.pruner} pruner")
+    say(f"  storage {config.storage_url}, studies {study_name(config.study_prefix, '*')}")
+    deadline = None if config.timeout is None else time.monotonic() + config.timeout
+    studies: dict[str, optuna.Study] = {}
+    for algorithm in config.algorithms:
+        start = time.perf_counter()
+        studies[algorithm] = search(config, algorithm, runs, say, deadline)
+        say(f"  {algorithm}: searched in {time.perf_counter() - start:.0f} s")
+    return finish(config, runs, holdout, studies, say)
