@@ -79,6 +79,28 @@ def test_the_search_space_is_the_hyperparameter_table(algorithm: str) -> None:
     assert 1.0 in space["gamma"].values  # the paper's gamma is reachable
 
 
+@pytest.mark.parametrize("algorithm", ["qirl", "qlearning-egreedy", "qlearning-boltzmann"])
+def test_the_defaults_are_a_point_of_the_space_and_round_trip(algorithm: str) -> None:
+    space = search_space(algorithm, 2000)
+    defaults = base_params(algorithm, 2000)
+    for name, d in space.items():
+        assert d.contains(defaults[name]), name
+        assert d.decode(d.encode(defaults[name])) == defaults[name]
+
+
+def test_the_first_trial_is_the_defaults_and_the_winner_is_no_worse(tmp_path: Path) -> None:
+    config = _config(tmp_path, trials=3, algorithms=("qirl",))
+    summary = tune(config, lambda _line: None)
+    trials = _trials(config.storage_url, "set/qirl")
+    first = trials[0]
+    assert first.user_attrs["defaults"] is True
+    defaults = base_params("qirl", 60)
+    assert first.user_attrs["searched"] == {k: defaults[k] for k in ("alpha", "gamma", "k")}
+    entry = summary["learners"]["qirl"]
+    assert entry["defaults_value"] == first.value
+    assert entry["best"]["value"] >= first.value - TIE  # the tie rule may pick a faster one
+
+
 def test_qirl_grover_searches_qirls_space() -> None:
     a, b = search_space("qirl", 500), search_space("qirl-grover", 500)
     assert {k: (v.distribution, v.scale) for k, v in a.items()} == \

@@ -44,6 +44,7 @@ from uavqirl.agents.hyperparameter_sets import (
     set_names,
     set_to_toml,
 )
+from uavqirl.agents.hyperparameters import Search
 from uavqirl.agents.qirl import QIRL_HYPERPARAMETERS, QiRL, QiRLGrover
 from uavqirl.agents.qlearning import QLearningBoltzmann, QLearningEpsilonGreedy
 
@@ -69,6 +70,7 @@ __all__ = [
     "QLearningEpsilonGreedy",
     "QiRL",
     "QiRLGrover",
+    "Search",
     "Trace",
     "generator_from_state",
     "get_algorithm",

@@ -9,7 +9,7 @@ for a bad one); an algorithm lists its specs in its ``hyperparameters`` class at
 `Search`, or None: not searched, the default kept) says where ``uavqirl tune`` looks, on the
 scale `scale_of` gives by the spacing rule the robustness grids use: log-spaced on (0, inf) (and
 for integers from 1 up), logit-spaced on (0, 1), linear elsewhere. A value on a closed bound the
-scale cannot reach (gamma = 1 on the logit scale) is searched as a ladder: `Search.values`.
+scale cannot reach (gamma = 1 on the logit scale) is searched on a ladder: `Search.values`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 
 from uavqirl.model.numbers import format_input
 
-__all__ = ["GAMMA_SEARCH", "Hyperparameter", "HyperparameterError", "Scale", "Search", "ladder",
+__all__ = ["GAMMA_SEARCH", "Hyperparameter", "HyperparameterError", "Scale", "Search",
            "scale_of"]
 
 Scale = Literal["log", "logit", "linear", "categorical"]
@@ -72,21 +72,6 @@ def scale_of(spec: Hyperparameter) -> Scale:
     if spec.kind == "float" and spec.low == 0.0 and spec.high == 1.0:
         return "logit"
     return "linear"
-
-
-def ladder(low: float, high: float, points: int, *, then: tuple[float, ...] = ()
-           ) -> tuple[float, ...]:
-    """``points`` values logit-spaced from ``low`` to ``high``, then ``then``.
-
-    Rounded to 3 significant digits; ``then``: a closed bound the logit scale cannot reach,
-    such as gamma = 1.
-    """
-    if points < 2 or not 0.0 < low < high < 1.0:
-        raise ValueError(f"ladder({low}, {high}, {points}): need 0 < low < high < 1 and "
-                         "points >= 2")
-    lo, hi = math.log(low / (1 - low)), math.log(high / (1 - high))
-    odds = [math.exp(lo + (hi - lo) * i / (points - 1)) for i in range(points)]
-    return tuple(float(f"{o / (1 + o):.3g}") for o in odds) + tuple(then)
 
 
 @dataclass(frozen=True)
@@ -219,6 +204,8 @@ class Hyperparameter:
         return out
 
 
-GAMMA_SEARCH = Search(values=ladder(0.9, 0.999, 5, then=(1.0,)))
-"""Every learner's gamma search: 0.9, 0.967, 0.99, 0.997, 0.999 (logit-spaced) and 1 (the
-paper's, which no logit-spaced range reaches)."""
+GAMMA_SEARCH = Search(values=(0.9, 0.95, 0.99, 0.995, 0.999, 1.0))
+"""Every learner's gamma search: the horizons 1 / (1 - gamma) of 10, 20, 100, 200 and 1000
+steps (a 1-2-10 ladder, log-spaced in the horizon, so nearly in the odds gamma / (1 - gamma):
+the logit scale), and 1 (the paper's, which no logit range reaches); the defaults' 0.95 is on
+it."""

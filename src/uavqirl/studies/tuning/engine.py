@@ -374,6 +374,23 @@ def _worker(search: _Search, deadline: float | None) -> None:
     _optimize(search, deadline)
 
 
+def _enqueue_defaults(study: optuna.Study, algorithm: str, episodes: int) -> None:
+    """A study this process just made starts with the learner's defaults as its first trial.
+
+    Every learner spends one of its trials on its defaults (where they lie in the space), so
+    that the winner on the search's runs is never worse than the defaults there; the held-back
+    check then says whether the difference is more than the noise.
+    """
+    if study.get_trials(deepcopy=False) or study.user_attrs.get("created_here") != os.getpid():
+        return
+    space = search_space(algorithm, episodes)
+    defaults = base_params(algorithm, episodes)
+    if not all(d.contains(defaults[name]) for name, d in space.items()):
+        return  # the defaults are not a point of the space: no such trial
+    params = {d.key: d.encode(defaults[name]) for name, d in space.items()}
+    study.enqueue_trial(params, user_attrs={"defaults": True})
+
+
 def _wait_for_stale(study: optuna.Study, grace_s: float, say: Callable[[str], None]) -> None:
     """Before resuming: tell trials left running by a killed tune from live ones."""
     running = counts(study)["running"]
@@ -395,6 +412,7 @@ def search(config: TuneConfig, algorithm: str, runs: Runs, say: Callable[[str], 
     job = _Search(config, algorithm, runs)
     with quiet_optuna():
         study = _open(job, config.resume)
+        _enqueue_defaults(study, algorithm, config.episodes)
         _wait_for_stale(study, config.grace_s, say)
     bar = _Progress(algorithm, config.trials, enabled=config.progress)
     bar.update(study)

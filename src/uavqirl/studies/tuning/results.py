@@ -3,8 +3,9 @@
 `finish` (called by `uavqirl.studies.tuning.engine.tune`) takes each learner's study and:
 
 - picks the winner among its complete trials by the tie rule (`engine.best_trial`);
-- runs the defaults once on the search's runs (the reference line of the history; kept in the
-  study's user attribute ``defaults``, so a resumed tune does not run it again);
+- reads the defaults' objective on the search's runs from the study's first trial (the
+  defaults, queued when the study is made), or runs them once where that trial is missing or
+  was pruned (kept in the study's user attribute ``defaults``);
 - runs the winner and the defaults on the held-back seeds (`engine.HOLDOUT_FIRST_SEED` on) of
   the held-back scenarios, or of the search's scenarios where none are given, and compares them
   by `uavqirl.studies.tuning.objective.compare` (kept in ``heldout``, keyed by the winner and
@@ -59,6 +60,9 @@ def _defaults_value(study: optuna.Study, algorithm: str, runs: Runs,
     cached = study.user_attrs.get("defaults")
     if cached is not None:
         return dict(cached)
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        if t.user_attrs.get("defaults") and t.value is not None:  # the first trial: the same
+            return {"objective": t.value, "speed": trial_result(t).get("speed")}
     out = run_setting(algorithm, base_params(algorithm, episodes), runs)
     value = {"objective": out.objective,
              "speed": None if math.isinf(out.speed) else out.speed}

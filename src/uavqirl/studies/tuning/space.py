@@ -9,7 +9,8 @@ sees, per searched hyperparameter:
   True)``); ``linear``: the same without ``log``;
 - ``logit`` (a float on (0, 1)): the base-10 log of the odds p / (1 - p), uniform between
   those of ``low`` and ``high``, under the name ``"NAME (log10 odds)"``; the value is
-  p = o / (1 + o) with o = 10 ** coordinate;
+  p = o / (1 + o) with o = 10 ** coordinate, to 12 significant digits (so that
+  a decimal value round-trips exactly);
 - a ladder or a choice: ``CategoricalDistribution`` of its values in order;
 - ``relative_to = "episodes"``: the bounds are those fractions of the run's episodes.
 
@@ -55,8 +56,17 @@ class Dimension:
         value = coordinate
         if self.scale == "logit" and not self.values:
             odds = 10.0 ** float(coordinate)
-            value = odds / (1.0 + odds)
+            # 12 significant digits: a value written as a decimal comes back as itself
+            value = float(f"{odds / (1.0 + odds):.12g}")
         return self.spec.validate(value)
+
+    def contains(self, value: Any) -> bool:
+        """Whether ``value`` is a point of this dimension (a ladder's value, or in range)."""
+        if self.values:
+            return value in self.values
+        dist = self.distribution
+        assert isinstance(dist, FloatDistribution | IntDistribution)
+        return bool(dist.low <= self.encode(value) <= dist.high)
 
     def encode(self, value: Any) -> Any:
         """Optuna's coordinate of a value (for enqueued or grid trials)."""
