@@ -140,6 +140,17 @@ class Hyperparameter:
         right = "]" if self.high is not None and self.high_inclusive else ")"
         return f"{what} in {left}{lo}, {hi}{right}"
 
+    def search_text(self) -> str:
+        """Where ``uavqirl tune`` searches it, in words ("-": not searched)."""
+        s = self.search
+        if s is None:
+            return "-"
+        if s.values or self.kind == "choice":
+            return "{" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v)
+                                   for v in (s.values or self.choices)) + "}"
+        per = " x episodes" if s.relative_to == "episodes" else ""
+        return f"[{s.low:g}, {s.high:g}]{per}, {scale_of(self)}"
+
     def validate(self, value: Any, algorithm: str = "") -> float | int | str:
         """``value`` converted to this kind and checked; raises `HyperparameterError`.
 

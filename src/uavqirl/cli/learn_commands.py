@@ -45,9 +45,10 @@ def cmd_algorithms(args: argparse.Namespace) -> str:
         if not cls.hyperparameters:
             lines += ["  (no hyperparameters)", ""]
             continue
-        header = ["hyperparameter", "default", "allowed"]
-        rows = [[h.name, value_text(h.default), h.allowed()] for h in cls.hyperparameters]
-        table = text_table(header, rows, [False, True, False])
+        header = ["hyperparameter", "default", "allowed", "tune searches"]
+        rows = [[h.name, value_text(h.default), h.allowed(), h.search_text()]
+                for h in cls.hyperparameters]
+        table = text_table(header, rows, [False, True, False, False])
         lines.append(table[0])
         for h, row in zip(cls.hyperparameters, table[1:], strict=True):
             lines.append(row)
@@ -55,7 +56,8 @@ def cmd_algorithms(args: argparse.Namespace) -> str:
                 lines += wrap_lines(h.doc, "      ", "      ")
         lines.append("")
     lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid; start")
-    lines.append("from a hyperparameter set with --hyperparameters SET|FILE (docs/learners.md)")
+    lines.append("from a hyperparameter set with --hyperparameters SET|FILE (docs/learners.md);")
+    lines.append("search them for your scenarios with uavqirl tune (docs/tuning.md)")
     return "\n".join(lines) + "\n"
 
 
