@@ -45,15 +45,16 @@ def cmd_algorithms(args: argparse.Namespace) -> str:
         if not cls.hyperparameters:
             lines += ["  (no hyperparameters)", ""]
             continue
-        header = ["hyperparameter", "default", "allowed", "tune searches"]
-        rows = [[h.name, value_text(h.default), h.allowed(), h.search_text()]
-                for h in cls.hyperparameters]
-        table = text_table(header, rows, [False, True, False, False])
+        header = ["hyperparameter", "default", "allowed"]
+        rows = [[h.name, value_text(h.default), h.allowed()] for h in cls.hyperparameters]
+        table = text_table(header, rows, [False, True, False])
         lines.append(table[0])
         for h, row in zip(cls.hyperparameters, table[1:], strict=True):
             lines.append(row)
             if h.doc:
                 lines += wrap_lines(h.doc, "      ", "      ")
+            if h.search is not None:
+                lines.append(f"      tune searches {h.search_text()}")
         lines.append("")
     lines.append("set one with --param NAME=VALUE (train) or in a sweep file's grid; start")
     lines.append("from a hyperparameter set with --hyperparameters SET|FILE (docs/learners.md);")
