@@ -35,7 +35,8 @@ are COMPLETE, PRUNED, FAIL or RUNNING (RUNNING and FAIL trials are drawn nowhere
                                 "low": float | None, "high": float | None, "values": list}}},
      "learners": {learner: {
          "study": str, "trials": {"complete": int, "pruned": int, "failed": int},
-         "wall_s": float,
+         "wall_s": float,   # the search's wall time (all sessions)
+         "trials_s": float, # the trials' own time, summed over the workers
          "best": None | {"trial": int, "value": float, "speed": float | None,
                          "hyperparameters": {name: value}},
          "defaults": {name: value}, "defaults_value": float | None,
@@ -172,15 +173,16 @@ def _results(summary: Mapping[str, Any], learners: Sequence[str]) -> list[str]:
         rows.append([
             algorithm_label(a), f"`{s['study']}`", format_number(s["trials"]["complete"]),
             format_number(s["trials"]["pruned"]), format_number(s["trials"]["failed"]),
-            _seconds(s["wall_s"]),
+            _seconds(s["wall_s"]), _seconds(s.get("trials_s", s["wall_s"])),
             "-" if best is None else f"{quality_text(best['value'])} (trial "
                                      f"{format_number(best['trial'])})",
             "-" if best is None else _speed(best["speed"]), quality_text(s["defaults_value"])])
     out = ["## Results", "",
-           "Trials, and the best trial's objective and speed (median greedy episodes to the "
+           "Trials, the search's wall time and the trials' own time (summed over the "
+           "workers), and the best trial's objective and speed (median greedy episodes to the "
            "threshold) beside the defaults' objective on the tuning scenarios:", ""]
     out += _table(["learner", "study", "complete", "pruned", "failed", "wall time",
-                   "best value", "its speed", "defaults' value"], rows)
+                   "trials' time", "best value", "its speed", "defaults' value"], rows)
     out += ["", "### Held back", "",
             "The tuned hyperparameters against the defaults on the held-back scenarios and "
             "seeds (difference: tuned − defaults):", ""]

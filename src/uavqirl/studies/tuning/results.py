@@ -123,8 +123,9 @@ def finish(config: TuneConfig, runs: Runs, holdout: Sequence[Scenario],
                 "study": study_name(config.study_prefix, algorithm),
                 "trials": {"complete": c["complete"], "pruned": c["pruned"],
                            "failed": c["failed"]},
-                "wall_s": sum(float(trial_result(t).get("wall_s", 0.0))
-                              for t in study.get_trials(deepcopy=False)),
+                "wall_s": float(study.user_attrs.get("search_s", 0.0)),
+                "trials_s": sum(float(trial_result(t).get("wall_s", 0.0))
+                                for t in study.get_trials(deepcopy=False)),
                 "defaults": {k: defaults[k] for k in space},
                 "best": None, "heldout": None,
             }

@@ -50,6 +50,10 @@ def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, An
     studies: dict[str, optuna.Study] = {}
     for algorithm in config.algorithms:
         start = time.perf_counter()
-        studies[algorithm] = search(config, algorithm, runs, say, deadline)
-        say(f"  {algorithm}: searched in {time.perf_counter() - start:.0f} s")
+        studies[algorithm] = study = search(config, algorithm, runs, say, deadline)
+        elapsed = time.perf_counter() - start
+        with quiet_optuna():  # the search's wall time, over every session that resumed it
+            study.set_user_attr("search_s", float(study.user_attrs.get("search_s", 0.0))
+                                + elapsed)
+        say(f"  {algorithm}: searched in {elapsed:.0f} s")
     return finish(config, runs, holdout, studies, say)
