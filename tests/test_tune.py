@@ -243,7 +243,7 @@ def test_resuming_another_definition_is_refused(tmp_path: Path) -> None:
         tune(_config(tmp_path, trials=1), lambda _line: None)
     with pytest.raises(StudyError, match=r"episodes = 60 there, 80 now"):
         tune(_config(tmp_path, trials=1, episodes=80, resume=True), lambda _line: None)
-    with pytest.raises(StudyError, match="pruner = 'median' there, 'none' now"):
+    with pytest.raises(StudyError, match=r"pruner = 'median .* there, 'none' now"):
         tune(_config(tmp_path, trials=1, pruner="none", resume=True), lambda _line: None)
     # more trials is another budget
     with pytest.raises(StudyError, match=r"budget\.(episodes_per_learner|trials)"):

@@ -61,6 +61,7 @@ from uavqirl.studies.tuning.studies import (
     make_sampler,
     open_storage,
     open_study,
+    pruner_text,
     quiet_optuna,
     warmup_steps,
 )
@@ -227,7 +228,7 @@ def definition(config: TuneConfig, algorithm: str, runs: Runs,
         "formulations": list(runs.formulations),
         "seeds": list(runs.seeds),
         "objective": OBJECTIVE_TEXT,
-        "pruner": config.pruner,
+        "pruner": pruner_text(config.pruner, config.episodes),
         "sampler": f"TPE seed {config.sampler_seed}",
     }
 

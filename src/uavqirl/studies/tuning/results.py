@@ -37,7 +37,7 @@ from uavqirl.studies.tuning.engine import (
 )
 from uavqirl.studies.tuning.objective import OBJECTIVE_TEXT, compare
 from uavqirl.studies.tuning.space import describe, search_space
-from uavqirl.studies.tuning.studies import counts, quiet_optuna
+from uavqirl.studies.tuning.studies import counts, pruner_text, quiet_optuna
 from uavqirl.studies.tuning.trials import Runs, run_setting
 from uavqirl.version import __version__
 
@@ -103,7 +103,7 @@ def finish(config: TuneConfig, runs: Runs, holdout: Sequence[Scenario],
         "holdout_scenarios": [s.name for s in holdout],
         "formulations": list(runs.formulations),
         "sampler": f"Optuna TPE, seed {config.sampler_seed}",
-        "pruner": config.pruner, "objective": OBJECTIVE_TEXT,
+        "pruner": pruner_text(config.pruner, config.episodes), "objective": OBJECTIVE_TEXT,
         "budget": config.budget(runs), "storage": config.storage_url,
         "space": {a: describe(search_space(a, config.episodes)) for a in studies},
         "learners": {},

@@ -26,7 +26,7 @@ from optuna.trial import TrialState
 
 __all__ = ["FINISHED", "GRACE_S", "HEARTBEAT_S", "PRUNERS", "StudyError", "counts",
            "definition_difference", "make_pruner", "make_sampler", "open_storage",
-           "open_study", "quiet_optuna", "warmup_steps"]
+           "open_study", "pruner_text", "quiet_optuna", "warmup_steps"]
 
 HEARTBEAT_S = 5
 """Seconds between a running trial's heartbeats."""
@@ -35,8 +35,8 @@ GRACE_S = 15
 PRUNERS = ("median", "halving", "none")
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 """The states a trial counts towards ``--trials`` in."""
-STARTUP_TRIALS = 5
-"""The median pruner compares only after this many finished trials."""
+STARTUP_TRIALS = 10
+"""The median pruner compares only after this many finished trials (TPE's own start-up)."""
 
 
 class StudyError(ValueError):
@@ -142,15 +142,28 @@ def make_sampler(seed: int, *, exact: bool, worker: int = 0, workers: int = 1
 
 
 def warmup_steps(episodes: int) -> int:
-    """The median pruner's warm-up: no trial is pruned before a quarter of its episodes."""
-    return episodes // 4
+    """The median pruner's warm-up: no trial is pruned before half of its episodes.
+
+    A learner's greedy flight often arrives late.
+    """
+    return episodes // 2
+
+
+def pruner_text(name: str, episodes: int) -> str:
+    """The pruner and its settings in words (a study's definition and the summary)."""
+    if name == "median":
+        return (f"median (after {STARTUP_TRIALS} finished trials, from episode "
+                f"{warmup_steps(episodes)} of {episodes})")
+    if name == "halving":
+        return "successive halving (from the first checkpoint group, keeping a third)"
+    return "none"
 
 
 def make_pruner(name: str, first_rung: int, episodes: int) -> optuna.pruners.BasePruner:
     """The pruner of ``--pruner``.
 
     ``median``: below the median of earlier trials at the same checkpoint group (after
-    `STARTUP_TRIALS` trials and a quarter of the episodes); ``halving``: successive halving from
+    `STARTUP_TRIALS` trials and half of the episodes); ``halving``: successive halving from
     the first group, keeping a third; ``none``: never.
     """
     if name == "median":
