@@ -359,3 +359,15 @@ def test_bad_input_is_one_line(argv: list[str], needles: list[str], tmp_path: Pa
 def test_config_refuses_a_team(tmp_path: Path) -> None:
     with pytest.raises(TuneError, match="team"):
         _config(tmp_path, scenarios=("team-paper-env1",)).runs()
+
+
+@pytest.mark.slow
+def test_timeout_stops_starting_trials_and_resume_completes(tmp_path: Path) -> None:
+    lines: list[str] = []
+    config = _config(tmp_path, trials=40, episodes=200, timeout=1.0)
+    tune(config, lines.append)
+    first = len(_finished(_trials(config.storage_url, "set/qlearning-egreedy")))
+    assert 1 <= first < 40
+    assert any(f"{first} of 40 trials finished (stopped by --timeout)" in line for line in lines)
+    tune(_config(tmp_path, trials=40, episodes=200, resume=True), lambda _line: None)
+    assert len(_finished(_trials(config.storage_url, "set/qlearning-egreedy"))) == 40
