@@ -4,12 +4,15 @@
 
 (``make bench``.) Runs, one after another on an otherwise idle machine: `throughput.py` (the
 learners' agent steps per second on one core, and the plain-Python oracle's), `team.py` (the
-team learners' joint steps per second), `planner.py` (the exact planners) and `reproduce.py`
-(``uavqirl reproduce`` as a user runs it, quick and default, warm cache). Each notes its figures
+team learners' joint steps per second), `planner.py` (the exact planners), `reproduce.py`
+(``uavqirl reproduce`` as a user runs it, quick and default, warm cache) and `tuner.py`
+(``uavqirl tune``'s Optuna overhead per trial). Each notes its figures
 (`figures.note`); the record (``benchmarks/record.json``) holds them with the machine, the date
 and the commit they were measured on. ``--readme`` then rewrites the README's speed table from
 the record (`README_TABLE`; `tests/test_bench_record.py` fails when a figure in it is not the
-record's). The hours-long tuning run is not part of it: its record is ``tuning_record.json``.
+record's). ``--add SCRIPT`` runs one benchmark alone and merges its figures into the record,
+noting its own date and commit (the table says so). The hours-long tuning run is not part of
+it: its record is ``tuning_record.json``.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ RUNS: tuple[tuple[str, ...], ...] = (
     ("team.py",),
     ("planner.py",),
     ("reproduce.py", "--skip-cold"),
+    ("tuner.py",),
 )
 """The benchmarks the record runs, with their arguments."""
 
@@ -52,6 +56,8 @@ README_TABLE: tuple[tuple[str, str, str, str], ...] = (
     ("`uavqirl reproduce --quick` (48 runs), warm cache", "reproduce", "quick_wall_s", "s"),
     ("`make demo`: `uavqirl reproduce` (320 runs), warm cache", "reproduce", "default_wall_s",
      "s"),
+    ("`uavqirl tune`: Optuna's own time per trial, share of the trial's training (paper-env1, "
+     "10 runs x 2000 episodes)", "tuner", "optuna_share_of_training", "%"),
 )
 """The README's speed table: (what, benchmark, key, how it is written)."""
 
@@ -67,6 +73,8 @@ def formatted(value: float, style: str) -> str:
         return f"{millions:.2g} M" if millions < 10 else f"{millions:.0f} M"
     if style == "s":
         return f"{value:.3g} s"
+    if style == "%":
+        return f"{100 * value:.2g} %"
     raise ValueError(f"no style {style!r}")
 
 
@@ -78,7 +86,11 @@ def table_lines(record: dict[str, Any]) -> list[str]:
         value = record["figures"][bench][key]["value"]
         lines.append(f"| {what} | {formatted(value, style)} | `{bench}.{key}` |")
     lines += ["", f"Measured by `make bench` on {machine['cpu']} ({machine['cores']} cores), "
-              f"{record['date']}, commit {record['commit'][:10]}.", "", TABLE_END]
+              f"{record['date']}, commit {record['commit'][:10]}."]
+    for script, when in sorted(record.get("added", {}).items()):
+        lines[-1] += (f" `{script}` measured alone (`record.py --add {script}`): "
+                      f"{when['date']}, commit {when['commit'][:10]}.")
+    lines += ["", TABLE_END]
     return lines
 
 
@@ -103,7 +115,22 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=HERE / "record.json")
     parser.add_argument("--readme", action="store_true",
                         help="rewrite README.md's speed table from the record")
+    parser.add_argument("--add", metavar="SCRIPT",
+                        help="run only this benchmark, merge its figures into the existing "
+                             "record (noting when) and rewrite the README's table")
     args = parser.parse_args()
+    if args.add:
+        env = dict(os.environ, **{RECORD_ENV: str(args.out)})
+        subprocess.run([sys.executable, str(HERE / args.add)], env=env, check=True)
+        import json
+
+        record = json.loads(args.out.read_text(encoding="utf-8"))
+        record.setdefault("added", {})[args.add] = {"date": datetime.date.today().isoformat(),
+                                                    "commit": _commit()}
+        write_json(args.out, record)
+        rewrite_readme(record, ROOT / "README.md")
+        print(f"merged {args.add} into {args.out}; rewrote README.md's speed table")
+        return
     load_before = os.getloadavg()[0]
     partial = args.out.with_name(f".{args.out.name}.partial")
     partial.unlink(missing_ok=True)

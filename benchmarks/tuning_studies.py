@@ -22,7 +22,7 @@ The scenario files go to ``benchmarks/tuning_worlds/{city,realistic}/``, the stu
 from __future__ import annotations
 
 import argparse
-import shutil
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -113,13 +113,27 @@ def run_study(name: str, workers: int, extra: list[str]) -> int:
     return subprocess.call(command)
 
 
+def repo_relative(text: str) -> str:
+    """Paths in a study's files relative to the repository (a study runs from any checkout)."""
+    text = re.sub(r"sqlite:///+\S*?/benchmarks/", "sqlite:///benchmarks/", text)
+    return re.sub(r"(?<![\w/:])/\S*?/benchmarks/", "benchmarks/", text)
+
+
 def ship() -> None:
+    """The finished studies' sets into the package (paths made relative), reports tidied."""
     SETS.mkdir(parents=True, exist_ok=True)
     for name in STUDIES:
         src = OUT / f"{name}.toml"
-        if src.exists():
-            shutil.copyfile(src, SETS / f"{name}.toml")
-            print(f"{src} -> {SETS / f'{name}.toml'}")
+        if not src.exists():
+            continue
+        text = repo_relative(src.read_text(encoding="utf-8"))
+        src.write_text(text, encoding="utf-8")
+        (SETS / f"{name}.toml").write_text(text, encoding="utf-8")
+        report = OUT / name / "report.md"
+        if report.exists():
+            report.write_text(repo_relative(report.read_text(encoding="utf-8")),
+                              encoding="utf-8")
+        print(f"{src} -> {SETS / f'{name}.toml'}")
 
 
 def main(argv: list[str] | None = None) -> int:
