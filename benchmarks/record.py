@@ -56,8 +56,10 @@ README_TABLE: tuple[tuple[str, str, str, str], ...] = (
     ("`uavqirl reproduce --quick` (48 runs), warm cache", "reproduce", "quick_wall_s", "s"),
     ("`make demo`: `uavqirl reproduce` (320 runs), warm cache", "reproduce", "default_wall_s",
      "s"),
-    ("`uavqirl tune`: Optuna's own time per trial, share of the trial's training (paper-env1, "
-     "10 runs x 2000 episodes)", "tuner", "optuna_share_of_training", "%"),
+    ("`uavqirl tune`: Optuna's own time per trial over the trial's training (paper-env1, "
+     "2 formulations x 20 seeds x 2000 episodes)", "tuner", "optuna_share_of_training", "%"),
+    ("the same, 5 seeds (the tune's default trial)", "tuner",
+     "optuna_share_of_training_5_seeds", "%"),
 )
 """The README's speed table: (what, benchmark, key, how it is written)."""
 

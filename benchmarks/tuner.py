@@ -1,8 +1,10 @@
 """Benchmark of the tuner's overhead: Optuna's own time per trial against the trial's training.
 
-One learner's study (``uavqirl tune paper-env1 --algorithm qirl``, the default trial: both
-formulations x 5 seeds x 2000 episodes, checkpoints every 10, 10 groups read by the median
-pruner), ``--trials`` trials in one process on a SQLite storage in a temporary folder. Optuna's
+One learner's study (``uavqirl tune paper-env1 --algorithm qirl``: both formulations x 20 seeds
+(the reproduction's) x 2000 episodes, checkpoints every 10, the default 5 groups read by the
+median pruner), ``--trials`` trials in one process on a SQLite storage in a temporary folder;
+then the same at the tune's default 5 seeds, whose trials are four times shorter (the overhead
+per trial is about the same, so its share four times larger). Optuna's
 time per trial is everything the search loop spends outside the trial's own work (sampling,
 storage, heartbeats, pruning and reporting calls, counting the budget), measured as the loop's
 wall time minus the trials' run time, plus the Optuna calls timed inside the trials
@@ -26,36 +28,43 @@ from uavqirl.studies.tuning.engine import TuneConfig, search, trial_result
 from uavqirl.studies.tuning.studies import quiet_optuna
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--trials", type=int, default=20)
-    args = parser.parse_args()
-    warm_up()
+def measure(trials: int, seeds: int) -> tuple[float, float, float, float, int, int]:
+    """(Optuna's time per trial, outside and inside the trials, training per trial, trials,
+    pruned) of one study."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = TuneConfig(scenarios=("paper-env1",), algorithms=("qirl",),
-                            trials=args.trials, out=str(Path(tmp) / "bench.toml"),
-                            holdout_seeds=0, progress=False)
+        config = TuneConfig(scenarios=("paper-env1",), algorithms=("qirl",), trials=trials,
+                            seeds=seeds, out=str(Path(tmp) / "bench.toml"), holdout_seeds=0,
+                            progress=False)
         runs = config.runs()
         start = time.perf_counter()
         study = search(config, "qirl", runs, lambda _line: None, None)
         loop = time.perf_counter() - start
         with quiet_optuna():
-            trials = [t for t in study.get_trials(deepcopy=False) if trial_result(t)]
-    results = [trial_result(t) for t in trials]
-    n = len(trials)
+            done = [t for t in study.get_trials(deepcopy=False) if trial_result(t)]
+    results = [trial_result(t) for t in done]
+    n = len(results)
     train = sum(r["train_s"] for r in results) / n
     inside = sum(r["optuna_s"] for r in results) / n
-    outside = (loop - sum(r["wall_s"] + r["optuna_s"] for r in results)) / n
-    optuna_s = max(0.0, outside) + inside
-    pruned = sum(t.state.name == "PRUNED" for t in trials)
-    print(f"{n} trials ({pruned} pruned) of {runs.count} runs x {config.episodes} episodes in "
-          f"{loop:.1f} s")
-    print(f"  training per trial {train:.3f} s; Optuna per trial {optuna_s * 1000:.1f} ms "
-          f"(outside the trial {outside * 1000:.1f} ms, inside {inside * 1000:.1f} ms): "
-          f"{100 * optuna_s / train:.2f} % of the training")
-    figures.note("tuner", "optuna_per_trial_s", optuna_s, "s")
-    figures.note("tuner", "train_per_trial_s", train, "s")
-    figures.note("tuner", "optuna_share_of_training", optuna_s / train, "ratio")
+    outside = max(0.0, (loop - sum(r["wall_s"] + r["optuna_s"] for r in results)) / n)
+    pruned = sum(t.state.name == "PRUNED" for t in done)
+    return outside + inside, outside, inside, train, n, pruned
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--trials", type=int, default=30)
+    args = parser.parse_args()
+    warm_up()
+    for seeds in (20, 5):
+        optuna_s, outside, inside, train, n, pruned = measure(args.trials, seeds)
+        print(f"{seeds} seeds: {n} trials ({pruned} pruned) of {2 * seeds} runs x 2000 "
+              f"episodes; training per trial {train:.3f} s; Optuna per trial "
+              f"{optuna_s * 1000:.1f} ms (outside the trials {outside * 1000:.1f} ms, inside "
+              f"{inside * 1000:.1f} ms): {100 * optuna_s / train:.2f} % of the training")
+        suffix = "" if seeds == 20 else f"_{seeds}_seeds"
+        figures.note("tuner", f"optuna_per_trial_s{suffix}", optuna_s, "s")
+        figures.note("tuner", f"train_per_trial_s{suffix}", train, "s")
+        figures.note("tuner", f"optuna_share_of_training{suffix}", optuna_s / train, "ratio")
     figures.save()
 
 

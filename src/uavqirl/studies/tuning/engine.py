@@ -271,9 +271,11 @@ class _Search:
         asks_from = _first_pruning_step(self.config)
 
         def report(step: int, value: float) -> bool:
+            if step < asks_from:  # the pruner cannot act here: no storage round trip
+                return False
             clock = time.perf_counter()
             trial.report(value, step)
-            prune = step >= asks_from and trial.should_prune()  # the pruner's own rule first
+            prune = trial.should_prune()
             optuna_s[0] += time.perf_counter() - clock
             return prune
 
@@ -290,7 +292,11 @@ class _Search:
 
 
 def _first_pruning_step(config: TuneConfig) -> float:
-    """The first episode count at which the pruner can prune (before it, it is not asked)."""
+    """The first episode count at which the pruner can prune.
+
+    Before it the trial neither reports to Optuna nor asks the pruner (a median pruner compares
+    values at the same step only, so the earlier ones change nothing).
+    """
     if config.pruner == "none":
         return math.inf
     if config.pruner == "median":
