@@ -111,7 +111,8 @@ def searched_values(trial: FrozenTrial) -> Mapping[str, Any]:
 def save_png(fig: Figure, path: Path) -> Path:
     """Write ``fig`` as a PNG (`DPI`) to ``path``, atomically, rendered whole first."""
     buffer = io.BytesIO()  # rendered whole first: a failed render touches no file
-    fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
+    fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None},
+                bbox_inches="tight", pad_inches=0.05)  # long labels are not cut off
     atomic_write_bytes(path, buffer.getvalue())
     return path
 
@@ -227,8 +228,8 @@ def importances_figure(learner: str, importances: Mapping[str, float]) -> Figure
     ax.bar_label(bars, labels=[f"{importances[n]:.2f}" for n in names], padding=2,
                  fontsize=TICK_PT)
     ax.set_xlim(0, max(1.0, *importances.values()) * 1.12)
-    ax.set_xlabel(f"importance ({IMPORTANCE_METHOD}, share of the total)")
-    ax.set_title(f"{algorithm_label(learner)}: hyperparameter importances")
+    ax.set_xlabel(f"share of the importance ({IMPORTANCE_METHOD})")
+    ax.set_title(f"{algorithm_label(learner)}: importances")
     ax.grid(axis="x", alpha=0.3, linewidth=0.5)
     style_axes(ax)
     return fig
