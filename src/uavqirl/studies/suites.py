@@ -91,7 +91,8 @@ SUITES: dict[str, Suite] = {
         "Suite `city`: the learners over our two generated city maps, city-manhattan-32 (32 x "
         "32 cells, the UAV at 60 m below 80 m buildings: it flies the streets) and "
         "city-mixed-50 (50 x 50 cells, 40 m buildings it flies over), Al-Hourani urban with the "
-        "line of sight decided by the buildings (los = map), thermal noise, ten users in free "
+        "line of sight decided by the buildings (los = map), thermal noise, ten users (twenty on "
+        "the 50 x 50 map) in free "
         "cells. Moves into buildings taller than the UAV and into no-fly zones rebound; the "
         "arrive formulation's slack counts the breadth-first distance through free cells.",
         episodes=20000, quick_episodes=2000, checkpoint_every=100),
