@@ -75,6 +75,8 @@ DEFAULT_SEEDS = 5
 DEFAULT_EPISODES = 2000
 DEFAULT_RUNGS = 5
 HOLDOUT_SEEDS = 10
+STAGGER_S = 2.0
+"""Seconds between the starts of a tune's local workers."""
 HOLDOUT_FIRST_SEED = 1_000_000
 """Held-back seeds start here: far from any seed a search uses (0 .. seeds - 1)."""
 
@@ -372,12 +374,24 @@ def _optimize(search: _Search, deadline: float | None,
                     progress(study, counts(study))
                 continue
             search.surplus = False
-            study.optimize(search.objective, timeout=timeout, callbacks=callbacks,
-                           catch=(SurplusTrial,), gc_after_trial=False)
+            try:
+                study.optimize(search.objective, timeout=timeout, callbacks=callbacks,
+                               catch=(SurplusTrial,), gc_after_trial=False)
+            except ValueError as err:
+                if not str(err).startswith("Cannot tell a"):
+                    raise
+                # Two workers took the same queued trial (SQLite does not lock the queue
+                # against a simultaneous take): the other told it; this copy's work is
+                # dropped and the budget counts the trial once.
 
 
 def _worker(search: _Search, deadline: float | None) -> None:
-    """A worker process: its own sampler stream, the shared study."""
+    """A worker process: its own sampler stream, the shared study.
+
+    Worker i starts i x `STAGGER_S` seconds after the first, so that the defaults' queued
+    trial is taken by one worker.
+    """
+    time.sleep(search.worker * STAGGER_S)
     _optimize(search, deadline)
 
 
