@@ -20,6 +20,7 @@ from uavqirl.studies.tuning.engine import TuneConfig, search, study_name
 from uavqirl.studies.tuning.results import finish
 from uavqirl.studies.tuning.space import search_space
 from uavqirl.studies.tuning.studies import open_storage, quiet_optuna
+from uavqirl.studies.tuning.trials import Runs
 
 __all__ = ["tune"]
 
@@ -50,10 +51,22 @@ def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, An
     studies: dict[str, optuna.Study] = {}
     for algorithm in config.algorithms:
         start = time.perf_counter()
-        studies[algorithm] = study = search(config, algorithm, runs, say, deadline)
-        elapsed = time.perf_counter() - start
-        with quiet_optuna():  # the search's wall time, over every session that resumed it
-            study.set_user_attr("search_s", float(study.user_attrs.get("search_s", 0.0))
-                                + elapsed)
+        try:
+            studies[algorithm] = search(config, algorithm, runs, say, deadline)
+        finally:  # the search's wall time, over every session that ran it, failed ones too
+            elapsed = time.perf_counter() - start
+            _add_search_time(config, algorithm, runs, elapsed)
         say(f"  {algorithm}: searched in {elapsed:.0f} s")
     return finish(config, runs, holdout, studies, say)
+
+
+def _add_search_time(config: TuneConfig, algorithm: str, runs: Runs, seconds: float) -> None:
+    """Add ``seconds`` to the study's ``search_s`` (where the study exists)."""
+    with quiet_optuna():
+        try:
+            study = optuna.load_study(study_name=study_name(config.study_prefix, algorithm),
+                                      storage=open_storage(config.storage_url,
+                                                           config.heartbeat_s, config.grace_s))
+        except (KeyError, ValueError):
+            return
+        study.set_user_attr("search_s", float(study.user_attrs.get("search_s", 0.0)) + seconds)
