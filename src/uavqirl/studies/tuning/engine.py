@@ -57,6 +57,7 @@ from uavqirl.studies.tuning.studies import (
     PRUNERS,
     StudyError,
     counts,
+    counts_of,
     make_pruner,
     make_sampler,
     open_storage,
@@ -251,15 +252,21 @@ class _Search:
     runs: Runs
     worker: int = 0
     surplus: bool = False
+    claimed_before: int = 0
+    seen: dict[str, Any] | None = None
 
     def params(self, searched: Mapping[str, Any]) -> dict[str, Any]:
         full = {**base_params(self.algorithm, self.config.episodes), **searched}
         return get_algorithm(self.algorithm).resolve_hyperparameters(full)
 
     def objective(self, trial: optuna.Trial) -> float:
-        before = [t for t in trial.study.get_trials(deepcopy=False)
-                  if t.number < trial.number
+        # One read of the storage per trial: the budget check here, and what the callback
+        # after the trial shows and stops on (`_stop_when_done`).
+        others = [t for t in trial.study.get_trials(deepcopy=False) if t.number != trial.number]
+        before = [t for t in others if t.number < trial.number
                   and (t.state in FINISHED or t.state in (TrialState.RUNNING, TrialState.WAITING))]
+        self.claimed_before = len(before)
+        self.seen = counts_of(others)
         if len(before) >= self.config.trials:
             trial.set_user_attr("surplus", True)
             self.surplus = True
@@ -317,13 +324,26 @@ def trial_result(trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
 
 def _stop_when_done(search: _Search, progress: Callable[[optuna.Study, dict[str, Any]], None]
                     | None) -> Callable[[optuna.Study, optuna.trial.FrozenTrial], None]:
-    """After each trial: stop once the budget is finished; show progress (one storage read)."""
-    def callback(study: optuna.Study, _trial: optuna.trial.FrozenTrial) -> None:
-        c = counts(study)
+    """After each trial: show progress and stop once the budget is claimed, without a read.
+
+    The counts are the trial's own read at its start (`_Search.objective`) plus its outcome;
+    once the trials numbered before it that were finished, running or waiting and it make up
+    the budget, this worker stops starting trials (`_optimize` then waits for the others).
+    """
+    def callback(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        c = dict(search.seen or counts(study))
+        if trial.state == TrialState.COMPLETE:
+            c["complete"] += 1
+            if trial.value is not None and (c["best"] is None or trial.value > c["best"]):
+                c["best"] = trial.value
+        elif trial.state == TrialState.PRUNED:
+            c["pruned"] += 1
+        elif trial.state == TrialState.FAIL:
+            c["surplus" if trial.user_attrs.get("surplus") else "failed"] += 1
         if progress is not None:
             progress(study, c)
-        if c["complete"] + c["pruned"] >= search.config.trials \
-                or c["failed"] > search.config.trials or search.surplus:
+        if search.surplus or search.claimed_before + 1 >= search.config.trials \
+                or c["failed"] > search.config.trials:
             study.stop()
     return callback
 

@@ -25,7 +25,7 @@ import optuna
 from optuna.trial import TrialState
 
 __all__ = ["FINISHED", "GRACE_S", "HEARTBEAT_S", "PRUNERS", "StudyError", "counts",
-           "definition_difference", "make_pruner", "make_sampler", "open_storage",
+           "counts_of", "definition_difference", "make_pruner", "make_sampler", "open_storage",
            "open_study", "pruner_text", "quiet_optuna", "warmup_steps"]
 
 HEARTBEAT_S = 5
@@ -214,7 +214,12 @@ def open_study(storage: optuna.storages.BaseStorage, url: str, name: str,
 
 
 def counts(study: optuna.Study) -> dict[str, Any]:
-    """Trials by state, and the best value, from one read of the storage.
+    """`counts_of` the study's trials, from one read of the storage."""
+    return counts_of(study.get_trials(deepcopy=False))
+
+
+def counts_of(trials: list[optuna.trial.FrozenTrial]) -> dict[str, Any]:
+    """Trials by state, and the best value.
 
     Complete, pruned, failed (surplus trials apart), running, waiting; ``best``: the largest
     complete value (None: none).
@@ -224,7 +229,7 @@ def counts(study: optuna.Study) -> dict[str, Any]:
     names = {TrialState.COMPLETE: "complete", TrialState.PRUNED: "pruned",
              TrialState.FAIL: "failed", TrialState.RUNNING: "running",
              TrialState.WAITING: "waiting"}
-    for t in study.get_trials(deepcopy=False):
+    for t in trials:
         if t.state == TrialState.FAIL and t.user_attrs.get("surplus"):
             out["surplus"] += 1
         elif t.state in names:
