@@ -6,11 +6,10 @@ median pruner), ``--trials`` trials in one process on a SQLite storage in a temp
 then the same at the tune's default 5 seeds, whose trials are four times shorter (the overhead
 per trial is about the same, so its share four times larger). Optuna's
 time per trial is everything the search loop spends outside the trial's own work (sampling,
-storage, heartbeats, pruning and reporting calls, counting the budget), measured as the loop's
-wall time minus the trials' run time, plus the Optuna calls timed inside the trials
-(``optuna_s``, the rungs' report and prune calls included: the result's own storage write is
-counted outside); the ratio is against the mean training time of a trial (``train_s``: the
-learners' compiled calls). Both come from one run, so a loaded machine shifts both.
+storage, heartbeats, pruning and reporting calls, counting the budget), measured from the
+trials' timestamps (`measure`); the ratio is against the mean training time of a trial
+(``train_s``: the learners' compiled calls). Both come from one run, so a loaded machine
+shifts both.
 
     .venv/bin/python benchmarks/tuner.py [--trials N]
 """
@@ -18,8 +17,9 @@ learners' compiled calls). Both come from one run, so a loaded machine shifts bo
 from __future__ import annotations
 
 import argparse
+import itertools
+import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import figures  # benchmarks/figures.py
@@ -29,25 +29,34 @@ from uavqirl.studies.tuning.studies import quiet_optuna
 
 
 def measure(trials: int, seeds: int) -> tuple[float, float, float, float, int, int]:
-    """(Optuna's time per trial, outside and inside the trials, training per trial, trials,
-    pruned) of one study."""
+    """(Optuna's time per trial, between and inside the trials, training per trial, trials,
+    pruned) of one study.
+
+    From the trials' own timestamps, so that the study's one-time set-up (opening the storage,
+    the first compile) is not counted: between trials, from one trial's end to the next one's
+    start (asking the sampler, the heartbeat's start and stop, the callbacks); inside, a
+    trial's time outside its runs (the budget check's read, the suggestions, the user
+    attributes, telling the result) plus the Optuna calls timed among its runs (the reports
+    and the pruner).
+    """
     with tempfile.TemporaryDirectory() as tmp:
         config = TuneConfig(scenarios=("paper-env1",), algorithms=("qirl",), trials=trials,
                             seeds=seeds, out=str(Path(tmp) / "bench.toml"), holdout_seeds=0,
                             progress=False)
-        runs = config.runs()
-        start = time.perf_counter()
-        study = search(config, "qirl", runs, lambda _line: None, None)
-        loop = time.perf_counter() - start
+        study = search(config, "qirl", config.runs(), lambda _line: None, None)
         with quiet_optuna():
-            done = [t for t in study.get_trials(deepcopy=False) if trial_result(t)]
+            done = sorted((t for t in study.get_trials(deepcopy=False) if trial_result(t)),
+                          key=lambda t: t.datetime_start)
     results = [trial_result(t) for t in done]
-    n = len(results)
-    train = sum(r["train_s"] for r in results) / n
-    inside = sum(r["optuna_s"] for r in results) / n
-    outside = max(0.0, (loop - sum(r["wall_s"] + r["optuna_s"] for r in results)) / n)
+    inside = [(t.datetime_complete - t.datetime_start).total_seconds() - r["wall_s"]
+              + r["optuna_s"] for t, r in zip(done, results, strict=True)]
+    between = [(b.datetime_start - a.datetime_complete).total_seconds()
+               for a, b in itertools.pairwise(done)]
+    n = len(done)
+    train = statistics.fmean(r["train_s"] for r in results)
     pruned = sum(t.state.name == "PRUNED" for t in done)
-    return outside + inside, outside, inside, train, n, pruned
+    return (statistics.fmean(inside) + statistics.fmean(between), statistics.fmean(between),
+            statistics.fmean(inside), train, n, pruned)
 
 
 def main() -> None:
@@ -59,7 +68,7 @@ def main() -> None:
         optuna_s, outside, inside, train, n, pruned = measure(args.trials, seeds)
         print(f"{seeds} seeds: {n} trials ({pruned} pruned) of {2 * seeds} runs x 2000 "
               f"episodes; training per trial {train:.3f} s; Optuna per trial "
-              f"{optuna_s * 1000:.1f} ms (outside the trials {outside * 1000:.1f} ms, inside "
+              f"{optuna_s * 1000:.1f} ms (between trials {outside * 1000:.1f} ms, inside "
               f"{inside * 1000:.1f} ms): {100 * optuna_s / train:.2f} % of the training")
         suffix = "" if seeds == 20 else f"_{seeds}_seeds"
         figures.note("tuner", f"optuna_per_trial_s{suffix}", optuna_s, "s")

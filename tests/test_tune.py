@@ -21,7 +21,7 @@ from tests.cli_errors import assert_one_error_line
 from uavqirl.agents import get_algorithm
 from uavqirl.agents.training import train
 from uavqirl.cli.app import main
-from uavqirl.studies.tuning.engine import TuneConfig, TuneError, base_params
+from uavqirl.studies.tuning.engine import TuneConfig, TuneError, base_params, trial_searched
 from uavqirl.studies.tuning.objective import (
     NO_DIFFERENCE,
     TIE,
@@ -95,7 +95,7 @@ def test_the_first_trial_is_the_defaults_and_the_winner_is_no_worse(tmp_path: Pa
     first = trials[0]
     assert first.user_attrs["defaults"] is True
     defaults = base_params("qirl", 60)
-    assert first.user_attrs["searched"] == {k: defaults[k] for k in ("alpha", "gamma", "k")}
+    assert trial_searched(first) == {k: defaults[k] for k in ("alpha", "gamma", "k")}
     entry = summary["learners"]["qirl"]
     assert entry["defaults_value"] == first.value
     assert entry["best"]["value"] >= first.value - TIE  # the tie rule may pick a faster one
@@ -116,6 +116,40 @@ def test_scales_follow_the_spacing_rule() -> None:
     assert space["anneal_episodes"].distribution.high == 1000  # type: ignore[attr-defined]
     # logit: the coordinate is log10 of the odds; 0.5 sits at 0
     assert space["alpha"].decode(0.0) == pytest.approx(0.5)
+
+
+def test_the_median_rule_is_optunas_median_pruner() -> None:
+    import numpy as np
+
+    from uavqirl.studies.tuning.studies import make_pruner, median_prunes
+
+    rng = np.random.default_rng(3)
+    episodes, steps = 100, [50, 60, 70, 80, 90]
+    with quiet_optuna():
+        study = optuna.create_study(direction="maximize",
+                                    pruner=make_pruner("median", 50, episodes))
+        for _ in range(25):  # complete trials, some without a value at some steps
+            t = study.ask()
+            for s in steps:
+                if rng.random() < 0.9:
+                    t.report(float(rng.random()), s)
+            study.tell(t, float(rng.random()))
+        decided = 0
+        for _ in range(40):
+            t = study.ask()
+            reported: list[float] = []
+            completed = study.get_trials(deepcopy=False,
+                                         states=(optuna.trial.TrialState.COMPLETE,))
+            for s in [10, *steps]:
+                v = float(rng.random())
+                if s >= 50:
+                    t.report(v, s)
+                    reported.append(v)
+                    ours = median_prunes(completed, s, reported, episodes)
+                    assert ours == t.should_prune(), (s, reported)
+                    decided += ours
+            study.tell(t, 0.0)
+    assert decided > 0  # the comparison saw prunings, not only "no"
 
 
 # --- a trial is the runs `train` gives -------------------------------------------------------

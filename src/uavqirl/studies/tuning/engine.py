@@ -60,6 +60,7 @@ from uavqirl.studies.tuning.studies import (
     counts_of,
     make_pruner,
     make_sampler,
+    median_prunes,
     open_storage,
     open_study,
     pruner_text,
@@ -273,18 +274,23 @@ class _Search:
             raise SurplusTrial
         clock = time.perf_counter()
         space = search_space(self.algorithm, self.config.episodes)
-        searched = suggest(trial, space)
-        trial.set_user_attr("searched", searched)
+        searched = suggest(trial, space)  # kept with the result (`trial_searched`)
         optuna_s = [time.perf_counter() - clock]  # Optuna's own time inside the trial
 
         asks_from = _first_pruning_step(self.config)
+        reported: list[float] = []
+        completed = [t for t in others if t.state == TrialState.COMPLETE]
 
         def report(step: int, value: float) -> bool:
             if step < asks_from:  # the pruner cannot act here: no storage round trip
                 return False
             clock = time.perf_counter()
             trial.report(value, step)
-            prune = trial.should_prune()
+            reported.append(value)
+            if self.config.pruner == "median":  # Optuna's rule on the trials read above
+                prune = median_prunes(completed, step, reported, self.config.episodes)
+            else:
+                prune = trial.should_prune()
             optuna_s[0] += time.perf_counter() - clock
             return prune
 
@@ -292,6 +298,7 @@ class _Search:
         outcome = run_setting(self.algorithm, self.params(searched), self.runs, report)
         wall = time.perf_counter() - start
         trial.set_user_attr("result", {
+            "searched": searched,
             "speed": None if math.isinf(outcome.speed) else outcome.speed, "wall_s": wall,
             "train_s": outcome.train_s, "episodes_played": outcome.episodes_played,
             "worker": self.worker, "optuna_s": optuna_s[0]})
@@ -313,11 +320,22 @@ def _first_pruning_step(config: TuneConfig) -> float:
     return 0
 
 
+def trial_searched(trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
+    """A finished trial's searched hyperparameters, decoded (``{}``: none recorded).
+
+    Kept in its ``result`` (one storage write per trial fewer); a study made before kept them
+    in the user attribute ``searched``.
+    """
+    found = trial_result(trial).get("searched", trial.user_attrs.get("searched"))
+    return dict(found) if isinstance(found, Mapping) else {}
+
+
 def trial_result(trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
     """What a finished trial recorded (its user attribute ``result``), {} for one without.
 
-    ``speed`` (median greedy episodes to the threshold, None: never), ``wall_s``, ``train_s``,
-    ``episodes_played``, ``worker``, ``optuna_s`` (Optuna's time inside the trial).
+    ``searched`` (`trial_searched`), ``speed`` (median greedy episodes to the threshold, None:
+    never), ``wall_s``, ``train_s``, ``episodes_played``, ``worker``, ``optuna_s`` (Optuna's
+    time inside the trial).
     """
     return dict(trial.user_attrs.get("result") or {})
 
@@ -529,4 +547,4 @@ def scores_of(records: Sequence[Mapping[str, Any]]) -> list[RunScore]:
                      r["greedy_episodes"], bool(r["arrived"])) for r in records]
 
 
-__all__ += ["StudyError", "scores_of", "search", "trial_result"]
+__all__ += ["StudyError", "scores_of", "search", "trial_result", "trial_searched"]

@@ -36,6 +36,7 @@ from uavqirl.reporting.style import (
     new_figure,
     style_axes,
 )
+from uavqirl.studies.tuning.engine import trial_searched
 
 __all__ = [
     "DEFAULTS_COLOUR",
@@ -101,9 +102,11 @@ def _last_intermediate(trial: FrozenTrial) -> float | None:
 
 
 def searched_values(trial: FrozenTrial) -> Mapping[str, Any]:
-    """A trial's decoded searched hyperparameters, ``user_attrs["searched"]`` (``{}``: none)."""
-    searched = trial.user_attrs.get("searched")
-    return searched if isinstance(searched, Mapping) else {}
+    """A trial's decoded searched hyperparameters (``{}``: none).
+
+    `uavqirl.studies.tuning.engine.trial_searched`: kept with the trial's result.
+    """
+    return trial_searched(trial)
 
 
 # Figures ---------------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from uavqirl.studies.tuning.engine import (
     best_trial,
     study_name,
     trial_result,
+    trial_searched,
 )
 from uavqirl.studies.tuning.objective import OBJECTIVE_TEXT, compare
 from uavqirl.studies.tuning.space import describe, search_space
@@ -84,7 +85,7 @@ def _heldout(study: optuna.Study, algorithm: str, trial: optuna.trial.FrozenTria
         return dict(cached["result"])
     say(f"  {algorithm}: held-back check, {held.count} runs each for the winner and the "
         "defaults")
-    cls_params = {**base_params(algorithm, config.episodes), **trial.user_attrs["searched"]}
+    cls_params = {**base_params(algorithm, config.episodes), **trial_searched(trial)}
     tuned = run_setting(algorithm, cls_params, held)
     defaults = run_setting(algorithm, base_params(algorithm, config.episodes), held)
     result = {**compare(tuned.runs, defaults.runs), "seeds": list(seeds),
@@ -132,7 +133,7 @@ def finish(config: TuneConfig, runs: Runs, holdout: Sequence[Scenario],
             entry["defaults_value"] = _defaults_value(study, algorithm, runs,
                                                       config.episodes)["objective"]
             if trial is not None:
-                searched = dict(trial.user_attrs["searched"])
+                searched = trial_searched(trial)
                 entry["best"] = {"trial": trial.number, "value": trial.value,
                                  "speed": trial_result(trial).get("speed"),
                                  "hyperparameters": searched}

@@ -14,6 +14,7 @@ with another definition, naming the first key that differs.
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from collections.abc import Iterator, Mapping
@@ -24,9 +25,24 @@ import numpy as np
 import optuna
 from optuna.trial import TrialState
 
-__all__ = ["FINISHED", "GRACE_S", "HEARTBEAT_S", "PRUNERS", "StudyError", "counts",
-           "counts_of", "definition_difference", "make_pruner", "make_sampler", "open_storage",
-           "open_study", "pruner_text", "quiet_optuna", "warmup_steps"]
+__all__ = [
+    "FINISHED",
+    "GRACE_S",
+    "HEARTBEAT_S",
+    "PRUNERS",
+    "StudyError",
+    "counts",
+    "counts_of",
+    "definition_difference",
+    "make_pruner",
+    "make_sampler",
+    "median_prunes",
+    "open_storage",
+    "open_study",
+    "pruner_text",
+    "quiet_optuna",
+    "warmup_steps",
+]
 
 HEARTBEAT_S = 5
 """Seconds between a running trial's heartbeats."""
@@ -147,6 +163,29 @@ def warmup_steps(episodes: int) -> int:
     A learner's greedy flight often arrives late.
     """
     return episodes // 2
+
+
+def median_prunes(completed: list[optuna.trial.FrozenTrial], step: int,
+                  reported: list[float], episodes: int) -> bool:
+    """Whether the median pruner (`make_pruner`'s) prunes a trial at ``step``.
+
+    Optuna's `optuna.pruners.MedianPruner` rule (maximising), decided on trials already read:
+    no pruning before `STARTUP_TRIALS` complete trials or the warm-up (`warmup_steps`); else
+    prune when the best of the trial's ``reported`` values is below the median of the complete
+    trials' values at the same step (none there: no pruning). The tuner decides it on the read
+    each trial makes at its start, which saves the pruner's own storage reads (a trial that
+    completes meanwhile counts from the next trial on).
+    """
+    if len(completed) < STARTUP_TRIALS or step < warmup_steps(episodes) or not reported:
+        return False
+    best = max(reported)
+    if math.isnan(best):
+        return True
+    values = np.array([t.intermediate_values[step] for t in completed
+                       if step in t.intermediate_values], dtype=float)
+    if not len(values) or np.isnan(values).all():
+        return False
+    return bool(best < float(np.nanpercentile(values, 50)))
 
 
 def pruner_text(name: str, episodes: int) -> str:
