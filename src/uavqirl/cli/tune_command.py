@@ -49,8 +49,8 @@ def add_tune(sub: Any) -> None:
 
     p = sub.add_parser(
         "tune", help="tune the learners' hyperparameters for your scenarios (Optuna)",
-        description="Search each learner's hyperparameters (the ranges `uavqirl algorithms` "
-                    "shows as 'search') with the same budget for every learner: a seeded TPE "
+        description="Search each learner's hyperparameters (where `uavqirl algorithms` says "
+                    "'tune searches') with the same budget for every learner: a seeded TPE "
                     "sampler, a pruner on the greedy-quality checkpoints, one Optuna study per "
                     "learner in a storage that --resume continues; then the winner and the "
                     "defaults on held-back seeds (and --holdout scenarios); writes a "
