@@ -338,19 +338,12 @@ def _check_name(source: str, name: Any) -> str:
     return name
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) \
-        and not isinstance(value, bool | np.bool_)
-
-
 def _value(source: str, key: str, algorithm: str, spec: Hyperparameter, value: Any) -> Any:
-    """One value checked against its spec; TOML's types are strict (a number, or a string)."""
-    typed = isinstance(value, str) if spec.kind == "choice" else _is_number(value)
-    if typed:
-        try:
-            return spec.validate(value, algorithm)
-        except HyperparameterError:
-            pass
+    """One value checked against its spec (`Hyperparameter.validate_typed`)."""
+    try:
+        return spec.validate_typed(value, algorithm)
+    except HyperparameterError:
+        pass
     raise _error(source, key, value, f"must be {spec.allowed()} ({algorithm} hyperparameter "
                                      f"{spec.name})")
 

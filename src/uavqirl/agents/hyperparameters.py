@@ -151,6 +151,21 @@ class Hyperparameter:
         per = " x episodes" if s.relative_to == "episodes" else ""
         return f"[{s.low:g}, {s.high:g}]{per}, {scale_of(self)}"
 
+    def validate_typed(self, value: Any, algorithm: str = "") -> float | int | str:
+        """`validate` for a value read from a file, whose types are strict.
+
+        A number (not a boolean) for ``float`` and ``int``, a string for ``choice``; no text
+        is parsed. Raises `HyperparameterError`.
+        """
+        typed = isinstance(value, str) if self.kind == "choice" else (
+            isinstance(value, int | float | np.integer | np.floating)
+            and not isinstance(value, bool | np.bool_))
+        if not typed:
+            where = f"{algorithm}: " if algorithm else ""
+            raise HyperparameterError(f"{where}hyperparameter {self.name} = "
+                                      f"{format_input(value)}: must be {self.allowed()}")
+        return self.validate(value, algorithm)
+
     def validate(self, value: Any, algorithm: str = "") -> float | int | str:
         """``value`` converted to this kind and checked; raises `HyperparameterError`.
 

@@ -454,16 +454,15 @@ class _Reader:
     def hyperparameter(self, key: str, algorithm: str, spec: Hyperparameter, value: Any) -> Any:
         """One value of a hyperparameter, checked against its spec.
 
-        TOML types are strict: a number for ``float`` and ``int``, a string for ``choice``.
+        TOML types are strict (`Hyperparameter.validate_typed`): a number for ``float`` and
+        ``int``, a string for ``choice``.
         """
         from uavqirl.agents import HyperparameterError
 
-        typed = isinstance(value, str) if spec.kind == "choice" else _is_number(value)
-        if typed:
-            try:
-                return spec.validate(value, algorithm)
-            except HyperparameterError:
-                pass
+        try:
+            return spec.validate_typed(value, algorithm)
+        except HyperparameterError:
+            pass
         raise self.error(key, value, f"must be {spec.allowed()} ({algorithm} hyperparameter "
                          f"{spec.name})")
 
