@@ -61,6 +61,17 @@ def write(folder: Path, text: str, name: str = "sweep.toml") -> Path:
     return path
 
 
+def assert_refused_in_one_line(path: Path, expected: list[str]) -> None:
+    """Loading ``path`` fails with one line that names the file and holds every fragment."""
+    with pytest.raises(SweepError) as info:
+        load_sweep(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ")
+    assert "\n" not in message
+    for fragment in expected:
+        assert fragment in message, message
+
+
 def sweep_of(folder: Path, sweep: dict[str, Any], name: str = "sweep.toml") -> Sweep:
     return load_sweep(write(folder, tomli_w.dumps({"sweep": sweep}), name))
 
@@ -250,13 +261,7 @@ def test_the_tuned_set_anneals_over_the_sweeps_episodes(tmp_path: Path) -> None:
 def test_a_bad_set_is_refused_in_one_line(tmp_path: Path, value: Any,
                                           expected: list[str]) -> None:
     path = write(tmp_path, tomli_w.dumps({"sweep": with_sweep(hyperparameters=value)}))
-    with pytest.raises(SweepError) as info:
-        load_sweep(path)
-    message = str(info.value)
-    assert message.startswith(f"{path}: ")
-    assert "\n" not in message
-    for fragment in expected:
-        assert fragment in message, message
+    assert_refused_in_one_line(path, expected)
 
 
 def test_a_set_without_the_learner_is_refused_naming_the_algorithm(tmp_path: Path) -> None:
@@ -569,13 +574,7 @@ ERRORS: list[tuple[str, Callable[[Path], dict[str, Any]], list[str]]] = [
 def test_errors_are_one_line_naming_file_key_and_value(
         tmp_path: Path, edit: Callable[[Path], dict[str, Any]], expected: list[str]) -> None:
     path = write(tmp_path, tomli_w.dumps({"sweep": edit(tmp_path)}))
-    with pytest.raises(SweepError) as info:
-        load_sweep(path)
-    message = str(info.value)
-    assert message.startswith(f"{path}: ")
-    assert "\n" not in message
-    for fragment in expected:
-        assert fragment in message, message
+    assert_refused_in_one_line(path, expected)
 
 
 @pytest.mark.parametrize(("text", "expected"), [
@@ -590,13 +589,7 @@ def test_errors_are_one_line_naming_file_key_and_value(
 ])
 def test_file_level_errors(tmp_path: Path, text: str, expected: list[str]) -> None:
     path = write(tmp_path, text)
-    with pytest.raises(SweepError) as info:
-        load_sweep(path)
-    message = str(info.value)
-    assert message.startswith(f"{path}: ")
-    assert "\n" not in message
-    for fragment in expected:
-        assert fragment in message, message
+    assert_refused_in_one_line(path, expected)
 
 
 def test_syntax_error_records_its_line(tmp_path: Path) -> None:
