@@ -343,8 +343,14 @@ def test_two_processes_share_one_sqlite_study(tmp_path: Path) -> None:
     time.sleep(1.0)
     second = subprocess.Popen(command, env=_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True)
-    for p in (first, second):
-        _, err = p.communicate(timeout=300)
+    try:
+        outcomes = [p.communicate(timeout=300) for p in (first, second)]
+    finally:  # a failed one must not leave the other running into the next test
+        for p in (first, second):
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    for p, (_, err) in zip((first, second), outcomes, strict=True):
         assert p.returncode == 0, err
     trials = _trials("sqlite:///" + str(tmp_path / "set.db"), "set/qirl")
     finished = _finished(trials)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 import warnings
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -49,6 +50,8 @@ HEARTBEAT_S = 5
 GRACE_S = 15
 """A running trial whose last heartbeat is older than this is taken for dead."""
 PRUNERS = ("median", "halving", "none")
+SCHEMA_RACE_TRIES = 3
+"""Times a storage is opened when another process is creating its tables at once."""
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 """The states a trial counts towards ``--trials`` in."""
 STARTUP_TRIALS = 10
@@ -80,21 +83,39 @@ def quiet_optuna() -> Iterator[None]:
 
 def open_storage(url: str, heartbeat_s: float = HEARTBEAT_S, grace_s: float = GRACE_S
                  ) -> optuna.storages.RDBStorage:
-    """The storage at ``url``, with heartbeats; `StudyError` (one line) if it cannot open."""
-    try:
-        with quiet_optuna():
-            storage = optuna.storages.RDBStorage(
-                url, heartbeat_interval=int(max(1, heartbeat_s)),
-                grace_period=int(max(2, grace_s)),
-                failed_trial_callback=_retry_callback()(max_retry=3),
-                engine_kwargs={"pool_pre_ping": True})
-            if url.startswith("sqlite"):
-                _write_ahead(storage)
-            return storage
-    except Exception as err:  # SQLAlchemy's and the drivers' errors: say so in one line
-        text = " ".join(str(err).split())[:200]
-        raise StudyError(f"--storage {url}: cannot open it ({type(err).__name__}: {text})"
-                         ) from None
+    """The storage at ``url``, with heartbeats; `StudyError` (one line) if it cannot open.
+
+    Two processes that open a new database together both create its tables, and one of them
+    loses that race (a unique version row, or a table that already exists): it opens the
+    storage again, which then finds the tables made.
+    """
+    import sqlalchemy.exc
+
+    for attempt in range(SCHEMA_RACE_TRIES):
+        try:
+            with quiet_optuna():
+                storage = optuna.storages.RDBStorage(
+                    url, heartbeat_interval=int(max(1, heartbeat_s)),
+                    grace_period=int(max(2, grace_s)),
+                    failed_trial_callback=_retry_callback()(max_retry=3),
+                    engine_kwargs={"pool_pre_ping": True})
+                if url.startswith("sqlite"):
+                    _write_ahead(storage)
+                return storage
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.OperationalError) as err:
+            lost_race = isinstance(err, sqlalchemy.exc.IntegrityError) \
+                or "already exists" in str(err)
+            if not lost_race or attempt + 1 == SCHEMA_RACE_TRIES:
+                raise _cannot_open(url, err) from None
+            time.sleep(0.5)
+        except Exception as err:  # SQLAlchemy's and the drivers' errors: say so in one line
+            raise _cannot_open(url, err) from None
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _cannot_open(url: str, err: Exception) -> StudyError:
+    text = " ".join(str(err).split())[:200]
+    return StudyError(f"--storage {url}: cannot open it ({type(err).__name__}: {text})")
 
 
 def _write_ahead(storage: optuna.storages.RDBStorage) -> None:
