@@ -312,8 +312,8 @@ def test_sigkill_and_resume_finish_exactly_the_trials_asked(tmp_path: Path) -> N
                 continue
             states = [t.state for t in trials]
             if states.count(optuna.trial.TrialState.COMPLETE) >= 2 and \
-                    states[-1] == optuna.trial.TrialState.RUNNING:
-                break
+                    states[-1] == optuna.trial.TrialState.RUNNING and trials[-1].params:
+                break  # (a trial killed before its parameters were drawn has none to rerun)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait()
@@ -411,3 +411,18 @@ def test_timeout_stops_starting_trials_and_resume_completes(tmp_path: Path) -> N
     assert any(f"{first} of 40 trials finished (stopped by --timeout)" in line for line in lines)
     tune(_config(tmp_path, trials=40, episodes=200, resume=True), lambda _line: None)
     assert len(_finished(_trials(config.storage_url, "set/qlearning-egreedy"))) == 40
+
+
+@pytest.mark.slow
+def test_a_timeout_before_any_trial_still_finishes_one_per_learner(tmp_path: Path) -> None:
+    from uavqirl.agents.hyperparameter_sets import load_set
+
+    config = _config(tmp_path, trials=5, timeout=1e-9,
+                     algorithms=("qlearning-egreedy", "qirl"))
+    lines: list[str] = []
+    summary = tune(config, lines.append)
+    for a in config.algorithms:
+        assert len(_finished(_trials(config.storage_url, f"set/{a}"))) == 1
+        assert summary["learners"][a]["best"]["trial"] == 0  # the defaults' queued trial
+        assert any(f"{a}: 1 of 5 trials finished (stopped by --timeout)" in x for x in lines)
+    assert set(load_set(config.out).values) == set(config.algorithms)

@@ -96,8 +96,8 @@ def add_tune(sub: Any) -> None:
                    help=f"seconds between a running trial's heartbeats (default {HEARTBEAT_S}); "
                         "a trial silent for three of them is taken for dead and run again")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
-                   help="start no trial after this many seconds (budgets may then differ; "
-                        "--resume continues)")
+                   help="start no trial after this many seconds, except a learner's first "
+                        "(budgets may then differ; --resume continues)")
     p.add_argument("--holdout", action="append", metavar="SCENARIO",
                    help="a held-back scenario for the final comparison (repeatable)")
     p.add_argument("--holdout-seeds", type=int, default=HOLDOUT_SEEDS,

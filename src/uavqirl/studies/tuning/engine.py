@@ -388,6 +388,9 @@ def _optimize(search: _Search, deadline: float | None,
               study: optuna.Study | None = None) -> None:
     """Run trials of the study until its budget is finished (or the deadline passes).
 
+    Past the deadline a trial starts only while the study has none finished or running, so
+    every learner finishes at least one trial.
+
     Trials running elsewhere count towards the budget while their heartbeats beat; this
     worker waits for them rather than start trials beyond the budget.
     """
@@ -402,10 +405,15 @@ def _optimize(search: _Search, deadline: float | None,
             if finished >= trials or c["failed"] > trials:
                 return
             timeout = None if deadline is None else deadline - time.monotonic()
-            if timeout is not None and timeout <= 0:
-                return
             optuna.storages.fail_stale_trials(study)
             c = counts(study)
+            n_trials = None
+            if timeout is not None and timeout <= 0:
+                if c["complete"] + c["pruned"] or c["running"]:
+                    return
+                # past the deadline with nothing finished: one trial still runs, as Optuna's
+                # own timeout allows, so that every learner has a winner and a set file
+                timeout, n_trials = None, 1
             if c["running"] and c["running"] + finished >= trials and not c["waiting"]:
                 time.sleep(min(1.0, search.config.heartbeat_s))
                 if progress is not None:
@@ -413,8 +421,8 @@ def _optimize(search: _Search, deadline: float | None,
                 continue
             search.surplus = False
             try:
-                study.optimize(search.objective, timeout=timeout, callbacks=callbacks,
-                               catch=(SurplusTrial,), gc_after_trial=False)
+                study.optimize(search.objective, n_trials=n_trials, timeout=timeout,
+                               callbacks=callbacks, catch=(SurplusTrial,), gc_after_trial=False)
             except ValueError as err:
                 if not str(err).startswith("Cannot tell a"):
                     raise

@@ -30,6 +30,7 @@ from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.studies.tuning.engine import (
     HOLDOUT_FIRST_SEED,
     TuneConfig,
+    TuneError,
     base_params,
     best_trial,
     study_name,
@@ -142,6 +143,9 @@ def finish(config: TuneConfig, runs: Runs, holdout: Sequence[Scenario],
                 values[algorithm] = searched
             summary["learners"][algorithm] = entry
             _say_learner(algorithm, entry, say)
+    if not values:  # every trial failed: there is no winner to write
+        raise TuneError(f"no learner completed a trial (see the studies in "
+                        f"{config.storage_url}): {config.out} not written")
     out = Path(config.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     name = config.set_name or out.stem
