@@ -13,7 +13,7 @@ WORKERS ?= auto
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(INSTALL) -e ".[dev,ray,quantum]"
+	$(INSTALL) -e ".[dev,ray,quantum,deep]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -48,12 +48,12 @@ lint: $(STAMP)
 # Resolve constraints.txt afresh: the newest versions the ranges allow, installed together in a
 # throw-away environment with every extra and the packages later work pins (LOCK_ALSO).
 # An upgrade of the lock is a commit of its own, after `make test` passed with it.
-LOCK_ALSO := "optuna>=4,<6" "rejax==0.1.3" "gymnax==0.0.9"
+LOCK_ALSO := "optuna>=4,<6"
 lock:
 	rm -rf .lock-venv
 	$(PYTHON) -m venv .lock-venv
 	.lock-venv/bin/python -m pip install --quiet --upgrade pip
-	.lock-venv/bin/python -m pip install --quiet -e ".[dev,ray,quantum]" $(LOCK_ALSO)
+	.lock-venv/bin/python -m pip install --quiet -e ".[dev,ray,quantum,deep]" $(LOCK_ALSO)
 	sed -n '/^#/p' constraints.txt > .lock-venv/constraints.txt
 	.lock-venv/bin/python -m pip freeze --exclude-editable >> .lock-venv/constraints.txt
 	mv .lock-venv/constraints.txt constraints.txt
