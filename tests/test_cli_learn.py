@@ -261,7 +261,7 @@ def test_resume_over_itself(capsys: pytest.CaptureFixture[str], tmp_path: Path) 
 def test_algorithms_json_lists_the_registry(capsys: pytest.CaptureFixture[str]) -> None:
     data = run_json(capsys, "algorithms")
     listed = {a["name"]: a for a in data["algorithms"]}
-    assert sorted(listed) == sorted(BUILT_IN)
+    assert sorted(listed) == sorted([*BUILT_IN, "dqn", "dqn-view", "ppo", "ppo-view"])
     assert {"qirl", "qirl-grover", "qlearning-egreedy", "qlearning-boltzmann"} <= set(listed)
     for name, entry in listed.items():
         cls = ALGORITHMS[name]

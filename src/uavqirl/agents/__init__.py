@@ -8,6 +8,8 @@ name raises `HyperparameterError`, a ValueError); `register_algorithm` adds one 
 ``qirl-grover``          QiRL, exact Grover form (`QiRLGrover`)
 ``qlearning-egreedy``    Q-learning, annealed epsilon-greedy (`QLearningEpsilonGreedy`)
 ``qlearning-boltzmann``  Q-learning, annealed Boltzmann (`QLearningBoltzmann`)
+``dqn``, ``ppo``         deep RL (rejax, JAX; the ``deep`` extra) on the one-hot state + time
+``dqn-view``, ``ppo-view``  the same on the map-centred view (`uavqirl.agents.deep.learners`)
 
 Hyperparameter sets (`uavqirl.agents.hyperparameter_sets`): `load_set` reads ``tuned`` (the
 defaults), ``paper`` (`Agent.paper_hyperparameters`), a shipped set (`set_names`) or a set file
@@ -49,11 +51,15 @@ from uavqirl.agents.qirl import QIRL_HYPERPARAMETERS, QiRL, QiRLGrover
 from uavqirl.agents.qlearning import QLearningBoltzmann, QLearningEpsilonGreedy
 
 BUILT_IN: tuple[str, ...] = tuple(ALGORITHMS)
-"""The built-in learners, in registration order (the registry before any other is added)."""
+"""The paper's learners (tabular), in registration order: what ``reproduce`` runs by default."""
+
+# The deep learners register after the paper's (the registry's order); no JAX is imported.
+from uavqirl.agents.deep.learners import DEEP_ALGORITHMS, is_deep  # noqa: E402
 
 __all__ = [
     "ALGORITHMS",
     "BUILT_IN",
+    "DEEP_ALGORITHMS",
     "QIRL_HYPERPARAMETERS",
     "SET_FORMAT",
     "SET_VERSION",
@@ -74,6 +80,7 @@ __all__ = [
     "Trace",
     "generator_from_state",
     "get_algorithm",
+    "is_deep",
     "is_set_file",
     "load_set",
     "register_algorithm",

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.agents.base import ALGORITHMS, Agent, get_algorithm
+from uavqirl.agents.deep.learners import is_deep
 from uavqirl.agents.generators import run_generator
 from uavqirl.agents.kernels import (
     CHECKPOINT_COLUMNS,
@@ -70,6 +71,7 @@ __all__ = [
     "run_generator",
     "save_policy",
     "train",
+    "train_many",
     "train_memory",
     "train_with_greedy_cells",
     "warm_up",
@@ -241,7 +243,11 @@ def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, 
     compiled loop), and that Evaluation.
     """
     m = agent.model if model is None else model
-    ev, cells = compiled_greedy_rollout(m, agent.greedy_table())
+    if is_deep(agent):  # the network flies itself: its policy reads the time left
+        figures, cells = agent.rollout_greedy(m)  # type: ignore[attr-defined]
+        ev = _figures_evaluation(figures)
+    else:
+        ev, cells = compiled_greedy_rollout(m, agent.greedy_table())
     pairs = _cell_pairs(m, cells)
     ev = ev._replace(trajectory=list(map(tuple, pairs.tolist())))
     return _greedy_dict(ev, pairs), ev
@@ -265,7 +271,7 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
     so a second call returns about 0. The greedy rollout's compiled loop is warmed up too.
     """
     if algorithm is None:
-        classes = list(ALGORITHMS.values())
+        classes = [c for c in ALGORITHMS.values() if not is_deep(c)]  # deep: compiled per run
     else:
         classes = [get_algorithm(algorithm) if isinstance(algorithm, str) else algorithm]
     start = time.perf_counter()
@@ -404,6 +410,11 @@ def train_with_greedy_cells(
     n = _check_count("episodes", episodes, 0)
     every = 0 if checkpoint_every is None else _check_count("checkpoint_every",
                                                             checkpoint_every, 0)
+    if resume is None and algorithm is not None and is_deep(algorithm):
+        if scenario is None:
+            raise ValueError("train needs a scenario and an algorithm (or resume=FILE)")
+        return train_many(scenario, algorithm, n, [seed], params, formulation, every,
+                          greedy_trajectory=greedy_trajectory)[0]
     if resume is not None:
         agent = load_policy(resume)
         _check_resume(agent, resume, scenario, algorithm, params, formulation)
@@ -437,6 +448,47 @@ def train_with_greedy_cells(
         hyperparameters=dict(agent.params), greedy=greedy, checkpoints=checkpoints,
         agent=agent,
     ), cells
+
+
+def train_many(scenario: ScenarioLike, algorithm: str, episodes: int, seeds: list[int],
+               params: Mapping[str, Any] | None = None, formulation: str | None = None,
+               checkpoint_every: int | None = 50, *, greedy_trajectory: bool = True,
+               ) -> list[tuple[TrainResult, IntArray]]:
+    """`train_with_greedy_cells` of one setting on several seeds, in seed order.
+
+    A deep learner (`uavqirl.agents.deep.learners`) trains all the seeds vmapped in one
+    compiled call; its ``wall_s`` is the call's time shared equally among the seeds and its
+    ``compile_s`` the compile's (or cache load's) time. Any other learner runs the seeds one
+    after the other, each bitwise its own `train`.
+    """
+    n = _check_count("episodes", episodes, 0)
+    every = 0 if checkpoint_every is None else _check_count("checkpoint_every",
+                                                            checkpoint_every, 0)
+    if not is_deep(algorithm):
+        return [train_with_greedy_cells(scenario, algorithm, n, s, params, formulation, every,
+                                        greedy_trajectory=greedy_trajectory) for s in seeds]
+    from uavqirl.agents.deep.runs import train_deep
+
+    first = new_agent(scenario, algorithm, seeds[0] if seeds else 0, params, formulation,
+                      episodes=n, checkpoint_every=every)
+    seeds = [check_seed(s) for s in seeds]
+    model = first.model
+    out = []
+    for run in train_deep(type(first), model, dict(first.params), seeds, n, every):  # type: ignore[arg-type]
+        checkpoints = checkpoint_dicts(model, run.checkpoints)
+        ev = _figures_evaluation(_row_figures(run.checkpoints[-1])) if checkpoints else \
+            _figures_evaluation(run.agent.rollout_greedy(model)[0])
+        cells = run.cells
+        greedy = _greedy_dict(ev, _cell_pairs(model, cells) if greedy_trajectory else None)
+        out.append((TrainResult(
+            algorithm=run.agent.name, scenario=model.scenario.name,
+            formulation=model.formulation, seed=run.agent.seed, episodes=n,
+            episodes_done=run.agent.episodes_done, episode_returns=run.returns,
+            episode_lengths=run.lengths, episode_reached=run.reached,
+            steps_total=run.env_steps, wall_s=run.wall_s, compile_s=run.compile_s,
+            hyperparameters=dict(run.agent.params), greedy=greedy, checkpoints=checkpoints,
+            agent=run.agent), cells))
+    return out
 
 
 def checkpoint_dicts(model: Model, rows: FloatArray) -> list[dict[str, Any]]:
@@ -512,6 +564,10 @@ def evaluate(policy: Agent | str | Path, scenario: ScenarioLike | None = None,
             raise ValueError(f"scenario {model.scenario.name!r} has {model.n_states} states; "
                              f"the policy has {agent.model.n_states}")
     greedy, _ = greedy_summary(agent, model)
+    if is_deep(agent):  # no behaviour table (its policy reads the time left): greedy only
+        return PolicyEvaluation(greedy=greedy, stochastic={
+            "episodes": 0, "return_mean": None, "return_std": None, "arrived_share": None,
+            "esutr_mean": None})
     probs = np.ascontiguousarray(agent.behaviour_probabilities(), dtype=np.float64)
     returns = np.zeros(n, dtype=np.float64)
     lengths = np.zeros(n, dtype=np.int64)

@@ -59,6 +59,7 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 from uavqirl import __version__
+from uavqirl.agents.deep.requirements import DeepUnavailableError
 from uavqirl.cli.experiment_commands import add_reproduce, add_results, add_sweep
 from uavqirl.cli.learn_commands import add_algorithms, add_evaluate, add_train
 from uavqirl.cli.map_commands import add_map
@@ -165,6 +166,9 @@ def _run_command(handler: Handler, args: argparse.Namespace) -> int:
         try:
             text = handler(args)
         except ValueError as err:  # ScenarioError, HyperparameterError, StoreError, ...
+            print(f"{PROG}: error: {one_line(str(err))}", file=sys.stderr)
+            return EXIT_USAGE
+        except DeepUnavailableError as err:  # a deep learner without the ``deep`` extra
             print(f"{PROG}: error: {one_line(str(err))}", file=sys.stderr)
             return EXIT_USAGE
         except (NotImplementedError, RecursionError):

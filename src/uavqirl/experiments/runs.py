@@ -133,13 +133,14 @@ def _flat_user_rates(scenario: Scenario) -> NDArray[np.float64]:
     return np.ascontiguousarray(field.reshape(-1, field.shape[-1]))
 
 
-def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None = None
-             ) -> dict[str, Any]:
+def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None = None,
+             trained: tuple[Any, NDArray[np.int64]] | None = None) -> dict[str, Any]:
     """`execute`, with the curves as NumPy arrays and the trajectory as an (n, 2) array.
 
     That is what `uavqirl.experiments.storage.shards.write_run_shard` stores in binary form.
     ``scenario``: an equal scenario to use instead of ``spec.scenario`` (the canonical one of
-    `execute_batch`).
+    `execute_batch`); ``trained``: the run's (result, cells) where trained already (a deep
+    learner's seeds, trained together by `train_deep_groups`).
     """
     from uavqirl.agents.training import save_policy, train_with_greedy_cells
 
@@ -149,7 +150,7 @@ def _execute(spec: RunSpec, policy_dir: Path | None, scenario: Scenario | None =
         from uavqirl.experiments.team_runs import execute_team
 
         return execute_team(spec, scenario)
-    result, cells = train_with_greedy_cells(
+    result, cells = trained if trained is not None else train_with_greedy_cells(
         scenario, spec.algorithm, spec.episodes, seed=spec.seed, params=spec.hyperparameters,
         formulation=spec.formulation, checkpoint_every=spec.checkpoint_every,
         greedy_trajectory=False)
@@ -384,6 +385,39 @@ def _write_shard_or_fail(folder: Path, generation: int, pending: list[dict[str, 
     return out
 
 
+def train_deep_groups(specs: list[RunSpec], scenarios: Mapping[int, Scenario]
+                      ) -> tuple[dict[str, tuple[Any, NDArray[np.int64]]], dict[str, str]]:
+    """Train the deep learners' runs of a batch, the seeds of one setting in one vmapped call.
+
+    Returns (run_id -> (result, cells), run_id -> error line of a group that failed). A
+    setting is everything of a run but its seed (`uavqirl.agents.training.train_many`).
+    """
+    from uavqirl.agents.deep.learners import is_deep
+    from uavqirl.agents.training import train_many
+
+    groups: dict[tuple[Any, ...], list[RunSpec]] = {}
+    for spec in specs:
+        if is_deep(spec.algorithm) and spec.scenario.n_uavs == 1:
+            key = (id(scenarios.get(id(spec.scenario), spec.scenario)), spec.algorithm,
+                   spec.formulation, spec.episodes,
+                   spec.checkpoint_every, spec.params)
+            groups.setdefault(key, []).append(spec)
+    done: dict[str, tuple[Any, NDArray[np.int64]]] = {}
+    failed: dict[str, str] = {}
+    for group in groups.values():
+        first = group[0]
+        try:
+            results = train_many(scenarios.get(id(first.scenario), first.scenario),
+                                 first.algorithm, first.episodes, [s.seed for s in group],
+                                 first.hyperparameters, first.formulation,
+                                 first.checkpoint_every, greedy_trajectory=False)
+        except Exception as err:  # each of the group's runs is recorded as failed
+            failed.update({s.run_id: error_line(err) for s in group})
+            continue
+        done.update({s.run_id: r for s, r in zip(group, results, strict=True)})
+    return done, failed
+
+
 def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
                   ) -> list[tuple[str, float, float]]:
     """Run a batch (one backend task) and write its finished runs into ``directory``.
@@ -404,13 +438,18 @@ def execute_batch(specs: Iterable[RunSpec], directory: str, generation: int
     by_id: dict[str, RunSpec] = {}
     last = time.perf_counter()
     this_batch: dict[int, Scenario] = {}  # id of a spec's scenario -> the canonical one
+    specs = list(specs)
+    for spec in specs:
+        if id(spec.scenario) not in this_batch:
+            this_batch[id(spec.scenario)] = _canonical(spec.scenario)
+    trained, group_errors = train_deep_groups(specs, this_batch)
     try:
         for spec in specs:
-            scenario = this_batch.get(id(spec.scenario))
-            if scenario is None:
-                scenario = this_batch[id(spec.scenario)] = _canonical(spec.scenario)
+            scenario = this_batch[id(spec.scenario)]
             try:
-                record = _execute(spec, policy_dir, scenario)
+                if spec.run_id in group_errors:
+                    raise RuntimeError(group_errors[spec.run_id])
+                record = _execute(spec, policy_dir, scenario, trained.pop(spec.run_id, None))
             except Exception as err:  # one bad run does not sink the batch
                 write_failed_run(folder, generation, failed_record(spec, err))
                 continue

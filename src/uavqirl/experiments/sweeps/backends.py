@@ -85,6 +85,9 @@ def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 256
 
     Small enough at the end that the workers finish together.
 
+    A deep learner's runs of one setting (all but the seed) make one task, first: its seeds
+    train vmapped in one compiled call (`uavqirl.experiments.runs.train_deep_groups`).
+
     Guided sizes: each task takes an eighth of the remaining runs per worker, at least one and
     at most ``max_batch`` (so about four tasks per worker at first, then smaller and smaller
     ones, so that no worker is left with a long task while the others sit idle, and progress
@@ -94,8 +97,18 @@ def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 256
     """
     if not specs:
         return []
-    ordered = sorted(specs, key=lambda s: (s.scenario.name, s.formulation, s.algorithm, s.seed))
+    from uavqirl.agents.deep.learners import is_deep
+
     out: list[list[RunSpec]] = []
+    deep: dict[tuple[Any, ...], list[RunSpec]] = {}
+    for spec in specs:  # a deep learner's seeds of one setting: one task, one vmapped call
+        if is_deep(spec.algorithm):
+            key = (spec.scenario.to_toml(), spec.formulation, spec.algorithm, spec.episodes,
+                   spec.checkpoint_every, spec.params)
+            deep.setdefault(key, []).append(spec)
+    out.extend(sorted(group, key=lambda s: s.seed) for group in deep.values())
+    specs = [s for s in specs if not is_deep(s.algorithm)]
+    ordered = sorted(specs, key=lambda s: (s.scenario.name, s.formulation, s.algorithm, s.seed))
     i = 0
     while i < len(ordered):
         size = max(1, min(max_batch, (len(ordered) - i) // (8 * max(1, workers))))
