@@ -467,6 +467,9 @@ def train_many(scenario: ScenarioLike, algorithm: str, episodes: int, seeds: lis
     if not is_deep(algorithm):
         return [train_with_greedy_cells(scenario, algorithm, n, s, params, formulation, every,
                                         greedy_trajectory=greedy_trajectory) for s in seeds]
+    from uavqirl.agents.deep.requirements import require_deep
+
+    require_deep()  # before the deep modules' imports: one line if the extra is missing
     from uavqirl.agents.deep.runs import train_deep
 
     first = new_agent(scenario, algorithm, seeds[0] if seeds else 0, params, formulation,

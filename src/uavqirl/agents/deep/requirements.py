@@ -22,13 +22,16 @@ compilation, so a call after that changes nothing for the process. Both calls ar
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import sys
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = ["CACHE_ENV", "DEEP_EXTRA_HINT", "DEEP_MODULES", "DEFAULT_CACHE", "MIN_COMPILE_S",
-           "DeepUnavailableError", "cache_dir", "configure_jax", "require_deep"]
+           "DeepUnavailableError", "cache_dir", "configure_jax", "quiet_jax", "require_deep"]
 
 DEEP_EXTRA_HINT = "the deep learners need the optional extra: pip install 'uavqirl[deep]'"
 """The start of `DeepUnavailableError`'s message (the missing module follows)."""
@@ -46,15 +49,31 @@ class DeepUnavailableError(ImportError):
     """The optional extra ``deep`` is not installed (one line: `DEEP_EXTRA_HINT` and the module)."""
 
 
+@contextlib.contextmanager
+def quiet_jax() -> Iterator[None]:
+    """Hide the pinned libraries' own warnings while tracing (rejax 0.1.3's replay buffer asks
+    for int64 actions, which JAX truncates to int32 without ``jax_enable_x64``, as meant)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Explicitly requested dtype",
+                                category=UserWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        yield
+
+
 def require_deep() -> None:
     """Import the extra's packages (`DEEP_MODULES`); raise `DeepUnavailableError` if one fails.
 
     JAX is configured first (`configure_jax`), so that its cache settings precede its import.
+    The deprecation warnings their imports raise (rejax's distrax imports TensorFlow
+    Probability's JAX substrate, which reads deprecated JAX names) are not shown: they are the
+    pinned libraries' business, not the user's.
     """
     configure_jax()
     for name in DEEP_MODULES:
         try:
-            importlib.import_module(name)
+            with warnings.catch_warnings():  # the extra's own imports warn of JAX's deprecations
+                warnings.simplefilter("ignore", DeprecationWarning)
+                importlib.import_module(name)
         except ImportError as exc:
             raise DeepUnavailableError(f"{DEEP_EXTRA_HINT} (missing: {name})") from exc
 

@@ -22,7 +22,7 @@ from flax import traverse_util
 from uavqirl.agents.deep import core
 from uavqirl.agents.deep.env import make_env
 from uavqirl.agents.deep.learners import DeepAgent
-from uavqirl.agents.deep.requirements import configure_jax
+from uavqirl.agents.deep.requirements import configure_jax, quiet_jax
 from uavqirl.agents.kernels import CHECKPOINT_COLUMNS, RolloutFigures
 from uavqirl.model.arrays import FloatArray, IntArray
 from uavqirl.model.uav.mdp import Model, evaluate_actions
@@ -155,7 +155,8 @@ def initial_parameters(agent: DeepAgent) -> dict[str, np.ndarray]:
     cls = type(agent)
     plan = budget(cls, agent.model, agent.params, 0, 0)
     algo = build_algo(cls, agent.model, agent.params, plan)
-    return _flatten(algo.networks(algo.init_state(jax.random.PRNGKey(0))))
+    with quiet_jax():
+        return _flatten(algo.networks(algo.init_state(jax.random.PRNGKey(0))))
 
 
 def _replay(model: Model, actions: np.ndarray, steps: int) -> tuple[RolloutFigures, IntArray]:
@@ -190,8 +191,8 @@ def train_deep(cls: type[DeepAgent], model: Model, params: dict[str, Any], seeds
     algo = build_algo(cls, model, params, plan)
     keys = jax.numpy.stack([jax_key(s) for s in seeds])
     start = time.perf_counter()
-    lowered = core.train_seeds.lower(algo, keys)
-    compiled = lowered.compile()
+    with quiet_jax():
+        compiled = core.train_seeds.lower(algo, keys).compile()
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
     kept, evaluation = compiled(algo, keys)
