@@ -33,7 +33,9 @@ def test_the_deep_learners_are_registered_with_searched_hyperparameters() -> Non
     assert set(DEEP_ALGORITHMS) <= set(ALGORITHMS)
     for name in DEEP_ALGORITHMS:
         cls = get_algorithm(name)
-        assert is_deep(name) and is_deep(cls) and issubclass(cls, DeepAgent)
+        assert is_deep(name)
+        assert is_deep(cls)
+        assert issubclass(cls, DeepAgent)
         searched = {h.name for h in cls.hyperparameters if h.search is not None}
         assert {"learning_rate", "gamma", "hidden"} <= searched
     assert not any(is_deep(a) for a in ("qirl", "qirl-grover", "qlearning-egreedy"))
@@ -54,7 +56,7 @@ def _replay(model: Any, obs: np.ndarray, actions: np.ndarray) -> dict[str, np.nd
     out = {k: np.zeros((n_steps, n_envs)) for k in ("reward", "terminated", "truncated", "cell")}
     for e in range(n_envs):
         cell = int(np.argmax(obs[0, e, :model.n_states])) % n_cells
-        left = int(round(float(obs[0, e, -1]) * model.max_steps))
+        left = round(float(obs[0, e, -1]) * model.max_steps)
         for t in range(n_steps):
             res = model.step(cell, left, int(actions[t, e]))
             out["reward"][t, e] = res.reward
@@ -79,7 +81,8 @@ def test_ppo_bootstraps_a_truncated_step_from_the_critic_at_the_final_observatio
     _, traj = jax.jit(algo.collect_trajectories)(ts)
     obs, actions = np.asarray(traj.obs), np.asarray(traj.action)
     seen = _replay(tiny_model, obs, actions)
-    assert seen["truncated"].any() and seen["terminated"].any()  # both cases are exercised
+    assert seen["truncated"].any()  # both cases are exercised
+    assert seen["terminated"].any()
     assert np.array_equal(np.asarray(traj.done), (seen["truncated"] + seen["terminated"]) > 0)
     # the observation each step reached, before the auto-reset: rebuilt from the replay
     params = algo.env_params
@@ -105,7 +108,8 @@ def test_dqn_stores_the_final_observation_and_masks_only_terminal_steps(tiny_mod
     for _ in range(80):
         before = ts
         ts, batch = collect(ts)
-        seen = _replay(tiny_model, np.asarray(before.last_obs)[None], np.asarray(batch.action)[None])
+        seen = _replay(tiny_model, np.asarray(before.last_obs)[None],
+                       np.asarray(batch.action)[None])
         assert np.array_equal(np.asarray(batch.done), seen["terminated"][0] > 0)
         np.testing.assert_allclose(np.asarray(batch.reward),
                                    seen["reward"][0] / tiny_model.reward_scale, rtol=2e-6)
@@ -118,7 +122,8 @@ def test_dqn_stores_the_final_observation_and_masks_only_terminal_steps(tiny_mod
                                       np.asarray(ts.last_obs)[ended])
         truncated += int(seen["truncated"][0].sum())
         terminated += int(seen["terminated"][0].sum())
-    assert truncated and terminated
+    assert truncated
+    assert terminated
 
 
 @pytest.fixture(scope="module")
@@ -161,7 +166,8 @@ def test_a_saved_deep_policy_flies_the_same_flight(ppo_runs: list[Any], tmp_path
     result, cells = ppo_runs[0]
     path = save_policy(result.agent, tmp_path / "ppo.npz")
     agent = load_policy(path)
-    assert type(agent).name == "ppo" and agent.params == result.agent.params
+    assert type(agent).name == "ppo"
+    assert agent.params == result.agent.params
     for k, v in result.agent.tables.items():
         np.testing.assert_array_equal(agent.tables[k], v)
     ev = evaluate(agent)
@@ -179,13 +185,15 @@ def test_deep_runs_of_one_setting_make_one_task() -> None:
              for a in ("ppo", "qirl") for f in ("paper", "arrive") for s in range(5)]
     batches = make_batches(specs, workers=2)
     deep = [b for b in batches if is_deep(b[0].algorithm)]
-    assert len(deep) == 2 and all(len(b) == 5 for b in deep)
+    assert len(deep) == 2
+    assert all(len(b) == 5 for b in deep)
     assert all(len({(s.algorithm, s.formulation) for s in b}) == 1 for b in deep)
     assert sorted(s.run_id for b in batches for s in b) == sorted(s.run_id for s in specs)
 
 
 def _cli(*args: str, env_code: str = "") -> subprocess.CompletedProcess[str]:
-    code = f"{env_code}\nimport sys\nfrom uavqirl.cli.app import main\nsys.exit(main({list(args)!r}))"
+    code = (f"{env_code}\nimport sys\nfrom uavqirl.cli.app import main\n"
+            f"sys.exit(main({list(args)!r}))")
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=300)
 
@@ -195,11 +203,13 @@ def test_train_says_in_one_line_what_to_install_without_the_extra() -> None:
                 env_code="import sys; sys.modules['jax'] = None")
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "pip install 'uavqirl[deep]'" in lines[0], done.stderr
+    assert len(lines) == 1, done.stderr
+    assert "pip install 'uavqirl[deep]'" in lines[0]
 
 
 def test_a_team_scenario_is_refused_in_one_line() -> None:
     done = _cli("train", "team-paper-env1", "--algorithm", "ppo", "--episodes", "1")
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "ppo" in lines[0], done.stderr
+    assert len(lines) == 1, done.stderr
+    assert "ppo" in lines[0]

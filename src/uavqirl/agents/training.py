@@ -477,7 +477,7 @@ def train_many(scenario: ScenarioLike, algorithm: str, episodes: int, seeds: lis
     seeds = [check_seed(s) for s in seeds]
     model = first.model
     out = []
-    for run in train_deep(type(first), model, dict(first.params), seeds, n, every):  # type: ignore[arg-type]
+    for run in train_deep(type(first), model, dict(first.params), seeds, n, every):
         checkpoints = checkpoint_dicts(model, run.checkpoints)
         ev = _figures_evaluation(_row_figures(run.checkpoints[-1])) if checkpoints else \
             _figures_evaluation(run.agent.rollout_greedy(model)[0])

@@ -49,8 +49,17 @@ from rejax.algos.ppo import Trajectory
 from rejax.buffers import Minibatch
 from rejax.networks import DiscreteQNetwork, DuelingQNetwork, EpsilonGreedyPolicy
 
-__all__ = ["EpisodeLog", "UAVDQN", "UAVPPO", "checkpoint_callback", "greedy_actions",
-           "greedy_actions_fn", "greedy_flight", "numpy_tree", "train_seeds"]
+__all__ = [
+    "UAVDQN",
+    "UAVPPO",
+    "EpisodeLog",
+    "checkpoint_callback",
+    "greedy_actions",
+    "greedy_actions_fn",
+    "greedy_flight",
+    "numpy_tree",
+    "train_seeds",
+]
 
 
 class EpisodeLog(struct.PyTreeNode):
@@ -62,6 +71,7 @@ class EpisodeLog(struct.PyTreeNode):
 
     @register_init
     def initialize_episode_log(self, rng: jax.Array) -> dict[str, Any]:
+        """The log's arrays in the train state (rejax's ``register_init``)."""
         n = self.num_envs  # type: ignore[attr-defined]
         return {"ep_return": jnp.zeros(n), "ep_length": jnp.zeros(n, jnp.int32),
                 "log_return": jnp.zeros(self.log_size),
@@ -87,6 +97,7 @@ class UAVPPO(EpisodeLog, PPO):
     """rejax's PPO with truncation bootstrapped and episodes logged (module docstring)."""
 
     def collect_trajectories(self, ts: Any) -> tuple[Any, Trajectory]:
+        """The rollout of rejax's PPO, with a truncated step's reward plus gamma V(final_obs)."""
         def env_step(ts: Any, unused: None) -> tuple[Any, Trajectory]:
             rng, new_rng = jax.random.split(ts.rng)
             ts = ts.replace(rng=rng)
@@ -127,6 +138,7 @@ class UAVDQN(EpisodeLog, DQN):
 
     @classmethod
     def create_agent(cls, config: dict[str, Any], env: Any, env_params: Any) -> dict[str, Any]:
+        """The epsilon-greedy Q-network, its hidden layers and activation from the config."""
         agent_cls = {"QNetwork": DiscreteQNetwork,
                      "DuelingQNetwork": DuelingQNetwork}[config.pop("agent", "QNetwork")]
         kwargs = dict(config.pop("agent_kwargs", {}))
@@ -138,6 +150,7 @@ class UAVDQN(EpisodeLog, DQN):
 
     def collect_transitions(self, ts: Any, epsilon: jax.Array,
                             uniform: bool | jax.Array = False) -> tuple[Any, Minibatch]:
+        """The collection of rejax's DQN, storing the reached observation and the terminal mask."""
         rng, rng_action = jax.random.split(ts.rng)
         ts = ts.replace(rng=rng)
 
@@ -175,7 +188,7 @@ class UAVDQN(EpisodeLog, DQN):
 
 
 def greedy_actions_fn(algo: Any, params: Any) -> Callable[[jax.Array], jax.Array]:
-    """obs (one) -> the greedy action (ties to the lowest, as `jnp.argmax`)."""
+    """Obs (one) -> the greedy action (ties to the lowest, as `jnp.argmax`)."""
     def act(obs: jax.Array) -> jax.Array:
         return jnp.argmax(algo.greedy_scores(params, obs[None])[0])
     return act
@@ -205,7 +218,7 @@ def greedy_actions(algo: Any, params: Any) -> tuple[jax.Array, jax.Array]:
 
 
 def checkpoint_callback(algo: Any, ts: Any, rng: jax.Array) -> dict[str, jax.Array]:
-    """rejax's ``eval_callback``: the greedy flight and the position of training."""
+    """Rejax's ``eval_callback``: the greedy flight and the position of training."""
     steps, actions = greedy_actions(algo, algo.policy_params(ts))
     return {"global_step": ts.global_step, "episodes": ts.log_count, "steps": steps,
             "actions": actions}

@@ -90,10 +90,12 @@ class DeepAgent(Agent):
                          "train (all its episodes in one call), not Agent.learn")
 
     def greedy_table(self) -> FloatArray:
+        """Refused: the greedy policy is no table (the class docstring)."""
         raise ValueError(f"{self.name}: the greedy policy reads the time left, so it has no "
                          "table over the tabular states; use rollout_greedy")
 
     def behaviour_probabilities(self) -> FloatArray:
+        """Refused: the behaviour policy is no table (the class docstring)."""
         raise ValueError(f"{self.name}: the behaviour policy reads the time left, so it has no "
                          "table over the tabular states")
 

@@ -51,8 +51,11 @@ class DeepUnavailableError(ImportError):
 
 @contextlib.contextmanager
 def quiet_jax() -> Iterator[None]:
-    """Hide the pinned libraries' own warnings while tracing (rejax 0.1.3's replay buffer asks
-    for int64 actions, which JAX truncates to int32 without ``jax_enable_x64``, as meant)."""
+    """Hide the pinned libraries' own warnings while tracing.
+
+    rejax 0.1.3's replay buffer asks for int64 actions, which JAX truncates to int32 without
+    ``jax_enable_x64``, as meant.
+    """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Explicitly requested dtype",
                                 category=UserWarning)

@@ -21,10 +21,9 @@ from flax import traverse_util
 
 from uavqirl.agents.deep import core
 from uavqirl.agents.deep.env import make_env
-from uavqirl.agents.deep.learners import DeepAgent
 from uavqirl.agents.deep.requirements import configure_jax, quiet_jax
 from uavqirl.agents.kernels import CHECKPOINT_COLUMNS, RolloutFigures
-from uavqirl.model.arrays import FloatArray, IntArray
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.uav.mdp import Model, evaluate_actions
 
 __all__ = ["DeepRun", "budget", "fly_greedy", "initial_parameters", "jax_key", "train_deep"]
@@ -34,10 +33,10 @@ __all__ = ["DeepRun", "budget", "fly_greedy", "initial_parameters", "jax_key", "
 class DeepRun:
     """One seed's outcome of `train_deep` (returns in physical units)."""
 
-    agent: DeepAgent
+    agent: Any
     returns: FloatArray
     lengths: IntArray
-    reached: IntArray
+    reached: BoolArray
     checkpoints: FloatArray  # rows of CHECKPOINT_COLUMNS
     cells: IntArray  # the final greedy flight's flat cells, start first
     env_steps: int
@@ -61,16 +60,18 @@ class Budget:
         return self.checkpoints * self.eval_freq
 
     def episode_column(self) -> list[int]:
-        """The budget episodes at each checkpoint: its env steps / steps_per_episode, rounded,
-        the last one ``episodes`` (the tabular grid, k x every, where eval_freq is every x
-        steps_per_episode)."""
+        """The budget episodes at each checkpoint: its env steps / steps_per_episode, rounded.
+
+        The last one is ``episodes``; where eval_freq is every x steps_per_episode, this is the
+        tabular grid (k x every).
+        """
         out = [min(self.episodes, round((k + 1) * self.eval_freq / self.steps_per_episode))
                for k in range(self.checkpoints)]
         out[-1] = self.episodes
         return out
 
 
-def budget(cls: type[DeepAgent], model: Model, params: dict[str, Any], episodes: int,
+def budget(cls: type[Any], model: Model, params: dict[str, Any], episodes: int,
            every: int) -> Budget:
     """The env steps of ``episodes`` budget episodes and the checkpoint every ``every``.
 
@@ -105,7 +106,7 @@ def _log_size(model: Model, total: int, num_envs: int) -> int:
     return total // shortest + num_envs + 1
 
 
-def build_algo(cls: type[DeepAgent], model: Model, params: dict[str, Any],
+def build_algo(cls: type[Any], model: Model, params: dict[str, Any],
                plan: Budget) -> Any:
     """The rejax algorithm of a deep learner on the model's JAX environment."""
     configure_jax()
@@ -150,7 +151,7 @@ def _policy_params(tables: dict[str, np.ndarray], kind: str) -> Any:
     return traverse_util.unflatten_dict(part, sep="/")
 
 
-def initial_parameters(agent: DeepAgent) -> dict[str, np.ndarray]:
+def initial_parameters(agent: Any) -> dict[str, np.ndarray]:
     """The untrained networks of ``agent`` (key 0): the tables' names, shapes and dtypes."""
     cls = type(agent)
     plan = budget(cls, agent.model, agent.params, 0, 0)
@@ -172,7 +173,7 @@ def _replay(model: Model, actions: np.ndarray, steps: int) -> tuple[RolloutFigur
                           rate_sum=rate_sum), cells
 
 
-def fly_greedy(agent: DeepAgent, model: Model) -> tuple[RolloutFigures, IntArray]:
+def fly_greedy(agent: Any, model: Model) -> tuple[RolloutFigures, IntArray]:
     """The greedy flight of a (trained or loaded) deep agent on ``model``."""
     cls = type(agent)
     algo = build_algo(cls, model, agent.params, budget(cls, model, agent.params, 0, 0))
@@ -184,7 +185,7 @@ _COMPILED: set[tuple[Any, ...]] = set()
 """The (learner, shapes) configurations compiled in this process (compile_s after the first)."""
 
 
-def train_deep(cls: type[DeepAgent], model: Model, params: dict[str, Any], seeds: list[int],
+def train_deep(cls: type[Any], model: Model, params: dict[str, Any], seeds: list[int],
                episodes: int, every: int) -> list[DeepRun]:
     """Train one run per seed of ``cls`` on ``model``, vmapped in one compiled call."""
     plan = budget(cls, model, params, episodes, every)
