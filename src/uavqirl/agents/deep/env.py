@@ -83,6 +83,7 @@ class EnvParams:
     reward_field: jax.Array  # (n_cells,) float, bit/s
     blocked: jax.Array  # (n_cells,) bool
     view_map: jax.Array  # (3 * n_cells,) float: the view's first three channels
+    time_left: jax.Array  # (max_steps + 1,) float: steps_left / max_steps, by steps_left
     start: jax.Array  # () int32
     destination: jax.Array  # () int32
     max_steps: jax.Array  # () int32
@@ -146,6 +147,7 @@ def params_of(model: Model, observation: str = "onehot") -> EnvParams:
         reward_field=jnp.asarray(model.reward_field, dtype=f),
         blocked=jnp.asarray(blocked, dtype=jnp.bool_),
         view_map=jnp.asarray(view_map, dtype=f),
+        time_left=jnp.asarray(np.arange(model.max_steps + 1) / model.max_steps, dtype=f),
         start=jnp.asarray(model.start, dtype=jnp.int32),
         destination=jnp.asarray(model.destination, dtype=jnp.int32),
         max_steps=jnp.asarray(model.max_steps, dtype=jnp.int32),
@@ -175,15 +177,10 @@ def observation_size(params: EnvParams) -> int:
     return len(VIEW_CHANNELS) * params.n_cells + len(view_scalars(params))
 
 
-def _time_left(params: EnvParams, state: EnvState) -> jax.Array:
-    f = float_dtype()
-    return state.steps_left.astype(f) / params.max_steps.astype(f)
-
-
 def observe(params: EnvParams, state: EnvState) -> jax.Array:
     """The observation (``params.observation``) of a state (the module docstring)."""
     f = float_dtype()
-    left = _time_left(params, state)[None]
+    left = params.time_left[state.steps_left][None]  # divided in NumPy: the same bits
     if params.observation == "onehot":
         hot = (jnp.arange(params.n_states) == state.state).astype(f)
         return jnp.concatenate([hot, left])
