@@ -26,11 +26,11 @@ import time
 import zlib
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from numpy.typing import NDArray
 
-import jax
-import jax.numpy as jnp
 from uavqirl.agents.deep.env import OBSERVATIONS, EnvParams, UAVEnv, make_env
 from uavqirl.model.scenarios.preset_files import preset_names
 from uavqirl.model.scenarios.scenario import Scenario
@@ -220,9 +220,11 @@ def compare(sc: Scenario, formulation: str, sequences: int, steps: int,
                                              "bumped")}
     homebound = int((ref["state"] >= model.n_cells).sum())
     failed = counts["terminated"] - counts["arrived"]
-    assert counts["arrived"] > 0 and counts["bumped"] > 0, f"{where}: no arrival or rebound"
+    assert counts["arrived"] > 0, f"{where}: no arrival"
+    assert counts["bumped"] > 0, f"{where}: no rebound"
     if formulation == "arrive":
-        assert failed > 0 and homebound > 0, f"{where}: no failure or homebound state"
+        assert failed > 0, f"{where}: no failure"
+        assert homebound > 0, f"{where}: no homebound state"
     else:
         assert counts["truncated"] > 0, f"{where}: no truncation"
     line = (f"{where}: {n_seq} x {steps} steps (observations of {n_obs}), "

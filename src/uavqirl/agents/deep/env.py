@@ -31,6 +31,7 @@ reset (to bootstrap from at truncation).
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -45,8 +46,8 @@ from uavqirl.model.scenarios.scenario import ScenarioLike, as_scenario
 from uavqirl.model.uav.mdp import ACTIONS, HOMEBOUND_SLACK, Model, build_model
 
 __all__ = ["BOOKKEEPING", "OBSERVATIONS", "VIEW_CHANNELS", "EnvParams", "EnvState", "Rollout",
-           "UAVEnv", "check_observation", "float_dtype", "greedy_rollout", "initial_state", "make_env",
-           "observation_size", "observe", "params_of", "transition", "view_scalars",
+           "UAVEnv", "check_observation", "float_dtype", "greedy_rollout", "initial_state",
+           "make_env", "observation_size", "observe", "params_of", "transition", "view_scalars",
            "view_shape"]
 
 configure_jax()  # before the first compilation
@@ -63,6 +64,11 @@ BOOKKEEPING: tuple[str, ...] = ("episodes", "last_episode_return", "last_episode
 def float_dtype() -> Any:
     """JAX's default float type now: float32, or float64 under ``jax_enable_x64``."""
     return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
+def _static() -> Any:
+    """A field of `EnvParams` that is not traced (part of the pytree's structure)."""
+    return struct.field(pytree_node=False)  # type: ignore[no-untyped-call]
 
 
 @struct.dataclass
@@ -90,13 +96,13 @@ class EnvParams:
     failure_reward: jax.Array  # () float: -bonus (`arrive`)
     reward_scale: jax.Array  # () float
     bonus: jax.Array  # () float
-    formulation: int = struct.field(pytree_node=False)
-    n_cells: int = struct.field(pytree_node=False)
-    n1: int = struct.field(pytree_node=False)
-    n2: int = struct.field(pytree_node=False)
-    n_states: int = struct.field(pytree_node=False)
-    observation: str = struct.field(pytree_node=False)
-    max_steps_in_episode: int = struct.field(pytree_node=False)
+    formulation: int = _static()
+    n_cells: int = _static()
+    n1: int = _static()
+    n2: int = _static()
+    n_states: int = _static()
+    observation: str = _static()
+    max_steps_in_episode: int = _static()
 
 
 @struct.dataclass
@@ -300,7 +306,7 @@ class UAVEnv(environment.Environment):  # type: ignore[misc]
             params = self.default_params
         obs_st, state_st, reward, done, info = self.step_env(key, state, action, params)
         obs_re, state_re = self.reset_env(key, params)
-        state_re = state_re.replace(**{name: getattr(state_st, name) for name in BOOKKEEPING})
+        state_re = dataclasses.replace(state_re, **{k: getattr(state_st, k) for k in BOOKKEEPING})
         state = jax.tree.map(lambda x, y: jax.lax.select(done, x, y), state_re, state_st)
         return jax.lax.select(done, obs_re, obs_st), state, reward, done, info
 
@@ -371,8 +377,10 @@ class Rollout(NamedTuple):
 
 
 def greedy_rollout(params: EnvParams, policy: Any) -> Rollout:
-    """One episode from the start, each action ``policy(obs)`` (a JAX function of one
-    observation), at most ``max_steps_in_episode`` steps; pure JAX, jit or vmap it at will.
+    """One episode from the start, each action ``policy(obs)``, pure JAX.
+
+    ``policy`` is a JAX function of one observation; at most ``max_steps_in_episode`` steps;
+    jit or vmap the call at will.
 
     ``cells`` holds the trajectory as flat cells (``Scenario.unflat`` gives [ix, iy]), padded
     with -1 after the episode's end, for `uavqirl.model.uav.mdp.esutr_of` and reports.
