@@ -301,14 +301,18 @@ class UAVEnv(environment.Environment):  # type: ignore[misc]
     @partial(jax.jit, static_argnames=("self",))
     def step(self, key: jax.Array, state: EnvState, action: Any, params: EnvParams | None = None
              ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, jax.Array]]:
-        """`step_env`, then gymnax's auto-reset, keeping the ended episode's `BOOKKEEPING`."""
+        """`step_env`, then gymnax's auto-reset, keeping the ended episode's `BOOKKEEPING`.
+
+        The observation is that of the state after the reset (the same as gymnax's choice
+        between the two observations, built once).
+        """
         if params is None:
             params = self.default_params
-        obs_st, state_st, reward, done, info = self.step_env(key, state, action, params)
-        obs_re, state_re = self.reset_env(key, params)
+        _, state_st, reward, done, info = self.step_env(key, state, action, params)
+        state_re = initial_state(params)
         state_re = dataclasses.replace(state_re, **{k: getattr(state_st, k) for k in BOOKKEEPING})
         state = jax.tree.map(lambda x, y: jax.lax.select(done, x, y), state_re, state_st)
-        return jax.lax.select(done, obs_re, obs_st), state, reward, done, info
+        return observe(params, state), state, reward, done, info
 
     def get_obs(self, state: EnvState, params: EnvParams | None = None,
                 key: jax.Array | None = None) -> jax.Array:
