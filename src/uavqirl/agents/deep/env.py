@@ -15,12 +15,12 @@ Observations (`OBSERVATIONS`), flat float vectors with every entry in [0, 1]:
     entries, the cell under `paper`, cell + homebound * n_cells under `arrive`), then the time
     left ``steps_left / max_steps``: what the tabular learners see, and the time left.
 ``view``
-    The map, centred on nothing: `VIEW_CHANNELS` over the whole N1 x N2 grid, channel-major,
-    each channel a flat cell vector (index ``ix * N2 + iy``; `view_shape` reshapes them to
-    (channels, N1, N2)): the rate field divided by ``reward_scale`` (0 on blocked cells), the
-    blocked cells (1/0), the destination (one-hot), the UAV's cell (one-hot); then the time
-    left ``steps_left / max_steps`` and, under `arrive`, the homebound flag (0/1)
-    (`view_scalars`).
+    The whole map in its own frame (not centred on the UAV): `VIEW_CHANNELS` over the
+    N1 x N2 grid, channel-major, each channel a flat cell vector (index ``ix * N2 + iy``;
+    `view_shape` reshapes them to (channels, N1, N2)): the rate field divided by
+    ``reward_scale`` (0 on blocked cells), the blocked cells (1/0), the destination
+    (one-hot), the UAV's cell (one-hot); then the time left ``steps_left / max_steps`` and,
+    under `arrive`, the homebound flag (0/1) (`view_scalars`).
 
 Episodes: `UAVEnv.step` resets an ended episode at once (gymnax's auto-reset) and keeps the
 ended episode's figures in the new state (``last_episode_return``, ``last_episode_length``,
@@ -268,7 +268,9 @@ class UAVEnv(environment.Environment):  # type: ignore[misc]
     ``info`` holds, of the step before any reset: ``cell`` ([ix, iy]), ``state`` (the tabular
     state), ``steps_left``, ``terminated``, ``truncated``, ``arrived``, ``bumped``,
     ``final_obs`` (its observation) and ``discount`` (0 where terminated, else 1).
-    ``model`` is the `uavqirl.model.uav.mdp.Model` the parameters were built from.
+    ``model`` is the `uavqirl.model.uav.mdp.Model` the parameters were built from. The methods
+    read only the parameters they are given (``default_params`` where None), so one
+    environment serves every `EnvParams` of the same static fields.
     """
 
     def __init__(self, model: Model, params: EnvParams) -> None:
