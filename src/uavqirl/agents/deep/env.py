@@ -15,12 +15,12 @@ Observations (`OBSERVATIONS`), flat float vectors with every entry in [0, 1]:
     entries, the cell under `paper`, cell + homebound * n_cells under `arrive`), then the time
     left ``steps_left / max_steps``: what the tabular learners see, and the time left.
 ``view``
-    The map, centred on nothing: `VIEW_CHANNELS` over the whole N1 x N2 grid, channel-major,
-    each channel a flat cell vector (index ``ix * N2 + iy``; `view_shape` reshapes them to
-    (channels, N1, N2)): the rate field divided by ``reward_scale`` (0 on blocked cells), the
-    blocked cells (1/0), the destination (one-hot), the UAV's cell (one-hot); then the time
-    left ``steps_left / max_steps`` and, under `arrive`, the homebound flag (0/1)
-    (`view_scalars`).
+    The whole map in its own frame (not centred on the UAV): `VIEW_CHANNELS` over the
+    N1 x N2 grid, channel-major, each channel a flat cell vector (index ``ix * N2 + iy``;
+    `view_shape` reshapes them to (channels, N1, N2)): the rate field divided by
+    ``reward_scale`` (0 on blocked cells), the blocked cells (1/0), the destination
+    (one-hot), the UAV's cell (one-hot); then the time left ``steps_left / max_steps`` and,
+    under `arrive`, the homebound flag (0/1) (`view_scalars`).
 
 Episodes: `UAVEnv.step` resets an ended episode at once (gymnax's auto-reset) and keeps the
 ended episode's figures in the new state (``last_episode_return``, ``last_episode_length``,
@@ -31,6 +31,7 @@ reset (to bootstrap from at truncation).
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -45,8 +46,8 @@ from uavqirl.model.scenarios.scenario import ScenarioLike, as_scenario
 from uavqirl.model.uav.mdp import ACTIONS, HOMEBOUND_SLACK, Model, build_model
 
 __all__ = ["BOOKKEEPING", "OBSERVATIONS", "VIEW_CHANNELS", "EnvParams", "EnvState", "Rollout",
-           "UAVEnv", "check_observation", "float_dtype", "greedy_rollout", "initial_state", "make_env",
-           "observation_size", "observe", "params_of", "transition", "view_scalars",
+           "UAVEnv", "check_observation", "float_dtype", "greedy_rollout", "initial_state",
+           "make_env", "observation_size", "observe", "params_of", "transition", "view_scalars",
            "view_shape"]
 
 configure_jax()  # before the first compilation
@@ -63,6 +64,11 @@ BOOKKEEPING: tuple[str, ...] = ("episodes", "last_episode_return", "last_episode
 def float_dtype() -> Any:
     """JAX's default float type now: float32, or float64 under ``jax_enable_x64``."""
     return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
+def _static() -> Any:
+    """A field of `EnvParams` that is not traced (part of the pytree's structure)."""
+    return struct.field(pytree_node=False)  # type: ignore[no-untyped-call]
 
 
 @struct.dataclass
@@ -83,19 +89,20 @@ class EnvParams:
     reward_field: jax.Array  # (n_cells,) float, bit/s
     blocked: jax.Array  # (n_cells,) bool
     view_map: jax.Array  # (3 * n_cells,) float: the view's first three channels
+    time_left: jax.Array  # (max_steps + 1,) float: steps_left / max_steps, by steps_left
     start: jax.Array  # () int32
     destination: jax.Array  # () int32
     max_steps: jax.Array  # () int32
     failure_reward: jax.Array  # () float: -bonus (`arrive`)
     reward_scale: jax.Array  # () float
     bonus: jax.Array  # () float
-    formulation: int = struct.field(pytree_node=False)
-    n_cells: int = struct.field(pytree_node=False)
-    n1: int = struct.field(pytree_node=False)
-    n2: int = struct.field(pytree_node=False)
-    n_states: int = struct.field(pytree_node=False)
-    observation: str = struct.field(pytree_node=False)
-    max_steps_in_episode: int = struct.field(pytree_node=False)
+    formulation: int = _static()
+    n_cells: int = _static()
+    n1: int = _static()
+    n2: int = _static()
+    n_states: int = _static()
+    observation: str = _static()
+    max_steps_in_episode: int = _static()
 
 
 @struct.dataclass
@@ -146,6 +153,7 @@ def params_of(model: Model, observation: str = "onehot") -> EnvParams:
         reward_field=jnp.asarray(model.reward_field, dtype=f),
         blocked=jnp.asarray(blocked, dtype=jnp.bool_),
         view_map=jnp.asarray(view_map, dtype=f),
+        time_left=jnp.asarray(np.arange(model.max_steps + 1) / model.max_steps, dtype=f),
         start=jnp.asarray(model.start, dtype=jnp.int32),
         destination=jnp.asarray(model.destination, dtype=jnp.int32),
         max_steps=jnp.asarray(model.max_steps, dtype=jnp.int32),
@@ -175,15 +183,10 @@ def observation_size(params: EnvParams) -> int:
     return len(VIEW_CHANNELS) * params.n_cells + len(view_scalars(params))
 
 
-def _time_left(params: EnvParams, state: EnvState) -> jax.Array:
-    f = float_dtype()
-    return state.steps_left.astype(f) / params.max_steps.astype(f)
-
-
 def observe(params: EnvParams, state: EnvState) -> jax.Array:
     """The observation (``params.observation``) of a state (the module docstring)."""
     f = float_dtype()
-    left = _time_left(params, state)[None]
+    left = params.time_left[state.steps_left][None]  # divided in NumPy: the same bits
     if params.observation == "onehot":
         hot = (jnp.arange(params.n_states) == state.state).astype(f)
         return jnp.concatenate([hot, left])
@@ -265,7 +268,9 @@ class UAVEnv(environment.Environment):  # type: ignore[misc]
     ``info`` holds, of the step before any reset: ``cell`` ([ix, iy]), ``state`` (the tabular
     state), ``steps_left``, ``terminated``, ``truncated``, ``arrived``, ``bumped``,
     ``final_obs`` (its observation) and ``discount`` (0 where terminated, else 1).
-    ``model`` is the `uavqirl.model.uav.mdp.Model` the parameters were built from.
+    ``model`` is the `uavqirl.model.uav.mdp.Model` the parameters were built from. The methods
+    read only the parameters they are given (``default_params`` where None), so one
+    environment serves every `EnvParams` of the same static fields.
     """
 
     def __init__(self, model: Model, params: EnvParams) -> None:
@@ -298,14 +303,18 @@ class UAVEnv(environment.Environment):  # type: ignore[misc]
     @partial(jax.jit, static_argnames=("self",))
     def step(self, key: jax.Array, state: EnvState, action: Any, params: EnvParams | None = None
              ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, jax.Array]]:
-        """`step_env`, then gymnax's auto-reset, keeping the ended episode's `BOOKKEEPING`."""
+        """`step_env`, then gymnax's auto-reset, keeping the ended episode's `BOOKKEEPING`.
+
+        The observation is that of the state after the reset (the same as gymnax's choice
+        between the two observations, built once).
+        """
         if params is None:
             params = self.default_params
-        obs_st, state_st, reward, done, info = self.step_env(key, state, action, params)
-        obs_re, state_re = self.reset_env(key, params)
-        state_re = state_re.replace(**{name: getattr(state_st, name) for name in BOOKKEEPING})
+        _, state_st, reward, done, info = self.step_env(key, state, action, params)
+        state_re = initial_state(params)
+        state_re = dataclasses.replace(state_re, **{k: getattr(state_st, k) for k in BOOKKEEPING})
         state = jax.tree.map(lambda x, y: jax.lax.select(done, x, y), state_re, state_st)
-        return jax.lax.select(done, obs_re, obs_st), state, reward, done, info
+        return observe(params, state), state, reward, done, info
 
     def get_obs(self, state: EnvState, params: EnvParams | None = None,
                 key: jax.Array | None = None) -> jax.Array:
@@ -374,8 +383,10 @@ class Rollout(NamedTuple):
 
 
 def greedy_rollout(params: EnvParams, policy: Any) -> Rollout:
-    """One episode from the start, each action ``policy(obs)`` (a JAX function of one
-    observation), at most ``max_steps_in_episode`` steps; pure JAX, jit or vmap it at will.
+    """One episode from the start, each action ``policy(obs)``, pure JAX.
+
+    ``policy`` is a JAX function of one observation; at most ``max_steps_in_episode`` steps;
+    jit or vmap the call at will.
 
     ``cells`` holds the trajectory as flat cells (``Scenario.unflat`` gives [ix, iy]), padded
     with -1 after the episode's end, for `uavqirl.model.uav.mdp.esutr_of` and reports.
