@@ -20,12 +20,12 @@ import os
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                            + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+from pathlib import Path
 
-import figures  # noqa: E402  (benchmarks/figures.py)
-from uavqirl.agents.training import train_many  # noqa: E402
+import figures
+from uavqirl.agents.training import train_many
 
 HERE = Path(__file__).resolve().parent
 

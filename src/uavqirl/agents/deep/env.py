@@ -68,7 +68,7 @@ def float_dtype() -> Any:
 
 def _static() -> Any:
     """A field of `EnvParams` that is not traced (part of the pytree's structure)."""
-    return struct.field(pytree_node=False)  # type: ignore[no-untyped-call]
+    return struct.field(pytree_node=False)
 
 
 @struct.dataclass
@@ -260,7 +260,7 @@ def transition(params: EnvParams, state: EnvState, action: Any) -> Step:
     return Step(nxt, reward, terminated, truncated, arrived, params.bumped[cell, a])
 
 
-class UAVEnv(environment.Environment):  # type: ignore[misc]
+class UAVEnv(environment.Environment):
     """The single-UAV environment in gymnax's form (the module docstring); see `make_env`.
 
     ``step`` returns ``(obs, state, reward, done, info)`` with ``done = terminated |

@@ -111,8 +111,8 @@ def configure_jax() -> None:
     current = jax.config.jax_compilation_cache_dir  # type: ignore[attr-defined]
     if not explicit and current and current != str(folder):
         return  # set by the user before us
-    jax.config.update("jax_compilation_cache_dir", str(folder))  # type: ignore[no-untyped-call]
+    jax.config.update("jax_compilation_cache_dir", str(folder))
     if not own_min or os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == str(
             MIN_COMPILE_S):
-        jax.config.update(  # type: ignore[no-untyped-call]
+        jax.config.update(
             "jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
