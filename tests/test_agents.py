@@ -32,6 +32,7 @@ from uavqirl.agents import (
     QLearningBoltzmann,
     QLearningEpsilonGreedy,
     get_algorithm,
+    is_deep,
     quantum,
     register_algorithm,
 )
@@ -202,7 +203,7 @@ def bad_values(spec: Hyperparameter) -> list[Any]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(ALGORITHMS))
+@pytest.mark.parametrize("name", [n for n in ALGORITHMS if not is_deep(n)])  # deep: their own
 def test_agent_contract(name: str, model: Model, tmp_path: Any) -> None:
     check_agent_contract(get_algorithm(name), model, tmp_path)
 
