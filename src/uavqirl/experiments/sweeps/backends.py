@@ -136,9 +136,12 @@ def start_method() -> str:
 
     ``fork`` on Linux in a process that runs no other thread of its own, ``spawn`` otherwise:
     elsewhere fork is unsafe or absent, and a child forked while another thread holds a lock
-    (a caller's thread, a Ray driver's) could wait for it forever.
+    (a caller's thread, a Ray driver's, JAX's once a deep learner has run) could wait for it
+    forever.
     """
     if not sys.platform.startswith("linux") or threading.active_count() > 1:
+        return "spawn"
+    if "jax" in sys.modules:  # JAX runs threads of its own (not Python's) once imported
         return "spawn"
     ray = sys.modules.get("ray")
     if ray is not None and getattr(ray, "is_initialized", lambda: False)():
