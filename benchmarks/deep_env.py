@@ -26,18 +26,9 @@ from __future__ import annotations
 
 import os
 
-os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+from machine import XLA_ONE_THREAD, pin_to_one_core  # benchmarks/machine.py
 
-
-def pin_to_one_core() -> str:
-    """Pin this process (and the threads it starts later) to its lowest allowed CPU."""
-    if not hasattr(os, "sched_setaffinity"):
-        return "not pinned (no sched_setaffinity)"
-    cpu = min(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
-    return f"pinned to CPU {cpu}"
-
-
+os.environ["XLA_FLAGS"] = XLA_ONE_THREAD
 PINNED = pin_to_one_core()  # before JAX starts its threads
 
 import argparse  # noqa: E402

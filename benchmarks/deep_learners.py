@@ -17,15 +17,17 @@ from __future__ import annotations
 
 import os
 
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                           + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+from machine import XLA_ONE_THREAD, pin_to_one_core  # benchmarks/machine.py
 
-import argparse
-import json
-from pathlib import Path
+os.environ["XLA_FLAGS"] = XLA_ONE_THREAD
+PINNED = pin_to_one_core()  # before JAX starts its threads
 
-import figures
-from uavqirl.agents.training import train_many
+import argparse  # noqa: E402
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import figures  # noqa: E402  (benchmarks/figures.py)
+from uavqirl.agents.training import train_many  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -47,7 +49,7 @@ def main() -> None:
                    help="budget episodes per seed (x 900 env steps; default 100)")
     p.add_argument("--seeds", type=int, default=20)
     args = p.parse_args()
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    print(f"one core: {PINNED}, XLA_FLAGS={XLA_ONE_THREAD!r}")
     sb3_path = HERE / "sb3_record.json"
     sb3 = json.loads(sb3_path.read_text(encoding="utf-8")) if sb3_path.exists() else {}
     for algorithm in ("ppo", "dqn"):

@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))  # tests/test_agents.py imports tests.oracle_qirl
 
 import figures  # noqa: E402  (benchmarks/figures.py)
-from machine import cpu_name  # noqa: E402  (benchmarks/machine.py)
+from machine import cpu_name, pin_to_one_core  # noqa: E402  (benchmarks/machine.py)
 from oracle_qirl import run_qirl  # noqa: E402
 from test_agents import python_qlearning  # noqa: E402
 from uavqirl.agents import ALGORITHMS, get_algorithm  # noqa: E402
@@ -64,14 +64,6 @@ for name in sys.argv[3:]:
     out[name] = [middle - start, time.perf_counter() - middle]
 print(json.dumps(out))
 """
-
-
-def pin_to_one_core() -> str:
-    if not hasattr(os, "sched_setaffinity"):
-        return "not pinned (no sched_setaffinity)"
-    cpu = min(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
-    return f"pinned to CPU {cpu}"
 
 
 def compile_times_in_subprocess(cache_dir: str, scenario: str, formulation: str
