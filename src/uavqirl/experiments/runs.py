@@ -70,6 +70,15 @@ class RunSpec:
         """The hyperparameters as a dict."""
         return dict(self.params)
 
+    @property
+    def setting(self) -> tuple[Any, ...]:
+        """Everything that defines the run but its seed.
+
+        A deep learner's seeds of one setting train together (`train_deep_groups`).
+        """
+        return (self.algorithm, self.scenario, self.formulation, self.episodes, self.params,
+                self.checkpoint_every, self.threshold, self.observation)
+
     @cached_property
     def run_id(self) -> str:
         """Deterministic id: the same run always gets the same id (a hash of what defines it)."""
@@ -398,10 +407,7 @@ def train_deep_groups(specs: list[RunSpec], scenarios: Mapping[int, Scenario]
     groups: dict[tuple[Any, ...], list[RunSpec]] = {}
     for spec in specs:
         if is_deep(spec.algorithm) and spec.scenario.n_uavs == 1:
-            key = (id(scenarios.get(id(spec.scenario), spec.scenario)), spec.algorithm,
-                   spec.formulation, spec.episodes,
-                   spec.checkpoint_every, spec.params)
-            groups.setdefault(key, []).append(spec)
+            groups.setdefault(spec.setting, []).append(spec)
     done: dict[str, tuple[Any, NDArray[np.int64]]] = {}
     failed: dict[str, str] = {}
     for group in groups.values():

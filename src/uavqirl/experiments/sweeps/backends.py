@@ -103,9 +103,7 @@ def make_batches(specs: Sequence[RunSpec], workers: int, max_batch: int = 256
     deep: dict[tuple[Any, ...], list[RunSpec]] = {}
     for spec in specs:  # a deep learner's seeds of one setting: one task, one vmapped call
         if is_deep(spec.algorithm):
-            key = (spec.scenario.to_toml(), spec.formulation, spec.algorithm, spec.episodes,
-                   spec.checkpoint_every, spec.params)
-            deep.setdefault(key, []).append(spec)
+            deep.setdefault(spec.setting, []).append(spec)
     out.extend(sorted(group, key=lambda s: s.seed) for group in deep.values())
     specs = [s for s in specs if not is_deep(s.algorithm)]
     ordered = sorted(specs, key=lambda s: (s.scenario.name, s.formulation, s.algorithm, s.seed))
