@@ -213,3 +213,19 @@ def test_a_team_scenario_is_refused_in_one_line() -> None:
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
     assert "ppo" in lines[0]
+
+
+@pytest.mark.slow
+def test_no_episodes_train_nothing_and_fly_the_untrained_networks() -> None:
+    from uavqirl.agents.training import evaluate, train_many
+
+    runs = train_many(Scenario.from_toml(TINY_TOML), "dqn", 0, [0, 1], formulation="paper")
+    for result, cells in runs:
+        assert result.steps_total == 0
+        assert result.checkpoints == []
+        assert len(result.episode_returns) == 0
+        assert evaluate(result.agent).greedy["return"] == result.greedy["return"]
+        assert len(cells) == len(result.greedy["trajectory"])
+    # the untrained networks are each seed's own (the key training would start from)
+    a, b = runs[0][0].agent.tables, runs[1][0].agent.tables
+    assert any(not np.array_equal(a[k], b[k]) for k in a)

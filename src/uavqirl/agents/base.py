@@ -47,6 +47,7 @@ from uavqirl.agents.kernels import (
     N_ACTIONS,
     NO_CHECKPOINTS,
     KernelModel,
+    RolloutFigures,
     Tables,
     kernel_model,
     rollout_table,
@@ -357,6 +358,18 @@ class Agent(ABC):
     @abstractmethod
     def behaviour_probabilities(self) -> FloatArray:
         """The behaviour policy now: (n_states, 4), each row a distribution over the actions."""
+
+    def rollout_greedy(self, model: Model | None = None) -> tuple[RolloutFigures, IntArray]:
+        """The greedy flight on ``model`` (default: its own): its figures and flat cells.
+
+        The compiled rollout of `greedy_table` (`uavqirl.agents.kernels.rollout_table`: bitwise
+        `uavqirl.model.uav.mdp.greedy_rollout`'s figures), cells start first. A learner whose
+        greedy policy is no table (the deep learners) flies its own.
+        """
+        m = self.model if model is None else model
+        cells = np.empty(m.max_steps + 1, dtype=np.int64)
+        figures = rollout_table(m, self.greedy_table(), cells)
+        return figures, cells[:figures.steps + 1]
 
     def greedy_actions(self) -> IntArray:
         """The greedy action of every state (ties to the lowest index)."""

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uavqirl.agents.base import ALGORITHMS, Agent, get_algorithm
+from uavqirl.agents.base import ALGORITHMS, Agent, EpisodeStats, get_algorithm
 from uavqirl.agents.deep.learners import is_deep
 from uavqirl.agents.generators import run_generator
 from uavqirl.agents.kernels import (
@@ -238,16 +238,13 @@ def _greedy_dict(ev: Evaluation, pairs: IntArray | None) -> dict[str, Any]:
 def greedy_summary(agent: Agent, model: Model | None = None) -> tuple[dict[str, Any], Evaluation]:
     """The greedy rollout of ``agent`` on ``model`` (default: its own) as a JSON-able dict.
 
-    The same as `uavqirl.model.uav.mdp.greedy_rollout` of ``agent.greedy_table()``, bitwise (run in
-    a
-    compiled loop), and that Evaluation.
+    `uavqirl.agents.Agent.rollout_greedy` (for a tabular learner bitwise
+    `uavqirl.model.uav.mdp.greedy_rollout` of ``agent.greedy_table()``, run in a compiled
+    loop), and that Evaluation.
     """
     m = agent.model if model is None else model
-    if is_deep(agent):  # the network flies itself: its policy reads the time left
-        figures, cells = agent.rollout_greedy(m)  # type: ignore[attr-defined]
-        ev = _figures_evaluation(figures)
-    else:
-        ev, cells = compiled_greedy_rollout(m, agent.greedy_table())
+    figures, cells = agent.rollout_greedy(m)
+    ev = _figures_evaluation(figures)
     pairs = _cell_pairs(m, cells)
     ev = ev._replace(trajectory=list(map(tuple, pairs.tolist())))
     return _greedy_dict(ev, pairs), ev
@@ -431,20 +428,31 @@ def train_with_greedy_cells(
     start = time.perf_counter()
     done = agent.learn_checkpointed(n, every)
     wall = time.perf_counter() - start
-    stats = done.stats
+    return _train_result(agent, n, done.stats, done.stats.steps, done.checkpoints, done.cells,
+                         wall, compile_s, greedy_trajectory)
+
+
+def _train_result(agent: Agent, episodes: int, stats: EpisodeStats, steps: int,
+                  rows: FloatArray, cells: IntArray, wall: float, compile_s: float,
+                  greedy_trajectory: bool) -> tuple[TrainResult, IntArray]:
+    """The `TrainResult` of a trained agent and its final greedy cells.
+
+    ``rows``: its checkpoints (`CHECKPOINT_COLUMNS`), the last one the trained policy's flight,
+    whose cells are ``cells``; without any (no episodes) the policy as it is flies now.
+    """
     model = agent.model
-    checkpoints = checkpoint_dicts(model, done.checkpoints)
-    if not checkpoints:  # no episodes: the rollout of the tables as they are
-        ev, cells = compiled_greedy_rollout(model, agent.greedy_table())
-    else:  # the last checkpoint is the trained policy's rollout
-        ev, cells = _figures_evaluation(_row_figures(done.checkpoints[-1])), done.cells
+    checkpoints = checkpoint_dicts(model, rows)
+    if checkpoints:
+        figures = _row_figures(rows[-1])
+    else:
+        figures, cells = agent.rollout_greedy()
+    ev = _figures_evaluation(figures)
     greedy = _greedy_dict(ev, _cell_pairs(model, cells) if greedy_trajectory else None)
     return TrainResult(
-        algorithm=agent.name, scenario=agent.model.scenario.name,
-        formulation=agent.model.formulation, seed=agent.seed, episodes=n,
-        episodes_done=agent.episodes_done, episode_returns=stats.returns,
-        episode_lengths=stats.lengths, episode_reached=stats.reached,
-        steps_total=stats.steps, wall_s=wall, compile_s=compile_s,
+        algorithm=agent.name, scenario=model.scenario.name, formulation=model.formulation,
+        seed=agent.seed, episodes=episodes, episodes_done=agent.episodes_done,
+        episode_returns=stats.returns, episode_lengths=stats.lengths,
+        episode_reached=stats.reached, steps_total=steps, wall_s=wall, compile_s=compile_s,
         hyperparameters=dict(agent.params), greedy=greedy, checkpoints=checkpoints,
         agent=agent,
     ), cells
@@ -475,23 +483,10 @@ def train_many(scenario: ScenarioLike, algorithm: str, episodes: int, seeds: lis
     first = new_agent(scenario, algorithm, seeds[0] if seeds else 0, params, formulation,
                       episodes=n, checkpoint_every=every)
     seeds = [check_seed(s) for s in seeds]
-    model = first.model
-    out = []
-    for run in train_deep(type(first), model, dict(first.params), seeds, n, every):
-        checkpoints = checkpoint_dicts(model, run.checkpoints)
-        ev = _figures_evaluation(_row_figures(run.checkpoints[-1])) if checkpoints else \
-            _figures_evaluation(run.agent.rollout_greedy(model)[0])
-        cells = run.cells
-        greedy = _greedy_dict(ev, _cell_pairs(model, cells) if greedy_trajectory else None)
-        out.append((TrainResult(
-            algorithm=run.agent.name, scenario=model.scenario.name,
-            formulation=model.formulation, seed=run.agent.seed, episodes=n,
-            episodes_done=run.agent.episodes_done, episode_returns=run.returns,
-            episode_lengths=run.lengths, episode_reached=run.reached,
-            steps_total=run.env_steps, wall_s=run.wall_s, compile_s=run.compile_s,
-            hyperparameters=dict(run.agent.params), greedy=greedy, checkpoints=checkpoints,
-            agent=run.agent), cells))
-    return out
+    return [_train_result(run.agent, n, EpisodeStats(run.returns, run.lengths, run.reached),
+                          run.env_steps, run.checkpoints, run.cells, run.wall_s, run.compile_s,
+                          greedy_trajectory)
+            for run in train_deep(type(first), first.model, dict(first.params), seeds, n, every)]
 
 
 def checkpoint_dicts(model: Model, rows: FloatArray) -> list[dict[str, Any]]:

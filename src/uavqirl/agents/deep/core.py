@@ -29,8 +29,9 @@ which are the run's per-episode records.
 
 **Checkpoints are greedy flights.** The evaluation rejax runs every ``eval_freq`` env steps is
 replaced by one greedy flight (the argmax action; ties to the lowest, as the tabular learners'
-rollouts) of the deterministic environment, kept as its actions (`greedy_actions`); the host
-replays them by the model's step rule in float64 for the checkpoint's figures.
+rollouts) of the deterministic environment (the environment's `greedy_rollout`), kept as its
+cells (`greedy_cells`); the host replays them by the model's step rule in float64 for the
+checkpoint's figures.
 """
 
 from __future__ import annotations
@@ -49,14 +50,16 @@ from rejax.algos.ppo import Trajectory
 from rejax.buffers import Minibatch
 from rejax.networks import DiscreteQNetwork, DuelingQNetwork, EpsilonGreedyPolicy
 
+from uavqirl.agents.deep.env import greedy_rollout
+
 __all__ = [
     "UAVDQN",
     "UAVPPO",
     "EpisodeLog",
     "checkpoint_callback",
-    "greedy_actions",
-    "greedy_actions_fn",
+    "greedy_cells",
     "greedy_flight",
+    "greedy_policy",
     "numpy_tree",
     "train_seeds",
 ]
@@ -66,7 +69,6 @@ class EpisodeLog(struct.PyTreeNode):
     """Per-episode records in the train state, and the reward scale (a rejax mixin)."""
 
     log_size: int = struct.field(pytree_node=False, default=1)
-    rollout_steps: int = struct.field(pytree_node=False, default=1)
     reward_scale: Any = struct.field(pytree_node=True, default=1.0)
 
     @register_init
@@ -187,41 +189,27 @@ class UAVDQN(EpisodeLog, DQN):
         return self.agent.apply(params, obs)
 
 
-def greedy_actions_fn(algo: Any, params: Any) -> Callable[[jax.Array], jax.Array]:
+def greedy_policy(algo: Any, params: Any) -> Callable[[jax.Array], jax.Array]:
     """Obs (one) -> the greedy action (ties to the lowest, as `jnp.argmax`)."""
     def act(obs: jax.Array) -> jax.Array:
         return jnp.argmax(algo.greedy_scores(params, obs[None])[0])
     return act
 
 
-def greedy_actions(algo: Any, params: Any) -> tuple[jax.Array, jax.Array]:
-    """One greedy flight of the deterministic environment from its start, compiled.
+def greedy_cells(algo: Any, params: Any) -> jax.Array:
+    """The greedy flight's flat cells (`uavqirl.agents.deep.env.greedy_rollout`), -1 padded.
 
-    Returns (steps, actions): the actions flown (int8, padded with -1 after the episode's
-    end). The flight's figures are computed from them in float64 by the model's own step rule
-    (`uavqirl.model.uav.mdp.evaluate_actions`), so a float32 network run reports exact returns.
+    The host replays them in float64 by the model's own step rule
+    (`uavqirl.model.uav.mdp.evaluate_trajectory`), so a float32 network run reports exact
+    returns.
     """
-    env, env_params = algo.env, algo.env_params
-    act = greedy_actions_fn(algo, params)
-    obs, state = env.reset(jax.random.PRNGKey(0), env_params)
-
-    def body(carry: tuple[Any, ...], t: jax.Array) -> tuple[tuple[Any, ...], jax.Array]:
-        obs, state, going, steps = carry
-        action = act(obs)
-        o, s, _, done, _ = env.step_env(jax.random.PRNGKey(0), state, action, env_params)
-        flown = jnp.where(going, action, -1).astype(jnp.int8)
-        return (o, s, going & ~done, steps + going), flown
-
-    init = (obs, state, jnp.bool_(True), jnp.int32(0))
-    (_, _, _, steps), actions = jax.lax.scan(body, init, jnp.arange(algo.rollout_steps))
-    return steps, actions
+    return greedy_rollout(algo.env_params, greedy_policy(algo, params)).cells
 
 
 def checkpoint_callback(algo: Any, ts: Any, rng: jax.Array) -> dict[str, jax.Array]:
     """Rejax's ``eval_callback``: the greedy flight and the position of training."""
-    steps, actions = greedy_actions(algo, algo.policy_params(ts))
-    return {"global_step": ts.global_step, "episodes": ts.log_count, "steps": steps,
-            "actions": actions}
+    return {"global_step": ts.global_step, "episodes": ts.log_count,
+            "cells": greedy_cells(algo, algo.policy_params(ts))}
 
 
 @jax.jit
@@ -244,8 +232,8 @@ def train_seeds(algo: Any, keys: jax.Array) -> tuple[dict[str, Any], dict[str, j
     return jax.vmap(one)(keys)
 
 
-greedy_flight = jax.jit(greedy_actions)
-"""`greedy_actions`, compiled on its own (a saved policy's flight)."""
+greedy_flight = jax.jit(greedy_cells)
+"""`greedy_cells`, compiled on its own (a saved policy's flight)."""
 
 
 def numpy_tree(tree: Any) -> Any:

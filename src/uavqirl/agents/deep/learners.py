@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from uavqirl.agents.base import Agent, register_algorithm
 from uavqirl.agents.hyperparameters import GAMMA_SEARCH, Hyperparameter, Search
+from uavqirl.agents.kernels import RolloutFigures
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
 from uavqirl.model.uav.mdp import Model
 
@@ -75,10 +76,6 @@ class DeepAgent(Agent):
                              "rewards only (channel.fading_rewards = \"sampled\" is refused)")
         super().__init__(model, hyperparameters, rng, fading_rng=fading_rng)
 
-    @classmethod
-    def _check_combination(cls, params: dict[str, Any]) -> None:
-        return None
-
     def _initial_tables(self) -> dict[str, NDArray[Any]]:
         from uavqirl.agents.deep.runs import initial_parameters
 
@@ -99,8 +96,8 @@ class DeepAgent(Agent):
         raise ValueError(f"{self.name}: the behaviour policy reads the time left, so it has no "
                          "table over the tabular states")
 
-    def rollout_greedy(self, model: Model | None = None) -> tuple[Any, IntArray]:
-        """The greedy flight: (`uavqirl.agents.kernels.RolloutFigures`, flat cells)."""
+    def rollout_greedy(self, model: Model | None = None) -> tuple[RolloutFigures, IntArray]:
+        """The network's greedy flight, flown in JAX, its figures replayed in float64."""
         from uavqirl.agents.deep.runs import fly_greedy
 
         return fly_greedy(self, self.model if model is None else model)

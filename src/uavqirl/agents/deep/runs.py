@@ -24,7 +24,7 @@ from uavqirl.agents.deep.env import make_env
 from uavqirl.agents.deep.requirements import configure_jax, quiet_jax
 from uavqirl.agents.kernels import CHECKPOINT_COLUMNS, RolloutFigures
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
-from uavqirl.model.uav.mdp import Model, evaluate_actions
+from uavqirl.model.uav.mdp import Model, evaluate_trajectory, rate_sum_of
 
 __all__ = ["DeepRun", "budget", "fly_greedy", "initial_parameters", "jax_key", "train_deep"]
 
@@ -119,7 +119,7 @@ def build_algo(cls: type[Any], model: Model, params: dict[str, Any],
         "max_grad_norm": float(params["max_grad_norm"]),
         "total_timesteps": plan.total_timesteps, "eval_freq": plan.eval_freq,
         "skip_initial_evaluation": True, "num_envs": int(params["num_envs"]),
-        "reward_scale": float(model.reward_scale), "rollout_steps": int(model.max_steps),
+        "reward_scale": float(model.reward_scale),
         "log_size": _log_size(model, plan.total_timesteps, int(params["num_envs"])),
     }
     if cls.kind == "ppo":
@@ -160,29 +160,43 @@ def initial_parameters(agent: Any) -> dict[str, np.ndarray]:
         return _flatten(algo.networks(algo.init_state(jax.random.PRNGKey(0))))
 
 
-def _replay(model: Model, actions: np.ndarray, steps: int) -> tuple[RolloutFigures, IntArray]:
-    """A flight's figures in float64 by the model's step rule, and its flat cells."""
-    ev = evaluate_actions(model, [int(a) for a in actions[:steps]])
+def _replay(model: Model, cells: np.ndarray) -> tuple[RolloutFigures, IntArray]:
+    """A flight's figures in float64 by the model's step rule, and its flat cells.
+
+    ``cells``: the JAX flight's (`core.greedy_cells`), start first, padded with -1.
+    """
+    flat = cells[cells >= 0].astype(np.int64)
     n2 = model.scenario.cells[1]
-    cells = np.array([ix * n2 + iy for ix, iy in ev.trajectory], dtype=np.int64)
-    rate_sum = 0.0
-    for c in cells[1:]:
-        rate_sum += float(model.reward_field[c])
+    ev = evaluate_trajectory(model, [(int(c) // n2, int(c) % n2) for c in flat])
     return RolloutFigures(steps=ev.steps, total_return=ev.total_return,
                           reached=ev.reached_destination, rebounds=ev.rebounds,
-                          rate_sum=rate_sum), cells
+                          rate_sum=rate_sum_of(model, flat)), flat
 
 
 def fly_greedy(agent: Any, model: Model) -> tuple[RolloutFigures, IntArray]:
     """The greedy flight of a (trained or loaded) deep agent on ``model``."""
     cls = type(agent)
     algo = build_algo(cls, model, agent.params, budget(cls, model, agent.params, 0, 0))
-    steps, actions = core.greedy_flight(algo, _policy_params(agent.tables, cls.kind))
-    return _replay(model, np.asarray(actions), int(steps))
+    return _replay(model, np.asarray(core.greedy_flight(algo, _policy_params(agent.tables,
+                                                                              cls.kind))))
 
 
 _COMPILED: set[tuple[Any, ...]] = set()
 """The (learner, shapes) configurations compiled in this process (compile_s after the first)."""
+
+
+def _untrained(cls: type[Any], model: Model, params: dict[str, Any], algo: Any,
+               seed: int) -> DeepRun:
+    """A run of 0 episodes: the networks ``algo.train`` would start from, no checkpoint."""
+    agent = cls(model, params, np.random.default_rng(seed))
+    agent.seed = seed
+    with quiet_jax():
+        agent.load_tables(_flatten(algo.networks(algo.init_state(jax_key(seed)))))
+    return DeepRun(agent=agent, returns=np.zeros(0), lengths=np.zeros(0, dtype=np.int64),
+                   reached=np.zeros(0, dtype=np.bool_),
+                   checkpoints=np.zeros((0, len(CHECKPOINT_COLUMNS))),
+                   cells=np.array([model.start], dtype=np.int64), env_steps=0, wall_s=0.0,
+                   compile_s=0.0)
 
 
 def train_deep(cls: type[Any], model: Model, params: dict[str, Any], seeds: list[int],
@@ -190,6 +204,8 @@ def train_deep(cls: type[Any], model: Model, params: dict[str, Any], seeds: list
     """Train one run per seed of ``cls`` on ``model``, vmapped in one compiled call."""
     plan = budget(cls, model, params, episodes, every)
     algo = build_algo(cls, model, params, plan)
+    if not episodes:  # nothing to learn: each seed's untrained networks, as training starts
+        return [_untrained(cls, model, params, algo, seed) for seed in seeds]
     keys = jax.numpy.stack([jax_key(s) for s in seeds])
     start = time.perf_counter()
     with quiet_jax():
@@ -210,8 +226,7 @@ def train_deep(cls: type[Any], model: Model, params: dict[str, Any], seeds: list
         rows = np.zeros((len(columns), len(CHECKPOINT_COLUMNS)))
         cells = np.array([model.start], dtype=np.int64)
         for k, episode in enumerate(columns):
-            fig, cells = _replay(model, evaluation["actions"][i, k],
-                                 int(evaluation["steps"][i, k]))
+            fig, cells = _replay(model, evaluation["cells"][i, k])
             rows[k] = (episode, fig.total_return, fig.reached, fig.rebounds, fig.rate_sum,
                        fig.steps)
         n = min(int(one["log_count"]), one["log_return"].shape[0])

@@ -279,15 +279,20 @@ def evaluate_trajectory(model: Model, trajectory: list[tuple[int, int]]) -> Eval
     return ev
 
 
+def rate_sum_of(model: Model, cells: list[int] | NDArray[np.int64]) -> float:
+    """The rates of the cells entered, ``cells[1:]`` (start first), summed in flight order."""
+    total = 0.0
+    for c in cells[1:]:
+        total += float(model.reward_field[c])
+    return total
+
+
 def esutr_of(model: Model, cells: list[int], rebounds: int, reached: bool) -> float | None:
     """Problem (3)'s objective (1/F) sum_f R(L_f), None unless the path arrives with no rebound.
 
-    `uavqirl.model.objectives.esutr` of the rates of ``cells[1:]`` summed in flight order.
+    `uavqirl.model.objectives.esutr` of `rate_sum_of` the cells.
     """
-    rate_sum = 0.0
-    for c in cells[1:]:
-        rate_sum += float(model.reward_field[c])
-    return esutr(rate_sum, len(cells) - 1, reached, rebounds)
+    return esutr(rate_sum_of(model, cells), len(cells) - 1, reached, rebounds)
 
 
 def _trajectory_evaluation(model: Model, cells: list[int], total: float, reached: bool,
