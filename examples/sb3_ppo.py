@@ -7,10 +7,11 @@
 A client of the package's Gymnasium environment like any other: `gymnasium.make`, a wrapper,
 SB3's ``PPO("MlpPolicy", env)``, ``learn``. Then the trained policy flies one episode greedily
 (``deterministic=True``) and the script prints its return, the exact optimum's return
-(`uavqirl.plan`, objective ``return``, the same MDP) and their ratio, the quality, which can
-never exceed 1 (with ``channel.fading_rewards = "sampled"`` one episode's return is random and
-can). Stable-Baselines3 is not a dependency of uavqirl: it is imported inside `main`, after the
-arguments are read, so ``--help`` works without it.
+(`uavqirl.plan`, objective ``return``, the same MDP), whether each reaches the destination,
+and the ratio of the two returns, the quality (under ``arrive`` too, not the ESUTR ratio of
+the README's tables), which can never exceed 1 (with ``channel.fading_rewards = "sampled"`` one
+episode's return is random and can). Stable-Baselines3 is not a dependency of uavqirl: it is
+imported inside `main`, after the arguments are read, so ``--help`` works without it.
 """
 
 from __future__ import annotations
@@ -94,16 +95,19 @@ def make_env(scenario: str, formulation: str) -> OneHotTimeLeft:
     return OneHotTimeLeft(gym.make(ENV_ID, scenario=scenario, formulation=formulation))
 
 
-def greedy_return(model: Any, env: OneHotTimeLeft, seed: int) -> float:
-    """The return of one episode flown with the policy's most likely action at every step."""
-    obs, _ = env.reset(seed=seed)
+def greedy_flight(model: Any, env: OneHotTimeLeft, seed: int) -> tuple[float, bool]:
+    """One episode flown with the policy's most likely action at every step.
+
+    Gives its return and whether the UAV reached the destination.
+    """
+    obs, info = env.reset(seed=seed)
     total, ended = 0.0, False
     while not ended:
         action, _ = model.predict(obs, deterministic=True)
-        obs, reward, terminated, truncated, _ = env.step(int(action))
+        obs, reward, terminated, truncated, info = env.step(int(action))
         total += reward
         ended = terminated or truncated
-    return total
+    return total, bool(info["arrived"])
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -119,6 +123,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="environment steps of training (default: 200000; PPO rounds up "
                              "to whole rollouts of 2048 steps)")
     parser.add_argument("--seed", type=int, default=0, help="PPO's and the flight's seed")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch's threads (default: 1, the fastest for this small network)")
     return parser.parse_args(argv)
 
 
@@ -126,12 +132,17 @@ def main(argv: list[str] | None = None) -> int:
     """Train, fly greedily, print the scores; 1 with a message where SB3 is not installed."""
     args = parse_args(argv)
     try:
+        import torch
         from stable_baselines3 import PPO
     except ImportError:
         print("SB3 not installed: pip install torch==2.13.0 stable-baselines3 (CPU torch first; "
               "see docs/sb3.md)", file=sys.stderr)
         return 1
 
+    # The policy and value networks are two 64 x 64 MLPs fed one observation a step: a second
+    # thread gains little, and on a busy machine threads that wait on each other are far
+    # slower (2 cores with other work running: 2,040 steps/s on 1 thread, 284 on 2).
+    torch.set_num_threads(args.threads)
     env = make_env(args.scenario, args.formulation)
     model = PPO("MlpPolicy", env, seed=args.seed, device="cpu", verbose=0)
     start = time.perf_counter()
@@ -139,13 +150,14 @@ def main(argv: list[str] | None = None) -> int:
     seconds = time.perf_counter() - start
     steps = model.num_timesteps
 
-    flown = greedy_return(model, make_env(args.scenario, args.formulation), args.seed)
-    best = uavqirl.plan(args.scenario, "return", args.formulation).value
-    quality = flown / best if best > 0 else float("nan")
+    flown, arrived = greedy_flight(model, make_env(args.scenario, args.formulation), args.seed)
+    best = uavqirl.plan(args.scenario, "return", args.formulation)
+    quality = flown / best.value if best.value > 0 else float("nan")
     print(f"scenario {args.scenario}, formulation {args.formulation}, seed {args.seed}")
     print(f"trained PPO for {steps} steps in {seconds:.1f} s: {steps / seconds:.0f} steps/s")
-    print(f"greedy return: {flown:.6g}")
-    print(f"optimum return: {best:.6g}")
+    print(f"greedy return: {flown:.6g} (reached the destination: {'yes' if arrived else 'no'})")
+    print(f"optimum return: {best.value:.6g} (reached the destination: "
+          f"{'yes' if best.reached_destination else 'no'})")
     print(f"quality: {quality:.6f}")
     return 0
 
