@@ -42,7 +42,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/record.py --readme
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/mypy
 
 # Resolve constraints.txt afresh: the newest versions the ranges allow, installed together in a

@@ -3,13 +3,13 @@
     /work/sb3venv/bin/python benchmarks/sb3_speed.py [--timesteps 50000] [--warmup 4096]
         [--scenario paper-env1] [--formulation arrive] [--no-record]
 
-Needs Stable-Baselines3 and torch beside the package (not dependencies of uavqirl; docs/sb3.md
+Needs Stable-Baselines3 and torch beside the package (not dependencies of uavqirl; docs/deep.md
 says how to install them in a virtualenv of their own); without them it prints one line,
 "SB3 not installed: ...", and exits 0.
 
 The environment is the one of examples/sb3_ppo.py: `gymnasium.make` wrapped in its
 `OneHotTimeLeft` (imported from there: one definition). Both learners are pinned to one core
-(``os.sched_setaffinity(0, {0})``, ``torch.set_num_threads(1)``), on the CPU, with
+(``machine.pin_to_one_core``, ``torch.set_num_threads(1)``), on the CPU, with
 ``MlpPolicy`` and SB3's defaults: PPO n_steps 2048, batch 64, 10 epochs; DQN learning_starts
 100 (SB3's default, already small), train_freq 4, batch 32, except its replay buffer, sized to
 hold the whole run (so it behaves as the default 10^6 one, which SB3 would check against the
@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT / "examples"))
 from sb3_ppo import make_env  # noqa: E402  (examples/sb3_ppo.py: the env and its wrapper)
 
 from figures import write_json  # noqa: E402  (benchmarks/figures.py)
-from machine import cpu_name  # noqa: E402  (benchmarks/machine.py)
+from machine import cpu_name, pin_to_one_core  # noqa: E402  (benchmarks/machine.py)
 
 RECORD = Path(__file__).resolve().parent / "sb3_record.json"
 
@@ -84,13 +84,13 @@ def main(argv: list[str] | None = None) -> int:
         from stable_baselines3 import DQN, PPO
     except ImportError as exc:
         print(f"SB3 not installed: {exc}; pip install torch==2.13.0 stable-baselines3 in a "
-              "virtualenv of its own (docs/sb3.md)")
+              "virtualenv of its own (docs/deep.md)")
         return 0
 
-    os.sched_setaffinity(0, {0})
+    pinned = pin_to_one_core()
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
-    print(f"{cpu_name()}; one core (affinity {{0}}, torch threads 1); load average {load:.2f}")
+    print(f"{cpu_name()}; one core ({pinned}, torch threads 1); load average {load:.2f}")
     print(f"Stable-Baselines3 {stable_baselines3.__version__}, torch {torch.__version__}, "
           f"Python {platform.python_version()}; {args.scenario}, {args.formulation}; "
           f"{args.timesteps} timed steps after {args.warmup}")
