@@ -36,10 +36,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "examples"))
 
-from sb3_ppo import make_env  # noqa: E402  (examples/sb3_ppo.py: the env and its wrapper)
-
 from figures import write_json  # noqa: E402  (benchmarks/figures.py)
 from machine import cpu_name, pin_to_one_core  # noqa: E402  (benchmarks/machine.py)
+from sb3_ppo import make_env  # noqa: E402  (examples/sb3_ppo.py: the env and its wrapper)
 
 RECORD = Path(__file__).resolve().parent / "sb3_record.json"
 
