@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+import types
 import time
 from pathlib import Path
 from typing import Any
@@ -392,11 +393,16 @@ def test_close_is_idempotent_and_runs_are_listed_in_id_order(tmp_path: Path) -> 
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork is used on Linux only")
-def test_local_workers_are_forked_only_from_a_single_threaded_process() -> None:
+def test_local_workers_are_forked_only_from_a_single_threaded_process(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     from uavqirl.experiments.sweeps.backends import start_method
 
-    alone = threading.active_count() == 1
+    # JAX runs threads of its own once imported (a test before this one may have imported it)
+    alone = threading.active_count() == 1 and "jax" not in sys.modules
     assert start_method() == ("fork" if alone else "spawn")
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "jax", types.ModuleType("jax"))
+        assert start_method() == "spawn"
     stop = threading.Event()
     other = threading.Thread(target=stop.wait)
     other.start()
