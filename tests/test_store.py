@@ -12,8 +12,8 @@ import subprocess
 import sys
 import textwrap
 import threading
-import types
 import time
+import types
 from pathlib import Path
 from typing import Any
 
