@@ -46,7 +46,8 @@ from uavqirl.experiments.storage.store import (
 from uavqirl.model.scenarios.scenario import preset_text
 from uavqirl.reporting.documents.report import ReportData
 from uavqirl.reporting.figures import plots
-from uavqirl.studies.reproduce import ReproduceConfig, readme_figures, reproduce
+from uavqirl.studies.readme_figures import readme_figures
+from uavqirl.studies.reproduce import ReproduceConfig, reproduce
 
 pytestmark = pytest.mark.slow  # whole reproductions: `make test-fast` leaves them out
 

@@ -268,9 +268,10 @@ def warm_up(algorithm: type[Agent] | str | None = None, model: Model | None = No
     so a second call returns about 0. The greedy rollout's compiled loop is warmed up too.
     """
     if algorithm is None:
-        classes = [c for c in ALGORITHMS.values() if not is_deep(c)]  # deep: compiled per run
+        classes = list(ALGORITHMS.values())
     else:
         classes = [get_algorithm(algorithm) if isinstance(algorithm, str) else algorithm]
+    classes = [c for c in classes if not is_deep(c)]  # a deep learner compiles per setting
     start = time.perf_counter()
     cold = [cls for cls in classes if cls not in _WARM]
     if cold:

@@ -189,7 +189,8 @@ def add_reproduce(sub: Any) -> None:
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
         description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
                     "paper-env2 (--suite realistic, city: on the scenarios they name; --suite "
-                    "multi: teams of two UAVs of QiRL and both Q-learners) under the "
+                    "multi: teams of two UAVs of QiRL and both Q-learners; --suite deep: "
+                    "PPO and DQN beside QiRL and both Q-learners) under the "
                     "'paper' and 'arrive' formulations over many seeds, in "
                     "parallel; write the data (Parquet), the figures and report.md/.html.")
     p.add_argument("--suite", default=DEFAULT_SUITE, metavar="|".join(SUITES),
@@ -198,11 +199,14 @@ def add_reproduce(sub: Any) -> None:
                         "UMa-AV radios, expected and sampled fading rewards: "
                         + ", ".join(SUITES["realistic"].scenarios) + ") or 'city' (city maps: "
                         + ", ".join(SUITES["city"].scenarios) + ") or 'multi' (two UAVs: "
-                        + ", ".join(SUITES["multi"].scenarios) + ")")
+                        + ", ".join(SUITES["multi"].scenarios) + ") or 'deep' (PPO and "
+                        "DQN beside QiRL and the Q-learners, equal env steps per run: "
+                        + ", ".join(SUITES["deep"].scenarios) + "; the deep extra)")
     p.add_argument("--out", default=None,
                    help=f"results folder (default {DEFAULT_OUT}; --suite realistic: "
                         f"{SUITES['realistic'].out}, --suite city: {SUITES['city'].out}, "
-                        f"--suite multi: {SUITES['multi'].out})")
+                        f"--suite multi: {SUITES['multi'].out}, --suite deep: "
+                        f"{SUITES['deep'].out})")
     p.add_argument("--seeds", type=int, default=None,
                    help=f"seeds per setting (default {DEFAULT_SEEDS}; --quick: fewer)")
     p.add_argument("--episodes", type=int, default=None,

@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import io
 import platform
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,6 +37,12 @@ from uavqirl.model.numbers import format_number
 from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.reporting.documents.worlds import TWINS_KEY
 from uavqirl.reporting.numbers.frames import DEFAULT_TUNING, TUNING_ORDER
+from uavqirl.studies.budgets import (
+    SettingKey,
+    apply_step_budgets,
+    needs_step_budgets,
+    step_budgets,
+)
 from uavqirl.studies.suites import (
     DEFAULT_SUITE,
     SUITES,
@@ -372,18 +377,36 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
     config = config or ReproduceConfig()
     if force:
         _check_replaceable(Path(out))
-    runs = config.runs()
-    info = spec_info(config, runs)
-    summary = run_specs(runs, out, info, workers=workers, resume=resume, force=force,
-                        progress=progress)
+    info = spec_info(config, config.runs())
+    tuned = config.tuned_runs()
+    if needs_step_budgets(tuned):  # the deep runs' budgets come from the tabular runs
+        from uavqirl.agents import is_deep
+        from uavqirl.experiments.storage.store import finished_runs
+
+        first = run_specs(_distinct(s for _, s in tuned if not is_deep(s.algorithm)), out,
+                          info, workers=workers, resume=resume, force=force,
+                          progress=progress)
+        budgets = step_budgets(tuned, finished_runs(Path(out)))
+        _status(progress, "deep learners' env steps per budget episode (the tabular runs' "
+                          "mean episode length): " + ", ".join(
+                              f"{s}/{f}: {n}" for (s, f, _), n in budgets.items()))
+        second = run_specs(_distinct(s for _, s in apply_step_budgets(tuned, budgets)
+                                     if is_deep(s.algorithm)), out, info, workers=workers,
+                           resume=True, progress=progress)
+        counts = [first.total + second.total, first.ran + second.ran,
+                  first.skipped + second.skipped, max(first.workers, second.workers)]
+    else:
+        summary = run_specs(config.runs(), out, info, workers=workers, resume=resume,
+                            force=force, progress=progress)
+        counts = [summary.total, summary.ran, summary.skipped, summary.workers]
     learned = time.perf_counter()
     _status(progress, f"writing the tables, figures and report into {out} ...")
     with _holding(Path(out), info):
-        paths = write_outputs(Path(out), config, runs)
+        paths = write_outputs(Path(out), config)
     done = time.perf_counter()
     _status(progress, f"done in {done - learned:.1f} s")
-    return {"directory": str(out), "runs": summary.total, "ran": summary.ran,
-            "skipped": summary.skipped, "workers": summary.workers,
+    return {"directory": str(out), "runs": counts[0], "ran": counts[1],
+            "skipped": counts[2], "workers": counts[3],
             "learning_wall_s": learned - start, "outputs_wall_s": done - learned,
             "total_wall_s": done - start,
             "report_md": str(paths["report_md"]), "report_html": str(paths["report_html"])}
@@ -409,12 +432,16 @@ def _holding(out: Path, info: dict[str, Any]) -> Iterator[None]:
         yield
 
 
-def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
-                  ) -> dict[str, Path]:
+def _distinct(specs: Iterable[RunSpec]) -> list[RunSpec]:
+    """The runs without repeats (one run id once), in order."""
+    return list({s.run_id: s for s in specs}.values())
+
+
+def write_outputs(out: Path, config: ReproduceConfig) -> dict[str, Path]:
     """The tables, meta.json, scenarios/ and the report, from ``out``'s finished runs.
 
-    The finished runs of ``runs`` in ``out``; every file is written atomically. Returns the
-    report's paths.
+    The finished runs of ``config`` in ``out`` (its deep runs with their step budgets,
+    `uavqirl.studies.budgets`); every file is written atomically. Returns the report's paths.
     """
     import pandas as pd
 
@@ -424,11 +451,18 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
 
     out = Path(out)
     records = finished_runs(out)
-    missing = [r.run_id for r in runs if r.run_id not in records]
+    tuned = config.tuned_runs()
+    budgets: dict[SettingKey, int] = {}
+    if needs_step_budgets(tuned):
+        try:
+            budgets = step_budgets(tuned, records)
+        except RuntimeError:
+            budgets = {}  # a tabular run is missing: the check below names the count
+        tuned = apply_step_budgets(tuned, budgets)
+    missing = [r.run_id for r in _distinct(s for _, s in tuned) if r.run_id not in records]
     if missing:
         raise RuntimeError(f"{out}: {len(missing)} runs are not finished; run again with "
                            "--resume")
-    tuned = config.tuned_runs()
     tables = run_tables([records[r.run_id] for _, r in tuned], [t for t, _ in tuned])
     sources = config.sources()
     tables["optima"] = pd.DataFrame(optima_rows(sources, config.formulations))
@@ -460,6 +494,10 @@ def write_outputs(out: Path, config: ReproduceConfig, runs: Sequence[RunSpec]
         "scenario_files": files,
         "formulations": list(config.formulations),
         "command": config.command(),
+        **({"step_budgets": [
+            {"scenario": sc, "formulation": f, "tuning": t, "steps_per_episode": n,
+             "env_steps_per_run": n * config.episodes}
+            for (sc, f, t), n in budgets.items()]} if budgets else {}),
         **({"suite": config.suite, "suite_note": get_suite(config.suite).note,
             TWINS_KEY: dict(get_suite(config.suite).twins)}
            if config.suite != DEFAULT_SUITE else {}),
@@ -484,75 +522,3 @@ def _cores() -> int:
     from uavqirl.experiments.sweeps.backends import default_workers
 
     return default_workers()
-
-
-README_FIGURES: tuple[tuple[str, str, str], ...] = (
-    ("greedy", "", ""),
-    ("fig3a", "", ""),
-    ("trajectories", "paper-env1", "paper"),
-    ("trajectories", "paper-env1", "arrive"),
-    ("trajectories", "paper-env2", "paper"),
-    ("trajectories", "paper-env2", "arrive"),
-    ("policy", "paper-env1", "arrive"),
-)
-"""The figures `readme_figures` copies: (kind, scenario, formulation)."""
-
-
-def readme_figures(results: str | Path, out: str | Path = "docs/figures", *, dpi: int = 200,
-                   figures: Sequence[tuple[str, str, str]] = README_FIGURES) -> list[Path]:
-    """Redraw some figures of a reproduction as PNGs at ``dpi``; returns their paths.
-
-    These are the README's copies, smaller than the report's 300 dpi files, each written
-    atomically.
-
-    ``figures`` lists (kind, scenario, formulation), kind ``greedy`` (the greedy quality per
-    checkpoint) or ``fig3a`` (Fig. 3(a); for both, scenario and formulation are ignored),
-    ``trajectories`` or ``policy``; the files are named as the report's
-    (``greedy_quality.png``, ``fig3a_returns.png``, ``fig3_trajectories_S_F.png``,
-    ``qirl_policy_S_F.png``). Where the runs have several hyperparameter sets, the figures
-    show the first (``tuned`` where present).
-    """
-    from uavqirl.experiments.storage.store import atomic_write_bytes
-    from uavqirl.reporting.documents.report import ReportData
-    from uavqirl.reporting.figures.plots import (
-        fig3_trajectories,
-        fig3a_returns,
-        fig_greedy_quality,
-        qirl_policy_map,
-    )
-
-    data = ReportData.from_dir(results)
-    runs, optima = data.runs, data.optima
-    paths = []
-    for kind, scenario_name, formulation in figures:
-        if kind == "greedy":
-            fig, name = fig_greedy_quality(data.checkpoints), "greedy_quality"
-        elif kind == "fig3a":
-            fig = fig3a_returns(data.episodes, optima, scenarios=data.scenarios)
-            name = "fig3a_returns"
-        else:
-            scenario = data.scenarios.get(scenario_name) or Scenario.load(scenario_name)
-            if kind == "trajectories":
-                mine = runs[(runs["scenario"] == scenario_name)
-                            & (runs["formulation"] == formulation)]
-                o = optima[(optima["scenario"] == scenario_name)
-                           & (optima["formulation"] == formulation)].iloc[0]
-                reference, label = ((o["esutr_trajectory"], "ESUTR optimum (problem (3))")
-                                    if formulation == "arrive" else
-                                    (o["optimum_return_trajectory"], "exact optimum (return)"))
-                fig = fig3_trajectories(scenario, mine, reference, optimum_label=label)
-                name = f"fig3_trajectories_{scenario_name}_{formulation}"
-            elif kind == "policy":
-                policy = data.policies[(scenario_name, formulation)]
-                fig = qirl_policy_map(scenario, policy.probabilities, formulation,
-                                      visits=policy.visits)
-                name = f"qirl_policy_{scenario_name}_{formulation}"
-            else:
-                raise ValueError(f"figure kind {kind!r}: 'greedy', 'fig3a', 'trajectories' or "
-                                 "'policy'")
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=dpi, metadata={"Software": None})
-        path = Path(out) / f"{name}.png"
-        atomic_write_bytes(path, buffer.getvalue())
-        paths.append(path)
-    return paths

@@ -15,6 +15,10 @@
   ``city-mixed-50`` (buildings, no-fly zones, LoS from the map), with ten times the episodes
   by default (the grids have 10 to 25 times the paper's cells).
 
+- ``deep``: PPO and double DQN (`uavqirl.agents.deep`, both observations) beside QiRL and
+  the two Q-learners on ``paper-env1``, ``paper-env2`` and ``city-manhattan-32``, at equal
+  env-step budgets per run (`uavqirl.studies.budgets`); it needs the ``deep`` extra.
+
 - ``multi``: teams of two UAVs (`uavqirl.agents.team`: independent QiRL, epsilon-greedy and
   Boltzmann learners on the team reward) on the paper's Env. 1 (``team-paper-env1``) and on a
   small street grid (``team-city-16``), measured against the exact team optimum.
@@ -113,6 +117,21 @@ SUITES: dict[str, Suite] = {
         "formulations, 0 where a greedy UAV fails. The claims' learners are the team's.",
         episodes=2000, quick_episodes=300, checkpoint_every=10,
         algorithms=("qirl", "qlearning-egreedy", "qlearning-boltzmann")),
+    "deep": Suite(
+        "deep",
+        ("paper-env1", "paper-env2", "city-manhattan-32"),
+        "results/reproduce-deep",
+        "Suite `deep`: deep RL beside the paper's learners. PPO and double DQN (rejax, JAX; "
+        "each on the one-hot tabular state with the time left, and on a map-centred view: "
+        "channels for the normalised rate field, blocked cells, the destination and the own "
+        "position, with the time left) beside QiRL and the two Q-learning baselines, on the "
+        "paper's two layouts and the 32 x 32 street map city-manhattan-32, under both "
+        "formulations. Every learner gets the same env steps per run: a deep run's budget "
+        "is the episodes times the mean training-episode length of the tabular runs of its "
+        "setting (section \"Cost to the threshold\" states them).",
+        episodes=300, quick_episodes=100, checkpoint_every=10,
+        algorithms=("qirl", "qlearning-egreedy", "qlearning-boltzmann", "ppo", "ppo-view",
+                    "dqn", "dqn-view")),
 }
 """Every available suite, by name."""
 

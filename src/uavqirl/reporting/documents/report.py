@@ -39,6 +39,7 @@ import pandas as pd
 
 from uavqirl.experiments.storage.store import atomic_write_text
 from uavqirl.reporting.document import Document, to_html, to_markdown
+from uavqirl.reporting.documents.costs import cost_section
 from uavqirl.reporting.documents.results import overview_figures, setting_figures, tables_of_tuning
 from uavqirl.reporting.documents.tunings import tuning_section
 from uavqirl.reporting.documents.worlds import worlds_section
@@ -262,6 +263,7 @@ def build_report(data: ReportData, out_dir: str | Path, *, threshold: float = 0.
     threshold_sweep_section(doc, records, thresholds)
     tuning_section(doc, t, records, threshold, data.meta.get("hyperparameter_sets"))
     worlds_section(doc, data, t, records, threshold)
+    cost_section(doc, data, t, threshold)
 
     doc.h(2, "Results")
     for block in overview_figures(data, t, threshold=threshold, confidence=confidence,
