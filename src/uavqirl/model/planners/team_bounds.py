@@ -197,3 +197,217 @@ def relaxed_team(scenario_or_model: ScenarioLike | TeamModel, formulation: str |
     team = (scenario_or_model if isinstance(scenario_or_model, TeamModel)
             else build_team_model(scenario_or_model, formulation, pair_table=False))
     return RelaxedTeam(team.expected())
+
+
+def _outward(value: float, magnitude: float, max_steps: int, n_users: int) -> float:
+    """``value`` rounded up: by a relative 1e-12, and by the rounding of sums of its size.
+
+    ``magnitude`` bounds the sum of the absolute values of the terms summed into ``value`` (and
+    into the team return it bounds); each is summed over at most ``max_steps`` steps of at most
+    ``n_users`` terms, so their rounding errors are below 2 (T + K + 2) eps ``magnitude``.
+    """
+    eps = float(np.finfo(np.float64).eps)
+    return (value + abs(value) * 1e-12 + 8.0 * (max_steps + n_users + 2) * eps * magnitude
+            + float(np.finfo(np.float64).tiny))
+
+
+def _reach_steps(team: TeamModel, j: int) -> IntArray:
+    """Fewest moves from UAV j's start to every cell through free cells (a large value if none).
+    """
+    t = team.arrays
+    n = t.n_cells
+    far = np.iinfo(np.int64).max // 4
+    dist = np.full(n, far, dtype=np.int64)
+    frontier = np.array([team.models[j].start], dtype=np.int64)
+    dist[frontier] = 0
+    level = 0
+    while frontier.size:
+        level += 1
+        moves = ~t.bumped[j, frontier]  # (f, 4)
+        nxt = np.unique(t.next_cell[j, frontier][moves])
+        nxt = nxt[dist[nxt] == far]
+        dist[nxt] = level
+        frontier = nxt
+    return dist
+
+
+def serving_caps(team: TeamModel) -> FloatArray:
+    """``caps[k, i]``: user i's best rate over the cells where some UAV may serve it with the
+    step taken with k steps left (row 0: 0).
+
+    That step is step t = T - k + 1; a UAV serving there has made t moves (at least its fewest
+    moves from its start to the cell) and, under ``arrive``, has k - 1 steps left, at least the
+    cell's fewest steps to its destination. Only free cells are entered.
+    """
+    t = team.arrays
+    m = team.max_steps
+    rates = t.user_rates
+    caps = np.zeros((m + 1, rates.shape[1]))
+    free = team.models[0].scenario.free_cells().reshape(-1)
+    for j in range(team.n_uavs):
+        first = _reach_steps(team, j)  # the first step t at which UAV j may be in the cell
+        last = np.full(t.n_cells, m, dtype=np.int64)  # the last one
+        if t.formulation == 1:
+            last = m - t.distance[j]
+        for c in np.flatnonzero(free & (first <= np.minimum(last, m))):
+            lo, hi = max(int(first[c]), 1), int(min(last[c], m))
+            if lo > hi:
+                continue
+            # step t is row k = m - t + 1: steps lo..hi are rows m-hi+1..m-lo+1
+            rows = caps[m - hi + 1:m - lo + 2]
+            np.maximum(rows, rates[c], out=rows)
+    return caps
+
+
+def per_user_bound(team: TeamModel) -> float:
+    """The per-user bound (the module docstring), unrounded: the caps of `serving_caps`
+    summed over the steps and users, every UAV's arrival bonus, T U max(boundary, 0)."""
+    t = team.arrays
+    u, m = team.n_uavs, team.max_steps
+    return (float(serving_caps(team)[1:].sum()) + u * max(t.bonus, 0.0)
+            + m * u * max(t.boundary, 0.0))
+
+
+@dataclass(frozen=True)
+class TeamBounds:
+    """Certified upper bounds on a team's optimum (the module docstring), rounded outward.
+
+    ``per_uav``, ``per_user`` and ``lagrangian`` are the three bounds, ``upper_bound`` their
+    least. ``lagrangian_constant`` is the least UB(lambda) found with one multiplier per user,
+    at ``lambdas`` (bit/s, one per user); ``lagrangian_floor`` is the cutting-plane model's
+    minimum, below which no such lambda goes (not itself a bound on the team optimum).
+    ``lagrangian`` is the least of ``lagrangian_constant`` and the bounds found with a
+    multiplier per user and step. ``iterations`` counts the evaluations of UB (relaxed DPs of
+    all UAVs); ``method`` says how lambda was chosen.
+    """
+
+    formulation: str
+    n_uavs: int
+    per_uav: float
+    per_user: float
+    lagrangian: float
+    upper_bound: float
+    lagrangian_constant: float
+    lagrangian_floor: float
+    lambdas: tuple[float, ...]
+    iterations: int
+    method: str
+
+
+METHOD = ("lambda: one per user, by Kelley's cutting-plane method (the LP of the cuts over "
+          "the box 0 <= lambda_k <= max_s r_k(s), HiGHS) until the model's minimum is within "
+          "a relative 1e-9 of the best value or {cuts} cuts; then one per user and step, by "
+          "projected subgradient descent from there ({steps} steps of size "
+          "{step} max_s r_k(s) / sqrt(i + 1) along the subgradient, the box "
+          "0 <= lambda_kt <= the per-user bound's rate of user k at step t); the least value "
+          "seen")
+
+
+def minimise_lagrangian(relaxed: RelaxedTeam, cuts: int = 200, tolerance: float = 1e-9
+                        ) -> tuple[float, FloatArray, float, int]:
+    """Kelley's cutting-plane method on UB(lambda), one multiplier per user.
+
+    Minimised over the box 0 <= lambda_k <= max_s r_k(s) (a larger lambda_k only adds to
+    T lambda_k: the minimum is in it), in coordinates lambda_k / max_s r_k(s). Each evaluation
+    adds the cut UB(l) + g . (lambda - l); the next lambda minimises the cuts' maximum (a linear
+    programme, `scipy.optimize.linprog` with HiGHS), whose minimum is a floor under UB on the
+    box. Stops when the least value seen is within ``tolerance`` (relative) of the floor, after
+    ``cuts`` evaluations, or if the LP fails. Returns (the least UB seen, its lambda, the floor,
+    the evaluations).
+    """
+    from scipy.optimize import linprog  # its import takes a while: only where it is used
+
+    rmax = relaxed.rates.max(axis=0)
+    live = rmax > 0  # a user of no rate anywhere keeps lambda = 0
+    k = int(live.sum())
+    lam = np.zeros(rmax.size)
+    best, _, _ = relaxed.evaluate(lam)
+    best_lam = lam.copy()
+    floor = -np.inf
+    if k == 0:
+        return best, best_lam, best, 1
+    scale = max(abs(best), 1e-300)
+    rows: list[FloatArray] = []
+    rhs: list[float] = []
+    mu = np.zeros(k)
+    evaluations = 0
+    objective = np.append(np.zeros(k), 1.0)
+    bounds = [(0.0, 1.0)] * k + [(None, None)]
+    while evaluations < cuts:
+        lam = np.zeros(rmax.size)
+        lam[live] = mu * rmax[live]
+        ub, grad, _ = relaxed.evaluate(lam)
+        evaluations += 1
+        if ub < best:
+            best, best_lam = ub, lam
+        g = grad[live] * rmax[live] / scale
+        rows.append(np.append(g, -1.0))  # z >= ub + g (mu' - mu)
+        rhs.append(float(g @ mu) - ub / scale)
+        res = linprog(objective, A_ub=np.array(rows), b_ub=np.array(rhs), bounds=bounds,
+                      method="highs")
+        if res.status != 0:  # pragma: no cover - a bounded, feasible LP
+            break
+        mu = np.clip(res.x[:k], 0.0, 1.0)
+        floor = float(res.x[k]) * scale
+        if best - floor <= tolerance * abs(best):
+            break
+    return best, best_lam, floor, evaluations
+
+
+def refine_by_step(relaxed: RelaxedTeam, start: FloatArray, caps: FloatArray, steps: int,
+                   step: float) -> tuple[float, int]:
+    """Projected subgradient descent on UB with one multiplier per user and step.
+
+    From ``start`` (one per user) cut to ``caps`` (`serving_caps`), in the box
+    0 <= lambda[k, i] <= caps[k, i]; step i moves by ``step`` max_s r_k(s) / sqrt(i + 1)
+    against the subgradient. Returns (the least UB seen, the evaluations).
+    """
+    rmax = relaxed.rates.max(axis=0)
+    lam = np.minimum(np.broadcast_to(start, caps.shape), caps)
+    lam[0] = 0.0
+    best = np.inf
+    for i in range(steps):
+        ub, grad, _ = relaxed.evaluate(lam)
+        best = min(best, ub)
+        lam = np.clip(lam - (step / math.sqrt(i + 1)) * rmax * grad, 0.0, caps)
+    return best, steps
+
+
+def team_upper_bound(scenario_or_model: ScenarioLike | TeamModel,
+                     formulation: str | None = None, *, cuts: int = 200,
+                     steps: int = DEFAULT_ITERATIONS, step: float = 0.03) -> TeamBounds:
+    """Certified upper bounds on the team optimum of a scenario (or a built `TeamModel`).
+
+    Any number of UAVs (one included: then the per-UAV bound is the one-UAV optimum, as no
+    collision can make a lone UAV stay). ``cuts`` bounds the cutting-plane evaluations of the
+    Lagrangian with one multiplier per user, ``steps`` the subgradient steps with one per user
+    and step (0: none). The expected-rate MDP is bounded (the planner's objective under sampled
+    fading too).
+    """
+    relaxed = relaxed_team(scenario_or_model, formulation)
+    team = relaxed.team
+    t = team.arrays
+    m, n_users = team.max_steps, t.user_rates.shape[1]
+    per_uav, _, _ = relaxed.evaluate(np.zeros(n_users))
+    constant, lam, floor, evaluations = minimise_lagrangian(relaxed, cuts)
+    caps = serving_caps(team)
+    lagrangian = constant
+    if steps > 0 and n_users:
+        refined, more = refine_by_step(relaxed, lam, caps, steps, step)
+        lagrangian = min(lagrangian, refined)
+        evaluations += more
+    per_user = per_user_bound(team)
+    magnitude = team.n_uavs * (m * (float(np.max(t.reward_field)) + abs(t.boundary))
+                               + 2 * abs(t.bonus)) + m * float(caps.max(initial=0.0)) * n_users
+    magnitude += m * float(np.sum(t.user_rates.max(axis=0))) if n_users else 0.0
+
+    def out(v: float) -> float:
+        return _outward(v, magnitude, m, n_users)
+
+    bounds = (out(per_uav), out(per_user), out(lagrangian))
+    return TeamBounds(
+        formulation=team.formulation, n_uavs=team.n_uavs, per_uav=bounds[0],
+        per_user=bounds[1], lagrangian=bounds[2], upper_bound=min(bounds),
+        lagrangian_constant=out(constant), lagrangian_floor=floor,
+        lambdas=tuple(float(x) for x in lam), iterations=evaluations + 1,
+        method=METHOD.format(cuts=cuts, steps=steps, step=step))
