@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -67,8 +68,8 @@ STAY = 4
 
 @numba.njit(cache=True)
 def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, distance: IntArray,
-                starts: IntArray, gain: FloatArray, rates: FloatArray, lam: FloatArray,
-                stay: bool, formulation: int, bonus: float, boundary: float, failure: float,
+                starts: IntArray, free: BoolArray, gain: FloatArray, rates: FloatArray,
+                lam: FloatArray, stay: bool, formulation: int, bonus: float, boundary: float, failure: float,
                 max_steps: int, choice: np.ndarray, value: FloatArray, served: FloatArray
                 ) -> None:
     """Every UAV's relaxed one-UAV optimum, and the users its optimal flight serves.
@@ -76,7 +77,7 @@ def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, dist
     Backward DP over steps left k = 1..``max_steps`` and cells (V_0 = 0), actions the 4 moves
     and, with ``stay``, `STAY` (a rebound in place); a serving step into cell s earns
     ``gain[row, s]`` with ``row = k`` where ``gain`` has a row per steps left, else row 0.
-    ``value[j]`` becomes UAV j's optimum from its start. Then UAV j's greedy optimal flight is
+    Blocked cells (``free`` false) are skipped. ``value[j]`` becomes UAV j's optimum from its start. Then UAV j's greedy optimal flight is
     flown forward (ties to the lowest action) and ``served[k, i]`` counts, over the UAVs, the
     serving steps taken with k steps left at whose new cell s ``rates[s, i] > lam[row, i]``.
     """
@@ -93,6 +94,9 @@ def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, dist
             left = k - 1
             row = k if by_step else 0
             for c in range(n):
+                if not free[c]:  # never entered (a move into it rebounds): never read
+                    cur[c] = 0.0
+                    continue
                 best = -np.inf
                 best_a = 0
                 for a in range(n_actions):
@@ -141,11 +145,29 @@ def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, dist
             c = nc
 
 
+@numba.njit(cache=True)
+def _excess(rates: FloatArray, lam: FloatArray, gain: FloatArray) -> None:
+    """``gain[row, s] = sum_i max(rates[s, i] - lam[row, i], 0)``."""
+    for row in range(lam.shape[0]):
+        for s in range(rates.shape[0]):
+            total = 0.0
+            for i in range(rates.shape[1]):
+                d = rates[s, i] - lam[row, i]
+                if d > 0.0:
+                    total += d
+            gain[row, s] = total
+
+
 @dataclass(frozen=True, eq=False)
 class RelaxedTeam:
     """A team's relaxed one-UAV MDPs, ready for `RelaxedTeam.evaluate` at any lambda."""
 
     team: TeamModel
+
+    @cached_property
+    def free(self) -> BoolArray:
+        """Whether a UAV may be in each cell (not blocked by the map)."""
+        return np.ascontiguousarray(self.team.models[0].scenario.free_cells().reshape(-1))
 
     @property
     def max_steps(self) -> int:
@@ -169,16 +191,15 @@ class RelaxedTeam:
         lam2 = np.ascontiguousarray(np.atleast_2d(np.asarray(lam, dtype=np.float64)))
         if not np.any(lam2):
             gain = np.ascontiguousarray(t.reward_field[None, :])
-        elif lam2.shape[0] == 1:
-            gain = np.maximum(rates - lam2[0], 0.0).sum(axis=1)[None, :]
         else:
-            gain = np.maximum(rates[None, :, :] - lam2[:, None, :], 0.0).sum(axis=2)
+            gain = np.empty((lam2.shape[0], t.n_cells))
+            _excess(rates, lam2, gain)
         m = self.max_steps
         choice = np.zeros((m + 1, t.n_cells), dtype=np.int8)
         values = np.zeros(self.team.n_uavs)
         served = np.zeros((m + 1, rates.shape[1]))
         _relaxed_dp(t.next_cell, t.bumped, t.arrives, t.distance, self.team.starts,
-                    np.ascontiguousarray(gain), rates, lam2, self.team.n_uavs > 1,
+                    self.free, np.ascontiguousarray(gain), rates, lam2, self.team.n_uavs > 1,
                     t.formulation, t.bonus, t.boundary, t.failure_reward, m, choice, values,
                     served)
         if lam2.shape[0] == 1:
