@@ -100,7 +100,8 @@ def test_at_or_above_the_exact_two_uav_optimum_on_random_small_cases(formulation
     exact = plan_team(sc, "return", formulation).value
     b = team_upper_bound(sc, formulation, steps=40)
     check_bounds(b, exact)
-    assert b.n_uavs == 2 and b.formulation == formulation
+    assert b.n_uavs == 2
+    assert b.formulation == formulation
 
 
 def test_at_or_above_the_two_uav_optimum_on_a_map_with_a_street_to_share() -> None:
@@ -150,7 +151,8 @@ def test_lambda_zero_is_the_per_uav_bound_and_the_subgradient_is_one() -> None:
     relaxed = relaxed_team(sc, "paper")
     ub0, grad0, values = relaxed.evaluate(np.zeros(2))
     b = team_upper_bound(sc, "paper", steps=20)
-    assert ub0 == pytest.approx(b.per_uav, rel=1e-11) and ub0 <= b.per_uav
+    assert ub0 == pytest.approx(b.per_uav, rel=1e-11)
+    assert ub0 <= b.per_uav
     assert ub0 == pytest.approx(float(values.sum()), rel=1e-15)
     # the subgradient inequality UB(mu) >= UB(lam) + g . (mu - lam), at random points
     rng = np.random.default_rng(3)

@@ -69,17 +69,18 @@ STAY = 4
 @numba.njit(cache=True)
 def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, distance: IntArray,
                 starts: IntArray, free: BoolArray, gain: FloatArray, rates: FloatArray,
-                lam: FloatArray, stay: bool, formulation: int, bonus: float, boundary: float, failure: float,
-                max_steps: int, choice: np.ndarray, value: FloatArray, served: FloatArray
-                ) -> None:
+                lam: FloatArray, stay: bool, formulation: int, bonus: float, boundary: float,
+                failure: float, max_steps: int, choice: np.ndarray, value: FloatArray,
+                served: FloatArray) -> None:
     """Every UAV's relaxed one-UAV optimum, and the users its optimal flight serves.
 
     Backward DP over steps left k = 1..``max_steps`` and cells (V_0 = 0), actions the 4 moves
     and, with ``stay``, `STAY` (a rebound in place); a serving step into cell s earns
     ``gain[row, s]`` with ``row = k`` where ``gain`` has a row per steps left, else row 0.
-    Blocked cells (``free`` false) are skipped. ``value[j]`` becomes UAV j's optimum from its start. Then UAV j's greedy optimal flight is
-    flown forward (ties to the lowest action) and ``served[k, i]`` counts, over the UAVs, the
-    serving steps taken with k steps left at whose new cell s ``rates[s, i] > lam[row, i]``.
+    Blocked cells (``free`` false) are skipped. ``value[j]`` becomes UAV j's optimum from its
+    start. Then UAV j's greedy optimal flight is flown forward (ties to the lowest action) and
+    ``served[k, i]`` counts, over the UAVs, the serving steps taken with k steps left at whose
+    new cell s ``rates[s, i] > lam[row, i]``.
     """
     n_uavs = next_cell.shape[0]
     n = next_cell.shape[1]
@@ -233,8 +234,7 @@ def _outward(value: float, magnitude: float, max_steps: int, n_users: int) -> fl
 
 
 def _reach_steps(team: TeamModel, j: int) -> IntArray:
-    """Fewest moves from UAV j's start to every cell through free cells (a large value if none).
-    """
+    """Fewest moves from UAV j's start to each cell through free cells (huge where none)."""
     t = team.arrays
     n = t.n_cells
     far = np.iinfo(np.int64).max // 4
@@ -253,12 +253,12 @@ def _reach_steps(team: TeamModel, j: int) -> IntArray:
 
 
 def serving_caps(team: TeamModel) -> FloatArray:
-    """``caps[k, i]``: user i's best rate over the cells where some UAV may serve it with the
-    step taken with k steps left (row 0: 0).
+    """Each user's best rate over the cells where a UAV may serve it, by steps left.
 
-    That step is step t = T - k + 1; a UAV serving there has made t moves (at least its fewest
-    moves from its start to the cell) and, under ``arrive``, has k - 1 steps left, at least the
-    cell's fewest steps to its destination. Only free cells are entered.
+    ``caps[k, i]``: user i's, for the step taken with k steps left (row 0: 0). That step is
+    step t = T - k + 1; a UAV serving there has made t moves (at least its fewest moves from
+    its start to the cell) and, under ``arrive``, has k - 1 steps left, at least the cell's
+    fewest steps to its destination. Only free cells are entered.
     """
     t = team.arrays
     m = team.max_steps
@@ -281,8 +281,11 @@ def serving_caps(team: TeamModel) -> FloatArray:
 
 
 def per_user_bound(team: TeamModel) -> float:
-    """The per-user bound (the module docstring), unrounded: the caps of `serving_caps`
-    summed over the steps and users, every UAV's arrival bonus, T U max(boundary, 0)."""
+    """The per-user bound (the module docstring), unrounded.
+
+    The caps of `serving_caps` summed over the steps and users, every UAV's arrival bonus,
+    T U max(boundary, 0).
+    """
     t = team.arrays
     u, m = team.n_uavs, team.max_steps
     return (float(serving_caps(team)[1:].sum()) + u * max(t.bonus, 0.0)
