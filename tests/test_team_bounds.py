@@ -203,3 +203,15 @@ def test_at_or_above_the_exact_optimum_of_the_two_uav_presets(preset: str, gap: 
     check_bounds(b, exact)
     assert b.upper_bound <= exact * (1 + gap)  # and close to it
     assert b.per_uav > 1.5 * exact  # the per-UAV bound alone is far above
+
+
+def test_tables_over_the_memory_limit_are_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    from uavqirl.model import limits
+    from uavqirl.model.planners.team_bounds import bounds_bytes
+
+    sc = grid((4, 4), 8, 0.0, [(30, 30)], [(0, 0), (3, 3)], [(3, 0), (0, 3)])
+    assert bounds_bytes(16, 8, 1) < 10_000
+    team = build_team_model(sc, "paper")  # built first: its own check passes
+    monkeypatch.setenv(limits.MEMORY_LIMIT_ENV, "1KB")
+    with pytest.raises(limits.MemoryLimitError, match="team bounds"):
+        team_upper_bound(team)

@@ -46,6 +46,7 @@ import numba
 import numpy as np
 
 from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+from uavqirl.model.limits import check_memory, grid_where
 from uavqirl.model.scenarios.scenario import ScenarioLike
 from uavqirl.model.teams.team import TeamModel, build_team_model
 
@@ -53,9 +54,12 @@ __all__ = [
     "DEFAULT_ITERATIONS",
     "RelaxedTeam",
     "TeamBounds",
+    "bounds_bytes",
     "minimise_lagrangian",
     "per_user_bound",
+    "refine_by_step",
     "relaxed_team",
+    "serving_caps",
     "team_upper_bound",
 ]
 
@@ -335,8 +339,9 @@ def minimise_lagrangian(relaxed: RelaxedTeam, cuts: int = 200, tolerance: float 
     T lambda_k: the minimum is in it), in coordinates lambda_k / max_s r_k(s). Each evaluation
     adds the cut UB(l) + g . (lambda - l); the next lambda minimises the cuts' maximum (a linear
     programme, `scipy.optimize.linprog` with HiGHS), whose minimum is a floor under UB on the
-    box. Stops when the least value seen is within ``tolerance`` (relative) of the floor, after
-    ``cuts`` evaluations, or if the LP fails. Returns (the least UB seen, its lambda, the floor,
+    box. From lambda = 0 (the per-UAV bound); stops when the least value seen is within
+    ``tolerance`` (relative) of the floor, after ``cuts`` evaluations (at least one), or if the
+    LP fails. Returns (the least UB seen, its lambda, the floor (-inf where no LP was solved),
     the evaluations).
     """
     from scipy.optimize import linprog  # its import takes a while: only where it is used
@@ -345,25 +350,23 @@ def minimise_lagrangian(relaxed: RelaxedTeam, cuts: int = 200, tolerance: float 
     live = rmax > 0  # a user of no rate anywhere keeps lambda = 0
     k = int(live.sum())
     lam = np.zeros(rmax.size)
-    best, _, _ = relaxed.evaluate(lam)
-    best_lam = lam.copy()
-    floor = -np.inf
-    if k == 0:
-        return best, best_lam, best, 1
-    scale = max(abs(best), 1e-300)
+    best, best_lam, floor = np.inf, lam, -np.inf
     rows: list[FloatArray] = []
     rhs: list[float] = []
-    mu = np.zeros(k)
-    evaluations = 0
     objective = np.append(np.zeros(k), 1.0)
     bounds = [(0.0, 1.0)] * k + [(None, None)]
-    while evaluations < cuts:
-        lam = np.zeros(rmax.size)
-        lam[live] = mu * rmax[live]
+    scale = 1.0
+    evaluations = 0
+    while True:
         ub, grad, _ = relaxed.evaluate(lam)
         evaluations += 1
         if ub < best:
             best, best_lam = ub, lam
+        if k == 0 or evaluations >= cuts:
+            break
+        if evaluations == 1:
+            scale = max(abs(ub), 1e-300)  # the LP in units of the per-UAV bound
+        mu = lam[live] / rmax[live]
         g = grad[live] * rmax[live] / scale
         rows.append(np.append(g, -1.0))  # z >= ub + g (mu' - mu)
         rhs.append(float(g @ mu) - ub / scale)
@@ -371,10 +374,13 @@ def minimise_lagrangian(relaxed: RelaxedTeam, cuts: int = 200, tolerance: float 
                       method="highs")
         if res.status != 0:  # pragma: no cover - a bounded, feasible LP
             break
-        mu = np.clip(res.x[:k], 0.0, 1.0)
         floor = float(res.x[k]) * scale
         if best - floor <= tolerance * abs(best):
             break
+        lam = np.zeros(rmax.size)
+        lam[live] = np.clip(res.x[:k], 0.0, 1.0) * rmax[live]
+    if k == 0:
+        floor = best
     return best, best_lam, floor, evaluations
 
 
@@ -397,6 +403,16 @@ def refine_by_step(relaxed: RelaxedTeam, start: FloatArray, caps: FloatArray, st
     return best, steps
 
 
+def bounds_bytes(n_cells: int, max_steps: int, n_users: int) -> int:
+    """The estimated bytes of `team_upper_bound`'s tables (checked before they are allocated).
+
+    The relaxed DP's int8 argmax table and the serving rewards per step and cell (float), the
+    multipliers, caps and subgradients per step and user, and room for a few more of them.
+    """
+    rows = max_steps + 1
+    return rows * n_cells * (1 + 8) + 6 * 8 * rows * n_users + 8 * 8 * n_cells
+
+
 def team_upper_bound(scenario_or_model: ScenarioLike | TeamModel,
                      formulation: str | None = None, *, cuts: int = 200,
                      steps: int = DEFAULT_ITERATIONS, step: float = 0.03) -> TeamBounds:
@@ -412,6 +428,9 @@ def team_upper_bound(scenario_or_model: ScenarioLike | TeamModel,
     team = relaxed.team
     t = team.arrays
     m, n_users = team.max_steps, t.user_rates.shape[1]
+    sc = team.models[0].scenario
+    check_memory(bounds_bytes(t.n_cells, m, n_users), grid_where(sc.source, sc.cells, m),
+                 "the team bounds' tables over steps x cells")
     per_uav, _, _ = relaxed.evaluate(np.zeros(n_users))
     constant, lam, floor, evaluations = minimise_lagrangian(relaxed, cuts)
     caps = serving_caps(team)
@@ -433,5 +452,5 @@ def team_upper_bound(scenario_or_model: ScenarioLike | TeamModel,
         formulation=team.formulation, n_uavs=team.n_uavs, per_uav=bounds[0],
         per_user=bounds[1], lagrangian=bounds[2], upper_bound=min(bounds),
         lagrangian_constant=out(constant), lagrangian_floor=floor,
-        lambdas=tuple(float(x) for x in lam), iterations=evaluations + 1,
+        lambdas=tuple(float(x) for x in lam), iterations=1 + evaluations,
         method=METHOD.format(cuts=cuts, steps=steps, step=step))
