@@ -23,8 +23,10 @@ team optimum (three UAVs and more)"):
     sum_k (r_k(s_j) - lambda_k)^+, and an episode has at most T steps. lambda = 0 gives
     ``per_uav``. UB is convex and piecewise linear in lambda; its subgradient in lambda_k is
     T - sum_j (serving steps of UAV j's optimal relaxed flight with r_k(s) > lambda_k). It is
-    minimised by projected subgradient descent (`minimise_lagrangian`); every lambda tried
-    gives a valid bound, so the least value seen is certified.
+    minimised by Kelley's cutting-plane method (`minimise_lagrangian`), then refined with one
+    multiplier per user and step (T sum_k lambda_k becoming sum_t sum_k lambda_kt) by projected
+    subgradient descent (`refine_by_step`); every lambda tried gives a valid bound, so the
+    least value seen is certified.
 
 ``per_user``
     Every user served at every step t = 1..T at its best rate over the cells some UAV can be in
