@@ -1,0 +1,612 @@
+"""A joint flight for a team of any size, by best response: a lower bound with its plan.
+
+The exact team optimum (`uavqirl.model.planners.team_planning`) stops at two UAVs; for any
+number of UAVs this module finds a good joint flight and its value, which is a lower bound on
+the team optimum of the formulation's MDP (the same maximum team return).
+
+A joint plan is one action per UAV per joint step. Its value is its forward replay
+(`replay_team`): the joint actions flown from the starts through the one joint step
+(`uavqirl.model.teams.team.team_step`, compiled), the team rewards summed in step order
+(expected-rate rewards). The plan is therefore a real joint flight: stepped in
+`uavqirl.multi.parallel_env` with the same actions it earns the same sum.
+
+Best response
+-------------
+With the other UAVs' flights fixed (their cells and statuses at every step, and their actions),
+UAV j is planned exactly by a backward dynamic programme over (steps left k, its cell c) while
+it flies, and "gone" once it has arrived or failed::
+
+    V_k(c) = max over allowed actions a of  r_k(c, a) + (V_{k-1}(c') while j flies,
+                                                    0 once it is gone),     V_0 = 0
+
+(under ``arrive`` the homebound flag and a failure are functions of the cell and the steps
+left, so they need no state of their own). r_k is j's marginal contribution to the team reward
+of the step: the team reward with j minus the team reward of the same step without j. Where
+j serves from its new cell, each user moves to j only where j's expected rate beats the best
+rate of the serving UAVs fixed at that step (the association rule; a tie changes no rate), so
+the contribution is sum_k (r_k(c') - best_k)^+, or R(c') where no other UAV serves; otherwise
+it is j's own reward (the boundary reward for a rebound, the bonus on arrival, -bonus for a
+failure). Summed over the steps, the team reward without j is a constant, so the programme
+maximises the team return exactly, up to rounding (the plan's value is its replay in any case).
+
+An action of j is allowed only if it leaves every other UAV's flight as fixed under the
+collision rule: the joint step (`team_step`, with the others' fixed actions and j's) must give
+every other flying UAV its fixed new cell and status. So j may not target the cell another UAV
+moves into (both would rebound), swap cells with one, or stay (its rebounds against the
+boundary, a blocked cell or another UAV are stays) in a cell another UAV moves into; it may
+follow a UAV into the cell it vacates, and arrived and failed UAVs are gone (no cell). A move
+of j into the cell of a UAV that stays rebounds j alone: allowed, as the stay it is. An action
+that touches no other UAV's cell or target is decided by j's step alone (`team_step` of UAV j
+as a team of one) and the others step as without j; one that does is decided by the whole
+joint step. Where no action is allowed the state is infeasible (value -inf), so the programme
+avoids it, and so is "gone" at a step from which the others' fixed flights need j (a UAV that
+rebounded off j would move on without it). j's current flight is always allowed (the fixed
+flights are its replay), so the best response is never worse than it; if j's start has no
+feasible plan at all (a start built without j), j keeps its old flight, or, in a sequential
+start, flies its one-UAV optimum and the replay decides.
+
+Before each round of best responses the stays are made independent of the UAV that caused
+them where the flights allow: a UAV that stays at a step without having bumped (it collided)
+gets the lowest action that bumps it from its cell (the edge, a blocked cell), where it has
+one and the joint step of that step gives every UAV the same new cell and status with it.
+
+Search
+------
+Starts: the UAVs in index order, in reversed order and in ``orders`` seeded random orders
+(`numpy.random.default_rng` of ``seed``; repeated orders are tried once), each built
+sequentially: the first UAV of the order planned alone (the others absent), the next against
+it, and so on, then the whole plan replayed; and the ``starts`` given (joint flights, such as
+the learners' greedy ones, one action sequence per UAV). From each start, passes over the UAVs
+(in the start's order): each UAV's best response replaces its actions only if the replayed team
+return strictly improves (by more than a relative `IMPROVEMENT_RTOL`, rounding), so the loop
+ends; it stops after a pass with no improvement. The best replayed plan over the starts is
+returned (ties to the first start).
+
+Cost: each best response is O(floor(E/T) x N1 N2 x 4) steps of one UAV, plus the joint steps of
+the few actions near another UAV; memory one int8 table of (floor(E/T) + 1) x N1 N2 entries.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from uavqirl.model.arrays import BoolArray, FloatArray, IntArray
+from uavqirl.model.limits import check_memory, grid_where
+from uavqirl.model.scenarios.scenario import ScenarioLike, as_scenario
+from uavqirl.model.teams.team import (
+    ARRIVED,
+    FAILED,
+    FLYING,
+    TeamArrays,
+    TeamBuffers,
+    TeamModel,
+    build_team_model,
+    new_buffers,
+    team_step_nb,
+)
+
+__all__ = ["IMPROVEMENT_RTOL", "StartRecord", "TeamResponsePlan", "plan_team_best_response",
+           "replay_team"]
+
+IMPROVEMENT_RTOL = 1e-12
+"""A best response is taken only if it raises the replayed team return by more than this,
+relative to the larger of the two returns' magnitudes (smaller changes are rounding)."""
+
+Int8Array = NDArray[np.int8]
+
+
+class StartRecord(NamedTuple):
+    """One start of the search: its label, its replayed return before and after the passes."""
+
+    label: str
+    initial_value: float
+    value: float
+    passes: int
+    improvements: int
+
+
+@dataclass(frozen=True)
+class TeamResponsePlan:
+    """The best joint flight found by best response, and how it was found.
+
+    ``value`` is its replayed team return (physical units), a lower bound on the team optimum;
+    ``steps`` the joint steps until the last UAV left or the budget ran out.
+    ``trajectories[j]`` lists UAV j's cells (ix, iy), its start first, one entry per step while
+    it flew (until it arrived or failed, or the episode ended); ``actions[j]`` its actions at
+    those steps (one fewer entry); ``returns[j]`` the sum of its own rewards; ``arrived[j]``
+    and ``failed[j]`` how it left. ``start`` labels the start the plan came from, ``passes``
+    and ``improvements`` that start's passes and accepted best responses; ``starts`` records
+    every start tried; ``best_responses`` counts the dynamic programmes solved in all;
+    ``wall_s`` the planner's wall-clock seconds.
+    """
+
+    formulation: str
+    value: float
+    steps: int
+    trajectories: tuple[tuple[tuple[int, int], ...], ...]
+    actions: tuple[tuple[int, ...], ...]
+    returns: tuple[float, ...]
+    arrived: tuple[bool, ...]
+    failed: tuple[bool, ...]
+    start: str
+    passes: int
+    improvements: int
+    starts: tuple[StartRecord, ...]
+    best_responses: int
+    wall_s: float
+
+    @property
+    def reached_destination(self) -> bool:
+        """Whether every UAV arrived."""
+        return all(self.arrived)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The plan as JSON-ready fields (cells as [ix, iy] lists)."""
+        return {
+            "formulation": self.formulation,
+            "value": float(self.value),
+            "steps": int(self.steps),
+            "n_uavs": len(self.trajectories),
+            "trajectories": [[[int(ix), int(iy)] for ix, iy in t] for t in self.trajectories],
+            "actions": [list(a) for a in self.actions],
+            "returns": [float(r) for r in self.returns],
+            "arrived": list(self.arrived),
+            "failed": list(self.failed),
+            "start": self.start,
+            "passes": self.passes,
+            "improvements": self.improvements,
+            "starts": [s._asdict() for s in self.starts],
+            "best_responses": self.best_responses,
+            "wall_s": float(self.wall_s),
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled kernels
+# ---------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _replay(t: TeamArrays, starts: IntArray, status0: Int8Array, actions: IntArray, j: int,
+            choice: Int8Array, cells: IntArray, status: Int8Array, rewards: FloatArray,
+            out: TeamBuffers, rng: np.random.Generator) -> tuple[float, int]:
+    """Fly ``actions`` (steps x UAVs) from ``starts`` through the joint step; (return, steps).
+
+    ``status0[i]``: FLYING, or ARRIVED for a UAV left out (absent from the start). Fills
+    ``cells`` and ``status`` (steps + 1 rows) and ``rewards``. With ``j >= 0`` UAV j's action
+    of each step is read from ``choice[steps left, its cell]`` (a best response's table) and
+    written into ``actions``. The team rewards are summed in step order.
+    """
+    m = actions.shape[0]
+    u_count = starts.shape[0]
+    for i in range(u_count):
+        cells[0, i] = starts[i]
+        status[0, i] = status0[i]
+    total = 0.0
+    steps = 0
+    for s in range(m):
+        flying = False
+        for i in range(u_count):
+            flying = flying or status[s, i] == FLYING
+        if j >= 0:
+            a = 0
+            if status[s, j] == FLYING:
+                a = choice[m - s, cells[s, j]]
+                a = max(a, 0)
+            actions[s, j] = a
+        if not flying:
+            for i in range(u_count):
+                cells[s + 1, i] = cells[s, i]
+                status[s + 1, i] = status[s, i]
+                rewards[s, i] = 0.0
+            continue
+        r, _done, _truncated = team_step_nb(t, cells[s], status[s], m - s, actions[s], out, rng)
+        total += r
+        steps = s + 1
+        for i in range(u_count):
+            cells[s + 1, i] = out.cell[i]
+            status[s + 1, i] = out.status[i]
+            rewards[s, i] = out.reward[i]
+    return total, steps
+
+
+@numba.njit(cache=True)
+def _same_others(out: TeamBuffers, cells: IntArray, status: Int8Array, s: int, j: int) -> bool:
+    """Whether the step gave every UAV flying at step s but j its fixed new cell and status."""
+    for i in range(cells.shape[1]):
+        if i != j and status[s, i] == FLYING and (
+                out.cell[i] != cells[s + 1, i] or out.status[i] != status[s + 1, i]):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _normalize(t: TeamArrays, actions: IntArray, cells: IntArray, status: Int8Array,
+               out: TeamBuffers, rng: np.random.Generator) -> int:
+    """Give a UAV that stayed by collision its lowest bumping action where nothing changes.
+
+    For every step and UAV that stayed without bumping: the lowest action that bumps it from
+    its cell, kept if the joint step of that step gives every UAV the same new cell and status
+    (the flights, hence the rewards, are then unchanged). Returns how many were changed.
+    """
+    m = actions.shape[0]
+    u_count = cells.shape[1]
+    changed = 0
+    for s in range(m):
+        for i in range(u_count):
+            c = cells[s, i]
+            if status[s, i] != FLYING or cells[s + 1, i] != c:
+                continue
+            old = actions[s, i]
+            if t.bumped[i, c, old]:
+                continue
+            bump = -1
+            for a in range(4):
+                if t.bumped[i, c, a]:
+                    bump = a
+                    break
+            if bump < 0:
+                continue
+            actions[s, i] = bump
+            team_step_nb(t, cells[s], status[s], m - s, actions[s], out, rng)
+            if _same_others(out, cells, status, s, -1):
+                changed += 1
+            else:
+                actions[s, i] = old
+    return changed
+
+
+@numba.njit(cache=True)
+def _respond(t: TeamArrays, solo: TeamArrays, j: int, start: int, cells: IntArray,
+             status: Int8Array, actions: IntArray, free: BoolArray, choice: Int8Array,
+             out: TeamBuffers, solo_out: TeamBuffers, rng: np.random.Generator) -> float:
+    """UAV j's best response to the fixed flights (module docstring); fills ``choice``.
+
+    ``cells``, ``status`` (steps + 1 rows) and ``actions`` (steps rows) are the fixed joint
+    flight (j's own column is ignored); ``solo`` is UAV j's arrays as a team of one.
+    ``choice[k, c]``: the best allowed action with k steps left in cell c (-1: none; ties to
+    the lowest index). Returns V at j's start with every step left (-inf: infeasible).
+    """
+    n = t.n_cells
+    u_count = cells.shape[1]
+    m = actions.shape[0]
+    n_users = t.user_rates.shape[1]
+    prev = np.zeros(n)
+    cur = np.zeros(n)
+    gain = np.zeros(n)
+    best_other = np.zeros(n_users)
+    mark_target = np.full(n, -1, np.int64)  # the step at which another UAV targets the cell
+    mark_cell = np.full(n, -1, np.int64)  # the step at which another flying UAV is in it
+    c_buf = np.zeros(u_count, np.int64)
+    s_buf = np.zeros(u_count, np.int8)
+    a_buf = np.zeros(u_count, np.int64)
+    one_cell = np.zeros(1, np.int64)
+    one_status = np.zeros(1, np.int8)
+    one_action = np.zeros(1, np.int64)
+    gone_ok = True  # j gone from the next step on leaves the fixed flights as they are
+    for k in range(1, m + 1):
+        s = m - k
+        others = False
+        for i in range(u_count):
+            c_buf[i] = cells[s, i]
+            s_buf[i] = status[s, i]
+            a_buf[i] = actions[s, i]
+        s_buf[j] = ARRIVED  # the step without j
+        for i in range(u_count):
+            if i != j and s_buf[i] == FLYING:
+                others = True
+                mark_cell[c_buf[i]] = s
+                mark_target[t.next_cell[i, c_buf[i], a_buf[i]]] = s
+        base = 0.0
+        ok = True
+        n_serving = 0
+        best_other[:] = 0.0
+        if others:
+            base, _done, _truncated = team_step_nb(t, c_buf, s_buf, k, a_buf, out, rng)
+            ok = _same_others(out, cells, status, s, j)
+            for i in range(u_count):  # the others serving in the fixed flight, their rates
+                if (i != j and s_buf[i] == FLYING and status[s + 1, i] == FLYING
+                        and cells[s + 1, i] != cells[s, i]):
+                    n_serving += 1
+                    nc = cells[s + 1, i]
+                    for q in range(n_users):
+                        best_other[q] = max(best_other[q], t.user_rates[nc, q])
+        for c in range(n):
+            if n_serving == 0:
+                gain[c] = t.reward_field[c]
+            else:
+                g = 0.0
+                for q in range(n_users):
+                    d = t.user_rates[c, q] - best_other[q]
+                    if d > 0.0:
+                        g += d
+                gain[c] = g
+        for c in range(n):
+            if not free[c] or mark_cell[c] == s:  # never j's cell at this step
+                cur[c] = -np.inf
+                choice[k, c] = -1
+                continue
+            into_c = mark_target[c] == s
+            best = -np.inf
+            best_a = -1
+            for a in range(4):
+                target = t.next_cell[j, c, a]
+                if not (into_c or mark_target[target] == s or mark_cell[target] == s):
+                    if not ok:  # the others need j elsewhere at this step
+                        continue
+                    one_cell[0] = c
+                    one_status[0] = FLYING
+                    one_action[0] = a
+                    team_step_nb(solo, one_cell, one_status, k, one_action, solo_out, rng)
+                    new_status = solo_out.status[0]
+                    nc = solo_out.cell[0]
+                    r = solo_out.reward[0]
+                    if new_status == FLYING and not solo_out.rebounded[0]:
+                        r = gain[nc]  # j serves from nc
+                else:
+                    c_buf[j] = c
+                    s_buf[j] = FLYING
+                    a_buf[j] = a
+                    total, _done, _truncated = team_step_nb(t, c_buf, s_buf, k, a_buf, out,
+                                                            rng)
+                    s_buf[j] = ARRIVED
+                    if not _same_others(out, cells, status, s, j):
+                        continue
+                    r = total - base
+                    new_status = out.status[j]
+                    nc = out.cell[j]
+                if new_status == FLYING:
+                    q_value = r + prev[nc]
+                elif gone_ok:
+                    q_value = r
+                else:
+                    continue
+                if q_value > best:
+                    best = q_value
+                    best_a = a
+            cur[c] = best
+            choice[k, c] = best_a
+        gone_ok = gone_ok and ok
+        prev, cur = cur, prev
+    value: float = prev[start]
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# The search
+# ---------------------------------------------------------------------------------------------
+class _Flight(NamedTuple):
+    """A replayed joint plan."""
+
+    value: float
+    steps: int
+    actions: IntArray
+    cells: IntArray
+    status: Int8Array
+    rewards: FloatArray
+
+
+class _Planner:
+    """One team's arrays, buffers and kernels' calls."""
+
+    def __init__(self, team: TeamModel) -> None:
+        self.team = team
+        self.arrays = team.arrays
+        self.u = team.n_uavs
+        self.m = team.max_steps
+        self.n = team.arrays.n_cells
+        self.starts = team.starts
+        self.free = np.ascontiguousarray(
+            team.models[0].scenario.free_cells().reshape(-1), dtype=np.bool_)
+        self.out = new_buffers(self.u, team.arrays.user_rates.shape[1])
+        self.solo_out = new_buffers(1, team.arrays.user_rates.shape[1])
+        self.rng = np.random.default_rng(0)  # expected rewards: nothing is drawn
+        self.choice = np.zeros((self.m + 1, self.n), np.int8)
+        self.no_choice = np.zeros((1, 1), np.int8)
+        self.best_responses = 0
+        self._solo: dict[int, TeamArrays] = {}
+
+    def solo(self, j: int) -> TeamArrays:
+        """UAV j's arrays as a team of one (its own step, no pair table)."""
+        if j not in self._solo:
+            a = self.arrays
+            self._solo[j] = a._replace(
+                next_cell=np.ascontiguousarray(a.next_cell[j:j + 1]),
+                bumped=np.ascontiguousarray(a.bumped[j:j + 1]),
+                arrives=np.ascontiguousarray(a.arrives[j:j + 1]),
+                distance=np.ascontiguousarray(a.distance[j:j + 1]),
+                pair_reward=np.zeros((0, 2)))
+        return self._solo[j]
+
+    def replay(self, actions: IntArray, present: Sequence[int] | None = None, j: int = -1
+               ) -> _Flight:
+        """Replay ``actions`` (a copy; UAV j's read from ``self.choice`` with j >= 0)."""
+        acts = np.ascontiguousarray(actions, dtype=np.int64).copy()
+        status0 = np.zeros(self.u, np.int8)
+        if present is not None:
+            status0[:] = ARRIVED
+            status0[list(present)] = FLYING
+        cells = np.zeros((self.m + 1, self.u), np.int64)
+        status = np.zeros((self.m + 1, self.u), np.int8)
+        rewards = np.zeros((self.m, self.u))
+        value, steps = _replay(self.arrays, self.starts, status0, acts, j,
+                               self.choice if j >= 0 else self.no_choice, cells, status,
+                               rewards, self.out, self.rng)
+        return _Flight(float(value), int(steps), acts, cells, status, rewards)
+
+    def respond(self, j: int, flight: _Flight) -> float:
+        """UAV j's best response to ``flight`` (into ``self.choice``); V at its start."""
+        self.best_responses += 1
+        return float(_respond(self.arrays, self.solo(j), j, int(self.starts[j]), flight.cells,
+                              flight.status, flight.actions, self.free, self.choice,
+                              self.out, self.solo_out, self.rng))
+
+    def normalize(self, flight: _Flight) -> None:
+        """`_normalize` ``flight``'s actions in place (its cells and statuses unchanged)."""
+        _normalize(self.arrays, flight.actions, flight.cells, flight.status, self.out, self.rng)
+
+    def sequential(self, order: Sequence[int]) -> _Flight:
+        """The sequential start: each UAV of ``order`` planned against those before it."""
+        actions = np.zeros((self.m, self.u), np.int64)
+        for q, j in enumerate(order):
+            fixed = self.replay(actions, present=order[:q])
+            self.normalize(fixed)
+            if not np.isfinite(self.respond(j, fixed)):
+                self.respond(j, self.replay(actions, present=()))  # j alone
+            actions = self.replay(fixed.actions, present=order[:q + 1], j=j).actions
+        return self.replay(actions)
+
+    def improve(self, flight: _Flight, order: Sequence[int]) -> tuple[_Flight, int, int]:
+        """Best-response passes over ``order`` until one improves nothing; (plan, passes,
+        improvements)."""
+        self.normalize(flight)
+        passes = improvements = 0
+        improved = True
+        while improved:
+            improved = False
+            passes += 1
+            for j in order:
+                if not np.isfinite(self.respond(j, flight)):
+                    continue  # j keeps its flight
+                candidate = self.replay(flight.actions, j=j)
+                scale = max(abs(candidate.value), abs(flight.value))
+                if candidate.value - flight.value > IMPROVEMENT_RTOL * scale:
+                    flight = candidate
+                    self.normalize(flight)
+                    improvements += 1
+                    improved = True
+        return flight, passes, improvements
+
+
+def _team(scenario_or_model: ScenarioLike | TeamModel, formulation: str | None) -> TeamModel:
+    if isinstance(scenario_or_model, TeamModel):
+        if formulation is not None and formulation != scenario_or_model.formulation:
+            raise ValueError(f"formulation = {formulation!r}: the team model given is "
+                             f"{scenario_or_model.formulation!r}")
+        return scenario_or_model.expected()
+    sc = as_scenario(scenario_or_model)
+    team = build_team_model(sc, formulation)
+    return team.expected()
+
+
+def _check_memory(team: TeamModel) -> None:
+    """The planner's tables: the int8 choice table and a few replays' arrays."""
+    u, m, n = team.n_uavs, team.max_steps, team.arrays.n_cells
+    estimate = (m + 1) * n + 8 * (m + 1) * u * 25 + 8 * 10 * n
+    sc = team.models[0].scenario
+    check_memory(estimate, grid_where(sc.source, sc.cells, m),
+                 "the best-response planner's tables over steps x cells")
+
+
+def _joint_actions(team: TeamModel, actions: Sequence[Sequence[int]] | NDArray[Any],
+                   what: str) -> IntArray:
+    """One action sequence per UAV as a (steps, UAVs) array, padded with 0 (cut at the budget).
+
+    Raises ValueError for the wrong number of UAVs or an action outside 0..3.
+    """
+    rows = list(actions)
+    if len(rows) != team.n_uavs:
+        raise ValueError(f"{what}: {len(rows)} action sequences for {team.n_uavs} UAVs")
+    out = np.zeros((team.max_steps, team.n_uavs), np.int64)
+    for j, seq in enumerate(rows):
+        seq_list = [int(a) for a in seq][:team.max_steps]
+        if any(not 0 <= a < 4 for a in seq_list):
+            raise ValueError(f"{what}: UAV {j}: actions must be integers in 0..3")
+        out[:len(seq_list), j] = seq_list
+    return out
+
+
+def _result(planner: _Planner, flight: _Flight) -> dict[str, Any]:
+    """A replayed flight's per-UAV fields (`TeamResponsePlan`)."""
+    unflat = planner.team.models[0].scenario.unflat
+    trajectories, actions, returns = [], [], []
+    for j in range(planner.u):
+        flown = [s for s in range(planner.m) if flight.status[s, j] == FLYING]
+        path = [int(flight.cells[0, j])] + [int(flight.cells[s + 1, j]) for s in flown]
+        trajectories.append(tuple(unflat(c) for c in path))
+        actions.append(tuple(int(flight.actions[s, j]) for s in flown))
+        total = 0.0
+        for s in flown:
+            total += float(flight.rewards[s, j])
+        returns.append(total)
+    last = flight.status[-1]
+    return {"value": flight.value, "steps": flight.steps, "trajectories": tuple(trajectories),
+            "actions": tuple(actions), "returns": tuple(returns),
+            "arrived": tuple(bool(s == ARRIVED) for s in last),
+            "failed": tuple(bool(s == FAILED) for s in last)}
+
+
+def replay_team(model: TeamModel, actions: Sequence[Sequence[int]] | NDArray[Any]
+                ) -> tuple[float, tuple[tuple[tuple[int, int], ...], ...]]:
+    """Fly joint actions from the starts through the joint step: (team return, trajectories).
+
+    ``actions``: one action sequence per UAV (UAV j's action at steps 0, 1, ...; a shorter
+    one is padded with 0, actions after a UAV left are ignored). The team return is the sum of
+    the team rewards in step order (expected-rate rewards); ``trajectories[j]`` lists UAV j's
+    cells (ix, iy), start first, while it flew (as `TeamResponsePlan.trajectories`).
+    """
+    team = model.expected()
+    planner = _Planner(team)
+    flight = planner.replay(_joint_actions(team, actions, "actions"))
+    fields = _result(planner, flight)
+    return float(fields["value"]), fields["trajectories"]
+
+
+def _orders(u: int, k: int, seed: int) -> list[tuple[str, tuple[int, ...]]]:
+    """Index order, reversed, then ``k`` seeded random orders, each order once."""
+    rng = np.random.default_rng(seed)
+    candidates = [("index order", tuple(range(u))), ("reversed order", tuple(range(u))[::-1])]
+    for _ in range(k):
+        order = tuple(int(x) for x in rng.permutation(u))
+        candidates.append((f"random order {list(order)}", order))
+    seen: set[tuple[int, ...]] = set()
+    out = []
+    for label, order in candidates:
+        if order not in seen:
+            seen.add(order)
+            out.append((label, order))
+    return out
+
+
+def plan_team_best_response(scenario_or_model: ScenarioLike | TeamModel,
+                            formulation: str | None = None, *, orders: int = 4, seed: int = 0,
+                            starts: Sequence[Sequence[Sequence[int]]] = ()
+                            ) -> TeamResponsePlan:
+    """The best joint flight found by best response (module docstring), any number of UAVs.
+
+    ``scenario_or_model``: a scenario (a `Scenario`, preset name or path; ``formulation`` by
+    the usual precedence) or a built `uavqirl.model.teams.team.TeamModel` (its formulation;
+    a different ``formulation`` is refused). ``orders``: how many seeded random orders to
+    start from besides index order and reversed order; ``seed`` seeds them. ``starts``: extra
+    initial joint flights, each one action sequence per UAV (`replay_team`'s form). Its
+    ``value`` is a lower bound on the team optimum, attained by its joint flight.
+    """
+    began = time.perf_counter()
+    if isinstance(orders, bool) or not isinstance(orders, int) or orders < 0:
+        raise ValueError(f"orders = {orders!r}: must be an integer >= 0")
+    team = _team(scenario_or_model, formulation)
+    _check_memory(team)
+    given = [_joint_actions(team, s, f"starts[{i}]") for i, s in enumerate(starts)]
+    planner = _Planner(team)
+    records: list[StartRecord] = []
+    best: _Flight | None = None
+    best_label, best_passes, best_improvements = "", 0, 0
+    tries = [(label, order, None) for label, order in _orders(planner.u, orders, seed)]
+    tries += [(f"given start {i}", tuple(range(planner.u)), g) for i, g in enumerate(given)]
+    for label, order, actions in tries:
+        initial = (planner.sequential(order) if actions is None else planner.replay(actions))
+        flight, passes, improvements = planner.improve(initial, order)
+        records.append(StartRecord(label, initial.value, flight.value, passes, improvements))
+        if best is None or flight.value > best.value:
+            best, best_label, best_passes, best_improvements = (
+                flight, label, passes, improvements)
+    assert best is not None  # index order is always tried
+    return TeamResponsePlan(
+        formulation=team.formulation, **_result(planner, best), start=best_label,
+        passes=best_passes, improvements=best_improvements, starts=tuple(records),
+        best_responses=planner.best_responses, wall_s=time.perf_counter() - began)
