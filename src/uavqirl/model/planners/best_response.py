@@ -262,13 +262,59 @@ def _normalize(t: TeamArrays, actions: IntArray, cells: IntArray, status: Int8Ar
 
 
 @numba.njit(cache=True)
-def _respond(t: TeamArrays, solo: TeamArrays, j: int, start: int, cells: IntArray,
-             status: Int8Array, actions: IntArray, free: BoolArray, choice: Int8Array,
-             out: TeamBuffers, solo_out: TeamBuffers, rng: np.random.Generator) -> float:
+def _solo_table(solo: TeamArrays, m: int, free: BoolArray, cell: IntArray, status: Int8Array,
+                reward: FloatArray, serves: BoolArray, threshold: IntArray,
+                out: TeamBuffers, rng: np.random.Generator) -> None:
+    """UAV j's own step (`team_step` of j alone) from every free cell, action and steps left.
+
+    Tabulated in two pieces over the steps left k: index 0 of ``cell``, ``status``,
+    ``reward`` and ``serves`` (whether j serves from its new cell) for k <= ``threshold[c, a]``,
+    index 1 above (under ``arrive`` a failure is the first piece; under ``paper`` there is only
+    the second). Every k from 1 to ``m`` is stepped and checked to fall in its piece.
+    """
+    one_cell = np.zeros(1, np.int64)
+    one_status = np.zeros(1, np.int8)
+    one_action = np.zeros(1, np.int64)
+    for c in range(free.shape[0]):
+        if not free[c]:
+            continue
+        for a in range(4):
+            thr = 0
+            for k in range(m, 0, -1):  # from the most steps left down
+                one_cell[0] = c
+                one_status[0] = FLYING
+                one_action[0] = a
+                team_step_nb(solo, one_cell, one_status, k, one_action, out, rng)
+                nc = out.cell[0]
+                st = out.status[0]
+                r = out.reward[0]
+                sv = st == FLYING and not out.rebounded[0]
+                p = 1 if thr == 0 else 0
+                same = (nc == cell[p, c, a] and st == status[p, c, a] and r == reward[p, c, a]
+                        and sv == serves[p, c, a])
+                if k == m or (thr == 0 and not same):
+                    if k < m:
+                        thr = k
+                        p = 0
+                    cell[p, c, a] = nc
+                    status[p, c, a] = st
+                    reward[p, c, a] = r
+                    serves[p, c, a] = sv
+                elif not same:
+                    raise AssertionError("a UAV's own step is not two pieces over the steps "
+                                         "left")
+            threshold[c, a] = thr
+
+
+@numba.njit(cache=True)
+def _respond(t: TeamArrays, j: int, start: int, cells: IntArray, status: Int8Array,
+             actions: IntArray, free: BoolArray, own_cell: IntArray, own_status: Int8Array,
+             own_reward: FloatArray, own_serves: BoolArray, own_threshold: IntArray,
+             choice: Int8Array, out: TeamBuffers, rng: np.random.Generator) -> float:
     """UAV j's best response to the fixed flights (module docstring); fills ``choice``.
 
     ``cells``, ``status`` (steps + 1 rows) and ``actions`` (steps rows) are the fixed joint
-    flight (j's own column is ignored); ``solo`` is UAV j's arrays as a team of one.
+    flight (j's own column is ignored); ``own_*`` UAV j's own step (`_solo_table`).
     ``choice[k, c]``: the best allowed action with k steps left in cell c (-1: none; ties to
     the lowest index). Returns V at j's start with every step left (-inf: infeasible).
     """
@@ -285,9 +331,9 @@ def _respond(t: TeamArrays, solo: TeamArrays, j: int, start: int, cells: IntArra
     c_buf = np.zeros(u_count, np.int64)
     s_buf = np.zeros(u_count, np.int8)
     a_buf = np.zeros(u_count, np.int64)
-    one_cell = np.zeros(1, np.int64)
-    one_status = np.zeros(1, np.int8)
-    one_action = np.zeros(1, np.int64)
+    next_cell = t.next_cell
+    user_rates = t.user_rates
+    reward_field = t.reward_field
     gone_ok = True  # j gone from the next step on leaves the fixed flights as they are
     for k in range(1, m + 1):
         s = m - k
@@ -301,7 +347,7 @@ def _respond(t: TeamArrays, solo: TeamArrays, j: int, start: int, cells: IntArra
             if i != j and s_buf[i] == FLYING:
                 others = True
                 mark_cell[c_buf[i]] = s
-                mark_target[t.next_cell[i, c_buf[i], a_buf[i]]] = s
+                mark_target[next_cell[i, c_buf[i], a_buf[i]]] = s
         base = 0.0
         ok = True
         n_serving = 0
@@ -315,14 +361,14 @@ def _respond(t: TeamArrays, solo: TeamArrays, j: int, start: int, cells: IntArra
                     n_serving += 1
                     nc = cells[s + 1, i]
                     for q in range(n_users):
-                        best_other[q] = max(best_other[q], t.user_rates[nc, q])
+                        best_other[q] = max(best_other[q], user_rates[nc, q])
         for c in range(n):
             if n_serving == 0:
-                gain[c] = t.reward_field[c]
+                gain[c] = reward_field[c]
             else:
                 g = 0.0
                 for q in range(n_users):
-                    d = t.user_rates[c, q] - best_other[q]
+                    d = user_rates[c, q] - best_other[q]
                     if d > 0.0:
                         g += d
                 gain[c] = g
@@ -335,19 +381,14 @@ def _respond(t: TeamArrays, solo: TeamArrays, j: int, start: int, cells: IntArra
             best = -np.inf
             best_a = -1
             for a in range(4):
-                target = t.next_cell[j, c, a]
+                target = next_cell[j, c, a]
                 if not (into_c or mark_target[target] == s or mark_cell[target] == s):
                     if not ok:  # the others need j elsewhere at this step
                         continue
-                    one_cell[0] = c
-                    one_status[0] = FLYING
-                    one_action[0] = a
-                    team_step_nb(solo, one_cell, one_status, k, one_action, solo_out, rng)
-                    new_status = solo_out.status[0]
-                    nc = solo_out.cell[0]
-                    r = solo_out.reward[0]
-                    if new_status == FLYING and not solo_out.rebounded[0]:
-                        r = gain[nc]  # j serves from nc
+                    p = 0 if k <= own_threshold[c, a] else 1
+                    new_status = own_status[p, c, a]
+                    nc = own_cell[p, c, a]
+                    r = gain[nc] if own_serves[p, c, a] else own_reward[p, c, a]
                 else:
                     c_buf[j] = c
                     s_buf[j] = FLYING
@@ -409,19 +450,24 @@ class _Planner:
         self.choice = np.zeros((self.m + 1, self.n), np.int8)
         self.no_choice = np.zeros((1, 1), np.int8)
         self.best_responses = 0
-        self._solo: dict[int, TeamArrays] = {}
+        self._own: dict[int, tuple[Any, ...]] = {}
 
-    def solo(self, j: int) -> TeamArrays:
-        """UAV j's arrays as a team of one (its own step, no pair table)."""
-        if j not in self._solo:
+    def own(self, j: int) -> tuple[Any, ...]:
+        """UAV j's own step tabulated (`_solo_table` of its arrays as a team of one)."""
+        if j not in self._own:
             a = self.arrays
-            self._solo[j] = a._replace(
+            solo = a._replace(
                 next_cell=np.ascontiguousarray(a.next_cell[j:j + 1]),
                 bumped=np.ascontiguousarray(a.bumped[j:j + 1]),
                 arrives=np.ascontiguousarray(a.arrives[j:j + 1]),
                 distance=np.ascontiguousarray(a.distance[j:j + 1]),
                 pair_reward=np.zeros((0, 2)))
-        return self._solo[j]
+            shape = (2, self.n, 4)
+            table = (np.zeros(shape, np.int64), np.zeros(shape, np.int8), np.zeros(shape),
+                     np.zeros(shape, np.bool_), np.zeros((self.n, 4), np.int64))
+            _solo_table(solo, self.m, self.free, *table, self.solo_out, self.rng)
+            self._own[j] = table
+        return self._own[j]
 
     def replay(self, actions: IntArray, present: Sequence[int] | None = None, j: int = -1
                ) -> _Flight:
@@ -442,9 +488,9 @@ class _Planner:
     def respond(self, j: int, flight: _Flight) -> float:
         """UAV j's best response to ``flight`` (into ``self.choice``); V at its start."""
         self.best_responses += 1
-        return float(_respond(self.arrays, self.solo(j), j, int(self.starts[j]), flight.cells,
-                              flight.status, flight.actions, self.free, self.choice,
-                              self.out, self.solo_out, self.rng))
+        return float(_respond(self.arrays, j, int(self.starts[j]), flight.cells, flight.status,
+                              flight.actions, self.free, *self.own(j), self.choice, self.out,
+                              self.rng))
 
     def normalize(self, flight: _Flight) -> None:
         """`_normalize` ``flight``'s actions in place (its cells and statuses unchanged)."""
