@@ -115,7 +115,8 @@ def test_show_json_matches_scenario(capsys: pytest.CaptureFixture[str], name: st
     else:
         assert data["start_cells"] == [list(c) for c in s.uav_start_cells()]
         assert data["destination_cells"] == [list(c) for c in s.uav_destination_cells()]
-    assert data["max_steps"] == s.max_steps == (300 if name == "team-city-16" else 900)
+    assert data["max_steps"] == s.max_steps == (300 if name in ("team-city-16", "team8-city")
+                                                else 900)
     assert data["reward_field"] == s.reward_field().tolist()
     assert len(data["reward_field"]) == s.cells[0]
     assert all(len(col) == s.cells[1] for col in data["reward_field"])
