@@ -238,7 +238,7 @@ def test_bad_arguments_are_refused() -> None:
         plan_team_best_response(sc, orders=-1)
     with pytest.raises(ValueError, match="formulation"):
         plan_team_best_response(team, "arrive")
-    with pytest.raises(ValueError, match="starts\\[0\\]: 1 action sequences for 2 UAVs"):
+    with pytest.raises(ValueError, match=r"starts\[0\]: 1 action sequences for 2 UAVs"):
         plan_team_best_response(sc, starts=[[[0, 0]]])
-    with pytest.raises(ValueError, match="0..3"):
+    with pytest.raises(ValueError, match=r"0\.\.3"):
         replay_team(team, [[0, 4], [0]])
