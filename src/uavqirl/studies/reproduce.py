@@ -390,11 +390,11 @@ def reproduce(out: str | Path = DEFAULT_OUT, config: ReproduceConfig | None = No
         _status(progress, "deep learners' env steps per budget episode (the tabular runs' "
                           "mean episode length): " + ", ".join(
                               f"{s}/{f}: {n}" for (s, f, _), n in budgets.items()))
-        second = run_specs(_distinct(s for _, s in apply_step_budgets(tuned, budgets)
-                                     if is_deep(s.algorithm)), out, info, workers=workers,
-                           resume=True, progress=progress)
-        counts = [first.total + second.total, first.ran + second.ran,
-                  first.skipped + second.skipped, max(first.workers, second.workers)]
+        # every run again (the tabular ones are done: skipped), so the bar counts them all
+        second = run_specs(_distinct(s for _, s in apply_step_budgets(tuned, budgets)), out,
+                           info, workers=workers, resume=True, progress=progress)
+        counts = [second.total, first.ran + second.ran, second.skipped - first.ran,
+                  max(first.workers, second.workers)]
     else:
         summary = run_specs(config.runs(), out, info, workers=workers, resume=resume,
                             force=force, progress=progress)
