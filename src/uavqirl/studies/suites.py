@@ -127,8 +127,8 @@ SUITES: dict[str, Suite] = {
         "position, with the time left) beside QiRL and the two Q-learning baselines, on the "
         "paper's two layouts and the 32 x 32 street map city-manhattan-32, under both "
         "formulations. Every learner gets the same env steps per run: a deep run's budget "
-        "is the episodes times the mean training-episode length of the tabular runs of its "
-        "setting (section \"Cost to the threshold\" states them).",
+        "in env steps is set from the tabular runs of its setting (section \"Cost to the "
+        "threshold\" states the rule and the figures).",
         episodes=300, quick_episodes=100, checkpoint_every=10,
         algorithms=("qirl", "qlearning-egreedy", "qlearning-boltzmann", "ppo", "ppo-view",
                     "dqn", "dqn-view")),
