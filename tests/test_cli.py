@@ -115,7 +115,8 @@ def test_show_json_matches_scenario(capsys: pytest.CaptureFixture[str], name: st
     else:
         assert data["start_cells"] == [list(c) for c in s.uav_start_cells()]
         assert data["destination_cells"] == [list(c) for c in s.uav_destination_cells()]
-    assert data["max_steps"] == s.max_steps == (300 if name in ("team-city-16", "team8-city")
+    assert data["max_steps"] == s.max_steps == (300 if name in ("team-city-16", "team3-city-16",
+                                                                "team4-city-16", "team8-city")
                                                 else 900)
     assert data["reward_field"] == s.reward_field().tolist()
     assert len(data["reward_field"]) == s.cells[0]

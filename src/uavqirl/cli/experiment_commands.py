@@ -150,22 +150,39 @@ def cmd_results(args: argparse.Namespace) -> str:
     if args.json:
         # one JSON style, with or without the series: indented
         return json.dumps(rows, indent=1, allow_nan=False) + "\n"
+    # teams: the greedy return over the lower bound (the best-response plan) and the
+    # interval's gap beside the quality (the only figures of a team of three or more)
+    teams = any("n_uavs" in r for r in rows)
     table = []
     for r in rows:
         hp = ",".join(f"{k}={value_text(v)}" for k, v in sorted(r["hyperparameters"].items()))
         e2t = r["episodes_to_threshold"]
+        bounds = ([_fixed(r.get("return_over_lower_bound"), "{:.3f}"),
+                   _fixed(r.get("gap"), "{:.2%}")] if teams else [])
         table.append([r["scenario"], r["formulation"], r["algorithm"], str(r["seed"]),
-                      "-" if r["quality"] is None else f"{r['quality']:.3f}",
+                      _fixed(r["quality"], "{:.3f}"), *bounds,
                       "-" if e2t is None else str(e2t),
                       "yes" if r["reached_destination"] else "no", hp[:40]])
-    lines = text_table(["scenario", "formulation", "algorithm", "seed", "quality", "ep.to q",
-                    "arrives", "hyperparameters"], table,
-                   [False, False, False, True, True, True, False, False])
+    bound_heads = ["ret/lower", "gap"] if teams else []
+    lines = text_table(["scenario", "formulation", "algorithm", "seed", "quality", *bound_heads,
+                        "ep.to q", "arrives", "hyperparameters"], table,
+                       [False, False, False, True, True, *([True] * len(bound_heads)), True,
+                        False, False])
     lines.append(f"{len(rows)} finished runs")
+    if teams:
+        lines.append("teams: ret/lower = greedy team return / lower bound (the best-response "
+                     "plan's return),")
+        lines.append("gap = (upper - lower) / upper of the certified interval; quality needs "
+                     "the exact optimum (two UAVs)")
     if failed:
         lines.append(f"{len(failed)} failed runs, not listed above (why: {PROG} results "
                      f"{args.directory} --failed; --resume runs them again)")
     return "\n".join(lines) + "\n"
+
+
+def _fixed(value: float | None, form: str) -> str:
+    """A number of the results listing, "-" for null."""
+    return "-" if value is None else form.format(value)
 
 
 def _workers_arg(p: argparse.ArgumentParser) -> None:

@@ -8,8 +8,7 @@ record with the keys of a one-UAV record, read for the team:
 - ``final_return``, ``quality``, ``reached_destination``: the greedy team rollout after the last
   episode (its team return, its team quality against ``optimum_return``, every UAV arrived);
 - ``optimum_return``: the exact team optimum (`uavqirl.model.planners.team_planning`, two UAVs;
-None for
-  more, and then every quality is None);
+  None for more, and then every quality is None);
 - ``checkpoints``, ``curves``, the four convergence figures and ``episodes_to_threshold``:
   as for one UAV, with the team return and team quality (the episode curve ``reached``: every
   UAV arrived in that learning episode);
@@ -20,7 +19,12 @@ None for
 
 and the team's own: ``n_uavs``, ``observation``, ``uav_arrived``, ``uav_failed`` and
 ``serving`` (per joint step of the greedy rollout, per user, the UAV that served it, -1 for
-none: the joint step's own association). ``data_bits`` and ``user_mean_rate_bps`` count what
+none: the joint step's own association); and, for any team size, the certified interval of
+`team_bounds` (`uavqirl.model.planners.team_interval`): ``lower_bound`` (the best-response
+plan's replayed team return), ``return_over_lower_bound`` (the greedy team return over it, by
+the rule of the team quality: 0 where a greedy UAV fails, `uavqirl.model.objectives.team_quality`)
+and ``gap`` ((upper - lower) / upper, null where not finite). For three UAVs or more,
+``return_over_lower_bound`` stands where ``quality`` (defined over the exact optimum) is null. ``data_bits`` and ``user_mean_rate_bps`` count what
 the association delivered: a user's rate at the cell of the UAV serving it, in the steps it is
 served (a rebounding UAV serves nobody).
 """
@@ -35,17 +39,22 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uavqirl.model import objectives
+from uavqirl.model.objectives import team_quality
 from uavqirl.model.planners.team_planning import TeamPlan, check_team_memory, plan_team
 from uavqirl.model.scenarios.scenario import Scenario
 
 if TYPE_CHECKING:
     from uavqirl.experiments.runs import RunSpec
+    from uavqirl.model.planners.team_interval import TeamInterval
 
-__all__ = ["TEAM_RECORD_KEYS", "execute_team", "split_trajectory", "team_mismatch", "team_optimum",
-           "team_plan"]
+__all__ = ["BOUND_KEYS", "TEAM_RECORD_KEYS", "execute_team", "finite_gap", "plan_serving",
+           "split_trajectory", "team_bounds", "team_mismatch", "team_optimum", "team_plan"]
 
+BOUND_KEYS = ("lower_bound", "return_over_lower_bound", "gap")
+"""A team run's figures against the certified interval (module docstring); a record written
+before them lacks them (read as null)."""
 TEAM_RECORD_KEYS = ("n_uavs", "observation", "uav_steps", "uav_arrived", "uav_failed",
-                    "serving")
+                    "serving", *BOUND_KEYS)
 """The keys a team run's record has beside a one-UAV record's (module docstring)."""
 
 
@@ -64,6 +73,52 @@ def team_optimum(scenario: Scenario, formulation: str) -> float | None:
     """The exact team optimum return of two UAVs (`team_plan`'s value); None for more UAVs."""
     plan = team_plan(scenario, formulation)
     return None if plan is None else float(plan.value)
+
+
+@lru_cache(maxsize=32)
+def team_bounds(scenario: Scenario, formulation: str) -> TeamInterval:
+    """The certified interval on the team optimum and its best-response plan (cached per process).
+
+    `uavqirl.model.planners.team_interval.team_interval` without the exact optimum (two UAVs
+    have theirs in `team_plan`): ``lower_bound`` the best-response plan's replayed return,
+    ``upper_bound`` the certified bound, ``gap`` their relative gap; any team size.
+    """
+    from uavqirl.model.planners.team_interval import team_interval
+
+    return team_interval(scenario, formulation, exact=False)
+
+
+def finite_gap(interval: TeamInterval) -> float | None:
+    """The interval's relative gap, None where it is not finite (an upper bound of 0)."""
+    gap = float(interval.gap)
+    return gap if np.isfinite(gap) else None
+
+
+def plan_serving(scenario: Scenario, formulation: str, interval: TeamInterval
+                 ) -> list[list[int]]:
+    """Per joint step of the best-response plan, per user, the UAV serving it (-1: none).
+
+    The plan's actions flown in `uavqirl.multi.parallel_env` (the joint step's association).
+    """
+    from uavqirl.multi import parallel_env
+
+    actions = interval.response.actions
+    env = parallel_env(scenario=scenario, formulation=formulation)
+    env.reset(seed=0)
+    rows: list[list[int]] = []
+    t = 0
+    while env.agents:
+        step = {name: (actions[int(name.split("_")[1])][t]
+                       if t < len(actions[int(name.split("_")[1])]) else 0)
+                for name in env.agents}
+        _, _, _, _, infos = env.step(step)
+        row = [-1] * len(scenario.users)
+        for name, info in infos.items():
+            for k in info.get("served_users", ()):
+                row[int(k)] = int(name.split("_")[1])
+        rows.append(row)
+        t += 1
+    return rows
 
 
 def team_mismatch(scenarios: Sequence[Scenario], algorithms: Sequence[str]
@@ -111,6 +166,7 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
     check_team_memory(scenario, spec.formulation, observation=spec.observation,
                       episodes=spec.episodes, every=spec.checkpoint_every)
     optimum = team_optimum(scenario, spec.formulation)
+    interval = team_bounds(scenario, spec.formulation)
     t0 = time.perf_counter()
     training = train_team(scenario, spec.algorithm, spec.seed, episodes=spec.episodes,
                           formulation=spec.formulation, observation=spec.observation,
@@ -160,6 +216,10 @@ def execute_team(spec: RunSpec, scenario: Scenario) -> dict[str, Any]:
         "uav_arrived": [bool(a) for a in training.uav_arrived],
         "uav_failed": [bool(f) for f in training.uav_failed],
         "serving": np.asarray(training.serving, dtype=np.int64).tolist(),
+        "lower_bound": float(interval.lower_bound),
+        "return_over_lower_bound": team_quality(last["greedy_return"], bool(last["failed"]),
+                                                float(interval.lower_bound)),
+        "gap": finite_gap(interval),
     }
     record["wall_s"] = time.perf_counter() - start
     return record

@@ -3,7 +3,7 @@
 - `run_tables`: the episodes, checkpoints and runs tables of finished run records (a team
   run's own columns added, `uavqirl.experiments.team_runs`);
 - `optima_rows`: the optima table's rows, one UAV's (`uavqirl.model.planners.planning`) or a team's
-  (`team_optima_rows`, the exact two-UAV team optimum);
+  (`team_optima_rows`: the exact two-UAV team optimum, and every team's certified interval);
 - `write_parquet`: a table written as Parquet, atomically.
 """
 
@@ -57,28 +57,37 @@ def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
 
 
 def team_optima_rows(scenario: Scenario, formulations: Sequence[str]) -> list[dict[str, Any]]:
-    """A team scenario's rows of the optima table: the exact team optimum per formulation.
+    """A team scenario's rows of the optima table: the team's optimum and its interval.
 
-    ``optimum_return_trajectory`` holds every UAV's cells (a list per UAV, the team planner's
-    joint trajectory) and ``optimum_serving`` the UAV serving each user in each of its steps
-    (-1: none); the ESUTR columns are empty (the ESUTR is one UAV's figure). Two UAVs
-    only: more have no exact optimum (`uavqirl.model.planners.team_planning`), and their rows say
-    None.
+    Two UAVs: the exact team optimum per formulation, ``optimum_return_trajectory`` its every
+    UAV's cells (a list per UAV, the team planner's joint trajectory) and ``optimum_serving``
+    the UAV serving each user in each of its steps (-1: none). Three or more have no exact
+    optimum (`uavqirl.model.planners.team_planning`): ``optimum_return`` is None and the
+    trajectory and serving are the best-response plan's (the lower bound's). Every team:
+    ``lower_bound``, ``upper_bound`` and ``gap`` (`uavqirl.experiments.team_runs.team_bounds`;
+    the gap None where not finite). The ESUTR columns are empty (the ESUTR is one UAV's figure).
     """
-    from uavqirl.experiments.team_runs import team_plan
+    from uavqirl.experiments.team_runs import finite_gap, plan_serving, team_bounds, team_plan
 
     rows = []
     for formulation in formulations:
-        value, paths, serving = None, None, None
+        value = None
+        interval = team_bounds(scenario, formulation)
         team = team_plan(scenario, formulation)
         if team is not None:
             value = team.value
             paths = json.dumps([[list(c) for c in t] for t in team.trajectories])
             serving = json.dumps([list(row) for row in team.serving])
+        else:
+            paths = json.dumps([[list(c) for c in t] for t in interval.trajectories])
+            serving = json.dumps(plan_serving(scenario, formulation, interval))
         rows.append({"scenario": scenario.name, "formulation": formulation,
                      "optimum_return": value, "optimum_return_trajectory": paths,
                      "esutr_optimum": None, "esutr_trajectory": None,
-                     "shortest_path_esutr": None, "optimum_serving": serving})
+                     "shortest_path_esutr": None, "optimum_serving": serving,
+                     "lower_bound": float(interval.lower_bound),
+                     "upper_bound": float(interval.upper_bound),
+                     "gap": finite_gap(interval)})
     return rows
 
 
@@ -154,12 +163,12 @@ def run_tables(records: Sequence[dict[str, Any]], tunings: Sequence[str] | None 
 
 def _team_columns(record: dict[str, Any]) -> dict[str, Any]:
     """A team run's own columns of the runs table (none for one UAV): JSON lists but two."""
-    from uavqirl.experiments.team_runs import TEAM_RECORD_KEYS
+    from uavqirl.experiments.team_runs import BOUND_KEYS, TEAM_RECORD_KEYS
 
     if "n_uavs" not in record:
         return {}
-    return {k: (record[k] if k in ("n_uavs", "observation") else json.dumps(record[k]))
-            for k in TEAM_RECORD_KEYS}
+    plain = ("n_uavs", "observation", *BOUND_KEYS)  # the bounds: null in an older record
+    return {k: (record.get(k) if k in plain else json.dumps(record[k])) for k in TEAM_RECORD_KEYS}
 
 
 def write_parquet(path: Path, frame: Any) -> None:

@@ -27,9 +27,11 @@ curves (``return``, ``length``, ``reached``: lists, one entry per episode) and t
 rollout's cells."""
 
 
-TEAM_RESULT_KEYS = ("n_uavs", "observation", "uav_arrived", "uav_failed")
-"""What a team run's row adds (`uavqirl.experiments.team_runs`); with ``series`` also
-``uav_steps`` (how many of ``trajectory``'s cells are each UAV's) and ``serving``."""
+TEAM_RESULT_KEYS = ("n_uavs", "observation", "uav_arrived", "uav_failed", "lower_bound",
+                    "return_over_lower_bound", "gap")
+"""What a team run's row adds (`uavqirl.experiments.team_runs`; the last three null in a
+record written before them); with ``series`` also ``uav_steps`` (how many of ``trajectory``'s
+cells are each UAV's) and ``serving``."""
 
 
 def results(directory: str | Path, *, series: bool = False) -> list[dict[str, Any]]:
@@ -51,7 +53,7 @@ def results(directory: str | Path, *, series: bool = False) -> list[dict[str, An
             raise StoreError(f"{d}: run {run_id} lacks {', '.join(absent)}")
         team = (*TEAM_RESULT_KEYS, "uav_steps", "serving") if series else TEAM_RESULT_KEYS
         rows.append({k: record[k] for k in keys}
-                    | {k: record[k] for k in team if "n_uavs" in record})
+                    | {k: record.get(k) for k in team if "n_uavs" in record})
     rows.sort(key=lambda r: (r["scenario"], r["formulation"], r["algorithm"],
                              json.dumps(r["hyperparameters"], sort_keys=True), r["seed"]))
     return rows

@@ -49,23 +49,26 @@ class SweepSummary:
 
 
 def _plan_team_optima(specs: Sequence[RunSpec], progress: bool) -> None:
-    """The exact optima of the two-UAV runs to do, each computed once, with a stage bar.
+    """The team references of the team runs to do, each computed once, with a stage bar.
 
-    ``planning team optima k/n`` on stderr while they are computed (minutes on large teams),
-    before the runs' bar; they stay in `uavqirl.experiments.team_runs.team_plan`'s cache, which
-    the forked workers inherit.
+    Per (scenario, formulation) of a team: the exact optimum of two UAVs
+    (`uavqirl.experiments.team_runs.team_plan`) and, for any team, the certified interval and
+    its best-response plan (`team_bounds`). ``planning team optima k/n`` on stderr while they
+    are computed (minutes on large teams), before the runs' bar; they stay in those functions'
+    caches, which the forked workers inherit.
     """
     from uavqirl.experiments.sweeps.backends import ProgressBar
-    from uavqirl.experiments.team_runs import team_plan
+    from uavqirl.experiments.team_runs import team_bounds, team_plan
 
     pairs = list(dict.fromkeys((s.scenario, s.formulation) for s in specs
-                               if s.scenario.n_uavs == 2))
+                               if s.scenario.n_uavs >= 2))
     if not pairs:
         return
     bar = ProgressBar(total=len(pairs), desc="planning team optima") if progress else None
     try:
         for scenario, formulation in pairs:
             team_plan(scenario, formulation)
+            team_bounds(scenario, formulation)
             if bar:
                 bar(1)
     finally:
