@@ -26,6 +26,7 @@ from uavqirl.experiments.sweeps.sweep import load_sweep, run_specs
 from uavqirl.experiments.sweeps.sweepfile import SweepError
 from uavqirl.experiments.team_runs import TEAM_RECORD_KEYS, split_trajectory, team_optimum
 from uavqirl.model.objectives import team_quality
+from uavqirl.model.planners.team_interval import team_interval
 from uavqirl.model.planners.team_planning import plan_team
 from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.model.uav.mdp import ACTION_DELTAS
@@ -69,6 +70,20 @@ bandwidth_hz = 2e6
 """
 """4 x 4 cells of 20 m, two UAVs crossing (UAV 0 top left to bottom right, UAV 1 top right to
 bottom left), 12 steps, three users."""
+
+
+TEAM3_TOML = (TEAM_TOML.replace('name = "tiny-team"', 'name = "tiny-team3"')
+              .replace("start_m = [[10, 70], [70, 70]]", "start_m = [[10, 70], [70, 70], [10, 10]]")
+              .replace("destination_m = [[70, 10], [10, 10]]",
+                       "destination_m = [[70, 10], [10, 10], [70, 70]]"))
+"""tiny-team with a third UAV from the bottom left to the top right."""
+
+
+@pytest.fixture(scope="module")
+def team3_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("team3") / "tiny-team3.toml"
+    path.write_text(TEAM3_TOML, encoding="utf-8")
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -175,6 +190,40 @@ def test_a_team_record_reads_the_one_uav_keys_for_the_team(formulation: str) -> 
     total, served = replay(team(), formulation, paths)
     assert total == pytest.approx(record["final_return"], rel=1e-12)
     assert served == [sorted(np.flatnonzero(row >= 0).tolist()) for row in serving]
+
+
+@pytest.mark.parametrize("formulation", ["paper", "arrive"])
+def test_a_three_uav_run_measures_its_return_over_the_lower_bound(formulation: str) -> None:
+    three = Scenario.from_toml(TEAM3_TOML)
+    assert three.n_uavs == 3
+    record = execute(RunSpec(algorithm="qlearning-egreedy", scenario=three,
+                             formulation=formulation, seed=2, episodes=40,
+                             params=resolve_params("qlearning-egreedy", {}),
+                             checkpoint_every=10))
+    assert record["n_uavs"] == 3
+    assert record["optimum_return"] is None
+    assert record["quality"] is None
+    assert all(cp["quality"] is None for cp in record["checkpoints"])
+    interval = team_interval(three, formulation)  # computed afresh, not through the cache
+    assert record["lower_bound"] == interval.lower_bound
+    failed = any(record["uav_failed"])
+    expected = 0.0 if failed else max(0.0, record["final_return"] / interval.lower_bound)
+    assert record["return_over_lower_bound"] == expected
+    if not failed and formulation == "paper":
+        assert record["return_over_lower_bound"] == record["final_return"] / interval.lower_bound
+    assert record["gap"] == interval.gap
+    assert 0.0 <= record["gap"] < 1.0
+    assert interval.lower_bound <= interval.upper_bound
+
+
+def test_a_two_uav_run_keeps_its_quality_and_adds_the_interval() -> None:
+    record = execute(spec(formulation="paper", episodes=40))
+    optimum = plan_team(team(), "return", "paper").value
+    assert record["quality"] == team_quality(record["final_return"], any(record["uav_failed"]),
+                                             optimum)
+    interval = team_interval(team(), "paper", exact=False)
+    assert record["lower_bound"] == interval.lower_bound <= optimum <= interval.upper_bound
+    assert record["gap"] == interval.gap
 
 
 def test_data_bits_count_the_users_served_at_their_uavs_cells() -> None:
@@ -320,12 +369,12 @@ name = "qirl-grover"
 # ---------------------------------------------------------------------------------------------
 # reproduce --suite multi
 # ---------------------------------------------------------------------------------------------
-def test_the_multi_suite_names_two_teams_and_the_team_learners() -> None:
+def test_the_multi_suite_names_teams_of_two_to_four_and_the_team_learners() -> None:
     multi = get_suite("multi")
-    assert multi.scenarios == ("team-paper-env1", "team-city-16")
+    assert multi.scenarios == ("team-paper-env1", "team-city-16", "team3-paper-env1",
+                               "team3-city-16", "team4-paper-env1", "team4-city-16")
     assert multi.algorithms == TEAM_ALGORITHMS
-    for name in multi.scenarios:
-        assert Scenario.load(name).n_uavs == 2
+    assert [Scenario.load(name).n_uavs for name in multi.scenarios] == [2, 2, 3, 3, 4, 4]
     config = ReproduceConfig.make(seeds=2, suite="multi")
     assert config.algorithms == TEAM_ALGORITHMS
     assert config.episodes == 2000
@@ -339,6 +388,18 @@ def test_team_paper_env1_is_paper_env1_with_a_second_uav() -> None:
     assert a.uav_scenario(0).to_dict() | {"name": "x"} == b.to_dict() | {"name": "x"}
     assert a.uav_start_cells() == ((0, 9), (9, 9))
     assert a.uav_destination_cells() == ((9, 0), (0, 0))
+
+
+@pytest.mark.parametrize("name", ["team3-city-16", "team4-city-16"])
+def test_the_larger_city_teams_are_team_city_16_with_more_uavs(name: str) -> None:
+    two, more = Scenario.load("team-city-16"), Scenario.load(name)
+    assert more.to_dict() | {"name": "x", "uav": {}} == two.to_dict() | {"name": "x", "uav": {}}
+    starts, ends = more.uav_start_cells(), more.uav_destination_cells()
+    assert starts[:2] == two.uav_start_cells() and ends[:2] == two.uav_destination_cells()
+    assert len(set(starts)) == len(set(ends)) == more.n_uavs == int(name[4])
+    assert more.city_map is not None
+    street = ~more.city_map.buildings & ~more.city_map.no_fly
+    assert all(street[c] for c in (*starts, *ends))
 
 
 def test_team_city_16_is_its_generated_map() -> None:
@@ -412,3 +473,45 @@ def test_reproduce_writes_the_team_report(team_file: Path, tmp_path: Path) -> No
 
 def _records(verdicts: Any) -> list[dict[str, Any]]:
     return verdicts["verdicts"] if isinstance(verdicts, dict) else verdicts
+
+
+@pytest.mark.slow
+def test_a_three_uav_reproduction_reports_the_return_over_the_lower_bound(
+        team3_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = ReproduceConfig(seeds=2, episodes=30, algorithms=("qlearning-egreedy",),
+                             scenarios=(str(team3_file),), suite="multi", checkpoint_every=10)
+    out = tmp_path / "multi3"
+    reproduce(out, config, workers=1, progress=False)
+    three = Scenario.from_toml(TEAM3_TOML)
+    runs = pd.read_parquet(out / "runs.parquet")
+    optima = pd.read_parquet(out / "optima.parquet")
+    for name, frame in (("runs", runs), ("optima", optima)):
+        assert list(frame.columns) == documented_columns(name, teams=True), name
+    assert runs["quality"].isna().all()
+    for formulation in ("paper", "arrive"):
+        interval = team_interval(three, formulation)
+        row = optima[optima["formulation"] == formulation].iloc[0]
+        assert pd.isna(row["optimum_return"])
+        assert (row["lower_bound"], row["upper_bound"], row["gap"]) == (
+            interval.lower_bound, interval.upper_bound, interval.gap)
+        assert json.loads(row["optimum_return_trajectory"]) == [
+            [list(c) for c in t] for t in interval.trajectories]
+        mine = runs[runs["formulation"] == formulation]
+        for _, r in mine.iterrows():
+            failed = any(json.loads(r["uav_failed"]))
+            assert r["return_over_lower_bound"] == team_quality(r["final_return"], failed,
+                                                                interval.lower_bound)
+            assert r["gap"] == interval.gap
+    text = (out / "report.md").read_text(encoding="utf-8")
+    for needle in ("return / lower bound", "final return / lower bound, median [IQR]",
+                   "lower bound (plan)", "upper bound", "| gap |", "not judged",
+                   "best-response plan (lower bound) of tiny-team3", "tiny-team3 · arrive"):
+        assert needle in text, needle
+    verdicts = json.loads((out / "verdicts.json").read_text(encoding="utf-8"))
+    assert _records(verdicts) == []  # no exact optimum: nothing the claims can judge
+    # the results listing shows them too
+    code, listing, err = run(capsys, "results", str(out))
+    assert (code, err) == (0, "")
+    assert "ret/lower" in listing and "gap" in listing
+    rows = json.loads(run(capsys, "results", str(out), "--json")[1])
+    assert all(r["quality"] is None and r["return_over_lower_bound"] is not None for r in rows)

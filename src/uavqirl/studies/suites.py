@@ -19,9 +19,11 @@
   the two Q-learners on ``paper-env1``, ``paper-env2`` and ``city-manhattan-32``, at equal
   env-step budgets per run (`uavqirl.studies.budgets`); it needs the ``deep`` extra.
 
-- ``multi``: teams of two UAVs (`uavqirl.agents.team`: independent QiRL, epsilon-greedy and
-  Boltzmann learners on the team reward) on the paper's Env. 1 (``team-paper-env1``) and on a
-  small street grid (``team-city-16``), measured against the exact team optimum.
+- ``multi``: teams of two, three and four UAVs (`uavqirl.agents.team`: independent QiRL,
+  epsilon-greedy and Boltzmann learners on the team reward) on the paper's Env. 1
+  (``team-paper-env1``, ``team3-paper-env1``, ``team4-paper-env1``) and on a small street grid
+  (``team-city-16``, ``team3-city-16``, ``team4-city-16``); teams of two measured against the
+  exact team optimum, larger ones against the lower bound of the certified interval.
 
 An unknown name is refused with a one-line `SuiteError` naming ``--suite`` and the value.
 
@@ -102,19 +104,27 @@ SUITES: dict[str, Suite] = {
         episodes=20000, quick_episodes=2000, checkpoint_every=100),
     "multi": Suite(
         "multi",
-        ("team-paper-env1", "team-city-16"),
+        ("team-paper-env1", "team-city-16", "team3-paper-env1", "team3-city-16",
+         "team4-paper-env1", "team4-city-16"),
         "results/reproduce-multi",
-        "Suite `multi`: teams of two UAVs. team-paper-env1 is the paper's Env. 1 flown by two "
-        "UAVs (UAV 0 as the paper's one, from (10, 190) to (190, 10); UAV 1 from (190, 190) "
-        "to (10, 10)); team-city-16 a 16 x 16 street grid (20 m cells, 80 m buildings above "
-        "UAVs at 60 m, a no-fly zone in the centre, Al-Hourani urban with LoS from the map, "
-        "six users), UAV 0 flying from the south-west corner to the north-east one and UAV 1 "
-        "the other way. Each UAV learns its own table (QiRL, or Q-learning with epsilon-greedy "
-        "or Boltzmann exploration) over its own state from the team reward; a move into a "
-        "cell another UAV takes or holds rebounds; each user is served by the serving UAV "
-        "that gives it the highest expected rate. Quality is the greedy team return over the "
-        "exact team optimum (dynamic programming over the joint state), under both "
-        "formulations, 0 where a greedy UAV fails. The claims' learners are the team's.",
+        "Suite `multi`: teams of two, three and four UAVs. team-paper-env1 is the paper's Env. 1 "
+        "flown by two UAVs (UAV 0 as the paper's one, from (10, 190) to (190, 10); UAV 1 from "
+        "(190, 190) to (10, 10)); team3-paper-env1 adds a UAV from (10, 10) to (190, 190) and "
+        "team4-paper-env1 another from (10, 110) to (190, 90). team-city-16 is a 16 x 16 street "
+        "grid (20 m cells, 80 m buildings above UAVs at 60 m, a no-fly zone in the centre, "
+        "Al-Hourani urban with LoS from the map, six users), UAV 0 flying from the south-west "
+        "corner to the north-east one and UAV 1 the other way; team3-city-16 adds a UAV from "
+        "the south-east corner to the north-west one and team4-city-16 another from the west "
+        "edge to the east edge. Each UAV learns its own table (QiRL, or Q-learning with "
+        "epsilon-greedy or Boltzmann exploration) over its own state from the team reward; a "
+        "move into a cell another UAV takes or holds rebounds; each user is served by the "
+        "serving UAV that gives it the highest expected rate. For two UAVs quality is the "
+        "greedy team return over the exact team optimum (dynamic programming over the joint "
+        "state), under both formulations, 0 where a greedy UAV fails; the claims' learners are "
+        "the team's, judged on these settings only. Three or four UAVs have no exact optimum: "
+        "their greedy team return is measured over the lower bound (the best-response plan's "
+        "team return), with the gap of the certified interval on the optimum beside it, and "
+        "they are not judged.",
         episodes=2000, quick_episodes=300, checkpoint_every=10,
         algorithms=("qirl", "qlearning-egreedy", "qlearning-boltzmann")),
     "deep": Suite(
