@@ -395,7 +395,8 @@ def test_the_larger_city_teams_are_team_city_16_with_more_uavs(name: str) -> Non
     two, more = Scenario.load("team-city-16"), Scenario.load(name)
     assert more.to_dict() | {"name": "x", "uav": {}} == two.to_dict() | {"name": "x", "uav": {}}
     starts, ends = more.uav_start_cells(), more.uav_destination_cells()
-    assert starts[:2] == two.uav_start_cells() and ends[:2] == two.uav_destination_cells()
+    assert starts[:2] == two.uav_start_cells()
+    assert ends[:2] == two.uav_destination_cells()
     assert len(set(starts)) == len(set(ends)) == more.n_uavs == int(name[4])
     assert more.city_map is not None
     street = ~more.city_map.buildings & ~more.city_map.no_fly
@@ -512,6 +513,7 @@ def test_a_three_uav_reproduction_reports_the_return_over_the_lower_bound(
     # the results listing shows them too
     code, listing, err = run(capsys, "results", str(out))
     assert (code, err) == (0, "")
-    assert "ret/lower" in listing and "gap" in listing
+    assert "ret/lower" in listing
+    assert "gap" in listing
     rows = json.loads(run(capsys, "results", str(out), "--json")[1])
     assert all(r["quality"] is None and r["return_over_lower_bound"] is not None for r in rows)

@@ -22,10 +22,11 @@ and the team's own: ``n_uavs``, ``observation``, ``uav_arrived``, ``uav_failed``
 none: the joint step's own association); and, for any team size, the certified interval of
 `team_bounds` (`uavqirl.model.planners.team_interval`): ``lower_bound`` (the best-response
 plan's replayed team return), ``return_over_lower_bound`` (the greedy team return over it, by
-the rule of the team quality: 0 where a greedy UAV fails, `uavqirl.model.objectives.team_quality`)
-and ``gap`` ((upper - lower) / upper, null where not finite). For three UAVs or more,
-``return_over_lower_bound`` stands where ``quality`` (defined over the exact optimum) is null. ``data_bits`` and ``user_mean_rate_bps`` count what
-the association delivered: a user's rate at the cell of the UAV serving it, in the steps it is
+the rule of the team quality: 0 where a greedy UAV fails,
+`uavqirl.model.objectives.team_quality`) and ``gap`` ((upper - lower) / upper, null where not
+finite). For three UAVs or more, ``return_over_lower_bound`` stands where ``quality`` (defined
+over the exact optimum) is null. ``data_bits`` and ``user_mean_rate_bps`` count what the
+association delivered: a user's rate at the cell of the UAV serving it, in the steps it is
 served (a rebounding UAV serves nobody).
 """
 

@@ -72,7 +72,7 @@ def _serving(text: Any, users: int) -> np.ndarray:
     return np.asarray(parse_json(text), dtype=np.int64).reshape(-1, users)
 
 
-def _g(v: float) -> str:
+def _g(v: float | None) -> str:
     return "—" if v is None or not np.isfinite(v) else f"{v:.4g}"
 
 
@@ -113,8 +113,10 @@ def _only(t: ReportTables, names: set[str]) -> ReportTables:
 
 
 def _bound_column(frame: pd.DataFrame, column: str) -> pd.Series:
-    """A column of the bounds (lower_bound, return_over_lower_bound, gap) as floats (NaN where
-    absent: tables written before them)."""
+    """A column of the runs or optima table as floats.
+
+    NaN throughout where the table lacks it (the bounds' columns of tables written before them).
+    """
     if column not in frame:
         return pd.Series(np.nan, index=frame.index, dtype=float)
     return pd.to_numeric(frame[column], errors="coerce").astype(float)
