@@ -206,7 +206,7 @@ def add_reproduce(sub: Any) -> None:
         "reproduce", help="reproduce the paper's Fig. 3 (runs, figures, report)",
         description="Run QiRL, QiRL-Grover and both Q-learning baselines on paper-env1 and "
                     "paper-env2 (--suite realistic, city: on the scenarios they name; --suite "
-                    "multi: teams of two UAVs of QiRL and both Q-learners; --suite deep: "
+                    "multi: teams of 2 to 4 UAVs of QiRL and both Q-learners; --suite deep: "
                     "PPO and DQN beside QiRL and both Q-learners) under the "
                     "'paper' and 'arrive' formulations over many seeds, in "
                     "parallel; write the data (Parquet), the figures and report.md/.html.")
@@ -215,7 +215,7 @@ def add_reproduce(sub: Any) -> None:
                         "(thermal noise on the paper's layouts, Al-Hourani urban and 3GPP "
                         "UMa-AV radios, expected and sampled fading rewards: "
                         + ", ".join(SUITES["realistic"].scenarios) + ") or 'city' (city maps: "
-                        + ", ".join(SUITES["city"].scenarios) + ") or 'multi' (two UAVs: "
+                        + ", ".join(SUITES["city"].scenarios) + ") or 'multi' (teams of 2 to 4: "
                         + ", ".join(SUITES["multi"].scenarios) + ") or 'deep' (PPO and "
                         "DQN beside QiRL and the Q-learners, equal env steps per run: "
                         + ", ".join(SUITES["deep"].scenarios) + "; the deep extra)")
