@@ -20,8 +20,10 @@ from uavqirl.version import __version__
 if TYPE_CHECKING:  # imported at first use (`__getattr__`), named here for type checkers
     from uavqirl.agents.training import train
     from uavqirl.model.planners.planning import plan
+    from uavqirl.model.planners.team_interval import team_interval
 
-__all__ = ["Scenario", "ScenarioError", "ScenarioWarning", "__version__", "plan", "train"]
+__all__ = ["Scenario", "ScenarioError", "ScenarioWarning", "__version__", "plan",
+           "team_interval", "train"]
 
 
 def __getattr__(name: str) -> Any:
@@ -30,6 +32,10 @@ def __getattr__(name: str) -> Any:
         from uavqirl.model.planners.planning import plan
 
         return plan
+    if name == "team_interval":
+        from uavqirl.model.planners.team_interval import team_interval
+
+        return team_interval
     if name == "train":
         from uavqirl.agents.training import train
 

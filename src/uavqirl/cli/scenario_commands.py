@@ -7,13 +7,12 @@ import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavqirl.cli.output import (
-    TEXT_WIDTH,
     cell_text,
     check_writable,
     field_lines,
@@ -24,12 +23,9 @@ from uavqirl.cli.output import (
     rate_text,
     text_table,
 )
-from uavqirl.model.planners.planning import OBJECTIVES
+from uavqirl.model.planners.planning import OBJECTIVES, Plan
 from uavqirl.model.scenarios.preset_files import preset_description
 from uavqirl.model.scenarios.scenario import FORMULATIONS, Scenario, User, preset_names, preset_text
-
-if TYPE_CHECKING:
-    from uavqirl.model.planners.planning import Plan
 
 
 # ---------------------------------------------------------------------------------------------
@@ -411,74 +407,22 @@ def plan_summary_lines(scenario: Scenario, result: Plan) -> list[str]:
 
 
 def cmd_plan(args: argparse.Namespace) -> str:
-    """``uavqirl plan``."""
+    """``uavqirl plan``: one UAV's exact optimum, or a team's plan and interval.
+
+    A team's output is `uavqirl.cli.team_plan`'s.
+    """
+    from uavqirl.cli.team_plan import plan_team_text
     from uavqirl.model.planners.planning import plan
 
     scenario = Scenario.load(args.scenario)
-    if scenario.n_uavs > 1 and not args.no_progress:
-        result = _plan_team_with_progress(scenario, args.objective, args.formulation)
-    else:
-        result = plan(scenario, args.objective, args.formulation)
+    if scenario.n_uavs > 1:
+        return plan_team_text(scenario, args.objective, args.formulation, as_json=args.json,
+                              progress=not args.no_progress)
+    result = plan(scenario, args.objective, args.formulation)
+    assert isinstance(result, Plan)
     if args.json:
         return json_text(result.to_json_dict())
-    if scenario.n_uavs > 1:
-        return "\n".join(team_plan_lines(scenario, result)) + "\n"
     return "\n".join(plan_summary_lines(scenario, result)) + "\n"
-
-
-def _plan_team_with_progress(scenario: Scenario, objective: str, formulation: str | None
-                             ) -> Plan:
-    """The team planner with a progress bar on stderr (steps planned).
-
-    The planner is `uavqirl.model.planners.team_planning.plan_team`.
-    The bar appears with the first steps planned, after every check: a refusal stays one line.
-    """
-    from uavqirl.experiments.sweeps.backends import ProgressBar
-    from uavqirl.model.planners.team_planning import plan_team
-
-    bars: list[ProgressBar] = []
-
-    def advance(steps: int) -> None:
-        if not bars:
-            bars.append(ProgressBar(scenario.max_steps, desc=f"planning {scenario.name} "
-                                    "(steps of the backward pass)"))
-        bars[0](steps)
-
-    try:
-        return plan_team(scenario, objective, formulation, progress=advance)
-    finally:
-        for bar in bars:
-            bar.close()
-
-
-def team_plan_lines(scenario: Scenario, result: Plan) -> list[str]:
-    """The readable report of a two-UAV `uavqirl.model.planners.team_planning.TeamPlan`."""
-    from uavqirl.model.planners.team_planning import TeamPlan
-
-    assert isinstance(result, TeamPlan)
-    lines = field_lines([
-        ("scenario", scenario.name),
-        ("objective", f"{result.objective} (the team return), formulation {result.formulation}"),
-        ("value", f"{rate_text(result.value)} bit/s x steps"),
-        ("steps", str(result.steps)),
-    ])
-    for j, path in enumerate(result.trajectories):
-        how = ("arrives" if result.arrived[j] else "fails" if result.failed[j]
-               else "still flying at the end")
-        lines += ["", f"UAV {j}: {len(path) - 1} steps from {cell_text(path[0])} to "
-                      f"{cell_text(path[-1])}, {how}; its cells, start included:",
-                  *_cell_rows([cell_text(c) for c in path])]
-    return lines
-
-
-def _cell_rows(cells: list[str], indent: str = "  ") -> list[str]:
-    """Cells one after the other in rows of at most `TEXT_WIDTH` columns, never split."""
-    rows = [indent]
-    for c in cells:
-        if len(rows[-1]) > len(indent) and len(rows[-1]) + 1 + len(c) > TEXT_WIDTH:
-            rows.append(indent)
-        rows[-1] += ("" if rows[-1] == indent else " ") + c
-    return rows
 
 
 # ---------------------------------------------------------------------------------------------
@@ -548,7 +492,11 @@ def add_plan(sub: Any) -> None:
                     "trajectory that attains it. 'return': the MDP's total reward under a "
                     "formulation; 'esutr': problem (3) of the paper, the mean sum rate of a "
                     "rebound-free flight that reaches the destination (whatever the "
-                    "formulation).")
+                    "formulation). A team ('return' only): two UAVs get the exact team optimum "
+                    "and, beside it, the best-response plan's value and the upper bound; "
+                    "three to 8 UAVs the best-response plan with the certified interval "
+                    "[lower bound, upper bound] on the optimum and its relative gap "
+                    "(docs/multi.md).")
     _scenario_arg(p)
     p.add_argument("--objective", required=True, choices=OBJECTIVES,
                    help="what to maximise")
@@ -557,7 +505,9 @@ def add_plan(sub: Any) -> None:
                         "[mdp] formulation, else 'paper')")
     p.add_argument("--json", action="store_true",
                    help="print a JSON object: objective, formulation, value, steps, "
-                        "reached_destination, trajectory (list of [ix, iy], start included)")
+                        "reached_destination, trajectory (list of [ix, iy], start included); "
+                        "a team: trajectories (one list per UAV) instead of trajectory, and "
+                        "lower_bound, upper_bound, gap, exact, bounds")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar on stderr while a team is planned")
     p.set_defaults(handler=cmd_plan)

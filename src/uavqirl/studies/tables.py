@@ -33,7 +33,7 @@ def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
     the ESUTR optimum (problem (3), the same for every formulation) and its trajectory, and the
     best shortest path's ESUTR.
     """
-    from uavqirl.model.planners.planning import best_shortest_path_esutr, plan
+    from uavqirl.model.planners.planning import Plan, best_shortest_path_esutr, plan
 
     rows = []
     for src in sources:
@@ -42,9 +42,11 @@ def optima_rows(sources: Sequence[ScenarioSource], formulations: Sequence[str]
             rows += team_optima_rows(scenario, formulations)
             continue
         esutr = plan(scenario, "esutr")
+        assert isinstance(esutr, Plan)  # one UAV
         shortest = best_shortest_path_esutr(scenario).value
         for formulation in formulations:
             ret = plan(scenario, "return", formulation)
+            assert isinstance(ret, Plan)
             rows.append({
                 "scenario": scenario.name, "formulation": formulation,
                 "optimum_return": ret.value,

@@ -68,8 +68,9 @@ the few actions near another UAV; memory one int8 table of (floor(E/T) + 1) x N1
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -96,7 +97,7 @@ from uavqirl.model.teams.team import (
 )
 
 __all__ = ["IMPROVEMENT_RTOL", "StartRecord", "TeamResponsePlan", "plan_team_best_response",
-           "replay_team"]
+           "replay_team", "response_bytes", "response_starts"]
 
 IMPROVEMENT_RTOL = 1e-12
 """A best response is taken only if it raises the replayed team return by more than this,
@@ -296,12 +297,16 @@ def _team(scenario_or_model: ScenarioLike | TeamModel, formulation: str | None) 
     return team.expected()
 
 
-def _check_memory(team: TeamModel) -> None:
+def response_bytes(n_uavs: int, n_cells: int, max_steps: int) -> int:
     """The planner's tables: the int8 choice table and a few replays' arrays."""
+    return (max_steps + 1) * n_cells + 8 * (max_steps + 1) * n_uavs * 25 + 8 * 10 * n_cells
+
+
+def _check_memory(team: TeamModel) -> None:
+    """`response_bytes` against the memory limit."""
     u, m, n = team.n_uavs, team.max_steps, team.arrays.n_cells
-    estimate = (m + 1) * n + 8 * (m + 1) * u * 25 + 8 * 10 * n
     sc = team.models[0].scenario
-    check_memory(estimate, grid_where(sc.source, sc.cells, m),
+    check_memory(response_bytes(u, n, m), grid_where(sc.source, sc.cells, m),
                  "the best-response planner's tables over steps x cells")
 
 
@@ -359,6 +364,15 @@ def replay_team(model: TeamModel, actions: Sequence[Sequence[int]] | NDArray[Any
     return float(fields["value"]), fields["trajectories"]
 
 
+def response_starts(u: int, orders: int = 4, given: int = 0) -> int:
+    """The most starts `plan_team_best_response` tries (its ``progress`` units).
+
+    Index order, reversed, ``orders`` random orders (fewer where orders repeat) and the
+    ``given`` ones.
+    """
+    return min(2 + orders, math.factorial(u)) + given
+
+
 def _orders(u: int, k: int, seed: int) -> list[tuple[str, tuple[int, ...]]]:
     """Index order, reversed, then ``k`` seeded random orders, each order once."""
     rng = np.random.default_rng(seed)
@@ -377,7 +391,8 @@ def _orders(u: int, k: int, seed: int) -> list[tuple[str, tuple[int, ...]]]:
 
 def plan_team_best_response(scenario_or_model: ScenarioLike | TeamModel,
                             formulation: str | None = None, *, orders: int = 4, seed: int = 0,
-                            starts: Sequence[Sequence[Sequence[int]]] = ()
+                            starts: Sequence[Sequence[Sequence[int]]] = (),
+                            progress: Callable[[int], None] | None = None
                             ) -> TeamResponsePlan:
     """The best joint flight found by best response (module docstring), any number of UAVs.
 
@@ -387,6 +402,8 @@ def plan_team_best_response(scenario_or_model: ScenarioLike | TeamModel,
     start from besides index order and reversed order; ``seed`` seeds them. ``starts``: extra
     initial joint flights, each one action sequence per UAV (`replay_team`'s form). Its
     ``value`` is a lower bound on the team optimum, attained by its joint flight.
+    ``progress``, if given, is called with 1 after each start (`response_starts` in all; a
+    repeated order is skipped, and counted at the end).
     """
     began = time.perf_counter()
     if isinstance(orders, bool) or not isinstance(orders, int) or orders < 0:
@@ -408,6 +425,10 @@ def plan_team_best_response(scenario_or_model: ScenarioLike | TeamModel,
         if best is None or flight.value > best.value:
             best, best_label, best_passes, best_improvements = (
                 flight, label, passes, improvements)
+        if progress is not None:
+            progress(1)
+    if progress is not None and len(tries) < response_starts(planner.u, orders, len(given)):
+        progress(response_starts(planner.u, orders, len(given)) - len(tries))
     assert best is not None  # index order is always tried
     return TeamResponsePlan(
         formulation=team.formulation, **_result(planner, best), start=best_label,

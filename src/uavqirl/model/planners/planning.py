@@ -45,6 +45,7 @@ planner raises `uavqirl.model.limits.MemoryLimitError` (a ValueError).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,6 +54,9 @@ from uavqirl.model.limits import check_memory, grid_where, model_bytes, planner_
 from uavqirl.model.planners.plans import OBJECTIVES, Plan
 from uavqirl.model.scenarios.scenario import ScenarioLike, as_scenario
 from uavqirl.model.uav.mdp import Model, build_model, resolve_formulation
+
+if TYPE_CHECKING:
+    from uavqirl.model.planners.team_interval import TeamInterval
 
 __all__ = [
     "OBJECTIVES",
@@ -98,17 +102,28 @@ def check_plan_memory(source: str, cells: tuple[int, int], max_steps: int, users
 
 
 def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | None = None
-         ) -> Plan:
+         ) -> Plan | TeamInterval:
     """The exact optimum of ``objective`` on ``scenario`` (a `Scenario`, preset name or path).
 
     ``formulation`` (precedence: this argument, the scenario's ``[mdp]``, ``paper``) defines the
     MDP of the ``return`` objective; ``esutr`` is problem (3) whatever the formulation.
     Raises ValueError for an unknown objective or formulation. A scenario of two UAVs gets the
     exact team optimum (`uavqirl.model.planners.team_planning.plan_team`, a `TeamPlan`: objective
-    ``return`` only); three or more UAVs are refused.
+    ``return`` only). Three to `uavqirl.model.planners.team_interval.MAX_TEAM_UAVS` UAVs get the
+    best-response plan with the certified interval on the optimum
+    (`uavqirl.model.planners.team_interval.team_interval`, a `TeamInterval`: ``value`` the
+    plan's replayed return, ``lower_bound``, ``upper_bound``, ``gap``; ``return`` only); more
+    are refused (a one-line ValueError).
     """
     _check_objective(objective)
     sc = as_scenario(scenario)
+    if sc.n_uavs > 2:
+        from uavqirl.model.planners.team_interval import team_interval
+
+        if objective != "return":
+            raise ValueError(f"objective = {objective!r}: a team is planned for 'return' only "
+                             "(the team return; ESUTR is a one-UAV objective)")
+        return team_interval(sc, formulation)
     if sc.n_uavs > 1:
         from uavqirl.model.planners.team_planning import plan_team
 

@@ -14,19 +14,42 @@
 ``gap`` = (upper - lower) / upper, the relative width of the interval (0 where they meet;
 ``exact`` optima have their own value as both bounds only in ``value``: the bounds are always
 the bounds, so the gap measures them).
+
+Size limit: at most `MAX_TEAM_UAVS` UAVs (the sizes the planners are tested and timed at, up to
+team8-city), and the tables of all three planners together within the memory limit
+(`team_interval_bytes`, `uavqirl.model.limits.check_memory`); both are checked before any work
+and refused with a one-line ValueError.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from uavqirl.model.planners.best_response import TeamResponsePlan, plan_team_best_response
-from uavqirl.model.planners.team_bounds import TeamBounds, team_upper_bound
-from uavqirl.model.planners.team_planning import TeamPlan, plan_team
-from uavqirl.model.scenarios.scenario import ScenarioLike, as_scenario
+from uavqirl.model.limits import check_memory, grid_where
+from uavqirl.model.planners.best_response import (
+    TeamResponsePlan,
+    plan_team_best_response,
+    response_bytes,
+    response_starts,
+)
+from uavqirl.model.planners.team_bounds import TeamBounds, bounds_bytes, team_upper_bound
+from uavqirl.model.planners.team_planning import (
+    TeamPlan,
+    check_team_memory,
+    plan_team,
+    team_planner_bytes,
+)
+from uavqirl.model.scenarios.scenario import Scenario, ScenarioLike, as_scenario
+from uavqirl.model.uav.mdp import resolve_formulation
 
-__all__ = ["TeamInterval", "relative_gap", "team_interval"]
+__all__ = ["MAX_TEAM_UAVS", "TeamInterval", "check_team_interval", "interval_stages",
+           "relative_gap", "team_interval", "team_interval_bytes"]
+
+MAX_TEAM_UAVS = 8
+"""The most UAVs `team_interval` (and ``uavqirl plan``) plans: the team sizes its planners are
+tested and timed at (team8-city: 8 UAVs on a 16 x 16 street grid, docs/multi.md)."""
 
 
 def relative_gap(lower: float, upper: float) -> float:
@@ -92,20 +115,72 @@ class TeamInterval:
         return out
 
 
-def team_interval(scenario: ScenarioLike, formulation: str | None = None, *,
-                  exact: bool = True, orders: int = 4, seed: int = 0) -> TeamInterval:
-    """The plan and the certified interval of a team scenario (module docstring).
+def team_interval_bytes(n_uavs: int, n_cells: int, max_steps: int, n_users: int, *,
+                        exact: bool = True) -> int:
+    """The estimated bytes of the planners' tables of `team_interval`.
 
-    ``exact``: for two UAVs, also the exact optimum (its dynamic programme over the joint
-    state); ``orders``, ``seed``: the best response's seeded random orders.
+    The best response's, the bounds' and, for two UAVs with ``exact``, the exact planner's
+    (the team model is counted apart).
     """
-    sc = as_scenario(scenario)
+    out = response_bytes(n_uavs, n_cells, max_steps) + bounds_bytes(n_cells, max_steps, n_users)
+    if exact and n_uavs == 2:
+        out += team_planner_bytes(n_cells, max_steps)
+    return out
+
+
+def check_team_interval(scenario: Scenario, formulation: str | None = None, *,
+                        exact: bool = True) -> str:
+    """Refuse, before any work, a team `team_interval` does not plan; its formulation.
+
+    One UAV, more than `MAX_TEAM_UAVS`, a bad formulation, or the team model and the planners'
+    tables over the memory limit (`uavqirl.model.limits.MemoryLimitError`): a one-line
+    ValueError each.
+    """
+    sc = scenario
     if sc.n_uavs < 2:
         raise ValueError(f"{sc.source}: a team interval needs two UAVs or more; this scenario "
                          "has one (use uavqirl.plan)")
-    response = plan_team_best_response(sc, formulation, orders=orders, seed=seed)
+    if sc.n_uavs > MAX_TEAM_UAVS:
+        raise ValueError(f"{sc.source}: uav.start_m: {sc.n_uavs} UAVs; the team planners plan "
+                         f"at most {MAX_TEAM_UAVS} UAVs (docs/multi.md)")
+    name = resolve_formulation(sc, formulation)
+    check_team_memory(sc, name, plan=False)
+    check_memory(team_interval_bytes(sc.n_uavs, sc.n_cells, sc.max_steps, len(sc.users),
+                                     exact=exact),
+                 grid_where(sc.source, sc.cells, sc.max_steps),
+                 f"the team planners' tables for {sc.n_uavs} UAVs")
+    return name
+
+
+def interval_stages(scenario: Scenario, *, exact: bool = True, orders: int = 4) -> int:
+    """How many units `team_interval` counts through its ``progress``.
+
+    One per best-response start, one for the bounds, and (two UAVs, ``exact``) the exact
+    planner's steps.
+    """
+    stages = response_starts(scenario.n_uavs, orders) + 1
+    return stages + (scenario.max_steps if exact and scenario.n_uavs == 2 else 0)
+
+
+def team_interval(scenario: ScenarioLike, formulation: str | None = None, *,
+                  exact: bool = True, orders: int = 4, seed: int = 0,
+                  progress: Callable[[int], None] | None = None) -> TeamInterval:
+    """The plan and the certified interval of a team scenario (module docstring).
+
+    ``exact``: for two UAVs, also the exact optimum (its dynamic programme over the joint
+    state); ``orders``, ``seed``: the best response's seeded random orders. ``progress``, if
+    given, is called with the units done since its last call (`interval_stages` in all),
+    after every check. Raises ValueError (one line) for what `check_team_interval` refuses.
+    """
+    sc = as_scenario(scenario)
+    formulation = check_team_interval(sc, formulation, exact=exact)
+    response = plan_team_best_response(sc, formulation, orders=orders, seed=seed,
+                                       progress=progress)
     bounds = team_upper_bound(sc, formulation)
-    plan = plan_team(sc, "return", formulation) if exact and sc.n_uavs == 2 else None
+    if progress is not None:
+        progress(1)
+    plan = (plan_team(sc, "return", formulation, progress=progress)
+            if exact and sc.n_uavs == 2 else None)
     chosen_value = plan.value if plan is not None else response.value
     trajectories = plan.trajectories if plan is not None else response.trajectories
     return TeamInterval(formulation=response.formulation, n_uavs=sc.n_uavs, value=chosen_value,
