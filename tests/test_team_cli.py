@@ -15,6 +15,7 @@ import pytest
 from tests.test_team_runs import TEAM_TOML
 from uavqirl.cli import app as cli
 from uavqirl.cli.output import TEXT_WIDTH, throughput_text
+from uavqirl.model.planners.team_interval import interval_stages
 from uavqirl.model.planners.team_planning import plan_team
 from uavqirl.model.scenarios.scenario import Scenario
 
@@ -120,9 +121,11 @@ def test_a_team_plan_shows_its_progress_on_stderr_only(
     code, out, err = run(capsys, "plan", str(team_file), "--objective", "return", "--json")
     assert code == 0
     assert out == quiet  # --json's stdout unchanged
-    steps = Scenario.from_toml(TEAM_TOML).max_steps
+    # the best-response starts, the bounds and the exact planner's steps
+    units = interval_stages(Scenario.from_toml(TEAM_TOML))
+    assert units > Scenario.from_toml(TEAM_TOML).max_steps
     assert "planning tiny-team" in err
-    assert f"{steps}/{steps}" in err
+    assert f"{units}/{units}" in err
 
 
 def test_planning_in_parts_gives_the_same_plan() -> None:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from uavqirl.model.planners.planning import plan
+from uavqirl.model.planners.team_interval import TeamInterval
 from uavqirl.model.planners.team_planning import TeamPlan, plan_team
 from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.model.teams.team import FLYING, TeamModel, build_team_model, new_buffers, team_step
@@ -119,7 +120,10 @@ def test_plan_dispatches_a_team_and_refuses_what_it_cannot_plan() -> None:
     three = tiny(8.0, 0.0, [(30, 30)], starts=((10, 10), (50, 30), (30, 10)),
                  destinations=((50, 10), (10, 30), (30, 30)))
     with pytest.raises(ValueError, match=r"3 UAV.*two UAVs"):
-        plan(three, "return")
+        plan_team(three, "return")
+    interval = plan(three, "return")  # three UAVs: the best-response plan and its interval
+    assert isinstance(interval, TeamInterval)
+    assert interval.value == interval.lower_bound <= interval.upper_bound
     with pytest.raises(ValueError, match="1 UAV"):
         plan_team(Scenario.load("paper-env1"))
 
