@@ -68,7 +68,13 @@ def build_and_plan(fn: Callable[[Model], Plan], formulation: str) -> Plan:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="repeats per figure (best of)")
+    parser.add_argument("--teams-only", action="store_true",
+                        help="only the team interval rows (bounds and plan of every team preset)")
     args = parser.parse_args()
+    if args.teams_only:
+        team_interval_rows()
+        figures.save()
+        return
 
     scenario = Scenario.from_dict(scenario_dict())
     n1, n2 = scenario.cells
@@ -107,6 +113,7 @@ def main() -> None:
                      t_plan, "s")
     city_map_rows(args.repeats, cases)
     team_rows(args.repeats)
+    team_interval_rows()
     figures.save()
 
 
@@ -162,6 +169,42 @@ def team_rows(repeats: int) -> None:
               f"{p.value:>14.6g} {p.steps:>6d} {p.reached_destination!s:>8}")
         if formulation == "paper":
             figures.note("planner", "team_paper_env1_plan_s", t_plan, "s")
+
+
+TEAM_PRESETS = ("team-paper-env1", "team-city-16", "team3-paper-env1", "team4-paper-env1",
+                "team8-city")
+"""The team presets whose bounds and plan are timed (`team_interval_rows`)."""
+TEAM_TARGETS_S = {"team4-paper-env1": 10.0, "team8-city": 60.0}
+"""The time each preset's bounds and plan must stay within on one core (docs/multi.md)."""
+
+
+def team_interval_rows() -> None:
+    """The rows "bounds and plan": `team_interval` (best response and upper bound; for two
+    UAVs without the exact optimum, which `team_rows` times) of every team preset, both
+    formulations, on one core, compiled first: seconds and the relative gap."""
+    from machine import pin_to_one_core  # benchmarks/machine.py
+    from uavqirl.model.planners.team_interval import team_interval
+
+    pinned = pin_to_one_core()
+    print()
+    print(f"  bounds and plan of every team preset ({pinned}; best response + upper bound, "
+          "seconds; gap = (upper - lower) / upper)")
+    team_interval("team-paper-env1", "paper", exact=False)  # compiles (cached on disk)
+    print(f"  {'preset':<18} {'UAVs':>4} {'formulation':<11} {'seconds':>8} {'target':>7} "
+          f"{'lower':>14} {'upper':>14} {'gap':>8}")
+    for name in TEAM_PRESETS:
+        for formulation in ("paper", "arrive"):
+            scenario = Scenario.load(name)
+            t0 = time.perf_counter()
+            result = team_interval(scenario, formulation, exact=False)
+            seconds = time.perf_counter() - t0
+            target = TEAM_TARGETS_S.get(name)
+            print(f"  {name:<18} {scenario.n_uavs:>4} {formulation:<11} {seconds:>8.2f} "
+                  f"{'-' if target is None else f'{target:g}':>7} {result.lower_bound:>14.7g} "
+                  f"{result.upper_bound:>14.7g} {100 * result.gap:>7.3f}%")
+            key = name.replace("-", "_")
+            figures.note("planner", f"{key}_{formulation}_interval_s", seconds, "s")
+            figures.note("planner", f"{key}_{formulation}_gap", result.gap, "ratio")
 
 
 if __name__ == "__main__":

@@ -102,7 +102,7 @@ def one_point(s: Scenario, key: str, value: Point | tuple[Point, ...]) -> Point:
         raise MultiUAVError(
             s.source, f"{key} = {format_value(as_toml(value))}: the scenario has {s.n_uavs} "
             "UAVs, and this part flies one; for a team use uavqirl.multi.parallel_env, "
-            "uavqirl.plan (two UAVs) or uavqirl.agents.team.train_team", key=key)
+            "uavqirl.plan (up to 8 UAVs) or uavqirl.agents.team.train_team", key=key)
     return uav_points(value)[0]
 
 
