@@ -154,7 +154,7 @@ class PPOLearner(DeepAgent):
     name = "ppo"
     summary = "PPO (rejax, JAX), one-hot tabular state + time left, seeds vmapped"
     label = "PPO"
-    colour = "#8c564b"
+    colour = "#009e73"
     kind = "ppo"
     observation = "onehot"
     hyperparameters = PPO_HYPERPARAMETERS
@@ -177,7 +177,7 @@ class PPOViewLearner(PPOLearner):
     name = "ppo-view"
     summary = "PPO (rejax, JAX), map-centred view + time left, seeds vmapped"
     label = "PPO (view)"
-    colour = "#c49c94"
+    colour = "#b8860b"
     observation = "view"
 
 
@@ -188,7 +188,7 @@ class DQNLearner(DeepAgent):
     name = "dqn"
     summary = "double DQN (rejax, JAX), one-hot tabular state + time left, seeds vmapped"
     label = "DQN"
-    colour = "#e377c2"
+    colour = "#000000"
     kind = "dqn"
     observation = "onehot"
     hyperparameters = DQN_HYPERPARAMETERS
@@ -201,7 +201,7 @@ class DQNViewLearner(DQNLearner):
     name = "dqn-view"
     summary = "double DQN (rejax, JAX), map-centred view + time left, seeds vmapped"
     label = "DQN (view)"
-    colour = "#f7b6d2"
+    colour = "#999999"
     observation = "view"
 
 
