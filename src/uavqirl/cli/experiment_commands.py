@@ -76,18 +76,30 @@ def reproduce_summary(summary: dict[str, Any]) -> str:
     if "tuning" in runs.columns and runs["tuning"].nunique() > 1:
         keys.insert(2, "tuning")
 
+    def median_text(values: Any) -> str:  # "—" where no run has the figure
+        median = float(pd.to_numeric(values, errors="coerce").astype(float).median())
+        return "—" if median != median else f"{median:.3f}"
+
     def median_of(g: Any, column: str) -> str:
         # null in the runs table is "never": +inf in the median, as in the report
         return episodes_median(never_as_inf(g[column])).text
 
+    # teams of three or more have no quality (no exact optimum): their return / lower bound
+    bounded = "return_over_lower_bound" in runs.columns \
+        and bool(runs["quality"].isna().any() and runs["return_over_lower_bound"].notna().any())
     rows = []
     for key, g in runs.groupby(keys, sort=True):
-        rows.append([*key, f"{g['quality'].median():.3f}", f"{g['reached'].mean() * 100:.0f} %",
-                     median_of(g, "greedy_episodes"), median_of(g, "behaviour_episodes"),
+        extra = [median_text(g["return_over_lower_bound"])] if bounded else []
+        rows.append([*key, median_text(g["quality"]), *extra,
+                     f"{g['reached'].mean() * 100:.0f} %",
+                     *(["—", "—"] if g["quality"].isna().all() else  # no quality: no θ
+                       [median_of(g, "greedy_episodes"), median_of(g, "behaviour_episodes")]),
                      f"{g['wall_s'].mean():.2f}"])
-    lines = text_table([*keys, "quality (median)", "arrive", "greedy q>=0.9 (episodes)",
-                        "behaviour >=0.9 R* (episodes)", "learn s/run"], rows,
-                       [False] * len(keys) + [True] * 5)
+    lines = text_table([*keys, "quality (median)",
+                        *(["return/lower bound (median)"] if bounded else []), "arrive",
+                        "greedy q>=0.9 (episodes)", "behaviour >=0.9 R* (episodes)",
+                        "learn s/run"], rows,
+                       [False] * len(keys) + [True] * (5 + bounded))
     lines += ["", f"{summary['runs']} runs ({summary['ran']} run now, {summary['skipped']} "
                   f"already done) in {summary['total_wall_s']:.1f} s",
               f"report: {summary['report_md']}", f"        {summary['report_html']}",
