@@ -171,8 +171,8 @@ def team_rows(repeats: int) -> None:
             figures.note("planner", "team_paper_env1_plan_s", t_plan, "s")
 
 
-TEAM_PRESETS = ("team-paper-env1", "team-city-16", "team3-paper-env1", "team4-paper-env1",
-                "team8-city")
+TEAM_PRESETS = ("team-paper-env1", "team-city-16", "team3-paper-env1", "team3-city-16",
+                "team4-paper-env1", "team4-city-16", "team8-city")
 """The team presets whose bounds and plan are timed (`team_interval_rows`)."""
 TEAM_TARGETS_S = {"team4-paper-env1": 10.0, "team8-city": 60.0}
 """The time each preset's bounds and plan must stay within on one core (docs/multi.md)."""
