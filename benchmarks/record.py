@@ -6,7 +6,8 @@
 learners' agent steps per second on one core, and the plain-Python oracle's), `team.py` (the
 team learners' joint steps per second), `planner.py` (the exact planners), `reproduce.py`
 (``uavqirl reproduce`` as a user runs it, quick and default, warm cache) and `tuner.py`
-(``uavqirl tune``'s Optuna overhead per trial). Each notes its figures
+(``uavqirl tune``'s Optuna overhead per trial), `deep_env.py` (the JAX environment against the
+Gymnasium one) and `deep_learners.py` (PPO and DQN, 20 seeds vmapped). Each notes its figures
 (`figures.note`); the record (``benchmarks/record.json``) holds them with the machine, the date
 and the commit they were measured on. ``--readme`` then rewrites the README's speed table from
 the record (`README_TABLE`; `tests/test_bench_record.py` fails when a figure in it is not the
@@ -39,8 +40,11 @@ RUNS: tuple[tuple[str, ...], ...] = (
     ("planner.py",),
     ("reproduce.py", "--skip-cold"),
     ("tuner.py",),
+    ("deep_env.py",),
+    ("deep_learners.py",),
 )
-"""The benchmarks the record runs, with their arguments."""
+"""The benchmarks the record runs, with their arguments (the last two need the ``deep``
+extra)."""
 
 README_TABLE: tuple[tuple[str, str, str, str], ...] = (
     ("QiRL (`qirl`), agent steps/s, one core", "throughput", "qirl_steps_per_s", "M"),
@@ -60,6 +64,16 @@ README_TABLE: tuple[tuple[str, str, str, str], ...] = (
      "2 formulations x 20 seeds x 2000 episodes)", "tuner", "optuna_share_of_training", "%"),
     ("the same, 5 seeds (the tune's default trial)", "tuner",
      "optuna_share_of_training_5_seeds", "%"),
+    ("JAX env (`uavqirl.deep`, `onehot`), 1024 vmapped, env steps/s, one core", "deep_env",
+     "jax_onehot_vmap1024_steps_per_s", "M"),
+    ("the same over one Gymnasium env (`UAVUplinkEnv`)", "deep_env",
+     "jax_onehot_over_gymnasium", "x"),
+    ("PPO (`ppo`), 20 seeds vmapped, env steps/s, one core", "deep_learners",
+     "ppo_20_seeds_steps_per_s", "k"),
+    ("the same over Stable-Baselines3's PPO (`benchmarks/sb3_record.json`)", "deep_learners",
+     "ppo_over_sb3", "x"),
+    ("DQN (`dqn`), 20 seeds vmapped, env steps/s, one core", "deep_learners",
+     "dqn_20_seeds_steps_per_s", "k"),
 )
 """The README's speed table: (what, benchmark, key, how it is written)."""
 
@@ -77,6 +91,10 @@ def formatted(value: float, style: str) -> str:
         return f"{value:.3g} s"
     if style == "%":
         return f"{100 * value:.2g} %"
+    if style == "k":
+        return f"{value / 1e3:.2g} k" if value < 1e4 else f"{value / 1e3:.0f} k"
+    if style == "x":
+        return f"{value:.2g} x" if value < 10 else f"{value:.0f} x"
     raise ValueError(f"no style {style!r}")
 
 
@@ -130,6 +148,12 @@ def main() -> None:
         record.setdefault("added", {})[args.add] = {"date": datetime.date.today().isoformat(),
                                                     "commit": _commit()}
         write_json(args.out, record)
+        missing = [f"{bench}.{key}" for _, bench, key, _ in README_TABLE
+                   if key not in record["figures"].get(bench, {})]
+        if missing:  # another benchmark's rows: the table waits for them
+            print(f"merged {args.add} into {args.out}; README.md's speed table not rewritten: "
+                  f"the record lacks {', '.join(missing)} (record.py --add their benchmark)")
+            return
         rewrite_readme(record, ROOT / "README.md")
         print(f"merged {args.add} into {args.out}; rewrote README.md's speed table")
         return

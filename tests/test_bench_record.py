@@ -51,6 +51,7 @@ def test_no_other_speed_figure_in_the_readme() -> None:
 
 @pytest.mark.parametrize(("value", "style", "text"), [
     (72.4e6, "M", "72 M"), (8.61e6, "M", "8.6 M"), (0.341e6, "M", "0.34 M"),
-    (0.2063, "s", "0.206 s"), (55.47, "s", "55.5 s"), (101.2, "s", "101 s")])
+    (0.2063, "s", "0.206 s"), (55.47, "s", "55.5 s"), (101.2, "s", "101 s"),
+    (84_012.0, "k", "84 k"), (7_412.0, "k", "7.4 k"), (424.4, "x", "424 x"), (3.71, "x", "3.7 x")])
 def test_figures_are_written_as_the_readme_says(value: float, style: str, text: str) -> None:
     assert record.formatted(value, style) == text
