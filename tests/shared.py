@@ -7,7 +7,9 @@ registry and the presets against them. Fixtures built on these live in ``tests/c
 from __future__ import annotations
 
 import gc
+import re
 import tracemalloc
+from typing import Any
 
 from uavqirl.model.scenarios.scenario import Scenario
 
@@ -69,3 +71,38 @@ def traced_peak(fn: object) -> int:
         return tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
+
+
+def team_grid(cells: tuple[int, int], steps: int, boundary: float, users: Any, starts: Any,
+              destinations: Any, buildings: Any = ()) -> Scenario:
+    """A small team's grid: 20 m cells, one cell per slot of 2 s, ``steps`` joint steps, one
+    UAV per start, its cells given as [ix, iy]; users at their positions (m), unit noise."""
+    def centre(c: Any) -> list[float]:
+        return [20.0 * c[0] + 10.0, 20.0 * c[1] + 10.0]
+
+    data: dict[str, Any] = {
+        "name": "small-team",
+        "area": {"x_m": [0.0, 20.0 * cells[0]], "y_m": [0.0, 20.0 * cells[1]],
+                 "cells": list(cells)},
+        "uav": {"altitude_m": 100.0, "speed_mps": 10.0, "slot_s": 2.0,
+                "max_flight_s": 2.0 * steps, "start_m": [centre(c) for c in starts],
+                "destination_m": [centre(c) for c in destinations]},
+        "channel": {"carrier_hz": 2e9, "bandwidth_hz": 20e6},
+        "rewards": {"boundary": boundary, "destination_factor": 2.0},
+        "users": [{"position_m": list(p), "power_w": 1.0, "noise_w": 1.0,
+                   "bandwidth_hz": 1e6} for p in users],
+    }
+    if buildings:
+        data["map"] = {"buildings": [list(b) for b in buildings]}
+    return Scenario.from_dict(data)
+
+
+def plan_cells(text: str) -> list[list[list[int]]]:
+    """Each UAV's cells as the readable team plan lists them (the rows under ``UAV j: ...``)."""
+    paths: list[list[list[int]]] = []
+    for line in text.splitlines():
+        if line.startswith("UAV "):
+            paths.append([])
+        elif paths and line.startswith("  "):
+            paths[-1] += [[int(a), int(b)] for a, b in re.findall(r"\[(\d+), (\d+)\]", line)]
+    return paths

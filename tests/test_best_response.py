@@ -8,6 +8,7 @@ import numba
 import numpy as np
 import pytest
 
+from tests.shared import team_grid
 from uavqirl.model.planners.best_response import (
     TeamResponsePlan,
     plan_team_best_response,
@@ -24,27 +25,6 @@ from uavqirl.model.teams.team import (
     team_step_nb,
 )
 from uavqirl.multi import parallel_env
-
-
-def small(steps: int, users: Any, starts: Any, destinations: Any, cells: tuple[int, int],
-          boundary: float = 0.0, buildings: Any = ()) -> Scenario:
-    """A grid of 20 m cells, T = 2 s: ``steps`` joint steps; one UAV per start."""
-    data: dict[str, Any] = {
-        "name": "small",
-        "area": {"x_m": [0.0, 20.0 * cells[0]], "y_m": [0.0, 20.0 * cells[1]],
-                 "cells": list(cells)},
-        "uav": {"altitude_m": 100.0, "speed_mps": 10.0, "slot_s": 2.0,
-                "max_flight_s": 2.0 * steps,
-                "start_m": [[20.0 * x + 10, 20.0 * y + 10] for x, y in starts],
-                "destination_m": [[20.0 * x + 10, 20.0 * y + 10] for x, y in destinations]},
-        "channel": {"carrier_hz": 2e9, "bandwidth_hz": 20e6},
-        "rewards": {"boundary": boundary, "destination_factor": 2.0},
-        "users": [{"position_m": list(p), "power_w": 1.0, "noise_w": 1.0,
-                   "bandwidth_hz": 1e6} for p in users],
-    }
-    if buildings:
-        data["map"] = {"buildings": [list(b) for b in buildings]}
-    return Scenario.from_dict(data)
 
 
 def env_replay(sc: Scenario, formulation: str, plan: TeamResponsePlan
@@ -140,7 +120,7 @@ THREE = [  # 3 x 3 grids of three UAVs: (steps, users, starts, destinations, bou
 def test_three_uavs_at_most_brute_force_and_a_real_flight(
         formulation: str, steps: int, users: Any, starts: Any, destinations: Any,
         boundary: float, buildings: Any) -> None:
-    sc = small(steps, users, starts, destinations, (3, 3), boundary, buildings)
+    sc = team_grid((3, 3), steps, boundary, users, starts, destinations, buildings)
     plan = plan_team_best_response(sc, formulation)
     best = brute_force(sc, formulation)
     assert plan.value <= best + 1e-12 * abs(best) + 1e-15
@@ -164,7 +144,7 @@ def random_two(seed: int) -> Scenario:
     users = [(float(rng.uniform(0, 20 * cells[0])), float(rng.uniform(0, 60)))
              for _ in range(1 + int(rng.integers(2)))]
     boundary = float(rng.choice([0.0, -0.02, 0.03]))
-    return small(steps, users, starts, destinations, cells, boundary)
+    return team_grid(cells, steps, boundary, users, starts, destinations)
 
 
 @pytest.mark.parametrize("formulation", ["paper", "arrive"])
@@ -200,7 +180,8 @@ def test_three_and_four_uav_presets_fly_home_for_real(name: str) -> None:
 
 
 def test_the_loop_ends_at_a_fixed_point_and_is_reproducible() -> None:
-    sc = small(4, [(30, 30)], [(0, 0), (2, 2), (0, 2)], [(2, 0), (0, 1), (0, 0)], (3, 3), 0.0)
+    sc = team_grid((3, 3), 4, 0.0, [(30, 30)], [(0, 0), (2, 2), (0, 2)],
+                   [(2, 0), (0, 1), (0, 0)])
     first = plan_team_best_response(sc, "paper", orders=3, seed=5)
     again = plan_team_best_response(sc, "paper", orders=3, seed=5)
     assert (first.value, first.actions, first.trajectories, first.start) == (
@@ -220,7 +201,7 @@ def test_the_loop_ends_at_a_fixed_point_and_is_reproducible() -> None:
 
 
 def test_a_given_start_is_improved_and_the_team_model_may_be_given() -> None:
-    sc = small(6, [(30, 30), (55, 5)], [(0, 0), (2, 2)], [(2, 0), (0, 2)], (3, 3), -0.01)
+    sc = team_grid((3, 3), 6, -0.01, [(30, 30), (55, 5)], [(0, 0), (2, 2)], [(2, 0), (0, 2)])
     team = build_team_model(sc, "arrive")
     bumping = [[1] * 6, [0] * 6]  # UAV 0 rebounds at the edge, UAV 1 too: both fail
     plan = plan_team_best_response(team, orders=0, starts=[bumping])
@@ -232,7 +213,7 @@ def test_a_given_start_is_improved_and_the_team_model_may_be_given() -> None:
 
 
 def test_bad_arguments_are_refused() -> None:
-    sc = small(4, [(30, 30)], [(0, 0), (2, 2)], [(2, 0), (0, 2)], (3, 3))
+    sc = team_grid((3, 3), 4, 0.0, [(30, 30)], [(0, 0), (2, 2)], [(2, 0), (0, 2)])
     team = build_team_model(sc, "paper")
     with pytest.raises(ValueError, match="orders"):
         plan_team_best_response(sc, orders=-1)

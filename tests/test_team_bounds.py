@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tests.shared import team_grid
 from uavqirl.model.planners.planning import plan
 from uavqirl.model.planners.team_bounds import (
     TeamBounds,
@@ -17,31 +18,7 @@ from uavqirl.model.planners.team_bounds import (
     team_upper_bound,
 )
 from uavqirl.model.planners.team_planning import plan_team
-from uavqirl.model.scenarios.scenario import Scenario
 from uavqirl.model.teams.team import FLYING, TeamModel, build_team_model, new_buffers, team_step
-
-
-def grid(cells: tuple[int, int], steps: int, boundary: float, users: Any, starts: Any,
-         destinations: Any, buildings: Any = ()) -> Scenario:
-    """A grid of 20 m cells, one cell per slot of 2 s, ``steps`` steps, cells given as [ix, iy]."""
-    def centre(c: Any) -> list[float]:
-        return [20.0 * c[0] + 10.0, 20.0 * c[1] + 10.0]
-
-    data: dict[str, Any] = {
-        "name": "small-team",
-        "area": {"x_m": [0.0, 20.0 * cells[0]], "y_m": [0.0, 20.0 * cells[1]],
-                 "cells": list(cells)},
-        "uav": {"altitude_m": 100.0, "speed_mps": 10.0, "slot_s": 2.0,
-                "max_flight_s": 2.0 * steps, "start_m": [centre(c) for c in starts],
-                "destination_m": [centre(c) for c in destinations]},
-        "channel": {"carrier_hz": 2e9, "bandwidth_hz": 20e6},
-        "rewards": {"boundary": boundary, "destination_factor": 2.0},
-        "users": [{"position_m": list(p), "power_w": 1.0, "noise_w": 1.0,
-                   "bandwidth_hz": 1e6} for p in users],
-    }
-    if buildings:
-        data["map"] = {"buildings": [list(b) for b in buildings]}
-    return Scenario.from_dict(data)
 
 
 def brute_force(team: TeamModel) -> float:
@@ -96,7 +73,7 @@ def test_at_or_above_the_exact_two_uav_optimum_on_random_small_cases(formulation
              for _ in range(int(rng.integers(1, 4)))]
     steps = int(rng.integers(6, 11))
     boundary = float(rng.choice([0.0, -0.01, 0.02]))
-    sc = grid(cells, steps, boundary, users, flat[:2], flat[2:])
+    sc = team_grid(cells, steps, boundary, users, flat[:2], flat[2:])
     exact = plan_team(sc, "return", formulation).value
     b = team_upper_bound(sc, formulation, steps=40)
     check_bounds(b, exact)
@@ -105,7 +82,7 @@ def test_at_or_above_the_exact_two_uav_optimum_on_random_small_cases(formulation
 
 
 def test_at_or_above_the_two_uav_optimum_on_a_map_with_a_street_to_share() -> None:
-    sc = grid((3, 2), 5, -0.01, [(30, 30), (55, 5)], [(0, 0), (2, 1)], [(2, 0), (0, 1)],
+    sc = team_grid((3, 2), 5, -0.01, [(30, 30), (55, 5)], [(0, 0), (2, 1)], [(2, 0), (0, 1)],
               buildings=[(1, 1)])
     for formulation in ("paper", "arrive"):
         check_bounds(team_upper_bound(sc, formulation, steps=40),
@@ -127,7 +104,7 @@ CORNERS = [(0, 0), (2, 2), (0, 2)]
 def test_at_or_above_brute_force_on_tiny_three_uav_cases(formulation: str, steps: int,
                                                          boundary: float, users: Any,
                                                          starts: Any) -> None:
-    sc = grid((3, 3), steps, boundary, users, starts, [(2, 0), (0, 1), (2, 2)])
+    sc = team_grid((3, 3), steps, boundary, users, starts, [(2, 0), (0, 1), (2, 2)])
     team = build_team_model(sc, formulation)
     optimum = brute_force(team)
     b = team_upper_bound(team, steps=60)
@@ -138,7 +115,7 @@ def test_at_or_above_brute_force_on_tiny_three_uav_cases(formulation: str, steps
 def test_the_brute_force_sees_collisions() -> None:
     """Two UAVs that must pass each other in a one-cell corridor: the brute force (and the
     exact planner) earn less than the relaxed bound, so the check above can fail."""
-    sc = grid((3, 1), 3, -1.0, [(30, 10)], [(0, 0), (2, 0)], [(2, 0), (0, 0)])
+    sc = team_grid((3, 1), 3, -1.0, [(30, 10)], [(0, 0), (2, 0)], [(2, 0), (0, 0)])
     team = build_team_model(sc, "paper")
     optimum = brute_force(team)
     assert optimum == pytest.approx(plan_team(sc, "return", "paper").value, rel=1e-12)
@@ -147,7 +124,7 @@ def test_the_brute_force_sees_collisions() -> None:
 
 
 def test_lambda_zero_is_the_per_uav_bound_and_the_subgradient_is_one() -> None:
-    sc = grid((4, 4), 8, -0.01, [(30, 30), (70, 10)], [(0, 0), (3, 3)], [(3, 0), (0, 3)])
+    sc = team_grid((4, 4), 8, -0.01, [(30, 30), (70, 10)], [(0, 0), (3, 3)], [(3, 0), (0, 3)])
     relaxed = relaxed_team(sc, "paper")
     ub0, grad0, values = relaxed.evaluate(np.zeros(2))
     b = team_upper_bound(sc, "paper", steps=20)
@@ -173,7 +150,7 @@ def test_lambda_zero_is_the_per_uav_bound_and_the_subgradient_is_one() -> None:
 
 def test_the_per_user_bound_is_the_lagrangian_at_its_caps() -> None:
     """With lambda per user and step at the per-user bound's rates, UB is at most that bound."""
-    sc = grid((4, 4), 8, 0.0, [(30, 30), (70, 10)], [(0, 0), (3, 3)], [(3, 0), (0, 3)])
+    sc = team_grid((4, 4), 8, 0.0, [(30, 30), (70, 10)], [(0, 0), (3, 3)], [(3, 0), (0, 3)])
     for formulation in ("paper", "arrive"):
         relaxed = relaxed_team(sc, formulation)
         caps = serving_caps(relaxed.team)
@@ -209,7 +186,7 @@ def test_tables_over_the_memory_limit_are_refused(monkeypatch: pytest.MonkeyPatc
     from uavqirl.model import limits
     from uavqirl.model.planners.team_bounds import bounds_bytes
 
-    sc = grid((4, 4), 8, 0.0, [(30, 30)], [(0, 0), (3, 3)], [(3, 0), (0, 3)])
+    sc = team_grid((4, 4), 8, 0.0, [(30, 30)], [(0, 0), (3, 3)], [(3, 0), (0, 3)])
     assert bounds_bytes(16, 8, 1) < 10_000
     team = build_team_model(sc, "paper")  # built first: its own check passes
     monkeypatch.setenv(limits.MEMORY_LIMIT_ENV, "1KB")

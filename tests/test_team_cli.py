@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.shared import plan_cells
 from tests.test_team_runs import TEAM_TOML
 from uavqirl.cli import app as cli
 from uavqirl.cli.output import TEXT_WIDTH, throughput_text
@@ -89,16 +90,6 @@ def test_a_team_train_numbers_users_from_0(team_file: Path,
         assert f"served {counts[0]} steps by UAV 0, {counts[1]} steps by UAV 1" in row
 
 
-def _plan_cells(text: str) -> list[list[list[int]]]:
-    """Each UAV's cells as the readable plan lists them (the rows under ``UAV j: ...``)."""
-    paths: list[list[list[int]]] = []
-    for line in text.splitlines():
-        if line.startswith("UAV "):
-            paths.append([])
-        elif paths and line.startswith("  "):
-            paths[-1] += [[int(a), int(b)] for a, b in re.findall(r"\[(\d+), (\d+)\]", line)]
-    return paths
-
 
 def test_a_team_plan_is_readable_within_the_text_width(
         team_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -109,7 +100,7 @@ def test_a_team_plan_is_readable_within_the_text_width(
     code, js, _ = run(capsys, "plan", str(team_file), "--objective", "return", "--json",
                       "--no-progress")
     doc = json.loads(js)
-    assert _plan_cells(out) == doc["trajectories"]
+    assert plan_cells(out) == doc["trajectories"]
     assert f"UAV 0: {len(doc['trajectories'][0]) - 1} steps" in out
 
 

@@ -16,6 +16,7 @@ import pytest
 
 import uavqirl
 from tests.cli_errors import assert_one_error_line
+from tests.shared import plan_cells
 from tests.test_best_response import env_replay
 from tests.test_team_runs import TEAM_TOML
 from uavqirl.cli import app as cli
@@ -91,23 +92,13 @@ def test_the_three_uav_json_and_text_agree(files: dict[str, Path],
                          "--no-progress")
     assert (code, err) == (0, "")
     assert max(len(line) for line in out.splitlines()) <= TEXT_WIDTH, out
-    assert _plan_cells(out) == doc["trajectories"]
+    assert plan_cells(out) == doc["trajectories"]
     fields = dict(re.findall(r"^(lower bound|upper bound|gap|exact) +(\S+)", out, re.M))
     assert float(fields["lower bound"]) == pytest.approx(doc["lower_bound"], rel=1e-6)
     assert float(fields["upper bound"]) == pytest.approx(doc["upper_bound"], rel=1e-6)
     assert float(fields["gap"]) == pytest.approx(100 * doc["gap"], rel=1e-2, abs=1e-9)
     assert fields["exact"] == "no"
 
-
-def _plan_cells(text: str) -> list[list[list[int]]]:
-    """Each UAV's cells as the readable plan lists them (the rows under ``UAV j: ...``)."""
-    paths: list[list[list[int]]] = []
-    for line in text.splitlines():
-        if line.startswith("UAV "):
-            paths.append([])
-        elif paths and line.startswith("  "):
-            paths[-1] += [[int(a), int(b)] for a, b in re.findall(r"\[(\d+), (\d+)\]", line)]
-    return paths
 
 
 def test_two_uavs_keep_the_exact_plan_and_gain_the_bounds(
