@@ -72,6 +72,18 @@ STAY = 4
 """The relaxed MDP's fifth action: stay in the cell (a collision rebound)."""
 
 
+@numba.njit(cache=True, inline="always")
+def _outcome(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, j: int, c: int,
+             a: int) -> tuple[int, bool, bool]:
+    """UAV j's action ``a`` in cell ``c`` of the relaxed MDP: (new cell, rebound, arrival).
+
+    `STAY` keeps the cell as a rebound does; a move is the team MDP's own.
+    """
+    if a == STAY:
+        return c, True, False
+    return next_cell[j, c, a], bumped[j, c, a], arrives[j, c, a]
+
+
 @numba.njit(cache=True)
 def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, distance: IntArray,
                 starts: IntArray, free: BoolArray, gain: FloatArray, rates: FloatArray,
@@ -107,14 +119,7 @@ def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, dist
                 best = -np.inf
                 best_a = 0
                 for a in range(n_actions):
-                    if a == STAY:
-                        nc = c
-                        bump = True
-                        arrive = False
-                    else:
-                        nc = next_cell[j, c, a]
-                        bump = bumped[j, c, a]
-                        arrive = arrives[j, c, a]
+                    nc, bump, arrive = _outcome(next_cell, bumped, arrives, j, c, a)
                     if arrive:
                         q = bonus
                     elif formulation == 1 and left < distance[j, nc]:
@@ -133,15 +138,7 @@ def _relaxed_dp(next_cell: IntArray, bumped: BoolArray, arrives: BoolArray, dist
         c = starts[j]
         for k in range(max_steps, 0, -1):
             left = k - 1
-            a = choice[k, c]
-            if a == STAY:
-                nc = c
-                bump = True
-                arrive = False
-            else:
-                nc = next_cell[j, c, a]
-                bump = bumped[j, c, a]
-                arrive = arrives[j, c, a]
+            nc, bump, arrive = _outcome(next_cell, bumped, arrives, j, c, choice[k, c])
             if arrive or (formulation == 1 and left < distance[j, nc]):
                 break
             if not bump:

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from uavqirl.agents import is_deep
+from uavqirl.model import objectives
 from uavqirl.model.scenarios.scenario import Scenario
 
 __all__ = ["COST_COLUMNS", "cost_table"]
@@ -63,11 +64,10 @@ def cost_table(runs: pd.DataFrame, episodes: pd.DataFrame, checkpoints: pd.DataF
     for _, run in runs.iterrows():
         key = tuple(run[k] for k in keys)
         mine = cps.get(key)
-        first = math.inf
-        if mine is not None:
-            hit = mine[mine["quality"].astype(float) >= threshold]
-            if len(hit):
-                first = float(hit["episode"].iloc[0])
+        hit = None if mine is None else objectives.greedy_episodes(
+            mine["episode"].to_numpy(np.int64), mine["quality"].astype(float).to_numpy(),
+            threshold)
+        first = math.inf if hit is None else float(hit)
         deep = is_deep(str(run["algorithm"]))
         budget = int(run["episodes"])
         if deep:
