@@ -48,8 +48,10 @@ def measure(trials: int, seeds: int) -> tuple[float, float, float, float, int, i
             done = sorted((t for t in study.get_trials(deepcopy=False) if trial_result(t)),
                           key=lambda t: t.datetime_start)
     results = [trial_result(t) for t in done]
+    # the trial's time outside its runs, plus the Optuna calls made among them (the reports and
+    # the pruner: inside the runs' wall time)
     inside = [(t.datetime_complete - t.datetime_start).total_seconds() - r["wall_s"]
-              + r["optuna_s"] for t, r in zip(done, results, strict=True)]
+              + r["optuna_in_runs_s"] for t, r in zip(done, results, strict=True)]
     between = [(b.datetime_start - a.datetime_complete).total_seconds()
                for a, b in itertools.pairwise(done)]
     n = len(done)

@@ -1,22 +1,29 @@
-"""The world-tuned sets: `uavqirl tune` for the city maps and for the realistic radios.
+"""The world-tuned sets: `uavqirl tune` for the city maps and for the realistic radios; PPO
+tuned under `arrive` (the deep suite's open question).
 
 Never on the presets (they are the test set, held back): the city set is tuned on maps the
 generator draws with other seeds (`uavqirl map generate`), the realistic set on random layouts
 under the realistic presets' radios. Both with the same budget for every learner (QiRL, the
 epsilon-greedy and the Boltzmann Q-learners; QiRL-Grover shares QiRL's set), at the episode
 budget the suite runs (city: 20000 episodes, checkpoints every 100; realistic: 2000, every
-10), then held back on the suite's presets and on seeds the search never used.
+10), then held back on the suite's presets and on seeds the search never used. The deep study
+tunes PPO alone under `arrive` on random layouts of the paper's radio, at the deep suite's 300
+episodes, held back on paper-env1 and paper-env2 (its question: does PPO, which at its defaults
+loiters and fails every `arrive` mission there, arrive when tuned?); deep-city the same on the
+city tuning's first generated street grid, held back on city-manhattan-32.
 
 Usage (each step resumes from its Optuna store; nice it, it keeps two cores busy)::
 
     .venv/bin/python benchmarks/tuning_studies.py worlds          # write the scenario files
     nice -n 10 .venv/bin/python benchmarks/tuning_studies.py city
     nice -n 10 .venv/bin/python benchmarks/tuning_studies.py realistic
+    nice -n 10 .venv/bin/python benchmarks/tuning_studies.py deep          # not shipped
+    nice -n 10 .venv/bin/python benchmarks/tuning_studies.py deep-city     # not shipped
     .venv/bin/python benchmarks/tuning_studies.py ship             # copy the sets into the package
 
-The scenario files go to ``benchmarks/tuning_worlds/{city,realistic}/``, the studies to
-``benchmarks/tuning_studies/{city,realistic}.db``, the sets to ``benchmarks/tuning_studies/
-{city,realistic}.toml`` and the reports to ``benchmarks/tuning_studies/{city,realistic}/``.
+The scenario files go to ``benchmarks/tuning_worlds/{city,realistic,deep}/`` (deep-city reads
+the city ones), each study's store to ``benchmarks/tuning_studies/STUDY.db``, its set to
+``STUDY.toml`` and its report to ``STUDY/`` beside it.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 from uavqirl.experiments.sweeps.sweepfile import random_layouts
 from uavqirl.model.scenarios.map_keys import map_table
@@ -46,18 +54,31 @@ CITY_USERS_SEED = 31
 REALISTIC_BASES = ("paper-env1-thermal", "urban-env1", "urban-env1-rayleigh", "uma-av-env1")
 REALISTIC_LAYOUTS = 2
 REALISTIC_SEED = 41
+DEEP_BASES = ("paper-env1", "paper-env2")
+DEEP_SEED = 51
 
-STUDIES = {
+STUDIES: dict[str, dict[str, Any]] = {
     "city": {"episodes": 20000, "checkpoint_every": 100, "trials": 60, "seeds": 4, "groups": 10,
              "holdout": ("city-manhattan-32", "city-mixed-50")},
     "realistic": {"episodes": 2000, "checkpoint_every": 10, "trials": 60, "seeds": 4,
                   "groups": 10,
                   "holdout": ("paper-env1-thermal", "paper-env2-thermal", "urban-env1",
                               "urban-env1-rayleigh", "uma-av-env1")},
+    "deep": {"episodes": 300, "checkpoint_every": 10, "trials": 24, "seeds": 4, "groups": 5,
+             "holdout": DEEP_BASES, "learners": ("ppo",), "formulations": ("arrive",)},
+    "deep-city": {"episodes": 300, "checkpoint_every": 10, "trials": 20, "seeds": 4,
+                  "groups": 5, "holdout": ("city-manhattan-32",), "learners": ("ppo",),
+                  "formulations": ("arrive",), "worlds": "city",
+                  "match": "city-manhattan-32-map101"},
 }
 """The budgets: the same for every learner (``--trials`` x scenarios x formulations x seeds x
 episodes), the suite's episodes and checkpoint interval; held back on the suite's presets
 (the realistic suite's sampled-fading presets have the expected ones' fields and optima)."""
+
+
+SHIPPED = ("city", "realistic")
+"""The studies whose sets ship in the package (``--hyperparameters city``); the deep study's
+set is a finding (docs/deep.md), kept beside its store."""
 
 
 def city_worlds() -> list[Scenario]:
@@ -76,17 +97,20 @@ def city_worlds() -> list[Scenario]:
     return out
 
 
-def realistic_worlds() -> list[Scenario]:
-    """Random layouts (the preset's number of users) under each realistic radio."""
+def layout_worlds(bases: tuple[str, ...], layouts: int, seed: int) -> list[Scenario]:
+    """``layouts`` random layouts (the preset's number of users) under each base's radio."""
     out = []
-    for base in REALISTIC_BASES:
+    for base in bases:
         sc = Scenario.load(base)
-        out.extend(random_layouts(sc, REALISTIC_LAYOUTS, len(sc.users), REALISTIC_SEED))
+        out.extend(random_layouts(sc, layouts, len(sc.users), seed))
     return out
 
 
 def write_worlds() -> None:
-    for name, worlds in (("city", city_worlds()), ("realistic", realistic_worlds())):
+    for name, worlds in (
+            ("city", city_worlds()),
+            ("realistic", layout_worlds(REALISTIC_BASES, REALISTIC_LAYOUTS, REALISTIC_SEED)),
+            ("deep", layout_worlds(DEEP_BASES, 1, DEEP_SEED))):
         folder = WORLDS / name
         folder.mkdir(parents=True, exist_ok=True)
         for sc in worlds:
@@ -97,12 +121,14 @@ def write_worlds() -> None:
 
 def run_study(name: str, workers: int, extra: list[str]) -> int:
     spec = STUDIES[name]
-    files = sorted(str(p) for p in (WORLDS / name).glob("*.toml"))
+    files = sorted(str(p) for p in (WORLDS / spec.get("worlds", name)).glob(
+        f"{spec.get('match', '')}*.toml"))
     if not files:
         raise SystemExit(f"no scenario files in {WORLDS / name}: run 'worlds' first")
     OUT.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, "-m", "uavqirl", "tune", *files,
-               *(a for learner in LEARNERS for a in ("--algorithm", learner)),
+               *(a for learner in spec.get("learners", LEARNERS) for a in ("--algorithm", learner)),
+               *(a for f in spec.get("formulations", ()) for a in ("--formulation", f)),
                "--trials", str(spec["trials"]), "--episodes", str(spec["episodes"]),
                "--seeds", str(spec["seeds"]), "--checkpoint-every", str(spec["checkpoint_every"]),
                "--groups", str(spec["groups"]),
@@ -120,7 +146,7 @@ def repo_relative(text: str) -> str:
 
 
 def ship() -> None:
-    """The finished studies' sets into the package (paths made relative), reports tidied."""
+    """The finished studies' files with paths made relative; the shipped sets into the package."""
     SETS.mkdir(parents=True, exist_ok=True)
     for name in STUDIES:
         src = OUT / f"{name}.toml"
@@ -128,17 +154,18 @@ def ship() -> None:
             continue
         text = repo_relative(src.read_text(encoding="utf-8"))
         src.write_text(text, encoding="utf-8")
-        (SETS / f"{name}.toml").write_text(text, encoding="utf-8")
+        if name in SHIPPED:
+            (SETS / f"{name}.toml").write_text(text, encoding="utf-8")
+            print(f"{src} -> {SETS / f'{name}.toml'}")
         report = OUT / name / "report.md"
         if report.exists():
             report.write_text(repo_relative(report.read_text(encoding="utf-8")),
                               encoding="utf-8")
-        print(f"{src} -> {SETS / f'{name}.toml'}")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("step", choices=("worlds", "city", "realistic", "ship"))
+    parser.add_argument("step", choices=("worlds", *STUDIES, "ship"))
     parser.add_argument("--workers", type=int, default=2)
     args, extra = parser.parse_known_args(argv)
     if args.step == "worlds":

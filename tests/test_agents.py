@@ -781,3 +781,46 @@ def test_boltzmann_softmax_is_stable() -> None:
     picks = {boltzmann_select(QTables(np.zeros((1, 4)), visits), np.zeros(8), 1.0, 0, gen)
              for _ in range(200)}
     assert picks == {0, 1, 2, 3}
+
+
+@pytest.mark.parametrize("name", [n for n in ALGORITHMS if not is_deep(n)])
+def test_a_thread_runs_beside_a_training_kernel(name: str, env1: Scenario) -> None:
+    """The kernels release the GIL: another thread keeps running while one trains.
+
+    The thread notes the longest gap between two of its loop's turns while the kernel runs; a
+    kernel holding the GIL would stop it for the whole call.
+    """
+    import threading
+    import time
+
+    agent = get_algorithm(name)(build_model(env1), None, np.random.default_rng(0))
+    agent.learn(1)  # compiled before the timing
+    state = {"gap": 0.0, "turns": 0}
+    running, stop = threading.Event(), threading.Event()
+
+    def watch() -> None:
+        last = time.perf_counter()
+        while not stop.is_set():
+            now = time.perf_counter()
+            if running.is_set():
+                state["gap"] = max(state["gap"], now - last)
+                state["turns"] += 1
+            last = now
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    episodes = 200
+    while True:  # long enough that a held GIL would show as a gap of most of the call
+        running.set()
+        start = time.perf_counter()
+        agent.learn(episodes)
+        took = time.perf_counter() - start
+        running.clear()
+        if took > 0.3:
+            break
+        episodes *= 4
+        state.update(gap=0.0, turns=0)
+    stop.set()
+    thread.join()
+    assert state["turns"] > 0
+    assert state["gap"] < took / 2, (state, took)

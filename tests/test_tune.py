@@ -7,6 +7,7 @@ from __future__ import annotations
 import collections
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,7 +19,7 @@ import optuna
 import pytest
 
 from tests.cli_errors import assert_one_error_line
-from uavqirl.agents import get_algorithm
+from uavqirl.agents import ALGORITHMS, get_algorithm
 from uavqirl.agents.training import train
 from uavqirl.cli.app import main
 from uavqirl.studies.tuning.engine import TuneConfig, TuneError, base_params, trial_searched
@@ -59,13 +60,13 @@ def _finished(trials: list[optuna.trial.FrozenTrial]) -> list[optuna.trial.Froze
 
 
 # --- the search space: one definition, the hyperparameter table ------------------------------
-@pytest.mark.parametrize("algorithm", ["qirl", "qirl-grover", "qlearning-egreedy",
-                                       "qlearning-boltzmann"])
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
 def test_the_search_space_is_the_hyperparameter_table(algorithm: str) -> None:
     specs = {h.name: h for h in get_algorithm(algorithm).hyperparameters}
     space = search_space(algorithm, 2000)
     assert set(space) == {n for n, h in specs.items() if h.search is not None}
-    assert {"alpha", "gamma"} <= set(space)
+    assert "gamma" in space
+    assert "alpha" in space or "learning_rate" in space
     for name, d in space.items():
         s = specs[name].search
         assert s is not None
@@ -79,7 +80,25 @@ def test_the_search_space_is_the_hyperparameter_table(algorithm: str) -> None:
     assert 1.0 in space["gamma"].values  # the paper's gamma is reachable
 
 
-@pytest.mark.parametrize("algorithm", ["qirl", "qlearning-egreedy", "qlearning-boltzmann"])
+def test_the_documented_table_names_what_each_learner_searches_and_keeps() -> None:
+    """docs/tuning.md's table of the search spaces: each row's names are the learner's own."""
+    text = (REPO / "docs" / "tuning.md").read_text(encoding="utf-8")
+    rows = [line.split(" | ") for line in text.splitlines()
+            if line.startswith("| `") and line.count(" | ") == 2]
+    seen = set()
+    for learner, searched, kept in rows:
+        names = re.findall(r"`([a-z-]+)`", learner)
+        searched_names = {item.split()[0] for item in searched.split("; ")}
+        kept_names = set(kept.strip(" |").split(", "))
+        for name in names:
+            hps = get_algorithm(name).hyperparameters
+            assert searched_names == {h.name for h in hps if h.search is not None}, name
+            assert kept_names == {h.name for h in hps if h.search is None}, name
+            seen.add(name)
+    assert seen == set(ALGORITHMS)
+
+
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
 def test_the_defaults_are_a_point_of_the_space_and_round_trip(algorithm: str) -> None:
     space = search_space(algorithm, 2000)
     defaults = base_params(algorithm, 2000)
@@ -176,6 +195,35 @@ def test_a_pruned_trial_stops_at_a_group_in_every_run() -> None:
     assert [e for e, _ in out.intermediate] == [20]
 
 
+@pytest.mark.slow
+def test_a_deep_learner_is_tuned_and_its_trials_are_train_manys_runs(tmp_path: Path) -> None:
+    """A deep study: trials run whole (no pruner), each its setting's runs as train gives them."""
+    pytest.importorskip("jax", reason="the deep extra is not installed")
+    from uavqirl.agents.hyperparameter_sets import load_set
+    from uavqirl.agents.training import train_many
+
+    config = _config(tmp_path, algorithms=("ppo",), trials=2, episodes=20, rungs=2)
+    lines: list[str] = []
+    summary = tune(config, lines.append)
+    assert any("ppo: each setting's seeds train in one compiled call" in line for line in lines)
+    trials = _trials(config.storage_url, "set/ppo")
+    assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE] * 2
+    assert summary["learners"]["ppo"]["pruner"] == "none"
+    space = search_space("ppo", 20)
+    for t in trials:
+        searched = trial_searched(t)
+        assert set(searched) == set(space)
+        assert all(space[k].contains(v) for k, v in searched.items())
+        params = {**base_params("ppo", 20), **searched}
+        alone = [run_score("paper-env1", "paper", s, r.checkpoints) for s, (r, _cells) in
+                 zip((0, 1), train_many("paper-env1", "ppo", 20, [0, 1], params, "paper", 10,
+                                        greedy_trajectory=False), strict=True)]
+        assert t.value == objective(alone)
+        assert t.user_attrs["result"]["episodes_played"] == 2 * 20
+    s = load_set(str(tmp_path / "set.toml"))
+    assert s.overrides("ppo", 20) == summary["learners"]["ppo"]["best"]["hyperparameters"]
+
+
 # --- the objective, the tie rule and the held-back rule on synthetic data --------------------
 def _scores(qualities: dict[tuple[str, str], list[float]], first_seed: int = 0
             ) -> list[RunScore]:
@@ -231,7 +279,7 @@ def test_equal_budgets_and_the_set_file(tmp_path: Path) -> None:
                      report=str(tmp_path / "report"))
     lines: list[str] = []
     summary = tune(config, lines.append)
-    assert any("budget per learner (equal): 4 trials x 1 scenarios x 1 formulations x 2 seeds "
+    assert any("budget per learner (equal): 4 trials x 1 scenario x 1 formulation x 2 seeds "
                "x 60 episodes" in line for line in lines)
     url = config.storage_url
     assert url == "sqlite:///" + str((tmp_path / "set.db").resolve())
@@ -426,3 +474,23 @@ def test_a_timeout_before_any_trial_still_finishes_one_per_learner(tmp_path: Pat
         assert summary["learners"][a]["best"]["trial"] == 0  # the defaults' queued trial
         assert any(f"{a}: 1 of 5 trials finished (stopped by --timeout)" in x for x in lines)
     assert set(load_set(config.out).values) == set(config.algorithms)
+
+
+def test_the_progress_bar_into_a_log_redraws_only_when_a_count_changes(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from uavqirl.studies.tuning.engine import Progress
+
+    counts = {"complete": 0, "pruned": 0, "failed": 0, "running": 1, "waiting": 0,
+              "surplus": 0, "best": None}
+    bar = Progress("qirl", 4, enabled=True)  # stderr is captured: not a terminal
+    for _ in range(50):
+        bar.update(None, counts)  # type: ignore[arg-type]  (the counts are given)
+    quiet = capsys.readouterr().err.count("trials |")
+    bar.update(None, counts | {"complete": 1, "best": 0.5})  # type: ignore[arg-type]
+    bar.update(None, counts | {"complete": 1, "best": 0.5})  # type: ignore[arg-type]
+    changed = capsys.readouterr().err
+    bar.close()
+    assert quiet <= 2  # tqdm's own first draw, and the first update's
+    assert changed.count("trials |") == 1
+    assert "1/4 trials" in changed
+    assert "best 0.500" in changed

@@ -266,3 +266,15 @@ def test_optunas_warning_of_equal_importances_is_stated_not_raised(tmp_path: Pat
     text = (tmp_path / REPORT_NAME).read_text(encoding="utf-8")
     assert "Optuna warned: " in text
     assert "importances will be equal" in text
+
+
+def test_a_learner_tuned_without_the_pruner_is_named_with_its_own() -> None:
+    from uavqirl.studies.tuning.report import other_pruners
+
+    median = "median (after 10 finished trials, from episode 150 of 300)"
+    summary = {"pruner": median, "learners": {"qirl": {"pruner": median},
+                                              "ppo": {"pruner": "none"}}}
+    assert other_pruners(summary) == (" (PPO: none: a deep learner's trial trains each setting in "
+                                  "one compiled call)")
+    del summary["learners"]["ppo"]  # type: ignore[attr-defined]
+    assert other_pruners(summary) == ""

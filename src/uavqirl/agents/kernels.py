@@ -29,19 +29,17 @@ writes its greedy table, e.g.::
                           every, checkpoints, greedy, cells, trace, trace_rewards, my_begin,
                           my_select, my_update, copy_first_table)
 
-(`compiled_kernel` is ``numba.njit(cache=True)`` without Numba's reference-counting runtime.
-`train_loop`, `episode_loop` and the functions passed to them are ``inline="always"``: they are
-compiled into the thin kernel, so nothing is called indirectly and nothing is reference-counted
-per step; the thin wrapper is also what makes Numba's on-disk cache work, since a cached
-function may not take functions as arguments but may inline a loop that does.) ``m`` is a
-`KernelModel`. Rewards the learners see are ``model.reward / model.reward_scale`` (largest
-rate = 1); the returns written out are in physical units.
+(`compiled_kernel` is ``numba.njit(cache=True, nogil=True)`` without Numba's reference-counting
+runtime. `train_loop`, `episode_loop` and the functions passed to them are ``inline="always"``:
+they are compiled into the thin kernel, so nothing is called indirectly and nothing is
+reference-counted per step; the thin wrapper is also what makes Numba's on-disk cache work,
+since a cached function may not take functions as arguments but may inline a loop that does.)
+``m`` is a `KernelModel`. Rewards the learners see are ``model.reward / model.reward_scale``
+(largest rate = 1); the returns written out are in physical units.
 
 Numba's on-disk cache checks only the file of the cached function; `compiled_kernel` adds a
 stamp of the files compiled into the kernels (`uavqirl.model.uav.mdp`, `uavqirl.agents.quantum`,
-this
-module), so that editing `step_rule` or a helper recompiles the learners instead of running
-stale code.
+this module), so that editing `step_rule` or a helper recompiles the learners, not stale code.
 """
 
 from __future__ import annotations
@@ -94,8 +92,10 @@ _step = cast(Callable[..., tuple[int, float, bool, bool, int, bool, bool]],
 
 # The kernels allocate nothing, so they run without Numba's reference-counting runtime: with it,
 # every array handed between the inlined helpers costs atomic increments and decrements on
-# every step (measured: about 4x slower). Results are the same either way.
-_KERNEL_OPTIONS: dict[str, Any] = (
+# every step (measured: about 4x slower). Results are the same either way. They release the
+# GIL (``nogil``): another thread (the tuner's Optuna heartbeat) runs beside a kernel instead of
+# waiting for it (measured: the tuner's time outside training per trial, about 37 -> 27 ms).
+_KERNEL_OPTIONS: dict[str, Any] = {"nogil": True} | (
     {"_nrt": False} if hasattr(numba.core.options.DefaultOptions, "_nrt") else {}
 )
 
@@ -150,12 +150,13 @@ def _refresh_if_stale(dispatcher: Any, func: Callable[..., Any]) -> None:
 
 
 def compiled_kernel(func: F) -> F:
-    """Compile a learner's kernel: ``numba.njit(cache=True)``, strict IEEE (no fastmath), no NRT.
+    """Compile a learner's kernel: ``numba.njit(cache=True, nogil=True)``, strict IEEE, no NRT.
 
-    A kernel must not allocate arrays (pass every buffer in). Helpers it calls should be
-    ``numba.njit(inline="always")``, like `episode_loop`, so that they are compiled into it.
-    Its on-disk cache is dropped whenever `uavqirl.model.uav.mdp`, `uavqirl.agents.quantum`, this
-    module or the kernel's own file changes.
+    No fastmath; the GIL is released while it runs. A kernel must not allocate arrays (pass
+    every buffer in). Helpers it calls should be ``numba.njit(inline="always")``, like
+    `episode_loop`, so that they are compiled into it. Its on-disk cache is dropped whenever
+    `uavqirl.model.uav.mdp`, `uavqirl.agents.quantum`, this module or the kernel's own file
+    changes.
     """
     dispatcher = numba.njit(cache=True, **_KERNEL_OPTIONS)(func)
     _refresh_if_stale(dispatcher, func)

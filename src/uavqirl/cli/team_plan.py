@@ -13,24 +13,23 @@ from __future__ import annotations
 
 from typing import Any
 
-from uavqirl.cli.output import TEXT_WIDTH, cell_text, field_lines, json_text, rate_text
+from uavqirl.cli.output import TEXT_WIDTH, cell_text, field_lines, json_text
 from uavqirl.model.planners.team_interval import (
     TeamInterval,
     check_team_interval,
     interval_stages,
     team_interval,
 )
+from uavqirl.model.planners.team_planning import check_team_objective
 from uavqirl.model.scenarios.scenario import Scenario
 
-__all__ = ["plan_team_text", "team_interval_json", "team_interval_lines", "team_plan_lines"]
+__all__ = ["plan_team_text", "team_interval_json", "team_interval_lines"]
 
 
 def plan_team_text(scenario: Scenario, objective: str, formulation: str | None, *,
                    as_json: bool, progress: bool) -> str:
     """The output of ``uavqirl plan`` for a team (``progress``: a bar on stderr)."""
-    if objective != "return":
-        raise ValueError(f"objective = {objective!r}: a team is planned for 'return' only (the "
-                         "team return; ESUTR is a one-UAV objective)")
+    check_team_objective(objective)
     result = (_with_progress(scenario, formulation) if progress
               else team_interval(scenario, formulation))
     if as_json:
@@ -82,7 +81,7 @@ def _bound_text(v: float) -> str:
 
 
 def team_interval_lines(scenario: Scenario, result: TeamInterval) -> list[str]:
-    """The readable report of a team plan with its interval (as `team_plan_lines`)."""
+    """The readable report of a team plan with its interval."""
     b = result.bounds
     upper = f"{_bound_text(result.upper_bound)} (the least of the three bounds below"
     bounds = (f"per-UAV {_bound_text(b.per_uav)}, per-user {_bound_text(b.per_user)}, "
@@ -118,20 +117,6 @@ def team_interval_lines(scenario: Scenario, result: TeamInterval) -> list[str]:
 def _percent(high: float, low: float) -> str:
     """(high - low) / |high| in percent."""
     return f"{100 * (high - low) / abs(high):.3g} %" if high else "0 %"
-
-
-def team_plan_lines(scenario: Scenario, result: Any) -> list[str]:
-    """The readable report of a two-UAV `uavqirl.model.planners.team_planning.TeamPlan`."""
-    from uavqirl.model.planners.team_planning import TeamPlan
-
-    assert isinstance(result, TeamPlan)
-    lines = field_lines([
-        ("scenario", scenario.name),
-        ("objective", f"{result.objective} (the team return), formulation {result.formulation}"),
-        ("value", f"{rate_text(result.value)} bit/s x steps"),
-        ("steps", str(result.steps)),
-    ])
-    return lines + _uav_path_lines(result.trajectories, result.arrived, result.failed)
 
 
 def _uav_path_lines(trajectories: tuple[tuple[tuple[int, int], ...], ...],

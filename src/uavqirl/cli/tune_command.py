@@ -59,7 +59,8 @@ def add_tune(sub: Any) -> None:
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO",
                    help="preset names or scenario TOML files to tune on")
     p.add_argument("--algorithm", action="append", metavar="NAME",
-                   help="a learner to tune (repeatable; required)")
+                   help="a learner to tune (repeatable; required; a deep learner's trials "
+                        "run whole, not pruned)")
     p.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
                    help=f"finished trials per learner (default {DEFAULT_TRIALS})")
     p.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,

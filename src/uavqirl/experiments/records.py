@@ -1,7 +1,8 @@
 """What a run's record holds beside its training.
 
-The keys it opens with (`spec_keys`) and its four convergence figures (`CONVERGENCE_KEYS`,
-`convergence_figures`, `with_convergence` for a record written before them). The lowest file
+The keys it opens with (`spec_keys`), its four convergence figures (`CONVERGENCE_KEYS`,
+`convergence_figures`, `with_convergence` for a record written before them) and a team run's
+own keys (`TEAM_RECORD_KEYS`, `BOUND_KEYS`; `uavqirl.experiments.team_runs`). The lowest file
 of the runs: `uavqirl.experiments.runs` (one-UAV runs, which re-exports these names),
 `uavqirl.experiments.team_runs` and the store (`uavqirl.experiments.storage.store`) read it.
 """
@@ -18,12 +19,23 @@ from uavqirl.model import objectives
 if TYPE_CHECKING:
     from uavqirl.experiments.runs import RunSpec
 
-__all__ = ["CONVERGENCE_KEYS", "convergence_figures", "spec_keys", "with_convergence"]
+__all__ = ["BOUND_KEYS", "CONVERGENCE_KEYS", "TEAM_RECORD_KEYS", "TEAM_SERIES_KEYS",
+           "convergence_figures", "spec_keys", "with_convergence"]
 
 
 CONVERGENCE_KEYS = ("greedy_episodes", "greedy_sustained_episodes", "behaviour_episodes",
                     "behaviour_sustained_episodes")
 """A run's convergence figures at its threshold (`convergence_figures`), each None if never."""
+
+BOUND_KEYS = ("lower_bound", "return_over_lower_bound", "gap")
+"""A team run's figures against the certified interval (`uavqirl.experiments.team_runs`); a
+record written before them lacks them (read as null)."""
+TEAM_SERIES_KEYS = ("uav_steps", "serving")
+"""A team run's per-step keys: how many of ``trajectory``'s cells are each UAV's, and who
+served whom (the results listing gives them with its series only)."""
+TEAM_RECORD_KEYS = ("n_uavs", "observation", "uav_steps", "uav_arrived", "uav_failed",
+                    "serving", *BOUND_KEYS)
+"""The keys a team run's record has beside a one-UAV record's (`uavqirl.experiments.team_runs`)."""
 
 
 def convergence_figures(checkpoints: Iterable[Mapping[str, Any]] | None,

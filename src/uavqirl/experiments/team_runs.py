@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from uavqirl.experiments.records import BOUND_KEYS, TEAM_RECORD_KEYS
 from uavqirl.model import objectives
 from uavqirl.model.objectives import team_quality
 from uavqirl.model.planners.team_planning import TeamPlan, check_team_memory, plan_team
@@ -51,12 +52,6 @@ if TYPE_CHECKING:
 __all__ = ["BOUND_KEYS", "TEAM_RECORD_KEYS", "execute_team", "finite_gap", "plan_serving",
            "split_trajectory", "team_bounds", "team_mismatch", "team_optimum", "team_plan"]
 
-BOUND_KEYS = ("lower_bound", "return_over_lower_bound", "gap")
-"""A team run's figures against the certified interval (module docstring); a record written
-before them lacks them (read as null)."""
-TEAM_RECORD_KEYS = ("n_uavs", "observation", "uav_steps", "uav_arrived", "uav_failed",
-                    "serving", *BOUND_KEYS)
-"""The keys a team run's record has beside a one-UAV record's (module docstring)."""
 
 
 @lru_cache(maxsize=32)

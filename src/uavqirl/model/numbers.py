@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import re
 
-__all__ = ["EXACT_DIGITS", "format_input", "format_number"]
+__all__ = ["EXACT_DIGITS", "counted", "format_input", "format_number"]
 
 EXACT_DIGITS = 20
 """Integers with at most this many digits are written exactly (2**64 has 20)."""
@@ -52,6 +52,11 @@ def format_number(value: int | float) -> str:
             exponent, lead = exponent - 1, abs(n) // 10 ** (exponent - 17)
         digits = str(lead)
         return f"{'-' if n < 0 else ''}{digits[0]}.{digits[1:]}e+{exponent}"
+
+
+def counted(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural but for one: ``1 scenario``, ``4 seeds`` (`format_number`)."""
+    return f"{format_number(n)} {noun}" + ("" if n == 1 else "s")
 
 
 _INTEGER_TEXT = re.compile(r"\s*([+-]?)0*([0-9]+)\s*")

@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from uavqirl.experiments.records import TEAM_RECORD_KEYS, TEAM_SERIES_KEYS
 from uavqirl.experiments.storage.store import SPEC_FILE, StoreError, finished_runs
 
 RESULT_KEYS = ("run_id", "algorithm", "scenario", "scenario_path", "formulation", "seed",
@@ -27,11 +28,10 @@ curves (``return``, ``length``, ``reached``: lists, one entry per episode) and t
 rollout's cells."""
 
 
-TEAM_RESULT_KEYS = ("n_uavs", "observation", "uav_arrived", "uav_failed", "lower_bound",
-                    "return_over_lower_bound", "gap")
-"""What a team run's row adds (`uavqirl.experiments.team_runs`; the last three null in a
-record written before them); with ``series`` also ``uav_steps`` (how many of ``trajectory``'s
-cells are each UAV's) and ``serving``."""
+TEAM_RESULT_KEYS = tuple(k for k in TEAM_RECORD_KEYS if k not in TEAM_SERIES_KEYS)
+"""What a team run's row adds (`uavqirl.experiments.records.TEAM_RECORD_KEYS` but the
+per-step ones; the bounds null in a record written before them); with ``series`` also the
+`uavqirl.experiments.records.TEAM_SERIES_KEYS`."""
 
 
 def results(directory: str | Path, *, series: bool = False) -> list[dict[str, Any]]:
@@ -51,7 +51,7 @@ def results(directory: str | Path, *, series: bool = False) -> list[dict[str, An
         absent = [k for k in keys if k not in record]
         if absent:
             raise StoreError(f"{d}: run {run_id} lacks {', '.join(absent)}")
-        team = (*TEAM_RESULT_KEYS, "uav_steps", "serving") if series else TEAM_RESULT_KEYS
+        team = (*TEAM_RESULT_KEYS, *TEAM_SERIES_KEYS) if series else TEAM_RESULT_KEYS
         rows.append({k: record[k] for k in keys}
                     | {k: record.get(k) for k in team if "n_uavs" in record})
     rows.sort(key=lambda r: (r["scenario"], r["formulation"], r["algorithm"],

@@ -427,8 +427,9 @@ def plan_team_best_response(scenario_or_model: ScenarioLike | TeamModel,
                 flight, label, passes, improvements)
         if progress is not None:
             progress(1)
-    if progress is not None and len(tries) < response_starts(planner.u, orders, len(given)):
-        progress(response_starts(planner.u, orders, len(given)) - len(tries))
+    skipped = response_starts(planner.u, orders, len(given)) - len(tries)
+    if progress is not None and skipped > 0:
+        progress(skipped)
     assert best is not None  # index order is always tried
     return TeamResponsePlan(
         formulation=team.formulation, **_result(planner, best), start=best_label,

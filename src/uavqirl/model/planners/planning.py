@@ -119,10 +119,9 @@ def plan(scenario: ScenarioLike, objective: str = "return", formulation: str | N
     sc = as_scenario(scenario)
     if sc.n_uavs > 2:
         from uavqirl.model.planners.team_interval import team_interval
+        from uavqirl.model.planners.team_planning import check_team_objective
 
-        if objective != "return":
-            raise ValueError(f"objective = {objective!r}: a team is planned for 'return' only "
-                             "(the team return; ESUTR is a one-UAV objective)")
+        check_team_objective(objective)
         return team_interval(sc, formulation)
     if sc.n_uavs > 1:
         from uavqirl.model.planners.team_planning import plan_team

@@ -55,8 +55,8 @@ from uavqirl.model.teams.team import (
 )
 from uavqirl.model.uav.mdp import resolve_formulation
 
-__all__ = ["TeamPlan", "check_team_memory", "plan_team", "plan_team_model",
-           "team_planner_bytes"]
+__all__ = ["TeamPlan", "check_team_memory", "check_team_objective", "plan_team",
+           "plan_team_model", "team_planner_bytes"]
 
 
 @dataclass(frozen=True)
@@ -193,6 +193,13 @@ def _team_dp(t: TeamArrays, k_first: int, k_last: int, choice: Any, cells: IntAr
         prev, cur = cur, prev
 
 
+def check_team_objective(objective: str) -> None:
+    """Refuse (a one-line ValueError) any team objective but ``return``, the team return."""
+    if objective != "return":
+        raise ValueError(f"objective = {objective!r}: a team is planned for 'return' only (the "
+                         "team return; ESUTR is a one-UAV objective)")
+
+
 def plan_team(scenario: ScenarioLike, objective: str = "return",
               formulation: str | None = None,
               progress: Callable[[int], None] | None = None) -> TeamPlan:
@@ -205,9 +212,7 @@ def plan_team(scenario: ScenarioLike, objective: str = "return",
     grows as (N1 N2)^U: refused).
     """
     sc = as_scenario(scenario)
-    if objective != "return":
-        raise ValueError(f"objective = {objective!r}: a team is planned for 'return' only (the "
-                         "team return; ESUTR is a one-UAV objective)")
+    check_team_objective(objective)
     if sc.n_uavs != 2:
         raise ValueError(f"{sc.source}: uav.start_m: {sc.n_uavs} UAV(s); the exact team "
                          "planner solves two UAVs (one: uavqirl.plan; three or more: the "

@@ -40,7 +40,7 @@ from typing import Any
 import optuna
 from optuna.trial import TrialState
 
-from uavqirl.agents import get_algorithm
+from uavqirl.agents import get_algorithm, is_deep
 from uavqirl.model.limits import MAX_SEED
 from uavqirl.model.numbers import format_number
 from uavqirl.studies.suites import ScenarioRef, resolve_scenario
@@ -70,7 +70,7 @@ from uavqirl.studies.tuning.studies import (
 from uavqirl.studies.tuning.trials import Runs, run_setting, rung_ends
 
 __all__ = ["DEFAULT_EPISODES", "DEFAULT_SEEDS", "DEFAULT_TRIALS", "TuneConfig", "TuneError",
-           "base_params", "best_trial", "study_name"]
+           "base_params", "best_trial", "pruner_of", "study_name"]
 
 DEFAULT_TRIALS = 50
 DEFAULT_SEEDS = 5
@@ -214,6 +214,15 @@ def base_params(algorithm: str, episodes: int) -> dict[str, Any]:
     return cls.resolve_hyperparameters(out)
 
 
+def pruner_of(config: TuneConfig, algorithm: str) -> str:
+    """The pruner of a learner's study: ``--pruner``, or ``none`` for a deep learner.
+
+    A deep learner's trial trains each setting in one compiled call, so it can only be scored
+    once it has trained (`uavqirl.studies.tuning.trials`).
+    """
+    return "none" if is_deep(algorithm) else config.pruner
+
+
 def _digest(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
@@ -232,7 +241,7 @@ def definition(config: TuneConfig, algorithm: str, runs: Runs,
         "formulations": list(runs.formulations),
         "seeds": list(runs.seeds),
         "objective": OBJECTIVE_TEXT,
-        "pruner": pruner_text(config.pruner, config.episodes),
+        "pruner": pruner_text(pruner_of(config, algorithm), config.episodes),
         "sampler": f"TPE seed {config.sampler_seed}",
     }
 
@@ -275,9 +284,12 @@ class _Search:
         clock = time.perf_counter()
         space = search_space(self.algorithm, self.config.episodes)
         searched = suggest(trial, space)  # kept with the result (`trial_searched`)
-        optuna_s = [time.perf_counter() - clock]  # Optuna's own time inside the trial
+        # Optuna's own time inside the trial: the suggestions, then the reports and the
+        # pruner's answers, which fall inside the runs' wall time (``in_runs``)
+        optuna_s = [time.perf_counter() - clock, 0.0]
 
-        asks_from = _first_pruning_step(self.config)
+        pruner = pruner_of(self.config, self.algorithm)
+        asks_from = _first_pruning_step(pruner, self.config.episodes)
         reported: list[float] = []
         completed = [t for t in others if t.state == TrialState.COMPLETE]
 
@@ -287,11 +299,11 @@ class _Search:
             clock = time.perf_counter()
             trial.report(value, step)
             reported.append(value)
-            if self.config.pruner == "median":  # Optuna's rule on the trials read above
+            if pruner == "median":  # Optuna's rule on the trials read above
                 prune = median_prunes(completed, step, reported, self.config.episodes)
             else:
                 prune = trial.should_prune()
-            optuna_s[0] += time.perf_counter() - clock
+            optuna_s[1] += time.perf_counter() - clock
             return prune
 
         start = time.perf_counter()
@@ -301,22 +313,23 @@ class _Search:
             "searched": searched,
             "speed": None if math.isinf(outcome.speed) else outcome.speed, "wall_s": wall,
             "train_s": outcome.train_s, "episodes_played": outcome.episodes_played,
-            "worker": self.worker, "optuna_s": optuna_s[0]})
+            "worker": self.worker, "optuna_s": optuna_s[0] + optuna_s[1],
+            "optuna_in_runs_s": optuna_s[1]})
         if outcome.pruned:
             raise optuna.TrialPruned()
         return outcome.objective
 
 
-def _first_pruning_step(config: TuneConfig) -> float:
+def _first_pruning_step(pruner: str, episodes: int) -> float:
     """The first episode count at which the pruner can prune.
 
     Before it the trial neither reports to Optuna nor asks the pruner (a median pruner compares
     values at the same step only, so the earlier ones change nothing).
     """
-    if config.pruner == "none":
+    if pruner == "none":
         return math.inf
-    if config.pruner == "median":
-        return warmup_steps(config.episodes)
+    if pruner == "median":
+        return warmup_steps(episodes)
     return 0
 
 
@@ -334,8 +347,9 @@ def trial_result(trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
     """What a finished trial recorded (its user attribute ``result``), {} for one without.
 
     ``searched`` (`trial_searched`), ``speed`` (median greedy episodes to the threshold, None:
-    never), ``wall_s``, ``train_s``, ``episodes_played``, ``worker``, ``optuna_s`` (Optuna's
-    time inside the trial).
+    never), ``wall_s`` (the runs' wall time), ``train_s``, ``episodes_played``, ``worker``,
+    ``optuna_s`` (Optuna's time inside the trial: the suggestions, the reports and the pruner)
+    and ``optuna_in_runs_s`` (the part of it inside ``wall_s``: the reports and the pruner).
     """
     return dict(trial.user_attrs.get("result") or {})
 
@@ -376,7 +390,7 @@ def _open(search: _Search, resume: bool) -> optuna.Study:
                        definition(c, search.algorithm, search.runs, space), resume,
                        make_sampler(c.sampler_seed, exact=False, worker=search.worker,
                                     workers=c.workers),
-                       make_pruner(c.pruner, first, c.episodes))
+                       make_pruner(pruner_of(c, search.algorithm), first, c.episodes))
     if c.workers == 1 and not study.get_trials(deepcopy=False) \
             and study.user_attrs.get("created_here") == os.getpid():
         study.sampler = make_sampler(c.sampler_seed, exact=True)
@@ -481,7 +495,7 @@ def search(config: TuneConfig, algorithm: str, runs: Runs, say: Callable[[str], 
         study = _open(job, config.resume)
         _enqueue_defaults(study, algorithm, config.episodes)
         _wait_for_stale(study, config.grace_s, say)
-    bar = _Progress(algorithm, config.trials, enabled=config.progress)
+    bar = Progress(algorithm, config.trials, enabled=config.progress)
     bar.update(study)
     try:
         if config.workers == 1:
@@ -508,11 +522,17 @@ def search(config: TuneConfig, algorithm: str, runs: Runs, say: Callable[[str], 
     return study
 
 
-class _Progress:
-    """A one-line bar on stderr: trials finished of the budget, pruned, best so far."""
+class Progress:
+    """A one-line bar on stderr: trials finished of the budget, pruned, best so far.
+
+    On a terminal it redraws as time passes; into a file (a log) only when a count changes.
+    """
 
     def __init__(self, algorithm: str, total: int, enabled: bool) -> None:
         from tqdm import tqdm
+
+        self.live = sys.stderr.isatty()
+        self.shown: tuple[Any, ...] | None = None
 
         bar_class = type("_Bar", (tqdm,), {"monitor_interval": 0})
         self.bar = bar_class(total=total, desc=algorithm, unit="trial", file=sys.stderr,
@@ -526,12 +546,14 @@ class _Progress:
         c = counts(study) if c is None else c
         done = min(self.bar.total, c["complete"] + c["pruned"])
         best = c["best"]
+        if not self.live and self.shown == (done, c["pruned"], best):
+            return
+        self.shown = (done, c["pruned"], best)
         self.bar.set_postfix_str(f"{c['pruned']} pruned, best "
                                  + ("-" if best is None else f"{best:.3f}"), refresh=False)
         if done > self.bar.n:
-            self.bar.update(done - self.bar.n)
-        else:
-            self.bar.refresh()
+            self.bar.n = done
+        self.bar.refresh()
 
     def close(self) -> None:
         self.bar.close()

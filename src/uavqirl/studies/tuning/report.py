@@ -68,7 +68,7 @@ from matplotlib.figure import Figure
 from optuna.trial import TrialState
 
 from uavqirl.experiments.storage.atomic import atomic_write_text
-from uavqirl.model.numbers import format_number
+from uavqirl.model.numbers import counted, format_number
 from uavqirl.reporting.style import algorithm_label, ordered_algorithms
 from uavqirl.studies.tuning.report_figures import (
     IMPORTANCE_METHOD,
@@ -154,15 +154,24 @@ def _header(summary: Mapping[str, Any], learners: Sequence[str]) -> list[str]:
         f"- Tuning scenarios: {_names(summary['scenarios'])}",
         f"- Held-back scenarios: {_names(summary['holdout_scenarios'])}",
         f"- Formulations: {_names(summary['formulations'])}",
-        f"- Budget, the same for every learner: {format_number(budget['trials'])} trials each; "
-        f"each trial {format_number(budget['runs_per_trial'])} runs "
-        f"({format_number(budget['scenarios'])} scenarios × "
-        f"{format_number(budget['formulations'])} formulations × "
-        f"{format_number(budget['seeds'])} seeds) of {format_number(budget['episodes'])} "
-        "episodes",
-        f"- Sampler: {summary['sampler']}; pruner: {summary['pruner']}",
+        f"- Budget, the same for every learner: {counted(budget['trials'], 'trial')} each; "
+        f"each trial {counted(budget['runs_per_trial'], 'run')} "
+        f"({counted(budget['scenarios'], 'scenario')} × "
+        f"{counted(budget['formulations'], 'formulation')} × "
+        f"{counted(budget['seeds'], 'seed')}) of {counted(budget['episodes'], 'episode')}",
+        f"- Sampler: {summary['sampler']}; pruner: {summary['pruner']}" + other_pruners(summary),
         f"- Objective (maximised): {summary['objective']}", "",
     ]
+
+
+def other_pruners(summary: Mapping[str, Any]) -> str:
+    """The learners whose study ran another pruner than the tune's (the deep learners: none)."""
+    other = [f"{algorithm_label(a)}: {e['pruner']}" for a, e in summary["learners"].items()
+             if e.get("pruner", summary["pruner"]) != summary["pruner"]]
+    if not other:
+        return ""
+    return (" (" + "; ".join(other) + ": a deep learner's trial trains each setting in one "
+            "compiled call)")
 
 
 def _results(summary: Mapping[str, Any], learners: Sequence[str]) -> list[str]:

@@ -33,6 +33,7 @@ from uavqirl.studies.tuning.engine import (
     TuneError,
     base_params,
     best_trial,
+    pruner_of,
     study_name,
     trial_result,
     trial_searched,
@@ -129,6 +130,7 @@ def finish(config: TuneConfig, runs: Runs, holdout: Sequence[Scenario],
                 "trials_s": sum(float(trial_result(t).get("wall_s", 0.0))
                                 for t in study.get_trials(deepcopy=False)),
                 "defaults": {k: defaults[k] for k in space},
+                "pruner": pruner_text(pruner_of(config, algorithm), config.episodes),
                 "best": None, "heldout": None,
             }
             entry["defaults_value"] = _defaults_value(study, algorithm, runs,

@@ -9,6 +9,11 @@ group, then the objective of the quality at the group's last checkpoint
 (`uavqirl.studies.tuning.objective.objective`) is reported to the pruner, then every run plays
 the second group, and so on. A pruned trial stops at the end of a group, having played the same
 number of episodes in every run.
+
+A **deep learner**'s trial (`uavqirl.agents.deep`) trains each setting's seeds vmapped in one
+compiled call (`uavqirl.agents.training.train_many`, exactly what ``uavqirl train`` and the
+sweeps give), setting after setting; its groups' values are computed from the runs'
+checkpoints once the trial has trained, and it is never pruned (its cost is spent by then).
 """
 
 from __future__ import annotations
@@ -20,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from uavqirl.agents import Agent, get_algorithm
-from uavqirl.agents.training import checkpoint_dicts, new_agent, warm_up
+from uavqirl.agents import Agent, get_algorithm, is_deep
+from uavqirl.agents.training import checkpoint_dicts, new_agent, train_many, warm_up
 from uavqirl.model.arrays import FloatArray
 from uavqirl.model.limits import agent_bytes, check_memory
 from uavqirl.model.scenarios.scenario import Scenario
@@ -96,6 +101,8 @@ def run_setting(algorithm: str, params: Mapping[str, Any], runs: Runs,
     ``describe`` (for callers that keep more of each run than its score, such as
     ``benchmarks/tuning.py``) gets each run's checkpoints and episode returns at the end.
     """
+    if is_deep(algorithm):
+        return _run_deep(algorithm, params, runs, describe)
     cls = get_algorithm(algorithm)
     keys = [(sc, f, s) for sc in runs.scenarios for f in runs.formulations for s in runs.seeds]
     agents: list[Agent] = []
@@ -135,4 +142,42 @@ def run_setting(algorithm: str, params: Mapping[str, Any], runs: Runs,
         in zip(keys, checkpoints, returns, strict=True)]
     return TrialOutcome(objective=value, speed=speed(scores), runs=scores,
                         episodes_played=done * len(keys), train_s=train_s, pruned=pruned,
+                        intermediate=intermediate, details=details)
+
+
+def _run_deep(algorithm: str, params: Mapping[str, Any], runs: Runs,
+              describe: Describe | None) -> TrialOutcome:
+    """A deep learner's trial: each setting's seeds in one compiled call, never pruned.
+
+    ``train_s`` is the calls' time with their compiles (a deep learner compiles per set of
+    hyperparameters, so each trial pays its own); the groups' values (``intermediate``) come
+    from the checkpoints at each group's end.
+    """
+    keys: list[tuple[Scenario, str, int]] = []
+    checkpoints: list[list[dict[str, Any]]] = []
+    returns: list[FloatArray] = []
+    train_s = 0.0
+    for sc in runs.scenarios:
+        for f in runs.formulations:
+            results = train_many(sc, algorithm, runs.episodes, list(runs.seeds), params, f,
+                                 runs.checkpoint_every, greedy_trajectory=False)
+            train_s += sum(r.wall_s for r, _ in results) + results[0][0].compile_s
+            for s, (r, _cells) in zip(runs.seeds, results, strict=True):
+                keys.append((sc, f, s))
+                checkpoints.append(r.checkpoints)
+                returns.append(r.episode_returns)
+    intermediate = []
+    for end in rung_ends(runs.episodes, runs.checkpoint_every, runs.rungs):
+        upto = [[c for c in cps if int(c["episode"]) <= end] for cps in checkpoints]
+        if all(upto):
+            intermediate.append((end, objective([run_score(sc.name, f, s, cps) for
+                                                 (sc, f, s), cps in zip(keys, upto,
+                                                                        strict=True)])))
+    scores = [run_score(sc.name, f, s, cps) for (sc, f, s), cps in zip(keys, checkpoints,
+                                                                       strict=True)]
+    details = [] if describe is None else [
+        describe(sc, f, s, cps, r) for (sc, f, s), cps, r
+        in zip(keys, checkpoints, returns, strict=True)]
+    return TrialOutcome(objective=objective(scores), speed=speed(scores), runs=scores,
+                        episodes_played=runs.episodes * len(keys), train_s=train_s,
                         intermediate=intermediate, details=details)

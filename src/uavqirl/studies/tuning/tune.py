@@ -14,7 +14,8 @@ from typing import Any
 
 import optuna
 
-from uavqirl.model.numbers import format_number
+from uavqirl.agents import is_deep
+from uavqirl.model.numbers import counted, format_number
 from uavqirl.studies.suites import resolve_scenario
 from uavqirl.studies.tuning.engine import TuneConfig, search, study_name
 from uavqirl.studies.tuning.results import finish
@@ -41,11 +42,17 @@ def tune(config: TuneConfig, say: Callable[[str], None] = print) -> dict[str, An
     budget = config.budget(runs)
     say(f"tune: {', '.join(config.algorithms)} on {', '.join(s.name for s in runs.scenarios)} "
         f"({', '.join(runs.formulations)})")
-    say(f"  budget per learner (equal): {config.trials} trials x {budget['scenarios']} "
-        f"scenarios x {budget['formulations']} formulations x {budget['seeds']} seeds x "
+    say(f"  budget per learner (equal): {counted(config.trials, 'trial')} x "
+        f"{counted(budget['scenarios'], 'scenario')} x "
+        f"{counted(budget['formulations'], 'formulation')} x {counted(budget['seeds'], 'seed')} x "
         f"{format_number(config.episodes)} episodes = "
         f"{format_number(budget['episodes_per_learner'])} episodes; checkpoints every "
         f"{config.every}, {config.rungs} groups for the {config.pruner} pruner")
+    deep = [a for a in config.algorithms if is_deep(a)]
+    if deep:
+        say(f"  {', '.join(deep)}: each setting's seeds train in one compiled call, so these "
+            "trials run whole (not pruned); a budget episode is the learner's "
+            "steps_per_episode env steps (0: the flight's step limit)")
     say(f"  storage {config.storage_url}, studies {study_name(config.study_prefix, '*')}")
     deadline = None if config.timeout is None else time.monotonic() + config.timeout
     studies: dict[str, optuna.Study] = {}
