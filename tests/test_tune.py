@@ -485,12 +485,26 @@ def test_the_progress_bar_into_a_log_redraws_only_when_a_count_changes(
     bar = Progress("qirl", 4, enabled=True)  # stderr is captured: not a terminal
     for _ in range(50):
         bar.update(None, counts)  # type: ignore[arg-type]  (the counts are given)
-    quiet = capsys.readouterr().err.count("trials |")
+    quiet = capsys.readouterr().err.count("/4 trials")
     bar.update(None, counts | {"complete": 1, "best": 0.5})  # type: ignore[arg-type]
     bar.update(None, counts | {"complete": 1, "best": 0.5})  # type: ignore[arg-type]
     changed = capsys.readouterr().err
     bar.close()
     assert quiet <= 2  # tqdm's own first draw, and the first update's
-    assert changed.count("trials |") == 1
-    assert "1/4 trials" in changed
-    assert "best 0.500" in changed
+    assert changed.count("/4 trials") == 1
+    assert "qirl: 1/4 trials, 0 pruned, best 0.500 |" in changed
+
+
+def test_a_resumed_studys_eta_counts_only_this_runs_trials(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from uavqirl.studies.tuning.engine import Progress
+
+    counts = {"complete": 2, "pruned": 0, "failed": 0, "running": 1, "waiting": 0,
+              "surplus": 0, "best": 0.5}
+    bar = Progress("qirl", 4, enabled=True)
+    bar.update(None, counts)  # type: ignore[arg-type]  (two trials finished before a resume)
+    shown = capsys.readouterr().err
+    bar.close()
+    assert "qirl: 2/4 trials" in shown
+    assert "ETA ?" in shown  # no trial of this run has finished: no rate, so no ETA
+    assert "ETA 00:00" not in shown

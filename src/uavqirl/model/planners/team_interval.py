@@ -37,7 +37,6 @@ from uavqirl.model.planners.best_response import (
 from uavqirl.model.planners.team_bounds import TeamBounds, bounds_bytes, team_upper_bound
 from uavqirl.model.planners.team_planning import (
     TeamPlan,
-    check_team_memory,
     plan_team,
     team_planner_bytes,
 )
@@ -145,7 +144,6 @@ def check_team_interval(scenario: Scenario, formulation: str | None = None, *,
         raise ValueError(f"{sc.source}: uav.start_m: {sc.n_uavs} UAVs; the team planners plan "
                          f"at most {MAX_TEAM_UAVS} UAVs (docs/multi.md)")
     name = resolve_formulation(sc, formulation)
-    check_team_memory(sc, name, plan=False)
     sampled = sc.fading_rewards == "sampled"
     model = team_model_bytes(sc.n_uavs, sc.n_cells, len(sc.users),
                              has_pair_table(sc.n_uavs, sc.n_cells, sampled), sampled)

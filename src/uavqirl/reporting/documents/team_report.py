@@ -271,7 +271,7 @@ def _setting(doc: Document, data: ReportData, t: Any, name: str, formulation: st
     scenario = scenario_of(data, name)
     runs = t.runs[(t.runs["scenario"] == name) & (t.runs["formulation"] == formulation)]
     o = t.optima[(t.optima["scenario"] == name) & (t.optima["formulation"] == formulation)]
-    exact = not o.empty and not pd.isna(o.iloc[0]["optimum_return"])
+    exact = name in _exact_scenarios(t)
     doc.h(3, f"{name} · {formulation}")
     rows = []
     for algorithm in ordered_algorithms(runs["algorithm"].unique()):

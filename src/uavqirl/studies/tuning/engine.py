@@ -537,7 +537,7 @@ class Progress:
         bar_class = type("_Bar", (tqdm,), {"monitor_interval": 0})
         self.bar = bar_class(total=total, desc=algorithm, unit="trial", file=sys.stderr,
                              disable=not enabled, dynamic_ncols=True,
-                             bar_format="{desc}: {n_fmt}/{total_fmt} trials |{bar}| {postfix} "
+                             bar_format="{desc}: {n_fmt}/{total_fmt} trials{postfix} |{bar}| "
                                         "elapsed {elapsed}, ETA {remaining}")
 
     def update(self, study: optuna.Study, c: dict[str, Any] | None = None) -> None:
@@ -548,9 +548,11 @@ class Progress:
         best = c["best"]
         if not self.live and self.shown == (done, c["pruned"], best):
             return
-        self.shown = (done, c["pruned"], best)
+        first, self.shown = self.shown is None, (done, c["pruned"], best)
         self.bar.set_postfix_str(f"{c['pruned']} pruned, best "
                                  + ("-" if best is None else f"{best:.3f}"), refresh=False)
+        if first and done:  # resumed: the rate and ETA count this run's trials
+            self.bar.initial = done
         if done > self.bar.n:
             self.bar.n = done
         self.bar.refresh()
