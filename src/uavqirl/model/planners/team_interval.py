@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from uavqirl.model.limits import check_memory, grid_where, team_model_bytes
+from uavqirl.model.limits import check_memory, grid_where
 from uavqirl.model.planners.best_response import (
     TeamResponsePlan,
     plan_team_best_response,
@@ -38,10 +38,10 @@ from uavqirl.model.planners.team_bounds import TeamBounds, bounds_bytes, team_up
 from uavqirl.model.planners.team_planning import (
     TeamPlan,
     plan_team,
+    team_model_estimate,
     team_planner_bytes,
 )
 from uavqirl.model.scenarios.scenario import Scenario, ScenarioLike, as_scenario
-from uavqirl.model.teams.team import has_pair_table
 from uavqirl.model.uav.mdp import resolve_formulation
 
 __all__ = ["MAX_TEAM_UAVS", "TeamInterval", "check_team_interval", "interval_stages",
@@ -144,11 +144,9 @@ def check_team_interval(scenario: Scenario, formulation: str | None = None, *,
         raise ValueError(f"{sc.source}: uav.start_m: {sc.n_uavs} UAVs; the team planners plan "
                          f"at most {MAX_TEAM_UAVS} UAVs (docs/multi.md)")
     name = resolve_formulation(sc, formulation)
-    sampled = sc.fading_rewards == "sampled"
-    model = team_model_bytes(sc.n_uavs, sc.n_cells, len(sc.users),
-                             has_pair_table(sc.n_uavs, sc.n_cells, sampled), sampled)
-    check_memory(model + team_interval_bytes(sc.n_uavs, sc.n_cells, sc.max_steps,
-                                             len(sc.users), exact=exact),
+    check_memory(team_model_estimate(sc)
+                 + team_interval_bytes(sc.n_uavs, sc.n_cells, sc.max_steps, len(sc.users),
+                                       exact=exact),
                  grid_where(sc.source, sc.cells, sc.max_steps),
                  f"the team model and the team planners' tables for {sc.n_uavs} UAVs")
     return name

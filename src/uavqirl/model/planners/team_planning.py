@@ -56,7 +56,7 @@ from uavqirl.model.teams.team import (
 from uavqirl.model.uav.mdp import resolve_formulation
 
 __all__ = ["TeamPlan", "check_team_memory", "check_team_objective", "plan_team",
-           "plan_team_model", "team_planner_bytes"]
+           "plan_team_model", "team_model_estimate", "team_planner_bytes"]
 
 
 @dataclass(frozen=True)
@@ -103,6 +103,13 @@ def team_planner_bytes(n_cells: int, max_steps: int) -> int:
     return (max_steps + 1) * joint + 3 * 8 * joint
 
 
+def team_model_estimate(scenario: Scenario) -> int:
+    """The bytes of the team model of ``scenario`` (`uavqirl.model.limits.team_model_bytes`)."""
+    u, n = scenario.n_uavs, scenario.n_cells
+    sampled = scenario.fading_rewards == "sampled"
+    return team_model_bytes(u, n, len(scenario.users), has_pair_table(u, n, sampled), sampled)
+
+
 def check_team_memory(scenario: Scenario, formulation: str | None = None, *,
                       model: bool = True, plan: bool = True, observation: str | None = None,
                       episodes: int = 0, every: int = 0) -> None:
@@ -118,8 +125,7 @@ def check_team_memory(scenario: Scenario, formulation: str | None = None, *,
     """
     n, m, u = scenario.n_cells, scenario.max_steps, scenario.n_uavs
     users = len(scenario.users)
-    sampled = scenario.fading_rewards == "sampled"
-    sizes = team_model_bytes(u, n, users, has_pair_table(u, n, sampled), sampled) if model else 0
+    sizes = team_model_estimate(scenario) if model else 0
     planning = plan and u == 2
     if planning:
         sizes += team_planner_bytes(n, m)
