@@ -120,6 +120,18 @@ def test_the_first_trial_is_the_defaults_and_the_winner_is_no_worse(tmp_path: Pa
     assert entry["best"]["value"] >= first.value - TIE  # the tie rule may pick a faster one
 
 
+def test_when_the_winner_is_the_defaults_held_back_runs_them_once(tmp_path: Path) -> None:
+    config = _config(tmp_path, trials=1, holdout_seeds=3)  # the one trial: the defaults
+    said: list[str] = []
+    summary = tune(config, said.append)
+    held = summary["learners"]["qlearning-egreedy"]["heldout"]
+    assert any("held-back check, 3 runs of the winner, the defaults" in x for x in said)
+    assert not any("each for the winner and the defaults" in x for x in said)
+    assert held["tuned"] == held["defaults"]
+    assert held["difference"] == 0.0
+    assert held["verdict"] == NO_DIFFERENCE
+
+
 def test_qirl_grover_searches_qirls_space() -> None:
     a, b = search_space("qirl", 500), search_space("qirl-grover", 500)
     assert {k: (v.distribution, v.scale) for k, v in a.items()} == \

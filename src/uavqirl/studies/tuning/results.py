@@ -85,11 +85,13 @@ def _heldout(study: optuna.Study, algorithm: str, trial: optuna.trial.FrozenTria
     cached = study.user_attrs.get("heldout")
     if cached is not None and cached.get("key") == key:
         return dict(cached["result"])
-    say(f"  {algorithm}: held-back check, {held.count} runs each for the winner and the "
-        "defaults")
-    cls_params = {**base_params(algorithm, config.episodes), **trial_searched(trial)}
+    default_params = base_params(algorithm, config.episodes)
+    cls_params = {**default_params, **trial_searched(trial)}
+    same = cls_params == default_params  # the winner is the defaults: its runs are theirs
+    say(f"  {algorithm}: held-back check, {held.count} runs "
+        + ("of the winner, the defaults" if same else "each for the winner and the defaults"))
     tuned = run_setting(algorithm, cls_params, held)
-    defaults = run_setting(algorithm, base_params(algorithm, config.episodes), held)
+    defaults = tuned if same else run_setting(algorithm, default_params, held)
     result = {**compare(tuned.runs, defaults.runs), "seeds": list(seeds),
               "scenarios": [s.name for s in held.scenarios]}
     study.set_user_attr("heldout", {"key": key, "result": result})
